@@ -211,6 +211,29 @@ def select_initial_step(y, f, p, law, lp, reg, eps, contact, fstate, t_span, rto
     return min(100 * h0, h1, t_span)
 
 
+@njit(cache=True, inline="always")
+def dp_step(y, h, p, law, lp, reg, eps, contact, fstate, K, ytmp, ynew):
+    """One Dormand-Prince step from y (K[0] = f(y)) of size h: fills K[1:7] and ynew."""
+    for i in range(8):
+        ytmp[i] = y[i] + h * A21 * K[0, i]
+    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K[1])
+    for i in range(8):
+        ytmp[i] = y[i] + h * (A31 * K[0, i] + A32 * K[1, i])
+    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K[2])
+    for i in range(8):
+        ytmp[i] = y[i] + h * (A41 * K[0, i] + A42 * K[1, i] + A43 * K[2, i])
+    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K[3])
+    for i in range(8):
+        ytmp[i] = y[i] + h * (A51 * K[0, i] + A52 * K[1, i] + A53 * K[2, i] + A54 * K[3, i])
+    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K[4])
+    for i in range(8):
+        ytmp[i] = y[i] + h * (A61 * K[0, i] + A62 * K[1, i] + A63 * K[2, i] + A64 * K[3, i] + A65 * K[4, i])
+    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K[5])
+    for i in range(8):
+        ynew[i] = y[i] + h * (B1 * K[0, i] + B3 * K[2, i] + B4 * K[3, i] + B5 * K[4, i] + B6 * K[5, i])
+    rhs(ynew, p, law, lp, reg, eps, contact, fstate, K[6])
+
+
 @njit(cache=True)
 def integrate(y0, contact, fstate, t0, t1, p, law, lp, reg, eps, rtol, atol, h_init, max_steps,
               t_out, max_events, blowup):
@@ -276,25 +299,7 @@ def integrate(y0, contact, fstate, t0, t1, p, law, lp, reg, eps, rtol, atol, h_i
             break
         if t + h > t1:
             h = t1 - t
-        # --- one Dormand-Prince step ---
-        for i in range(8):
-            ytmp[i] = y[i] + h * A21 * K[0, i]
-        rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K[1])
-        for i in range(8):
-            ytmp[i] = y[i] + h * (A31 * K[0, i] + A32 * K[1, i])
-        rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K[2])
-        for i in range(8):
-            ytmp[i] = y[i] + h * (A41 * K[0, i] + A42 * K[1, i] + A43 * K[2, i])
-        rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K[3])
-        for i in range(8):
-            ytmp[i] = y[i] + h * (A51 * K[0, i] + A52 * K[1, i] + A53 * K[2, i] + A54 * K[3, i])
-        rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K[4])
-        for i in range(8):
-            ytmp[i] = y[i] + h * (A61 * K[0, i] + A62 * K[1, i] + A63 * K[2, i] + A64 * K[3, i] + A65 * K[4, i])
-        rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K[5])
-        for i in range(8):
-            ynew[i] = y[i] + h * (B1 * K[0, i] + B3 * K[2, i] + B4 * K[3, i] + B5 * K[4, i] + B6 * K[5, i])
-        rhs(ynew, p, law, lp, reg, eps, contact, fstate, K[6])
+        dp_step(y, h, p, law, lp, reg, eps, contact, fstate, K, ytmp, ynew)
         n_rhs += 6
         err = err_norm(y, ynew, K, h, rtol, atol)
         if not (err <= 1.0):
@@ -415,10 +420,14 @@ def integrate(y0, contact, fstate, t0, t1, p, law, lp, reg, eps, rtol, atol, h_i
             for k in range(4):
                 g_old[k] = g_new[k]
         else:
-            dense(y, h, Q, best_theta, ytmp)
+            # the state at the event from a fresh step of the cut length (5th order, not the
+            # 4th-order interpolant), so that each switch adds no more than one step's error
+            if t_b > t:
+                dp_step(y, t_b - t, p, law, lp, reg, eps, contact, fstate, K, ytmp, ynew)
+                n_rhs += 6
+                for i in range(8):
+                    y[i] = ynew[i]
             t = t_b
-            for i in range(8):
-                y[i] = ytmp[i]
             if n_ev >= max_events:
                 status = TOO_MANY_EVENTS
                 break
