@@ -1,0 +1,87 @@
+"""A study's plan: which tasks it has and which are already done.  No Dask here."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .store import ResultStore
+from .study import CEAPlan, Study, TransientRun, cea_plan, transient_runs
+
+# rough costs for --dry-run estimates (measured on the 2-core development machine; see README)
+CEA_POINTS_PER_S = 5e4
+TRANSIENT_S_PER_SIM_S = 0.3
+TRANSIENT_OVERHEAD_S = 0.3
+
+
+@dataclass
+class CEAChunk:
+    index: int
+    start: int
+    stop: int
+    cached: bool
+
+
+@dataclass
+class Plan:
+    study: Study
+    cea: CEAPlan | None
+    chunks: list[CEAChunk] = field(default_factory=list)
+    runs: list[TransientRun] = field(default_factory=list)
+    cached_runs: set = field(default_factory=set)
+    failed_runs: set = field(default_factory=set)  # cached runs whose status is not ok
+
+    @property
+    def todo_chunks(self) -> list[CEAChunk]:
+        return [c for c in self.chunks if not c.cached]
+
+    @property
+    def todo_runs(self) -> list[TransientRun]:
+        return [r for r in self.runs if r.run_id not in self.cached_runs]
+
+    def estimate_s(self, workers: int) -> float:
+        pts = sum(c.stop - c.start for c in self.todo_chunks)
+        tr = sum(TRANSIENT_OVERHEAD_S + TRANSIENT_S_PER_SIM_S * r.settings["t_end"] for r in self.todo_runs)
+        return (pts / CEA_POINTS_PER_S + tr) / max(workers, 1)
+
+    def summary(self, workers: int) -> str:
+        lines = [f"study {self.study.name}: {self.study.description}".rstrip(": ")]
+        if self.cea is not None:
+            n = self.cea.n
+            cached = sum(c.stop - c.start for c in self.chunks if c.cached)
+            lines.append(f"  cea: {n} points in {len(self.chunks)} tasks"
+                         f" (lines of {self.cea.line_length} along {self.cea.axis or '-'}); "
+                         f"{cached} cached, {n - cached} missing")
+        if self.runs:
+            lines.append(f"  transient: {len(self.runs)} runs in {len(self.runs)} tasks; "
+                         f"{len(self.cached_runs)} cached ({len(self.failed_runs)} of them failed), "
+                         f"{len(self.todo_runs)} missing")
+        lines.append(f"  estimated time on {workers} worker(s): {self.estimate_s(workers):.0f} s (rough)")
+        return "\n".join(lines)
+
+
+def make_plan(study: Study, store: ResultStore, force: bool = False) -> Plan:
+    plan = Plan(study, None)
+    if "cea" in study.analyses:
+        cp = cea_plan(study)
+        plan.cea = cp
+        have = set() if force else store.existing("cea")
+        L = cp.line_length
+        lines_per_chunk = max(1, study.cea["chunk_points"] // L)
+        step = lines_per_chunk * L
+        for i, start in enumerate(range(0, cp.n, step)):
+            stop = min(start + step, cp.n)
+            cached = bool(have) and all(r in have for r in cp.run_id[start:stop])
+            plan.chunks.append(CEAChunk(i, start, stop, cached))
+    if "transient" in study.analyses:
+        plan.runs = transient_runs(study)
+        if not force:
+            df = store.read("transient", columns=["run_id", "status"])
+            if df is not None and not df.empty:
+                ids = {r.run_id for r in plan.runs}
+                df = df[df["run_id"].isin(ids)]
+                done = df[df["status"] != "error"]  # "error" (an exception, a lost worker) is retried
+                plan.cached_runs = set(done["run_id"])
+                plan.failed_runs = set(done.loc[done["status"] != "ok", "run_id"])
+    return plan

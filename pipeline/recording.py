@@ -1,0 +1,279 @@
+"""Rerun recordings: one per transient run, one per study.  The only module that imports
+rerun's logging API.  Recordings are built in memory (a binary stream) and returned as
+bytes, so that workers never write files; the store writes them.
+
+Entity paths are the constants below; the blueprints use the same constants.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+import squeal
+
+# --- run recordings ---------------------------------------------------------------------
+TIMELINE = "time"
+DOF = {d: f"dof/{d}" for d in squeal.DOFS}  # x1, x2, x3 [m], theta [rad]
+CONTACT = {d: f"contact/{d}" for d in squeal.DERIVED_NAMES}  # d_r, v_r, F_c, F_f
+IN_CONTACT = "contact/in_contact"  # 1 in contact, 0 separated (series)
+STATE_CONTACT = "state/contact"  # StateChange: contact / separated
+STATE_FRICTION = "state/friction"  # StateChange: slip+ / slip- / stick (exact model)
+EVENTS = "events"  # TextLog at each event time
+SPECTRUM = {d: f"spectrum/{d}" for d in squeal.DOFS}  # BarChart, abscissa in Hz
+PHASE = "phase/x1"  # 2D plot: x1 - x1* [um] against dx1 / (2 pi f) [um]
+PROPERTIES = "params"  # recording property with the run's parameters and run_id
+
+# --- study recordings -------------------------------------------------------------------
+ROOT_REAL = "cea/root_locus/real"  # 2D plot: Re(lambda) [1/s] against the swept parameter
+ROOT_FREQ = "cea/root_locus/frequency"  # 2D plot: Im(lambda)/2pi [Hz] against the swept parameter
+STABILITY_MAP = "cea/stability_map"  # Tensor: largest real part over two swept parameters
+SUMMARY = "transient/summary"  # 2D plots of summary metrics against the swept parameter
+BIFURCATION = "transient/bifurcation"  # 2D plot: Poincare maxima of x1 against the swept parameter
+
+COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
+AXIS_COLOR = (160, 160, 160)
+
+
+def _stream(app_id: str, recording_id: str, blueprint) -> tuple[rr.RecordingStream, Any]:
+    rec = rr.RecordingStream(app_id, recording_id=recording_id)
+    stream = rec.binary_stream()
+    rec.send_blueprint(blueprint, make_default=True, make_active=True)
+    return rec, stream
+
+
+def _finish(rec, stream) -> bytes:
+    rec.flush()
+    data = stream.read()
+    rec.disconnect()
+    return bytes(data)
+
+
+# ---------------------------------------------------------------------------------------
+# 2D plots with axes (Rerun plots series only against a timeline)
+# ---------------------------------------------------------------------------------------
+W, H = 1000.0, 600.0
+
+
+def _nice_ticks(lo: float, hi: float, n: int = 5) -> np.ndarray:
+    if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
+        return np.array([lo])
+    step = 10 ** math.floor(math.log10((hi - lo) / n))
+    for m in (1, 2, 5, 10):
+        if (hi - lo) / (m * step) <= n:
+            step *= m
+            break
+    return np.arange(math.ceil(lo / step) * step, hi + 0.5 * step, step)
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}"
+
+
+def plot2d(rec, path: str, curves: list[tuple], xlabel: str, ylabel: str,
+           points: bool = False, xlog: bool = False) -> None:
+    """Curves (x, y, name[, label]) drawn in a 2D view on a W x H canvas with a frame, ticks
+    and labels in data units (x to the right, y up); `name` is the entity path component."""
+    xs = [np.asarray(c[0], float) for c in curves]
+    ys = [np.asarray(c[1], float) for c in curves]
+    if xlog:
+        xs = [np.log10(np.where(x > 0, x, np.nan)) for x in xs]
+    allx = np.concatenate([x[np.isfinite(x)] for x in xs] or [np.zeros(1)])
+    ally = np.concatenate([y[np.isfinite(y)] for y in ys] or [np.zeros(1)])
+    if allx.size == 0:
+        allx = np.zeros(1)
+    if ally.size == 0:
+        ally = np.zeros(1)
+    x0, x1 = float(allx.min()), float(allx.max())
+    y0, y1 = float(ally.min()), float(ally.max())
+    if x1 <= x0:
+        x0, x1 = x0 - 0.5 * (abs(x0) + 1), x1 + 0.5 * (abs(x1) + 1)
+    if y1 <= y0:
+        y0, y1 = y0 - 0.5 * (abs(y0) + 1e-30), y1 + 0.5 * (abs(y1) + 1e-30)
+    pad = 0.05 * (y1 - y0)
+    y0, y1 = y0 - pad, y1 + pad
+
+    def X(x):
+        return (np.asarray(x) - x0) / (x1 - x0) * W
+
+    def Y(y):
+        return H - (np.asarray(y) - y0) / (y1 - y0) * H
+
+    for k, (x, y, name, label) in enumerate(zip(xs, ys, [c[2] for c in curves], [c[-1] for c in curves])):
+        pts = np.c_[X(x), Y(y)]
+        color = COLORS[k % len(COLORS)]
+        # break the line where a value is missing
+        good = np.all(np.isfinite(pts), axis=1)
+        if points:
+            rec.log(f"{path}/{name}", rr.Points2D(pts[good], colors=color, radii=3.0), static=True)
+            rec.log(f"{path}/{name}/label", rr.Points2D([[W + 20, 20 + 25 * k]], labels=label, colors=color, radii=3.0), static=True)
+        else:
+            segs = np.split(pts, np.nonzero(~good)[0])
+            segs = [s[np.all(np.isfinite(s), axis=1)] for s in segs]
+            segs = [s for s in segs if len(s) > 1]
+            rec.log(f"{path}/{name}", rr.LineStrips2D(segs, colors=color, radii=1.5), static=True)
+            rec.log(f"{path}/{name}/label", rr.Points2D([[W + 20, 20 + 25 * k]], labels=label, colors=color, radii=3.0), static=True)
+    xt = _nice_ticks(x0, x1)
+    yt = _nice_ticks(y0, y1)
+    frame = [np.array([[0, 0], [W, 0], [W, H], [0, H], [0, 0]], float)]
+    if y0 < 0 < y1:
+        frame.append(np.array([[0, Y(0.0)], [W, Y(0.0)]], float))
+    rec.log(f"{path}/axes/frame", rr.LineStrips2D(frame, colors=AXIS_COLOR, radii=0.8), static=True)
+    xl = [("1e" + _fmt(v)) if xlog else _fmt(v) for v in xt]
+    rec.log(f"{path}/axes/xticks", rr.Points2D(np.c_[X(xt), np.full(len(xt), H + 15)], labels=xl,
+                                              colors=AXIS_COLOR, radii=1.0), static=True)
+    rec.log(f"{path}/axes/yticks", rr.Points2D(np.c_[np.full(len(yt), -10.0), Y(yt)], labels=[_fmt(v) for v in yt],
+                                              colors=AXIS_COLOR, radii=1.0), static=True)
+    rec.log(f"{path}/axes/labels", rr.Points2D([[W / 2, H + 45], [-10, -25]], labels=[xlabel, ylabel],
+                                               colors=AXIS_COLOR, radii=0.5), static=True)
+
+
+# ---------------------------------------------------------------------------------------
+# Run recording
+# ---------------------------------------------------------------------------------------
+def run_blueprint() -> rrb.Blueprint:
+    return rrb.Blueprint(
+        rrb.Vertical(
+            rrb.Horizontal(
+                rrb.TimeSeriesView(name="Displacements x1, x2, x3 [m]", origin="/dof",
+                                   contents=[f"/{DOF['x1']}", f"/{DOF['x2']}", f"/{DOF['x3']}"]),
+                rrb.TimeSeriesView(name="Pad rotation theta [rad]", origin=f"/{DOF['theta']}"),
+            ),
+            rrb.Horizontal(
+                rrb.TimeSeriesView(name="Relative normal displacement d_r [m] (< 0: separated)",
+                                   origin=f"/{CONTACT['d_r']}"),
+                rrb.TimeSeriesView(name="Relative tangential velocity v_r [m/s]", origin=f"/{CONTACT['v_r']}"),
+                rrb.TimeSeriesView(name="Contact and friction force [N]", origin="/contact",
+                                   contents=[f"/{CONTACT['F_c']}", f"/{CONTACT['F_f']}"]),
+            ),
+            rrb.Horizontal(
+                rrb.Tabs(*[rrb.BarChartView(name=f"Spectrum {d}", origin=f"/{SPECTRUM[d]}") for d in squeal.DOFS]),
+                rrb.Spatial2DView(name="Phase portrait x1 (um) vs dx1/(2 pi f) (um)", origin=f"/{PHASE}"),
+                rrb.Vertical(
+                    rrb.StateTimelineView(name="Contact and friction state", origin="/state"),
+                    rrb.TextLogView(name="Events", origin=f"/{EVENTS}"),
+                ),
+            ),
+            row_shares=[2, 2, 3],
+        ),
+        collapse_panels=True,
+    )
+
+
+def run_recording(study_name: str, run_id: str, res: squeal.TransientResult, diag: squeal.Diagnostics,
+                  properties: dict[str, Any]) -> bytes:
+    rec, stream = _stream(study_name, run_id, run_blueprint())
+    rec.send_recording_name(run_id)
+    props = {k: v for k, v in properties.items() if v is not None and not (isinstance(v, float) and math.isnan(v))}
+    rec.send_property(PROPERTIES, rr.AnyValues(run_id=run_id, study=study_name, **props))
+    t = rr.TimeColumn(TIMELINE, duration=res.t)
+    names = {**{d: d for d in squeal.DOFS}, "d_r": "d_r", "v_r": "v_r", "F_c": "F_c", "F_f": "F_f"}
+    for k, d in enumerate(squeal.DOFS):
+        rec.log(DOF[d], rr.SeriesLines(colors=COLORS[k], names=names[d], widths=1.0), static=True)
+        rec.send_columns(DOF[d], indexes=[t], columns=rr.Scalars.columns(scalars=res.y[:, k]))
+    for k, d in enumerate(squeal.DERIVED_NAMES):
+        rec.log(CONTACT[d], rr.SeriesLines(colors=COLORS[k], names=names[d], widths=1.0), static=True)
+        rec.send_columns(CONTACT[d], indexes=[t], columns=rr.Scalars.columns(scalars=res.derived[:, k]))
+    rec.log(IN_CONTACT, rr.SeriesLines(colors=COLORS[4], names="in contact (1/0)"), static=True)
+    rec.send_columns(IN_CONTACT, indexes=[t], columns=rr.Scalars.columns(scalars=res.contact.astype(float)))
+
+    # states and events at their exact times
+    def fr_state(f):
+        return {1: "slip+", -1: "slip-", 0: "stick"}[int(f)]
+    rec.set_time(TIMELINE, duration=0.0)
+    rec.log(STATE_CONTACT, rr.StateChange(state="contact" if res.contact[0] else "separated"))
+    exact = res.options.regularization == "switch"
+    rec.log(STATE_FRICTION, rr.StateChange(state=fr_state(res.fstate[0]) if exact else ("slip+" if res["v_r"][0] >= 0 else "slip-")))
+    sign = 1 if res["v_r"][0] >= 0 else -1
+    for te, kind in zip(res.events.t, res.events.kind):
+        rec.set_time(TIMELINE, duration=float(te))
+        level = "WARN" if kind in ("separation", "stick") else "INFO"
+        rec.log(EVENTS, rr.TextLog(f"{kind} at t = {te:.9f} s", level=level))
+        if kind in ("separation", "recontact"):
+            rec.log(STATE_CONTACT, rr.StateChange(state="separated" if kind == "separation" else "contact"))
+        elif kind == "stick":
+            rec.log(STATE_FRICTION, rr.StateChange(state="stick"))
+        elif kind in ("slip", "reversal"):
+            sign = -sign if kind == "reversal" else sign
+            # the direction after a slip/reversal event: read it from the next sample
+            i = min(int(np.searchsorted(res.t, te)) + 1, len(res.t) - 1)
+            vr = res["v_r"][i]
+            rec.log(STATE_FRICTION, rr.StateChange(state="slip+" if vr >= 0 else "slip-"))
+    rec.reset_time()
+
+    # spectra over the analysis window
+    for k, d in enumerate(squeal.DOFS):
+        sp = diag.spectra.get(d)
+        if sp is None or len(sp.frequency_hz) == 0:
+            continue
+        rec.log(SPECTRUM[d], rr.BarChart(sp.amplitude, abscissa=sp.frequency_hz, widths=np.full(len(sp.amplitude), sp.resolution_hz),
+                                         color=COLORS[k]), static=True)
+    # phase portrait of x1 over the analysis window
+    i0 = int(np.searchsorted(res.t, diag.window[0])) if math.isfinite(diag.window[0]) else 0
+    x = (res.y[i0:, 0] - res.x_eq[0]) * 1e6
+    f = diag.dof_frequency_hz.get("x1", math.nan)
+    w = 2 * math.pi * f if math.isfinite(f) and f > 0 else 1.0
+    v = res.y[i0:, 4] / w * 1e6
+    plot2d(rec, PHASE, [(x, v, "x1")], "x1 - x1* [um]", f"dx1 / (2 pi {f:.4g} Hz) [um]")
+    return _finish(rec, stream)
+
+
+# ---------------------------------------------------------------------------------------
+# Study recording
+# ---------------------------------------------------------------------------------------
+def study_recording(study_name: str, *, cea_line: dict | None, cea_map: dict | None,
+                    transient: dict | None) -> bytes:
+    """cea_line: {axis, values (n,), tracked (n, 4) complex}; cea_map: {x_name, x (nx,),
+    y_name, y (ny,), max_real (ny, nx)}; transient: {axis, values, metrics {name: (n,)},
+    poincare [(value, maxima array)]}."""
+    views = []
+    rec_blocks = []
+    if cea_line is not None:
+        views.append(rrb.Spatial2DView(name=f"Root locus: Re(lambda) [1/s] vs {cea_line['axis']}", origin=f"/{ROOT_REAL}"))
+        views.append(rrb.Spatial2DView(name=f"Root locus: frequency [Hz] vs {cea_line['axis']}", origin=f"/{ROOT_FREQ}"))
+    if cea_map is not None:
+        views.append(rrb.TensorView(name=f"Stability map: largest Re(lambda) [1/s] over ({cea_map['y_name']}, {cea_map['x_name']})",
+                                    origin=f"/{STABILITY_MAP}"))
+    if transient is not None:
+        views.append(rrb.Spatial2DView(name=f"Transient summary vs {transient['axis']}", origin=f"/{SUMMARY}"))
+        if transient.get("poincare"):
+            views.append(rrb.Spatial2DView(name=f"Bifurcation diagram: Poincare maxima of x1 vs {transient['axis']}",
+                                           origin=f"/{BIFURCATION}"))
+    if not views:
+        views.append(rrb.TextLogView(name="Study", origin="/study"))
+    bp = rrb.Blueprint(rrb.Grid(*views), collapse_panels=True)
+    rec, stream = _stream(study_name, f"{study_name}-study", bp)
+    rec.send_recording_name(f"{study_name} (study)")
+    rec.send_property(PROPERTIES, rr.AnyValues(study=study_name))
+    rec.log("study", rr.TextLog(f"study {study_name}"), static=True)
+    if cea_line is not None:
+        x = np.asarray(cea_line["values"], float)
+        tr = np.asarray(cea_line["tracked"])
+        xlog = bool(cea_line.get("log", False))
+        plot2d(rec, ROOT_REAL, [(x, tr[:, b].real, f"branch_{b}") for b in range(tr.shape[1])],
+               cea_line["axis"], "Re(lambda) [1/s]", xlog=xlog)
+        plot2d(rec, ROOT_FREQ, [(x, tr[:, b].imag / (2 * np.pi), f"branch_{b}") for b in range(tr.shape[1])],
+               cea_line["axis"], "frequency [Hz]", xlog=xlog)
+    if cea_map is not None:
+        rec.log(STABILITY_MAP, rr.Tensor(np.asarray(cea_map["max_real"], np.float32),
+                                         dim_names=[cea_map["y_name"], cea_map["x_name"]]), static=True)
+        rec.log(f"{STABILITY_MAP}_axes", rr.AnyValues(**{cea_map["x_name"]: np.asarray(cea_map["x"], float),
+                                                          cea_map["y_name"]: np.asarray(cea_map["y"], float)}), static=True)
+    if transient is not None:
+        x = np.asarray(transient["values"], float)
+        curves = []
+        for name, vals in transient["metrics"].items():
+            v = np.asarray(vals, float)
+            m = np.nanmax(np.abs(v)) if np.any(np.isfinite(v)) else 1.0
+            curves.append((x, v / (m if m > 0 else 1.0), name, f"{name} (/ {m:.3g})"))
+        plot2d(rec, SUMMARY, curves, transient["axis"], "metric / its largest magnitude", points=len(x) < 30)
+        pc = transient.get("poincare") or []
+        if pc:
+            px = np.concatenate([np.full(len(m), v) for v, m in pc])
+            py = np.concatenate([np.asarray(m, float) for _, m in pc])
+            plot2d(rec, BIFURCATION, [(px, py * 1e6, "maxima")], transient["axis"], "x1 - x1* at maxima [um]", points=True)
+    return _finish(rec, stream)

@@ -1,0 +1,466 @@
+"""Study files: read, validate, expand into runs.  Pure and deterministic: no Dask, no files
+written; the only I/O is reading the study file itself."""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import squeal
+from squeal import FRICTION_FIELDS, NAMES, PRESETS, STATE_NAMES, ParameterError
+
+ANALYSES = ("cea", "transient")
+NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
+
+# [transient] keys: (type, default, check, allowed text)
+_NUM = (int, float)
+TRANSIENT_KEYS: dict[str, tuple] = {
+    "t_end": (_NUM, 0.1, lambda v: v > 0, "a number of seconds > 0"),
+    "output_rate": (_NUM, 50_000.0, lambda v: v > 0, "a rate in Hz > 0"),
+    "rtol": (_NUM, 1e-8, lambda v: 0 < v < 1, "a number in (0, 1)"),
+    "atol": (_NUM, 1e-12, lambda v: v > 0, "a number > 0"),
+    "regularization": (str, "tanh", lambda v: v in squeal.REGULARIZATIONS, "one of " + ", ".join(repr(r) for r in squeal.REGULARIZATIONS)),
+    "epsilon": (_NUM, 1e4, lambda v: v > 0, "a steepness in s/m > 0"),
+    "transient_fraction": (_NUM, 0.5, lambda v: 0 <= v < 1, "a fraction in [0, 1)"),
+    "lyapunov": (bool, True, lambda v: True, "true or false"),
+    "max_steps": (int, 50_000_000, lambda v: v > 0, "an integer > 0"),
+}
+CEA_KEYS: dict[str, tuple] = {
+    "onsets": (bool, True, lambda v: True, "true or false"),
+    "onset_axis": (str, None, lambda v: True, "a key of [sweep]"),
+    "chunk_points": (int, 20_000, lambda v: v > 0, "an integer > 0"),
+}
+OUTPUT_KEYS: dict[str, tuple] = {
+    "recordings": (bool, True, lambda v: True, "true or false"),
+}
+
+
+class StudyError(Exception):
+    """Bad study input: `str()` is the one-line message for people."""
+
+    def __init__(self, source: str, key: str, message: str):
+        self.source, self.key = source, key
+        super().__init__(f"{source}: {key}: {message}" if key else f"{source}: {message}")
+
+
+# ---------------------------------------------------------------------------------------
+# The resolved study
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Study:
+    name: str
+    description: str
+    analyses: tuple[str, ...]
+    preset: str
+    friction: str
+    model: dict[str, float]  # every model parameter and the law's coefficients, resolved
+    sweep_mode: str
+    sweep: dict[str, list]  # key -> values (floats or strings)
+    transient: dict[str, Any]  # every [transient] setting, resolved; initial offsets under "initial"
+    cea: dict[str, Any]
+    output: dict[str, Any]
+    source: str
+    raw: dict = field(repr=False)
+
+    def resolved_toml(self) -> str:
+        """The study as run (presets expanded, --set applied, defaults filled) in TOML."""
+        doc = {
+            "study": {"name": self.name, "description": self.description, "analyses": list(self.analyses)},
+            "model": {"preset": self.preset, "friction": self.friction, **self.model},
+            "sweep": {"mode": self.sweep_mode, **self.sweep},
+            "cea": {k: v for k, v in self.cea.items() if v is not None},
+            "transient": self.transient,
+            "output": self.output,
+        }
+        return dumps_toml(doc)
+
+
+def _typecheck(src, key, value, typ, check, allowed):
+    if typ is bool:
+        ok = isinstance(value, bool)
+    elif typ is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif typ == _NUM:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    else:
+        ok = isinstance(value, typ)
+    if not ok:
+        raise StudyError(src, key, f"got {value!r}, expected {allowed}")
+    if typ == _NUM and not np.isfinite(value):
+        raise StudyError(src, key, f"got {value!r}, expected {allowed}")
+    if not check(value):
+        raise StudyError(src, key, f"got {value!r}, expected {allowed}")
+    return float(value) if typ == _NUM else value
+
+
+def _section(src, doc, name, allowed_keys=None):
+    sec = doc.get(name, {})
+    if not isinstance(sec, dict):
+        raise StudyError(src, name, "must be a table ([" + name + "])")
+    if allowed_keys is not None:
+        for k in sec:
+            if k not in allowed_keys:
+                raise StudyError(src, f"{name}.{k}", "unknown key; allowed: " + ", ".join(allowed_keys))
+    return sec
+
+
+def model_keys(friction: str) -> tuple[str, ...]:
+    return NAMES + squeal.law_fields(friction)
+
+
+def sweepable_keys(friction: str) -> tuple[str, ...]:
+    return model_keys(friction) + tuple(k for k in TRANSIENT_KEYS if k not in ("lyapunov", "max_steps")) + tuple(
+        f"initial.{s}" for s in STATE_NAMES)
+
+
+def _expand_values(src, key, spec) -> list:
+    if isinstance(spec, list):
+        if not spec:
+            raise StudyError(src, key, "empty sweep: give at least one value")
+        return list(spec)
+    if isinstance(spec, dict):
+        extra = set(spec) - {"start", "stop", "num", "scale"}
+        if extra:
+            raise StudyError(src, f"{key}.{sorted(extra)[0]}", "unknown key; a range has start, stop, num, scale")
+        try:
+            start, stop, num = spec["start"], spec["stop"], spec["num"]
+        except KeyError as e:
+            raise StudyError(src, key, f"a range needs start, stop and num (missing {e.args[0]})") from None
+        for k, v in (("start", start), ("stop", stop)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise StudyError(src, f"{key}.{k}", f"got {v!r}, expected a finite number")
+        if isinstance(num, bool) or not isinstance(num, int) or num < 1:
+            raise StudyError(src, f"{key}.num", f"got {num!r}, expected an integer >= 1")
+        scale = spec.get("scale", "linear")
+        # 12 significant digits: a range gives the same values (and run_ids) as the list
+        # a person would type, e.g. 0.175 rather than 0.17500000000000002
+        if scale == "linear":
+            return [float(f"{v:.12g}") for v in np.linspace(start, stop, num)]
+        if scale == "log":
+            if start <= 0 or stop <= 0:
+                raise StudyError(src, key, "a log range needs start > 0 and stop > 0")
+            return [float(f"{v:.12g}") for v in np.geomspace(start, stop, num)]
+        raise StudyError(src, f"{key}.scale", f"got {scale!r}, expected 'linear' or 'log'")
+    raise StudyError(src, key, f"got {spec!r}, expected a list of values or a range {{start, stop, num[, scale]}}")
+
+
+def parse_override(src: str, text: str) -> tuple[list[str], Any]:
+    """`section.key=value` of --set, the value read as TOML (a bare word is a string)."""
+    if "=" not in text:
+        raise StudyError(src, "--set", f"{text!r}: expected section.key=value, e.g. model.mu=0.3")
+    key, val = text.split("=", 1)
+    parts = [p.strip() for p in key.strip().split(".")]
+    if len(parts) < 2 or not all(parts):
+        raise StudyError(src, "--set", f"{key!r}: expected section.key, e.g. model.mu or transient.t_end")
+    try:
+        value = tomllib.loads(f"v = {val.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = val.strip()
+    return parts, value
+
+
+def load_study(path: str | Path, overrides: list[str] = ()) -> Study:
+    path = Path(path)
+    src = str(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise StudyError(src, "", "no such study file") from None
+    except OSError as e:
+        raise StudyError(src, "", f"cannot read: {e.strerror}") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise StudyError(src, "", f"not valid TOML: {e}") from None
+    for o in overrides:
+        parts, value = parse_override(src, o)
+        d = doc
+        for p in parts[:-1]:
+            d = d.setdefault(p, {})
+            if not isinstance(d, dict):
+                raise StudyError(src, "--set", f"{'.'.join(parts)}: {p} is not a table")
+        d[parts[-1]] = value
+    return validate(doc, src)
+
+
+def validate(doc: dict, src: str = "<study>") -> Study:
+    for k in doc:
+        if k not in ("study", "model", "sweep", "cea", "transient", "output"):
+            raise StudyError(src, k, "unknown section; allowed: study, model, sweep, cea, transient, output")
+    st = _section(src, doc, "study", ("name", "description", "analyses"))
+    name = st.get("name")
+    if not isinstance(name, str) or not NAME_RE.match(name):
+        raise StudyError(src, "study.name", f"got {name!r}, expected a plain name (letters, digits, . _ -; no path)")
+    desc = st.get("description", "")
+    if not isinstance(desc, str):
+        raise StudyError(src, "study.description", f"got {desc!r}, expected a string")
+    analyses = st.get("analyses", ["cea"])
+    if (not isinstance(analyses, list) or not analyses or any(a not in ANALYSES for a in analyses)
+            or len(set(analyses)) != len(analyses)):
+        raise StudyError(src, "study.analyses", f"got {analyses!r}, expected a non-empty list of distinct " + " / ".join(repr(a) for a in ANALYSES))
+
+    md = dict(_section(src, doc, "model"))
+    preset_name = md.pop("preset", None)
+    if preset_name not in PRESETS:
+        raise StudyError(src, "model.preset", f"got {preset_name!r}, expected one of " + ", ".join(PRESETS))
+    friction = md.pop("friction", "coulomb")
+    if friction not in squeal.LAWS:
+        raise StudyError(src, "model.friction", f"got {friction!r}, expected one of " + ", ".join(repr(k) for k in squeal.LAWS))
+    pr = PRESETS[preset_name]
+    model = {**{k: float(v) for k, v in pr["params"].as_dict().items()}, **{k: float(v) for k, v in pr[friction].items()}}
+    mkeys = model_keys(friction)
+    for k, v in md.items():
+        if k not in mkeys:
+            hint = ""
+            other = [law for law in squeal.LAWS if law != friction and k in squeal.law_fields(law)]
+            if other:
+                hint = f" ({k} belongs to friction = {other[0]!r})"
+            raise StudyError(src, f"model.{k}", "unknown model parameter" + hint + "; allowed: " + ", ".join(mkeys))
+        model[k] = _typecheck(src, f"model.{k}", v, _NUM, lambda x: True, "a number (SI units)")
+
+    tr_sec = dict(_section(src, doc, "transient", tuple(TRANSIENT_KEYS) + ("initial",)))
+    transient = {}
+    for k, (typ, default, check, allowed) in TRANSIENT_KEYS.items():
+        transient[k] = _typecheck(src, f"transient.{k}", tr_sec[k], typ, check, allowed) if k in tr_sec else (
+            float(default) if typ == _NUM else default)
+    init = tr_sec.get("initial", {})
+    if not isinstance(init, dict):
+        raise StudyError(src, "transient.initial", f"got {init!r}, expected a table of offsets, e.g. {{ x2 = 1e-6 }}")
+    initial = {}
+    for k, v in init.items():
+        if k not in STATE_NAMES:
+            raise StudyError(src, f"transient.initial.{k}", "unknown state; allowed: " + ", ".join(STATE_NAMES))
+        initial[k] = _typecheck(src, f"transient.initial.{k}", v, _NUM, lambda x: True, "a number (offset from the equilibrium, SI)")
+    transient["initial"] = initial
+
+    cea_sec = _section(src, doc, "cea", tuple(CEA_KEYS))
+    cea = {k: (_typecheck(src, f"cea.{k}", cea_sec[k], typ, check, allowed) if k in cea_sec else default)
+           for k, (typ, default, check, allowed) in CEA_KEYS.items()}
+    out_sec = _section(src, doc, "output", tuple(OUTPUT_KEYS))
+    output = {k: (_typecheck(src, f"output.{k}", out_sec[k], typ, check, allowed) if k in out_sec else default)
+              for k, (typ, default, check, allowed) in OUTPUT_KEYS.items()}
+
+    sw = dict(_section(src, doc, "sweep"))
+    mode = sw.pop("mode", "grid")
+    if mode not in ("grid", "zip"):
+        raise StudyError(src, "sweep.mode", f"got {mode!r}, expected 'grid' or 'zip'")
+    skeys = sweepable_keys(friction)
+    sweep = {}
+    for k, spec in sw.items():
+        if k == "initial" and isinstance(spec, dict) and not ({"start", "stop", "num"} & set(spec)):
+            items = [(f"initial.{s}", v) for s, v in spec.items()]
+        else:
+            items = [(k, spec)]
+        for kk, spec in items:
+            if kk not in skeys:
+                raise StudyError(src, f"sweep.{kk}", "not sweepable; allowed: " + ", ".join(skeys))
+            vals = _expand_values(src, f"sweep.{kk}", spec)
+            for i, v in enumerate(vals):
+                if kk == "regularization":
+                    _typecheck(src, f"sweep.{kk}[{i}]", v, *TRANSIENT_KEYS[kk][:1], *TRANSIENT_KEYS[kk][2:])
+                elif kk in TRANSIENT_KEYS:
+                    typ, _, check, allowed = TRANSIENT_KEYS[kk]
+                    vals[i] = _typecheck(src, f"sweep.{kk}[{i}]", v, typ, check, allowed)
+                else:
+                    vals[i] = _typecheck(src, f"sweep.{kk}[{i}]", v, _NUM, lambda x: True, "a number (SI units)")
+            sweep[kk] = vals
+    if mode == "zip" and len({len(v) for v in sweep.values()}) > 1:
+        lens = ", ".join(f"{k}: {len(v)}" for k, v in sweep.items())
+        raise StudyError(src, "sweep", f"zip sweeps need equal lengths ({lens})")
+    if "cea" in analyses:
+        bad = [k for k in sweep if k not in mkeys]
+        if bad and "transient" not in analyses:
+            raise StudyError(src, f"sweep.{bad[0]}", "a transient setting, but the study has no 'transient' analysis")
+    ax = cea["onset_axis"]
+    if ax is not None and ax not in sweep:
+        raise StudyError(src, "cea.onset_axis", f"got {ax!r}, expected one of the swept keys: " + ", ".join(sweep) if sweep else "there is no sweep")
+    if ax is not None and ax not in mkeys:
+        raise StudyError(src, "cea.onset_axis", f"got {ax!r}, expected a model parameter")
+
+    study = Study(name, desc, tuple(analyses), preset_name, friction, model, mode, sweep, transient, cea,
+                  output, src, doc)
+    check_values(study)
+    return study
+
+
+# ---------------------------------------------------------------------------------------
+# Expansion
+# ---------------------------------------------------------------------------------------
+def sweep_points(study: Study) -> list[dict[str, Any]]:
+    keys = list(study.sweep)
+    if not keys:
+        return [{}]
+    if study.sweep_mode == "zip":
+        return [dict(zip(keys, vals)) for vals in zip(*study.sweep.values())]
+    return [dict(zip(keys, vals)) for vals in itertools.product(*study.sweep.values())]
+
+
+def _model_arrays(study: Study, keys_vals: dict[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
+    return {k: np.broadcast_to(np.asarray(keys_vals.get(k, study.model[k]), float), (n,)) for k in model_keys(study.friction)}
+
+
+def check_values(study: Study) -> None:
+    """Validate every parameter point of the sweep before any work starts."""
+    pts = len(sweep_points(study)) if study.sweep_mode == "zip" else int(np.prod([len(v) for v in study.sweep.values()]))
+    if pts > 20_000_000:
+        raise StudyError(study.source, "sweep", f"{pts} points; at most 2e7 per study")
+    mk = model_keys(study.friction)
+    for k in mk:
+        vals = study.sweep.get(k, [study.model[k]])
+        try:
+            if k in NAMES:
+                squeal.Params(**{**{n: study.model[n] for n in NAMES}, k: np.asarray(vals, float)})
+        except ParameterError as e:
+            raise StudyError(study.source, f"sweep.{k}" if k in study.sweep else f"model.{k}", f"{e.value!r} is not allowed: must be {e.allowed}") from None
+    # friction law: check the combinations that occur
+    fk = squeal.law_fields(study.friction)
+    pts_f = sweep_points(Study(**{**study.__dict__, "sweep": {k: v for k, v in study.sweep.items() if k in fk}})) \
+        if any(k in study.sweep for k in fk) else [{}]
+    for p in pts_f:
+        try:
+            squeal.make_law(study.friction, **{k: p.get(k, study.model[k]) for k in fk})
+        except ParameterError as e:
+            key = f"sweep.{e.field}" if e.field in study.sweep else f"model.{e.field}"
+            raise StudyError(study.source, key, f"{e.value!r} is not allowed: must be {e.allowed}") from None
+    # the equilibrium must be in contact for the base point (the transient starts there)
+    base = squeal.Params(**{n: study.model[n] for n in NAMES})
+    lin = squeal.linearise(base, squeal.make_law(study.friction, **{k: study.model[k] for k in fk}))
+    if not bool(lin.in_contact):
+        raise StudyError(study.source, "model.l0", "the pad is not in contact at the static equilibrium; raise l0")
+
+
+def run_id(payload: dict) -> str:
+    """Stable key of a run: a hash of its canonical, fully resolved description."""
+    canon = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=float)
+    return hashlib.sha256(canon.encode()).hexdigest()[:16]
+
+
+def _fmt(v):
+    return float(v) if isinstance(v, (int, float, np.floating)) and not isinstance(v, bool) else v
+
+
+def friction_columns(friction: str, model: dict) -> dict[str, float]:
+    return {k: (float(model[k]) if k in squeal.law_fields(friction) else float("nan")) for k in FRICTION_FIELDS}
+
+
+@dataclass(frozen=True)
+class TransientRun:
+    run_id: str
+    friction: str
+    model: dict  # NAMES + law fields
+    settings: dict  # the [transient] settings incl. initial
+
+
+def transient_runs(study: Study) -> list[TransientRun]:
+    runs = []
+    mk = model_keys(study.friction)
+    for pt in sweep_points(study):
+        model = {k: float(pt.get(k, study.model[k])) for k in mk}
+        settings = copy.deepcopy(study.transient)
+        for k, v in pt.items():
+            if k.startswith("initial."):
+                settings["initial"][k.split(".", 1)[1]] = float(v)
+            elif k in TRANSIENT_KEYS:
+                settings[k] = _fmt(v)
+        settings["initial"] = dict(sorted(settings["initial"].items()))
+        rid = run_id({"v": squeal.MODEL_VERSION, "analysis": "transient", "friction": study.friction,
+                      "model": model, "settings": settings})
+        runs.append(TransientRun(rid, study.friction, model, settings))
+    return runs
+
+
+@dataclass(frozen=True)
+class CEAPlan:
+    """All CEA points of a study as columns, ordered line by line (lines along `axis`)."""
+
+    friction: str
+    columns: dict[str, np.ndarray]  # model keys -> (n,)
+    run_id: np.ndarray  # (n,) str
+    line: np.ndarray  # (n,) int line index
+    axis: str | None
+    line_length: int
+
+    @property
+    def n(self) -> int:
+        return len(self.run_id)
+
+
+def cea_plan(study: Study) -> CEAPlan:
+    mk = model_keys(study.friction)
+    swept = {k: v for k, v in study.sweep.items() if k in mk}
+    axis = study.cea["onset_axis"] or (list(swept)[-1] if swept else None)
+    keys = list(swept)
+    if not keys:
+        cols = _model_arrays(study, {}, 1)
+        L, lines = 1, np.zeros(1, int)
+    elif study.sweep_mode == "zip":
+        n = len(swept[keys[0]])
+        cols = _model_arrays(study, {k: np.asarray(v, float) for k, v in swept.items()}, n)
+        L, lines = n, np.zeros(n, int)
+    else:
+        # grid with the onset axis varying fastest: each line is contiguous
+        order = [k for k in keys if k != axis] + [axis]
+        grids = np.meshgrid(*[np.asarray(swept[k], float) for k in order], indexing="ij")
+        n = grids[0].size
+        cols = _model_arrays(study, {k: g.reshape(-1) for k, g in zip(order, grids)}, n)
+        L = len(swept[axis])
+        lines = np.arange(n) // L
+    run_ids = cea_run_ids(study.friction, cols)
+    return CEAPlan(study.friction, {k: np.ascontiguousarray(v) for k, v in cols.items()}, run_ids, lines, axis, L)
+
+
+def cea_run_ids(friction: str, cols: dict[str, np.ndarray]) -> np.ndarray:
+    """run_id of each CEA point, the same as `run_id()` of its canonical description."""
+    keys = sorted(cols)
+    n = len(next(iter(cols.values())))
+    out = np.empty(n, dtype=object)
+    head = '{"analysis":"cea","friction":' + json.dumps(friction) + ',"model":{'
+    tail = '},"v":' + json.dumps(squeal.MODEL_VERSION) + "}"
+    reprs = [[json.dumps(float(x)) for x in cols[k]] for k in keys]
+    for i in range(n):
+        body = ",".join(f'"{k}":{reprs[j][i]}' for j, k in enumerate(keys))
+        out[i] = hashlib.sha256((head + body + tail).encode()).hexdigest()[:16]
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# A small TOML writer for the resolved study
+# ---------------------------------------------------------------------------------------
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        return repr(v) if np.isfinite(v) else ("nan" if v != v else ("inf" if v > 0 else "-inf"))
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_key(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {v!r} as TOML")
+
+
+def _key(k: str) -> str:
+    return k if re.match(r"^[A-Za-z0-9_-]+$", k) else json.dumps(k)
+
+
+def dumps_toml(doc: dict) -> str:
+    out = []
+    for sec, table in doc.items():
+        out.append(f"[{sec}]")
+        for k, v in table.items():
+            out.append(f"{_key(k)} = {_toml_value(v)}")
+        out.append("")
+    return "\n".join(out)

@@ -1,0 +1,185 @@
+"""What one Dask task computes.  Plain functions of plain data: they call squeal, build the
+recording bytes, and return table rows.  They never touch files or Dask, and never raise
+for a failed run: the failure comes back as a row with its status and message."""
+
+from __future__ import annotations
+
+import math
+import time
+import traceback
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+import squeal
+from squeal import FRICTION_FIELDS, NAMES, STATE_NAMES
+
+from . import recording
+from .study import TransientRun, run_id
+
+PARAM_COLUMNS = NAMES + FRICTION_FIELDS  # float64, one column each, in every table
+
+UNITS = {**squeal.UNITS, "mu": "1", "mu_s": "1", "mu_k": "1", "gamma": "s/m",
+         "real": "1/s", "imag": "rad/s", "frequency_hz": "Hz", "damping_ratio": "1",
+         "t_end": "s", "output_rate": "Hz", "epsilon": "s/m", "lyapunov_max": "1/s",
+         "dominant_frequency_hz": "Hz", "growth_rate": "1/s", "cea_max_real": "1/s",
+         "cea_frequency_hz": "Hz", "wall_s": "s", "t": "s", "value": "(unit of axis)",
+         "separation_fraction": "1", "stick_fraction": "1",
+         **{f"init_{s}": u for s, u in zip(STATE_NAMES, squeal.STATE_UNITS)},
+         **{f"rms_{d}": u for d, u in zip(squeal.DOFS, squeal.STATE_UNITS)},
+         **{f"peak_{d}": u for d, u in zip(squeal.DOFS, squeal.STATE_UNITS)},
+         **{f"frequency_{d}_hz": "Hz" for d in squeal.DOFS}}
+
+
+def _law(friction: str, model: dict):
+    return squeal.make_law(friction, **{k: model[k] for k in squeal.law_fields(friction)})
+
+
+def _param_cols(friction: str, cols: dict[str, Any], n: int) -> dict[str, np.ndarray]:
+    out = {}
+    fk = squeal.law_fields(friction)
+    for k in PARAM_COLUMNS:
+        if k in NAMES or k in fk:
+            out[k] = np.broadcast_to(np.asarray(cols[k], float), (n,)).copy()
+        else:
+            out[k] = np.full(n, np.nan)
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# CEA: a chunk of whole sweep lines
+# ---------------------------------------------------------------------------------------
+def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray, lines: np.ndarray,
+             axis: str | None, line_length: int, want_onsets: bool) -> dict[str, pd.DataFrame]:
+    n = len(run_ids)
+    params = squeal.Params(**{k: columns[k] for k in NAMES})
+    law = _law(friction, columns)
+    res = squeal.cea(params, law)
+    eig = res.eig  # (n, 4)
+    n_lines = n // line_length
+    tracked, branch = squeal.track(eig.reshape(n_lines, line_length, 4))
+    branch = branch.reshape(n, 4)
+    pc = _param_cols(friction, columns, n)
+    rep = lambda a: np.repeat(a, 4)
+    cea = pd.DataFrame({
+        "run_id": rep(np.asarray(run_ids, dtype=object)),
+        "friction": friction,
+        **{k: rep(v) for k, v in pc.items()},
+        "mode": np.tile(np.arange(1, 5, dtype=np.int8), n),
+        "real": res.real.reshape(-1),
+        "imag": res.imag.reshape(-1),
+        "frequency_hz": res.frequency_hz.reshape(-1),
+        "damping_ratio": res.damping_ratio.reshape(-1),
+        "unstable": res.unstable.reshape(-1),
+        "branch": branch.reshape(-1).astype(np.int8),
+        "line": rep(np.asarray(lines, np.int64)),
+        "in_contact": rep(np.asarray(res.lin.in_contact, bool)),
+    })
+    onset_rows = []
+    if want_onsets and axis is not None and line_length > 1:
+        for li in range(n_lines):
+            sl = slice(li * line_length, (li + 1) * line_length)
+            base = {k: float(np.asarray(columns[k])[sl][0]) for k in columns}
+            vals = np.asarray(columns[axis], float)[sl]
+            if not np.all(np.diff(vals) > 0) and not np.all(np.diff(vals) < 0):
+                continue  # onsets need a monotonic axis
+
+            def point(v, base=base):
+                q = dict(base)
+                q[axis] = v
+                return squeal.Params(**{k: q[k] for k in NAMES}), _law(friction, q)
+
+            try:
+                found = squeal.onsets(point, vals)
+            except Exception as e:  # a failed root search is reported, not fatal
+                found = []
+                onset_rows.append({"line_id": run_id({"line": list(run_ids[sl])}), "line": int(lines[sl][0]),
+                                   "axis": axis, "value": math.nan, "direction": "error: " + repr(e)[:200],
+                                   "frequency_hz": math.nan, "bracket_lo": math.nan, "bracket_hi": math.nan, **base})
+            for o in found:
+                row = {**base, axis: o.value}
+                onset_rows.append({"line_id": run_id({"line": list(run_ids[sl])}), "line": int(lines[sl][0]),
+                                   "axis": axis, "value": o.value, "direction": o.direction,
+                                   "frequency_hz": o.frequency_hz, "bracket_lo": o.bracket[0],
+                                   "bracket_hi": o.bracket[1], **row})
+    if onset_rows:
+        on = pd.DataFrame(onset_rows)
+        pcs = _param_cols(friction, {k: on[k].to_numpy() for k in on.columns if k in PARAM_COLUMNS}, len(on))
+        onsets = pd.DataFrame({"line_id": on["line_id"], "line": on["line"], "friction": friction, **pcs,
+                               **{k: on[k] for k in ("axis", "value", "direction", "frequency_hz", "bracket_lo", "bracket_hi")}})
+    else:
+        onsets = None
+    return {"cea": cea, "onsets": onsets, "n_points": n}
+
+
+# ---------------------------------------------------------------------------------------
+# Transient: one run
+# ---------------------------------------------------------------------------------------
+EVENT_COLUMNS = ("run_id", "index", "t", "kind")
+
+
+def _nan_row():
+    return {"n_separations": 0, "n_events": 0, "separation_fraction": math.nan, "stick_fraction": math.nan,
+            "lyapunov_max": math.nan, "motion": "failed", "dominant_frequency_hz": math.nan,
+            **{f"frequency_{d}_hz": math.nan for d in squeal.DOFS},
+            **{f"rms_{d}": math.nan for d in squeal.DOFS}, **{f"peak_{d}": math.nan for d in squeal.DOFS},
+            "growth_rate": math.nan, "amplitude_ratio": math.nan, "steps": 0, "rejected": 0, "rhs_evals": 0}
+
+
+def transient_row_base(run: TransientRun) -> dict[str, Any]:
+    s = run.settings
+    return {"run_id": run.run_id, "friction": run.friction, **_param_cols(run.friction, run.model, 1),
+            "t_end": s["t_end"], "output_rate": s["output_rate"], "rtol": s["rtol"], "atol": s["atol"],
+            "regularization": s["regularization"], "epsilon": s["epsilon"],
+            "transient_fraction": s["transient_fraction"],
+            **{f"init_{k}": float(s["initial"].get(k, 0.0)) for k in STATE_NAMES}}
+
+
+def transient_task(study_name: str, run: TransientRun, want_recording: bool) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    row = transient_row_base(run)
+    row = {k: (v[0] if isinstance(v, np.ndarray) else v) for k, v in row.items()}
+    events = pd.DataFrame({"run_id": pd.Series([], dtype=object), "index": pd.Series([], dtype=np.int64),
+                           "t": pd.Series([], dtype=float), "kind": pd.Series([], dtype=object)})
+    rrd = None
+    poincare = np.zeros(0)
+    try:
+        s = run.settings
+        p = squeal.Params(**{k: run.model[k] for k in NAMES})
+        law = _law(run.friction, run.model)
+        opts = squeal.SolverOptions(t_end=s["t_end"], output_rate=s["output_rate"], rtol=s["rtol"], atol=s["atol"],
+                                    regularization=s["regularization"], epsilon=s["epsilon"], max_steps=s["max_steps"])
+        res = squeal.simulate(p, law, opts, initial=s["initial"])
+        diag = squeal.diagnose(res, transient_fraction=s["transient_fraction"], lyapunov=s["lyapunov"])
+        c = squeal.cea(p, law)
+        k = int(np.argmax(c.real))
+        row.update({
+            "status": res.status, "message": res.message,
+            "n_separations": diag.n_separations, "n_events": len(res.events.t),
+            "separation_fraction": diag.separation_fraction, "stick_fraction": diag.stick_fraction,
+            "lyapunov_max": diag.lyapunov_max, "motion": diag.motion,
+            "dominant_frequency_hz": diag.dominant_frequency_hz,
+            **{f"frequency_{d}_hz": diag.dof_frequency_hz.get(d, math.nan) for d in squeal.DOFS},
+            **{f"rms_{d}": diag.rms.get(d, math.nan) for d in squeal.DOFS},
+            **{f"peak_{d}": diag.peak.get(d, math.nan) for d in squeal.DOFS},
+            "growth_rate": diag.growth_rate, "amplitude_ratio": diag.amplitude_ratio,
+            "cea_max_real": float(c.real[k]), "cea_frequency_hz": float(c.frequency_hz[k]),
+            "steps": res.steps, "rejected": res.rejected, "rhs_evals": res.rhs_evals, "solver_wall_s": res.wall_s,
+        })
+        if res.ok and math.isfinite(diag.window[0]):
+            i0 = int(np.searchsorted(res.t, diag.window[0]))
+            x = res.y[i0:, 0] - res.x_eq[0]
+            poincare = squeal.poincare_maxima(x)[1][-200:]
+        events = pd.DataFrame({"run_id": np.full(len(res.events.t), run.run_id, dtype=object),
+                               "index": np.arange(len(res.events.t), dtype=np.int64),
+                               "t": res.events.t, "kind": res.events.kind.astype(object)})
+        if want_recording:
+            props = {k: v for k, v in row.items() if isinstance(v, (int, float, str)) and k not in ("message", "run_id")}
+            rrd = recording.run_recording(study_name, run.run_id, res, diag, props)
+    except Exception as e:  # anything unexpected: the run fails, the study goes on
+        row.update(_nan_row())
+        row.update({"status": "error", "message": f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=3).replace("\n", " ")[-500:]})
+    row["poincare_x1"] = [float(v) for v in poincare]
+    row["wall_s"] = time.perf_counter() - t0
+    return {"row": row, "events": events, "rrd": rrd}
