@@ -152,3 +152,5 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
             store.flush()
             last_flush = time.monotonic()
     store.flush()
+    if plan.runs:
+        store.ensure("events", tasks.empty_events())

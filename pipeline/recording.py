@@ -31,7 +31,7 @@ PROPERTIES = "params"  # recording property with the run's parameters and run_id
 # --- study recordings -------------------------------------------------------------------
 ROOT_REAL = "cea/root_locus/real"  # 2D plot: Re(lambda) [1/s] against the swept parameter
 ROOT_FREQ = "cea/root_locus/frequency"  # 2D plot: Im(lambda)/2pi [Hz] against the swept parameter
-STABILITY_MAP = "cea/stability_map"  # Tensor: largest real part over two swept parameters
+STABILITY_MAP = "cea/stability_map"  # 2D image: largest real part over two swept parameters
 SUMMARY = "transient/summary"  # 2D plots of summary metrics against the swept parameter
 BIFURCATION = "transient/bifurcation"  # 2D plot: Poincare maxima of x1 against the swept parameter
 
@@ -117,6 +117,51 @@ def plot2d(rec, path: str, curves: list[tuple], xlabel: str, ylabel: str,
             segs = [s for s in segs if len(s) > 1]
             rec.log(f"{path}/{name}", rr.LineStrips2D(segs, colors=color, radii=1.5), static=True)
             rec.log(f"{path}/{name}/label", rr.Points2D([[W + 20, 20 + 25 * k]], labels=label, colors=color, radii=3.0), static=True)
+    _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog)
+
+
+_VIRIDIS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
+STABLE_GREY = (45, 45, 55)
+
+
+def colormap(z: np.ndarray, zmax: float) -> np.ndarray:
+    """RGB of z: grey where z <= 0 (stable), viridis over (0, zmax] where unstable."""
+    u = np.clip(np.nan_to_num(z, nan=0.0) / (zmax if zmax > 0 else 1.0), 0, 1) * (len(_VIRIDIS) - 1)
+    k = np.minimum(u.astype(int), len(_VIRIDIS) - 2)
+    f = (u - k)[..., None]
+    rgb = _VIRIDIS[k] * (1 - f) + _VIRIDIS[k + 1] * f
+    rgb[~(z > 0)] = STABLE_GREY
+    return rgb.astype(np.uint8)
+
+
+def map2d(rec, path: str, x: np.ndarray, y: np.ndarray, z: np.ndarray, xlabel: str, ylabel: str, zlabel: str) -> None:
+    """A stability map: z (ny, nx) over the grid (x, y) as an image on the W x H canvas of
+    `plot2d`, with the same frame, ticks and labels, and a colour scale."""
+    x, y, z = np.asarray(x, float), np.asarray(y, float), np.asarray(z, float)
+    zmax = float(np.nanmax(z)) if np.any(z > 0) else 1.0
+    img = colormap(z[::-1], zmax)  # image rows run downwards, y upwards
+    ny, nx = z.shape
+    rec.log(f"{path}/image", rr.Transform3D(scale=[W / nx, H / ny, 1.0]), static=True)
+    rec.log(f"{path}/image", rr.Image(img), static=True)
+    # axes: reuse plot2d's frame and ticks with an invisible curve spanning the grid
+    dx = (x[-1] - x[0]) / max(nx - 1, 1) / 2
+    dy = (y[-1] - y[0]) / max(ny - 1, 1) / 2
+    _axes(rec, path, x[0] - dx, x[-1] + dx, y[0] - dy, y[-1] + dy, xlabel, ylabel)
+    ticks = np.linspace(0, zmax, 5)
+    rec.log(f"{path}/colour_scale", rr.Points2D(np.c_[np.full(5, W + 40), H - ticks / zmax * H],
+                                                colors=colormap(np.maximum(ticks, 1e-300), zmax),
+                                                labels=[f"{zlabel} {t:.4g}" for t in ticks], radii=8.0), static=True)
+    rec.log(f"{path}/colour_scale/stable", rr.Points2D([[W + 40, H + 40]], colors=STABLE_GREY,
+                                                       labels="stable (no positive real part)", radii=8.0), static=True)
+
+
+def _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog=False):
+    def X(v):
+        return (np.asarray(v) - x0) / (x1 - x0) * W
+
+    def Y(v):
+        return H - (np.asarray(v) - y0) / (y1 - y0) * H
+
     xt = _nice_ticks(x0, x1)
     yt = _nice_ticks(y0, y1)
     frame = [np.array([[0, 0], [W, 0], [W, H], [0, H], [0, 0]], float)]
@@ -236,8 +281,8 @@ def study_recording(study_name: str, *, cea_line: dict | None, cea_map: dict | N
         views.append(rrb.Spatial2DView(name=f"Root locus: Re(lambda) [1/s] vs {cea_line['axis']}", origin=f"/{ROOT_REAL}"))
         views.append(rrb.Spatial2DView(name=f"Root locus: frequency [Hz] vs {cea_line['axis']}", origin=f"/{ROOT_FREQ}"))
     if cea_map is not None:
-        views.append(rrb.TensorView(name=f"Stability map: largest Re(lambda) [1/s] over ({cea_map['y_name']}, {cea_map['x_name']})",
-                                    origin=f"/{STABILITY_MAP}"))
+        views.append(rrb.Spatial2DView(name=f"Stability map: largest Re(lambda) [1/s] over ({cea_map['x_name']}, {cea_map['y_name']})",
+                                       origin=f"/{STABILITY_MAP}"))
     if transient is not None:
         views.append(rrb.Spatial2DView(name=f"Transient summary vs {transient['axis']}", origin=f"/{SUMMARY}"))
         if transient.get("poincare"):
@@ -259,10 +304,8 @@ def study_recording(study_name: str, *, cea_line: dict | None, cea_map: dict | N
         plot2d(rec, ROOT_FREQ, [(x, tr[:, b].imag / (2 * np.pi), f"branch_{b}") for b in range(tr.shape[1])],
                cea_line["axis"], "frequency [Hz]", xlog=xlog)
     if cea_map is not None:
-        rec.log(STABILITY_MAP, rr.Tensor(np.asarray(cea_map["max_real"], np.float32),
-                                         dim_names=[cea_map["y_name"], cea_map["x_name"]]), static=True)
-        rec.log(f"{STABILITY_MAP}_axes", rr.AnyValues(**{cea_map["x_name"]: np.asarray(cea_map["x"], float),
-                                                          cea_map["y_name"]: np.asarray(cea_map["y"], float)}), static=True)
+        map2d(rec, STABILITY_MAP, cea_map["x"], cea_map["y"], cea_map["max_real"], cea_map["x_name"],
+              cea_map["y_name"], "Re")
     if transient is not None:
         x = np.asarray(transient["values"], float)
         curves = []

@@ -30,26 +30,49 @@ def study_tables(plan: Plan, store: ResultStore) -> dict[str, pd.DataFrame | Non
     return out
 
 
+def _points(cea: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
+    """One row per CEA point: the swept keys and the 4 eigenvalues (mode order)."""
+    c = cea.sort_values(["run_id", "mode"])
+    lam = (c["real"].to_numpy() + 1j * c["imag"].to_numpy()).reshape(-1, 4)
+    first = c.iloc[::4]
+    out = first[["run_id"] + keys].reset_index(drop=True)
+    out["lam"] = list(lam)
+    return out
+
+
 def _cea_line(plan: Plan, cea: pd.DataFrame) -> dict | None:
+    """Root loci (Fig. 4, Fig. 5-6 left): along the only swept parameter, or for a grid along
+    the first swept parameter that is not the onset axis, at the onset axis value nearest the
+    study's base value (mu = 0.5 for paper-cea, as in Fig. 5), other axes at their first value."""
     cp = plan.cea
     if cp is None or cp.line_length < 2 or cea is None or cea.empty:
         return None
-    first = cp.run_id[: cp.line_length]
-    sub = cea[cea["run_id"].isin(set(first))]
-    if sub.empty:
+    swept = [k for k in plan.study.sweep if k in cp.columns]
+    pts = _points(cea, swept)
+    if plan.study.sweep_mode == "grid" and len(swept) >= 2:
+        along = [k for k in swept if k != cp.axis][0]
+        base = plan.study.model[cp.axis]
+        vals = np.asarray(plan.study.sweep[cp.axis], float)
+        at = vals[np.argmin(np.abs(vals - base))]
+        sel = np.isclose(pts[cp.axis], at)
+        for k in swept:
+            if k not in (along, cp.axis):
+                sel &= np.isclose(pts[k], plan.study.sweep[k][0])
+        pts = pts[sel]
+    else:
+        along = cp.axis
+    pts = pts.sort_values(along)
+    if len(pts) < 2:
         return None
-    order = {r: i for i, r in enumerate(first)}
-    sub = sub.assign(_i=sub["run_id"].map(order)).sort_values(["_i", "mode"])
-    n = sub["_i"].nunique()
-    tracked = np.full((n, 4), np.nan + 0j)
-    idx = sub["_i"].to_numpy()
-    rank = {v: k for k, v in enumerate(sorted(set(idx)))}
-    ii = np.array([rank[v] for v in idx])
-    tracked[ii, sub["branch"].to_numpy().astype(int)] = sub["real"].to_numpy() + 1j * sub["imag"].to_numpy()
-    x = sub.drop_duplicates("_i")[cp.axis].to_numpy()
-    vals = np.asarray(x, float)
+    import squeal
+    lam = np.stack(pts["lam"].to_numpy())
+    # real parts below the numerical zero of the eigensolver are drawn as 0
+    lam = np.where(np.abs(lam.real) <= squeal.UNSTABLE_RTOL * np.abs(lam), 0.0, lam.real) + 1j * lam.imag
+    tracked, _ = squeal.track(lam)
+    vals = pts[along].to_numpy(float)
     log = bool(np.all(vals > 0) and len(vals) > 2 and np.allclose(np.diff(np.log(vals)), np.diff(np.log(vals))[0], rtol=1e-6))
-    return {"axis": cp.axis, "values": vals, "tracked": tracked, "log": log}
+    title = along if along == cp.axis else f"{along} at {cp.axis} = {at:.4g}"
+    return {"axis": title, "values": vals, "tracked": tracked, "log": log}
 
 
 def _cea_map(plan: Plan, cea: pd.DataFrame) -> dict | None:
@@ -59,7 +82,9 @@ def _cea_map(plan: Plan, cea: pd.DataFrame) -> dict | None:
     xk = plan.cea.axis
     yk = [k for k in swept if k != xk][0]
     others = [k for k in swept if k not in (xk, yk)]
-    mr = cea.groupby("run_id").agg(max_real=("real", "max"), **{k: (k, "first") for k in [xk, yk] + others})
+    # real parts of modes that are not unstable (numerical zeros of an undamped system) count as 0
+    cea = cea.assign(_re=np.where(cea["unstable"], cea["real"], np.minimum(cea["real"], 0.0)))
+    mr = cea.groupby("run_id").agg(max_real=("_re", "max"), **{k: (k, "first") for k in [xk, yk] + others})
     for k in others:  # a 2D slice at the first value of the other axes
         mr = mr[np.isclose(mr[k], plan.study.sweep[k][0])]
     grid = mr.pivot_table(index=yk, columns=xk, values="max_real")

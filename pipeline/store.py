@@ -189,6 +189,13 @@ class ResultStore:
             (self.dir / "parts").rmdir()
 
 
+    def ensure(self, table: str, empty: pd.DataFrame) -> None:
+        """Write an empty table with the right columns if the study produced no rows for it
+        (a study whose runs had no events still has an events.parquet to read)."""
+        if not self.table_path(table).exists() and not self._part_files(table):
+            atomic_write_parquet(self.table_path(table), empty, self.units)
+
+
 def _merge(frames: list[pd.DataFrame], table: str) -> pd.DataFrame:
     """Concatenate oldest first; a run that appears again replaces all of its older rows."""
     key = RUN_KEYED[table]

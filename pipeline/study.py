@@ -313,21 +313,17 @@ def check_values(study: Study) -> None:
     pts = len(sweep_points(study)) if study.sweep_mode == "zip" else int(np.prod([len(v) for v in study.sweep.values()]))
     if pts > 20_000_000:
         raise StudyError(study.source, "sweep", f"{pts} points; at most 2e7 per study")
-    mk = model_keys(study.friction)
-    for k in mk:
-        vals = study.sweep.get(k, [study.model[k]])
-        try:
-            if k in NAMES:
-                squeal.Params(**{**{n: study.model[n] for n in NAMES}, k: np.asarray(vals, float)})
-        except ParameterError as e:
-            raise StudyError(study.source, f"sweep.{k}" if k in study.sweep else f"model.{k}", f"{e.value!r} is not allowed: must be {e.allowed}") from None
-    # friction law: check the combinations that occur
+    try:  # each structural parameter over all of its swept values at once
+        squeal.Params(**{n: np.asarray(study.sweep.get(n, [study.model[n]]), float) if n in study.sweep
+                         else study.model[n] for n in NAMES})
+    except ParameterError as e:
+        key = f"sweep.{e.field}" if e.field in study.sweep else f"model.{e.field}"
+        raise StudyError(study.source, key, f"{e.value!r} is not allowed: must be {e.allowed}") from None
+    # friction law: every combination of its swept coefficients
     fk = squeal.law_fields(study.friction)
-    pts_f = sweep_points(Study(**{**study.__dict__, "sweep": {k: v for k, v in study.sweep.items() if k in fk}})) \
-        if any(k in study.sweep for k in fk) else [{}]
-    for p in pts_f:
+    for combo in itertools.product(*[study.sweep.get(k, [study.model[k]]) for k in fk]):
         try:
-            squeal.make_law(study.friction, **{k: p.get(k, study.model[k]) for k in fk})
+            squeal.make_law(study.friction, **dict(zip(fk, combo)))
         except ParameterError as e:
             key = f"sweep.{e.field}" if e.field in study.sweep else f"model.{e.field}"
             raise StudyError(study.source, key, f"{e.value!r} is not allowed: must be {e.allowed}") from None

@@ -136,12 +136,16 @@ def transient_row_base(run: TransientRun) -> dict[str, Any]:
             **{f"init_{k}": float(s["initial"].get(k, 0.0)) for k in STATE_NAMES}}
 
 
+def empty_events() -> pd.DataFrame:
+    return pd.DataFrame({"run_id": pd.Series([], dtype=object), "index": pd.Series([], dtype=np.int64),
+                         "t": pd.Series([], dtype=float), "kind": pd.Series([], dtype=object)})
+
+
 def transient_task(study_name: str, run: TransientRun, want_recording: bool) -> dict[str, Any]:
     t0 = time.perf_counter()
     row = transient_row_base(run)
     row = {k: (v[0] if isinstance(v, np.ndarray) else v) for k, v in row.items()}
-    events = pd.DataFrame({"run_id": pd.Series([], dtype=object), "index": pd.Series([], dtype=np.int64),
-                           "t": pd.Series([], dtype=float), "kind": pd.Series([], dtype=object)})
+    events = empty_events()
     rrd = None
     poincare = np.zeros(0)
     try:

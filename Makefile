@@ -1,0 +1,40 @@
+# The two commands of the README work on a fresh machine with Python 3.11 and make.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test test-fast bench bench-quick screenshots paper clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[test,bench]'
+	touch $(STAMP)
+
+# A real study end to end: CEA of the paper's Fig. 4 and four contact-loss transients.
+demo: $(STAMP)
+	$(BIN)/pipeline run studies/paper/fig04-coulomb-mu.toml
+	$(BIN)/pipeline run studies/demo.toml
+	$(BIN)/pipeline show demo
+
+# The whole suite (slow physics cases included), then the benchmarks in quick mode.
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+	$(BIN)/python -m benchmarks --quick
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
+
+bench: $(STAMP)
+	$(BIN)/python -m benchmarks
+
+screenshots: $(STAMP)
+	$(BIN)/python -m pipeline.screenshots
+
+# Every study of the paper (issue 4), on 2 workers.
+paper: $(STAMP)
+	for f in studies/paper/*.toml; do $(BIN)/pipeline run $$f || exit $$?; done
+
+clean:
+	rm -rf $(VENV) build *.egg-info

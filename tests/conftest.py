@@ -1,0 +1,56 @@
+import os
+import textwrap
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("CI", "1")  # Rerun analytics off for every viewer/CLI the tests start
+
+CEA_STUDY = """
+[study]
+name = "t-cea"
+description = "Fig. 4 onset on a coarse grid"
+analyses = ["cea"]
+[model]
+preset = "paper-cea"
+friction = "coulomb"
+[sweep]
+mu = { start = 0.0, stop = 0.8, num = 41 }
+"""
+
+TRANSIENT_STUDY = """
+[study]
+name = "t-tr"
+description = "contact-loss transients"
+analyses = ["transient"]
+[model]
+preset = "paper-fig8"
+friction = "coulomb"
+mu = 0.4
+[sweep]
+initial = { x2 = [5e-6, 3e-5, 4.6e-5] }
+[transient]
+t_end = 0.01
+output_rate = 20000
+rtol = 1e-8
+lyapunov = true
+"""
+
+
+def write_study(dirpath: Path, text: str, name: str) -> Path:
+    p = Path(dirpath) / name
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+@pytest.fixture(scope="session")
+def ran_studies(tmp_path_factory):
+    """Both small studies run once through `pipeline run` on a LocalCluster of 2 workers."""
+    from pipeline.cli import main
+    d = tmp_path_factory.mktemp("studies")
+    res = d / "results"
+    cea = write_study(d, CEA_STUDY, "cea.toml")
+    tr = write_study(d, TRANSIENT_STUDY, "tr.toml")
+    codes = [main(["run", str(cea), "--results", str(res), "--quiet"]),
+             main(["run", str(tr), "--results", str(res), "--quiet"])]
+    return {"results": res, "cea": cea, "transient": tr, "codes": codes}

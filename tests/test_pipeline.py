@@ -1,0 +1,238 @@
+"""The pipeline end to end on real Dask clusters; tables and recordings checked against squeal."""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import squeal
+from pipeline import study as S
+from pipeline.cli import main
+from pipeline.viewer import rerun_binary
+
+from conftest import TRANSIENT_STUDY, write_study
+
+PARAMS = list(squeal.NAMES) + ["mu", "mu_s", "mu_k", "gamma"]
+
+
+def test_cea_tables_match_squeal(ran_studies):
+    assert ran_studies["codes"] == [0, 0]
+    d = ran_studies["results"] / "t-cea"
+    cea = pd.read_parquet(d / "cea.parquet")
+    assert len(cea) == 41 * 4 and cea["run_id"].nunique() == 41
+    for c in PARAMS:
+        assert cea[c].dtype == np.float64
+    assert cea["mu_s"].isna().all() and (cea["friction"] == "coulomb").all()
+    cea = cea.sort_values(["mu", "mode"])
+    p = squeal.preset("paper-cea")["params"]
+    direct = squeal.cea(p, squeal.Coulomb(np.linspace(0, 0.8, 41)))
+    np.testing.assert_allclose(cea["real"].to_numpy().reshape(41, 4), direct.real, atol=1e-6)
+    np.testing.assert_allclose(cea["frequency_hz"].to_numpy().reshape(41, 4), direct.frequency_hz, rtol=1e-12)
+    np.testing.assert_array_equal(cea["unstable"].to_numpy().reshape(41, 4), direct.unstable)
+    on = pd.read_parquet(d / "onsets.parquet")
+    assert len(on) == 1 and on["axis"][0] == "mu" and on["direction"][0] == "destabilising"
+    assert on["value"][0] == pytest.approx(0.411009, abs=1e-6) and on["mu"][0] == on["value"][0]
+    units = json.loads(__import__("pyarrow.parquet", fromlist=["x"]).read_schema(d / "cea.parquet").metadata[b"units"])
+    assert units["k1"] == "N/m" and units["real"] == "1/s" and units["frequency_hz"] == "Hz"
+    man = json.loads((d / "manifest.json").read_text())
+    assert man["state"] == "finished" and man["runs"]["done"] == 1 and man["packages"]["numba"]
+    assert "LocalCluster(2 workers)" == man["cluster"] and man["workers"] == 2
+
+
+def test_transient_tables_match_squeal(ran_studies):
+    d = ran_studies["results"] / "t-tr"
+    tr = pd.read_parquet(d / "transient.parquet")
+    ev = pd.read_parquet(d / "events.parquet")
+    assert len(tr) == 3 and (tr["status"] == "ok").all()
+    st = S.load_study(ran_studies["transient"])
+    for run in S.transient_runs(st):
+        row = tr[tr["run_id"] == run.run_id].iloc[0]
+        p = squeal.Params(**{k: run.model[k] for k in squeal.NAMES})
+        res = squeal.simulate(p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8),
+                              initial=run.settings["initial"])
+        assert row["init_x2"] == run.settings["initial"]["x2"]
+        assert row["n_separations"] == np.sum(res.events.kind == "separation")
+        assert row["steps"] == res.steps
+        mine = ev[ev["run_id"] == run.run_id].sort_values("index")
+        np.testing.assert_array_equal(mine["kind"].to_numpy(), res.events.kind)
+        np.testing.assert_allclose(mine["t"].to_numpy(), res.events.t, rtol=0, atol=1e-15)
+        d_eq = squeal.diagnose(res, lyapunov=False)
+        assert row["rms_x2"] == pytest.approx(d_eq.rms["x2"], rel=1e-12)
+        assert row["recording"] == f"recordings/{run.run_id}.rrd"
+        assert (d / row["recording"]).exists()
+    # the largest offset starts separated (3x the static compression), the smallest does not
+    by = tr.set_index("init_x2")
+    assert by.loc[4.6e-5, "n_separations"] > 0 and by.loc[5e-6, "n_separations"] == 0
+
+
+def test_rerun_skips_everything_and_adds_no_rows(ran_studies, capsys):
+    d = ran_studies["results"]
+    before = {t: len(pd.read_parquet(d / "t-tr" / f"{t}.parquet")) for t in ("transient", "events")}
+    mtimes = {p: p.stat().st_mtime_ns for p in (d / "t-tr" / "recordings").glob("*.rrd")}
+    code = main(["run", str(ran_studies["transient"]), "--results", str(d), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 0 and "0 done, 3 cached, 0 failed" in err
+    after = {t: len(pd.read_parquet(d / "t-tr" / f"{t}.parquet")) for t in ("transient", "events")}
+    assert after == before
+    assert mtimes == {p: p.stat().st_mtime_ns for p in (d / "t-tr" / "recordings").glob("*.rrd")}
+    # the plan says so too
+    assert main(["run", str(ran_studies["transient"]), "--results", str(d), "--dry-run"]) == 0
+    assert "3 cached (0 of them failed), 0 missing" in capsys.readouterr().out
+
+
+def rrd(*args):
+    return subprocess.run([rerun_binary(), "rrd", *map(str, args)], capture_output=True, text=True,
+                          env={**os.environ, "CI": "1"}, timeout=60)
+
+
+def test_recordings_verify_and_hold_the_run(ran_studies):
+    import rerun as rr
+    d = ran_studies["results"] / "t-tr"
+    files = sorted((d / "recordings").glob("*.rrd"))
+    assert len(files) == 3
+    v = rrd("verify", *files, d / "study.rrd")
+    assert v.returncode == 0 and "4 files verified without error" in (v.stdout + v.stderr)
+    tr = pd.read_parquet(d / "transient.parquet")
+    st = S.load_study(ran_studies["transient"])
+    run = S.transient_runs(st)[2]
+    with rr.server.Server(host="127.0.0.1", datasets={"t": [str(d / "recordings" / f"{run.run_id}.rrd")]}) as srv:
+        ds = srv.client().get_dataset("t")
+        assert ds.segment_ids() == [run.run_id]
+        cols = [c for c in ds.schema().column_names()] if hasattr(ds.schema(), "column_names") else [str(c) for c in ds.schema()]
+        df = ds.filter_contents(["/dof/**", "/contact/**"]).reader(index="time").to_pandas()
+        seg = ds.segment_table().to_pandas()
+    for path in ("/dof/x1", "/dof/x2", "/dof/x3", "/dof/theta", "/contact/d_r", "/contact/v_r", "/contact/F_c", "/contact/F_f"):
+        assert f"{path}:Scalars:scalars" in df.columns
+    p = squeal.Params(**{k: run.model[k] for k in squeal.NAMES})
+    res = squeal.simulate(p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8),
+                          initial=run.settings["initial"])
+    df = df.sort_values("time")
+    x1 = np.array([v[0] for v in df["/dof/x1:Scalars:scalars"]])
+    np.testing.assert_allclose(x1, res["x1"], rtol=1e-12)
+    dr = np.array([v[0] for v in df["/contact/d_r:Scalars:scalars"]])
+    np.testing.assert_allclose(dr, res["d_r"], rtol=1e-12, atol=1e-20)
+    # properties lead back to the Parquet row
+    assert seg["property:params:run_id"][0][0] == run.run_id
+    assert seg["property:params:k2"][0][0] == run.model["k2"]
+    assert seg["property:params:motion"][0][0] == tr.set_index("run_id").loc[run.run_id, "motion"]
+    # events and spectra are in the recording
+    printed = rrd("print", d / "recordings" / f"{run.run_id}.rrd").stdout
+    for path in ("/events", "/state/contact", "/spectrum/x1", "/phase/x1"):
+        assert path in printed
+
+
+def test_study_recording_has_root_loci(ran_studies):
+    d = ran_studies["results"] / "t-cea"
+    printed = rrd("print", d / "study.rrd").stdout
+    assert "/cea/root_locus/real" in printed and "/cea/root_locus/frequency" in printed
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _stop(procs):
+    for p in procs:
+        if p.poll() is None:
+            try:
+                os.killpg(p.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+    for p in procs:
+        try:
+            p.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
+def test_external_scheduler_and_workers(tmp_path):
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    procs = []
+    try:
+        procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                                       "--port", str(port), "--no-dashboard"], start_new_session=True,
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        for _ in range(2):
+            procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", addr, "--nthreads", "1",
+                                           "--host", "127.0.0.1", "--no-dashboard"], start_new_session=True,
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        study = write_study(tmp_path, TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-ext"'), "ext.toml")
+        r = subprocess.run([sys.executable, "-m", "pipeline", "run", str(study), "--scheduler", addr,
+                            "--results", str(tmp_path / "res"), "--quiet"], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        tr = pd.read_parquet(tmp_path / "res" / "t-ext" / "transient.parquet")
+        assert len(tr) == 3 and (tr["status"] == "ok").all()
+        man = json.loads((tmp_path / "res" / "t-ext" / "manifest.json").read_text())
+        assert man["cluster"] == addr and man["workers"] == 2
+    finally:
+        _stop(procs)
+
+
+def test_resume_after_kill_loses_nothing(tmp_path):
+    text = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-kill"').replace(
+        "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6, 7e-6, 8e-6] }").replace(
+        "t_end = 0.01", "t_end = 0.4")
+    study = write_study(tmp_path, text, "kill.toml")
+    res = tmp_path / "res"
+    out = tmp_path / "res" / "t-kill"
+    p = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(study), "--results", str(res), "--workers", "1",
+                          "--quiet"], start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline:
+            parts = list((out / "parts" / "transient").glob("*.parquet")) if (out / "parts" / "transient").exists() else []
+            if len(parts) >= 2:
+                break
+            if p.poll() is not None:
+                pytest.fail("pipeline run finished before it could be killed")
+            time.sleep(0.05)
+        os.killpg(p.pid, signal.SIGKILL)  # the client and its LocalCluster, no chance to clean up
+        p.wait()
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    finished = pd.concat([pd.read_parquet(f) for f in (out / "parts" / "transient").glob("*.parquet")])
+    assert 2 <= len(finished) < 8
+    rec_mtimes = {r: (out / "recordings" / f"{r}.rrd").stat().st_mtime_ns for r in finished["run_id"]}
+    r = subprocess.run([sys.executable, "-m", "pipeline", "run", str(study), "--results", str(res), "--quiet"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert f"{8 - len(finished)} done, {len(finished)} cached, 0 failed" in r.stderr
+    tr = pd.read_parquet(out / "transient.parquet")
+    ev = pd.read_parquet(out / "events.parquet")
+    assert len(tr) == 8 and tr["run_id"].is_unique
+    assert not ev.duplicated(["run_id", "index"]).any()
+    # the runs finished before the kill were kept, not recomputed
+    for rid, m in rec_mtimes.items():
+        assert (out / "recordings" / f"{rid}.rrd").stat().st_mtime_ns == m
+        assert tr.set_index("run_id").loc[rid, "wall_s"] == finished.set_index("run_id").loc[rid, "wall_s"]
+    assert not (out / "parts").exists() and not (out / ".lock").exists()
+
+
+def test_failed_run_is_recorded_and_study_goes_on(tmp_path, capsys):
+    text = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-fail"').replace(
+        "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "t_end = [0.0005, 0.01]").replace(
+        "t_end = 0.01\n", "max_steps = 400\ninitial = { x2 = 4.6e-5 }\n")
+    study = write_study(tmp_path, text, "fail.toml")
+    code = main(["run", str(study), "--results", str(tmp_path / "res"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "FAILED run" in err and "max_steps" in err
+    tr = pd.read_parquet(tmp_path / "res" / "t-fail" / "transient.parquet").set_index("t_end")
+    assert tr.loc[0.0005, "status"] == "ok"
+    assert tr.loc[0.01, "status"] == "max_steps" and "max_steps" in tr.loc[0.01, "message"]
+    # a numerical failure is a result: it is cached, and the study still exits 1
+    assert main(["run", str(study), "--results", str(tmp_path / "res"), "--quiet"]) == 1
+    assert "0 done, 2 cached" in capsys.readouterr().err

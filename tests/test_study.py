@@ -1,0 +1,158 @@
+"""Study files: validation errors, expansion, run keys.  No Dask here."""
+
+import json
+import hashlib
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import squeal
+from pipeline import study as S
+from pipeline.cli import main
+
+GOOD = """
+[study]
+name = "t"
+analyses = ["cea", "transient"]
+[model]
+preset = "paper-fig8"
+friction = "stribeck"
+mu_s = 0.6
+[sweep]
+mode = "grid"
+k2 = [5e7, 1e8]
+v0 = { start = 1.0, stop = 3.0, num = 3 }
+[transient]
+t_end = 0.01
+initial = { x2 = 1e-6 }
+"""
+
+BAD = [
+    # (replace this, with that) -> key the message must name, and a phrase of what is allowed
+    ('name = "t"', 'name = "../x"', "study.name", "plain name"),
+    ('analyses = ["cea", "transient"]', 'analyses = ["cea", "fft"]', "study.analyses", "'transient'"),
+    ('analyses = ["cea", "transient"]', "analyses = []", "study.analyses", "non-empty"),
+    ('preset = "paper-fig8"', 'preset = "paper-fig99"', "model.preset", "paper-cea"),
+    ('friction = "stribeck"', 'friction = "viscous"', "model.friction", "'coulomb'"),
+    ("mu_s = 0.6", "mu_z = 0.6", "model.mu_z", "unknown model parameter"),
+    ("mu_s = 0.6", "mu = 0.4", "model.mu", "friction = 'coulomb'"),
+    ("mu_s = 0.6", "mu_s = 0.2", "model.mu_s", ">= mu_k"),
+    ("mu_s = 0.6", 'k1 = "stiff"', "model.k1", "a number"),
+    ("mu_s = 0.6", "k1 = -1e7", "model.k1", "> 0"),
+    ('mode = "grid"', 'mode = "random"', "sweep.mode", "'zip'"),
+    ('mode = "grid"', 'mode = "zip"', "sweep", "equal lengths"),
+    ("k2 = [5e7, 1e8]", "k2 = []", "sweep.k2", "empty sweep"),
+    ("k2 = [5e7, 1e8]", "k2 = [5e7, -1e8]", "sweep.k2", "> 0"),
+    ("k2 = [5e7, 1e8]", "kk = [5e7, 1e8]", "sweep.kk", "not sweepable"),
+    ("num = 3 }", "num = 0 }", "sweep.v0.num", "integer >= 1"),
+    ("num = 3 }", "num = 3, scale = 'cubic' }", "sweep.v0.scale", "'log'"),
+    ("t_end = 0.01", "t_end = 0.0", "transient.t_end", "> 0"),
+    ("t_end = 0.01", "t_end = 0.01\nregularization = 'smooth'", "transient.regularization", "'switch'"),
+    ("t_end = 0.01", "t_end = 0.01\nrtol = '1e-8'", "transient.rtol", "(0, 1)"),
+    ("t_end = 0.01", "t_end = 0.01\nsolver = 'rk4'", "transient.solver", "unknown key"),
+    ("initial = { x2 = 1e-6 }", "initial = { x5 = 1e-6 }", "transient.initial.x5", "unknown state"),
+    ("[transient]", "[transients]", "transients", "unknown section"),
+    ('name = "t"', 'name = "t"\nnmae = "u"', "study.nmae", "unknown key"),
+    ('name = "t"', 'name = "t', "", "not valid TOML"),
+]
+
+
+def write(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+def test_good_study_expands():
+    st = S.validate(__import__("tomllib").loads(GOOD), "g.toml")
+    runs = S.transient_runs(st)
+    assert len(runs) == 6
+    assert [r.model["k2"] for r in runs] == [5e7, 5e7, 5e7, 1e8, 1e8, 1e8]
+    assert [r.model["v0"] for r in runs] == [1.0, 2.0, 3.0] * 2
+    assert all(r.settings["initial"] == {"x2": 1e-6} for r in runs)
+    assert runs[0].model["mu_s"] == 0.6 and "mu" not in runs[0].model
+    cp = S.cea_plan(st)
+    assert cp.n == 6 and cp.axis == "v0" and cp.line_length == 3
+    # lines run along the onset axis
+    np.testing.assert_array_equal(cp.columns["v0"], [1, 2, 3, 1, 2, 3])
+    np.testing.assert_array_equal(cp.line, [0, 0, 0, 1, 1, 1])
+
+
+@pytest.mark.parametrize("old,new,key,allowed", BAD)
+def test_malformed_study_gives_one_line_error_and_exit_2(tmp_path, capsys, old, new, key, allowed):
+    assert old in GOOD
+    p = write(tmp_path, GOOD.replace(old, new, 1))
+    res = tmp_path / "results"
+    code = main(["run", str(p), "--results", str(res)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith(f"error: {p}: {key}" if key else f"error: {p}: "), err
+    assert allowed in err, err
+    assert not res.exists()  # nothing written
+
+
+def test_missing_file_and_bad_set(tmp_path, capsys):
+    assert main(["validate", str(tmp_path / "nope.toml")]) == 2
+    assert "no such study file" in capsys.readouterr().err
+    p = write(tmp_path, GOOD)
+    assert main(["validate", str(p), "--set", "model.k1=-5"]) == 2
+    assert "model.k1" in capsys.readouterr().err
+    assert main(["validate", str(p), "--set", "nonsense"]) == 2
+    assert "--set" in capsys.readouterr().err
+
+
+def test_set_overrides_a_value(tmp_path):
+    p = write(tmp_path, GOOD)
+    st = S.load_study(p, ["model.mu_s=0.7", "transient.regularization=switch", "sweep.k2=[6e7]"])
+    assert st.model["mu_s"] == 0.7 and st.transient["regularization"] == "switch" and st.sweep["k2"] == [6e7]
+
+
+def test_run_ids_are_stable_and_shared_between_studies(tmp_path):
+    a = S.load_study(write(tmp_path, GOOD, "a.toml"))
+    other = GOOD.replace('name = "t"', 'name = "other"').replace("k2 = [5e7, 1e8]", "k2 = [1e8]")
+    b = S.load_study(write(tmp_path, other, "b.toml"))
+    ra = {r.run_id: r for r in S.transient_runs(a)}
+    rb = {r.run_id: r for r in S.transient_runs(b)}
+    assert set(rb) < set(ra)  # the same parameter points have the same keys in another study
+    # the key changes when anything that changes the result changes
+    c = S.load_study(write(tmp_path, GOOD, "c.toml"), ["transient.epsilon=2e4"])
+    assert not set(r.run_id for r in S.transient_runs(c)) & set(ra)
+    # deterministic across processes
+    code = ("from pipeline import study as S; st = S.load_study(%r); "
+            "print(','.join(r.run_id for r in S.transient_runs(st)))" % str(tmp_path / "a.toml"))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out.split(",") == [r.run_id for r in S.transient_runs(a)]
+
+
+def test_cea_run_ids_equal_the_canonical_hash():
+    st = S.validate(__import__("tomllib").loads(GOOD), "g.toml")
+    cp = S.cea_plan(st)
+    i = 4
+    payload = {"analysis": "cea", "friction": "stribeck", "v": squeal.MODEL_VERSION,
+               "model": {k: float(v[i]) for k, v in cp.columns.items()}}
+    assert cp.run_id[i] == S.run_id(payload)
+
+
+def test_resolved_study_round_trips(tmp_path):
+    st = S.load_study(write(tmp_path, GOOD))
+    p = write(tmp_path, st.resolved_toml(), "resolved.toml")
+    st2 = S.load_study(p)
+    assert [r.run_id for r in S.transient_runs(st2)] == [r.run_id for r in S.transient_runs(st)]
+    assert list(S.cea_plan(st2).run_id) == list(S.cea_plan(st).run_id)
+
+
+def test_range_values_are_the_typed_ones():
+    assert S._expand_values("f", "mu", {"start": 0.0, "stop": 0.8, "num": 161})[35] == 0.175
+    assert S._expand_values("f", "k", {"start": 1e6, "stop": 1e9, "num": 4, "scale": "log"}) == [1e6, 1e7, 1e8, 1e9]
+
+
+def test_every_shipped_study_validates():
+    files = sorted(Path(__file__).resolve().parent.parent.joinpath("studies").rglob("*.toml"))
+    assert files
+    names = [S.load_study(f).name for f in files]
+    assert len(set(names)) == len(names)
