@@ -36,10 +36,10 @@ class Counts:
 class Progress:
     """One status line: done, cached, failed, total and time left; failures as they happen."""
 
-    def __init__(self, counts: Counts, stream=sys.stderr, quiet: bool = False):
-        self.c, self.stream, self.quiet = counts, stream, quiet
+    def __init__(self, counts: Counts, stream=None, quiet: bool = False):
+        self.c, self.stream, self.quiet = counts, stream or sys.stderr, quiet
         self.t0 = time.monotonic()
-        self.tty = hasattr(stream, "isatty") and stream.isatty()
+        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         self._last = 0.0
 
     def _line(self) -> str:
