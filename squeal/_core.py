@@ -26,8 +26,10 @@ import math
 import numpy as np
 from numba import njit
 
-# parameter layout (squeal._params.NAMES)
+# parameter layout (squeal._params.NAMES), then derived entries the core adds (`with_derived`)
 M_P, M_D, I_, H, E, K1, K2, K3, K_R, K_C, C1, C2, C3, C_R, C_C, L0, V0 = range(17)
+INV_MP, INV_MD, INV_I, INV_STICK = 17, 18, 19, 20
+N_PARAMS = 21
 
 # event kinds
 SEPARATION, RECONTACT, STICK, SLIP, REVERSAL = 0, 1, 2, 3, 4
@@ -61,6 +63,31 @@ P = np.array([
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0
 
 
+@njit(cache=True)
+def with_derived(p):
+    """The 17 model parameters followed by 1/m_p, 1/m_d, 1/I and 1/(1/m_p + h^2/(4I)): the
+    right-hand side multiplies instead of dividing (an evaluation is a few tens of ns)."""
+    if p.shape[0] >= N_PARAMS:
+        return p
+    q = np.empty(N_PARAMS)
+    q[:17] = p[:17]
+    q[INV_MP] = 1.0 / p[M_P]
+    q[INV_MD] = 1.0 / p[M_D]
+    q[INV_I] = 1.0 / p[I_]
+    q[INV_STICK] = 1.0 / (1.0 / p[M_P] + 0.25 * p[H] * p[H] / p[I_])
+    return q
+
+
+@njit(cache=True, inline="always")
+def fast_tanh(x):
+    # tanh(x) rounds to +-1 in double precision for |x| > 19.1; the common case eps*v_r >> 1
+    if x > 20.0:
+        return 1.0
+    if x < -20.0:
+        return -1.0
+    return math.tanh(x)
+
+
 @njit(cache=True, inline="always")
 def mu_of(law, lp, v_abs):
     if law == 0:  # Coulomb
@@ -72,23 +99,31 @@ def mu_of(law, lp, v_abs):
 @njit(cache=True, inline="always")
 def stick_force(y, p, Fc):
     """Friction force that keeps d(v_r)/dt = 0 (MODEL-NOTES.md)."""
-    mp, I, h = p[M_P], p[I_], p[H]
-    num = (p[C1] * y[4] + p[K1] * y[0]) / mp - 0.5 * h * (Fc * p[E] - p[C_R] * y[7] - p[K_R] * y[3]) / I
-    return num / (1.0 / mp + 0.25 * h * h / I)
+    num = (p[C1] * y[4] + p[K1] * y[0]) * p[INV_MP] - 0.5 * p[H] * (Fc * p[E] - p[C_R] * y[7] - p[K_R] * y[3]) * p[INV_I]
+    return num * p[INV_STICK]
 
 
 @njit(cache=True, inline="always")
-def forces(y, p, law, lp, reg, eps, contact, fstate):
-    """(d_r, v_r, F_c, F_f) at state y in the given mode."""
+def forces(y, p, law, lp, reg, eps, contact, fstate, clamp=True):
+    """(d_r, v_r, F_c, F_f) at state y in the given mode.
+
+    clamp=False continues the contact force smoothly past d_r = 0 when there is no contact
+    damping: the integrator then sees smooth equations in each mode and the separation event
+    cuts the step exactly where F_c = k_c d_r reaches zero (a clamp would put a kink inside
+    the step that crosses the event and get it rejected).  With c_c > 0 the clamp is physics
+    (the force can vanish while d_r > 0) and stays."""
     d_r = p[L0] + y[2] - y[1] - p[E] * y[3]
     v_r = p[V0] - y[4] - 0.5 * p[H] * y[7]
     if contact == 0:
         return d_r, v_r, 0.0, 0.0
     Fc = p[K_C] * d_r + p[C_C] * (y[6] - y[5] - p[E] * y[7])
-    if Fc < 0.0:  # a contact cannot pull
-        Fc = 0.0
+    if Fc < 0.0:  # a contact cannot pull (nested ifs: `a and (b or c)` compiles to slow code)
+        if clamp:
+            Fc = 0.0
+        elif p[C_C] > 0.0:
+            Fc = 0.0
     if reg == TANH:
-        Ff = mu_of(law, lp, abs(v_r)) * Fc * math.tanh(eps * v_r)
+        Ff = mu_of(law, lp, abs(v_r)) * Fc * fast_tanh(eps * v_r)
     elif fstate == 0:
         Ff = stick_force(y, p, Fc)
     else:
@@ -97,33 +132,38 @@ def forces(y, p, law, lp, reg, eps, contact, fstate):
 
 
 @njit(cache=True, inline="always")
-def rhs(y, p, law, lp, reg, eps, contact, fstate, dy):
-    d_r, v_r, Fc, Ff = forces(y, p, law, lp, reg, eps, contact, fstate)
-    dy[0] = y[4]
-    dy[1] = y[5]
-    dy[2] = y[6]
-    dy[3] = y[7]
-    dy[4] = (Ff - p[C1] * y[4] - p[K1] * y[0]) / p[M_P]
-    dy[5] = (Fc - p[C2] * y[5] - p[K2] * y[1]) / p[M_P]
-    dy[6] = (-Fc - p[C3] * y[6] - p[K3] * y[2]) / p[M_D]
-    dy[7] = (Fc * p[E] + 0.5 * Ff * p[H] - p[C_R] * y[7] - p[K_R] * y[3]) / p[I_]
+def rhs(y, p, law, lp, reg, eps, contact, fstate, K, r):
+    """dy/dt into row r of K (rows, not slices: a slice would cost an array view per call)."""
+    d_r, v_r, Fc, Ff = forces(y, p, law, lp, reg, eps, contact, fstate, False)
+    K[r, 0] = y[4]
+    K[r, 1] = y[5]
+    K[r, 2] = y[6]
+    K[r, 3] = y[7]
+    K[r, 4] = (Ff - p[C1] * y[4] - p[K1] * y[0]) * p[INV_MP]
+    K[r, 5] = (Fc - p[C2] * y[5] - p[K2] * y[1]) * p[INV_MP]
+    K[r, 6] = (-Fc - p[C3] * y[6] - p[K3] * y[2]) * p[INV_MD]
+    K[r, 7] = (Fc * p[E] + 0.5 * Ff * p[H] - p[C_R] * y[7] - p[K_R] * y[3]) * p[INV_I]
 
 
 @njit(cache=True)
 def rhs_value(y, p, law, lp, reg, eps, contact, fstate):
-    dy = np.empty(8)
-    rhs(y, p, law, lp, reg, eps, contact, fstate, dy)
-    return dy
+    dy = np.empty((1, 8))
+    rhs(y, with_derived(p), law, lp, reg, eps, contact, fstate, dy, 0)
+    return dy[0]
 
 
 @njit(cache=True, inline="always")
 def event_values(y, p, law, lp, reg, eps, contact, fstate, g):
-    d_r, v_r, Fc, Ff = forces(y, p, law, lp, reg, eps, contact, fstate)
-    g[0] = d_r
-    g[1] = v_r
-    mus = mu_of(law, lp, 0.0)
-    g[2] = mus * Fc - Ff
-    g[3] = mus * Fc + Ff
+    g[0] = p[L0] + y[2] - y[1] - p[E] * y[3]  # d_r
+    g[1] = p[V0] - y[4] - 0.5 * p[H] * y[7]  # v_r
+    if reg == SWITCH and contact == 1 and fstate == 0:  # the stick limits, only while sticking
+        _, _, Fc, Ff = forces(y, p, law, lp, reg, eps, contact, fstate, False)
+        mus = mu_of(law, lp, 0.0)
+        g[2] = mus * Fc - Ff
+        g[3] = mus * Fc + Ff
+    else:
+        g[2] = 1.0
+        g[3] = 1.0
 
 
 @njit(cache=True, inline="always")
@@ -133,6 +173,14 @@ def dense(y0, h, Q, theta, out):
     t4 = t3 * theta
     for i in range(8):
         out[i] = y0[i] + h * (Q[i, 0] * theta + Q[i, 1] * t2 + Q[i, 2] * t3 + Q[i, 3] * t4)
+
+
+@njit(cache=True, inline="always")
+def dense_coeffs(K, Q):
+    for i in range(8):
+        for j in range(4):
+            Q[i, j] = (K[0, i] * P[0, j] + K[2, i] * P[2, j] + K[3, i] * P[3, j]
+                       + K[4, i] * P[4, j] + K[5, i] * P[5, j] + K[6, i] * P[6, j])
 
 
 @njit(cache=True, inline="always")
@@ -148,6 +196,7 @@ def err_norm(y, ynew, K, h, rtol, atol):
 @njit(cache=True)
 def initial_modes(y, p, law, lp, reg):
     """Contact and friction state implied by a state (stick when v_r = 0 and it can hold)."""
+    p = with_derived(p)
     d_r = p[L0] + y[2] - y[1] - p[E] * y[3]
     contact = 1 if d_r > 0.0 else 0
     if d_r == 0.0 and (y[6] - y[5] - p[E] * y[7]) > 0.0:
@@ -183,26 +232,26 @@ def set_expected(y, p, law, lp, reg, eps, contact, fstate, gs):
 
 
 @njit(cache=True)
-def select_initial_step(y, f, p, law, lp, reg, eps, contact, fstate, t_span, rtol, atol):
+def select_initial_step(y, K, p, law, lp, reg, eps, contact, fstate, t_span, rtol, atol):
+    """Hairer, Norsett & Wanner II.4, as scipy does; f(y) is in row 0 of K, row 1 is scratch."""
     d0 = 0.0
     d1 = 0.0
     for i in range(8):
         sc = atol + abs(y[i]) * rtol
         d0 += (y[i] / sc) ** 2
-        d1 += (f[i] / sc) ** 2
+        d1 += (K[0, i] / sc) ** 2
     d0 = math.sqrt(d0 / 8)
     d1 = math.sqrt(d1 / 8)
     h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
     h0 = min(h0, t_span)
     y1 = np.empty(8)
-    f1 = np.empty(8)
     for i in range(8):
-        y1[i] = y[i] + h0 * f[i]
-    rhs(y1, p, law, lp, reg, eps, contact, fstate, f1)
+        y1[i] = y[i] + h0 * K[0, i]
+    rhs(y1, p, law, lp, reg, eps, contact, fstate, K, 1)
     d2 = 0.0
     for i in range(8):
         sc = atol + abs(y[i]) * rtol
-        d2 += ((f1[i] - f[i]) / sc) ** 2
+        d2 += ((K[1, i] - K[0, i]) / sc) ** 2
     d2 = math.sqrt(d2 / 8) / h0
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
@@ -216,22 +265,22 @@ def dp_step(y, h, p, law, lp, reg, eps, contact, fstate, K, ytmp, ynew):
     """One Dormand-Prince step from y (K[0] = f(y)) of size h: fills K[1:7] and ynew."""
     for i in range(8):
         ytmp[i] = y[i] + h * A21 * K[0, i]
-    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K[1])
+    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K, 1)
     for i in range(8):
         ytmp[i] = y[i] + h * (A31 * K[0, i] + A32 * K[1, i])
-    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K[2])
+    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K, 2)
     for i in range(8):
         ytmp[i] = y[i] + h * (A41 * K[0, i] + A42 * K[1, i] + A43 * K[2, i])
-    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K[3])
+    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K, 3)
     for i in range(8):
         ytmp[i] = y[i] + h * (A51 * K[0, i] + A52 * K[1, i] + A53 * K[2, i] + A54 * K[3, i])
-    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K[4])
+    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K, 4)
     for i in range(8):
         ytmp[i] = y[i] + h * (A61 * K[0, i] + A62 * K[1, i] + A63 * K[2, i] + A64 * K[3, i] + A65 * K[4, i])
-    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K[5])
+    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K, 5)
     for i in range(8):
         ynew[i] = y[i] + h * (B1 * K[0, i] + B3 * K[2, i] + B4 * K[3, i] + B5 * K[4, i] + B6 * K[5, i])
-    rhs(ynew, p, law, lp, reg, eps, contact, fstate, K[6])
+    rhs(ynew, p, law, lp, reg, eps, contact, fstate, K, 6)
 
 
 @njit(cache=True)
@@ -241,6 +290,7 @@ def integrate(y0, contact, fstate, t0, t1, p, law, lp, reg, eps, rtol, atol, h_i
     [t0, t1]).  Returns (status, t, y, contact, fstate, h, n_accepted, n_rejected, n_rhs,
     samples y (n, 8), derived (n, 4: d_r, v_r, F_c, F_f), sample modes (n, 2), n_samples,
     event times, event kinds, n_events)."""
+    p = with_derived(p)
     n_out = t_out.shape[0]
     ys = np.empty((n_out, 8))
     ds = np.empty((n_out, 4))
@@ -261,7 +311,7 @@ def integrate(y0, contact, fstate, t0, t1, p, law, lp, reg, eps, rtol, atol, h_i
     gs = np.empty(4)
 
     t = t0
-    rhs(y, p, law, lp, reg, eps, contact, fstate, K[0])
+    rhs(y, p, law, lp, reg, eps, contact, fstate, K, 0)
     n_rhs = 1
     set_expected(y, p, law, lp, reg, eps, contact, fstate, gs)
     event_values(y, p, law, lp, reg, eps, contact, fstate, g_old)
@@ -282,7 +332,7 @@ def integrate(y0, contact, fstate, t0, t1, p, law, lp, reg, eps, rtol, atol, h_i
     if h_init > 0:
         h = min(h_init, t1 - t0)
     else:
-        h = select_initial_step(y, K[0], p, law, lp, reg, eps, contact, fstate, t1 - t0, rtol, atol)
+        h = select_initial_step(y, K, p, law, lp, reg, eps, contact, fstate, t1 - t0, rtol, atol)
         n_rhs += 1
     n_acc = 0
     n_rej = 0
@@ -293,8 +343,7 @@ def integrate(y0, contact, fstate, t0, t1, p, law, lp, reg, eps, rtol, atol, h_i
         if n_acc + n_rej >= max_steps:
             status = MAX_STEPS
             break
-        min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
-        if h < min_step:
+        if h < 1e-14 * max(abs(t), 1e-300) or h < 1e-300:
             status = STEP_UNDERFLOW
             break
         if t + h > t1:
@@ -320,17 +369,17 @@ def integrate(y0, contact, fstate, t0, t1, p, law, lp, reg, eps, rtol, atol, h_i
             fac = min(1.0, fac)
         step_rejected = False
 
-        # --- dense output and events ---
-        for i in range(8):
-            for j in range(4):
-                Q[i, j] = (K[0, i] * P[0, j] + K[2, i] * P[2, j] + K[3, i] * P[3, j]
-                           + K[4, i] * P[4, j] + K[5, i] * P[5, j] + K[6, i] * P[6, j])
+        # --- dense output (only for steps that sample or locate an event) and events ---
+        have_q = False
         event_values(ynew, p, law, lp, reg, eps, contact, fstate, g_new)
         best = -1
         best_theta = 2.0
         for k in range(4):
             if gs[k] == 0.0 or g_new[k] * gs[k] >= 0.0:
                 continue
+            if not have_q:
+                dense_coeffs(K, Q)
+                have_q = True
             # Illinois on theta in [0, 1]; f(a) has the expected sign, f(b) the other
             a = 0.0
             b = 1.0
@@ -398,12 +447,15 @@ def integrate(y0, contact, fstate, t0, t1, p, law, lp, reg, eps, rtol, atol, h_i
         if best >= 0 and best_theta >= 1.0:
             t_b = t + h
         # samples in (t, t_b]
+        if k_out < n_out and t_out[k_out] <= t_b and not have_q:
+            dense_coeffs(K, Q)
+            have_q = True
         while k_out < n_out and t_out[k_out] <= t_b:
             th = (t_out[k_out] - t) / h
             dense(y, h, Q, th, ytmp)
             for i in range(8):
                 ys[k_out, i] = ytmp[i]
-            d_r, v_r, Fc, Ff = forces(ytmp, p, law, lp, reg, eps, contact, fstate)
+            d_r, v_r, Fc, Ff = forces(ytmp, p, law, lp, reg, eps, contact, fstate, True)
             ds[k_out, 0] = d_r
             ds[k_out, 1] = v_r
             ds[k_out, 2] = Fc
@@ -456,7 +508,7 @@ def integrate(y0, contact, fstate, t0, t1, p, law, lp, reg, eps, rtol, atol, h_i
                 ev_k[n_ev] = SLIP
             n_ev += 1
             set_expected(y, p, law, lp, reg, eps, contact, fstate, gs)
-            rhs(y, p, law, lp, reg, eps, contact, fstate, K[0])
+            rhs(y, p, law, lp, reg, eps, contact, fstate, K, 0)
             n_rhs += 1
             event_values(y, p, law, lp, reg, eps, contact, fstate, g_old)
 
