@@ -14,6 +14,7 @@ from typing import Any, Callable
 import numpy as np
 from scipy.optimize import brentq
 
+from ._eig import quadratic_eigvals
 from ._params import NAMES, Params
 
 # A mode counts as unstable when its real part exceeds this fraction of |lambda|.  An
@@ -156,8 +157,16 @@ def fold(eig8: np.ndarray) -> np.ndarray:
 
 def eigenvalues(lin: Linearisation) -> np.ndarray:
     """All 8 eigenvalues of J [1/s], shape (..., 8)."""
-    Js, w0 = _scaled_jacobian(lin)
-    return np.linalg.eigvals(Js) * w0[..., None]
+    shape = lin.M.shape[:-2]
+    m = np.ascontiguousarray(np.diagonal(lin.M, axis1=-2, axis2=-1).reshape(-1, 4))
+    K = np.ascontiguousarray(lin.K.reshape(-1, 4, 4))
+    C = np.ascontiguousarray(lin.C.reshape(-1, 4, 4))
+    w, ok = quadratic_eigvals(m, K, C)
+    if not ok.all():  # the QR iteration stalled (rare): LAPACK for those points
+        Js, w0 = _scaled_jacobian(lin)
+        Js = Js.reshape(-1, 8, 8)
+        w[~ok] = np.linalg.eigvals(Js[~ok]) * w0.reshape(-1)[~ok, None]
+    return w.reshape(shape + (8,))
 
 
 @dataclass(frozen=True)
