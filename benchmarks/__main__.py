@@ -1,0 +1,366 @@
+"""Benchmarks: the project against what a user would use instead, side by side in one process.
+
+    python -m benchmarks            full run (a few minutes), writes results/benchmarks/latest.json
+    python -m benchmarks --quick    seconds; CI runs it so that the benchmarks never rot
+
+Every case first checks that both sides computed the same thing, then times them alternately
+(best of several repeats), and reports ratios.  Targets are read off the table, not asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+
+import squeal
+from squeal import _core
+from squeal._reference import _ref_rhs, reference_solve
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "results" / "benchmarks"
+
+
+def best_of(fn, repeats):
+    ws = []
+    out = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        ws.append(time.perf_counter() - t0)
+    return min(ws), out
+
+
+def machine() -> dict:
+    cpu = "unknown"
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    from importlib.metadata import version
+    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "numpy": np.__version__, "numba": version("numba"), "scipy": version("scipy"),
+            "dask": version("dask"), "rerun-sdk": version("rerun-sdk"), "host": platform.node(),
+            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+
+
+# ---------------------------------------------------------------------------------------
+# 1-2. transient solver against scipy and CyRK, and the evaluation bound
+# ---------------------------------------------------------------------------------------
+def transient_cases():
+    f8 = squeal.preset("paper-fig8")["params"]
+    f7 = squeal.preset("paper-fig7")["params"]
+    law8 = squeal.Coulomb(0.4)
+    d8 = float(squeal.linearise(f8, law8).F_c / f8.k_c)
+    return [
+        ("fig8-contact-loss", f8, law8, {"x2": 3 * d8}, "Fig. 8 set started separated (x2 = 3 d_r*), Coulomb 0.4, tanh"),
+        ("fig7-stribeck", f7, squeal.Stribeck(0.6, 0.3, 0.1), {"x1": 1e-6}, "Fig. 7 set, Stribeck 0.6/0.3/0.1, tanh"),
+    ]
+
+
+def cyrk_solver():
+    from numba import njit
+    from CyRK import nbsolve_ivp
+
+    @njit(cache=True)
+    def f(t, y, q, law, lp, eps):
+        d_r = q[15] + y[2] - y[1] - q[4] * y[3]
+        return _ref_rhs(t, y, q, law, lp, 0, eps, d_r > 0.0, 1)
+
+    def solve(p, law, y0, t_end, rtol, atol, t_eval):
+        q = tuple(float(getattr(p, n)) for n in squeal.NAMES)
+        r = nbsolve_ivp(f, (0.0, t_end), y0, args=(q, law.law_id, law.core_coeffs(), 1e4), rtol=rtol, atol=atol,
+                        rk_method=1, t_eval=t_eval, warnings=False)
+        return r
+    return solve
+
+
+def bench_transient(quick: bool) -> dict:
+    T = 0.02 if quick else 1.0
+    T_check = 0.005
+    rtol, atol, fs = 1e-7, 1e-12, 50_000.0
+    reps = 2 if quick else 3
+    cy = cyrk_solver()
+    out = {}
+    for name, p, law, init, desc in transient_cases():
+        o = squeal.SolverOptions(t_end=T, output_rate=fs, rtol=rtol, atol=atol)
+        mine = lambda: squeal.simulate(p, law, o, initial=init)
+        r = mine()  # compiled and cached
+        y0 = r.y0
+        t_eval = r.t
+        # same answer first, on a horizon where the motion is not yet sensitive
+        oc = squeal.SolverOptions(t_end=T_check, output_rate=fs, rtol=rtol, atol=atol)
+        rc = squeal.simulate(p, law, oc, initial=init)
+        checks = {}
+        peers = {}
+        # differences relative to the largest displacement (velocity) of the run, per group:
+        # a component that stays ~0 (theta in the Fig. 8 set at mu = 0.4) is not a scale
+        grp = np.abs(rc.y).max(axis=0)
+        scale = np.r_[np.full(4, grp[:3].max()), np.full(4, grp[4:7].max())]
+        scale[3] = max(grp[3], 1e-300) if grp[3] > 1e-12 * grp[:3].max() / 0.03 else grp[:3].max() / 0.03
+        scale[7] = scale[3] * scale[4] / scale[0]
+
+        def rel(y):
+            return float(np.max(np.abs(np.asarray(y) - rc.y[-1]) / scale))
+
+        for method in ("RK45", "DOP853", "LSODA"):
+            t, y, et, ek = reference_solve(p, law, y0, T_check, rtol=rtol, atol=atol, method=method, t_eval=[T_check])
+            checks[f"scipy-{method}"] = rel(y[-1])
+            peers[f"scipy-{method}"] = (lambda method=method: reference_solve(p, law, y0, T, rtol=rtol, atol=atol,
+                                                                               method=method, t_eval=t_eval))
+        rcy = cy(p, law, y0, T_check, rtol, atol, np.empty(0))
+        checks["cyrk-RK45"] = rel(rcy.y[:, -1])
+        peers["cyrk-RK45"] = lambda: cy(p, law, y0, T, rtol, atol, t_eval)
+        cy(p, law, y0, T, rtol, atol, t_eval)
+        ok = {k: v < 1e-4 for k, v in checks.items()}
+        w_mine, r = best_of(mine, reps)
+        res = {"description": desc, "t_end_s": T, "rtol": rtol, "atol": atol, "output_rate_hz": fs,
+               "agreement_final_state_at_5ms_rel": checks, "agree": ok,
+               "mine": {"wall_s": w_mine, "s_per_sim_s": w_mine / T, "steps": r.steps, "rejected": r.rejected,
+                        "rhs_evals": r.rhs_evals, "us_per_step": w_mine / r.steps * 1e6, "events": len(r.events.t)},
+               "peers": {}}
+        for k, fn in peers.items():
+            if not ok[k]:
+                res["peers"][k] = {"skipped": f"answers differ by {checks[k]:.2e}"}
+                continue
+            w, _ = best_of(fn, 1 if k.startswith("scipy") else reps)
+            res["peers"][k] = {"wall_s": w, "s_per_sim_s": w / T, "ratio_to_mine": w / w_mine}
+        # the evaluation bound: one right-hand side in a dependent chain, as RK stages are
+        lat = rhs_latency_ns(p, law)
+        bound = lat * 1e-9 * r.rhs_evals
+        res["bound"] = {"rhs_eval_ns": lat, "evals_per_step": r.rhs_evals / r.steps, "bound_s": bound,
+                        "solver_over_bound": w_mine / bound}
+        out[name] = res
+    return out
+
+
+def rhs_latency_ns(p, law) -> float:
+    from numba import njit
+
+    @njit(cache=True)
+    def chain(n, y, q, lp, law_id, K):
+        # each evaluation takes the previous one's output as its input: the latency a stage sees
+        for i in range(n):
+            _core.rhs(y, q, law_id, lp, 0, 1e4, 1, 1, K, 0)
+            for j in range(8):
+                y[j] = y[j] + 1e-30 * K[0, j]
+        return y[0]
+
+    q = _core.with_derived(p.as_array())
+    y = squeal.equilibrium_state(p, law)
+    K = np.zeros((7, 8))
+    chain(10, y.copy(), q, law.core_coeffs(), law.law_id, K)
+    n = 2_000_000
+    w, _ = best_of(lambda: chain(n, y.copy(), q, law.core_coeffs(), law.law_id, K), 3)
+    return w / n * 1e9
+
+
+# ---------------------------------------------------------------------------------------
+# 3. CEA
+# ---------------------------------------------------------------------------------------
+def bench_cea(quick: bool) -> dict:
+    n = 20_000 if quick else 200_000
+    p = squeal.preset("paper-cea")["params"]
+    out = {}
+    for name, law in (("coulomb-basic", squeal.Coulomb(np.linspace(0, 0.8, n))),
+                      ("stribeck-basic", squeal.Stribeck(0.6, 0.3, np.linspace(0.01, 1.0, n)))):
+        squeal.cea(p, law)
+        w, r = best_of(lambda: squeal.cea(p, law), 3)
+        m = 2000 if quick else 10_000
+        J = squeal.jacobian(r.lin)[:m]
+        wl, ev = best_of(lambda: [np.linalg.eigvals(J[i]) for i in range(m)], 2)
+        # same answer: largest real parts agree
+        mx = np.array([e.real.max() for e in ev])
+        scale = np.abs(r.eig[:m]).max(axis=1)
+        agree = bool(np.all(np.abs(mx - r.max_real[:m]) <= 1e-7 * scale))
+        out[name] = {"points": n, "batched_points_per_s": n / w, "loop_points_per_s": m / wl,
+                     "speedup_over_loop": (n / w) / (m / wl), "agree": agree}
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# 3b, 4, 5, 6: through the pipeline
+# ---------------------------------------------------------------------------------------
+MAP_STUDY = """
+[study]
+name = "bench-map"
+analyses = ["cea"]
+[model]
+preset = "paper-cea"
+friction = "coulomb"
+[sweep]
+e = {{ start = -0.02, stop = 0.02, num = {ne} }}
+mu = {{ start = 0.0, stop = 0.8, num = {nmu} }}
+[cea]
+onset_axis = "mu"
+onsets = false
+"""
+
+TR_STUDY = """
+[study]
+name = "bench-dask"
+analyses = ["transient"]
+[model]
+preset = "paper-fig8"
+friction = "coulomb"
+[sweep]
+initial = {{ x2 = {offsets} }}
+[transient]
+t_end = {t_end}
+output_rate = 20000
+lyapunov = false
+[output]
+recordings = {rec}
+"""
+
+
+def run_cli(args, env=None) -> tuple[float, int, str]:
+    """Wall time, peak RSS of the process tree's largest child (KiB) and stderr."""
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True,
+                       env={**os.environ, **(env or {})})
+    w = time.perf_counter() - t0
+    if r.returncode != 0:
+        raise RuntimeError(f"pipeline {' '.join(args)} failed ({r.returncode}): {r.stderr[-2000:]}")
+    return w, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, r.stderr
+
+
+def bench_pipeline(quick: bool) -> dict:
+    out = {}
+    with tempfile.TemporaryDirectory() as d:
+        d = Path(d)
+        res = d / "res"
+        # a stability map end to end
+        ne, nmu = (10, 100) if quick else (1000, 1000)
+        (d / "map.toml").write_text(MAP_STUDY.format(ne=ne, nmu=nmu))
+        w, rss, _ = run_cli(["run", str(d / "map.toml"), "--results", str(res), "--quiet"])
+        out["cea_map"] = {"points": ne * nmu, "wall_s": w, "points_per_s": ne * nmu / w, "peak_rss_mib": rss / 1024}
+        # a 32-run transient study on 1 and 2 workers, then the same study again (all cached)
+        nrun = 4 if quick else 32
+        t_end = 0.01 if quick else 0.5
+        offsets = "[" + ", ".join(f"{1e-6 * (1 + k)}" for k in range(nrun)) + "]"
+        walls = {}
+        for workers in (1, 2):
+            (d / f"tr{workers}.toml").write_text(TR_STUDY.format(offsets=offsets, t_end=t_end, rec="true").replace(
+                "bench-dask", f"bench-dask-{workers}"))
+            w, _, err = run_cli(["run", str(d / f"tr{workers}.toml"), "--results", str(res), "--workers", str(workers), "--quiet"])
+            walls[workers] = w
+        import pandas as pd
+        tr = pd.read_parquet(res / "bench-dask-2" / "transient.parquet")
+        solver = float(tr["solver_wall_s"].sum())
+        task = float(tr["wall_s"].sum())
+        w_cached, _, _ = run_cli(["run", str(d / "tr2.toml"), "--results", str(res), "--quiet"])
+        out["dask"] = {"runs": nrun, "t_end_s": t_end, "wall_1_worker_s": walls[1], "wall_2_workers_s": walls[2],
+                       "speedup_2_over_1": walls[1] / walls[2], "solver_s_total": solver, "task_s_total": task,
+                       "overhead_per_run_s": (walls[2] * 2 - solver) / nrun, "cached_rerun_s": w_cached}
+        # logging: the same runs with and without their recordings, inside the task
+        from pipeline import tasks
+        from pipeline.study import load_study, transient_runs
+        st = load_study(d / "tr2.toml")
+        runs = transient_runs(st)[: (2 if quick else 8)]
+        tasks.transient_task("b", runs[0], True)
+        with_rec, _ = best_of(lambda: [tasks.transient_task("b", r, True) for r in runs], 2)
+        without, outs = best_of(lambda: [tasks.transient_task("b", r, False) for r in runs], 2)
+        one = tasks.transient_task("b", runs[-1], True)
+        rrd_bytes = len(one["rrd"])
+        import pandas as pd
+        from pipeline.store import atomic_write_parquet
+        big = pd.concat([pd.DataFrame([o["row"]]) for o in outs] * 100, ignore_index=True)
+        wp, _ = best_of(lambda: atomic_write_parquet(d / "x.parquet", big, {}), 3)
+        sim = sum(r.settings["t_end"] for r in runs)
+        out["logging"] = {"runs": len(runs), "with_recording_s": with_rec, "without_recording_s": without,
+                          "recording_overhead": with_rec / without - 1, "rrd_bytes_per_sim_s": rrd_bytes / runs[-1].settings["t_end"],
+                          "parquet_write_s_per_1000_rows": wp / len(big) * 1000, "sim_s": sim,
+                          "scheduling_and_logging_share_of_solver": (walls[2] * 2 - solver) / solver}
+        # memory of a worker during a 1-second run
+        code = textwrap.dedent(f"""
+            import resource, squeal
+            p = squeal.preset('paper-fig8')['params']
+            squeal.simulate(p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end={0.05 if quick else 1.0}, output_rate=50000),
+                            initial={{'x2': 4.6e-5}})
+            print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+        """)
+        base = subprocess.run([sys.executable, "-c", "import resource, squeal; print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"],
+                              capture_output=True, text=True).stdout.strip()
+        peak = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip()
+        out["memory"] = {"import_rss_mib": int(base) / 1024, "one_run_peak_rss_mib": int(peak) / 1024,
+                         "map_client_peak_rss_mib": out["cea_map"]["peak_rss_mib"]}
+    return out
+
+
+def fmt_table(r: dict) -> str:
+    L = [f"machine: {r['machine']['cpu']}, {r['machine']['cores']} cores, Python {r['machine']['python']}, "
+         f"numba {r['machine']['numba']}, numpy {r['machine']['numpy']} ({r['machine']['date']})", ""]
+    L.append("| transient case | solver | s per simulated s | us per step | ratio (peer / ours) |")
+    L.append("|---|---|---|---|---|")
+    for name, c in r["transient"].items():
+        m = c["mine"]
+        L.append(f"| {name} | squeal DP5 + events ({m['steps']} steps, {m['events']} events) | {m['s_per_sim_s']:.4f} | {m['us_per_step']:.3f} | 1 |")
+        for k, v in c["peers"].items():
+            if "skipped" in v:
+                L.append(f"| {name} | {k} | skipped: {v['skipped']} | | |")
+            else:
+                L.append(f"| {name} | {k}{' (no events)' if 'cyrk' in k else ' (events)'} | {v['s_per_sim_s']:.4f} | | {v['ratio_to_mine']:.1f} |")
+        b = c["bound"]
+        L.append(f"| {name} | evaluation bound: {b['evals_per_step']:.2f} evals/step x {b['rhs_eval_ns']:.1f} ns | {b['bound_s'] / c['t_end_s']:.4f} | | ours / bound = {b['solver_over_bound']:.2f} |")
+    L += ["", "| CEA | batched points/s | per-point eigvals loop points/s | speed-up | same answer |", "|---|---|---|---|---|"]
+    for name, c in r["cea"].items():
+        L.append(f"| {name} | {c['batched_points_per_s']:.3g} | {c['loop_points_per_s']:.3g} | {c['speedup_over_loop']:.1f} | {c['agree']} |")
+    if "pipeline" in r:
+        pp = r["pipeline"]
+        m, dk, lg, mem = pp["cea_map"], pp["dask"], pp["logging"], pp["memory"]
+        L += ["", "| pipeline | value |", "|---|---|",
+              f"| {m['points']}-point stability map through `pipeline run` | {m['wall_s']:.1f} s ({m['points_per_s']:.3g} points/s, client peak RSS {m['peak_rss_mib']:.0f} MiB) |",
+              f"| {dk['runs']} transient runs of {dk['t_end_s']} s, 1 worker | {dk['wall_1_worker_s']:.1f} s |",
+              f"| same, 2 workers | {dk['wall_2_workers_s']:.1f} s (speed-up {dk['speedup_2_over_1']:.2f}) |",
+              f"| same study again, all cached | {dk['cached_rerun_s']:.1f} s |",
+              f"| scheduling + logging + start-up per run (2 workers) | {dk['overhead_per_run_s']:.3f} s |",
+              f"| recording overhead inside a task | {100 * lg['recording_overhead']:.1f} % |",
+              f"| .rrd size per simulated second | {lg['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |",
+              f"| Parquet write per 1000 transient rows | {1000 * lg['parquet_write_s_per_1000_rows']:.1f} ms |",
+              f"| peak RSS: import / one 1-s run | {mem['import_rss_mib']:.0f} / {mem['one_run_peak_rss_mib']:.0f} MiB |"]
+    return "\n".join(L)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks")
+    ap.add_argument("--quick", action="store_true", help="tiny sizes: checks that every case still runs")
+    ap.add_argument("--no-pipeline", action="store_true", help="skip the cases that go through `pipeline run`")
+    a = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    r = {"quick": a.quick, "machine": machine(), "transient": bench_transient(a.quick), "cea": bench_cea(a.quick)}
+    if not a.no_pipeline:
+        r["pipeline"] = bench_pipeline(a.quick)
+    r["total_s"] = time.perf_counter() - t0
+    table = fmt_table(r)
+    print(table)
+    OUT.mkdir(parents=True, exist_ok=True)
+    name = "quick.json" if a.quick else "latest.json"
+    (OUT / name).write_text(json.dumps(r, indent=2, default=float) + "\n")
+    if not a.quick:
+        (OUT / "latest.md").write_text(table + "\n")
+    print(f"\nwritten {OUT / name} ({r['total_s']:.0f} s)")
+    bad = [f"{k}: {n}" for k, c in r["transient"].items() for n, ok in c["agree"].items() if not ok]
+    bad += [f"cea {k}" for k, c in r["cea"].items() if not c["agree"]]
+    if bad:
+        print("DISAGREE: " + ", ".join(bad), file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
