@@ -34,7 +34,7 @@ screenshots: $(STAMP)
 
 # Every study of the paper (issue 4), on 2 workers.
 paper: $(STAMP)
-	for f in studies/paper/*.toml; do $(BIN)/pipeline run $$f || exit $$?; done
+	$(BIN)/pipeline run studies/paper/
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -88,19 +88,93 @@ def cmd_validate(a) -> int:
     return 0
 
 
+def _study_files(arg: str, studies_dir: str, sets) -> list[Study]:
+    """One study, or every study file of a folder (all validated before any runs)."""
+    p = Path(arg)
+    if p.is_dir():
+        files = sorted(p.glob("*.toml"))
+        if not files:
+            raise StudyError(arg, "", "no study files (*.toml) in this folder")
+        studies = [load_study(f, sets) for f in files]
+        names = [s.name for s in studies]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise StudyError(arg, "study.name", f"two study files share the name {sorted(dup)[0]!r}")
+        return studies
+    return [_resolve_study(arg, studies_dir, sets)]
+
+
+class _Client:
+    """The Dask client, started on first need and shared by the studies of one command."""
+
+    def __init__(self, a):
+        self.a, self.client, self.where = a, None, None
+
+    def get(self):
+        if self.client is None:
+            from .execute import make_client
+            self.client, self.where = make_client(self.a.workers, self.a.scheduler)
+        return self.client
+
+    def close(self):
+        if self.client is not None:
+            try:
+                cluster = self.client.cluster
+                self.client.close()
+                if cluster is not None:
+                    cluster.close()
+            except Exception:
+                pass
+
+
 def cmd_run(a) -> int:
     from .plan import make_plan
+    from .store import ResultStore
+    from .tasks import UNITS
+
+    if a.workers < 1:
+        return _err(f"--workers {a.workers}: must be >= 1")
+    studies = _study_files(a.study, a.studies, a.set)
+    if a.dry_run:
+        total = 0.0
+        for st in studies:
+            plan = make_plan(st, ResultStore(a.results, st.name, UNITS), force=a.force)
+            print(plan.summary(a.workers))
+            total += plan.estimate_s(a.workers)
+        if len(studies) > 1:
+            print(f"{len(studies)} studies, estimated {total:.0f} s in all (rough)")
+        return 0
+    holder = _Client(a)
+    codes = []
+    old = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        for st in studies:
+            code = _run_one(a, st, holder)
+            codes.append(code)
+            if code in (2, 130):
+                break
+    finally:
+        signal.signal(signal.SIGTERM, old)
+        holder.close()
+    if 130 in codes:
+        return 130
+    if 2 in codes:
+        return 2
+    return 1 if 1 in codes else 0
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _run_one(a, st: Study, holder: _Client) -> int:
+    from .execute import Counts, Progress, run_plan
+    from .plan import make_plan
+    from .report import write_study_recording
     from .store import ResultStore, StudyLocked
     from .tasks import UNITS
 
-    st = _resolve_study(a.study, a.studies, a.set)
-    if a.workers < 1:
-        return _err(f"--workers {a.workers}: must be >= 1")
     store = ResultStore(a.results, st.name, UNITS)
-    plan = make_plan(st, store, force=a.force)
-    if a.dry_run:
-        print(plan.summary(a.workers))
-        return 0
     try:
         store.lock()
     except StudyLocked as e:
@@ -111,16 +185,8 @@ def cmd_run(a) -> int:
                 "host": platform.node(), "started": _now(), "finished": None, "state": "running",
                 "command": " ".join(["pipeline"] + sys.argv[1:])}
     interrupted = False
-
-    def on_term(signum, frame):
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGTERM, on_term)
-    client = None
-    from .execute import Counts, Progress, make_client, run_plan
-    from .report import write_study_recording
-
     counts = Counts()
+    plan = None
     try:
         store.flush()  # rows journaled by an interrupted earlier run
         plan = make_plan(st, store, force=a.force)
@@ -129,37 +195,27 @@ def cmd_run(a) -> int:
         counts.cached = (len(plan.chunks) - len(plan.todo_chunks)) + len(plan.cached_runs)
         progress = Progress(counts, quiet=a.quiet)
         print(plan.summary(a.workers), file=sys.stderr)
+        manifest["cluster"] = None
         if plan.todo_chunks or plan.todo_runs:
-            client, where = make_client(a.workers, a.scheduler)
-            manifest["cluster"] = where
+            client = holder.get()
+            manifest["cluster"] = holder.where
             manifest["workers"] = len(client.scheduler_info()["workers"])
             progress.update(force=True)
             run_plan(plan, store, client, counts, progress)
-        else:
-            manifest["cluster"] = None
         progress.close()
         write_study_recording(plan, store)
     except KeyboardInterrupt:
         interrupted = True
         store.flush()
     finally:
-        signal.signal(signal.SIGTERM, old)
-        if client is not None:
-            try:
-                cluster = client.cluster
-                client.close()
-                if cluster is not None:
-                    cluster.close()
-            except Exception:
-                pass
-        failed_cached = len(plan.failed_runs)
         manifest.update({"finished": _now(), "state": "interrupted" if interrupted else "finished",
                          "runs": {"total": counts.total, "done": counts.done, "skipped": counts.cached,
-                                  "failed": counts.failed, "failed_cached": failed_cached}})
+                                  "failed": counts.failed,
+                                  "failed_cached": len(plan.failed_runs) if plan is not None else 0}})
         store.write_text(store.manifest_path, json.dumps(manifest, indent=2) + "\n")
         store.unlock()
     if interrupted:
-        print(f"\ninterrupted: finished runs are kept in {store.dir}. Resume with:\n  pipeline run {st.source}"
+        print(f"\ninterrupted: finished runs are kept in {store.dir}. Resume with:\n  pipeline run {a.study}"
               + (f" --results {a.results}" if a.results != DEFAULT_RESULTS else ""), file=sys.stderr)
         return 130
     print(f"results in {store.dir}: {counts.done} done, {counts.cached} cached, {counts.failed} failed", file=sys.stderr)
@@ -262,7 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--results", default=DEFAULT_RESULTS, help="results folder (default: results/); a study writes DIR/<study name>/")
 
     p = sub.add_parser("run", help="run a study", description="Expand a study into runs and compute the missing ones on Dask.")
-    p.add_argument("study", help="study file (or the name of a study in studies/)")
+    p.add_argument("study", help="study file, a folder of study files (run in turn on one cluster), or the name of a study in studies/")
     p.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
     p.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://127.0.0.1:8786")
     p.add_argument("--force", action="store_true", help="recompute runs that already have results")

@@ -180,11 +180,22 @@ def envelope(t: np.ndarray, x: np.ndarray, n_blocks: int = 40) -> tuple[np.ndarr
 
 
 def growth_rate(t: np.ndarray, env: np.ndarray) -> float:
-    """Least-squares slope of log(envelope) [1/s]: comparable to the CEA real part."""
-    good = env > 0
-    if good.sum() < 3:
+    """Least-squares slope of log(envelope) [1/s], comparable to the CEA real part: over the
+    growth phase (until the envelope first reaches half its maximum) when the motion grows,
+    else over the whole decay down to 1e-6 of its start."""
+    env = np.asarray(env, float)
+    if len(env) < 3 or not np.any(env > 0):
         return math.nan
-    return float(np.polyfit(t[good], np.log(env[good]), 1)[0])
+    k = int(np.argmax(env))
+    if k >= 2:  # growing first
+        stop = int(np.argmax(env >= 0.5 * env[k])) + 1
+        sel = np.arange(len(env)) < max(stop, 3)
+    else:
+        sel = np.ones(len(env), bool)
+    sel &= env > 1e-6 * env.max()
+    if sel.sum() < 3:
+        return math.nan
+    return float(np.polyfit(t[sel], np.log(env[sel]), 1)[0])
 
 
 @dataclass(frozen=True)

@@ -127,11 +127,14 @@ def _crit(zeta: float, k: float, m: float) -> float:
 #   homogeneous in it); the Stribeck CEA does (through F_c*), and the transient amplitudes
 #   scale with it.
 # * paper-cea: all damping 0, as the paper states for Sect. 3.2.
-# * transient sets (paper-fig7, -fig8, -fig11): c1 = 0 so that the uncoupled x1 mode keeps
-#   the undamped "stable beating" of Fig. 7a; c2, c3, c_r give 0.5 % of critical damping of
-#   each normal/rotational spring on its own mass, so that x2, x3 and theta decay to the
-#   equilibrium as Fig. 7a's text says; c_c = 0 (the paper's Eq. 5 C matrix has c_c, its
-#   numbers none).
+# * paper-fig7: c1 = 0 so that the uncoupled x1 mode keeps the undamped "stable beating" of
+#   Fig. 7a; c2, c3, c_r give 0.5 % of critical damping of each normal/rotational spring on
+#   its own mass, so that x2, x3 and theta decay to the equilibrium as Fig. 7a's text says.
+# * paper-fig8, paper-fig11: all damping 0.  Sect. 4.2 gives none, and it matters: with the
+#   0.5 % of paper-fig7 the contact-loss motion of Fig. 8 dies out within 0.1 s (the linearised
+#   system is stable at every mu), while undamped it goes on separating, with a broadband
+#   spectrum and a positive Lyapunov exponent, as the paper shows.
+# * c_c = 0 everywhere (Eq. 5 has contact damping, the paper's numbers none).
 # * v0 = 2 m/s everywhere: the value of Sect. 3.2/4.3 for the Stribeck runs.
 # * Friction defaults: Coulomb mu (0.5 for the CEA set, the root-locus value of Fig. 5;
 #   0.4 for Fig. 7-11); Stribeck mu_s 0.6, mu_k 0.3, gamma 0.1 s/m (Sect. 3.2).
@@ -149,7 +152,7 @@ def _fig8(k2_ratio: float, k3_ratio: float) -> Params:
     k_c = 5e7
     m_p, m_d, I, k2, k3, k_r = 0.4, 0.5, 5e-4, k2_ratio * k_c, k3_ratio * k_c, 3e5
     return Params(m_p=m_p, m_d=m_d, I=I, h=0.03, e=-0.006, k1=0.2 * k_c, k2=k2, k3=k3,
-                  k_r=k_r, k_c=k_c, l0=1e-4, v0=2.0, **_transient_damping(m_p, m_d, I, k2, k3, k_r))
+                  k_r=k_r, k_c=k_c, l0=1e-4, v0=2.0)
 
 
 PRESETS: dict[str, dict[str, Any]] = {
