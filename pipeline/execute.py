@@ -111,6 +111,7 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
         futures[f] = ("transient", r)
 
     last_flush = time.monotonic()
+    flush_cost = 0.0
     for fut in as_completed(list(futures)):
         kind, item = futures.pop(fut)
         try:
@@ -148,8 +149,12 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
                 counts.failures.append((f"run {item.run_id}", f"{row['status']}: {row['message']}"))
                 progress.failure(f"run {item.run_id}", f"{row['status']}: {row['message']}")
         progress.update()
-        if time.monotonic() - last_flush > FLUSH_EVERY_S:
+        # merging rewrites the tables: keep it to a small share of the run (the journal is
+        # already safe on disk; merging only makes the rows visible in the table files)
+        if time.monotonic() - last_flush > max(FLUSH_EVERY_S, 10 * flush_cost):
+            t0 = time.monotonic()
             store.flush()
+            flush_cost = time.monotonic() - t0
             last_flush = time.monotonic()
     store.flush()
     if plan.runs:

@@ -226,37 +226,42 @@ def run_recording(study_name: str, run_id: str, res: squeal.TransientResult, dia
     rec.log(IN_CONTACT, rr.SeriesLines(colors=COLORS[4], names="in contact (1/0)"), static=True)
     rec.send_columns(IN_CONTACT, indexes=[t], columns=rr.Scalars.columns(scalars=res.contact.astype(float)))
 
-    # states and events at their exact times
-    def fr_state(f):
-        return {1: "slip+", -1: "slip-", 0: "stick"}[int(f)]
-    rec.set_time(TIMELINE, duration=0.0)
-    rec.log(STATE_CONTACT, rr.StateChange(state="contact" if res.contact[0] else "separated"))
+    # states and events at their exact times, columnar like the series
+    ev_t = np.asarray(res.events.t, float)
+    kinds = [str(k) for k in res.events.kind]
+    if len(ev_t):
+        rec.send_columns(EVENTS, indexes=[rr.TimeColumn(TIMELINE, duration=ev_t)],
+                         columns=rr.TextLog.columns(text=[f"{k} at t = {te:.9f} s" for k, te in zip(kinds, ev_t)],
+                                                    level=["WARN" if k in ("separation", "stick") else "INFO" for k in kinds]))
+    is_c = np.array([k in ("separation", "recontact") for k in kinds], bool)
+    c_t = np.r_[0.0, ev_t[is_c]]
+    c_s = ["contact" if res.contact[0] else "separated"] + ["separated" if k == "separation" else "contact"
+                                                           for k in np.asarray(kinds, dtype=object)[is_c]]
+    rec.send_columns(STATE_CONTACT, indexes=[rr.TimeColumn(TIMELINE, duration=c_t)], columns=rr.StateChange.columns(state=c_s))
+    # friction state after each friction event: stick, or the slip direction read from the next sample
+    f_t, f_s = [0.0], []
     exact = res.options.regularization == "switch"
-    rec.log(STATE_FRICTION, rr.StateChange(state=fr_state(res.fstate[0]) if exact else ("slip+" if res["v_r"][0] >= 0 else "slip-")))
-    sign = 1 if res["v_r"][0] >= 0 else -1
-    for te, kind in zip(res.events.t, res.events.kind):
-        rec.set_time(TIMELINE, duration=float(te))
-        level = "WARN" if kind in ("separation", "stick") else "INFO"
-        rec.log(EVENTS, rr.TextLog(f"{kind} at t = {te:.9f} s", level=level))
-        if kind in ("separation", "recontact"):
-            rec.log(STATE_CONTACT, rr.StateChange(state="separated" if kind == "separation" else "contact"))
-        elif kind == "stick":
-            rec.log(STATE_FRICTION, rr.StateChange(state="stick"))
-        elif kind in ("slip", "reversal"):
-            sign = -sign if kind == "reversal" else sign
-            # the direction after a slip/reversal event: read it from the next sample
-            i = min(int(np.searchsorted(res.t, te)) + 1, len(res.t) - 1)
-            vr = res["v_r"][i]
-            rec.log(STATE_FRICTION, rr.StateChange(state="slip+" if vr >= 0 else "slip-"))
-    rec.reset_time()
+    f_s.append({1: "slip+", -1: "slip-", 0: "stick"}[int(res.fstate[0])] if exact else ("slip+" if res["v_r"][0] >= 0 else "slip-"))
+    fr = ~is_c
+    if fr.any():
+        i = np.minimum(np.searchsorted(res.t, ev_t[fr]) + 1, len(res.t) - 1)
+        vr = res["v_r"][i]
+        for te, k, v in zip(ev_t[fr], np.asarray(kinds, dtype=object)[fr], vr):
+            f_t.append(float(te))
+            f_s.append("stick" if k == "stick" else ("slip+" if v >= 0 else "slip-"))
+    rec.send_columns(STATE_FRICTION, indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(f_t))],
+                     columns=rr.StateChange.columns(state=f_s))
 
-    # spectra over the analysis window
+    # spectra over the analysis window, up to 4x the highest dominant DOF frequency (>= 2 kHz)
+    fd = [f for f in diag.dof_frequency_hz.values() if math.isfinite(f)]
+    fmax = max(2000.0, 4.0 * max(fd)) if fd else math.inf
     for k, d in enumerate(squeal.DOFS):
         sp = diag.spectra.get(d)
         if sp is None or len(sp.frequency_hz) == 0:
             continue
-        rec.log(SPECTRUM[d], rr.BarChart(sp.amplitude, abscissa=sp.frequency_hz, widths=np.full(len(sp.amplitude), sp.resolution_hz),
-                                         color=COLORS[k]), static=True)
+        keep = sp.frequency_hz <= fmax
+        rec.log(SPECTRUM[d], rr.BarChart(sp.amplitude[keep], abscissa=sp.frequency_hz[keep],
+                                         widths=np.full(int(keep.sum()), sp.resolution_hz), color=COLORS[k]), static=True)
     # phase portrait of x1 over the analysis window
     i0 = int(np.searchsorted(res.t, diag.window[0])) if math.isfinite(diag.window[0]) else 0
     x = (res.y[i0:, 0] - res.x_eq[0]) * 1e6

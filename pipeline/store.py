@@ -19,6 +19,7 @@ import uuid
 from pathlib import Path
 from typing import Iterable
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -202,13 +203,15 @@ def _merge(frames: list[pd.DataFrame], table: str) -> pd.DataFrame:
     frames = [f for f in frames if f is not None and not f.empty]
     if not frames:
         return pd.DataFrame()
-    seen: set = set()
-    kept = []
-    for f in reversed(frames):  # newest first
-        mask = ~f[key].isin(seen)
-        seen |= set(f[key].unique())
-        kept.append(f[mask])
-    out = pd.concat(list(reversed(kept)), ignore_index=True)
+    if len(frames) == 1:
+        return frames[0].reset_index(drop=True)
+    ids = pd.concat([pd.Series(pd.unique(f[key])) for f in frames], ignore_index=True)
+    if not ids.duplicated().any():  # the common case: every run in one frame only
+        return pd.concat(frames, ignore_index=True)
+    gen = np.concatenate([np.full(len(f), i) for i, f in enumerate(frames)])
+    out = pd.concat(frames, ignore_index=True)
+    newest = pd.Series(gen).groupby(out[key].to_numpy()).transform("max").to_numpy()
+    out = out[gen == newest]
     return out.drop_duplicates(subset=list(KEYS[table]), keep="last", ignore_index=True)
 
 

@@ -415,17 +415,28 @@ def cea_plan(study: Study) -> CEAPlan:
 
 
 def cea_run_ids(friction: str, cols: dict[str, np.ndarray]) -> np.ndarray:
-    """run_id of each CEA point, the same as `run_id()` of its canonical description."""
+    """run_id of each CEA point: a hash of the friction law, the model version and the IEEE
+    bytes of its parameters in sorted-name order (-0.0 counted as 0.0).  Vectorised: a
+    million points take about a second."""
     keys = sorted(cols)
     n = len(next(iter(cols.values())))
+    vals = np.empty((n, len(keys)), dtype="<f8")
+    for j, k in enumerate(keys):
+        vals[:, j] = np.asarray(cols[k], float) + 0.0
+    head = json.dumps({"analysis": "cea", "friction": friction, "keys": keys, "v": squeal.MODEL_VERSION},
+                      sort_keys=True).encode()
+    raw = vals.tobytes()
+    width = vals.shape[1] * 8
     out = np.empty(n, dtype=object)
-    head = '{"analysis":"cea","friction":' + json.dumps(friction) + ',"model":{'
-    tail = '},"v":' + json.dumps(squeal.MODEL_VERSION) + "}"
-    reprs = [[json.dumps(float(x)) for x in cols[k]] for k in keys]
+    sha = hashlib.sha256
     for i in range(n):
-        body = ",".join(f'"{k}":{reprs[j][i]}' for j, k in enumerate(keys))
-        out[i] = hashlib.sha256((head + body + tail).encode()).hexdigest()[:16]
+        out[i] = sha(head + raw[i * width:(i + 1) * width]).hexdigest()[:16]
     return out
+
+
+def cea_point_id(friction: str, model: dict[str, float]) -> str:
+    """run_id of one CEA point from its parameters (the scalar form of `cea_run_ids`)."""
+    return str(cea_run_ids(friction, {k: np.array([v]) for k, v in model.items()})[0])
 
 
 # ---------------------------------------------------------------------------------------

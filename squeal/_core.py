@@ -261,6 +261,20 @@ def select_initial_step(y, K, p, law, lp, reg, eps, contact, fstate, t_span, rto
 
 
 @njit(cache=True, inline="always")
+def store_sample(ys, ds, ms, k, y, p, law, lp, reg, eps, contact, fstate):
+    """Sample k: the state, the derived quantities (physical, clamped F_c) and the modes."""
+    for i in range(8):
+        ys[k, i] = y[i]
+    d_r, v_r, Fc, Ff = forces(y, p, law, lp, reg, eps, contact, fstate, True)
+    ds[k, 0] = d_r
+    ds[k, 1] = v_r
+    ds[k, 2] = Fc
+    ds[k, 3] = Ff
+    ms[k, 0] = contact
+    ms[k, 1] = fstate
+
+
+@njit(cache=True, inline="always")
 def dp_step(y, h, p, law, lp, reg, eps, contact, fstate, K, ytmp, ynew):
     """One Dormand-Prince step from y (K[0] = f(y)) of size h: fills K[1:7] and ynew."""
     for i in range(8):
@@ -318,15 +332,7 @@ def integrate(y0, contact, fstate, t0, t1, p, law, lp, reg, eps, rtol, atol, h_i
 
     # samples at t0 itself
     while k_out < n_out and t_out[k_out] <= t0:
-        for i in range(8):
-            ys[k_out, i] = y[i]
-        d_r, v_r, Fc, Ff = forces(y, p, law, lp, reg, eps, contact, fstate)
-        ds[k_out, 0] = d_r
-        ds[k_out, 1] = v_r
-        ds[k_out, 2] = Fc
-        ds[k_out, 3] = Ff
-        ms[k_out, 0] = contact
-        ms[k_out, 1] = fstate
+        store_sample(ys, ds, ms, k_out, y, p, law, lp, reg, eps, contact, fstate)
         k_out += 1
 
     if h_init > 0:
@@ -453,15 +459,7 @@ def integrate(y0, contact, fstate, t0, t1, p, law, lp, reg, eps, rtol, atol, h_i
         while k_out < n_out and t_out[k_out] <= t_b:
             th = (t_out[k_out] - t) / h
             dense(y, h, Q, th, ytmp)
-            for i in range(8):
-                ys[k_out, i] = ytmp[i]
-            d_r, v_r, Fc, Ff = forces(ytmp, p, law, lp, reg, eps, contact, fstate, True)
-            ds[k_out, 0] = d_r
-            ds[k_out, 1] = v_r
-            ds[k_out, 2] = Fc
-            ds[k_out, 3] = Ff
-            ms[k_out, 0] = contact
-            ms[k_out, 1] = fstate
+            store_sample(ys, ds, ms, k_out, ytmp, p, law, lp, reg, eps, contact, fstate)
             k_out += 1
 
         if best < 0:

@@ -236,3 +236,21 @@ def test_failed_run_is_recorded_and_study_goes_on(tmp_path, capsys):
     # a numerical failure is a result: it is cached, and the study still exits 1
     assert main(["run", str(study), "--results", str(tmp_path / "res"), "--quiet"]) == 1
     assert "0 done, 2 cached" in capsys.readouterr().err
+
+
+def test_serve_offers_the_recordings_as_one_dataset(ran_studies):
+    import rerun as rr
+    d = ran_studies["results"]
+    port = _free_port()
+    p = subprocess.Popen([sys.executable, "-m", "pipeline", "serve", str(ran_studies["transient"]), "--results", str(d),
+                          "--port", str(port)], start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, env={**os.environ, "CI": "1"})
+    try:
+        line = p.stdout.readline()
+        assert f"127.0.0.1:{port}" in line and "3 recordings" in line
+        client = rr.catalog.CatalogClient(f"rerun+http://127.0.0.1:{port}")
+        ds = client.get_dataset("t-tr")
+        st = S.load_study(ran_studies["transient"])
+        assert sorted(ds.segment_ids()) == sorted(r.run_id for r in S.transient_runs(st))
+    finally:
+        _stop([p])

@@ -129,13 +129,19 @@ def test_run_ids_are_stable_and_shared_between_studies(tmp_path):
     assert out.split(",") == [r.run_id for r in S.transient_runs(a)]
 
 
-def test_cea_run_ids_equal_the_canonical_hash():
+def test_cea_run_ids_depend_on_the_parameters_only():
     st = S.validate(__import__("tomllib").loads(GOOD), "g.toml")
     cp = S.cea_plan(st)
-    i = 4
-    payload = {"analysis": "cea", "friction": "stribeck", "v": squeal.MODEL_VERSION,
-               "model": {k: float(v[i]) for k, v in cp.columns.items()}}
-    assert cp.run_id[i] == S.run_id(payload)
+    assert len(set(cp.run_id)) == cp.n  # every point its own key
+    for i in range(cp.n):  # the batch key equals the key of the point computed on its own
+        assert cp.run_id[i] == S.cea_point_id("stribeck", {k: float(v[i]) for k, v in cp.columns.items()})
+    # the same point from another study with another sweep has the same key
+    other = S.validate(__import__("tomllib").loads(GOOD.replace("k2 = [5e7, 1e8]", "k2 = [1e8]")), "o.toml")
+    assert set(S.cea_plan(other).run_id) < set(cp.run_id)
+    # -0.0 and 0.0 are one value; friction law and model version are part of the key
+    m = {k: float(v[0]) for k, v in cp.columns.items()}
+    assert S.cea_point_id("stribeck", {**m, "c1": -0.0}) == S.cea_point_id("stribeck", {**m, "c1": 0.0})
+    assert S.cea_point_id("stribeck", m) != S.cea_point_id("stribeck", {**m, "c1": 1e-300})
 
 
 def test_resolved_study_round_trips(tmp_path):

@@ -1,0 +1,51 @@
+"""`make screenshots`: a run recording and a stability map rendered by the real Rerun viewer
+(headless, software Vulkan) into docs/, for the README.
+
+    python -m pipeline.screenshots [--results DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from .cli import main as pipeline
+from .viewer import VULKAN_PACKAGES, HeadlessViewer, vulkan_available
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m pipeline.screenshots")
+    ap.add_argument("--results", default="results")
+    ap.add_argument("--out", default=str(ROOT / "docs"))
+    a = ap.parse_args(argv)
+    if not vulkan_available():
+        print(f"error: the viewer needs Vulkan: apt-get install {VULKAN_PACKAGES}", file=sys.stderr)
+        return 2
+    res = Path(a.results)
+    for study in ("studies/demo.toml", "studies/paper/fig05a-coulomb-e.toml"):
+        code = pipeline(["run", str(ROOT / study), "--results", str(res), "--quiet"])
+        if code not in (0, 1):
+            return code
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    runs = sorted((res / "demo" / "recordings").glob("*.rrd"), key=lambda p: p.stat().st_size)
+    import pandas as pd
+    tr = pd.read_parquet(res / "demo" / "transient.parquet")
+    sep = tr.sort_values("n_separations").iloc[-1]["run_id"]  # the run that separates most
+    shots = [(res / "demo" / "recordings" / f"{sep}.rrd", out / "run.png"),
+             (res / "fig05a-coulomb-e" / "study.rrd", out / "stability-map.png")]
+    with HeadlessViewer() as v:
+        for rrd, png in shots:
+            v.open(rrd)
+            time.sleep(2.0)  # let the connection notice fade
+            v.screenshot(png)
+            print(f"{png}  <-  {rrd}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,51 @@
+"""The result store: atomic journaled writes and merging without duplicates."""
+
+import numpy as np
+import pandas as pd
+
+from pipeline.store import ResultStore, _merge
+
+
+def rows(ids, value, modes=1):
+    return pd.DataFrame({"run_id": np.repeat(ids, modes), "mode": np.tile(np.arange(modes), len(ids)),
+                         "real": float(value)})
+
+
+def test_merge_keeps_the_newest_rows_of_a_run():
+    old = rows(["a", "b", "c"], 1.0, modes=4)
+    new = rows(["b"], 2.0, modes=4)
+    newer = rows(["c", "d"], 3.0, modes=4)
+    m = _merge([old, new, newer], "cea")
+    assert len(m) == 16 and not m.duplicated(["run_id", "mode"]).any()
+    assert m.groupby("run_id")["real"].first().to_dict() == {"a": 1.0, "b": 2.0, "c": 3.0, "d": 3.0}
+    # a run recomputed with fewer rows loses its old extra rows
+    m = _merge([rows(["a"], 1.0, modes=4), rows(["a"], 5.0, modes=2)], "cea")
+    assert len(m) == 2 and (m["real"] == 5.0).all()
+
+
+def test_add_journals_and_flush_merges(tmp_path):
+    st = ResultStore(tmp_path, "s", {"real": "1/s"})
+    st.add("cea", rows(["a", "b"], 1.0, modes=4))
+    assert not st.table_path("cea").exists() and len(st.read("cea")) == 8  # readable from the journal
+    st.flush()
+    assert len(pd.read_parquet(st.table_path("cea"))) == 8 and not (tmp_path / "s" / "parts").exists()
+    st.add("cea", rows(["b", "c"], 2.0, modes=4))
+    st.flush()
+    t = pd.read_parquet(st.table_path("cea"))
+    assert len(t) == 12 and t.groupby("run_id")["real"].first().to_dict() == {"a": 1.0, "b": 2.0, "c": 2.0}
+    assert not list((tmp_path / "s").glob(".*.tmp"))  # no temporary files left
+
+
+def test_lock_refuses_a_second_writer_and_clears_a_stale_lock(tmp_path):
+    import os
+    import pytest
+    from pipeline.store import StudyLocked
+    a = ResultStore(tmp_path, "s")
+    a.lock()
+    with pytest.raises(StudyLocked, match=str(os.getpid())):
+        ResultStore(tmp_path, "s").lock()
+    a.unlock()
+    (tmp_path / "s" / ".lock").write_text("999999999")  # a process that does not exist
+    b = ResultStore(tmp_path, "s")
+    b.lock()
+    b.unlock()
