@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import resource
@@ -222,7 +221,7 @@ initial = {{ x2 = {offsets} }}
 [transient]
 t_end = {t_end}
 output_rate = 20000
-lyapunov = false
+lyapunov = true
 [output]
 recordings = {rec}
 """
@@ -248,30 +247,35 @@ def bench_pipeline(quick: bool) -> dict:
         ne, nmu = (10, 100) if quick else (1000, 1000)
         (d / "map.toml").write_text(MAP_STUDY.format(ne=ne, nmu=nmu))
         w, rss, _ = run_cli(["run", str(d / "map.toml"), "--results", str(res), "--quiet"])
-        out["cea_map"] = {"points": ne * nmu, "wall_s": w, "points_per_s": ne * nmu / w, "peak_rss_mib": rss / 1024}
+        out["cea_map"] = {"points": ne * nmu, "wall_s": w, "points_per_s": ne * nmu / w,
+                          "peak_rss_mib": rss / 1024}  # the largest process of the run (client or worker)
         # a 32-run transient study on 1 and 2 workers, then the same study again (all cached)
         nrun = 4 if quick else 32
-        t_end = 0.01 if quick else 0.5
+        t_end = 0.01 if quick else 2.0  # about 0.5 s of work per run with the Lyapunov exponent
         offsets = "[" + ", ".join(f"{1e-6 * (1 + k)}" for k in range(nrun)) + "]"
-        walls = {}
+        walls, phases = {}, {}
         for workers in (1, 2):
             (d / f"tr{workers}.toml").write_text(TR_STUDY.format(offsets=offsets, t_end=t_end, rec="true").replace(
                 "bench-dask", f"bench-dask-{workers}"))
             w, _, err = run_cli(["run", str(d / f"tr{workers}.toml"), "--results", str(res), "--workers", str(workers), "--quiet"])
             walls[workers] = w
+            phases[workers] = json.loads((res / f"bench-dask-{workers}" / "manifest.json").read_text())["compute_s"]
         import pandas as pd
         tr = pd.read_parquet(res / "bench-dask-2" / "transient.parquet")
         solver = float(tr["solver_wall_s"].sum())
         task = float(tr["wall_s"].sum())
         w_cached, _, _ = run_cli(["run", str(d / "tr2.toml"), "--results", str(res), "--quiet"])
         out["dask"] = {"runs": nrun, "t_end_s": t_end, "wall_1_worker_s": walls[1], "wall_2_workers_s": walls[2],
-                       "speedup_2_over_1": walls[1] / walls[2], "solver_s_total": solver, "task_s_total": task,
+                       "speedup_2_over_1": walls[1] / walls[2], "compute_1_worker_s": phases[1],
+                       "compute_2_workers_s": phases[2], "compute_speedup_2_over_1": phases[1] / phases[2],
+                       "solver_s_total": solver, "task_s_total": task,
                        "overhead_per_run_s": (walls[2] * 2 - solver) / nrun, "cached_rerun_s": w_cached}
         # logging: the same runs with and without their recordings, inside the task
         from pipeline import tasks
         from pipeline.study import load_study, transient_runs
         st = load_study(d / "tr2.toml")
-        runs = transient_runs(st)[: (2 if quick else 8)]
+        runs = [r.__class__(r.run_id, r.friction, r.model, {**r.settings, "lyapunov": False, "t_end": 0.5 if not quick else 0.01})
+                for r in transient_runs(st)[: (2 if quick else 8)]]
         tasks.transient_task("b", runs[0], True)
         with_rec, _ = best_of(lambda: [tasks.transient_task("b", r, True) for r in runs], 2)
         without, outs = best_of(lambda: [tasks.transient_task("b", r, False) for r in runs], 2)
@@ -287,18 +291,26 @@ def bench_pipeline(quick: bool) -> dict:
                           "parquet_write_s_per_1000_rows": wp / len(big) * 1000, "sim_s": sim,
                           "scheduling_and_logging_share_of_solver": (walls[2] * 2 - solver) / solver}
         # memory of a worker during a 1-second run
+        # VmHWM, not ru_maxrss: Linux carries ru_maxrss across exec, so a child would report
+        # this (large) benchmark process's peak
+        hwm = "print(next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')))"
         code = textwrap.dedent(f"""
-            import resource, squeal
+            import squeal
+            from pipeline import tasks
+            from pipeline.study import TransientRun
             p = squeal.preset('paper-fig8')['params']
-            squeal.simulate(p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end={0.05 if quick else 1.0}, output_rate=50000),
-                            initial={{'x2': 4.6e-5}})
-            print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
-        """)
-        base = subprocess.run([sys.executable, "-c", "import resource, squeal; print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"],
-                              capture_output=True, text=True).stdout.strip()
-        peak = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip()
-        out["memory"] = {"import_rss_mib": int(base) / 1024, "one_run_peak_rss_mib": int(peak) / 1024,
-                         "map_client_peak_rss_mib": out["cea_map"]["peak_rss_mib"]}
+            run = TransientRun('mem', 'coulomb', {{**p.as_dict(), 'mu': 0.4}},
+                               {{'t_end': {0.05 if quick else 1.0}, 'output_rate': 50000.0, 'rtol': 1e-8, 'atol': 1e-12,
+                                 'regularization': 'tanh', 'epsilon': 1e4, 'transient_fraction': 0.5, 'lyapunov': True,
+                                 'max_steps': 50000000, 'initial': {{'x2': 4.6e-5}}}})
+            tasks.transient_task('mem', run, True)
+        """) + hwm
+        base = subprocess.run([sys.executable, "-c", "import squeal\n" + hwm], capture_output=True, text=True).stdout.strip()
+        peak = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        if peak.returncode != 0:
+            raise RuntimeError(peak.stderr[-2000:])
+        out["memory"] = {"import_rss_mib": int(base) / 1024, "one_run_task_peak_rss_mib": int(peak.stdout.strip()) / 1024,
+                         "map_peak_rss_mib": out["cea_map"]["peak_rss_mib"]}
     return out
 
 
@@ -324,15 +336,17 @@ def fmt_table(r: dict) -> str:
         pp = r["pipeline"]
         m, dk, lg, mem = pp["cea_map"], pp["dask"], pp["logging"], pp["memory"]
         L += ["", "| pipeline | value |", "|---|---|",
-              f"| {m['points']}-point stability map through `pipeline run` | {m['wall_s']:.1f} s ({m['points_per_s']:.3g} points/s, client peak RSS {m['peak_rss_mib']:.0f} MiB) |",
-              f"| {dk['runs']} transient runs of {dk['t_end_s']} s, 1 worker | {dk['wall_1_worker_s']:.1f} s |",
+              f"| {m['points']}-point stability map through `pipeline run` | {m['wall_s']:.1f} s ({m['points_per_s']:.3g} points/s; largest process peak RSS {m['peak_rss_mib']:.0f} MiB) |",
+              f"| {dk['runs']} transient runs of {dk['t_end_s']} s with Lyapunov exponent and recording, 1 worker, end to end | {dk['wall_1_worker_s']:.1f} s |",
               f"| same, 2 workers | {dk['wall_2_workers_s']:.1f} s (speed-up {dk['speedup_2_over_1']:.2f}) |",
+              f"| compute phase only (first task submitted to last row merged), 1 / 2 workers | {dk['compute_1_worker_s']:.1f} / {dk['compute_2_workers_s']:.1f} s (speed-up {dk['compute_speedup_2_over_1']:.2f}) |",
+              f"| work inside the tasks: solver / whole task (diagnostics, Lyapunov, CEA, recording) | {dk['solver_s_total']:.1f} / {dk['task_s_total']:.1f} s |",
               f"| same study again, all cached | {dk['cached_rerun_s']:.1f} s |",
               f"| scheduling + logging + start-up per run (2 workers) | {dk['overhead_per_run_s']:.3f} s |",
               f"| recording overhead inside a task | {100 * lg['recording_overhead']:.1f} % |",
               f"| .rrd size per simulated second | {lg['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |",
               f"| Parquet write per 1000 transient rows | {1000 * lg['parquet_write_s_per_1000_rows']:.1f} ms |",
-              f"| peak RSS: import / one 1-s run | {mem['import_rss_mib']:.0f} / {mem['one_run_peak_rss_mib']:.0f} MiB |"]
+              f"| peak RSS of a worker-like process: after import / one 1-s run as a task (recording, Lyapunov) | {mem['import_rss_mib']:.0f} / {mem['one_run_task_peak_rss_mib']:.0f} MiB |"]
     return "\n".join(L)
 
 

@@ -201,7 +201,9 @@ def _run_one(a, st: Study, holder: _Client) -> int:
             manifest["cluster"] = holder.where
             manifest["workers"] = len(client.scheduler_info()["workers"])
             progress.update(force=True)
+            t_phase = time.perf_counter()
             run_plan(plan, store, client, counts, progress)
+            manifest["compute_s"] = round(time.perf_counter() - t_phase, 3)  # first submit to last merge
         progress.close()
         write_study_recording(plan, store)
     except KeyboardInterrupt:

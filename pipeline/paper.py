@@ -17,8 +17,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-import squeal
-
 
 def _read(res: Path, study: str, table: str) -> pd.DataFrame | None:
     p = res / study / f"{table}.parquet"
@@ -37,7 +35,7 @@ def _unstable_points(cea: pd.DataFrame) -> pd.DataFrame:
 def _intervals(x: np.ndarray, flag: np.ndarray) -> list[tuple[float, float]]:
     order = np.argsort(x)
     x, flag = x[order], flag[order]
-    out, start = [], None
+    out, start, prev = [], None, None
     for xi, f in zip(x, flag):
         if f and start is None:
             start = xi
@@ -177,8 +175,6 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
         t = t.assign(r=t["k2"] / t["k_c"]).sort_values("r")
         sep = t["separation_fraction"] > 0
         iv = _intervals(t["r"].to_numpy(), (~sep).to_numpy())
-        above = t.loc[sep, "r"]
-        alpha = float(above.max()) if len(above) else math.nan
         monotone = bool(iv) and iv[-1][1] == t["r"].max() and len(iv) == 1
         add("fig12-separation-threshold", "no separation when min(k2, k3)/k_c > alpha, alpha ~ 2.2",
             f"sustained separation for k2/k_c in {_fmt_int(_intervals(t['r'].to_numpy(), sep.to_numpy()))}; none in {_fmt_int(iv)}",

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from .store import ResultStore
 from .study import CEAPlan, Study, TransientRun, cea_plan, transient_runs
 

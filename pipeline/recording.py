@@ -281,7 +281,6 @@ def study_recording(study_name: str, *, cea_line: dict | None, cea_map: dict | N
     y_name, y (ny,), max_real (ny, nx)}; transient: {axis, values, metrics {name: (n,)},
     poincare [(value, maxima array)]}."""
     views = []
-    rec_blocks = []
     if cea_line is not None:
         views.append(rrb.Spatial2DView(name=f"Root locus: Re(lambda) [1/s] vs {cea_line['axis']}", origin=f"/{ROOT_REAL}"))
         views.append(rrb.Spatial2DView(name=f"Root locus: frequency [Hz] vs {cea_line['axis']}", origin=f"/{ROOT_FREQ}"))

@@ -32,7 +32,6 @@ def main(argv=None) -> int:
             return code
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    runs = sorted((res / "demo" / "recordings").glob("*.rrd"), key=lambda p: p.stat().st_size)
     import pandas as pd
     tr = pd.read_parquet(res / "demo" / "transient.parquet")
     sep = tr.sort_values("n_separations").iloc[-1]["run_id"]  # the run that separates most

@@ -9,7 +9,7 @@ from typing import Any, Callable
 import numpy as np
 
 from . import _core
-from ._transient import STATE_NAMES, TransientResult
+from ._transient import TransientResult
 
 DOFS = ("x1", "x2", "x3", "theta")
 MOTIONS = ("equilibrium", "periodic", "quasi-periodic", "chaotic", "growing", "diverged", "failed")

@@ -7,7 +7,6 @@ import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -106,7 +105,6 @@ def test_recordings_verify_and_hold_the_run(ran_studies):
     with rr.server.Server(host="127.0.0.1", datasets={"t": [str(d / "recordings" / f"{run.run_id}.rrd")]}) as srv:
         ds = srv.client().get_dataset("t")
         assert ds.segment_ids() == [run.run_id]
-        cols = [c for c in ds.schema().column_names()] if hasattr(ds.schema(), "column_names") else [str(c) for c in ds.schema()]
         df = ds.filter_contents(["/dof/**", "/contact/**"]).reader(index="time").to_pandas()
         seg = ds.segment_table().to_pandas()
     for path in ("/dof/x1", "/dof/x2", "/dof/x3", "/dof/theta", "/contact/d_r", "/contact/v_r", "/contact/F_c", "/contact/F_f"):

@@ -1,7 +1,5 @@
 """Study files: validation errors, expansion, run keys.  No Dask here."""
 
-import json
-import hashlib
 import subprocess
 import sys
 import textwrap
@@ -10,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import squeal
 from pipeline import study as S
 from pipeline.cli import main
 
