@@ -7,10 +7,12 @@ from dataclasses import dataclass, field
 from .store import ResultStore
 from .study import CEAPlan, Study, TransientRun, cea_plan, transient_runs
 
-# rough costs for --dry-run estimates (measured on the 2-core development machine; see README)
-CEA_POINTS_PER_S = 5e4
+# rough costs for --dry-run estimates, per worker, from `python -m benchmarks` on the 2-core
+# development machine: a 1e6-point map took 50 s end to end on 2 workers; a transient task
+# (solver, Lyapunov exponent, diagnostics, recording) 0.28 s per simulated second
+CEA_POINTS_PER_S = 1e4
 TRANSIENT_S_PER_SIM_S = 0.3
-TRANSIENT_OVERHEAD_S = 0.3
+TRANSIENT_OVERHEAD_S = 0.1
 
 
 @dataclass
