@@ -127,8 +127,9 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
 
     def flow(s, ta, tb):
         y, c, f, h = s
+        # a segment is short: 1e5 events are ample (the event buffer is allocated per call)
         r = _core.integrate(y, c, f, ta, tb, pa, law.law_id, lp, reg, float(o.epsilon), float(o.rtol),
-                            float(o.atol), h, int(o.max_steps), empty, int(o.max_events), blowup)
+                            float(o.atol), h, int(o.max_steps), empty, min(int(o.max_events), 100_000), blowup)
         if r[0] != _core.OK:
             raise FloatingPointError(_core.STATUS_NAMES[r[0]])
         return (r[2].copy(), int(r[3]), int(r[4]), float(r[5]))
