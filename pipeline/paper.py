@@ -179,6 +179,17 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
         add("fig12-separation-threshold", "no separation when min(k2, k3)/k_c > alpha, alpha ~ 2.2",
             f"sustained separation for k2/k_c in {_fmt_int(_intervals(t['r'].to_numpy(), sep.to_numpy()))}; none in {_fmt_int(iv)}",
             f"agreed (alpha = {iv[-1][0]:.1f})" if monotone else "differs: not monotonic in k2 at this initial offset (see note)")
+    t = _read(res, "fig12b-separation-offset", "transient")
+    if t is not None:
+        t = t.assign(r=(t["k2"] / t["k_c"]).round(2))
+        parts = []
+        for off, g in t.groupby("init_x2"):
+            sep = g.sort_values("r")
+            on = sep.loc[sep["separation_fraction"] > 0, "r"]
+            parts.append(f"{off * 1e6:.0f} um: " + (f"separates for k2/k_c in {_fmt_int(_intervals(sep['r'].to_numpy(), (sep['separation_fraction'] > 0).to_numpy()))}"
+                                                    if len(on) else "never separates"))
+        add("fig12b-separation-offset", "(beyond: the criterion against the initial offset)", "; ".join(parts),
+            "the threshold in k2 depends on the initial disturbance: no single alpha in the undamped model")
     # Fig. 13, 14
     for st, key, claim, expect in (("fig13-stick-slip-k1", "k1", "stick phases shorten as k1 rises", "falls"),
                                    ("fig14a-stick-slip-gamma", "gamma", "no stick-slip for very small gamma; more for larger", "rises"),
