@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-fast bench bench-quick screenshots paper clean
+.PHONY: demo test test-fast bench screenshots paper clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
