@@ -13,7 +13,6 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
 import pandas as pd
 from dask.distributed import Client, LocalCluster, as_completed
 
@@ -132,7 +131,6 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
             if err:
                 row = {**tasks.transient_row_base(item), **tasks._nan_row(), "status": "error", "message": err,
                        "poincare_x1": [], "wall_s": math.nan}
-                row = {k: (v[0] if isinstance(v, np.ndarray) else v) for k, v in row.items()}
                 out = {"row": row, "events": None, "rrd": None}
             row = out["row"]
             if out["rrd"] is not None:

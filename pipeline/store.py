@@ -55,12 +55,6 @@ def atomic_write_parquet(path: Path, df: pd.DataFrame, units: dict[str, str]) ->
     os.replace(tmp, path)
 
 
-def units_of(path: Path) -> dict[str, str]:
-    """The units stored in a table's schema metadata."""
-    meta = pq.read_schema(path).metadata or {}
-    return json.loads(meta.get(b"units", b"{}"))
-
-
 class StudyLocked(Exception):
     pass
 
@@ -70,7 +64,6 @@ class ResultStore:
         self.root = Path(root)
         self.dir = self.root / study_name
         self.units = units or {}
-        self._pending: dict[str, list[Path]] = {t: [] for t in TABLES}
         self._lock_path = self.dir / ".lock"
         self._locked = False
 
@@ -143,15 +136,10 @@ class ResultStore:
             return frames[0]
         return _merge(frames, table)
 
-    def existing(self, table: str, column: str = "run_id", where_not: tuple[str, str] | None = None) -> set:
-        """Values of `column` present in the table (rows whose where_not[0] == where_not[1] excluded)."""
-        cols = [column] + ([where_not[0]] if where_not else [])
-        df = self.read(table, columns=cols)
-        if df is None or df.empty:
-            return set()
-        if where_not:
-            df = df[df[where_not[0]] != where_not[1]]
-        return set(df[column].tolist())
+    def existing(self, table: str, column: str = "run_id") -> set:
+        """Values of `column` present in the table, journal included."""
+        df = self.read(table, columns=[column])
+        return set() if df is None or df.empty else set(df[column].tolist())
 
     # --- writing ---------------------------------------------------------------------------
     def add(self, table: str, df: pd.DataFrame | None) -> None:
@@ -160,7 +148,6 @@ class ResultStore:
             return
         path = self.parts_dir(table) / f"{uuid.uuid4().hex}.parquet"
         atomic_write_parquet(path, df, self.units)
-        self._pending[table].append(path)
 
     def write_bytes(self, path: Path, data: bytes) -> None:
         atomic_write_bytes(path, data)
@@ -182,7 +169,6 @@ class ResultStore:
             atomic_write_parquet(p, _merge(frames, table), self.units)
             for f in parts:
                 f.unlink(missing_ok=True)
-            self._pending[table] = []
         for d in (self.dir / "parts").glob("*") if (self.dir / "parts").exists() else []:
             if d.is_dir() and not any(d.iterdir()):
                 d.rmdir()

@@ -9,14 +9,14 @@ import itertools
 import json
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import squeal
-from squeal import FRICTION_FIELDS, NAMES, PRESETS, STATE_NAMES, ParameterError
+from squeal import NAMES, PRESETS, STATE_NAMES, ParameterError
 
 ANALYSES = ("cea", "transient")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
@@ -69,7 +69,6 @@ class Study:
     cea: dict[str, Any]
     output: dict[str, Any]
     source: str
-    raw: dict = field(repr=False)
 
     def resolved_toml(self) -> str:
         """The study as run (presets expanded, --set applied, defaults filled) in TOML."""
@@ -287,7 +286,7 @@ def validate(doc: dict, src: str = "<study>") -> Study:
         raise StudyError(src, "cea.onset_axis", f"got {ax!r}, expected a model parameter")
 
     study = Study(name, desc, tuple(analyses), preset_name, friction, model, mode, sweep, transient, cea,
-                  output, src, doc)
+                  output, src)
     check_values(study)
     return study
 
@@ -343,9 +342,6 @@ def run_id(payload: dict) -> str:
 def _fmt(v):
     return float(v) if isinstance(v, (int, float, np.floating)) and not isinstance(v, bool) else v
 
-
-def friction_columns(friction: str, model: dict) -> dict[str, float]:
-    return {k: (float(model[k]) if k in squeal.law_fields(friction) else float("nan")) for k in FRICTION_FIELDS}
 
 
 @dataclass(frozen=True)

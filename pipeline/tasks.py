@@ -81,6 +81,7 @@ def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray,
         for li in range(n_lines):
             sl = slice(li * line_length, (li + 1) * line_length)
             base = {k: float(np.asarray(columns[k])[sl][0]) for k in columns}
+            line_id = run_id({"line": list(run_ids[sl])})
             vals = np.asarray(columns[axis], float)[sl]
             if not np.all(np.diff(vals) > 0) and not np.all(np.diff(vals) < 0):
                 continue  # onsets need a monotonic axis
@@ -94,12 +95,12 @@ def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray,
                 found = squeal.onsets(point, vals)
             except Exception as e:  # a failed root search is reported, not fatal
                 found = []
-                onset_rows.append({"line_id": run_id({"line": list(run_ids[sl])}), "line": int(lines[sl][0]),
+                onset_rows.append({"line_id": line_id, "line": int(lines[sl][0]),
                                    "axis": axis, "value": math.nan, "direction": "error: " + repr(e)[:200],
                                    "frequency_hz": math.nan, "bracket_lo": math.nan, "bracket_hi": math.nan, **base})
             for o in found:
                 row = {**base, axis: o.value}
-                onset_rows.append({"line_id": run_id({"line": list(run_ids[sl])}), "line": int(lines[sl][0]),
+                onset_rows.append({"line_id": line_id, "line": int(lines[sl][0]),
                                    "axis": axis, "value": o.value, "direction": o.direction,
                                    "frequency_hz": o.frequency_hz, "bracket_lo": o.bracket[0],
                                    "bracket_hi": o.bracket[1], **row})
@@ -129,7 +130,8 @@ def _nan_row():
 
 def transient_row_base(run: TransientRun) -> dict[str, Any]:
     s = run.settings
-    return {"run_id": run.run_id, "friction": run.friction, **_param_cols(run.friction, run.model, 1),
+    params = {k: float(v[0]) for k, v in _param_cols(run.friction, run.model, 1).items()}
+    return {"run_id": run.run_id, "friction": run.friction, **params,
             "t_end": s["t_end"], "output_rate": s["output_rate"], "rtol": s["rtol"], "atol": s["atol"],
             "regularization": s["regularization"], "epsilon": s["epsilon"],
             "transient_fraction": s["transient_fraction"],
@@ -144,7 +146,6 @@ def empty_events() -> pd.DataFrame:
 def transient_task(study_name: str, run: TransientRun, want_recording: bool) -> dict[str, Any]:
     t0 = time.perf_counter()
     row = transient_row_base(run)
-    row = {k: (v[0] if isinstance(v, np.ndarray) else v) for k, v in row.items()}
     events = empty_events()
     rrd = None
     poincare = np.zeros(0)

@@ -290,6 +290,9 @@ def _qep(m, K, C, dofs, nd, a, wr, wi, out, off):
     for ii in range(1, n + 1):
         for jj in range(1, n + 1):
             a[ii, jj] = 0.0
+    if damped:
+        for ii in range(nd):
+            a[ii + 1, nd + ii + 1] = 1.0
     for ii in range(nd):
         i = dofs[ii]
         si = sc0 if i == 3 else 1.0
@@ -298,7 +301,6 @@ def _qep(m, K, C, dofs, nd, a, wr, wi, out, off):
             sj = sc0 if j == 3 else 1.0
             kij = K[i, j] / m[i] * si / sj / w2
             if damped:
-                a[ii + 1, nd + ii + 1] = 1.0 if ii == jj else a[ii + 1, nd + ii + 1]
                 a[nd + ii + 1, jj + 1] = -kij
                 a[nd + ii + 1, nd + jj + 1] = -C[i, j] / m[i] * si / sj / w0
             else:

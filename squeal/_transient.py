@@ -99,7 +99,12 @@ def equilibrium_state(p: Params, law) -> np.ndarray:
 
 
 def initial_state(p: Params, law, initial: Mapping[str, float] | None = None) -> np.ndarray:
-    y0 = equilibrium_state(p, law)
+    """The static equilibrium plus offsets {state name: value}."""
+    return _offset(equilibrium_state(p, law), initial)
+
+
+def _offset(eq: np.ndarray, initial: Mapping[str, float] | None) -> np.ndarray:
+    y0 = eq.copy()
     for k, v in (initial or {}).items():
         if k not in STATE_NAMES:
             raise ParameterError(f"initial.{k}", v, "an offset of one of " + ", ".join(STATE_NAMES))
@@ -122,8 +127,9 @@ def simulate(p: Params, law, options: SolverOptions = SolverOptions(), *,
     if p.is_batch:
         raise ValueError("simulate takes one parameter point, not a batch")
     o = options
-    y_start = initial_state(p, law, initial) if y0 is None else np.asarray(y0, float).copy()
-    x_eq = equilibrium_state(p, law)[:4]
+    eq = equilibrium_state(p, law)
+    x_eq = eq[:4]
+    y_start = _offset(eq, initial) if y0 is None else np.asarray(y0, float).copy()
     pa = p.as_array()
     lp = law.core_coeffs()
     reg = _core.TANH if o.regularization == "tanh" else _core.SWITCH
