@@ -1,13 +1,14 @@
 """squeal: physics of the 4-DOF disc-brake squeal model (pure computation, no I/O)."""
 
 from ._friction import FRICTION_FIELDS, LAWS, Coulomb, Stribeck, law_fields, make_law
-from ._linear import (UNSTABLE_RTOL, CEAResult, Linearisation, Onset, cea, coulomb_matrices,
+from ._linear import (UNSTABLE_RTOL, ZERO_RTOL, CEAResult, Linearisation, Onset, cea, coulomb_matrices,
                       eigenvalues, fold, jacobian, linearise, onsets, track)
 from ._params import DESCRIPTIONS, NAMES, PRESETS, UNITS, ParameterError, Params, preset
 
-MODEL_VERSION = "1"  # bump when a change alters any computed result (part of every run_id)
+MODEL_VERSION = "2"  # bump when a change alters any computed result (part of every run_id)
+from ._options import MAX_SAMPLES, spec_fields
 from ._transient import (DERIVED_NAMES, DERIVED_UNITS, REGULARIZATIONS, STATE_NAMES, STATE_UNITS,
-                         Events, SolverOptions, TransientResult, equilibrium_state, initial_state,
+                         Events, SolverOptions, TransientResult, TransientSpec, equilibrium_state, initial_state,
                          simulate)
 from ._diagnostics import (DOFS, MOTIONS, Diagnostics, Spectrum, benettin, diagnose, dominant_frequency,
                            envelope, growth_rate, lyapunov_exponent, poincare_maxima, spectrum)

@@ -10,41 +10,11 @@ import numpy as np
 
 from . import _core
 from ._linear import linearise
+from ._options import REGULARIZATIONS, STATE_NAMES, STATE_UNITS, SolverOptions, TransientSpec
 from ._params import Params, ParameterError
 
-STATE_NAMES = ("x1", "x2", "x3", "theta", "dx1", "dx2", "dx3", "dtheta")
-STATE_UNITS = ("m", "m", "m", "rad", "m/s", "m/s", "m/s", "rad/s")
 DERIVED_NAMES = ("d_r", "v_r", "F_c", "F_f")
 DERIVED_UNITS = ("m", "m/s", "N", "N")
-REGULARIZATIONS = ("tanh", "switch")
-
-
-@dataclass(frozen=True)
-class SolverOptions:
-    t_end: float = 0.1  # s
-    output_rate: float = 50_000.0  # Hz
-    rtol: float = 1e-8
-    atol: float = 1e-12
-    regularization: str = "tanh"  # "tanh" (Eq. 14) | "switch" (exact stick-slip, Eq. 2)
-    epsilon: float = 1e4  # s/m, tanh steepness
-    max_steps: int = 50_000_000
-    max_events: int = 1_000_000
-
-    def __post_init__(self):
-        if not (np.isfinite(self.t_end) and self.t_end > 0):
-            raise ParameterError("t_end", self.t_end, "> 0 (seconds)")
-        if not (np.isfinite(self.output_rate) and self.output_rate > 0):
-            raise ParameterError("output_rate", self.output_rate, "> 0 (Hz)")
-        if not (0 < self.rtol < 1):
-            raise ParameterError("rtol", self.rtol, "in (0, 1)")
-        if not (self.atol > 0):
-            raise ParameterError("atol", self.atol, "> 0")
-        if self.regularization not in REGULARIZATIONS:
-            raise ParameterError("regularization", self.regularization, "one of " + ", ".join(REGULARIZATIONS))
-        if not (np.isfinite(self.epsilon) and self.epsilon > 0):
-            raise ParameterError("epsilon", self.epsilon, "> 0 (s/m)")
-        if self.t_end * self.output_rate > 5e7:
-            raise ParameterError("output_rate", self.output_rate, f"at most {5e7 / self.t_end:.3g} Hz for t_end = {self.t_end} s (5e7 samples)")
 
 
 @dataclass(frozen=True)
@@ -113,10 +83,10 @@ def _offset(eq: np.ndarray, initial: Mapping[str, float] | None) -> np.ndarray:
 
 
 _MESSAGES = {
-    "max_steps": "too many steps (max_steps = {max_steps}); raise max_steps, loosen rtol or shorten t_end",
+    "max_steps": "too many steps (max_steps = {max_steps}); raise max_steps (transient.max_steps in a study), loosen rtol or shorten t_end",
     "step_underflow": "step size fell below the floating-point resolution of t at t = {t:.9g} s; the motion is too stiff for this epsilon/tolerance",
     "diverged": "the state left the physical range (|x| > {blowup:.3g} m or non-finite) at t = {t:.9g} s: the motion grows without bound",
-    "too_many_events": "more than {max_events} events by t = {t:.9g} s (chattering); raise max_events or use regularization='tanh'",
+    "too_many_events": "more than {max_events} events by t = {t:.9g} s (chattering); raise max_events (transient.max_events in a study) or use regularization='tanh'",
 }
 
 
@@ -133,7 +103,7 @@ def simulate(p: Params, law, options: SolverOptions = SolverOptions(), *,
     pa = p.as_array()
     lp = law.core_coeffs()
     reg = _core.TANH if o.regularization == "tanh" else _core.SWITCH
-    n_out = int(np.floor(o.t_end * o.output_rate + 1e-9)) + 1
+    n_out = o.n_samples
     t_out = np.arange(n_out) / o.output_rate
     blowup = 1e4 * float(p.l0)
     contact, fstate = _core.initial_modes(y_start, pa, law.law_id, lp, reg)
