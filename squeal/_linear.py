@@ -23,6 +23,10 @@ from ._params import NAMES, Params
 # sqrt(machine eps) |lambda| ~ 1e-8 |lambda| there; 1e-6 is well above that noise and moves a
 # critical value by < 1e-10 for the square-root growth of a coupling onset.
 UNSTABLE_RTOL = 1e-6
+# a real part within ZERO_RTOL |lambda| of 0 is 0 (the eigensolver's floor; undamped blocks give
+# exact zeros).  An onset is a sign change of the largest real part against this zero, not of
+# the `unstable` flag: a real part that only approaches 0 from above is no onset.
+ZERO_RTOL = 1e-12
 
 
 def _b(p: Params, **extra):
@@ -256,19 +260,21 @@ class Onset:
 
 
 def _margin(res: CEAResult) -> np.ndarray:
-    """max over modes of Re - UNSTABLE_RTOL |lambda|: > 0 exactly when some mode is unstable."""
-    return np.max(res.eig.real - UNSTABLE_RTOL * np.abs(res.eig), axis=-1)
+    """max over modes of Re - ZERO_RTOL |lambda|: > 0 where some mode grows, <= 0 where every
+    real part is negative or a numerical zero.  Its sign changes are the onsets."""
+    return np.max(res.eig.real - ZERO_RTOL * np.abs(res.eig), axis=-1)
 
 
 def onsets(point: Callable[[float], tuple[Params, Any]], values, xtol: float = 1e-12) -> list[Onset]:
-    """Critical values along a 1-D sweep.  `point(v)` returns (params, law) at sweep value v
-    (scalars or arrays of v); the sign of the stability margin is read on the grid `values`
-    and each change is refined with Brent's method to `xtol` (relative)."""
+    """Critical values along a 1-D sweep: where the largest real part crosses 0.  `point(v)`
+    returns (params, law) at sweep value v (scalars or arrays of v); the sign of the largest
+    real part (against the numerical zero ZERO_RTOL |lambda|) is read on the grid `values` and
+    each change is refined with Brent's method to `xtol` (relative)."""
     values = np.asarray(values, float)
     p, law = point(values)
     margin = _margin(cea(p, law))
     out = []
-    for i in np.nonzero(np.sign(margin[:-1]) != np.sign(margin[1:]))[0]:
+    for i in np.nonzero((margin[:-1] > 0) != (margin[1:] > 0))[0]:
         a, b = values[i], values[i + 1]
 
         def f(v):
