@@ -274,7 +274,8 @@ def bench_pipeline(quick: bool) -> dict:
         from pipeline import tasks
         from pipeline.study import load_study, transient_runs
         st = load_study(d / "tr2.toml")
-        runs = [r.__class__(r.run_id, r.friction, r.model, {**r.settings, "lyapunov": False, "t_end": 0.5 if not quick else 0.01})
+        import dataclasses
+        runs = [dataclasses.replace(r, spec=dataclasses.replace(r.spec, lyapunov=False, t_end=0.5 if not quick else 0.01))
                 for r in transient_runs(st)[: (2 if quick else 8)]]
         tasks.transient_task("b", runs[0], True)
         with_rec, _ = best_of(lambda: [tasks.transient_task("b", r, True) for r in runs], 2)
@@ -285,9 +286,9 @@ def bench_pipeline(quick: bool) -> dict:
         from pipeline.store import atomic_write_parquet
         big = pd.concat([pd.DataFrame([o["row"]]) for o in outs] * 100, ignore_index=True)
         wp, _ = best_of(lambda: atomic_write_parquet(d / "x.parquet", big, {}), 3)
-        sim = sum(r.settings["t_end"] for r in runs)
+        sim = sum(r.spec.t_end for r in runs)
         out["logging"] = {"runs": len(runs), "with_recording_s": with_rec, "without_recording_s": without,
-                          "recording_overhead": with_rec / without - 1, "rrd_bytes_per_sim_s": rrd_bytes / runs[-1].settings["t_end"],
+                          "recording_overhead": with_rec / without - 1, "rrd_bytes_per_sim_s": rrd_bytes / runs[-1].spec.t_end,
                           "parquet_write_s_per_1000_rows": wp / len(big) * 1000, "sim_s": sim,
                           "scheduling_and_logging_share_of_solver": (walls[2] * 2 - solver) / solver}
         # memory of a worker during a 1-second run

@@ -8,6 +8,7 @@ file system and an interrupted study keeps every finished run.
 from __future__ import annotations
 
 import logging
+import signal
 import math
 import sys
 import time
@@ -16,7 +17,7 @@ from dataclasses import dataclass, field
 import pandas as pd
 from dask.distributed import Client, LocalCluster, as_completed
 
-from . import tasks
+from . import tasks, views
 from .plan import Plan
 from .store import ResultStore
 
@@ -82,31 +83,49 @@ class Progress:
         self.stream.flush()
 
 
-def make_client(workers: int, scheduler: str | None) -> tuple[Client, str]:
+class ClusterUnavailable(Exception):
+    """The scheduler cannot be reached (or the cluster cannot be started): `str()` is one line."""
+
+
+def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0) -> tuple[Client, str]:
     if scheduler:
-        client = Client(scheduler, timeout="20s")
+        try:
+            client = Client(scheduler, timeout=f"{timeout_s}s")
+        except (OSError, TimeoutError, ValueError) as e:
+            raise ClusterUnavailable(f"--scheduler {scheduler}: cannot reach the Dask scheduler within "
+                                     f"{timeout_s:g} s ({type(e).__name__})") from None
         return client, scheduler
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    # Worker processes inherit an ignored SIGINT: Ctrl-C (which reaches the whole process group)
+    # interrupts the client, which stops the cluster, instead of printing a traceback per worker.
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None, silence_logs=logging.ERROR)
+    finally:
+        signal.signal(signal.SIGINT, old)
     client = Client(cluster)
     return client, f"LocalCluster({workers} workers)"
 
 
 def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, progress: Progress) -> None:
+    """Submit the plan's missing tasks; journal each result into the run store as it arrives,
+    and now and then publish the study's tables from it."""
     study = plan.study
+    runs = store.runs
     want_rec = bool(study.output["recordings"])
     futures = {}
     cp = plan.cea
     if cp is not None:
+        L = cp.line_length
         for ch in plan.todo_chunks:
             sl = slice(ch.start, ch.stop)
             cols = {k: v[sl] for k, v in cp.columns.items()}
-            f = client.submit(tasks.cea_task, cp.friction, cols, cp.run_id[sl], cp.line[sl], cp.axis,
-                              cp.line_length, bool(study.cea["onsets"]), key=f"cea-{study.name}-{ch.index}-{ch.start}",
-                              pure=False)
+            f = client.submit(tasks.cea_task, cp.friction, cols, cp.run_id[sl], cp.line_id[ch.start // L:ch.stop // L],
+                              cp.axis, L, bool(study.cea["onsets"]), key=ch.key, pure=False)
             futures[f] = ("cea", ch)
     for r in plan.todo_runs:
-        f = client.submit(tasks.transient_task, study.name, r, want_rec, key=f"transient-{r.run_id}", pure=False)
+        f = client.submit(tasks.transient_task, study.name, r, want_rec, key=f"transient-{r.run_id}-{int(want_rec)}",
+                          pure=False)
         futures[f] = ("transient", r)
 
     last_flush = time.monotonic()
@@ -119,41 +138,51 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
         except Exception as e:  # the task itself died (worker lost, unpicklable, ...)
             out, err = None, f"{type(e).__name__}: {e}"
         if kind == "cea":
-            if err:
-                counts.failed += 1
-                counts.failures.append((f"cea points {item.start}-{item.stop}", err))
-                progress.failure(f"cea points {item.start}-{item.stop}", err)
-            else:
-                store.add("cea", out["cea"])
-                store.add("onsets", out["onsets"])
-                counts.done += 1
+            _cea_done(runs, item, out, err, counts, progress)
         else:
-            if err:
-                row = {**tasks.transient_row_base(item), **tasks._nan_row(), "status": "error", "message": err,
-                       "poincare_x1": [], "wall_s": math.nan}
-                out = {"row": row, "events": None, "rrd": None}
-            row = out["row"]
-            if out["rrd"] is not None:
-                store.write_bytes(store.recording_path(item.run_id), out["rrd"])
-                row["recording"] = store.recording_relpath(item.run_id)
-            else:
-                row["recording"] = None
-            store.add("events", out["events"])
-            store.add("transient", pd.DataFrame([row]))
-            if row["status"] == "ok":
-                counts.done += 1
-            else:
-                counts.failed += 1
-                counts.failures.append((f"run {item.run_id}", f"{row['status']}: {row['message']}"))
-                progress.failure(f"run {item.run_id}", f"{row['status']}: {row['message']}")
+            _transient_done(runs, item, out, err, counts, progress)
         progress.update()
-        # merging rewrites the tables: keep it to a small share of the run (the journal is
-        # already safe on disk; merging only makes the rows visible in the table files)
+        # merging and publishing rewrite tables: keep them to a small share of the run (the
+        # journal is already safe on disk; this only makes the rows visible in the study's tables)
         if time.monotonic() - last_flush > max(FLUSH_EVERY_S, 10 * flush_cost):
             t0 = time.monotonic()
-            store.flush()
+            runs.flush()
+            views.publish(plan, store)
             flush_cost = time.monotonic() - t0
             last_flush = time.monotonic()
-    store.flush()
-    if plan.runs:
-        store.ensure("events", tasks.empty_events())
+    runs.flush()
+
+
+def _cea_done(runs, chunk, out, err, counts: Counts, progress: Progress) -> None:
+    what = f"cea points {chunk.start}-{chunk.stop}"
+    if err is None and out["lines"] is not None and out["lines"]["error"].notna().any():
+        bad = out["lines"][out["lines"]["error"].notna()].iloc[0]
+        err = f"onsets of line {bad['line_id']}: {bad['error']}"
+    # the lines go last: a chunk counts as done only when its lines are in, so a kill
+    # between the writes recomputes the chunk instead of losing its onsets
+    if out is not None:
+        runs.add("cea", out["cea"])
+        runs.add("onsets", out["onsets"])
+        runs.add("lines", out["lines"])
+    if err:
+        counts.failed += 1
+        counts.failures.append((what, err))
+        progress.failure(what, err)
+    else:
+        counts.done += 1
+
+
+def _transient_done(runs, run, out, err, counts: Counts, progress: Progress) -> None:
+    if err:
+        out = {"row": tasks.failed_row(run, err), "events": None, "rrd": None}
+    row = out["row"]
+    if out["rrd"] is not None:  # the recording first: a row in the store means its recording is too
+        runs.write_recording(run.run_id, out["rrd"])
+    runs.add("events", out["events"])
+    runs.add("transient", pd.DataFrame([row]))
+    if row["status"] == "ok":
+        counts.done += 1
+    else:
+        counts.failed += 1
+        counts.failures.append((f"run {run.run_id}", f"{row['status']}: {row['message']}"))
+        progress.failure(f"run {run.run_id}", f"{row['status']}: {row['message']}")

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
+
+import pandas as pd
 
 from .store import ResultStore
 from .study import CEAPlan, Study, TransientRun, cea_plan, transient_runs
@@ -21,6 +24,7 @@ class CEAChunk:
     start: int
     stop: int
     cached: bool
+    key: str = ""  # content key: a hash of the chunk's run_ids, line ids and settings
 
 
 @dataclass
@@ -42,7 +46,7 @@ class Plan:
 
     def estimate_s(self, workers: int) -> float:
         pts = sum(c.stop - c.start for c in self.todo_chunks)
-        tr = sum(TRANSIENT_OVERHEAD_S + TRANSIENT_S_PER_SIM_S * r.settings["t_end"] for r in self.todo_runs)
+        tr = sum(TRANSIENT_OVERHEAD_S + TRANSIENT_S_PER_SIM_S * r.spec.t_end for r in self.todo_runs)
         return (pts / CEA_POINTS_PER_S + tr) / max(workers, 1)
 
     def summary(self, workers: int) -> str:
@@ -62,26 +66,43 @@ class Plan:
 
 
 def make_plan(study: Study, store: ResultStore, force: bool = False) -> Plan:
+    """The study's tasks, each marked cached when the run store already holds all it would
+    compute (a chunk: the eigenvalues of its points and, with onsets, its lines; a run: its
+    row, and its recording where the study keeps recordings)."""
     plan = Plan(study, None)
+    runs = store.runs
     if "cea" in study.analyses:
         cp = cea_plan(study)
         plan.cea = cp
-        have = set() if force else store.existing("cea")
+        want_lines = bool(study.cea["onsets"]) and cp.axis is not None and cp.line_length > 1
+        have = set() if force else runs.existing("cea", ids=pd.unique(cp.run_id))
+        done_lines = set()
+        if want_lines and not force:
+            ln = runs.read("lines", ids=list(cp.line_id))
+            if ln is not None:
+                done_lines = set(ln.loc[ln["error"].isna(), "line_id"])
         L = cp.line_length
         lines_per_chunk = max(1, study.cea["chunk_points"] // L)
         step = lines_per_chunk * L
         for i, start in enumerate(range(0, cp.n, step)):
             stop = min(start + step, cp.n)
-            cached = bool(have) and all(r in have for r in cp.run_id[start:stop])
-            plan.chunks.append(CEAChunk(i, start, stop, cached))
+            lids = cp.line_id[start // L:(stop + L - 1) // L]
+            cached = (bool(have) and all(r in have for r in cp.run_id[start:stop])
+                      and (not want_lines or all(x in done_lines for x in lids)))
+            key = "cea-" + _digest(study.friction, cp.axis, L, want_lines, *cp.run_id[start:stop], *lids)
+            plan.chunks.append(CEAChunk(i, start, stop, cached, key))
     if "transient" in study.analyses:
         plan.runs = transient_runs(study)
         if not force:
-            df = store.read("transient", columns=["run_id", "status"])
+            df = runs.read("transient", columns=["run_id", "status"], ids=[r.run_id for r in plan.runs])
             if df is not None and not df.empty:
-                ids = {r.run_id for r in plan.runs}
-                df = df[df["run_id"].isin(ids)]
                 done = df[df["status"] != "error"]  # "error" (an exception, a lost worker) is retried
+                if study.output["recordings"]:  # a run kept without its recording is computed again
+                    done = done[[runs.recording_path(r).exists() for r in done["run_id"]]]
                 plan.cached_runs = set(done["run_id"])
                 plan.failed_runs = set(done.loc[done["status"] != "ok", "run_id"])
     return plan
+
+
+def _digest(*parts) -> str:
+    return hashlib.sha256("\x1f".join(map(str, parts)).encode()).hexdigest()[:24]

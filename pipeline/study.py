@@ -3,7 +3,7 @@ written; the only I/O is reading the study file itself."""
 
 from __future__ import annotations
 
-import copy
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -17,23 +17,18 @@ import numpy as np
 
 import squeal
 from squeal import NAMES, PRESETS, STATE_NAMES, ParameterError
+from squeal._options import _checked
 
 ANALYSES = ("cea", "transient")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 
-# [transient] keys: (type, default, check, allowed text)
+# [transient]: the fields of squeal.TransientSpec (keys, types, defaults, allowed values)
+SPEC_FIELDS = squeal.spec_fields()
+TRANSIENT_DEFAULTS = {k: f.default for k, f in SPEC_FIELDS.items()}
 _NUM = (int, float)
-TRANSIENT_KEYS: dict[str, tuple] = {
-    "t_end": (_NUM, 0.1, lambda v: v > 0, "a number of seconds > 0"),
-    "output_rate": (_NUM, 50_000.0, lambda v: v > 0, "a rate in Hz > 0"),
-    "rtol": (_NUM, 1e-8, lambda v: 0 < v < 1, "a number in (0, 1)"),
-    "atol": (_NUM, 1e-12, lambda v: v > 0, "a number > 0"),
-    "regularization": (str, "tanh", lambda v: v in squeal.REGULARIZATIONS, "one of " + ", ".join(repr(r) for r in squeal.REGULARIZATIONS)),
-    "epsilon": (_NUM, 1e4, lambda v: v > 0, "a steepness in s/m > 0"),
-    "transient_fraction": (_NUM, 0.5, lambda v: 0 <= v < 1, "a fraction in [0, 1)"),
-    "lyapunov": (bool, True, lambda v: True, "true or false"),
-    "max_steps": (int, 50_000_000, lambda v: v > 0, "an integer > 0"),
-}
+# limits checked before anything is expanded or allocated
+MAX_CEA_POINTS = 20_000_000
+MAX_TRANSIENT_RUNS = 1_000_000
 CEA_KEYS: dict[str, tuple] = {
     "onsets": (bool, True, lambda v: True, "true or false"),
     "onset_axis": (str, None, lambda v: True, "a key of [sweep]"),
@@ -42,6 +37,7 @@ CEA_KEYS: dict[str, tuple] = {
 OUTPUT_KEYS: dict[str, tuple] = {
     "recordings": (bool, True, lambda v: True, "true or false"),
 }
+ANALYSIS_HINT = {"cea": "[cea]", "transient": "[transient]"}
 
 
 class StudyError(Exception):
@@ -66,6 +62,7 @@ class Study:
     sweep_mode: str
     sweep: dict[str, list]  # key -> values (floats or strings)
     transient: dict[str, Any]  # every [transient] setting, resolved; initial offsets under "initial"
+    # (the base TransientSpec of the study's runs, as a dict)
     cea: dict[str, Any]
     output: dict[str, Any]
     source: str
@@ -117,7 +114,7 @@ def model_keys(friction: str) -> tuple[str, ...]:
 
 
 def sweepable_keys(friction: str) -> tuple[str, ...]:
-    return model_keys(friction) + tuple(k for k in TRANSIENT_KEYS if k not in ("lyapunov", "max_steps")) + tuple(
+    return model_keys(friction) + tuple(k for k, f in SPEC_FIELDS.items() if f.metadata["sweepable"]) + tuple(
         f"initial.{s}" for s in STATE_NAMES)
 
 
@@ -137,8 +134,8 @@ def _expand_values(src, key, spec) -> list:
         for k, v in (("start", start), ("stop", stop)):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
                 raise StudyError(src, f"{key}.{k}", f"got {v!r}, expected a finite number")
-        if isinstance(num, bool) or not isinstance(num, int) or num < 1:
-            raise StudyError(src, f"{key}.num", f"got {num!r}, expected an integer >= 1")
+        if isinstance(num, bool) or not isinstance(num, int) or not 1 <= num <= MAX_CEA_POINTS:
+            raise StudyError(src, f"{key}.num", f"got {num!r}, expected an integer in 1..{MAX_CEA_POINTS:.0e}")
         scale = spec.get("scale", "linear")
         # 12 significant digits: a range gives the same values (and run_ids) as the list
         # a person would type, e.g. 0.175 rather than 0.17500000000000002
@@ -226,20 +223,11 @@ def validate(doc: dict, src: str = "<study>") -> Study:
             raise StudyError(src, f"model.{k}", "unknown model parameter" + hint + "; allowed: " + ", ".join(mkeys))
         model[k] = _typecheck(src, f"model.{k}", v, _NUM, lambda x: True, "a number (SI units)")
 
-    tr_sec = dict(_section(src, doc, "transient", tuple(TRANSIENT_KEYS) + ("initial",)))
-    transient = {}
-    for k, (typ, default, check, allowed) in TRANSIENT_KEYS.items():
-        transient[k] = _typecheck(src, f"transient.{k}", tr_sec[k], typ, check, allowed) if k in tr_sec else (
-            float(default) if typ == _NUM else default)
-    init = tr_sec.get("initial", {})
+    tr_sec = dict(_section(src, doc, "transient", tuple(SPEC_FIELDS) + ("initial",)))
+    init = tr_sec.pop("initial", {})
     if not isinstance(init, dict):
         raise StudyError(src, "transient.initial", f"got {init!r}, expected a table of offsets, e.g. {{ x2 = 1e-6 }}")
-    initial = {}
-    for k, v in init.items():
-        if k not in STATE_NAMES:
-            raise StudyError(src, f"transient.initial.{k}", "unknown state; allowed: " + ", ".join(STATE_NAMES))
-        initial[k] = _typecheck(src, f"transient.initial.{k}", v, _NUM, lambda x: True, "a number (offset from the equilibrium, SI)")
-    transient["initial"] = initial
+    transient = dataclasses.asdict(_spec(src, "transient", {**tr_sec, "initial": init}))
 
     cea_sec = _section(src, doc, "cea", tuple(CEA_KEYS))
     cea = {k: (_typecheck(src, f"cea.{k}", cea_sec[k], typ, check, allowed) if k in cea_sec else default)
@@ -264,21 +252,20 @@ def validate(doc: dict, src: str = "<study>") -> Study:
                 raise StudyError(src, f"sweep.{kk}", "not sweepable; allowed: " + ", ".join(skeys))
             vals = _expand_values(src, f"sweep.{kk}", spec)
             for i, v in enumerate(vals):
-                if kk == "regularization":
-                    _typecheck(src, f"sweep.{kk}[{i}]", v, *TRANSIENT_KEYS[kk][:1], *TRANSIENT_KEYS[kk][2:])
-                elif kk in TRANSIENT_KEYS:
-                    typ, _, check, allowed = TRANSIENT_KEYS[kk]
-                    vals[i] = _typecheck(src, f"sweep.{kk}[{i}]", v, typ, check, allowed)
+                if kk in SPEC_FIELDS:
+                    try:
+                        vals[i] = _checked(SPEC_FIELDS[kk], v)
+                    except ParameterError as e:
+                        raise StudyError(src, f"sweep.{kk}[{i}]", f"got {v!r}, expected {e.allowed}") from None
                 else:
                     vals[i] = _typecheck(src, f"sweep.{kk}[{i}]", v, _NUM, lambda x: True, "a number (SI units)")
             sweep[kk] = vals
     if mode == "zip" and len({len(v) for v in sweep.values()}) > 1:
         lens = ", ".join(f"{k}: {len(v)}" for k, v in sweep.items())
         raise StudyError(src, "sweep", f"zip sweeps need equal lengths ({lens})")
-    if "cea" in analyses:
-        bad = [k for k in sweep if k not in mkeys]
-        if bad and "transient" not in analyses:
-            raise StudyError(src, f"sweep.{bad[0]}", "a transient setting, but the study has no 'transient' analysis")
+    bad = [k for k in sweep if k not in mkeys]
+    if bad and "transient" not in analyses:
+        raise StudyError(src, f"sweep.{bad[0]}", "a transient setting, but the study has no 'transient' analysis")
     ax = cea["onset_axis"]
     if ax is not None and ax not in sweep:
         raise StudyError(src, "cea.onset_axis", f"got {ax!r}, expected one of the swept keys: " + ", ".join(sweep) if sweep else "there is no sweep")
@@ -307,30 +294,88 @@ def _model_arrays(study: Study, keys_vals: dict[str, np.ndarray], n: int) -> dic
     return {k: np.broadcast_to(np.asarray(keys_vals.get(k, study.model[k]), float), (n,)) for k in model_keys(study.friction)}
 
 
+def n_points(study: Study) -> int:
+    """The number of sweep points, without expanding them."""
+    if not study.sweep:
+        return 1
+    if study.sweep_mode == "zip":
+        return len(next(iter(study.sweep.values())))
+    return int(np.prod([len(v) for v in study.sweep.values()], dtype=float))
+
+
+def combinations(study: Study, keys) -> list[dict[str, Any]]:
+    """The distinct values that `keys` take together over the points the study runs (a
+    product for a grid, the zipped tuples for a zip sweep); unswept keys are left out."""
+    ks = [k for k in keys if k in study.sweep]
+    if not ks:
+        return [{}]
+    if study.sweep_mode == "zip":
+        tuples = dict.fromkeys(zip(*[study.sweep[k] for k in ks]))
+    else:
+        tuples = itertools.product(*[study.sweep[k] for k in ks])
+    return [dict(zip(ks, t)) for t in tuples]
+
+
+def _spec(src: str, section: str, values: dict, swept=()) -> squeal.TransientSpec:
+    """A TransientSpec from `values`; a failed check names the key (`sweep.K` where K is swept)."""
+    try:
+        return squeal.TransientSpec(**values)
+    except ParameterError as e:
+        key = e.field if e.field in SPEC_FIELDS or e.field.startswith("initial.") else e.field
+        where = "sweep" if key in swept else section
+        at = "" if not swept else " (at " + ", ".join(
+            f"{k} = {values[k] if k in values else values['initial'].get(k.split('.', 1)[-1])!r}" for k in swept) + ")"
+        raise StudyError(src, f"{where}.{key}", f"got {e.value!r}, expected {e.allowed}{at}") from None
+    except TypeError as e:  # an unknown field: validate() has checked the keys, so this is a bug
+        raise StudyError(src, section, str(e)) from None
+
+
+def _point_spec(study: Study, pt: dict[str, Any]) -> squeal.TransientSpec:
+    values = {k: v for k, v in study.transient.items() if k != "initial"}
+    initial = dict(study.transient["initial"])
+    for k, v in pt.items():
+        if k.startswith("initial."):
+            initial[k.split(".", 1)[1]] = float(v)
+        elif k in SPEC_FIELDS:
+            values[k] = v
+    return _spec(study.source, "transient", {**values, "initial": initial}, swept=list(pt))
+
+
 def check_values(study: Study) -> None:
-    """Validate every parameter point of the sweep before any work starts."""
-    pts = len(sweep_points(study)) if study.sweep_mode == "zip" else int(np.prod([len(v) for v in study.sweep.values()]))
-    if pts > 20_000_000:
-        raise StudyError(study.source, "sweep", f"{pts} points; at most 2e7 per study")
-    try:  # each structural parameter over all of its swept values at once
+    """Validate every point the study will run before any work starts: the structural
+    parameters, the friction law and (for transients) one TransientSpec per distinct
+    combination of the swept settings, so that every check the solver makes fails here."""
+    src = study.source
+    pts = n_points(study)
+    if "cea" in study.analyses and pts > MAX_CEA_POINTS:
+        raise StudyError(src, "sweep", f"{pts:.4g} points; at most {MAX_CEA_POINTS:.0e} per study")
+    if "transient" in study.analyses and pts > MAX_TRANSIENT_RUNS:
+        raise StudyError(src, "sweep", f"{pts:.4g} transient runs; at most {MAX_TRANSIENT_RUNS:.0e} per study")
+    try:  # each structural parameter over all of its swept values at once (the rules are per field)
         squeal.Params(**{n: np.asarray(study.sweep.get(n, [study.model[n]]), float) if n in study.sweep
                          else study.model[n] for n in NAMES})
     except ParameterError as e:
         key = f"sweep.{e.field}" if e.field in study.sweep else f"model.{e.field}"
-        raise StudyError(study.source, key, f"{e.value!r} is not allowed: must be {e.allowed}") from None
-    # friction law: every combination of its swept coefficients
+        raise StudyError(src, key, f"{e.value!r} is not allowed: must be {e.allowed}") from None
+    # the friction law: at the coefficient combinations the study runs (a zip pairs them)
     fk = squeal.law_fields(study.friction)
-    for combo in itertools.product(*[study.sweep.get(k, [study.model[k]]) for k in fk]):
+    for combo in combinations(study, fk):
+        coeffs = {k: combo.get(k, study.model[k]) for k in fk}
         try:
-            squeal.make_law(study.friction, **dict(zip(fk, combo)))
+            squeal.make_law(study.friction, **coeffs)
         except ParameterError as e:
             key = f"sweep.{e.field}" if e.field in study.sweep else f"model.{e.field}"
-            raise StudyError(study.source, key, f"{e.value!r} is not allowed: must be {e.allowed}") from None
+            at = "" if not combo else " (at " + ", ".join(f"{k} = {v!r}" for k, v in combo.items()) + ")"
+            raise StudyError(src, key, f"{e.value!r} is not allowed: must be {e.allowed}{at}") from None
+    if "transient" in study.analyses:
+        tkeys = [k for k in study.sweep if k in SPEC_FIELDS or k.startswith("initial.")]
+        for combo in combinations(study, tkeys):
+            _point_spec(study, combo)
     # the equilibrium must be in contact for the base point (the transient starts there)
     base = squeal.Params(**{n: study.model[n] for n in NAMES})
     lin = squeal.linearise(base, squeal.make_law(study.friction, **{k: study.model[k] for k in fk}))
     if not bool(lin.in_contact):
-        raise StudyError(study.source, "model.l0", "the pad is not in contact at the static equilibrium; raise l0")
+        raise StudyError(src, "model.l0", "the pad is not in contact at the static equilibrium; raise l0")
 
 
 def run_id(payload: dict) -> str:
@@ -339,34 +384,29 @@ def run_id(payload: dict) -> str:
     return hashlib.sha256(canon.encode()).hexdigest()[:16]
 
 
-def _fmt(v):
-    return float(v) if isinstance(v, (int, float, np.floating)) and not isinstance(v, bool) else v
-
-
-
 @dataclass(frozen=True)
 class TransientRun:
     run_id: str
     friction: str
     model: dict  # NAMES + law fields
-    settings: dict  # the [transient] settings incl. initial
+    spec: squeal.TransientSpec  # every setting of the run
+    point: int = 0  # index of its sweep point in the study
+
+
+def transient_run(friction: str, model: dict[str, float], spec: squeal.TransientSpec, point: int = 0) -> TransientRun:
+    """A run and its run_id: a hash of the model version, the friction law, the model
+    parameters and the canonical form of its settings."""
+    rid = run_id({"v": squeal.MODEL_VERSION, "analysis": "transient", "friction": friction,
+                  "model": model, "settings": spec.canonical()})
+    return TransientRun(rid, friction, model, spec, point)
 
 
 def transient_runs(study: Study) -> list[TransientRun]:
-    runs = []
     mk = model_keys(study.friction)
-    for pt in sweep_points(study):
+    runs = []
+    for i, pt in enumerate(sweep_points(study)):
         model = {k: float(pt.get(k, study.model[k])) for k in mk}
-        settings = copy.deepcopy(study.transient)
-        for k, v in pt.items():
-            if k.startswith("initial."):
-                settings["initial"][k.split(".", 1)[1]] = float(v)
-            elif k in TRANSIENT_KEYS:
-                settings[k] = _fmt(v)
-        settings["initial"] = dict(sorted(settings["initial"].items()))
-        rid = run_id({"v": squeal.MODEL_VERSION, "analysis": "transient", "friction": study.friction,
-                      "model": model, "settings": settings})
-        runs.append(TransientRun(rid, study.friction, model, settings))
+        runs.append(transient_run(study.friction, model, _point_spec(study, pt), i))
     return runs
 
 
@@ -380,6 +420,7 @@ class CEAPlan:
     line: np.ndarray  # (n,) int line index
     axis: str | None
     line_length: int
+    line_id: np.ndarray  # (n_lines,) str: a hash of the axis and the run_ids of the line
 
     @property
     def n(self) -> int:
@@ -407,7 +448,21 @@ def cea_plan(study: Study) -> CEAPlan:
         L = len(swept[axis])
         lines = np.arange(n) // L
     run_ids = cea_run_ids(study.friction, cols)
-    return CEAPlan(study.friction, {k: np.ascontiguousarray(v) for k, v in cols.items()}, run_ids, lines, axis, L)
+    line_ids = line_ids_of(study.friction, axis, run_ids, L)
+    return CEAPlan(study.friction, {k: np.ascontiguousarray(v) for k, v in cols.items()}, run_ids, lines, axis, L,
+                   line_ids)
+
+
+def line_ids_of(friction: str, axis: str | None, run_ids: np.ndarray, line_length: int) -> np.ndarray:
+    """The id of each sweep line: its onsets are a result of the axis and the points on it."""
+    head = json.dumps({"analysis": "onsets", "axis": axis, "friction": friction, "v": squeal.MODEL_VERSION},
+                      sort_keys=True).encode()
+    n_lines = len(run_ids) // line_length
+    out = np.empty(n_lines, dtype=object)
+    for i in range(n_lines):
+        ids = "".join(run_ids[i * line_length:(i + 1) * line_length])
+        out[i] = hashlib.sha256(head + ids.encode()).hexdigest()[:16]
+    return out
 
 
 def cea_run_ids(friction: str, cols: dict[str, np.ndarray]) -> np.ndarray:

@@ -16,7 +16,7 @@ import squeal
 from squeal import FRICTION_FIELDS, NAMES, STATE_NAMES
 
 from . import recording
-from .study import TransientRun, run_id
+from .study import TransientRun
 
 PARAM_COLUMNS = NAMES + FRICTION_FIELDS  # float64, one column each, in every table
 
@@ -24,7 +24,12 @@ UNITS = {**squeal.UNITS, "mu": "1", "mu_s": "1", "mu_k": "1", "gamma": "s/m",
          "real": "1/s", "imag": "rad/s", "frequency_hz": "Hz", "damping_ratio": "1",
          "t_end": "s", "output_rate": "Hz", "epsilon": "s/m", "lyapunov_max": "1/s",
          "dominant_frequency_hz": "Hz", "growth_rate": "1/s", "cea_max_real": "1/s",
-         "cea_frequency_hz": "Hz", "wall_s": "s", "t": "s", "value": "(unit of axis)",
+         "cea_frequency_hz": "Hz", "wall_s": "s", "solver_wall_s": "s", "t": "s", "value": "(unit of axis)",
+         "bracket_lo": "(unit of axis)", "bracket_hi": "(unit of axis)", "rtol": "1", "atol": "(unit of each state)",
+         "transient_fraction": "1", "amplitude_ratio": "1", "poincare_x1": "m",
+         # counts and indices
+         **{k: "1" for k in ("mode", "branch", "line", "point", "index", "n_onsets", "n_separations", "n_events",
+                             "steps", "rejected", "rhs_evals", "max_steps", "max_events")},
          "separation_fraction": "1", "stick_fraction": "1",
          **{f"init_{s}": u for s, u in zip(STATE_NAMES, squeal.STATE_UNITS)},
          **{f"rms_{d}": u for d, u in zip(squeal.DOFS, squeal.STATE_UNITS)},
@@ -50,16 +55,14 @@ def _param_cols(friction: str, cols: dict[str, Any], n: int) -> dict[str, np.nda
 # ---------------------------------------------------------------------------------------
 # CEA: a chunk of whole sweep lines
 # ---------------------------------------------------------------------------------------
-def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray, lines: np.ndarray,
-             axis: str | None, line_length: int, want_onsets: bool) -> dict[str, pd.DataFrame]:
+def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray, line_ids: np.ndarray,
+             axis: str | None, line_length: int, want_onsets: bool) -> dict[str, pd.DataFrame | None]:
+    """The eigenvalues of a chunk of whole sweep lines, and the onsets along each line.
+    Rows describe points and lines only (no study-local numbering), so the run store can
+    serve them to any study."""
     n = len(run_ids)
     params = squeal.Params(**{k: columns[k] for k in NAMES})
-    law = _law(friction, columns)
-    res = squeal.cea(params, law)
-    eig = res.eig  # (n, 4)
-    n_lines = n // line_length
-    tracked, branch = squeal.track(eig.reshape(n_lines, line_length, 4))
-    branch = branch.reshape(n, 4)
+    res = squeal.cea(params, _law(friction, columns))
     pc = _param_cols(friction, columns, n)
     rep = lambda a: np.repeat(a, 4)
     cea = pd.DataFrame({
@@ -72,19 +75,18 @@ def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray,
         "frequency_hz": res.frequency_hz.reshape(-1),
         "damping_ratio": res.damping_ratio.reshape(-1),
         "unstable": res.unstable.reshape(-1),
-        "branch": branch.reshape(-1).astype(np.int8),
-        "line": rep(np.asarray(lines, np.int64)),
         "in_contact": rep(np.asarray(res.lin.in_contact, bool)),
     })
-    onset_rows = []
+    onsets, lines = None, None
     if want_onsets and axis is not None and line_length > 1:
-        for li in range(n_lines):
+        onset_rows, line_rows = [], []
+        for li, line_id in enumerate(line_ids):
             sl = slice(li * line_length, (li + 1) * line_length)
             base = {k: float(np.asarray(columns[k])[sl][0]) for k in columns}
-            line_id = run_id({"line": list(run_ids[sl])})
             vals = np.asarray(columns[axis], float)[sl]
             if not np.all(np.diff(vals) > 0) and not np.all(np.diff(vals) < 0):
-                continue  # onsets need a monotonic axis
+                line_rows.append({"line_id": line_id, "axis": axis, "n_onsets": 0, "error": None})  # no onsets on a non-monotonic axis
+                continue
 
             def point(v, base=base):
                 q = dict(base)
@@ -93,31 +95,34 @@ def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray,
 
             try:
                 found = squeal.onsets(point, vals)
-            except Exception as e:  # a failed root search is reported, not fatal
-                found = []
-                onset_rows.append({"line_id": line_id, "line": int(lines[sl][0]),
-                                   "axis": axis, "value": math.nan, "direction": "error: " + repr(e)[:200],
-                                   "frequency_hz": math.nan, "bracket_lo": math.nan, "bracket_hi": math.nan, **base})
+            except Exception as e:  # a failed root search is recorded on its line and retried
+                line_rows.append({"line_id": line_id, "axis": axis, "n_onsets": 0, "error": repr(e)[:300]})
+                continue
+            line_rows.append({"line_id": line_id, "axis": axis, "n_onsets": len(found), "error": None})
             for o in found:
-                row = {**base, axis: o.value}
-                onset_rows.append({"line_id": line_id, "line": int(lines[sl][0]),
-                                   "axis": axis, "value": o.value, "direction": o.direction,
+                onset_rows.append({"line_id": line_id, "axis": axis, "value": o.value, "direction": o.direction,
                                    "frequency_hz": o.frequency_hz, "bracket_lo": o.bracket[0],
-                                   "bracket_hi": o.bracket[1], **row})
-    if onset_rows:
-        on = pd.DataFrame(onset_rows)
-        pcs = _param_cols(friction, {k: on[k].to_numpy() for k in on.columns if k in PARAM_COLUMNS}, len(on))
-        onsets = pd.DataFrame({"line_id": on["line_id"], "line": on["line"], "friction": friction, **pcs,
-                               **{k: on[k] for k in ("axis", "value", "direction", "frequency_hz", "bracket_lo", "bracket_hi")}})
-    else:
-        onsets = None
-    return {"cea": cea, "onsets": onsets, "n_points": n}
+                                   "bracket_hi": o.bracket[1], **base, axis: o.value})
+        lines = pd.DataFrame(line_rows, columns=["line_id", "axis", "n_onsets", "error"]).astype(
+            {"n_onsets": np.int64, "error": object})
+        if onset_rows:
+            on = pd.DataFrame(onset_rows)
+            pcs = _param_cols(friction, {k: on[k].to_numpy() for k in on.columns if k in PARAM_COLUMNS}, len(on))
+            onsets = pd.DataFrame({"line_id": on["line_id"], "friction": friction, **pcs,
+                                   **{k: on[k] for k in ONSET_COLUMNS}})
+    return {"cea": cea, "onsets": onsets, "lines": lines}
+
+
+ONSET_COLUMNS = ("axis", "value", "direction", "frequency_hz", "bracket_lo", "bracket_hi")
 
 
 # ---------------------------------------------------------------------------------------
 # Transient: one run
 # ---------------------------------------------------------------------------------------
-EVENT_COLUMNS = ("run_id", "index", "t", "kind")
+def failed_row(run: TransientRun, message: str) -> dict[str, Any]:
+    """The row of a run whose task raised or whose worker was lost (status "error": retried)."""
+    return {**transient_row_base(run), **_nan_row(), "status": "error", "message": message,
+            "poincare_x1": [], "wall_s": math.nan}
 
 
 def _nan_row():
@@ -128,14 +133,17 @@ def _nan_row():
             "growth_rate": math.nan, "amplitude_ratio": math.nan, "steps": 0, "rejected": 0, "rhs_evals": 0}
 
 
+SPEC_COLUMNS = ("t_end", "output_rate", "rtol", "atol", "regularization", "epsilon", "max_steps", "max_events",
+                "transient_fraction", "lyapunov")
+
+
 def transient_row_base(run: TransientRun) -> dict[str, Any]:
-    s = run.settings
+    """The columns of a transient row that describe the run (its parameters and settings)."""
+    s = run.spec
     params = {k: float(v[0]) for k, v in _param_cols(run.friction, run.model, 1).items()}
     return {"run_id": run.run_id, "friction": run.friction, **params,
-            "t_end": s["t_end"], "output_rate": s["output_rate"], "rtol": s["rtol"], "atol": s["atol"],
-            "regularization": s["regularization"], "epsilon": s["epsilon"],
-            "transient_fraction": s["transient_fraction"],
-            **{f"init_{k}": float(s["initial"].get(k, 0.0)) for k in STATE_NAMES}}
+            **{k: getattr(s, k) for k in SPEC_COLUMNS},
+            **{f"init_{k}": float(s.initial.get(k, 0.0)) for k in STATE_NAMES}}
 
 
 def empty_events() -> pd.DataFrame:
@@ -150,13 +158,11 @@ def transient_task(study_name: str, run: TransientRun, want_recording: bool) -> 
     rrd = None
     poincare = np.zeros(0)
     try:
-        s = run.settings
+        s = run.spec
         p = squeal.Params(**{k: run.model[k] for k in NAMES})
         law = _law(run.friction, run.model)
-        opts = squeal.SolverOptions(t_end=s["t_end"], output_rate=s["output_rate"], rtol=s["rtol"], atol=s["atol"],
-                                    regularization=s["regularization"], epsilon=s["epsilon"], max_steps=s["max_steps"])
-        res = squeal.simulate(p, law, opts, initial=s["initial"])
-        diag = squeal.diagnose(res, transient_fraction=s["transient_fraction"], lyapunov=s["lyapunov"])
+        res = squeal.simulate(p, law, s.solver_options(), initial=s.initial)
+        diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=s.lyapunov)
         c = squeal.cea(p, law)
         k = int(np.argmax(c.real))
         row.update({
