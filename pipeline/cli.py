@@ -1,16 +1,17 @@
 """`pipeline`: run brake-squeal studies, look at their results.
 
-Exit status: 0 all runs ok, 1 some runs failed, 2 bad input, 130 interrupted.
+Exit status: 0 all runs ok, 1 some runs failed, 2 bad input or a refused study, 3 an
+environment failure (unreachable cluster, disk full, ...), 130 interrupted.
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import json
+import hashlib
 import os
 import platform
-import shutil
+import shlex
 import signal
 import subprocess
 import sys
@@ -58,23 +59,52 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
-def _resolve_study(arg: str, studies_dir: str, sets=()) -> Study:
-    """A study file, or the name of a study in studies/ (its [study] name or file stem)."""
+def _find_study_file(arg: str, studies_dir: str) -> Path | None:
+    """A study file, or the file in studies/ whose [study] name or file stem is `arg`."""
     p = Path(arg)
     if p.suffix == ".toml" or p.exists():
-        return load_study(p, sets)
+        return p
     d = Path(studies_dir)
-    cand = d / f"{arg}.toml"
-    if cand.exists():
-        return load_study(cand, sets)
+    if (d / f"{arg}.toml").exists():
+        return d / f"{arg}.toml"
+    for f in sorted(d.rglob("*.toml")) if d.exists() else []:
+        if f.stem == arg:
+            return f
     for f in sorted(d.rglob("*.toml")) if d.exists() else []:
         try:
-            st = load_study(f, sets)
+            if load_study(f).name == arg:
+                return f
         except StudyError:
             continue
-        if st.name == arg:
-            return st
-    raise StudyError(arg, "", f"no such study file, and no study of that name in {d}/")
+    return None
+
+
+def _resolve_study(arg: str, studies_dir: str, sets=()) -> Study:
+    """A study file, or the name of a study in studies/ (its [study] name or file stem);
+    the overrides apply to the file found, so a bad --set names its key."""
+    f = _find_study_file(arg, studies_dir)
+    if f is None:
+        raise StudyError(arg, "", f"no such study file, and no study of that name in {studies_dir}/")
+    return load_study(f, sets)
+
+
+def _command(a, study_arg: str | None = None, resume: bool = False) -> str:
+    """The command line of a run, with every option that changes what it plans or where it
+    writes (for the manifest, and as the hint that resumes it)."""
+    parts = ["pipeline", "run", study_arg or a.study]
+    for s in a.set:
+        parts += ["--set", s]
+    if a.results != DEFAULT_RESULTS:
+        parts += ["--results", a.results]
+    if a.studies != DEFAULT_STUDIES:
+        parts += ["--studies", a.studies]
+    if a.scheduler:
+        parts += ["--scheduler", a.scheduler]
+    elif a.workers != 2:
+        parts += ["--workers", str(a.workers)]
+    if a.force and not resume:
+        parts.append("--force")
+    return shlex.join(parts)
 
 
 # ---------------------------------------------------------------------------------------
@@ -145,146 +175,227 @@ def cmd_run(a) -> int:
             print(f"{len(studies)} studies, estimated {total:.0f} s in all (rough)")
         return 0
     holder = _Client(a)
-    codes = []
+    results = []
     old = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         for st in studies:
-            code = _run_one(a, st, holder)
-            codes.append(code)
-            if code in (2, 130):
+            code, line = _run_one(a, st, holder, folder=len(studies) > 1)
+            results.append((st.name, code, line))
+            if code in (2, 3, 130):
                 break
     finally:
         signal.signal(signal.SIGTERM, old)
         holder.close()
-    if 130 in codes:
-        return 130
-    if 2 in codes:
-        return 2
-    return 1 if 1 in codes else 0
+    codes = [c for _, c, _ in results]
+    if len(studies) > 1:
+        for name, code, line in results:
+            print(f"  {name:32s} {line}", file=sys.stderr)
+        left = len(studies) - len(results)
+        print(f"{len(results)} of {len(studies)} studies run" + (f" ({left} not started)" if left else "")
+              + f"; {sum(c == 0 for c in codes)} all ok, {sum(c == 1 for c in codes)} with failed runs", file=sys.stderr)
+    for c in (130, 3, 2, 1):
+        if c in codes:
+            return c
+    return 0
 
 
 def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-def _run_one(a, st: Study, holder: _Client) -> int:
-    from .execute import Counts, Progress, run_plan
+def _study_hash(st: Study) -> str:
+    return hashlib.sha256(st.resolved_toml().encode()).hexdigest()[:16]
+
+
+def _run_one(a, st: Study, holder: _Client, folder: bool = False) -> tuple[int, str]:
+    """Run one study; returns (exit code, one-line summary)."""
+    from .execute import ClusterUnavailable, Counts, Progress, run_plan
     from .plan import make_plan
     from .report import write_study_recording
     from .store import ResultStore, StudyLocked
     from .tasks import UNITS
+    from . import views
 
     store = ResultStore(a.results, st.name, UNITS)
+    plan = make_plan(st, store, force=a.force)  # reads only
+    if plan.todo_chunks or plan.todo_runs:
+        try:  # before anything is written: an unreachable cluster leaves no trace
+            client = holder.get()
+        except ClusterUnavailable as e:
+            return _err(str(e), 3), "cluster unavailable"
     try:
         store.lock()
     except StudyLocked as e:
-        return _err(str(e))
+        return _err(str(e)), "locked"
+    previous = store.read_manifest() or {}
+    history = [h for h in previous.get("history", []) if isinstance(h, dict)]
+    command = _command(a, st.source if folder else None)
+    entry = {"started": _now(), "finished": None, "state": "running", "command": command,
+             "study_hash": _study_hash(st), "cluster": None, "workers": 0, "compute_s": 0.0}
     manifest = {"study": st.name, "source": st.source, "description": st.description,
                 "project_version": _versions()["brake-squeal"], "model_version": squeal.MODEL_VERSION,
                 "git_commit": _git_commit(), "packages": _versions(), "python": platform.python_version(),
-                "host": platform.node(), "started": _now(), "finished": None, "state": "running",
-                "command": " ".join(["pipeline"] + sys.argv[1:])}
+                "host": platform.node()}
     interrupted = False
     counts = Counts()
-    plan = None
     try:
-        store.flush()  # rows journaled by an interrupted earlier run
+        store.runs.flush()  # rows journaled by an interrupted earlier run
         plan = make_plan(st, store, force=a.force)
         store.write_text(store.study_toml_path, st.resolved_toml())
         counts.total = len(plan.chunks) + len(plan.runs)
         counts.cached = (len(plan.chunks) - len(plan.todo_chunks)) + len(plan.cached_runs)
         progress = Progress(counts, quiet=a.quiet)
         print(plan.summary(a.workers), file=sys.stderr)
-        manifest["cluster"] = None
         if plan.todo_chunks or plan.todo_runs:
             client = holder.get()
-            manifest["cluster"] = holder.where
-            manifest["workers"] = len(client.scheduler_info()["workers"])
+            entry["cluster"] = holder.where
+            entry["workers"] = len(client.scheduler_info()["workers"])
             progress.update(force=True)
             t_phase = time.perf_counter()
             run_plan(plan, store, client, counts, progress)
-            manifest["compute_s"] = round(time.perf_counter() - t_phase, 3)  # first submit to last merge
+            entry["compute_s"] = round(time.perf_counter() - t_phase, 3)  # first submit to last merge
         progress.close()
+        views.publish(plan, store)
         write_study_recording(plan, store)
     except KeyboardInterrupt:
         interrupted = True
-        store.flush()
+        store.runs.flush()
+        views.publish(plan, store)
     finally:
-        manifest.update({"finished": _now(), "state": "interrupted" if interrupted else "finished",
-                         "runs": {"total": counts.total, "done": counts.done, "skipped": counts.cached,
-                                  "failed": counts.failed,
-                                  "failed_cached": len(plan.failed_runs) if plan is not None else 0}})
-        store.write_text(store.manifest_path, json.dumps(manifest, indent=2) + "\n")
+        entry.update({"finished": _now(), "state": "interrupted" if interrupted else "finished",
+                      "total": counts.total, "done": counts.done, "cached": counts.cached,
+                      "failed": counts.failed, "failed_cached": len(plan.failed_runs)})
+        manifest.update({**entry, "runs": {"total": counts.total, "done": counts.done, "skipped": counts.cached,
+                                           "failed": counts.failed, "failed_cached": len(plan.failed_runs)},
+                         "history": history + [entry]})
+        store.write_manifest(manifest)
         store.unlock()
     if interrupted:
-        print(f"\ninterrupted: finished runs are kept in {store.dir}. Resume with:\n  pipeline run {a.study}"
-              + (f" --results {a.results}" if a.results != DEFAULT_RESULTS else ""), file=sys.stderr)
-        return 130
-    print(f"results in {store.dir}: {counts.done} done, {counts.cached} cached, {counts.failed} failed", file=sys.stderr)
-    return 1 if (counts.failed or plan.failed_runs) else 0
+        print(f"\ninterrupted: finished runs are kept in {store.runs.dir}. Resume with:\n  "
+              + _command(a, st.source if folder else None, resume=True), file=sys.stderr)
+        return 130, "interrupted"
+    line = (f"{counts.done} done, {counts.cached} cached ({len(plan.failed_runs)} of them failed), "
+            f"{counts.failed} failed")
+    print(f"results in {store.dir}: {line}", file=sys.stderr)
+    return (1 if (counts.failed or plan.failed_runs) else 0), line
 
 
 def cmd_list(a) -> int:
+    from .store import ResultStore, study_folders
     d = Path(a.studies)
     files = sorted(d.rglob("*.toml")) if d.exists() else []
-    if not files:
-        print(f"no study files in {d}/")
-        return 0
+    seen = set()
     for f in files:
         try:
             st = load_study(f)
         except StudyError as e:
             print(f"{str(f):45s} INVALID: {e}")
             continue
-        m = Path(a.results) / st.name / "manifest.json"
-        if m.exists():
-            man = json.loads(m.read_text())
-            r = man.get("runs", {})
-            status = f"{man.get('state')} {man.get('finished') or ''}: {r.get('done', 0)} done, {r.get('skipped', 0)} cached, {r.get('failed', 0)} failed"
-        else:
-            status = "not run"
-        print(f"{str(f):45s} {st.name:28s} {status}")
+        seen.add(st.name)
+        print(f"{str(f):45s} {st.name:28s} {_state(ResultStore(a.results, st.name))}")
+    for name in study_folders(a.results):
+        if name not in seen:
+            print(f"{'(no study file)':45s} {name:28s} {_state(ResultStore(a.results, name))}")
+    if not files and not seen and not study_folders(a.results):
+        print(f"no study files in {d}/ and no results in {a.results}/")
     return 0
 
 
-def _plan_and_store(a):
+def _state(store) -> str:
+    man = store.read_manifest()
+    if man is None:
+        return "not run" if not store.manifest_path.exists() else "manifest unreadable"
+    r = man.get("runs", {})
+    return (f"{man.get('state')} {man.get('finished') or ''}: {r.get('done', 0)} done, "
+            f"{r.get('skipped', 0)} cached, {r.get('failed', 0)} failed")
+
+
+def _as_run(a):
+    """The study as last run, from `results/<name>/study.toml`: STUDY is the name of a study
+    folder in the results root (or a study file, whose name is used)."""
+    from .store import ResultStore, study_folders
+    from .tasks import UNITS
+    name = a.study
+    store = ResultStore(a.results, name, UNITS)
+    if not store.exists:
+        f = _find_study_file(a.study, a.studies)
+        if f is not None and f.exists():
+            name = load_study(f).name
+            store = ResultStore(a.results, name, UNITS)
+    if not store.exists:
+        have = study_folders(a.results)
+        raise StudyError(a.study, "", f"no results of that name in {a.results}/ (have: {', '.join(have) or 'none'}); "
+                                      f"run: pipeline run {a.study}")
+    return load_study(store.study_toml_path), store
+
+
+def _compare_with_file(a, st: Study, store) -> str | None:
+    """Whether the study file in studies/ differs from the study as run, and what it would add."""
     from .plan import make_plan
-    from .store import ResultStore
-    st = _resolve_study(a.study, a.studies)
-    store = ResultStore(a.results, st.name)
-    return st, store, make_plan(st, store)
+    f = _find_study_file(st.name, a.studies)
+    if f is None or not f.exists():
+        return None
+    try:
+        cur = load_study(f)
+    except StudyError as e:
+        return f"{f} does not validate: {e}"
+    if cur.resolved_toml() == st.resolved_toml():
+        return f"{f} is the study as run"
+    plan = make_plan(cur, store)
+    pts = sum(c.stop - c.start for c in plan.todo_chunks)
+    add = []
+    if pts:
+        add.append(f"{pts} CEA points")
+    if plan.todo_runs:
+        add.append(f"{len(plan.todo_runs)} transient runs")
+    return (f"{f} differs from the study as run; running it would compute "
+            + (" and ".join(add) if add else "nothing new (all in the run store)") + f": pipeline run {f}")
 
 
 def cmd_show(a) -> int:
+    from .plan import make_plan
     from .report import describe
-    st, store, plan = _plan_and_store(a)
+    st, store = _as_run(a)
+    plan = make_plan(st, store)
+    man = store.read_manifest() or {}
     print(describe(plan, store))
+    n = len(man.get("history", []))
+    if n > 1:
+        print(f"  {n - 1} earlier invocation(s): pipeline history {st.name}")
+    note = _compare_with_file(a, st, store)
+    if note:
+        print("  " + note)
     return 0
 
 
-def _rerun_binary() -> str:
-    try:
-        import rerun_cli
-        b = Path(rerun_cli.__file__).parent / "rerun"
-        if b.exists():
-            return str(b)
-    except ImportError:
-        pass
-    return shutil.which("rerun") or "rerun"
+def cmd_history(a) -> int:
+    st, store = _as_run(a)
+    man = store.read_manifest() or {}
+    hist = man.get("history", [])
+    print(f"study {st.name}: {len(hist)} invocation(s) of pipeline run")
+    for i, h in enumerate(hist):
+        print(f"  {i + 1:3d}. {h.get('started')} .. {h.get('finished') or '-'} {h.get('state')}: "
+              f"{h.get('done', 0)} done, {h.get('cached', 0)} cached ({h.get('failed_cached', 0)} of them failed), "
+              f"{h.get('failed', 0)} failed; study {h.get('study_hash')}; {h.get('cluster') or 'no cluster'}, "
+              f"compute {h.get('compute_s', 0):.1f} s\n       {h.get('command')}")
+    return 0
 
 
 def cmd_view(a) -> int:
-    st, store, plan = _plan_and_store(a)
+    from .viewer import rerun_binary
+    st, store = _as_run(a)
     if a.run_id:
         p = store.recording_path(a.run_id)
         if not p.exists():
-            return _err(f"{st.name}: no recording for run {a.run_id!r} in {p.parent}")
+            p = store.runs.recording_path(a.run_id)
+        if not p.exists():
+            return _err(f"{st.name}: no recording for run {a.run_id!r} (looked in {store.recordings_dir})")
         files = [p]
     else:
         if not store.study_recording_path.exists():
-            return _err(f"{st.name}: no study.rrd yet; run: pipeline run {st.source}")
+            return _err(f"{st.name}: no study.rrd yet; run: pipeline run {st.name}")
         files = [store.study_recording_path]
-    cmd = [_rerun_binary(), "--bind", "127.0.0.1", *map(str, files)]
+    cmd = [rerun_binary(), "--bind", "127.0.0.1", *map(str, files)]
     env = {**os.environ, "CI": os.environ.get("CI", "1")}
     print(" ".join(cmd), file=sys.stderr)
     return subprocess.call(cmd, env=env)
@@ -292,10 +403,12 @@ def cmd_view(a) -> int:
 
 def cmd_serve(a) -> int:
     import rerun as rr
-    st, store, plan = _plan_and_store(a)
-    recs = sorted((store.dir / "recordings").glob("*.rrd"))
+    st, store = _as_run(a)
+    if a.port is not None and not 0 < a.port < 65536:
+        return _err(f"--port {a.port}: expected a port number in 1..65535")
+    recs = sorted(store.recordings_dir.glob("*.rrd")) if store.recordings_dir.exists() else []
     if not recs:
-        return _err(f"{st.name}: no recordings in {store.dir / 'recordings'}; run: pipeline run {st.source}")
+        return _err(f"{st.name}: no recordings in {store.recordings_dir}; run: pipeline run {st.name}")
     with rr.server.Server(host="127.0.0.1", port=a.port, datasets={st.name: [str(r) for r in recs]}) as srv:
         url = srv.url() if callable(srv.url) else srv.url
         print(f"serving {len(recs)} recordings of {st.name} as dataset {st.name!r} at {url}\n"
@@ -340,10 +453,15 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.set_defaults(fn=cmd_list)
 
-    p = sub.add_parser("show", help="summary of a study's tables")
-    p.add_argument("study")
+    p = sub.add_parser("show", help="summary of a study's tables (the study as last run)")
+    p.add_argument("study", help="name of a study folder in the results root (or a study file)")
     common(p)
     p.set_defaults(fn=cmd_show)
+
+    p = sub.add_parser("history", help="every `pipeline run` of a study")
+    p.add_argument("study", help="name of a study folder in the results root (or a study file)")
+    common(p)
+    p.set_defaults(fn=cmd_history)
 
     p = sub.add_parser("view", help="open a study's recording (or one run's) in the Rerun viewer")
     p.add_argument("study")
@@ -367,6 +485,11 @@ def main(argv=None) -> int:
         return _err(str(e))
     except BrokenPipeError:
         return 0
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except OSError as e:  # disk full, permissions, ...: an environment failure, one line
+        return _err(f"{e.filename or ''}: {e.strerror or e}".lstrip(": "), 3)
 
 
 if __name__ == "__main__":

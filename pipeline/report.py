@@ -8,26 +8,7 @@ import pandas as pd
 from . import recording
 from .plan import Plan
 from .store import ResultStore
-
-
-def study_tables(plan: Plan, store: ResultStore) -> dict[str, pd.DataFrame | None]:
-    """The tables restricted to this study's current runs (a study folder may also hold rows
-    of earlier versions of the study, kept as cache)."""
-    out = {}
-    cea = store.read("cea")
-    if cea is not None and plan.cea is not None:
-        cea = cea[cea["run_id"].isin(set(plan.cea.run_id))]
-    out["cea"] = cea
-    onsets = store.read("onsets")
-    if onsets is not None and cea is not None:
-        onsets = onsets[onsets["line"].isin(set(cea["line"].unique()))] if "line" in onsets else onsets
-    out["onsets"] = onsets
-    ids = {r.run_id for r in plan.runs}
-    tr = store.read("transient")
-    out["transient"] = tr[tr["run_id"].isin(ids)] if tr is not None else None
-    ev = store.read("events")
-    out["events"] = ev[ev["run_id"].isin(ids)] if ev is not None else None
-    return out
+from .views import study_tables
 
 
 def _points(cea: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
@@ -107,16 +88,26 @@ def _transient_summary(plan: Plan, tr: pd.DataFrame) -> dict | None:
 
 
 def write_study_recording(plan: Plan, store: ResultStore) -> None:
-    tabs = study_tables(plan, store)
+    tabs = {t: store.read(t) for t in ("cea", "onsets", "transient", "events")}
     data = recording.study_recording(plan.study.name, cea_line=_cea_line(plan, tabs["cea"]),
                                      cea_map=_cea_map(plan, tabs["cea"]),
                                      transient=_transient_summary(plan, tabs["transient"]))
     store.write_bytes(store.study_recording_path, data)
 
 
+def swept_columns(study) -> list[str]:
+    """The table columns of the study's swept keys (initial offsets are init_* columns)."""
+    return [f"init_{k.split('.', 1)[1]}" if k.startswith("initial.") else k for k in study.sweep]
+
+
 def describe(plan: Plan, store: ResultStore) -> str:
-    tabs = study_tables(plan, store)
-    lines = [f"study {plan.study.name} ({store.dir})"]
+    """What `pipeline show` prints: the study's current tables, from the run store."""
+    tabs = study_tables(plan, store, link=False)
+    swept = swept_columns(plan.study)
+    lines = [f"study {plan.study.name} ({store.dir}): {plan.study.description}".rstrip(": ")]
+    if swept:
+        lines.append("  swept: " + ", ".join(f"{k} ({len(v)} values)" for k, v in plan.study.sweep.items())
+                     + f", {plan.study.sweep_mode}")
     cea = tabs["cea"]
     if cea is not None and not cea.empty:
         pts = cea["run_id"].nunique()
@@ -125,9 +116,13 @@ def describe(plan: Plan, store: ResultStore) -> str:
                      f"({100 * unst.mean():.1f} %); largest real part {cea['real'].max():.4g} 1/s")
         on = tabs["onsets"]
         if on is not None and not on.empty:
-            lines.append(f"  onsets.parquet: {len(on)} critical values along {on['axis'].iloc[0]}")
+            axis = on["axis"].iloc[0]
+            fixed = [k for k in swept if k in on.columns and k != axis]
+            lines.append(f"  onsets.parquet: {len(on)} critical values along {axis}")
             for _, r in on.head(8).iterrows():
-                lines.append(f"    {r['axis']} = {r['value']:.6g} ({r['direction']}, {r['frequency_hz']:.1f} Hz)")
+                at = ", ".join(f"{k} = {r[k]:.4g}" for k in fixed)
+                lines.append(f"    line {r['line']}{' (' + at + ')' if at else ''}: {axis} = {r['value']:.6g} "
+                             f"({r['direction']}, {r['frequency_hz']:.1f} Hz)")
             if len(on) > 8:
                 lines.append(f"    ... {len(on) - 8} more")
     tr = tabs["transient"]
@@ -135,12 +130,19 @@ def describe(plan: Plan, store: ResultStore) -> str:
         st = ", ".join(f"{k} {v}" for k, v in tr["status"].value_counts().items())
         mo = ", ".join(f"{k} {v}" for k, v in tr["motion"].value_counts().items())
         lines.append(f"  transient.parquet: {len(tr)} runs ({st}); motion: {mo}")
-        cols = ["run_id", "motion", "n_separations", "stick_fraction", "lyapunov_max", "dominant_frequency_hz"]
-        with pd.option_context("display.width", 160, "display.max_columns", 20):
-            lines.append("    " + tr[cols].head(10).to_string(index=False).replace("\n", "\n    "))
+        cols = ["run_id"] + [c for c in swept if c in tr.columns] + [
+            "status", "motion", "n_separations", "stick_fraction", "lyapunov_max", "dominant_frequency_hz"]
+        with pd.option_context("display.width", 200, "display.max_columns", 30):
+            lines.append("    " + tr[cols].head(12).to_string(index=False).replace("\n", "\n    "))
+        if len(tr) > 12:
+            lines.append(f"    ... {len(tr) - 12} more")
     ev = tabs["events"]
     if ev is not None and not ev.empty:
         lines.append("  events.parquet: " + ", ".join(f"{k} {v}" for k, v in ev["kind"].value_counts().items()))
+    missing = len(plan.todo_runs) + sum(c.stop - c.start for c in plan.todo_chunks)
+    if missing:
+        lines.append(f"  {len(plan.todo_runs)} runs and {sum(c.stop - c.start for c in plan.todo_chunks)} CEA points "
+                     f"of this study are not computed yet: pipeline run {plan.study.name}")
     if len(lines) == 1:
-        lines.append("  no results yet: pipeline run " + plan.study.source)
+        lines.append("  no results yet: pipeline run " + plan.study.name)
     return "\n".join(lines)
