@@ -56,8 +56,8 @@ def test_transient_tables_match_squeal(ran_studies):
         row = tr[tr["run_id"] == run.run_id].iloc[0]
         p = squeal.Params(**{k: run.model[k] for k in squeal.NAMES})
         res = squeal.simulate(p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8),
-                              initial=run.settings["initial"])
-        assert row["init_x2"] == run.settings["initial"]["x2"]
+                              initial=run.spec.initial)
+        assert row["init_x2"] == run.spec.initial["x2"]
         assert row["n_separations"] == np.sum(res.events.kind == "separation")
         assert row["steps"] == res.steps
         mine = ev[ev["run_id"] == run.run_id].sort_values("index")
@@ -78,7 +78,7 @@ def test_rerun_skips_everything_and_adds_no_rows(ran_studies, capsys):
     mtimes = {p: p.stat().st_mtime_ns for p in (d / "t-tr" / "recordings").glob("*.rrd")}
     code = main(["run", str(ran_studies["transient"]), "--results", str(d), "--quiet"])
     err = capsys.readouterr().err
-    assert code == 0 and "0 done, 3 cached, 0 failed" in err
+    assert code == 0 and "0 done, 3 cached (0 of them failed), 0 failed" in err
     after = {t: len(pd.read_parquet(d / "t-tr" / f"{t}.parquet")) for t in ("transient", "events")}
     assert after == before
     assert mtimes == {p: p.stat().st_mtime_ns for p in (d / "t-tr" / "recordings").glob("*.rrd")}
@@ -111,7 +111,7 @@ def test_recordings_verify_and_hold_the_run(ran_studies):
         assert f"{path}:Scalars:scalars" in df.columns
     p = squeal.Params(**{k: run.model[k] for k in squeal.NAMES})
     res = squeal.simulate(p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8),
-                          initial=run.settings["initial"])
+                          initial=run.spec.initial)
     df = df.sort_values("time")
     x1 = np.array([v[0] for v in df["/dof/x1:Scalars:scalars"]])
     np.testing.assert_allclose(x1, res["x1"], rtol=1e-12)
@@ -185,12 +185,13 @@ def test_resume_after_kill_loses_nothing(tmp_path):
     study = write_study(tmp_path, text, "kill.toml")
     res = tmp_path / "res"
     out = tmp_path / "res" / "t-kill"
+    journal = res / ".runs" / "parts" / "transient"
     p = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(study), "--results", str(res), "--workers", "1",
                           "--quiet"], start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline:
-            parts = list((out / "parts" / "transient").glob("*.parquet")) if (out / "parts" / "transient").exists() else []
+            parts = list(journal.glob("*.parquet")) if journal.exists() else []
             if len(parts) >= 2:
                 break
             if p.poll() is not None:
@@ -201,13 +202,13 @@ def test_resume_after_kill_loses_nothing(tmp_path):
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
-    finished = pd.concat([pd.read_parquet(f) for f in (out / "parts" / "transient").glob("*.parquet")])
+    finished = pd.concat([pd.read_parquet(f) for f in journal.glob("*.parquet")])
     assert 2 <= len(finished) < 8
-    rec_mtimes = {r: (out / "recordings" / f"{r}.rrd").stat().st_mtime_ns for r in finished["run_id"]}
+    rec_mtimes = {r: (res / ".runs" / "recordings" / f"{r}.rrd").stat().st_mtime_ns for r in finished["run_id"]}
     r = subprocess.run([sys.executable, "-m", "pipeline", "run", str(study), "--results", str(res), "--quiet"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert f"{8 - len(finished)} done, {len(finished)} cached, 0 failed" in r.stderr
+    assert f"{8 - len(finished)} done, {len(finished)} cached (0 of them failed), 0 failed" in r.stderr
     tr = pd.read_parquet(out / "transient.parquet")
     ev = pd.read_parquet(out / "events.parquet")
     assert len(tr) == 8 and tr["run_id"].is_unique
@@ -216,7 +217,7 @@ def test_resume_after_kill_loses_nothing(tmp_path):
     for rid, m in rec_mtimes.items():
         assert (out / "recordings" / f"{rid}.rrd").stat().st_mtime_ns == m
         assert tr.set_index("run_id").loc[rid, "wall_s"] == finished.set_index("run_id").loc[rid, "wall_s"]
-    assert not (out / "parts").exists() and not (out / ".lock").exists()
+    assert not list(journal.glob("*.parquet"))  # the journal is merged
 
 
 def test_failed_run_is_recorded_and_study_goes_on(tmp_path, capsys):

@@ -3,7 +3,7 @@
 import numpy as np
 import pandas as pd
 
-from pipeline.store import ResultStore, _merge
+from pipeline.store import ResultStore, RunStore, _merge
 
 
 def rows(ids, value, modes=1):
@@ -24,16 +24,17 @@ def test_merge_keeps_the_newest_rows_of_a_run():
 
 
 def test_add_journals_and_flush_merges(tmp_path):
-    st = ResultStore(tmp_path, "s", {"real": "1/s"})
+    st = RunStore(tmp_path, {"real": "1/s"})
     st.add("cea", rows(["a", "b"], 1.0, modes=4))
     assert not st.table_path("cea").exists() and len(st.read("cea")) == 8  # readable from the journal
+    assert set(st.read("cea", ids=["b"])["run_id"]) == {"b"} and st.read("cea", ids=["zz"]) is None
     st.flush()
-    assert len(pd.read_parquet(st.table_path("cea"))) == 8 and not (tmp_path / "s" / "parts").exists()
+    assert len(pd.read_parquet(st.table_path("cea"))) == 8 and not list(st.parts_dir("cea").glob("*"))
     st.add("cea", rows(["b", "c"], 2.0, modes=4))
     st.flush()
     t = pd.read_parquet(st.table_path("cea"))
     assert len(t) == 12 and t.groupby("run_id")["real"].first().to_dict() == {"a": 1.0, "b": 2.0, "c": 2.0}
-    assert not list((tmp_path / "s").glob(".*.tmp"))  # no temporary files left
+    assert not list(st.dir.rglob(".*.tmp"))  # no temporary files left
 
 
 def test_lock_refuses_a_second_writer_and_clears_a_stale_lock(tmp_path):
@@ -45,7 +46,9 @@ def test_lock_refuses_a_second_writer_and_clears_a_stale_lock(tmp_path):
     with pytest.raises(StudyLocked, match=str(os.getpid())):
         ResultStore(tmp_path, "s").lock()
     a.unlock()
-    (tmp_path / "s" / ".lock").write_text("999999999")  # a process that does not exist
+    # a lock file left by a dead process (or naming a live one, such as pid 1) locks nothing:
+    # the operating system released its lock when that process ended
+    (tmp_path / "s" / ".lock").write_text("process 1")
     b = ResultStore(tmp_path, "s")
     b.lock()
     b.unlock()

@@ -45,13 +45,13 @@ BAD = [
     ("k2 = [5e7, 1e8]", "k2 = []", "sweep.k2", "empty sweep"),
     ("k2 = [5e7, 1e8]", "k2 = [5e7, -1e8]", "sweep.k2", "> 0"),
     ("k2 = [5e7, 1e8]", "kk = [5e7, 1e8]", "sweep.kk", "not sweepable"),
-    ("num = 3 }", "num = 0 }", "sweep.v0.num", "integer >= 1"),
+    ("num = 3 }", "num = 0 }", "sweep.v0.num", "integer in 1..2e+07"),
     ("num = 3 }", "num = 3, scale = 'cubic' }", "sweep.v0.scale", "'log'"),
     ("t_end = 0.01", "t_end = 0.0", "transient.t_end", "> 0"),
     ("t_end = 0.01", "t_end = 0.01\nregularization = 'smooth'", "transient.regularization", "'switch'"),
     ("t_end = 0.01", "t_end = 0.01\nrtol = '1e-8'", "transient.rtol", "(0, 1)"),
     ("t_end = 0.01", "t_end = 0.01\nsolver = 'rk4'", "transient.solver", "unknown key"),
-    ("initial = { x2 = 1e-6 }", "initial = { x5 = 1e-6 }", "transient.initial.x5", "unknown state"),
+    ("initial = { x2 = 1e-6 }", "initial = { x5 = 1e-6 }", "transient.initial.x5", "a state: one of x1"),
     ("[transient]", "[transients]", "transients", "unknown section"),
     ('name = "t"', 'name = "t"\nnmae = "u"', "study.nmae", "unknown key"),
     ('name = "t"', 'name = "t', "", "not valid TOML"),
@@ -70,7 +70,7 @@ def test_good_study_expands():
     assert len(runs) == 6
     assert [r.model["k2"] for r in runs] == [5e7, 5e7, 5e7, 1e8, 1e8, 1e8]
     assert [r.model["v0"] for r in runs] == [1.0, 2.0, 3.0] * 2
-    assert all(r.settings["initial"] == {"x2": 1e-6} for r in runs)
+    assert all(r.spec.initial == {"x2": 1e-6} for r in runs)
     assert runs[0].model["mu_s"] == 0.6 and "mu" not in runs[0].model
     cp = S.cea_plan(st)
     assert cp.n == 6 and cp.axis == "v0" and cp.line_length == 3
