@@ -104,7 +104,7 @@ def linearise(p: Params, law) -> Linearisation:
     sigma = q["sigma"]
     d_r = q["l0"] + x_eq[..., 2] - x_eq[..., 1] - q["e"] * x_eq[..., 3]
     F_c = q["k_c"] * d_r
-    # Falling friction adds velocity-proportional terms (MODEL-NOTES: the paper's
+    # Falling friction adds velocity-proportional terms (docs/MODEL.md: the paper's
     # k_c (x2* - x3* + e theta* - l0) equals -F_c*).
     sF = sigma * F_c
     hh = q["h"]

@@ -117,7 +117,7 @@ def _crit(zeta: float, k: float, m: float) -> float:
 
 
 # ---------------------------------------------------------------------------------------
-# Presets.  Values the paper gives are copied from ../shared/paper (see MODEL-NOTES.md).
+# Presets.  Values the paper gives are copied from it (docs/MODEL.md).
 # The paper leaves open: the preload l0, all damping of the transient runs, the tanh
 # steepness, initial conditions and durations.  The choices made here, in one place:
 #
