@@ -283,3 +283,39 @@ def test_interrupt_prints_a_resume_command_that_plans_the_same_study(tmp_path):
     man = json.loads((res / "t-int" / "manifest.json").read_text())
     assert man["state"] == "interrupted"
     assert len(err.strip().splitlines()) < 12, err  # no worker tracebacks
+
+
+def _readme_columns(table: str) -> set[str]:
+    """The column names the README's "Result tables" row of `table` lists, expanded
+    (`rms_*`, `frequency_{x1,x2}_hz`, `init_x1` ... `init_dtheta`)."""
+    import re
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    head = text[text.index("## Result tables"):]
+    intro = head[:head.index("| table |")]
+    common = set(re.findall(r"`([a-zA-Z_0-9]+)`", intro)) | set(re.search(r"own float64 column \(`([^`]+)`", intro).group(1).split())
+    row = next(l for l in head.splitlines() if l.startswith(f"| `{table}.parquet`"))
+    names = set(re.findall(r"`([a-zA-Z_0-9*{},]+)`", row))
+    out = set(common)
+    for n in names:
+        if "{" in n:
+            pre, rest = n.split("{", 1)
+            alts, post = rest.split("}", 1)
+            out |= {pre + a + post for a in alts.split(",")}
+        else:
+            out.add(n)
+    if "init_x1" in out:
+        out |= {f"init_{s}" for s in squeal.STATE_NAMES}
+    return out
+
+
+def test_readme_lists_every_column_of_every_table(ran_studies):
+    """The README's table schemas name each column the files hold (prefixes like `rms_*`
+    stand for the four DOFs)."""
+    for study, tables in (("t-cea", ("cea", "onsets")), ("t-tr", ("transient", "events"))):
+        for t in tables:
+            listed = _readme_columns(t)
+            cols = pq.read_schema(ran_studies["results"] / study / f"{t}.parquet").names
+            missing = [c for c in cols if c not in listed and not any(
+                p.endswith("*") and c.startswith(p[:-1]) for p in listed)]
+            assert not missing, (t, missing)
