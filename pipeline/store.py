@@ -7,23 +7,37 @@ Layout of a results root (default results/):
     cea.parquet onsets.parquet lines.parquet transient.parquet events.parquet
                                          every computed run, keyed by run_id (onsets and lines
                                          by the sweep line's line_id)
-    parts/<table>/*.parquet              rows of finished tasks not yet merged (a journal)
+    recordings.parquet                   run_id, sha256, bytes of every recording
+    checksums.json                       the sha256 of each table (what a reader verifies)
+    parts/<table>/<time>-<id>-<sha256>.parquet
+                                         rows of finished tasks not yet merged (a journal;
+                                         each part named by its own digest)
     recordings/<run_id>.rrd              every recording
+    damaged/                             files that failed their checksum, moved aside
   <study>/                               one folder per study: its current version
     cea.parquet transient.parquet events.parquet onsets.parquet
                                          exactly the rows of the study as last run
     recordings/<run_id>.rrd              its runs' recordings (hard links into .runs/)
     study.rrd, figures/                  study-level recording and figures
     study.toml, manifest.json            the study as run; provenance and the history of runs
+    checksums.json                       the sha256 of each of its tables
+
+Integrity: every table, journal part and recording is written with a sha256 that the reader
+checks before it uses the file.  A file that fails (a flipped byte, a truncation, a lost
+write) is moved to .runs/damaged/ with a one-line warning, and the runs it held are computed
+again; a study's tables are views, rebuilt from the run store by the next `pipeline run`.
 """
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import json
 import os
 import shutil
+import sys
+import time
 import uuid
 from pathlib import Path
 from typing import Iterable
@@ -34,16 +48,54 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 TABLES = ("cea", "transient", "events", "onsets")  # a study's tables
-RUN_TABLES = ("cea", "onsets", "lines", "transient", "events")  # the run store's
+RUN_TABLES = ("cea", "onsets", "lines", "transient", "events", "recordings")  # the run store's
 # the columns that identify a row: a new row replaces an old one with the same key
 KEYS = {"cea": ("run_id", "mode"), "transient": ("run_id",), "events": ("run_id", "index"),
-        "onsets": ("line_id", "value"), "lines": ("line_id",)}
+        "onsets": ("line_id", "value"), "lines": ("line_id",), "recordings": ("run_id",)}
 # rows of these tables belong to a run (or a line): a recomputed run replaces all of its rows
-RUN_KEYED = {"cea": "run_id", "transient": "run_id", "events": "run_id", "onsets": "line_id", "lines": "line_id"}
+RUN_KEYED = {"cea": "run_id", "transient": "run_id", "events": "run_id", "onsets": "line_id", "lines": "line_id",
+             "recordings": "run_id"}
 RUNS_DIR = ".runs"
+CHECKSUMS = "checksums.json"
+STALE_TMP_S = 3600.0  # a temporary file this old in a shared folder belongs to a dead writer
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
+class Damaged(Exception):
+    """A result file that fails its checksum or cannot be read."""
+
+
+def file_digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 23):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+_DIGESTS: dict[tuple, str] = {}  # (path, inode, size, mtime): digest, checked once per process
+
+
+def cached_digest(path: Path) -> str:
+    st = path.stat()
+    key = (str(path), st.st_ino, st.st_size, st.st_mtime_ns)
+    if key not in _DIGESTS:
+        _DIGESTS[key] = file_digest(path)
+    return _DIGESTS[key]
+
+
+def remove_stale_tmp(folder: Path, older_than_s: float = 0.0) -> None:
+    """Temporary files of writers that died before their rename."""
+    if not folder.exists():
+        return
+    now = time.time()
+    for t in folder.glob(".*.tmp"):
+        with contextlib.suppress(OSError):
+            if now - t.stat().st_mtime >= older_than_s:
+                t.unlink()
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> str:
+    """Write `data` to `path` atomically; returns its sha256."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".{path.name}.{uuid.uuid4().hex}.tmp"
     try:
@@ -54,22 +106,35 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+    return hashlib.sha256(data).hexdigest()
 
 
-def atomic_write_parquet(path: Path, df: pd.DataFrame, units: dict[str, str]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
+def atomic_write_parquet(path: Path, df: pd.DataFrame, units: dict[str, str], digest_in_name: bool = False,
+                         before_replace=None) -> Path:
+    """Write `df` as Parquet (units in the schema metadata) atomically.  With `digest_in_name`
+    the file is named <stem>-<sha256>.parquet (journal parts: a part carries its own
+    checksum); `before_replace(digest)` runs between the write and the rename (to record the
+    digest first).  Returns the path written."""
+    folder = path.parent
+    folder.mkdir(parents=True, exist_ok=True)
     table = pa.Table.from_pandas(df, preserve_index=False)
     meta = dict(table.schema.metadata or {})
     meta[b"units"] = json.dumps({c: units[c] for c in df.columns if c in units}).encode()
     table = table.replace_schema_metadata(meta)
-    tmp = path.parent / f".{path.name}.{uuid.uuid4().hex}.tmp"
+    tmp = folder / f".{uuid.uuid4().hex}.parquet.tmp"
     try:
         pq.write_table(table, tmp)
         with open(tmp, "rb") as f:
             os.fsync(f.fileno())
+        digest = file_digest(tmp)
+        if digest_in_name:
+            path = path.with_name(f"{path.stem}-{digest}{path.suffix}")
+        if before_replace is not None:
+            before_replace(digest)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
+    return path
 
 
 class StudyLocked(Exception):
@@ -86,16 +151,6 @@ def _flock(path: Path, mode: int):
             yield
         finally:
             fcntl.flock(f.fileno(), fcntl.LOCK_UN)
-
-
-def _read_frames(paths: list[Path], columns, filters) -> list[pd.DataFrame]:
-    out = []
-    for p in paths:
-        try:
-            out.append(pq.read_table(p, columns=columns, filters=filters).to_pandas())
-        except FileNotFoundError:  # merged away by a concurrent flush: its rows are in the table
-            continue
-    return out
 
 
 class RunStore:
@@ -116,10 +171,71 @@ class RunStore:
     def recording_path(self, run_id: str) -> Path:
         return self.dir / "recordings" / f"{run_id}.rrd"
 
+    @property
+    def checksums_path(self) -> Path:
+        return self.dir / CHECKSUMS
+
     def _part_files(self, table: str) -> list[Path]:
         d = self.parts_dir(table)
         return sorted(d.glob("*.parquet")) if d.exists() else []
 
+    # --- integrity ------------------------------------------------------------------------
+    def _checksums(self) -> dict[str, list[str]]:
+        try:
+            c = json.loads(self.checksums_path.read_text())
+        except FileNotFoundError:
+            return {}
+        except (OSError, ValueError):
+            return {"?": []}  # unreadable: no table can be trusted
+        return c if isinstance(c, dict) else {"?": []}
+
+    def _write_checksums(self, c: dict[str, list[str]]) -> None:
+        atomic_write_bytes(self.checksums_path, (json.dumps(c, indent=1, sort_keys=True) + "\n").encode())
+
+    def quarantine(self, path: Path, why: str) -> None:
+        """Move a damaged file aside (never delete what a user may want to inspect)."""
+        dst = self.dir / "damaged" / f"{path.name}.{time.strftime('%Y%m%dT%H%M%S')}-{uuid.uuid4().hex[:6]}"
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        with contextlib.suppress(FileNotFoundError):
+            os.replace(path, dst)
+            print(f"warning: {path} is damaged ({why}); moved to {dst}; its runs will be computed again",
+                  file=sys.stderr)
+
+    def _verified(self, path: Path, expected) -> bool:
+        """Whether `path` has one of the `expected` digests; a damaged file is moved aside."""
+        try:
+            d = cached_digest(path)
+        except FileNotFoundError:
+            return False
+        if d in expected:
+            return True
+        self.quarantine(path, "checksum mismatch" if expected else "no checksum on record")
+        return False
+
+    def _trusted_paths(self, table: str) -> list[Path]:
+        """The table (if its digest is on record) and its journal parts (each named by its
+        digest), oldest first."""
+        out = []
+        p = self.table_path(table)
+        if p.exists() and self._verified(p, set(self._checksums().get(table, ()))):
+            out.append(p)
+        for f in self._part_files(table):
+            if self._verified(f, {f.stem.rsplit("-", 1)[-1]}):
+                out.append(f)
+        return out
+
+    def _read_frames(self, paths: list[Path], columns, filters) -> list[pd.DataFrame]:
+        out = []
+        for p in paths:
+            try:
+                out.append(pq.read_table(p, columns=columns, filters=filters).to_pandas())
+            except FileNotFoundError:  # merged away by a concurrent flush: its rows are in the table
+                continue
+            except (OSError, pa.ArrowException) as e:  # right digest, unreadable: written damaged
+                self.quarantine(p, f"unreadable: {str(e).splitlines()[0][:120]}")
+        return out
+
+    # --- reading and writing ----------------------------------------------------------------
     def read(self, table: str, columns: list[str] | None = None, ids: Iterable[str] | None = None) -> pd.DataFrame | None:
         """The table, journal included (newest rows of a run win); with `ids`, only the rows of
         those runs (lines, for onsets and lines)."""
@@ -135,8 +251,7 @@ class RunStore:
         if not self.dir.exists():  # reading writes nothing, not even the lock file
             return None
         with _flock(self._lock_path, fcntl.LOCK_SH):
-            paths = [self.table_path(table)] if self.table_path(table).exists() else []
-            frames = _read_frames(paths + self._part_files(table), columns, filters)
+            frames = self._read_frames(self._trusted_paths(table), columns, filters)
         frames = [f for f in frames if not f.empty]
         if not frames:
             return None
@@ -147,27 +262,65 @@ class RunStore:
         return set() if df is None else set(df[RUN_KEYED[table]].tolist())
 
     def add(self, table: str, df: pd.DataFrame | None) -> None:
-        """Journal the rows of a finished task at once (atomic): an interrupted study keeps them."""
+        """Journal the rows of a finished task at once (atomic, named by its digest): an
+        interrupted study keeps them."""
         if df is None or df.empty:
             return
-        name = f"{pd.Timestamp.now('UTC').value:020d}-{uuid.uuid4().hex[:8]}.parquet"  # sorts oldest first
-        atomic_write_parquet(self.parts_dir(table) / name, df, self.units)
+        stem = f"{pd.Timestamp.now('UTC').value:020d}-{uuid.uuid4().hex[:8]}"  # sorts oldest first
+        atomic_write_parquet(self.parts_dir(table) / f"{stem}.parquet", df, self.units, digest_in_name=True)
 
-    def write_recording(self, run_id: str, data: bytes) -> Path:
-        p = self.recording_path(run_id)
-        atomic_write_bytes(p, data)
-        return p
+    def write_recording(self, run_id: str, data: bytes) -> None:
+        """The recording, then its digest in the journal: a recording counts only once both are in."""
+        digest = atomic_write_bytes(self.recording_path(run_id), data)
+        self.add("recordings", pd.DataFrame({"run_id": [run_id], "sha256": [digest], "bytes": [len(data)]}))
+
+    def good_recordings(self, run_ids: Iterable[str]) -> set[str]:
+        """Those of `run_ids` whose recording is present and has its recorded digest; a
+        damaged one is moved aside (and its run computed again)."""
+        rec = self.read("recordings", ids=list(run_ids))
+        if rec is None:
+            return set()
+        ok = set()
+        for r, sha, n in zip(rec["run_id"], rec["sha256"], rec["bytes"]):
+            p = self.recording_path(r)
+            try:
+                if p.stat().st_size != n:
+                    self.quarantine(p, f"{p.stat().st_size} bytes, {n} recorded")
+                    continue
+            except FileNotFoundError:
+                continue
+            if self._verified(p, {sha}):
+                ok.add(r)
+        return ok
 
     def flush(self, tables: Iterable[str] = RUN_TABLES) -> None:
-        """Merge the journal into the tables (each one atomic), then drop the merged parts."""
+        """Merge the journal into the tables (each one atomic, its new digest on record before
+        the rename, the old one dropped after), then drop the merged parts."""
         with _flock(self._lock_path, fcntl.LOCK_EX):
+            remove_stale_tmp(self.dir)  # only flush writes here, under this lock
+            for d in (self.dir / "recordings", *(self.parts_dir(t) for t in RUN_TABLES)):
+                remove_stale_tmp(d, STALE_TMP_S)  # other processes write here without the lock
             for table in tables:
-                parts = self._part_files(table)
+                paths = self._trusted_paths(table)
+                parts = [f for f in paths if f.parent == self.parts_dir(table)]
                 if not parts:
                     continue
+                frames = self._read_frames(paths, None, None)
                 p = self.table_path(table)
-                frames = ([pd.read_parquet(p)] if p.exists() else []) + [pd.read_parquet(f) for f in parts]
-                atomic_write_parquet(p, _merge(frames, table), self.units)
+                merged = _merge(frames, table)
+                c = self._checksums()
+                c.pop("?", None)
+                if merged.empty:
+                    p.unlink(missing_ok=True)
+                    c.pop(table, None)
+                    self._write_checksums(c)
+                else:
+                    def record(digest, c=c, table=table):
+                        c[table] = [*c.get(table, [])[-1:], digest]  # old and new: a crash here leaves a valid pair
+                        self._write_checksums(c)
+                    atomic_write_parquet(p, merged, self.units, before_replace=record)
+                    c[table] = c[table][-1:]
+                    self._write_checksums(c)
                 for f in parts:
                     f.unlink(missing_ok=True)
                 with contextlib.suppress(OSError):
@@ -236,6 +389,8 @@ class ResultStore:
         f.write(f"process {os.getpid()}")
         f.flush()
         self._lock_file = f
+        for d in (self.dir, self.recordings_dir, self.figures_dir):  # left by a writer that died
+            remove_stale_tmp(d)
 
     def unlock(self) -> None:
         if self._lock_file is not None:
@@ -244,24 +399,60 @@ class ResultStore:
             self._lock_file = None
 
     # --- the study's tables ---------------------------------------------------------------
+    @property
+    def checksums_path(self) -> Path:
+        return self.dir / CHECKSUMS
+
+    def _checksums(self) -> dict:
+        try:
+            c = json.loads(self.checksums_path.read_text())
+        except (OSError, ValueError):
+            return {}
+        return c if isinstance(c, dict) else {}
+
+    def verify(self) -> None:
+        """Raises Damaged if a table of the study fails its checksum."""
+        c = self._checksums()
+        for t in TABLES:
+            p = self.table_path(t)
+            if p.exists() and cached_digest(p) not in c.get(t, ()):
+                raise Damaged(f"{p} is damaged (checksum mismatch); `pipeline run {self.name}` rebuilds it from the run store")
+
     def read(self, table: str, columns: list[str] | None = None) -> pd.DataFrame | None:
+        """A table of the study; raises Damaged if it fails its checksum or cannot be read
+        (`pipeline run` rebuilds it from the run store)."""
         p = self.table_path(table)
-        return pd.read_parquet(p, columns=columns) if p.exists() else None
+        if not p.exists():
+            return None
+        if cached_digest(p) not in self._checksums().get(table, ()):
+            raise Damaged(f"{p} is damaged (checksum mismatch); `pipeline run {self.name}` rebuilds it from the run store")
+        try:
+            return pd.read_parquet(p, columns=columns)
+        except (OSError, pa.ArrowException) as e:
+            raise Damaged(f"{p} cannot be read ({str(e).splitlines()[0][:100]}); "
+                          f"`pipeline run {self.name}` rebuilds it from the run store") from None
 
     def publish(self, tables: dict[str, pd.DataFrame | None]) -> None:
-        """Write the study's current tables (each atomically); a table the study does not
-        have any more is removed."""
+        """Write the study's current tables (each atomically, its digest on record before
+        the rename); a table the study does not have any more is removed."""
+        c = self._checksums()
         for t in TABLES:
             df = tables.get(t)
             if df is None:
                 self.table_path(t).unlink(missing_ok=True)
+                c.pop(t, None)
             else:
-                atomic_write_parquet(self.table_path(t), df, self.units)
+                def record(digest, t=t):
+                    c[t] = [*c.get(t, [])[-1:], digest]
+                    atomic_write_bytes(self.checksums_path, json.dumps(c, indent=1, sort_keys=True).encode())
+                atomic_write_parquet(self.table_path(t), df, self.units, before_replace=record)
+                c[t] = c[t][-1:]
+        atomic_write_bytes(self.checksums_path, json.dumps(c, indent=1, sort_keys=True).encode())
 
     def link_recordings(self, run_ids: Iterable[str]) -> set[str]:
         """recordings/ holds exactly the recordings of `run_ids` that the run store has (hard
         links, or copies across file systems).  Returns the run_ids linked."""
-        want = {r for r in run_ids if self.runs.recording_path(r).exists()}
+        want = self.runs.good_recordings(run_ids)
         d = self.recordings_dir
         have = {p.stem for p in d.glob("*.rrd")} if d.exists() else set()
         for r in have - want:
@@ -318,4 +509,5 @@ def _merge(frames: list[pd.DataFrame], table: str) -> pd.DataFrame:
     out = pd.concat(frames, ignore_index=True)
     newest = pd.Series(gen).groupby(out[key].to_numpy()).transform("max").to_numpy()
     out = out[gen == newest]
-    return out.drop_duplicates(subset=list(KEYS[table]), keep="last", ignore_index=True)
+    # a read of some columns only (the key, say) drops duplicates on the key columns it has
+    return out.drop_duplicates(subset=[k for k in KEYS[table] if k in out.columns], keep="last", ignore_index=True)
