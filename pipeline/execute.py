@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 
 import pandas as pd
 from dask.distributed import Client, LocalCluster, as_completed
+from distributed.security import Security
 
 from . import tasks, views
 from .plan import Plan
@@ -87,6 +88,11 @@ class ClusterUnavailable(Exception):
     """The scheduler cannot be reached (or the cluster cannot be started): `str()` is one line."""
 
 
+# a cluster without any worker for this long is lost (the run ends with exit 3)
+LOST_AFTER_S = 60.0
+CHECK_WORKERS_S = 2.0
+
+
 def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0) -> tuple[Client, str]:
     if scheduler:
         try:
@@ -99,8 +105,12 @@ def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0) ->
     # interrupts the client, which stops the cluster, instead of printing a traceback per worker.
     old = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
+        # TLS with temporary credentials: only this process (which holds the key) can reach the
+        # scheduler, not every local user; Dask's HTTP servers (always started) on random
+        # 127.0.0.1 ports instead of 8787
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None, silence_logs=logging.ERROR)
+                               dashboard_address=None, silence_logs=logging.ERROR, security=Security.temporary(),
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
     finally:
         signal.signal(signal.SIGINT, old)
     client = Client(cluster)
@@ -130,13 +140,8 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
 
     last_flush = time.monotonic()
     flush_cost = 0.0
-    for fut in as_completed(list(futures)):
+    for fut, out, err in _completed(client, list(futures)):
         kind, item = futures.pop(fut)
-        try:
-            out = fut.result()
-            err = None
-        except Exception as e:  # the task itself died (worker lost, unpicklable, ...)
-            out, err = None, f"{type(e).__name__}: {e}"
         if kind == "cea":
             _cea_done(runs, item, out, err, counts, progress)
         else:
@@ -151,6 +156,59 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
             flush_cost = time.monotonic() - t0
             last_flush = time.monotonic()
     runs.flush()
+
+
+class _Watch:
+    """Raises ClusterUnavailable when the cluster has had no worker for LOST_AFTER_S (every
+    worker dead: the tasks, or a result that lived on a dead worker, would wait for ever) or
+    the scheduler cannot be reached."""
+
+    def __init__(self, client: Client):
+        self.client = client
+        self.last_check = time.monotonic()
+        self.no_workers_since = None
+
+    def check(self) -> None:
+        now = time.monotonic()
+        if now - self.last_check < CHECK_WORKERS_S:
+            return
+        self.last_check = now
+        try:
+            n = len(self.client.scheduler_info()["workers"])
+        except Exception as e:  # the scheduler is gone
+            raise ClusterUnavailable(f"lost the Dask scheduler ({type(e).__name__}); finished runs are kept") from None
+        if n:
+            self.no_workers_since = None
+        elif self.no_workers_since is None:
+            self.no_workers_since = now
+        elif now - self.no_workers_since > LOST_AFTER_S:
+            raise ClusterUnavailable(f"no Dask worker for {LOST_AFTER_S:g} s: the cluster is lost; "
+                                     "finished runs are kept, rerun when workers are back")
+
+
+def _completed(client: Client, futures: list):
+    """(future, result, error) as the futures finish; raises ClusterUnavailable when the
+    cluster is lost."""
+    watch = _Watch(client)
+    ac = as_completed(futures)
+    while not ac.is_empty():
+        if not ac.has_ready():
+            time.sleep(0.02)
+            watch.check()
+            continue
+        for fut in ac.next_batch(block=False):
+            while True:
+                try:
+                    out = fut.result(timeout=CHECK_WORKERS_S)
+                except Exception as e:
+                    if isinstance(e, TimeoutError) and fut.status != "error":
+                        watch.check()  # its result was on a worker that died: being recomputed
+                        continue
+                    out, err = None, f"{type(e).__name__}: {e}"  # the task died (worker lost, ...)
+                else:
+                    err = None
+                yield fut, out, err
+                break
 
 
 def _cea_done(runs, chunk, out, err, counts: Counts, progress: Progress) -> None:
