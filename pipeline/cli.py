@@ -21,6 +21,7 @@ from pathlib import Path
 
 import squeal
 
+from .store import Damaged
 from .study import Study, StudyError, load_study
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
@@ -236,48 +237,62 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False) -> tuple[int, 
                 "project_version": _versions()["brake-squeal"], "model_version": squeal.MODEL_VERSION,
                 "git_commit": _git_commit(), "packages": _versions(), "python": platform.python_version(),
                 "host": platform.node()}
-    interrupted = False
+    state, error = "finished", None
     counts = Counts()
+    plan_failed = 0
     try:
-        store.runs.flush()  # rows journaled by an interrupted earlier run
-        plan = make_plan(st, store, force=a.force)
-        store.write_text(store.study_toml_path, st.resolved_toml())
-        counts.total = len(plan.chunks) + len(plan.runs)
-        counts.cached = (len(plan.chunks) - len(plan.todo_chunks)) + len(plan.cached_runs)
-        progress = Progress(counts, quiet=a.quiet)
-        print(plan.summary(a.workers), file=sys.stderr)
-        if plan.todo_chunks or plan.todo_runs:
-            client = holder.get()
-            entry["cluster"] = holder.where
-            entry["workers"] = len(client.scheduler_info()["workers"])
-            progress.update(force=True)
-            t_phase = time.perf_counter()
-            run_plan(plan, store, client, counts, progress)
-            entry["compute_s"] = round(time.perf_counter() - t_phase, 3)  # first submit to last merge
-        progress.close()
-        views.publish(plan, store)
-        write_study_recording(plan, store)
-    except KeyboardInterrupt:
-        interrupted = True
-        store.runs.flush()
-        views.publish(plan, store)
+        try:
+            store.runs.flush()  # rows journaled by an interrupted earlier run
+            plan = make_plan(st, store, force=a.force)
+            plan_failed = len(plan.failed_runs)
+            store.write_text(store.study_toml_path, st.resolved_toml())
+            counts.total = len(plan.chunks) + len(plan.runs)
+            counts.cached = (len(plan.chunks) - len(plan.todo_chunks)) + len(plan.cached_runs)
+            progress = Progress(counts, quiet=a.quiet)
+            print(plan.summary(a.workers), file=sys.stderr)
+            if plan.todo_chunks or plan.todo_runs:
+                client = holder.get()
+                entry["cluster"] = holder.where
+                entry["workers"] = len(client.scheduler_info()["workers"])
+                progress.update(force=True)
+                t_phase = time.perf_counter()
+                run_plan(plan, store, client, counts, progress)
+                entry["compute_s"] = round(time.perf_counter() - t_phase, 3)  # first submit to last merge
+            progress.close()
+            views.publish(plan, store)
+            write_study_recording(plan, store)
+        except KeyboardInterrupt:
+            state = "interrupted"
+            store.runs.flush()
+            views.publish(plan, store)
+        except ClusterUnavailable as e:
+            state, error = "failed", str(e)
+            store.runs.flush()
+            views.publish(plan, store)
+        except BaseException as e:  # disk full, ...: the manifest says so, main() prints the line
+            state, error = "failed", f"{type(e).__name__}: {e}"
+            raise
+        finally:
+            entry.update({"finished": _now(), "state": state, "total": counts.total, "done": counts.done,
+                          "cached": counts.cached, "failed": counts.failed, "failed_cached": plan_failed})
+            if error:
+                entry["error"] = error
+            manifest.update({**entry, "runs": {"total": counts.total, "done": counts.done, "skipped": counts.cached,
+                                               "failed": counts.failed, "failed_cached": plan_failed},
+                             "history": history + [entry]})
+            store.write_manifest(manifest)
     finally:
-        entry.update({"finished": _now(), "state": "interrupted" if interrupted else "finished",
-                      "total": counts.total, "done": counts.done, "cached": counts.cached,
-                      "failed": counts.failed, "failed_cached": len(plan.failed_runs)})
-        manifest.update({**entry, "runs": {"total": counts.total, "done": counts.done, "skipped": counts.cached,
-                                           "failed": counts.failed, "failed_cached": len(plan.failed_runs)},
-                         "history": history + [entry]})
-        store.write_manifest(manifest)
         store.unlock()
-    if interrupted:
+    if state == "interrupted":
         print(f"\ninterrupted: finished runs are kept in {store.runs.dir}. Resume with:\n  "
               + _command(a, st.source if folder else None, resume=True), file=sys.stderr)
         return 130, "interrupted"
-    line = (f"{counts.done} done, {counts.cached} cached ({len(plan.failed_runs)} of them failed), "
+    if error:
+        return _err(error, 3), "cluster lost"
+    line = (f"{counts.done} done, {counts.cached} cached ({plan_failed} of them failed), "
             f"{counts.failed} failed")
     print(f"results in {store.dir}: {line}", file=sys.stderr)
-    return (1 if (counts.failed or plan.failed_runs) else 0), line
+    return (1 if (counts.failed or plan_failed) else 0), line
 
 
 def cmd_list(a) -> int:
@@ -306,6 +321,8 @@ def _state(store) -> str:
     if man is None:
         return "not run" if not store.manifest_path.exists() else "manifest unreadable"
     r = man.get("runs", {})
+    if not isinstance(r, dict):
+        return "manifest unreadable"
     return (f"{man.get('state')} {man.get('finished') or ''}: {r.get('done', 0)} done, "
             f"{r.get('skipped', 0)} cached, {r.get('failed', 0)} failed")
 
@@ -356,6 +373,7 @@ def cmd_show(a) -> int:
     from .plan import make_plan
     from .report import describe
     st, store = _as_run(a)
+    store.verify()  # the tables a user reads with pandas
     plan = make_plan(st, store)
     man = store.read_manifest() or {}
     print(describe(plan, store))
@@ -409,6 +427,13 @@ def cmd_serve(a) -> int:
     recs = sorted(store.recordings_dir.glob("*.rrd")) if store.recordings_dir.exists() else []
     if not recs:
         return _err(f"{st.name}: no recordings in {store.recordings_dir}; run: pipeline run {st.name}")
+    if a.port is not None:
+        import socket
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", a.port))
+            except OSError as e:
+                return _err(f"--port {a.port}: cannot listen on 127.0.0.1:{a.port} ({e.strerror})", 3)
     with rr.server.Server(host="127.0.0.1", port=a.port, datasets={st.name: [str(r) for r in recs]}) as srv:
         url = srv.url() if callable(srv.url) else srv.url
         print(f"serving {len(recs)} recordings of {st.name} as dataset {st.name!r} at {url}\n"
@@ -483,6 +508,8 @@ def main(argv=None) -> int:
         return a.fn(a)
     except StudyError as e:
         return _err(str(e))
+    except Damaged as e:  # a study table failed its checksum: an environment failure
+        return _err(str(e), 3)
     except BrokenPipeError:
         return 0
     except KeyboardInterrupt:

@@ -97,8 +97,9 @@ def make_plan(study: Study, store: ResultStore, force: bool = False) -> Plan:
             df = runs.read("transient", columns=["run_id", "status"], ids=[r.run_id for r in plan.runs])
             if df is not None and not df.empty:
                 done = df[df["status"] != "error"]  # "error" (an exception, a lost worker) is retried
-                if study.output["recordings"]:  # a run kept without its recording is computed again
-                    done = done[[runs.recording_path(r).exists() for r in done["run_id"]]]
+                if study.output["recordings"]:  # a run kept without its (intact) recording is computed again
+                    good = runs.good_recordings(done["run_id"])
+                    done = done[done["run_id"].isin(good)]
                 plan.cached_runs = set(done["run_id"])
                 plan.failed_runs = set(done.loc[done["status"] != "ok", "run_id"])
     return plan

@@ -171,6 +171,8 @@ def load_study(path: str | Path, overrides: list[str] = ()) -> Study:
         text = path.read_text()
     except FileNotFoundError:
         raise StudyError(src, "", "no such study file") from None
+    except UnicodeDecodeError as e:
+        raise StudyError(src, "", f"not UTF-8 text (byte {e.start}); a study file is TOML, which is UTF-8") from None
     except OSError as e:
         raise StudyError(src, "", f"cannot read: {e.strerror}") from None
     try:
@@ -194,7 +196,7 @@ def validate(doc: dict, src: str = "<study>") -> Study:
             raise StudyError(src, k, "unknown section; allowed: study, model, sweep, cea, transient, output")
     st = _section(src, doc, "study", ("name", "description", "analyses"))
     name = st.get("name")
-    if not isinstance(name, str) or not NAME_RE.match(name):
+    if not isinstance(name, str) or not NAME_RE.fullmatch(name):
         raise StudyError(src, "study.name", f"got {name!r}, expected a plain name (letters, digits, . _ -; no path)")
     desc = st.get("description", "")
     if not isinstance(desc, str):

@@ -26,7 +26,7 @@ UNITS = {**squeal.UNITS, "mu": "1", "mu_s": "1", "mu_k": "1", "gamma": "s/m",
          "dominant_frequency_hz": "Hz", "growth_rate": "1/s", "cea_max_real": "1/s",
          "cea_frequency_hz": "Hz", "wall_s": "s", "solver_wall_s": "s", "t": "s", "value": "(unit of axis)",
          "bracket_lo": "(unit of axis)", "bracket_hi": "(unit of axis)", "rtol": "1", "atol": "(unit of each state)",
-         "transient_fraction": "1", "amplitude_ratio": "1", "poincare_x1": "m",
+         "transient_fraction": "1", "amplitude_ratio": "1", "poincare_x1": "m", "bytes": "B",
          # counts and indices
          **{k: "1" for k in ("mode", "branch", "line", "point", "index", "n_onsets", "n_separations", "n_events",
                              "steps", "rejected", "rhs_evals", "max_steps", "max_events")},

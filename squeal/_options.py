@@ -62,6 +62,12 @@ class SolverOptions:
         return SolverOptions(**{f.name: getattr(self, f.name) for f in fields(SolverOptions)})
 
 
+# the largest initial offsets accepted: orders of magnitude beyond any brake's vibration (a
+# static compression is ~1e-5 m, a sliding speed a few m/s); larger ones only make every run fail
+MAX_OFFSET = {"x1": (0.1, "m"), "x2": (0.1, "m"), "x3": (0.1, "m"), "theta": (1.0, "rad"),
+              "dx1": (1e3, "m/s"), "dx2": (1e3, "m/s"), "dx3": (1e3, "m/s"), "dtheta": (1e5, "rad/s")}
+
+
 @dataclass(frozen=True)
 class TransientSpec(SolverOptions):
     """Everything that defines a transient run besides the model: the `[transient]` section
@@ -79,6 +85,9 @@ class TransientSpec(SolverOptions):
                 raise ParameterError(f"initial.{k}", k, "a state: one of " + ", ".join(STATE_NAMES))
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ParameterError(f"initial.{k}", v, "a finite number (offset from the equilibrium, SI)")
+            lim, unit = MAX_OFFSET[k]
+            if abs(v) > lim:
+                raise ParameterError(f"initial.{k}", v, f"at most {lim:g} {unit} in magnitude (far beyond a brake's motion)")
             init[k] = float(v)
         object.__setattr__(self, "initial", dict(sorted(init.items())))
 

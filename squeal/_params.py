@@ -36,8 +36,12 @@ DESCRIPTIONS: dict[str, str] = {
     "l0": "pre-compression of the contact spring (sets the brake force)", "v0": "disc sliding speed",
 }
 
+# physical floors: a mass or inertia far below any brake part's makes the model degenerate
+# (natural frequencies beyond any step size), so it is refused, not run and failed
+_MASS = (">= 1e-6 (kg)", lambda a: a >= 1e-6)
+_INERTIA = (">= 1e-12 (kg m^2)", lambda a: a >= 1e-12)
 _RULES = {
-    "m_p": _POS, "m_d": _POS, "I": _POS, "h": _POS, "e": _ANY,
+    "m_p": _MASS, "m_d": _MASS, "I": _INERTIA, "h": _POS, "e": _ANY,
     "k1": _POS, "k2": _POS, "k3": _POS, "k_r": _POS, "k_c": _POS,
     "c1": _NONNEG, "c2": _NONNEG, "c3": _NONNEG, "c_r": _NONNEG, "c_c": _NONNEG,
     "l0": _POS, "v0": _POS,
