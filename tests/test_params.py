@@ -10,8 +10,9 @@ BASIC = s.preset("paper-cea")["params"]
 
 
 @pytest.mark.parametrize("field,value,allowed", [
-    ("m_p", 0.0, "> 0"), ("k2", -1e7, "> 0"), ("c1", -0.1, ">= 0"), ("l0", 0.0, "> 0"),
-    ("e", float("nan"), "finite"), ("I", float("inf"), "> 0"), ("v0", -2.0, "> 0"),
+    ("m_p", 0.0, ">= 1e-6 (kg)"), ("m_d", 1e-300, ">= 1e-6 (kg)"), ("k2", -1e7, "> 0"), ("c1", -0.1, ">= 0"),
+    ("l0", 0.0, "> 0"), ("e", float("nan"), "finite"), ("I", float("inf"), ">= 1e-12 (kg m^2)"),
+    ("I", 1e-13, ">= 1e-12 (kg m^2)"), ("v0", -2.0, "> 0"),
 ])
 def test_bad_values_name_field_value_and_range(field, value, allowed):
     with pytest.raises(s.ParameterError) as e:

@@ -1,0 +1,325 @@
+"""Reliability (issue 14): damaged files are never used silently, dead writers leave nothing
+behind, a lost cluster ends the run with exit 3, and every failure is one line with its exit
+code.  Each test injects the fault."""
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline.cli import main
+from pipeline.store import Damaged, ResultStore, RunStore
+
+from conftest import CEA_STUDY, TRANSIENT_STUDY, write_study
+
+
+def _rows(ids, value):
+    return pd.DataFrame({"run_id": np.repeat(ids, 4), "mode": np.tile(np.arange(4), len(ids)),
+                         "real": np.linspace(value, value + 1, 4 * len(ids)), "note": "x" * 30})
+
+
+def _filled_store(root):
+    st = RunStore(root, {"real": "1/s"})
+    st.add("cea", _rows([f"a{i}" for i in range(50)], 1.0))
+    st.flush()  # a table ...
+    st.add("cea", _rows([f"b{i}" for i in range(20)], 2.0))  # ... and a journal part
+    st.write_recording("r1", os.urandom(5000))
+    return st
+
+
+def test_no_damaged_byte_or_truncation_is_used_silently(tmp_path, capsys):
+    """200 random byte flips and truncations of the run store's files (table, journal part,
+    recording): every read gives the original rows of each run or none of them (the damaged
+    file moved aside, its runs to be computed again); never other values."""
+    clean = tmp_path / "clean"
+    ref = _filled_store(clean)
+    truth = ref.read("cea").set_index(["run_id", "mode"]).sort_index()
+    rng = np.random.default_rng(0)
+    used_damaged = []
+    caught = 0
+    for trial in range(200):
+        root = tmp_path / f"t{trial}"
+        shutil.copytree(clean, root)
+        st = RunStore(root, {"real": "1/s"})
+        files = [st.table_path("cea"), *st._part_files("cea"), st.recording_path("r1")]
+        f = files[trial % 3]
+        data = bytearray(f.read_bytes())
+        if rng.random() < 0.3:
+            data = data[: int(rng.integers(0, len(data)))]  # what a power loss leaves
+        else:
+            i = int(rng.integers(0, len(data)))
+            data[i] ^= 1 << int(rng.integers(0, 8))
+        f.write_bytes(bytes(data))
+        got = st.read("cea")
+        recs = st.good_recordings(["r1"])
+        if f.suffix == ".rrd":
+            used_damaged += [] if not recs else [(trial, "recording")]
+        else:
+            got = got.set_index(["run_id", "mode"]).sort_index() if got is not None else truth.iloc[:0]
+            # rows present are exactly the original rows of whole runs
+            common = truth.loc[got.index]
+            if not got.equals(common):
+                used_damaged.append((trial, f.name))
+            assert len(got) < len(truth) or f.exists()
+        caught += not f.exists()  # moved aside
+        shutil.rmtree(root)
+    assert not used_damaged, used_damaged
+    assert caught == 200  # every damaged file was detected (none happened to be harmless)
+    assert "is damaged" in capsys.readouterr().err
+
+
+def test_a_crash_between_a_table_and_its_checksum_loses_nothing(tmp_path, monkeypatch):
+    """The new digest is on record before the rename: a kill after the checksum write and
+    before the rename leaves the old table, still trusted."""
+    from pipeline import store as store_mod
+    st = _filled_store(tmp_path)
+    before = st.read("cea")
+    real_replace = os.replace
+
+    def crash(src, dst):
+        if str(dst).endswith("cea.parquet"):
+            raise KeyboardInterrupt  # the process dies here
+        real_replace(src, dst)
+    monkeypatch.setattr(store_mod.os, "replace", crash)
+    with pytest.raises(KeyboardInterrupt):
+        st.flush()
+    monkeypatch.setattr(store_mod.os, "replace", real_replace)
+    pd.testing.assert_frame_equal(RunStore(tmp_path).read("cea"), before)
+
+
+def test_dead_writers_leave_no_temporary_files(tmp_path):
+    st = _filled_store(tmp_path)
+    stale = st.dir / ".cea.parquet.deadbeef.tmp"
+    stale.write_bytes(b"half")
+    part_tmp = st.parts_dir("cea") / ".x.parquet.tmp"
+    part_tmp.write_bytes(b"half")
+    old = time.time() - 7200
+    os.utime(part_tmp, (old, old))
+    fresh = st.parts_dir("cea") / ".y.parquet.tmp"  # maybe another process writing right now
+    fresh.write_bytes(b"half")
+    st.flush()
+    assert not stale.exists() and not part_tmp.exists() and fresh.exists()
+    rs = ResultStore(tmp_path, "s")
+    rs.dir.mkdir()
+    (rs.dir / ".cea.parquet.1.tmp").write_bytes(b"x")
+    rs.lock()
+    assert not list(rs.dir.glob("*.tmp")) and not list(rs.dir.glob(".*.tmp"))
+    rs.unlock()
+
+
+def _tr(tmp_path, name, extra_sub=(("t_end = 0.01", "t_end = 0.004"),)):
+    text = TRANSIENT_STUDY.replace('name = "t-tr"', f'name = "{name}"')
+    for a, b in extra_sub:
+        text = text.replace(a, b)
+    return write_study(tmp_path, text, f"{name}.toml")
+
+
+def test_damaged_store_and_recordings_are_recomputed_end_to_end(tmp_path, capsys):
+    study = _tr(tmp_path, "t-dmg")
+    res = tmp_path / "res"
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+    clean = pd.read_parquet(res / "t-dmg" / "transient.parquet").set_index("run_id").sort_index()
+    runs = RunStore(res)
+    # flip a byte in the store's transient table
+    p = runs.table_path("transient")
+    b = bytearray(p.read_bytes())
+    b[len(b) // 2] ^= 0x10
+    p.write_bytes(bytes(b))
+    # the study's own table too: `show` refuses it (exit 3), `run` rebuilds it
+    t = res / "t-dmg" / "transient.parquet"
+    t.write_bytes(t.read_bytes()[:-10])
+    capsys.readouterr()
+    assert main(["show", "t-dmg", "--results", str(res)]) == 3
+    assert "damaged" in capsys.readouterr().err
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "transient.parquet is damaged" in err and "3 done, 0 cached" in err, err  # its runs computed again
+    cols = [c for c in clean.columns if c not in ("wall_s", "solver_wall_s")]
+    again = pd.read_parquet(res / "t-dmg" / "transient.parquet").set_index("run_id").sort_index()
+    pd.testing.assert_frame_equal(again[cols], clean[cols])
+    assert main(["show", "t-dmg", "--results", str(res)]) == 0
+    # a truncated recording: that run alone is computed again
+    rec = sorted((runs.dir / "recordings").glob("*.rrd"))[0]
+    rec.write_bytes(rec.read_bytes()[:100])
+    capsys.readouterr()
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert f"{rec.name} is damaged" in err and "1 done, 2 cached" in err, err
+    again = pd.read_parquet(res / "t-dmg" / "transient.parquet").set_index("run_id").sort_index()
+    pd.testing.assert_frame_equal(again[cols], clean[cols])
+    assert rec.stat().st_size > 100
+    assert len(list((runs.dir / "damaged").iterdir())) == 2
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_lost_cluster_ends_the_run_with_exit_3(tmp_path, monkeypatch):
+    """An external cluster whose only worker dies: the run stops after LOST_AFTER_S with one
+    line and exit 3, the manifest says failed, and what finished is kept."""
+    from pipeline import execute
+    monkeypatch.setattr(execute, "LOST_AFTER_S", 3.0)
+    monkeypatch.setattr(execute, "CHECK_WORKERS_S", 0.5)
+    port = _free_port()
+    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
+    sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                              "--port", str(port), "--no-dashboard"], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, env=env)
+    worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", f"tcp://127.0.0.1:{port}",
+                               "--no-nanny", "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    try:
+        study = _tr(tmp_path, "t-lost", (("t_end = 0.01", "t_end = 0.5"),
+                                          ("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }",
+                                           "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6, 7e-6, 8e-6] }")))
+        res = tmp_path / "res"
+        import threading
+
+        def kill_soon():
+            parts = res / ".runs" / "parts" / "transient"
+            deadline = time.monotonic() + 300
+            while time.monotonic() < deadline and not (parts.exists() and list(parts.glob("*.parquet"))):
+                time.sleep(0.05)
+            worker.send_signal(signal.SIGKILL)
+        threading.Thread(target=kill_soon, daemon=True).start()
+        t0 = time.monotonic()
+        signal.alarm(400)  # a hang here would stall the suite: end it instead
+        code = main(["run", str(study), "--results", str(res), "--quiet", "--scheduler", f"tcp://127.0.0.1:{port}"])
+        signal.alarm(0)
+        assert code == 3
+        man = json.loads((res / "t-lost" / "manifest.json").read_text())
+        assert man["state"] == "failed" and "no Dask worker" in man["error"]
+        done = pd.read_parquet(res / "t-lost" / "transient.parquet")
+        assert 1 <= len(done) < 8  # what finished before the loss is kept and published
+        assert time.monotonic() - t0 < 300
+    finally:
+        for p in (worker, sched):
+            p.kill()
+            p.wait()
+
+
+def test_every_failure_is_one_line_and_its_exit_code(tmp_path, capsys):
+    # a study file that is not UTF-8
+    bad = tmp_path / "bad.toml"
+    bad.write_bytes(b'[study]\nname = "\xff\xfe"\n')
+    assert main(["validate", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not UTF-8" in err[0] and str(bad) in err[0]
+    # a name with a trailing newline is no plain name
+    nl = write_study(tmp_path, TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "x\\n"'), "nl.toml")
+    assert main(["validate", str(nl)]) == 2
+    assert "study.name" in capsys.readouterr().err
+    # `list` on a garbled manifest
+    study = _tr(tmp_path, "t-man")
+    res = tmp_path / "res"
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+    (res / "t-man" / "manifest.json").write_text('{"runs": 7}')
+    capsys.readouterr()
+    assert main(["list", "--results", str(res), "--studies", str(tmp_path)]) == 0
+    assert "manifest unreadable" in capsys.readouterr().out
+    # `serve` on a port in use
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        assert main(["serve", "t-man", "--results", str(res), "--port", str(s.getsockname()[1])]) == 3
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "cannot listen" in err[0]
+
+
+def test_degenerate_values_are_refused_at_validation(tmp_path, capsys):
+    for sub, key in ((("[model]", "[model]\nm_p = 1e-300"), "model.m_p"),
+                     (("output_rate = 20000", "output_rate = 1e12"), "transient.output_rate"),
+                     (("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [5e-6, 1e300] }"), "sweep.initial.x2")):
+        st = write_study(tmp_path, TRANSIENT_STUDY.replace(*sub), "deg.toml")
+        t0 = time.monotonic()
+        assert main(["validate", str(st)]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and key in err[0], err
+        assert time.monotonic() - t0 < 5
+
+
+def test_the_embedded_cluster_admits_only_its_client():
+    """TLS with temporary credentials: a client without them cannot use the scheduler."""
+    from dask.distributed import Client
+    from pipeline.execute import make_client
+    client, where = make_client(1, None)
+    try:
+        addr = client.scheduler.address
+        assert addr.startswith("tls://127.0.0.1:")
+        assert client.submit(sum, [1, 2]).result() == 3
+        with pytest.raises(Exception):
+            Client(addr, timeout="3s")  # no credentials
+        with pytest.raises(Exception):
+            Client(addr.replace("tls://", "tcp://"), timeout="3s")
+    finally:
+        cluster = client.cluster
+        client.close()
+        cluster.close()
+
+
+def test_a_chunk_killed_between_its_rows_and_its_lines_is_recomputed(tmp_path, monkeypatch):
+    """The cea and onsets rows of a chunk are in the journal, its lines are not (a kill
+    between the writes): the chunk is not cached, so its onsets cannot be lost."""
+    from pipeline import execute, study as S, tasks
+    from pipeline.execute import Counts
+    from pipeline.plan import make_plan
+    st = S.load_study(write_study(tmp_path, CEA_STUDY, "cea.toml"))
+    store = ResultStore(tmp_path / "res", st.name, tasks.UNITS)
+    plan = make_plan(st, store)
+    (ch,) = plan.chunks
+    cp = plan.cea
+    out = tasks.cea_task(cp.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, True)
+    assert len(out["onsets"]) == 1
+    real_add = store.runs.add
+
+    def killed(table, df):
+        if table == "lines":
+            raise KeyboardInterrupt
+        real_add(table, df)
+    monkeypatch.setattr(store.runs, "add", killed)
+
+    class P:
+        def failure(self, *a): pass
+    with pytest.raises(KeyboardInterrupt):
+        execute._cea_done(store.runs, ch, out, None, Counts(), P())
+    monkeypatch.setattr(store.runs, "add", real_add)
+    assert store.runs.read("cea") is not None  # the rows are there ...
+    assert make_plan(st, store).todo_chunks  # ... yet the chunk is computed again
+    execute._cea_done(store.runs, ch, out, None, Counts(), P())
+    assert not make_plan(st, store).todo_chunks
+
+
+def test_same_named_studies_on_one_scheduler_keep_their_own_results(tmp_path):
+    """Two studies of one name, differing in h, at once on one shared scheduler: each
+    folder holds the rows of its own study."""
+    from dask.distributed import LocalCluster
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address=None)
+    try:
+        study = write_study(tmp_path, CEA_STUDY.replace("num = 41", "num = 401"), "cea.toml")
+        procs = []
+        for i, h in enumerate((0.03, 0.035)):
+            procs.append(subprocess.Popen(
+                [sys.executable, "-m", "pipeline", "run", str(study), "--results", str(tmp_path / f"r{i}"),
+                 "--quiet", "--scheduler", cluster.scheduler_address, "--set", f"model.h={h}"],
+                stderr=subprocess.PIPE, text=True))
+        for p in procs:
+            assert p.wait(timeout=600) == 0, p.stderr.read()
+        for i, h in enumerate((0.03, 0.035)):
+            cea = pd.read_parquet(tmp_path / f"r{i}" / "t-cea" / "cea.parquet")
+            assert len(cea) == 401 * 4 and (cea["h"] == h).all()
+        on = [pd.read_parquet(tmp_path / f"r{i}" / "t-cea" / "onsets.parquet")["value"].iloc[0] for i in range(2)]
+        assert on[0] == pytest.approx(0.411009, abs=1e-6) and abs(on[1] - on[0]) > 1e-3
+    finally:
+        cluster.close()
