@@ -1,0 +1,577 @@
+"""Paper-style figures of a study (issue 11), chosen by what the study holds:
+
+  CEA along one parameter        root-locus       real part and frequency of the tracked branches
+                                                  against the parameter, onsets marked (Fig. 4)
+  CEA over two parameters        root-locus       along the parameter at the onset axis' base value
+                                                  (Fig. 5-6 left)
+                                 stability-map    largest real part over the two, stable grey,
+                                                  onsets drawn over it (Fig. 5-6 right)
+  transients along a parameter   transient-summary  each summary metric on its own axis
+                                 bifurcation      Poincare maxima of x1 against the parameter
+  transients over two            transient-maps   separation and stick fraction, Lyapunov exponent,
+                                                  motion class, each as a map
+
+`make_figures` builds matplotlib Figure objects from a study and its tables (no files, no
+display: figures are made with `matplotlib.figure.Figure` and rendered by Agg, pyplot is never
+imported); `write_figures` saves them as PNG and SVG, each file written atomically.  The only
+module that imports matplotlib.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib import colormaps
+from matplotlib.colors import BoundaryNorm, ListedColormap, Normalize
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+
+import squeal
+
+from .store import atomic_write_bytes
+from .study import Study
+from .tasks import UNITS
+
+ROOT_LOCUS = "root-locus"
+STABILITY_MAP = "stability-map"
+TRANSIENT_SUMMARY = "transient-summary"
+BIFURCATION = "bifurcation"
+TRANSIENT_MAPS = "transient-maps"
+NAMES = (ROOT_LOCUS, STABILITY_MAP, TRANSIENT_SUMMARY, BIFURCATION, TRANSIENT_MAPS)
+FORMATS = ("png", "svg")
+DPI = 120  # a 10 x 6.2 in figure is 1200 x 744 px: readable at the README's width
+
+STYLE = {"font.size": 11, "axes.titlesize": 11, "axes.labelsize": 11, "legend.fontsize": 9.5,
+         "xtick.labelsize": 10, "ytick.labelsize": 10, "figure.titlesize": 12,
+         "axes.grid": True, "grid.alpha": 0.3, "svg.hashsalt": "brake-squeal"}
+
+# what a quantity is called on an axis (the key is a study's sweep key or a table column)
+QUANTITY = {
+    "mu": "friction coefficient μ", "mu_s": "static friction coefficient μ_s",
+    "mu_k": "kinetic friction coefficient μ_k", "gamma": "Stribeck decay γ",
+    "e": "contact-point offset e", "h": "pad thickness h", "m_p": "pad mass m_p", "m_d": "disc mass m_d",
+    "I": "pad inertia I", "k1": "pad tangential stiffness k1", "k2": "pad normal stiffness k2",
+    "k3": "disc normal stiffness k3", "k_r": "pad rotational stiffness k_r", "k_c": "contact stiffness k_c",
+    "c1": "pad tangential damping c1", "c2": "pad normal damping c2", "c3": "disc normal damping c3",
+    "c_r": "pad rotational damping c_r", "c_c": "contact damping c_c", "l0": "pre-compression l0",
+    "v0": "disc speed v0", "t_end": "duration t_end", "epsilon": "tanh steepness ε",
+    "regularization": "friction regularisation",
+    "separation_fraction": "separation fraction", "stick_fraction": "stick fraction",
+    "lyapunov_max": "largest Lyapunov exponent", "dominant_frequency_hz": "dominant frequency",
+    "rms_x1": "RMS of x1 - x1*", "n_separations": "separations", "motion": "motion class",
+}
+SYMBOL = {"mu": "μ", "mu_s": "μ_s", "mu_k": "μ_k", "gamma": "γ", "epsilon": "ε"}
+# summary metrics of a transient sweep: (column, unit); the motion class is drawn apart
+METRICS = (("separation_fraction", "1"), ("stick_fraction", "1"), ("lyapunov_max", "1/s"),
+           ("dominant_frequency_hz", "Hz"), ("rms_x1", "m"))
+MAP_METRICS = (("separation_fraction", "1"), ("stick_fraction", "1"), ("lyapunov_max", "1/s"))
+# one fixed colour per motion class, the same in every figure
+MOTION_COLORS = {"equilibrium": "#7f7f7f", "periodic": "#1f77b4", "quasi-periodic": "#2ca02c",
+                 "chaotic": "#d62728", "growing": "#ff7f0e", "diverged": "#9467bd", "failed": "#000000"}
+BRANCH_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728")
+STABLE_GREY = "#cfcfcf"
+
+
+# ---------------------------------------------------------------------------------------
+# entry points
+# ---------------------------------------------------------------------------------------
+def make_figures(study: Study, tables: dict[str, pd.DataFrame | None]) -> dict[str, Figure]:
+    """The figures this study's tables support, by name (see the module doc).  `tables` maps
+    "cea", "onsets", "transient" to the study's rows (None or empty: not there)."""
+    from matplotlib import rc_context
+    out: dict[str, Figure] = {}
+    with rc_context(STYLE):
+        cea, tr = _rows(tables, "cea"), _rows(tables, "transient")
+        if cea is not None and "cea" in study.analyses:
+            keys = _cea_keys(study, cea)
+            if keys:
+                fig = root_locus(study, cea, _rows(tables, "onsets"))
+                if fig is not None:
+                    out[ROOT_LOCUS] = fig
+            if len(keys) >= 2 and study.sweep_mode == "grid":
+                out[STABILITY_MAP] = stability_map(study, cea, _rows(tables, "onsets"))
+        if tr is not None and "transient" in study.analyses:
+            keys = _transient_keys(study, tr)
+            if len(keys) >= 2 and study.sweep_mode == "grid":
+                fig = transient_maps(study, tr)
+                if fig is not None:
+                    out[TRANSIENT_MAPS] = fig
+            elif keys:
+                out[TRANSIENT_SUMMARY] = transient_summary(study, tr)
+                fig = bifurcation(study, tr)
+                if fig is not None:
+                    out[BIFURCATION] = fig
+    return out
+
+
+def write_figures(study: Study, tables: dict[str, pd.DataFrame | None], out_dir: Path,
+                  formats: tuple[str, ...] = FORMATS, dpi: int = DPI) -> list[Path]:
+    """Write the study's figures to out_dir as <name>.png and <name>.svg (atomically), drop
+    figure files of kinds the study no longer has, and return the paths written."""
+    out_dir = Path(out_dir)
+    written = []
+    for name, fig in make_figures(study, tables).items():
+        for fmt in formats:
+            path = out_dir / f"{name}.{fmt}"
+            atomic_write_bytes(path, render(fig, fmt, dpi))
+            written.append(path)
+    for name in NAMES:  # a figure of an earlier version of the study that this one does not have
+        for fmt in FORMATS:
+            p = out_dir / f"{name}.{fmt}"
+            if p not in written:
+                p.unlink(missing_ok=True)
+    return written
+
+
+def render(fig: Figure, fmt: str = "png", dpi: int = DPI) -> bytes:
+    buf = io.BytesIO()
+    meta = {"Date": None} if fmt == "svg" else {"Software": None} if fmt == "png" else None
+    from matplotlib import rc_context
+    with rc_context(STYLE):
+        fig.savefig(buf, format=fmt, dpi=dpi, metadata=meta)
+    return buf.getvalue()
+
+
+# ---------------------------------------------------------------------------------------
+# labels, units, titles
+# ---------------------------------------------------------------------------------------
+def _rows(tables, name) -> pd.DataFrame | None:
+    df = tables.get(name)
+    return df if df is not None and not df.empty else None
+
+
+def unit_of(key: str) -> str:
+    if key.startswith("initial."):
+        key = "init_" + key.split(".", 1)[1]
+    return UNITS.get(key, squeal.UNITS.get(key, "1"))
+
+
+def _display_scale(unit: str, values) -> tuple[float, str]:
+    """Lengths in mm or um where that reads better; everything else in SI."""
+    v = np.abs(np.asarray(values, float))
+    v = v[np.isfinite(v) & (v > 0)]
+    if unit == "m" and v.size:
+        top = float(v.max())
+        if top < 1e-3:
+            return 1e6, "µm"
+        if top < 1.0:
+            return 1e3, "mm"
+    return 1.0, unit
+
+
+def quantity(key: str) -> str:
+    if key.startswith("initial.") or key.startswith("init_"):
+        s = key.split(".", 1)[1] if "." in key else key[5:]
+        return f"initial {s} offset"
+    return QUANTITY.get(key, squeal.DESCRIPTIONS.get(key, key))
+
+
+def axis_label(key: str, unit: str | None = None) -> str:
+    """'quantity [unit]' (unit '1' for a dimensionless quantity, as in the tables)."""
+    return f"{quantity(key)} [{unit if unit is not None else unit_of(key)}]"
+
+
+def _fmt(v: float) -> str:
+    return f"{v:.4g}"
+
+
+def _fixed(study: Study, swept: set[str]) -> str:
+    """The fixed values a reader needs to set a figure beside the paper's: the preset and
+    the friction law with its coefficients (those not swept)."""
+    law = squeal.law_fields(study.friction)
+    coeffs = ", ".join(f"{SYMBOL.get(k, k)} = {_fmt(study.model[k])}{'' if unit_of(k) == '1' else ' ' + unit_of(k)}"
+                       for k in law if k not in swept)
+    return f"preset {study.preset}, {study.friction} friction" + (f" ({coeffs})" if coeffs else "")
+
+
+def _title(fig: Figure, study: Study, swept: set[str], extra: str = "") -> None:
+    desc = textwrap.fill(study.description or study.name, 95)
+    sub = _fixed(study, swept) + (f"; {extra}" if extra else "")
+    fig.suptitle(f"{desc}\n{textwrap.fill(sub, 110)}", fontsize=STYLE["figure.titlesize"])
+
+
+def _is_log(vals: np.ndarray) -> bool:
+    """A log axis for positive values over more than a decade that are spaced more evenly in
+    log than linearly (k1 = 1e5, 3e5, 1e6, 3e6; k_c = logspace(6, 10))."""
+    v = np.unique(np.asarray(vals, float))
+    if len(v) < 3 or np.any(v <= 0) or v[-1] / v[0] < 20:
+        return False
+    cv = lambda d: float(np.std(d) / np.mean(d))
+    return cv(np.diff(np.log(v))) < cv(np.diff(v))
+
+
+def _edges(v: np.ndarray, log: bool) -> np.ndarray:
+    """Cell edges around sorted centres (midpoints, geometric on a log axis)."""
+    v = np.asarray(v, float)
+    if len(v) == 1:
+        return np.array([v[0] * 0.9, v[0] * 1.1]) if log else np.array([v[0] - 0.5, v[0] + 0.5])
+    w = np.log(v) if log else v
+    mid = (w[1:] + w[:-1]) / 2
+    e = np.r_[2 * w[0] - mid[0], mid, 2 * w[-1] - mid[-1]]
+    return np.exp(e) if log else e
+
+
+def _slice(df: pd.DataFrame, study: Study, keys: list[str], col) -> tuple[pd.DataFrame, list[str]]:
+    """Rows at one value of each swept key in `keys` (the value nearest the study's base
+    value, or the first one); returns the rows and the 'key = value' texts."""
+    texts = []
+    for k in keys:
+        if not all(isinstance(v, (int, float)) for v in study.sweep[k]):
+            at = study.sweep[k][0]
+            df = df[df[col(k)] == at]
+            texts.append(f"{k} = {at}")
+            continue
+        vals = np.asarray(study.sweep[k], float)
+        base = study.model.get(k, vals[0])
+        at = float(vals[np.argmin(np.abs(vals - base))])
+        df = df[np.isclose(df[col(k)].to_numpy(float), at)]
+        s, u = _display_scale(unit_of(k), [at])
+        texts.append(f"{SYMBOL.get(k, k)} = {_fmt(at * s)}{'' if u == '1' else ' ' + u}")
+    return df, texts
+
+
+def _scaled_axis(ax, which: str, key: str, values, log: bool = False) -> float:
+    """Label an axis for a sweep key; returns the factor to multiply its data by."""
+    s, u = _display_scale(unit_of(key), values)
+    (ax.set_xlabel if which == "x" else ax.set_ylabel)(axis_label(key, u))
+    if log:
+        (ax.set_xscale if which == "x" else ax.set_yscale)("log")
+    return s
+
+
+# ---------------------------------------------------------------------------------------
+# CEA
+# ---------------------------------------------------------------------------------------
+def _cea_keys(study: Study, cea: pd.DataFrame) -> list[str]:
+    return [k for k in study.sweep if k in cea.columns and k in study.model]
+
+
+def _onset_axis(study: Study, keys: list[str]) -> str | None:
+    return study.cea.get("onset_axis") or (keys[-1] if keys else None)
+
+
+def _clamped(lam: np.ndarray) -> np.ndarray:
+    """Real parts below the eigensolver's numerical zero drawn as 0."""
+    return np.where(np.abs(lam.real) <= squeal.UNSTABLE_RTOL * np.abs(lam), 0.0, lam.real) + 1j * lam.imag
+
+
+def _locus_data(study: Study, cea: pd.DataFrame) -> tuple[str, np.ndarray, np.ndarray, list[str]] | None:
+    """(parameter, values (n,), tracked eigenvalues (n, 4), slice texts).  Along the onset axis
+    (one swept parameter, or a zip line) the stored `branch` column gives the branches; for a
+    grid the locus runs along the first other swept parameter at the onset axis' base value,
+    so the branches are tracked along it here."""
+    keys = _cea_keys(study, cea)
+    axis = _onset_axis(study, keys)
+    if study.sweep_mode == "grid" and len(keys) >= 2:
+        along = [k for k in keys if k != axis][0]
+        rows, texts = _slice(cea, study, [k for k in keys if k != along], lambda k: k)
+        rows = rows.sort_values([along, "mode"])
+        if rows[along].nunique() < 2:
+            return None
+        lam = (rows["real"].to_numpy() + 1j * rows["imag"].to_numpy()).reshape(-1, 4)
+        vals = rows[along].to_numpy(float)[::4]
+        tracked, _ = squeal.track(_clamped(lam))
+        return along, vals, tracked, texts
+    along = keys[0] if study.sweep_mode == "zip" else axis
+    line = cea[cea["line"] == cea["line"].min()]
+    if line[along].nunique() < 2:
+        return None
+    vals = np.sort(line[along].unique().astype(float))
+    tracked = np.full((len(vals), 4), np.nan + 0j)
+    idx = np.searchsorted(vals, line[along].to_numpy(float))
+    tracked[idx, line["branch"].to_numpy(int)] = line["real"].to_numpy() + 1j * line["imag"].to_numpy()
+    return along, vals, _clamped(tracked), []
+
+
+def root_locus(study: Study, cea: pd.DataFrame, onsets: pd.DataFrame | None) -> Figure | None:
+    d = _locus_data(study, cea)
+    if d is None:
+        return None
+    along, x, lam, texts = d
+    fig = Figure(figsize=(10, 6.8), layout="constrained")
+    ax_re, ax_f = fig.subplots(2, 1, sharex=True)
+    log = _is_log(x)
+    s = _scaled_axis(ax_f, "x", along, x, log)
+    xs = x * s
+    handles = []
+    for b in range(lam.shape[1]):
+        re, f = lam[:, b].real, lam[:, b].imag / (2 * np.pi)
+        c = BRANCH_COLORS[b % len(BRANCH_COLORS)]
+        f0 = f[np.isfinite(f)][0] if np.isfinite(f).any() else math.nan
+        label = f"branch {b + 1} ({f0:.0f} Hz at start)"
+        ax_re.plot(xs, re, color=c, lw=1.8, label=label)
+        ax_f.plot(xs, f, color=c, lw=1.8)
+        handles.append(Line2D([], [], color=c, lw=1.8, label=label))
+    # the parameter ranges where some branch is unstable, shaded on both axes
+    unst = np.nanmax(lam.real, axis=1) > 0
+    for a, b in _runs(unst):
+        lo = (xs[a - 1] + xs[a]) / 2 if a > 0 else xs[0]
+        hi = (xs[b] + xs[b + 1]) / 2 if b + 1 < len(xs) else xs[-1]
+        for ax in (ax_re, ax_f):
+            ax.axvspan(lo, hi, color="#d62728", alpha=0.10, lw=0)
+    if unst.any():
+        handles.append(Patch(color="#d62728", alpha=0.10, label="unstable (some Re λ > 0)"))
+    ax_re.axhline(0, color="k", lw=0.8)
+    ax_re.set_ylabel("real part Re(λ) [1/s]")
+    ax_f.set_ylabel("frequency Im(λ)/2π [Hz]")
+    if onsets is not None and "axis" in onsets:
+        on = onsets[(onsets["axis"] == along) & np.isfinite(onsets["value"].to_numpy(float))]
+        if study.sweep_mode == "grid" and len(_cea_keys(study, cea)) >= 2:
+            on = on.iloc[0:0]  # onsets of a grid run along the other axis (drawn on the stability map)
+        on = on.sort_values("value").drop_duplicates("value")
+        for i, (_, r) in enumerate(on.head(8).iterrows()):
+            v = float(r["value"]) * s
+            for ax in (ax_re, ax_f):
+                ax.axvline(v, color="k", ls="--", lw=1)
+            u = _display_scale(unit_of(along), x)[1]
+            ax_re.annotate(f"{SYMBOL.get(along, along)}_c = {float(r['value']) * s:.4g}{'' if u == '1' else ' ' + u}\n"
+                           f"({r['direction']}, {float(r['frequency_hz']):.0f} Hz)",
+                           xy=(v, 0.96 - 0.16 * (i % 3)), xycoords=("data", "axes fraction"), xytext=(4, 0),
+                           textcoords="offset points", va="top", fontsize=9.5,
+                           bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.85))
+        if len(on):
+            handles.append(Line2D([], [], color="k", ls="--", lw=1, label="onset (root-found)"))
+    fig.legend(handles=handles, loc="outside right center")
+    ax_re.set_title(f"Root loci along {quantity(along)}" + (f" at {', '.join(texts)}" if texts else ""))
+    _title(fig, study, {along} | set(study.sweep))
+    return fig
+
+
+def _runs(flag: np.ndarray) -> list[tuple[int, int]]:
+    """Index ranges [a, b] (inclusive) where flag is true."""
+    out, start = [], None
+    for i, f in enumerate(flag):
+        if f and start is None:
+            start = i
+        if not f and start is not None:
+            out.append((start, i - 1))
+            start = None
+    if start is not None:
+        out.append((start, len(flag) - 1))
+    return out
+
+
+def _max_real(cea: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
+    # real parts of modes that are not unstable (numerical zeros of an undamped system) count as 0
+    re = np.where(cea["unstable"].to_numpy(bool), cea["real"].to_numpy(float), np.minimum(cea["real"].to_numpy(float), 0.0))
+    g = cea.assign(_re=re).groupby("run_id")
+    return g.agg(max_real=("_re", "max"), **{k: (k, "first") for k in keys})
+
+
+def stability_map(study: Study, cea: pd.DataFrame, onsets: pd.DataFrame | None) -> Figure:
+    keys = _cea_keys(study, cea)
+    yk = _onset_axis(study, keys)
+    xk = [k for k in keys if k != yk][0]
+    others = [k for k in keys if k not in (xk, yk)]
+    mr = _max_real(cea, keys)
+    mr, texts = _slice(mr, study, others, lambda k: k)
+    grid = mr.pivot_table(index=yk, columns=xk, values="max_real")
+    x, y, z = grid.columns.to_numpy(float), grid.index.to_numpy(float), grid.to_numpy(float)
+    fig = Figure(figsize=(9, 6.8), layout="constrained")
+    ax = fig.subplots()
+    xlog, ylog = _is_log(x), _is_log(y)
+    sx = _scaled_axis(ax, "x", xk, x, xlog)
+    sy = _scaled_axis(ax, "y", yk, y, ylog)
+    zmax = float(np.nanmax(z)) if np.any(z > 0) else 1.0
+    cmap = colormaps["viridis"].with_extremes(under=STABLE_GREY, bad="white")
+    norm = Normalize(vmin=zmax * 1e-9, vmax=zmax)
+    zz = np.where(z > 0, z, -1.0)  # stable points fall below vmin: grey
+    mesh = ax.pcolormesh(_edges(x, xlog) * sx, _edges(y, ylog) * sy, np.ma.masked_invalid(np.where(np.isnan(z), np.nan, zz)),
+                         cmap=cmap, norm=norm, shading="flat", rasterized=True)
+    cb = fig.colorbar(mesh, ax=ax, pad=0.02)
+    cb.set_label("largest real part Re(λ) [1/s]")
+    ax.grid(False)
+    handles = [Patch(facecolor=STABLE_GREY, edgecolor="k", lw=0.5, label="stable (Re λ ≤ 0)")]
+    if onsets is not None and "axis" in onsets:
+        on = onsets[(onsets["axis"] == yk) & np.isfinite(onsets["value"].to_numpy(float))]
+        on, _ = _slice(on, study, others, lambda k: k)
+        for direction, style in (("destabilising", dict(marker="o", s=16, facecolor="white", edgecolor="k", lw=0.6)),
+                                 ("stabilising", dict(marker="x", s=18, color="#d62728", lw=1.0))):
+            o = on[on["direction"] == direction]
+            if len(o):
+                ax.scatter(o[xk].to_numpy(float) * sx, o["value"].to_numpy(float) * sy, zorder=3, **style,
+                           label=f"onset, {direction} as {SYMBOL.get(yk, yk)} rises")
+        h, _ = ax.get_legend_handles_labels()
+        handles += h
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, frameon=False)
+    ax.set_xlim(_edges(x, xlog)[[0, -1]] * sx)
+    ax.set_ylim(_edges(y, ylog)[[0, -1]] * sy)
+    ax.set_title(f"Stability map over ({quantity(xk)}, {quantity(yk)})" + (f" at {', '.join(texts)}" if texts else ""))
+    _title(fig, study, set(keys))
+    return fig
+
+
+# ---------------------------------------------------------------------------------------
+# transients
+# ---------------------------------------------------------------------------------------
+def column(key: str) -> str:
+    """The transient.parquet column of a sweep key."""
+    return "init_" + key.split(".", 1)[1] if key.startswith("initial.") else key
+
+
+def _transient_keys(study: Study, tr: pd.DataFrame) -> list[str]:
+    return [k for k in study.sweep if column(k) in tr.columns and tr[column(k)].nunique() > 1]
+
+
+def _numeric(s: pd.Series) -> bool:
+    return pd.api.types.is_numeric_dtype(s)
+
+
+def _xpos(ax, key: str, values: pd.Series) -> tuple[np.ndarray, float]:
+    """Positions on the x axis for a sweep key (categories of a text key at 0, 1, ...)."""
+    if _numeric(values):
+        v = values.to_numpy(float)
+        return v, _scaled_axis(ax, "x", key, v, _is_log(v))
+    cats = list(dict.fromkeys(values.tolist()))
+    ax.set_xticks(range(len(cats)), cats)
+    ax.set_xlabel(f"{quantity(key)}")
+    return np.array([cats.index(v) for v in values], float), 1.0
+
+
+def _motion_legend(present) -> list[Patch]:
+    return [Patch(facecolor=MOTION_COLORS.get(m, "k"), label=m) for m in squeal.MOTIONS if m in set(present)]
+
+
+def transient_summary(study: Study, tr: pd.DataFrame) -> Figure:
+    keys = _transient_keys(study, tr)
+    key = keys[0]
+    t = tr.sort_values(column(key))
+    if study.sweep_mode == "grid":
+        t, texts = _slice(t, study, keys[1:], column)
+    else:
+        texts = []
+    metrics = [(m, u) for m, u in METRICS if m in t and np.isfinite(t[m].to_numpy(float)).any()]
+    n = len(metrics) + 1  # + the motion class
+    ncols = 2
+    nrows = math.ceil(n / ncols)
+    fig = Figure(figsize=(11, 2.5 * nrows + 1.3), layout="constrained")
+    axes = fig.subplots(nrows, ncols, sharex=True, squeeze=False).ravel()
+    for ax in axes[n:]:
+        ax.remove()
+    for ax in axes[max(n - ncols, 0):n]:
+        ax.xaxis.set_tick_params(labelbottom=True)
+    x = None
+    for ax, (m, u) in zip(axes, metrics):
+        x, sx = _xpos(ax, key, t[column(key)])
+        v = t[m].to_numpy(float)
+        sv, du = _display_scale(u, v)
+        ax.plot(x * sx, v * sv, "o-" if len(x) <= 40 else "-", ms=4, lw=1.6, color="#1f77b4")
+        ax.set_ylabel(axis_label(m, du))
+        if u == "1" and m.endswith("fraction"):
+            ax.set_ylim(-0.03, max(1.03 * float(np.nanmax(v)), 0.05))
+    ax = axes[len(metrics)]
+    x, sx = _xpos(ax, key, t[column(key)])
+    mo = t["motion"].astype(str).to_numpy()
+    cats = [m for m in squeal.MOTIONS if m in set(mo)] + sorted(set(mo) - set(squeal.MOTIONS))
+    ax.scatter(x * sx, [cats.index(m) for m in mo], c=[MOTION_COLORS.get(m, "k") for m in mo], s=30, zorder=3)
+    ax.set_yticks(range(len(cats)), cats)
+    ax.set_ylim(-0.6, len(cats) - 0.4)
+    ax.set_ylabel(f"{quantity('motion')} [-]")
+    for a in axes[max(n - ncols, 0):n]:
+        _xpos(a, key, t[column(key)])  # the x label on the bottom panels only
+    for a in axes[:max(n - ncols, 0)]:
+        a.set_xlabel("")
+    missing = [quantity(m) for m, _ in METRICS if m in tr and not np.isfinite(tr[m].to_numpy(float)).any()]
+    extra = ", ".join(texts + ([f"not computed: {', '.join(missing)}"] if missing else []))
+    _title(fig, study, set(keys), extra)
+    return fig
+
+
+def bifurcation(study: Study, tr: pd.DataFrame) -> Figure | None:
+    keys = _transient_keys(study, tr)
+    key = keys[0]
+    t = tr.sort_values(column(key))
+    if study.sweep_mode == "grid":
+        t, texts = _slice(t, study, keys[1:], column)
+    else:
+        texts = []
+    if "poincare_x1" not in t:
+        return None
+    pc = [np.asarray(m if m is not None else [], float) for m in t["poincare_x1"]]
+    if not any(len(m) for m in pc):
+        return None
+    fig = Figure(figsize=(10, 6), layout="constrained")
+    ax = fig.subplots()
+    xv, sx = _xpos(ax, key, t[column(key)])
+    px = np.concatenate([np.full(len(m), v) for v, m in zip(xv, pc)])
+    py = np.concatenate(pc)
+    mo = np.concatenate([np.full(len(m), str(c), dtype=object) for c, m in zip(t["motion"], pc)])
+    sy, du = _display_scale("m", py)
+    ax.scatter(px * sx, py * sy, s=3 if len(px) > 2000 else 8, c=[MOTION_COLORS.get(m, "k") for m in mo],
+               linewidths=0, rasterized=len(px) > 2000)
+    ax.set_ylabel(f"x1 - x1* at its maxima (Poincaré section) [{du}]")
+    ax.legend(handles=_motion_legend(mo), title="motion class", loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    ax.set_title(f"Bifurcation diagram: maxima of x1 over the analysis window against {quantity(key)}")
+    _title(fig, study, set(keys), ", ".join(texts))
+    return fig
+
+
+def transient_maps(study: Study, tr: pd.DataFrame) -> Figure | None:
+    keys = _transient_keys(study, tr)
+    xk, yk = keys[0], keys[1]
+    t, texts = _slice(tr, study, keys[2:], column)
+    xc, yc = column(xk), column(yk)
+    if not (_numeric(t[xc]) and _numeric(t[yc])):
+        return None
+    x = np.sort(t[xc].unique().astype(float))
+    y = np.sort(t[yc].unique().astype(float))
+    ix = np.searchsorted(x, t[xc].to_numpy(float))
+    iy = np.searchsorted(y, t[yc].to_numpy(float))
+
+    def grid(values) -> np.ndarray:
+        g = np.full((len(y), len(x)), np.nan)
+        g[iy, ix] = values
+        return g
+
+    panels = [(m, u) for m, u in MAP_METRICS if m in t and np.isfinite(t[m].to_numpy(float)).any()]
+    n = len(panels) + 1
+    ncols = 2
+    nrows = math.ceil(n / ncols)
+    fig = Figure(figsize=(12, 4.0 * nrows + 1.0), layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
+    for ax in axes[n:]:
+        ax.remove()
+    xlog, ylog = _is_log(x), _is_log(y)
+    xe, ye = _edges(x, xlog), _edges(y, ylog)
+    for ax, (m, u) in zip(axes, panels):
+        sx = _scaled_axis(ax, "x", xk, x, xlog)
+        sy = _scaled_axis(ax, "y", yk, y, ylog)
+        g = grid(t[m].to_numpy(float))
+        norm = Normalize(0.0, 1.0) if u == "1" and m.endswith("fraction") else None
+        mesh = ax.pcolormesh(xe * sx, ye * sy, np.ma.masked_invalid(g), cmap="viridis", norm=norm, shading="flat")
+        fig.colorbar(mesh, ax=ax, pad=0.02).set_label(axis_label(m, u))
+        ax.set_title(quantity(m))
+        ax.grid(False)
+        if g.size <= 30:  # few cells: their values written in
+            for (j, i), val in np.ndenumerate(g):
+                if np.isfinite(val):
+                    light = mesh.norm(val) < 0.6 if mesh.norm.vmax > mesh.norm.vmin else True
+                    ax.text(x[i] * sx, y[j] * sy, f"{val:.2g}", ha="center", va="center", fontsize=9,
+                            color="white" if light else "black")
+        fin = g[np.isfinite(g)]
+        if g.size > 30 and fin.size and np.all(fin == fin[0]):
+            ax.text(0.5, 0.5, f"{fin[0]:.3g} at every point", transform=ax.transAxes, ha="center", va="center",
+                    color="white", fontsize=11)
+    ax = axes[len(panels)]
+    sx = _scaled_axis(ax, "x", xk, x, xlog)
+    sy = _scaled_axis(ax, "y", yk, y, ylog)
+    mo = t["motion"].astype(str).to_numpy()
+    cats = [m for m in squeal.MOTIONS if m in set(mo)] + sorted(set(mo) - set(squeal.MOTIONS))
+    cmap = ListedColormap([MOTION_COLORS.get(c, "k") for c in cats])
+    norm = BoundaryNorm(np.arange(len(cats) + 1) - 0.5, len(cats))
+    ax.pcolormesh(xe * sx, ye * sy, np.ma.masked_invalid(grid([cats.index(m) for m in mo])), cmap=cmap, norm=norm,
+                  shading="flat", edgecolors="white", linewidth=0.3)
+    # the legend sits above the map, where the other panels have their titles
+    ax.legend(handles=_motion_legend(mo), title="motion class", loc="lower center", bbox_to_anchor=(0.5, 1.0),
+              ncol=min(len(cats), 4), frameon=False, borderaxespad=0.2)
+    ax.grid(False)
+    missing = [quantity(m) for m, _ in MAP_METRICS if m in tr and not np.isfinite(tr[m].to_numpy(float)).any()]
+    extra = ", ".join(texts + ([f"not computed: {', '.join(missing)}"] if missing else []))
+    _title(fig, study, set(keys), extra)
+    return fig
