@@ -255,8 +255,8 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False) -> tuple[int, 
             run_plan(plan, store, client, counts, progress)
             entry["compute_s"] = round(time.perf_counter() - t_phase, 3)  # first submit to last merge
         progress.close()
-        views.publish(plan, store)
-        write_study_recording(plan, store)
+        tables = views.publish(plan, store)
+        write_study_recording(st, store, _plot(st, store, tables))
     except KeyboardInterrupt:
         interrupted = True
         store.runs.flush()
@@ -278,6 +278,42 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False) -> tuple[int, 
             f"{counts.failed} failed")
     print(f"results in {store.dir}: {line}", file=sys.stderr)
     return (1 if (counts.failed or plan.failed_runs) else 0), line
+
+
+def _plot(st: Study, store, tables) -> list[Path]:
+    """The study's figures from the tables just published; a figure that cannot be drawn
+    costs a warning, not the results."""
+    from .report import write_study_figures
+    try:
+        return write_study_figures(st, store, tables)
+    except Exception as e:
+        print(f"warning: {st.name}: figures not drawn ({type(e).__name__}: {e}); "
+              f"retry with: pipeline plot {st.name}", file=sys.stderr)
+        return []
+
+
+def cmd_plot(a) -> int:
+    """Figures and study.rrd of the study as last run, from the tables published in its folder."""
+    from .report import write_study_figures, write_study_recording
+    from .store import TABLES, StudyLocked
+    st, store = _as_run(a)
+    if not any(store.table_path(t).exists() for t in TABLES):
+        return _err(f"{st.name}: no tables in {store.dir}; run: pipeline run {st.name}")
+    try:
+        store.lock()
+    except StudyLocked as e:
+        return _err(str(e))
+    try:
+        paths = write_study_figures(st, store)
+        if not paths:
+            return _err(f"{st.name}: the tables in {store.dir} hold nothing to draw (a figure needs a swept parameter)", 1)
+        write_study_recording(st, store, paths)
+    finally:
+        store.unlock()
+    for p in paths:
+        print(p)
+    print(store.study_recording_path)
+    return 0
 
 
 def cmd_list(a) -> int:
@@ -462,6 +498,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("study", help="name of a study folder in the results root (or a study file)")
     common(p)
     p.set_defaults(fn=cmd_history)
+
+    p = sub.add_parser("plot", help="draw a study's figures (PNG, SVG) and its study.rrd from its tables",
+                       description="Write results/<study>/figures/*.png and *.svg from the study's published "
+                                   "tables and refresh study.rrd, which shows them.")
+    p.add_argument("study", help="name of a study folder in the results root (or a study file)")
+    common(p)
+    p.set_defaults(fn=cmd_plot)
 
     p = sub.add_parser("view", help="open a study's recording (or one run's) in the Rerun viewer")
     p.add_argument("study")

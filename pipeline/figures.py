@@ -236,12 +236,17 @@ def _slice(df: pd.DataFrame, study: Study, keys: list[str], col) -> tuple[pd.Dat
     return df, texts
 
 
-def _scaled_axis(ax, which: str, key: str, values, log: bool = False) -> float:
-    """Label an axis for a sweep key; returns the factor to multiply its data by."""
+def _scaled_axis(ax, which: str, key: str, values, log: bool = False, ticks_at_values: bool = False) -> float:
+    """Label an axis for a sweep key; returns the factor to multiply its data by.  With
+    ticks_at_values a short irregular sweep (initial offsets 15, 30, 46, 92 um) is ticked at
+    its own values."""
     s, u = _display_scale(unit_of(key), values)
     (ax.set_xlabel if which == "x" else ax.set_ylabel)(axis_label(key, u))
     if log:
         (ax.set_xscale if which == "x" else ax.set_yscale)("log")
+    v = np.unique(np.asarray(values, float))
+    if ticks_at_values and not log and len(v) <= 8:
+        (ax.set_xticks if which == "x" else ax.set_yticks)(v * s, [f"{x:.3g}" for x in v * s])
     return s
 
 
@@ -531,19 +536,20 @@ def transient_maps(study: Study, tr: pd.DataFrame) -> Figure | None:
 
     panels = [(m, u) for m, u in MAP_METRICS if m in t and np.isfinite(t[m].to_numpy(float)).any()]
     n = len(panels) + 1
-    ncols = 2
-    nrows = math.ceil(n / ncols)
-    fig = Figure(figsize=(12, 4.0 * nrows + 1.0), layout="constrained")
-    axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
-    for ax in axes[n:]:
-        ax.remove()
+    nrows = math.ceil(n / 2)
+    # two maps a row; with an odd count the motion-class map takes the whole last row
+    layout = [[2 * r, 2 * r + 1] for r in range(n // 2)] + ([[n - 1, n - 1]] if n % 2 else [])
+    fig = Figure(figsize=(12, 4.0 * nrows + 1.2), layout="constrained")
+    mosaic = fig.subplot_mosaic(layout)
+    axes = [mosaic[i] for i in range(n)]
     xlog, ylog = _is_log(x), _is_log(y)
     xe, ye = _edges(x, xlog), _edges(y, ylog)
     for ax, (m, u) in zip(axes, panels):
-        sx = _scaled_axis(ax, "x", xk, x, xlog)
-        sy = _scaled_axis(ax, "y", yk, y, ylog)
+        sx = _scaled_axis(ax, "x", xk, x, xlog, True)
+        sy = _scaled_axis(ax, "y", yk, y, ylog, True)
         g = grid(t[m].to_numpy(float))
-        norm = Normalize(0.0, 1.0) if u == "1" and m.endswith("fraction") else None
+        top = float(np.nanmax(g)) if np.isfinite(g).any() else 1.0
+        norm = Normalize(0.0, max(top, 0.01)) if m.endswith("fraction") else None
         mesh = ax.pcolormesh(xe * sx, ye * sy, np.ma.masked_invalid(g), cmap="viridis", norm=norm, shading="flat")
         fig.colorbar(mesh, ax=ax, pad=0.02).set_label(axis_label(m, u))
         ax.set_title(quantity(m))
@@ -559,8 +565,8 @@ def transient_maps(study: Study, tr: pd.DataFrame) -> Figure | None:
             ax.text(0.5, 0.5, f"{fin[0]:.3g} at every point", transform=ax.transAxes, ha="center", va="center",
                     color="white", fontsize=11)
     ax = axes[len(panels)]
-    sx = _scaled_axis(ax, "x", xk, x, xlog)
-    sy = _scaled_axis(ax, "y", yk, y, ylog)
+    sx = _scaled_axis(ax, "x", xk, x, xlog, True)
+    sy = _scaled_axis(ax, "y", yk, y, ylog, True)
     mo = t["motion"].astype(str).to_numpy()
     cats = [m for m in squeal.MOTIONS if m in set(mo)] + sorted(set(mo) - set(squeal.MOTIONS))
     cmap = ListedColormap([MOTION_COLORS.get(c, "k") for c in cats])

@@ -29,11 +29,8 @@ PHASE = "phase/x1"  # 2D plot: x1 - x1* [um] against dx1 / (2 pi f) [um]
 PROPERTIES = "params"  # recording property with the run's parameters and run_id
 
 # --- study recordings -------------------------------------------------------------------
-ROOT_REAL = "cea/root_locus/real"  # 2D plot: Re(lambda) [1/s] against the swept parameter
-ROOT_FREQ = "cea/root_locus/frequency"  # 2D plot: Im(lambda)/2pi [Hz] against the swept parameter
-STABILITY_MAP = "cea/stability_map"  # 2D image: largest real part over two swept parameters
-SUMMARY = "transient/summary"  # 2D plots of summary metrics against the swept parameter
-BIFURCATION = "transient/bifurcation"  # 2D plot: Poincare maxima of x1 against the swept parameter
+FIGURES = "figures"  # figures/<name>: the study's figures (pipeline/figures.py) as PNG images
+STUDY_LOG = "study"  # TextLog: the study's name and description
 
 COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
 AXIS_COLOR = (160, 160, 160)
@@ -118,41 +115,6 @@ def plot2d(rec, path: str, curves: list[tuple], xlabel: str, ylabel: str,
             rec.log(f"{path}/{name}", rr.LineStrips2D(segs, colors=color, radii=1.5), static=True)
             rec.log(f"{path}/{name}/label", rr.Points2D([[W + 20, 20 + 25 * k]], labels=label, colors=color, radii=3.0), static=True)
     _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog)
-
-
-_VIRIDIS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
-STABLE_GREY = (45, 45, 55)
-
-
-def colormap(z: np.ndarray, zmax: float) -> np.ndarray:
-    """RGB of z: grey where z <= 0 (stable), viridis over (0, zmax] where unstable."""
-    u = np.clip(np.nan_to_num(z, nan=0.0) / (zmax if zmax > 0 else 1.0), 0, 1) * (len(_VIRIDIS) - 1)
-    k = np.minimum(u.astype(int), len(_VIRIDIS) - 2)
-    f = (u - k)[..., None]
-    rgb = _VIRIDIS[k] * (1 - f) + _VIRIDIS[k + 1] * f
-    rgb[~(z > 0)] = STABLE_GREY
-    return rgb.astype(np.uint8)
-
-
-def map2d(rec, path: str, x: np.ndarray, y: np.ndarray, z: np.ndarray, xlabel: str, ylabel: str, zlabel: str) -> None:
-    """A stability map: z (ny, nx) over the grid (x, y) as an image on the W x H canvas of
-    `plot2d`, with the same frame, ticks and labels, and a colour scale."""
-    x, y, z = np.asarray(x, float), np.asarray(y, float), np.asarray(z, float)
-    zmax = float(np.nanmax(z)) if np.any(z > 0) else 1.0
-    img = colormap(z[::-1], zmax)  # image rows run downwards, y upwards
-    ny, nx = z.shape
-    rec.log(f"{path}/image", rr.Transform3D(scale=[W / nx, H / ny, 1.0]), static=True)
-    rec.log(f"{path}/image", rr.Image(img), static=True)
-    # axes: reuse plot2d's frame and ticks with an invisible curve spanning the grid
-    dx = (x[-1] - x[0]) / max(nx - 1, 1) / 2
-    dy = (y[-1] - y[0]) / max(ny - 1, 1) / 2
-    _axes(rec, path, x[0] - dx, x[-1] + dx, y[0] - dy, y[-1] + dy, xlabel, ylabel)
-    ticks = np.linspace(0, zmax, 5)
-    rec.log(f"{path}/colour_scale", rr.Points2D(np.c_[np.full(5, W + 40), H - ticks / zmax * H],
-                                                colors=colormap(np.maximum(ticks, 1e-300), zmax),
-                                                labels=[f"{zlabel} {t:.4g}" for t in ticks], radii=8.0), static=True)
-    rec.log(f"{path}/colour_scale/stable", rr.Points2D([[W + 40, H + 40]], colors=STABLE_GREY,
-                                                       labels="stable (no positive real part)", radii=8.0), static=True)
 
 
 def _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog=False):
@@ -275,52 +237,31 @@ def run_recording(study_name: str, run_id: str, res: squeal.TransientResult, dia
 # ---------------------------------------------------------------------------------------
 # Study recording
 # ---------------------------------------------------------------------------------------
-def study_recording(study_name: str, *, cea_line: dict | None, cea_map: dict | None,
-                    transient: dict | None) -> bytes:
-    """cea_line: {axis, values (n,), tracked (n, 4) complex}; cea_map: {x_name, x (nx,),
-    y_name, y (ny,), max_real (ny, nx)}; transient: {axis, values, metrics {name: (n,)},
-    poincare [(value, maxima array)]}."""
-    views = []
-    if cea_line is not None:
-        views.append(rrb.Spatial2DView(name=f"Root locus: Re(lambda) [1/s] vs {cea_line['axis']}", origin=f"/{ROOT_REAL}"))
-        views.append(rrb.Spatial2DView(name=f"Root locus: frequency [Hz] vs {cea_line['axis']}", origin=f"/{ROOT_FREQ}"))
-    if cea_map is not None:
-        views.append(rrb.Spatial2DView(name=f"Stability map: largest Re(lambda) [1/s] over ({cea_map['x_name']}, {cea_map['y_name']})",
-                                       origin=f"/{STABILITY_MAP}"))
-    if transient is not None:
-        views.append(rrb.Spatial2DView(name=f"Transient summary vs {transient['axis']}", origin=f"/{SUMMARY}"))
-        if transient.get("poincare"):
-            views.append(rrb.Spatial2DView(name=f"Bifurcation diagram: Poincare maxima of x1 vs {transient['axis']}",
-                                           origin=f"/{BIFURCATION}"))
+def figure_path(name: str) -> str:
+    return f"{FIGURES}/{name}"
+
+
+FIGURE_TITLES = {"root-locus": "Root loci", "stability-map": "Stability map",
+                 "transient-summary": "Transient summary", "bifurcation": "Bifurcation diagram",
+                 "transient-maps": "Transient maps"}
+
+
+def study_blueprint(names: list[str]) -> rrb.Blueprint:
+    """One 2D view per figure, side by side, filling the viewer (panels collapsed)."""
+    views = [rrb.Spatial2DView(name=FIGURE_TITLES.get(n, n), origin=f"/{figure_path(n)}") for n in names]
     if not views:
-        views.append(rrb.TextLogView(name="Study", origin="/study"))
-    bp = rrb.Blueprint(rrb.Grid(*views), collapse_panels=True)
-    rec, stream = _stream(study_name, f"{study_name}-study", bp)
+        views = [rrb.TextLogView(name="Study", origin=f"/{STUDY_LOG}")]
+    return rrb.Blueprint(rrb.Horizontal(*views) if len(views) <= 2 else rrb.Grid(*views), collapse_panels=True)
+
+
+def study_recording(study_name: str, figures: dict[str, bytes], description: str = "") -> bytes:
+    """The study's figures (name -> PNG bytes, in the order given) as images, one view each."""
+    names = list(figures)
+    rec, stream = _stream(study_name, f"{study_name}-study", study_blueprint(names))
     rec.send_recording_name(f"{study_name} (study)")
-    rec.send_property(PROPERTIES, rr.AnyValues(study=study_name))
-    rec.log("study", rr.TextLog(f"study {study_name}"), static=True)
-    if cea_line is not None:
-        x = np.asarray(cea_line["values"], float)
-        tr = np.asarray(cea_line["tracked"])
-        xlog = bool(cea_line.get("log", False))
-        plot2d(rec, ROOT_REAL, [(x, tr[:, b].real, f"branch_{b}") for b in range(tr.shape[1])],
-               cea_line["axis"], "Re(lambda) [1/s]", xlog=xlog)
-        plot2d(rec, ROOT_FREQ, [(x, tr[:, b].imag / (2 * np.pi), f"branch_{b}") for b in range(tr.shape[1])],
-               cea_line["axis"], "frequency [Hz]", xlog=xlog)
-    if cea_map is not None:
-        map2d(rec, STABILITY_MAP, cea_map["x"], cea_map["y"], cea_map["max_real"], cea_map["x_name"],
-              cea_map["y_name"], "Re")
-    if transient is not None:
-        x = np.asarray(transient["values"], float)
-        curves = []
-        for name, vals in transient["metrics"].items():
-            v = np.asarray(vals, float)
-            m = np.nanmax(np.abs(v)) if np.any(np.isfinite(v)) else 1.0
-            curves.append((x, v / (m if m > 0 else 1.0), name, f"{name} (/ {m:.3g})"))
-        plot2d(rec, SUMMARY, curves, transient["axis"], "metric / its largest magnitude", points=len(x) < 30)
-        pc = transient.get("poincare") or []
-        if pc:
-            px = np.concatenate([np.full(len(m), v) for v, m in pc])
-            py = np.concatenate([np.asarray(m, float) for _, m in pc])
-            plot2d(rec, BIFURCATION, [(px, py * 1e6, "maxima")], transient["axis"], "x1 - x1* at maxima [um]", points=True)
+    rec.send_property(PROPERTIES, rr.AnyValues(study=study_name, figures=", ".join(names)))
+    rec.log(STUDY_LOG, rr.TextLog(f"study {study_name}: {description}" if description else f"study {study_name}"),
+            static=True)
+    for name, png in figures.items():
+        rec.log(figure_path(name), rr.EncodedImage(contents=png, media_type="image/png"), static=True)
     return _finish(rec, stream)

@@ -1,97 +1,40 @@
-"""Study-level views of the tables: what `pipeline show` prints and what study.rrd plots."""
+"""Study-level views of the tables: what `pipeline show` prints, the study's figures and
+study.rrd, which shows them."""
 
 from __future__ import annotations
 
-import numpy as np
+from pathlib import Path
+
 import pandas as pd
 
 from . import recording
 from .plan import Plan
-from .store import ResultStore
+from .store import TABLES, ResultStore
+from .study import Study
 from .views import study_tables
 
 
-def _points(cea: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
-    """One row per CEA point: the swept keys and the 4 eigenvalues (mode order)."""
-    c = cea.sort_values(["run_id", "mode"])
-    lam = (c["real"].to_numpy() + 1j * c["imag"].to_numpy()).reshape(-1, 4)
-    first = c.iloc[::4]
-    out = first[["run_id"] + keys].reset_index(drop=True)
-    out["lam"] = list(lam)
-    return out
+def published_tables(store: ResultStore) -> dict[str, pd.DataFrame | None]:
+    """The study's tables as last published in results/<study>/ (what a reader opens)."""
+    return {t: store.read(t) for t in TABLES}
 
 
-def _cea_line(plan: Plan, cea: pd.DataFrame) -> dict | None:
-    """Root loci (Fig. 4, Fig. 5-6 left): along the only swept parameter, or for a grid along
-    the first swept parameter that is not the onset axis, at the onset axis value nearest the
-    study's base value (mu = 0.5 for paper-cea, as in Fig. 5), other axes at their first value."""
-    cp = plan.cea
-    if cp is None or cp.line_length < 2 or cea is None or cea.empty:
-        return None
-    swept = [k for k in plan.study.sweep if k in cp.columns]
-    pts = _points(cea, swept)
-    if plan.study.sweep_mode == "grid" and len(swept) >= 2:
-        along = [k for k in swept if k != cp.axis][0]
-        base = plan.study.model[cp.axis]
-        vals = np.asarray(plan.study.sweep[cp.axis], float)
-        at = vals[np.argmin(np.abs(vals - base))]
-        sel = np.isclose(pts[cp.axis], at)
-        for k in swept:
-            if k not in (along, cp.axis):
-                sel &= np.isclose(pts[k], plan.study.sweep[k][0])
-        pts = pts[sel]
-    else:
-        along = cp.axis
-    pts = pts.sort_values(along)
-    if len(pts) < 2:
-        return None
-    import squeal
-    lam = np.stack(pts["lam"].to_numpy())
-    # real parts below the numerical zero of the eigensolver are drawn as 0
-    lam = np.where(np.abs(lam.real) <= squeal.UNSTABLE_RTOL * np.abs(lam), 0.0, lam.real) + 1j * lam.imag
-    tracked, _ = squeal.track(lam)
-    vals = pts[along].to_numpy(float)
-    log = bool(np.all(vals > 0) and len(vals) > 2 and np.allclose(np.diff(np.log(vals)), np.diff(np.log(vals))[0], rtol=1e-6))
-    title = along if along == cp.axis else f"{along} at {cp.axis} = {at:.4g}"
-    return {"axis": title, "values": vals, "tracked": tracked, "log": log}
+def write_study_figures(study: Study, store: ResultStore,
+                        tables: dict[str, pd.DataFrame | None] | None = None) -> list[Path]:
+    """The study's figures (pipeline/figures.py) as PNG and SVG in results/<study>/figures/,
+    drawn from `tables` (those just published) or the published tables in the folder."""
+    from . import figures  # matplotlib is loaded only when figures are drawn
+    return figures.write_figures(study, tables if tables is not None else published_tables(store), store.figures_dir)
 
 
-def _cea_map(plan: Plan, cea: pd.DataFrame) -> dict | None:
-    swept = [k for k in plan.study.sweep if plan.cea is not None and k in plan.cea.columns]
-    if plan.study.sweep_mode != "grid" or len(swept) < 2 or cea is None or cea.empty:
-        return None
-    xk = plan.cea.axis
-    yk = [k for k in swept if k != xk][0]
-    others = [k for k in swept if k not in (xk, yk)]
-    # real parts of modes that are not unstable (numerical zeros of an undamped system) count as 0
-    cea = cea.assign(_re=np.where(cea["unstable"], cea["real"], np.minimum(cea["real"], 0.0)))
-    mr = cea.groupby("run_id").agg(max_real=("_re", "max"), **{k: (k, "first") for k in [xk, yk] + others})
-    for k in others:  # a 2D slice at the first value of the other axes
-        mr = mr[np.isclose(mr[k], plan.study.sweep[k][0])]
-    grid = mr.pivot_table(index=yk, columns=xk, values="max_real")
-    return {"x_name": xk, "x": grid.columns.to_numpy(float), "y_name": yk, "y": grid.index.to_numpy(float),
-            "max_real": grid.to_numpy()}
-
-
-def _transient_summary(plan: Plan, tr: pd.DataFrame) -> dict | None:
-    if tr is None or tr.empty or not plan.study.sweep:
-        return None
-    axis = next(iter(plan.study.sweep))
-    col = axis if axis in tr.columns else (f"init_{axis.split('.', 1)[1]}" if axis.startswith("initial.") else None)
-    if col is None or col not in tr.columns or not np.issubdtype(tr[col].dtype, np.number):
-        return None
-    t = tr.sort_values(col)
-    metrics = {m: t[m].to_numpy(float) for m in ("lyapunov_max", "stick_fraction", "separation_fraction",
-                                                   "dominant_frequency_hz", "rms_x1") if m in t}
-    pc = [(float(v), np.asarray(m, float)) for v, m in zip(t[col], t["poincare_x1"]) if m is not None and len(m)]
-    return {"axis": axis, "values": t[col].to_numpy(float), "metrics": metrics, "poincare": pc}
-
-
-def write_study_recording(plan: Plan, store: ResultStore) -> None:
-    tabs = {t: store.read(t) for t in ("cea", "onsets", "transient", "events")}
-    data = recording.study_recording(plan.study.name, cea_line=_cea_line(plan, tabs["cea"]),
-                                     cea_map=_cea_map(plan, tabs["cea"]),
-                                     transient=_transient_summary(plan, tabs["transient"]))
+def write_study_recording(study: Study, store: ResultStore, figures: list[Path] | None = None) -> None:
+    """study.rrd: the study's PNG figures as images (those just written, or those in the
+    figures folder)."""
+    from .figures import NAMES
+    pngs = [p for p in (figures if figures is not None else sorted(store.figures_dir.glob("*.png"))) if p.suffix == ".png"]
+    order = {n: i for i, n in enumerate(NAMES)}
+    pngs.sort(key=lambda p: order.get(p.stem, len(order)))
+    data = recording.study_recording(study.name, {p.stem: p.read_bytes() for p in pngs}, study.description)
     store.write_bytes(store.study_recording_path, data)
 
 
