@@ -251,7 +251,9 @@ def study_blueprint(names: list[str]) -> rrb.Blueprint:
     views = [rrb.Spatial2DView(name=FIGURE_TITLES.get(n, n), origin=f"/{figure_path(n)}") for n in names]
     if not views:
         views = [rrb.TextLogView(name="Study", origin=f"/{STUDY_LOG}")]
-    return rrb.Blueprint(rrb.Horizontal(*views) if len(views) <= 2 else rrb.Grid(*views), collapse_panels=True)
+    # everything is static: no time panel
+    return rrb.Blueprint(rrb.Horizontal(*views) if len(views) <= 2 else rrb.Grid(*views),
+                         rrb.TimePanel(state="hidden"), collapse_panels=True)
 
 
 def study_recording(study_name: str, figures: dict[str, bytes], description: str = "") -> bytes:

@@ -130,7 +130,7 @@ def test_recordings_verify_and_hold_the_run(ran_studies):
 def test_study_recording_has_root_loci(ran_studies):
     d = ran_studies["results"] / "t-cea"
     printed = rrd("print", d / "study.rrd").stdout
-    assert "/cea/root_locus/real" in printed and "/cea/root_locus/frequency" in printed
+    assert "/figures/root-locus" in printed
 
 
 def _free_port():

@@ -46,8 +46,7 @@ def test_run_recording_opens_with_its_blueprint(viewer, ran_studies, tmp_path):
 
 def test_study_recording_opens_with_root_loci(viewer, ran_studies, tmp_path):
     st = viewer.open(ran_studies["results"] / "t-cea" / "study.rrd")
-    names = [v.name for v in st.views]
-    assert "Root locus: Re(lambda) [1/s] vs mu" in names and "Root locus: frequency [Hz] vs mu" in names
+    assert [(v.name, v.view_class) for v in st.views] == [("Root loci", "2D")]
     png = tmp_path / "study.png"
     viewer.screenshot(png)
     assert coloured_share(png) > 0.005

@@ -1,0 +1,247 @@
+"""The study figures (pipeline/figures.py): which figures a study gets, what their axes say,
+that the pictures are not blank, and that study.rrd shows them in the real viewer.
+
+The CEA tables are computed by the task function itself (no Dask); the transient tables of
+the 2-parameter case are made up, so that a map cell can be checked against its row."""
+
+import io
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.collections import QuadMesh
+from matplotlib.colors import to_rgb
+from PIL import Image
+
+import squeal
+from pipeline import figures
+from pipeline.cli import main
+from pipeline.study import cea_plan, load_study, validate
+from pipeline.tasks import cea_task
+
+
+def study(sweep: dict, analyses=("cea",), model=None, cea=None, name="t-fig", description="a test study"):
+    doc = {"study": {"name": name, "description": description, "analyses": list(analyses)},
+           "model": {"preset": "paper-cea", "friction": "coulomb", **(model or {})}, "sweep": sweep}
+    if cea:
+        doc["cea"] = cea
+    return validate(doc)
+
+
+def cea_tables(st) -> dict:
+    cp = cea_plan(st)
+    out = cea_task(st.friction, cp.columns, cp.run_id, cp.line, cp.axis, cp.line_length, True)
+    return {"cea": out["cea"], "onsets": out["onsets"], "transient": None}
+
+
+def has_unit(label: str) -> bool:
+    return "[" in label and label.rstrip().endswith("]") and label.index("[") > 1
+
+
+def pixels(fig) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(figures.render(fig, "png", dpi=60))).convert("L"), float)
+
+
+def meshes(ax):
+    return [c for c in ax.collections if isinstance(c, QuadMesh)]
+
+
+@pytest.fixture(scope="module")
+def cea_line():
+    st = study({"mu": {"start": 0.0, "stop": 0.8, "num": 41}})
+    return st, cea_tables(st)
+
+
+@pytest.fixture(scope="module")
+def cea_grid():
+    st = study({"e": {"start": -0.02, "stop": 0.02, "num": 9}, "mu": {"start": 0.0, "stop": 0.8, "num": 9}},
+               model={"mu": 0.5}, cea={"onset_axis": "mu"})
+    return st, cea_tables(st)
+
+
+def transient_grid():
+    """A made-up 2-parameter transient sweep (k2 x initial x2 offset): every value is a
+    function of its cell, so a map can be checked cell by cell."""
+    st = validate({"study": {"name": "t-fig-tr", "description": "separation over (k2, offset)", "analyses": ["transient"]},
+                   "model": {"preset": "paper-fig8", "friction": "coulomb", "mu": 0.4},
+                   "sweep": {"k2": [1e7, 2e7, 3e7, 4e7, 5e7], "initial": {"x2": [1.5e-5, 3e-5, 4.6e-5, 9.2e-5]}},
+                   "transient": {"t_end": 0.01, "lyapunov": True}})
+    rows = []
+    for i, k2 in enumerate(st.sweep["k2"]):
+        for j, x2 in enumerate(st.sweep["initial.x2"]):
+            rows.append({"run_id": f"r{i}{j}", "k2": k2, "init_x2": x2, "status": "ok",
+                         "separation_fraction": 0.1 * i + 0.01 * j, "stick_fraction": 0.0,
+                         "lyapunov_max": float(i - j), "dominant_frequency_hz": 1000.0 + i, "rms_x1": 1e-6 * (1 + j),
+                         "motion": "chaotic" if i > j else "periodic", "poincare_x1": [1e-6, 2e-6]})
+    return st, pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------------------------------
+def test_cea_along_one_parameter_draws_root_loci_from_the_stored_branches(cea_line):
+    st, tabs = cea_line
+    figs = figures.make_figures(st, tabs)
+    assert set(figs) == {figures.ROOT_LOCUS}
+    ax_re, ax_f = figs[figures.ROOT_LOCUS].axes
+    assert ax_re.get_ylabel() == "real part Re(λ) [1/s]" and ax_f.get_ylabel() == "frequency Im(λ)/2π [Hz]"
+    assert ax_f.get_xlabel() == "friction coefficient μ [1]"
+    # one line per tracked branch, its points those of the rows with that stored branch
+    lines = [ln for ln in ax_re.get_lines() if ln.get_label().startswith("branch")]
+    assert len(lines) == 4
+    cea = tabs["cea"]
+    for b, ln in enumerate(lines):
+        rows = cea[cea["branch"] == b].sort_values("mu")
+        np.testing.assert_allclose(ln.get_xdata(), rows["mu"])
+        re = rows["real"].to_numpy()
+        re = np.where(rows["unstable"] | (re < -1e-6 * np.hypot(re, rows["imag"])), re, 0.0)
+        np.testing.assert_allclose(ln.get_ydata(), re, atol=1e-9 * np.abs(re).max())
+    # the two coupled branches split at the onset: one goes up, one down
+    ends = sorted(ln.get_ydata()[-1] for ln in lines)
+    assert ends[0] < -100 and ends[-1] > 100
+    # the root-found onset is marked and labelled with its value
+    texts = [t.get_text() for t in ax_re.texts]
+    mu_c = float(tabs["onsets"]["value"].iloc[0])
+    assert round(mu_c, 3) == 0.411 and any(f"μ_c = {mu_c:.4g}" in t for t in texts), texts
+
+
+def test_cea_over_two_parameters_draws_the_stability_map_and_root_loci_at_the_base_value(cea_grid):
+    st, tabs = cea_grid
+    figs = figures.make_figures(st, tabs)
+    assert set(figs) == {figures.ROOT_LOCUS, figures.STABILITY_MAP}
+    fig = figs[figures.STABILITY_MAP]
+    ax, cbar = fig.axes
+    assert ax.get_xlabel() == "contact-point offset e [mm]" and ax.get_ylabel() == "friction coefficient μ [1]"
+    assert cbar.get_ylabel() == "largest real part Re(λ) [1/s]"
+    (mesh,) = meshes(ax)
+    z = np.asarray(mesh.get_array()).reshape(9, 9)  # rows: mu, columns: e
+    # the stable points fall below the colour scale (drawn grey), the unstable ones on it
+    cea = tabs["cea"]
+    worst = cea.groupby("run_id").agg(e=("e", "first"), mu=("mu", "first"), unstable=("unstable", "any"),
+                                      real=("real", "max"))
+    at = worst[np.isclose(worst["e"], -0.005) & np.isclose(worst["mu"], 0.6)].iloc[0]
+    assert at["unstable"] and z[6, 3] == pytest.approx(at["real"])
+    assert (z[worst.sort_values(["mu", "e"])["unstable"].to_numpy().reshape(9, 9) == False] < mesh.norm.vmin).all()
+    assert tuple(mesh.cmap.get_under()[:3]) == pytest.approx(to_rgb(figures.STABLE_GREY))
+    # the onsets (critical mu along each line of constant e) are drawn over the map
+    pts = np.concatenate([c.get_offsets() for c in ax.collections if not isinstance(c, QuadMesh)])
+    on = tabs["onsets"]
+    assert len(pts) == len(on)
+    np.testing.assert_allclose(np.sort(pts[:, 1]), np.sort(on["value"]))
+    # the root loci run along e at mu = 0.5, as the paper's Fig. 5 left
+    loc = figs[figures.ROOT_LOCUS]
+    assert "at μ = 0.5" in loc.axes[0].get_title()
+    assert loc.axes[1].get_xlabel() == "contact-point offset e [mm]"
+
+
+def test_a_two_parameter_transient_sweep_gives_maps_not_a_line():
+    st, tr = transient_grid()
+    figs = figures.make_figures(st, {"cea": None, "onsets": None, "transient": tr})
+    assert set(figs) == {figures.TRANSIENT_MAPS}
+    fig = figs[figures.TRANSIENT_MAPS]
+    maps = [ax for ax in fig.axes if meshes(ax) and ax.get_label() != "<colorbar>"]
+    assert len(maps) == 4  # separation, stick, Lyapunov, motion class
+    for ax in maps:
+        assert ax.get_xlabel() == "pad normal stiffness k2 [N/m]", ax.get_xlabel()
+        assert ax.get_ylabel() == "initial x2 offset [µm]"
+        assert not [ln for ln in ax.get_lines() if len(ln.get_xdata()) > 1]
+    # every cell holds its own run's value: columns are k2, rows the offsets
+    sep = next(ax for ax in maps if ax.get_title() == "separation fraction")
+    z = np.asarray(meshes(sep)[0].get_array()).reshape(4, 5)
+    np.testing.assert_allclose(z, 0.1 * np.arange(5)[None, :] + 0.01 * np.arange(4)[:, None])
+    # colour bars with units; the motion class as categorical colours with a legend
+    labels = {ax.get_ylabel() for ax in fig.axes if ax not in maps}
+    assert {"separation fraction [1]", "stick fraction [1]", "largest Lyapunov exponent [1/s]"} <= labels
+    motion = next(ax for ax in maps if ax.get_legend() is not None)
+    assert [t.get_text() for t in motion.get_legend().get_texts()] == ["periodic", "chaotic"]
+    mz = np.asarray(meshes(motion)[0].get_array()).reshape(4, 5)
+    assert mz[0, 4] != mz[3, 0]  # chaotic (k2 index > offset index) against periodic
+
+
+def test_a_transient_sweep_along_one_parameter_gives_the_summary_and_the_bifurcation_diagram(ran_studies):
+    st = load_study(ran_studies["transient"])
+    tr = pd.read_parquet(ran_studies["results"] / "t-tr" / "transient.parquet")
+    figs = figures.make_figures(st, {"cea": None, "onsets": None, "transient": tr})
+    assert set(figs) == {figures.TRANSIENT_SUMMARY, figures.BIFURCATION}
+    summary = figs[figures.TRANSIENT_SUMMARY].axes
+    ylabels = [ax.get_ylabel() for ax in summary]
+    # each metric on its own axis, in its own unit (not one normalised axis)
+    for want in ("separation fraction [1]", "stick fraction [1]", "largest Lyapunov exponent [1/s]",
+                 "dominant frequency [Hz]", "motion class [-]"):
+        assert want in ylabels, ylabels
+    assert any(lab.startswith("RMS of x1 - x1* [") for lab in ylabels)
+    assert all(has_unit(lab) for lab in ylabels)
+    assert summary[-1].get_xlabel() == "initial x2 offset [µm]"
+    sep = summary[ylabels.index("separation fraction [1]")].get_lines()[0]
+    np.testing.assert_allclose(sep.get_xdata(), np.sort(tr["init_x2"]) * 1e6)
+    bif = figs[figures.BIFURCATION].axes[0]
+    assert has_unit(bif.get_ylabel()) and bif.get_xlabel() == "initial x2 offset [µm]"
+    n_max = sum(len(m) for m in tr["poincare_x1"])
+    assert n_max > 0 and len(bif.collections[0].get_offsets()) == n_max
+
+
+def test_figures_are_not_blank_and_every_axis_has_a_unit(cea_line, cea_grid):
+    st2, tr = transient_grid()
+    cases = [figures.make_figures(*cea_line), figures.make_figures(*cea_grid),
+             figures.make_figures(st2, {"transient": tr})]
+    for figs in cases:
+        for name, fig in figs.items():
+            for ax in fig.axes:
+                if ax.get_ylabel():
+                    assert has_unit(ax.get_ylabel()), (name, ax.get_ylabel())
+                if ax.get_xlabel():
+                    assert has_unit(ax.get_xlabel()), (name, ax.get_xlabel())
+            assert any(ax.get_xlabel() for ax in fig.axes), name
+            assert fig.get_suptitle().split("\n")[0] in ("a test study", "separation over (k2, offset)"), name
+            px = pixels(fig)
+            assert px.std() > 20, name  # not one flat colour
+            assert 0.02 < np.mean(px < 128) < 0.8, name  # drawn, but not a black frame
+
+
+def test_write_figures_writes_png_and_svg_and_drops_figures_the_study_no_longer_has(cea_line, tmp_path):
+    st, tabs = cea_line
+    stale = tmp_path / "bifurcation.png"
+    stale.write_bytes(b"old")
+    other = tmp_path / "notes.txt"
+    other.write_text("kept")
+    paths = figures.write_figures(st, tabs, tmp_path)
+    assert sorted(p.name for p in paths) == ["root-locus.png", "root-locus.svg"]
+    assert Image.open(paths[0]).size[0] >= 1000  # readable at the README's width
+    assert paths[1].read_text().lstrip().startswith("<?xml")
+    assert not stale.exists() and other.exists()
+    assert not list(tmp_path.glob(".*.tmp"))  # written through temporary files, none left
+
+
+def test_a_run_leaves_figures_and_pipeline_plot_redraws_them(ran_studies, capsys):
+    res = ran_studies["results"]
+    for name, want in (("t-cea", {"root-locus"}), ("t-tr", {"transient-summary", "bifurcation"})):
+        d = res / name / "figures"
+        assert {p.stem for p in d.glob("*.png")} == want and {p.stem for p in d.glob("*.svg")} == want
+    png = res / "t-cea" / "figures" / "root-locus.png"
+    png.unlink()
+    assert main(["plot", str(ran_studies["cea"]), "--results", str(res)]) == 0
+    assert png.exists() and str(png) in capsys.readouterr().out
+    assert main(["plot", str(ran_studies["cea"]), "--results", str(res / "nowhere")]) == 2
+
+
+def test_study_recording_holds_the_figures_as_images(ran_studies):
+    import subprocess
+    from pipeline.viewer import rerun_binary
+    out = subprocess.run([rerun_binary(), "rrd", "print", str(ran_studies["results"] / "t-cea" / "study.rrd")],
+                         capture_output=True, text=True, env={**os.environ, "CI": "1"}, timeout=60).stdout
+    assert "/figures/root-locus" in out and "EncodedImage" in out
+
+
+def test_the_viewer_shows_the_study_figures(ran_studies, tmp_path):
+    from pipeline.viewer import VULKAN_PACKAGES, HeadlessViewer, vulkan_available
+    if not vulkan_available():
+        pytest.skip(f"no Vulkan driver: apt-get install {VULKAN_PACKAGES}")
+    with HeadlessViewer() as v:
+        st = v.open(ran_studies["results"] / "t-tr" / "study.rrd")
+        views = {x.name: x for x in st.views}
+        assert set(views) == {"Transient summary", "Bifurcation diagram"}
+        assert all(x.view_class == "2D" for x in views.values())
+        png = tmp_path / "study.png"
+        v.screenshot(png)
+    a = np.asarray(Image.open(png).convert("L"), float)
+    # the figures' white pages fill much of the frame (the viewer's own background is near black)
+    assert np.mean(a > 230) > 0.35, np.mean(a > 230)
