@@ -2,9 +2,12 @@
 
     pipeline run studies/paper/       # all studies of the paper (about a minute on 2 workers)
     python -m pipeline.paper          # prints the table (markdown) from results/
+    python -m pipeline.paper --gallery docs/figures   # also copies each study's figure there
 
-Each row: study, what the paper says, what the tables say, and agreed / differs.  Nothing
-here is typed in by hand except the paper's statements.
+Each row: study, what the paper says, what the tables say, agreed / differs, and a link to the
+study's figure in the gallery (docs/figures/, named by the paper's figure number: the study
+name's first part, e.g. fig05a-stability-map.png).  Nothing here is typed in by hand except the
+paper's statements.
 """
 
 from __future__ import annotations
@@ -240,18 +243,75 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
     return R
 
 
+# the figure of a study that the table links (pipeline/figures.py names), best first; a study
+# gets the first one it has.  Chaos and contact loss are read off the bifurcation diagram.
+PREFERRED = ("transient-maps", "stability-map", "root-locus", "transient-summary", "bifurcation")
+PREFERRED_BY_STUDY = {"fig08-contact-loss": ("bifurcation",), "fig11-chaos": ("bifurcation",),
+                      "beyond-bifurcation-v0": ("bifurcation",)}
+EXTRA = {"fig05a-coulomb-e": ("root-locus",), "fig08-contact-loss": ("transient-summary",)}  # Fig. 5 left; Fig. 9
+
+
+def gallery_name(study: str, kind: str, studies: list[str]) -> str:
+    """fig05a-stability-map.png: the paper's figure number and the kind, or the whole study
+    name where two studies share a figure number (fig05g-coulomb-c2, fig05g-coulomb-c3)."""
+    short = study.split("-", 1)[0]
+    unique = short.startswith("fig") and sum(s.split("-", 1)[0] == short for s in studies) == 1
+    return f"{short if unique else study}-{kind}.png"
+
+
+def gallery_figures(res: Path) -> dict[str, list[tuple[str, Path]]]:
+    """study -> [(gallery file name, the figure in results/<study>/figures/)]."""
+    studies = sorted(p.parent.parent.name for p in res.glob("*/figures/*.png"))
+    studies = list(dict.fromkeys(studies))
+    out = {}
+    for st in studies:
+        figs = res / st / "figures"
+        pref = PREFERRED_BY_STUDY.get(st, PREFERRED)
+        main = next((k for k in pref if (figs / f"{k}.png").exists()), None)
+        kinds = ([main] if main else []) + [k for k in EXTRA.get(st, ()) if (figs / f"{k}.png").exists() and k != main]
+        out[st] = [(gallery_name(st, k, studies), figs / f"{k}.png") for k in kinds]
+    return out
+
+
+def write_gallery(res: Path, out: Path) -> list[Path]:
+    """Copy each study's figure(s) into out, as 256-colour PNGs (a third of the size, the same look)."""
+    from PIL import Image
+    import io
+    from .store import atomic_write_bytes
+    written = []
+    for st, figs in gallery_figures(res).items():
+        for name, src in figs:
+            buf = io.BytesIO()
+            Image.open(src).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE) \
+                .save(buf, "PNG", optimize=True)
+            atomic_write_bytes(out / name, buf.getvalue())
+            written.append(out / name)
+    return written
+
+
+def figure_links(figs: list[tuple[str, Path]], gallery: str = "docs/figures") -> str:
+    """Markdown links to a study's gallery figures (paths relative to the README)."""
+    return " ".join(f"[{name.rsplit('.', 1)[0]}]({gallery}/{name})" for name, _ in figs) or "-"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pipeline.paper")
     ap.add_argument("--results", default="results")
+    ap.add_argument("--gallery", metavar="DIR", help="copy each study's figure into DIR (e.g. docs/figures)")
     a = ap.parse_args(argv)
-    R = rows(Path(a.results))
+    res = Path(a.results)
+    R = rows(res)
     if not R:
         print("no results: run `pipeline run studies/paper/` first", file=sys.stderr)
         return 1
-    print("| study | the paper | this project measures | verdict |")
-    print("|---|---|---|---|")
+    if a.gallery:
+        for p in write_gallery(res, Path(a.gallery)):
+            print(p, file=sys.stderr)
+    links = {st: figure_links(figs) for st, figs in gallery_figures(res).items()}
+    print("| study | the paper | this project measures | verdict | figure |")
+    print("|---|---|---|---|---|")
     for r in R:
-        print("| " + " | ".join(str(c).replace("|", "/") for c in r) + " |")
+        print("| " + " | ".join(str(c).replace("|", "/") for c in (*r, links.get(r[0], "-"))) + " |")
     return 0
 
 
