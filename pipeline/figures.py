@@ -236,11 +236,21 @@ def _slice(df: pd.DataFrame, study: Study, keys: list[str], col) -> tuple[pd.Dat
     return df, texts
 
 
+_SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
 def _scaled_axis(ax, which: str, key: str, values, log: bool = False, ticks_at_values: bool = False) -> float:
     """Label an axis for a sweep key; returns the factor to multiply its data by.  With
     ticks_at_values a short irregular sweep (initial offsets 15, 30, 46, 92 um) is ticked at
     its own values."""
     s, u = _display_scale(unit_of(key), values)
+    v = np.abs(np.asarray(values, float))
+    v = v[np.isfinite(v) & (v > 0)]
+    if not log and u not in ("1", "µm", "mm") and v.size and v.max() >= 1e4:
+        # 1e7..1.5e8 N/m on a linear axis: the power of ten in the label, not as an offset
+        # text at the axis' end that a reader at README size misses
+        p = int(math.floor(math.log10(float(v.max()))))
+        s, u = s * 10.0 ** -p, f"10{str(p).translate(_SUPERSCRIPT)} {u}"
     (ax.set_xlabel if which == "x" else ax.set_ylabel)(axis_label(key, u))
     if log:
         (ax.set_xscale if which == "x" else ax.set_yscale)("log")
@@ -334,8 +344,8 @@ def root_locus(study: Study, cea: pd.DataFrame, onsets: pd.DataFrame | None) -> 
             v = float(r["value"]) * s
             for ax in (ax_re, ax_f):
                 ax.axvline(v, color="k", ls="--", lw=1)
-            u = _display_scale(unit_of(along), x)[1]
-            ax_re.annotate(f"{SYMBOL.get(along, along)}_c = {float(r['value']) * s:.4g}{'' if u == '1' else ' ' + u}\n"
+            s2, u = _display_scale(unit_of(along), x)
+            ax_re.annotate(f"{SYMBOL.get(along, along)}_c = {float(r['value']) * s2:.4g}{'' if u == '1' else ' ' + u}\n"
                            f"({r['direction']}, {float(r['frequency_hz']):.0f} Hz)",
                            xy=(v, 0.96 - 0.16 * (i % 3)), xycoords=("data", "axes fraction"), xytext=(4, 0),
                            textcoords="offset points", va="top", fontsize=9.5,

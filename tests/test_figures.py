@@ -6,6 +6,7 @@ the 2-parameter case are made up, so that a map cell can be checked against its 
 
 import io
 import os
+from types import SimpleNamespace
 
 import numpy as np
 import pandas as pd
@@ -15,7 +16,7 @@ from matplotlib.colors import to_rgb
 from PIL import Image
 
 import squeal
-from pipeline import figures
+from pipeline import figures, views
 from pipeline.cli import main
 from pipeline.study import cea_plan, load_study, validate
 from pipeline.tasks import cea_task
@@ -30,9 +31,13 @@ def study(sweep: dict, analyses=("cea",), model=None, cea=None, name="t-fig", de
 
 
 def cea_tables(st) -> dict:
+    """The study's tables as views.study_tables makes them (branch tracked along each line,
+    line numbers), from the task's rows, without a run store."""
     cp = cea_plan(st)
-    out = cea_task(st.friction, cp.columns, cp.run_id, cp.line, cp.axis, cp.line_length, True)
-    return {"cea": out["cea"], "onsets": out["onsets"], "transient": None}
+    out = cea_task(st.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, True)
+    plan = SimpleNamespace(cea=cp)
+    return {"cea": views.cea_table(plan, out["cea"]), "onsets": views.onsets_table(plan, out["onsets"]),
+            "transient": None}
 
 
 def has_unit(label: str) -> bool:
@@ -141,7 +146,7 @@ def test_a_two_parameter_transient_sweep_gives_maps_not_a_line():
     maps = [ax for ax in fig.axes if meshes(ax) and ax.get_label() != "<colorbar>"]
     assert len(maps) == 4  # separation, stick, Lyapunov, motion class
     for ax in maps:
-        assert ax.get_xlabel() == "pad normal stiffness k2 [N/m]", ax.get_xlabel()
+        assert ax.get_xlabel() == "pad normal stiffness k2 [10⁷ N/m]", ax.get_xlabel()
         assert ax.get_ylabel() == "initial x2 offset [µm]"
         assert not [ln for ln in ax.get_lines() if len(ln.get_xdata()) > 1]
     # every cell holds its own run's value: columns are k2, rows the offsets
