@@ -1,5 +1,6 @@
-"""`make screenshots`: a run recording and a stability map rendered by the real Rerun viewer
-(headless, software Vulkan) into docs/, for the README.
+"""`make screenshots`: a run recording and a study recording (the root loci and stability map
+of Fig. 5a as figure images) rendered by the real Rerun viewer (headless, software Vulkan)
+into docs/, for the README.
 
     python -m pipeline.screenshots [--results DIR]
 """
@@ -36,7 +37,7 @@ def main(argv=None) -> int:
     tr = pd.read_parquet(res / "demo" / "transient.parquet")
     sep = tr.sort_values("n_separations").iloc[-1]["run_id"]  # the run that separates most
     shots = [(res / "demo" / "recordings" / f"{sep}.rrd", out / "run.png"),
-             (res / "fig05a-coulomb-e" / "study.rrd", out / "stability-map.png")]
+             (res / "fig05a-coulomb-e" / "study.rrd", out / "study.png")]
     with HeadlessViewer() as v:
         for rrd, png in shots:
             v.open(rrd)
