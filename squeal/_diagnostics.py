@@ -1,4 +1,5 @@
-"""Diagnostics of a transient: spectra, Lyapunov exponent, Poincare section, motion class."""
+"""Diagnostics of a transient: spectra, Lyapunov exponent, 0-1 test for chaos, Poincare section,
+motion class."""
 
 from __future__ import annotations
 
@@ -12,7 +13,6 @@ from . import _core
 from ._transient import TransientResult
 
 DOFS = ("x1", "x2", "x3", "theta")
-MOTIONS = ("equilibrium", "periodic", "quasi-periodic", "chaotic", "growing", "diverged", "failed")
 
 
 # ---------------------------------------------------------------------------------------
@@ -60,33 +60,95 @@ def dominant_frequency(f: np.ndarray, amp: np.ndarray) -> float:
 # ---------------------------------------------------------------------------------------
 # Largest Lyapunov exponent (Benettin: two nearby trajectories, periodic renormalisation)
 # ---------------------------------------------------------------------------------------
+LYAPUNOV_BLOCKS = 8  # independent sub-windows for the standard error
+
+
+@dataclass(frozen=True)
+class Lyapunov:
+    """Largest Lyapunov exponent with its standard error, or why there is none.
+
+    status: "ok"; "off" (not asked for); "run_failed" (the run itself did not finish);
+    "too_short" (fewer than 2 renormalisations per sub-window: no error estimate);
+    "degenerate" (the separation became zero or non-finite); or the solver status of a
+    failed re-integration ("max_steps", "step_underflow", "diverged", "too_many_events")."""
+    exponent: float = math.nan  # 1/time
+    stderr: float = math.nan  # 1/time
+    status: str = "off"
+    message: str = ""
+    n_renorm: int = 0
+    t: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # renormalisation times
+    log_stretch: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # cumulative log(d/d0)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+def slope_with_stderr(t: np.ndarray, s: np.ndarray, n_blocks: int = LYAPUNOV_BLOCKS) -> tuple[float, float]:
+    """Least-squares slope of s(t) over all points, and its standard error from the spread of
+    the slopes of `n_blocks` contiguous sub-windows (std / sqrt(n_blocks)).
+
+    The intercept is free, so a one-off jump (the separation turning into the most unstable
+    direction at the start) does not bias the slope; the sub-windows' spread is the error of
+    a slope whose residuals are correlated in time, which the formula of ordinary least
+    squares would understate.  A bounded s(t) (no exponential separation) reads 0 within
+    about one standard error: its slope is ~ range / T and the sub-windows' ~ range / (T / B)."""
+    t, s = np.asarray(t, float), np.asarray(s, float)
+    if len(t) < 3:
+        return math.nan, math.nan
+    slope = float(np.polyfit(t, s, 1)[0])
+    if len(t) < 3 * n_blocks:
+        return slope, math.nan
+    blocks = np.array_split(np.arange(len(t)), n_blocks)
+    b = np.array([np.polyfit(t[i], s[i], 1)[0] for i in blocks])
+    return slope, float(np.std(b, ddof=1) / math.sqrt(n_blocks))
+
+
 def benettin(flow: Callable[[Any, float, float], Any], vec: Callable[[Any], np.ndarray],
              with_vec: Callable[[Any, np.ndarray], Any], state0, t0: float, t1: float,
-             t_renorm: float, d0: float, scale: np.ndarray) -> tuple[float, int]:
+             t_renorm: float, d0: float, scale: np.ndarray) -> Lyapunov:
     """Largest Lyapunov exponent of the flow from state0 over [t0, t1].
 
-    flow(state, ta, tb) advances a state (any object); vec(state) gives its coordinates and
-    with_vec(state, v) a state of the same mode with coordinates v.  Distances are measured
-    in coordinates divided by `scale`.  Returns (exponent [1/time], renormalisations)."""
+    flow(state, ta, tb) advances a state (any object), or returns a str saying why it could
+    not; vec(state) gives its coordinates and with_vec(state, v) a state of the same mode
+    with coordinates v.  Distances are measured in coordinates divided by `scale`.  The
+    cumulative log stretch S(t_i) = sum log(d_i / d0) at the renormalisation times is fitted
+    by a line (`slope_with_stderr`): the exponent is its slope.  Never raises for a failed
+    flow: the result says why."""
     scale = np.asarray(scale, float)
     ref = state0
     u = np.linspace(0.5, 1.5, len(scale))  # a fixed generic direction
     u /= np.linalg.norm(u)
     pert = with_vec(ref, vec(ref) + d0 * scale * u)
-    total, n, t = 0.0, 0, t0
+    ts, ss = [t0], [0.0]
+    total, t = 0.0, t0
     while t < t1 - 1e-12 * max(1.0, abs(t1)):
         tn = min(t + t_renorm, t1)
-        ref = flow(ref, t, tn)
-        pert = flow(pert, t, tn)
+        for which in ("reference", "perturbed"):
+            new = flow(ref if which == "reference" else pert, t, tn)
+            if isinstance(new, str):
+                return Lyapunov(status=new, message=f"{new} on the {which} trajectory in [{t:.6g}, {tn:.6g}]",
+                                n_renorm=len(ts) - 1, t=np.array(ts), log_stretch=np.array(ss))
+            if which == "reference":
+                ref = new
+            else:
+                pert = new
         dv = (vec(pert) - vec(ref)) / scale
         d = float(np.linalg.norm(dv))
         if not (d > 0 and math.isfinite(d)):
-            return math.nan, n
+            return Lyapunov(status="degenerate", message=f"separation {d!r} at t = {tn:.6g}",
+                            n_renorm=len(ts) - 1, t=np.array(ts), log_stretch=np.array(ss))
         total += math.log(d / d0)
-        n += 1
+        ts.append(tn)
+        ss.append(total)
         pert = with_vec(ref, vec(ref) + dv * (d0 / d) * scale)
         t = tn
-    return total / (t - t0), n
+    ts, ss = np.array(ts), np.array(ss)
+    lam, err = slope_with_stderr(ts, ss)
+    if not math.isfinite(err):
+        return Lyapunov(lam, err, "too_short", f"{len(ts) - 1} renormalisations: fewer than "
+                        f"{3 * LYAPUNOV_BLOCKS} give no standard error", len(ts) - 1, ts, ss)
+    return Lyapunov(lam, err, "ok", "", len(ts) - 1, ts, ss)
 
 
 def state_scale(res: TransientResult) -> np.ndarray:
@@ -102,17 +164,21 @@ def state_scale(res: TransientResult) -> np.ndarray:
 
 
 def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_renorm: float | None = None,
-                      d0: float = 1e-6) -> tuple[float, int]:
+                      d0: float = 1e-6) -> Lyapunov:
     """Largest Lyapunov exponent of the brake model over [t_start, t_end] of a run, from the
-    run's own state at t_start (re-integrated with the run's solver settings)."""
+    run's own state at t_start (re-integrated with the run's solver settings), with its
+    standard error.  A failed re-integration is a status, not an exception."""
+    if not res.ok:
+        return Lyapunov(status="run_failed", message=f"the run ended with status {res.status}")
     o = res.options
     p, law = res.params, res.law
     if t_start is None:
         t_start = 0.5 * o.t_end
     if t_renorm is None:
-        # about 10 periods of the lowest pad mode, at most 1/50 of the window
+        # about 10 periods of the lowest pad mode, at most 1/200 of the window (enough
+        # renormalisations for the sub-window error)
         f_low = math.sqrt(min(p.k1 / p.m_p, p.k_r / p.I)) / (2 * math.pi)
-        t_renorm = min(10.0 / f_low, (o.t_end - t_start) / 50)
+        t_renorm = min(10.0 / f_low, (o.t_end - t_start) / 200)
     pa = p.as_array()
     lp = law.core_coeffs()
     reg = _core.TANH if o.regularization == "tanh" else _core.SWITCH
@@ -131,7 +197,7 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
         r = _core.integrate(y, c, f, ta, tb, pa, law.law_id, lp, reg, float(o.epsilon), float(o.rtol),
                             float(o.atol), h, int(o.max_steps), empty, min(int(o.max_events), 100_000), blowup)
         if r[0] != _core.OK:
-            raise FloatingPointError(_core.STATUS_NAMES[r[0]])
+            return _core.STATUS_NAMES[r[0]]
         return (r[2].copy(), int(r[3]), int(r[4]), float(r[5]))
 
     def with_vec(s, v):
@@ -141,11 +207,65 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
             v[4] = p.v0 - 0.5 * p.h * v[7]
         return (v, c, f, h)
 
-    try:
-        return benettin(flow, lambda s: s[0], with_vec, state0, t_start, float(res.t[-1]), t_renorm,
-                        d0, state_scale(res))
-    except FloatingPointError:
-        return math.nan, 0
+    return benettin(flow, lambda s: s[0], with_vec, state0, t_start, float(res.t[-1]), t_renorm,
+                    d0, state_scale(res))
+
+
+# ---------------------------------------------------------------------------------------
+# 0-1 test for chaos (Gottwald and Melbourne), correlation method
+# ---------------------------------------------------------------------------------------
+def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None = None) -> float:
+    """K of the 0-1 test for chaos of the sampled observable x: near 1 for chaotic, near 0
+    for regular (periodic or quasi-periodic) dynamics.
+
+    Correlation method (Gottwald and Melbourne, SIAM J. Appl. Dyn. Syst. 8, 2009): for each
+    of `n_c` frequencies c drawn uniformly from (pi/5, 4pi/5) (away from the resonances at 0
+    and pi), the translation variables p_c(n) + i q_c(n) = sum_{j<=n} x_j exp(i j c) and their
+    mean-square displacement M_c(n) for n = 1 .. n_cut (N / 10) are formed; K_c is the
+    correlation coefficient of M_c(n) with n (M_c grows linearly when the dynamics is chaotic
+    and stays bounded when it is regular); K is the median over c, which discards the few c
+    that resonate with a frequency of a regular signal.  The mean of x is removed first, so
+    the oscillatory term (E x)^2 (1 - cos nc) / (1 - cos c) of the paper vanishes.  Pure
+    numpy, vectorised over c; the sums over j come from cumulative sums and one FFT, so the
+    cost is O(n_c N log N).  The draws of c come from `seed`: the same x gives the same K.
+
+    x must be sampled as a map, not as an oversampled flow: if a continuous signal has
+    many samples per period, consecutive samples are nearly equal, the translation variables
+    move smoothly and a chaotic flow reads regular.  Subsample it first to a few samples per
+    period of its dominant frequency (the practice Gottwald and Melbourne recommend for
+    flows; `subsample_step`)."""
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    N = len(x)
+    if N < 100 or not np.std(x) > 0:
+        return math.nan
+    x = (x - x.mean()) / x.std()
+    if n_cut is None:
+        n_cut = N // 10
+    c = np.random.default_rng(seed).uniform(math.pi / 5, 4 * math.pi / 5, n_c)
+    j = np.arange(1, N + 1)
+    z = np.cumsum(x[None, :] * np.exp(1j * c[:, None] * j[None, :]), axis=1)  # p + i q, (n_c, N)
+    a = np.abs(z) ** 2
+    ca = np.concatenate([np.zeros((n_c, 1)), np.cumsum(a, axis=1)], axis=1)
+    L = 1 << int(math.ceil(math.log2(2 * N)))
+    Z = np.fft.fft(z, L, axis=1)
+    r = np.fft.ifft(np.abs(Z) ** 2, axis=1)[:, 1:n_cut + 1].real  # sum_k Re(conj(z_k) z_{k+n})
+    n = np.arange(1, n_cut + 1)
+    # M(n) = (1/(N-n)) sum_{k=0}^{N-n-1} |z_{k+n} - z_k|^2
+    M = ((ca[:, N][:, None] - ca[:, n]) + ca[:, N - n] - 2 * r) / (N - n)[None, :]
+    dn = n - n.mean()
+    dM = M - M.mean(axis=1, keepdims=True)
+    den = np.sqrt(np.sum(dn**2) * np.sum(dM**2, axis=1))
+    K = np.where(den > 0, dM @ dn / np.where(den > 0, den, 1.0), 0.0)
+    return float(np.median(K))
+
+
+def subsample_step(fs: float, f_dominant: float, samples_per_period: float = 4.0) -> int:
+    """Every how many samples (rate fs) to keep so that a signal of dominant frequency
+    f_dominant has about `samples_per_period` samples per period (at least 1)."""
+    if not (math.isfinite(f_dominant) and f_dominant > 0):
+        return 1
+    return max(1, int(round(fs / (samples_per_period * f_dominant))))
 
 
 # ---------------------------------------------------------------------------------------
@@ -199,16 +319,52 @@ def growth_rate(t: np.ndarray, env: np.ndarray) -> float:
     return float(np.polyfit(t[sel], np.log(env[sel]), 1)[0])
 
 
+MASSES = ("m_p", "m_p", "m_d", "I")  # the inertia of each DOF
+STICK_MARGIN = 0.01  # tanh model: stuck while |F_f| < (1 - margin) mu(|v_r|) F_c
+CHAOS_K = 0.8  # 0-1 test: K above this reads chaotic
+CHAOS_SIGMAS = 3.0  # Lyapunov exponent: positive by more than this many standard errors
+SAMPLES_PER_PERIOD = 3.0  # 0-1 test: subsampling of the response
+
+
+def kinetic_energy_spectrum(res: TransientResult, i0: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Kinetic-energy spectrum of the samples from i0 on: sum over the DOFs of
+    0.5 m_j |V_j(f)|^2, V_j the amplitude spectrum of the DOF's velocity and m_j its mass (m_p
+    for x1 and x2, m_d for x3, I for theta).  (frequency [Hz], energy [J] per bin): a DOF
+    counts by the kinetic energy it carries, so one that barely moves does not decide the
+    dominant frequency."""
+    fs = res.options.output_rate
+    p = res.params
+    e = 0.0
+    f = np.zeros(0)
+    for j, m in enumerate(MASSES):
+        sp = spectrum(res.y[i0:, 4 + j], fs)
+        f = sp.frequency_hz
+        e = e + 0.5 * float(getattr(p, m)) * sp.amplitude**2
+    return f, np.asarray(e, float)
+
+
+def stuck(res: TransientResult, margin: float = STICK_MARGIN) -> np.ndarray:
+    """Per sample: in contact and stuck.  Exact model: the friction state is stick.  tanh
+    model (no true stick: the contact creeps at the |v_r| that makes tanh(eps v_r) carry the
+    needed force): the friction force is below its sliding limit, |F_f| < (1 - margin)
+    mu(|v_r|) F_c, i.e. |tanh(eps v_r)| < 1 - margin, |v_r| < atanh(1 - margin) / eps
+    (2.65 / eps for the default 1 %).  Both read the share of time the friction force is
+    not fully mobilised, which is what sticking means."""
+    in_contact = res.contact == 1
+    if res.options.regularization == "tanh":
+        return in_contact & (np.abs(np.tanh(res.options.epsilon * res["v_r"])) < 1.0 - margin)
+    return in_contact & (res.fstate == 0)
+
+
 @dataclass(frozen=True)
 class Diagnostics:
     window: tuple[float, float]
     spectra: dict[str, Spectrum] = field(repr=False)
-    dominant_frequency_hz: float
-    dof_frequency_hz: dict[str, float]
-    lyapunov_max: float
-    n_renorm: int
+    dominant_frequency_hz: float  # peak of the kinetic-energy spectrum
+    dof_frequency_hz: dict[str, float]  # peak of each DOF's displacement spectrum
+    lyapunov: Lyapunov
+    chaos_01: float  # K of the 0-1 test
     motion: str
-    poincare_levels: int
     n_separations: int
     separation_fraction: float
     stick_fraction: float
@@ -217,39 +373,49 @@ class Diagnostics:
     growth_rate: float
     amplitude_ratio: float  # deviation amplitude at the end / at the start
 
+    @property
+    def lyapunov_max(self) -> float:
+        return self.lyapunov.exponent
+
+    @property
+    def lyapunov_stderr(self) -> float:
+        return self.lyapunov.stderr
+
 
 def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bool = True,
              periodic_levels: int = 8) -> Diagnostics:
-    """Post-transient statistics and motion class.  The analysis window is the last
-    (1 - transient_fraction) of the run.  In the tanh model a sample counts as sticking when
-    |v_r| < 1/epsilon (the band where tanh(eps v_r) < 0.76, friction below its sliding value);
-    in the exact model when the friction state is stick."""
+    """Post-transient statistics and motion class over the analysis window, the last
+    (1 - transient_fraction) of the run.
+
+    motion, in this order: "equilibrium" (the deviation amplitude at the end is below 1e-3 of
+    that at the start, or below 1e-9); "growing" (the end amplitude is more than twice the
+    mid-window one and the envelope grows); "chaotic" (both indicators: the largest
+    Lyapunov exponent is positive by more than CHAOS_SIGMAS standard errors and the 0-1 test
+    gives K > CHAOS_K for the contact gap d_r, subsampled to SAMPLES_PER_PERIOD samples per
+    period of its dominant frequency; without a Lyapunov estimate a run is never chaotic); "periodic" (the
+    maxima of the most moving DOF fall in at most `periodic_levels` bins of 1 % of its
+    amplitude); "quasi-periodic" otherwise.  A failed run is "diverged" or "failed".
+    The stick fraction is defined by `stuck`."""
     t = res.t
     n = len(t)
     n_sep = int(np.sum(res.events.kind == "separation"))
     if not res.ok or n < 8:
         nan = math.nan
-        return Diagnostics((nan, nan), {}, nan, {}, nan, 0, "diverged" if res.status == "diverged" else "failed",
-                           0, n_sep, nan, nan, {}, {}, nan, nan)
+        return Diagnostics((nan, nan), {}, nan, {}, Lyapunov(status="run_failed", message=res.message), nan,
+                           "diverged" if res.status == "diverged" else "failed", n_sep, nan, nan, {}, {}, nan, nan)
     i0 = int(transient_fraction * (n - 1))
     tw = t[i0:]
     fs = res.options.output_rate
     dev = res.y[:, :4] - res.x_eq[None, :]
     spectra = {d: spectrum(dev[i0:, j], fs) for j, d in enumerate(DOFS)}
     dof_f = {d: s.dominant() for d, s in spectra.items()}
-    # overall dominant frequency: peak of the sum of each DOF's power spectrum normalised to
-    # unit total power, i.e. the frequency most present across the DOFs
-    tot = sum(s.amplitude**2 / max(np.sum(s.amplitude**2), 1e-300) for s in spectra.values())
-    f_dom = dominant_frequency(spectra["x1"].frequency_hz, np.sqrt(tot))
+    f_ke, e_ke = kinetic_energy_spectrum(res, i0)
+    f_dom = dominant_frequency(f_ke, np.sqrt(e_ke))
     rms = {d: float(np.sqrt(np.mean(dev[i0:, j] ** 2))) for j, d in enumerate(DOFS)}
     peak = {d: float(np.max(np.abs(dev[i0:, j]))) for j, d in enumerate(DOFS)}
     contact = res.contact[i0:]
     sep_frac = float(np.mean(contact == 0))
-    if res.options.regularization == "tanh":
-        stick = (contact == 1) & (np.abs(res["v_r"][i0:]) < 1.0 / res.options.epsilon)
-    else:
-        stick = (contact == 1) & (res.fstate[i0:] == 0)
-    stick_frac = float(np.mean(stick))
+    stick_frac = float(np.mean(stuck(res)[i0:]))
 
     sc = state_scale(res)[:4]
     norm = np.sqrt(np.sum((dev / sc) ** 2, axis=1))
@@ -261,8 +427,11 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
     a_mid = float(np.max(env[len(env) // 2 - m: len(env) // 2 + 1])) if len(env) > 2 * m else a_start
     ratio = a_end / a_start if a_start > 0 else math.nan
 
-    lam, nren = (lyapunov_exponent(res, t_start=float(tw[0])) if lyapunov else (math.nan, 0))
-    T = float(tw[-1] - tw[0])
+    lya = lyapunov_exponent(res, t_start=float(tw[0])) if lyapunov else Lyapunov()
+    # 0-1 test on the contact gap d_r, the coordinate of the contact nonlinearity, subsampled
+    # to SAMPLES_PER_PERIOD samples per period of its own dominant frequency
+    d_r = res["d_r"][i0:]
+    K = chaos_01(d_r[::subsample_step(fs, spectrum(d_r, fs).dominant(), SAMPLES_PER_PERIOD)])
     # Poincare section of the DOF with the largest normalised motion
     j = int(np.argmax([rms[d] / sc[k] for k, d in enumerate(DOFS)]))
     xj = dev[i0:, j]
@@ -273,11 +442,11 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
         motion = "equilibrium"
     elif a_end > 2.0 * a_mid and g > 0:
         motion = "growing"
-    elif math.isfinite(lam) and lam > 5.0 / max(T, 1e-300):
+    elif lya.ok and lya.exponent > CHAOS_SIGMAS * lya.stderr and K > CHAOS_K:
         motion = "chaotic"
     elif 0 < levels <= periodic_levels:
         motion = "periodic"
     else:
         motion = "quasi-periodic"
-    return Diagnostics((float(tw[0]), float(tw[-1])), spectra, f_dom, dof_f, float(lam), int(nren), motion,
-                       int(levels), n_sep, sep_frac, stick_frac, rms, peak, g, ratio)
+    return Diagnostics((float(tw[0]), float(tw[-1])), spectra, f_dom, dof_f, lya, K, motion,
+                       n_sep, sep_frac, stick_frac, rms, peak, g, ratio)

@@ -1,5 +1,6 @@
 """Diagnostics against known systems: Lorenz, pure tones, the linear limit of the brake."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -25,9 +26,11 @@ def test_lyapunov_of_lorenz_is_0906():
         return solve_ivp(lorenz, (ta, tb), u, method="DOP853", rtol=1e-10, atol=1e-12, args=args).y[:, -1]
 
     u0 = flow(np.array([1.0, 1.0, 1.0]), 0.0, 20.0)  # onto the attractor
-    lam, n = s.benettin(flow, lambda u: u, lambda u, v: v, u0, 0.0, 400.0, 0.5, 1e-8, np.ones(3))
-    assert n == 800
-    assert lam == pytest.approx(0.906, abs=0.03)
+    ly = s.benettin(flow, lambda u: u, lambda u, v: v, u0, 0.0, 400.0, 0.5, 1e-8, np.ones(3))
+    assert ly.status == "ok" and ly.n_renorm == 800
+    assert ly.exponent == pytest.approx(0.906, abs=0.03)
+    # the standard error is small against the exponent and covers the known value
+    assert 0 < ly.stderr < 0.05 and abs(ly.exponent - 0.906) < 3 * ly.stderr + 0.01
 
 
 def test_spectrum_of_a_tone():
@@ -92,6 +95,7 @@ def test_equilibrium_class_and_failed_run():
     r = s.simulate(p, s.Coulomb(0.4), s.SolverOptions(t_end=0.2, max_steps=50), initial={"x2": 1e-6})
     d = s.diagnose(r)
     assert d.motion == "failed" and math.isnan(d.lyapunov_max)
+    assert d.lyapunov.status == "run_failed"
 
 
 def test_poincare_levels_count_periods():
@@ -101,3 +105,97 @@ def test_poincare_levels_count_periods():
     qp = np.sin(2 * np.pi * 50 * t) + 0.5 * np.sin(2 * np.pi * 50 * math.sqrt(2) / 3 * t)
     lv = [s._diagnostics.distinct_levels(s.poincare_maxima(x)[1], 0.01 * np.abs(x).max()) for x in (one, two, qp)]
     assert lv[0] <= 2 and lv[1] <= 4 and lv[2] > 8
+
+
+# ---------------------------------------------------------------------------------------
+# Lyapunov exponent with its error; 0-1 test for chaos; motion decided by both
+# ---------------------------------------------------------------------------------------
+FIG8 = s.preset("paper-fig8")["params"]
+
+
+def test_linear_undamped_run_has_zero_exponent_within_its_error():
+    # stiff pad and soft disc (k2 = 4e8, k3 = 4e7): never separates, slides with Coulomb
+    # friction, no damping: a linear, undamped system whose exponent is 0.  The old
+    # estimate, log stretch over the window, read 22.8 1/s here.
+    p = FIG8.replace(k2=4e8, k3=4e7)
+    r = s.simulate(p, s.Coulomb(0.4), s.SolverOptions(t_end=0.1, output_rate=50000), initial={"x2": 1e-5})
+    d = s.diagnose(r)
+    assert d.n_separations == 0 and s.cea(p, s.Coulomb(0.4)).max_real == 0
+    ly = d.lyapunov
+    assert ly.status == "ok" and ly.n_renorm >= 100
+    assert abs(ly.exponent) < 2 * ly.stderr
+    assert ly.stderr < 20  # the error is not so large that it says nothing
+    assert d.chaos_01 < 0.2 and d.motion != "chaotic"
+
+
+def test_contact_loss_run_is_chaotic_by_both_indicators():
+    # Fig. 8 set, 92 um initial offset: separates every cycle
+    r = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.5, output_rate=50000), initial={"x2": 9.2e-5})
+    d = s.diagnose(r)
+    assert d.lyapunov.exponent > 10 * d.lyapunov.stderr > 0
+    assert d.chaos_01 > 0.8 and d.motion == "chaotic"
+
+
+def test_lyapunov_failure_is_a_status():
+    # too few steps for a segment of the re-integration: the run itself finished
+    p = FIG7.replace(c1=2 * 0.002 * math.sqrt(FIG7.k1 * FIG7.m_p))
+    r = s.simulate(p, s.Coulomb(0.4), s.SolverOptions(t_end=0.05, output_rate=20000), initial={"x1": 1e-7})
+    r = dataclasses.replace(r, options=dataclasses.replace(r.options, max_steps=3))
+    ly = s.lyapunov_exponent(r)
+    assert ly.status == "max_steps" and math.isnan(ly.exponent) and "reference" in ly.message
+    d = s.diagnose(r)
+    assert d.lyapunov.status == "max_steps" and d.motion != "chaotic"
+
+
+def _logistic(r, n=5000, x=0.3):
+    out = np.empty(n + 1000)
+    for i in range(len(out)):
+        x = r * x * (1 - x)
+        out[i] = x
+    return out[1000:]
+
+
+def test_01_test_on_the_logistic_map():
+    assert s.chaos_01(_logistic(3.97)) > 0.95  # chaotic
+    assert abs(s.chaos_01(_logistic(3.55))) < 0.05  # period 8
+
+
+def test_01_test_on_two_incommensurate_tones_is_regular():
+    t = np.arange(40000) / 1000.0
+    x = np.sin(2 * np.pi * 10 * t) + 0.7 * np.sin(2 * np.pi * 10 * math.sqrt(2) * t + 1.0)
+    step = s.subsample_step(1000.0, 10.0, 3)
+    assert abs(s.chaos_01(x[::step])) < 0.05
+
+
+@pytest.mark.slow
+def test_01_test_on_lorenz_needs_subsampling():
+    args = (10.0, 28.0, 8.0 / 3.0)
+    dt = 0.01
+    t = np.arange(2000, 30000) * dt
+    z = solve_ivp(lorenz, (0.0, t[-1]), [1.0, 1.0, 1.0], t_eval=t, method="DOP853", rtol=1e-9, atol=1e-9, args=args).y[2]
+    f = s.spectrum(z, 1 / dt).dominant()  # the lobe oscillation, ~1.3 per time unit
+    assert 1.0 < f < 1.6
+    assert s.chaos_01(z[::s.subsample_step(1 / dt, f, 3)]) > 0.9
+    # oversampled (~75 samples per period) the same chaotic flow reads regular
+    assert s.chaos_01(z) < 0.3
+
+
+# ---------------------------------------------------------------------------------------
+# Dominant frequency by kinetic energy; one stick fraction for both friction models
+# ---------------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_dominant_frequency_is_that_of_the_dof_carrying_the_energy_and_stick_fractions_agree():
+    # Fig. 7 set, k1 = 3e5, exact stick-slip: x1 moves ~0.5 mm at ~136 Hz, x2 ~10 nm at kHz
+    p = FIG7.replace(k1=3e5, v0=0.5)
+    law = s.Stribeck(0.6, 0.3, 0.1)
+    o = s.SolverOptions(t_end=1.0, output_rate=20000, regularization="switch")
+    d = s.diagnose(s.simulate(p, law, o, initial={"x1": 1e-6}), lyapunov=False)
+    assert d.rms["x1"] > 1e-4 and d.rms["x2"] < 1e-7
+    assert d.dof_frequency_hz["x1"] == pytest.approx(136, abs=3) and d.dof_frequency_hz["x2"] > 1000
+    assert d.dominant_frequency_hz == pytest.approx(d.dof_frequency_hz["x1"], abs=d.spectra["x1"].resolution_hz)
+    # the tanh model's stick fraction (friction force below its sliding limit) reads the
+    # exact model's share of stick time: the old |v_r| < 1/eps read 0 here
+    rt = s.simulate(p, law, dataclasses.replace(o, regularization="tanh", epsilon=1e4), initial={"x1": 1e-6})
+    dt = s.diagnose(rt, lyapunov=False)
+    assert d.stick_fraction > 0.1
+    assert dt.stick_fraction == pytest.approx(d.stick_fraction, rel=0.05)
