@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from squeal import CHAOS_EFOLDS, CHAOS_K, CHAOS_SIGMAS
+
 
 def _read(res: Path, study: str, table: str) -> pd.DataFrame | None:
     p = res / study / f"{table}.parquet"
@@ -166,9 +168,24 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
         if t is None:
             continue
         t = t.sort_values("init_x2")
-        mo = ", ".join(f"{x * 1e6:.0f} um: {m} ({l:.0f}/s)" for x, m, l in zip(t["init_x2"], t["motion"], t["lyapunov_max"]))
-        add(st, claim, f"initial x2 offset: motion (largest Lyapunov exponent) - {mo}",
-            "agreed" if (t["motion"] == "chaotic").any() else "differs: no chaotic run")
+        window = float((t["t_end"] * (1 - t["transient_fraction"])).iloc[0])
+        mo = ", ".join(f"{x * 1e6:.0f} um: {m} ({l:.1f} +- {e:.1f} 1/s, K {k:.2f})".replace("K -0.00", "K 0.00")
+                       for x, m, l, e, k in zip(t["init_x2"], t["motion"], t["lyapunov_max"], t["lyapunov_stderr"], t["chaos_01"]))
+        chaotic = t[t["motion"] == "chaotic"]
+        regular = t[t["motion"] != "chaotic"]
+        # the two indicators on the runs that are not chaotic: does either one say chaos (by
+        # the thresholds of squeal.diagnose)?
+        lya_pos = regular[(regular["lyapunov_max"] > CHAOS_SIGMAS * regular["lyapunov_stderr"])
+                          & (regular["lyapunov_max"] * window > CHAOS_EFOLDS)]
+        k_hi = regular[regular["chaos_01"] > CHAOS_K]
+        disagree = (f"; indicators disagree at {', '.join(f'{x * 1e6:.0f}' for x in sorted(set(lya_pos['init_x2']) | set(k_hi['init_x2'])))} um"
+                    if len(lya_pos) or len(k_hi) else "; no run where only one indicator says chaos")
+        add(st, claim, f"initial x2 offset: motion (largest Lyapunov exponent +- standard error, 0-1 test K) over the last {window:g} s - {mo}",
+            (f"agreed: chaotic by both indicators at {', '.join(f'{x * 1e6:.0f}' for x in chaotic['init_x2'])} um "
+             f"(exponent {chaotic['lyapunov_max'].min():.0f}-{chaotic['lyapunov_max'].max():.0f} 1/s, K {chaotic['chaos_01'].min():.2f}-{chaotic['chaos_01'].max():.2f}); "
+             f"the rest regular (K <= {regular['chaos_01'].max():.2f}, exponent <= {regular['lyapunov_max'].max():.0f} 1/s)" if len(chaotic) else
+             f"differs: no run chaotic by both indicators (K <= {t['chaos_01'].max():.2f}, exponent <= {t['lyapunov_max'].max():.0f} 1/s)")
+            + disagree)
     # Fig. 12
     t = _read(res, "fig12-separation-threshold", "transient")
     if t is not None:
@@ -212,17 +229,22 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
     # beyond: tanh against the exact model
     ex, th = _read(res, "fig13-stick-slip-k1", "transient"), _read(res, "beyond-tanh-epsilon", "transient")
     if ex is not None and th is not None:
-        parts = []
+        parts, amp, stick = [], [], {}
         for k1, g in th.groupby("k1"):
             e = ex[np.isclose(ex["k1"], k1)]
             if e.empty:
                 continue
             e = e.iloc[0]
-            worst = g.loc[g["epsilon"].idxmin()]
-            parts.append(f"k1 {k1:.0e}: peak x1 {e['peak_x1'] * 1e3:.3f} mm exact, {worst['peak_x1'] * 1e3:.3f} mm at eps 1e2; stick {e['stick_fraction']:.3f} exact, "
-                         + "/".join(f"{v:.3f}" for v in g.sort_values("epsilon")["stick_fraction"]) + " at eps 1e2/1e3/1e4")
+            g = g.sort_values("epsilon")
+            worst = g.iloc[0]
+            amp.append(float(np.max(np.abs(g["peak_x1"] / e["peak_x1"] - 1))))
+            for eps, sf in zip(g["epsilon"], g["stick_fraction"]):
+                stick.setdefault(eps, []).append(sf / e["stick_fraction"] - 1)
+            parts.append(f"k1 {k1:.0e}: peak x1 {e['peak_x1'] * 1e3:.3f} mm exact, {worst['peak_x1'] * 1e3:.3f} mm at eps {worst['epsilon']:.0e}; stick {e['stick_fraction']:.3f} exact, "
+                         + "/".join(f"{v:.3f}" for v in g["stick_fraction"]) + " at eps " + "/".join(f"{v:.0e}" for v in g["epsilon"]))
+        dev = "; ".join(f"{100 * min(v):+.0f}..{100 * max(v):+.0f} % at eps {eps:.0e}" for eps, v in sorted(stick.items()))
         add("beyond-tanh-epsilon", "(the paper uses tanh, Eq. 14)", "; ".join(parts),
-            "amplitudes agree within 2 %; stick fractions of the tanh model (|v_r| < 1/eps) run lower")
+            f"amplitudes agree within {100 * max(amp):.0f} %; tanh stick fraction (friction below 99 % of its sliding limit) against exact: {dev}")
     # beyond: CEA against transient
     rows_ct = []
     for st in ("fig07a-coulomb-transient", "fig07b-stribeck-transient", "fig13-stick-slip-k1", "fig08-contact-loss"):

@@ -23,6 +23,7 @@ PARAM_COLUMNS = NAMES + FRICTION_FIELDS  # float64, one column each, in every ta
 UNITS = {**squeal.UNITS, "mu": "1", "mu_s": "1", "mu_k": "1", "gamma": "s/m",
          "real": "1/s", "imag": "rad/s", "frequency_hz": "Hz", "damping_ratio": "1",
          "t_end": "s", "output_rate": "Hz", "epsilon": "s/m", "lyapunov_max": "1/s",
+         "lyapunov_stderr": "1/s", "chaos_01": "1",
          "dominant_frequency_hz": "Hz", "growth_rate": "1/s", "cea_max_real": "1/s",
          "cea_frequency_hz": "Hz", "wall_s": "s", "solver_wall_s": "s", "t": "s", "value": "(unit of axis)",
          "bracket_lo": "(unit of axis)", "bracket_hi": "(unit of axis)", "rtol": "1", "atol": "(unit of each state)",
@@ -127,7 +128,8 @@ def failed_row(run: TransientRun, message: str) -> dict[str, Any]:
 
 def _nan_row():
     return {"n_separations": 0, "n_events": 0, "separation_fraction": math.nan, "stick_fraction": math.nan,
-            "lyapunov_max": math.nan, "motion": "failed", "dominant_frequency_hz": math.nan,
+            "lyapunov_max": math.nan, "lyapunov_stderr": math.nan, "lyapunov_status": "run_failed",
+            "chaos_01": math.nan, "motion": "failed", "dominant_frequency_hz": math.nan,
             **{f"frequency_{d}_hz": math.nan for d in squeal.DOFS},
             **{f"rms_{d}": math.nan for d in squeal.DOFS}, **{f"peak_{d}": math.nan for d in squeal.DOFS},
             "growth_rate": math.nan, "amplitude_ratio": math.nan, "steps": 0, "rejected": 0, "rhs_evals": 0}
@@ -169,7 +171,8 @@ def transient_task(study_name: str, run: TransientRun, want_recording: bool) -> 
             "status": res.status, "message": res.message,
             "n_separations": diag.n_separations, "n_events": len(res.events.t),
             "separation_fraction": diag.separation_fraction, "stick_fraction": diag.stick_fraction,
-            "lyapunov_max": diag.lyapunov_max, "motion": diag.motion,
+            "lyapunov_max": diag.lyapunov_max, "lyapunov_stderr": diag.lyapunov_stderr,
+            "lyapunov_status": diag.lyapunov.status, "chaos_01": diag.chaos_01, "motion": diag.motion,
             "dominant_frequency_hz": diag.dominant_frequency_hz,
             **{f"frequency_{d}_hz": diag.dof_frequency_hz.get(d, math.nan) for d in squeal.DOFS},
             **{f"rms_{d}": diag.rms.get(d, math.nan) for d in squeal.DOFS},

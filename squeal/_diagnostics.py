@@ -323,6 +323,7 @@ MASSES = ("m_p", "m_p", "m_d", "I")  # the inertia of each DOF
 STICK_MARGIN = 0.01  # tanh model: stuck while |F_f| < (1 - margin) mu(|v_r|) F_c
 CHAOS_K = 0.8  # 0-1 test: K above this reads chaotic
 CHAOS_SIGMAS = 3.0  # Lyapunov exponent: positive by more than this many standard errors
+CHAOS_EFOLDS = 5.0  # ... and by more than this many e-foldings of the separation over the window
 SAMPLES_PER_PERIOD = 3.0  # 0-1 test: subsampling of the response
 
 
@@ -387,14 +388,22 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
     """Post-transient statistics and motion class over the analysis window, the last
     (1 - transient_fraction) of the run.
 
-    motion, in this order: "equilibrium" (the deviation amplitude at the end is below 1e-3 of
-    that at the start, or below 1e-9); "growing" (the end amplitude is more than twice the
-    mid-window one and the envelope grows); "chaotic" (both indicators: the largest
-    Lyapunov exponent is positive by more than CHAOS_SIGMAS standard errors and the 0-1 test
-    gives K > CHAOS_K for the contact gap d_r, subsampled to SAMPLES_PER_PERIOD samples per
-    period of its dominant frequency; without a Lyapunov estimate a run is never chaotic); "periodic" (the
-    maxima of the most moving DOF fall in at most `periodic_levels` bins of 1 % of its
-    amplitude); "quasi-periodic" otherwise.  A failed run is "diverged" or "failed".
+    motion, in this order:
+    - "equilibrium": the deviation amplitude at the end is below 1e-3 of that at the start,
+      or below 1e-9 (scaled norm);
+    - "growing": the end amplitude is more than twice the mid-window one and the envelope
+      grows;
+    - "chaotic": both indicators agree.  The largest Lyapunov exponent is positive by more
+      than CHAOS_SIGMAS standard errors and by more than CHAOS_EFOLDS / window (at least an
+      e^5-fold growth of the separation: the sub-window error does not contain a slow drift
+      of up to ~1.5 1/s that the re-integration shows on linear runs for some d0), and the
+      0-1 test of the contact gap d_r, subsampled to SAMPLES_PER_PERIOD samples per period of
+      its dominant frequency, gives K > CHAOS_K.  Without a Lyapunov estimate (off or
+      failed) a run is never chaotic;
+    - "periodic": the maxima of the most moving DOF fall in at most `periodic_levels` bins of
+      1 % of its amplitude;
+    - "quasi-periodic": otherwise (bounded, not periodic, not chaotic by both indicators).
+    A run that did not finish is "diverged" or "failed".
     The stick fraction is defined by `stuck`."""
     t = res.t
     n = len(t)
@@ -442,7 +451,8 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
         motion = "equilibrium"
     elif a_end > 2.0 * a_mid and g > 0:
         motion = "growing"
-    elif lya.ok and lya.exponent > CHAOS_SIGMAS * lya.stderr and K > CHAOS_K:
+    elif (lya.ok and lya.exponent > CHAOS_SIGMAS * lya.stderr and lya.exponent * (tw[-1] - tw[0]) > CHAOS_EFOLDS
+          and K > CHAOS_K):
         motion = "chaotic"
     elif 0 < levels <= periodic_levels:
         motion = "periodic"
