@@ -244,7 +244,7 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
                          + "/".join(f"{v:.3f}" for v in g["stick_fraction"]) + " at eps " + "/".join(f"{v:.0e}" for v in g["epsilon"]))
         dev = "; ".join(f"{100 * min(v):+.0f}..{100 * max(v):+.0f} % at eps {eps:.0e}" for eps, v in sorted(stick.items()))
         add("beyond-tanh-epsilon", "(the paper uses tanh, Eq. 14)", "; ".join(parts),
-            f"amplitudes agree within {100 * max(amp):.0f} %; tanh stick fraction (friction below 99 % of its sliding limit) against exact: {dev}")
+            f"amplitudes agree within {100 * max(amp):.1f} %; tanh stick fraction (friction below 99 % of its sliding limit) against exact: {dev}")
     # beyond: CEA against transient
     rows_ct = []
     for st in ("fig07a-coulomb-transient", "fig07b-stribeck-transient", "fig13-stick-slip-k1", "fig08-contact-loss"):
