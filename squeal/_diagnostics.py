@@ -61,6 +61,10 @@ def dominant_frequency(f: np.ndarray, amp: np.ndarray) -> float:
 # Largest Lyapunov exponent (Benettin: two nearby trajectories, periodic renormalisation)
 # ---------------------------------------------------------------------------------------
 LYAPUNOV_BLOCKS = 8  # independent sub-windows for the standard error
+# tolerances of the re-integration, at most: two trajectories ~1e-10 m apart need an
+# integration error well below that (at rtol 1e-8 the linear runs of the Fig. 11 set drifted
+# by 0.5-1.5 1/s, at 1e-10 they read 0.0 +- 0.3 1/s)
+LYAPUNOV_RTOL, LYAPUNOV_ATOL = 1e-10, 1e-14
 
 
 @dataclass(frozen=True)
@@ -166,8 +170,9 @@ def state_scale(res: TransientResult) -> np.ndarray:
 def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_renorm: float | None = None,
                       d0: float = 1e-6) -> Lyapunov:
     """Largest Lyapunov exponent of the brake model over [t_start, t_end] of a run, from the
-    run's own state at t_start (re-integrated with the run's solver settings), with its
-    standard error.  A failed re-integration is a status, not an exception."""
+    run's own state at t_start (re-integrated with the run's solver settings, tolerances at
+    most LYAPUNOV_RTOL, LYAPUNOV_ATOL), with its standard error.  A failed re-integration is
+    a status, not an exception."""
     if not res.ok:
         return Lyapunov(status="run_failed", message=f"the run ended with status {res.status}")
     o = res.options
@@ -184,6 +189,7 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
     reg = _core.TANH if o.regularization == "tanh" else _core.SWITCH
     empty = np.empty(0)
     blowup = 1e4 * float(p.l0)
+    rtol, atol = min(float(o.rtol), LYAPUNOV_RTOL), min(float(o.atol), LYAPUNOV_ATOL)
 
     # the state at t_start, with its modes
     k = int(np.searchsorted(res.t, t_start))
@@ -194,8 +200,8 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
     def flow(s, ta, tb):
         y, c, f, h = s
         # a segment is short: 1e5 events are ample (the event buffer is allocated per call)
-        r = _core.integrate(y, c, f, ta, tb, pa, law.law_id, lp, reg, float(o.epsilon), float(o.rtol),
-                            float(o.atol), h, int(o.max_steps), empty, min(int(o.max_events), 100_000), blowup)
+        r = _core.integrate(y, c, f, ta, tb, pa, law.law_id, lp, reg, float(o.epsilon), rtol,
+                            atol, h, int(o.max_steps), empty, min(int(o.max_events), 100_000), blowup)
         if r[0] != _core.OK:
             return _core.STATUS_NAMES[r[0]]
         return (r[2].copy(), int(r[3]), int(r[4]), float(r[5]))
@@ -395,11 +401,10 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
       grows;
     - "chaotic": both indicators agree.  The largest Lyapunov exponent is positive by more
       than CHAOS_SIGMAS standard errors and by more than CHAOS_EFOLDS / window (at least an
-      e^5-fold growth of the separation: the sub-window error does not contain a slow drift
-      of up to ~1.5 1/s that the re-integration shows on linear runs for some d0), and the
-      0-1 test of the contact gap d_r, subsampled to SAMPLES_PER_PERIOD samples per period of
-      its dominant frequency, gives K > CHAOS_K.  Without a Lyapunov estimate (off or
-      failed) a run is never chaotic;
+      e^5-fold growth of the separation over the window: a smaller exponent is not resolved
+      by it, whatever its error says), and the 0-1 test of the contact gap d_r, subsampled
+      to SAMPLES_PER_PERIOD samples per period of its dominant frequency, gives K > CHAOS_K.
+      Without a Lyapunov estimate (off or failed) a run is never chaotic;
     - "periodic": the maxima of the most moving DOF fall in at most `periodic_levels` bins of
       1 % of its amplitude;
     - "quasi-periodic": otherwise (bounded, not periodic, not chaotic by both indicators).

@@ -128,6 +128,16 @@ def test_linear_undamped_run_has_zero_exponent_within_its_error():
     assert d.chaos_01 < 0.2 and d.motion != "chaotic"
 
 
+def test_linear_fig11_run_reads_zero_at_the_lyapunov_tolerances():
+    # Fig. 11 set, 22 um: never separates; at the run's rtol 1e-8 the re-integration read
+    # 0.92 +- 0.09 1/s, an integration error of the two trajectories' difference, not chaos
+    r = s.simulate(s.preset("paper-fig11")["params"], s.Coulomb(0.4), s.SolverOptions(t_end=2.0, output_rate=50000),
+                   initial={"x2": 2.2e-5})
+    ly = s.lyapunov_exponent(r)
+    assert r.events.of("separation").size == 0
+    assert abs(ly.exponent) < 2 * ly.stderr and ly.stderr < 1
+
+
 def test_contact_loss_run_is_chaotic_by_both_indicators():
     # Fig. 8 set, 92 um initial offset: separates every cycle
     r = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.5, output_rate=50000), initial={"x2": 9.2e-5})
