@@ -56,6 +56,12 @@ def _fmt_int(iv, unit="", scale=1.0):
     return ", ".join(f"{a * scale:.3g}..{b * scale:.3g}{unit}" for a, b in iv)
 
 
+def _nz(v: float, digits: int) -> str:
+    """v to `digits` decimals, without the sign of a negative zero ("-0.0" reads "0.0")."""
+    s = f"{v:.{digits}f}"
+    return s[1:] if s.startswith("-") and float(s) == 0 else s
+
+
 def rows(res: Path) -> list[tuple[str, str, str, str]]:
     R = []
 
@@ -169,7 +175,7 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
             continue
         t = t.sort_values("init_x2")
         window = float((t["t_end"] * (1 - t["transient_fraction"])).iloc[0])
-        mo = ", ".join(f"{x * 1e6:.0f} um: {m} ({l:.1f} +- {e:.1f} 1/s, K {k:.2f})".replace("K -0.00", "K 0.00")
+        mo = ", ".join(f"{x * 1e6:.0f} um: {m} ({_nz(l, 1)} +- {e:.1f} 1/s, K {_nz(k, 2)})"
                        for x, m, l, e, k in zip(t["init_x2"], t["motion"], t["lyapunov_max"], t["lyapunov_stderr"], t["chaos_01"]))
         chaotic = t[t["motion"] == "chaotic"]
         regular = t[t["motion"] != "chaotic"]

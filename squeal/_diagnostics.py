@@ -397,7 +397,7 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
     motion, in this order:
     - "equilibrium": the deviation amplitude at the end is below 1e-3 of that at the start,
       or below 1e-9 (scaled norm);
-    - "growing": the end amplitude is more than twice the mid-window one and the envelope
+    - "growing": the end amplitude is more than twice the mid-run one and the envelope
       grows;
     - "chaotic": both indicators agree.  The largest Lyapunov exponent is positive by more
       than CHAOS_SIGMAS standard errors and by more than CHAOS_EFOLDS / window (at least an
