@@ -2,9 +2,12 @@
 
     pipeline run studies/paper/       # all studies of the paper (about a minute on 2 workers)
     python -m pipeline.paper          # prints the table (markdown) from results/
+    python -m pipeline.paper --gallery docs/figures   # also copies each study's figure there
 
-Each row: study, what the paper says, what the tables say, and agreed / differs.  Nothing
-here is typed in by hand except the paper's statements.
+Each row: study, what the paper says, what the tables say, agreed / differs, and a link to the
+study's figure in the gallery (docs/figures/, named by the paper's figure number: the study
+name's first part, e.g. fig05a-stability-map.png).  Nothing here is typed in by hand except the
+paper's statements.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+
+from squeal import CHAOS_EFOLDS, CHAOS_K, CHAOS_SIGMAS
 
 
 def _read(res: Path, study: str, table: str) -> pd.DataFrame | None:
@@ -52,6 +57,12 @@ def _fmt_int(iv, unit="", scale=1.0):
     if not iv:
         return "none"
     return ", ".join(f"{a * scale:.3g}..{b * scale:.3g}{unit}" for a, b in iv)
+
+
+def _nz(v: float, digits: int) -> str:
+    """v to `digits` decimals, without the sign of a negative zero ("-0.0" reads "0.0")."""
+    s = f"{v:.{digits}f}"
+    return s[1:] if s.startswith("-") and float(s) == 0 else s
 
 
 def rows(res: Path) -> list[tuple[str, str, str, str]]:
@@ -166,9 +177,24 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
         if t is None:
             continue
         t = t.sort_values("init_x2")
-        mo = ", ".join(f"{x * 1e6:.0f} um: {m} ({l:.0f}/s)" for x, m, l in zip(t["init_x2"], t["motion"], t["lyapunov_max"]))
-        add(st, claim, f"initial x2 offset: motion (largest Lyapunov exponent) - {mo}",
-            "agreed" if (t["motion"] == "chaotic").any() else "differs: no chaotic run")
+        window = float((t["t_end"] * (1 - t["transient_fraction"])).iloc[0])
+        mo = ", ".join(f"{x * 1e6:.0f} um: {m} ({_nz(l, 1)} +- {e:.1f} 1/s, K {_nz(k, 2)})"
+                       for x, m, l, e, k in zip(t["init_x2"], t["motion"], t["lyapunov_max"], t["lyapunov_stderr"], t["chaos_01"]))
+        chaotic = t[t["motion"] == "chaotic"]
+        regular = t[t["motion"] != "chaotic"]
+        # the two indicators on the runs that are not chaotic: does either one say chaos (by
+        # the thresholds of squeal.diagnose)?
+        lya_pos = regular[(regular["lyapunov_max"] > CHAOS_SIGMAS * regular["lyapunov_stderr"])
+                          & (regular["lyapunov_max"] * window > CHAOS_EFOLDS)]
+        k_hi = regular[regular["chaos_01"] > CHAOS_K]
+        disagree = (f"; indicators disagree at {', '.join(f'{x * 1e6:.0f}' for x in sorted(set(lya_pos['init_x2']) | set(k_hi['init_x2'])))} um"
+                    if len(lya_pos) or len(k_hi) else "; no run where only one indicator says chaos")
+        add(st, claim, f"initial x2 offset: motion (largest Lyapunov exponent +- standard error, 0-1 test K) over the last {window:g} s - {mo}",
+            (f"agreed: chaotic by both indicators at {', '.join(f'{x * 1e6:.0f}' for x in chaotic['init_x2'])} um "
+             f"(exponent {chaotic['lyapunov_max'].min():.0f}-{chaotic['lyapunov_max'].max():.0f} 1/s, K {chaotic['chaos_01'].min():.2f}-{chaotic['chaos_01'].max():.2f}); "
+             f"the rest regular (K <= {regular['chaos_01'].max():.2f}, exponent <= {regular['lyapunov_max'].max():.0f} 1/s)" if len(chaotic) else
+             f"differs: no run chaotic by both indicators (K <= {t['chaos_01'].max():.2f}, exponent <= {t['lyapunov_max'].max():.0f} 1/s)")
+            + disagree)
     # Fig. 12
     t = _read(res, "fig12-separation-threshold", "transient")
     if t is not None:
@@ -212,17 +238,22 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
     # beyond: tanh against the exact model
     ex, th = _read(res, "fig13-stick-slip-k1", "transient"), _read(res, "beyond-tanh-epsilon", "transient")
     if ex is not None and th is not None:
-        parts = []
+        parts, amp, stick = [], [], {}
         for k1, g in th.groupby("k1"):
             e = ex[np.isclose(ex["k1"], k1)]
             if e.empty:
                 continue
             e = e.iloc[0]
-            worst = g.loc[g["epsilon"].idxmin()]
-            parts.append(f"k1 {k1:.0e}: peak x1 {e['peak_x1'] * 1e3:.3f} mm exact, {worst['peak_x1'] * 1e3:.3f} mm at eps 1e2; stick {e['stick_fraction']:.3f} exact, "
-                         + "/".join(f"{v:.3f}" for v in g.sort_values("epsilon")["stick_fraction"]) + " at eps 1e2/1e3/1e4")
+            g = g.sort_values("epsilon")
+            worst = g.iloc[0]
+            amp.append(float(np.max(np.abs(g["peak_x1"] / e["peak_x1"] - 1))))
+            for eps, sf in zip(g["epsilon"], g["stick_fraction"]):
+                stick.setdefault(eps, []).append(sf / e["stick_fraction"] - 1)
+            parts.append(f"k1 {k1:.0e}: peak x1 {e['peak_x1'] * 1e3:.3f} mm exact, {worst['peak_x1'] * 1e3:.3f} mm at eps {worst['epsilon']:.0e}; stick {e['stick_fraction']:.3f} exact, "
+                         + "/".join(f"{v:.3f}" for v in g["stick_fraction"]) + " at eps " + "/".join(f"{v:.0e}" for v in g["epsilon"]))
+        dev = "; ".join(f"{100 * min(v):+.0f}..{100 * max(v):+.0f} % at eps {eps:.0e}" for eps, v in sorted(stick.items()))
         add("beyond-tanh-epsilon", "(the paper uses tanh, Eq. 14)", "; ".join(parts),
-            "amplitudes agree within 2 %; stick fractions of the tanh model (|v_r| < 1/eps) run lower")
+            f"amplitudes agree within {100 * max(amp):.1f} %; tanh stick fraction (friction below 99 % of its sliding limit) against exact: {dev}")
     # beyond: CEA against transient
     rows_ct = []
     for st in ("fig07a-coulomb-transient", "fig07b-stribeck-transient", "fig13-stick-slip-k1", "fig08-contact-loss"):
@@ -240,18 +271,75 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
     return R
 
 
+# the figure of a study that the table links (pipeline/figures.py names), best first; a study
+# gets the first one it has.  Chaos and contact loss are read off the bifurcation diagram.
+PREFERRED = ("transient-maps", "stability-map", "root-locus", "transient-summary", "bifurcation")
+PREFERRED_BY_STUDY = {"fig08-contact-loss": ("bifurcation",), "fig11-chaos": ("bifurcation",),
+                      "beyond-bifurcation-v0": ("bifurcation",)}
+EXTRA = {"fig05a-coulomb-e": ("root-locus",), "fig08-contact-loss": ("transient-summary",)}  # Fig. 5 left; Fig. 9
+
+
+def gallery_name(study: str, kind: str, studies: list[str]) -> str:
+    """fig05a-stability-map.png: the paper's figure number and the kind, or the whole study
+    name where two studies share a figure number (fig05g-coulomb-c2, fig05g-coulomb-c3)."""
+    short = study.split("-", 1)[0]
+    unique = short.startswith("fig") and sum(s.split("-", 1)[0] == short for s in studies) == 1
+    return f"{short if unique else study}-{kind}.png"
+
+
+def gallery_figures(res: Path) -> dict[str, list[tuple[str, Path]]]:
+    """study -> [(gallery file name, the figure in results/<study>/figures/)]."""
+    studies = sorted(p.parent.parent.name for p in res.glob("*/figures/*.png"))
+    studies = list(dict.fromkeys(studies))
+    out = {}
+    for st in studies:
+        figs = res / st / "figures"
+        pref = PREFERRED_BY_STUDY.get(st, PREFERRED)
+        main = next((k for k in pref if (figs / f"{k}.png").exists()), None)
+        kinds = ([main] if main else []) + [k for k in EXTRA.get(st, ()) if (figs / f"{k}.png").exists() and k != main]
+        out[st] = [(gallery_name(st, k, studies), figs / f"{k}.png") for k in kinds]
+    return out
+
+
+def write_gallery(res: Path, out: Path) -> list[Path]:
+    """Copy each study's figure(s) into out, as 256-colour PNGs (a third of the size, the same look)."""
+    from PIL import Image
+    import io
+    from .store import atomic_write_bytes
+    written = []
+    for st, figs in gallery_figures(res).items():
+        for name, src in figs:
+            buf = io.BytesIO()
+            Image.open(src).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE) \
+                .save(buf, "PNG", optimize=True)
+            atomic_write_bytes(out / name, buf.getvalue())
+            written.append(out / name)
+    return written
+
+
+def figure_links(figs: list[tuple[str, Path]], gallery: str = "docs/figures") -> str:
+    """Markdown links to a study's gallery figures (paths relative to the README)."""
+    return " ".join(f"[{name.rsplit('.', 1)[0]}]({gallery}/{name})" for name, _ in figs) or "-"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pipeline.paper")
     ap.add_argument("--results", default="results")
+    ap.add_argument("--gallery", metavar="DIR", help="copy each study's figure into DIR (e.g. docs/figures)")
     a = ap.parse_args(argv)
-    R = rows(Path(a.results))
+    res = Path(a.results)
+    R = rows(res)
     if not R:
         print("no results: run `pipeline run studies/paper/` first", file=sys.stderr)
         return 1
-    print("| study | the paper | this project measures | verdict |")
-    print("|---|---|---|---|")
+    if a.gallery:
+        for p in write_gallery(res, Path(a.gallery)):
+            print(p, file=sys.stderr)
+    links = {st: figure_links(figs) for st, figs in gallery_figures(res).items()}
+    print("| study | the paper | this project measures | verdict | figure |")
+    print("|---|---|---|---|---|")
     for r in R:
-        print("| " + " | ".join(str(c).replace("|", "/") for c in r) + " |")
+        print("| " + " | ".join(str(c).replace("|", "/") for c in (*r, links.get(r[0], "-"))) + " |")
     return 0
 
 

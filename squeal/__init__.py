@@ -5,10 +5,11 @@ from ._linear import (UNSTABLE_RTOL, ZERO_RTOL, CEAResult, Linearisation, Onset,
                       eigenvalues, fold, jacobian, linearise, onsets, track)
 from ._params import DESCRIPTIONS, NAMES, PRESETS, UNITS, ParameterError, Params, preset
 
-MODEL_VERSION = "2"  # bump when a change alters any computed result (part of every run_id)
+MODEL_VERSION = "3"  # bump when a change alters any computed result (part of every run_id)
 from ._options import MAX_SAMPLES, spec_fields
 from ._transient import (DERIVED_NAMES, DERIVED_UNITS, REGULARIZATIONS, STATE_NAMES, STATE_UNITS,
                          Events, SolverOptions, TransientResult, TransientSpec, equilibrium_state, initial_state,
                          simulate)
-from ._diagnostics import (DOFS, MOTIONS, Diagnostics, Spectrum, benettin, diagnose, dominant_frequency,
-                           envelope, growth_rate, lyapunov_exponent, poincare_maxima, spectrum)
+from ._diagnostics import (CHAOS_EFOLDS, CHAOS_K, CHAOS_SIGMAS, DOFS, Diagnostics, Lyapunov, Spectrum, benettin,
+                           chaos_01, diagnose, dominant_frequency, envelope, growth_rate, kinetic_energy_spectrum,
+                           lyapunov_exponent, poincare_maxima, spectrum, stuck, subsample_step)
