@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import ctypes.util
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -27,8 +28,16 @@ def vulkan_available() -> bool:
 
 
 def rerun_binary() -> str:
-    import rerun_cli
-    return str(Path(rerun_cli.__file__).parent / "rerun")
+    """The Rerun viewer/CLI binary itself (not the Python wrapper, which would outlive a kill):
+    the one shipped with rerun-sdk's `rerun_cli` package, else `rerun` on PATH."""
+    try:
+        import rerun_cli
+        b = Path(rerun_cli.__file__).parent / "rerun"
+        if b.exists():
+            return str(b)
+    except ImportError:
+        pass
+    return shutil.which("rerun") or "rerun"
 
 
 def free_port() -> int:
