@@ -178,9 +178,10 @@ def _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog=False):
 
 
 # ---------------------------------------------------------------------------------------
-# Run recording
+# Run recording: one log function per entity subtree; run_recording only orchestrates
 # ---------------------------------------------------------------------------------------
 def run_blueprint() -> rrb.Blueprint:
+    """The layout of every run recording (the same for all runs: a run is its recording id)."""
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
@@ -209,50 +210,79 @@ def run_blueprint() -> rrb.Blueprint:
     )
 
 
-def run_recording(study_name: str, run_id: str, res: squeal.TransientResult, diag: squeal.Diagnostics,
-                  properties: dict[str, Any]) -> bytes:
-    rec, stream = _stream(study_name, run_id, run_blueprint())
-    rec.send_recording_name(run_id)
+def _series(rec, path: str, t: rr.TimeColumn, values: np.ndarray, color, name: str, **style) -> None:
+    """One scalar series: its style once (static), its samples in one columnar call."""
+    rec.log(path, rr.SeriesLines(colors=color, names=name, **style), static=True)
+    rec.send_columns(path, indexes=[t], columns=rr.Scalars.columns(scalars=values))
+
+
+def log_properties(rec, study_name: str, run_id: str, properties: dict[str, Any]) -> None:
+    """`params`: run_id, study and every parameter and summary value that is set."""
     props = {k: v for k, v in properties.items() if v is not None and not (isinstance(v, float) and math.isnan(v))}
     rec.send_property(PROPERTIES, rr.AnyValues(run_id=run_id, study=study_name, **props))
-    t = rr.TimeColumn(TIMELINE, duration=res.t)
-    names = {**{d: d for d in squeal.DOFS}, "d_r": "d_r", "v_r": "v_r", "F_c": "F_c", "F_f": "F_f"}
-    for k, d in enumerate(squeal.DOFS):
-        rec.log(DOF[d], rr.SeriesLines(colors=COLORS[k], names=names[d], widths=1.0), static=True)
-        rec.send_columns(DOF[d], indexes=[t], columns=rr.Scalars.columns(scalars=res.y[:, k]))
-    for k, d in enumerate(squeal.DERIVED_NAMES):
-        rec.log(CONTACT[d], rr.SeriesLines(colors=COLORS[k], names=names[d], widths=1.0), static=True)
-        rec.send_columns(CONTACT[d], indexes=[t], columns=rr.Scalars.columns(scalars=res.derived[:, k]))
-    rec.log(IN_CONTACT, rr.SeriesLines(colors=COLORS[4], names="in contact (1/0)"), static=True)
-    rec.send_columns(IN_CONTACT, indexes=[t], columns=rr.Scalars.columns(scalars=res.contact.astype(float)))
 
-    # states and events at their exact times, columnar like the series
+
+def log_dof(rec, res: squeal.TransientResult) -> None:
+    """`dof/<d>`: the four DOFs against time."""
+    t = rr.TimeColumn(TIMELINE, duration=res.t)
+    for k, d in enumerate(squeal.DOFS):
+        _series(rec, DOF[d], t, res.y[:, k], COLORS[k], d, widths=1.0)
+
+
+def log_contact(rec, res: squeal.TransientResult) -> None:
+    """`contact/<q>`: d_r, v_r, F_c, F_f against time, and `contact/in_contact` (1/0)."""
+    t = rr.TimeColumn(TIMELINE, duration=res.t)
+    for k, d in enumerate(squeal.DERIVED_NAMES):
+        _series(rec, CONTACT[d], t, res.derived[:, k], COLORS[k], d, widths=1.0)
+    _series(rec, IN_CONTACT, t, res.contact.astype(float), COLORS[4], "in contact (1/0)")
+
+
+def _contact_events(res: squeal.TransientResult) -> np.ndarray:
+    return np.isin(np.asarray(res.events.kind).astype(str), ("separation", "recontact"))
+
+
+def log_state(rec, res: squeal.TransientResult) -> None:
+    """`state/contact` and `state/friction`: state lanes at the exact event times.
+
+    The slip direction after a friction event is read from the next sample's v_r: the
+    solver returns event kinds only.  When the result carries the friction state after each
+    event, only `_friction_states` changes."""
     ev_t = np.asarray(res.events.t, float)
-    kinds = [str(k) for k in res.events.kind]
-    if len(ev_t):
-        rec.send_columns(EVENTS, indexes=[rr.TimeColumn(TIMELINE, duration=ev_t)],
-                         columns=rr.TextLog.columns(text=[f"{k} at t = {te:.9f} s" for k, te in zip(kinds, ev_t)],
-                                                    level=["WARN" if k in ("separation", "stick") else "INFO" for k in kinds]))
-    is_c = np.array([k in ("separation", "recontact") for k in kinds], bool)
+    kinds = np.asarray(res.events.kind).astype(str)
+    is_c = _contact_events(res)
     c_t = np.r_[0.0, ev_t[is_c]]
     c_s = ["contact" if res.contact[0] else "separated"] + ["separated" if k == "separation" else "contact"
-                                                           for k in np.asarray(kinds, dtype=object)[is_c]]
+                                                           for k in kinds[is_c]]
     rec.send_columns(STATE_CONTACT, indexes=[rr.TimeColumn(TIMELINE, duration=c_t)], columns=rr.StateChange.columns(state=c_s))
-    # friction state after each friction event: stick, or the slip direction read from the next sample
-    f_t, f_s = [0.0], []
-    exact = res.options.regularization == "switch"
-    f_s.append({1: "slip+", -1: "slip-", 0: "stick"}[int(res.fstate[0])] if exact else ("slip+" if res["v_r"][0] >= 0 else "slip-"))
-    fr = ~is_c
-    if fr.any():
-        i = np.minimum(np.searchsorted(res.t, ev_t[fr]) + 1, len(res.t) - 1)
-        vr = res["v_r"][i]
-        for te, k, v in zip(ev_t[fr], np.asarray(kinds, dtype=object)[fr], vr):
-            f_t.append(float(te))
-            f_s.append("stick" if k == "stick" else ("slip+" if v >= 0 else "slip-"))
-    rec.send_columns(STATE_FRICTION, indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(f_t))],
+    f_t, f_s = _friction_states(res, ev_t[~is_c], kinds[~is_c])
+    rec.send_columns(STATE_FRICTION, indexes=[rr.TimeColumn(TIMELINE, duration=f_t)],
                      columns=rr.StateChange.columns(state=f_s))
 
-    # spectra over the analysis window, up to 4x the highest dominant DOF frequency (>= 2 kHz)
+
+def _friction_states(res: squeal.TransientResult, ev_t: np.ndarray, kinds: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Friction state at t = 0 and after each friction event: stick, or the slip direction
+    read from the next sample's v_r."""
+    exact = res.options.regularization == "switch"
+    first = {1: "slip+", -1: "slip-", 0: "stick"}[int(res.fstate[0])] if exact else ("slip+" if res["v_r"][0] >= 0 else "slip-")
+    i = np.minimum(np.searchsorted(res.t, ev_t) + 1, len(res.t) - 1)
+    after = np.where(kinds == "stick", "stick", np.where(res["v_r"][i] >= 0, "slip+", "slip-"))
+    return np.r_[0.0, ev_t], [first, *after.tolist()]
+
+
+def log_events(rec, res: squeal.TransientResult) -> None:
+    """`events`: a text-log entry at each event time (separation and stick as warnings)."""
+    ev_t = np.asarray(res.events.t, float)
+    if not len(ev_t):
+        return
+    kinds = [str(k) for k in res.events.kind]
+    rec.send_columns(EVENTS, indexes=[rr.TimeColumn(TIMELINE, duration=ev_t)],
+                     columns=rr.TextLog.columns(text=[f"{k} at t = {te:.9f} s" for k, te in zip(kinds, ev_t)],
+                                                level=["WARN" if k in ("separation", "stick") else "INFO" for k in kinds]))
+
+
+def log_spectrum(rec, diag: squeal.Diagnostics) -> None:
+    """`spectrum/<d>`: amplitude spectra over the analysis window, up to 4x the highest
+    dominant DOF frequency (at least 2 kHz)."""
     fd = [f for f in diag.dof_frequency_hz.values() if math.isfinite(f)]
     fmax = max(2000.0, 4.0 * max(fd)) if fd else math.inf
     for k, d in enumerate(squeal.DOFS):
@@ -262,13 +292,30 @@ def run_recording(study_name: str, run_id: str, res: squeal.TransientResult, dia
         keep = sp.frequency_hz <= fmax
         rec.log(SPECTRUM[d], rr.BarChart(sp.amplitude[keep], abscissa=sp.frequency_hz[keep],
                                          widths=np.full(int(keep.sum()), sp.resolution_hz), color=COLORS[k]), static=True)
-    # phase portrait of x1 over the analysis window
+
+
+def log_phase(rec, res: squeal.TransientResult, diag: squeal.Diagnostics) -> None:
+    """`phase/x1`: x1 - x1* against dx1 / (2 pi f) over the analysis window, in um."""
     i0 = int(np.searchsorted(res.t, diag.window[0])) if math.isfinite(diag.window[0]) else 0
     x = (res.y[i0:, 0] - res.x_eq[0]) * 1e6
     f = diag.dof_frequency_hz.get("x1", math.nan)
     w = 2 * math.pi * f if math.isfinite(f) and f > 0 else 1.0
     v = res.y[i0:, 4] / w * 1e6
     plot2d(rec, PHASE, [(x, v, "x1")], "x1 - x1* [um]", f"dx1 / (2 pi {f:.4g} Hz) [um]")
+
+
+def run_recording(study_name: str, run_id: str, res: squeal.TransientResult, diag: squeal.Diagnostics,
+                  properties: dict[str, Any]) -> bytes:
+    """The recording of one transient run, as .rrd bytes (recording id = run_id)."""
+    rec, stream = _stream(study_name, run_id, run_blueprint())
+    rec.send_recording_name(run_id)
+    log_properties(rec, study_name, run_id, properties)
+    log_dof(rec, res)
+    log_contact(rec, res)
+    log_state(rec, res)
+    log_events(rec, res)
+    log_spectrum(rec, diag)
+    log_phase(rec, res, diag)
     return _finish(rec, stream)
 
 
