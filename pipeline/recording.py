@@ -24,7 +24,7 @@ IN_CONTACT = "contact/in_contact"  # 1 in contact, 0 separated (series)
 STATE_CONTACT = "state/contact"  # StateChange: contact / separated
 STATE_FRICTION = "state/friction"  # StateChange: slip+ / slip- / stick (exact model)
 EVENTS = "events"  # TextLog at each event time
-SPECTRUM = {d: f"spectrum/{d}" for d in squeal.DOFS}  # BarChart, abscissa in Hz
+SPECTRUM = {d: f"spectrum/{d}" for d in squeal.DOFS}  # 2D plot: amplitude against frequency [Hz]
 PHASE = "phase/x1"  # 2D plot: x1 - x1* [um] against dx1 / (2 pi f) [um]
 PROPERTIES = "params"  # recording property with the run's parameters and run_id
 
@@ -197,7 +197,7 @@ def run_blueprint() -> rrb.Blueprint:
                                    contents=[f"/{CONTACT['F_c']}", f"/{CONTACT['F_f']}"]),
             ),
             rrb.Horizontal(
-                rrb.Tabs(*[rrb.BarChartView(name=f"Spectrum {d}", origin=f"/{SPECTRUM[d]}") for d in squeal.DOFS]),
+                rrb.Tabs(*[rrb.Spatial2DView(name=f"Spectrum {d}", origin=f"/{SPECTRUM[d]}") for d in squeal.DOFS]),
                 rrb.Spatial2DView(name="Phase portrait x1 (um) vs dx1/(2 pi f) (um)", origin=f"/{PHASE}"),
                 rrb.Vertical(
                     rrb.StateTimelineView(name="Contact and friction state", origin="/state"),
@@ -210,10 +210,46 @@ def run_blueprint() -> rrb.Blueprint:
     )
 
 
+def envelope(n: int, columns: int, y: np.ndarray) -> np.ndarray:
+    """Sorted indices of the first, last, smallest and largest of y[0:n] in each of `columns`
+    equal bins (the M4 reduction: a line through them draws the same pixels as a line through
+    every point on a plot at most `columns` pixels wide); all of 0..n-1 when that is not fewer.
+    For 2D plots, which the viewer draws point by point (it averages time series per pixel)."""
+    if n <= 4 * columns:
+        return np.arange(n)
+    m = -(-n // columns)  # samples per bin; the last bin is padded with its last sample
+    k = -(-n // m)
+    b = np.concatenate([y[:n], np.full(k * m - n, y[n - 1])]).reshape(k, m)
+    base = np.arange(k) * m
+    i = np.concatenate([base, base + m - 1, base + np.argmin(b, axis=1), base + np.argmax(b, axis=1)])
+    return np.unique(np.minimum(i, n - 1))  # a NaN sample counts as an extreme, so gaps stay
+
+
 def _series(rec, path: str, t: rr.TimeColumn, values: np.ndarray, color, name: str, **style) -> None:
-    """One scalar series: its style once (static), its samples in one columnar call."""
+    """One scalar series: its style once (static), every sample in one columnar call.
+
+    Every sample, not an envelope: the viewer averages the samples under each pixel, so an
+    envelope changes the plot of the whole run as well as the zoomed-in detail."""
     rec.log(path, rr.SeriesLines(colors=color, names=name, **style), static=True)
     rec.send_columns(path, indexes=[t], columns=rr.Scalars.columns(scalars=values))
+
+
+class _AtStart:
+    """A recording that logs what `plot2d` logs as static at t = 0 instead: a dataframe read
+    repeats static data in every row (a 2D plot of 10^4 points times 10^4 rows), while the
+    views show the latest data at the time cursor, which is never before t = 0."""
+
+    def __init__(self, rec):
+        self._rec = rec
+
+    def log(self, path, *components, static: bool = False):
+        self._rec.log(path, *components)
+
+
+def _plot_at_start(rec, *args, **kwargs) -> None:
+    rec.set_time(TIMELINE, duration=0.0)
+    plot2d(_AtStart(rec), *args, **kwargs)
+    rec.reset_time()
 
 
 def log_properties(rec, study_name: str, run_id: str, properties: dict[str, Any]) -> None:
@@ -230,15 +266,27 @@ def log_dof(rec, res: squeal.TransientResult) -> None:
 
 
 def log_contact(rec, res: squeal.TransientResult) -> None:
-    """`contact/<q>`: d_r, v_r, F_c, F_f against time, and `contact/in_contact` (1/0)."""
+    """`contact/<q>`: d_r, v_r, F_c, F_f against time, and `contact/in_contact` (1/0), a step
+    at each contact event (exact, where the samples showed a ramp over one sample)."""
     t = rr.TimeColumn(TIMELINE, duration=res.t)
     for k, d in enumerate(squeal.DERIVED_NAMES):
         _series(rec, CONTACT[d], t, res.derived[:, k], COLORS[k], d, widths=1.0)
-    _series(rec, IN_CONTACT, t, res.contact.astype(float), COLORS[4], "in contact (1/0)")
+    c_t, c = _contact_changes(res)
+    rec.log(IN_CONTACT, rr.SeriesLines(colors=COLORS[4], names="in contact (1/0)", interpolation_mode="StepAfter"),
+            static=True)
+    rec.send_columns(IN_CONTACT, indexes=[rr.TimeColumn(TIMELINE, duration=np.r_[c_t, res.t[-1]])],
+                     columns=rr.Scalars.columns(scalars=np.r_[c, c[-1]].astype(float)))
 
 
 def _contact_events(res: squeal.TransientResult) -> np.ndarray:
     return np.isin(np.asarray(res.events.kind).astype(str), ("separation", "recontact"))
+
+
+def _contact_changes(res: squeal.TransientResult) -> tuple[np.ndarray, np.ndarray]:
+    """Times (t = 0 and each contact event) and whether the pad is in contact from then on."""
+    is_c = _contact_events(res)
+    kinds = np.asarray(res.events.kind).astype(str)[is_c]
+    return np.r_[0.0, np.asarray(res.events.t, float)[is_c]], np.r_[bool(res.contact[0]), kinds == "recontact"]
 
 
 def log_state(rec, res: squeal.TransientResult) -> None:
@@ -250,10 +298,9 @@ def log_state(rec, res: squeal.TransientResult) -> None:
     ev_t = np.asarray(res.events.t, float)
     kinds = np.asarray(res.events.kind).astype(str)
     is_c = _contact_events(res)
-    c_t = np.r_[0.0, ev_t[is_c]]
-    c_s = ["contact" if res.contact[0] else "separated"] + ["separated" if k == "separation" else "contact"
-                                                           for k in kinds[is_c]]
-    rec.send_columns(STATE_CONTACT, indexes=[rr.TimeColumn(TIMELINE, duration=c_t)], columns=rr.StateChange.columns(state=c_s))
+    c_t, c = _contact_changes(res)
+    rec.send_columns(STATE_CONTACT, indexes=[rr.TimeColumn(TIMELINE, duration=c_t)],
+                     columns=rr.StateChange.columns(state=np.where(c, "contact", "separated").tolist()))
     f_t, f_s = _friction_states(res, ev_t[~is_c], kinds[~is_c])
     rec.send_columns(STATE_FRICTION, indexes=[rr.TimeColumn(TIMELINE, duration=f_t)],
                      columns=rr.StateChange.columns(state=f_s))
@@ -280,18 +327,25 @@ def log_events(rec, res: squeal.TransientResult) -> None:
                                                 level=["WARN" if k in ("separation", "stick") else "INFO" for k in kinds]))
 
 
+SPECTRUM_COLUMNS = 1000  # a spectrum's envelope: the width of the 2D plot's canvas
+
+
 def log_spectrum(rec, diag: squeal.Diagnostics) -> None:
     """`spectrum/<d>`: amplitude spectra over the analysis window, up to 4x the highest
-    dominant DOF frequency (at least 2 kHz)."""
+    dominant DOF frequency (at least 2 kHz), as 2D plots in Hz (not bar charts: their tensor
+    is a dense union, which a dataframe read cannot convert), reduced to their envelope
+    over the canvas width so that every peak stays."""
     fd = [f for f in diag.dof_frequency_hz.values() if math.isfinite(f)]
     fmax = max(2000.0, 4.0 * max(fd)) if fd else math.inf
-    for k, d in enumerate(squeal.DOFS):
+    for d in squeal.DOFS:
         sp = diag.spectra.get(d)
         if sp is None or len(sp.frequency_hz) == 0:
             continue
-        keep = sp.frequency_hz <= fmax
-        rec.log(SPECTRUM[d], rr.BarChart(sp.amplitude[keep], abscissa=sp.frequency_hz[keep],
-                                         widths=np.full(int(keep.sum()), sp.resolution_hz), color=COLORS[k]), static=True)
+        n = int(np.searchsorted(sp.frequency_hz, fmax, side="right"))
+        i = envelope(n, SPECTRUM_COLUMNS, sp.amplitude)
+        unit = "rad" if d == "theta" else "m"
+        _plot_at_start(rec, SPECTRUM[d], [(sp.frequency_hz[i], sp.amplitude[i], "amplitude", f"{d} amplitude")],
+                       "frequency [Hz]", f"amplitude of {d} [{unit}]")
 
 
 def log_phase(rec, res: squeal.TransientResult, diag: squeal.Diagnostics) -> None:
@@ -301,7 +355,7 @@ def log_phase(rec, res: squeal.TransientResult, diag: squeal.Diagnostics) -> Non
     f = diag.dof_frequency_hz.get("x1", math.nan)
     w = 2 * math.pi * f if math.isfinite(f) and f > 0 else 1.0
     v = res.y[i0:, 4] / w * 1e6
-    plot2d(rec, PHASE, [(x, v, "x1")], "x1 - x1* [um]", f"dx1 / (2 pi {f:.4g} Hz) [um]")
+    _plot_at_start(rec, PHASE, [(x, v, "x1")], "x1 - x1* [um]", f"dx1 / (2 pi {f:.4g} Hz) [um]")
 
 
 def run_recording(study_name: str, run_id: str, res: squeal.TransientResult, diag: squeal.Diagnostics,
