@@ -225,6 +225,12 @@ def envelope(n: int, columns: int, y: np.ndarray) -> np.ndarray:
     return np.unique(np.minimum(i, n - 1))  # a NaN sample counts as an extreme, so gaps stay
 
 
+def _times(t_s) -> rr.TimeColumn:
+    """The `time` timeline at t_s [s], each rounded to the nearest nanosecond (rerun's own
+    conversion truncates: 0.785 s would land at 784999999 ns)."""
+    return rr.TimeColumn(TIMELINE, duration=np.round(np.asarray(t_s, float) * 1e9).astype("timedelta64[ns]"))
+
+
 def _series(rec, path: str, t: rr.TimeColumn, values: np.ndarray, color, name: str, **style) -> None:
     """One scalar series: its style once (static), every sample in one columnar call.
 
@@ -260,7 +266,7 @@ def log_properties(rec, study_name: str, run_id: str, properties: dict[str, Any]
 
 def log_dof(rec, res: squeal.TransientResult) -> None:
     """`dof/<d>`: the four DOFs against time."""
-    t = rr.TimeColumn(TIMELINE, duration=res.t)
+    t = _times(res.t)
     for k, d in enumerate(squeal.DOFS):
         _series(rec, DOF[d], t, res.y[:, k], COLORS[k], d, widths=1.0)
 
@@ -268,13 +274,13 @@ def log_dof(rec, res: squeal.TransientResult) -> None:
 def log_contact(rec, res: squeal.TransientResult) -> None:
     """`contact/<q>`: d_r, v_r, F_c, F_f against time, and `contact/in_contact` (1/0), a step
     at each contact event (exact, where the samples showed a ramp over one sample)."""
-    t = rr.TimeColumn(TIMELINE, duration=res.t)
+    t = _times(res.t)
     for k, d in enumerate(squeal.DERIVED_NAMES):
         _series(rec, CONTACT[d], t, res.derived[:, k], COLORS[k], d, widths=1.0)
     c_t, c = _contact_changes(res)
     rec.log(IN_CONTACT, rr.SeriesLines(colors=COLORS[4], names="in contact (1/0)", interpolation_mode="StepAfter"),
             static=True)
-    rec.send_columns(IN_CONTACT, indexes=[rr.TimeColumn(TIMELINE, duration=np.r_[c_t, res.t[-1]])],
+    rec.send_columns(IN_CONTACT, indexes=[_times(np.r_[c_t, res.t[-1]])],
                      columns=rr.Scalars.columns(scalars=np.r_[c, c[-1]].astype(float)))
 
 
@@ -299,10 +305,10 @@ def log_state(rec, res: squeal.TransientResult) -> None:
     kinds = np.asarray(res.events.kind).astype(str)
     is_c = _contact_events(res)
     c_t, c = _contact_changes(res)
-    rec.send_columns(STATE_CONTACT, indexes=[rr.TimeColumn(TIMELINE, duration=c_t)],
+    rec.send_columns(STATE_CONTACT, indexes=[_times(c_t)],
                      columns=rr.StateChange.columns(state=np.where(c, "contact", "separated").tolist()))
     f_t, f_s = _friction_states(res, ev_t[~is_c], kinds[~is_c])
-    rec.send_columns(STATE_FRICTION, indexes=[rr.TimeColumn(TIMELINE, duration=f_t)],
+    rec.send_columns(STATE_FRICTION, indexes=[_times(f_t)],
                      columns=rr.StateChange.columns(state=f_s))
 
 
@@ -322,7 +328,7 @@ def log_events(rec, res: squeal.TransientResult) -> None:
     if not len(ev_t):
         return
     kinds = [str(k) for k in res.events.kind]
-    rec.send_columns(EVENTS, indexes=[rr.TimeColumn(TIMELINE, duration=ev_t)],
+    rec.send_columns(EVENTS, indexes=[_times(ev_t)],
                      columns=rr.TextLog.columns(text=[f"{k} at t = {te:.9f} s" for k, te in zip(kinds, ev_t)],
                                                 level=["WARN" if k in ("separation", "stick") else "INFO" for k in kinds]))
 
