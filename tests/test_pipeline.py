@@ -113,10 +113,21 @@ def test_recordings_verify_and_hold_the_run(ran_studies):
     res = squeal.simulate(p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8),
                           initial=run.spec.initial)
     df = df.sort_values("time")
-    x1 = np.array([v[0] for v in df["/dof/x1:Scalars:scalars"]])
-    np.testing.assert_allclose(x1, res["x1"], rtol=1e-12)
-    dr = np.array([v[0] for v in df["/contact/d_r:Scalars:scalars"]])
+    # every sample, in float64; rows of in_contact alone (its steps at events) hold no x1
+    x1 = df.dropna(subset=["/dof/x1:Scalars:scalars"])
+    np.testing.assert_array_equal(x1["time"].to_numpy().astype("timedelta64[ns]").astype(np.int64),
+                                  np.round(res.t * 1e9).astype(np.int64))
+    np.testing.assert_allclose(np.array([v[0] for v in x1["/dof/x1:Scalars:scalars"]]), res["x1"], rtol=1e-12)
+    dr = np.array([v[0] for v in df["/contact/d_r:Scalars:scalars"].dropna()])
     np.testing.assert_allclose(dr, res["d_r"], rtol=1e-12, atol=1e-20)
+    # in_contact: 1/0 from t = 0, a step at each contact event, held to the end
+    ic = df.dropna(subset=["/contact/in_contact:Scalars:scalars"])
+    c_ev = np.isin(res.events.kind, ["separation", "recontact"])
+    assert c_ev.sum() > 0  # the largest offset starts separated
+    np.testing.assert_allclose(ic["time"].dt.total_seconds().to_numpy(), np.r_[0.0, res.events.t[c_ev], res.t[-1]], atol=1e-9)
+    steps = np.array([v[0] for v in ic["/contact/in_contact:Scalars:scalars"]])
+    np.testing.assert_array_equal(steps[1:-1], (res.events.kind[c_ev] == "recontact").astype(float))
+    assert steps[0] == res.contact[0] and steps[-1] == steps[-2]
     # properties lead back to the Parquet row
     assert seg["property:params:run_id"][0][0] == run.run_id
     assert seg["property:params:k2"][0][0] == run.model["k2"]
@@ -125,6 +136,32 @@ def test_recordings_verify_and_hold_the_run(ran_studies):
     printed = rrd("print", d / "recordings" / f"{run.run_id}.rrd").stdout
     for path in ("/events", "/state/contact", "/spectrum/x1", "/phase/x1"):
         assert path in printed
+
+
+def test_recordings_of_a_served_study_read_back_whole(ran_studies):
+    """All columns of all recordings in one dataframe, without a content filter: no column
+    type pandas cannot convert (a bar chart's dense union), no large static payload that
+    the read would repeat in every row (the 2D plots are logged once, at t = 0)."""
+    import rerun as rr
+    d = ran_studies["results"] / "t-tr"
+    st = S.load_study(ran_studies["transient"])
+    runs = S.transient_runs(st)
+    with rr.server.Server(host="127.0.0.1", datasets={"t": [str(d / "recordings" / f"{r.run_id}.rrd") for r in runs]}) as srv:
+        client = srv.client()  # held: the reader's query runs inside the client
+        ds = client.get_dataset("t")
+        df = ds.reader(index="time").to_pandas()
+    assert sorted(df["rerun_segment_id"].unique()) == sorted(r.run_id for r in runs)
+    for col in ("/dof/x1:Scalars:scalars", "/contact/d_r:Scalars:scalars", "/events:TextLog:text",
+                "/state/contact:StateChange:state", "/spectrum/x1/amplitude:LineStrips2D:strips",
+                "/phase/x1/x1:LineStrips2D:strips"):
+        assert col in df.columns, col
+    for r in runs:
+        mine = df[df["rerun_segment_id"] == r.run_id]
+        assert mine["/dof/x1:Scalars:scalars"].notna().sum() == round(r.settings["t_end"] * r.settings["output_rate"]) + 1
+        for col in ("/spectrum/x1/amplitude:LineStrips2D:strips", "/phase/x1/x1:LineStrips2D:strips"):
+            plotted = mine[mine[col].notna()]
+            assert len(plotted) == 1 and plotted["time"].iloc[0] == pd.Timedelta(0), col
+            assert len(plotted[col].iloc[0][0]) > 10  # a curve, not an empty strip
 
 
 def test_study_recording_has_root_loci(ran_studies):

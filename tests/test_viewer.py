@@ -36,7 +36,7 @@ def test_run_recording_opens_with_its_blueprint(viewer, ran_studies, tmp_path):
                  "Spectrum x1", "Phase portrait x1 (um) vs dx1/(2 pi f) (um)", "Events", "Contact and friction state"):
         assert name in views, sorted(views)
     assert views["Displacements x1, x2, x3 [m]"].view_class == "TimeSeries"
-    assert views["Spectrum x1"].view_class == "BarChart"
+    assert views["Spectrum x1"].view_class == "2D"  # a 2D plot with axes in Hz, as the phase portrait
     for name in ("Displacements x1, x2, x3 [m]", "Relative normal displacement d_r [m] (< 0: separated)",
                  "Phase portrait x1 (um) vs dx1/(2 pi f) (um)", "Spectrum x1"):
         png = tmp_path / f"{views[name].view_id}.png"
