@@ -157,7 +157,7 @@ def test_recordings_of_a_served_study_read_back_whole(ran_studies):
         assert col in df.columns, col
     for r in runs:
         mine = df[df["rerun_segment_id"] == r.run_id]
-        assert mine["/dof/x1:Scalars:scalars"].notna().sum() == round(r.settings["t_end"] * r.settings["output_rate"]) + 1
+        assert mine["/dof/x1:Scalars:scalars"].notna().sum() == round(r.spec.t_end * r.spec.output_rate) + 1
         for col in ("/spectrum/x1/amplitude:LineStrips2D:strips", "/phase/x1/x1:LineStrips2D:strips"):
             plotted = mine[mine[col].notna()]
             assert len(plotted) == 1 and plotted["time"].iloc[0] == pd.Timedelta(0), col
