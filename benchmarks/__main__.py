@@ -315,6 +315,33 @@ def bench_pipeline(quick: bool) -> dict:
     return out
 
 
+def bench_recording(quick: bool) -> dict:
+    """A run's recording against its solver, side by side in one process: the Fig. 8 set
+    (0.5 s runs at the default 50 kHz output), the solver's and the recording's best of 3."""
+    import dataclasses
+    from pipeline import recording, tasks
+    from pipeline.study import load_study, transient_runs
+    runs = transient_runs(load_study(ROOT / "studies" / "paper" / "fig08-contact-loss.toml"))
+    runs = [runs[0], runs[3], runs[-1]]  # no separation, some, every cycle
+    if quick:
+        runs = [dataclasses.replace(r, spec=dataclasses.replace(r.spec, t_end=0.05)) for r in runs[1:]]
+    rows = []
+    for r in runs:
+        s = r.spec
+        p = squeal.Params(**{k: r.model[k] for k in squeal.NAMES})
+        law = tasks._law(r.friction, r.model)
+        res = squeal.simulate(p, law, s.solver_options(), initial=s.initial)
+        diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=False)
+        solver, _ = best_of(lambda: squeal.simulate(p, law, s.solver_options(), initial=s.initial), 3)
+        rec, rrd = best_of(lambda: recording.run_recording("bench", r.run_id, res, diag, {"run": r.run_id}), 3)
+        rows.append({"x2_offset": s.initial.get("x2", 0.0), "events": len(res.events.t), "samples": len(res.t),
+                     "solver_s": solver, "recording_s": rec, "recording_over_solver": rec / solver,
+                     "rrd_bytes_per_sim_s": len(rrd) / s.t_end})
+    return {"t_end_s": runs[0].spec.t_end, "output_rate_hz": runs[0].spec.output_rate, "runs": rows,
+            "recording_over_solver": float(np.median([x["recording_over_solver"] for x in rows])),
+            "rrd_bytes_per_sim_s": float(np.median([x["rrd_bytes_per_sim_s"] for x in rows]))}
+
+
 def fmt_table(r: dict) -> str:
     L = [f"machine: {r['machine']['cpu']}, {r['machine']['cores']} cores, Python {r['machine']['python']}, "
          f"numba {r['machine']['numba']}, numpy {r['machine']['numpy']} ({r['machine']['date']})", ""]
@@ -333,6 +360,13 @@ def fmt_table(r: dict) -> str:
     L += ["", "| CEA | batched points/s | per-point eigvals loop points/s | speed-up | same answer |", "|---|---|---|---|---|"]
     for name, c in r["cea"].items():
         L.append(f"| {name} | {c['batched_points_per_s']:.3g} | {c['loop_points_per_s']:.3g} | {c['speedup_over_loop']:.1f} | {c['agree']} |")
+    if "recording" in r:
+        rc = r["recording"]
+        L += ["", f"| recording of a {rc['t_end_s']} s Fig. 8 run at {rc['output_rate_hz'] / 1e3:.0f} kHz | events | solver | recording | recording / solver | .rrd per simulated s |",
+              "|---|---|---|---|---|---|"]
+        for x in rc["runs"]:
+            L.append(f"| initial x2 offset {x['x2_offset']:.3g} m | {x['events']} | {1e3 * x['solver_s']:.1f} ms | "
+                     f"{1e3 * x['recording_s']:.1f} ms | {x['recording_over_solver']:.2f} | {x['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |")
     if "pipeline" in r:
         pp = r["pipeline"]
         m, dk, lg, mem = pp["cea_map"], pp["dask"], pp["logging"], pp["memory"]
@@ -357,7 +391,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-pipeline", action="store_true", help="skip the cases that go through `pipeline run`")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
-    r = {"quick": a.quick, "machine": machine(), "transient": bench_transient(a.quick), "cea": bench_cea(a.quick)}
+    r = {"quick": a.quick, "machine": machine(), "transient": bench_transient(a.quick), "cea": bench_cea(a.quick),
+         "recording": bench_recording(a.quick)}
     if not a.no_pipeline:
         r["pipeline"] = bench_pipeline(a.quick)
     r["total_s"] = time.perf_counter() - t0

@@ -13,13 +13,15 @@ from typing import Any
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+import rerun.blueprint.encodings  # noqa: F401  (rrb.encodings: component mappings)
 
 import squeal
 
 # --- run recordings ---------------------------------------------------------------------
 TIMELINE = "time"
-DOF = {d: f"dof/{d}" for d in squeal.DOFS}  # x1, x2, x3 [m], theta [rad]
-CONTACT = {d: f"contact/{d}" for d in squeal.DERIVED_NAMES}  # d_r, v_r, F_c, F_f
+DOF = "dof"  # one row per sample: SAMPLES with fields x1, x2, x3 [m], theta [rad]
+CONTACT = "contact"  # one row per sample: SAMPLES with fields d_r, v_r [m/s], F_c, F_f [N]
+SAMPLES = "squeal:samples"  # the component: a struct of float32 fields, one per series
 IN_CONTACT = "contact/in_contact"  # 1 in contact, 0 separated (series)
 STATE_CONTACT = "state/contact"  # StateChange: contact / separated
 STATE_FRICTION = "state/friction"  # StateChange: slip+ / slip- / stick (exact model)
@@ -180,21 +182,32 @@ def _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog=False):
 # ---------------------------------------------------------------------------------------
 # Run recording: one log function per entity subtree; run_recording only orchestrates
 # ---------------------------------------------------------------------------------------
+def _lines(fields: list[str], colors: list | None = None) -> list:
+    """One SeriesLines visualizer per struct field of SAMPLES (the viewer plots float32 fields
+    of a struct through a component mapping), each with its name and colour."""
+    return [rr.SeriesLines(names=f, colors=c, widths=1.0).visualizer(mappings=[
+        rrb.encodings.VisualizerComponentMapping(target="Scalars:scalars", source_kind="SourceComponent",
+                                                 source_component=SAMPLES, selector=f".{f}")])
+            for f, c in zip(fields, colors or COLORS)]
+
+
+def _series_view(name: str, entity: str, fields: list[str], colors: list | None = None) -> rrb.TimeSeriesView:
+    return rrb.TimeSeriesView(name=name, origin=f"/{entity}", contents=[f"/{entity}"],
+                              overrides={f"/{entity}": _lines(fields, colors)})
+
+
 def run_blueprint() -> rrb.Blueprint:
     """The layout of every run recording (the same for all runs: a run is its recording id)."""
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
-                rrb.TimeSeriesView(name="Displacements x1, x2, x3 [m]", origin="/dof",
-                                   contents=[f"/{DOF['x1']}", f"/{DOF['x2']}", f"/{DOF['x3']}"]),
-                rrb.TimeSeriesView(name="Pad rotation theta [rad]", origin=f"/{DOF['theta']}"),
+                _series_view("Displacements x1, x2, x3 [m]", DOF, ["x1", "x2", "x3"]),
+                _series_view("Pad rotation theta [rad]", DOF, ["theta"], [COLORS[3]]),
             ),
             rrb.Horizontal(
-                rrb.TimeSeriesView(name="Relative normal displacement d_r [m] (< 0: separated)",
-                                   origin=f"/{CONTACT['d_r']}"),
-                rrb.TimeSeriesView(name="Relative tangential velocity v_r [m/s]", origin=f"/{CONTACT['v_r']}"),
-                rrb.TimeSeriesView(name="Contact and friction force [N]", origin="/contact",
-                                   contents=[f"/{CONTACT['F_c']}", f"/{CONTACT['F_f']}"]),
+                _series_view("Relative normal displacement d_r [m] (< 0: separated)", CONTACT, ["d_r"]),
+                _series_view("Relative tangential velocity v_r [m/s]", CONTACT, ["v_r"], [COLORS[1]]),
+                _series_view("Contact and friction force [N]", CONTACT, ["F_c", "F_f"], COLORS[2:4]),
             ),
             rrb.Horizontal(
                 rrb.Tabs(*[rrb.Spatial2DView(name=f"Spectrum {d}", origin=f"/{SPECTRUM[d]}") for d in squeal.DOFS]),
@@ -231,13 +244,19 @@ def _times(t_s) -> rr.TimeColumn:
     return rr.TimeColumn(TIMELINE, duration=np.round(np.asarray(t_s, float) * 1e9).astype("timedelta64[ns]"))
 
 
-def _series(rec, path: str, t: rr.TimeColumn, values: np.ndarray, color, name: str, **style) -> None:
-    """One scalar series: its style once (static), every sample in one columnar call.
+def _samples(rec, path: str, t: rr.TimeColumn, names, values: np.ndarray) -> None:
+    """Series that share the `time` timeline, in one entity: one row per sample holding a
+    struct with one float32 field per series, in one columnar call.  One time column and
+    one row id per sample for all of them, not per series, and half the bytes of float64:
+    float32 keeps each value to a relative 2**-24 (6e-8), far below a pixel.
 
     Every sample, not an envelope: the viewer averages the samples under each pixel, so an
     envelope changes the plot of the whole run as well as the zoomed-in detail."""
-    rec.log(path, rr.SeriesLines(colors=color, names=name, **style), static=True)
-    rec.send_columns(path, indexes=[t], columns=rr.Scalars.columns(scalars=values))
+    import pyarrow as pa
+    v = np.asarray(values, np.float32)
+    struct = pa.StructArray.from_arrays([pa.array(v[:, k]) for k in range(v.shape[1])], names=list(names))
+    archetype, component = SAMPLES.split(":")
+    rec.send_columns(path, indexes=[t], columns=rr.DynamicArchetype.columns(archetype, components={component: struct}))
 
 
 class _AtStart:
@@ -265,18 +284,15 @@ def log_properties(rec, study_name: str, run_id: str, properties: dict[str, Any]
 
 
 def log_dof(rec, res: squeal.TransientResult) -> None:
-    """`dof/<d>`: the four DOFs against time."""
-    t = _times(res.t)
-    for k, d in enumerate(squeal.DOFS):
-        _series(rec, DOF[d], t, res.y[:, k], COLORS[k], d, widths=1.0)
+    """`dof`: the four DOFs against time (fields x1, x2, x3, theta of SAMPLES)."""
+    _samples(rec, DOF, _times(res.t), squeal.DOFS, res.y[:, :len(squeal.DOFS)])
 
 
 def log_contact(rec, res: squeal.TransientResult) -> None:
-    """`contact/<q>`: d_r, v_r, F_c, F_f against time, and `contact/in_contact` (1/0), a step
-    at each contact event (exact, where the samples showed a ramp over one sample)."""
-    t = _times(res.t)
-    for k, d in enumerate(squeal.DERIVED_NAMES):
-        _series(rec, CONTACT[d], t, res.derived[:, k], COLORS[k], d, widths=1.0)
+    """`contact`: d_r, v_r, F_c, F_f against time (fields of SAMPLES), and
+    `contact/in_contact` (1/0), a step at each contact event (exact, where the samples
+    showed a ramp over one sample)."""
+    _samples(rec, CONTACT, _times(res.t), squeal.DERIVED_NAMES, res.derived)
     c_t, c = _contact_changes(res)
     rec.log(IN_CONTACT, rr.SeriesLines(colors=COLORS[4], names="in contact (1/0)", interpolation_mode="StepAfter"),
             static=True)

@@ -107,19 +107,24 @@ def test_recordings_verify_and_hold_the_run(ran_studies):
         assert ds.segment_ids() == [run.run_id]
         df = ds.filter_contents(["/dof/**", "/contact/**"]).reader(index="time").to_pandas()
         seg = ds.segment_table().to_pandas()
-    for path in ("/dof/x1", "/dof/x2", "/dof/x3", "/dof/theta", "/contact/d_r", "/contact/v_r", "/contact/F_c", "/contact/F_f"):
-        assert f"{path}:Scalars:scalars" in df.columns
+    # the series of a subtree share one entity: a struct with one float32 field per series
+    for path, names in (("/dof", squeal.DOFS), ("/contact", squeal.DERIVED_NAMES)):
+        col = df[f"{path}:squeal:samples"].dropna()
+        assert set(col.iloc[0][0]) == set(names), path
     p = squeal.Params(**{k: run.model[k] for k in squeal.NAMES})
     res = squeal.simulate(p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8),
                           initial=run.spec.initial)
     df = df.sort_values("time")
-    # every sample, in float64; rows of in_contact alone (its steps at events) hold no x1
-    x1 = df.dropna(subset=["/dof/x1:Scalars:scalars"])
-    np.testing.assert_array_equal(x1["time"].to_numpy().astype("timedelta64[ns]").astype(np.int64),
+    # every sample at the solver's time; rows of in_contact alone (its steps at events) hold no samples
+    dof = df.dropna(subset=["/dof:squeal:samples"])
+    np.testing.assert_array_equal(dof["time"].to_numpy().astype("timedelta64[ns]").astype(np.int64),
                                   np.round(res.t * 1e9).astype(np.int64))
-    np.testing.assert_allclose(np.array([v[0] for v in x1["/dof/x1:Scalars:scalars"]]), res["x1"], rtol=1e-12)
-    dr = np.array([v[0] for v in df["/contact/d_r:Scalars:scalars"].dropna()])
-    np.testing.assert_allclose(dr, res["d_r"], rtol=1e-12, atol=1e-20)
+    # each value is the solver's, rounded to float32: exactly, not within a tolerance
+    for path, names in (("/dof", squeal.DOFS), ("/contact", squeal.DERIVED_NAMES)):
+        rows = [v[0] for v in df[f"{path}:squeal:samples"].dropna()]
+        for q in names:
+            got = np.array([r[q] for r in rows], np.float32)
+            np.testing.assert_array_equal(got, res[q].astype(np.float32), err_msg=f"{path} {q}")
     # in_contact: 1/0 from t = 0, a step at each contact event, held to the end
     ic = df.dropna(subset=["/contact/in_contact:Scalars:scalars"])
     c_ev = np.isin(res.events.kind, ["separation", "recontact"])
@@ -151,13 +156,13 @@ def test_recordings_of_a_served_study_read_back_whole(ran_studies):
         ds = client.get_dataset("t")
         df = ds.reader(index="time").to_pandas()
     assert sorted(df["rerun_segment_id"].unique()) == sorted(r.run_id for r in runs)
-    for col in ("/dof/x1:Scalars:scalars", "/contact/d_r:Scalars:scalars", "/events:TextLog:text",
+    for col in ("/dof:squeal:samples", "/contact:squeal:samples", "/events:TextLog:text",
                 "/state/contact:StateChange:state", "/spectrum/x1/amplitude:LineStrips2D:strips",
                 "/phase/x1/x1:LineStrips2D:strips"):
         assert col in df.columns, col
     for r in runs:
         mine = df[df["rerun_segment_id"] == r.run_id]
-        assert mine["/dof/x1:Scalars:scalars"].notna().sum() == round(r.spec.t_end * r.spec.output_rate) + 1
+        assert mine["/dof:squeal:samples"].notna().sum() == round(r.spec.t_end * r.spec.output_rate) + 1
         for col in ("/spectrum/x1/amplitude:LineStrips2D:strips", "/phase/x1/x1:LineStrips2D:strips"):
             plotted = mine[mine[col].notna()]
             assert len(plotted) == 1 and plotted["time"].iloc[0] == pd.Timedelta(0), col

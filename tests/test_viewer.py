@@ -37,7 +37,9 @@ def test_run_recording_opens_with_its_blueprint(viewer, ran_studies, tmp_path):
         assert name in views, sorted(views)
     assert views["Displacements x1, x2, x3 [m]"].view_class == "TimeSeries"
     assert views["Spectrum x1"].view_class == "2D"  # a 2D plot with axes in Hz, as the phase portrait
-    for name in ("Displacements x1, x2, x3 [m]", "Relative normal displacement d_r [m] (< 0: separated)",
+    # every time series view draws its struct fields (float32, through component mappings)
+    for name in ("Displacements x1, x2, x3 [m]", "Pad rotation theta [rad]", "Relative tangential velocity v_r [m/s]",
+                 "Relative normal displacement d_r [m] (< 0: separated)", "Contact and friction force [N]",
                  "Phase portrait x1 (um) vs dx1/(2 pi f) (um)", "Spectrum x1"):
         png = tmp_path / f"{views[name].view_id}.png"
         viewer.client.save_screenshot(str(png), views[name].view_id)
