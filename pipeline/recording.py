@@ -11,6 +11,7 @@ import math
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 import rerun.blueprint.encodings  # noqa: F401  (rrb.encodings: component mappings)
@@ -247,12 +248,13 @@ def _times(t_s) -> rr.TimeColumn:
 def _samples(rec, path: str, t: rr.TimeColumn, names, values: np.ndarray) -> None:
     """Series that share the `time` timeline, in one entity: one row per sample holding a
     struct with one float32 field per series, in one columnar call.  One time column and
-    one row id per sample for all of them, not per series, and half the bytes of float64:
-    float32 keeps each value to a relative 2**-24 (6e-8), far below a pixel.
+    one row id per sample for all of them, not per series, and half the bytes of float64.
+    float32 keeps each value to a relative 2**-24 (6e-8): below a pixel unless a series
+    swings by less than about 1e-4 of its offset (a run decaying onto a static x1*, zoomed
+    in at the end, shows float32 steps; the Parquet tables keep float64).
 
     Every sample, not an envelope: the viewer averages the samples under each pixel, so an
     envelope changes the plot of the whole run as well as the zoomed-in detail."""
-    import pyarrow as pa
     v = np.asarray(values, np.float32)
     struct = pa.StructArray.from_arrays([pa.array(v[:, k]) for k in range(v.shape[1])], names=list(names))
     archetype, component = SAMPLES.split(":")
