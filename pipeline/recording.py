@@ -11,20 +11,23 @@ import math
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
+import rerun.blueprint.encodings  # noqa: F401  (rrb.encodings: component mappings)
 
 import squeal
 
 # --- run recordings ---------------------------------------------------------------------
 TIMELINE = "time"
-DOF = {d: f"dof/{d}" for d in squeal.DOFS}  # x1, x2, x3 [m], theta [rad]
-CONTACT = {d: f"contact/{d}" for d in squeal.DERIVED_NAMES}  # d_r, v_r, F_c, F_f
+DOF = "dof"  # one row per sample: SAMPLES with fields x1, x2, x3 [m], theta [rad]
+CONTACT = "contact"  # one row per sample: SAMPLES with fields d_r, v_r [m/s], F_c, F_f [N]
+SAMPLES = "squeal:samples"  # the component: a struct of float32 fields, one per series
 IN_CONTACT = "contact/in_contact"  # 1 in contact, 0 separated (series)
 STATE_CONTACT = "state/contact"  # StateChange: contact / separated
 STATE_FRICTION = "state/friction"  # StateChange: slip+ / slip- / stick (exact model)
 EVENTS = "events"  # TextLog at each event time
-SPECTRUM = {d: f"spectrum/{d}" for d in squeal.DOFS}  # BarChart, abscissa in Hz
+SPECTRUM = {d: f"spectrum/{d}" for d in squeal.DOFS}  # 2D plot: amplitude against frequency [Hz]
 PHASE = "phase/x1"  # 2D plot: x1 - x1* [um] against dx1 / (2 pi f) [um]
 PROPERTIES = "params"  # recording property with the run's parameters and run_id
 
@@ -140,25 +143,37 @@ def _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog=False):
 
 
 # ---------------------------------------------------------------------------------------
-# Run recording
+# Run recording: one log function per entity subtree; run_recording only orchestrates
 # ---------------------------------------------------------------------------------------
+def _lines(fields: list[str], colors: list | None = None) -> list:
+    """One SeriesLines visualizer per struct field of SAMPLES (the viewer plots float32 fields
+    of a struct through a component mapping), each with its name and colour."""
+    return [rr.SeriesLines(names=f, colors=c, widths=1.0).visualizer(mappings=[
+        rrb.encodings.VisualizerComponentMapping(target="Scalars:scalars", source_kind="SourceComponent",
+                                                 source_component=SAMPLES, selector=f".{f}")])
+            for f, c in zip(fields, colors or COLORS)]
+
+
+def _series_view(name: str, entity: str, fields: list[str], colors: list | None = None) -> rrb.TimeSeriesView:
+    return rrb.TimeSeriesView(name=name, origin=f"/{entity}", contents=[f"/{entity}"],
+                              overrides={f"/{entity}": _lines(fields, colors)})
+
+
 def run_blueprint() -> rrb.Blueprint:
+    """The layout of every run recording (the same for all runs: a run is its recording id)."""
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
-                rrb.TimeSeriesView(name="Displacements x1, x2, x3 [m]", origin="/dof",
-                                   contents=[f"/{DOF['x1']}", f"/{DOF['x2']}", f"/{DOF['x3']}"]),
-                rrb.TimeSeriesView(name="Pad rotation theta [rad]", origin=f"/{DOF['theta']}"),
+                _series_view("Displacements x1, x2, x3 [m]", DOF, ["x1", "x2", "x3"]),
+                _series_view("Pad rotation theta [rad]", DOF, ["theta"], [COLORS[3]]),
             ),
             rrb.Horizontal(
-                rrb.TimeSeriesView(name="Relative normal displacement d_r [m] (< 0: separated)",
-                                   origin=f"/{CONTACT['d_r']}"),
-                rrb.TimeSeriesView(name="Relative tangential velocity v_r [m/s]", origin=f"/{CONTACT['v_r']}"),
-                rrb.TimeSeriesView(name="Contact and friction force [N]", origin="/contact",
-                                   contents=[f"/{CONTACT['F_c']}", f"/{CONTACT['F_f']}"]),
+                _series_view("Relative normal displacement d_r [m] (< 0: separated)", CONTACT, ["d_r"]),
+                _series_view("Relative tangential velocity v_r [m/s]", CONTACT, ["v_r"], [COLORS[1]]),
+                _series_view("Contact and friction force [N]", CONTACT, ["F_c", "F_f"], COLORS[2:4]),
             ),
             rrb.Horizontal(
-                rrb.Tabs(*[rrb.BarChartView(name=f"Spectrum {d}", origin=f"/{SPECTRUM[d]}") for d in squeal.DOFS]),
+                rrb.Tabs(*[rrb.Spatial2DView(name=f"Spectrum {d}", origin=f"/{SPECTRUM[d]}") for d in squeal.DOFS]),
                 rrb.Spatial2DView(name="Phase portrait x1 (um) vs dx1/(2 pi f) (um)", origin=f"/{PHASE}"),
                 rrb.Vertical(
                     rrb.StateTimelineView(name="Contact and friction state", origin="/state"),
@@ -171,66 +186,176 @@ def run_blueprint() -> rrb.Blueprint:
     )
 
 
-def run_recording(study_name: str, run_id: str, res: squeal.TransientResult, diag: squeal.Diagnostics,
-                  properties: dict[str, Any]) -> bytes:
-    rec, stream = _stream(study_name, run_id, run_blueprint())
-    rec.send_recording_name(run_id)
+def envelope(n: int, columns: int, y: np.ndarray) -> np.ndarray:
+    """Sorted indices of the first, last, smallest and largest of y[0:n] in each of `columns`
+    equal bins (the M4 reduction: a line through them draws the same pixels as a line through
+    every point on a plot at most `columns` pixels wide); all of 0..n-1 when that is not fewer.
+    For 2D plots, which the viewer draws point by point (it averages time series per pixel)."""
+    if n <= 4 * columns:
+        return np.arange(n)
+    m = -(-n // columns)  # samples per bin; the last bin is padded with its last sample
+    k = -(-n // m)
+    b = np.concatenate([y[:n], np.full(k * m - n, y[n - 1])]).reshape(k, m)
+    base = np.arange(k) * m
+    i = np.concatenate([base, base + m - 1, base + np.argmin(b, axis=1), base + np.argmax(b, axis=1)])
+    return np.unique(np.minimum(i, n - 1))  # a NaN sample counts as an extreme, so gaps stay
+
+
+def _times(t_s) -> rr.TimeColumn:
+    """The `time` timeline at t_s [s], each rounded to the nearest nanosecond (rerun's own
+    conversion truncates: 0.785 s would land at 784999999 ns)."""
+    return rr.TimeColumn(TIMELINE, duration=np.round(np.asarray(t_s, float) * 1e9).astype("timedelta64[ns]"))
+
+
+def _samples(rec, path: str, t: rr.TimeColumn, names, values: np.ndarray) -> None:
+    """Series that share the `time` timeline, in one entity: one row per sample holding a
+    struct with one float32 field per series, in one columnar call.  One time column and
+    one row id per sample for all of them, not per series, and half the bytes of float64.
+    float32 keeps each value to a relative 2**-24 (6e-8): below a pixel unless a series
+    swings by less than about 1e-4 of its offset (a run decaying onto a static x1*, zoomed
+    in at the end, shows float32 steps; the Parquet tables keep float64).
+
+    Every sample, not an envelope: the viewer averages the samples under each pixel, so an
+    envelope changes the plot of the whole run as well as the zoomed-in detail."""
+    v = np.asarray(values, np.float32)
+    struct = pa.StructArray.from_arrays([pa.array(v[:, k]) for k in range(v.shape[1])], names=list(names))
+    archetype, component = SAMPLES.split(":")
+    rec.send_columns(path, indexes=[t], columns=rr.DynamicArchetype.columns(archetype, components={component: struct}))
+
+
+class _AtStart:
+    """A recording that logs what `plot2d` logs as static at t = 0 instead: a dataframe read
+    repeats static data in every row (a 2D plot of 10^4 points times 10^4 rows), while the
+    views show the latest data at the time cursor, which is never before t = 0."""
+
+    def __init__(self, rec):
+        self._rec = rec
+
+    def log(self, path, *components, static: bool = False):
+        self._rec.log(path, *components)
+
+
+def _plot_at_start(rec, *args, **kwargs) -> None:
+    rec.set_time(TIMELINE, duration=0.0)
+    plot2d(_AtStart(rec), *args, **kwargs)
+    rec.reset_time()
+
+
+def log_properties(rec, study_name: str, run_id: str, properties: dict[str, Any]) -> None:
+    """`params`: run_id, study and every parameter and summary value that is set."""
     props = {k: v for k, v in properties.items() if v is not None and not (isinstance(v, float) and math.isnan(v))}
     rec.send_property(PROPERTIES, rr.AnyValues(run_id=run_id, study=study_name, **props))
-    t = rr.TimeColumn(TIMELINE, duration=res.t)
-    names = {**{d: d for d in squeal.DOFS}, "d_r": "d_r", "v_r": "v_r", "F_c": "F_c", "F_f": "F_f"}
-    for k, d in enumerate(squeal.DOFS):
-        rec.log(DOF[d], rr.SeriesLines(colors=COLORS[k], names=names[d], widths=1.0), static=True)
-        rec.send_columns(DOF[d], indexes=[t], columns=rr.Scalars.columns(scalars=res.y[:, k]))
-    for k, d in enumerate(squeal.DERIVED_NAMES):
-        rec.log(CONTACT[d], rr.SeriesLines(colors=COLORS[k], names=names[d], widths=1.0), static=True)
-        rec.send_columns(CONTACT[d], indexes=[t], columns=rr.Scalars.columns(scalars=res.derived[:, k]))
-    rec.log(IN_CONTACT, rr.SeriesLines(colors=COLORS[4], names="in contact (1/0)"), static=True)
-    rec.send_columns(IN_CONTACT, indexes=[t], columns=rr.Scalars.columns(scalars=res.contact.astype(float)))
 
-    # states and events at their exact times, columnar like the series
+
+def log_dof(rec, res: squeal.TransientResult) -> None:
+    """`dof`: the four DOFs against time (fields x1, x2, x3, theta of SAMPLES)."""
+    _samples(rec, DOF, _times(res.t), squeal.DOFS, res.y[:, :len(squeal.DOFS)])
+
+
+def log_contact(rec, res: squeal.TransientResult) -> None:
+    """`contact`: d_r, v_r, F_c, F_f against time (fields of SAMPLES), and
+    `contact/in_contact` (1/0), a step at each contact event (exact, where the samples
+    showed a ramp over one sample)."""
+    _samples(rec, CONTACT, _times(res.t), squeal.DERIVED_NAMES, res.derived)
+    c_t, c = _contact_changes(res)
+    rec.log(IN_CONTACT, rr.SeriesLines(colors=COLORS[4], names="in contact (1/0)", interpolation_mode="StepAfter"),
+            static=True)
+    rec.send_columns(IN_CONTACT, indexes=[_times(np.r_[c_t, res.t[-1]])],
+                     columns=rr.Scalars.columns(scalars=np.r_[c, c[-1]].astype(float)))
+
+
+def _contact_events(res: squeal.TransientResult) -> np.ndarray:
+    return np.isin(np.asarray(res.events.kind).astype(str), ("separation", "recontact"))
+
+
+def _contact_changes(res: squeal.TransientResult) -> tuple[np.ndarray, np.ndarray]:
+    """Times (t = 0 and each contact event) and whether the pad is in contact from then on."""
+    is_c = _contact_events(res)
+    kinds = np.asarray(res.events.kind).astype(str)[is_c]
+    return np.r_[0.0, np.asarray(res.events.t, float)[is_c]], np.r_[bool(res.contact[0]), kinds == "recontact"]
+
+
+def log_state(rec, res: squeal.TransientResult) -> None:
+    """`state/contact` and `state/friction`: state lanes at the exact event times.
+
+    The slip direction after a friction event is read from the next sample's v_r: the
+    solver returns event kinds only.  When the result carries the friction state after each
+    event, only `_friction_states` changes."""
     ev_t = np.asarray(res.events.t, float)
-    kinds = [str(k) for k in res.events.kind]
-    if len(ev_t):
-        rec.send_columns(EVENTS, indexes=[rr.TimeColumn(TIMELINE, duration=ev_t)],
-                         columns=rr.TextLog.columns(text=[f"{k} at t = {te:.9f} s" for k, te in zip(kinds, ev_t)],
-                                                    level=["WARN" if k in ("separation", "stick") else "INFO" for k in kinds]))
-    is_c = np.array([k in ("separation", "recontact") for k in kinds], bool)
-    c_t = np.r_[0.0, ev_t[is_c]]
-    c_s = ["contact" if res.contact[0] else "separated"] + ["separated" if k == "separation" else "contact"
-                                                           for k in np.asarray(kinds, dtype=object)[is_c]]
-    rec.send_columns(STATE_CONTACT, indexes=[rr.TimeColumn(TIMELINE, duration=c_t)], columns=rr.StateChange.columns(state=c_s))
-    # friction state after each friction event: stick, or the slip direction read from the next sample
-    f_t, f_s = [0.0], []
-    exact = res.options.regularization == "switch"
-    f_s.append({1: "slip+", -1: "slip-", 0: "stick"}[int(res.fstate[0])] if exact else ("slip+" if res["v_r"][0] >= 0 else "slip-"))
-    fr = ~is_c
-    if fr.any():
-        i = np.minimum(np.searchsorted(res.t, ev_t[fr]) + 1, len(res.t) - 1)
-        vr = res["v_r"][i]
-        for te, k, v in zip(ev_t[fr], np.asarray(kinds, dtype=object)[fr], vr):
-            f_t.append(float(te))
-            f_s.append("stick" if k == "stick" else ("slip+" if v >= 0 else "slip-"))
-    rec.send_columns(STATE_FRICTION, indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(f_t))],
+    kinds = np.asarray(res.events.kind).astype(str)
+    is_c = _contact_events(res)
+    c_t, c = _contact_changes(res)
+    rec.send_columns(STATE_CONTACT, indexes=[_times(c_t)],
+                     columns=rr.StateChange.columns(state=np.where(c, "contact", "separated").tolist()))
+    f_t, f_s = _friction_states(res, ev_t[~is_c], kinds[~is_c])
+    rec.send_columns(STATE_FRICTION, indexes=[_times(f_t)],
                      columns=rr.StateChange.columns(state=f_s))
 
-    # spectra over the analysis window, up to 4x the highest dominant DOF frequency (>= 2 kHz)
+
+def _friction_states(res: squeal.TransientResult, ev_t: np.ndarray, kinds: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Friction state at t = 0 and after each friction event: stick, or the slip direction
+    read from the next sample's v_r."""
+    exact = res.options.regularization == "switch"
+    first = {1: "slip+", -1: "slip-", 0: "stick"}[int(res.fstate[0])] if exact else ("slip+" if res["v_r"][0] >= 0 else "slip-")
+    i = np.minimum(np.searchsorted(res.t, ev_t) + 1, len(res.t) - 1)
+    after = np.where(kinds == "stick", "stick", np.where(res["v_r"][i] >= 0, "slip+", "slip-"))
+    return np.r_[0.0, ev_t], [first, *after.tolist()]
+
+
+def log_events(rec, res: squeal.TransientResult) -> None:
+    """`events`: a text-log entry at each event time (separation and stick as warnings)."""
+    ev_t = np.asarray(res.events.t, float)
+    if not len(ev_t):
+        return
+    kinds = [str(k) for k in res.events.kind]
+    rec.send_columns(EVENTS, indexes=[_times(ev_t)],
+                     columns=rr.TextLog.columns(text=[f"{k} at t = {te:.9f} s" for k, te in zip(kinds, ev_t)],
+                                                level=["WARN" if k in ("separation", "stick") else "INFO" for k in kinds]))
+
+
+SPECTRUM_COLUMNS = 1000  # a spectrum's envelope: the width of the 2D plot's canvas
+
+
+def log_spectrum(rec, diag: squeal.Diagnostics) -> None:
+    """`spectrum/<d>`: amplitude spectra over the analysis window, up to 4x the highest
+    dominant DOF frequency (at least 2 kHz), as 2D plots in Hz (not bar charts: their tensor
+    is a dense union, which a dataframe read cannot convert), reduced to their envelope
+    over the canvas width so that every peak stays."""
     fd = [f for f in diag.dof_frequency_hz.values() if math.isfinite(f)]
     fmax = max(2000.0, 4.0 * max(fd)) if fd else math.inf
-    for k, d in enumerate(squeal.DOFS):
+    for d in squeal.DOFS:
         sp = diag.spectra.get(d)
         if sp is None or len(sp.frequency_hz) == 0:
             continue
-        keep = sp.frequency_hz <= fmax
-        rec.log(SPECTRUM[d], rr.BarChart(sp.amplitude[keep], abscissa=sp.frequency_hz[keep],
-                                         widths=np.full(int(keep.sum()), sp.resolution_hz), color=COLORS[k]), static=True)
-    # phase portrait of x1 over the analysis window
+        n = int(np.searchsorted(sp.frequency_hz, fmax, side="right"))
+        i = envelope(n, SPECTRUM_COLUMNS, sp.amplitude)
+        unit = "rad" if d == "theta" else "m"
+        _plot_at_start(rec, SPECTRUM[d], [(sp.frequency_hz[i], sp.amplitude[i], "amplitude", f"{d} amplitude")],
+                       "frequency [Hz]", f"amplitude of {d} [{unit}]")
+
+
+def log_phase(rec, res: squeal.TransientResult, diag: squeal.Diagnostics) -> None:
+    """`phase/x1`: x1 - x1* against dx1 / (2 pi f) over the analysis window, in um."""
     i0 = int(np.searchsorted(res.t, diag.window[0])) if math.isfinite(diag.window[0]) else 0
     x = (res.y[i0:, 0] - res.x_eq[0]) * 1e6
     f = diag.dof_frequency_hz.get("x1", math.nan)
     w = 2 * math.pi * f if math.isfinite(f) and f > 0 else 1.0
     v = res.y[i0:, 4] / w * 1e6
-    plot2d(rec, PHASE, [(x, v, "x1")], "x1 - x1* [um]", f"dx1 / (2 pi {f:.4g} Hz) [um]")
+    _plot_at_start(rec, PHASE, [(x, v, "x1")], "x1 - x1* [um]", f"dx1 / (2 pi {f:.4g} Hz) [um]")
+
+
+def run_recording(study_name: str, run_id: str, res: squeal.TransientResult, diag: squeal.Diagnostics,
+                  properties: dict[str, Any]) -> bytes:
+    """The recording of one transient run, as .rrd bytes (recording id = run_id)."""
+    rec, stream = _stream(study_name, run_id, run_blueprint())
+    rec.send_recording_name(run_id)
+    log_properties(rec, study_name, run_id, properties)
+    log_dof(rec, res)
+    log_contact(rec, res)
+    log_state(rec, res)
+    log_events(rec, res)
+    log_spectrum(rec, diag)
+    log_phase(rec, res, diag)
     return _finish(rec, stream)
 
 
