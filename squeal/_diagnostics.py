@@ -60,6 +60,8 @@ def dominant_frequency(f: np.ndarray, amp: np.ndarray) -> float:
 # ---------------------------------------------------------------------------------------
 # Largest Lyapunov exponent (Benettin: two nearby trajectories, periodic renormalisation)
 # ---------------------------------------------------------------------------------------
+# every value `diagnose` gives `motion`, in the order figures and tables list them
+MOTIONS = ("equilibrium", "periodic", "quasi-periodic", "chaotic", "growing", "diverged", "failed")
 LYAPUNOV_BLOCKS = 8  # independent sub-windows for the standard error
 # tolerances of the re-integration, at most: two trajectories ~1e-10 m apart need an
 # integration error well below that (at rtol 1e-8 the linear runs of the Fig. 11 set drifted
