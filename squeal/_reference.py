@@ -9,12 +9,13 @@ import numpy as np
 from numba import njit
 from scipy.integrate import solve_ivp
 
+from ._layout import CORE_NAMES
 from ._params import Params
 
 
 def _unpack(p: Params):
-    return tuple(float(getattr(p, n)) for n in ("m_p", "m_d", "I", "h", "e", "k1", "k2", "k3",
-                                                   "k_r", "k_c", "c1", "c2", "c3", "c_r", "c_c", "l0", "v0"))
+    """The parameters in the order `_ref_rhs` and `reference_solve` unpack them."""
+    return tuple(float(getattr(p, n)) for n in CORE_NAMES)
 
 
 @njit(cache=True)
