@@ -154,7 +154,7 @@ def rhs_latency_ns(p, law) -> float:
     def chain(n, y, q, lp, law_id, K):
         # each evaluation takes the previous one's output as its input: the latency a stage sees
         for i in range(n):
-            _core.rhs(y, q, law_id, lp, 0, 1e4, 1, 1, K, 0)
+            _core.rhs(y, q, law_id, lp, _core.TANH, 1e4, 1, 1, K, 0)
             for j in range(8):
                 y[j] = y[j] + 1e-30 * K[0, j]
         return y[0]

@@ -15,21 +15,32 @@ Event functions (all functions of the state in the current mode):
   g3 = mu_s F_c + F_f          stick -> slip backwards
 Each active function has an expected sign, set when its mode is entered, so that a function
 that starts a mode at (numerically) zero is not detected again.  A sign change over a step
-is located on the dense output by the Illinois method to ~1e-15 s; mode-changing events cut
-the step there and the integration restarts in the new mode.
+is located on the dense output by the Illinois method to ~1e-15 s (`locate`); mode-changing
+events cut the step there and the integration restarts in the new mode (`apply_event`).
+
+`integrate` takes the equations as one named tuple (`Model`: parameter vector in the `_layout`
+order, friction law id and coefficients, regularisation, tanh steepness) and the solver
+settings as another (`Control`), and returns one record (`Integration`).  The compiled helpers
+take the model's fields one by one, and the work done on every step stays in `integrate`'s
+loop.  Speed rule: numba increments and decrements a reference count (an atomic operation)
+for every array a helper receives, inlined or not, and prunes the pair only in straight-line
+code; so no helper on the hot path both takes arrays and branches beyond what the stage
+evaluation always did (`d_r`, `v_r` are straight-line, `contact_force` takes scalars).
+Broken, the rule made the loop 2.5x slower.  Helpers that run only on events (`locate`,
+`locate_events`, `apply_event`) are exempt.
 """
 
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
 
-# parameter layout (squeal._params.NAMES), then derived entries the core adds (`with_derived`)
-M_P, M_D, I_, H, E, K1, K2, K3, K_R, K_C, C1, C2, C3, C_R, C_C, L0, V0 = range(17)
-INV_MP, INV_MD, INV_I, INV_STICK = 17, 18, 19, 20
-N_PARAMS = 21
+from ._layout import (C1, C2, C3, C_C, C_R, DTHETA, DX1, DX2, DX3, H, INERTIA, INV_I, INV_MD, INV_MP,
+                      INV_STICK, K1, K2, K3, K_C, K_R, L0, M_D, M_P, N_MODEL, N_PARAMS, N_STATE, OFFSET,
+                      PARAM_INDEX, THETA, V0, X1, X2, X3, D_R, V_R, F_C, F_F)
 
 # event kinds
 SEPARATION, RECONTACT, STICK, SLIP, REVERSAL = 0, 1, 2, 3, 4
@@ -42,16 +53,39 @@ STATUS_NAMES = ("ok", "max_steps", "step_underflow", "diverged", "too_many_event
 # regularisation
 TANH, SWITCH = 0, 1
 
-# Dormand-Prince 5(4) (scipy.integrate RK45)
+#: the equations: p (parameter vector, `_layout`), law id, law coefficients, TANH | SWITCH, epsilon
+Model = namedtuple("Model", "p law lp reg eps")
+#: solver settings: tolerances, initial step (<= 0: choose), step and event budgets, blow-up bound
+Control = namedtuple("Control", "rtol atol h_init max_steps max_events blowup")
+#: what `integrate` returns: the final state and modes, the step size to go on with, the counts,
+#: the samples at t_out (state, derived d_r/v_r/F_c/F_f, modes contact/fstate) and the events
+#: (time, kind, and the contact and friction state after each; see `integrate`)
+Integration = namedtuple("Integration", "status t y contact fstate h steps rejected rhs_evals "
+                                        "samples derived modes event_t event_kind event_contact event_friction")
+
+
+@njit(cache=True)
+def compiled_layout():
+    """The layout indices as the (possibly cached) compiled code has them."""
+    return (M_P, M_D, INERTIA, H, OFFSET, K1, K2, K3, K_R, K_C, C1, C2, C3, C_R, C_C, L0, V0,
+            INV_MP, INV_MD, INV_I, INV_STICK, N_PARAMS)
+
+
+# numba's cache is keyed on this file only: a layout that changed in `_params` would be
+# compiled in with its old indices
+if compiled_layout() != PARAM_INDEX + (INV_MP, INV_MD, INV_I, INV_STICK, N_PARAMS):
+    raise ImportError("squeal/_core.py: the numba cache holds an older parameter layout; "
+                      "delete squeal/__pycache__/_core.*.nbi and *.nbc")
+
+# Dormand-Prince 5(4) (scipy.integrate RK45): nodes are implied by the rows of A
 A21 = 1 / 5
 A31, A32 = 3 / 40, 9 / 40
 A41, A42, A43 = 44 / 45, -56 / 15, 32 / 9
 A51, A52, A53, A54 = 19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729
 A61, A62, A63, A64, A65 = 9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656
 B1, B3, B4, B5, B6 = 35 / 384, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84
-E1, E3, E4, E5, E6, E7 = -71 / 57600, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40
-C2_, C3_, C4_, C5_ = 1 / 5, 3 / 10, 4 / 5, 8 / 9
-P = np.array([
+E1, E3, E4, E5, E6, E7 = -71 / 57600, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40  # error weights
+P_DENSE = np.array([  # Shampine's quartic interpolant, per stage
     [1, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
     [0, 0, 0, 0],
     [0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
@@ -63,19 +97,46 @@ P = np.array([
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0
 
 
+# ---------------------------------------------------------------------------------------
+# the physics: Eq. (1)-(5) in the state and parameter layout of `_layout`
+# ---------------------------------------------------------------------------------------
 @njit(cache=True)
 def with_derived(p):
-    """The 17 model parameters followed by 1/m_p, 1/m_d, 1/I and 1/(1/m_p + h^2/(4I)): the
+    """The model parameters followed by 1/m_p, 1/m_d, 1/I and 1/(1/m_p + h^2/(4I)): the
     right-hand side multiplies instead of dividing (an evaluation is a few tens of ns)."""
     if p.shape[0] >= N_PARAMS:
         return p
     q = np.empty(N_PARAMS)
-    q[:17] = p[:17]
+    q[:N_MODEL] = p[:N_MODEL]
     q[INV_MP] = 1.0 / p[M_P]
     q[INV_MD] = 1.0 / p[M_D]
-    q[INV_I] = 1.0 / p[I_]
-    q[INV_STICK] = 1.0 / (1.0 / p[M_P] + 0.25 * p[H] * p[H] / p[I_])
+    q[INV_I] = 1.0 / p[INERTIA]
+    q[INV_STICK] = 1.0 / (1.0 / p[M_P] + 0.25 * p[H] * p[H] / p[INERTIA])
     return q
+
+
+@njit(cache=True, inline="always")
+def d_r(y, p):
+    """Compression of the contact spring (> 0: in contact)."""
+    return p[L0] + y[X3] - y[X2] - p[OFFSET] * y[THETA]
+
+
+@njit(cache=True, inline="always")
+def d_r_rate(y, p):
+    """d(d_r)/dt."""
+    return y[DX3] - y[DX2] - p[OFFSET] * y[DTHETA]
+
+
+@njit(cache=True, inline="always")
+def v_r(y, p):
+    """Relative sliding velocity of the disc against the pad's contact point."""
+    return p[V0] - y[DX1] - 0.5 * p[H] * y[DTHETA]
+
+
+@njit(cache=True, inline="always")
+def onto_stick(y, p):
+    """Put the state on the stick manifold v_r = 0 exactly (by the pad's tangential velocity)."""
+    y[DX1] = p[V0] - 0.5 * p[H] * y[DTHETA]
 
 
 @njit(cache=True, inline="always")
@@ -97,65 +158,84 @@ def mu_of(law, lp, v_abs):
 
 
 @njit(cache=True, inline="always")
+def contact_force(k_c, c_c, dr, dr_rate, clamp):
+    """F_c of Eq. (5) in contact, from d_r and its rate.  clamp=False continues it smoothly past
+    d_r = 0 when there is no contact damping: the integrator then sees smooth equations in each
+    mode and the separation event cuts the step exactly where F_c = k_c d_r reaches zero (a
+    clamp would put a kink inside the step that crosses the event and get it rejected).  With
+    c_c > 0 the clamp is physics (the force can vanish while d_r > 0) and stays.  Scalars only:
+    see the module docstring."""
+    Fc = k_c * dr + c_c * dr_rate
+    if Fc < 0.0:  # a contact cannot pull (nested ifs: `a and (b or c)` compiles to slow code)
+        if clamp:
+            Fc = 0.0
+        elif c_c > 0.0:
+            Fc = 0.0
+    return Fc
+
+
+@njit(cache=True, inline="always")
 def stick_force(y, p, Fc):
     """Friction force that keeps d(v_r)/dt = 0 (MODEL-NOTES.md)."""
-    num = (p[C1] * y[4] + p[K1] * y[0]) * p[INV_MP] - 0.5 * p[H] * (Fc * p[E] - p[C_R] * y[7] - p[K_R] * y[3]) * p[INV_I]
+    num = ((p[C1] * y[DX1] + p[K1] * y[X1]) * p[INV_MP]
+           - 0.5 * p[H] * (Fc * p[OFFSET] - p[C_R] * y[DTHETA] - p[K_R] * y[THETA]) * p[INV_I])
     return num * p[INV_STICK]
 
 
 @njit(cache=True, inline="always")
-def forces(y, p, law, lp, reg, eps, contact, fstate, clamp=True):
-    """(d_r, v_r, F_c, F_f) at state y in the given mode.
-
-    clamp=False continues the contact force smoothly past d_r = 0 when there is no contact
-    damping: the integrator then sees smooth equations in each mode and the separation event
-    cuts the step exactly where F_c = k_c d_r reaches zero (a clamp would put a kink inside
-    the step that crosses the event and get it rejected).  With c_c > 0 the clamp is physics
-    (the force can vanish while d_r > 0) and stays."""
-    d_r = p[L0] + y[2] - y[1] - p[E] * y[3]
-    v_r = p[V0] - y[4] - 0.5 * p[H] * y[7]
-    if contact == 0:
-        return d_r, v_r, 0.0, 0.0
-    Fc = p[K_C] * d_r + p[C_C] * (y[6] - y[5] - p[E] * y[7])
-    if Fc < 0.0:  # a contact cannot pull (nested ifs: `a and (b or c)` compiles to slow code)
-        if clamp:
-            Fc = 0.0
-        elif p[C_C] > 0.0:
-            Fc = 0.0
-    if reg == TANH:
-        Ff = mu_of(law, lp, abs(v_r)) * Fc * fast_tanh(eps * v_r)
-    elif fstate == 0:
-        Ff = stick_force(y, p, Fc)
-    else:
-        Ff = fstate * mu_of(law, lp, abs(v_r)) * Fc
-    return d_r, v_r, Fc, Ff
+def stick_or_slip(y, p, law, lp):
+    """Friction state at v_r = 0 in contact (exact model): 0, stick, when the force that holds
+    v_r = 0 is inside the friction cone mu_s F_c, else the direction it slips in (+1 / -1)."""
+    Fc = contact_force(p[K_C], p[C_C], d_r(y, p), d_r_rate(y, p), True)
+    Fs = stick_force(y, p, Fc)
+    if abs(Fs) <= mu_of(law, lp, 0.0) * Fc:
+        return 0
+    return 1 if Fs > 0.0 else -1
 
 
 @njit(cache=True, inline="always")
-def rhs(y, p, law, lp, reg, eps, contact, fstate, K, r):
-    """dy/dt into row r of K (rows, not slices: a slice would cost an array view per call)."""
-    d_r, v_r, Fc, Ff = forces(y, p, law, lp, reg, eps, contact, fstate, False)
-    K[r, 0] = y[4]
-    K[r, 1] = y[5]
-    K[r, 2] = y[6]
-    K[r, 3] = y[7]
-    K[r, 4] = (Ff - p[C1] * y[4] - p[K1] * y[0]) * p[INV_MP]
-    K[r, 5] = (Fc - p[C2] * y[5] - p[K2] * y[1]) * p[INV_MP]
-    K[r, 6] = (-Fc - p[C3] * y[6] - p[K3] * y[2]) * p[INV_MD]
-    K[r, 7] = (Fc * p[E] + 0.5 * Ff * p[H] - p[C_R] * y[7] - p[K_R] * y[3]) * p[INV_I]
+def forces(y, p, law, lp, reg, eps, contact, fstate, clamp=True):
+    """(d_r, v_r, F_c, F_f) at state y in the given mode (clamp: see `contact_force`)."""
+    dr = d_r(y, p)
+    vr = v_r(y, p)
+    if contact == 0:
+        return dr, vr, 0.0, 0.0
+    Fc = contact_force(p[K_C], p[C_C], dr, d_r_rate(y, p), clamp)
+    if reg == TANH:
+        Ff = mu_of(law, lp, abs(vr)) * Fc * fast_tanh(eps * vr)
+    elif fstate == 0:
+        Ff = stick_force(y, p, Fc)
+    else:
+        Ff = fstate * mu_of(law, lp, abs(vr)) * Fc
+    return dr, vr, Fc, Ff
+
+
+@njit(cache=True, inline="always")
+def rhs(y, p, law, lp, reg, eps, contact, fstate, ks, r):
+    """dy/dt into row r of ks (rows, not slices: a slice would cost an array view per call)."""
+    _, _, Fc, Ff = forces(y, p, law, lp, reg, eps, contact, fstate, False)
+    ks[r, X1] = y[DX1]
+    ks[r, X2] = y[DX2]
+    ks[r, X3] = y[DX3]
+    ks[r, THETA] = y[DTHETA]
+    ks[r, DX1] = (Ff - p[C1] * y[DX1] - p[K1] * y[X1]) * p[INV_MP]
+    ks[r, DX2] = (Fc - p[C2] * y[DX2] - p[K2] * y[X2]) * p[INV_MP]
+    ks[r, DX3] = (-Fc - p[C3] * y[DX3] - p[K3] * y[X3]) * p[INV_MD]
+    ks[r, DTHETA] = (Fc * p[OFFSET] + 0.5 * Ff * p[H] - p[C_R] * y[DTHETA] - p[K_R] * y[THETA]) * p[INV_I]
 
 
 @njit(cache=True)
-def rhs_value(y, p, law, lp, reg, eps, contact, fstate):
-    dy = np.empty((1, 8))
-    rhs(y, with_derived(p), law, lp, reg, eps, contact, fstate, dy, 0)
+def rhs_value(y, model, contact, fstate):
+    """dy/dt of the `Model` at y in the given mode (for tests and the linearisation checks)."""
+    dy = np.empty((1, N_STATE))
+    rhs(y, with_derived(model.p), model.law, model.lp, model.reg, model.eps, contact, fstate, dy, 0)
     return dy[0]
 
 
 @njit(cache=True, inline="always")
 def event_values(y, p, law, lp, reg, eps, contact, fstate, g):
-    g[0] = p[L0] + y[2] - y[1] - p[E] * y[3]  # d_r
-    g[1] = p[V0] - y[4] - 0.5 * p[H] * y[7]  # v_r
+    g[0] = d_r(y, p)
+    g[1] = v_r(y, p)
     if reg == SWITCH and contact == 1 and fstate == 0:  # the stick limits, only while sticking
         _, _, Fc, Ff = forces(y, p, law, lp, reg, eps, contact, fstate, False)
         mus = mu_of(law, lp, 0.0)
@@ -166,55 +246,26 @@ def event_values(y, p, law, lp, reg, eps, contact, fstate, g):
         g[3] = 1.0
 
 
-@njit(cache=True, inline="always")
-def dense(y0, h, Q, theta, out):
-    t2 = theta * theta
-    t3 = t2 * theta
-    t4 = t3 * theta
-    for i in range(8):
-        out[i] = y0[i] + h * (Q[i, 0] * theta + Q[i, 1] * t2 + Q[i, 2] * t3 + Q[i, 3] * t4)
-
-
-@njit(cache=True, inline="always")
-def dense_coeffs(K, Q):
-    for i in range(8):
-        for j in range(4):
-            Q[i, j] = (K[0, i] * P[0, j] + K[2, i] * P[2, j] + K[3, i] * P[3, j]
-                       + K[4, i] * P[4, j] + K[5, i] * P[5, j] + K[6, i] * P[6, j])
-
-
-@njit(cache=True, inline="always")
-def err_norm(y, ynew, K, h, rtol, atol):
-    s = 0.0
-    for i in range(8):
-        e = h * (E1 * K[0, i] + E3 * K[2, i] + E4 * K[3, i] + E5 * K[4, i] + E6 * K[5, i] + E7 * K[6, i])
-        sc = atol + rtol * max(abs(y[i]), abs(ynew[i]))
-        s += (e / sc) ** 2
-    return math.sqrt(s / 8.0)
-
-
+# ---------------------------------------------------------------------------------------
+# modes: the initial choice, the expected event signs, the transition table
+# ---------------------------------------------------------------------------------------
 @njit(cache=True)
-def initial_modes(y, p, law, lp, reg):
+def initial_modes(y, m):
     """Contact and friction state implied by a state (stick when v_r = 0 and it can hold)."""
-    p = with_derived(p)
-    d_r = p[L0] + y[2] - y[1] - p[E] * y[3]
-    contact = 1 if d_r > 0.0 else 0
-    if d_r == 0.0 and (y[6] - y[5] - p[E] * y[7]) > 0.0:
+    p = with_derived(m.p)
+    dr = d_r(y, p)
+    contact = 1 if dr > 0.0 else 0
+    if dr == 0.0 and d_r_rate(y, p) > 0.0:
         contact = 1
-    v_r = p[V0] - y[4] - 0.5 * p[H] * y[7]
-    fstate = 1 if v_r > 0 else -1
-    if reg == SWITCH and contact == 1 and v_r == 0.0:
-        _, _, Fc, _ = forces(y, p, law, lp, reg, 0.0, 1, 1)
-        Fs = stick_force(y, p, Fc)
-        if abs(Fs) <= mu_of(law, lp, 0.0) * Fc:
-            fstate = 0
-        else:
-            fstate = 1 if Fs > 0 else -1
+    vr = v_r(y, p)
+    fstate = 1 if vr > 0 else -1
+    if m.reg == SWITCH and contact == 1 and vr == 0.0:
+        fstate = stick_or_slip(y, p, m.law, m.lp)
     return contact, fstate
 
 
 @njit(cache=True)
-def set_expected(y, p, law, lp, reg, eps, contact, fstate, gs):
+def set_expected(y, p, reg, contact, fstate, gs):
     """Expected signs of the event functions on entering a mode (0 = inactive)."""
     gs[0] = 1.0 if contact == 1 else -1.0
     gs[1] = 0.0
@@ -222,8 +273,7 @@ def set_expected(y, p, law, lp, reg, eps, contact, fstate, gs):
     gs[3] = 0.0
     if contact == 1:
         if reg == TANH:
-            v_r = p[V0] - y[4] - 0.5 * p[H] * y[7]
-            gs[1] = 1.0 if v_r >= 0.0 else -1.0
+            gs[1] = 1.0 if v_r(y, p) >= 0.0 else -1.0
         elif fstate == 0:
             gs[2] = 1.0
             gs[3] = 1.0
@@ -232,26 +282,100 @@ def set_expected(y, p, law, lp, reg, eps, contact, fstate, gs):
 
 
 @njit(cache=True)
-def select_initial_step(y, K, p, law, lp, reg, eps, contact, fstate, t_span, rtol, atol):
-    """Hairer, Norsett & Wanner II.4, as scipy does; f(y) is in row 0 of K, row 1 is scratch."""
+def apply_event(k, y, p, law, lp, contact, fstate):
+    """The mode transition at event function k (the state y is at the event): the new
+    (contact, fstate, event kind).  A stick puts y on v_r = 0 exactly."""
+    if k == 0:
+        if contact == 1:
+            return 0, fstate, SEPARATION
+        return 1, (1 if v_r(y, p) >= 0.0 else -1), RECONTACT
+    if k == 1:  # exact model: v_r reached 0 while slipping
+        fstate = stick_or_slip(y, p, law, lp)
+        if fstate == 0:
+            onto_stick(y, p)
+            return contact, 0, STICK
+        return contact, fstate, REVERSAL
+    # stick limit reached
+    return contact, (1 if k == 2 else -1), SLIP
+
+
+# ---------------------------------------------------------------------------------------
+# the Dormand-Prince step, its error and its dense output
+# ---------------------------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def dense(y0, h, Q, theta, out):
+    t2 = theta * theta
+    t3 = t2 * theta
+    t4 = t3 * theta
+    for i in range(N_STATE):
+        out[i] = y0[i] + h * (Q[i, 0] * theta + Q[i, 1] * t2 + Q[i, 2] * t3 + Q[i, 3] * t4)
+
+
+@njit(cache=True, inline="always")
+def dense_coeffs(ks, Q):
+    for i in range(N_STATE):
+        for j in range(4):
+            Q[i, j] = (ks[0, i] * P_DENSE[0, j] + ks[2, i] * P_DENSE[2, j] + ks[3, i] * P_DENSE[3, j]
+                       + ks[4, i] * P_DENSE[4, j] + ks[5, i] * P_DENSE[5, j] + ks[6, i] * P_DENSE[6, j])
+
+
+@njit(cache=True, inline="always")
+def err_norm(y, ynew, ks, h, rtol, atol):
+    s = 0.0
+    for i in range(N_STATE):
+        e = h * (E1 * ks[0, i] + E3 * ks[2, i] + E4 * ks[3, i] + E5 * ks[4, i] + E6 * ks[5, i] + E7 * ks[6, i])
+        sc = atol + rtol * max(abs(y[i]), abs(ynew[i]))
+        s += (e / sc) ** 2
+    return math.sqrt(s / 8.0)
+
+
+@njit(cache=True, inline="always")
+def reject_factor(err):
+    """Step-size factor after a rejected step (err > 1 or not finite)."""
+    if not math.isfinite(err):
+        return MIN_FACTOR
+    return max(MIN_FACTOR, SAFETY * err ** -0.2)
+
+
+@njit(cache=True, inline="always")
+def accept_factor(err, after_reject):
+    """Step-size factor after an accepted step; no growth right after a rejection."""
+    if err == 0.0:
+        fac = MAX_FACTOR
+    else:
+        fac = min(MAX_FACTOR, SAFETY * err ** -0.2)
+    if after_reject:
+        fac = min(1.0, fac)
+    return fac
+
+
+@njit(cache=True, inline="always")
+def step_underflow(h, t):
+    """The step no longer moves t by a resolvable amount."""
+    return h < 1e-14 * max(abs(t), 1e-300) or h < 1e-300
+
+
+@njit(cache=True)
+def select_initial_step(y, ks, p, law, lp, reg, eps, contact, fstate, t_span, rtol, atol):
+    """Hairer, Norsett & Wanner II.4, as scipy does; f(y) is in row 0 of ks, row 1 is scratch."""
     d0 = 0.0
     d1 = 0.0
-    for i in range(8):
+    for i in range(N_STATE):
         sc = atol + abs(y[i]) * rtol
         d0 += (y[i] / sc) ** 2
-        d1 += (K[0, i] / sc) ** 2
+        d1 += (ks[0, i] / sc) ** 2
     d0 = math.sqrt(d0 / 8)
     d1 = math.sqrt(d1 / 8)
     h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
     h0 = min(h0, t_span)
-    y1 = np.empty(8)
-    for i in range(8):
-        y1[i] = y[i] + h0 * K[0, i]
-    rhs(y1, p, law, lp, reg, eps, contact, fstate, K, 1)
+    y1 = np.empty(N_STATE)
+    for i in range(N_STATE):
+        y1[i] = y[i] + h0 * ks[0, i]
+    rhs(y1, p, law, lp, reg, eps, contact, fstate, ks, 1)
     d2 = 0.0
-    for i in range(8):
+    for i in range(N_STATE):
         sc = atol + abs(y[i]) * rtol
-        d2 += ((K[1, i] - K[0, i]) / sc) ** 2
+        d2 += ((ks[1, i] - ks[0, i]) / sc) ** 2
     d2 = math.sqrt(d2 / 8) / h0
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
@@ -261,87 +385,142 @@ def select_initial_step(y, K, p, law, lp, reg, eps, contact, fstate, t_span, rto
 
 
 @njit(cache=True, inline="always")
+def dp_step(y, h, p, law, lp, reg, eps, contact, fstate, ks, ytmp, ynew):
+    """One Dormand-Prince step from y (ks[0] = f(y)) of size h: fills ks[1:7] and ynew."""
+    for i in range(N_STATE):
+        ytmp[i] = y[i] + h * A21 * ks[0, i]
+    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, ks, 1)
+    for i in range(N_STATE):
+        ytmp[i] = y[i] + h * (A31 * ks[0, i] + A32 * ks[1, i])
+    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, ks, 2)
+    for i in range(N_STATE):
+        ytmp[i] = y[i] + h * (A41 * ks[0, i] + A42 * ks[1, i] + A43 * ks[2, i])
+    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, ks, 3)
+    for i in range(N_STATE):
+        ytmp[i] = y[i] + h * (A51 * ks[0, i] + A52 * ks[1, i] + A53 * ks[2, i] + A54 * ks[3, i])
+    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, ks, 4)
+    for i in range(N_STATE):
+        ytmp[i] = y[i] + h * (A61 * ks[0, i] + A62 * ks[1, i] + A63 * ks[2, i] + A64 * ks[3, i] + A65 * ks[4, i])
+    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, ks, 5)
+    for i in range(N_STATE):
+        ynew[i] = y[i] + h * (B1 * ks[0, i] + B3 * ks[2, i] + B4 * ks[3, i] + B5 * ks[4, i] + B6 * ks[5, i])
+    rhs(ynew, p, law, lp, reg, eps, contact, fstate, ks, 6)
+
+
+# ---------------------------------------------------------------------------------------
+# events and samples within an accepted step
+# ---------------------------------------------------------------------------------------
+@njit(cache=True)
+def locate(k, y, h, t, Q, p, law, lp, reg, eps, contact, fstate, g_old, g_new, gs, ytmp, g_c):
+    """Where in the step [t, t + h] (as theta in [0, 1]) event function k changes sign from
+    its expected sign gs[k]: the Illinois method on the dense output, to ~1e-15 s.  Returns
+    the end of the final bracket, on the side of the crossing."""
+    a = 0.0
+    b = 1.0
+    fa = g_old[k] if g_old[k] * gs[k] > 0.0 else gs[k] * 1e-300  # f(a) has the expected sign
+    fb = g_new[k]
+    side = 0
+    for _ in range(100):
+        c = (a * fb - b * fa) / (fb - fa)
+        if not (a < c < b):
+            c = 0.5 * (a + b)
+        dense(y, h, Q, c, ytmp)
+        event_values(ytmp, p, law, lp, reg, eps, contact, fstate, g_c)
+        gc = g_c[k]
+        if gc * gs[k] < 0.0:  # crossed: c is a new b
+            b = c
+            fb = gc
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        elif gc * gs[k] > 0.0:
+            a = c
+            fa = gc
+            if side == 1:
+                fb *= 0.5
+            side = 1
+        else:
+            b = c
+            break
+        if (b - a) * h <= 4e-16 * max(1.0, abs(t)) + 1e-18:
+            break
+    return b
+
+
+@njit(cache=True)
+def locate_events(y, h, t, Q, p, law, lp, reg, eps, contact, fstate, g_old, g_new, gs, theta, ytmp, g_c):
+    """theta[k] of each active event function that left its expected sign over the step (2.0
+    for the others), from the dense output Q.  Returns the one that crosses first (the lowest
+    index on a tie)."""
+    best = -1
+    for k in range(4):
+        theta[k] = 2.0
+        if gs[k] != 0.0 and g_new[k] * gs[k] < 0.0:
+            theta[k] = locate(k, y, h, t, Q, p, law, lp, reg, eps, contact, fstate, g_old, g_new, gs, ytmp, g_c)
+            if best < 0 or theta[k] < theta[best]:
+                best = k
+    return best
+
+
+@njit(cache=True, inline="always")
 def store_sample(ys, ds, ms, k, y, p, law, lp, reg, eps, contact, fstate):
     """Sample k: the state, the derived quantities (physical, clamped F_c) and the modes."""
-    for i in range(8):
+    for i in range(N_STATE):
         ys[k, i] = y[i]
-    d_r, v_r, Fc, Ff = forces(y, p, law, lp, reg, eps, contact, fstate, True)
-    ds[k, 0] = d_r
-    ds[k, 1] = v_r
-    ds[k, 2] = Fc
-    ds[k, 3] = Ff
+    dr, vr, Fc, Ff = forces(y, p, law, lp, reg, eps, contact, fstate, True)
+    ds[k, D_R] = dr
+    ds[k, V_R] = vr
+    ds[k, F_C] = Fc
+    ds[k, F_F] = Ff
     ms[k, 0] = contact
     ms[k, 1] = fstate
 
 
-@njit(cache=True, inline="always")
-def dp_step(y, h, p, law, lp, reg, eps, contact, fstate, K, ytmp, ynew):
-    """One Dormand-Prince step from y (K[0] = f(y)) of size h: fills K[1:7] and ynew."""
-    for i in range(8):
-        ytmp[i] = y[i] + h * A21 * K[0, i]
-    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K, 1)
-    for i in range(8):
-        ytmp[i] = y[i] + h * (A31 * K[0, i] + A32 * K[1, i])
-    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K, 2)
-    for i in range(8):
-        ytmp[i] = y[i] + h * (A41 * K[0, i] + A42 * K[1, i] + A43 * K[2, i])
-    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K, 3)
-    for i in range(8):
-        ytmp[i] = y[i] + h * (A51 * K[0, i] + A52 * K[1, i] + A53 * K[2, i] + A54 * K[3, i])
-    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K, 4)
-    for i in range(8):
-        ytmp[i] = y[i] + h * (A61 * K[0, i] + A62 * K[1, i] + A63 * K[2, i] + A64 * K[3, i] + A65 * K[4, i])
-    rhs(ytmp, p, law, lp, reg, eps, contact, fstate, K, 5)
-    for i in range(8):
-        ynew[i] = y[i] + h * (B1 * K[0, i] + B3 * K[2, i] + B4 * K[3, i] + B5 * K[4, i] + B6 * K[5, i])
-    rhs(ynew, p, law, lp, reg, eps, contact, fstate, K, 6)
-
-
 @njit(cache=True)
-def integrate(y0, contact, fstate, t0, t1, p, law, lp, reg, eps, rtol, atol, h_init, max_steps,
-              t_out, max_events, blowup):
-    """Integrate from t0 to t1.  Samples the state at the times t_out (ascending, within
-    [t0, t1]).  Returns (status, t, y, contact, fstate, h, n_accepted, n_rejected, n_rhs,
-    samples y (n, 8), derived (n, 4: d_r, v_r, F_c, F_f), sample modes (n, 2), n_samples,
-    event times, event kinds, n_events)."""
-    p = with_derived(p)
-    n_out = t_out.shape[0]
-    ys = np.empty((n_out, 8))
-    ds = np.empty((n_out, 4))
-    ms = np.empty((n_out, 2), dtype=np.int8)
-    ev_t = np.empty(max_events)
-    ev_k = np.empty(max_events, dtype=np.int8)
-    n_ev = 0
-    k_out = 0
+def record_event(ev_t, ev_k, ev_c, ev_f, n, t, kind, contact, friction):
+    ev_t[n] = t
+    ev_k[n] = kind
+    ev_c[n] = contact
+    ev_f[n] = friction
 
-    y = y0.copy()
-    ynew = np.empty(8)
-    ytmp = np.empty(8)
-    K = np.empty((7, 8))
-    Q = np.empty((8, 4))
-    g_old = np.empty(4)
-    g_new = np.empty(4)
-    g_c = np.empty(4)
-    gs = np.empty(4)
+
+# ---------------------------------------------------------------------------------------
+# the integrator
+# ---------------------------------------------------------------------------------------
+@njit(cache=True)
+def integrate(y0, contact, fstate, t0, t1, model, control, t_out):
+    """Integrate the `Model` from (y0, contact, fstate) at t0 to t1 with the `Control`
+    settings, sampling the state at the times t_out (ascending, within [t0, t1]).  Returns an
+    `Integration`; its events carry the contact and friction state after each event (the
+    friction state: +1/-1 slipping with v_r > 0/< 0, 0 sticking; for tanh the slip direction;
+    at a separation the state the pad left the disc in)."""
+    # the model's fields as locals, and the per-step work written out here (module docstring)
+    p, law, lp, reg, eps = with_derived(model.p), model.law, model.lp, model.reg, model.eps
+    rtol, atol, max_steps, max_events, blowup = (control.rtol, control.atol, control.max_steps, control.max_events,
+                                                 control.blowup)
+    n_out = t_out.shape[0]
+    ys, ds, ms = np.empty((n_out, N_STATE)), np.empty((n_out, 4)), np.empty((n_out, 2), dtype=np.int8)
+    ev_t, ev_k = np.empty(max_events), np.empty(max_events, dtype=np.int8)
+    ev_c, ev_f = np.empty(max_events, dtype=np.int8), np.empty(max_events, dtype=np.int8)
+    y, ynew, ytmp = y0.copy(), np.empty(N_STATE), np.empty(N_STATE)
+    ks, Q = np.empty((7, N_STATE)), np.empty((N_STATE, 4))
+    g_old, g_new, g_c, gs, theta = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
 
     t = t0
-    rhs(y, p, law, lp, reg, eps, contact, fstate, K, 0)
+    rhs(y, p, law, lp, reg, eps, contact, fstate, ks, 0)
     n_rhs = 1
-    set_expected(y, p, law, lp, reg, eps, contact, fstate, gs)
+    set_expected(y, p, reg, contact, fstate, gs)
     event_values(y, p, law, lp, reg, eps, contact, fstate, g_old)
-
-    # samples at t0 itself
-    while k_out < n_out and t_out[k_out] <= t0:
+    k_out = 0
+    while k_out < n_out and t_out[k_out] <= t0:  # samples at t0 itself
         store_sample(ys, ds, ms, k_out, y, p, law, lp, reg, eps, contact, fstate)
         k_out += 1
-
-    if h_init > 0:
-        h = min(h_init, t1 - t0)
+    if control.h_init > 0:
+        h = min(control.h_init, t1 - t0)
     else:
-        h = select_initial_step(y, K, p, law, lp, reg, eps, contact, fstate, t1 - t0, rtol, atol)
+        h = select_initial_step(y, ks, p, law, lp, reg, eps, contact, fstate, t1 - t0, rtol, atol)
         n_rhs += 1
-    n_acc = 0
-    n_rej = 0
+    n_acc, n_rej, n_ev = 0, 0, 0
     status = OK
     step_rejected = False
 
@@ -349,170 +528,80 @@ def integrate(y0, contact, fstate, t0, t1, p, law, lp, reg, eps, rtol, atol, h_i
         if n_acc + n_rej >= max_steps:
             status = MAX_STEPS
             break
-        if h < 1e-14 * max(abs(t), 1e-300) or h < 1e-300:
+        if step_underflow(h, t):
             status = STEP_UNDERFLOW
             break
         if t + h > t1:
             h = t1 - t
-        dp_step(y, h, p, law, lp, reg, eps, contact, fstate, K, ytmp, ynew)
+        dp_step(y, h, p, law, lp, reg, eps, contact, fstate, ks, ytmp, ynew)
         n_rhs += 6
-        err = err_norm(y, ynew, K, h, rtol, atol)
+        err = err_norm(y, ynew, ks, h, rtol, atol)
         if not (err <= 1.0):
-            if not math.isfinite(err):
-                fac = MIN_FACTOR
-            else:
-                fac = max(MIN_FACTOR, SAFETY * err ** -0.2)
-            h *= fac
+            h *= reject_factor(err)
             n_rej += 1
             step_rejected = True
             continue
         n_acc += 1
-        if err == 0.0:
-            fac = MAX_FACTOR
-        else:
-            fac = min(MAX_FACTOR, SAFETY * err ** -0.2)
-        if step_rejected:
-            fac = min(1.0, fac)
+        fac = accept_factor(err, step_rejected)
         step_rejected = False
 
-        # --- dense output (only for steps that sample or locate an event) and events ---
-        have_q = False
         event_values(ynew, p, law, lp, reg, eps, contact, fstate, g_new)
-        best = -1
-        best_theta = 2.0
+        have_q = False  # the dense output is computed only for steps that locate or sample
         for k in range(4):
-            if gs[k] == 0.0 or g_new[k] * gs[k] >= 0.0:
-                continue
-            if not have_q:
-                dense_coeffs(K, Q)
+            if gs[k] != 0.0 and g_new[k] * gs[k] < 0.0:
                 have_q = True
-            # Illinois on theta in [0, 1]; f(a) has the expected sign, f(b) the other
-            a = 0.0
-            b = 1.0
-            fa = g_old[k] if g_old[k] * gs[k] > 0.0 else gs[k] * 1e-300
-            fb = g_new[k]
-            side = 0
-            for _ in range(100):
-                c = (a * fb - b * fa) / (fb - fa)
-                if not (a < c < b):
-                    c = 0.5 * (a + b)
-                dense(y, h, Q, c, ytmp)
-                event_values(ytmp, p, law, lp, reg, eps, contact, fstate, g_c)
-                fc = g_c[k]
-                if fc * gs[k] < 0.0:  # crossed: c is a new b
-                    b = c
-                    fb = fc
-                    if side == -1:
-                        fa *= 0.5
-                    side = -1
-                elif fc * gs[k] > 0.0:
-                    a = c
-                    fa = fc
-                    if side == 1:
-                        fb *= 0.5
-                    side = 1
-                else:
-                    b = c
-                    break
-                if (b - a) * h <= 4e-16 * max(1.0, abs(t)) + 1e-18:
-                    break
-            if b < best_theta:
-                best_theta = b
-                best = k
-
-        # record-only reversal (tanh) when nothing switches before it
-        if best == 1 and reg == TANH:
+        best = -1
+        if have_q:
+            dense_coeffs(ks, Q)
+            best = locate_events(y, h, t, Q, p, law, lp, reg, eps, contact, fstate, g_old, g_new, gs, theta, ytmp, g_c)
+        if best == 1 and reg == TANH:  # a reversal of the tanh model is recorded, not a switch
             if n_ev >= max_events:
                 status = TOO_MANY_EVENTS
                 break
-            ev_t[n_ev] = t + best_theta * h
-            ev_k[n_ev] = REVERSAL
-            n_ev += 1
             gs[1] = -gs[1]
-            best = -1
-            if gs[0] * g_new[0] < 0.0:  # a contact event later in the same step
-                # locate it on the next pass: retry the step boundary logic by bisection
-                a = best_theta
-                b = 1.0
-                fa = gs[0] * 1e-300
-                fb = g_new[0]
-                for _ in range(200):
-                    c = 0.5 * (a + b)
-                    dense(y, h, Q, c, ytmp)
-                    event_values(ytmp, p, law, lp, reg, eps, contact, fstate, g_c)
-                    if g_c[0] * gs[0] < 0.0:
-                        b = c
-                    else:
-                        a = c
-                    if (b - a) * h <= 4e-16 * max(1.0, abs(t)) + 1e-18:
-                        break
-                best = 0
-                best_theta = b
-
-        t_b = t + h if best < 0 else t + best_theta * h
-        if best >= 0 and best_theta >= 1.0:
-            t_b = t + h
-        # samples in (t, t_b]
-        if k_out < n_out and t_out[k_out] <= t_b and not have_q:
-            dense_coeffs(K, Q)
-            have_q = True
-        while k_out < n_out and t_out[k_out] <= t_b:
-            th = (t_out[k_out] - t) / h
-            dense(y, h, Q, th, ytmp)
-            store_sample(ys, ds, ms, k_out, ytmp, p, law, lp, reg, eps, contact, fstate)
-            k_out += 1
+            record_event(ev_t, ev_k, ev_c, ev_f, n_ev, t + theta[1] * h, REVERSAL, contact, int(gs[1]))
+            n_ev += 1
+            best = 0 if theta[0] <= 1.0 else -1  # a contact event later in the same step
+        t_b = t + h if (best < 0 or theta[best] >= 1.0) else t + theta[best] * h
+        if k_out < n_out and t_out[k_out] <= t_b:  # the samples in (t, t_b]
+            if not have_q:
+                dense_coeffs(ks, Q)
+            while k_out < n_out and t_out[k_out] <= t_b:
+                dense(y, h, Q, (t_out[k_out] - t) / h, ytmp)
+                store_sample(ys, ds, ms, k_out, ytmp, p, law, lp, reg, eps, contact, fstate)
+                k_out += 1
 
         if best < 0:
             t = t + h
-            for i in range(8):
+            for i in range(N_STATE):
                 y[i] = ynew[i]
-                K[0, i] = K[6, i]
+                ks[0, i] = ks[6, i]
             for k in range(4):
                 g_old[k] = g_new[k]
         else:
             # the state at the event from a fresh step of the cut length (5th order, not the
             # 4th-order interpolant), so that each switch adds no more than one step's error
             if t_b > t:
-                dp_step(y, t_b - t, p, law, lp, reg, eps, contact, fstate, K, ytmp, ynew)
+                dp_step(y, t_b - t, p, law, lp, reg, eps, contact, fstate, ks, ytmp, ynew)
                 n_rhs += 6
-                for i in range(8):
+                for i in range(N_STATE):
                     y[i] = ynew[i]
             t = t_b
             if n_ev >= max_events:
                 status = TOO_MANY_EVENTS
                 break
-            ev_t[n_ev] = t
-            if best == 0:
-                if contact == 1:
-                    contact = 0
-                    ev_k[n_ev] = SEPARATION
-                else:
-                    contact = 1
-                    ev_k[n_ev] = RECONTACT
-                    v_r = p[V0] - y[4] - 0.5 * p[H] * y[7]
-                    fstate = 1 if v_r >= 0.0 else -1
-            elif best == 1:  # exact model: v_r reached 0 while slipping
-                _, _, Fc, _ = forces(y, p, law, lp, reg, eps, contact, fstate)
-                Fs = stick_force(y, p, Fc)
-                if abs(Fs) <= mu_of(law, lp, 0.0) * Fc:
-                    fstate = 0
-                    y[4] = p[V0] - 0.5 * p[H] * y[7]  # put the state on v_r = 0 exactly
-                    ev_k[n_ev] = STICK
-                else:
-                    fstate = 1 if Fs > 0.0 else -1
-                    ev_k[n_ev] = REVERSAL
-            else:  # stick limit reached
-                fstate = 1 if best == 2 else -1
-                ev_k[n_ev] = SLIP
+            slip = int(gs[1])  # tanh: the slip direction in contact
+            contact, fstate, kind = apply_event(best, y, p, law, lp, contact, fstate)
+            record_event(ev_t, ev_k, ev_c, ev_f, n_ev, t, kind, contact,
+                         slip if (reg == TANH and kind == SEPARATION) else fstate)
             n_ev += 1
-            set_expected(y, p, law, lp, reg, eps, contact, fstate, gs)
-            rhs(y, p, law, lp, reg, eps, contact, fstate, K, 0)
+            set_expected(y, p, reg, contact, fstate, gs)
+            rhs(y, p, law, lp, reg, eps, contact, fstate, ks, 0)
             n_rhs += 1
             event_values(y, p, law, lp, reg, eps, contact, fstate, g_old)
 
-        # blow-up guard
-        bad = False
-        for i in range(8):
+        bad = False  # the blow-up guard: a non-finite state or a displacement beyond the physical range
+        for i in range(N_STATE):
             if not math.isfinite(y[i]):
                 bad = True
         for i in range(4):
@@ -523,5 +612,5 @@ def integrate(y0, contact, fstate, t0, t1, p, law, lp, reg, eps, rtol, atol, h_i
             break
         h *= fac
 
-    return (status, t, y, contact, fstate, h, n_acc, n_rej, n_rhs,
-            ys, ds, ms, k_out, ev_t, ev_k, n_ev)
+    return Integration(status, t, y, contact, fstate, h, n_acc, n_rej, n_rhs, ys[:k_out], ds[:k_out], ms[:k_out],
+                       ev_t[:n_ev].copy(), ev_k[:n_ev].copy(), ev_c[:n_ev].copy(), ev_f[:n_ev].copy())

@@ -200,17 +200,17 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
     def flow(s, ta, tb):
         y, c, f, h = s
         # a segment is short: 1e5 events are ample (the event buffer is allocated per call)
-        r = _core.integrate(y, c, f, ta, tb, pa, law.law_id, lp, reg, float(o.epsilon), rtol,
-                            atol, h, int(o.max_steps), empty, min(int(o.max_events), 100_000), blowup)
-        if r[0] != _core.OK:
-            return _core.STATUS_NAMES[r[0]]
-        return (r[2].copy(), int(r[3]), int(r[4]), float(r[5]))
+        r = _core.integrate(y, c, f, ta, tb, _core.Model(pa, law.law_id, lp, reg, float(o.epsilon)),
+                            _core.Control(rtol, atol, h, int(o.max_steps), min(int(o.max_events), 100_000), blowup), empty)
+        if r.status != _core.OK:
+            return _core.STATUS_NAMES[r.status]
+        return (r.y.copy(), int(r.contact), int(r.fstate), float(r.h))
 
     def with_vec(s, v):
         y, c, f, h = s
         v = v.copy()
         if f == 0 and reg == _core.SWITCH:  # stay on the stick manifold v_r = 0
-            v[4] = p.v0 - 0.5 * p.h * v[7]
+            _core.onto_stick(v, pa)
         return (v, c, f, h)
 
     return benettin(flow, lambda s: s[0], with_vec, state0, t_start, float(res.t[-1]), t_renorm,

@@ -14,11 +14,10 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any, Callable, Mapping
 
+from ._layout import STATE_NAMES, STATE_UNITS
 from ._params import ParameterError
 
 REGULARIZATIONS = ("tanh", "switch")
-STATE_NAMES = ("x1", "x2", "x3", "theta", "dx1", "dx2", "dx3", "dtheta")
-STATE_UNITS = ("m", "m", "m", "rad", "m/s", "m/s", "m/s", "rad/s")
 MAX_SAMPLES = 50_000_000  # samples a run may keep (t_end * output_rate): ~5 GB of states
 
 

@@ -9,21 +9,21 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import _core
+from ._layout import DERIVED_NAMES, DERIVED_UNITS, STATE_NAMES, STATE_UNITS
 from ._linear import linearise
-from ._options import REGULARIZATIONS, STATE_NAMES, STATE_UNITS, SolverOptions, TransientSpec
+from ._options import REGULARIZATIONS, SolverOptions, TransientSpec
 from ._params import Params, ParameterError
-
-DERIVED_NAMES = ("d_r", "v_r", "F_c", "F_f")
-DERIVED_UNITS = ("m", "m/s", "N", "N")
 
 
 @dataclass(frozen=True)
 class Events:
-    t: np.ndarray
-    kind: np.ndarray  # str
-
-    def of(self, kind: str) -> np.ndarray:
-        return self.t[self.kind == kind]
+    """The events of a run in time order, each with the modes it leaves the model in."""
+    t: np.ndarray  # (n,) s
+    kind: np.ndarray  # (n,) str, one of _core.EVENT_NAMES
+    contact: np.ndarray  # (n,) int8: 1 in contact after the event
+    # (n,) int8: friction state after the event, +1/-1 slipping with v_r > 0/< 0, 0 sticking
+    # (tanh: the slip direction); at a separation, the state the pad left the disc in
+    friction: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,6 @@ class TransientResult:
     x_eq: np.ndarray  # (4,) static equilibrium
     y0: np.ndarray
     final_state: np.ndarray
-    final_modes: tuple[int, int]
     params: Params = field(repr=False)
     law: Any = field(repr=False)
     options: SolverOptions = field(repr=False)
@@ -66,11 +65,6 @@ def equilibrium_state(p: Params, law) -> np.ndarray:
     if not bool(lin.in_contact):
         raise ParameterError("l0", p.l0, "large enough that the pad is in contact at equilibrium")
     return np.concatenate([np.asarray(lin.x_eq, float), np.zeros(4)])
-
-
-def initial_state(p: Params, law, initial: Mapping[str, float] | None = None) -> np.ndarray:
-    """The static equilibrium plus offsets {state name: value}."""
-    return _offset(equilibrium_state(p, law), initial)
 
 
 def _offset(eq: np.ndarray, initial: Mapping[str, float] | None) -> np.ndarray:
@@ -100,25 +94,22 @@ def simulate(p: Params, law, options: SolverOptions = SolverOptions(), *,
     eq = equilibrium_state(p, law)
     x_eq = eq[:4]
     y_start = _offset(eq, initial) if y0 is None else np.asarray(y0, float).copy()
-    pa = p.as_array()
-    lp = law.core_coeffs()
-    reg = _core.TANH if o.regularization == "tanh" else _core.SWITCH
+    model = _core.Model(p.as_array(), law.law_id, law.core_coeffs(),
+                        _core.TANH if o.regularization == "tanh" else _core.SWITCH, float(o.epsilon))
     n_out = o.n_samples
     t_out = np.arange(n_out) / o.output_rate
     blowup = 1e4 * float(p.l0)
-    contact, fstate = _core.initial_modes(y_start, pa, law.law_id, lp, reg)
+    control = _core.Control(float(o.rtol), float(o.atol), -1.0, int(o.max_steps), int(o.max_events), blowup)
+    contact, fstate = _core.initial_modes(y_start, model)
     t0 = time.perf_counter()
-    r = _core.integrate(y_start, contact, fstate, 0.0, float(o.t_end), pa, law.law_id, lp, reg,
-                        float(o.epsilon), float(o.rtol), float(o.atol), -1.0, int(o.max_steps),
-                        t_out, int(o.max_events), blowup)
+    r = _core.integrate(y_start, contact, fstate, 0.0, float(o.t_end), model, control, t_out)
     wall = time.perf_counter() - t0
-    (status, t_fin, y_fin, c_fin, f_fin, _h, n_acc, n_rej, n_rhs, ys, ds, ms, k_out, ev_t, ev_k, n_ev) = r
-    sname = _core.STATUS_NAMES[status]
-    msg = "" if status == _core.OK else _MESSAGES[sname].format(
-        max_steps=o.max_steps, t=t_fin, blowup=blowup, max_events=o.max_events)
-    kinds = np.array(_core.EVENT_NAMES, dtype=object)[ev_k[:n_ev]] if n_ev else np.array([], dtype=object)
+    sname = _core.STATUS_NAMES[r.status]
+    msg = "" if r.status == _core.OK else _MESSAGES[sname].format(
+        max_steps=o.max_steps, t=r.t, blowup=blowup, max_events=o.max_events)
+    kinds = np.array(_core.EVENT_NAMES, dtype=object)[r.event_kind] if len(r.event_kind) else np.array([], dtype=object)
     return TransientResult(
-        t=t_out[:k_out], y=ys[:k_out], derived=ds[:k_out], contact=ms[:k_out, 0], fstate=ms[:k_out, 1],
-        events=Events(ev_t[:n_ev].copy(), kinds), status=sname, message=msg, steps=int(n_acc),
-        rejected=int(n_rej), rhs_evals=int(n_rhs), wall_s=wall, x_eq=x_eq, y0=y_start,
-        final_state=y_fin.copy(), final_modes=(int(c_fin), int(f_fin)), params=p, law=law, options=o)
+        t=t_out[:len(r.samples)], y=r.samples, derived=r.derived, contact=r.modes[:, 0], fstate=r.modes[:, 1],
+        events=Events(r.event_t, kinds, r.event_contact, r.event_friction), status=sname, message=msg,
+        steps=int(r.steps), rejected=int(r.rejected), rhs_evals=int(r.rhs_evals), wall_s=wall, x_eq=x_eq,
+        y0=y_start, final_state=r.y.copy(), params=p, law=law, options=o)

@@ -61,7 +61,7 @@ def test_equilibrium_solves_eq6_and_nonlinear_rhs_vanishes():
             assert lin.in_contact and lin.F_c > 0
             # the nonlinear Eq. (1)-(2) in the slip state is at rest there
             y = np.concatenate([lin.x_eq, np.zeros(4)])
-            dy = _core.rhs_value(y, pr["params"].as_array(), law.law_id, law.core_coeffs(), 1, 0.0, 1, 1)
+            dy = _core.rhs_value(y, _core.Model(pr["params"].as_array(), law.law_id, law.core_coeffs(), _core.SWITCH, 0.0), 1, 1)
             acc_scale = pr["params"].k_c * pr["params"].l0 / pr["params"].m_p
             assert np.max(np.abs(dy)) < 1e-9 * acc_scale
 
@@ -70,14 +70,14 @@ def numerical_jacobian(p, law, reg, eps):
     """Central differences of the compiled nonlinear right-hand side at the equilibrium."""
     lin = s.linearise(p, law)
     y = np.concatenate([lin.x_eq, np.zeros(4)])
-    pa = p.as_array()
+    model = _core.Model(p.as_array(), law.law_id, law.core_coeffs(), reg, eps)
     J = np.zeros((8, 8))
     for j in range(8):
         hstep = 1e-7 * (p.l0 if j < 4 else 1e-2)
         yp, ym = y.copy(), y.copy()
         yp[j] += hstep
         ym[j] -= hstep
-        f = lambda z: _core.rhs_value(z, pa, law.law_id, law.core_coeffs(), reg, eps, 1, 1)
+        f = lambda z: _core.rhs_value(z, model, 1, 1)
         J[:, j] = (f(yp) - f(ym)) / (2 * hstep)
     return J
 
