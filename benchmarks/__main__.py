@@ -257,14 +257,16 @@ def bench_pipeline(quick: bool) -> dict:
         for workers in (1, 2):
             (d / f"tr{workers}.toml").write_text(TR_STUDY.format(offsets=offsets, t_end=t_end, rec="true").replace(
                 "bench-dask", f"bench-dask-{workers}"))
-            w, _, err = run_cli(["run", str(d / f"tr{workers}.toml"), "--results", str(res), "--workers", str(workers), "--quiet"])
+            # a results folder per worker count: one run store would hand the second study the first's runs
+            w, _, err = run_cli(["run", str(d / f"tr{workers}.toml"), "--results", str(res / f"w{workers}"),
+                                 "--workers", str(workers), "--quiet"])
             walls[workers] = w
-            phases[workers] = json.loads((res / f"bench-dask-{workers}" / "manifest.json").read_text())["compute_s"]
+            phases[workers] = json.loads((res / f"w{workers}" / f"bench-dask-{workers}" / "manifest.json").read_text())["compute_s"]
         import pandas as pd
-        tr = pd.read_parquet(res / "bench-dask-2" / "transient.parquet")
+        tr = pd.read_parquet(res / "w2" / "bench-dask-2" / "transient.parquet")
         solver = float(tr["solver_wall_s"].sum())
         task = float(tr["wall_s"].sum())
-        w_cached, _, _ = run_cli(["run", str(d / "tr2.toml"), "--results", str(res), "--quiet"])
+        w_cached, _, _ = run_cli(["run", str(d / "tr2.toml"), "--results", str(res / "w2"), "--quiet"])
         out["dask"] = {"runs": nrun, "t_end_s": t_end, "wall_1_worker_s": walls[1], "wall_2_workers_s": walls[2],
                        "speedup_2_over_1": walls[1] / walls[2], "compute_1_worker_s": phases[1],
                        "compute_2_workers_s": phases[2], "compute_speedup_2_over_1": phases[1] / phases[2],
@@ -301,9 +303,10 @@ def bench_pipeline(quick: bool) -> dict:
             from pipeline.study import TransientRun
             p = squeal.preset('paper-fig8')['params']
             run = TransientRun('mem', 'coulomb', {{**p.as_dict(), 'mu': 0.4}},
-                               {{'t_end': {0.05 if quick else 1.0}, 'output_rate': 50000.0, 'rtol': 1e-8, 'atol': 1e-12,
-                                 'regularization': 'tanh', 'epsilon': 1e4, 'transient_fraction': 0.5, 'lyapunov': True,
-                                 'max_steps': 50000000, 'initial': {{'x2': 4.6e-5}}}})
+                               squeal.TransientSpec(t_end={0.05 if quick else 1.0}, output_rate=50000.0, rtol=1e-8,
+                                                    atol=1e-12, regularization='tanh', epsilon=1e4,
+                                                    transient_fraction=0.5, lyapunov=True, max_steps=50000000,
+                                                    initial={{'x2': 4.6e-5}}))
             tasks.transient_task('mem', run, True)
         """) + hwm
         base = subprocess.run([sys.executable, "-c", "import squeal\n" + hwm], capture_output=True, text=True).stdout.strip()
