@@ -276,30 +276,25 @@ def _contact_changes(res: squeal.TransientResult) -> tuple[np.ndarray, np.ndarra
 
 
 def log_state(rec, res: squeal.TransientResult) -> None:
-    """`state/contact` and `state/friction`: state lanes at the exact event times.
-
-    The slip direction after a friction event is read from the next sample's v_r: the
-    solver returns event kinds only.  When the result carries the friction state after each
-    event, only `_friction_states` changes."""
-    ev_t = np.asarray(res.events.t, float)
-    kinds = np.asarray(res.events.kind).astype(str)
+    """`state/contact` and `state/friction`: state lanes at the exact event times, the
+    friction state after an event as the solver returns it with the event."""
     is_c = _contact_events(res)
     c_t, c = _contact_changes(res)
     rec.send_columns(STATE_CONTACT, indexes=[_times(c_t)],
                      columns=rr.StateChange.columns(state=np.where(c, "contact", "separated").tolist()))
-    f_t, f_s = _friction_states(res, ev_t[~is_c], kinds[~is_c])
+    f_t, f_s = _friction_states(res, ~is_c)
     rec.send_columns(STATE_FRICTION, indexes=[_times(f_t)],
                      columns=rr.StateChange.columns(state=f_s))
 
 
-def _friction_states(res: squeal.TransientResult, ev_t: np.ndarray, kinds: np.ndarray) -> tuple[np.ndarray, list[str]]:
-    """Friction state at t = 0 and after each friction event: stick, or the slip direction
-    read from the next sample's v_r."""
+def _friction_states(res: squeal.TransientResult, friction_events: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Friction state at t = 0 and after each friction event (the mask `friction_events`), as
+    the solver reports it with the event."""
+    name = {1: "slip+", -1: "slip-", 0: "stick"}
     exact = res.options.regularization == "switch"
-    first = {1: "slip+", -1: "slip-", 0: "stick"}[int(res.fstate[0])] if exact else ("slip+" if res["v_r"][0] >= 0 else "slip-")
-    i = np.minimum(np.searchsorted(res.t, ev_t) + 1, len(res.t) - 1)
-    after = np.where(kinds == "stick", "stick", np.where(res["v_r"][i] >= 0, "slip+", "slip-"))
-    return np.r_[0.0, ev_t], [first, *after.tolist()]
+    first = name[int(res.fstate[0])] if exact else ("slip+" if res["v_r"][0] >= 0 else "slip-")
+    after = [name[int(f)] for f in res.events.friction[friction_events]]
+    return np.r_[0.0, np.asarray(res.events.t, float)[friction_events]], [first, *after]
 
 
 def log_events(rec, res: squeal.TransientResult) -> None:
