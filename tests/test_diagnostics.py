@@ -134,7 +134,7 @@ def test_linear_fig11_run_reads_zero_at_the_lyapunov_tolerances():
     r = s.simulate(s.preset("paper-fig11")["params"], s.Coulomb(0.4), s.SolverOptions(t_end=2.0, output_rate=50000),
                    initial={"x2": 2.2e-5})
     ly = s.lyapunov_exponent(r)
-    assert r.events.of("separation").size == 0
+    assert not np.any(r.events.kind == "separation")
     assert abs(ly.exponent) < 2 * ly.stderr and ly.stderr < 1
 
 
