@@ -345,6 +345,57 @@ def bench_recording(quick: bool) -> dict:
             "rrd_bytes_per_sim_s": float(np.median([x["rrd_bytes_per_sim_s"] for x in rows]))}
 
 
+def bench_client(quick: bool) -> dict:
+    """The client's own cost per finished task (issue 10, target 6): a synthetic stream of
+    real task results (one transient run of the Fig. 8 set with its recording, one CEA chunk of
+    1000 points with its onsets) fed to the functions that journal them, as run_plan does,
+    without Dask; the final merge of the journal timed apart."""
+    import dataclasses
+    import tempfile
+    from pipeline import execute, tasks
+    from pipeline.store import RunStore
+    from pipeline.study import load_study, transient_runs
+    st = load_study(ROOT / "studies" / "paper" / "fig08-contact-loss.toml")
+    run = transient_runs(st)[3]
+    run = dataclasses.replace(run, spec=dataclasses.replace(run.spec, t_end=0.05, lyapunov=False))
+    out = tasks.transient_task("bench", run, True)
+    p = squeal.preset("paper-cea")["params"]
+    mu = np.linspace(0.0, 0.8, 1000)
+    cols = {k: np.full(1000, float(getattr(p, k))) for k in squeal.NAMES}
+    cols["mu"] = mu
+    rid = np.array([f"c{i:06d}" for i in range(1000)], dtype=object)
+    cea_out = tasks.cea_task("coulomb", cols, rid, np.array(["line0"], dtype=object), "mu", 1000, True)
+
+    class Quiet:
+        def failure(self, *a):
+            pass
+    n_runs, n_chunks = (20, 3) if quick else (300, 20)
+    with tempfile.TemporaryDirectory() as d:
+        runs = RunStore(d, tasks.UNITS)
+        counts = execute.Counts()
+        t0 = time.perf_counter()
+        for i in range(n_runs):
+            r = dataclasses.replace(run, run_id=f"r{i:06d}")
+            o = {"row": {**out["row"], "run_id": r.run_id}, "events": out["events"].assign(run_id=r.run_id),
+                 "rrd": out["rrd"]}
+            execute._transient_done(runs, r, o, None, counts, Quiet())
+        per_run = (time.perf_counter() - t0) / n_runs
+        t0 = time.perf_counter()
+        runs.flush()
+        flush_runs = time.perf_counter() - t0
+        from pipeline.plan import CEAChunk
+        t0 = time.perf_counter()
+        for i in range(n_chunks):
+            execute._cea_done(runs, CEAChunk(i, 0, 1000, False, f"k{i}"), cea_out, None, counts, Quiet())
+        per_chunk = (time.perf_counter() - t0) / n_chunks
+        t0 = time.perf_counter()
+        runs.flush()
+        flush_cea = time.perf_counter() - t0
+    return {"runs": n_runs, "client_s_per_transient_run": per_run, "rrd_bytes": len(out["rrd"]),
+            "merge_s_for_runs": flush_runs, "chunks_of_1000_points": n_chunks,
+            "client_s_per_1000_cea_points": per_chunk, "merge_s_for_chunks": flush_cea}
+
+
 def fmt_table(r: dict) -> str:
     L = [f"machine: {r['machine']['cpu']}, {r['machine']['cores']} cores, Python {r['machine']['python']}, "
          f"numba {r['machine']['numba']}, numpy {r['machine']['numpy']} ({r['machine']['date']})", ""]
@@ -370,6 +421,12 @@ def fmt_table(r: dict) -> str:
         for x in rc["runs"]:
             L.append(f"| initial x2 offset {x['x2_offset']:.3g} m | {x['events']} | {1e3 * x['solver_s']:.1f} ms | "
                      f"{1e3 * x['recording_s']:.1f} ms | {x['recording_over_solver']:.2f} | {x['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |")
+    if "client" in r:
+        c = r["client"]
+        L += ["", "| client's own cost per finished task (synthetic stream, no Dask) | value | target |", "|---|---|---|",
+              f"| a transient run: its recording ({c['rrd_bytes'] / 1e6:.2f} MB), row, events, digests journaled | {1e3 * c['client_s_per_transient_run']:.1f} ms | 5 ms |",
+              f"| 1000 CEA points of a chunk: rows, onsets, lines journaled | {1e3 * c['client_s_per_1000_cea_points']:.1f} ms | 2 ms |",
+              f"| merging the journal: {c['runs']} runs / {c['chunks_of_1000_points']} chunks | {c['merge_s_for_runs']:.2f} / {c['merge_s_for_chunks']:.2f} s | |"]
     if "pipeline" in r:
         pp = r["pipeline"]
         m, dk, lg, mem = pp["cea_map"], pp["dask"], pp["logging"], pp["memory"]
@@ -395,7 +452,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
     r = {"quick": a.quick, "machine": machine(), "transient": bench_transient(a.quick), "cea": bench_cea(a.quick),
-         "recording": bench_recording(a.quick)}
+         "recording": bench_recording(a.quick), "client": bench_client(a.quick)}
     if not a.no_pipeline:
         r["pipeline"] = bench_pipeline(a.quick)
     r["total_s"] = time.perf_counter() - t0

@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass, field
 
 import pandas as pd
+import pyarrow as pa
 from dask.distributed import Client, LocalCluster, as_completed
 from distributed.security import Security
 
@@ -237,7 +238,7 @@ def _transient_done(runs, run, out, err, counts: Counts, progress: Progress) -> 
     if out["rrd"] is not None:  # the recording first: a row in the store means its recording is too
         runs.write_recording(run.run_id, out["rrd"])
     runs.add("events", out["events"])
-    runs.add("transient", pd.DataFrame([row]))
+    runs.add("transient", pa.Table.from_pylist([row]))  # a row: cheaper than a DataFrame
     if row["status"] == "ok":
         counts.done += 1
     else:

@@ -9,7 +9,7 @@ Layout of a results root (default results/):
                                          by the sweep line's line_id)
     recordings.parquet                   run_id, sha256, bytes of every recording
     checksums.json                       the sha256 of each table (what a reader verifies)
-    parts/<table>/<time>-<id>-<sha256>.parquet
+    parts/<table>/<time>-<id>-<sha256>.arrow
                                          rows of finished tasks not yet merged (a journal;
                                          each part named by its own digest)
     recordings/<run_id>.rrd              every recording
@@ -45,6 +45,7 @@ from typing import Iterable
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 TABLES = ("cea", "transient", "events", "onsets")  # a study's tables
@@ -94,30 +95,30 @@ def remove_stale_tmp(folder: Path, older_than_s: float = 0.0) -> None:
                 t.unlink()
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> str:
-    """Write `data` to `path` atomically; returns its sha256."""
+def atomic_write_bytes(path: Path, data: bytes, durable: bool = True) -> str:
+    """Write `data` to `path` atomically; returns its sha256.  `durable=False` skips the
+    fsync: for journal parts and recordings, whose digests catch what a power loss damages
+    (those runs are computed again), while a kill loses nothing either way."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".{path.name}.{uuid.uuid4().hex}.tmp"
     try:
         with open(tmp, "wb") as f:
             f.write(data)
             f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
     return hashlib.sha256(data).hexdigest()
 
 
-def atomic_write_parquet(path: Path, df: pd.DataFrame, units: dict[str, str], digest_in_name: bool = False,
-                         before_replace=None) -> Path:
-    """Write `df` as Parquet (units in the schema metadata) atomically.  With `digest_in_name`
-    the file is named <stem>-<sha256>.parquet (journal parts: a part carries its own
-    checksum); `before_replace(digest)` runs between the write and the rename (to record the
-    digest first).  Returns the path written."""
+def atomic_write_parquet(path: Path, df: pd.DataFrame, units: dict[str, str], before_replace=None) -> Path:
+    """Write `df` as Parquet (units in the schema metadata) atomically; `before_replace(digest)`
+    runs between the write and the rename (to record the digest first).  Returns the path."""
     folder = path.parent
     folder.mkdir(parents=True, exist_ok=True)
-    table = pa.Table.from_pandas(df, preserve_index=False)
+    table = pa.Table.from_pandas(df, preserve_index=False, nthreads=1)  # small frames: a thread pool costs more than it saves
     meta = dict(table.schema.metadata or {})
     meta[b"units"] = json.dumps({c: units[c] for c in df.columns if c in units}).encode()
     table = table.replace_schema_metadata(meta)
@@ -127,8 +128,6 @@ def atomic_write_parquet(path: Path, df: pd.DataFrame, units: dict[str, str], di
         with open(tmp, "rb") as f:
             os.fsync(f.fileno())
         digest = file_digest(tmp)
-        if digest_in_name:
-            path = path.with_name(f"{path.stem}-{digest}{path.suffix}")
         if before_replace is not None:
             before_replace(digest)
         os.replace(tmp, path)
@@ -177,7 +176,7 @@ class RunStore:
 
     def _part_files(self, table: str) -> list[Path]:
         d = self.parts_dir(table)
-        return sorted(d.glob("*.parquet")) if d.exists() else []
+        return sorted(d.glob("*.arrow")) if d.exists() else []
 
     # --- integrity ------------------------------------------------------------------------
     def _checksums(self) -> dict[str, list[str]]:
@@ -228,7 +227,16 @@ class RunStore:
         out = []
         for p in paths:
             try:
-                out.append(pq.read_table(p, columns=columns, filters=filters).to_pandas())
+                if p.suffix == ".arrow":  # a journal part
+                    t = pa.ipc.open_file(pa.BufferReader(p.read_bytes())).read_all()
+                    if columns is not None:
+                        t = t.select([c for c in columns if c in t.column_names])
+                    if filters is not None:
+                        key, _, ids = filters[0]
+                        t = t.filter(pc.is_in(t[key], value_set=pa.array(ids, type=t.schema.field(key).type)))
+                    out.append(t.to_pandas())
+                else:
+                    out.append(pq.read_table(p, columns=columns, filters=filters).to_pandas())
             except FileNotFoundError:  # merged away by a concurrent flush: its rows are in the table
                 continue
             except (OSError, pa.ArrowException) as e:  # right digest, unreadable: written damaged
@@ -261,17 +269,24 @@ class RunStore:
         df = self.read(table, columns=[RUN_KEYED[table]], ids=ids)
         return set() if df is None else set(df[RUN_KEYED[table]].tolist())
 
-    def add(self, table: str, df: pd.DataFrame | None) -> None:
-        """Journal the rows of a finished task at once (atomic, named by its digest): an
-        interrupted study keeps them."""
-        if df is None or df.empty:
+    def add(self, table: str, df: pd.DataFrame | pa.Table | None) -> None:
+        """Journal the rows of a finished task at once (atomic, an Arrow IPC file named by its
+        digest: cheap to write, so the client keeps up with many workers): an interrupted
+        study keeps them."""
+        if df is None or len(df) == 0:
             return
+        t = df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False, nthreads=1)
+        sink = pa.BufferOutputStream()
+        with pa.ipc.new_file(sink, t.schema) as w:
+            w.write_table(t)
+        data = sink.getvalue().to_pybytes()
         stem = f"{pd.Timestamp.now('UTC').value:020d}-{uuid.uuid4().hex[:8]}"  # sorts oldest first
-        atomic_write_parquet(self.parts_dir(table) / f"{stem}.parquet", df, self.units, digest_in_name=True)
+        digest = hashlib.sha256(data).hexdigest()
+        atomic_write_bytes(self.parts_dir(table) / f"{stem}-{digest}.arrow", data, durable=False)
 
     def write_recording(self, run_id: str, data: bytes) -> None:
         """The recording, then its digest in the journal: a recording counts only once both are in."""
-        digest = atomic_write_bytes(self.recording_path(run_id), data)
+        digest = atomic_write_bytes(self.recording_path(run_id), data, durable=False)
         self.add("recordings", pd.DataFrame({"run_id": [run_id], "sha256": [digest], "bytes": [len(data)]}))
 
     def good_recordings(self, run_ids: Iterable[str]) -> set[str]:

@@ -233,7 +233,7 @@ def test_resume_after_kill_loses_nothing(tmp_path):
     try:
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline:
-            parts = list(journal.glob("*.parquet")) if journal.exists() else []
+            parts = list(journal.glob("*.arrow")) if journal.exists() else []
             if len(parts) >= 2:
                 break
             if p.poll() is not None:
@@ -244,7 +244,7 @@ def test_resume_after_kill_loses_nothing(tmp_path):
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
-    finished = pd.concat([pd.read_parquet(f) for f in journal.glob("*.parquet")])
+    finished = pd.concat([pd.read_feather(f) for f in journal.glob("*.arrow")])
     assert 2 <= len(finished) < 8
     rec_mtimes = {r: (res / ".runs" / "recordings" / f"{r}.rrd").stat().st_mtime_ns for r in finished["run_id"]}
     r = subprocess.run([sys.executable, "-m", "pipeline", "run", str(study), "--results", str(res), "--quiet"],
@@ -259,7 +259,7 @@ def test_resume_after_kill_loses_nothing(tmp_path):
     for rid, m in rec_mtimes.items():
         assert (out / "recordings" / f"{rid}.rrd").stat().st_mtime_ns == m
         assert tr.set_index("run_id").loc[rid, "wall_s"] == finished.set_index("run_id").loc[rid, "wall_s"]
-    assert not list(journal.glob("*.parquet"))  # the journal is merged
+    assert not list(journal.glob("*.arrow"))  # the journal is merged
 
 
 def test_failed_run_is_recorded_and_study_goes_on(tmp_path, capsys):

@@ -189,7 +189,7 @@ def test_a_lost_cluster_ends_the_run_with_exit_3(tmp_path, monkeypatch):
         def kill_soon():
             parts = res / ".runs" / "parts" / "transient"
             deadline = time.monotonic() + 300
-            while time.monotonic() < deadline and not (parts.exists() and list(parts.glob("*.parquet"))):
+            while time.monotonic() < deadline and not (parts.exists() and list(parts.glob("*.arrow"))):
                 time.sleep(0.05)
             worker.send_signal(signal.SIGKILL)
         threading.Thread(target=kill_soon, daemon=True).start()

@@ -270,7 +270,7 @@ def test_interrupt_prints_a_resume_command_that_plans_the_same_study(tmp_path):
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     parts = res / ".runs" / "parts" / "transient"
     deadline = time.monotonic() + 240
-    while time.monotonic() < deadline and not (parts.exists() and list(parts.glob("*.parquet"))):
+    while time.monotonic() < deadline and not (parts.exists() and list(parts.glob("*.arrow"))):
         assert p.poll() is None, p.stderr.read()
         time.sleep(0.05)
     os.killpg(p.pid, signal.SIGINT)  # as Ctrl-C does: the client and its workers
