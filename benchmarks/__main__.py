@@ -26,9 +26,10 @@ import numpy as np
 import squeal
 from squeal import _core
 from squeal._reference import _ref_rhs, reference_solve
+from pipeline.store import DEFAULT_ROOT, ResultStore
 
 ROOT = Path(__file__).resolve().parent.parent
-OUT = ROOT / "results" / "benchmarks"
+OUT = ROOT / DEFAULT_ROOT / "benchmarks"
 
 
 def best_of(fn, repeats):
@@ -261,9 +262,8 @@ def bench_pipeline(quick: bool) -> dict:
             w, _, err = run_cli(["run", str(d / f"tr{workers}.toml"), "--results", str(res / f"w{workers}"),
                                  "--workers", str(workers), "--quiet"])
             walls[workers] = w
-            phases[workers] = json.loads((res / f"w{workers}" / f"bench-dask-{workers}" / "manifest.json").read_text())["compute_s"]
-        import pandas as pd
-        tr = pd.read_parquet(res / "w2" / "bench-dask-2" / "transient.parquet")
+            phases[workers] = ResultStore(res / f"w{workers}", f"bench-dask-{workers}").read_manifest()["compute_s"]
+        tr = ResultStore(res / "w2", "bench-dask-2").read("transient")
         solver = float(tr["solver_wall_s"].sum())
         task = float(tr["wall_s"].sum())
         w_cached, _, _ = run_cli(["run", str(d / "tr2.toml"), "--results", str(res / "w2"), "--quiet"])

@@ -21,11 +21,11 @@ from pathlib import Path
 
 import squeal
 
-from .store import Damaged
+from .store import DEFAULT_ROOT, Damaged
 from .study import Study, StudyError, load_study
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_RESULTS = "results"
+DEFAULT_RESULTS = DEFAULT_ROOT
 DEFAULT_STUDIES = "studies"
 
 
@@ -460,7 +460,7 @@ def cmd_serve(a) -> int:
     st, store = _as_run(a)
     if a.port is not None and not 0 < a.port < 65536:
         return _err(f"--port {a.port}: expected a port number in 1..65535")
-    recs = sorted(store.recordings_dir.glob("*.rrd")) if store.recordings_dir.exists() else []
+    recs = store.recording_files()
     if not recs:
         return _err(f"{st.name}: no recordings in {store.recordings_dir}; run: pipeline run {st.name}")
     if a.port is not None:

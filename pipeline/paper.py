@@ -22,10 +22,12 @@ import pandas as pd
 
 from squeal import CHAOS_EFOLDS, CHAOS_K, CHAOS_SIGMAS
 
+from .store import DEFAULT_ROOT, Damaged, ResultStore, study_folders
+
 
 def _read(res: Path, study: str, table: str) -> pd.DataFrame | None:
-    p = res / study / f"{table}.parquet"
-    return pd.read_parquet(p) if p.exists() else None
+    """A study's table as published (checked against its recorded digest), or None."""
+    return ResultStore(res, study).read(table)
 
 
 def _unstable_points(cea: pd.DataFrame) -> pd.DataFrame:
@@ -289,15 +291,15 @@ def gallery_name(study: str, kind: str, studies: list[str]) -> str:
 
 def gallery_figures(res: Path) -> dict[str, list[tuple[str, Path]]]:
     """study -> [(gallery file name, the figure in results/<study>/figures/)]."""
-    studies = sorted(p.parent.parent.name for p in res.glob("*/figures/*.png"))
-    studies = list(dict.fromkeys(studies))
+    stores = {st: ResultStore(res, st) for st in study_folders(res)}
+    stores = {st: s for st, s in stores.items() if any(s.figures_dir.glob("*.png"))}
+    studies = list(stores)
     out = {}
-    for st in studies:
-        figs = res / st / "figures"
+    for st, store in stores.items():
         pref = PREFERRED_BY_STUDY.get(st, PREFERRED)
-        main = next((k for k in pref if (figs / f"{k}.png").exists()), None)
-        kinds = ([main] if main else []) + [k for k in EXTRA.get(st, ()) if (figs / f"{k}.png").exists() and k != main]
-        out[st] = [(gallery_name(st, k, studies), figs / f"{k}.png") for k in kinds]
+        main = next((k for k in pref if store.figure_path(k).exists()), None)
+        kinds = ([main] if main else []) + [k for k in EXTRA.get(st, ()) if store.figure_path(k).exists() and k != main]
+        out[st] = [(gallery_name(st, k, studies), store.figure_path(k)) for k in kinds]
     return out
 
 
@@ -324,11 +326,15 @@ def figure_links(figs: list[tuple[str, Path]], gallery: str = "docs/figures") ->
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pipeline.paper")
-    ap.add_argument("--results", default="results")
+    ap.add_argument("--results", default=DEFAULT_ROOT)
     ap.add_argument("--gallery", metavar="DIR", help="copy each study's figure into DIR (e.g. docs/figures)")
     a = ap.parse_args(argv)
     res = Path(a.results)
-    R = rows(res)
+    try:
+        R = rows(res)
+    except Damaged as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     if not R:
         print("no results: run `pipeline run studies/paper/` first", file=sys.stderr)
         return 1

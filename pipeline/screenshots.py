@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from .cli import main as pipeline
+from .store import DEFAULT_ROOT, ResultStore
 from .viewer import VULKAN_PACKAGES, HeadlessViewer, vulkan_available
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -20,7 +21,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m pipeline.screenshots")
-    ap.add_argument("--results", default="results")
+    ap.add_argument("--results", default=DEFAULT_ROOT)
     ap.add_argument("--out", default=str(ROOT / "docs"))
     a = ap.parse_args(argv)
     if not vulkan_available():
@@ -33,11 +34,11 @@ def main(argv=None) -> int:
             return code
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    import pandas as pd
-    tr = pd.read_parquet(res / "demo" / "transient.parquet")
+    demo = ResultStore(res, "demo")
+    tr = demo.read("transient", columns=["run_id", "n_separations"])
     sep = tr.sort_values("n_separations").iloc[-1]["run_id"]  # the run that separates most
-    shots = [(res / "demo" / "recordings" / f"{sep}.rrd", out / "run.png"),
-             (res / "fig05a-coulomb-e" / "study.rrd", out / "study.png")]
+    shots = [(demo.recording_path(sep), out / "run.png"),
+             (ResultStore(res, "fig05a-coulomb-e").study_recording_path, out / "study.png")]
     with HeadlessViewer() as v:
         for rrd, png in shots:
             v.open(rrd)

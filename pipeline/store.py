@@ -55,6 +55,7 @@ KEYS = {"cea": ("run_id", "mode"), "transient": ("run_id",), "events": ("run_id"
 # rows of these tables belong to a run (or a line): a recomputed run replaces all of its rows
 RUN_KEYED = {"cea": "run_id", "transient": "run_id", "events": "run_id", "onsets": "line_id", "lines": "line_id",
              "recordings": "run_id"}
+DEFAULT_ROOT = "results"  # the results root the command line, the paper table and the screenshots use
 RUNS_DIR = ".runs"
 CHECKSUMS = "checksums.json"
 STALE_TMP_S = 3600.0  # a temporary file this old in a shared folder belongs to a dead writer
@@ -352,6 +353,11 @@ class ResultStore:
     def recording_relpath(self, run_id: str) -> str:
         return f"recordings/{run_id}.rrd"
 
+    def recording_files(self) -> list[Path]:
+        """The study's run recordings, sorted by run_id."""
+        d = self.recordings_dir
+        return sorted(d.glob("*.rrd")) if d.exists() else []
+
     @property
     def study_recording_path(self) -> Path:
         return self.dir / "study.rrd"
@@ -367,6 +373,10 @@ class ResultStore:
     @property
     def figures_dir(self) -> Path:
         return self.dir / "figures"
+
+    def figure_path(self, name: str, suffix: str = ".png") -> Path:
+        """figures/<name>.png (or .svg): a figure of pipeline/figures.py."""
+        return self.figures_dir / f"{name}{suffix}"
 
     @property
     def exists(self) -> bool:
