@@ -81,13 +81,17 @@ class Lyapunov:
     stderr: float = math.nan  # 1/time
     status: str = "off"
     message: str = ""
-    n_renorm: int = 0
     t: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # renormalisation times
     log_stretch: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # cumulative log(d/d0)
 
     @property
     def ok(self) -> bool:
         return self.status == "ok"
+
+    @property
+    def n_renorm(self) -> int:
+        """Renormalisations done (read off `t`, which starts at t0)."""
+        return max(len(self.t) - 1, 0)
 
 
 def slope_with_stderr(t: np.ndarray, s: np.ndarray, n_blocks: int = LYAPUNOV_BLOCKS) -> tuple[float, float]:
@@ -134,7 +138,7 @@ def benettin(flow: Callable[[Any, float, float], Any], vec: Callable[[Any], np.n
             new = flow(ref if which == "reference" else pert, t, tn)
             if isinstance(new, str):
                 return Lyapunov(status=new, message=f"{new} on the {which} trajectory in [{t:.6g}, {tn:.6g}]",
-                                n_renorm=len(ts) - 1, t=np.array(ts), log_stretch=np.array(ss))
+                                t=np.array(ts), log_stretch=np.array(ss))
             if which == "reference":
                 ref = new
             else:
@@ -143,7 +147,7 @@ def benettin(flow: Callable[[Any, float, float], Any], vec: Callable[[Any], np.n
         d = float(np.linalg.norm(dv))
         if not (d > 0 and math.isfinite(d)):
             return Lyapunov(status="degenerate", message=f"separation {d!r} at t = {tn:.6g}",
-                            n_renorm=len(ts) - 1, t=np.array(ts), log_stretch=np.array(ss))
+                            t=np.array(ts), log_stretch=np.array(ss))
         total += math.log(d / d0)
         ts.append(tn)
         ss.append(total)
@@ -153,8 +157,8 @@ def benettin(flow: Callable[[Any, float, float], Any], vec: Callable[[Any], np.n
     lam, err = slope_with_stderr(ts, ss)
     if not math.isfinite(err):
         return Lyapunov(lam, err, "too_short", f"{len(ts) - 1} renormalisations: fewer than "
-                        f"{3 * LYAPUNOV_BLOCKS} give no standard error", len(ts) - 1, ts, ss)
-    return Lyapunov(lam, err, "ok", "", len(ts) - 1, ts, ss)
+                        f"{3 * LYAPUNOV_BLOCKS} give no standard error", ts, ss)
+    return Lyapunov(lam, err, "ok", "", ts, ss)
 
 
 def state_scale(res: TransientResult) -> np.ndarray:
