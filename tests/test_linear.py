@@ -123,13 +123,14 @@ def test_batched_cea_equals_per_point_eigvals_of_unscaled_J():
     J = s.jacobian(r.lin)
     for i in range(100):
         ev = np.linalg.eigvals(J[i])
-        top = np.sort_complex(ev[ev.imag >= 0])
         mine = r.eig[i][r.eig[i].imag > 0]
         # every folded mode with positive frequency is an eigenvalue of the unscaled J
         for lam in mine:
             assert np.min(np.abs(ev - lam)) <= 1e-7 * np.abs(lam)
         assert np.isclose(r.max_real[i], ev.real.max(), atol=1e-7 * np.abs(ev).max())
-        assert len(top) >= len(mine)
+        # and every eigenvalue of J with positive frequency is one of the folded modes (none lost)
+        for lam in ev[ev.imag > 1e-9 * np.abs(ev)]:
+            assert np.min(np.abs(mine - lam)) <= 1e-7 * np.abs(lam)
 
 
 def test_coulomb_onset_of_basic_set_is_0411_and_grid_says_042():

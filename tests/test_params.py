@@ -75,7 +75,6 @@ def test_property_transients_end_ok_or_with_a_named_failure(k2, k3, kc, e, mu, o
     d_eq = float(s.linearise(p, law).F_c / kc)
     r = s.simulate(p, law, s.SolverOptions(t_end=2e-3, output_rate=20000, regularization=reg, max_steps=200_000),
                    initial={"x2": off * d_eq})
-    assert r.status in ("ok", "max_steps", "step_underflow", "diverged", "too_many_events")
     assert np.all(np.isfinite(r.y)) and np.all(np.isfinite(r.derived))
     if r.ok:
         assert len(r.t) == 41
@@ -83,4 +82,9 @@ def test_property_transients_end_ok_or_with_a_named_failure(k2, k3, kc, e, mu, o
         assert np.all(r["F_c"] >= 0) and np.all(r["F_c"][r.contact == 0] == 0)
         assert np.all(np.abs(r["F_f"]) <= max(law.mu_static, 1e-300) * r["F_c"] * (1 + 1e-9) + 1e-9)
     else:
-        assert r.message
+        # stopped before t_end, for the reason its status names
+        assert len(r.t) < 41 and r.message
+        assert {"max_steps": lambda: r.steps + r.rejected == 200_000,
+                "diverged": lambda: "physical range" in r.message,
+                "step_underflow": lambda: "resolution of t" in r.message,
+                "too_many_events": lambda: len(r.events.t) == r.options.max_events}[r.status]()

@@ -117,6 +117,35 @@ def test_failures_are_reported_not_raised():
     assert r.status == "diverged" and "physical range" in r.message
 
 
+def test_too_many_events_stops_at_the_second_event_of_a_separating_run():
+    o = dict(t_end=0.005, output_rate=20000, regularization="switch")
+    init = {"x2": 4.6e-5}  # Fig. 8: starts off the disc, then recontacts and separates again
+    full = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(**o), initial=init)
+    assert full.ok and len(full.events.t) >= 2 and "separation" in set(full.events.kind)
+    r = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(max_events=1, **o), initial=init)
+    assert r.status == "too_many_events" and "transient.max_events" in r.message and "more than 1 events" in r.message
+    # the one event it may keep is the full run's first; it stops at the second
+    assert list(r.events.kind) == [full.events.kind[0]] and r.events.t[0] == full.events.t[0]
+    assert full.events.t[0] < r.t[-1] <= full.events.t[1] and len(r.t) < len(full.t)
+    np.testing.assert_array_equal(r.y, full.y[:len(r.t)])
+
+
+def test_step_underflow_when_the_step_cannot_move_t():
+    """At t = 1e6 s the step Fig. 8 needs (about 1e-6 s) is below the resolution of t
+    (1e-14 t): the core stops with step_underflow instead of looping on a t that does not move.
+    (simulate starts at t = 0; the Lyapunov re-integrations start the core at later times.)"""
+    from squeal import _core
+    o = s.SolverOptions(t_end=1e-3, output_rate=20000, regularization="switch")
+    r0 = s.simulate(FIG8, s.Coulomb(0.4), o, initial={"x2": 4.6e-5})
+    model = _core.Model(FIG8.as_array(), r0.law.law_id, r0.law.core_coeffs(), _core.SWITCH, float(o.epsilon))
+    c, f = _core.initial_modes(r0.y0, model)
+    for t0, want in ((0.0, "ok"), (1e6, "step_underflow")):
+        ctl = _core.Control(o.rtol, o.atol, -1.0, o.max_steps, o.max_events, 1e4 * float(FIG8.l0))
+        r = _core.integrate(r0.y0.copy(), c, f, t0, t0 + 1e-3, model, ctl, t0 + np.arange(21) / 20000)
+        assert _core.STATUS_NAMES[r.status] == want
+    assert r.t == 1e6 and r.steps == 0 and len(r.samples) == 1  # only the sample at t0 itself
+
+
 def test_output_sampling_and_equilibrium_rest():
     # started at the equilibrium nothing moves
     o = s.SolverOptions(t_end=0.01, output_rate=10000)
