@@ -319,3 +319,45 @@ def test_readme_lists_every_column_of_every_table(ran_studies):
             missing = [c for c in cols if c not in listed and not any(
                 p.endswith("*") and c.startswith(p[:-1]) for p in listed)]
             assert not missing, (t, missing)
+
+
+def test_list_names_each_study_and_its_state(tmp_path, capsys):
+    studies, res = tmp_path / "studies", tmp_path / "res"
+    studies.mkdir()
+    small = CEA_STUDY.replace("num = 41", "num = 5")
+    ran = write_study(studies, small.replace('name = "t-cea"', 'name = "t-ran"'), "ran.toml")
+    write_study(studies, small.replace('name = "t-cea"', 'name = "t-new"'), "new.toml")
+    write_study(studies, small.replace('friction = "coulomb"', 'friction = "glue"'), "bad.toml")
+    gone = write_study(tmp_path, small.replace('name = "t-cea"', 'name = "t-gone"'), "gone.toml")
+    for p in (ran, gone):
+        assert main(["run", str(p), "--results", str(res), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["list", "--studies", str(studies), "--results", str(res)]) == 0
+    lines = {ln.split()[1] if not ln.startswith("(") else ln.split()[3]: ln
+             for ln in capsys.readouterr().out.splitlines() if "INVALID" not in ln}
+    assert "finished" in lines["t-ran"] and "1 done, 0 cached, 0 failed" in lines["t-ran"], lines
+    assert lines["t-new"].rstrip().endswith("not run") and str(studies / "new.toml") in lines["t-new"]
+    # a results folder whose study file is elsewhere; its CEA chunk is t-ran's (the same points)
+    assert lines["t-gone"].startswith("(no study file)") and "0 done, 1 cached" in lines["t-gone"]
+    assert main(["list", "--studies", str(studies), "--results", str(res)]) == 0
+    assert "bad.toml" in capsys.readouterr().out.split("INVALID")[0].splitlines()[-1]
+
+
+def test_zip_sweep_runs_the_pairs_only(tmp_path, capsys):
+    text = """
+    [study]
+    name = "t-zip-run"
+    analyses = ["cea"]
+    [model]
+    preset = "paper-cea"
+    friction = "stribeck"
+    [sweep]
+    mode = "zip"
+    mu_s = [0.5, 0.6, 0.7]
+    mu_k = [0.3, 0.35, 0.4]
+    """
+    p = write_study(tmp_path, text, "zip.toml")
+    assert main(["run", str(p), "--results", str(tmp_path / "res"), "--quiet"]) == 0
+    cea = pd.read_parquet(tmp_path / "res" / "t-zip-run" / "cea.parquet")
+    pts = cea.groupby("run_id")[["mu_s", "mu_k"]].first().sort_values("mu_s")
+    assert [tuple(r) for r in pts.to_numpy()] == [(0.5, 0.3), (0.6, 0.35), (0.7, 0.4)]
