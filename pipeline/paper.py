@@ -67,36 +67,20 @@ def _nz(v: float, digits: int) -> str:
     return s[1:] if s.startswith("-") and float(s) == 0 else s
 
 
-def rows(res: Path) -> list[tuple[str, str, str, str]]:
-    R = []
+# --- each check: the tables of the studies it reads -> (what the tables say, verdict) --------
 
-    def add(study, paper, measured, verdict):
-        R.append((study, paper, measured, verdict))
-
-    # Fig. 4
-    cea = _read(res, "fig04-coulomb-mu", "cea")
-    on = _read(res, "fig04-coulomb-mu", "onsets")
-    if cea is not None and on is not None:
-        pts = _unstable_points(cea)
-        first = float(pts.loc[pts["n_unstable"] > 0, "mu"].min())
-        mu_c = float(on["value"].iloc[0])
-        f = float(on["frequency_hz"].iloc[0])
-        add("fig04-coulomb-mu", "modes 1-2 couple and the system turns unstable at mu = 0.42",
-            f"first unstable grid point mu = {first:.2f}; root-found onset mu_c = {mu_c:.4f} ({f:.0f} Hz)",
+def _fig4(cea, on):
+    pts = _unstable_points(cea)
+    first = float(pts.loc[pts["n_unstable"] > 0, "mu"].min())
+    mu_c = float(on["value"].iloc[0])
+    f = float(on["frequency_hz"].iloc[0])
+    return (f"first unstable grid point mu = {first:.2f}; root-found onset mu_c = {mu_c:.4f} ({f:.0f} Hz)",
             "agreed (0.42 is the grid reading of 0.411)")
-    # Fig. 5: at mu = 0.5, where along the swept parameter the system is unstable
-    five = [("fig05a-coulomb-e", "e", "small offsets e destabilise, large ones do not", 1e3, " mm"),
-            ("fig05b-coulomb-h", "h", "thick pads (> 25 mm) are liable to instability", 1e3, " mm"),
-            ("fig05c-coulomb-k2", "k2", "a large pad normal stiffness stabilises", 1, " N/m"),
-            ("fig05d-coulomb-kr", "k_r", "mode 2 couples with mode 3 first, then with mode 1, as k_r rises", 1, " N m/rad"),
-            ("fig05e-coulomb-kc", "k_c", "not monotonic: unstable at intermediate contact stiffness", 1, " N/m"),
-            ("fig05f-coulomb-k3", "k3", "not monotonic: unstable at intermediate disc stiffness", 1, " N/m"),
-            ("fig05g-coulomb-c2", "c2", "pad damping removes the coupling and stabilises", 1, " N s/m"),
-            ("fig05g-coulomb-c3", "c3", "disc damping removes the coupling and stabilises", 1, " N s/m")]
-    for study, key, claim, sc, unit in five:
-        cea = _read(res, study, "cea")
-        if cea is None:
-            continue
+
+
+def _fig5(key, sc, unit):
+    """At mu = 0.5, where along the swept parameter `key` the system is unstable."""
+    def check(cea, onsets):
         pts = _unstable_points(cea)
         at = pts[np.isclose(pts["mu"], 0.5)]
         iv = _intervals(at[key].to_numpy(), (at["n_unstable"] > 0).to_numpy())
@@ -117,7 +101,6 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
         elif key == "k_r":
             verdict = "agreed" if len(iv) >= 2 else f"differs ({len(iv)} unstable interval(s))"
         elif key in ("c2", "c3"):
-            onsets = _read(res, study, "onsets")
             if onsets is not None and not onsets.empty:
                 d = onsets[onsets["direction"] == "destabilising"].groupby(key)["value"].min()
                 a5 = at.sort_values(key)["max_real"].to_numpy()
@@ -128,103 +111,92 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
                            "mu = 0.400, where the moment arm e + mu h / 2 of F_c is zero")
             else:
                 verdict = "agreed (no onset left below mu = 0.8)"
-        add(study, claim, meas, verdict)
-    # Fig. 6 against Fig. 5: more unstable points and modes with Stribeck
-    six = [("fig06c-stribeck-e", "fig05a-coulomb-e"), ("fig06d-stribeck-h", "fig05b-coulomb-h"),
-           ("fig06e-stribeck-k2", "fig05c-coulomb-k2"), ("fig06f-stribeck-kr", "fig05d-coulomb-kr"),
-           ("fig06g-stribeck-kc", "fig05e-coulomb-kc"), ("fig06h-stribeck-k3", "fig05f-coulomb-k3")]
-    for st, co in six:
-        s6, s5 = _read(res, st, "cea"), _read(res, co, "cea")
-        if s6 is None or s5 is None:
-            continue
-        p6, p5 = _unstable_points(s6), _unstable_points(s5)
-        # the same friction range on both maps: mu (Coulomb) and mu_s (Stribeck) in [0.3, 0.8]
-        p5 = p5[(p5["mu"] >= 0.3 - 1e-9)]
-        a6, a5 = float((p6["n_unstable"] > 0).mean()), float((p5["n_unstable"] > 0).mean())
-        m6, m5 = int(p6["n_unstable"].max()), int(p5["n_unstable"].max())
-        add(st, "falling friction widens the unstable ranges and adds unstable modes (3 and 4)",
-            f"unstable share {100 * a6:.0f} % vs Coulomb {100 * a5:.0f} % (friction 0.3..0.8); up to {m6} unstable modes vs {m5}",
+        return meas, verdict
+    return check
+
+
+def _fig6_against_fig5(s6, s5):
+    """More unstable points and modes with Stribeck than with Coulomb."""
+    p6, p5 = _unstable_points(s6), _unstable_points(s5)
+    # the same friction range on both maps: mu (Coulomb) and mu_s (Stribeck) in [0.3, 0.8]
+    p5 = p5[(p5["mu"] >= 0.3 - 1e-9)]
+    a6, a5 = float((p6["n_unstable"] > 0).mean()), float((p5["n_unstable"] > 0).mean())
+    m6, m5 = int(p6["n_unstable"].max()), int(p5["n_unstable"].max())
+    return (f"unstable share {100 * a6:.0f} % vs Coulomb {100 * a5:.0f} % (friction 0.3..0.8); up to {m6} unstable modes vs {m5}",
             "agreed" if a6 > a5 and m6 >= m5 else "differs")
-    for st, key, claim in (("fig06a-stribeck-v0", "v0", "mode-coupling instability at low disc speed"),
-                           ("fig06b-stribeck-gamma", "gamma", "gamma changes the instability (no direction stated)")):
-        c = _read(res, st, "cea")
-        if c is None:
-            continue
+
+
+def _fig6_speed(key):
+    def check(c):
         pts = _unstable_points(c)
         at = pts[np.isclose(pts["mu_s"], 0.6)]
         iv = _intervals(at[key].to_numpy(), (at["n_unstable"] > 0).to_numpy())
         mr = at.sort_values(key)["max_real"].to_numpy()
-        add(st, claim, f"unstable at mu_s = 0.6 for {key} in {_fmt_int(iv)}; largest real part {mr[0]:.3g} 1/s at the lowest {key}, {mr[-1]:.3g} at the highest",
-            ("agreed" if mr[0] > mr[-1] else "differs") if key == "v0" else
-            "no claim to check: larger gamma lowers mu* towards mu_k and with it the coupling")
-    # Fig. 7
-    t = _read(res, "fig07a-coulomb-transient", "transient")
-    if t is not None:
-        r = t.iloc[0]
-        add("fig07a-coulomb-transient", "Coulomb: x1 keeps a stable beating, x2, x3, theta decay",
-            f"motion {r['motion']}; CEA largest real part {r['cea_max_real']:.3g} 1/s (the undamped x1 mode); x2 RMS over the last 0.1 s {r['rms_x2']:.2g} m from a 1 um start",
+        return (f"unstable at mu_s = 0.6 for {key} in {_fmt_int(iv)}; largest real part {mr[0]:.3g} 1/s at the lowest {key}, {mr[-1]:.3g} at the highest",
+                ("agreed" if mr[0] > mr[-1] else "differs") if key == "v0" else
+                "no claim to check: larger gamma lowers mu* towards mu_k and with it the coupling")
+    return check
+
+
+def _fig7a(t):
+    r = t.iloc[0]
+    return (f"motion {r['motion']}; CEA largest real part {r['cea_max_real']:.3g} 1/s (the undamped x1 mode); x2 RMS over the last 0.1 s {r['rms_x2']:.2g} m from a 1 um start",
             "agreed" if r["rms_x2"] < 1e-8 and r["cea_max_real"] <= 0 else "differs")
-    t = _read(res, "fig07b-stribeck-transient", "transient")
-    if t is not None:
-        r = t.iloc[0]
-        ev = _read(res, "fig07b-stribeck-transient", "events")
-        n_rev = int((ev["kind"] == "reversal").sum()) if ev is not None else 0
-        add("fig07b-stribeck-transient", "Stribeck: exponential growth of x1 until the pad velocity reaches the disc velocity, then saturation",
-            f"growth rate {r['growth_rate']:.2f} 1/s against the CEA {r['cea_max_real']:.2f} 1/s at {r['cea_frequency_hz']:.0f} Hz; then {n_rev} friction reversals (v_r through 0), motion {r['motion']}",
+
+
+def _fig7b(t, ev):
+    r = t.iloc[0]
+    n_rev = int((ev["kind"] == "reversal").sum()) if ev is not None else 0
+    return (f"growth rate {r['growth_rate']:.2f} 1/s against the CEA {r['cea_max_real']:.2f} 1/s at {r['cea_frequency_hz']:.0f} Hz; then {n_rev} friction reversals (v_r through 0), motion {r['motion']}",
             "agreed" if abs(r["growth_rate"] / r["cea_max_real"] - 1) < 0.05 and n_rev > 0 else "differs")
-    # Fig. 8-9, 10-11
-    for st, claim in (("fig08-contact-loss", "Coulomb with contact loss: separations, broadband spectra, chaos"),
-                      ("fig11-chaos", "quasi-periodic and chaotic motion")):
-        t = _read(res, st, "transient")
-        if t is None:
-            continue
-        t = t.sort_values("init_x2")
-        window = float((t["t_end"] * (1 - t["transient_fraction"])).iloc[0])
-        mo = ", ".join(f"{x * 1e6:.0f} um: {m} ({_nz(l, 1)} +- {e:.1f} 1/s, K {_nz(k, 2)})"
-                       for x, m, l, e, k in zip(t["init_x2"], t["motion"], t["lyapunov_max"], t["lyapunov_stderr"], t["chaos_01"]))
-        chaotic = t[t["motion"] == "chaotic"]
-        regular = t[t["motion"] != "chaotic"]
-        # the two indicators on the runs that are not chaotic: does either one say chaos (by
-        # the thresholds of squeal.diagnose)?
-        lya_pos = regular[(regular["lyapunov_max"] > CHAOS_SIGMAS * regular["lyapunov_stderr"])
-                          & (regular["lyapunov_max"] * window > CHAOS_EFOLDS)]
-        k_hi = regular[regular["chaos_01"] > CHAOS_K]
-        disagree = (f"; indicators disagree at {', '.join(f'{x * 1e6:.0f}' for x in sorted(set(lya_pos['init_x2']) | set(k_hi['init_x2'])))} um"
-                    if len(lya_pos) or len(k_hi) else "; no run where only one indicator says chaos")
-        add(st, claim, f"initial x2 offset: motion (largest Lyapunov exponent +- standard error, 0-1 test K) over the last {window:g} s - {mo}",
+
+
+def _chaos(t):
+    """Fig. 8-9, 10-11: the motion class and both chaos indicators by initial offset."""
+    t = t.sort_values("init_x2")
+    window = float((t["t_end"] * (1 - t["transient_fraction"])).iloc[0])
+    mo = ", ".join(f"{x * 1e6:.0f} um: {m} ({_nz(l, 1)} +- {e:.1f} 1/s, K {_nz(k, 2)})"
+                   for x, m, l, e, k in zip(t["init_x2"], t["motion"], t["lyapunov_max"], t["lyapunov_stderr"], t["chaos_01"]))
+    chaotic = t[t["motion"] == "chaotic"]
+    regular = t[t["motion"] != "chaotic"]
+    # the two indicators on the runs that are not chaotic: does either one say chaos (by
+    # the thresholds of squeal.diagnose)?
+    lya_pos = regular[(regular["lyapunov_max"] > CHAOS_SIGMAS * regular["lyapunov_stderr"])
+                      & (regular["lyapunov_max"] * window > CHAOS_EFOLDS)]
+    k_hi = regular[regular["chaos_01"] > CHAOS_K]
+    disagree = (f"; indicators disagree at {', '.join(f'{x * 1e6:.0f}' for x in sorted(set(lya_pos['init_x2']) | set(k_hi['init_x2'])))} um"
+                if len(lya_pos) or len(k_hi) else "; no run where only one indicator says chaos")
+    return (f"initial x2 offset: motion (largest Lyapunov exponent +- standard error, 0-1 test K) over the last {window:g} s - {mo}",
             (f"agreed: chaotic by both indicators at {', '.join(f'{x * 1e6:.0f}' for x in chaotic['init_x2'])} um "
              f"(exponent {chaotic['lyapunov_max'].min():.0f}-{chaotic['lyapunov_max'].max():.0f} 1/s, K {chaotic['chaos_01'].min():.2f}-{chaotic['chaos_01'].max():.2f}); "
              f"the rest regular (K <= {regular['chaos_01'].max():.2f}, exponent <= {regular['lyapunov_max'].max():.0f} 1/s)" if len(chaotic) else
              f"differs: no run chaotic by both indicators (K <= {t['chaos_01'].max():.2f}, exponent <= {t['lyapunov_max'].max():.0f} 1/s)")
             + disagree)
-    # Fig. 12
-    t = _read(res, "fig12-separation-threshold", "transient")
-    if t is not None:
-        t = t.assign(r=t["k2"] / t["k_c"]).sort_values("r")
-        sep = t["separation_fraction"] > 0
-        iv = _intervals(t["r"].to_numpy(), (~sep).to_numpy())
-        monotone = bool(iv) and iv[-1][1] == t["r"].max() and len(iv) == 1
-        add("fig12-separation-threshold", "no separation when min(k2, k3)/k_c > alpha, alpha ~ 2.2",
-            f"sustained separation for k2/k_c in {_fmt_int(_intervals(t['r'].to_numpy(), sep.to_numpy()))}; none in {_fmt_int(iv)}",
+
+
+def _fig12(t):
+    t = t.assign(r=t["k2"] / t["k_c"]).sort_values("r")
+    sep = t["separation_fraction"] > 0
+    iv = _intervals(t["r"].to_numpy(), (~sep).to_numpy())
+    monotone = bool(iv) and iv[-1][1] == t["r"].max() and len(iv) == 1
+    return (f"sustained separation for k2/k_c in {_fmt_int(_intervals(t['r'].to_numpy(), sep.to_numpy()))}; none in {_fmt_int(iv)}",
             f"agreed (alpha = {iv[-1][0]:.1f})" if monotone else "differs: not monotonic in k2 at this initial offset (see note)")
-    t = _read(res, "fig12b-separation-offset", "transient")
-    if t is not None:
-        t = t.assign(r=(t["k2"] / t["k_c"]).round(2))
-        parts = []
-        for off, g in t.groupby("init_x2"):
-            sep = g.sort_values("r")
-            on = sep.loc[sep["separation_fraction"] > 0, "r"]
-            parts.append(f"{off * 1e6:.0f} um: " + (f"separates for k2/k_c in {_fmt_int(_intervals(sep['r'].to_numpy(), (sep['separation_fraction'] > 0).to_numpy()))}"
-                                                    if len(on) else "never separates"))
-        add("fig12b-separation-offset", "(beyond: the criterion against the initial offset)", "; ".join(parts),
-            "the threshold in k2 depends on the initial disturbance: no single alpha in the undamped model")
-    # Fig. 13, 14
-    for st, key, claim, expect in (("fig13-stick-slip-k1", "k1", "stick phases shorten as k1 rises", "falls"),
-                                   ("fig14a-stick-slip-gamma", "gamma", "no stick-slip for very small gamma; more for larger", "rises"),
-                                   ("fig14b-stick-slip-v0", "v0", "stick-slip disappears at high disc speed", "falls")):
-        t = _read(res, st, "transient")
-        if t is None:
-            continue
+
+
+def _fig12b(t):
+    t = t.assign(r=(t["k2"] / t["k_c"]).round(2))
+    parts = []
+    for off, g in t.groupby("init_x2"):
+        sep = g.sort_values("r")
+        on = sep.loc[sep["separation_fraction"] > 0, "r"]
+        parts.append(f"{off * 1e6:.0f} um: " + (f"separates for k2/k_c in {_fmt_int(_intervals(sep['r'].to_numpy(), (sep['separation_fraction'] > 0).to_numpy()))}"
+                                                if len(on) else "never separates"))
+    return "; ".join(parts), "the threshold in k2 depends on the initial disturbance: no single alpha in the undamped model"
+
+
+def _stick_slip(key, expect):
+    """Fig. 13, 14: the stick fraction along `key` falls or rises."""
+    def check(t):
         t = t.sort_values(key)
         sf = t["stick_fraction"].to_numpy()
         desc = ", ".join(f"{v:.3g}: {f:.3f}" for v, f in zip(t[key], sf))
@@ -236,40 +208,104 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
             extra = f"; no sticking from v0 = {zero.min():.3g} m/s" if len(zero) else "; sticking at every v0"
             verdict = ("agreed" if len(zero) and sf[0] > 0 and np.all(sf[t["v0"].to_numpy() >= zero.min()] == 0)
                        else "differs") + ("" if mono else " (not monotonic below that: within 0.002 at v0 <= 1 m/s)")
-        add(st, claim, f"stick fraction by {key} - {desc}{extra}", verdict)
-    # beyond: tanh against the exact model
-    ex, th = _read(res, "fig13-stick-slip-k1", "transient"), _read(res, "beyond-tanh-epsilon", "transient")
-    if ex is not None and th is not None:
-        parts, amp, stick = [], [], {}
-        for k1, g in th.groupby("k1"):
-            e = ex[np.isclose(ex["k1"], k1)]
-            if e.empty:
-                continue
-            e = e.iloc[0]
-            g = g.sort_values("epsilon")
-            worst = g.iloc[0]
-            amp.append(float(np.max(np.abs(g["peak_x1"] / e["peak_x1"] - 1))))
-            for eps, sf in zip(g["epsilon"], g["stick_fraction"]):
-                stick.setdefault(eps, []).append(sf / e["stick_fraction"] - 1)
-            parts.append(f"k1 {k1:.0e}: peak x1 {e['peak_x1'] * 1e3:.3f} mm exact, {worst['peak_x1'] * 1e3:.3f} mm at eps {worst['epsilon']:.0e}; stick {e['stick_fraction']:.3f} exact, "
-                         + "/".join(f"{v:.3f}" for v in g["stick_fraction"]) + " at eps " + "/".join(f"{v:.0e}" for v in g["epsilon"]))
-        dev = "; ".join(f"{100 * min(v):+.0f}..{100 * max(v):+.0f} % at eps {eps:.0e}" for eps, v in sorted(stick.items()))
-        add("beyond-tanh-epsilon", "(the paper uses tanh, Eq. 14)", "; ".join(parts),
-            f"amplitudes agree within {100 * max(amp):.1f} %; tanh stick fraction (friction below 99 % of its sliding limit) against exact: {dev}")
-    # beyond: CEA against transient
-    rows_ct = []
-    for st in ("fig07a-coulomb-transient", "fig07b-stribeck-transient", "fig13-stick-slip-k1", "fig08-contact-loss"):
-        t = _read(res, st, "transient")
-        if t is None:
+        return f"stick fraction by {key} - {desc}{extra}", verdict
+    return check
+
+
+def _tanh_against_exact(ex, th):
+    parts, amp, stick = [], [], {}
+    for k1, g in th.groupby("k1"):
+        e = ex[np.isclose(ex["k1"], k1)]
+        if e.empty:
             continue
-        for _, r in t.iterrows():
-            rows_ct.append((st, r["cea_max_real"], r["growth_rate"], r["cea_frequency_hz"], r["frequency_x1_hz"]))
-    if rows_ct:
-        good = sum(1 for _, c, g, _, _ in rows_ct if math.isfinite(g) and c > 1 and abs(g / c - 1) < 0.1)
-        unstable = sum(1 for _, c, *_ in rows_ct if c > 1)
-        add("CEA against transient (all transient studies)", "(beyond the paper)",
-            f"{good} of {unstable} linearly unstable runs (CEA real part > 1/s) grow at the CEA rate within 10 % (envelope fit over the growth phase)",
+        e = e.iloc[0]
+        g = g.sort_values("epsilon")
+        worst = g.iloc[0]
+        amp.append(float(np.max(np.abs(g["peak_x1"] / e["peak_x1"] - 1))))
+        for eps, sf in zip(g["epsilon"], g["stick_fraction"]):
+            stick.setdefault(eps, []).append(sf / e["stick_fraction"] - 1)
+        parts.append(f"k1 {k1:.0e}: peak x1 {e['peak_x1'] * 1e3:.3f} mm exact, {worst['peak_x1'] * 1e3:.3f} mm at eps {worst['epsilon']:.0e}; stick {e['stick_fraction']:.3f} exact, "
+                     + "/".join(f"{v:.3f}" for v in g["stick_fraction"]) + " at eps " + "/".join(f"{v:.0e}" for v in g["epsilon"]))
+    dev = "; ".join(f"{100 * min(v):+.0f}..{100 * max(v):+.0f} % at eps {eps:.0e}" for eps, v in sorted(stick.items()))
+    return ("; ".join(parts),
+            f"amplitudes agree within {100 * max(amp):.1f} %; tanh stick fraction (friction below 99 % of its sliding limit) against exact: {dev}")
+
+
+def _cea_against_transient(*tables):
+    rows_ct = [(r["cea_max_real"], r["growth_rate"]) for t in tables if t is not None for _, r in t.iterrows()]
+    if not rows_ct:
+        return None
+    good = sum(1 for c, g in rows_ct if math.isfinite(g) and c > 1 and abs(g / c - 1) < 0.1)
+    unstable = sum(1 for c, _ in rows_ct if c > 1)
+    return (f"{good} of {unstable} linearly unstable runs (CEA real part > 1/s) grow at the CEA rate within 10 % (envelope fit over the growth phase)",
             "see transient.parquet: cea_max_real, growth_rate, cea_frequency_hz, frequency_x1_hz")
+
+
+def _need(*pairs):
+    """(study, table) pairs a check needs: it is left out when one is missing."""
+    return tuple((s, t, True) for s, t in pairs)
+
+
+def _may(*pairs):
+    """(study, table) pairs a check reads when present (None when not)."""
+    return tuple((s, t, False) for s, t in pairs)
+
+
+_FIG5 = (("fig05a-coulomb-e", "e", "small offsets e destabilise, large ones do not", 1e3, " mm"),
+         ("fig05b-coulomb-h", "h", "thick pads (> 25 mm) are liable to instability", 1e3, " mm"),
+         ("fig05c-coulomb-k2", "k2", "a large pad normal stiffness stabilises", 1, " N/m"),
+         ("fig05d-coulomb-kr", "k_r", "mode 2 couples with mode 3 first, then with mode 1, as k_r rises", 1, " N m/rad"),
+         ("fig05e-coulomb-kc", "k_c", "not monotonic: unstable at intermediate contact stiffness", 1, " N/m"),
+         ("fig05f-coulomb-k3", "k3", "not monotonic: unstable at intermediate disc stiffness", 1, " N/m"),
+         ("fig05g-coulomb-c2", "c2", "pad damping removes the coupling and stabilises", 1, " N s/m"),
+         ("fig05g-coulomb-c3", "c3", "disc damping removes the coupling and stabilises", 1, " N s/m"))
+_FIG6 = (("fig06c-stribeck-e", "fig05a-coulomb-e"), ("fig06d-stribeck-h", "fig05b-coulomb-h"),
+         ("fig06e-stribeck-k2", "fig05c-coulomb-k2"), ("fig06f-stribeck-kr", "fig05d-coulomb-kr"),
+         ("fig06g-stribeck-kc", "fig05e-coulomb-kc"), ("fig06h-stribeck-k3", "fig05f-coulomb-k3"))
+_CEA_VS_TRANSIENT = ("fig07a-coulomb-transient", "fig07b-stribeck-transient", "fig13-stick-slip-k1", "fig08-contact-loss")
+
+# the table's rows, in order: (row label, what the paper says, the tables read, the check)
+CHECKS = (
+    [("fig04-coulomb-mu", "modes 1-2 couple and the system turns unstable at mu = 0.42",
+      _need(("fig04-coulomb-mu", "cea"), ("fig04-coulomb-mu", "onsets")), _fig4)]
+    + [(st, claim, _need((st, "cea")) + _may((st, "onsets")), _fig5(key, sc, unit)) for st, key, claim, sc, unit in _FIG5]
+    + [(st, "falling friction widens the unstable ranges and adds unstable modes (3 and 4)",
+        _need((st, "cea"), (co, "cea")), _fig6_against_fig5) for st, co in _FIG6]
+    + [(st, claim, _need((st, "cea")), _fig6_speed(key))
+       for st, key, claim in (("fig06a-stribeck-v0", "v0", "mode-coupling instability at low disc speed"),
+                              ("fig06b-stribeck-gamma", "gamma", "gamma changes the instability (no direction stated)"))]
+    + [("fig07a-coulomb-transient", "Coulomb: x1 keeps a stable beating, x2, x3, theta decay",
+        _need(("fig07a-coulomb-transient", "transient")), _fig7a),
+       ("fig07b-stribeck-transient", "Stribeck: exponential growth of x1 until the pad velocity reaches the disc velocity, then saturation",
+        _need(("fig07b-stribeck-transient", "transient")) + _may(("fig07b-stribeck-transient", "events")), _fig7b)]
+    + [(st, claim, _need((st, "transient")), _chaos)
+       for st, claim in (("fig08-contact-loss", "Coulomb with contact loss: separations, broadband spectra, chaos"),
+                         ("fig11-chaos", "quasi-periodic and chaotic motion"))]
+    + [("fig12-separation-threshold", "no separation when min(k2, k3)/k_c > alpha, alpha ~ 2.2",
+        _need(("fig12-separation-threshold", "transient")), _fig12),
+       ("fig12b-separation-offset", "(beyond: the criterion against the initial offset)",
+        _need(("fig12b-separation-offset", "transient")), _fig12b)]
+    + [(st, claim, _need((st, "transient")), _stick_slip(key, expect))
+       for st, key, claim, expect in (("fig13-stick-slip-k1", "k1", "stick phases shorten as k1 rises", "falls"),
+                                      ("fig14a-stick-slip-gamma", "gamma", "no stick-slip for very small gamma; more for larger", "rises"),
+                                      ("fig14b-stick-slip-v0", "v0", "stick-slip disappears at high disc speed", "falls"))]
+    + [("beyond-tanh-epsilon", "(the paper uses tanh, Eq. 14)",
+        _need(("fig13-stick-slip-k1", "transient"), ("beyond-tanh-epsilon", "transient")), _tanh_against_exact),
+       ("CEA against transient (all transient studies)", "(beyond the paper)",
+        _may(*((st, "transient") for st in _CEA_VS_TRANSIENT)), _cea_against_transient)])
+
+
+def rows(res: Path) -> list[tuple[str, str, str, str]]:
+    """(study, what the paper says, what the tables say, verdict) for each check whose tables
+    are there."""
+    R = []
+    for label, claim, reads, check in CHECKS:
+        tables = [_read(res, st, table) for st, table, _ in reads]
+        if any(t is None for t, (_, _, needed) in zip(tables, reads) if needed):
+            continue
+        out = check(*tables)
+        if out is not None:
+            R.append((label, claim, *out))
     return R
 
 
