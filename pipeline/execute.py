@@ -137,6 +137,9 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
         f = client.submit(tasks.transient_task, study.name, r, want_rec, key=f"transient-{r.run_id}-{int(want_rec)}",
                           pure=False)
         futures[f] = ("transient", r)
+    for c in plan.todo_curves:
+        f = client.submit(tasks.onset_curve_task, c, key=f"onset-curve-{c.run_id}", pure=False)
+        futures[f] = ("onset_curve", c)
 
     last_flush = time.monotonic()
     flush_cost = 0.0
@@ -144,6 +147,8 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
         kind, item = futures.pop(fut)
         if kind == "cea":
             _cea_done(runs, item, out, err, counts, progress)
+        elif kind == "onset_curve":
+            _curve_done(runs, item, out, err, counts, progress)
         else:
             _transient_done(runs, item, out, err, counts, progress)
         progress.update()
@@ -228,6 +233,16 @@ def _cea_done(runs, chunk, out, err, counts: Counts, progress: Progress) -> None
         progress.failure(what, err)
     else:
         counts.done += 1
+
+
+def _curve_done(runs, run, out, err, counts: Counts, progress: Progress) -> None:
+    if err is None:
+        runs.add("onset_curve", out)
+        counts.done += 1
+    else:
+        counts.failed += 1
+        counts.failures.append((f"onset curve {run.run_id}", err))
+        progress.failure(f"onset curve {run.run_id}", err)
 
 
 def _transient_done(runs, run, out, err, counts: Counts, progress: Progress) -> None:

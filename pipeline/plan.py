@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import pandas as pd
 
 from .store import ResultStore
-from .study import CEAPlan, Study, TransientRun, cea_plan, transient_runs
+from .study import CEAPlan, OnsetCurveRun, Study, TransientRun, cea_plan, onset_curve_run, transient_runs
 
 # rough costs for --dry-run estimates, per worker, from `python -m benchmarks` on the 2-core
 # development machine: a 1e6-point map took 50 s end to end on 2 workers; a transient task
@@ -16,6 +16,7 @@ from .study import CEAPlan, Study, TransientRun, cea_plan, transient_runs
 CEA_POINTS_PER_S = 1e4
 TRANSIENT_S_PER_SIM_S = 0.3
 TRANSIENT_OVERHEAD_S = 0.1
+ONSET_CURVE_S = 2.0  # the onset curves of a plane: about 0.5 s per 200 points, a few curves
 
 
 @dataclass
@@ -35,6 +36,12 @@ class Plan:
     runs: list[TransientRun] = field(default_factory=list)
     cached_runs: set = field(default_factory=set)
     failed_runs: set = field(default_factory=set)  # cached runs whose status is not ok
+    curve: OnsetCurveRun | None = None  # the onset-curve task (analysis onset_curve)
+    curve_cached: bool = False
+
+    @property
+    def todo_curves(self) -> list[OnsetCurveRun]:
+        return [self.curve] if self.curve is not None and not self.curve_cached else []
 
     @property
     def todo_chunks(self) -> list[CEAChunk]:
@@ -47,7 +54,7 @@ class Plan:
     def estimate_s(self, workers: int) -> float:
         pts = sum(c.stop - c.start for c in self.todo_chunks)
         tr = sum(TRANSIENT_OVERHEAD_S + TRANSIENT_S_PER_SIM_S * r.spec.t_end for r in self.todo_runs)
-        return (pts / CEA_POINTS_PER_S + tr) / max(workers, 1)
+        return (pts / CEA_POINTS_PER_S + tr) / max(workers, 1) + ONSET_CURVE_S * len(self.todo_curves)
 
     def summary(self, workers: int) -> str:
         lines = [f"study {self.study.name}: {self.study.description}".rstrip(": ")]
@@ -61,6 +68,10 @@ class Plan:
             lines.append(f"  transient: {len(self.runs)} runs in {len(self.runs)} tasks; "
                          f"{len(self.cached_runs)} cached ({len(self.failed_runs)} of them failed), "
                          f"{len(self.todo_runs)} missing")
+        if self.curve is not None:
+            s = self.curve.settings
+            lines.append(f"  onset_curve: {s['x']} x {s['y']} in 1 task; "
+                         + ("cached" if self.curve_cached else "missing"))
         lines.append(f"  estimated time on {workers} worker(s): {self.estimate_s(workers):.0f} s (rough)")
         return "\n".join(lines)
 
@@ -102,6 +113,9 @@ def make_plan(study: Study, store: ResultStore, force: bool = False) -> Plan:
                     done = done[done["run_id"].isin(good)]
                 plan.cached_runs = set(done["run_id"])
                 plan.failed_runs = set(done.loc[done["status"] != "ok", "run_id"])
+    if "onset_curve" in study.analyses:
+        plan.curve = onset_curve_run(study)
+        plan.curve_cached = not force and bool(runs.existing("onset_curve", ids=[plan.curve.run_id]))
     return plan
 
 

@@ -47,14 +47,15 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-TABLES = ("cea", "transient", "events", "onsets")  # a study's tables
-RUN_TABLES = ("cea", "onsets", "lines", "transient", "events", "recordings")  # the run store's
+TABLES = ("cea", "transient", "events", "onsets", "onset_curve")  # a study's tables
+RUN_TABLES = ("cea", "onsets", "lines", "transient", "events", "recordings", "onset_curve")  # the run store's
 # the columns that identify a row: a new row replaces an old one with the same key
 KEYS = {"cea": ("run_id", "mode"), "transient": ("run_id",), "events": ("run_id", "index"),
-        "onsets": ("line_id", "value"), "lines": ("line_id",), "recordings": ("run_id",)}
+        "onsets": ("line_id", "value"), "lines": ("line_id",), "recordings": ("run_id",),
+        "onset_curve": ("run_id", "curve", "index")}
 # rows of these tables belong to a run (or a line): a recomputed run replaces all of its rows
 RUN_KEYED = {"cea": "run_id", "transient": "run_id", "events": "run_id", "onsets": "line_id", "lines": "line_id",
-             "recordings": "run_id"}
+             "recordings": "run_id", "onset_curve": "run_id"}
 RUNS_DIR = ".runs"
 CHECKSUMS = "checksums.json"
 STALE_TMP_S = 3600.0  # a temporary file this old in a shared folder belongs to a dead writer

@@ -19,7 +19,7 @@ import squeal
 from squeal import NAMES, PRESETS, STATE_NAMES, ParameterError
 from squeal._options import _checked
 
-ANALYSES = ("cea", "transient")
+ANALYSES = ("cea", "transient", "onset_curve")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 
 # [transient]: the fields of squeal.TransientSpec (keys, types, defaults, allowed values)
@@ -37,7 +37,7 @@ CEA_KEYS: dict[str, tuple] = {
 OUTPUT_KEYS: dict[str, tuple] = {
     "recordings": (bool, True, lambda v: True, "true or false"),
 }
-ANALYSIS_HINT = {"cea": "[cea]", "transient": "[transient]"}
+ANALYSIS_HINT = {"cea": "[cea]", "transient": "[transient]", "onset_curve": "[onset_curve]"}
 
 
 class StudyError(Exception):
@@ -66,6 +66,7 @@ class Study:
     cea: dict[str, Any]
     output: dict[str, Any]
     source: str
+    onset_curve: dict[str, Any] | None = None  # the resolved [onset_curve] section (analysis onset_curve)
 
     def resolved_toml(self) -> str:
         """The study as run (presets expanded, --set applied, defaults filled) in TOML."""
@@ -77,6 +78,8 @@ class Study:
             "transient": self.transient,
             "output": self.output,
         }
+        if self.onset_curve is not None:
+            doc["onset_curve"] = self.onset_curve
         return dumps_toml(doc)
 
 
@@ -192,8 +195,8 @@ def load_study(path: str | Path, overrides: list[str] = ()) -> Study:
 
 def validate(doc: dict, src: str = "<study>") -> Study:
     for k in doc:
-        if k not in ("study", "model", "sweep", "cea", "transient", "output"):
-            raise StudyError(src, k, "unknown section; allowed: study, model, sweep, cea, transient, output")
+        if k not in ("study", "model", "sweep", "cea", "transient", "output", "onset_curve"):
+            raise StudyError(src, k, "unknown section; allowed: study, model, sweep, cea, transient, output, onset_curve")
     st = _section(src, doc, "study", ("name", "description", "analyses"))
     name = st.get("name")
     if not isinstance(name, str) or not NAME_RE.fullmatch(name):
@@ -274,10 +277,89 @@ def validate(doc: dict, src: str = "<study>") -> Study:
     if ax is not None and ax not in mkeys:
         raise StudyError(src, "cea.onset_axis", f"got {ax!r}, expected a model parameter")
 
+    curve = _onset_curve_section(src, doc, analyses, friction, model)
     study = Study(name, desc, tuple(analyses), preset_name, friction, model, mode, sweep, transient, cea,
-                  output, src)
+                  output, src, curve)
     check_values(study)
     return study
+
+
+# [onset_curve]: key -> (type, default (None: required), check, allowed)
+_RANGE = (list, None, lambda v: len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                   and np.isfinite(x) for x in v) and v[0] < v[1],
+          "[lo, hi], two finite numbers with lo < hi")
+ONSET_CURVE_KEYS: dict[str, tuple] = {
+    "x": (str, None, lambda v: True, "a model parameter (the continued one)"),
+    "y": (str, None, lambda v: True, "a model parameter (the onset axis)"),
+    "x_range": _RANGE,
+    "y_range": _RANGE,
+    "x_scale": (str, "linear", lambda v: v in ("linear", "log"), "'linear' or 'log'"),
+    "y_scale": (str, "linear", lambda v: v in ("linear", "log"), "'linear' or 'log'"),
+    "step": (_NUM, 0.01, lambda v: 0 < v <= 0.25, "a number in (0, 0.25] (largest step, in units of the scaled plane)"),
+    "max_points": (int, 2000, lambda v: 0 < v <= 100_000, "an integer in 1..100000 (per direction)"),
+    "onset_grid": (int, 161, lambda v: 2 <= v <= 100_000, "an integer in 2..100000 (points of the onset search)"),
+    "seed_edges": (bool, False, lambda v: True, "true or false (also start from onsets on the plane's edges)"),
+}
+
+
+def _onset_curve_section(src, doc, analyses, friction, model) -> dict[str, Any] | None:
+    """The resolved [onset_curve] section (None when the study has no onset_curve analysis)."""
+    sec = _section(src, doc, "onset_curve", tuple(ONSET_CURVE_KEYS))
+    if "onset_curve" not in analyses:
+        if sec:
+            raise StudyError(src, "onset_curve", "given, but study.analyses has no 'onset_curve'")
+        return None
+    out = {}
+    for k, (typ, default, check, allowed) in ONSET_CURVE_KEYS.items():
+        if k not in sec:
+            if default is None:
+                raise StudyError(src, f"onset_curve.{k}", f"missing; expected {allowed}")
+            out[k] = default
+        else:
+            out[k] = _typecheck(src, f"onset_curve.{k}", sec[k], typ, check, allowed)
+    mkeys = model_keys(friction)
+    for k in ("x", "y"):
+        if out[k] not in mkeys:
+            raise StudyError(src, f"onset_curve.{k}", f"got {out[k]!r}, expected a model parameter: " + ", ".join(mkeys))
+    if out["x"] == out["y"]:
+        raise StudyError(src, "onset_curve.y", f"got {out['y']!r}, expected a parameter other than x")
+    for k in ("x", "y"):
+        lo, hi = out[f"{k}_range"] = [float(v) for v in out[f"{k}_range"]]
+        if out[f"{k}_scale"] == "log" and lo <= 0:
+            raise StudyError(src, f"onset_curve.{k}_range", f"got {[lo, hi]!r}, expected lo > 0 on a log scale")
+        p = out[k]
+        # every value of the range must be allowed (the rules are per field, so the ends are enough)
+        vals = {n: model[n] for n in mkeys}
+        vals[p] = np.array([lo, hi])
+        try:
+            squeal.Params(**{n: vals[n] for n in NAMES})
+            squeal.make_law(friction, **{n: vals[n] for n in squeal.law_fields(friction)})
+        except ParameterError as e:
+            raise StudyError(src, f"onset_curve.{k}_range", f"{e.value!r} is not allowed for {p}: must be {e.allowed}") from None
+    x0 = model[out["x"]]
+    lo, hi = out["x_range"]
+    if not lo <= x0 <= hi:
+        raise StudyError(src, "onset_curve.x_range", f"got {[lo, hi]!r}, expected it to hold the base value "
+                         f"{out['x']} = {x0!r} (where the onsets along {out['y']} are searched)")
+    return out
+
+
+@dataclass(frozen=True)
+class OnsetCurveRun:
+    run_id: str
+    friction: str
+    model: dict  # NAMES + law fields (the base point; x and y vary along the curves)
+    settings: dict  # the resolved [onset_curve] section
+
+
+def onset_curve_run(study: Study) -> OnsetCurveRun | None:
+    if study.onset_curve is None:
+        return None
+    model = {k: float(study.model[k]) for k in model_keys(study.friction)}
+    settings = dict(study.onset_curve)
+    rid = run_id({"v": squeal.MODEL_VERSION, "analysis": "onset_curve", "friction": study.friction,
+                  "model": model, "settings": settings})
+    return OnsetCurveRun(rid, study.friction, model, settings)
 
 
 # ---------------------------------------------------------------------------------------

@@ -16,7 +16,7 @@ import squeal
 from squeal import FRICTION_FIELDS, NAMES, STATE_NAMES
 
 from . import recording
-from .study import TransientRun
+from .study import OnsetCurveRun, TransientRun
 
 PARAM_COLUMNS = NAMES + FRICTION_FIELDS  # float64, one column each, in every table
 
@@ -31,7 +31,7 @@ UNITS = {**squeal.UNITS, "mu": "1", "mu_s": "1", "mu_k": "1", "gamma": "s/m",
          # counts and indices
          **{k: "1" for k in ("mode", "branch", "line", "point", "index", "n_onsets", "n_separations", "n_events",
                              "steps", "rejected", "rhs_evals", "max_steps", "max_events")},
-         "separation_fraction": "1", "stick_fraction": "1",
+         "separation_fraction": "1", "stick_fraction": "1", "curve": "1", "residual": "1",
          **{f"init_{s}": u for s, u in zip(STATE_NAMES, squeal.STATE_UNITS)},
          **{f"rms_{d}": u for d, u in zip(squeal.DOFS, squeal.STATE_UNITS)},
          **{f"peak_{d}": u for d, u in zip(squeal.DOFS, squeal.STATE_UNITS)},
@@ -115,6 +115,47 @@ def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray,
 
 
 ONSET_COLUMNS = ("axis", "value", "direction", "frequency_hz", "bracket_lo", "bracket_hi")
+
+
+# ---------------------------------------------------------------------------------------
+# Onset curves: one task per study (about a second)
+# ---------------------------------------------------------------------------------------
+ONSET_CURVE_COLUMNS = ("curve", "index", "frequency_hz", "residual", "kind")
+
+
+def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:
+    """Every point of every onset curve of the plane, a row each (raises on failure: the
+    task is then counted failed and computed again next time)."""
+    from squeal._continuation import onset_curves
+    s, base = run.settings, run.model
+    xk, yk = s["x"], s["y"]
+
+    def point(x, y):
+        q = dict(base)
+        q[xk], q[yk] = x, y
+        return squeal.Params(**{k: q[k] for k in NAMES}), _law(run.friction, q)
+
+    curves = onset_curves(point, base[xk], tuple(s["x_range"]), tuple(s["y_range"]),
+                          y_values=np.linspace(*s["y_range"], s["onset_grid"]),
+                          scale=(s["x_scale"], s["y_scale"]), ds_max=s["step"], max_points=s["max_points"],
+                          seed_edges=s["seed_edges"])
+    frames = []
+    for ci, c in enumerate(curves):
+        n = len(c)
+        cols = dict(base)
+        cols[xk], cols[yk] = c.x, c.y
+        frames.append(pd.DataFrame({
+            "run_id": np.full(n, run.run_id, dtype=object), "friction": run.friction,
+            **_param_cols(run.friction, cols, n),
+            "curve": np.full(n, ci, dtype=np.int64), "index": np.arange(n, dtype=np.int64),
+            "frequency_hz": c.frequency_hz, "residual": c.residual, "kind": c.kind.astype(object)}))
+    if not frames:  # no onset along y at the base x: an empty table that still has its columns
+        empty = {k: pd.Series([], dtype=float) for k in PARAM_COLUMNS}
+        return pd.DataFrame({"run_id": pd.Series([], dtype=object), "friction": pd.Series([], dtype=object), **empty,
+                             "curve": pd.Series([], dtype=np.int64), "index": pd.Series([], dtype=np.int64),
+                             "frequency_hz": pd.Series([], dtype=float), "residual": pd.Series([], dtype=float),
+                             "kind": pd.Series([], dtype=object)})
+    return pd.concat(frames, ignore_index=True)
 
 
 # ---------------------------------------------------------------------------------------

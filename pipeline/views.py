@@ -90,6 +90,10 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True) -> dict[str,
         linked = store.link_recordings(ids) if link else {r for r in ids if store.recording_path(r).exists()}
         out["transient"] = transient_table(plan, runs.read("transient", ids=ids), linked, store)
         out["events"] = events_table(plan, runs.read("events", ids=ids))
+    if plan.curve is not None:
+        oc = runs.read("onset_curve", ids=[plan.curve.run_id])
+        if oc is not None and not oc.empty:
+            out["onset_curve"] = oc.sort_values(["curve", "index"], kind="stable").reset_index(drop=True)
     return out
 
 
