@@ -191,6 +191,30 @@ def bench_cea(quick: bool) -> dict:
     return out
 
 
+def bench_onset_curve(quick: bool) -> dict:
+    """An onset curve of about 200 points (issue 13: at most 1 s) on Fig. 5d's (k_r, mu) plane,
+    checked against the root finder on lines of constant k_r that it crosses."""
+    from squeal._continuation import _Axis, _crossings, onset_curves
+    p = squeal.preset("paper-cea")["params"]
+    point = lambda x, y: (p.replace(k_r=x), squeal.Coulomb(y))
+    xr, yr, step = (3e4, 6e5), (0.0, 0.8), (0.02 if quick else 0.0055)
+    run = lambda: onset_curves(point, 3e5, xr, yr, scale=("log", "linear"), ds_max=step)
+    run()
+    w, curves = best_of(run, 2 if quick else 5)
+    c = curves[0]
+    ax, ay = _Axis(*xr, "log"), _Axis(*yr, "linear")
+    err = 0.0
+    for kr in np.geomspace(c.x.min(), c.x.max(), 7)[1:-1]:
+        found = squeal.onsets(lambda v: point(np.full(np.shape(v), kr) if np.ndim(v) else kr, v), np.linspace(0, 0.8, 161))
+        cross = np.sort(ay.to_v(_crossings(c, kr, ax, ay)))
+        if len(cross) != len(found):
+            err = np.inf
+            break
+        err = max(err, float(np.max(np.abs(cross - np.sort([o.value for o in found])))))
+    return {"points": len(c), "wall_s": w, "max_residual": float(c.residual.max()),
+            "max_dev_from_root_finder": err, "agree": bool(err <= 1e-3 and c.residual.max() <= 1e-9)}
+
+
 # ---------------------------------------------------------------------------------------
 # 3b, 4, 5, 6: through the pipeline
 # ---------------------------------------------------------------------------------------
@@ -363,6 +387,11 @@ def fmt_table(r: dict) -> str:
     L += ["", "| CEA | batched points/s | per-point eigvals loop points/s | speed-up | same answer |", "|---|---|---|---|---|"]
     for name, c in r["cea"].items():
         L.append(f"| {name} | {c['batched_points_per_s']:.3g} | {c['loop_points_per_s']:.3g} | {c['speedup_over_loop']:.1f} | {c['agree']} |")
+    if "onset_curve" in r:
+        oc = r["onset_curve"]
+        L += ["", "| onset curve (Fig. 5d plane, k_r x mu) | points | wall | max residual | max deviation from the root finder (mu) | agree |",
+              "|---|---|---|---|---|---|",
+              f"| pseudo-arclength, coalescence | {oc['points']} | {oc['wall_s']:.3f} s | {oc['max_residual']:.2g} | {oc['max_dev_from_root_finder']:.2g} | {oc['agree']} |"]
     if "recording" in r:
         rc = r["recording"]
         L += ["", f"| recording of a {rc['t_end_s']} s Fig. 8 run at {rc['output_rate_hz'] / 1e3:.0f} kHz | events | solver | recording | recording / solver | .rrd per simulated s |",
@@ -395,7 +424,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
     r = {"quick": a.quick, "machine": machine(), "transient": bench_transient(a.quick), "cea": bench_cea(a.quick),
-         "recording": bench_recording(a.quick)}
+         "recording": bench_recording(a.quick), "onset_curve": bench_onset_curve(a.quick)}
     if not a.no_pipeline:
         r["pipeline"] = bench_pipeline(a.quick)
     r["total_s"] = time.perf_counter() - t0
@@ -409,6 +438,7 @@ def main(argv=None) -> int:
     print(f"\nwritten {OUT / name} ({r['total_s']:.0f} s)")
     bad = [f"{k}: {n}" for k, c in r["transient"].items() for n, ok in c["agree"].items() if not ok]
     bad += [f"cea {k}" for k, c in r["cea"].items() if not c["agree"]]
+    bad += ["onset curve"] if not r["onset_curve"]["agree"] else []
     if bad:
         print("DISAGREE: " + ", ".join(bad), file=sys.stderr)
         return 1

@@ -10,6 +10,9 @@
                                  bifurcation      Poincare maxima of x1 against the parameter
   transients over two            transient-maps   separation and stick fraction, Lyapunov exponent,
                                                   motion class, each as a map
+  onset curves (onset_curve)     onset-curves     the continued curves, turning points and points
+                                                  where a second pair is critical marked, over the
+                                                  stability map of the same plane when the study has one
 
 `make_figures` builds matplotlib Figure objects from a study and its tables (no files, no
 display: figures are made with `matplotlib.figure.Figure` and rendered by Agg, pyplot is never
@@ -43,7 +46,8 @@ STABILITY_MAP = "stability-map"
 TRANSIENT_SUMMARY = "transient-summary"
 BIFURCATION = "bifurcation"
 TRANSIENT_MAPS = "transient-maps"
-NAMES = (ROOT_LOCUS, STABILITY_MAP, TRANSIENT_SUMMARY, BIFURCATION, TRANSIENT_MAPS)
+ONSET_CURVES = "onset-curves"
+NAMES = (ROOT_LOCUS, STABILITY_MAP, TRANSIENT_SUMMARY, BIFURCATION, TRANSIENT_MAPS, ONSET_CURVES)
 FORMATS = ("png", "svg")
 DPI = 120  # a 10 x 6.2 in figure is 1200 x 744 px: readable at the README's width
 
@@ -107,6 +111,15 @@ def make_figures(study: Study, tables: dict[str, pd.DataFrame | None]) -> dict[s
                 fig = bifurcation(study, tr)
                 if fig is not None:
                     out[BIFURCATION] = fig
+        oc = _rows(tables, "onset_curve")
+        if oc is not None and study.onset_curve is not None:
+            s = study.onset_curve
+            keys = _cea_keys(study, cea) if cea is not None and "cea" in study.analyses else []
+            if (study.sweep_mode == "grid" and len(keys) == 2 and set(keys) == {s["x"], s["y"]}
+                    and _onset_axis(study, keys) == s["y"]):
+                out[ONSET_CURVES] = stability_map(study, cea, _rows(tables, "onsets"), curves=oc)
+            else:
+                out[ONSET_CURVES] = onset_curves_figure(study, oc)
     return out
 
 
@@ -379,7 +392,46 @@ def _max_real(cea: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
     return g.agg(max_real=("_re", "max"), **{k: (k, "first") for k in keys})
 
 
-def stability_map(study: Study, cea: pd.DataFrame, onsets: pd.DataFrame | None) -> Figure:
+def _draw_curves(ax, study: Study, oc: pd.DataFrame, sx: float, sy: float) -> None:
+    """The onset curves of onset_curve.parquet, special points marked (the legend picks them up)."""
+    xk, yk = study.onset_curve["x"], study.onset_curve["y"]
+    colors = ("#000000", "#d62728", "#1f77b4", "#9467bd", "#8c564b")
+    for ci, c in oc.groupby("curve", sort=True):
+        c = c.sort_values("index")
+        f = c.loc[c["kind"] == "onset", "frequency_hz"]
+        f = float(f.iloc[0]) if len(f) else float(c["frequency_hz"].iloc[0])
+        ax.plot(c[xk].to_numpy(float) * sx, c[yk].to_numpy(float) * sy, color=colors[int(ci) % len(colors)], lw=1.6,
+                zorder=4, label=f"onset curve {int(ci)} ({f:.0f} Hz at its start)")
+    for kind, style in (("onset", dict(marker="*", s=90, color="#ffbf00", edgecolor="k", lw=0.6)),
+                        ("turning_point", dict(marker="^", s=40, color="white", edgecolor="k", lw=0.8)),
+                        ("second_pair", dict(marker="D", s=30, color="#ff7f0e", edgecolor="k", lw=0.6))):
+        k = oc[oc["kind"] == kind]
+        if len(k):
+            label = {"onset": "start (an onset the root finder found)",
+                     "turning_point": f"turning point (d{xk} changes sign)",
+                     "second_pair": "a second pair critical"}[kind]
+            ax.scatter(k[xk].to_numpy(float) * sx, k[yk].to_numpy(float) * sy, zorder=5, label=label, **style)
+
+
+def onset_curves_figure(study: Study, oc: pd.DataFrame) -> Figure:
+    s = study.onset_curve
+    xk, yk = s["x"], s["y"]
+    fig = Figure(figsize=(9, 6.8), layout="constrained")
+    ax = fig.subplots()
+    xr, yr = np.asarray(s["x_range"], float), np.asarray(s["y_range"], float)
+    sx = _scaled_axis(ax, "x", xk, xr, s["x_scale"] == "log")
+    sy = _scaled_axis(ax, "y", yk, yr, s["y_scale"] == "log")
+    _draw_curves(ax, study, oc, sx, sy)
+    ax.set_xlim(xr * sx)
+    ax.set_ylim(yr * sy)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
+    ax.set_title(f"Onset curves over ({quantity(xk)}, {quantity(yk)})")
+    _title(fig, study, {xk, yk})
+    return fig
+
+
+def stability_map(study: Study, cea: pd.DataFrame, onsets: pd.DataFrame | None,
+                  curves: pd.DataFrame | None = None) -> Figure:
     keys = _cea_keys(study, cea)
     yk = _onset_axis(study, keys)
     xk = [k for k in keys if k != yk][0]
@@ -414,6 +466,10 @@ def stability_map(study: Study, cea: pd.DataFrame, onsets: pd.DataFrame | None) 
                            label=f"onset, {direction} as {SYMBOL.get(yk, yk)} rises")
         h, _ = ax.get_legend_handles_labels()
         handles += h
+    if curves is not None:
+        n = len(ax.get_legend_handles_labels()[0])
+        _draw_curves(ax, study, curves, sx, sy)
+        handles += ax.get_legend_handles_labels()[0][n:]
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, frameon=False)
     ax.set_xlim(_edges(x, xlog)[[0, -1]] * sx)
     ax.set_ylim(_edges(y, ylog)[[0, -1]] * sy)
