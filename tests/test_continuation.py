@@ -175,3 +175,39 @@ def test_brake_onset_curve_of_200_points_is_fast():
     n = sum(len(c) for c in cs)
     assert n >= 190
     assert wall < 5.0  # issue target 1 s on one free core; loose here for a shared machine
+
+
+# ---------------------------------------------------------------------------------------
+# the brake model with a Hopf boundary: Stribeck friction against pad damping c1 = 20 N s/m
+# (Fig. 7 set), plane (v0, gamma): the negative friction damping sigma F_c of falling friction
+# beats c1 inside a tongue that closes at large v0 (a turning point in v0)
+# ---------------------------------------------------------------------------------------
+STRIBECK_SET = squeal.preset("paper-fig7")["params"].replace(c1=20.0)
+
+
+def stribeck_point(x, y):
+    return STRIBECK_SET.replace(v0=x), squeal.Stribeck(0.6, 0.3, y)
+
+
+def test_brake_hopf_curve_agrees_with_the_root_finder_and_turns_where_the_onsets_merge():
+    from squeal._continuation import _Axis, _crossings
+    XS, YS = (0.2, 5.0), (0.0, 20.0)
+    curves = onset_curves(stribeck_point, 2.0, XS, YS, scale=("log", "linear"), seed_edges=True)
+    assert len(curves) == 1  # the two onsets at v0 = 2 and the edge starts lie on one curve
+    c = curves[0]
+    assert c.formulation == "hopf" and np.all(c.residual <= RESIDUAL_TOL)
+    assert len(c.starts_on_curve) >= 2
+    ax, ay = _Axis(*XS, "log"), _Axis(*YS, "linear")
+    for v0 in np.geomspace(0.21, 4.9, 12):
+        found = squeal.onsets(lambda g: stribeck_point(np.full(np.shape(g), v0) if np.ndim(g) else v0, g),
+                              np.linspace(*YS, 201))
+        cross = np.sort(ay.to_v(_crossings(c, v0, ax, ay)))
+        assert len(cross) == len(found), v0
+        assert cross == pytest.approx(np.sort([o.value for o in found]), abs=2e-3)  # chord error in gamma
+    tp = np.nonzero(c.kind == "turning_point")[0]
+    assert len(tp) == 1
+    # the turning point is the largest v0 on the curve, beyond every line with two onsets
+    assert c.x[tp[0]] == pytest.approx(c.x.max(), rel=1e-3)
+    assert c.x.max() > 3.9 and len(squeal.onsets(
+        lambda g: stribeck_point(np.full(np.shape(g), c.x.max() * 1.01) if np.ndim(g) else c.x.max() * 1.01, g),
+        np.linspace(*YS, 201))) == 0
