@@ -32,6 +32,7 @@ UNITS = {**squeal.UNITS, "mu": "1", "mu_s": "1", "mu_k": "1", "gamma": "s/m",
          **{k: "1" for k in ("mode", "branch", "line", "point", "index", "n_onsets", "n_separations", "n_events",
                              "steps", "rejected", "rhs_evals", "max_steps", "max_events")},
          "separation_fraction": "1", "stick_fraction": "1", "curve": "1", "residual": "1",
+         "l1": "1/s per (SI state)^2 (<q, q> = 1)",
          **{f"init_{s}": u for s, u in zip(STATE_NAMES, squeal.STATE_UNITS)},
          **{f"rms_{d}": u for d, u in zip(squeal.DOFS, squeal.STATE_UNITS)},
          **{f"peak_{d}": u for d, u in zip(squeal.DOFS, squeal.STATE_UNITS)},
@@ -120,7 +121,19 @@ ONSET_COLUMNS = ("axis", "value", "direction", "frequency_hz", "bracket_lo", "br
 # ---------------------------------------------------------------------------------------
 # Onset curves: one task per study (about a second)
 # ---------------------------------------------------------------------------------------
-ONSET_CURVE_COLUMNS = ("curve", "index", "frequency_hz", "residual", "kind")
+ONSET_CURVE_COLUMNS = ("curve", "index", "frequency_hz", "residual", "kind", "l1", "criticality")
+
+
+def _hopf_kind(point, curve, i) -> tuple[float, str]:
+    """l1 and criticality at point i of a curve: at a Hopf point from squeal's formula; at a
+    coalescence (a double pair, no simple Hopf point) 0 / degenerate when the model is linear
+    (Coulomb), else NaN / not_hopf."""
+    from squeal._hopf import _mu_derivatives, brake_lyapunov
+    p, law = point(np.float64(curve.x[i]), np.float64(curve.y[i]))
+    if curve.formulation != "hopf":
+        return (0.0, "degenerate") if not any(_mu_derivatives(law, float(p.v0))) else (math.nan, "not_hopf")
+    r = brake_lyapunov(p, law, omega=2 * np.pi * float(curve.frequency_hz[i]))
+    return r.l1, r.criticality
 
 
 def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:
@@ -144,17 +157,20 @@ def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:
         n = len(c)
         cols = dict(base)
         cols[xk], cols[yk] = c.x, c.y
+        hk = [_hopf_kind(point, c, i) for i in range(n)]
         frames.append(pd.DataFrame({
             "run_id": np.full(n, run.run_id, dtype=object), "friction": run.friction,
             **_param_cols(run.friction, cols, n),
             "curve": np.full(n, ci, dtype=np.int64), "index": np.arange(n, dtype=np.int64),
-            "frequency_hz": c.frequency_hz, "residual": c.residual, "kind": c.kind.astype(object)}))
+            "frequency_hz": c.frequency_hz, "residual": c.residual, "kind": c.kind.astype(object),
+            "l1": np.array([h[0] for h in hk], float), "criticality": np.array([h[1] for h in hk], dtype=object)}))
     if not frames:  # no onset along y at the base x: an empty table that still has its columns
         empty = {k: pd.Series([], dtype=float) for k in PARAM_COLUMNS}
         return pd.DataFrame({"run_id": pd.Series([], dtype=object), "friction": pd.Series([], dtype=object), **empty,
                              "curve": pd.Series([], dtype=np.int64), "index": pd.Series([], dtype=np.int64),
                              "frequency_hz": pd.Series([], dtype=float), "residual": pd.Series([], dtype=float),
-                             "kind": pd.Series([], dtype=object)})
+                             "kind": pd.Series([], dtype=object), "l1": pd.Series([], dtype=float),
+                             "criticality": pd.Series([], dtype=object)})
     return pd.concat(frames, ignore_index=True)
 
 

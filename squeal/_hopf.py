@@ -117,6 +117,9 @@ def brake_forms(p: Params, law):
 
 
 def brake_lyapunov(p: Params, law, omega: float | None = None) -> HopfCoefficient:
-    """l1 and criticality of the brake model at a Hopf point (p, law) (pad in contact, sliding)."""
+    """l1 and criticality of the brake model at a Hopf point (p, law) (pad in contact, sliding).
+    A friction law without velocity dependence (Coulomb) makes the model linear: l1 = 0."""
+    if not any(_mu_derivatives(law, float(p.v0))):
+        return HopfCoefficient(0.0, float("nan") if omega is None else float(omega), "degenerate", (0j, 0j, 0j))
     A, B, C = brake_forms(p, law)
     return first_lyapunov(A, B, C, omega)

@@ -167,3 +167,41 @@ def test_without_a_cea_grid_the_curves_are_drawn_alone(ran):
     ax = out[figures.ONSET_CURVES].axes[0]
     assert len(ax.lines) == oc["curve"].nunique() and ax.get_xscale() == "log"
     np.testing.assert_allclose(ax.lines[0].get_xdata(), oc[oc["curve"] == 0].sort_values("index")["k_r"])
+
+
+def test_coulomb_curves_are_linear_in_contact_so_every_point_is_degenerate(ran):
+    oc = pd.read_parquet(ran["res"] / "t-oc" / "onset_curve.parquet")
+    assert (oc["l1"] == 0).all() and (oc["criticality"] == "degenerate").all()
+
+
+def test_stribeck_hopf_curve_carries_l1_of_each_point():
+    """A Hopf boundary (Stribeck against c1 on the Fig. 7 set): the task's l1 is squeal's at
+    the point and frequency, and falling exponential friction (mu''' < 0: cubic negative
+    damping) makes every onset subcritical."""
+    import tomllib
+    from pipeline.tasks import onset_curve_task
+    from squeal._hopf import brake_lyapunov
+    st = S.validate(tomllib.loads("""
+[study]
+name = "t-oc-stribeck"
+analyses = ["onset_curve"]
+[model]
+preset = "paper-fig7"
+friction = "stribeck"
+c1 = 20.0
+[onset_curve]
+x = "v0"
+y = "gamma"
+x_range = [0.2, 5.0]
+y_range = [0.0, 20.0]
+x_scale = "log"
+"""))
+    df = onset_curve_task(S.onset_curve_run(st))
+    assert len(df) > 50 and (df["residual"] <= RESIDUAL_TOL).all()
+    assert (df["criticality"] == "subcritical").all() and (df["l1"] > 0).all()
+    base = squeal.preset("paper-fig7")["params"].replace(c1=20.0)
+    for i in (0, len(df) // 2, len(df) - 1):
+        r = df.iloc[i]
+        ref = brake_lyapunov(base.replace(v0=r["v0"]), squeal.Stribeck(0.6, 0.3, r["gamma"]),
+                             omega=2 * np.pi * r["frequency_hz"])
+        assert r["l1"] == pytest.approx(ref.l1, rel=1e-12)
