@@ -254,6 +254,17 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
         dev = "; ".join(f"{100 * min(v):+.0f}..{100 * max(v):+.0f} % at eps {eps:.0e}" for eps, v in sorted(stick.items()))
         add("beyond-tanh-epsilon", "(the paper uses tanh, Eq. 14)", "; ".join(parts),
             f"amplitudes agree within {100 * max(amp):.1f} %; tanh stick fraction (friction below 99 % of its sliding limit) against exact: {dev}")
+    # beyond: Fig. 5d's plane as onset curves
+    oc = _read(res, "beyond-onset-curve-kr-mu", "onset_curve")
+    if oc is not None and not oc.empty:
+        parts = []
+        for ci, c in oc.groupby("curve"):
+            tip = c.loc[c["mu"].idxmin()]
+            parts.append(f"curve {ci}: {len(c)} points, k_r {c['k_r'].min():.3g} .. {c['k_r'].max():.3g}, "
+                         f"lowest mu {tip['mu']:.4f} at k_r {tip['k_r']:.3g} ({tip['frequency_hz']:.0f} Hz)")
+        add("beyond-onset-curve-kr-mu", "(Fig. 5d's plane as curves)", "; ".join(parts),
+            f"largest residual Re/abs(lambda) {oc['residual'].max():.1g}; criticality: "
+            + ", ".join(f"{k} {v}" for k, v in oc["criticality"].value_counts().items()))
     # beyond: CEA against transient
     rows_ct = []
     for st in ("fig07a-coulomb-transient", "fig07b-stribeck-transient", "fig13-stick-slip-k1", "fig08-contact-loss"):
@@ -275,7 +286,7 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
 # gets the first one it has.  Chaos and contact loss are read off the bifurcation diagram.
 PREFERRED = ("transient-maps", "stability-map", "root-locus", "transient-summary", "bifurcation")
 PREFERRED_BY_STUDY = {"fig08-contact-loss": ("bifurcation",), "fig11-chaos": ("bifurcation",),
-                      "beyond-bifurcation-v0": ("bifurcation",)}
+                      "beyond-bifurcation-v0": ("bifurcation",), "beyond-onset-curve-kr-mu": ("onset-curves",)}
 EXTRA = {"fig05a-coulomb-e": ("root-locus",), "fig08-contact-loss": ("transient-summary",)}  # Fig. 5 left; Fig. 9
 
 
