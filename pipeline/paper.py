@@ -231,6 +231,18 @@ def _tanh_against_exact(ex, th):
             f"amplitudes agree within {100 * max(amp):.1f} %; tanh stick fraction (friction below 99 % of its sliding limit) against exact: {dev}")
 
 
+def _onset_curves(oc):
+    if oc.empty:
+        return None
+    parts = []
+    for ci, c in oc.groupby("curve"):
+        tip = c.loc[c["mu"].idxmin()]
+        parts.append(f"curve {ci}: {len(c)} points, k_r {c['k_r'].min():.3g} .. {c['k_r'].max():.3g}, "
+                     f"lowest mu {tip['mu']:.4f} at k_r {tip['k_r']:.3g} ({tip['frequency_hz']:.0f} Hz)")
+    return ("; ".join(parts), f"largest residual Re/abs(lambda) {oc['residual'].max():.1g}; criticality: "
+            + ", ".join(f"{k} {v}" for k, v in oc["criticality"].value_counts().items()))
+
+
 def _cea_against_transient(*tables):
     rows_ct = [(r["cea_max_real"], r["growth_rate"]) for t in tables if t is not None for _, r in t.iterrows()]
     if not rows_ct:
@@ -291,6 +303,8 @@ CHECKS = (
                                       ("fig14b-stick-slip-v0", "v0", "stick-slip disappears at high disc speed", "falls"))]
     + [("beyond-tanh-epsilon", "(the paper uses tanh, Eq. 14)",
         _need(("fig13-stick-slip-k1", "transient"), ("beyond-tanh-epsilon", "transient")), _tanh_against_exact),
+       ("beyond-onset-curve-kr-mu", "(Fig. 5d's plane as curves)",
+        _need(("beyond-onset-curve-kr-mu", "onset_curve")), _onset_curves),
        ("CEA against transient (all transient studies)", "(beyond the paper)",
         _may(*((st, "transient") for st in _CEA_VS_TRANSIENT)), _cea_against_transient)])
 
