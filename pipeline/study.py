@@ -19,6 +19,8 @@ import squeal
 from squeal import NAMES, PRESETS, STATE_NAMES, ParameterError
 from squeal._options import _checked
 
+from . import sampling
+
 ANALYSES = ("cea", "transient")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 
@@ -38,6 +40,14 @@ OUTPUT_KEYS: dict[str, tuple] = {
     "recordings": (bool, True, lambda v: True, "true or false"),
 }
 ANALYSIS_HINT = {"cea": "[cea]", "transient": "[transient]"}
+# [sample]: besides these, a distribution for any model parameter and, under `initial`, any state
+SAMPLE_KEYS: dict[str, tuple] = {
+    "n": (int, None, lambda v: 1 <= v <= MAX_TRANSIENT_RUNS, f"an integer in 1..{MAX_TRANSIENT_RUNS:.0e} (samples per sweep point)"),
+    "seed": (int, 0, lambda v: 0 <= v < 2 ** 63, "an integer in 0..2^63-1"),
+    "method": (str, "random", lambda v: v in sampling.METHODS, " | ".join(repr(m) for m in sampling.METHODS)),
+}
+DIST_HINT = ("a distribution: { uniform = [lo, hi] }, { normal = [mean, sd] } or "
+             "{ lognormal = [median, sigma_log] }")
 
 
 class StudyError(Exception):
@@ -66,6 +76,13 @@ class Study:
     cea: dict[str, Any]
     output: dict[str, Any]
     source: str
+    # [sample], resolved: n, seed, method and dists (key -> sampling.Distribution; keys are
+    # model parameters or initial.<state>); None for a study without sampling
+    sample: dict[str, Any] | None = None
+
+    @property
+    def n_samples(self) -> int:
+        return self.sample["n"] if self.sample else 1
 
     def resolved_toml(self) -> str:
         """The study as run (presets expanded, --set applied, defaults filled) in TOML."""
@@ -77,6 +94,13 @@ class Study:
             "transient": self.transient,
             "output": self.output,
         }
+        if self.sample:
+            sm = self.sample
+            doc["sample"] = {"n": sm["n"], "seed": sm["seed"], "method": sm["method"],
+                             **{k: d.as_dict() for k, d in sm["dists"].items() if not k.startswith("initial.")}}
+            init = {k.split(".", 1)[1]: d.as_dict() for k, d in sm["dists"].items() if k.startswith("initial.")}
+            if init:
+                doc["sample"]["initial"] = init
         return dumps_toml(doc)
 
 
@@ -192,8 +216,8 @@ def load_study(path: str | Path, overrides: list[str] = ()) -> Study:
 
 def validate(doc: dict, src: str = "<study>") -> Study:
     for k in doc:
-        if k not in ("study", "model", "sweep", "cea", "transient", "output"):
-            raise StudyError(src, k, "unknown section; allowed: study, model, sweep, cea, transient, output")
+        if k not in ("study", "model", "sweep", "cea", "transient", "output", "sample"):
+            raise StudyError(src, k, "unknown section; allowed: study, model, sweep, cea, transient, output, sample")
     st = _section(src, doc, "study", ("name", "description", "analyses"))
     name = st.get("name")
     if not isinstance(name, str) or not NAME_RE.fullmatch(name):
@@ -274,10 +298,130 @@ def validate(doc: dict, src: str = "<study>") -> Study:
     if ax is not None and ax not in mkeys:
         raise StudyError(src, "cea.onset_axis", f"got {ax!r}, expected a model parameter")
 
+    sample = _sample_section(src, doc, analyses, mkeys, sweep, transient) if "sample" in doc else None
     study = Study(name, desc, tuple(analyses), preset_name, friction, model, mode, sweep, transient, cea,
-                  output, src)
+                  output, src, sample)
     check_values(study)
     return study
+
+
+def _distribution(src, key, spec) -> sampling.Distribution:
+    if not isinstance(spec, dict) or len(spec) != 1:
+        raise StudyError(src, key, f"got {spec!r}, expected {DIST_HINT}")
+    (kind, vals), = spec.items()
+    if kind not in sampling.KINDS:
+        raise StudyError(src, f"{key}.{kind}", "unknown distribution; allowed: " + ", ".join(sampling.KINDS))
+    if (not isinstance(vals, list) or len(vals) != 2
+            or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) for v in vals)):
+        raise StudyError(src, f"{key}.{kind}", f"got {vals!r}, expected two finite numbers {sampling.KINDS[kind]}")
+    try:
+        return sampling.Distribution(kind, float(vals[0]), float(vals[1]))
+    except ValueError:
+        raise StudyError(src, f"{key}.{kind}", f"got {vals!r}, expected {sampling.KINDS[kind]}") from None
+
+
+def _sample_section(src, doc, analyses, mkeys, sweep, transient) -> dict[str, Any]:
+    sec = _section(src, doc, "sample")
+    allowed = tuple(SAMPLE_KEYS) + ("initial",) + mkeys
+    out, dists = {}, {}
+    for k, v in sec.items():
+        if k not in allowed:
+            raise StudyError(src, f"sample.{k}", "unknown key; allowed: n, seed, method, initial or a model "
+                             "parameter: " + ", ".join(mkeys))
+    if "n" not in sec:
+        raise StudyError(src, "sample.n", "missing: the number of samples per sweep point, e.g. n = 200")
+    for k, (typ, default, check, what) in SAMPLE_KEYS.items():
+        out[k] = _typecheck(src, f"sample.{k}", sec[k], typ, check, what) if k in sec else default
+    init = sec.get("initial", {})
+    if not isinstance(init, dict):
+        raise StudyError(src, "sample.initial", f"got {init!r}, expected a table of distributions, e.g. "
+                         "{ x2 = { uniform = [0.0, 6e-5] } }")
+    if init and "transient" not in analyses:
+        raise StudyError(src, "sample.initial", "initial offsets are sampled for transients, but the study has "
+                         "no 'transient' analysis")
+    for st, spec in init.items():
+        if st not in STATE_NAMES:
+            raise StudyError(src, f"sample.initial.{st}", "not a state; allowed: " + ", ".join(STATE_NAMES))
+        if st in transient["initial"]:
+            raise StudyError(src, f"sample.initial.{st}", "also set in [transient] initial: fix it or sample it, not both")
+        dists[f"initial.{st}"] = _distribution(src, f"sample.initial.{st}", spec)
+    for k, spec in sec.items():
+        if k in mkeys:
+            dists[k] = _distribution(src, f"sample.{k}", spec)
+    if not dists:
+        raise StudyError(src, "sample", "nothing to sample: give a distribution for a model parameter or "
+                         "under initial, e.g. k2 = { normal = [2e7, 1e6] }")
+    for k in dists:
+        if k in sweep:
+            raise StudyError(src, f"sample.{k}",
+                             f"also swept ([sweep] {k}): a key is swept or sampled, not both")
+    out["dists"] = dict(sorted(dists.items()))
+    return out
+
+
+def sample_values(study: Study) -> dict[str, np.ndarray]:
+    """The study's n samples of each sampled key (model parameter or initial.<state>), the
+    same at every sweep point; rounded to 12 significant digits so that run_ids do not hang
+    on the last bits of a quantile function."""
+    sm = study.sample
+    if not sm:
+        return {}
+    raw = sampling.sample(sm["dists"], sm["n"], sm["seed"], sm["method"])
+    return {k: np.array([float(f"{x:.12g}") for x in v]) for k, v in raw.items()}
+
+
+def _check_samples(study: Study) -> None:
+    """Every sampled value is allowed: the structural parameters and the friction law at
+    each sample (with the swept values), the initial offsets, the contact at equilibrium."""
+    src = study.source
+    vals = sample_values(study)
+    for k, v in vals.items():
+        bad = ~np.isfinite(v)
+        if bad.any():
+            raise StudyError(src, f"sample.{k}", f"sample {int(np.argmax(bad))} is {v[bad][0]!r}: not finite")
+    n = study.n_samples
+    sampled_names = [k for k in NAMES if k in vals]
+    if sampled_names:
+        for k in sampled_names:  # each sampled field against its rules, one sample at a time on failure
+            others = {m: study.model[m] for m in NAMES if m != k}
+            try:
+                squeal.Params(**others, **{k: vals[k]})
+            except ParameterError:
+                for i, x in enumerate(vals[k]):
+                    try:
+                        squeal.Params(**others, **{k: float(x)})
+                    except ParameterError as e:
+                        raise StudyError(src, f"sample.{k}", f"sample {i} is {x!r}: not allowed, must be {e.allowed} "
+                                         "(narrow the distribution)") from None
+    fk = squeal.law_fields(study.friction)
+    if any(k in vals for k in fk):
+        for combo in combinations(study, fk):
+            for i in range(n):
+                coeffs = {k: float(vals[k][i]) if k in vals else combo.get(k, study.model[k]) for k in fk}
+                try:
+                    squeal.make_law(study.friction, **coeffs)
+                except ParameterError as e:
+                    at = ", ".join(f"{k} = {v!r}" for k, v in coeffs.items())
+                    raise StudyError(src, f"sample.{e.field}" if e.field in vals else f"sample",
+                                     f"sample {i}: {e.value!r} is not allowed: must be {e.allowed} (at {at})") from None
+    init = [k for k in vals if k.startswith("initial.")]
+    if init:
+        base = {k: v for k, v in study.transient.items() if k != "initial"}
+        for i in range(n):
+            offs = {**study.transient["initial"], **{k.split(".", 1)[1]: float(vals[k][i]) for k in init}}
+            try:
+                squeal.TransientSpec(**base, initial=offs)
+            except ParameterError as e:
+                raise StudyError(src, f"sample.{e.field}", f"sample {i} is {e.value!r}: not allowed, must be "
+                                 f"{e.allowed} (narrow the distribution)") from None
+    if "transient" in study.analyses and sampled_names:
+        p = squeal.Params(**{k: vals[k] if k in vals else study.model[k] for k in NAMES})
+        lin = squeal.linearise(p, squeal.make_law(study.friction, **{k: study.model[k] for k in fk}))
+        out = ~np.broadcast_to(np.asarray(lin.in_contact, bool), (n,))
+        if out.any():
+            i = int(np.argmax(out))
+            raise StudyError(src, "sample", f"sample {i}: the pad is not in contact at the static equilibrium "
+                             "(narrow the distributions or raise l0)")
 
 
 # ---------------------------------------------------------------------------------------
@@ -353,6 +497,15 @@ def check_values(study: Study) -> None:
         raise StudyError(src, "sweep", f"{pts:.4g} points; at most {MAX_CEA_POINTS:.0e} per study")
     if "transient" in study.analyses and pts > MAX_TRANSIENT_RUNS:
         raise StudyError(src, "sweep", f"{pts:.4g} transient runs; at most {MAX_TRANSIENT_RUNS:.0e} per study")
+    if study.sample:
+        total = pts * study.n_samples
+        if "cea" in study.analyses and total > MAX_CEA_POINTS:
+            raise StudyError(src, "sample.n", f"{study.n_samples} samples x {pts:.4g} sweep points = {total:.4g} "
+                             f"CEA points; at most {MAX_CEA_POINTS:.0e} per study")
+        if "transient" in study.analyses and total > MAX_TRANSIENT_RUNS:
+            raise StudyError(src, "sample.n", f"{study.n_samples} samples x {pts:.4g} sweep points = {total:.4g} "
+                             f"transient runs; at most {MAX_TRANSIENT_RUNS:.0e} per study")
+        _check_samples(study)
     try:  # each structural parameter over all of its swept values at once (the rules are per field)
         squeal.Params(**{n: np.asarray(study.sweep.get(n, [study.model[n]]), float) if n in study.sweep
                          else study.model[n] for n in NAMES})
@@ -393,22 +546,36 @@ class TransientRun:
     model: dict  # NAMES + law fields
     spec: squeal.TransientSpec  # every setting of the run
     point: int = 0  # index of its sweep point in the study
+    sample: int = 0  # index of its sample at that point ([sample]; 0 without)
 
 
-def transient_run(friction: str, model: dict[str, float], spec: squeal.TransientSpec, point: int = 0) -> TransientRun:
+def transient_run(friction: str, model: dict[str, float], spec: squeal.TransientSpec, point: int = 0,
+                  sample: int = 0) -> TransientRun:
     """A run and its run_id: a hash of the model version, the friction law, the model
-    parameters and the canonical form of its settings."""
+    parameters and the canonical form of its settings (not of its point or sample: a run
+    is the same run in every study that has it)."""
     rid = run_id({"v": squeal.MODEL_VERSION, "analysis": "transient", "friction": friction,
                   "model": model, "settings": spec.canonical()})
-    return TransientRun(rid, friction, model, spec, point)
+    return TransientRun(rid, friction, model, spec, point, sample)
 
 
 def transient_runs(study: Study) -> list[TransientRun]:
+    """The study's runs, point by point; with [sample], the n samples of each point in
+    sample order (the sampled values in their usual places: model parameters, initial)."""
     mk = model_keys(study.friction)
+    vals = sample_values(study)
     runs = []
     for i, pt in enumerate(sweep_points(study)):
         model = {k: float(pt.get(k, study.model[k])) for k in mk}
-        runs.append(transient_run(study.friction, model, _point_spec(study, pt), i))
+        spec = _point_spec(study, pt)
+        if not vals:
+            runs.append(transient_run(study.friction, model, spec, i))
+            continue
+        for s in range(study.n_samples):
+            m = {**model, **{k: float(v[s]) for k, v in vals.items() if k in model}}
+            init = {**spec.initial, **{k.split(".", 1)[1]: float(v[s]) for k, v in vals.items() if k.startswith("initial.")}}
+            sp = dataclasses.replace(spec, initial=init) if init != spec.initial else spec
+            runs.append(transient_run(study.friction, m, sp, i, s))
     return runs
 
 
@@ -423,6 +590,10 @@ class CEAPlan:
     axis: str | None
     line_length: int
     line_id: np.ndarray  # (n_lines,) str: a hash of the axis and the run_ids of the line
+    # with [sample]: the sweep point (over the swept model parameters, in sweep order) and the
+    # sample of each CEA point; the whole sweep is repeated once per sample
+    point: np.ndarray | None = None  # (n,) int
+    sample: np.ndarray | None = None  # (n,) int
 
     @property
     def n(self) -> int:
@@ -437,10 +608,12 @@ def cea_plan(study: Study) -> CEAPlan:
     if not keys:
         cols = _model_arrays(study, {}, 1)
         L, lines = 1, np.zeros(1, int)
+        point = np.zeros(1, np.int64)
     elif study.sweep_mode == "zip":
         n = len(swept[keys[0]])
         cols = _model_arrays(study, {k: np.asarray(v, float) for k, v in swept.items()}, n)
         L, lines = n, np.zeros(n, int)
+        point = np.arange(n, dtype=np.int64)
     else:
         # grid with the onset axis varying fastest: each line is contiguous
         order = [k for k in keys if k != axis] + [axis]
@@ -449,10 +622,24 @@ def cea_plan(study: Study) -> CEAPlan:
         cols = _model_arrays(study, {k: g.reshape(-1) for k, g in zip(order, grids)}, n)
         L = len(swept[axis])
         lines = np.arange(n) // L
+        # the index of each point in sweep order (the first key varying slowest)
+        idx = np.meshgrid(*[np.arange(len(swept[k])) for k in order], indexing="ij")
+        pos = {k: g.reshape(-1) for k, g in zip(order, idx)}
+        point = np.ravel_multi_index([pos[k] for k in keys], [len(swept[k]) for k in keys]).astype(np.int64)
+    sample = None
+    vals = sample_values(study)
+    if vals:  # the sweep once per sample, the sampled parameters set in each copy
+        ns, n1 = study.n_samples, len(lines)
+        cols = {k: (np.repeat(vals[k], n1) if k in vals else np.tile(np.asarray(v, float), ns)) for k, v in cols.items()}
+        lines = (np.arange(ns)[:, None] * (lines.max() + 1) + lines[None]).reshape(-1)
+        point = np.tile(point, ns)
+        sample = np.repeat(np.arange(ns, dtype=np.int64), n1)
+    else:
+        point = None
     run_ids = cea_run_ids(study.friction, cols)
     line_ids = line_ids_of(study.friction, axis, run_ids, L)
     return CEAPlan(study.friction, {k: np.ascontiguousarray(v) for k, v in cols.items()}, run_ids, lines, axis, L,
-                   line_ids)
+                   line_ids, point, sample)
 
 
 def line_ids_of(friction: str, axis: str | None, run_ids: np.ndarray, line_length: int) -> np.ndarray:

@@ -4,10 +4,14 @@ on along that line, the line number of each onset, the path of each run's record
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pandas as pd
 
 import squeal
+
+from . import sampling
 
 from .plan import Plan
 from .store import TABLES, ResultStore
@@ -40,6 +44,9 @@ def cea_table(plan: Plan, cea: pd.DataFrame | None) -> pd.DataFrame | None:
     out = cea.drop(columns="_pos").reset_index(drop=True)
     out["branch"] = branch[np.repeat(first, 4), np.tile(np.arange(4), len(first))]
     out["line"] = np.repeat(cp.line[first], 4).astype(np.int64)
+    if cp.sample is not None:  # a sampled study: the sweep point and sample of each point
+        out["point"] = np.repeat(cp.point[first], 4).astype(np.int64)
+        out["sample"] = np.repeat(cp.sample[first], 4).astype(np.int64)
     return out
 
 
@@ -61,6 +68,9 @@ def transient_table(plan: Plan, tr: pd.DataFrame | None, linked: set[str], store
     point = {r.run_id: r.point for r in reversed(plan.runs)}
     tr = tr.drop(columns="_pos").reset_index(drop=True)
     tr["point"] = tr["run_id"].map(point).astype(np.int64)
+    if plan.study.sample:
+        sample = {r.run_id: r.sample for r in reversed(plan.runs)}
+        tr["sample"] = tr["run_id"].map(sample).astype(np.int64)
     tr["recording"] = [store.recording_relpath(r) if r in linked else None for r in tr["run_id"]]
     return tr
 
@@ -74,6 +84,130 @@ def events_table(plan: Plan, ev: pd.DataFrame | None) -> pd.DataFrame | None:
     ids = [r.run_id for r in plan.runs]
     ev = ev.assign(_pos=_order(ev["run_id"], ids)).sort_values(["_pos", "index"], kind="stable")
     return ev.drop(columns="_pos").reset_index(drop=True)
+
+
+# ---------------------------------------------------------------------------------------
+# Sampled studies: probabilities over the samples of each sweep point
+# ---------------------------------------------------------------------------------------
+MOTIONS = ("equilibrium", "growing", "periodic", "quasi-periodic", "chaotic", "diverged", "failed")
+TRANSIENT_OUTCOMES = ("separation", "stick", "cea_unstable") + tuple(f"motion:{m}" for m in MOTIONS)
+
+
+def _column(key: str) -> str:
+    """The table column of a swept key (initial.x2 -> init_x2, as in transient.parquet)."""
+    return "init_" + key.split(".", 1)[1] if key.startswith("initial.") else key
+
+
+def _point_columns(study, keys: list[str], n_points: int) -> dict[str, list]:
+    """The swept values of each point, as columns (keys in sweep order: grid with the first
+    key varying slowest, or zipped)."""
+    if not keys:
+        return {}
+    if study.sweep_mode == "zip":
+        tuples = list(zip(*[study.sweep[k] for k in keys]))
+    else:
+        tuples = list(itertools.product(*[study.sweep[k] for k in keys]))
+    assert len(tuples) == n_points
+    return {_column(k): [t[j] for t in tuples] for j, k in enumerate(keys)}
+
+
+def _proportions(points: np.ndarray, outcome: str, hit: np.ndarray, defined: np.ndarray,
+                 n_points: int) -> pd.DataFrame:
+    count = np.bincount(points[defined & hit], minlength=n_points)
+    n = np.bincount(points[defined], minlength=n_points)
+    lo, hi = sampling.wilson(count, n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        prob = np.where(n > 0, count / np.maximum(n, 1), np.nan)
+    return pd.DataFrame({"point": np.arange(n_points, dtype=np.int64), "outcome": outcome,
+                         "count": count.astype(np.int64), "n": n.astype(np.int64), "probability": prob,
+                         "ci_low": lo, "ci_high": hi})
+
+
+def _with_points(study, frames: list[pd.DataFrame], keys: list[str], n_points: int) -> pd.DataFrame:
+    df = pd.concat(frames, ignore_index=True)
+    df = df.sort_values("point", kind="stable").reset_index(drop=True)
+    cols = _point_columns(study, keys, n_points)
+    front = pd.DataFrame({c: np.asarray(v, dtype=object if isinstance(v[0], str) else None)[df["point"].to_numpy()]
+                          for c, v in cols.items()})
+    return pd.concat([front, df], axis=1)
+
+
+def transient_outcomes(plan: Plan, tr: pd.DataFrame) -> list[pd.DataFrame]:
+    """The transient outcomes of each sweep point over its samples (a run counts where the
+    outcome is defined: a finite separation/stick fraction or CEA; every run has a motion)."""
+    from .study import n_points
+    P = n_points(plan.study)
+    by_id = tr.drop_duplicates("run_id").set_index("run_id")
+    ids = [r.run_id for r in plan.runs]
+    have = pd.Index(ids).isin(by_id.index)
+    points = np.array([r.point for r in plan.runs], dtype=np.int64)[have]
+    rows = by_id.reindex(np.asarray(ids, dtype=object)[have])
+    sep, stick = rows["separation_fraction"].to_numpy(float), rows["stick_fraction"].to_numpy(float)
+    re_, f = rows["cea_max_real"].to_numpy(float), rows["cea_frequency_hz"].to_numpy(float)
+    unstable = re_ > squeal.UNSTABLE_RTOL * np.hypot(re_, 2 * np.pi * f)
+    motion = rows["motion"].to_numpy(object)
+    every = np.ones(len(points), bool)
+    out = [_proportions(points, "separation", sep > 0, np.isfinite(sep), P),
+           _proportions(points, "stick", stick > 0, np.isfinite(stick), P),
+           _proportions(points, "cea_unstable", unstable, np.isfinite(re_) & np.isfinite(f), P)]
+    out += [_proportions(points, f"motion:{m}", motion == m, every, P) for m in MOTIONS]
+    return out
+
+
+def _cea_max_real(plan: Plan, cea: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(points, samples, max_real) of every CEA point of the plan that has its eigenvalues."""
+    cp = plan.cea
+    mx = cea.groupby("run_id", sort=False)["real"].max()
+    unst = cea.groupby("run_id", sort=False)["unstable"].any()
+    have = pd.Index(cp.run_id).isin(mx.index)
+    ids = cp.run_id[have]
+    return cp.point[have], mx.reindex(ids).to_numpy(float), unst.reindex(ids).to_numpy(bool)
+
+
+def probability_table(plan: Plan, tr: pd.DataFrame | None, cea: pd.DataFrame | None) -> pd.DataFrame | None:
+    """A row per (sweep point, outcome) of a sampled study: count, n, probability and its
+    95 % Wilson interval.  Transient outcomes over the swept keys; `unstable` (CEA) over the
+    swept model parameters."""
+    study = plan.study
+    if not study.sample:
+        return None
+    from .study import model_keys, n_points
+    frames = []
+    if plan.runs and tr is not None and not tr.empty:
+        frames.append(_with_points(study, transient_outcomes(plan, tr), list(study.sweep), n_points(study)))
+    if plan.cea is not None and cea is not None and not cea.empty:
+        mk = [k for k in study.sweep if k in model_keys(study.friction)]
+        P = int(plan.cea.point.max()) + 1
+        points, _, unstable = _cea_max_real(plan, cea)
+        frames.append(_with_points(study, [_proportions(points, "unstable", unstable, np.ones(len(points), bool), P)],
+                                   mk, P))
+    if not frames:
+        return None
+    return pd.concat(frames, ignore_index=True)
+
+
+STAT_QUANTILES = (0.05, 0.5, 0.95)
+
+
+def cea_statistics_table(plan: Plan, cea: pd.DataFrame | None) -> pd.DataFrame | None:
+    """A row per sweep point (over the swept model parameters) of a sampled CEA: the
+    distribution of the largest real part over the samples (mean and 5/50/95 % quantiles)."""
+    study = plan.study
+    if not study.sample or plan.cea is None or cea is None or cea.empty:
+        return None
+    from .study import model_keys
+    points, mx, _ = _cea_max_real(plan, cea)
+    P = int(plan.cea.point.max()) + 1
+    rows = []
+    for p in range(P):
+        v = mx[points == p]
+        q = np.quantile(v, STAT_QUANTILES) if len(v) else np.full(3, np.nan)
+        rows.append({"point": p, "n": len(v), "max_real_mean": float(v.mean()) if len(v) else np.nan,
+                     "max_real_q05": q[0], "max_real_q50": q[1], "max_real_q95": q[2]})
+    df = pd.DataFrame(rows).astype({"point": np.int64, "n": np.int64})
+    mk = [k for k in study.sweep if k in model_keys(study.friction)]
+    cols = _point_columns(study, mk, P)
+    return pd.concat([pd.DataFrame(cols), df], axis=1)
 
 
 def study_tables(plan: Plan, store: ResultStore, link: bool = True) -> dict[str, pd.DataFrame | None]:
@@ -90,6 +224,9 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True) -> dict[str,
         linked = store.link_recordings(ids) if link else {r for r in ids if store.recording_path(r).exists()}
         out["transient"] = transient_table(plan, runs.read("transient", ids=ids), linked, store)
         out["events"] = events_table(plan, runs.read("events", ids=ids))
+    if plan.study.sample:
+        out["probability"] = probability_table(plan, out["transient"], out["cea"])
+        out["cea_statistics"] = cea_statistics_table(plan, out["cea"])
     return out
 
 

@@ -1,0 +1,291 @@
+"""Sampled studies ([sample]): validation, expansion (points and samples, prefix reuse of
+run_ids), and probability.parquet / cea_statistics.parquet from a real run."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline import sampling, views
+from pipeline import study as S
+from pipeline.cli import main
+from pipeline.tasks import UNITS
+
+from conftest import write_study
+
+GOOD = """
+[study]
+name = "ts"
+analyses = ["cea", "transient"]
+[model]
+preset = "paper-fig8"
+friction = "coulomb"
+mu = 0.4
+[sweep]
+k2 = [5e7, 1e8]
+[transient]
+t_end = 0.01
+[sample]
+n = 8
+seed = 3
+method = "sobol"
+initial = { x2 = { uniform = [0.0, 3e-5] }, dx3 = { normal = [0.0, 0.01] } }
+k_c = { lognormal = [1e8, 0.1] }
+"""
+
+BAD = [
+    # (replace this, with that) -> key the message must name, and a phrase of what is allowed
+    ("n = 8", "", "sample.n", "missing"),
+    ("n = 8", "n = 0", "sample.n", "integer in 1.."),
+    ("n = 8", "n = 2.5", "sample.n", "integer in 1.."),
+    ("seed = 3", "seed = -1", "sample.seed", "0..2^63-1"),
+    ('method = "sobol"', 'method = "halton"', "sample.method", "'lhs'"),
+    ("seed = 3", "seed = 3\nk9 = { uniform = [1, 2] }", "sample.k9", "unknown key"),
+    ("k_c = { lognormal = [1e8, 0.1] }", "k_c = { beta = [1, 2] }", "sample.k_c.beta", "unknown distribution"),
+    ("k_c = { lognormal = [1e8, 0.1] }", "k_c = 1e8", "sample.k_c", "a distribution"),
+    ("k_c = { lognormal = [1e8, 0.1] }", "k_c = { uniform = [2e8, 1e8] }", "sample.k_c.uniform", "lo < hi"),
+    ("k_c = { lognormal = [1e8, 0.1] }", "k_c = { uniform = [1e8] }", "sample.k_c.uniform", "two finite numbers"),
+    ("k_c = { lognormal = [1e8, 0.1] }", "k_c = { normal = [1e8, 0] }", "sample.k_c.normal", "sd > 0"),
+    ("k_c = { lognormal = [1e8, 0.1] }", "k_c = { lognormal = [-1e8, 0.1] }", "sample.k_c.lognormal", "median > 0"),
+    ("k_c = { lognormal = [1e8, 0.1] }", "k_c = { normal = [1e8, 1e9] }", "sample.k_c", "narrow the distribution"),  # negative k_c
+    ("k_c = { lognormal = [1e8, 0.1] }", "k2 = { normal = [5e7, 1e6] }", "sample.k2", "not both"),  # also swept
+    ("x2 = { uniform = [0.0, 3e-5] }", "x9 = { uniform = [0.0, 3e-5] }", "sample.initial.x9", "not a state"),
+    ("x2 = { uniform = [0.0, 3e-5] }", "x2 = { uniform = [0.0, 0.5] }", "sample.initial.x2", "at most 0.1 m"),
+    ("t_end = 0.01", "t_end = 0.01\ninitial = { x2 = 1e-6 }", "sample.initial.x2", "not both"),
+    ('analyses = ["cea", "transient"]', 'analyses = ["cea"]', "sample.initial", "no 'transient'"),
+    ("n = 8", "n = 600000", "sample.n", "at most 1e+06"),
+    ("[sample]", "[sampel]", "sampel", "unknown section"),
+]
+
+
+@pytest.mark.parametrize("old,new,key,allowed", BAD)
+def test_bad_sample_section_gives_one_line_error_and_exit_2(tmp_path, capsys, old, new, key, allowed):
+    text = GOOD.replace(old, new, 1)
+    assert text != GOOD
+    p = write_study(tmp_path, text, "s.toml")
+    with pytest.raises(S.StudyError) as ei:
+        S.load_study(p)
+    msg = str(ei.value)
+    assert "\n" not in msg and msg.startswith(str(p)), msg
+    assert key in msg and allowed in msg, msg
+    assert main(["run", str(p), "--results", str(tmp_path / "res"), "--quiet"]) == 2
+    assert not (tmp_path / "res").exists()
+
+
+def _load(tmp_path, text=GOOD, name="s.toml"):
+    return S.load_study(write_study(tmp_path, text, name))
+
+
+def test_every_point_gets_the_same_n_samples(tmp_path):
+    st = _load(tmp_path)
+    runs = S.transient_runs(st)
+    assert len(runs) == 2 * 8
+    assert [(r.point, r.sample) for r in runs] == [(p, s) for p in range(2) for s in range(8)]
+    vals = S.sample_values(st)
+    for r in runs:
+        assert r.model["k2"] == [5e7, 1e8][r.point]
+        assert r.model["k_c"] == vals["k_c"][r.sample]
+        assert r.spec.initial["x2"] == vals["initial.x2"][r.sample]
+        assert r.spec.initial["dx3"] == vals["initial.dx3"][r.sample]
+    assert len({r.run_id for r in runs}) == 16
+    # the values are those of the design, in [lo, hi], rounded to 12 digits
+    raw = sampling.sample(st.sample["dists"], 8, 3, "sobol")
+    assert np.allclose(vals["initial.x2"], raw["initial.x2"], rtol=1e-11, atol=0)
+    assert (vals["initial.x2"] >= 0).all() and (vals["initial.x2"] <= 3e-5).all()
+
+
+def test_same_seed_same_runs_and_raising_n_reuses_the_first_runs(tmp_path):
+    a = [r.run_id for r in S.transient_runs(_load(tmp_path))]
+    assert a == [r.run_id for r in S.transient_runs(_load(tmp_path, name="again.toml"))]
+    other = [r.run_id for r in S.transient_runs(_load(tmp_path, GOOD.replace("seed = 3", "seed = 4"), "o.toml"))]
+    assert not set(a) & set(other)
+    for method in ("sobol", "random"):
+        small = _load(tmp_path, GOOD.replace('"sobol"', f'"{method}"'), "m8.toml")
+        big = _load(tmp_path, GOOD.replace('"sobol"', f'"{method}"').replace("n = 8", "n = 20"), "m20.toml")
+        ids_small = {(r.point, r.sample): r.run_id for r in S.transient_runs(small)}
+        ids_big = {(r.point, r.sample): r.run_id for r in S.transient_runs(big)}
+        assert all(ids_big[k] == v for k, v in ids_small.items()), method
+    # lhs: no prefix property, documented
+    small = _load(tmp_path, GOOD.replace('"sobol"', '"lhs"'), "l8.toml")
+    big = _load(tmp_path, GOOD.replace('"sobol"', '"lhs"').replace("n = 8", "n = 20"), "l20.toml")
+    assert not {r.run_id for r in S.transient_runs(small)} & {r.run_id for r in S.transient_runs(big)}
+
+
+def test_key_order_in_the_file_does_not_change_the_samples(tmp_path):
+    swapped = GOOD.replace("initial = { x2 = { uniform = [0.0, 3e-5] }, dx3 = { normal = [0.0, 0.01] } }",
+                           "initial = { dx3 = { normal = [0.0, 0.01] }, x2 = { uniform = [0.0, 3e-5] } }")
+    assert swapped != GOOD
+    a = [r.run_id for r in S.transient_runs(_load(tmp_path))]
+    assert a == [r.run_id for r in S.transient_runs(_load(tmp_path, swapped, "sw.toml"))]
+
+
+def test_resolved_sampled_study_round_trips(tmp_path):
+    st = _load(tmp_path)
+    again = S.validate(__import__("tomllib").loads(st.resolved_toml()), "resolved")
+    assert again.sample == st.sample
+    assert [r.run_id for r in S.transient_runs(again)] == [r.run_id for r in S.transient_runs(st)]
+
+
+def test_sampled_cea_plan_knows_point_and_sample(tmp_path):
+    text = """
+    [study]
+    name = "tc"
+    [model]
+    preset = "paper-cea"
+    [sweep]
+    mu = [0.2, 0.5, 0.7]
+    k2 = [1e7, 2e7]
+    [cea]
+    onset_axis = "mu"
+    [sample]
+    n = 5
+    method = "random"
+    k_c = { lognormal = [1e8, 0.1] }
+    h = { uniform = [0.02, 0.04] }
+    """
+    st = _load(tmp_path, text, "c.toml")
+    cp = S.cea_plan(st)
+    pts = S.sweep_points(st)  # mu slowest, k2 fastest; the plan runs lines along mu
+    vals = S.sample_values(st)
+    assert cp.n == 6 * 5 and len(cp.line_id) == 2 * 5 and cp.line_length == 3
+    for i in range(cp.n):
+        pt, s = pts[cp.point[i]], cp.sample[i]
+        assert cp.columns["mu"][i] == pt["mu"] and cp.columns["k2"][i] == pt["k2"]
+        assert cp.columns["k_c"][i] == vals["k_c"][s] and cp.columns["h"][i] == vals["h"][s]
+    for li in range(len(cp.line_id)):  # a line holds one sample and one k2, mu rising
+        sl = slice(li * 3, li * 3 + 3)
+        assert len(set(cp.sample[sl])) == 1 and len(set(cp.columns["k2"][sl])) == 1
+        assert list(cp.columns["mu"][sl]) == [0.2, 0.5, 0.7]
+    assert sorted(set(zip(cp.point, cp.sample))) == [(p, s) for p in range(6) for s in range(5)]
+
+
+def test_transient_outcomes_count_the_samples_of_each_point(tmp_path):
+    st = _load(tmp_path, GOOD.replace("n = 8", "n = 4"), "o.toml")
+    from pipeline.plan import Plan
+    plan = Plan(st, None, runs=S.transient_runs(st))
+    rows = []
+    for r in plan.runs:  # made-up results: point 0 separates in 3 of 4 runs, point 1 in 1 (one run failed)
+        failed = r.point == 1 and r.sample == 3
+        sep = [[0.1, 0.2, 0.0, 0.3], [0.0, 0.5, 0.0, np.nan]][r.point][r.sample]
+        rows.append({"run_id": r.run_id, "separation_fraction": sep, "stick_fraction": np.nan if failed else 0.2,
+                     "cea_max_real": [10.0, -1.0][r.point], "cea_frequency_hz": 1000.0,
+                     "motion": "failed" if failed else ("chaotic" if sep > 0 else "equilibrium")})
+    prob = views.probability_table(plan, pd.DataFrame(rows), None)
+    get = lambda p, o: prob[(prob["point"] == p) & (prob["outcome"] == o)].iloc[0]
+    assert list(prob.columns[:1]) == ["k2"] and list(prob["k2"].unique()) == [5e7, 1e8]
+    assert (get(0, "separation")["count"], get(0, "separation")["n"]) == (3, 4)
+    assert (get(1, "separation")["count"], get(1, "separation")["n"]) == (1, 3)  # the failed run has no fraction
+    assert get(0, "separation")["probability"] == 0.75
+    lo, hi = sampling.wilson(3, 4)
+    assert get(0, "separation")["ci_low"] == lo and get(0, "separation")["ci_high"] == hi
+    assert get(0, "stick")["count"] == 4 and get(1, "stick")["n"] == 3
+    assert get(0, "cea_unstable")["probability"] == 1.0 and get(1, "cea_unstable")["probability"] == 0.0
+    assert get(1, "motion:failed")["count"] == 1 and get(1, "motion:failed")["n"] == 4
+    assert get(0, "motion:chaotic")["count"] == 3 and get(0, "motion:equilibrium")["count"] == 1
+    assert get(0, "motion:periodic")["count"] == 0
+    assert set(prob["outcome"]) == set(views.TRANSIENT_OUTCOMES)
+    assert len(prob) == 2 * len(views.TRANSIENT_OUTCOMES)
+
+
+# ---------------------------------------------------------------------------------------
+# A real run: a sampled CEA and a sampled transient study
+# ---------------------------------------------------------------------------------------
+CEA_SAMPLED = """
+[study]
+name = "ts-cea"
+analyses = ["cea"]
+[model]
+preset = "paper-cea"
+[sweep]
+mu = { start = 0.3, stop = 0.7, num = 5 }
+[sample]
+n = 40
+seed = 1
+method = "sobol"
+k2 = { normal = [1e7, 1e6] }
+k_c = { lognormal = [1e8, 0.1] }
+"""
+
+TR_SAMPLED = """
+[study]
+name = "ts-tr"
+analyses = ["transient"]
+[model]
+preset = "paper-fig8"
+mu = 0.4
+[sweep]
+k2 = [5e7, 1e8]
+[transient]
+t_end = 0.01
+output_rate = 20000
+lyapunov = false
+[output]
+recordings = false
+[sample]
+n = 4
+seed = 2
+initial = { x2 = { uniform = [0.0, 4.6e-5] } }
+"""
+
+
+@pytest.fixture(scope="module")
+def ran(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sampled")
+    res = d / "results"
+    codes = [main(["run", str(write_study(d, CEA_SAMPLED, "c.toml")), "--results", str(res), "--quiet"]),
+             main(["run", str(write_study(d, TR_SAMPLED, "t.toml")), "--results", str(res), "--quiet"])]
+    assert codes == [0, 0]
+    return res
+
+
+def test_sampled_cea_probability_and_statistics_match_the_eigenvalues(ran):
+    cea = pd.read_parquet(ran / "ts-cea" / "cea.parquet")
+    assert {"point", "sample"} <= set(cea.columns) and cea["run_id"].nunique() == 5 * 40
+    per = cea.groupby("run_id").agg(point=("point", "first"), mu=("mu", "first"), mx=("real", "max"),
+                                    unstable=("unstable", "any"))
+    prob = pd.read_parquet(ran / "ts-cea" / "probability.parquet")
+    assert list(prob.columns) == ["mu", "point", "outcome", "count", "n", "probability", "ci_low", "ci_high"]
+    assert list(prob["outcome"].unique()) == ["unstable"] and list(prob["point"]) == list(range(5))
+    for _, row in prob.iterrows():
+        g = per[per["point"] == row["point"]]
+        assert row["n"] == 40 and row["count"] == g["unstable"].sum() and g["mu"].iloc[0] == row["mu"]
+        assert row["ci_low"] <= row["probability"] <= row["ci_high"]
+    assert prob["probability"].iloc[0] < prob["probability"].iloc[-1]  # more unstable at larger mu
+    stats = pd.read_parquet(ran / "ts-cea" / "cea_statistics.parquet")
+    for _, row in stats.iterrows():
+        v = per.loc[per["point"] == row["point"], "mx"].to_numpy()
+        assert row["n"] == 40
+        assert np.isclose(row["max_real_mean"], v.mean()) and np.isclose(row["max_real_q50"], np.median(v))
+        assert np.isclose(row["max_real_q95"], np.quantile(v, 0.95))
+
+
+def test_sampled_transient_rows_carry_point_and_sample(ran):
+    tr = pd.read_parquet(ran / "ts-tr" / "transient.parquet")
+    assert len(tr) == 8 and sorted(zip(tr["point"], tr["sample"])) == [(p, s) for p in range(2) for s in range(4)]
+    # the same 4 offsets at both points
+    assert sorted(tr.loc[tr["point"] == 0, "init_x2"]) == sorted(tr.loc[tr["point"] == 1, "init_x2"])
+    prob = pd.read_parquet(ran / "ts-tr" / "probability.parquet")
+    assert len(prob) == 2 * len(views.TRANSIENT_OUTCOMES)
+    for p in range(2):
+        rows = tr[tr["point"] == p]
+        sep = prob[(prob["point"] == p) & (prob["outcome"] == "separation")].iloc[0]
+        assert sep["count"] == (rows["separation_fraction"] > 0).sum() and sep["k2"] == [5e7, 1e8][p]
+        motions = prob[(prob["point"] == p) & prob["outcome"].str.startswith("motion:")]
+        assert motions["count"].sum() == 4 and (motions["n"] == 4).all()
+
+
+def test_sampled_tables_have_units_and_are_in_the_readme(ran):
+    from test_tracking import _readme_columns
+    for study, tables in (("ts-cea", ("cea", "probability", "cea_statistics")), ("ts-tr", ("transient", "probability"))):
+        for t in tables:
+            p = ran / study / f"{t}.parquet"
+            df = pd.read_parquet(p)
+            units = json.loads(pq.read_schema(p).metadata[b"units"])
+            numeric = [c for c in df.columns if pd.api.types.is_numeric_dtype(df[c]) and df[c].dtype != bool]
+            assert not [c for c in numeric if c not in units], (study, t)
+            listed = _readme_columns(t)
+            missing = [c for c in df.columns if c not in listed and not any(
+                q.endswith("*") and c.startswith(q[:-1]) for q in listed)]
+            assert not missing, (study, t, missing)
