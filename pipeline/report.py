@@ -82,6 +82,19 @@ def describe(plan: Plan, store: ResultStore) -> str:
     ev = tabs["events"]
     if ev is not None and not ev.empty:
         lines.append("  events.parquet: " + ", ".join(f"{k} {v}" for k, v in ev["kind"].value_counts().items()))
+    pr = tabs.get("probability")
+    if pr is not None and not pr.empty:  # a sampled study: the main outcomes per point
+        sm = plan.study.sample
+        lines.append(f"  probability.parquet: {sm['n']} samples per point ({sm['method']}, seed {sm['seed']}), "
+                     "95 % Wilson intervals")
+        sel = pr[pr["outcome"].isin(("separation", "stick", "cea_unstable", "unstable", "motion:chaotic"))]
+        keys = [c for c in swept if c in pr.columns]
+        for _, r in sel.head(16).iterrows():
+            at = ", ".join(f"{k} = {r[k]:.4g}" if isinstance(r[k], float) else f"{k} = {r[k]}" for k in keys)
+            lines.append(f"    point {r['point']}{' (' + at + ')' if at else ''}: P({r['outcome']}) = "
+                         f"{r['probability']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}] ({r['count']}/{r['n']})")
+        if len(sel) > 16:
+            lines.append(f"    ... {len(sel) - 16} more")
     missing = len(plan.todo_runs) + sum(c.stop - c.start for c in plan.todo_chunks)
     if missing:
         lines.append(f"  {len(plan.todo_runs)} runs and {sum(c.stop - c.start for c in plan.todo_chunks)} CEA points "
