@@ -10,6 +10,8 @@
                                  bifurcation      Poincare maxima of x1 against the parameter
   transients over two            transient-maps   separation and stick fraction, Lyapunov exponent,
                                                   motion class, each as a map
+  a sampled study along a        probability      the probability of each outcome over the samples
+  parameter                                       of a point, with its 95 % Wilson band
 
 `make_figures` builds matplotlib Figure objects from a study and its tables (no files, no
 display: figures are made with `matplotlib.figure.Figure` and rendered by Agg, pyplot is never
@@ -43,7 +45,8 @@ STABILITY_MAP = "stability-map"
 TRANSIENT_SUMMARY = "transient-summary"
 BIFURCATION = "bifurcation"
 TRANSIENT_MAPS = "transient-maps"
-NAMES = (ROOT_LOCUS, STABILITY_MAP, TRANSIENT_SUMMARY, BIFURCATION, TRANSIENT_MAPS)
+PROBABILITY = "probability"
+NAMES = (ROOT_LOCUS, STABILITY_MAP, TRANSIENT_SUMMARY, BIFURCATION, TRANSIENT_MAPS, PROBABILITY)
 FORMATS = ("png", "svg")
 DPI = 120  # a 10 x 6.2 in figure is 1200 x 744 px: readable at the README's width
 
@@ -74,6 +77,7 @@ MAP_METRICS = (("separation_fraction", "1"), ("stick_fraction", "1"), ("lyapunov
 # one fixed colour per motion class, the same in every figure
 MOTION_COLORS = {"equilibrium": "#7f7f7f", "periodic": "#1f77b4", "quasi-periodic": "#2ca02c",
                  "chaotic": "#d62728", "growing": "#ff7f0e", "diverged": "#9467bd", "failed": "#000000"}
+MOTIONS = tuple(MOTION_COLORS)  # the motion classes in drawing order (squeal no longer exports a list)
 BRANCH_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728")
 STABLE_GREY = "#cfcfcf"
 
@@ -107,6 +111,11 @@ def make_figures(study: Study, tables: dict[str, pd.DataFrame | None]) -> dict[s
                 fig = bifurcation(study, tr)
                 if fig is not None:
                     out[BIFURCATION] = fig
+        pr = _rows(tables, "probability")
+        if pr is not None and study.sample:
+            fig = probability(study, pr)
+            if fig is not None:
+                out[PROBABILITY] = fig
     return out
 
 
@@ -450,7 +459,7 @@ def _xpos(ax, key: str, values: pd.Series) -> tuple[np.ndarray, float]:
 
 
 def _motion_legend(present) -> list[Patch]:
-    return [Patch(facecolor=MOTION_COLORS.get(m, "k"), label=m) for m in squeal.MOTIONS if m in set(present)]
+    return [Patch(facecolor=MOTION_COLORS.get(m, "k"), label=m) for m in MOTIONS if m in set(present)]
 
 
 def transient_summary(study: Study, tr: pd.DataFrame) -> Figure:
@@ -476,14 +485,17 @@ def transient_summary(study: Study, tr: pd.DataFrame) -> Figure:
         x, sx = _xpos(ax, key, t[column(key)])
         v = t[m].to_numpy(float)
         sv, du = _display_scale(u, v)
-        ax.plot(x * sx, v * sv, "o-" if len(x) <= 40 else "-", ms=4, lw=1.6, color="#1f77b4")
+        if study.sample:  # n samples at each value: points, not a line through them
+            ax.plot(x * sx, v * sv, "o", ms=3, alpha=0.5, color="#1f77b4")
+        else:
+            ax.plot(x * sx, v * sv, "o-" if len(x) <= 40 else "-", ms=4, lw=1.6, color="#1f77b4")
         ax.set_ylabel(axis_label(m, du))
         if u == "1" and m.endswith("fraction"):
             ax.set_ylim(-0.03, max(1.03 * float(np.nanmax(v)), 0.05))
     ax = axes[len(metrics)]
     x, sx = _xpos(ax, key, t[column(key)])
     mo = t["motion"].astype(str).to_numpy()
-    cats = [m for m in squeal.MOTIONS if m in set(mo)] + sorted(set(mo) - set(squeal.MOTIONS))
+    cats = [m for m in MOTIONS if m in set(mo)] + sorted(set(mo) - set(MOTIONS))
     ax.scatter(x * sx, [cats.index(m) for m in mo], c=[MOTION_COLORS.get(m, "k") for m in mo], s=30, zorder=3)
     ax.set_yticks(range(len(cats)), cats)
     ax.set_ylim(-0.6, len(cats) - 0.4)
@@ -578,7 +590,7 @@ def transient_maps(study: Study, tr: pd.DataFrame) -> Figure | None:
     sx = _scaled_axis(ax, "x", xk, x, xlog, True)
     sy = _scaled_axis(ax, "y", yk, y, ylog, True)
     mo = t["motion"].astype(str).to_numpy()
-    cats = [m for m in squeal.MOTIONS if m in set(mo)] + sorted(set(mo) - set(squeal.MOTIONS))
+    cats = [m for m in MOTIONS if m in set(mo)] + sorted(set(mo) - set(MOTIONS))
     cmap = ListedColormap([MOTION_COLORS.get(c, "k") for c in cats])
     norm = BoundaryNorm(np.arange(len(cats) + 1) - 0.5, len(cats))
     ax.pcolormesh(xe * sx, ye * sy, np.ma.masked_invalid(grid([cats.index(m) for m in mo])), cmap=cmap, norm=norm,
@@ -590,4 +602,61 @@ def transient_maps(study: Study, tr: pd.DataFrame) -> Figure | None:
     missing = [quantity(m) for m, _ in MAP_METRICS if m in tr and not np.isfinite(tr[m].to_numpy(float)).any()]
     extra = ", ".join(texts + ([f"not computed: {', '.join(missing)}"] if missing else []))
     _title(fig, study, set(keys), extra)
+    return fig
+
+
+# ---------------------------------------------------------------------------------------
+# Sampled studies
+# ---------------------------------------------------------------------------------------
+OUTCOME_COLORS = {"separation": "#9467bd", "stick": "#8c564b", "cea_unstable": "#e377c2", "unstable": "#e377c2"}
+OUTCOME_LABELS = {"separation": "sustained separation (separation fraction > 0)",
+                  "stick": "stick (stick fraction > 0)", "cea_unstable": "linearly unstable (CEA)",
+                  "unstable": "linearly unstable (CEA)"}
+
+
+def probability(study: Study, pr: pd.DataFrame) -> Figure | None:
+    """Probability of each outcome against the first swept key (the others at one value),
+    with the 95 % Wilson interval as a band: the outcomes (separation, stick, CEA) on the
+    left, the motion classes on the right (transients only)."""
+    keys = [k for k in study.sweep if column(k) in pr.columns and pr[column(k)].nunique() > 1]
+    if not keys:
+        return None
+    key = keys[0]
+    t = pr.sort_values(["outcome", column(key)], kind="stable")
+    if study.sweep_mode == "grid":
+        t, texts = _slice(t, study, keys[1:], column)
+    else:
+        texts = []
+    t = t[t["n"] > 0]
+    if t.empty:
+        return None
+    motions = t[t["outcome"].str.startswith("motion:")]
+    present = [m for m in MOTIONS if (motions.loc[motions["outcome"] == f"motion:{m}", "count"] > 0).any()]
+    fig = Figure(figsize=(12 if present else 10, 6), layout="constrained")
+    axes = fig.subplots(1, 2 if present else 1, sharey=True, squeeze=False).ravel()
+
+    def band(ax, rows, color, label):
+        x, sx = _xpos(ax, key, rows[column(key)])
+        ax.fill_between(x * sx, rows["ci_low"], rows["ci_high"], color=color, alpha=0.2, linewidth=0)
+        ax.plot(x * sx, rows["probability"], "o-", ms=4, lw=1.6, color=color, label=label)
+
+    for o in ("separation", "stick", "cea_unstable", "unstable"):
+        rows = t[t["outcome"] == o]
+        if len(rows):
+            band(axes[0], rows, OUTCOME_COLORS[o], OUTCOME_LABELS[o])
+    axes[0].set_ylabel("probability over the samples [1]")
+    axes[0].set_ylim(-0.03, 1.03)
+    axes[0].legend(loc="best")
+    axes[0].set_title("outcomes (band: 95 % Wilson interval)")
+    if present:
+        for m in present:
+            band(axes[1], motions[motions["outcome"] == f"motion:{m}"], MOTION_COLORS.get(m, "k"), m)
+        axes[1].legend(title="motion class", loc="best")
+        axes[1].set_title("motion class")
+    n = sorted(set(t["n"]))
+    sm = study.sample
+    what = ", ".join(sorted(k for k in sm["dists"]))
+    extra = (f"{sm['n']} samples a point ({sm['method']}, seed {sm['seed']}) of {what}"
+             + (f"; n counted {n[0]}..{n[-1]}" if len(n) > 1 else "") + (", " + ", ".join(texts) if texts else ""))
+    _title(fig, study, set(keys) | set(sm["dists"]), extra)
     return fig

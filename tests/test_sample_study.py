@@ -289,3 +289,33 @@ def test_sampled_tables_have_units_and_are_in_the_readme(ran):
             missing = [c for c in df.columns if c not in listed and not any(
                 q.endswith("*") and c.startswith(q[:-1]) for q in listed)]
             assert not missing, (study, t, missing)
+
+
+def test_probability_figure_draws_each_outcome_with_its_wilson_band(tmp_path):
+    from matplotlib.collections import PolyCollection
+    from pipeline import figures
+    st = _load(tmp_path, GOOD.replace('analyses = ["cea", "transient"]', 'analyses = ["transient"]')
+               .replace("k2 = [5e7, 1e8]", "k2 = [5e7, 1e8, 1.5e8]"), "f.toml")
+    from pipeline.plan import Plan
+    plan = Plan(st, None, runs=S.transient_runs(st))
+    rng = np.random.default_rng(0)
+    rows = [{"run_id": r.run_id, "separation_fraction": float(rng.random() < 0.3 * r.point), "stick_fraction": 0.1,
+             "cea_max_real": 1.0, "cea_frequency_hz": 1e3, "motion": ["periodic", "chaotic"][int(rng.random() < 0.5)]}
+            for r in plan.runs]
+    prob = views.probability_table(plan, pd.DataFrame(rows), None)
+    fig = figures.make_figures(st, {"probability": prob, "transient": None, "cea": None})[figures.PROBABILITY]
+    left, right = fig.axes[:2]
+    sep = prob[prob["outcome"] == "separation"].sort_values("k2")
+    line = next(l for l in left.get_lines() if "separation" in l.get_label())
+    assert np.allclose(line.get_ydata(), sep["probability"])
+    band = [c for c in left.collections if isinstance(c, PolyCollection)][0]
+    ys = band.get_paths()[0].vertices[:, 1]
+    assert np.isclose(ys.min(), sep["ci_low"].min()) and np.isclose(ys.max(), sep["ci_high"].max())
+    assert {l.get_label() for l in right.get_lines()} == {"periodic", "chaotic"}
+    assert "[" in left.get_ylabel() and "[" in left.get_xlabel()
+
+
+def test_a_sampled_run_draws_the_probability_figure(ran):
+    for study in ("ts-cea", "ts-tr"):
+        assert (ran / study / "figures" / "probability.png").exists(), study
+    assert (ran / "ts-tr" / "figures" / "transient-summary.png").exists()
