@@ -77,7 +77,6 @@ MAP_METRICS = (("separation_fraction", "1"), ("stick_fraction", "1"), ("lyapunov
 # one fixed colour per motion class, the same in every figure
 MOTION_COLORS = {"equilibrium": "#7f7f7f", "periodic": "#1f77b4", "quasi-periodic": "#2ca02c",
                  "chaotic": "#d62728", "growing": "#ff7f0e", "diverged": "#9467bd", "failed": "#000000"}
-MOTIONS = tuple(MOTION_COLORS)  # the motion classes in drawing order (squeal no longer exports a list)
 BRANCH_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728")
 STABLE_GREY = "#cfcfcf"
 
@@ -459,7 +458,7 @@ def _xpos(ax, key: str, values: pd.Series) -> tuple[np.ndarray, float]:
 
 
 def _motion_legend(present) -> list[Patch]:
-    return [Patch(facecolor=MOTION_COLORS.get(m, "k"), label=m) for m in MOTIONS if m in set(present)]
+    return [Patch(facecolor=MOTION_COLORS.get(m, "k"), label=m) for m in squeal.MOTIONS if m in set(present)]
 
 
 def transient_summary(study: Study, tr: pd.DataFrame) -> Figure:
@@ -495,7 +494,7 @@ def transient_summary(study: Study, tr: pd.DataFrame) -> Figure:
     ax = axes[len(metrics)]
     x, sx = _xpos(ax, key, t[column(key)])
     mo = t["motion"].astype(str).to_numpy()
-    cats = [m for m in MOTIONS if m in set(mo)] + sorted(set(mo) - set(MOTIONS))
+    cats = [m for m in squeal.MOTIONS if m in set(mo)] + sorted(set(mo) - set(squeal.MOTIONS))
     ax.scatter(x * sx, [cats.index(m) for m in mo], c=[MOTION_COLORS.get(m, "k") for m in mo], s=30, zorder=3)
     ax.set_yticks(range(len(cats)), cats)
     ax.set_ylim(-0.6, len(cats) - 0.4)
@@ -590,7 +589,7 @@ def transient_maps(study: Study, tr: pd.DataFrame) -> Figure | None:
     sx = _scaled_axis(ax, "x", xk, x, xlog, True)
     sy = _scaled_axis(ax, "y", yk, y, ylog, True)
     mo = t["motion"].astype(str).to_numpy()
-    cats = [m for m in MOTIONS if m in set(mo)] + sorted(set(mo) - set(MOTIONS))
+    cats = [m for m in squeal.MOTIONS if m in set(mo)] + sorted(set(mo) - set(squeal.MOTIONS))
     cmap = ListedColormap([MOTION_COLORS.get(c, "k") for c in cats])
     norm = BoundaryNorm(np.arange(len(cats) + 1) - 0.5, len(cats))
     ax.pcolormesh(xe * sx, ye * sy, np.ma.masked_invalid(grid([cats.index(m) for m in mo])), cmap=cmap, norm=norm,
@@ -631,7 +630,7 @@ def probability(study: Study, pr: pd.DataFrame) -> Figure | None:
     if t.empty:
         return None
     motions = t[t["outcome"].str.startswith("motion:")]
-    present = [m for m in MOTIONS if (motions.loc[motions["outcome"] == f"motion:{m}", "count"] > 0).any()]
+    present = [m for m in squeal.MOTIONS if (motions.loc[motions["outcome"] == f"motion:{m}", "count"] > 0).any()]
     fig = Figure(figsize=(12 if present else 10, 6), layout="constrained")
     axes = fig.subplots(1, 2 if present else 1, sharey=True, squeeze=False).ravel()
 

@@ -89,7 +89,7 @@ def events_table(plan: Plan, ev: pd.DataFrame | None) -> pd.DataFrame | None:
 # ---------------------------------------------------------------------------------------
 # Sampled studies: probabilities over the samples of each sweep point
 # ---------------------------------------------------------------------------------------
-MOTIONS = ("equilibrium", "growing", "periodic", "quasi-periodic", "chaotic", "diverged", "failed")
+MOTIONS = squeal.MOTIONS  # every class a run can have: each is an outcome, counted 0 where absent
 TRANSIENT_OUTCOMES = ("separation", "stick", "cea_unstable") + tuple(f"motion:{m}" for m in MOTIONS)
 
 
