@@ -17,7 +17,7 @@ Layout of a results root (default results/):
   <study>/                               one folder per study: its current version
     cea.parquet transient.parquet events.parquet onsets.parquet
                                          exactly the rows of the study as last run
-    probability.parquet cea_statistics.parquet
+    probability.parquet cea_statistics.parquet sensitivity.parquet
                                          a sampled study's statistics over its samples
     recordings/<run_id>.rrd              its runs' recordings (hard links into .runs/)
     study.rrd, figures/                  study-level recording and figures
@@ -49,7 +49,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-TABLES = ("cea", "transient", "events", "onsets", "probability", "cea_statistics")  # a study's tables
+TABLES = ("cea", "transient", "events", "onsets", "probability", "cea_statistics", "sensitivity")  # a study's tables
 RUN_TABLES = ("cea", "onsets", "lines", "transient", "events", "recordings")  # the run store's
 # the columns that identify a row: a new row replaces an old one with the same key
 KEYS = {"cea": ("run_id", "mode"), "transient": ("run_id",), "events": ("run_id", "index"),

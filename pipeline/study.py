@@ -40,11 +40,14 @@ OUTPUT_KEYS: dict[str, tuple] = {
     "recordings": (bool, True, lambda v: True, "true or false"),
 }
 ANALYSIS_HINT = {"cea": "[cea]", "transient": "[transient]"}
+# saltelli: the Saltelli design for Sobol' indices, n (d + 2) samples a point (A, B and the d
+# mixed matrices, from one scrambled Sobol' sequence of 2 d dimensions)
+SAMPLE_METHODS = sampling.METHODS + ("saltelli",)
 # [sample]: besides these, a distribution for any model parameter and, under `initial`, any state
 SAMPLE_KEYS: dict[str, tuple] = {
     "n": (int, None, lambda v: 1 <= v <= MAX_TRANSIENT_RUNS, f"an integer in 1..{MAX_TRANSIENT_RUNS:.0e} (samples per sweep point)"),
     "seed": (int, 0, lambda v: 0 <= v < 2 ** 63, "an integer in 0..2^63-1"),
-    "method": (str, "random", lambda v: v in sampling.METHODS, " | ".join(repr(m) for m in sampling.METHODS)),
+    "method": (str, "random", lambda v: v in SAMPLE_METHODS, " | ".join(repr(m) for m in SAMPLE_METHODS)),
 }
 DIST_HINT = ("a distribution: { uniform = [lo, hi] }, { normal = [mean, sd] } or "
              "{ lognormal = [median, sigma_log] }")
@@ -82,7 +85,11 @@ class Study:
 
     @property
     def n_samples(self) -> int:
-        return self.sample["n"] if self.sample else 1
+        """Samples (runs) per sweep point: n, or n (d + 2) for the Saltelli design."""
+        if not self.sample:
+            return 1
+        n = self.sample["n"]
+        return n * (len(self.sample["dists"]) + 2) if self.sample["method"] == "saltelli" else n
 
     def resolved_toml(self) -> str:
         """The study as run (presets expanded, --set applied, defaults filled) in TOML."""
@@ -366,7 +373,12 @@ def sample_values(study: Study) -> dict[str, np.ndarray]:
     sm = study.sample
     if not sm:
         return {}
-    raw = sampling.sample(sm["dists"], sm["n"], sm["seed"], sm["method"])
+    if sm["method"] == "saltelli":  # A, B, AB_0 .. AB_{d-1}: n rows each, keys in sorted order
+        keys = sorted(sm["dists"])
+        u = sampling.saltelli_design(len(keys), sm["n"], sm["seed"], "sobol").all_points()
+        raw = {k: sm["dists"][k].ppf(u[:, j]) for j, k in enumerate(keys)}
+    else:
+        raw = sampling.sample(sm["dists"], sm["n"], sm["seed"], sm["method"])
     return {k: np.array([float(f"{x:.12g}") for x in v]) for k, v in raw.items()}
 
 

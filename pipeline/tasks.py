@@ -35,6 +35,7 @@ UNITS = {**squeal.UNITS, "mu": "1", "mu_s": "1", "mu_k": "1", "gamma": "s/m",
          # sampled studies (probability.parquet, cea_statistics.parquet)
          "sample": "1", "count": "1", "n": "1", "probability": "1", "ci_low": "1", "ci_high": "1",
          **{f"max_real_{s}": "1/s" for s in ("mean", "q05", "q50", "q95")},
+         **{f"{i}{s}": "1" for i in ("first_order", "total") for s in ("", "_low", "_high")},
          **{f"init_{s}": u for s, u in zip(STATE_NAMES, squeal.STATE_UNITS)},
          **{f"rms_{d}": u for d, u in zip(squeal.DOFS, squeal.STATE_UNITS)},
          **{f"peak_{d}": u for d, u in zip(squeal.DOFS, squeal.STATE_UNITS)},

@@ -138,9 +138,10 @@ def transient_outcomes(plan: Plan, tr: pd.DataFrame) -> list[pd.DataFrame]:
     from .study import n_points
     P = n_points(plan.study)
     by_id = tr.drop_duplicates("run_id").set_index("run_id")
-    ids = [r.run_id for r in plan.runs]
+    runs = [r for r in plan.runs if r.sample < _independent(plan.study)]
+    ids = [r.run_id for r in runs]
     have = pd.Index(ids).isin(by_id.index)
-    points = np.array([r.point for r in plan.runs], dtype=np.int64)[have]
+    points = np.array([r.point for r in runs], dtype=np.int64)[have]
     rows = by_id.reindex(np.asarray(ids, dtype=object)[have])
     sep, stick = rows["separation_fraction"].to_numpy(float), rows["stick_fraction"].to_numpy(float)
     re_, f = rows["cea_max_real"].to_numpy(float), rows["cea_frequency_hz"].to_numpy(float)
@@ -159,9 +160,78 @@ def _cea_max_real(plan: Plan, cea: pd.DataFrame) -> tuple[np.ndarray, np.ndarray
     cp = plan.cea
     mx = cea.groupby("run_id", sort=False)["real"].max()
     unst = cea.groupby("run_id", sort=False)["unstable"].any()
-    have = pd.Index(cp.run_id).isin(mx.index)
+    have = pd.Index(cp.run_id).isin(mx.index) & (cp.sample < _independent(plan.study))
     ids = cp.run_id[have]
     return cp.point[have], mx.reindex(ids).to_numpy(float), unst.reindex(ids).to_numpy(bool)
+
+
+def _independent(study) -> int:
+    """The samples that are independent draws: all of them, or the A and B blocks (2 n) of a
+    Saltelli design (its mixed matrices reuse their columns)."""
+    sm = study.sample
+    return 2 * sm["n"] if sm["method"] == "saltelli" else study.n_samples
+
+
+SENSITIVITY_OUTPUTS = {"transient": ("rms_x1", "rms_x2", "rms_x3", "rms_theta", "separation_fraction"),
+                       "cea": ("max_real",)}
+N_BOOTSTRAP = 500
+
+
+def sensitivity_table(plan: Plan, tr: pd.DataFrame | None, cea: pd.DataFrame | None) -> pd.DataFrame | None:
+    """A row per (sweep point, sampled parameter, output) of a Saltelli study: first-order
+    and total Sobol' indices with 95 % bootstrap intervals (pipeline/sampling.py), from the
+    outputs of its n (d + 2) runs a point; a point with a missing or non-finite output gets
+    NaN indices for it."""
+    study = plan.study
+    sm = study.sample
+    if not sm or sm["method"] != "saltelli":
+        return None
+    from .study import model_keys, n_points
+    keys = sorted(sm["dists"])
+    d, n, N = len(keys), sm["n"], study.n_samples
+    design = sampling.SaltelliDesign(np.zeros((n, d)), np.zeros((n, d)), np.zeros((d, n, d)))  # for split()
+    frames = []
+
+    def rows_for(values: np.ndarray, output: str, point: int) -> list[dict]:
+        out = []
+        if np.isfinite(values).all():
+            res = sampling.sobol_indices(*design.split(values), n_bootstrap=N_BOOTSTRAP, seed=0)
+        for j, k in enumerate(keys):
+            r = {"point": point, "parameter": _column(k), "output": output, "n": n}
+            for f in ("first_order", "first_order_low", "first_order_high", "total", "total_low", "total_high"):
+                r[f] = float(getattr(res, f)[j]) if np.isfinite(values).all() else np.nan
+            out.append(r)
+        return out
+
+    if plan.runs and tr is not None and not tr.empty:
+        P = n_points(study)
+        by_id = tr.drop_duplicates("run_id").set_index("run_id")
+        rows = []
+        for o in SENSITIVITY_OUTPUTS["transient"]:
+            vals = np.full((P, N), np.nan)
+            col = by_id[o] if o in by_id else None
+            for r in plan.runs:
+                if col is not None and r.run_id in col.index:
+                    vals[r.point, r.sample] = col[r.run_id]
+            for p in range(P):
+                rows += rows_for(vals[p], o, p)
+        frames.append(_with_points(study, [pd.DataFrame(rows)], list(study.sweep), P))
+    if plan.cea is not None and cea is not None and not cea.empty:
+        cp = plan.cea
+        P = int(cp.point.max()) + 1
+        mx = cea.groupby("run_id", sort=False)["real"].max()
+        vals = np.full((P, N), np.nan)
+        have = pd.Index(cp.run_id).isin(mx.index)
+        vals[cp.point[have], cp.sample[have]] = mx.reindex(cp.run_id[have]).to_numpy(float)
+        rows = []
+        for p in range(P):
+            rows += rows_for(vals[p], "max_real", p)
+        mk = [k for k in study.sweep if k in model_keys(study.friction)]
+        frames.append(_with_points(study, [pd.DataFrame(rows)], mk, P))
+    if not frames:
+        return None
+    out = pd.concat(frames, ignore_index=True)
+    return out.astype({"point": np.int64, "n": np.int64})
 
 
 def probability_table(plan: Plan, tr: pd.DataFrame | None, cea: pd.DataFrame | None) -> pd.DataFrame | None:
@@ -227,6 +297,7 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True) -> dict[str,
     if plan.study.sample:
         out["probability"] = probability_table(plan, out["transient"], out["cea"])
         out["cea_statistics"] = cea_statistics_table(plan, out["cea"])
+        out["sensitivity"] = sensitivity_table(plan, out["transient"], out["cea"])
     return out
 
 

@@ -230,13 +230,32 @@ initial = { x2 = { uniform = [0.0, 4.6e-5] } }
 """
 
 
+SALTELLI = """
+[study]
+name = "ts-sal"
+analyses = ["cea"]
+[model]
+preset = "paper-cea"
+[sweep]
+mu = [0.5, 0.6]
+[sample]
+n = 64
+seed = 5
+method = "saltelli"
+k_r = { normal = [3e5, 1.5e4] }
+e = { uniform = [-0.007, -0.005] }
+v0 = { uniform = [1.0, 3.0] }
+"""
+
+
 @pytest.fixture(scope="module")
 def ran(tmp_path_factory):
     d = tmp_path_factory.mktemp("sampled")
     res = d / "results"
     codes = [main(["run", str(write_study(d, CEA_SAMPLED, "c.toml")), "--results", str(res), "--quiet"]),
-             main(["run", str(write_study(d, TR_SAMPLED, "t.toml")), "--results", str(res), "--quiet"])]
-    assert codes == [0, 0]
+             main(["run", str(write_study(d, TR_SAMPLED, "t.toml")), "--results", str(res), "--quiet"]),
+             main(["run", str(write_study(d, SALTELLI, "s.toml")), "--results", str(res), "--quiet"])]
+    assert codes == [0, 0, 0]
     return res
 
 
@@ -278,7 +297,8 @@ def test_sampled_transient_rows_carry_point_and_sample(ran):
 
 def test_sampled_tables_have_units_and_are_in_the_readme(ran):
     from test_tracking import _readme_columns
-    for study, tables in (("ts-cea", ("cea", "probability", "cea_statistics")), ("ts-tr", ("transient", "probability"))):
+    for study, tables in (("ts-cea", ("cea", "probability", "cea_statistics")), ("ts-tr", ("transient", "probability")),
+                          ("ts-sal", ("sensitivity",))):
         for t in tables:
             p = ran / study / f"{t}.parquet"
             df = pd.read_parquet(p)
@@ -319,3 +339,36 @@ def test_a_sampled_run_draws_the_probability_figure(ran):
     for study in ("ts-cea", "ts-tr"):
         assert (ran / study / "figures" / "probability.png").exists(), study
     assert (ran / "ts-tr" / "figures" / "transient-summary.png").exists()
+
+
+def test_saltelli_samples_are_the_design_blocks(tmp_path):
+    st = _load(tmp_path, SALTELLI, "sal.toml")
+    assert st.n_samples == 64 * (3 + 2)
+    v = S.sample_values(st)
+    keys = sorted(st.sample["dists"])  # e, k_r, v0
+    blk = lambda k, b: v[k][b * 64:(b + 1) * 64]  # block 0 = A, 1 = B, 2 + i = AB_i
+    for i, ki in enumerate(keys):
+        for k in keys:
+            assert np.array_equal(blk(k, 2 + i), blk(k, 1) if k == ki else blk(k, 0)), (ki, k)
+    cp = S.cea_plan(st)
+    assert cp.n == 2 * 5 * 64 and cp.sample.max() == 5 * 64 - 1
+
+
+def test_saltelli_study_gives_sobol_indices_of_the_growth_rate(ran):
+    cea = pd.read_parquet(ran / "ts-sal" / "cea.parquet")
+    sens = pd.read_parquet(ran / "ts-sal" / "sensitivity.parquet")
+    assert len(sens) == 2 * 3 and set(sens["output"]) == {"max_real"} and (sens["n"] == 64).all()
+    assert list(sens.columns[:2]) == ["mu", "point"]
+    mx = cea.groupby(["point", "sample"])["real"].max()
+    for p in range(2):
+        f = mx.loc[p].reindex(range(5 * 64)).to_numpy()
+        ref = sampling.sobol_indices(f[:64], f[64:128], f[128:].reshape(3, 64), n_bootstrap=views.N_BOOTSTRAP, seed=0)
+        rows = sens[sens["point"] == p].set_index("parameter").loc[["e", "k_r", "v0"]]
+        assert np.allclose(rows["first_order"], ref.first_order) and np.allclose(rows["total_high"], ref.total_high)
+        # v0 does not enter the Coulomb CEA: its mixed matrix gives A's outputs, total index 0 exactly
+        assert rows.loc["v0", "total"] == 0.0 and abs(rows.loc["v0", "first_order"]) < 0.05
+        assert rows.loc["k_r", "total"] > 0.3  # the rotational stiffness drives the coupling
+        assert (rows["total_low"] <= rows["total"] + 1e-12).all() and (rows["total"] <= rows["total_high"] + 1e-12).all()
+    # the probabilities of a Saltelli study count its independent A and B blocks only
+    prob = pd.read_parquet(ran / "ts-sal" / "probability.parquet")
+    assert (prob["n"] == 128).all()
