@@ -13,6 +13,8 @@
   onset curves (onset_curve)     onset-curves     the continued curves, turning points and points
                                                   where a second pair is critical marked, over the
                                                   stability map of the same plane when the study has one
+  a sampled study along a        probability      the probability of each outcome over the samples
+  parameter                                       of a point, with its 95 % Wilson band
 
 `make_figures` builds matplotlib Figure objects from a study and its tables (no files, no
 display: figures are made with `matplotlib.figure.Figure` and rendered by Agg, pyplot is never
@@ -47,7 +49,8 @@ TRANSIENT_SUMMARY = "transient-summary"
 BIFURCATION = "bifurcation"
 TRANSIENT_MAPS = "transient-maps"
 ONSET_CURVES = "onset-curves"
-NAMES = (ROOT_LOCUS, STABILITY_MAP, TRANSIENT_SUMMARY, BIFURCATION, TRANSIENT_MAPS, ONSET_CURVES)
+PROBABILITY = "probability"
+NAMES = (ROOT_LOCUS, STABILITY_MAP, TRANSIENT_SUMMARY, BIFURCATION, TRANSIENT_MAPS, ONSET_CURVES, PROBABILITY)
 FORMATS = ("png", "svg")
 DPI = 120  # a 10 x 6.2 in figure is 1200 x 744 px: readable at the README's width
 
@@ -120,6 +123,11 @@ def make_figures(study: Study, tables: dict[str, pd.DataFrame | None]) -> dict[s
                 out[ONSET_CURVES] = stability_map(study, cea, _rows(tables, "onsets"), curves=oc)
             else:
                 out[ONSET_CURVES] = onset_curves_figure(study, oc)
+        pr = _rows(tables, "probability")
+        if pr is not None and study.sample:
+            fig = probability(study, pr)
+            if fig is not None:
+                out[PROBABILITY] = fig
     return out
 
 
@@ -532,7 +540,10 @@ def transient_summary(study: Study, tr: pd.DataFrame) -> Figure:
         x, sx = _xpos(ax, key, t[column(key)])
         v = t[m].to_numpy(float)
         sv, du = _display_scale(u, v)
-        ax.plot(x * sx, v * sv, "o-" if len(x) <= 40 else "-", ms=4, lw=1.6, color="#1f77b4")
+        if study.sample:  # n samples at each value: points, not a line through them
+            ax.plot(x * sx, v * sv, "o", ms=3, alpha=0.5, color="#1f77b4")
+        else:
+            ax.plot(x * sx, v * sv, "o-" if len(x) <= 40 else "-", ms=4, lw=1.6, color="#1f77b4")
         ax.set_ylabel(axis_label(m, du))
         if u == "1" and m.endswith("fraction"):
             ax.set_ylim(-0.03, max(1.03 * float(np.nanmax(v)), 0.05))
@@ -646,4 +657,61 @@ def transient_maps(study: Study, tr: pd.DataFrame) -> Figure | None:
     missing = [quantity(m) for m, _ in MAP_METRICS if m in tr and not np.isfinite(tr[m].to_numpy(float)).any()]
     extra = ", ".join(texts + ([f"not computed: {', '.join(missing)}"] if missing else []))
     _title(fig, study, set(keys), extra)
+    return fig
+
+
+# ---------------------------------------------------------------------------------------
+# Sampled studies
+# ---------------------------------------------------------------------------------------
+OUTCOME_COLORS = {"separation": "#9467bd", "stick": "#8c564b", "cea_unstable": "#e377c2", "unstable": "#e377c2"}
+OUTCOME_LABELS = {"separation": "sustained separation (separation fraction > 0)",
+                  "stick": "stick (stick fraction > 0)", "cea_unstable": "linearly unstable (CEA)",
+                  "unstable": "linearly unstable (CEA)"}
+
+
+def probability(study: Study, pr: pd.DataFrame) -> Figure | None:
+    """Probability of each outcome against the first swept key (the others at one value),
+    with the 95 % Wilson interval as a band: the outcomes (separation, stick, CEA) on the
+    left, the motion classes on the right (transients only)."""
+    keys = [k for k in study.sweep if column(k) in pr.columns and pr[column(k)].nunique() > 1]
+    if not keys:
+        return None
+    key = keys[0]
+    t = pr.sort_values(["outcome", column(key)], kind="stable")
+    if study.sweep_mode == "grid":
+        t, texts = _slice(t, study, keys[1:], column)
+    else:
+        texts = []
+    t = t[t["n"] > 0]
+    if t.empty:
+        return None
+    motions = t[t["outcome"].str.startswith("motion:")]
+    present = [m for m in squeal.MOTIONS if (motions.loc[motions["outcome"] == f"motion:{m}", "count"] > 0).any()]
+    fig = Figure(figsize=(12 if present else 10, 6), layout="constrained")
+    axes = fig.subplots(1, 2 if present else 1, sharey=True, squeeze=False).ravel()
+
+    def band(ax, rows, color, label):
+        x, sx = _xpos(ax, key, rows[column(key)])
+        ax.fill_between(x * sx, rows["ci_low"], rows["ci_high"], color=color, alpha=0.2, linewidth=0)
+        ax.plot(x * sx, rows["probability"], "o-", ms=4, lw=1.6, color=color, label=label)
+
+    for o in ("separation", "stick", "cea_unstable", "unstable"):
+        rows = t[t["outcome"] == o]
+        if len(rows):
+            band(axes[0], rows, OUTCOME_COLORS[o], OUTCOME_LABELS[o])
+    axes[0].set_ylabel("probability over the samples [1]")
+    axes[0].set_ylim(-0.03, 1.03)
+    axes[0].legend(loc="best")
+    axes[0].set_title("outcomes (band: 95 % Wilson interval)")
+    if present:
+        for m in present:
+            band(axes[1], motions[motions["outcome"] == f"motion:{m}"], MOTION_COLORS.get(m, "k"), m)
+        axes[1].legend(title="motion class", loc="best")
+        axes[1].set_title("motion class")
+    n = sorted(set(t["n"]))
+    sm = study.sample
+    what = ", ".join(sorted(k for k in sm["dists"]))
+    extra = (f"{sm['n']} samples a point ({sm['method']}, seed {sm['seed']}) of {what}"
+             + (f"; n counted {n[0]}..{n[-1]}" if len(n) > 1 else "") + (", " + ", ".join(texts) if texts else ""))
+    _title(fig, study, set(keys) | set(sm["dists"]), extra)
     return fig
