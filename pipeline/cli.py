@@ -144,6 +144,7 @@ class _Client:
     def get(self):
         if self.client is None:
             from .execute import make_client
+            compile_once()
             self.client, self.where = make_client(self.a.workers, self.a.scheduler)
         return self.client
 
@@ -156,6 +157,23 @@ class _Client:
                     cluster.close()
             except Exception:
                 pass
+
+
+COMPILING = "compiling the solver, once: about a minute"
+
+
+def compile_once(stream=None) -> bool:
+    """With a cold numba cache (a fresh clone, an edited solver), compile the solver here,
+    once, before the workers start: they then load it from the cache instead of each
+    compiling it at the same time, silently.  Returns whether it compiled."""
+    if not squeal.cache_is_cold():
+        return False
+    stream = stream or sys.stderr
+    print(COMPILING, file=stream, flush=True)
+    t0 = time.perf_counter()
+    squeal.compile_solver()
+    print(f"compiled in {time.perf_counter() - t0:.0f} s", file=stream, flush=True)
+    return True
 
 
 def cmd_run(a) -> int:

@@ -134,10 +134,9 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
             f = client.submit(tasks.cea_task, cp.friction, cols, cp.run_id[sl], cp.line_id[ch.start // L:ch.stop // L],
                               cp.axis, L, bool(study.cea["onsets"]), key=ch.key, pure=False)
             futures[f] = ("cea", ch)
-    for r in plan.todo_runs:
-        f = client.submit(tasks.transient_task, study.name, r, want_rec, key=f"transient-{r.run_id}-{int(want_rec)}",
-                          pure=False)
-        futures[f] = ("transient", r)
+    for b in plan.batches:
+        f = client.submit(tasks.transient_batch_task, study.name, b.runs, want_rec, key=b.key, pure=False)
+        futures[f] = ("transient", b)
     for c in plan.todo_curves:
         f = client.submit(tasks.onset_curve_task, c, key=f"onset-curve-{c.run_id}", pure=False)
         futures[f] = ("onset_curve", c)
@@ -246,17 +245,20 @@ def _curve_done(runs, run, out, err, counts: Counts, progress: Progress) -> None
         progress.failure(f"onset curve {run.run_id}", err)
 
 
-def _transient_done(runs, run, out, err, counts: Counts, progress: Progress) -> None:
+def _transient_done(runs, batch, out, err, counts: Counts, progress: Progress) -> None:
+    """A batch's results: its recordings first (a row in the store means its recording is
+    too), then one journal part per table.  A task that died fails each of its runs."""
     if err:
-        out = {"row": tasks.failed_row(run, err), "events": None, "rrd": None}
-    row = out["row"]
-    if out["rrd"] is not None:  # the recording first: a row in the store means its recording is too
-        runs.write_recording(run.run_id, out["rrd"])
+        out = {"rows": pd.DataFrame([tasks.failed_row(r, err) for r in batch.runs]), "events": None, "rrds": {}}
+    if out["rrds"]:
+        runs.write_recordings(out["rrds"])
     runs.add("events", out["events"])
-    runs.add("transient", pa.Table.from_pylist([row]))  # a row: cheaper than a DataFrame
-    if row["status"] == "ok":
-        counts.done += 1
-    else:
-        counts.failed += 1
-        counts.failures.append((f"run {run.run_id}", f"{row['status']}: {row['message']}"))
-        progress.failure(f"run {run.run_id}", f"{row['status']}: {row['message']}")
+    rows = out["rows"]
+    runs.add("transient", rows)
+    for rid, status, message in zip(rows["run_id"], rows["status"], rows["message"]):
+        if status == "ok":
+            counts.done += 1
+        else:
+            counts.failed += 1
+            counts.failures.append((f"run {rid}", f"{status}: {message}"))
+            progress.failure(f"run {rid}", f"{status}: {message}")

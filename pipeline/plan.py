@@ -10,13 +10,35 @@ import pandas as pd
 from .store import ResultStore
 from .study import CEAPlan, OnsetCurveRun, Study, TransientRun, cea_plan, onset_curve_run, transient_runs
 
-# rough costs for --dry-run estimates, per worker, from `python -m benchmarks` on the 2-core
-# development machine: a 1e6-point map took 50 s end to end on 2 workers; a transient task
-# (solver, Lyapunov exponent, diagnostics, recording) 0.28 s per simulated second
+# rough costs for --dry-run estimates and for batching, per worker, from `python -m benchmarks`
+# on the 2-core development machine: a 1e6-point map took 50 s end to end on 2 workers; a
+# transient run (solver, Lyapunov exponent, diagnostics, recording) 0.3 s per simulated
+# second plus a few ms of its own (its CEA point, its row), and a task ~0.05 s of scheduling,
+# shipping and journaling whatever it holds
 CEA_POINTS_PER_S = 1e4
 TRANSIENT_S_PER_SIM_S = 0.3
-TRANSIENT_OVERHEAD_S = 0.1
 ONSET_CURVE_S = 2.0  # the onset curves of a plane: about 0.5 s per 200 points, a few curves
+TRANSIENT_RUN_OVERHEAD_S = 0.01
+TRANSIENT_TASK_OVERHEAD_S = 0.05
+# short transient runs go into one task until its estimated cost reaches this: the scheduler's
+# ~1 ms and the task's own overhead stay a few % of the work, and a batch is still small enough
+# that the workers finish together and a kill loses little
+BATCH_TARGET_S = 1.0
+BATCH_MAX_RUNS = 1000
+
+
+def run_cost_s(run: TransientRun) -> float:
+    """Estimated seconds of one transient run inside a task."""
+    return TRANSIENT_RUN_OVERHEAD_S + TRANSIENT_S_PER_SIM_S * run.spec.t_end
+
+
+@dataclass
+class TransientBatch:
+    """Runs computed by one task: consecutive missing runs of the plan, up to BATCH_TARGET_S
+    of estimated cost.  Its key is a hash of its run_ids (and whether it records)."""
+    index: int
+    runs: list[TransientRun]
+    key: str
 
 
 @dataclass
@@ -42,6 +64,7 @@ class Plan:
     @property
     def todo_curves(self) -> list[OnsetCurveRun]:
         return [self.curve] if self.curve is not None and not self.curve_cached else []
+    batches: list[TransientBatch] = field(default_factory=list)  # the missing runs, in tasks
 
     @property
     def todo_chunks(self) -> list[CEAChunk]:
@@ -53,7 +76,7 @@ class Plan:
 
     def estimate_s(self, workers: int) -> float:
         pts = sum(c.stop - c.start for c in self.todo_chunks)
-        tr = sum(TRANSIENT_OVERHEAD_S + TRANSIENT_S_PER_SIM_S * r.spec.t_end for r in self.todo_runs)
+        tr = sum(run_cost_s(r) for r in self.todo_runs) + TRANSIENT_TASK_OVERHEAD_S * len(self.batches)
         return (pts / CEA_POINTS_PER_S + tr) / max(workers, 1) + ONSET_CURVE_S * len(self.todo_curves)
 
     def summary(self, workers: int) -> str:
@@ -65,9 +88,9 @@ class Plan:
                          f" (lines of {self.cea.line_length} along {self.cea.axis or '-'}); "
                          f"{cached} cached, {n - cached} missing")
         if self.runs:
-            lines.append(f"  transient: {len(self.runs)} runs in {len(self.runs)} tasks; "
+            lines.append(f"  transient: {len(self.runs)} runs; "
                          f"{len(self.cached_runs)} cached ({len(self.failed_runs)} of them failed), "
-                         f"{len(self.todo_runs)} missing")
+                         f"{len(self.todo_runs)} missing, in {len(self.batches)} tasks")
         if self.curve is not None:
             s = self.curve.settings
             lines.append(f"  onset_curve: {s['x']} x {s['y']} in 1 task; "
@@ -113,10 +136,35 @@ def make_plan(study: Study, store: ResultStore, force: bool = False) -> Plan:
                     done = done[done["run_id"].isin(good)]
                 plan.cached_runs = set(done["run_id"])
                 plan.failed_runs = set(done.loc[done["status"] != "ok", "run_id"])
+        plan.batches = batch_runs(plan.todo_runs, want_recordings=bool(study.output["recordings"]))
     if "onset_curve" in study.analyses:
         plan.curve = onset_curve_run(study)
         plan.curve_cached = not force and bool(runs.existing("onset_curve", ids=[plan.curve.run_id]))
     return plan
+
+
+def batch_runs(runs: list[TransientRun], want_recordings: bool, target_s: float = BATCH_TARGET_S,
+               max_runs: int = BATCH_MAX_RUNS) -> list[TransientBatch]:
+    """Consecutive runs into tasks of about `target_s` estimated seconds each (a run that
+    alone costs more is a task of its own)."""
+    out: list[TransientBatch] = []
+    cur: list[TransientRun] = []
+    cost = 0.0
+
+    def close():
+        key = "transient-" + _digest(int(want_recordings), *(r.run_id for r in cur))
+        out.append(TransientBatch(len(out), list(cur), key))
+
+    for r in runs:
+        c = run_cost_s(r)
+        if cur and (cost + c > target_s or len(cur) >= max_runs):
+            close()
+            cur, cost = [], 0.0
+        cur.append(r)
+        cost += c
+    if cur:
+        close()
+    return out
 
 
 def _digest(*parts) -> str:

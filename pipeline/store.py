@@ -290,8 +290,17 @@ class RunStore:
 
     def write_recording(self, run_id: str, data: bytes) -> None:
         """The recording, then its digest in the journal: a recording counts only once both are in."""
-        digest = atomic_write_bytes(self.recording_path(run_id), data, durable=False)
-        self.add("recordings", pd.DataFrame({"run_id": [run_id], "sha256": [digest], "bytes": [len(data)]}))
+        self.write_recordings({run_id: data})
+
+    def write_recordings(self, recordings: dict[str, bytes]) -> None:
+        """Several recordings (of one task), then their digests in one journal part."""
+        ids, digests, sizes = [], [], []
+        for run_id, data in recordings.items():
+            digests.append(atomic_write_bytes(self.recording_path(run_id), data, durable=False))
+            ids.append(run_id)
+            sizes.append(len(data))
+        if ids:
+            self.add("recordings", pd.DataFrame({"run_id": ids, "sha256": digests, "bytes": sizes}))
 
     def good_recordings(self, run_ids: Iterable[str]) -> set[str]:
         """Those of `run_ids` whose recording is present and has its recorded digest; a

@@ -258,3 +258,13 @@ def transient_task(study_name: str, run: TransientRun, want_recording: bool) -> 
     row["poincare_x1"] = [float(v) for v in poincare]
     row["wall_s"] = time.perf_counter() - t0
     return {"row": row, "events": events, "rrd": rrd}
+
+
+def transient_batch_task(study_name: str, runs: list[TransientRun], want_recording: bool) -> dict[str, Any]:
+    """Several runs in one task (short runs batched by the plan): their rows as one table,
+    their events as one table, their recordings by run_id.  A failed run is its own row; the
+    others go on."""
+    outs = [transient_task(study_name, r, want_recording) for r in runs]
+    return {"rows": pd.DataFrame([o["row"] for o in outs]),
+            "events": pd.concat([o["events"] for o in outs], ignore_index=True),
+            "rrds": {r.run_id: o["rrd"] for r, o in zip(runs, outs) if o["rrd"] is not None}}

@@ -7,6 +7,7 @@ from ._params import DESCRIPTIONS, NAMES, PRESETS, UNITS, ParameterError, Params
 
 MODEL_VERSION = "3"  # bump when a change alters any computed result (part of every run_id)
 from ._options import MAX_SAMPLES, spec_fields
+from ._compile import cache_is_cold, compile_solver
 from ._transient import (DERIVED_NAMES, DERIVED_UNITS, REGULARIZATIONS, STATE_NAMES, STATE_UNITS,
                          Events, SolverOptions, TransientResult, TransientSpec, equilibrium_state, simulate)
 from ._diagnostics import (CHAOS_EFOLDS, CHAOS_K, CHAOS_SIGMAS, DOFS, MOTIONS, Diagnostics, Lyapunov, Spectrum, benettin,

@@ -15,6 +15,8 @@ import pytest
 import squeal
 from pipeline import study as S
 from pipeline.cli import main
+from pipeline.plan import batch_runs, make_plan
+from pipeline.store import ResultStore
 from pipeline.viewer import rerun_binary
 
 from conftest import TRANSIENT_STUDY, write_study
@@ -223,8 +225,10 @@ def test_external_scheduler_and_workers(tmp_path):
 def test_resume_after_kill_loses_nothing(tmp_path):
     text = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-kill"').replace(
         "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6, 7e-6, 8e-6] }").replace(
-        "t_end = 0.01", "t_end = 0.4")
+        "t_end = 0.01", "t_end = 1.0")
     study = write_study(tmp_path, text, "kill.toml")
+    # runs of 1 s are batched 3 to a task: the kill comes after 2 of the 3 tasks
+    assert [len(b.runs) for b in make_plan(S.load_study(study), ResultStore(tmp_path / "x", "t-kill")).batches] == [3, 3, 2]
     res = tmp_path / "res"
     out = tmp_path / "res" / "t-kill"
     journal = res / ".runs" / "parts" / "transient"
@@ -267,10 +271,12 @@ def test_failed_run_is_recorded_and_study_goes_on(tmp_path, capsys):
         "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "t_end = [0.0005, 0.01]").replace(
         "t_end = 0.01\n", "max_steps = 400\ninitial = { x2 = 4.6e-5 }\n")
     study = write_study(tmp_path, text, "fail.toml")
+    # both runs are short: one task computes them, and the failed one is still its own row
+    assert len(make_plan(S.load_study(study), ResultStore(tmp_path / "x", "t-fail")).batches) == 1
     code = main(["run", str(study), "--results", str(tmp_path / "res"), "--quiet"])
     err = capsys.readouterr().err
     assert code == 1
-    assert "FAILED run" in err and "max_steps" in err
+    assert "FAILED run" in err and "max_steps" in err and "1 done" in err
     tr = pd.read_parquet(tmp_path / "res" / "t-fail" / "transient.parquet").set_index("t_end")
     assert tr.loc[0.0005, "status"] == "ok"
     assert tr.loc[0.01, "status"] == "max_steps" and "max_steps" in tr.loc[0.01, "message"]
@@ -295,3 +301,64 @@ def test_serve_offers_the_recordings_as_one_dataset(ran_studies):
         assert sorted(ds.segment_ids()) == sorted(r.run_id for r in S.transient_runs(st))
     finally:
         _stop([p])
+
+
+def _runs(n, t_end):
+    text = TRANSIENT_STUDY.replace("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }",
+                                   "initial = { x2 = [" + ", ".join(f"{1e-7 * (k + 1)}" for k in range(n)) + "] }")
+    return S.transient_runs(S.validate(__import__("tomllib").loads(text.replace("t_end = 0.01", f"t_end = {t_end}"))))
+
+
+def test_plan_batches_short_runs_by_their_estimated_cost():
+    from pipeline import plan as P
+    short = _runs(2000, 0.01)
+    b = batch_runs(short, True)
+    # every run once, in plan order, in tasks of about BATCH_TARGET_S estimated seconds
+    assert [r.run_id for x in b for r in x.runs] == [r.run_id for r in short]
+    per_task = P.BATCH_TARGET_S // P.run_cost_s(short[0])
+    assert all(len(x.runs) == per_task for x in b[:-1]) and 0 < len(b[-1].runs) <= per_task
+    assert 10 < len(b) < 100  # not 2000 tasks
+    # a run that alone costs more than the target is a task of its own
+    assert [len(x.runs) for x in batch_runs(_runs(32, 2.0), True)] == [1] * 32
+    # keys are content hashes of the runs (and whether they record): stable, and a batch with
+    # other runs (one cached since, say) is another task
+    assert [x.key for x in batch_runs(short, True)] == [x.key for x in b]
+    assert batch_runs(short[1:], True)[0].key != b[0].key
+    assert batch_runs(short, False)[0].key != b[0].key
+    assert len({x.key for x in b}) == len(b)
+
+
+def test_a_dead_batch_fails_each_of_its_runs(tmp_path):
+    from pipeline import execute
+    from pipeline.store import RunStore
+    runs = RunStore(tmp_path)
+    batch = batch_runs(_runs(3, 0.01), True)[0]
+    counts = execute.Counts(total=3)
+    execute._transient_done(runs, batch, None, "KilledWorker: lost", counts, execute.Progress(counts, quiet=True))
+    tr = runs.read("transient")
+    assert sorted(tr["run_id"]) == sorted(r.run_id for r in batch.runs)
+    assert (tr["status"] == "error").all() and tr["message"].str.contains("KilledWorker").all()
+    assert counts.failed == 3 and counts.done == 0
+
+
+def test_a_cold_numba_cache_is_detected(tmp_path):
+    # an empty cache folder is a fresh clone: nothing compiled; this one's cache is warm (the
+    # session's studies ran)
+    code = "import squeal; print(squeal.cache_is_cold())"
+    cold = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)})
+    assert cold.stdout.strip() == "True", cold.stderr
+    squeal.compile_solver()
+    assert squeal.cache_is_cold() is False
+
+
+def test_the_solver_is_compiled_in_the_client_only_when_the_cache_is_cold(monkeypatch, capsys):
+    from pipeline import cli
+    calls = []
+    monkeypatch.setattr(squeal, "compile_solver", lambda: calls.append(1))
+    monkeypatch.setattr(squeal, "cache_is_cold", lambda: False)
+    assert cli.compile_once() is False and not calls
+    assert capsys.readouterr().err == ""
+    monkeypatch.setattr(squeal, "cache_is_cold", lambda: True)
+    assert cli.compile_once() is True and calls == [1]
+    assert cli.COMPILING in capsys.readouterr().err

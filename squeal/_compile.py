@@ -1,0 +1,47 @@
+"""Compiling the solver ahead of use: numba compiles each function on its first call and
+keeps the machine code in __pycache__ (cache=True), so one process compiles it and every
+later process (a Dask worker) only loads it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _dispatchers() -> list:
+    """The compiled functions a study's tasks call from Python (their callees are compiled,
+    and cached, with them)."""
+    from . import _core, _eig
+    return [_core.integrate, _core.with_derived, _core.initial_modes, _core.set_expected,
+            _core.select_initial_step, _eig.quadratic_eigvals]
+
+
+def cache_is_cold() -> bool:
+    """Whether some function of the solver has no up-to-date machine code in numba's cache
+    (a fresh clone, or an edited source file): the next run compiles it, about a minute."""
+    for d in _dispatchers():
+        cf = getattr(d._cache, "_cache_file", None)
+        if cf is None:
+            continue
+        try:
+            if not cf._load_index():
+                return True
+        except Exception:  # an unreadable index is recompiled too
+            return True
+    return False
+
+
+def compile_solver() -> None:
+    """Compile (or load) everything a study's tasks call: a short transient with its
+    Lyapunov exponent and diagnostics, and the CEA of one point and of a batch."""
+    from ._friction import Coulomb
+    from ._linear import cea
+    from ._options import SolverOptions
+    from ._params import preset
+    from ._transient import simulate
+    from ._diagnostics import diagnose
+    p = preset("paper-fig8")["params"]
+    law = Coulomb(0.4)
+    res = simulate(p, law, SolverOptions(t_end=2e-3, output_rate=20_000.0), initial={"x2": 4.6e-5})
+    diagnose(res, transient_fraction=0.5, lyapunov=True)
+    cea(p, law)
+    cea(preset("paper-cea")["params"], Coulomb(np.linspace(0.1, 0.5, 3)))
