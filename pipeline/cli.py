@@ -454,6 +454,52 @@ def cmd_history(a) -> int:
     return 0
 
 
+def _find_run(st: Study, run_id: str):
+    from .study import transient_runs
+    if "transient" not in st.analyses:
+        raise StudyError(st.name, "", "the study has no transient runs (analyses: " + ", ".join(st.analyses) + ")")
+    for r in transient_runs(st):
+        if r.run_id == run_id:
+            return r
+    raise StudyError(st.name, "", f"no transient run {run_id!r} in the study as last run "
+                                  f"(its run_ids are in {st.name}/transient.parquet)")
+
+
+def record_run(st: Study, store, run_id: str, output_rate: float | None = None) -> Path:
+    """Compute the recording of one run of the study here, into the run store; returns its
+    path.  Runs are deterministic: the run computed again is the run of the table."""
+    import dataclasses
+    from . import tasks
+    run = _find_run(st, run_id)
+    if output_rate is not None:
+        try:
+            run = dataclasses.replace(run, spec=dataclasses.replace(run.spec, output_rate=float(output_rate)))
+        except squeal.ParameterError as e:
+            raise StudyError("--output-rate", "", f"got {output_rate!r}, expected {e.allowed}") from None
+    compile_once()
+    out = tasks.transient_task(st.name, run, "all")
+    if out["rrd"] is None:
+        raise RecordFailed(f"run {run_id}: {out['row']['status']}: {out['row']['message']}")
+    store.runs.write_recording(run_id, out["rrd"])
+    return store.runs.recording_path(run_id)
+
+
+class RecordFailed(Exception):
+    pass
+
+
+def cmd_record(a) -> int:
+    st, store = _as_run(a)
+    if a.output_rate is not None and not a.output_rate > 0:
+        return _err(f"--output-rate {a.output_rate:g}: expected a rate in Hz > 0")
+    try:
+        p = record_run(st, store, a.run_id, a.output_rate)
+    except RecordFailed as e:
+        return _err(str(e), 1)
+    print(p)
+    return 0
+
+
 def cmd_view(a) -> int:
     from .viewer import rerun_binary
     st, store = _as_run(a)
@@ -461,8 +507,12 @@ def cmd_view(a) -> int:
         p = store.recording_path(a.run_id)
         if not p.exists():
             p = store.runs.recording_path(a.run_id)
-        if not p.exists():
-            return _err(f"{st.name}: no recording for run {a.run_id!r} (looked in {store.recordings_dir})")
+        if not p.exists() or a.run_id not in store.runs.good_recordings([a.run_id]):
+            print(f"{st.name}: no recording of run {a.run_id} yet: computing it", file=sys.stderr)
+            try:
+                p = record_run(st, store, a.run_id)
+            except RecordFailed as e:
+                return _err(str(e), 1)
         files = [p]
     else:
         if not store.study_recording_path.exists():
@@ -550,11 +600,21 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.set_defaults(fn=cmd_plot)
 
-    p = sub.add_parser("view", help="open a study's recording (or one run's) in the Rerun viewer")
+    p = sub.add_parser("view", help="open a study's recording (or one run's, computed first if absent) in the Rerun viewer")
     p.add_argument("study")
     p.add_argument("run_id", nargs="?")
     common(p)
     p.set_defaults(fn=cmd_view)
+
+    p = sub.add_parser("record", help="compute the recording of one transient run on demand, into the run store",
+                       description="Compute the recording of a run of the study as last run (runs are "
+                                   "deterministic: the same rows), whatever its [output] recordings policy.")
+    p.add_argument("study")
+    p.add_argument("run_id")
+    p.add_argument("--output-rate", type=float, default=None, metavar="HZ",
+                   help="sample rate of the recording (default: the run's output_rate)")
+    common(p)
+    p.set_defaults(fn=cmd_record)
 
     p = sub.add_parser("serve", help="serve a study's recordings as one Rerun dataset on 127.0.0.1")
     p.add_argument("study")

@@ -123,7 +123,7 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
     and now and then publish the study's tables from it."""
     study = plan.study
     runs = store.runs
-    want_rec = bool(study.output["recordings"])
+    left = [plan.recordings_left]  # with max_recordings: the recordings this run may still write
     futures = {}
     cp = plan.cea
     if cp is not None:
@@ -135,7 +135,7 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
                               cp.axis, L, bool(study.cea["onsets"]), key=ch.key, pure=False)
             futures[f] = ("cea", ch)
     for b in plan.batches:
-        f = client.submit(tasks.transient_batch_task, study.name, b.runs, want_rec, key=b.key, pure=False)
+        f = client.submit(tasks.transient_batch_task, study.name, b.runs, b.policy, key=b.key, pure=False)
         futures[f] = ("transient", b)
     for c in plan.todo_curves:
         f = client.submit(tasks.onset_curve_task, c, key=f"onset-curve-{c.run_id}", pure=False)
@@ -150,7 +150,7 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
         elif kind == "onset_curve":
             _curve_done(runs, item, out, err, counts, progress)
         else:
-            _transient_done(runs, item, out, err, counts, progress)
+            _transient_done(runs, item, out, err, counts, progress, left)
         progress.update()
         # merging and publishing rewrite tables: keep them to a small share of the run (the
         # journal is already safe on disk; this only makes the rows visible in the study's tables)
@@ -245,13 +245,18 @@ def _curve_done(runs, run, out, err, counts: Counts, progress: Progress) -> None
         progress.failure(f"onset curve {run.run_id}", err)
 
 
-def _transient_done(runs, batch, out, err, counts: Counts, progress: Progress) -> None:
+def _transient_done(runs, batch, out, err, counts: Counts, progress: Progress, left=(None,)) -> None:
     """A batch's results: its recordings first (a row in the store means its recording is
-    too), then one journal part per table.  A task that died fails each of its runs."""
+    too), then one journal part per table.  A task that died fails each of its runs.
+    `left[0]`: how many more recordings may be written (max_recordings), or None."""
     if err:
         out = {"rows": pd.DataFrame([tasks.failed_row(r, err) for r in batch.runs]), "events": None, "rrds": {}}
-    if out["rrds"]:
-        runs.write_recordings(out["rrds"])
+    rrds = out["rrds"]
+    if left[0] is not None:
+        rrds = dict(list(rrds.items())[:left[0]])
+        left[0] -= len(rrds)
+    if rrds:
+        runs.write_recordings(rrds)
     runs.add("events", out["events"])
     rows = out["rows"]
     runs.add("transient", rows)

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import pandas as pd
 
+from . import tasks
 from .store import ResultStore
 from .study import CEAPlan, OnsetCurveRun, Study, TransientRun, cea_plan, onset_curve_run, transient_runs
 
@@ -25,6 +26,8 @@ TRANSIENT_TASK_OVERHEAD_S = 0.05
 # that the workers finish together and a kill loses little
 BATCH_TARGET_S = 1.0
 BATCH_MAX_RUNS = 1000
+# the columns of a transient row that the "notable" recordings policy looks at
+NOTABLE_COLUMNS = ["n_separations", "cea_max_real", "cea_frequency_hz", "motion"]
 
 
 def run_cost_s(run: TransientRun) -> float:
@@ -39,6 +42,7 @@ class TransientBatch:
     index: int
     runs: list[TransientRun]
     key: str
+    policy: str | bool = "all"  # the recordings policy its task applies
 
 
 @dataclass
@@ -65,6 +69,7 @@ class Plan:
     def todo_curves(self) -> list[OnsetCurveRun]:
         return [self.curve] if self.curve is not None and not self.curve_cached else []
     batches: list[TransientBatch] = field(default_factory=list)  # the missing runs, in tasks
+    recordings_left: int | None = None  # with max_recordings: how many more recordings to write
 
     @property
     def todo_chunks(self) -> list[CEAChunk]:
@@ -127,23 +132,37 @@ def make_plan(study: Study, store: ResultStore, force: bool = False) -> Plan:
             plan.chunks.append(CEAChunk(i, start, stop, cached, key))
     if "transient" in study.analyses:
         plan.runs = transient_runs(study)
+        policy, cap = study.output["recordings"], study.output["max_recordings"]
+        plan.recordings_left = cap
         if not force:
-            df = runs.read("transient", columns=["run_id", "status"], ids=[r.run_id for r in plan.runs])
+            df = runs.read("transient", columns=["run_id", "status", *NOTABLE_COLUMNS], ids=[r.run_id for r in plan.runs])
             if df is not None and not df.empty:
                 done = df[df["status"] != "error"]  # "error" (an exception, a lost worker) is retried
-                if study.output["recordings"]:  # a run kept without its (intact) recording is computed again
-                    good = runs.good_recordings(done["run_id"])
-                    done = done[done["run_id"].isin(good)]
+                if policy != "none":
+                    # a run the policy records (the first max_recordings of them, in plan order)
+                    # kept without its (intact) recording is computed again; the others need none
+                    pos = {r.run_id: i for i, r in reversed(list(enumerate(plan.runs)))}
+                    done = done.assign(_pos=done["run_id"].map(pos)).sort_values("_pos", kind="stable")
+                    wanted = [tasks.wants_recording(policy, row) for row in done.to_dict("records")]
+                    need = done.loc[wanted, "run_id"].tolist()
+                    if cap is not None:
+                        need = need[:cap]
+                        plan.recordings_left = cap - len(need)
+                    good = runs.good_recordings(need) if need else set()
+                    done = done[~done["run_id"].isin(set(need) - good)]
                 plan.cached_runs = set(done["run_id"])
                 plan.failed_runs = set(done.loc[done["status"] != "ok", "run_id"])
-        plan.batches = batch_runs(plan.todo_runs, want_recordings=bool(study.output["recordings"]))
+        if cap is not None:  # the runs recomputed for their recordings take theirs from the budget
+            plan.recordings_left = max(plan.recordings_left, 0)
+        # no recording budget left: the tasks build none
+        plan.batches = batch_runs(plan.todo_runs, want_recordings="none" if plan.recordings_left == 0 else policy)
     if "onset_curve" in study.analyses:
         plan.curve = onset_curve_run(study)
         plan.curve_cached = not force and bool(runs.existing("onset_curve", ids=[plan.curve.run_id]))
     return plan
 
 
-def batch_runs(runs: list[TransientRun], want_recordings: bool, target_s: float = BATCH_TARGET_S,
+def batch_runs(runs: list[TransientRun], want_recordings: str | bool, target_s: float = BATCH_TARGET_S,
                max_runs: int = BATCH_MAX_RUNS) -> list[TransientBatch]:
     """Consecutive runs into tasks of about `target_s` estimated seconds each (a run that
     alone costs more is a task of its own)."""
@@ -152,8 +171,8 @@ def batch_runs(runs: list[TransientRun], want_recordings: bool, target_s: float 
     cost = 0.0
 
     def close():
-        key = "transient-" + _digest(int(want_recordings), *(r.run_id for r in cur))
-        out.append(TransientBatch(len(out), list(cur), key))
+        key = "transient-" + _digest(want_recordings, *(r.run_id for r in cur))
+        out.append(TransientBatch(len(out), list(cur), key, want_recordings))
 
     for r in runs:
         c = run_cost_s(r)

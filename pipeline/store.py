@@ -486,10 +486,14 @@ class ResultStore:
                 c[t] = c[t][-1:]
         atomic_write_bytes(self.checksums_path, json.dumps(c, indent=1, sort_keys=True).encode())
 
-    def link_recordings(self, run_ids: Iterable[str]) -> set[str]:
+    def link_recordings(self, run_ids: Iterable[str], limit: int | None = None) -> set[str]:
         """recordings/ holds exactly the recordings of `run_ids` that the run store has (hard
-        links, or copies across file systems).  Returns the run_ids linked."""
+        links, or copies across file systems), the first `limit` of them in the order given.
+        Returns the run_ids linked."""
+        run_ids = list(run_ids)
         want = self.runs.good_recordings(run_ids)
+        if limit is not None:
+            want = set([r for r in run_ids if r in want][:limit])
         d = self.recordings_dir
         have = {p.stem for p in d.glob("*.rrd")} if d.exists() else set()
         for r in have - want:

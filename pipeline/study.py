@@ -36,8 +36,13 @@ CEA_KEYS: dict[str, tuple] = {
     "onset_axis": (str, None, lambda v: True, "a key of [sweep]"),
     "chunk_points": (int, 20_000, lambda v: v > 0, "an integer > 0"),
 }
+# which transient runs get a recording: every one, none, the failed ones, or the notable ones
+# (separated, linearly unstable, chaotic or failed); true and false mean "all" and "none"
+RECORDING_POLICIES = ("all", "none", "failed", "notable")
 OUTPUT_KEYS: dict[str, tuple] = {
-    "recordings": (bool, True, lambda v: True, "true or false"),
+    "recordings": ((bool, str), "all", lambda v: isinstance(v, bool) or v in RECORDING_POLICIES,
+                   " / ".join(f'"{p}"' for p in RECORDING_POLICIES) + " (or true / false: all / none)"),
+    "max_recordings": (int, None, lambda v: v >= 0, "an integer >= 0 (at most this many recordings per study)"),
 }
 ANALYSIS_HINT = {"cea": "[cea]", "transient": "[transient]", "onset_curve": "[onset_curve]"}
 # saltelli: the Saltelli design for Sobol' indices, n (d + 2) samples a point (A, B and the d
@@ -100,7 +105,7 @@ class Study:
             "sweep": {"mode": self.sweep_mode, **self.sweep},
             "cea": {k: v for k, v in self.cea.items() if v is not None},
             "transient": self.transient,
-            "output": self.output,
+            "output": {k: v for k, v in self.output.items() if v is not None},
         }
         if self.onset_curve is not None:
             doc["onset_curve"] = self.onset_curve
@@ -271,6 +276,8 @@ def validate(doc: dict, src: str = "<study>") -> Study:
     out_sec = _section(src, doc, "output", tuple(OUTPUT_KEYS))
     output = {k: (_typecheck(src, f"output.{k}", out_sec[k], typ, check, allowed) if k in out_sec else default)
               for k, (typ, default, check, allowed) in OUTPUT_KEYS.items()}
+    if isinstance(output["recordings"], bool):
+        output["recordings"] = "all" if output["recordings"] else "none"
 
     sw = dict(_section(src, doc, "sweep"))
     mode = sw.pop("mode", "grid")

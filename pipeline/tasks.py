@@ -184,7 +184,7 @@ def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:
 def failed_row(run: TransientRun, message: str) -> dict[str, Any]:
     """The row of a run whose task raised or whose worker was lost (status "error": retried)."""
     return {**transient_row_base(run), **_nan_row(), "status": "error", "message": message,
-            "poincare_x1": [], "wall_s": math.nan}
+            "cea_max_real": math.nan, "cea_frequency_hz": math.nan, "poincare_x1": [], "wall_s": math.nan}
 
 
 def _nan_row():
@@ -214,7 +214,33 @@ def empty_events() -> pd.DataFrame:
                          "t": pd.Series([], dtype=float), "kind": pd.Series([], dtype=object)})
 
 
-def transient_task(study_name: str, run: TransientRun, want_recording: bool) -> dict[str, Any]:
+def notable(row) -> bool:
+    """A run worth a recording under the "notable" policy: it failed, the pad separated, its
+    equilibrium is linearly unstable (the CEA's rule on its largest real part) or its motion
+    is chaotic.  From the row alone, so a plan can tell from the run store."""
+    if row["status"] != "ok":
+        return True
+    re_, f = row.get("cea_max_real", math.nan), row.get("cea_frequency_hz", math.nan)
+    unstable = bool(re_ > squeal.UNSTABLE_RTOL * math.hypot(re_, 2 * math.pi * f)) if math.isfinite(re_) else False
+    return bool(row["n_separations"] > 0) or unstable or row["motion"] == "chaotic"
+
+
+def wants_recording(policy: str | bool, row) -> bool:
+    """Whether the [output] recordings policy keeps a recording of the run of `row`."""
+    if policy is True or policy == "all":
+        return True
+    if policy is False or policy == "none":
+        return False
+    if policy == "failed":
+        return row["status"] != "ok"
+    if policy == "notable":
+        return notable(row)
+    raise ValueError(f"unknown recordings policy {policy!r}")
+
+
+def transient_task(study_name: str, run: TransientRun, want_recording: str | bool = "all") -> dict[str, Any]:
+    """One run: its row, its events and, where the recordings policy `want_recording` keeps
+    it, its recording."""
     t0 = time.perf_counter()
     row = transient_row_base(run)
     events = empty_events()
@@ -249,18 +275,20 @@ def transient_task(study_name: str, run: TransientRun, want_recording: bool) -> 
         events = pd.DataFrame({"run_id": np.full(len(res.events.t), run.run_id, dtype=object),
                                "index": np.arange(len(res.events.t), dtype=np.int64),
                                "t": res.events.t, "kind": res.events.kind.astype(object)})
-        if want_recording:
+        if wants_recording(want_recording, row):
             props = {k: v for k, v in row.items() if isinstance(v, (int, float, str)) and k not in ("message", "run_id")}
             rrd = recording.run_recording(study_name, run.run_id, res, diag, props)
     except Exception as e:  # anything unexpected: the run fails, the study goes on
         row.update(_nan_row())
+        row.setdefault("cea_max_real", math.nan)  # every row has the columns a plan reads
+        row.setdefault("cea_frequency_hz", math.nan)
         row.update({"status": "error", "message": f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=3).replace("\n", " ")[-500:]})
     row["poincare_x1"] = [float(v) for v in poincare]
     row["wall_s"] = time.perf_counter() - t0
     return {"row": row, "events": events, "rrd": rrd}
 
 
-def transient_batch_task(study_name: str, runs: list[TransientRun], want_recording: bool) -> dict[str, Any]:
+def transient_batch_task(study_name: str, runs: list[TransientRun], want_recording: str | bool) -> dict[str, Any]:
     """Several runs in one task (short runs batched by the plan): their rows as one table,
     their events as one table, their recordings by run_id.  A failed run is its own row; the
     others go on."""

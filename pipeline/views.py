@@ -291,7 +291,8 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True) -> dict[str,
     if plan.runs:
         ids = list(dict.fromkeys(r.run_id for r in plan.runs))
         # whatever the run store has, even if this study records none
-        linked = store.link_recordings(ids) if link else {r for r in ids if store.recording_path(r).exists()}
+        linked = (store.link_recordings(ids, plan.study.output["max_recordings"]) if link
+                  else {r for r in ids if store.recording_path(r).exists()})
         out["transient"] = transient_table(plan, runs.read("transient", ids=ids), linked, store)
         out["events"] = events_table(plan, runs.read("events", ids=ids))
     if plan.curve is not None:
