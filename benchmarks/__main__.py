@@ -296,6 +296,26 @@ def bench_pipeline(quick: bool) -> dict:
                        "compute_2_workers_s": phases[2], "compute_speedup_2_over_1": phases[1] / phases[2],
                        "solver_s_total": solver, "task_s_total": task,
                        "overhead_per_run_s": (walls[2] * 2 - solver) / nrun, "cached_rerun_s": w_cached}
+        # many short runs on 1 and 2 workers: batched into tasks by the plan
+        nshort = 40 if quick else 2000
+        offsets = "[" + ", ".join(f"{1e-7 * (1 + k)}" for k in range(nshort)) + "]"
+        sw = {}
+        for workers in (1, 2):
+            (d / f"sh{workers}.toml").write_text(TR_STUDY.format(offsets=offsets, t_end=0.01, rec="true").replace(
+                "bench-dask", f"bench-short-{workers}"))
+            sw[workers], _, _ = run_cli(["run", str(d / f"sh{workers}.toml"), "--results", str(res / f"s{workers}"),
+                                         "--workers", str(workers), "--quiet"])
+        from pipeline.plan import make_plan
+        from pipeline.store import ResultStore
+        from pipeline.study import load_study as _load
+        n_tasks = len(make_plan(_load(d / "sh1.toml"), ResultStore(d / "empty", "x")).batches)
+        out["short"] = {"runs": nshort, "t_end_s": 0.01, "tasks": n_tasks, "wall_1_worker_s": sw[1],
+                        "wall_2_workers_s": sw[2], "speedup_2_over_1": sw[1] / sw[2]}
+        # first use after compiling: a one-run study end to end (a fresh results root)
+        (d / "one.toml").write_text(TR_STUDY.format(offsets="[1e-6]", t_end=0.01, rec="true").replace(
+            "bench-dask", "bench-one"))
+        w_one, _, _ = run_cli(["run", str(d / "one.toml"), "--results", str(res / "one"), "--quiet"])
+        out["one_run_study_s"] = w_one
         # logging: the same runs with and without their recordings, inside the task
         from pipeline import tasks
         from pipeline.study import load_study, transient_runs
@@ -466,6 +486,8 @@ def fmt_table(r: dict) -> str:
               f"| compute phase only (first task submitted to last row merged), 1 / 2 workers | {dk['compute_1_worker_s']:.1f} / {dk['compute_2_workers_s']:.1f} s (speed-up {dk['compute_speedup_2_over_1']:.2f}) |",
               f"| work inside the tasks: solver / whole task (diagnostics, Lyapunov, CEA, recording) | {dk['solver_s_total']:.1f} / {dk['task_s_total']:.1f} s |",
               f"| same study again, all cached | {dk['cached_rerun_s']:.1f} s |",
+              f"| {pp['short']['runs']} transient runs of {pp['short']['t_end_s']} s ({pp['short']['tasks']} tasks), 1 / 2 workers, end to end | {pp['short']['wall_1_worker_s']:.1f} / {pp['short']['wall_2_workers_s']:.1f} s (speed-up {pp['short']['speedup_2_over_1']:.2f}) |",
+              f"| a one-run study end to end, solver compiled | {pp['one_run_study_s']:.1f} s |",
               f"| scheduling + logging + start-up per run (2 workers) | {dk['overhead_per_run_s']:.3f} s |",
               f"| recording overhead inside a task | {100 * lg['recording_overhead']:.1f} % |",
               f"| .rrd size per simulated second | {lg['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |",

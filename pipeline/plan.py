@@ -14,12 +14,12 @@ from .study import CEAPlan, OnsetCurveRun, Study, TransientRun, cea_plan, onset_
 # rough costs for --dry-run estimates and for batching, per worker, from `python -m benchmarks`
 # on the 2-core development machine: a 1e6-point map took 50 s end to end on 2 workers; a
 # transient run (solver, Lyapunov exponent, diagnostics, recording) 0.3 s per simulated
-# second plus a few ms of its own (its CEA point, its row), and a task ~0.05 s of scheduling,
-# shipping and journaling whatever it holds
+# second plus ~50 ms of its own whatever its length (diagnostics, its CEA point and row ~25 ms,
+# its recording ~25-40 ms), and a task ~0.05 s of scheduling, shipping and journaling
 CEA_POINTS_PER_S = 1e4
 TRANSIENT_S_PER_SIM_S = 0.3
 ONSET_CURVE_S = 2.0  # the onset curves of a plane: about 0.5 s per 200 points, a few curves
-TRANSIENT_RUN_OVERHEAD_S = 0.01
+TRANSIENT_RUN_OVERHEAD_S = 0.05
 TRANSIENT_TASK_OVERHEAD_S = 0.05
 # short transient runs go into one task until its estimated cost reaches this: the scheduler's
 # ~1 ms and the task's own overhead stay a few % of the work, and a batch is still small enough

@@ -227,8 +227,8 @@ def test_resume_after_kill_loses_nothing(tmp_path):
         "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6, 7e-6, 8e-6] }").replace(
         "t_end = 0.01", "t_end = 1.0")
     study = write_study(tmp_path, text, "kill.toml")
-    # runs of 1 s are batched 3 to a task: the kill comes after 2 of the 3 tasks
-    assert [len(b.runs) for b in make_plan(S.load_study(study), ResultStore(tmp_path / "x", "t-kill")).batches] == [3, 3, 2]
+    # runs of 1 s are batched 2 to a task: the kill comes after 2 of the 4 tasks
+    assert [len(b.runs) for b in make_plan(S.load_study(study), ResultStore(tmp_path / "x", "t-kill")).batches] == [2] * 4
     res = tmp_path / "res"
     out = tmp_path / "res" / "t-kill"
     journal = res / ".runs" / "parts" / "transient"
@@ -317,7 +317,7 @@ def test_plan_batches_short_runs_by_their_estimated_cost():
     assert [r.run_id for x in b for r in x.runs] == [r.run_id for r in short]
     per_task = P.BATCH_TARGET_S // P.run_cost_s(short[0])
     assert all(len(x.runs) == per_task for x in b[:-1]) and 0 < len(b[-1].runs) <= per_task
-    assert 10 < len(b) < 100  # not 2000 tasks
+    assert len(b) == -(-2000 // per_task) and len(b) <= 200  # not 2000 tasks
     # a run that alone costs more than the target is a task of its own
     assert [len(x.runs) for x in batch_runs(_runs(32, 2.0), True)] == [1] * 32
     # keys are content hashes of the runs (and whether they record): stable, and a batch with
@@ -362,3 +362,76 @@ def test_the_solver_is_compiled_in_the_client_only_when_the_cache_is_cold(monkey
     monkeypatch.setattr(squeal, "cache_is_cold", lambda: True)
     assert cli.compile_once() is True and calls == [1]
     assert cli.COMPILING in capsys.readouterr().err
+
+
+TIMING = ["wall_s", "solver_wall_s"]
+
+
+def test_a_run_computed_again_gives_bit_identical_rows(ran_studies):
+    """Runs are deterministic: what `pipeline record` and the recordings policies rest on."""
+    from pipeline import tasks
+    tr = pd.read_parquet(ran_studies["results"] / "t-tr" / "transient.parquet").set_index("run_id")
+    ev = pd.read_parquet(ran_studies["results"] / "t-tr" / "events.parquet")
+    for run in S.transient_runs(S.load_study(ran_studies["transient"])):
+        out = tasks.transient_task("t-tr", run, "none")  # here, not on a worker: the same bits
+        again = pd.DataFrame([out["row"]]).set_index("run_id")
+        stored = tr.loc[[run.run_id], again.columns]
+        pd.testing.assert_frame_equal(again.drop(columns=TIMING + ["poincare_x1"]),
+                                      stored.drop(columns=TIMING + ["poincare_x1"]), check_exact=True, check_dtype=False)
+        got, want = np.asarray(again["poincare_x1"].iloc[0], float), np.asarray(stored["poincare_x1"].iloc[0], float)
+        assert len(want) > 0 and got.tobytes() == want.tobytes()  # the same bits
+        mine = ev[ev["run_id"] == run.run_id].reset_index(drop=True)
+        pd.testing.assert_frame_equal(out["events"], mine, check_exact=True, check_dtype=False)
+
+
+def _policy_study(tmp_path, name, output):
+    text = TRANSIENT_STUDY.replace('name = "t-tr"', f'name = "{name}"').replace(
+        "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "t_end = [0.0005, 0.01]\nrtol = [1e-8, 1e-9]").replace(
+        "t_end = 0.01\n", "max_steps = 400\ninitial = { x2 = 4.6e-5 }\n").replace("rtol = 1e-8\n", "") + output
+    return write_study(tmp_path, text, f"{name}.toml")
+
+
+def test_recordings_policy_failed_records_only_the_failed_runs(tmp_path, capsys, monkeypatch):
+    study = _policy_study(tmp_path, "t-pol", '[output]\nrecordings = "failed"\n')
+    res = tmp_path / "res"
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 1
+    tr = pd.read_parquet(res / "t-pol" / "transient.parquet")
+    failed = set(tr.loc[tr["status"] != "ok", "run_id"])
+    assert len(failed) == 2 and len(tr) == 4  # t_end 0.01 exceeds max_steps at both rtols
+    assert {p.stem for p in (res / "t-pol" / "recordings").glob("*.rrd")} == failed
+    assert set(tr.loc[tr["recording"].notna(), "run_id"]) == failed
+    capsys.readouterr()
+    # the ok runs need no recording under this policy: all cached
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 1
+    assert "0 done, 4 cached" in capsys.readouterr().err
+    # one of them on demand, into the run store; bad input is one line and exit 2
+    ok = tr.loc[tr["status"] == "ok", "run_id"].iloc[0]
+    assert main(["record", "t-pol", ok, "--results", str(res)]) == 0
+    assert capsys.readouterr().out.strip() == str(res / ".runs" / "recordings" / f"{ok}.rrd")
+    assert rrd("verify", res / ".runs" / "recordings" / f"{ok}.rrd").returncode == 0
+    assert main(["record", "t-pol", "0123456789abcdef", "--results", str(res)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no transient run '0123456789abcdef'" in err
+    assert main(["record", "t-pol", ok, "--output-rate", "-5", "--results", str(res)]) == 2
+    assert "--output-rate" in capsys.readouterr().err
+    # view computes an absent recording first, then opens it
+    from pipeline import cli
+    opened = []
+    monkeypatch.setattr(cli.subprocess, "call", lambda cmd, env=None: opened.append(cmd) or 0)
+    other = tr.loc[tr["status"] == "ok", "run_id"].iloc[1]
+    assert not (res / ".runs" / "recordings" / f"{other}.rrd").exists()
+    assert main(["view", "t-pol", other, "--results", str(res)]) == 0
+    assert opened[-1][-1] == str(res / ".runs" / "recordings" / f"{other}.rrd")
+    assert rrd("verify", opened[-1][-1]).returncode == 0
+
+
+def test_max_recordings_keeps_the_first_runs_of_the_plan(tmp_path, capsys):
+    study = _policy_study(tmp_path, "t-max", "[output]\nmax_recordings = 1\n")
+    res = tmp_path / "res"
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 1
+    first = S.transient_runs(S.load_study(study))[0].run_id
+    assert [p.stem for p in (res / "t-max" / "recordings").glob("*.rrd")] == [first]
+    assert [p.stem for p in (res / ".runs" / "recordings").glob("*.rrd")] == [first]
+    capsys.readouterr()
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 1
+    assert "0 done, 4 cached" in capsys.readouterr().err

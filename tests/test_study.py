@@ -55,6 +55,15 @@ BAD = [
     ("[transient]", "[transients]", "transients", "unknown section"),
     ('name = "t"', 'name = "t"\nnmae = "u"', "study.nmae", "unknown key"),
     ('name = "t"', 'name = "t', "", "not valid TOML"),
+    ("initial = { x2 = 1e-6 }", 'initial = { x2 = 1e-6 }\n[output]\nrecordings = "some"', "output.recordings",
+     '"all" / "none" / "failed" / "notable" (or true / false'),
+    ("initial = { x2 = 1e-6 }", "initial = { x2 = 1e-6 }\n[output]\nrecordings = 1", "output.recordings", '"notable"'),
+    ("initial = { x2 = 1e-6 }", "initial = { x2 = 1e-6 }\n[output]\nmax_recordings = -1", "output.max_recordings",
+     "an integer >= 0"),
+    ("initial = { x2 = 1e-6 }", "initial = { x2 = 1e-6 }\n[output]\nmax_recordings = 2.5", "output.max_recordings",
+     "an integer >= 0"),
+    ("initial = { x2 = 1e-6 }", "initial = { x2 = 1e-6 }\n[output]\nrecording = true", "output.recording",
+     "allowed: recordings, max_recordings"),
 ]
 
 
@@ -159,3 +168,25 @@ def test_every_shipped_study_validates():
     assert files
     names = [S.load_study(f).name for f in files]
     assert len(set(names)) == len(names)
+
+
+@pytest.mark.parametrize("value,policy", [("true", "all"), ("false", "none"), ('"all"', "all"), ('"none"', "none"),
+                                          ('"failed"', "failed"), ('"notable"', "notable")])
+def test_recordings_policy_and_its_old_spellings(value, policy):
+    st = S.validate(__import__("tomllib").loads(GOOD + f"[output]\nrecordings = {value}\n"), "g.toml")
+    assert st.output == {"recordings": policy, "max_recordings": None}
+    # the resolved study says the policy, and reads back as itself
+    again = S.validate(__import__("tomllib").loads(st.resolved_toml()), "r.toml")
+    assert again.output == st.output
+
+
+def test_which_runs_a_policy_records():
+    from pipeline.tasks import wants_recording
+    quiet = {"status": "ok", "n_separations": 0, "cea_max_real": -3.0, "cea_frequency_hz": 1400.0, "motion": "periodic"}
+    cases = {"quiet": quiet, "failed": {**quiet, "status": "max_steps"}, "separated": {**quiet, "n_separations": 2},
+             "unstable": {**quiet, "cea_max_real": 5.0}, "chaotic": {**quiet, "motion": "chaotic"},
+             # a real part in the eigensolver's noise is not an instability (the CEA's own rule)
+             "marginal": {**quiet, "cea_max_real": 1e-9}}
+    got = {p: sorted(k for k, row in cases.items() if wants_recording(p, row)) for p in S.RECORDING_POLICIES}
+    assert got == {"all": sorted(cases), "none": [], "failed": ["failed"],
+                   "notable": ["chaotic", "failed", "separated", "unstable"]}
