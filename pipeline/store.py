@@ -240,7 +240,11 @@ class RunStore:
                         t = t.filter(pc.is_in(t[key], value_set=pa.array(ids, type=t.schema.field(key).type)))
                     out.append(t.to_pandas())
                 else:
-                    out.append(pq.read_table(p, columns=columns, filters=filters).to_pandas())
+                    cols = columns
+                    if columns is not None:  # a table or part written before a column existed
+                        have = set(pq.read_schema(p).names)
+                        cols = [c for c in columns if c in have]
+                    out.append(pq.read_table(p, columns=cols, filters=filters).to_pandas())
             except FileNotFoundError:  # merged away by a concurrent flush: its rows are in the table
                 continue
             except (OSError, pa.ArrowException) as e:  # right digest, unreadable: written damaged

@@ -52,3 +52,17 @@ def test_lock_refuses_a_second_writer_and_clears_a_stale_lock(tmp_path):
     b = ResultStore(tmp_path, "s")
     b.lock()
     b.unlock()
+
+
+def test_a_part_without_a_column_asked_for_is_read_not_quarantined(tmp_path):
+    """A journal part written before a column existed (an old error row has no cea_max_real)
+    gives the columns it has; it is not damaged."""
+    import pandas as pd
+    from pipeline.store import RunStore
+    runs = RunStore(tmp_path)
+    runs.add("transient", pd.DataFrame({"run_id": ["a"], "status": ["error"]}))
+    runs.add("transient", pd.DataFrame({"run_id": ["b"], "status": ["ok"], "cea_max_real": [1.5]}))
+    df = runs.read("transient", columns=["status", "cea_max_real"])
+    assert sorted(df["run_id"]) == ["a", "b"]
+    assert df.set_index("run_id").loc["b", "cea_max_real"] == 1.5
+    assert not (tmp_path / ".runs" / "damaged").exists()
