@@ -251,17 +251,23 @@ def test_degenerate_values_are_refused_at_validation(tmp_path, capsys):
 
 def test_the_embedded_cluster_admits_only_its_client():
     """TLS with temporary credentials: a client without them cannot use the scheduler."""
-    from dask.distributed import Client
     from pipeline.execute import make_client
     client, where = make_client(1, None)
     try:
         addr = client.scheduler.address
         assert addr.startswith("tls://127.0.0.1:")
         assert client.submit(sum, [1, 2]).result() == 3
-        with pytest.raises(Exception):
-            Client(addr, timeout="3s")  # no credentials
-        with pytest.raises(Exception):
-            Client(addr.replace("tls://", "tcp://"), timeout="3s")
+        # a client without the credentials, in its own process (a refused TLS handshake may
+        # also just hang: either way it must not get to run anything)
+        probe = ("import sys\nfrom dask.distributed import Client\n"
+                 "try:\n    c = Client(sys.argv[1], timeout='5s')\n    print(c.submit(sum, [1, 2]).result(timeout=5))\n"
+                 "except Exception as e:\n    print('refused', type(e).__name__)\n")
+        for a in (addr, addr.replace("tls://", "tcp://")):
+            try:
+                out = subprocess.run([sys.executable, "-c", probe, a], capture_output=True, text=True, timeout=90).stdout
+            except subprocess.TimeoutExpired:
+                out = "hung"
+            assert "3" not in out.split() and out.strip(), (a, out)
     finally:
         cluster = client.cluster
         client.close()
