@@ -96,13 +96,7 @@ def plot2d(rec, path: str, curves: list[tuple], xlabel: str, ylabel: str,
         y0, y1 = y0 - 0.5 * (abs(y0) + 1e-30), y1 + 0.5 * (abs(y1) + 1e-30)
     pad = 0.05 * (y1 - y0)
     y0, y1 = y0 - pad, y1 + pad
-
-    def X(x):
-        return (np.asarray(x) - x0) / (x1 - x0) * W
-
-    def Y(y):
-        return H - (np.asarray(y) - y0) / (y1 - y0) * H
-
+    X, Y = _canvas(x0, x1, y0, y1)
     for k, (x, y, name, label) in enumerate(zip(xs, ys, [c[2] for c in curves], [c[-1] for c in curves])):
         pts = np.c_[X(x), Y(y)]
         color = COLORS[k % len(COLORS)]
@@ -120,13 +114,19 @@ def plot2d(rec, path: str, curves: list[tuple], xlabel: str, ylabel: str,
     _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog)
 
 
-def _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog=False):
+def _canvas(x0, x1, y0, y1):
+    """Data -> canvas coordinates of a W x H plot (x to the right, y up): the one mapping the
+    curves and their axes share."""
     def X(v):
         return (np.asarray(v) - x0) / (x1 - x0) * W
 
     def Y(v):
         return H - (np.asarray(v) - y0) / (y1 - y0) * H
+    return X, Y
 
+
+def _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog=False):
+    X, Y = _canvas(x0, x1, y0, y1)
     xt = _nice_ticks(x0, x1)
     yt = _nice_ticks(y0, y1)
     frame = [np.array([[0, 0], [W, 0], [W, H], [0, H], [0, 0]], float)]
