@@ -50,7 +50,9 @@ BIFURCATION = "bifurcation"
 TRANSIENT_MAPS = "transient-maps"
 ONSET_CURVES = "onset-curves"
 PROBABILITY = "probability"
-NAMES = (ROOT_LOCUS, STABILITY_MAP, TRANSIENT_SUMMARY, BIFURCATION, TRANSIENT_MAPS, ONSET_CURVES, PROBABILITY)
+TIME_HISTORY = "time-history"
+NAMES = (ROOT_LOCUS, STABILITY_MAP, TRANSIENT_SUMMARY, BIFURCATION, TRANSIENT_MAPS, ONSET_CURVES, PROBABILITY,
+         TIME_HISTORY)
 FORMATS = ("png", "svg")
 DPI = 120  # a 10 x 6.2 in figure is 1200 x 744 px: readable at the README's width
 
@@ -114,6 +116,10 @@ def make_figures(study: Study, tables: dict[str, pd.DataFrame | None]) -> dict[s
                 fig = bifurcation(study, tr)
                 if fig is not None:
                     out[BIFURCATION] = fig
+            elif len(tr) == 1 and not study.sample:
+                fig = time_history(study, tr.iloc[0])
+                if fig is not None:
+                    out[TIME_HISTORY] = fig
         oc = _rows(tables, "onset_curve")
         if oc is not None and study.onset_curve is not None:
             s = study.onset_curve
@@ -715,3 +721,48 @@ def probability(study: Study, pr: pd.DataFrame) -> Figure | None:
              + (f"; n counted {n[0]}..{n[-1]}" if len(n) > 1 else "") + (", " + ", ".join(texts) if texts else ""))
     _title(fig, study, set(keys) | set(sm["dists"]), extra)
     return fig
+
+
+def time_history(study: Study, row: pd.Series) -> Figure | None:
+    """A single run (no swept parameter, as Fig. 7a/b): the four DOFs' deviations from the
+    equilibrium against time and the phase portrait of x1, as the paper draws them.  The
+    tables hold no time series, so the run is computed again from its specification (runs are
+    deterministic: the same run_id gives bit-identical results); a run whose recomputation
+    does not reproduce its row (events, steps) is not drawn."""
+    from .study import transient_runs
+    runs = [r for r in transient_runs(study) if r.run_id == row["run_id"]]
+    if not runs or row.get("status") != "ok":
+        return None
+    r = runs[0]
+    p = squeal.Params(**{k: r.model[k] for k in squeal.NAMES})
+    law = squeal.make_law(r.friction, **{k: r.model[k] for k in squeal.law_fields(r.friction)})
+    res = squeal.simulate(p, law, r.spec.solver_options(), initial=r.spec.initial)
+    if not res.ok or len(res.events.t) != int(row["n_events"]) or res.steps != int(row["steps"]):
+        return None
+    fig = Figure(figsize=(11, 7.5), layout="constrained")
+    grid = fig.add_gridspec(4, 2, width_ratios=(2.2, 1))
+    t_ms = res.t * 1e3
+    for i, d in enumerate(squeal.DOFS):
+        ax = fig.add_subplot(grid[i, 0])
+        dev = res[d] - res.x_eq[i]
+        unit = squeal.STATE_UNITS[i]
+        sc, du = _display_scale(unit, dev)
+        ax.plot(t_ms, dev * sc, lw=0.6, color=COLORS_DOF[i])
+        ax.set_ylabel(f"{d} - {d}* [{du}]")
+        if i == len(squeal.DOFS) - 1:
+            ax.set_xlabel("time [ms]")
+        else:
+            ax.tick_params(labelbottom=False)
+    ax = fig.add_subplot(grid[:, 1])
+    x1 = res["x1"] - res.x_eq[0]
+    v1 = res.y[:, 4]
+    sx, ux = _display_scale("m", x1)
+    ax.plot(x1 * sx, v1, lw=0.4, color=COLORS_DOF[0])
+    ax.set_xlabel(f"x1 - x1* [{ux}]")
+    ax.set_ylabel("dx1/dt [m/s]")
+    ax.set_title("phase portrait of x1", fontsize=STYLE["axes.titlesize"])
+    _title(fig, study, set(), f"motion {row['motion']}, {int(row['n_events'])} events")
+    return fig
+
+
+COLORS_DOF = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728")

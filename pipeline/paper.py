@@ -325,9 +325,9 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
 
 # the figure of a study that the table links (pipeline/figures.py names), best first; a study
 # gets the first one it has.  Chaos and contact loss are read off the bifurcation diagram.
-PREFERRED = ("transient-maps", "stability-map", "root-locus", "transient-summary", "bifurcation")
+PREFERRED = ("transient-maps", "stability-map", "root-locus", "transient-summary", "bifurcation", "time-history")
 PREFERRED_BY_STUDY = {"fig08-contact-loss": ("bifurcation",), "fig11-chaos": ("bifurcation",),
-                      "beyond-bifurcation-v0": ("bifurcation",)}
+                      "beyond-bifurcation-v0": ("bifurcation",), "beyond-onset-curve-kr-mu": ("onset-curves",)}
 EXTRA = {"fig05a-coulomb-e": ("root-locus",), "fig08-contact-loss": ("transient-summary",)}  # Fig. 5 left; Fig. 9
 
 

@@ -250,3 +250,32 @@ def test_the_viewer_shows_the_study_figures(ran_studies, tmp_path):
     a = np.asarray(Image.open(png).convert("L"), float)
     # the figures' white pages fill much of the frame (the viewer's own background is near black)
     assert np.mean(a > 230) > 0.35, np.mean(a > 230)
+
+
+def test_a_single_run_gets_its_time_history_recomputed_from_its_specification(tmp_path):
+    """Fig. 7a/b have no swept parameter: the figure is the run's time history, computed again
+    from the run's specification; it must be the run the row describes (else no figure)."""
+    from pipeline import tasks
+    from pipeline.study import transient_runs
+    p = tmp_path / "one.toml"
+    p.write_text('[study]\nname = "t-one"\ndescription = "one Stribeck run"\nanalyses = ["transient"]\n'
+                 '[model]\npreset = "paper-fig7"\nfriction = "stribeck"\n'
+                 '[transient]\nt_end = 0.02\noutput_rate = 20000\ninitial = { x1 = 1e-6 }\nlyapunov = false\n')
+    st = load_study(p)
+    (run,) = transient_runs(st)
+    row = pd.DataFrame([tasks.transient_task(st.name, run, False)["row"]])
+    figs = figures.make_figures(st, {"transient": row})
+    assert set(figs) == {figures.TIME_HISTORY}
+    fig = figs[figures.TIME_HISTORY]
+    axes = fig.axes
+    assert all(has_unit(ax.get_ylabel()) for ax in axes) and has_unit(axes[3].get_xlabel())
+    res = squeal.simulate(squeal.Params(**{k: run.model[k] for k in squeal.NAMES}),
+                          squeal.make_law("stribeck", **{k: run.model[k] for k in squeal.law_fields("stribeck")}),
+                          run.spec.solver_options(), initial=run.spec.initial)
+    x, y = axes[0].lines[0].get_data()
+    np.testing.assert_allclose(x, res.t * 1e3)
+    scale = 1e6 if "um" in axes[0].get_ylabel() or "µm" in axes[0].get_ylabel() else 1e3
+    np.testing.assert_allclose(y, (res["x1"] - res.x_eq[0]) * scale, rtol=1e-12, atol=1e-18)
+    assert pixels(fig).std() > 5
+    # a row that this recomputation does not reproduce gets no figure
+    assert figures.make_figures(st, {"transient": row.assign(steps=row["steps"] + 1)}) == {}
