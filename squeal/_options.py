@@ -36,8 +36,10 @@ class SolverOptions:
 
     t_end: float = _opt(0.1, float, "s", "a duration in s > 0", _pos)
     output_rate: float = _opt(50_000.0, float, "Hz", "a rate in Hz > 0", _pos)
-    rtol: float = _opt(1e-8, float, "1", "a number in (0, 1)", lambda v: 0 < v < 1)
-    atol: float = _opt(1e-12, float, "(unit of each state)", "a number > 0", _pos)
+    # floors: rtol below double precision means nothing, and an atol below 1e-30 makes the
+    # error norm of a zero state overflow (simulate divided by zero at atol = 1e-300)
+    rtol: float = _opt(1e-8, float, "1", "a number in [1e-16, 1)", lambda v: 1e-16 <= v < 1)
+    atol: float = _opt(1e-12, float, "(unit of each state)", "a number >= 1e-30", lambda v: v >= 1e-30)
     regularization: str = _opt("tanh", str, "", "one of " + ", ".join(repr(r) for r in REGULARIZATIONS),
                                lambda v: v in REGULARIZATIONS)
     epsilon: float = _opt(1e4, float, "s/m", "a steepness in s/m > 0", _pos)

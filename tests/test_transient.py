@@ -163,3 +163,17 @@ def test_options_validation():
         assert e.value.field == field
     with pytest.raises(s.ParameterError, match="initial.x9"):
         s.simulate(FIG7, s.Coulomb(0.4), s.SolverOptions(t_end=0.001), initial={"x9": 1.0})
+
+
+def test_tolerances_below_their_floors_are_refused_not_run():
+    """atol = 1e-300 made simulate divide by zero (its error norm of a zero state overflowed);
+    such tolerances are refused with the option named, and the floors themselves run."""
+    import squeal as sq
+    for kw, name in (({"atol": 1e-300}, "atol"), ({"atol": 1e-31}, "atol"), ({"rtol": 1e-17}, "rtol")):
+        with pytest.raises(sq.ParameterError) as e:
+            sq.SolverOptions(**kw)
+        assert e.value.field == name
+    p = sq.preset("paper-fig8")["params"]
+    r = sq.simulate(p, sq.Coulomb(0.4), sq.SolverOptions(t_end=1e-4, rtol=1e-16, atol=1e-30, max_steps=20000),
+                    initial={"x2": 1e-6})
+    assert r.status in ("ok", "max_steps") and r.t[-1] <= 1e-4
