@@ -329,3 +329,67 @@ def test_same_named_studies_on_one_scheduler_keep_their_own_results(tmp_path):
         assert on[0] == pytest.approx(0.411009, abs=1e-6) and abs(on[1] - on[0]) > 1e-3
     finally:
         cluster.close()
+
+
+def test_a_full_disk_is_one_line_exit_3_and_a_rerun_recovers(tmp_path, capsys):
+    """Results on a small tmpfs, nearly full: the run ends with one line and exit 3, leaves
+    no temporary or damaged file; with space freed, a rerun finishes and matches a clean run."""
+    small = tmp_path / "small"
+    small.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(small)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a tmpfs here (needs root)")
+    try:
+        study = _tr(tmp_path, "t-full")
+        clean = tmp_path / "clean"
+        assert main(["run", str(study), "--results", str(clean), "--quiet"]) == 0
+        filler = small / "filler"
+        with open(filler, "wb") as f:  # leave ~150 kB: less than the run's recordings need
+            f.write(b"\0" * (4 * 2 ** 20 - 150 * 2 ** 10))
+        res = small / "res"
+        capsys.readouterr()
+        assert main(["run", str(study), "--results", str(res), "--quiet"]) == 3
+        err = [l for l in capsys.readouterr().err.splitlines() if l.startswith("error:")]
+        assert len(err) == 1 and "No space left" in err[0], err
+        assert not [p for p in res.rglob("*") if p.name.endswith(".tmp")]
+        filler.unlink()
+        assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+        assert "is damaged" not in capsys.readouterr().err  # nothing half-written was found
+        a = pd.read_parquet(res / "t-full" / "transient.parquet").set_index("run_id").sort_index()
+        b = pd.read_parquet(clean / "t-full" / "transient.parquet").set_index("run_id").sort_index()
+        cols = [c for c in a.columns if c not in ("wall_s", "solver_wall_s")]
+        pd.testing.assert_frame_equal(a[cols], b[cols])
+    finally:
+        subprocess.run(["umount", str(small)], capture_output=True)
+
+
+def test_a_killed_client_loses_nothing_that_finished(tmp_path, capsys):
+    """SIGKILL of `pipeline run` and its workers after the first finished run: the rerun takes
+    what finished from the journal and ends with the tables of a clean run."""
+    study = _tr(tmp_path, "t-kill", (("t_end = 0.01", "t_end = 1.0"),  # several runs a task, more than one task
+                                     ("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }",
+                                      "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6] }")))
+    res = tmp_path / "res"
+    p = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(study), "--results", str(res), "--workers", "1"],
+                         start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    parts = res / ".runs" / "parts" / "transient"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and not (parts.exists() and list(parts.glob("*.arrow"))):
+        assert p.poll() is None
+        time.sleep(0.02)
+    os.killpg(p.pid, signal.SIGKILL)
+    p.wait()
+    finished = len(list(parts.glob("*.arrow")))
+    assert finished >= 1
+    capsys.readouterr()
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    import re
+    done, cached = map(int, re.search(r"(\d+) done, (\d+) cached", err.splitlines()[-1]).groups())
+    assert cached >= 1 and done >= 1, err  # what finished before the kill is not computed again
+    clean = tmp_path / "clean"
+    assert main(["run", str(study), "--results", str(clean), "--quiet"]) == 0
+    a = pd.read_parquet(res / "t-kill" / "transient.parquet").set_index("run_id").sort_index()
+    b = pd.read_parquet(clean / "t-kill" / "transient.parquet").set_index("run_id").sort_index()
+    cols = [c for c in a.columns if c not in ("wall_s", "solver_wall_s")]
+    pd.testing.assert_frame_equal(a[cols], b[cols])
