@@ -262,7 +262,7 @@ def test_onsets_are_zero_crossings_not_threshold_crossings():
 def test_interrupt_prints_a_resume_command_that_plans_the_same_study(tmp_path):
     text = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-int"').replace(
         "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6] }").replace(
-        "t_end = 0.01", "t_end = 0.3")
+        "t_end = 0.01", "t_end = 2.0")  # long enough that the 6 runs are batched into several tasks
     study = write_study(tmp_path, text, "int.toml")
     res = tmp_path / "res"
     args = ["run", str(study), "--results", str(res), "--workers", "1", "--set", "transient.rtol=1e-7"]
