@@ -49,7 +49,7 @@ BAD = [
     ("num = 3 }", "num = 3, scale = 'cubic' }", "sweep.v0.scale", "'log'"),
     ("t_end = 0.01", "t_end = 0.0", "transient.t_end", "> 0"),
     ("t_end = 0.01", "t_end = 0.01\nregularization = 'smooth'", "transient.regularization", "'switch'"),
-    ("t_end = 0.01", "t_end = 0.01\nrtol = '1e-8'", "transient.rtol", "(0, 1)"),
+    ("t_end = 0.01", "t_end = 0.01\nrtol = '1e-8'", "transient.rtol", "[1e-16, 1)"),
     ("t_end = 0.01", "t_end = 0.01\nsolver = 'rk4'", "transient.solver", "unknown key"),
     ("initial = { x2 = 1e-6 }", "initial = { x5 = 1e-6 }", "transient.initial.x5", "a state: one of x1"),
     ("[transient]", "[transients]", "transients", "unknown section"),

@@ -128,7 +128,7 @@ def test_validate_fails_every_check_the_solver_makes(tmp_path, capsys):
     for sets, key, limit in (
             (["transient.t_end=10", "transient.output_rate=1e7"], "transient.output_rate", "at most 5e+06 Hz"),
             (["transient.max_events=0"], "transient.max_events", "an integer > 0"),
-            (["transient.rtol=2"], "transient.rtol", "in (0, 1)"),
+            (["transient.rtol=2"], "transient.rtol", "in [1e-16, 1)"),
             (["sweep.t_end=[0.1, 5000]"], "transient.output_rate", "t_end = 5000")):
         args = ["validate", str(study)] + [x for s in sets for x in ("--set", s)]
         assert main(args) == 2, sets
