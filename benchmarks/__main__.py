@@ -306,7 +306,6 @@ def bench_pipeline(quick: bool) -> dict:
             sw[workers], _, _ = run_cli(["run", str(d / f"sh{workers}.toml"), "--results", str(res / f"s{workers}"),
                                          "--workers", str(workers), "--quiet"])
         from pipeline.plan import make_plan
-        from pipeline.store import ResultStore
         from pipeline.study import load_study as _load
         n_tasks = len(make_plan(_load(d / "sh1.toml"), ResultStore(d / "empty", "x")).batches)
         out["short"] = {"runs": nshort, "t_end_s": 0.01, "tasks": n_tasks, "wall_1_worker_s": sw[1],
@@ -408,26 +407,35 @@ def bench_client(quick: bool) -> dict:
     cols = {k: np.full(1000, float(getattr(p, k))) for k in squeal.NAMES}
     cols["mu"] = mu
     rid = np.array([f"c{i:06d}" for i in range(1000)], dtype=object)
-    cea_out = tasks.cea_task("coulomb", cols, rid, np.array(["line0"], dtype=object), "mu", 1000, True)
+    cea_out = tasks.cea_task_for_store("coulomb", cols, rid, np.array(["line0"], dtype=object), "mu", 1000, True)
 
     class Quiet:
         def failure(self, *a):
             pass
-    n_runs, n_chunks = (20, 3) if quick else (300, 20)
+    n_runs, n_chunks = (40, 3) if quick else (400, 20)
+    from pipeline.plan import CEAChunk, TransientBatch
+
+    def batch_out(batch):
+        rows = pa.Table.from_pylist([{**out["row"], "run_id": r.run_id} for r in batch.runs])  # as the task builds it
+        events = pd.concat([out["events"].assign(run_id=r.run_id) for r in batch.runs], ignore_index=True)
+        return {"rows": rows, "events": events, "rrds": {r.run_id: out["rrd"] for r in batch.runs}}
+    import pandas as pd
+    import pyarrow as pa
+    per_run = {}
     with tempfile.TemporaryDirectory() as d:
         runs = RunStore(d, tasks.UNITS)
         counts = execute.Counts()
-        t0 = time.perf_counter()
-        for i in range(n_runs):
-            r = dataclasses.replace(run, run_id=f"r{i:06d}")
-            o = {"row": {**out["row"], "run_id": r.run_id}, "events": out["events"].assign(run_id=r.run_id),
-                 "rrd": out["rrd"]}
-            execute._transient_done(runs, r, o, None, counts, Quiet())
-        per_run = (time.perf_counter() - t0) / n_runs
+        for size in (1, 20):  # a long run is a task of its own; short runs come 20 to a task
+            batches = [TransientBatch(i, [dataclasses.replace(run, run_id=f"r{size}-{i}-{j}") for j in range(size)], f"b{i}")
+                       for i in range(n_runs // size)]
+            outs = [batch_out(b) for b in batches]  # what the workers send back
+            t0 = time.perf_counter()
+            for b, o in zip(batches, outs):
+                execute._transient_done(runs, b, o, None, counts, Quiet())
+            per_run[size] = (time.perf_counter() - t0) / n_runs
         t0 = time.perf_counter()
         runs.flush()
         flush_runs = time.perf_counter() - t0
-        from pipeline.plan import CEAChunk
         t0 = time.perf_counter()
         for i in range(n_chunks):
             execute._cea_done(runs, CEAChunk(i, 0, 1000, False, f"k{i}"), cea_out, None, counts, Quiet())
@@ -435,8 +443,8 @@ def bench_client(quick: bool) -> dict:
         t0 = time.perf_counter()
         runs.flush()
         flush_cea = time.perf_counter() - t0
-    return {"runs": n_runs, "client_s_per_transient_run": per_run, "rrd_bytes": len(out["rrd"]),
-            "merge_s_for_runs": flush_runs, "chunks_of_1000_points": n_chunks,
+    return {"runs": 2 * n_runs, "client_s_per_transient_run": per_run[1], "client_s_per_batched_run": per_run[20],
+            "rrd_bytes": len(out["rrd"]), "merge_s_for_runs": flush_runs, "chunks_of_1000_points": n_chunks,
             "client_s_per_1000_cea_points": per_chunk, "merge_s_for_chunks": flush_cea}
 
 
@@ -473,7 +481,8 @@ def fmt_table(r: dict) -> str:
     if "client" in r:
         c = r["client"]
         L += ["", "| client's own cost per finished task (synthetic stream, no Dask) | value | target |", "|---|---|---|",
-              f"| a transient run: its recording ({c['rrd_bytes'] / 1e6:.2f} MB), row, events, digests journaled | {1e3 * c['client_s_per_transient_run']:.1f} ms | 5 ms |",
+              f"| a transient run, one to a task: its recording ({c['rrd_bytes'] / 1e6:.2f} MB), row, events, digests journaled | {1e3 * c['client_s_per_transient_run']:.1f} ms | 5 ms |",
+              f"| the same, short runs 20 to a task | {1e3 * c['client_s_per_batched_run']:.1f} ms | 5 ms |",
               f"| 1000 CEA points of a chunk: rows, onsets, lines journaled | {1e3 * c['client_s_per_1000_cea_points']:.1f} ms | 2 ms |",
               f"| merging the journal: {c['runs']} runs / {c['chunks_of_1000_points']} chunks | {c['merge_s_for_runs']:.2f} / {c['merge_s_for_chunks']:.2f} s | |"]
     if "pipeline" in r:

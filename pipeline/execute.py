@@ -131,7 +131,7 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
         for ch in plan.todo_chunks:
             sl = slice(ch.start, ch.stop)
             cols = {k: v[sl] for k, v in cp.columns.items()}
-            f = client.submit(tasks.cea_task, cp.friction, cols, cp.run_id[sl], cp.line_id[ch.start // L:ch.stop // L],
+            f = client.submit(tasks.cea_task_for_store, cp.friction, cols, cp.run_id[sl], cp.line_id[ch.start // L:ch.stop // L],
                               cp.axis, L, bool(study.cea["onsets"]), key=ch.key, pure=False)
             futures[f] = ("cea", ch)
     for b in plan.batches:
@@ -250,7 +250,7 @@ def _transient_done(runs, batch, out, err, counts: Counts, progress: Progress, l
     too), then one journal part per table.  A task that died fails each of its runs.
     `left[0]`: how many more recordings may be written (max_recordings), or None."""
     if err:
-        out = {"rows": pd.DataFrame([tasks.failed_row(r, err) for r in batch.runs]), "events": None, "rrds": {}}
+        out = {"rows": pa.Table.from_pylist([tasks.failed_row(r, err) for r in batch.runs]), "events": None, "rrds": {}}
     rrds = out["rrds"]
     if left[0] is not None:
         rrds = dict(list(rrds.items())[:left[0]])
@@ -260,7 +260,7 @@ def _transient_done(runs, batch, out, err, counts: Counts, progress: Progress, l
     runs.add("events", out["events"])
     rows = out["rows"]
     runs.add("transient", rows)
-    for rid, status, message in zip(rows["run_id"], rows["status"], rows["message"]):
+    for rid, status, message in zip(*(rows.column(c).to_pylist() for c in ("run_id", "status", "message"))):
         if status == "ok":
             counts.done += 1
         else:

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 
 import squeal
 from squeal import FRICTION_FIELDS, NAMES, STATE_NAMES
@@ -288,11 +289,21 @@ def transient_task(study_name: str, run: TransientRun, want_recording: str | boo
     return {"row": row, "events": events, "rrd": rrd}
 
 
+def cea_task_for_store(*args) -> dict[str, Any]:
+    """cea_task, with its (large) eigenvalue rows converted to Arrow on the worker: the client
+    journals them as they are instead of converting 4 rows a point itself."""
+    out = cea_task(*args)
+    out["cea"] = pa.Table.from_pandas(out["cea"], preserve_index=False, nthreads=1)
+    return out
+
+
 def transient_batch_task(study_name: str, runs: list[TransientRun], want_recording: str | bool) -> dict[str, Any]:
     """Several runs in one task (short runs batched by the plan): their rows as one table,
     their events as one table, their recordings by run_id.  A failed run is its own row; the
     others go on."""
     outs = [transient_task(study_name, r, want_recording) for r in runs]
-    return {"rows": pd.DataFrame([o["row"] for o in outs]),
+    # rows as an Arrow table, built here: the client journals it as it is (a DataFrame would
+    # cost the client a pandas-to-Arrow conversion per task)
+    return {"rows": pa.Table.from_pylist([o["row"] for o in outs]),
             "events": pd.concat([o["events"] for o in outs], ignore_index=True),
             "rrds": {r.run_id: o["rrd"] for r, o in zip(runs, outs) if o["rrd"] is not None}}
