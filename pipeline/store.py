@@ -156,6 +156,33 @@ def _flock(path: Path, mode: int):
             fcntl.flock(f.fileno(), fcntl.LOCK_UN)
 
 
+def read_checksums(path: Path) -> dict[str, list[str]]:
+    """table -> its accepted sha256 digests; {} when absent or unreadable (then no table is
+    trusted: each fails its check and is rebuilt or recomputed)."""
+    try:
+        c = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    return c if isinstance(c, dict) else {}
+
+
+def write_recorded_table(checksums_path: Path, c: dict[str, list[str]], table: str, path: Path,
+                         df: pd.DataFrame, units: dict[str, str]) -> None:
+    """Write a table atomically with its digest on record: the new digest is saved beside the
+    old one before the rename and the old one dropped after, so a crash at any point leaves a
+    table whose digest is on record.  `c` is updated in place."""
+    def record(digest):
+        c[table] = [*c.get(table, [])[-1:], digest]
+        _save_checksums(checksums_path, c)
+    atomic_write_parquet(path, df, units, before_replace=record)
+    c[table] = c[table][-1:]
+    _save_checksums(checksums_path, c)
+
+
+def _save_checksums(path: Path, c: dict[str, list[str]]) -> None:
+    atomic_write_bytes(path, (json.dumps(c, indent=1, sort_keys=True) + "\n").encode())
+
+
 class RunStore:
     """Every computed run of every study under one results root, keyed by run_id.  Studies
     read their current rows from here; a run computed once is never computed again."""
@@ -184,16 +211,7 @@ class RunStore:
 
     # --- integrity ------------------------------------------------------------------------
     def _checksums(self) -> dict[str, list[str]]:
-        try:
-            c = json.loads(self.checksums_path.read_text())
-        except FileNotFoundError:
-            return {}
-        except (OSError, ValueError):
-            return {"?": []}  # unreadable: no table can be trusted
-        return c if isinstance(c, dict) else {"?": []}
-
-    def _write_checksums(self, c: dict[str, list[str]]) -> None:
-        atomic_write_bytes(self.checksums_path, (json.dumps(c, indent=1, sort_keys=True) + "\n").encode())
+        return read_checksums(self.checksums_path)
 
     def quarantine(self, path: Path, why: str) -> None:
         """Move a damaged file aside (never delete what a user may want to inspect)."""
@@ -341,18 +359,12 @@ class RunStore:
                 p = self.table_path(table)
                 merged = _merge(frames, table)
                 c = self._checksums()
-                c.pop("?", None)
                 if merged.empty:
                     p.unlink(missing_ok=True)
                     c.pop(table, None)
-                    self._write_checksums(c)
+                    _save_checksums(self.checksums_path, c)
                 else:
-                    def record(digest, c=c, table=table):
-                        c[table] = [*c.get(table, [])[-1:], digest]  # old and new: a crash here leaves a valid pair
-                        self._write_checksums(c)
-                    atomic_write_parquet(p, merged, self.units, before_replace=record)
-                    c[table] = c[table][-1:]
-                    self._write_checksums(c)
+                    write_recorded_table(self.checksums_path, c, table, p, merged, self.units)
                 for f in parts:
                     f.unlink(missing_ok=True)
                 with contextlib.suppress(OSError):
@@ -444,20 +456,18 @@ class ResultStore:
     def checksums_path(self) -> Path:
         return self.dir / CHECKSUMS
 
-    def _checksums(self) -> dict:
-        try:
-            c = json.loads(self.checksums_path.read_text())
-        except (OSError, ValueError):
-            return {}
-        return c if isinstance(c, dict) else {}
+    def _damaged(self, table: str, c: dict[str, list[str]]) -> Damaged | None:
+        p = self.table_path(table)
+        if p.exists() and cached_digest(p) not in c.get(table, ()):
+            return Damaged(f"{p} is damaged (checksum mismatch); `pipeline run {self.name}` rebuilds it from the run store")
+        return None
 
     def verify(self) -> None:
         """Raises Damaged if a table of the study fails its checksum."""
-        c = self._checksums()
+        c = read_checksums(self.checksums_path)
         for t in TABLES:
-            p = self.table_path(t)
-            if p.exists() and cached_digest(p) not in c.get(t, ()):
-                raise Damaged(f"{p} is damaged (checksum mismatch); `pipeline run {self.name}` rebuilds it from the run store")
+            if (e := self._damaged(t, c)) is not None:
+                raise e
 
     def read(self, table: str, columns: list[str] | None = None) -> pd.DataFrame | None:
         """A table of the study; raises Damaged if it fails its checksum or cannot be read
@@ -465,8 +475,8 @@ class ResultStore:
         p = self.table_path(table)
         if not p.exists():
             return None
-        if cached_digest(p) not in self._checksums().get(table, ()):
-            raise Damaged(f"{p} is damaged (checksum mismatch); `pipeline run {self.name}` rebuilds it from the run store")
+        if (e := self._damaged(table, read_checksums(self.checksums_path))) is not None:
+            raise e
         try:
             return pd.read_parquet(p, columns=columns)
         except (OSError, pa.ArrowException) as e:
@@ -476,19 +486,15 @@ class ResultStore:
     def publish(self, tables: dict[str, pd.DataFrame | None]) -> None:
         """Write the study's current tables (each atomically, its digest on record before
         the rename); a table the study does not have any more is removed."""
-        c = self._checksums()
+        c = read_checksums(self.checksums_path)
         for t in TABLES:
             df = tables.get(t)
             if df is None:
                 self.table_path(t).unlink(missing_ok=True)
                 c.pop(t, None)
             else:
-                def record(digest, t=t):
-                    c[t] = [*c.get(t, [])[-1:], digest]
-                    atomic_write_bytes(self.checksums_path, json.dumps(c, indent=1, sort_keys=True).encode())
-                atomic_write_parquet(self.table_path(t), df, self.units, before_replace=record)
-                c[t] = c[t][-1:]
-        atomic_write_bytes(self.checksums_path, json.dumps(c, indent=1, sort_keys=True).encode())
+                write_recorded_table(self.checksums_path, c, t, self.table_path(t), df, self.units)
+        _save_checksums(self.checksums_path, c)
 
     def link_recordings(self, run_ids: Iterable[str], limit: int | None = None) -> set[str]:
         """recordings/ holds exactly the recordings of `run_ids` that the run store has (hard
