@@ -330,18 +330,42 @@ class RunStore:
         rec = self.read("recordings", ids=list(run_ids))
         if rec is None:
             return set()
-        ok = set()
+        seen = self._verified_recordings()
+        ok, changed = set(), False
         for r, sha, n in zip(rec["run_id"], rec["sha256"], rec["bytes"]):
             p = self.recording_path(r)
             try:
-                if p.stat().st_size != n:
-                    self.quarantine(p, f"{p.stat().st_size} bytes, {n} recorded")
-                    continue
+                st = p.stat()
             except FileNotFoundError:
                 continue
-            if self._verified(p, {sha}):
+            if st.st_size != n:
+                self.quarantine(p, f"{st.st_size} bytes, {n} recorded")
+                continue
+            stamp = [sha, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns]
+            if seen.get(r) == stamp:  # hashed before and not written to since
                 ok.add(r)
+            elif self._verified(p, {sha}):
+                ok.add(r)
+                seen[r], changed = stamp, True
+        if changed:
+            atomic_write_bytes(self._verified_path, json.dumps(seen).encode(), durable=False)
         return ok
+
+    @property
+    def _verified_path(self) -> Path:
+        return self.dir / "recordings-verified.json"
+
+    def _verified_recordings(self) -> dict[str, list]:
+        """run_id -> [sha256, inode, size, mtime_ns, ctime_ns] of recordings hashed before: a
+        file with the same inode, size and times has not been written to since (any write, a
+        flipped byte or a truncation, moves ctime, which no user call can set back), so
+        planning or `show` does not read every recording again.  A cache: unreadable means
+        empty, a lost update only means hashing again."""
+        try:
+            d = json.loads(self._verified_path.read_bytes())
+            return d if isinstance(d, dict) else {}
+        except (OSError, ValueError):
+            return {}
 
     def flush(self, tables: Iterable[str] = RUN_TABLES) -> None:
         """Merge the journal into the tables (each one atomic, its new digest on record before
@@ -496,14 +520,18 @@ class ResultStore:
                 write_recorded_table(self.checksums_path, c, t, self.table_path(t), df, self.units)
         _save_checksums(self.checksums_path, c)
 
+    def study_recordings(self, run_ids: Iterable[str], limit: int | None = None) -> set[str]:
+        """The run_ids whose recording the study shows: intact in the run store, the first
+        `limit` of them in the order given."""
+        run_ids = list(run_ids)
+        good = self.runs.good_recordings(run_ids)
+        return set([r for r in run_ids if r in good][:limit])
+
     def link_recordings(self, run_ids: Iterable[str], limit: int | None = None) -> set[str]:
         """recordings/ holds exactly the recordings of `run_ids` that the run store has (hard
         links, or copies across file systems), the first `limit` of them in the order given.
         Returns the run_ids linked."""
-        run_ids = list(run_ids)
-        want = self.runs.good_recordings(run_ids)
-        if limit is not None:
-            want = set([r for r in run_ids if r in want][:limit])
+        want = self.study_recordings(run_ids, limit)
         d = self.recordings_dir
         have = {p.stem for p in d.glob("*.rrd")} if d.exists() else set()
         for r in have - want:

@@ -282,7 +282,8 @@ def cea_statistics_table(plan: Plan, cea: pd.DataFrame | None) -> pd.DataFrame |
 
 def study_tables(plan: Plan, store: ResultStore, link: bool = True) -> dict[str, pd.DataFrame | None]:
     """The study's current tables, read from the run store (journal included).  With `link`,
-    recordings/ is made to hold exactly the study's recordings; without, nothing is written."""
+    recordings/ is made to hold exactly the study's recordings; without, nothing in the
+    study's folder is written (the same recordings are counted)."""
     runs = store.runs
     out: dict[str, pd.DataFrame | None] = {t: None for t in TABLES}
     if plan.cea is not None:
@@ -291,8 +292,8 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True) -> dict[str,
     if plan.runs:
         ids = list(dict.fromkeys(r.run_id for r in plan.runs))
         # whatever the run store has, even if this study records none
-        linked = (store.link_recordings(ids, plan.study.output["max_recordings"]) if link
-                  else {r for r in ids if store.recording_path(r).exists()})
+        cap = plan.study.output["max_recordings"]
+        linked = store.link_recordings(ids, cap) if link else store.study_recordings(ids, cap)
         out["transient"] = transient_table(plan, runs.read("transient", ids=ids), linked, store)
         out["events"] = events_table(plan, runs.read("events", ids=ids))
     if plan.curve is not None:

@@ -76,6 +76,31 @@ def test_no_damaged_byte_or_truncation_is_used_silently(tmp_path, capsys):
     assert "is damaged" in capsys.readouterr().err
 
 
+def test_a_verified_recording_is_not_read_again_until_written_to(tmp_path, monkeypatch):
+    """Planning (and `show`) checks every recording of a study: a recording hashed once is
+    trusted while its inode, size and times stand (no process re-reads gigabytes), and a byte
+    written into it afterwards is still caught."""
+    import pipeline.store as store_mod
+    st = _filled_store(tmp_path)
+    st.write_recording("r2", os.urandom(5000))
+    assert st.good_recordings(["r1", "r2"]) == {"r1", "r2"}
+    hashed = []
+    monkeypatch.setattr(store_mod, "_DIGESTS", {})  # a new process: nothing cached in memory
+    real = store_mod.file_digest
+    monkeypatch.setattr(store_mod, "file_digest", lambda p: hashed.append(p) if p.suffix == ".rrd" else real(p))
+    assert RunStore(tmp_path).good_recordings(["r1", "r2"]) == {"r1", "r2"}
+    assert hashed == []
+    monkeypatch.undo()
+    monkeypatch.setattr(store_mod, "_DIGESTS", {})
+    f = st.recording_path("r2")
+    data = bytearray(f.read_bytes())
+    data[100] ^= 4
+    with open(f, "r+b") as fh:  # in place: same inode, same size
+        fh.write(bytes(data))
+    assert RunStore(tmp_path).good_recordings(["r1", "r2"]) == {"r1"}
+    assert not f.exists()  # moved aside
+
+
 def test_a_crash_between_a_table_and_its_checksum_loses_nothing(tmp_path, monkeypatch):
     """The new digest is on record before the rename: a kill after the checksum write and
     before the rename leaves the old table, still trusted."""
