@@ -237,7 +237,7 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False) -> tuple[int, 
 
     store = ResultStore(a.results, st.name, UNITS)
     plan = make_plan(st, store, force=a.force)  # reads only
-    if plan.todo_chunks or plan.todo_runs or plan.todo_curves:
+    if plan.todo_chunks or plan.todo_runs or plan.todo_whole:
         try:  # before anything is written: an unreachable cluster leaves no trace
             client = holder.get()
         except ClusterUnavailable as e:
@@ -264,12 +264,12 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False) -> tuple[int, 
             plan = make_plan(st, store, force=a.force)
             plan_failed = len(plan.failed_runs)
             store.write_text(store.study_toml_path, st.resolved_toml())
-            counts.total = len(plan.chunks) + len(plan.runs) + (plan.curve is not None)
+            counts.total = len(plan.chunks) + len(plan.runs) + len(plan.whole)
             counts.cached = ((len(plan.chunks) - len(plan.todo_chunks)) + len(plan.cached_runs)
-                             + (plan.curve is not None and plan.curve_cached))
+                             + len(plan.whole_cached))
             progress = Progress(counts, quiet=a.quiet)
             print(plan.summary(a.workers), file=sys.stderr)
-            if plan.todo_chunks or plan.todo_runs or plan.todo_curves:
+            if plan.todo_chunks or plan.todo_runs or plan.todo_whole:
                 client = holder.get()
                 entry["cluster"] = holder.where
                 entry["workers"] = len(client.scheduler_info()["workers"])

@@ -137,9 +137,9 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
     for b in plan.batches:
         f = client.submit(tasks.transient_batch_task, study.name, b.runs, b.policy, key=b.key, pure=False)
         futures[f] = ("transient", b)
-    for c in plan.todo_curves:
-        f = client.submit(tasks.onset_curve_task, c, key=f"onset-curve-{c.run_id}", pure=False)
-        futures[f] = ("onset_curve", c)
+    for a, r in plan.todo_whole:
+        f = client.submit(tasks.WHOLE_STUDY_TASKS[a], r, key=f"{a.replace('_', '-')}-{r.run_id}", pure=False)
+        futures[f] = (a, r)
 
     last_flush = time.monotonic()
     flush_cost = 0.0
@@ -147,8 +147,8 @@ def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, pro
         kind, item = futures.pop(fut)
         if kind == "cea":
             _cea_done(runs, item, out, err, counts, progress)
-        elif kind == "onset_curve":
-            _curve_done(runs, item, out, err, counts, progress)
+        elif kind in tasks.WHOLE_STUDY_TASKS:
+            _whole_done(runs, kind, item, out, err, counts, progress)
         else:
             _transient_done(runs, item, out, err, counts, progress, left)
         progress.update()
@@ -235,14 +235,17 @@ def _cea_done(runs, chunk, out, err, counts: Counts, progress: Progress) -> None
         counts.done += 1
 
 
-def _curve_done(runs, run, out, err, counts: Counts, progress: Progress) -> None:
+def _whole_done(runs, analysis, run, out, err, counts: Counts, progress: Progress) -> None:
+    """A one-task-per-study analysis (onset_curve, orbits): its rows, or its failure (it is
+    then computed again next time)."""
     if err is None:
-        runs.add("onset_curve", out)
+        runs.add(analysis, out)
         counts.done += 1
     else:
+        what = f"{analysis.replace('_', ' ')} {run.run_id}"
         counts.failed += 1
-        counts.failures.append((f"onset curve {run.run_id}", err))
-        progress.failure(f"onset curve {run.run_id}", err)
+        counts.failures.append((what, err))
+        progress.failure(what, err)
 
 
 def _transient_done(runs, batch, out, err, counts: Counts, progress: Progress, left=(None,)) -> None:

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
+from typing import Any
 
 import pandas as pd
 
 from . import tasks
 from .store import ResultStore
-from .study import CEAPlan, OnsetCurveRun, Study, TransientRun, cea_plan, onset_curve_run, transient_runs
+from .study import CEAPlan, Study, TransientRun, cea_plan, onset_curve_run, orbits_run, transient_runs
 
 # rough costs for --dry-run estimates and for batching, per worker, from `python -m benchmarks`
 # on the 2-core development machine: a 1e6-point map took 50 s end to end on 2 workers; a
@@ -18,7 +19,10 @@ from .study import CEAPlan, OnsetCurveRun, Study, TransientRun, cea_plan, onset_
 # its recording ~25-40 ms), and a task ~0.05 s of scheduling, shipping and journaling
 CEA_POINTS_PER_S = 1e4
 TRANSIENT_S_PER_SIM_S = 0.3
-ONSET_CURVE_S = 2.0  # the onset curves of a plane: about 0.5 s per 200 points, a few curves
+# the analyses that are one task per study, and their rough cost: the onset curves of a
+# plane (about 0.5 s per 200 points, a few curves); an orbit continuation (~0.1 s an orbit)
+WHOLE_STUDY = {"onset_curve": onset_curve_run, "orbits": orbits_run}
+WHOLE_STUDY_S = {"onset_curve": 2.0, "orbits": 10.0}
 TRANSIENT_RUN_OVERHEAD_S = 0.05
 TRANSIENT_TASK_OVERHEAD_S = 0.05
 # short transient runs go into one task until its estimated cost reaches this: the scheduler's
@@ -62,12 +66,17 @@ class Plan:
     runs: list[TransientRun] = field(default_factory=list)
     cached_runs: set = field(default_factory=set)
     failed_runs: set = field(default_factory=set)  # cached runs whose status is not ok
-    curve: OnsetCurveRun | None = None  # the onset-curve task (analysis onset_curve)
-    curve_cached: bool = False
+    # the analyses computed in one task per study (onset_curve, orbits): analysis -> run
+    whole: dict = field(default_factory=dict)
+    whole_cached: set = field(default_factory=set)  # the analyses among them already in the store
 
     @property
-    def todo_curves(self) -> list[OnsetCurveRun]:
-        return [self.curve] if self.curve is not None and not self.curve_cached else []
+    def curve(self):
+        return self.whole.get("onset_curve")
+
+    @property
+    def todo_whole(self) -> list[tuple[str, Any]]:
+        return [(a, r) for a, r in self.whole.items() if a not in self.whole_cached]
     batches: list[TransientBatch] = field(default_factory=list)  # the missing runs, in tasks
     recordings_left: int | None = None  # with max_recordings: how many more recordings to write
 
@@ -82,7 +91,7 @@ class Plan:
     def estimate_s(self, workers: int) -> float:
         pts = sum(c.stop - c.start for c in self.todo_chunks)
         tr = sum(run_cost_s(r) for r in self.todo_runs) + TRANSIENT_TASK_OVERHEAD_S * len(self.batches)
-        return (pts / CEA_POINTS_PER_S + tr) / max(workers, 1) + ONSET_CURVE_S * len(self.todo_curves)
+        return (pts / CEA_POINTS_PER_S + tr) / max(workers, 1) + sum(WHOLE_STUDY_S[a] for a, _ in self.todo_whole)
 
     def summary(self, workers: int) -> str:
         lines = [f"study {self.study.name}: {self.study.description}".rstrip(": ")]
@@ -96,10 +105,10 @@ class Plan:
             lines.append(f"  transient: {len(self.runs)} runs; "
                          f"{len(self.cached_runs)} cached ({len(self.failed_runs)} of them failed), "
                          f"{len(self.todo_runs)} missing, in {len(self.batches)} tasks")
-        if self.curve is not None:
-            s = self.curve.settings
-            lines.append(f"  onset_curve: {s['x']} x {s['y']} in 1 task; "
-                         + ("cached" if self.curve_cached else "missing"))
+        for a, r in self.whole.items():
+            s = r.settings
+            what = f"{s['x']} x {s['y']}" if a == "onset_curve" else f"along {s['parameter']} from {s['start']}"
+            lines.append(f"  {a}: {what} in 1 task; " + ("cached" if a in self.whole_cached else "missing"))
         lines.append(f"  estimated time on {workers} worker(s): {self.estimate_s(workers):.0f} s (rough)")
         return "\n".join(lines)
 
@@ -156,9 +165,11 @@ def make_plan(study: Study, store: ResultStore, force: bool = False) -> Plan:
             plan.recordings_left = max(plan.recordings_left, 0)
         # no recording budget left: the tasks build none
         plan.batches = batch_runs(plan.todo_runs, want_recordings="none" if plan.recordings_left == 0 else policy)
-    if "onset_curve" in study.analyses:
-        plan.curve = onset_curve_run(study)
-        plan.curve_cached = not force and bool(runs.existing("onset_curve", ids=[plan.curve.run_id]))
+    for a, make in WHOLE_STUDY.items():
+        if a in study.analyses:
+            plan.whole[a] = r = make(study)
+            if not force and runs.existing(a, ids=[r.run_id]):
+                plan.whole_cached.add(a)
     return plan
 
 

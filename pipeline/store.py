@@ -50,15 +50,16 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-TABLES = ("cea", "transient", "events", "onsets", "onset_curve", "probability", "cea_statistics", "sensitivity")  # a study's tables
-RUN_TABLES = ("cea", "onsets", "lines", "transient", "events", "recordings", "onset_curve")  # the run store's
+TABLES = ("cea", "transient", "events", "onsets", "onset_curve", "orbits", "probability", "cea_statistics",
+          "sensitivity")  # a study's tables
+RUN_TABLES = ("cea", "onsets", "lines", "transient", "events", "recordings", "onset_curve", "orbits")  # the run store's
 # the columns that identify a row: a new row replaces an old one with the same key
 KEYS = {"cea": ("run_id", "mode"), "transient": ("run_id",), "events": ("run_id", "index"),
         "onsets": ("line_id", "value"), "lines": ("line_id",), "recordings": ("run_id",),
-        "onset_curve": ("run_id", "curve", "index")}
+        "onset_curve": ("run_id", "curve", "index"), "orbits": ("run_id", "branch", "index")}
 # rows of these tables belong to a run (or a line): a recomputed run replaces all of its rows
 RUN_KEYED = {"cea": "run_id", "transient": "run_id", "events": "run_id", "onsets": "line_id", "lines": "line_id",
-             "recordings": "run_id", "onset_curve": "run_id"}
+             "recordings": "run_id", "onset_curve": "run_id", "orbits": "run_id"}
 DEFAULT_ROOT = "results"  # the results root the command line, the paper table and the screenshots use
 RUNS_DIR = ".runs"
 CHECKSUMS = "checksums.json"

@@ -21,7 +21,7 @@ from squeal._options import _checked
 
 from . import sampling
 
-ANALYSES = ("cea", "transient", "onset_curve")
+ANALYSES = ("cea", "transient", "onset_curve", "orbits")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 
 # [transient]: the fields of squeal.TransientSpec (keys, types, defaults, allowed values)
@@ -44,7 +44,7 @@ OUTPUT_KEYS: dict[str, tuple] = {
                    " / ".join(f'"{p}"' for p in RECORDING_POLICIES) + " (or true / false: all / none)"),
     "max_recordings": (int, None, lambda v: v >= 0, "an integer >= 0 (at most this many recordings per study)"),
 }
-ANALYSIS_HINT = {"cea": "[cea]", "transient": "[transient]", "onset_curve": "[onset_curve]"}
+ANALYSIS_HINT = {"cea": "[cea]", "transient": "[transient]", "onset_curve": "[onset_curve]", "orbits": "[orbits]"}
 # saltelli: the Saltelli design for Sobol' indices, n (d + 2) samples a point (A, B and the d
 # mixed matrices, from one scrambled Sobol' sequence of 2 d dimensions)
 SAMPLE_METHODS = sampling.METHODS + ("saltelli",)
@@ -56,6 +56,9 @@ SAMPLE_KEYS: dict[str, tuple] = {
 }
 DIST_HINT = ("a distribution: { uniform = [lo, hi] }, { normal = [mean, sd] } or "
              "{ lognormal = [median, sigma_log] }")
+
+
+SECTIONS = ("study", "model", "sweep", "cea", "transient", "output", "onset_curve", "orbits", "sample")
 
 
 class StudyError(Exception):
@@ -85,6 +88,7 @@ class Study:
     output: dict[str, Any]
     source: str
     onset_curve: dict[str, Any] | None = None  # the resolved [onset_curve] section (analysis onset_curve)
+    orbits: dict[str, Any] | None = None  # the resolved [orbits] section (analysis orbits)
     # [sample], resolved: n, seed, method and dists (key -> sampling.Distribution; keys are
     # model parameters or initial.<state>); None for a study without sampling
     sample: dict[str, Any] | None = None
@@ -109,6 +113,8 @@ class Study:
         }
         if self.onset_curve is not None:
             doc["onset_curve"] = self.onset_curve
+        if self.orbits is not None:
+            doc["orbits"] = self.orbits
         if self.sample:
             sm = self.sample
             doc["sample"] = {"n": sm["n"], "seed": sm["seed"], "method": sm["method"],
@@ -231,8 +237,8 @@ def load_study(path: str | Path, overrides: list[str] = ()) -> Study:
 
 def validate(doc: dict, src: str = "<study>") -> Study:
     for k in doc:
-        if k not in ("study", "model", "sweep", "cea", "transient", "output", "onset_curve", "sample"):
-            raise StudyError(src, k, "unknown section; allowed: study, model, sweep, cea, transient, output, onset_curve, sample")
+        if k not in SECTIONS:
+            raise StudyError(src, k, "unknown section; allowed: " + ", ".join(SECTIONS))
     st = _section(src, doc, "study", ("name", "description", "analyses"))
     name = st.get("name")
     if not isinstance(name, str) or not NAME_RE.fullmatch(name):
@@ -316,9 +322,10 @@ def validate(doc: dict, src: str = "<study>") -> Study:
         raise StudyError(src, "cea.onset_axis", f"got {ax!r}, expected a model parameter")
 
     curve = _onset_curve_section(src, doc, analyses, friction, model)
+    orbits = _orbits_section(src, doc, analyses, friction, model)
     sample = _sample_section(src, doc, analyses, mkeys, sweep, transient) if "sample" in doc else None
     study = Study(name, desc, tuple(analyses), preset_name, friction, model, mode, sweep, transient, cea,
-                  output, src, onset_curve=curve, sample=sample)
+                  output, src, onset_curve=curve, orbits=orbits, sample=sample)
     check_values(study)
     return study
 
@@ -341,40 +348,60 @@ ONSET_CURVE_KEYS: dict[str, tuple] = {
 }
 
 
-def _onset_curve_section(src, doc, analyses, friction, model) -> dict[str, Any] | None:
-    """The resolved [onset_curve] section (None when the study has no onset_curve analysis)."""
-    sec = _section(src, doc, "onset_curve", tuple(ONSET_CURVE_KEYS))
-    if "onset_curve" not in analyses:
+def _keyed_section(src, doc, name, keys, analyses) -> dict[str, Any] | None:
+    """An analysis's own section resolved by its key table (None when the study does not
+    have that analysis; given without it, an error)."""
+    sec = _section(src, doc, name, tuple(keys))
+    if name not in analyses:
         if sec:
-            raise StudyError(src, "onset_curve", "given, but study.analyses has no 'onset_curve'")
+            raise StudyError(src, name, f"given, but study.analyses has no {name!r}")
         return None
     out = {}
-    for k, (typ, default, check, allowed) in ONSET_CURVE_KEYS.items():
+    for k, (typ, default, check, allowed) in keys.items():
         if k not in sec:
             if default is None:
-                raise StudyError(src, f"onset_curve.{k}", f"missing; expected {allowed}")
+                raise StudyError(src, f"{name}.{k}", f"missing; expected {allowed}")
             out[k] = default
         else:
-            out[k] = _typecheck(src, f"onset_curve.{k}", sec[k], typ, check, allowed)
+            out[k] = _typecheck(src, f"{name}.{k}", sec[k], typ, check, allowed)
+    return out
+
+
+def _parameter_range(src, key, friction, model, p, lo, hi, scale="linear") -> list[float]:
+    """[lo, hi] of model parameter p, every value of it allowed (the rules are per field, so
+    the ends are enough)."""
     mkeys = model_keys(friction)
+    if scale == "log" and lo <= 0:
+        raise StudyError(src, key, f"got {[lo, hi]!r}, expected lo > 0 on a log scale")
+    vals = {n: model[n] for n in mkeys}
+    vals[p] = np.array([lo, hi])
+    try:
+        squeal.Params(**{n: vals[n] for n in NAMES})
+        squeal.make_law(friction, **{n: vals[n] for n in squeal.law_fields(friction)})
+    except ParameterError as e:
+        raise StudyError(src, key, f"{e.value!r} is not allowed for {p}: must be {e.allowed}") from None
+    return [float(lo), float(hi)]
+
+
+def _model_parameter(src, key, friction, value) -> str:
+    mkeys = model_keys(friction)
+    if value not in mkeys:
+        raise StudyError(src, key, f"got {value!r}, expected a model parameter: " + ", ".join(mkeys))
+    return value
+
+
+def _onset_curve_section(src, doc, analyses, friction, model) -> dict[str, Any] | None:
+    """The resolved [onset_curve] section (None when the study has no onset_curve analysis)."""
+    out = _keyed_section(src, doc, "onset_curve", ONSET_CURVE_KEYS, analyses)
+    if out is None:
+        return None
     for k in ("x", "y"):
-        if out[k] not in mkeys:
-            raise StudyError(src, f"onset_curve.{k}", f"got {out[k]!r}, expected a model parameter: " + ", ".join(mkeys))
+        _model_parameter(src, f"onset_curve.{k}", friction, out[k])
     if out["x"] == out["y"]:
         raise StudyError(src, "onset_curve.y", f"got {out['y']!r}, expected a parameter other than x")
     for k in ("x", "y"):
-        lo, hi = out[f"{k}_range"] = [float(v) for v in out[f"{k}_range"]]
-        if out[f"{k}_scale"] == "log" and lo <= 0:
-            raise StudyError(src, f"onset_curve.{k}_range", f"got {[lo, hi]!r}, expected lo > 0 on a log scale")
-        p = out[k]
-        # every value of the range must be allowed (the rules are per field, so the ends are enough)
-        vals = {n: model[n] for n in mkeys}
-        vals[p] = np.array([lo, hi])
-        try:
-            squeal.Params(**{n: vals[n] for n in NAMES})
-            squeal.make_law(friction, **{n: vals[n] for n in squeal.law_fields(friction)})
-        except ParameterError as e:
-            raise StudyError(src, f"onset_curve.{k}_range", f"{e.value!r} is not allowed for {p}: must be {e.allowed}") from None
+        out[f"{k}_range"] = _parameter_range(src, f"onset_curve.{k}_range", friction, model, out[k],
+                                             *out[f"{k}_range"], out[f"{k}_scale"])
     x0 = model[out["x"]]
     lo, hi = out["x_range"]
     if not lo <= x0 <= hi:
@@ -399,6 +426,49 @@ def onset_curve_run(study: Study) -> OnsetCurveRun | None:
     rid = run_id({"v": squeal.MODEL_VERSION, "analysis": "onset_curve", "friction": study.friction,
                   "model": model, "settings": settings})
     return OnsetCurveRun(rid, study.friction, model, settings)
+
+
+# [orbits]: key -> (type, default (None: required), check, allowed)
+ORBIT_STARTS = ("onset", "transient")
+ORBITS_KEYS: dict[str, tuple] = {
+    "parameter": (str, None, lambda v: True, "a model parameter (the continued one)"),
+    "range": _RANGE,
+    "start": (str, "onset", lambda v: v in ORBIT_STARTS, " or ".join(repr(s) for s in ORBIT_STARTS)
+              + " (from the critical eigenvector at a Hopf point in range, or from a settled transient at range[0])"),
+    "max_points": (int, 100, lambda v: 0 < v <= 10_000, "an integer in 1..10000 (orbits per branch)"),
+}
+
+
+def _orbits_section(src, doc, analyses, friction, model) -> dict[str, Any] | None:
+    """The resolved [orbits] section (None when the study has no orbits analysis); the
+    [transient] settings (regularization, epsilon, tolerances, the start's t_end and initial
+    offsets) apply to the shooting."""
+    out = _keyed_section(src, doc, "orbits", ORBITS_KEYS, analyses)
+    if out is None:
+        return None
+    p = _model_parameter(src, "orbits.parameter", friction, out["parameter"])
+    out["range"] = _parameter_range(src, "orbits.range", friction, model, p, *out["range"])
+    return out
+
+
+@dataclass(frozen=True)
+class OrbitsRun:
+    run_id: str
+    friction: str
+    model: dict  # NAMES + law fields (the base point; the parameter varies along the branches)
+    settings: dict  # the resolved [orbits] section
+    spec: squeal.TransientSpec  # the [transient] settings the shooting uses
+
+
+def orbits_run(study: Study) -> OrbitsRun | None:
+    if study.orbits is None:
+        return None
+    model = {k: float(study.model[k]) for k in model_keys(study.friction)}
+    settings = dict(study.orbits)
+    spec = _spec(study.source, "transient", study.transient)
+    rid = run_id({"v": squeal.MODEL_VERSION, "analysis": "orbits", "friction": study.friction,
+                  "model": model, "settings": settings, "transient": spec.canonical()})
+    return OrbitsRun(rid, study.friction, model, settings, spec)
 
 
 def _distribution(src, key, spec) -> sampling.Distribution:

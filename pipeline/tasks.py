@@ -17,7 +17,7 @@ import squeal
 from squeal import FRICTION_FIELDS, NAMES, STATE_NAMES
 
 from . import recording
-from .study import OnsetCurveRun, TransientRun
+from .study import OnsetCurveRun, OrbitsRun, TransientRun
 
 PARAM_COLUMNS = NAMES + FRICTION_FIELDS  # float64, one column each, in every table
 
@@ -34,6 +34,9 @@ UNITS = {**squeal.UNITS, "mu": "1", "mu_s": "1", "mu_k": "1", "gamma": "s/m",
                              "steps", "rejected", "rhs_evals", "max_steps", "max_events")},
          "separation_fraction": "1", "stick_fraction": "1", "curve": "1", "residual": "1",
          "l1": "1/s per (SI state)^2 (<q, q> = 1)",
+         # orbits.parquet
+         "period_s": "s", "min_d_r": "m", "min_abs_v_r": "m/s", "multipliers": "1", "max_multiplier": "1",
+         **{f"amplitude_{d}": u for d, u in zip(squeal.DOFS, squeal.STATE_UNITS)},
          # sampled studies (probability.parquet, cea_statistics.parquet)
          "sample": "1", "count": "1", "n": "1", "probability": "1", "ci_low": "1", "ci_high": "1",
          **{f"max_real_{s}": "1/s" for s in ("mean", "q05", "q50", "q95")},
@@ -177,6 +180,59 @@ def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:
                              "kind": pd.Series([], dtype=object), "l1": pd.Series([], dtype=float),
                              "criticality": pd.Series([], dtype=object)})
     return pd.concat(frames, ignore_index=True)
+
+
+# ---------------------------------------------------------------------------------------
+# Limit cycles: one continuation per study
+# ---------------------------------------------------------------------------------------
+ORBIT_COLUMNS = ("branch", "index", "period_s", "frequency_hz", *(f"amplitude_{d}" for d in squeal.DOFS),
+                 "min_d_r", "min_abs_v_r", "stable", "max_multiplier", "multipliers", "label", "residual")
+
+
+def orbits_task(run: OrbitsRun) -> pa.Table:
+    """Every orbit of every branch of the continuation, a row each (raises on failure: the
+    task is then counted failed and computed again next time).  `multipliers` are the
+    moduli of all Floquet multipliers, largest first; `max_multiplier` the largest
+    modulus besides the trivial one (the multiplier nearest 1)."""
+    from squeal._orbits import continue_orbits
+    s, base = run.settings, run.model
+    k = s["parameter"]
+    p = squeal.Params(**{n: base[n] for n in NAMES})
+    branches = continue_orbits(p, _law(run.friction, base), run.spec, k, tuple(s["range"]),
+                               start=s["start"], max_points=s["max_points"])
+    rows = {c: [] for c in ("branch", "index", "value", "period_s", "amp", "min_d_r", "min_abs_v_r", "stable",
+                            "max_multiplier", "multipliers", "label", "residual")}
+    for b, branch in enumerate(branches):
+        for i, o in enumerate(branch):
+            mult = np.asarray(o.multipliers, complex)
+            trivial = int(np.argmin(np.abs(mult - 1.0)))
+            rest = np.delete(np.abs(mult), trivial)
+            for c, v in (("branch", b), ("index", i), ("value", o.value), ("period_s", o.period_s),
+                         ("amp", np.asarray(o.amplitude, float)), ("min_d_r", o.min_d_r),
+                         ("min_abs_v_r", o.min_abs_v_r), ("stable", bool(o.stable)),
+                         ("max_multiplier", float(rest.max()) if rest.size else math.nan),
+                         ("multipliers", sorted(np.abs(mult).tolist(), reverse=True)),
+                         ("label", o.label), ("residual", o.residual)):
+                rows[c].append(v)
+    n = len(rows["branch"])
+    cols = dict(base)
+    cols[k] = np.asarray(rows["value"], float)
+    amp = np.asarray(rows["amp"], float).reshape(n, len(squeal.DOFS))
+    period = np.asarray(rows["period_s"], float)
+    data = {"run_id": pa.array([run.run_id] * n, pa.string()), "friction": pa.array([run.friction] * n, pa.string()),
+            **{c: pa.array(v) for c, v in _param_cols(run.friction, cols, n).items()},
+            "branch": pa.array(rows["branch"], pa.int64()), "index": pa.array(rows["index"], pa.int64()),
+            "period_s": pa.array(period), "frequency_hz": pa.array(1.0 / period if n else period),
+            **{f"amplitude_{d}": pa.array(amp[:, j]) for j, d in enumerate(squeal.DOFS)},
+            "min_d_r": pa.array(rows["min_d_r"], pa.float64()), "min_abs_v_r": pa.array(rows["min_abs_v_r"], pa.float64()),
+            "stable": pa.array(rows["stable"], pa.bool_()),
+            "max_multiplier": pa.array(rows["max_multiplier"], pa.float64()),
+            "multipliers": pa.array(rows["multipliers"], pa.list_(pa.float64())),
+            "label": pa.array(rows["label"], pa.string()), "residual": pa.array(rows["residual"], pa.float64())}
+    return pa.table(data)
+
+
+WHOLE_STUDY_TASKS = {"onset_curve": onset_curve_task, "orbits": orbits_task}
 
 
 # ---------------------------------------------------------------------------------------

@@ -296,10 +296,11 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True) -> dict[str,
         linked = store.link_recordings(ids, cap) if link else store.study_recordings(ids, cap)
         out["transient"] = transient_table(plan, runs.read("transient", ids=ids), linked, store)
         out["events"] = events_table(plan, runs.read("events", ids=ids))
-    if plan.curve is not None:
-        oc = runs.read("onset_curve", ids=[plan.curve.run_id])
-        if oc is not None and not oc.empty:
-            out["onset_curve"] = oc.sort_values(["curve", "index"], kind="stable").reset_index(drop=True)
+    for a, order in (("onset_curve", ["curve", "index"]), ("orbits", ["branch", "index"])):
+        if a in plan.whole:
+            t = runs.read(a, ids=[plan.whole[a].run_id])
+            if t is not None and not t.empty:
+                out[a] = t.sort_values(order, kind="stable").reset_index(drop=True)
     if plan.study.sample:
         out["probability"] = probability_table(plan, out["transient"], out["cea"])
         out["cea_statistics"] = cea_statistics_table(plan, out["cea"])
