@@ -13,6 +13,10 @@
   onset curves (onset_curve)     onset-curves     the continued curves, turning points and points
                                                   where a second pair is critical marked, over the
                                                   stability map of the same plane when the study has one
+  limit cycles (orbits)          orbits           amplitude and frequency of each branch against the
+                                                  parameter (stable solid, unstable dashed, special
+                                                  points labelled) over the brute-force transients
+                                                  of the same range when the study has them
   a sampled study along a        probability      the probability of each outcome over the samples
   parameter                                       of a point, with its 95 % Wilson band
 
@@ -51,8 +55,9 @@ TRANSIENT_MAPS = "transient-maps"
 ONSET_CURVES = "onset-curves"
 PROBABILITY = "probability"
 TIME_HISTORY = "time-history"
+ORBITS = "orbits"
 NAMES = (ROOT_LOCUS, STABILITY_MAP, TRANSIENT_SUMMARY, BIFURCATION, TRANSIENT_MAPS, ONSET_CURVES, PROBABILITY,
-         TIME_HISTORY)
+         TIME_HISTORY, ORBITS)
 FORMATS = ("png", "svg")
 DPI = 120  # a 10 x 6.2 in figure is 1200 x 744 px: readable at the README's width
 
@@ -129,6 +134,9 @@ def make_figures(study: Study, tables: dict[str, pd.DataFrame | None]) -> dict[s
                 out[ONSET_CURVES] = stability_map(study, cea, _rows(tables, "onsets"), curves=oc)
             else:
                 out[ONSET_CURVES] = onset_curves_figure(study, oc)
+        orb = _rows(tables, "orbits")
+        if orb is not None and study.orbits is not None:
+            out[ORBITS] = orbits_figure(study, orb, tr if "transient" in study.analyses else None)
         pr = _rows(tables, "probability")
         if pr is not None and study.sample:
             fig = probability(study, pr)
@@ -441,6 +449,63 @@ def onset_curves_figure(study: Study, oc: pd.DataFrame) -> Figure:
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
     ax.set_title(f"Onset curves over ({quantity(xk)}, {quantity(yk)})")
     _title(fig, study, {xk, yk})
+    return fig
+
+
+# markers of the special points along an orbit branch
+ORBIT_LABELS = {"hopf": ("*", "Hopf point"), "fold": ("D", "fold"), "period_doubling": ("s", "period doubling"),
+                "neimark_sacker": ("h", "Neimark-Sacker"), "grazing": ("v", "grazing (separation begins)"),
+                "stick_onset": ("^", "stick onset")}
+
+
+def orbits_figure(study: Study, orb: pd.DataFrame, tr: pd.DataFrame | None) -> Figure:
+    """The branches of orbits.parquet against the continued parameter: the largest deviation of
+    x1 from the equilibrium (top) and the frequency (bottom); stable orbits solid, unstable
+    dashed, special points marked; the peak deviation of each brute-force transient of the
+    same parameter (its analysis window) drawn under them, coloured by its motion class."""
+    k = study.orbits["parameter"]
+    fig = Figure(figsize=(10, 7.4), layout="constrained")
+    ax, axf = fig.subplots(2, 1, sharex=True, height_ratios=(2.2, 1))
+    lo, hi = study.orbits["range"]
+    sx = _scaled_axis(axf, "x", k, np.array([lo, hi]), False)
+    amp = orb["amplitude_x1"].to_numpy(float)
+    peaks = tr["peak_x1"].to_numpy(float) if tr is not None and k in tr and tr[k].nunique() > 1 else np.array([])
+    sy, du = _display_scale("m", np.concatenate([amp, peaks]))
+    handles = []
+    if peaks.size:
+        mo = tr["motion"].astype(str).to_numpy()
+        ax.scatter(tr[k].to_numpy(float) * sx, peaks * sy, s=14, c=[MOTION_COLORS.get(m, "k") for m in mo],
+                   linewidths=0, alpha=0.8, zorder=1)
+        handles += [Line2D([], [], ls="", marker="o", color=MOTION_COLORS.get(m, "k"), label=f"transient: {m}")
+                    for m in squeal.MOTIONS if m in set(mo)]
+    for b, g in orb.groupby("branch", sort=True):
+        g = g.sort_values("index")
+        x, y, f = g[k].to_numpy(float) * sx, g["amplitude_x1"].to_numpy(float) * sy, g["frequency_hz"].to_numpy(float)
+        st = g["stable"].to_numpy(bool)
+        color = BRANCH_COLORS[int(b) % len(BRANCH_COLORS)]
+        # a segment is solid where both its ends are stable
+        for i in range(len(g) - 1):
+            ls = "-" if st[i] and st[i + 1] else "--"
+            ax.plot(x[i:i + 2], y[i:i + 2], ls=ls, color=color, lw=1.8, zorder=3)
+            axf.plot(x[i:i + 2], f[i:i + 2], ls=ls, color=color, lw=1.6, zorder=3)
+        if len(g) == 1:
+            ax.plot(x, y, "o" if st[0] else "x", color=color, zorder=3)
+        handles.append(Line2D([], [], color=color, lw=1.8, label=f"branch {b}"))
+        for lab, (m, _) in ORBIT_LABELS.items():
+            sel = g["label"].to_numpy(str) == lab
+            if sel.any():
+                ax.scatter(x[sel], y[sel], marker=m, s=70, facecolor="white", edgecolor="k", lw=1.0, zorder=4)
+    handles += [Line2D([], [], color="k", lw=1.5, ls="-", label="stable orbit"),
+                Line2D([], [], color="k", lw=1.5, ls="--", label="unstable orbit")]
+    present = set(orb["label"].astype(str))
+    handles += [Line2D([], [], ls="", marker=m, markerfacecolor="white", markeredgecolor="k", markersize=8, label=t)
+                for lab, (m, t) in ORBIT_LABELS.items() if lab in present]
+    ax.set_ylabel(f"largest |x1 - x1*| over a period [{du}]")
+    axf.set_ylabel("frequency [Hz]")
+    ax.set_xlim(lo * sx, hi * sx)
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    ax.set_title(f"Limit cycles against {quantity(k)} (shooting, Floquet multipliers)")
+    _title(fig, study, {k})
     return fig
 
 

@@ -63,3 +63,34 @@ def test_the_section_resolves_round_trips_and_its_identity_follows_the_transient
     # and another range too
     p.write_text(GOOD.replace("range = [0.3, 0.6]", "range = [0.3, 0.7]"))
     assert S.orbits_run(S.load_study(p)).run_id != run.run_id
+
+
+def _synthetic_orbits(st):
+    """Two branches: a stable one and one that loses stability at a fold."""
+    import numpy as np
+    import pandas as pd
+    rows = []
+    for b, (mus, stab, labels) in enumerate([
+            (np.linspace(0.42, 0.6, 5), [True] * 5, ["hopf", "", "", "grazing", ""]),
+            (np.linspace(0.45, 0.55, 4), [True, True, False, False], ["", "", "fold", ""])]):
+        for i, (m, s_, lab) in enumerate(zip(mus, stab, labels)):
+            rows.append({"mu": m, "branch": b, "index": i, "amplitude_x1": 1e-6 * (i + 1), "frequency_hz": 3800.0 + i,
+                         "stable": s_, "label": lab})
+    return pd.DataFrame(rows)
+
+
+def test_the_orbits_figure_draws_stable_solid_unstable_dashed_and_marks_special_points(tmp_path):
+    from pipeline import figures
+    p = tmp_path / "s.toml"
+    p.write_text(GOOD)
+    st = S.load_study(p)
+    figs = figures.make_figures(st, {"orbits": _synthetic_orbits(st)})
+    assert set(figs) == {figures.ORBITS}
+    ax = figs[figures.ORBITS].axes[0]
+    styles = [ln.get_linestyle() for ln in ax.get_lines()]
+    # branch 0: 4 solid segments; branch 1: stable-stable solid, then two touching an unstable orbit
+    assert styles.count("-") == 5 and styles.count("--") == 2, styles
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    for want in ("Hopf point", "fold", "grazing (separation begins)", "stable orbit", "unstable orbit"):
+        assert want in legend, legend
+    assert "stick onset" not in legend  # only the labels present
