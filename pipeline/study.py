@@ -236,9 +236,38 @@ def load_study(path: str | Path, overrides: list[str] = ()) -> Study:
 
 
 def validate(doc: dict, src: str = "<study>") -> Study:
+    """The resolved study of a parsed study file, or StudyError naming the key."""
     for k in doc:
         if k not in SECTIONS:
             raise StudyError(src, k, "unknown section; allowed: " + ", ".join(SECTIONS))
+    name, desc, analyses = _study_section(src, doc)
+    preset_name, friction, model = _model_section(src, doc)
+    mkeys = model_keys(friction)
+    transient = _transient_section(src, doc)
+    cea = _defaults_section(src, doc, "cea", CEA_KEYS)
+    output = _defaults_section(src, doc, "output", OUTPUT_KEYS)
+    if isinstance(output["recordings"], bool):
+        output["recordings"] = "all" if output["recordings"] else "none"
+    mode, sweep = _sweep_section(src, doc, friction)
+    bad = [k for k in sweep if k not in mkeys]
+    if bad and "transient" not in analyses:
+        raise StudyError(src, f"sweep.{bad[0]}", "a transient setting, but the study has no 'transient' analysis")
+    ax = cea["onset_axis"]
+    if ax is not None and ax not in sweep:
+        raise StudyError(src, "cea.onset_axis", f"got {ax!r}, expected one of the swept keys: " + ", ".join(sweep) if sweep else "there is no sweep")
+    if ax is not None and ax not in mkeys:
+        raise StudyError(src, "cea.onset_axis", f"got {ax!r}, expected a model parameter")
+
+    curve = _onset_curve_section(src, doc, analyses, friction, model)
+    orbits = _orbits_section(src, doc, analyses, friction, model)
+    sample = _sample_section(src, doc, analyses, mkeys, sweep, transient) if "sample" in doc else None
+    study = Study(name, desc, tuple(analyses), preset_name, friction, model, mode, sweep, transient, cea,
+                  output, src, onset_curve=curve, orbits=orbits, sample=sample)
+    check_values(study)
+    return study
+
+
+def _study_section(src, doc) -> tuple[str, str, list[str]]:
     st = _section(src, doc, "study", ("name", "description", "analyses"))
     name = st.get("name")
     if not isinstance(name, str) or not NAME_RE.fullmatch(name):
@@ -250,7 +279,11 @@ def validate(doc: dict, src: str = "<study>") -> Study:
     if (not isinstance(analyses, list) or not analyses or any(a not in ANALYSES for a in analyses)
             or len(set(analyses)) != len(analyses)):
         raise StudyError(src, "study.analyses", f"got {analyses!r}, expected a non-empty list of distinct " + " / ".join(repr(a) for a in ANALYSES))
+    return name, desc, analyses
 
+
+def _model_section(src, doc) -> tuple[str, str, dict[str, float]]:
+    """The preset, the friction law and every model parameter (the preset's, then the file's)."""
     md = dict(_section(src, doc, "model"))
     preset_name = md.pop("preset", None)
     if preset_name not in PRESETS:
@@ -269,22 +302,25 @@ def validate(doc: dict, src: str = "<study>") -> Study:
                 hint = f" ({k} belongs to friction = {other[0]!r})"
             raise StudyError(src, f"model.{k}", "unknown model parameter" + hint + "; allowed: " + ", ".join(mkeys))
         model[k] = _typecheck(src, f"model.{k}", v, _NUM, lambda x: True, "a number (SI units)")
+    return preset_name, friction, model
 
+
+def _transient_section(src, doc) -> dict[str, Any]:
     tr_sec = dict(_section(src, doc, "transient", tuple(SPEC_FIELDS) + ("initial",)))
     init = tr_sec.pop("initial", {})
     if not isinstance(init, dict):
         raise StudyError(src, "transient.initial", f"got {init!r}, expected a table of offsets, e.g. {{ x2 = 1e-6 }}")
-    transient = dataclasses.asdict(_spec(src, "transient", {**tr_sec, "initial": init}))
+    return dataclasses.asdict(_spec(src, "transient", {**tr_sec, "initial": init}))
 
-    cea_sec = _section(src, doc, "cea", tuple(CEA_KEYS))
-    cea = {k: (_typecheck(src, f"cea.{k}", cea_sec[k], typ, check, allowed) if k in cea_sec else default)
-           for k, (typ, default, check, allowed) in CEA_KEYS.items()}
-    out_sec = _section(src, doc, "output", tuple(OUTPUT_KEYS))
-    output = {k: (_typecheck(src, f"output.{k}", out_sec[k], typ, check, allowed) if k in out_sec else default)
-              for k, (typ, default, check, allowed) in OUTPUT_KEYS.items()}
-    if isinstance(output["recordings"], bool):
-        output["recordings"] = "all" if output["recordings"] else "none"
 
+def _defaults_section(src, doc, name, keys) -> dict[str, Any]:
+    sec = _section(src, doc, name, tuple(keys))
+    return {k: (_typecheck(src, f"{name}.{k}", sec[k], typ, check, allowed) if k in sec else default)
+            for k, (typ, default, check, allowed) in keys.items()}
+
+
+def _sweep_section(src, doc, friction) -> tuple[str, dict[str, list]]:
+    """The sweep's mode and key -> values (initial offsets as initial.<state>), each value checked."""
     sw = dict(_section(src, doc, "sweep"))
     mode = sw.pop("mode", "grid")
     if mode not in ("grid", "zip"):
@@ -312,22 +348,7 @@ def validate(doc: dict, src: str = "<study>") -> Study:
     if mode == "zip" and len({len(v) for v in sweep.values()}) > 1:
         lens = ", ".join(f"{k}: {len(v)}" for k, v in sweep.items())
         raise StudyError(src, "sweep", f"zip sweeps need equal lengths ({lens})")
-    bad = [k for k in sweep if k not in mkeys]
-    if bad and "transient" not in analyses:
-        raise StudyError(src, f"sweep.{bad[0]}", "a transient setting, but the study has no 'transient' analysis")
-    ax = cea["onset_axis"]
-    if ax is not None and ax not in sweep:
-        raise StudyError(src, "cea.onset_axis", f"got {ax!r}, expected one of the swept keys: " + ", ".join(sweep) if sweep else "there is no sweep")
-    if ax is not None and ax not in mkeys:
-        raise StudyError(src, "cea.onset_axis", f"got {ax!r}, expected a model parameter")
-
-    curve = _onset_curve_section(src, doc, analyses, friction, model)
-    orbits = _orbits_section(src, doc, analyses, friction, model)
-    sample = _sample_section(src, doc, analyses, mkeys, sweep, transient) if "sample" in doc else None
-    study = Study(name, desc, tuple(analyses), preset_name, friction, model, mode, sweep, transient, cea,
-                  output, src, onset_curve=curve, orbits=orbits, sample=sample)
-    check_values(study)
-    return study
+    return mode, sweep
 
 
 # [onset_curve]: key -> (type, default (None: required), check, allowed)
