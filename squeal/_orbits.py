@@ -1,0 +1,727 @@
+"""Limit cycles: periodic orbits by shooting, their Floquet multipliers, and their branches.
+
+A periodic orbit of x' = f(x, lam) is a zero of the shooting function
+
+    G(x0, T) = (phi_T(x0, lam) - x0) / s                       (n equations)
+    c . (x0 - x_ref) / s = 0                                   (phase condition: a section)
+
+with phi the flow, s a diagonal scaling of the state and c = f(x_ref) / s the scaled
+velocity at a reference point (the previous orbit's start, so the condition is the
+hyperplane through it across the flow: a Poincare section that moves with the branch).
+Newton solves it with the Jacobian by forward differences of the flow; the monodromy matrix
+M = d phi_T / d x0 is then taken by central differences (truncation O(delta^2)) and the
+Floquet multipliers are its eigenvalues.  One multiplier is 1 (the direction f(x0) along the
+orbit); the orbit is stable when all others lie inside the unit circle.  No saltation
+matrices: the finite differences of the flow cross the events (separation, recontact, stick,
+slip) as the compiled solver locates them, which is exact while the perturbed orbits keep
+the same sequence of events; at a grazing or a stick onset the flow is not differentiable
+and the multipliers there are only indicative (those points are labelled).
+
+Continuation: pseudo-arclength in u = (x0 / s, T / T_ref, (lam - lo) / (hi - lo)), with the
+tangent the null vector of the (n + 1) x (n + 2) Jacobian of G, a predictor along it, a
+Newton corrector on [G = 0, t . (u - u_k) = ds], and a step that grows after easy corrections
+and halves after failed ones.  The state scale s is one length per orbit (its size) times
+fixed physical units (for the brake: m for x1..x3, m/rad for theta via the contact lever,
+and those over the orbit's angular frequency for the velocities), updated between steps,
+so that a step is a fixed fraction of the orbit's size and of the parameter range.
+
+Everything is generic over a `FlowSystem` (a flow and a vector field), so that the method is
+checked on normal forms with known orbits (tests/test_orbits.py) before the brake model;
+`brake_system` builds the brake's from the compiled core (`_core.integrate`, with its events).
+Labels along a branch: hopf (the start at a Hopf point), fold (the parameter turns), period
+doubling (a multiplier crosses -1), neimark_sacker (a complex pair crosses |mu| = 1), grazing
+(min d_r reaches 0: separation begins), stick_onset (v_r first reaches 0: min v_r <= 0).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from . import _core
+from ._friction import law_fields
+from ._linear import jacobian, linearise, onsets
+from ._options import SolverOptions
+from ._params import NAMES, Params
+
+LABELS = ("", "hopf", "fold", "period_doubling", "neimark_sacker", "grazing", "stick_onset")
+UNIT_TOL = 1e-6  # |mu| within this of 1 counts as on the unit circle for the crossing counts
+
+
+@dataclass(frozen=True)
+class Orbit:
+    value: float  # the continued parameter's value (SI)
+    period_s: float
+    state0: np.ndarray  # (n,) state on the orbit at the section / phase condition
+    amplitude: np.ndarray  # largest |q_i - q_eq_i| over one period (brake: (4,) x1, x2, x3, theta)
+    min_d_r: float  # smallest d_r over the period (< 0: separated somewhere); nan for a generic system
+    min_abs_v_r: float  # smallest |v_r| over the period (0: sticks); nan for a generic system
+    multipliers: np.ndarray  # complex Floquet multipliers, all n (the trivial one included), by modulus
+    stable: bool  # every non-trivial |multiplier| < 1
+    label: str  # one of LABELS
+    residual: float  # max |scaled shooting residual| after Newton
+    min_v_r: float = float("nan")  # smallest signed v_r (<= 0: the sliding reverses or sticks)
+    trivial_multiplier: complex = complex("nan")  # the multiplier nearest 1 (the direction along the orbit)
+    n_separations: int = 0  # separation events over one period (brake)
+    n_sticks: int = 0  # stick events over one period (brake, switch model)
+
+    @property
+    def frequency_hz(self) -> float:
+        return 1.0 / self.period_s
+
+    @property
+    def max_nontrivial(self) -> float:
+        """Largest |multiplier| besides the trivial one."""
+        return float(_nontrivial(self.multipliers).max(initial=0.0))
+
+
+@dataclass
+class FlowSystem:
+    """A family of vector fields x' = f(x, lam) with its flow.
+
+    flow(x0, times, lam) -> (len(times), n): the states at `times` (ascending, > 0) of the
+      solution from x0 at t = 0 (for a hybrid system: with its events);
+    rhs(x, lam) -> (n,): f;
+    units: (n,) relative units of the state components (the scale of each is units * size);
+    measure(x0, T, lam) -> dict of Orbit fields besides the shooting ones (amplitude, min_d_r,
+      ...); default: the amplitude of every component about the mean over the period;
+    equilibrium(lam) -> (n,) and jacobian(lam) -> (n, n): for a start at a Hopf point.
+    """
+
+    n: int
+    flow: Callable[[np.ndarray, np.ndarray, float], np.ndarray]
+    rhs: Callable[[np.ndarray, float], np.ndarray]
+    units: np.ndarray | None = None
+    measure: Callable[[np.ndarray, float, float], dict] | None = None
+    equilibrium: Callable[[float], np.ndarray] | None = None
+    jacobian: Callable[[float], np.ndarray] | None = None
+    evaluations: int = 0  # flow evaluations so far (for the benchmarks)
+
+    def __post_init__(self):
+        self.units = np.ones(self.n) if self.units is None else np.asarray(self.units, float)
+
+    def states(self, x0, times, lam):
+        self.evaluations += 1
+        return np.asarray(self.flow(np.asarray(x0, float), np.asarray(times, float), float(lam)), float)
+
+    def default_measure(self, x0, T, lam) -> dict:
+        X = self.states(x0, T * np.arange(1, 401) / 400, lam)
+        ref = self.equilibrium(lam) if self.equilibrium is not None else X.mean(axis=0)
+        return {"amplitude": np.max(np.abs(X - ref), axis=0)}
+
+
+class OrbitError(RuntimeError):
+    """Newton did not converge to a periodic orbit."""
+
+
+# ---------------------------------------------------------------------------------------
+# shooting
+# ---------------------------------------------------------------------------------------
+@dataclass
+class _Shot:
+    x0: np.ndarray
+    T: float
+    lam: float
+    residual: float
+    J: np.ndarray  # (n + 1, n + 2) Jacobian of [G, phase] in the scaled unknowns (z, tau, s)
+    iterations: int
+
+
+class _Shooter:
+    """The shooting function in scaled unknowns u = (z, tau, s): x0 = z * scale, T = tau * T_ref,
+    lam = lo + s * width; lam fixed (find_orbit) or an unknown (continuation)."""
+
+    def __init__(self, sys: FlowSystem, scale, T_ref, lo, width, delta=1e-7):
+        self.sys, self.scale, self.T_ref, self.lo, self.width = sys, np.asarray(scale, float), T_ref, lo, width
+        self.delta = delta
+
+    def unpack(self, u):
+        n = self.sys.n
+        return u[:n] * self.scale, u[n] * self.T_ref, self.lo + u[n + 1] * self.width
+
+    def pack(self, x0, T, lam):
+        return np.r_[np.asarray(x0) / self.scale, T / self.T_ref, (lam - self.lo) / self.width]
+
+    def phase_row(self, x_ref, lam, direction=None):
+        c = (self.sys.rhs(x_ref, lam) if direction is None else np.asarray(direction, float)) * self.scale
+        nc = np.linalg.norm(c)
+        if not np.isfinite(nc) or nc == 0:
+            raise OrbitError("the phase condition has no direction (the reference point is an equilibrium)")
+        return c / nc, np.asarray(x_ref, float) / self.scale
+
+    def residual_and_jacobian(self, u, phase, with_param=True):
+        """G(u) (n + 1) and its Jacobian (n + 1, n + 2) by forward differences of the flow.
+        The derivative in T is a central difference of the dense output around T."""
+        n = self.sys.n
+        x0, T, lam = self.unpack(u)
+        dT = self.delta * T
+        X = self.sys.states(x0, [T - dT, T, T + dT], lam)
+        xT = X[1]
+        c, z_ref = phase
+        G = np.r_[(xT - x0) / self.scale, c @ (u[:n] - z_ref)]
+        J = np.zeros((n + 1, n + 2))
+        for i in range(n):
+            h = self.delta
+            xp = x0.copy()
+            xp[i] += h * self.scale[i]
+            J[:n, i] = (self.sys.states(xp, [T], lam)[0] - xT) / self.scale / h
+            J[i, i] -= 1.0
+        J[:n, n] = (X[2] - X[0]) / (2 * dT) * self.T_ref / self.scale
+        J[n, :n] = c
+        if with_param:
+            hs = self.delta
+            lp = lam + hs * self.width
+            J[:n, n + 1] = (self.sys.states(x0, [T], lp)[0] - xT) / self.scale / hs
+        return G, J
+
+    def monodromy(self, x0, T, lam):
+        """d phi_T / d x0 by central differences (in SI units)."""
+        n = self.sys.n
+        M = np.empty((n, n))
+        for i in range(n):
+            h = 1e-5 * self.scale[i]
+            xp, xm = x0.copy(), x0.copy()
+            xp[i] += h
+            xm[i] -= h
+            M[:, i] = (self.sys.states(xp, [T], lam)[0] - self.sys.states(xm, [T], lam)[0]) / (2 * h)
+        return M
+
+
+def _newton(sh: _Shooter, u, phase, *, free_param: bool, arclength=None, tol=1e-10, max_iter=12,
+            max_move=None):
+    """Newton on [G, phase] (lam fixed) or [G, phase, t . (u - u_prev) - ds].  Returns (u, shot)."""
+    n = sh.sys.n
+    u = np.asarray(u, float).copy()
+    u_start = u.copy()
+    for it in range(max_iter):
+        G, J = sh.residual_and_jacobian(u, phase, with_param=free_param)
+        if not np.all(np.isfinite(G)) or not np.all(np.isfinite(J)):
+            raise OrbitError("the flow failed (non-finite states) during Newton")
+        res = float(np.max(np.abs(G[:n])))
+        if arclength is not None:
+            t, u_prev, ds = arclength
+            A = np.vstack([J, t])
+            rhs = np.r_[G, t @ (u - u_prev) - ds]
+        else:
+            A = J[:, : n + 1]
+            rhs = G
+        if res <= tol and it > 0:
+            x0, T, lam = sh.unpack(u)
+            return u, _Shot(x0, T, lam, res, J, it)
+        try:
+            du = np.linalg.solve(A, -rhs)
+        except np.linalg.LinAlgError:
+            raise OrbitError("singular shooting Jacobian") from None
+        if arclength is None:
+            du = np.r_[du, 0.0]
+        u = u + du
+        if max_move is not None and np.linalg.norm(u - u_start) > max_move:
+            raise OrbitError("Newton left the neighbourhood of the predictor")
+        if u[n] <= 0:
+            raise OrbitError("the period went negative in Newton")
+    raise OrbitError(f"Newton did not converge in {max_iter} iterations (residual {res:.3g})")
+
+
+def _nontrivial(mult: np.ndarray) -> np.ndarray:
+    if len(mult) == 0:
+        return np.abs(mult)
+    k = int(np.argmin(np.abs(mult - 1.0)))
+    return np.abs(np.delete(mult, k))
+
+
+def _floquet(sh: _Shooter, x0, T, lam):
+    M = sh.monodromy(x0, T, lam)
+    mult = np.linalg.eigvals(M)
+    mult = mult[np.argsort(-np.abs(mult), kind="stable")]
+    k = int(np.argmin(np.abs(mult - 1.0)))
+    return mult, complex(mult[k]), bool(np.all(np.delete(np.abs(mult), k) < 1.0))
+
+
+def _size(sys: FlowSystem, amp_full: np.ndarray) -> float:
+    return float(np.max(np.abs(amp_full) / sys.units))
+
+
+def _orbit(sys: FlowSystem, sh: _Shooter, shot: _Shot, label: str = "") -> tuple[Orbit, float]:
+    """The Orbit of a converged shot, and the orbit's size (in the system's units)."""
+    mult, triv, stable = _floquet(sh, shot.x0, shot.T, shot.lam)
+    meas = (sys.measure or sys.default_measure)(shot.x0, shot.T, shot.lam)
+    size = float(meas.pop("size", np.nan))
+    if not np.isfinite(size):
+        size = _size(sys, meas["amplitude"])
+    kw = dict(min_d_r=float("nan"), min_abs_v_r=float("nan"))
+    kw.update(meas)
+    return Orbit(value=float(shot.lam), period_s=float(shot.T), state0=shot.x0.copy(), multipliers=mult,
+                 stable=stable, label=label, residual=float(shot.residual), trivial_multiplier=triv, **kw), size
+
+
+def _scale_for(sys: FlowSystem, size: float, T: float, velocity_units: bool = True) -> np.ndarray:
+    return sys.units * max(size, 1e-300)
+
+
+def shoot(sys: FlowSystem, x0, T, lam, *, scale=None, tol=1e-10, max_iter=12, direction=None) -> Orbit:
+    """A periodic orbit of `sys` at parameter lam near (x0, T): Newton on the shooting function
+    with the section through x0 across the flow.  Raises OrbitError when Newton fails."""
+    x0 = np.asarray(x0, float)
+    if scale is None:
+        amp = (sys.measure or sys.default_measure)(x0, T, lam)["amplitude"]
+        scale = _scale_for(sys, _size(sys, np.resize(amp, sys.n) if len(amp) < sys.n else amp), T)
+    sh = _Shooter(sys, scale, T, lam, 1.0)
+    phase = sh.phase_row(x0, lam, direction)
+    _, shot = _newton(sh, sh.pack(x0, T, lam), phase, free_param=False, tol=tol, max_iter=max_iter)
+    return _orbit(sys, sh, shot)[0]
+
+
+# ---------------------------------------------------------------------------------------
+# continuation
+# ---------------------------------------------------------------------------------------
+def _null_vector(J: np.ndarray) -> np.ndarray:
+    _, _, Vt = np.linalg.svd(J)
+    t = Vt[-1]
+    return t / np.linalg.norm(t)
+
+
+def _counts(mult: np.ndarray) -> tuple[int, int, int]:
+    """(real multipliers > 1, real multipliers < -1, complex pairs outside) among the non-trivial."""
+    k = int(np.argmin(np.abs(mult - 1.0)))
+    m = np.delete(mult, k)
+    out = np.abs(m) > 1.0 + UNIT_TOL
+    real = np.abs(m.imag) <= 1e-6 * np.maximum(np.abs(m), 1e-300)
+    return (int(np.sum(out & real & (m.real > 0))), int(np.sum(out & real & (m.real < 0))),
+            int(np.sum(out & ~real) // 2))
+
+
+@dataclass
+class BranchInfo:
+    """Why a branch stopped, and its cost (returned by `continue_branch`)."""
+    end: str  # boundary | max_points | step_failed | hopf (returned to a small orbit) | failed
+    evaluations: int = 0
+
+
+def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float], *, direction: float = +1.0,
+                    tangent: np.ndarray | None = None, start_label: str = "", max_points: int = 100,
+                    ds: float = 0.05, ds_max: float = 0.2, ds_min: float = 1e-6, max_param_step: float | None = None,
+                    size0: float | None = None, tol: float = 1e-10, min_size: float = 0.0,
+                    phase_direction: np.ndarray | None = None, refine_folds: bool = True
+                    ) -> tuple[list[Orbit], BranchInfo]:
+    """The branch of periodic orbits through the converged `start` (included, first), by
+    pseudo-arclength continuation in the parameter within lam_range, until the range ends or
+    max_points.  direction +1 / -1: the sense of the parameter at the start (or, with
+    `tangent` in scaled unknowns (z, tau, s), the initial tangent, as from a Hopf point).
+    max_param_step: the largest parameter change per step as a fraction of the range (default
+    2 / max_points).  min_size: stop when the orbit shrinks below this size (back to a Hopf point)."""
+    lo, hi = float(min(lam_range)), float(max(lam_range))
+    width = hi - lo
+    max_param_step = 2.0 / max_points if max_param_step is None else max_param_step
+    ev0 = sys.evaluations
+    size = size0
+    if size is None:
+        size = _size(sys, np.resize(start.amplitude, sys.n) if len(start.amplitude) < sys.n else start.amplitude)
+    scale = _scale_for(sys, size, start.period_s)
+    sh = _Shooter(sys, scale, start.period_s, lo, width)
+    u = sh.pack(start.state0, start.period_s, start.value)
+    phase = sh.phase_row(start.state0, start.value, phase_direction)
+    G, J = sh.residual_and_jacobian(u, phase)
+    t = _null_vector(J)
+    if tangent is not None:
+        t = np.asarray(tangent, float) / np.linalg.norm(tangent)
+    elif t[-1] * direction < 0:
+        t = -t
+    pts = [dataclasses.replace(start, label=start_label or start.label)]
+    tangents = [t[-1]]
+    end = "max_points"
+    step = ds
+    while len(pts) < max_points:
+        # keep the parameter step within max_param_step
+        step_eff = min(step, max_param_step / max(abs(t[-1]), 1e-12))
+        u_pred = u + step_eff * t
+        s_pred = u_pred[-1]
+        at_edge = False
+        if s_pred > 1.0 or s_pred < 0.0:
+            edge = 1.0 if s_pred > 1.0 else 0.0
+            frac = (edge - u[-1]) / (u_pred[-1] - u[-1])
+            if frac * step_eff < ds_min or abs(edge - u[-1]) < 1e-12:
+                end = "boundary"
+                break
+            step_eff *= frac
+            u_pred = u + step_eff * t
+            at_edge = True
+        try:
+            if at_edge:
+                # a last point on the edge: the parameter fixed there
+                row = np.zeros(len(u))
+                row[-1] = 1.0
+                u_new, shot = _newton(sh, u_pred, phase, free_param=True, arclength=(row, np.r_[u[:-1], 0.0], u_pred[-1]),
+                                      tol=tol, max_move=max(0.5, 2 * step_eff))
+            else:
+                u_new, shot = _newton(sh, u_pred, phase, free_param=True, arclength=(t, u, step_eff), tol=tol,
+                                      max_move=max(0.5 * step_eff, 1e-9) + 0.25 * step_eff)
+        except (OrbitError, np.linalg.LinAlgError):
+            step *= 0.5
+            if step < ds_min:
+                end = "step_failed"
+                break
+            continue
+        orb, new_size = _orbit(sys, sh, shot)
+        t_new = _null_vector(shot.J)
+        if t_new @ t < 0:
+            t_new = -t_new
+        if refine_folds and not at_edge and t[-1] * t_new[-1] < 0 and len(pts) > 1:
+            fold = _refine_fold(sys, sh, phase, u, t, step_eff, t[-1], t_new[-1], tol)
+            if fold is not None:
+                pts.append(fold)
+                tangents.append(0.0)
+        # rescale the unknowns for the next step: the state scale follows the orbit's size
+        new_scale = _scale_for(sys, new_size, shot.T)
+        sh_new = _Shooter(sys, new_scale, sh.T_ref, lo, width)
+        t_phys = t_new.copy()
+        t_phys[: sys.n] *= sh.scale / new_scale
+        t_phys /= np.linalg.norm(t_phys)
+        sh = sh_new
+        u = sh.pack(shot.x0, shot.T, shot.lam)
+        phase = sh.phase_row(shot.x0, shot.lam)
+        # the tangent in the new scaling, from the Jacobian there (one more Jacobian only when
+        # the scale changed by more than 10 %)
+        t = t_phys
+        pts.append(orb)
+        tangents.append(t[-1])
+        if at_edge:
+            end = "boundary"
+            break
+        if min_size > 0 and new_size < min_size:
+            end = "hopf"
+            break
+        if shot.iterations <= 3:
+            step = min(step * 1.5, ds_max)
+    return _label(pts, tangents), BranchInfo(end, sys.evaluations - ev0)
+
+
+def _label(pts: list[Orbit], tangents: list[float]) -> list[Orbit]:
+    """Labels at the special points between neighbours (a start label is kept)."""
+    out = list(pts)
+
+    def put(k, lab):
+        if not out[k].label:
+            out[k] = dataclasses.replace(out[k], label=lab)
+
+    for i in range(len(pts) - 1):
+        # fold: the parameter's direction turns (the tangent's last component changes sign);
+        # a refined fold point has tangent 0 and its label already
+        if tangents[i] * tangents[i + 1] < 0:
+            put(i if abs(tangents[i]) <= abs(tangents[i + 1]) else i + 1, "fold")
+    for i in range(len(pts) - 1):
+        a, b = pts[i], pts[i + 1]
+        ca, cb = _counts(a.multipliers), _counts(b.multipliers)
+        if ca[1] != cb[1]:
+            put(i + 1, "period_doubling")
+        if ca[2] != cb[2]:
+            put(i + 1, "neimark_sacker")
+        if np.isfinite(a.min_d_r) and np.isfinite(b.min_d_r) and (a.min_d_r > 0) != (b.min_d_r > 0):
+            put(i + 1 if b.min_d_r <= 0 else i, "grazing")
+        if np.isfinite(a.min_v_r) and np.isfinite(b.min_v_r) and (a.min_v_r > 0) != (b.min_v_r > 0):
+            put(i + 1 if b.min_v_r <= 0 else i, "stick_onset")
+    return out
+
+
+def _refine_fold(sys, sh, phase, u, t, step, g0, g1, tol, iters=12):
+    """The orbit where the parameter turns between u (tangent t, parameter component g0) and
+    the point at arclength `step` along t (g1, of the other sign): the Illinois method on the
+    arclength sigma, each trial a corrected orbit; its tangent's parameter component -> 0."""
+    a, b, fa, fb = 0.0, step, g0, g1
+    side = 0
+    best = None
+    for _ in range(iters):
+        c = (a * fb - b * fa) / (fb - fa)
+        if not (a < c < b):
+            c = 0.5 * (a + b)
+        try:
+            _, shot = _newton(sh, u + c * t, phase, free_param=True, arclength=(t, u, c), tol=tol)
+        except OrbitError:
+            return None
+        tn = _null_vector(shot.J)
+        if tn @ t < 0:
+            tn = -tn
+        fc = tn[-1]
+        best = shot
+        if abs(fc) < 1e-9:
+            break
+        if (fc > 0) == (fa > 0):
+            a, fa = c, fc
+            if side == 1:
+                fb *= 0.5
+            side = 1
+        else:
+            b, fb = c, fc
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        if b - a < 1e-10 * step:
+            break
+    return _orbit(sys, sh, best, "fold")[0]
+
+
+def hopf_start(sys: FlowSystem, lam_c: float, amplitude: float, lam_range, *, omega: float | None = None,
+               tol: float = 1e-10) -> tuple[Orbit, np.ndarray, float, np.ndarray]:
+    """The first orbit of the branch born at the Hopf point lam_c: a small orbit of `amplitude`
+    (size in the system's units) along the critical eigenvector, corrected by Newton with the
+    parameter free and the size fixed along the eigenvector.  Returns the orbit, the tangent
+    for `continue_branch` (scaled unknowns), the scale size, and the phase direction."""
+    x_eq = sys.equilibrium(lam_c)
+    A = sys.jacobian(lam_c)
+    lam, V = np.linalg.eig(A)
+    up = np.nonzero(lam.imag > 0)[0]
+    if omega is None:
+        k = up[np.argmin(np.abs(lam[up].real) / np.abs(lam[up]))]
+    else:
+        k = up[np.argmin(np.abs(lam[up] - 1j * omega))]
+    w = float(lam[k].imag)
+    q = V[:, k]
+    # the phase of q that puts the start where the velocity is largest (a section across the flow)
+    q = q / q[np.argmax(np.abs(q) / sys.units)]
+    qr = q.real
+    size_q = float(np.max(np.abs(q) / sys.units))
+    qr = qr / size_q  # size 1 in the system's units (the orbit x_eq + a Re(q e^{i w t}) has size a)
+    T = 2 * np.pi / w
+    lo, hi = float(min(lam_range)), float(max(lam_range))
+    scale = _scale_for(sys, amplitude, T)
+    sh = _Shooter(sys, scale, T, lo, hi - lo)
+    direction = (A @ qr)  # the velocity at x_eq + a qr (linear part): the section's normal
+    phase = sh.phase_row(x_eq, lam_c, direction)
+    u0 = sh.pack(x_eq, T, lam_c)
+    tq = np.r_[qr / sh.scale * amplitude, 0.0, 0.0]
+    tq /= np.linalg.norm(tq)
+    # fix the projection on the eigenvector: t . (u - u_eq) = |a qr / scale|
+    d = np.linalg.norm(qr / sh.scale * amplitude)
+    u_pred = u0 + d * tq
+    _, shot = _newton(sh, u_pred, phase, free_param=True, arclength=(tq, u0, d), tol=tol)
+    orb, size = _orbit(sys, sh, shot, "hopf")
+    orb = dataclasses.replace(orb, value=float(shot.lam))
+    return orb, tq, size, direction
+
+
+# ---------------------------------------------------------------------------------------
+# the brake model
+# ---------------------------------------------------------------------------------------
+SHOOT_RTOL = 1e-10  # the shooting's integration tolerances (tighter of these and the options')
+SHOOT_ATOL = 1e-16
+MEASURE_SAMPLES = 2000  # samples per period for the amplitude, min d_r, min v_r
+
+
+def _point(p: Params, law, parameter: str | None, value: float):
+    """(params, law) with the continued parameter set to value (a model parameter or a friction
+    coefficient)."""
+    if parameter is None:
+        return p, law
+    if parameter in NAMES:
+        return p.replace(**{parameter: float(value)}), law
+    if parameter in law_fields(law.name):
+        return p, dataclasses.replace(law, **{parameter: float(value)})
+    raise KeyError(f"{parameter!r}: not a model parameter ({', '.join(NAMES)}) nor a coefficient of the "
+                   f"{law.name} law ({', '.join(law_fields(law.name))})")
+
+
+def _value(p: Params, law, parameter: str | None) -> float:
+    if parameter is None:
+        return float("nan")
+    return float(getattr(p, parameter) if parameter in NAMES else getattr(law, parameter))
+
+
+def brake_system(p: Params, law, options: SolverOptions = SolverOptions(), parameter: str | None = None,
+                 omega: float | None = None, rtol: float | None = None, atol: float | None = None) -> FlowSystem:
+    """The brake model (Eq. 1-2 with the compiled core and its events) as a FlowSystem in the
+    continued `parameter`.  options: regularization and epsilon as in a transient, the
+    tolerances tightened to SHOOT_RTOL / SHOOT_ATOL unless given.  omega [rad/s]: the angular
+    frequency that makes velocities comparable with displacements in the scaling (default: the
+    least stable CEA mode's)."""
+    from ._transient import equilibrium_state
+    rtol = min(float(options.rtol), SHOOT_RTOL) if rtol is None else float(rtol)
+    atol = min(float(options.atol), SHOOT_ATOL) if atol is None else float(atol)
+    reg = _core.TANH if options.regularization == "tanh" else _core.SWITCH
+    eps = float(options.epsilon)
+    max_events = min(int(options.max_events), 100_000)
+    control = _core.Control(rtol, atol, -1.0, int(options.max_steps), max_events, 1e4 * float(p.l0))
+    cache: dict[float, Any] = {}
+
+    def model(lam):
+        m = cache.get(lam)
+        if m is None:
+            pp, ll = _point(p, law, parameter, lam)
+            m = _core.Model(pp.as_array(), ll.law_id, ll.core_coeffs(), reg, eps)
+            if len(cache) > 8:
+                cache.clear()
+            cache[lam] = m
+        return m
+
+    def integrate(x0, times, lam):
+        m = model(lam)
+        c, f = _core.initial_modes(x0, m)
+        return _core.integrate(x0, c, f, 0.0, float(times[-1]), m, control, times)
+
+    def flow(x0, times, lam):
+        r = integrate(x0, times, lam)
+        if r.status != _core.OK or len(r.samples) < len(times):
+            return np.full((len(times), 8), np.nan)
+        return r.samples
+
+    def rhs(x, lam):
+        m = model(lam)
+        c, f = _core.initial_modes(x, m)
+        return _core.rhs_value(np.asarray(x, float), m, c, f)
+
+    def equilibrium(lam):
+        return equilibrium_state(*_point(p, law, parameter, lam))
+
+    def jac(lam):
+        return jacobian(linearise(*_point(p, law, parameter, lam)))
+
+    lever = max(abs(float(p.e)), 0.5 * float(p.h))
+    if omega is None:
+        lam_ = np.linalg.eigvals(jac(_value(p, law, parameter)))
+        omega = float(np.abs(lam_[np.argmax(lam_.real)].imag)) or float(np.max(np.abs(lam_.imag)))
+    units = np.r_[1.0, 1.0, 1.0, 1.0 / lever, omega, omega, omega, omega / lever]
+
+    def measure(x0, T, lam):
+        times = T * np.arange(1, MEASURE_SAMPLES + 1) / MEASURE_SAMPLES
+        r = integrate(np.asarray(x0, float), times, lam)
+        eq = equilibrium(lam)
+        if r.status != _core.OK or len(r.samples) < len(times):
+            nan = float("nan")
+            return {"amplitude": np.full(4, nan), "min_d_r": nan, "min_abs_v_r": nan, "min_v_r": nan, "size": nan}
+        Y = np.vstack([x0, r.samples])
+        dev = np.max(np.abs(Y - eq), axis=0)
+        kinds = r.event_kind
+        n_sep = int(np.sum(kinds == _core.SEPARATION))
+        n_stick = int(np.sum(kinds == _core.STICK))
+        n_rev = int(np.sum(kinds == _core.REVERSAL))
+        d = r.derived
+        min_d_r = float(d[:, 0].min())
+        min_v = float(d[:, 1].min())
+        min_abs_v = float(np.abs(d[:, 1]).min())
+        if n_sep and min_d_r > 0:  # a separation between samples
+            min_d_r = 0.0
+        if (n_stick or n_rev) and min_v > 0:
+            min_v = 0.0
+        if n_stick:
+            min_abs_v = 0.0
+        return {"amplitude": dev[:4], "min_d_r": min_d_r, "min_abs_v_r": min_abs_v, "min_v_r": min_v,
+                "n_separations": n_sep, "n_sticks": n_stick, "size": float(np.max(dev / units))}
+
+    return FlowSystem(n=8, flow=flow, rhs=rhs, units=units, measure=measure, equilibrium=equilibrium, jacobian=jac)
+
+
+def find_orbit(p: Params, law, options: SolverOptions, guess_state, guess_period, *, parameter: str | None = None,
+               tol: float = 1e-10, system: FlowSystem | None = None) -> Orbit:
+    """The periodic orbit of the brake model at (p, law) near the state `guess_state` (8,) and
+    period `guess_period` [s]: shooting with the compiled solver, Newton, the section through
+    the guess across the flow.  `parameter` only names what Orbit.value reports.  Raises
+    OrbitError when Newton fails."""
+    sys = system or brake_system(p, law, options, parameter)
+    lam = _value(p, law, parameter)
+    o = shoot(sys, np.asarray(guess_state, float), float(guess_period), lam if parameter else 0.0, tol=tol)
+    return dataclasses.replace(o, value=lam)
+
+
+def settled_orbit_guess(p: Params, law, options: SolverOptions, *, t_settle: float, initial=None,
+                        y0=None) -> tuple[np.ndarray, float, Any]:
+    """A point on the motion a long transient settles to, and its period: the transient from
+    `initial` offsets (default x1 = 1e-6 m, the paper's studies) run for t_settle; the section is
+    the maximum of the position (x1..x3, theta as a length) that moves most over the last
+    quarter (where its velocity changes sign from + to -, mostly in slip and in contact).  The
+    period is the mean spacing of the last few sections; a period-k motion gives its base."""
+    from ._transient import simulate
+    n_out = 20000
+    o = dataclasses.replace(options.solver_options() if hasattr(options, "solver_options") else options,
+                            t_end=float(t_settle), output_rate=n_out / float(t_settle))
+    r = simulate(p, law, o, initial=initial if initial is not None or y0 is not None else {"x1": 1e-6}, y0=y0)
+    if not r.ok:
+        raise OrbitError(f"the settling transient failed: {r.status}: {r.message}")
+    tail = r.y[-n_out // 4:]
+    t = r.t[-n_out // 4:]
+    lever = max(abs(float(p.e)), 0.5 * float(p.h))
+    w = np.r_[1.0, 1.0, 1.0, lever]
+    k = int(np.argmax(np.ptp(tail[:, :4] * w, axis=0)))
+    v = tail[:, 4 + k]
+    idx = np.nonzero((v[:-1] > 0) & (v[1:] <= 0))[0]
+    # keep the crossings near the top of the motion (a pair of local maxima per period is
+    # possible; take the larger ones)
+    x = tail[:, k]
+    if len(idx) < 3:
+        raise OrbitError("the settled transient shows fewer than 3 periods in its last quarter: "
+                         "raise t_settle or the motion has no period")
+    top = x[idx] > x.min() + 0.5 * np.ptp(x)
+    idx = idx[top]
+    if len(idx) < 3:
+        raise OrbitError("the settled transient has no clear maximum per period")
+    # linear interpolation of the zero of v
+    tc = t[idx] + (t[idx + 1] - t[idx]) * v[idx] / (v[idx] - v[idx + 1])
+    T = float(np.mean(np.diff(tc[-4:])))
+    # the state at the last crossing: integrate from the sample before it to the crossing
+    j = idx[-1]
+    sys = brake_system(p, law, options)
+    y = sys.flow(r.y[-n_out // 4 + j], np.array([tc[-1] - t[j]]), 0.0)[0] if tc[-1] > t[j] else r.y[-n_out // 4 + j]
+    return y, T, r
+
+
+def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, range: tuple[float, float], *,
+                    start: str = "onset", max_points: int = 100, t_settle: float | None = None,
+                    initial=None, amplitude: float = 1e-3, onset_grid: int = 161, ds: float = 0.05,
+                    ds_max: float = 0.2, max_param_step: float | None = None, tol: float = 1e-10,
+                    return_info: bool = False):
+    """Branches of periodic orbits of the brake model in `parameter` over `range` (SI).
+
+    start="onset": one branch from each Hopf point that `squeal.onsets` finds along the
+      parameter on a grid of `onset_grid` values over the range: the first orbit lies along
+      the critical eigenvector with size `amplitude` times the static compression d_r*
+      (label hopf), the branch goes on away from the equilibrium, both senses of the
+      parameter as the branch turns, until the range ends or max_points.
+    start="transient": one branch from the motion a transient settles to at range[0] (from
+      `initial`, default x1 = 1e-6 m, for t_settle s, default options.t_end), continued
+      towards range[1].
+    A branch is a list of Orbit in order along it.  With return_info, also a list of
+    BranchInfo (why each stopped, the flow evaluations) and, for a start that failed, why."""
+    if start not in ("onset", "transient"):
+        raise ValueError(f"start must be 'onset' or 'transient', not {start!r}")
+    a, b = float(range[0]), float(range[1])
+    if not a != b:
+        raise ValueError("the range must have two different ends")
+    branches: list[list[Orbit]] = []
+    infos: list[Any] = []
+    p0, law0 = _point(p, law, parameter, a)
+    if start == "transient":
+        try:
+            y, T, _ = settled_orbit_guess(p0, law0, options, t_settle=float(t_settle or options.t_end), initial=initial)
+            sys = brake_system(p, law, options, parameter, omega=2 * np.pi / T)
+            first = shoot(sys, y, T, a, tol=tol)
+            br, info = continue_branch(sys, first, (a, b), direction=np.sign(b - a), max_points=max_points, ds=ds,
+                                       ds_max=ds_max, max_param_step=max_param_step, tol=tol)
+            branches.append(br)
+            infos.append(info)
+        except OrbitError as err:
+            infos.append(BranchInfo(f"failed: {err}"))
+        return (branches, infos) if return_info else branches
+    grid = np.linspace(a, b, onset_grid)
+
+    def point(v):
+        v = np.asarray(v, float)
+        if parameter in NAMES:
+            return p.replace(**{parameter: v}), law
+        return p, dataclasses.replace(law, **{parameter: v})
+
+    for on in onsets(point, grid):
+        pc, lc = _point(p, law, parameter, on.value)
+        lin = linearise(pc, lc)
+        d0 = float(lin.F_c / pc.k_c)
+        w = 2 * np.pi * on.frequency_hz
+        sys = brake_system(p, law, options, parameter, omega=w)
+        try:
+            first, tq, size, pdir = hopf_start(sys, on.value, amplitude * d0, (a, b), omega=w, tol=tol)
+            br, info = continue_branch(sys, first, (a, b), tangent=tq, size0=size, start_label="hopf",
+                                       max_points=max_points, ds=ds, ds_max=ds_max, max_param_step=max_param_step,
+                                       tol=tol)
+            branches.append(br)
+            infos.append(info)
+        except OrbitError as err:
+            infos.append(BranchInfo(f"failed at the onset {on.value:.6g}: {err}"))
+    return (branches, infos) if return_info else branches
