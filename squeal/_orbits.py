@@ -28,9 +28,10 @@ so that a step is a fixed fraction of the orbit's size and of the parameter rang
 Everything is generic over a `FlowSystem` (a flow and a vector field), so that the method is
 checked on normal forms with known orbits (tests/test_orbits.py) before the brake model;
 `brake_system` builds the brake's from the compiled core (`_core.integrate`, with its events).
-Labels along a branch: hopf (the start at a Hopf point), fold (the parameter turns), period
-doubling (a multiplier crosses -1), neimark_sacker (a complex pair crosses |mu| = 1), grazing
-(min d_r reaches 0: separation begins), stick_onset (v_r first reaches 0: min v_r <= 0).
+Labels along a branch: hopf (the start at a Hopf point), fold (the parameter turns while a real
+multiplier passes +1; refined to where it turns), period_doubling (a multiplier crosses -1),
+neimark_sacker (a complex pair crosses |mu| = 1), grazing (min d_r reaches 0: separation begins),
+stick_onset (the pad first sticks: a stick event, or with tanh |v_r| < 3/epsilon).
 """
 
 from __future__ import annotations
@@ -67,6 +68,10 @@ class Orbit:
     trivial_multiplier: complex = complex("nan")  # the multiplier nearest 1 (the direction along the orbit)
     n_separations: int = 0  # separation events over one period (brake)
     n_sticks: int = 0  # stick events over one period (brake, switch model)
+    # the pad sticks somewhere on the orbit: a stick event (switch), or |v_r| < STICK_EPS / epsilon
+    # (tanh: the creep where the regularisation holds the friction below tanh(3) = 99.5 % of mu F_c,
+    # which stands for sticking)
+    sticks: bool = False
 
     @property
     def frequency_hz(self) -> float:
@@ -99,9 +104,17 @@ class FlowSystem:
     equilibrium: Callable[[float], np.ndarray] | None = None
     jacobian: Callable[[float], np.ndarray] | None = None
     evaluations: int = 0  # flow evaluations so far (for the benchmarks)
+    # relative accuracy of the flow (the integrator's rtol): a residual below 100 noise |x0| / s
+    # counts as converged (a small orbit about a far equilibrium cannot do better)
+    noise: float = 0.0
+    # the largest difference steps (SI, per state component and for the parameter): where the
+    # flow is steeply nonlinear on a known scale (the tanh friction's 1/epsilon in v_r)
+    fd_cap: np.ndarray | None = None
+    param_cap: float = np.inf
 
     def __post_init__(self):
         self.units = np.ones(self.n) if self.units is None else np.asarray(self.units, float)
+        self.fd_cap = np.full(self.n, np.inf) if self.fd_cap is None else np.asarray(self.fd_cap, float)
 
     def states(self, x0, times, lam):
         self.evaluations += 1
@@ -126,8 +139,11 @@ class _Shot:
     T: float
     lam: float
     residual: float
-    J: np.ndarray  # (n + 1, n + 2) Jacobian of [G, phase] in the scaled unknowns (z, tau, s)
+    J: np.ndarray  # (n + 1, n + 2) Jacobian of [G, phase] in the scaled unknowns (z, tau, s), at the solution
     iterations: int
+    M: np.ndarray  # (n, n) monodromy matrix (SI), central differences
+    fT: np.ndarray  # (n,) d phi_T / dT = f(phi_T(x0))
+    dlam: np.ndarray  # (n,) d phi_T / d lam (SI)
 
 
 class _Shooter:
@@ -152,55 +168,91 @@ class _Shooter:
             raise OrbitError("the phase condition has no direction (the reference point is an equilibrium)")
         return c / nc, np.asarray(x_ref, float) / self.scale
 
-    def residual_and_jacobian(self, u, phase, with_param=True):
-        """G(u) (n + 1) and its Jacobian (n + 1, n + 2) by forward differences of the flow.
-        The derivative in T is a central difference of the dense output around T."""
+    def residual(self, u, phase):
         n = self.sys.n
         x0, T, lam = self.unpack(u)
+        xT = self.sys.states(x0, [T], lam)[0]
+        c, z_ref = phase
+        return np.r_[(xT - x0) / self.scale, c @ (u[:n] - z_ref)]
+
+    def assemble(self, M, fT, dlam, phase):
+        """The scaled Jacobian (n + 1, n + 2) from the physical derivatives of the flow."""
+        n = self.sys.n
+        J = np.zeros((n + 1, n + 2))
+        J[:n, :n] = M * self.scale[None, :] / self.scale[:, None] - np.eye(n)
+        J[:n, n] = fT * self.T_ref / self.scale
+        J[:n, n + 1] = dlam * self.width / self.scale
+        J[n, :n] = phase[0]
+        return J
+
+    def derivatives(self, x0, T, lam, central: bool, with_param: bool = True):
+        """(phi_T(x0), M, f(phi_T), d phi_T / d lam) by differences of the flow: central (the
+        monodromy, O(delta^2), delta 1e-5 of the orbit's size or larger where the flow's noise
+        relative to the size would dominate) or forward (Newton's, delta ~ sqrt(noise))."""
+        n = self.sys.n
+        zmax = float(np.max(np.abs(x0 / self.scale)))
+        if central:
+            delta = max(1e-5, 1e4 * self.sys.noise * zmax)
+        else:
+            delta = max(self.delta, np.sqrt(self.sys.noise * zmax))
         dT = self.delta * T
         X = self.sys.states(x0, [T - dT, T, T + dT], lam)
         xT = X[1]
-        c, z_ref = phase
-        G = np.r_[(xT - x0) / self.scale, c @ (u[:n] - z_ref)]
-        J = np.zeros((n + 1, n + 2))
-        for i in range(n):
-            h = self.delta
-            xp = x0.copy()
-            xp[i] += h * self.scale[i]
-            J[:n, i] = (self.sys.states(xp, [T], lam)[0] - xT) / self.scale / h
-            J[i, i] -= 1.0
-        J[:n, n] = (X[2] - X[0]) / (2 * dT) * self.T_ref / self.scale
-        J[n, :n] = c
-        if with_param:
-            hs = self.delta
-            lp = lam + hs * self.width
-            J[:n, n + 1] = (self.sys.states(x0, [T], lp)[0] - xT) / self.scale / hs
-        return G, J
-
-    def monodromy(self, x0, T, lam):
-        """d phi_T / d x0 by central differences (in SI units)."""
-        n = self.sys.n
+        fT = (X[2] - X[0]) / (2 * dT)
         M = np.empty((n, n))
         for i in range(n):
-            h = 1e-5 * self.scale[i]
-            xp, xm = x0.copy(), x0.copy()
+            h = min(delta * self.scale[i], self.sys.fd_cap[i])
+            xp = x0.copy()
             xp[i] += h
-            xm[i] -= h
-            M[:, i] = (self.sys.states(xp, [T], lam)[0] - self.sys.states(xm, [T], lam)[0]) / (2 * h)
-        return M
+            fp = self.sys.states(xp, [T], lam)[0]
+            if central:
+                xm = x0.copy()
+                xm[i] -= h
+                M[:, i] = (fp - self.sys.states(xm, [T], lam)[0]) / (2 * h)
+            else:
+                M[:, i] = (fp - xT) / h
+        dlam = np.zeros(n)
+        if with_param:
+            hl = min(self.delta * self.width, self.sys.param_cap)
+            dlam = (self.sys.states(x0, [T], lam + hl)[0] - xT) / hl
+        return xT, M, fT, dlam
 
 
-def _newton(sh: _Shooter, u, phase, *, free_param: bool, arclength=None, tol=1e-10, max_iter=12,
-            max_move=None):
-    """Newton on [G, phase] (lam fixed) or [G, phase, t . (u - u_prev) - ds].  Returns (u, shot)."""
+def _newton(sh: _Shooter, u, phase, *, free_param: bool, arclength=None, tol=1e-10, max_iter=20,
+            max_move=None, J=None):
+    """Newton on [G, phase] (lam fixed) or [G, phase, t . (u - u_prev) - ds], a chord method
+    on the Jacobian J given (the previous orbit's) or from forward differences, renewed by
+    forward differences when an iteration does not reduce the residual tenfold.  The
+    converged point's Jacobian is then taken by central differences.  Returns (u, shot)."""
     n = sh.sys.n
     u = np.asarray(u, float).copy()
     u_start = u.copy()
+    fresh = False
+    if J is None:
+        x0, T, lam = sh.unpack(u)
+        J = sh.assemble(*sh.derivatives(x0, T, lam, central=False, with_param=free_param)[1:], phase)
+        fresh = True
+    prev = np.inf
+    res = np.inf
     for it in range(max_iter):
-        G, J = sh.residual_and_jacobian(u, phase, with_param=free_param)
-        if not np.all(np.isfinite(G)) or not np.all(np.isfinite(J)):
+        G = sh.residual(u, phase)
+        if not np.all(np.isfinite(G)):
             raise OrbitError("the flow failed (non-finite states) during Newton")
         res = float(np.max(np.abs(G[:n])))
+        floor = 100.0 * sh.sys.noise * float(np.max(np.abs(u[:n])))
+        if res <= max(tol, floor) and it > 0:
+            x0, T, lam = sh.unpack(u)
+            xT, M, fT, dlam = sh.derivatives(x0, T, lam, central=True, with_param=free_param)
+            return u, _Shot(x0, T, lam, res, sh.assemble(M, fT, dlam, phase), it, M, fT, dlam)
+        if it > 0 and res > prev / 10 and not fresh:
+            x0, T, lam = sh.unpack(u)
+            J = sh.assemble(*sh.derivatives(x0, T, lam, central=False, with_param=free_param)[1:], phase)
+            fresh = True
+        elif it > 0 and res > prev:
+            raise OrbitError(f"Newton diverges (residual {prev:.3g} -> {res:.3g})")
+        else:
+            fresh = False
+        prev = res
         if arclength is not None:
             t, u_prev, ds = arclength
             A = np.vstack([J, t])
@@ -208,9 +260,6 @@ def _newton(sh: _Shooter, u, phase, *, free_param: bool, arclength=None, tol=1e-
         else:
             A = J[:, : n + 1]
             rhs = G
-        if res <= tol and it > 0:
-            x0, T, lam = sh.unpack(u)
-            return u, _Shot(x0, T, lam, res, J, it)
         try:
             du = np.linalg.solve(A, -rhs)
         except np.linalg.LinAlgError:
@@ -232,8 +281,7 @@ def _nontrivial(mult: np.ndarray) -> np.ndarray:
     return np.abs(np.delete(mult, k))
 
 
-def _floquet(sh: _Shooter, x0, T, lam):
-    M = sh.monodromy(x0, T, lam)
+def _floquet(M):
     mult = np.linalg.eigvals(M)
     mult = mult[np.argsort(-np.abs(mult), kind="stable")]
     k = int(np.argmin(np.abs(mult - 1.0)))
@@ -246,7 +294,7 @@ def _size(sys: FlowSystem, amp_full: np.ndarray) -> float:
 
 def _orbit(sys: FlowSystem, sh: _Shooter, shot: _Shot, label: str = "") -> tuple[Orbit, float]:
     """The Orbit of a converged shot, and the orbit's size (in the system's units)."""
-    mult, triv, stable = _floquet(sh, shot.x0, shot.T, shot.lam)
+    mult, triv, stable = _floquet(shot.M)
     meas = (sys.measure or sys.default_measure)(shot.x0, shot.T, shot.lam)
     size = float(meas.pop("size", np.nan))
     if not np.isfinite(size):
@@ -261,7 +309,7 @@ def _scale_for(sys: FlowSystem, size: float, T: float, velocity_units: bool = Tr
     return sys.units * max(size, 1e-300)
 
 
-def shoot(sys: FlowSystem, x0, T, lam, *, scale=None, tol=1e-10, max_iter=12, direction=None) -> Orbit:
+def shoot(sys: FlowSystem, x0, T, lam, *, scale=None, tol=1e-10, max_iter=30, direction=None) -> Orbit:
     """A periodic orbit of `sys` at parameter lam near (x0, T): Newton on the shooting function
     with the section through x0 across the flow.  Raises OrbitError when Newton fails."""
     x0 = np.asarray(x0, float)
@@ -302,7 +350,7 @@ class BranchInfo:
 
 def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float], *, direction: float = +1.0,
                     tangent: np.ndarray | None = None, start_label: str = "", max_points: int = 100,
-                    ds: float = 0.05, ds_max: float = 0.2, ds_min: float = 1e-6, max_param_step: float | None = None,
+                    ds: float = 0.05, ds_max: float = 0.3, ds_min: float = 1e-6, max_param_step: float | None = None,
                     size0: float | None = None, tol: float = 1e-10, min_size: float = 0.0,
                     phase_direction: np.ndarray | None = None, refine_folds: bool = True
                     ) -> tuple[list[Orbit], BranchInfo]:
@@ -323,10 +371,12 @@ def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float
     sh = _Shooter(sys, scale, start.period_s, lo, width)
     u = sh.pack(start.state0, start.period_s, start.value)
     phase = sh.phase_row(start.state0, start.value, phase_direction)
-    G, J = sh.residual_and_jacobian(u, phase)
+    x_s, T_s, lam_s = sh.unpack(u)
+    J = sh.assemble(*sh.derivatives(x_s, T_s, lam_s, central=True)[1:], phase)
     t = _null_vector(J)
-    if tangent is not None:
-        t = np.asarray(tangent, float) / np.linalg.norm(tangent)
+    if tangent is not None:  # the sense of the given tangent (a Hopf start: away from the equilibrium)
+        if t @ np.asarray(tangent, float) < 0:
+            t = -t
     elif t[-1] * direction < 0:
         t = -t
     pts = [dataclasses.replace(start, label=start_label or start.label)]
@@ -354,10 +404,10 @@ def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float
                 row = np.zeros(len(u))
                 row[-1] = 1.0
                 u_new, shot = _newton(sh, u_pred, phase, free_param=True, arclength=(row, np.r_[u[:-1], 0.0], u_pred[-1]),
-                                      tol=tol, max_move=max(0.5, 2 * step_eff))
+                                      tol=tol, max_move=max(0.5, 2 * step_eff), J=J)
             else:
                 u_new, shot = _newton(sh, u_pred, phase, free_param=True, arclength=(t, u, step_eff), tol=tol,
-                                      max_move=max(0.5 * step_eff, 1e-9) + 0.25 * step_eff)
+                                      max_move=max(0.5 * step_eff, 1e-9) + 0.25 * step_eff, J=J)
         except (OrbitError, np.linalg.LinAlgError):
             step *= 0.5
             if step < ds_min:
@@ -368,11 +418,15 @@ def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float
         t_new = _null_vector(shot.J)
         if t_new @ t < 0:
             t_new = -t_new
-        if refine_folds and not at_edge and t[-1] * t_new[-1] < 0 and len(pts) > 1:
-            fold = _refine_fold(sys, sh, phase, u, t, step_eff, t[-1], t_new[-1], tol)
+        if t[-1] * t_new[-1] < 0 and _turns_stability(pts[-1].multipliers, orb.multipliers):
+            fold = _refine_fold(sys, sh, phase, u, t, step_eff, t[-1], t_new[-1], tol, J) if refine_folds else None
             if fold is not None:
                 pts.append(fold)
                 tangents.append(0.0)
+            elif abs(t_new[-1]) < abs(t[-1]):
+                orb = dataclasses.replace(orb, label="fold")
+            elif not pts[-1].label:
+                pts[-1] = dataclasses.replace(pts[-1], label="fold")
         # rescale the unknowns for the next step: the state scale follows the orbit's size
         new_scale = _scale_for(sys, new_size, shot.T)
         sh_new = _Shooter(sys, new_scale, sh.T_ref, lo, width)
@@ -382,9 +436,11 @@ def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float
         sh = sh_new
         u = sh.pack(shot.x0, shot.T, shot.lam)
         phase = sh.phase_row(shot.x0, shot.lam)
-        # the tangent in the new scaling, from the Jacobian there (one more Jacobian only when
-        # the scale changed by more than 10 %)
-        t = t_phys
+        # the Jacobian and the tangent in the new scaling (from the same differences of the flow)
+        J = sh.assemble(shot.M, shot.fT, shot.dlam, phase)
+        t = _null_vector(J)
+        if t @ t_phys < 0:
+            t = -t
         pts.append(orb)
         tangents.append(t[-1])
         if at_edge:
@@ -398,6 +454,25 @@ def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float
     return _label(pts, tangents), BranchInfo(end, sys.evaluations - ev0)
 
 
+FOLD_RESOLUTION = 1e-4  # a fold's neighbours have a real multiplier this far on either side of 1
+
+
+def _turns_stability(ma: np.ndarray, mb: np.ndarray) -> bool:
+    """A real non-trivial multiplier passes +1 between two orbits, resolved beyond the
+    differences' noise (near a Hopf point the multiplier is 1 within it, and the parameter's
+    direction along the branch is noise: no fold there)."""
+    def real_near_one(m):
+        k = int(np.argmin(np.abs(m - 1.0)))
+        m = np.delete(m, k)
+        real = m[(np.abs(m.imag) <= 1e-6 * np.maximum(np.abs(m), 1e-300)) & (m.real > 0)].real
+        return real
+    ra, rb = real_near_one(ma), real_near_one(mb)
+    out_a = int(np.sum(ra > 1 + FOLD_RESOLUTION))
+    out_b = int(np.sum(rb > 1 + FOLD_RESOLUTION))
+    unresolved = np.any(np.abs(ra - 1) < FOLD_RESOLUTION) or np.any(np.abs(rb - 1) < FOLD_RESOLUTION)
+    return out_a != out_b and not unresolved
+
+
 def _label(pts: list[Orbit], tangents: list[float]) -> list[Orbit]:
     """Labels at the special points between neighbours (a start label is kept)."""
     out = list(pts)
@@ -407,11 +482,6 @@ def _label(pts: list[Orbit], tangents: list[float]) -> list[Orbit]:
             out[k] = dataclasses.replace(out[k], label=lab)
 
     for i in range(len(pts) - 1):
-        # fold: the parameter's direction turns (the tangent's last component changes sign);
-        # a refined fold point has tangent 0 and its label already
-        if tangents[i] * tangents[i + 1] < 0:
-            put(i if abs(tangents[i]) <= abs(tangents[i + 1]) else i + 1, "fold")
-    for i in range(len(pts) - 1):
         a, b = pts[i], pts[i + 1]
         ca, cb = _counts(a.multipliers), _counts(b.multipliers)
         if ca[1] != cb[1]:
@@ -420,12 +490,12 @@ def _label(pts: list[Orbit], tangents: list[float]) -> list[Orbit]:
             put(i + 1, "neimark_sacker")
         if np.isfinite(a.min_d_r) and np.isfinite(b.min_d_r) and (a.min_d_r > 0) != (b.min_d_r > 0):
             put(i + 1 if b.min_d_r <= 0 else i, "grazing")
-        if np.isfinite(a.min_v_r) and np.isfinite(b.min_v_r) and (a.min_v_r > 0) != (b.min_v_r > 0):
-            put(i + 1 if b.min_v_r <= 0 else i, "stick_onset")
+        if a.sticks != b.sticks:
+            put(i + 1 if b.sticks else i, "stick_onset")
     return out
 
 
-def _refine_fold(sys, sh, phase, u, t, step, g0, g1, tol, iters=12):
+def _refine_fold(sys, sh, phase, u, t, step, g0, g1, tol, J, iters=12):
     """The orbit where the parameter turns between u (tangent t, parameter component g0) and
     the point at arclength `step` along t (g1, of the other sign): the Illinois method on the
     arclength sigma, each trial a corrected orbit; its tangent's parameter component -> 0."""
@@ -437,7 +507,7 @@ def _refine_fold(sys, sh, phase, u, t, step, g0, g1, tol, iters=12):
         if not (a < c < b):
             c = 0.5 * (a + b)
         try:
-            _, shot = _newton(sh, u + c * t, phase, free_param=True, arclength=(t, u, c), tol=tol)
+            _, shot = _newton(sh, u + c * t, phase, free_param=True, arclength=(t, u, c), tol=tol, J=J)
         except OrbitError:
             return None
         tn = _null_vector(shot.J)
@@ -507,6 +577,7 @@ def hopf_start(sys: FlowSystem, lam_c: float, amplitude: float, lam_range, *, om
 SHOOT_RTOL = 1e-10  # the shooting's integration tolerances (tighter of these and the options')
 SHOOT_ATOL = 1e-16
 MEASURE_SAMPLES = 2000  # samples per period for the amplitude, min d_r, min v_r
+STICK_EPS = 3.0  # tanh: |v_r| < STICK_EPS / epsilon counts as sticking
 
 
 def _point(p: Params, law, parameter: str | None, value: float):
@@ -605,10 +676,18 @@ def brake_system(p: Params, law, options: SolverOptions = SolverOptions(), param
             min_v = 0.0
         if n_stick:
             min_abs_v = 0.0
+        sticks = n_stick > 0 if reg == _core.SWITCH else min_abs_v < STICK_EPS / eps
         return {"amplitude": dev[:4], "min_d_r": min_d_r, "min_abs_v_r": min_abs_v, "min_v_r": min_v,
-                "n_separations": n_sep, "n_sticks": n_stick, "size": float(np.max(dev / units))}
+                "n_separations": n_sep, "n_sticks": n_stick, "sticks": bool(sticks), "size": float(np.max(dev / units))}
 
-    return FlowSystem(n=8, flow=flow, rhs=rhs, units=units, measure=measure, equilibrium=equilibrium, jacobian=jac)
+    cap = np.full(8, np.inf)
+    param_cap = np.inf
+    if reg == _core.TANH:  # v_r changes friction on the scale 1/epsilon: differences well inside it
+        cap[[4, 7]] = 1e-3 / eps, 1e-3 / eps / (0.5 * float(p.h))
+        if parameter == "v0":
+            param_cap = 1e-3 / eps
+    return FlowSystem(n=8, flow=flow, rhs=rhs, units=units, measure=measure, equilibrium=equilibrium, jacobian=jac,
+                      noise=rtol, fd_cap=cap, param_cap=param_cap)
 
 
 def find_orbit(p: Params, law, options: SolverOptions, guess_state, guess_period, *, parameter: str | None = None,
@@ -666,8 +745,8 @@ def settled_orbit_guess(p: Params, law, options: SolverOptions, *, t_settle: flo
 
 def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, range: tuple[float, float], *,
                     start: str = "onset", max_points: int = 100, t_settle: float | None = None,
-                    initial=None, amplitude: float = 1e-3, onset_grid: int = 161, ds: float = 0.05,
-                    ds_max: float = 0.2, max_param_step: float | None = None, tol: float = 1e-10,
+                    initial=None, amplitude: float = 1e-2, onset_grid: int = 161, ds: float = 0.05,
+                    ds_max: float = 0.3, max_param_step: float | None = None, tol: float = 1e-10,
                     return_info: bool = False):
     """Branches of periodic orbits of the brake model in `parameter` over `range` (SI).
 
