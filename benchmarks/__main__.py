@@ -216,6 +216,49 @@ def bench_onset_curve(quick: bool) -> dict:
             "max_dev_from_root_finder": err, "agree": bool(err <= 1e-3 and c.residual.max() <= 1e-9)}
 
 
+def bench_orbits(quick: bool) -> dict:
+    """A limit-cycle branch of 100 points (issue 13: at most 10 s on one core) against the
+    brute-force transients that would draw the same diagram: one 1 s transient (the duration
+    of the paper's stick-slip studies, ~80 periods) per branch point.  The case: the
+    stick-slip set of Fig. 13-14 with c1 = 20 N s/m, tanh, from its subcritical Hopf point
+    in v0 in [1, 4] m/s over the fold into the stable creep cycle.  Checked: the branch starts
+    at the CEA onset, and (full run) its stable orbit at v0 = 1 m/s has the amplitude a
+    transient settles to, within 1 %.  The transients are timed on a few of the branch's
+    values and scaled to all of them."""
+    from squeal._orbits import continue_orbits
+    p = squeal.preset("paper-fig7")["params"].replace(k1=1e5, c1=20.0)
+    law = squeal.Stribeck(0.6, 0.3, 0.1)
+    opt = squeal.SolverOptions(regularization="tanh")
+    rng, n = (1.0, 4.0), (10 if quick else 100)
+    onset = squeal.onsets(lambda v: (p.replace(v0=np.asarray(v, float)), law), np.linspace(*rng, 61))[0].value
+    run = lambda: continue_orbits(p, law, opt, "v0", rng, start="onset", max_points=n, onset_grid=61, return_info=True)
+    t0 = time.perf_counter()
+    (branch,), (info,) = run()
+    wall = time.perf_counter() - t0
+    values = np.array([o.value for o in branch])
+    t_end = 0.05 if quick else 1.0
+    sample = values[np.linspace(0, len(values) - 1, 2 if quick else 5).astype(int)]
+    tr_opt = squeal.SolverOptions(regularization="tanh", t_end=t_end, output_rate=20000)
+    t0 = time.perf_counter()
+    for v in sample:
+        squeal.simulate(p.replace(v0=float(v)), law, tr_opt, initial={"x1": 1e-3})
+    per_transient = (time.perf_counter() - t0) / len(sample) * (1.0 / t_end)  # per 1 s transient
+    agree = bool(branch[0].label == "hopf" and abs(branch[0].value - onset) <= 1e-6 * onset)
+    amp_dev = None
+    if not quick:
+        last = branch[-1]
+        r = squeal.simulate(p.replace(v0=last.value), law, squeal.SolverOptions(regularization="tanh", t_end=2.0),
+                            initial={"x1": 1e-3})
+        tail = r.y[len(r.y) * 3 // 4:, :4]
+        amp_dev = float(np.max(np.abs(np.max(np.abs(tail - r.x_eq), axis=0)[[0, 3]] / last.amplitude[[0, 3]] - 1)))
+        agree = agree and last.stable and amp_dev <= 1e-2 and info.end == "boundary"
+    brute = per_transient * len(branch)
+    return {"points": len(branch), "wall_s": wall, "flow_evaluations": info.evaluations, "end": info.end,
+            "labels": sorted({o.label for o in branch} - {""}), "transient_1s_wall_s": per_transient,
+            "brute_force_s": brute, "ratio_brute_over_orbits": brute / wall, "amplitude_dev_from_transient": amp_dev,
+            "agree": agree}
+
+
 # ---------------------------------------------------------------------------------------
 # 3b, 4, 5, 6: through the pipeline
 # ---------------------------------------------------------------------------------------
@@ -471,6 +514,13 @@ def fmt_table(r: dict) -> str:
         L += ["", "| onset curve (Fig. 5d plane, k_r x mu) | points | wall | max residual | max deviation from the root finder (mu) | agree |",
               "|---|---|---|---|---|---|",
               f"| pseudo-arclength, coalescence | {oc['points']} | {oc['wall_s']:.3f} s | {oc['max_residual']:.2g} | {oc['max_dev_from_root_finder']:.2g} | {oc['agree']} |"]
+    if "orbits" in r:
+        ob = r["orbits"]
+        dev = "" if ob["amplitude_dev_from_transient"] is None else f"{ob['amplitude_dev_from_transient']:.2g}"
+        L += ["", "| limit-cycle branch (stick-slip set, c1 = 20, v0 in [1, 4], from the Hopf point) | points | wall | flow evaluations | brute force: one 1 s transient per point | ratio | amplitude vs transient | agree |",
+              "|---|---|---|---|---|---|---|---|",
+              f"| shooting + pseudo-arclength ({', '.join(ob['labels'])}; end: {ob['end']}) | {ob['points']} | {ob['wall_s']:.2f} s | "
+              f"{ob['flow_evaluations']} | {ob['brute_force_s']:.1f} s ({ob['transient_1s_wall_s']:.3f} s each) | {ob['ratio_brute_over_orbits']:.1f} | {dev} | {ob['agree']} |"]
     if "recording" in r:
         rc = r["recording"]
         L += ["", f"| recording of a {rc['t_end_s']} s Fig. 8 run at {rc['output_rate_hz'] / 1e3:.0f} kHz | events | solver | recording | recording / solver | .rrd per simulated s |",
@@ -513,7 +563,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     r = {"quick": a.quick, "machine": machine(), "transient": bench_transient(a.quick), "cea": bench_cea(a.quick),
          "recording": bench_recording(a.quick), "client": bench_client(a.quick),
-         "onset_curve": bench_onset_curve(a.quick)}
+         "onset_curve": bench_onset_curve(a.quick), "orbits": bench_orbits(a.quick)}
     if not a.no_pipeline:
         r["pipeline"] = bench_pipeline(a.quick)
     r["total_s"] = time.perf_counter() - t0
@@ -528,6 +578,7 @@ def main(argv=None) -> int:
     bad = [f"{k}: {n}" for k, c in r["transient"].items() for n, ok in c["agree"].items() if not ok]
     bad += [f"cea {k}" for k, c in r["cea"].items() if not c["agree"]]
     bad += ["onset curve"] if not r["onset_curve"]["agree"] else []
+    bad += ["orbits"] if not r["orbits"]["agree"] else []
     if bad:
         print("DISAGREE: " + ", ".join(bad), file=sys.stderr)
         return 1

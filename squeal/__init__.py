@@ -13,3 +13,5 @@ from ._transient import (DERIVED_NAMES, DERIVED_UNITS, REGULARIZATIONS, STATE_NA
 from ._diagnostics import (CHAOS_EFOLDS, CHAOS_K, CHAOS_SIGMAS, DOFS, MOTIONS, Diagnostics, Lyapunov, Spectrum, benettin,
                            chaos_01, diagnose, dominant_frequency, envelope, growth_rate, kinetic_energy_spectrum,
                            lyapunov_exponent, poincare_maxima, spectrum, stuck, subsample_step)
+from ._orbits import (LABELS as ORBIT_LABELS, BranchInfo, FlowSystem, Orbit, OrbitError, brake_system, continue_branch,
+                      continue_orbits, find_orbit, hopf_start, shoot)

@@ -577,6 +577,7 @@ def hopf_start(sys: FlowSystem, lam_c: float, amplitude: float, lam_range, *, om
 SHOOT_RTOL = 1e-10  # the shooting's integration tolerances (tighter of these and the options')
 SHOOT_ATOL = 1e-16
 MEASURE_SAMPLES = 2000  # samples per period for the amplitude, min d_r, min v_r
+TANH_FD_PARAM = 1e-3  # tanh: the largest difference step of v0 (when continued), times 1/epsilon
 STICK_EPS = 3.0  # tanh: |v_r| < STICK_EPS / epsilon counts as sticking
 
 
@@ -682,10 +683,10 @@ def brake_system(p: Params, law, options: SolverOptions = SolverOptions(), param
 
     cap = np.full(8, np.inf)
     param_cap = np.inf
-    if reg == _core.TANH:  # v_r changes friction on the scale 1/epsilon: differences well inside it
-        cap[[4, 7]] = 1e-3 / eps, 1e-3 / eps / (0.5 * float(p.h))
-        if parameter == "v0":
-            param_cap = 1e-3 / eps
+    if reg == _core.TANH and parameter == "v0":
+        # v0 shifts v_r, which changes the friction on the scale 1/epsilon where the orbit creeps:
+        # the parameter's difference step well inside it (1e-7 of the range is not, for v0 in m/s)
+        param_cap = TANH_FD_PARAM / eps
     return FlowSystem(n=8, flow=flow, rhs=rhs, units=units, measure=measure, equilibrium=equilibrium, jacobian=jac,
                       noise=rtol, fd_cap=cap, param_cap=param_cap)
 

@@ -102,3 +102,100 @@ def test_bautin_subcritical_branch_folds_at_minus_a_quarter():
             assert o.max_nontrivial == pytest.approx(np.exp(T * (2 * r2 - 4 * r2 * r2)), rel=1e-4)
     assert all(o.value < 0 for o in br[1:k])  # backwards from the Hopf point
     assert br[-1].value == pytest.approx(0.3) and br[-1].stable
+
+
+# ---------------------------------------------------------------------------------------
+# the brake model: the stick-slip set of Fig. 13-14 (Fig. 7 set, k1 = 1e5 N/m, Stribeck
+# 0.6 / 0.3 / 0.1 s/m), tanh friction
+# ---------------------------------------------------------------------------------------
+def stick_slip_set(**kw):
+    return squeal.preset("paper-fig7")["params"].replace(k1=1e5, **kw), squeal.Stribeck(0.6, 0.3, 0.1)
+
+
+@pytest.fixture(scope="module")
+def settled_orbit():
+    """The stick-slip cycle at v0 = 2 m/s (c1 = 0: the CEA is unstable at every v0), shot
+    from a point of a 1 s transient."""
+    from squeal._orbits import find_orbit, settled_orbit_guess
+    p, law = stick_slip_set(v0=2.0)
+    opt = squeal.SolverOptions(regularization="tanh")
+    y, T, _ = settled_orbit_guess(p, law, opt, t_settle=1.0)
+    return p, law, opt, find_orbit(p, law, opt, y, T, parameter="v0")
+
+
+def test_brake_orbit_has_the_trivial_multiplier_one(settled_orbit):
+    p, law, opt, o = settled_orbit
+    assert o.value == 2.0 and o.residual < 1e-8
+    assert abs(o.trivial_multiplier - 1) < 1e-6
+    assert len(o.multipliers) == 8 and o.stable and o.max_nontrivial < 0.5
+    # the orbit creeps (tanh) where the exact model sticks
+    assert o.sticks and o.min_v_r > 0 and o.min_d_r > 0
+
+
+def test_stable_brake_orbit_matches_a_long_transient(settled_orbit):
+    """An independent transient (another start, 2 s, the default tolerances) settles to the
+    orbit's amplitude and period within 1 %."""
+    p, law, opt, o = settled_orbit
+    r = squeal.simulate(p, law, squeal.SolverOptions(regularization="tanh", t_end=2.0, output_rate=50000),
+                        initial={"x2": 5e-6, "dx1": 0.01})
+    assert r.ok
+    tail = slice(len(r.t) * 3 // 4, None)
+    amp = np.max(np.abs(r.y[tail, :4] - r.x_eq), axis=0)
+    np.testing.assert_allclose(amp, o.amplitude, rtol=1e-2)
+    v = r["dx1"][tail]
+    t = r.t[tail]
+    down = np.nonzero((v[:-1] > 0) & (v[1:] <= 0) & (r["x1"][tail][:-1] > r.x_eq[0]))[0]
+    tc = t[down] + (t[down + 1] - t[down]) * v[down] / (v[down] - v[down + 1])
+    assert np.mean(np.diff(tc)) == pytest.approx(o.period_s, rel=1e-2)
+
+
+def test_branch_from_the_hopf_point_starts_at_the_cea_onset():
+    """With c1 = 20 N s/m the negative damping of the Stribeck slope vanishes at a v0: a Hopf
+    point.  The branch starts there with vanishing amplitude and a multiplier pair at 1, and
+    grows to v0 above the onset, where the equilibrium is stable: subcritical, as the first
+    Lyapunov coefficient says."""
+    from squeal._hopf import brake_lyapunov
+    from squeal._orbits import continue_orbits
+    p, law = stick_slip_set(c1=20.0)
+    opt = squeal.SolverOptions(regularization="tanh")
+    rng = (1.0, 4.0)
+    on = squeal.onsets(lambda v: (p.replace(v0=np.asarray(v, float)), law), np.linspace(*rng, 61))
+    assert len(on) == 1
+    vc = on[0].value
+    branches = continue_orbits(p, law, opt, "v0", rng, start="onset", max_points=12, onset_grid=61)
+    assert len(branches) == 1
+    br = branches[0]
+    first = br[0]
+    d0 = float(squeal.linearise(p.replace(v0=vc), law).F_c / p.k_c)
+    assert first.label == "hopf"
+    assert first.value == pytest.approx(vc, rel=1e-6)
+    assert np.max(first.amplitude) < 0.02 * d0  # vanishing: 1 % of the static compression
+    assert first.period_s == pytest.approx(1 / on[0].frequency_hz, rel=1e-5)
+    assert np.sum(np.abs(np.abs(first.multipliers) - 1) < 1e-4) == 2  # trivial and the Hopf one
+    amp = np.array([o.amplitude[0] for o in br])
+    assert np.all(np.diff(amp) > 0) and amp[-1] > 5 * amp[0]
+    assert brake_lyapunov(p.replace(v0=vc), law).criticality == "subcritical"
+    assert all(o.value >= vc - 1e-9 for o in br) and br[-1].value > vc
+
+
+@pytest.mark.slow
+def test_subcritical_brake_branch_folds_into_the_stable_creep_cycle():
+    """The whole branch of the test above: the unstable cycle grows with v0 until the pad
+    nearly sticks, folds there (a real multiplier through +1) and returns, stable and creeping,
+    to low v0: between the onset and the fold the equilibrium and the large cycle coexist."""
+    from squeal._orbits import continue_orbits
+    p, law = stick_slip_set(c1=20.0)
+    vc = squeal.onsets(lambda v: (p.replace(v0=np.asarray(v, float)), law), np.linspace(1.0, 4.0, 61))[0].value
+    (br,) = continue_orbits(p, law, squeal.SolverOptions(regularization="tanh"), "v0", (1.0, 4.0), start="onset",
+                            max_points=100, onset_grid=61)
+    labels = [o.label for o in br]
+    assert labels.count("fold") == 1 and labels.count("stick_onset") == 1
+    k = labels.index("fold")
+    fold = br[k]
+    assert vc + 0.05 < fold.value < vc + 0.15 and fold.value == max(o.value for o in br)
+    # unstable before the fold wherever the multiplier is resolved, stable after it
+    assert not any(o.stable for o in br[:k] if o.max_nontrivial > 1 + 1e-3)
+    assert any(o.max_nontrivial > 1 + 1e-3 for o in br[:k])
+    assert all(o.stable for o in br[k + 1:])
+    assert br[-1].value == pytest.approx(1.0) and br[-1].sticks
+    assert all(o.min_d_r > 0 for o in br)  # no contact loss on this branch
