@@ -61,7 +61,7 @@ class Orbit:
     min_d_r: float  # smallest d_r over the period (< 0: separated somewhere); nan for a generic system
     min_abs_v_r: float  # smallest |v_r| over the period (0: sticks); nan for a generic system
     multipliers: np.ndarray  # complex Floquet multipliers, all n (the trivial one included), by modulus
-    stable: bool  # every non-trivial |multiplier| < 1
+    stable: bool  # every non-trivial |multiplier| < 1 - UNIT_TOL (a neutral one within the differences' resolution is not stable)
     label: str  # one of LABELS
     residual: float  # max |scaled shooting residual| after Newton
     min_v_r: float = float("nan")  # smallest signed v_r (<= 0: the sliding reverses or sticks)
@@ -285,7 +285,9 @@ def _floquet(M):
     mult = np.linalg.eigvals(M)
     mult = mult[np.argsort(-np.abs(mult), kind="stable")]
     k = int(np.argmin(np.abs(mult - 1.0)))
-    return mult, complex(mult[k]), bool(np.all(np.delete(np.abs(mult), k) < 1.0))
+    # stable: inside the unit circle by more than the differences resolve (a neutral multiplier,
+    # as at a Hopf point or in a linear regime, is not called stable)
+    return mult, complex(mult[k]), bool(np.all(np.delete(np.abs(mult), k) < 1.0 - UNIT_TOL))
 
 
 def _size(sys: FlowSystem, amp_full: np.ndarray) -> float:

@@ -199,3 +199,33 @@ def test_subcritical_brake_branch_folds_into_the_stable_creep_cycle():
     assert all(o.stable for o in br[k + 1:])
     assert br[-1].value == pytest.approx(1.0) and br[-1].sticks
     assert all(o.min_d_r > 0 for o in br)  # no contact loss on this branch
+
+
+def test_coulomb_branch_is_vertical_at_the_onset_until_contact_loss_sets_the_amplitude():
+    """The basic CEA set (Fig. 4) with 0.5 % damping on every spring (so that the onset is a
+    Hopf point; undamped, the orbits below it are not isolated), Coulomb friction, tanh: in
+    contact the model is linear, so the branch rises at mu_c with any amplitude (neutral
+    multiplier) until min d_r reaches 0 (grazing); beyond, separation bends it to mu > mu_c,
+    stable, one separation per period."""
+    import math
+    from squeal._orbits import continue_orbits
+    p = squeal.preset("paper-cea")["params"]
+    c = lambda k, m: 2 * 0.005 * math.sqrt(k * m)
+    p = p.replace(c1=c(p.k1, p.m_p), c2=c(p.k2, p.m_p), c3=c(p.k3, p.m_d), c_r=c(p.k_r, p.I))
+    rng = (0.3, 0.6)
+    (on,) = squeal.onsets(lambda v: (p, squeal.Coulomb(np.asarray(v, float))), np.linspace(*rng, 61))
+    (br,) = continue_orbits(p, squeal.Coulomb(0.5), squeal.SolverOptions(regularization="tanh"), "mu", rng,
+                            start="onset", max_points=60, onset_grid=61)
+    labels = [o.label for o in br]
+    assert labels[0] == "hopf" and labels.count("grazing") == 1
+    g = labels.index("grazing")
+    before, after = br[:g], br[g + 1:]
+    assert len(before) > 5 and len(after) > 5
+    assert all(abs(o.value - on.value) < 1e-7 for o in before)  # vertical: the linear regime
+    assert all(o.min_d_r > 0 and o.n_separations == 0 for o in before)
+    amp2 = [o.amplitude[1] for o in before]
+    assert np.all(np.diff(amp2) > 0) and amp2[-1] > 20 * amp2[0]
+    assert br[g].min_d_r <= 0 and br[g - 1].min_d_r > 0
+    assert all(o.min_d_r < 0 and o.n_separations == 1 and o.stable for o in after)
+    assert np.all(np.diff([o.value for o in br[g:]]) > 0) and br[-1].value == pytest.approx(rng[1])
+    assert all(abs(o.trivial_multiplier - 1) < 1e-6 for o in br)
