@@ -8,10 +8,12 @@ A periodic orbit of x' = f(x, lam) is a zero of the shooting function
 with phi the flow, s a diagonal scaling of the state and c = f(x_ref) / s the scaled
 velocity at a reference point (the previous orbit's start, so the condition is the
 hyperplane through it across the flow: a Poincare section that moves with the branch).
-Newton solves it with the Jacobian by forward differences of the flow; the monodromy matrix
-M = d phi_T / d x0 is then taken by central differences (truncation O(delta^2)) and the
-Floquet multipliers are its eigenvalues.  One multiplier is 1 (the direction f(x0) along the
-orbit); the orbit is stable when all others lie inside the unit circle.  No saltation
+Newton (a chord method on the previous orbit's Jacobian, renewed by forward differences of
+the flow when it stalls) solves it; at the converged orbit the monodromy matrix
+M = d phi_T / d x0 is taken by central differences (truncation O(delta^2)), and gives the
+Floquet multipliers (its eigenvalues), the tangent of the branch and the next chord.  One
+multiplier is 1 (the direction f(x0) along the orbit); the orbit is stable when all others lie
+inside the unit circle by more than the differences resolve (UNIT_TOL).  No saltation
 matrices: the finite differences of the flow cross the events (separation, recontact, stick,
 slip) as the compiled solver locates them, which is exact while the perturbed orbits keep
 the same sequence of events; at a grazing or a stick onset the flow is not differentiable
@@ -31,7 +33,8 @@ checked on normal forms with known orbits (tests/test_orbits.py) before the brak
 Labels along a branch: hopf (the start at a Hopf point), fold (the parameter turns while a real
 multiplier passes +1; refined to where it turns), period_doubling (a multiplier crosses -1),
 neimark_sacker (a complex pair crosses |mu| = 1), grazing (min d_r reaches 0: separation begins),
-stick_onset (the pad first sticks: a stick event, or with tanh |v_r| < 3/epsilon).
+stick_onset (sticking begins or ends between neighbours, marked on the sticking orbit: a stick
+event, or with tanh |v_r| < 3/epsilon somewhere on the orbit).
 """
 
 from __future__ import annotations
@@ -111,6 +114,10 @@ class FlowSystem:
     # flow is steeply nonlinear on a known scale (the tanh friction's 1/epsilon in v_r)
     fd_cap: np.ndarray | None = None
     param_cap: float = np.inf
+    # the monodromy matrix at each converged orbit: "central" differences (2n flows, truncation
+    # O(delta^2): the trivial multiplier within ~1e-8) or "forward" (n flows, about half the cost
+    # of a branch point, the multipliers to ~sqrt of the flow's accuracy)
+    monodromy: str = "central"
 
     def __post_init__(self):
         self.units = np.ones(self.n) if self.units is None else np.asarray(self.units, float)
@@ -191,6 +198,7 @@ class _Shooter:
         relative to the size would dominate) or forward (Newton's, delta ~ sqrt(noise))."""
         n = self.sys.n
         zmax = float(np.max(np.abs(x0 / self.scale)))
+        central = central and self.sys.monodromy == "central"
         if central:
             delta = max(1e-5, 1e4 * self.sys.noise * zmax)
         else:
@@ -603,7 +611,8 @@ def _value(p: Params, law, parameter: str | None) -> float:
 
 
 def brake_system(p: Params, law, options: SolverOptions = SolverOptions(), parameter: str | None = None,
-                 omega: float | None = None, rtol: float | None = None, atol: float | None = None) -> FlowSystem:
+                 omega: float | None = None, rtol: float | None = None, atol: float | None = None,
+                 monodromy: str = "central") -> FlowSystem:
     """The brake model (Eq. 1-2 with the compiled core and its events) as a FlowSystem in the
     continued `parameter`.  options: regularization and epsilon as in a transient, the
     tolerances tightened to SHOOT_RTOL / SHOOT_ATOL unless given.  omega [rad/s]: the angular
@@ -690,7 +699,7 @@ def brake_system(p: Params, law, options: SolverOptions = SolverOptions(), param
         # the parameter's difference step well inside it (1e-7 of the range is not, for v0 in m/s)
         param_cap = TANH_FD_PARAM / eps
     return FlowSystem(n=8, flow=flow, rhs=rhs, units=units, measure=measure, equilibrium=equilibrium, jacobian=jac,
-                      noise=rtol, fd_cap=cap, param_cap=param_cap)
+                      noise=rtol, fd_cap=cap, param_cap=param_cap, monodromy=monodromy)
 
 
 def find_orbit(p: Params, law, options: SolverOptions, guess_state, guess_period, *, parameter: str | None = None,
@@ -750,7 +759,7 @@ def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, rang
                     start: str = "onset", max_points: int = 100, t_settle: float | None = None,
                     initial=None, amplitude: float = 1e-2, onset_grid: int = 161, ds: float = 0.05,
                     ds_max: float = 0.3, max_param_step: float | None = None, tol: float = 1e-10,
-                    return_info: bool = False):
+                    monodromy: str = "central", return_info: bool = False):
     """Branches of periodic orbits of the brake model in `parameter` over `range` (SI).
 
     start="onset": one branch from each Hopf point that `squeal.onsets` finds along the
@@ -761,6 +770,7 @@ def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, rang
     start="transient": one branch from the motion a transient settles to at range[0] (from
       `initial`, default x1 = 1e-6 m, for t_settle s, default options.t_end), continued
       towards range[1].
+    monodromy: "central" (default) or "forward" differences for the multipliers (see FlowSystem).
     A branch is a list of Orbit in order along it.  With return_info, also a list of
     BranchInfo (why each stopped, the flow evaluations) and, for a start that failed, why."""
     if start not in ("onset", "transient"):
@@ -774,7 +784,7 @@ def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, rang
     if start == "transient":
         try:
             y, T, _ = settled_orbit_guess(p0, law0, options, t_settle=float(t_settle or options.t_end), initial=initial)
-            sys = brake_system(p, law, options, parameter, omega=2 * np.pi / T)
+            sys = brake_system(p, law, options, parameter, omega=2 * np.pi / T, monodromy=monodromy)
             first = shoot(sys, y, T, a, tol=tol)
             br, info = continue_branch(sys, first, (a, b), direction=np.sign(b - a), max_points=max_points, ds=ds,
                                        ds_max=ds_max, max_param_step=max_param_step, tol=tol)
@@ -796,7 +806,7 @@ def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, rang
         lin = linearise(pc, lc)
         d0 = float(lin.F_c / pc.k_c)
         w = 2 * np.pi * on.frequency_hz
-        sys = brake_system(p, law, options, parameter, omega=w)
+        sys = brake_system(p, law, options, parameter, omega=w, monodromy=monodromy)
         try:
             first, tq, size, pdir = hopf_start(sys, on.value, amplitude * d0, (a, b), omega=w, tol=tol)
             br, info = continue_branch(sys, first, (a, b), tangent=tq, size0=size, start_label="hopf",

@@ -229,3 +229,29 @@ def test_coulomb_branch_is_vertical_at_the_onset_until_contact_loss_sets_the_amp
     assert all(o.min_d_r < 0 and o.n_separations == 1 and o.stable for o in after)
     assert np.all(np.diff([o.value for o in br[g:]]) > 0) and br[-1].value == pytest.approx(rng[1])
     assert all(abs(o.trivial_multiplier - 1) < 1e-6 for o in br)
+
+
+def test_labels_at_multiplier_crossings_grazing_and_stick_onset():
+    """The labelling between neighbours on fabricated orbits: a real multiplier through -1
+    (period doubling), a complex pair through |mu| = 1 (Neimark-Sacker), min d_r through 0
+    (grazing, on the separated side), the first sticking orbit (stick onset)."""
+    import dataclasses
+    from squeal._orbits import Orbit, _label
+
+    def orbit(mults, min_d_r=1e-6, sticks=False):
+        m = np.array([1.0] + list(mults), complex)
+        return Orbit(value=0.0, period_s=1.0, state0=np.zeros(3), amplitude=np.zeros(1), min_d_r=min_d_r,
+                     min_abs_v_r=1.0, multipliers=m, stable=bool(np.all(np.abs(m[1:]) < 1)), label="",
+                     residual=0.0, sticks=sticks)
+
+    pd = _label([orbit([-0.9, 0.5]), orbit([-0.99, 0.5]), orbit([-1.05, 0.5])], [1.0, 1.0, 1.0])
+    assert [o.label for o in pd] == ["", "", "period_doubling"]
+    ns = _label([orbit([0.9 * np.exp(1j), 0.9 * np.exp(-1j)]), orbit([1.1 * np.exp(1j), 1.1 * np.exp(-1j)])], [1.0, 1.0])
+    assert [o.label for o in ns] == ["", "neimark_sacker"]
+    gr = _label([orbit([0.5], 2e-6), orbit([0.5], 1e-7), orbit([0.5], -1e-7), orbit([0.5], -1e-6)], [1.0] * 4)
+    assert [o.label for o in gr] == ["", "", "grazing", ""]
+    st = _label([orbit([0.5]), orbit([0.5], sticks=True), orbit([0.5], sticks=True)], [1.0] * 3)
+    assert [o.label for o in st] == ["", "stick_onset", ""]
+    # a start label is kept
+    keep = _label([dataclasses.replace(orbit([0.5], -1e-6), label="hopf"), orbit([0.5], 1e-6)], [1.0, 1.0])
+    assert [o.label for o in keep] == ["hopf", ""]
