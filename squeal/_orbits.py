@@ -588,6 +588,7 @@ SHOOT_RTOL = 1e-10  # the shooting's integration tolerances (tighter of these an
 SHOOT_ATOL = 1e-16
 MEASURE_SAMPLES = 2000  # samples per period for the amplitude, min d_r, min v_r
 TANH_FD_PARAM = 1e-3  # tanh: the largest difference step of v0 (when continued), times 1/epsilon
+COALESCENCE_RTOL = 1e-3  # an onset whose two nearest eigenvalues are this close (relative) is a coalescence
 STICK_EPS = 3.0  # tanh: |v_r| < STICK_EPS / epsilon counts as sticking
 
 
@@ -768,7 +769,8 @@ def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, rang
       (label hopf), the branch goes on away from the equilibrium, both senses of the
       parameter as the branch turns, until the range ends or max_points.
     start="transient": one branch from the motion a transient settles to at range[0] (from
-      `initial`, default x1 = 1e-6 m, for t_settle s, default options.t_end), continued
+      `initial`, default options.initial (a TransientSpec's) or x1 = 1e-6 m, for t_settle s,
+      default options.t_end), continued
       towards range[1].
     monodromy: "central" (default) or "forward" differences for the multipliers (see FlowSystem).
     A branch is a list of Orbit in order along it.  With return_info, also a list of
@@ -780,6 +782,8 @@ def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, rang
         raise ValueError("the range must have two different ends")
     branches: list[list[Orbit]] = []
     infos: list[Any] = []
+    if initial is None:  # a TransientSpec's offsets (the [transient] section of a study)
+        initial = dict(getattr(options, "initial", None) or {}) or None
     p0, law0 = _point(p, law, parameter, a)
     if start == "transient":
         try:
@@ -806,6 +810,14 @@ def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, rang
         lin = linearise(pc, lc)
         d0 = float(lin.F_c / pc.k_c)
         w = 2 * np.pi * on.frequency_hz
+        ev = np.linalg.eigvals(jacobian(lin))
+        near = np.sort(np.abs(ev - 1j * w))
+        if near[1] < COALESCENCE_RTOL * w:
+            # two modes merge at the onset (the undamped flutter of the Coulomb CEA set): no Hopf
+            # point, and below it the linear regime's orbits form families, not isolated orbits
+            infos.append(BranchInfo(f"failed at the onset {on.value:.6g}: a coalescence of two modes, not a Hopf "
+                                    "point (an undamped model: its orbits are not isolated; give it damping)"))
+            continue
         sys = brake_system(p, law, options, parameter, omega=w, monodromy=monodromy)
         try:
             first, tq, size, pdir = hopf_start(sys, on.value, amplitude * d0, (a, b), omega=w, tol=tol)

@@ -255,3 +255,14 @@ def test_labels_at_multiplier_crossings_grazing_and_stick_onset():
     # a start label is kept
     keep = _label([dataclasses.replace(orbit([0.5], -1e-6), label="hopf"), orbit([0.5], 1e-6)], [1.0, 1.0])
     assert [o.label for o in keep] == ["hopf", ""]
+
+
+def test_the_undamped_coulomb_onset_is_a_coalescence_and_starts_no_branch():
+    """The basic CEA set as the paper has it (all damping 0): at mu_c = 0.411 two modes merge
+    (flutter), no Hopf point; below it every single-mode motion of the linear regime is
+    periodic, so orbits are not isolated.  No branch, and the reason is given."""
+    from squeal._orbits import continue_orbits
+    p = squeal.preset("paper-cea")["params"]
+    branches, infos = continue_orbits(p, squeal.Coulomb(0.5), squeal.SolverOptions(regularization="tanh"), "mu",
+                                      (0.3, 0.6), start="onset", max_points=10, onset_grid=31, return_info=True)
+    assert branches == [] and len(infos) == 1 and "coalescence" in infos[0].end and "0.411" in infos[0].end
