@@ -315,8 +315,16 @@ def _orbit(sys: FlowSystem, sh: _Shooter, shot: _Shot, label: str = "") -> tuple
                  stable=stable, label=label, residual=float(shot.residual), trivial_multiplier=triv, **kw), size
 
 
-def _scale_for(sys: FlowSystem, size: float, T: float, velocity_units: bool = True) -> np.ndarray:
+def _scale_for(sys: FlowSystem, size: float, T: float | None = None) -> np.ndarray:
+    """The state scale of an orbit of this size (the system's units times the size)."""
     return sys.units * max(size, 1e-300)
+
+
+def _measured_size(sys: FlowSystem, x0, T, lam) -> float:
+    """The size of the motion from x0 over T (its largest deviation in the system's units)."""
+    meas = (sys.measure or sys.default_measure)(np.asarray(x0, float), T, lam)
+    size = float(meas.get("size", np.nan))
+    return size if np.isfinite(size) else _size(sys, meas["amplitude"])
 
 
 def shoot(sys: FlowSystem, x0, T, lam, *, scale=None, tol=1e-10, max_iter=30, direction=None) -> Orbit:
@@ -324,8 +332,7 @@ def shoot(sys: FlowSystem, x0, T, lam, *, scale=None, tol=1e-10, max_iter=30, di
     with the section through x0 across the flow.  Raises OrbitError when Newton fails."""
     x0 = np.asarray(x0, float)
     if scale is None:
-        amp = (sys.measure or sys.default_measure)(x0, T, lam)["amplitude"]
-        scale = _scale_for(sys, _size(sys, np.resize(amp, sys.n) if len(amp) < sys.n else amp), T)
+        scale = _scale_for(sys, _measured_size(sys, x0, T, lam))
     sh = _Shooter(sys, scale, T, lam, 1.0)
     phase = sh.phase_row(x0, lam, direction)
     _, shot = _newton(sh, sh.pack(x0, T, lam), phase, free_param=False, tol=tol, max_iter=max_iter)
@@ -376,7 +383,7 @@ def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float
     ev0 = sys.evaluations
     size = size0
     if size is None:
-        size = _size(sys, np.resize(start.amplitude, sys.n) if len(start.amplitude) < sys.n else start.amplitude)
+        size = _measured_size(sys, start.state0, start.period_s, start.value)
     scale = _scale_for(sys, size, start.period_s)
     sh = _Shooter(sys, scale, start.period_s, lo, width)
     u = sh.pack(start.state0, start.period_s, start.value)
