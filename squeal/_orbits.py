@@ -464,7 +464,9 @@ def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float
             end = "boundary"
             break
         if min_size > 0 and new_size < min_size:
-            end = "hopf"
+            end = "hopf"  # shrunk back to an equilibrium: the branch ends at a Hopf point
+            if not pts[-1].label:
+                pts[-1] = dataclasses.replace(pts[-1], label="hopf")
             break
         if shot.iterations <= 3:
             step = min(step * 1.5, ds_max)
@@ -780,6 +782,8 @@ def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, rang
       default options.t_end), continued
       towards range[1].
     monodromy: "central" (default) or "forward" differences for the multipliers (see FlowSystem).
+    A branch ends where the range ends, after max_points, where a step fails, or where its orbit
+    shrinks below half the start's size (back to a Hopf point: that orbit is labelled hopf).
     A branch is a list of Orbit in order along it.  With return_info, also a list of
     BranchInfo (why each stopped, the flow evaluations) and, for a start that failed, why."""
     if start not in ("onset", "transient"):
@@ -797,8 +801,10 @@ def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, rang
             y, T, _ = settled_orbit_guess(p0, law0, options, t_settle=float(t_settle or options.t_end), initial=initial)
             sys = brake_system(p, law, options, parameter, omega=2 * np.pi / T, monodromy=monodromy)
             first = shoot(sys, y, T, a, tol=tol)
+            d0 = float(linearise(p0, law0).F_c / p0.k_c)
             br, info = continue_branch(sys, first, (a, b), direction=np.sign(b - a), max_points=max_points, ds=ds,
-                                       ds_max=ds_max, max_param_step=max_param_step, tol=tol)
+                                       ds_max=ds_max, max_param_step=max_param_step, tol=tol,
+                                       min_size=0.5 * amplitude * d0)
             branches.append(br)
             infos.append(info)
         except OrbitError as err:
@@ -830,7 +836,7 @@ def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, rang
             first, tq, size, pdir = hopf_start(sys, on.value, amplitude * d0, (a, b), omega=w, tol=tol)
             br, info = continue_branch(sys, first, (a, b), tangent=tq, size0=size, start_label="hopf",
                                        max_points=max_points, ds=ds, ds_max=ds_max, max_param_step=max_param_step,
-                                       tol=tol)
+                                       tol=tol, min_size=0.5 * size)
             branches.append(br)
             infos.append(info)
         except OrbitError as err:

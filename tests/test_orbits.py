@@ -16,7 +16,13 @@ W = 2.0  # rad/s of the normal forms
 @njit(cache=True)
 def _f(x, y, mu, w, kind):
     r2 = x * x + y * y
-    g = mu - r2 if kind == 0 else mu + r2 - r2 * r2  # r' = r g: Hopf r' = mu r - r^3; Bautin mu r + r^3 - r^5
+    # r' = r g: Hopf r' = mu r - r^3; Bautin mu r + r^3 - r^5; an isola of two Hopf points mu (1 - mu) r - r^3
+    if kind == 0:
+        g = mu - r2
+    elif kind == 1:
+        g = mu + r2 - r2 * r2
+    else:
+        g = mu * (1 - mu) - r2
     return g * x - w * y, w * x + g * y
 
 
@@ -38,11 +44,12 @@ def _flow(x0, times, mu, w, kind, nsteps):
     return out
 
 
-def normal_form(kind: str, w: float = W, nsteps: int = 2000) -> FlowSystem:
-    k = 0 if kind == "hopf" else 1
+def normal_form(kind: str, w: float = W, nsteps: int = 1000) -> FlowSystem:
+    k = {"hopf": 0, "bautin": 1, "two_hopf": 2}[kind]
+    a = (lambda mu: mu * (1 - mu)) if k == 2 else (lambda mu: mu)
     return FlowSystem(n=2, flow=lambda x0, t, mu: _flow(x0, t, mu, w, k, nsteps),
                       rhs=lambda x, mu: np.array(_f(x[0], x[1], mu, w, k)),
-                      equilibrium=lambda mu: np.zeros(2), jacobian=lambda mu: np.array([[mu, -w], [w, mu]]))
+                      equilibrium=lambda mu: np.zeros(2), jacobian=lambda mu: np.array([[a(mu), -w], [w, a(mu)]]))
 
 
 @pytest.mark.parametrize("mu", [0.05, 0.25, 0.8])
@@ -77,6 +84,20 @@ def test_hopf_normal_form_branch_from_the_hopf_point():
             assert o.max_nontrivial == pytest.approx(np.exp(-2 * o.value * 2 * np.pi / W), rel=1e-5)
         assert abs(o.trivial_multiplier - 1) < 1e-6
     assert [o.label for o in br[1:]] == [""] * (len(br) - 1)
+
+
+def test_a_branch_between_two_hopf_points_ends_at_the_second():
+    """r' = mu (1 - mu) r - r^3: cycles r^2 = mu (1 - mu) for 0 < mu < 1, born at mu = 0 and
+    dying at mu = 1.  The branch from the first Hopf point ends at the second (labelled hopf,
+    end "hopf"), on the known curve all along, with its fold-free maximum at mu = 1/2."""
+    s = normal_form("two_hopf")
+    first, tq, size, _ = hopf_start(s, 0.0, 1e-2, (-0.2, 1.2))
+    br, info = continue_branch(s, first, (-0.2, 1.2), tangent=tq, size0=size, max_points=150, min_size=0.5 * size)
+    assert info.end == "hopf" and br[0].label == br[-1].label == "hopf"
+    assert br[-1].value == pytest.approx(1.0, abs=1e-3) and np.hypot(*br[-1].state0) < 1e-2
+    for o in br:
+        assert np.hypot(*o.state0) ** 2 == pytest.approx(o.value * (1 - o.value), abs=1e-8)
+    assert "fold" not in [o.label for o in br]
 
 
 def test_bautin_subcritical_branch_folds_at_minus_a_quarter():
