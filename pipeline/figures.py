@@ -458,45 +458,57 @@ ORBIT_LABELS = {"hopf": ("*", "Hopf point"), "fold": ("D", "fold"), "period_doub
                 "stick_onset": ("^", "stick onset")}
 
 
+ORBIT_COLORS = ("#222222", "#8c564b", "#e377c2", "#17becf")  # branches (apart from the motion colours)
+NEUTRAL_TOL = 1e-4  # a largest non-trivial multiplier this close to 1: a neutral orbit (a centre's family)
+
+
 def orbits_figure(study: Study, orb: pd.DataFrame, tr: pd.DataFrame | None) -> Figure:
     """The branches of orbits.parquet against the continued parameter: the largest deviation of
     x1 from the equilibrium (top) and the frequency (bottom); stable orbits solid, unstable
-    dashed, special points marked; the peak deviation of each brute-force transient of the
-    same parameter (its analysis window) drawn under them, coloured by its motion class."""
+    dashed, neutral ones (largest non-trivial multiplier 1, e.g. the family of a linear
+    centre) dotted, special points marked; the peak deviation and dominant frequency of each
+    brute-force transient of the same parameter (its analysis window) drawn under them, as
+    rings in the colour of its motion class."""
     k = study.orbits["parameter"]
     fig = Figure(figsize=(10, 7.4), layout="constrained")
     ax, axf = fig.subplots(2, 1, sharex=True, height_ratios=(2.2, 1))
     lo, hi = study.orbits["range"]
     sx = _scaled_axis(axf, "x", k, np.array([lo, hi]), False)
     amp = orb["amplitude_x1"].to_numpy(float)
-    peaks = tr["peak_x1"].to_numpy(float) if tr is not None and k in tr and tr[k].nunique() > 1 else np.array([])
+    has_tr = tr is not None and k in tr and tr[k].nunique() > 1
+    peaks = tr["peak_x1"].to_numpy(float) if has_tr else np.array([])
     sy, du = _display_scale("m", np.concatenate([amp, peaks]))
     handles = []
-    if peaks.size:
+    if has_tr:
         mo = tr["motion"].astype(str).to_numpy()
-        ax.scatter(tr[k].to_numpy(float) * sx, peaks * sy, s=14, c=[MOTION_COLORS.get(m, "k") for m in mo],
-                   linewidths=0, alpha=0.8, zorder=1)
-        handles += [Line2D([], [], ls="", marker="o", color=MOTION_COLORS.get(m, "k"), label=f"transient: {m}")
-                    for m in squeal.MOTIONS if m in set(mo)]
+        ring = dict(s=46, facecolors="none", edgecolors=[MOTION_COLORS.get(m, "k") for m in mo], linewidths=1.4, zorder=5)
+        ax.scatter(tr[k].to_numpy(float) * sx, peaks * sy, **ring)
+        axf.scatter(tr[k].to_numpy(float) * sx, tr["dominant_frequency_hz"].to_numpy(float), **ring)
+        handles += [Line2D([], [], ls="", marker="o", markerfacecolor="none", markeredgecolor=MOTION_COLORS.get(m, "k"),
+                           markersize=7, label=f"transient: {m}") for m in squeal.MOTIONS if m in set(mo)]
     for b, g in orb.groupby("branch", sort=True):
         g = g.sort_values("index")
         x, y, f = g[k].to_numpy(float) * sx, g["amplitude_x1"].to_numpy(float) * sy, g["frequency_hz"].to_numpy(float)
         st = g["stable"].to_numpy(bool)
-        color = BRANCH_COLORS[int(b) % len(BRANCH_COLORS)]
-        # a segment is solid where both its ends are stable
-        for i in range(len(g) - 1):
-            ls = "-" if st[i] and st[i + 1] else "--"
+        neutral = np.abs(g["max_multiplier"].to_numpy(float) - 1.0) <= NEUTRAL_TOL
+        color = ORBIT_COLORS[int(b) % len(ORBIT_COLORS)]
+        for i in range(len(g) - 1):  # a segment's style: both its ends stable, neutral, else unstable
+            ls = "-" if st[i] and st[i + 1] else (":" if neutral[i] and neutral[i + 1] else "--")
             ax.plot(x[i:i + 2], y[i:i + 2], ls=ls, color=color, lw=1.8, zorder=3)
             axf.plot(x[i:i + 2], f[i:i + 2], ls=ls, color=color, lw=1.6, zorder=3)
         if len(g) == 1:
             ax.plot(x, y, "o" if st[0] else "x", color=color, zorder=3)
-        handles.append(Line2D([], [], color=color, lw=1.8, label=f"branch {b}"))
+        if orb["branch"].nunique() > 1:
+            handles.append(Line2D([], [], color=color, lw=1.8, label=f"branch {b}"))
         for lab, (m, _) in ORBIT_LABELS.items():
             sel = g["label"].to_numpy(str) == lab
             if sel.any():
-                ax.scatter(x[sel], y[sel], marker=m, s=70, facecolor="white", edgecolor="k", lw=1.0, zorder=4)
-    handles += [Line2D([], [], color="k", lw=1.5, ls="-", label="stable orbit"),
-                Line2D([], [], color="k", lw=1.5, ls="--", label="unstable orbit")]
+                ax.scatter(x[sel], y[sel], marker=m, s=80, facecolor="white", edgecolor="k", lw=1.0, zorder=6)
+    mm = orb["max_multiplier"].to_numpy(float)
+    kinds = [("-", "stable orbit", orb["stable"].to_numpy(bool).any()),
+             ("--", "unstable orbit", (~orb["stable"].to_numpy(bool) & (np.abs(mm - 1) > NEUTRAL_TOL)).any()),
+             (":", "neutral orbit (multiplier 1)", (np.abs(mm - 1) <= NEUTRAL_TOL).any())]
+    handles += [Line2D([], [], color="k", lw=1.5, ls=ls, label=t) for ls, t, present in kinds if present]
     present = set(orb["label"].astype(str))
     handles += [Line2D([], [], ls="", marker=m, markerfacecolor="white", markeredgecolor="k", markersize=8, label=t)
                 for lab, (m, t) in ORBIT_LABELS.items() if lab in present]
@@ -504,7 +516,8 @@ def orbits_figure(study: Study, orb: pd.DataFrame, tr: pd.DataFrame | None) -> F
     axf.set_ylabel("frequency [Hz]")
     ax.set_xlim(lo * sx, hi * sx)
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0))
-    ax.set_title(f"Limit cycles against {quantity(k)} (shooting, Floquet multipliers)")
+    ax.set_title(f"Limit cycles against {quantity(k)} (shooting, Floquet multipliers)"
+                 + ("; rings: transients" if has_tr else ""))
     _title(fig, study, {k})
     return fig
 

@@ -243,6 +243,37 @@ def _onset_curves(oc):
             + ", ".join(f"{k} {v}" for k, v in oc["criticality"].value_counts().items()))
 
 
+def _length(v: float) -> str:
+    return f"{v * 1e3:.3g} mm" if abs(v) >= 1e-3 else f"{v * 1e6:.3g} um"
+
+
+def _orbits(orb, tr):
+    """A branch's special points, its stability, and how the brute-force transients of the
+    same parameter compare: a settled periodic run whose peak x1 is within 2 % of the orbit's
+    amplitude at that value (interpolated along the branch) agrees."""
+    if orb.empty:
+        return None
+    key = next(k for k in ("mu", "v0", "k1", "gamma") if orb[k].nunique() > 1)
+    parts = []
+    for b, g in orb.groupby("branch"):
+        g = g.sort_values("index")
+        labs = ", ".join(f"{r['label']} at {key} = {r[key]:.4g} (x1 {_length(r['amplitude_x1'])})"
+                         for _, r in g[g["label"] != ""].iterrows())
+        parts.append(f"branch {b}: {len(g)} orbits, {key} {g[key].min():.4g} .. {g[key].max():.4g}, "
+                     f"{int(g['stable'].sum())} stable; {labs or 'no special point'}")
+    agree, settled = 0, 0
+    if tr is not None and not tr.empty:
+        g = orb[orb["branch"] == 0].sort_values(key)
+        for _, r in tr.iterrows():
+            if r["motion"] != "periodic" or not g[key].min() <= r[key] <= g[key].max():
+                continue
+            settled += 1
+            a = float(np.interp(r[key], g[key], g["amplitude_x1"]))
+            agree += abs(r["peak_x1"] / a - 1) <= 0.02
+    n_tr = 0 if tr is None else len(tr)
+    return ("; ".join(parts), f"{agree} of {settled} periodic transients (of {n_tr}) on the branch within 2 % in peak x1")
+
+
 def _cea_against_transient(*tables):
     rows_ct = [(r["cea_max_real"], r["growth_rate"]) for t in tables if t is not None for _, r in t.iterrows()]
     if not rows_ct:
@@ -305,6 +336,10 @@ CHECKS = (
         _need(("fig13-stick-slip-k1", "transient"), ("beyond-tanh-epsilon", "transient")), _tanh_against_exact),
        ("beyond-onset-curve-kr-mu", "(Fig. 5d's plane as curves)",
         _need(("beyond-onset-curve-kr-mu", "onset_curve")), _onset_curves),
+       ("beyond-orbits-coulomb-mu", "(beyond Fig. 4: the cycle born at mu_c, 0.5 % damping)",
+        _need(("beyond-orbits-coulomb-mu", "orbits")) + _may(("beyond-orbits-coulomb-mu", "transient")), _orbits),
+       ("beyond-orbits-stribeck-v0", "(beyond Fig. 14b: the stick-slip cycle against v0)",
+        _need(("beyond-orbits-stribeck-v0", "orbits")) + _may(("beyond-orbits-stribeck-v0", "transient")), _orbits),
        ("CEA against transient (all transient studies)", "(beyond the paper)",
         _may(*((st, "transient") for st in _CEA_VS_TRANSIENT)), _cea_against_transient)])
 
@@ -327,7 +362,8 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
 # gets the first one it has.  Chaos and contact loss are read off the bifurcation diagram.
 PREFERRED = ("transient-maps", "stability-map", "root-locus", "transient-summary", "bifurcation", "time-history")
 PREFERRED_BY_STUDY = {"fig08-contact-loss": ("bifurcation",), "fig11-chaos": ("bifurcation",),
-                      "beyond-bifurcation-v0": ("bifurcation",), "beyond-onset-curve-kr-mu": ("onset-curves",)}
+                      "beyond-bifurcation-v0": ("bifurcation",), "beyond-onset-curve-kr-mu": ("onset-curves",),
+                      "beyond-orbits-coulomb-mu": ("orbits",), "beyond-orbits-stribeck-v0": ("orbits",)}
 EXTRA = {"fig05a-coulomb-e": ("root-locus",), "fig08-contact-loss": ("transient-summary",)}  # Fig. 5 left; Fig. 9
 
 

@@ -75,7 +75,7 @@ def _synthetic_orbits(st):
             (np.linspace(0.45, 0.55, 4), [True, True, False, False], ["", "", "fold", ""])]):
         for i, (m, s_, lab) in enumerate(zip(mus, stab, labels)):
             rows.append({"mu": m, "branch": b, "index": i, "amplitude_x1": 1e-6 * (i + 1), "frequency_hz": 3800.0 + i,
-                         "stable": s_, "label": lab})
+                         "stable": s_, "label": lab, "max_multiplier": 0.5 if s_ else 1.5})
     return pd.DataFrame(rows)
 
 
@@ -94,3 +94,88 @@ def test_the_orbits_figure_draws_stable_solid_unstable_dashed_and_marks_special_
     for want in ("Hopf point", "fold", "grazing (separation begins)", "stable orbit", "unstable orbit"):
         assert want in legend, legend
     assert "stick onset" not in legend  # only the labels present
+
+
+DAMPED = """
+[study]
+name = "t-orb-run"
+description = "the basic set with 0.5 % damping through its onset"
+analyses = ["orbits"]
+[model]
+preset = "paper-cea"
+friction = "coulomb"
+mu = 0.5
+c1 = 63.2456
+c2 = 20.0
+c3 = 70.7107
+c_r = 0.123693
+[transient]
+regularization = "tanh"
+[orbits]
+parameter = "mu"
+range = [0.3, 0.6]
+start = "onset"
+max_points = 60
+"""
+
+
+@pytest.fixture(scope="module")
+def ran_orbits(tmp_path_factory):
+    from pipeline.cli import main
+    d = tmp_path_factory.mktemp("orb")
+    p = d / "orb.toml"
+    p.write_text(DAMPED)
+    res = d / "results"
+    return {"code": main(["run", str(p), "--results", str(res), "--quiet"]), "res": res, "study": p}
+
+
+def test_the_branch_starts_at_the_cea_onset_and_grazes_where_min_d_r_crosses_zero(ran_orbits):
+    """Through `pipeline run`: the table is squeal's continuation, its first orbit at the
+    onset the CEA root finder gives (independently), vanishing; the grazing label where the
+    smallest contact compression first reaches 0; every numeric column with a unit."""
+    import json
+    import numpy as np
+    import pandas as pd
+    import pyarrow.parquet as pq
+    import squeal
+    from pipeline.tasks import UNITS
+    assert ran_orbits["code"] == 0
+    path = ran_orbits["res"] / "t-orb-run" / "orbits.parquet"
+    o = pd.read_parquet(path).sort_values(["branch", "index"])
+    assert list(o["branch"].unique()) == [0] and list(o["index"]) == list(range(len(o)))
+    st = S.load_study(ran_orbits["study"])
+    p = squeal.Params(**{k: st.model[k] for k in squeal.NAMES})
+    onset = [x.value for x in squeal.onsets(lambda v: (p, squeal.Coulomb(np.asarray(v, float))),
+                                            np.linspace(0.3, 0.6, 61)) if x.direction == "destabilising"]
+    assert len(onset) == 1
+    first = o.iloc[0]
+    assert first["label"] == "hopf" and abs(first["mu"] - onset[0]) < 1e-6 * onset[0]
+    assert first["amplitude_x2"] < 0.05 * o["amplitude_x2"].max()  # vanishing against the grazing one
+    # the frequency there is the CEA's at the onset
+    cea = squeal.cea(p, squeal.Coulomb(first["mu"]))
+    crit = cea.eig[np.argmax(cea.eig.real)]
+    assert abs(first["frequency_hz"] - abs(crit.imag) / (2 * np.pi)) < 1e-3 * first["frequency_hz"]
+    g = np.flatnonzero(o["label"].to_numpy() == "grazing")
+    assert len(g) == 1
+    dr = o["min_d_r"].to_numpy()
+    assert (dr[:g[0]] > 0).all() and dr[g[0]] <= 1e-8 and (dr[g[0] + 1:] < 0).all()
+    # the trivial multiplier is not max_multiplier; each row holds all 8 moduli, largest first
+    m = np.stack(o["multipliers"].to_numpy())
+    assert m.shape == (len(o), 8) and (np.diff(m, axis=1) <= 0).all()
+    assert (o.loc[o["stable"], "max_multiplier"] < 1).all()
+    units = json.loads(pq.read_schema(path).metadata[b"units"])
+    for c in o.columns:
+        if pd.api.types.is_numeric_dtype(o[c]) and o[c].dtype != bool:
+            assert c in units and c in UNITS, c
+
+
+def test_the_continuation_is_cached_and_the_readme_lists_its_columns(ran_orbits, capsys):
+    import pyarrow.parquet as pq
+    from pipeline.cli import main
+    from test_tracking import _readme_columns
+    assert main(["run", str(ran_orbits["study"]), "--results", str(ran_orbits["res"])]) == 0
+    assert "0 done, 1 cached" in capsys.readouterr().err
+    cols = pq.read_schema(ran_orbits["res"] / "t-orb-run" / "orbits.parquet").names
+    listed = _readme_columns("orbits")
+    missing = [c for c in cols if c not in listed and not any(p.endswith("*") and c.startswith(p[:-1]) for p in listed)]
+    assert not missing, missing
