@@ -20,8 +20,8 @@ import squeal
 
 # --- run recordings ---------------------------------------------------------------------
 TIMELINE = "time"
-DOF = "dof"  # one row per sample: SAMPLES with fields x1, x2, x3 [m], theta [rad]
-CONTACT = "contact"  # one row per sample: SAMPLES with fields d_r, v_r [m/s], F_c, F_f [N]
+SERIES = "series"  # one row per sample: SAMPLES with the fields SERIES_FIELDS
+SERIES_FIELDS = (*squeal.DOFS, *squeal.DERIVED_NAMES)  # x1, x2, x3 [m], theta [rad], d_r [m], v_r [m/s], F_c, F_f [N]
 SAMPLES = "squeal:samples"  # the component: a struct of float32 fields, one per series
 IN_CONTACT = "contact/in_contact"  # 1 in contact, 0 separated (series)
 STATE_CONTACT = "state/contact"  # StateChange: contact / separated
@@ -154,9 +154,9 @@ def _lines(fields: list[str], colors: list | None = None) -> list:
             for f, c in zip(fields, colors or COLORS)]
 
 
-def _series_view(name: str, entity: str, fields: list[str], colors: list | None = None) -> rrb.TimeSeriesView:
-    return rrb.TimeSeriesView(name=name, origin=f"/{entity}", contents=[f"/{entity}"],
-                              overrides={f"/{entity}": _lines(fields, colors)})
+def _series_view(name: str, fields: list[str], colors: list | None = None) -> rrb.TimeSeriesView:
+    return rrb.TimeSeriesView(name=name, origin=f"/{SERIES}", contents=[f"/{SERIES}"],
+                              overrides={f"/{SERIES}": _lines(fields, colors)})
 
 
 def run_blueprint() -> rrb.Blueprint:
@@ -164,13 +164,13 @@ def run_blueprint() -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
-                _series_view("Displacements x1, x2, x3 [m]", DOF, ["x1", "x2", "x3"]),
-                _series_view("Pad rotation theta [rad]", DOF, ["theta"], [COLORS[3]]),
+                _series_view("Displacements x1, x2, x3 [m]", ["x1", "x2", "x3"]),
+                _series_view("Pad rotation theta [rad]", ["theta"], [COLORS[3]]),
             ),
             rrb.Horizontal(
-                _series_view("Relative normal displacement d_r [m] (< 0: separated)", CONTACT, ["d_r"]),
-                _series_view("Relative tangential velocity v_r [m/s]", CONTACT, ["v_r"], [COLORS[1]]),
-                _series_view("Contact and friction force [N]", CONTACT, ["F_c", "F_f"], COLORS[2:4]),
+                _series_view("Relative normal displacement d_r [m] (< 0: separated)", ["d_r"]),
+                _series_view("Relative tangential velocity v_r [m/s]", ["v_r"], [COLORS[1]]),
+                _series_view("Contact and friction force [N]", ["F_c", "F_f"], COLORS[2:4]),
             ),
             rrb.Horizontal(
                 rrb.Tabs(*[rrb.Spatial2DView(name=f"Spectrum {d}", origin=f"/{SPECTRUM[d]}") for d in squeal.DOFS]),
@@ -209,11 +209,16 @@ def _times(t_s) -> rr.TimeColumn:
 
 def _samples(rec, path: str, t: rr.TimeColumn, names, values: np.ndarray) -> None:
     """Series that share the `time` timeline, in one entity: one row per sample holding a
-    struct with one float32 field per series, in one columnar call.  One time column and
-    one row id per sample for all of them, not per series, and half the bytes of float64.
-    float32 keeps each value to a relative 2**-24 (6e-8): below a pixel unless a series
-    swings by less than about 1e-4 of its offset (a run decaying onto a static x1*, zoomed
-    in at the end, shows float32 steps; the Parquet tables keep float64).
+    struct with one float32 field per series, in one columnar call.  A chunk has one row id,
+    one time and one list offset per row whatever its components hold (13 bytes a row after
+    the .rrd's LZ4), so the eight series share one entity: 45 bytes a sample instead of 59
+    for two entities of four.  float32 keeps each value to a relative 2**-24 (6e-8): below a
+    pixel unless a series swings by less than about 1e-4 of its offset (a run decaying onto a
+    static x1*, zoomed in at the end, shows float32 steps; the Parquet tables keep float64).
+    Not float16: its 2**-11 is visible on a quiet run (x1 of the Fig. 8 set without
+    separation: 6e-3 of its range, v_r 1.4e-2), it flushes a rotation of 1e-19 rad to 0,
+    and the field types must be the same in every recording of a study, or a served
+    dataset drops the segments that differ.
 
     Every sample, not an envelope: the viewer averages the samples under each pixel, so an
     envelope changes the plot of the whole run as well as the zoomed-in detail."""
@@ -247,16 +252,15 @@ def log_properties(rec, study_name: str, run_id: str, properties: dict[str, Any]
     rec.send_property(PROPERTIES, rr.AnyValues(run_id=run_id, study=study_name, **props))
 
 
-def log_dof(rec, res: squeal.TransientResult) -> None:
-    """`dof`: the four DOFs against time (fields x1, x2, x3, theta of SAMPLES)."""
-    _samples(rec, DOF, _times(res.t), squeal.DOFS, res.y[:, :len(squeal.DOFS)])
+def log_series(rec, res: squeal.TransientResult) -> None:
+    """`series`: the four DOFs and d_r, v_r, F_c, F_f against time (the fields SERIES_FIELDS
+    of SAMPLES)."""
+    _samples(rec, SERIES, _times(res.t), SERIES_FIELDS, np.c_[res.y[:, :len(squeal.DOFS)], res.derived])
 
 
-def log_contact(rec, res: squeal.TransientResult) -> None:
-    """`contact`: d_r, v_r, F_c, F_f against time (fields of SAMPLES), and
-    `contact/in_contact` (1/0), a step at each contact event (exact, where the samples
+def log_in_contact(rec, res: squeal.TransientResult) -> None:
+    """`contact/in_contact` (1/0), a step at each contact event (exact, where the samples
     showed a ramp over one sample)."""
-    _samples(rec, CONTACT, _times(res.t), squeal.DERIVED_NAMES, res.derived)
     c_t, c = _contact_changes(res)
     rec.log(IN_CONTACT, rr.SeriesLines(colors=COLORS[4], names="in contact (1/0)", interpolation_mode="StepAfter"),
             static=True)
@@ -345,8 +349,8 @@ def run_recording(study_name: str, run_id: str, res: squeal.TransientResult, dia
     rec, stream = _stream(study_name, run_id, run_blueprint())
     rec.send_recording_name(run_id)
     log_properties(rec, study_name, run_id, properties)
-    log_dof(rec, res)
-    log_contact(rec, res)
+    log_series(rec, res)
+    log_in_contact(rec, res)
     log_state(rec, res)
     log_events(rec, res)
     log_spectrum(rec, diag)

@@ -107,26 +107,25 @@ def test_recordings_verify_and_hold_the_run(ran_studies):
     with rr.server.Server(host="127.0.0.1", datasets={"t": [str(d / "recordings" / f"{run.run_id}.rrd")]}) as srv:
         ds = srv.client().get_dataset("t")
         assert ds.segment_ids() == [run.run_id]
-        df = ds.filter_contents(["/dof/**", "/contact/**"]).reader(index="time").to_pandas()
+        df = ds.filter_contents(["/series/**", "/contact/**"]).reader(index="time").to_pandas()
         seg = ds.segment_table().to_pandas()
-    # the series of a subtree share one entity: a struct with one float32 field per series
-    for path, names in (("/dof", squeal.DOFS), ("/contact", squeal.DERIVED_NAMES)):
-        col = df[f"{path}:squeal:samples"].dropna()
-        assert set(col.iloc[0][0]) == set(names), path
+    # the eight series share one entity (one row id and time per sample): a struct with one
+    # float32 field per series
+    col = df["/series:squeal:samples"].dropna()
+    assert list(col.iloc[0][0]) == [*squeal.DOFS, *squeal.DERIVED_NAMES]
     p = squeal.Params(**{k: run.model[k] for k in squeal.NAMES})
     res = squeal.simulate(p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8),
                           initial=run.spec.initial)
     df = df.sort_values("time")
     # every sample at the solver's time; rows of in_contact alone (its steps at events) hold no samples
-    dof = df.dropna(subset=["/dof:squeal:samples"])
-    np.testing.assert_array_equal(dof["time"].to_numpy().astype("timedelta64[ns]").astype(np.int64),
+    series = df.dropna(subset=["/series:squeal:samples"])
+    np.testing.assert_array_equal(series["time"].to_numpy().astype("timedelta64[ns]").astype(np.int64),
                                   np.round(res.t * 1e9).astype(np.int64))
     # each value is the solver's, rounded to float32: exactly, not within a tolerance
-    for path, names in (("/dof", squeal.DOFS), ("/contact", squeal.DERIVED_NAMES)):
-        rows = [v[0] for v in df[f"{path}:squeal:samples"].dropna()]
-        for q in names:
-            got = np.array([r[q] for r in rows], np.float32)
-            np.testing.assert_array_equal(got, res[q].astype(np.float32), err_msg=f"{path} {q}")
+    rows = [v[0] for v in series["/series:squeal:samples"]]
+    for q in (*squeal.DOFS, *squeal.DERIVED_NAMES):
+        got = np.array([r[q] for r in rows], np.float32)
+        np.testing.assert_array_equal(got, res[q].astype(np.float32), err_msg=q)
     # in_contact: 1/0 from t = 0, a step at each contact event, held to the end
     ic = df.dropna(subset=["/contact/in_contact:Scalars:scalars"])
     c_ev = np.isin(res.events.kind, ["separation", "recontact"])
@@ -158,13 +157,13 @@ def test_recordings_of_a_served_study_read_back_whole(ran_studies):
         ds = client.get_dataset("t")
         df = ds.reader(index="time").to_pandas()
     assert sorted(df["rerun_segment_id"].unique()) == sorted(r.run_id for r in runs)
-    for col in ("/dof:squeal:samples", "/contact:squeal:samples", "/events:TextLog:text",
+    for col in ("/series:squeal:samples", "/contact/in_contact:Scalars:scalars", "/events:TextLog:text",
                 "/state/contact:StateChange:state", "/spectrum/x1/amplitude:LineStrips2D:strips",
                 "/phase/x1/x1:LineStrips2D:strips"):
         assert col in df.columns, col
     for r in runs:
         mine = df[df["rerun_segment_id"] == r.run_id]
-        assert mine["/dof:squeal:samples"].notna().sum() == round(r.spec.t_end * r.spec.output_rate) + 1
+        assert mine["/series:squeal:samples"].notna().sum() == round(r.spec.t_end * r.spec.output_rate) + 1
         for col in ("/spectrum/x1/amplitude:LineStrips2D:strips", "/phase/x1/x1:LineStrips2D:strips"):
             plotted = mine[mine[col].notna()]
             assert len(plotted) == 1 and plotted["time"].iloc[0] == pd.Timedelta(0), col
