@@ -8,6 +8,8 @@ Entity paths are the constants below; the blueprints use the same constants.
 from __future__ import annotations
 
 import math
+import tempfile
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -15,6 +17,9 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 import rerun.blueprint.encodings  # noqa: F401  (rrb.encodings: component mappings)
+import rerun_bindings
+from rerun.blueprint.api import create_in_memory_blueprint
+from rerun.chunk import ChunkStore, RrdReader
 
 import squeal
 
@@ -40,10 +45,37 @@ AXIS_COLOR = (160, 160, 160)
 
 
 def _stream(app_id: str, recording_id: str, blueprint) -> tuple[rr.RecordingStream, Any]:
+    """A recording into memory with its blueprint (an rrb.Blueprint, or the ChunkStore of one
+    from _blueprint_chunks) as the default and active one."""
     rec = rr.RecordingStream(app_id, recording_id=recording_id)
     stream = rec.binary_stream()
-    rec.send_blueprint(blueprint, make_default=True, make_active=True)
+    if isinstance(blueprint, ChunkStore):
+        # what rec.send_blueprint does, with the blueprint's chunks made once instead of
+        # logging its 55 entities again (rerun 0.41's sinks.send_blueprint)
+        bp = rr.RecordingStream._from_native(rerun_bindings.new_blueprint(
+            application_id=app_id, make_default=False, make_thread_default=False, default_enabled=True))
+        bp.send_chunks(blueprint)
+        rerun_bindings.send_blueprint(bp.memory_recording().storage, True, True, recording=rec.to_native())
+    else:
+        rec.send_blueprint(blueprint, make_default=True, make_active=True)
     return rec, stream
+
+
+_RUN_BLUEPRINT: list[ChunkStore] = []
+
+
+def _blueprint_chunks() -> ChunkStore:
+    """The chunks of run_blueprint(), built once per process: every run recording has the
+    same blueprint, and sending its chunks costs half of logging it (4 of 8 ms).  Chunks
+    take the identity (application id) of the stream they are sent to."""
+    if not _RUN_BLUEPRINT:
+        mem = create_in_memory_blueprint(application_id="squeal", blueprint=run_blueprint())
+        with tempfile.TemporaryDirectory() as d:
+            path = Path(d) / "run.rbl"
+            path.write_bytes(mem.storage.drain_as_bytes())
+            reader = RrdReader(path)
+            _RUN_BLUEPRINT.append(ChunkStore.from_chunks(list(reader.stream(store=reader.blueprints()[0]))))
+    return _RUN_BLUEPRINT[0]
 
 
 def _finish(rec, stream) -> bytes:
@@ -346,7 +378,7 @@ def log_phase(rec, res: squeal.TransientResult, diag: squeal.Diagnostics) -> Non
 def run_recording(study_name: str, run_id: str, res: squeal.TransientResult, diag: squeal.Diagnostics,
                   properties: dict[str, Any]) -> bytes:
     """The recording of one transient run, as .rrd bytes (recording id = run_id)."""
-    rec, stream = _stream(study_name, run_id, run_blueprint())
+    rec, stream = _stream(study_name, run_id, _blueprint_chunks())
     rec.send_recording_name(run_id)
     log_properties(rec, study_name, run_id, properties)
     log_series(rec, res)
