@@ -404,31 +404,94 @@ def bench_pipeline(quick: bool) -> dict:
     return out
 
 
+def _recording_options():
+    """Recording layouts measured against each other (issue 10): the same run recorded with its
+    eight series logged each way, everything else as run_recording logs it.  (name, series
+    logger, blueprint: True = the cached chunks run_recording sends, False = logged per run)."""
+    import pyarrow as pa
+    import rerun as rr
+    from pipeline import recording as R
+
+    def two_entities(rec, res):  # before: `dof` and `contact`, four float32 fields each
+        t = R._times(res.t)
+        R._samples(rec, "dof", t, squeal.DOFS, res.y[:, :4])
+        R._samples(rec, "contact", t, squeal.DERIVED_NAMES, res.derived)
+
+    def sequence(rec, res):  # the sample number as the timeline: the viewer shows #n, not seconds
+        R._samples(rec, R.SERIES, rr.TimeColumn("sample", sequence=np.arange(len(res.t))), R.SERIES_FIELDS,
+                   np.c_[res.y[:, :4], res.derived])
+
+    def float16(rec, res):
+        v = np.c_[res.y[:, :4], res.derived].astype(np.float16)
+        st = pa.StructArray.from_arrays([pa.array(v[:, k]) for k in range(v.shape[1])], names=list(R.SERIES_FIELDS))
+        rec.send_columns(R.SERIES, indexes=[R._times(res.t)],
+                         columns=rr.DynamicArchetype.columns("squeal", components={"samples": st}))
+
+    return [("two entities dof + contact, float32, blueprint logged per run (before)", two_entities, False),
+            ("one entity series, float32, blueprint logged per run", R.log_series, False),
+            ("one entity series, float32, blueprint chunks made once (run_recording)", R.log_series, True),
+            ("... with a sequence timeline (sample number) instead of the time in ns", sequence, True),
+            ("... with float16 fields", float16, True)]
+
+
+def _record_option(rid, res, diag, series, cached_blueprint) -> bytes:
+    from pipeline import recording as R
+    rec, stream = R._stream("bench", rid, R._blueprint_chunks() if cached_blueprint else R.run_blueprint())
+    rec.send_recording_name(rid)
+    R.log_properties(rec, "bench", rid, {"run": rid})
+    series(rec, res)
+    R.log_in_contact(rec, res)
+    R.log_state(rec, res)
+    R.log_events(rec, res)
+    R.log_spectrum(rec, diag)
+    R.log_phase(rec, res, diag)
+    return R._finish(rec, stream)
+
+
 def bench_recording(quick: bool) -> dict:
-    """A run's recording against its solver, side by side in one process: the Fig. 8 set
-    (0.5 s runs at the default 50 kHz output), the solver's and the recording's best of 3."""
+    """A run's recording against its solver, side by side in one process: the Fig. 8 set as
+    the study runs it (2 s at the default 50 kHz output; --quick: 0.05 s), and 0.5-s runs of
+    it; the solver's and each recording layout's best of 3, alternating."""
     import dataclasses
     from pipeline import recording, tasks
     from pipeline.study import load_study, transient_runs
     runs = transient_runs(load_study(ROOT / "studies" / "paper" / "fig08-contact-loss.toml"))
     runs = [runs[0], runs[3], runs[-1]]  # no separation, some, every cycle
-    if quick:
-        runs = [dataclasses.replace(r, spec=dataclasses.replace(r.spec, t_end=0.05)) for r in runs[1:]]
-    rows = []
-    for r in runs:
-        s = r.spec
-        p = squeal.Params(**{k: r.model[k] for k in squeal.NAMES})
-        law = tasks._law(r.friction, r.model)
-        res = squeal.simulate(p, law, s.solver_options(), initial=s.initial)
-        diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=False)
-        solver, _ = best_of(lambda: squeal.simulate(p, law, s.solver_options(), initial=s.initial), 3)
-        rec, rrd = best_of(lambda: recording.run_recording("bench", r.run_id, res, diag, {"run": r.run_id}), 3)
-        rows.append({"x2_offset": s.initial.get("x2", 0.0), "events": len(res.events.t), "samples": len(res.t),
-                     "solver_s": solver, "recording_s": rec, "recording_over_solver": rec / solver,
-                     "rrd_bytes_per_sim_s": len(rrd) / s.t_end})
-    return {"t_end_s": runs[0].spec.t_end, "output_rate_hz": runs[0].spec.output_rate, "runs": rows,
-            "recording_over_solver": float(np.median([x["recording_over_solver"] for x in rows])),
-            "rrd_bytes_per_sim_s": float(np.median([x["rrd_bytes_per_sim_s"] for x in rows]))}
+    lengths = [0.05] if quick else [runs[0].spec.t_end, 0.5]
+    options = _recording_options()
+    out = {"output_rate_hz": runs[0].spec.output_rate, "options": [o[0] for o in options], "cases": []}
+    for t_end in lengths:
+        case = []
+        for r in (runs[1:] if quick else runs):
+            s = dataclasses.replace(r.spec, t_end=t_end)
+            p = squeal.Params(**{k: r.model[k] for k in squeal.NAMES})
+            law = tasks._law(r.friction, r.model)
+            res = squeal.simulate(p, law, s.solver_options(), initial=s.initial)
+            diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=False)
+            recording.run_recording("bench", r.run_id, res, diag, {"run": r.run_id})  # the blueprint cache
+            solver, rec, sizes = [], {o[0]: [] for o in options}, {}
+            for _ in range(3):
+                solver.append(best_of(lambda: squeal.simulate(p, law, s.solver_options(), initial=s.initial), 1)[0])
+                for name, series, cached in options:
+                    w, b = best_of(lambda: _record_option(r.run_id, res, diag, series, cached), 1)
+                    rec[name].append(w)
+                    sizes[name] = len(b)
+            w, rrd = best_of(lambda: recording.run_recording("bench", r.run_id, res, diag, {"run": r.run_id}), 3)
+            sol = min(solver)
+            v = np.c_[res.y[:, :4], res.derived]
+            span = np.ptp(v, axis=0)
+            f16 = np.max(np.abs(v.astype(np.float16).astype(float) - v), axis=0) / np.where(span > 0, span, np.inf)
+            case.append({"x2_offset": s.initial.get("x2", 0.0), "events": len(res.events.t), "samples": len(res.t),
+                         "solver_s": sol, "recording_s": w, "recording_over_solver": w / sol,
+                         "rrd_bytes_per_sim_s": len(rrd) / t_end,
+                         "options": {name: {"recording_over_solver": min(ts) / sol, "rrd_bytes_per_sim_s": sizes[name] / t_end}
+                                     for name, ts in rec.items()},
+                         "float16_error_over_range": dict(zip(recording.SERIES_FIELDS, map(float, f16)))})
+        out["cases"].append({"t_end_s": t_end, "runs": case})
+    last = out["cases"][0]["runs"]
+    out["recording_over_solver"] = float(np.median([x["recording_over_solver"] for x in last]))
+    out["rrd_bytes_per_sim_s"] = float(np.median([x["rrd_bytes_per_sim_s"] for x in last]))
+    return out
 
 
 def bench_client(quick: bool) -> dict:
@@ -523,11 +586,29 @@ def fmt_table(r: dict) -> str:
               f"{ob['flow_evaluations']} | {ob['brute_force_s']:.1f} s ({ob['transient_1s_wall_s']:.3f} s each) | {ob['ratio_brute_over_orbits']:.1f} | {dev} | {ob['agree']} |"]
     if "recording" in r:
         rc = r["recording"]
-        L += ["", f"| recording of a {rc['t_end_s']} s Fig. 8 run at {rc['output_rate_hz'] / 1e3:.0f} kHz | events | solver | recording | recording / solver | .rrd per simulated s |",
-              "|---|---|---|---|---|---|"]
-        for x in rc["runs"]:
-            L.append(f"| initial x2 offset {x['x2_offset']:.3g} m | {x['events']} | {1e3 * x['solver_s']:.1f} ms | "
-                     f"{1e3 * x['recording_s']:.1f} ms | {x['recording_over_solver']:.2f} | {x['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |")
+        for case in rc["cases"]:
+            L += ["", f"| recording of a {case['t_end_s']} s Fig. 8 run at {rc['output_rate_hz'] / 1e3:.0f} kHz | events | solver | recording | recording / solver | .rrd per simulated s |",
+                  "|---|---|---|---|---|---|"]
+            for x in case["runs"]:
+                L.append(f"| initial x2 offset {x['x2_offset']:.3g} m | {x['events']} | {1e3 * x['solver_s']:.1f} ms | "
+                         f"{1e3 * x['recording_s']:.1f} ms | {x['recording_over_solver']:.2f} | {x['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |")
+        L += ["", "| recording layout (the same runs, side by side) | " + " | ".join(
+            f"{c['t_end_s']} s runs: recording / solver, MB per simulated s" for c in rc["cases"]) + " |",
+              "|---|" + "---|" * len(rc["cases"])]
+        for name in rc["options"]:
+            cells = []
+            for c in rc["cases"]:
+                o = [x["options"][name] for x in c["runs"]]
+                q = [x["recording_over_solver"] for x in o]
+                m = [x["rrd_bytes_per_sim_s"] / 1e6 for x in o]
+                cells.append(f"{min(q):.2f}-{max(q):.2f}, {min(m):.2f}-{max(m):.2f}")
+            L.append(f"| {name} | " + " | ".join(cells) + " |")
+        f16 = {}
+        for x in (x for c in rc["cases"] for x in c["runs"]):
+            for k, e in x["float16_error_over_range"].items():
+                f16[k] = max(f16.get(k, 0.0), e)
+        worst = ", ".join(f"{k} {e:.1g}" for k, e in sorted(f16.items(), key=lambda kv: -kv[1])[:4])
+        L.append(f"| float16: largest rounding error over the series' range in these runs: {worst} |" + " |" * len(rc["cases"]))
     if "client" in r:
         c = r["client"]
         L += ["", "| client's own cost per finished task (synthetic stream, no Dask) | value | target |", "|---|---|---|",

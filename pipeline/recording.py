@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.compute as pc
 import rerun as rr
 import rerun.blueprint as rrb
 import rerun.blueprint.encodings  # noqa: F401  (rrb.encodings: component mappings)
@@ -300,15 +301,26 @@ def log_in_contact(rec, res: squeal.TransientResult) -> None:
                      columns=rr.Scalars.columns(scalars=np.r_[c, c[-1]].astype(float)))
 
 
+def _kinds(res: squeal.TransientResult) -> pa.Array:
+    return pa.array(res.events.kind, pa.string())
+
+
 def _contact_events(res: squeal.TransientResult) -> np.ndarray:
-    return np.isin(np.asarray(res.events.kind).astype(str), ("separation", "recontact"))
+    return np.asarray(pc.is_in(_kinds(res), pa.array(["separation", "recontact"])))
 
 
 def _contact_changes(res: squeal.TransientResult) -> tuple[np.ndarray, np.ndarray]:
     """Times (t = 0 and each contact event) and whether the pad is in contact from then on."""
-    is_c = _contact_events(res)
-    kinds = np.asarray(res.events.kind).astype(str)[is_c]
-    return np.r_[0.0, np.asarray(res.events.t, float)[is_c]], np.r_[bool(res.contact[0]), kinds == "recontact"]
+    kinds = _kinds(res)
+    is_c = np.asarray(pc.is_in(kinds, pa.array(["separation", "recontact"])))
+    recontact = np.asarray(pc.equal(kinds, "recontact"))[is_c]
+    return np.r_[0.0, np.asarray(res.events.t, float)[is_c]], np.r_[bool(res.contact[0]), recontact]
+
+
+def _pick(names: list[str], index: np.ndarray) -> pa.Array:
+    """names[index] as an Arrow string array (state and level names per event, without a
+    Python string per event)."""
+    return pa.array(names, pa.string()).take(pa.array(np.asarray(index, np.int32)))
 
 
 def log_state(rec, res: squeal.TransientResult) -> None:
@@ -317,31 +329,36 @@ def log_state(rec, res: squeal.TransientResult) -> None:
     is_c = _contact_events(res)
     c_t, c = _contact_changes(res)
     rec.send_columns(STATE_CONTACT, indexes=[_times(c_t)],
-                     columns=rr.StateChange.columns(state=np.where(c, "contact", "separated").tolist()))
+                     columns=rr.StateChange.columns(state=_pick(["separated", "contact"], c)))
     f_t, f_s = _friction_states(res, ~is_c)
     rec.send_columns(STATE_FRICTION, indexes=[_times(f_t)],
-                     columns=rr.StateChange.columns(state=f_s))
+                     columns=rr.StateChange.columns(state=_pick(["slip-", "stick", "slip+"], f_s + 1)))
 
 
-def _friction_states(res: squeal.TransientResult, friction_events: np.ndarray) -> tuple[np.ndarray, list[str]]:
-    """Friction state at t = 0 and after each friction event (the mask `friction_events`), as
-    the solver reports it with the event."""
-    name = {1: "slip+", -1: "slip-", 0: "stick"}
+def _friction_states(res: squeal.TransientResult, friction_events: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Friction state (1 slip+, -1 slip-, 0 stick) at t = 0 and after each friction event
+    (the mask `friction_events`), as the solver reports it with the event."""
     exact = res.options.regularization == "switch"
-    first = name[int(res.fstate[0])] if exact else ("slip+" if res["v_r"][0] >= 0 else "slip-")
-    after = [name[int(f)] for f in res.events.friction[friction_events]]
-    return np.r_[0.0, np.asarray(res.events.t, float)[friction_events]], [first, *after]
+    first = int(res.fstate[0]) if exact else (1 if res["v_r"][0] >= 0 else -1)
+    after = np.asarray(res.events.friction[friction_events], np.int64)
+    return np.r_[0.0, np.asarray(res.events.t, float)[friction_events]], np.r_[first, after]
 
 
 def log_events(rec, res: squeal.TransientResult) -> None:
-    """`events`: a text-log entry at each event time (separation and stick as warnings)."""
+    """`events`: a text-log entry "<kind> at t = <s>.<9 digits> s" at each event time
+    (separation and stick as warnings).  The text is joined in Arrow from the time in whole
+    nanoseconds, the timeline's value, instead of formatting a Python string per event."""
     ev_t = np.asarray(res.events.t, float)
     if not len(ev_t):
         return
-    kinds = [str(k) for k in res.events.kind]
+    kinds = _kinds(res)
+    ns = np.round(ev_t * 1e9).astype(np.int64)
+    sec = pa.array(ns // 1_000_000_000).cast(pa.string())
+    frac = pc.utf8_lpad(pa.array(ns % 1_000_000_000).cast(pa.string()), 9, "0")
+    text = pc.binary_join_element_wise(kinds, " at t = ", sec, ".", frac, " s", "")
+    warn = np.asarray(pc.is_in(kinds, pa.array(["separation", "stick"])))
     rec.send_columns(EVENTS, indexes=[_times(ev_t)],
-                     columns=rr.TextLog.columns(text=[f"{k} at t = {te:.9f} s" for k, te in zip(kinds, ev_t)],
-                                                level=["WARN" if k in ("separation", "stick") else "INFO" for k in kinds]))
+                     columns=rr.TextLog.columns(text=text, level=_pick(["INFO", "WARN"], warn)))
 
 
 SPECTRUM_COLUMNS = 1000  # a spectrum's envelope: the width of the 2D plot's canvas
