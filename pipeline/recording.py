@@ -139,9 +139,12 @@ def plot2d(rec, path: str, curves: list[tuple], xlabel: str, ylabel: str,
             rec.log(f"{path}/{name}", rr.Points2D(pts[good], colors=color, radii=3.0), static=True)
             rec.log(f"{path}/{name}/label", rr.Points2D([[W + 20, 20 + 25 * k]], labels=label, colors=color, radii=3.0), static=True)
         else:
-            segs = np.split(pts, np.nonzero(~good)[0])
-            segs = [s[np.all(np.isfinite(s), axis=1)] for s in segs]
-            segs = [s for s in segs if len(s) > 1]
+            if good.all():
+                segs = [pts] if len(pts) > 1 else []
+            else:
+                segs = np.split(pts, np.nonzero(~good)[0])
+                segs = [s[np.all(np.isfinite(s), axis=1)] for s in segs]
+                segs = [s for s in segs if len(s) > 1]
             rec.log(f"{path}/{name}", rr.LineStrips2D(segs, colors=color, radii=1.5), static=True)
             rec.log(f"{path}/{name}/label", rr.Points2D([[W + 20, 20 + 25 * k]], labels=label, colors=color, radii=3.0), static=True)
     _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog)
@@ -240,7 +243,7 @@ def _times(t_s) -> rr.TimeColumn:
     return rr.TimeColumn(TIMELINE, duration=np.round(np.asarray(t_s, float) * 1e9).astype("timedelta64[ns]"))
 
 
-def _samples(rec, path: str, t: rr.TimeColumn, names, values: np.ndarray) -> None:
+def _samples(rec, path: str, t: rr.TimeColumn, names, values) -> None:
     """Series that share the `time` timeline, in one entity: one row per sample holding a
     struct with one float32 field per series, in one columnar call.  A chunk has one row id,
     one time and one list offset per row whatever its components hold (13 bytes a row after
@@ -254,9 +257,9 @@ def _samples(rec, path: str, t: rr.TimeColumn, names, values: np.ndarray) -> Non
     dataset drops the segments that differ.
 
     Every sample, not an envelope: the viewer averages the samples under each pixel, so an
-    envelope changes the plot of the whole run as well as the zoomed-in detail."""
-    v = np.asarray(values, np.float32)
-    struct = pa.StructArray.from_arrays([pa.array(v[:, k]) for k in range(v.shape[1])], names=list(names))
+    envelope changes the plot of the whole run as well as the zoomed-in detail.  `values`:
+    one array per series (columns of the solver's arrays, cast one by one)."""
+    struct = pa.StructArray.from_arrays([pa.array(np.asarray(c, np.float32)) for c in values], names=list(names))
     archetype, component = SAMPLES.split(":")
     rec.send_columns(path, indexes=[t], columns=rr.DynamicArchetype.columns(archetype, components={component: struct}))
 
@@ -288,7 +291,8 @@ def log_properties(rec, study_name: str, run_id: str, properties: dict[str, Any]
 def log_series(rec, res: squeal.TransientResult) -> None:
     """`series`: the four DOFs and d_r, v_r, F_c, F_f against time (the fields SERIES_FIELDS
     of SAMPLES)."""
-    _samples(rec, SERIES, _times(res.t), SERIES_FIELDS, np.c_[res.y[:, :len(squeal.DOFS)], res.derived])
+    n = len(squeal.DOFS)
+    _samples(rec, SERIES, _times(res.t), SERIES_FIELDS, [*res.y[:, :n].T, *res.derived.T])
 
 
 def log_in_contact(rec, res: squeal.TransientResult) -> None:
