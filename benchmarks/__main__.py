@@ -414,12 +414,12 @@ def _recording_options():
 
     def two_entities(rec, res):  # before: `dof` and `contact`, four float32 fields each
         t = R._times(res.t)
-        R._samples(rec, "dof", t, squeal.DOFS, res.y[:, :4])
-        R._samples(rec, "contact", t, squeal.DERIVED_NAMES, res.derived)
+        R._samples(rec, "dof", t, squeal.DOFS, res.y[:, :4].T)
+        R._samples(rec, "contact", t, squeal.DERIVED_NAMES, res.derived.T)
 
     def sequence(rec, res):  # the sample number as the timeline: the viewer shows #n, not seconds
         R._samples(rec, R.SERIES, rr.TimeColumn("sample", sequence=np.arange(len(res.t))), R.SERIES_FIELDS,
-                   np.c_[res.y[:, :4], res.derived])
+                   [*res.y[:, :4].T, *res.derived.T])
 
     def float16(rec, res):
         v = np.c_[res.y[:, :4], res.derived].astype(np.float16)
@@ -448,16 +448,27 @@ def _record_option(rid, res, diag, series, cached_blueprint) -> bytes:
     return R._finish(rec, stream)
 
 
+def _timed(fn):
+    """(wall s, CPU s of the whole process, result) of one call.  The CPU time counts the
+    recording stream's background threads (batcher, encoder) and does not grow when other
+    jobs share the cores, which the wall time of a multi-threaded recording does."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return time.perf_counter() - w0, time.process_time() - c0, out
+
+
 def bench_recording(quick: bool) -> dict:
     """A run's recording against its solver, side by side in one process: the Fig. 8 set as
     the study runs it (2 s at the default 50 kHz output; --quick: 0.05 s), and 0.5-s runs of
-    it; the solver's and each recording layout's best of 3, alternating."""
+    it; the solver, run_recording and each recording layout of _recording_options timed in
+    turn, 5 rounds (--quick: 2), the best of each in wall and CPU time."""
     import dataclasses
     from pipeline import recording, tasks
     from pipeline.study import load_study, transient_runs
     runs = transient_runs(load_study(ROOT / "studies" / "paper" / "fig08-contact-loss.toml"))
     runs = [runs[0], runs[3], runs[-1]]  # no separation, some, every cycle
     lengths = [0.05] if quick else [runs[0].spec.t_end, 0.5]
+    rounds = 2 if quick else 5
     options = _recording_options()
     out = {"output_rate_hz": runs[0].spec.output_rate, "options": [o[0] for o in options], "cases": []}
     for t_end in lengths:
@@ -469,28 +480,36 @@ def bench_recording(quick: bool) -> dict:
             res = squeal.simulate(p, law, s.solver_options(), initial=s.initial)
             diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=False)
             recording.run_recording("bench", r.run_id, res, diag, {"run": r.run_id})  # the blueprint cache
-            solver, rec, sizes = [], {o[0]: [] for o in options}, {}
-            for _ in range(3):
-                solver.append(best_of(lambda: squeal.simulate(p, law, s.solver_options(), initial=s.initial), 1)[0])
-                for name, series, cached in options:
-                    w, b = best_of(lambda: _record_option(r.run_id, res, diag, series, cached), 1)
-                    rec[name].append(w)
-                    sizes[name] = len(b)
-            w, rrd = best_of(lambda: recording.run_recording("bench", r.run_id, res, diag, {"run": r.run_id}), 3)
-            sol = min(solver)
+            fns = {"solver": lambda: squeal.simulate(p, law, s.solver_options(), initial=s.initial),
+                   "run_recording": lambda: recording.run_recording("bench", r.run_id, res, diag, {"run": r.run_id}),
+                   **{name: (lambda series=series, cached=cached: _record_option(r.run_id, res, diag, series, cached))
+                      for name, series, cached in options}}
+            wall, cpu, size = {k: [] for k in fns}, {k: [] for k in fns}, {}
+            for _ in range(rounds):
+                for k, fn in fns.items():
+                    w, c, b = _timed(fn)
+                    wall[k].append(w)
+                    cpu[k].append(c)
+                    if isinstance(b, bytes):
+                        size[k] = len(b)
+            sw, sc = min(wall["solver"]), min(cpu["solver"])
             v = np.c_[res.y[:, :4], res.derived]
             span = np.ptp(v, axis=0)
             f16 = np.max(np.abs(v.astype(np.float16).astype(float) - v), axis=0) / np.where(span > 0, span, np.inf)
             case.append({"x2_offset": s.initial.get("x2", 0.0), "events": len(res.events.t), "samples": len(res.t),
-                         "solver_s": sol, "recording_s": w, "recording_over_solver": w / sol,
-                         "rrd_bytes_per_sim_s": len(rrd) / t_end,
-                         "options": {name: {"recording_over_solver": min(ts) / sol, "rrd_bytes_per_sim_s": sizes[name] / t_end}
-                                     for name, ts in rec.items()},
+                         "solver_s": sw, "solver_cpu_s": sc,
+                         "recording_s": min(wall["run_recording"]), "recording_cpu_s": min(cpu["run_recording"]),
+                         "recording_over_solver": min(wall["run_recording"]) / sw,
+                         "recording_over_solver_cpu": min(cpu["run_recording"]) / sc,
+                         "rrd_bytes_per_sim_s": size["run_recording"] / t_end,
+                         "options": {name: {"recording_over_solver": min(wall[name]) / sw,
+                                            "recording_over_solver_cpu": min(cpu[name]) / sc,
+                                            "rrd_bytes_per_sim_s": size[name] / t_end} for name, *_ in options},
                          "float16_error_over_range": dict(zip(recording.SERIES_FIELDS, map(float, f16)))})
         out["cases"].append({"t_end_s": t_end, "runs": case})
-    last = out["cases"][0]["runs"]
-    out["recording_over_solver"] = float(np.median([x["recording_over_solver"] for x in last]))
-    out["rrd_bytes_per_sim_s"] = float(np.median([x["rrd_bytes_per_sim_s"] for x in last]))
+    first = out["cases"][0]["runs"]
+    out["recording_over_solver"] = float(np.median([x["recording_over_solver"] for x in first]))
+    out["rrd_bytes_per_sim_s"] = float(np.median([x["rrd_bytes_per_sim_s"] for x in first]))
     return out
 
 
@@ -587,21 +606,22 @@ def fmt_table(r: dict) -> str:
     if "recording" in r:
         rc = r["recording"]
         for case in rc["cases"]:
-            L += ["", f"| recording of a {case['t_end_s']} s Fig. 8 run at {rc['output_rate_hz'] / 1e3:.0f} kHz | events | solver | recording | recording / solver | .rrd per simulated s |",
+            L += ["", f"| recording of a {case['t_end_s']} s Fig. 8 run at {rc['output_rate_hz'] / 1e3:.0f} kHz | events | solver | recording, wall / CPU | recording / solver, wall / CPU | .rrd per simulated s |",
                   "|---|---|---|---|---|---|"]
             for x in case["runs"]:
                 L.append(f"| initial x2 offset {x['x2_offset']:.3g} m | {x['events']} | {1e3 * x['solver_s']:.1f} ms | "
-                         f"{1e3 * x['recording_s']:.1f} ms | {x['recording_over_solver']:.2f} | {x['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |")
+                         f"{1e3 * x['recording_s']:.1f} / {1e3 * x['recording_cpu_s']:.1f} ms | "
+                         f"{x['recording_over_solver']:.2f} / {x['recording_over_solver_cpu']:.2f} | {x['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |")
         L += ["", "| recording layout (the same runs, side by side) | " + " | ".join(
-            f"{c['t_end_s']} s runs: recording / solver, MB per simulated s" for c in rc["cases"]) + " |",
+            f"{c['t_end_s']} s runs: recording / solver in CPU time; MB per simulated s" for c in rc["cases"]) + " |",
               "|---|" + "---|" * len(rc["cases"])]
         for name in rc["options"]:
             cells = []
             for c in rc["cases"]:
                 o = [x["options"][name] for x in c["runs"]]
-                q = [x["recording_over_solver"] for x in o]
+                q = [x["recording_over_solver_cpu"] for x in o]
                 m = [x["rrd_bytes_per_sim_s"] / 1e6 for x in o]
-                cells.append(f"{min(q):.2f}-{max(q):.2f}, {min(m):.2f}-{max(m):.2f}")
+                cells.append(f"{min(q):.2f}-{max(q):.2f}; {min(m):.2f}-{max(m):.2f}")
             L.append(f"| {name} | " + " | ".join(cells) + " |")
         f16 = {}
         for x in (x for c in rc["cases"] for x in c["runs"]):
