@@ -650,7 +650,7 @@ def fmt_table(r: dict) -> str:
               f"| a one-run study end to end, solver compiled | {pp['one_run_study_s']:.1f} s |",
               f"| scheduling + logging + start-up per run (2 workers) | {dk['overhead_per_run_s']:.3f} s |",
               f"| recording overhead inside a task | {100 * lg['recording_overhead']:.1f} % |",
-              f"| .rrd size per simulated second | {lg['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |",
+              f"| .rrd size per simulated second (the benchmark study's 20 kHz) | {lg['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |",
               f"| Parquet write per 1000 transient rows | {1000 * lg['parquet_write_s_per_1000_rows']:.1f} ms |",
               f"| peak RSS of a worker-like process: after import / one 1-s run as a task (recording, Lyapunov) | {mem['import_rss_mib']:.0f} / {mem['one_run_task_peak_rss_mib']:.0f} MiB |"]
     return "\n".join(L)
