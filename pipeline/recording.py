@@ -41,8 +41,17 @@ PROPERTIES = "params"  # recording property with the run's parameters and run_id
 FIGURES = "figures"  # figures/<name>: the study's figures (pipeline/figures.py) as PNG images
 STUDY_LOG = "study"  # TextLog: the study's name and description
 
-COLORS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
-AXIS_COLOR = (160, 160, 160)
+
+
+def _rgba(r: int, g: int, b: int) -> int:
+    """An opaque colour packed as 0xRRGGBBAA: rerun converts a packed int at once, where a
+    tuple costs ~0.2 ms of numpy guessing per log call."""
+    return (r << 24) | (g << 16) | (b << 8) | 0xFF
+
+
+COLORS = [_rgba(31, 119, 180), _rgba(255, 127, 14), _rgba(44, 160, 44), _rgba(214, 39, 40), _rgba(148, 103, 189),
+          _rgba(140, 86, 75)]
+AXIS_COLOR = _rgba(160, 160, 160)
 
 
 def _stream(app_id: str, recording_id: str, blueprint) -> tuple[rr.RecordingStream, Any]:
@@ -233,8 +242,11 @@ def envelope(n: int, columns: int, y: np.ndarray) -> np.ndarray:
     k = -(-n // m)
     b = np.concatenate([y[:n], np.full(k * m - n, y[n - 1])]).reshape(k, m)
     base = np.arange(k) * m
-    i = np.concatenate([base, base + m - 1, base + np.argmin(b, axis=1), base + np.argmax(b, axis=1)])
-    return np.unique(np.minimum(i, n - 1))  # a NaN sample counts as an extreme, so gaps stay
+    i = np.stack([base, base + m - 1, base + np.argmin(b, axis=1), base + np.argmax(b, axis=1)], axis=1)
+    # a NaN sample counts as an extreme, so gaps stay; each bin's four sorted, the bins in
+    # order: sorted overall, so dropping repeats is np.unique without its sort
+    i = np.sort(np.minimum(i, n - 1), axis=1).ravel()
+    return i[np.r_[True, i[1:] != i[:-1]]]
 
 
 def _times(t_s) -> rr.TimeColumn:
