@@ -25,6 +25,8 @@ from rerun.chunk import ChunkStore, RrdReader
 import squeal
 
 # --- run recordings ---------------------------------------------------------------------
+# the layout of a run's recording is numbered by store.RECORDING_FORMAT: bump it when entity
+# paths or components here change
 TIMELINE = "time"
 SERIES = "series"  # one row per sample: SAMPLES with the fields SERIES_FIELDS
 SERIES_FIELDS = (*squeal.DOFS, *squeal.DERIVED_NAMES)  # x1, x2, x3 [m], theta [rad], d_r [m], v_r [m/s], F_c, F_f [N]

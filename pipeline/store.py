@@ -63,6 +63,10 @@ RUN_KEYED = {"cea": "run_id", "transient": "run_id", "events": "run_id", "onsets
 DEFAULT_ROOT = "results"  # the results root the command line, the paper table and the screenshots use
 RUNS_DIR = ".runs"
 CHECKSUMS = "checksums.json"
+# the layout of a run's recording (pipeline/recording.py): bump when its entity paths or
+# components change, so that a run store's older recordings are made again (their runs
+# recomputed) instead of mixing two layouts in one served study
+RECORDING_FORMAT = 2  # 2: the eight series in one entity `series` (1, unnumbered: `dof` and `contact`)
 STALE_TMP_S = 3600.0  # a temporary file this old in a shared folder belongs to a dead writer
 
 
@@ -323,14 +327,19 @@ class RunStore:
             ids.append(run_id)
             sizes.append(len(data))
         if ids:
-            self.add("recordings", pd.DataFrame({"run_id": ids, "sha256": digests, "bytes": sizes}))
+            self.add("recordings", pd.DataFrame({"run_id": ids, "sha256": digests, "bytes": sizes,
+                                                 "format": np.full(len(ids), RECORDING_FORMAT, dtype=np.int64)}))
 
     def good_recordings(self, run_ids: Iterable[str]) -> set[str]:
-        """Those of `run_ids` whose recording is present and has its recorded digest; a
-        damaged one is moved aside (and its run computed again)."""
+        """Those of `run_ids` whose recording is present, has its recorded digest and the
+        current layout (RECORDING_FORMAT; older ones are made again); a damaged one is moved
+        aside (and its run computed again)."""
         rec = self.read("recordings", ids=list(run_ids))
         if rec is None:
             return set()
+        if "format" not in rec:  # written before the layout had a number: format 1
+            return set()
+        rec = rec[rec["format"] == RECORDING_FORMAT]
         seen = self._verified_recordings()
         ok, changed = set(), False
         for r, sha, n in zip(rec["run_id"], rec["sha256"], rec["bytes"]):

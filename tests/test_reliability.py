@@ -101,6 +101,28 @@ def test_a_verified_recording_is_not_read_again_until_written_to(tmp_path, monke
     assert not f.exists()  # moved aside
 
 
+def test_a_recording_of_an_older_layout_is_made_again(tmp_path):
+    """A run store written before the recording layout changed (no `format` in its
+    recordings table, or an older number) has no usable recordings: their runs are computed
+    again rather than mixing two layouts in one served study."""
+    import pipeline.store as store_mod
+    st = RunStore(tmp_path)
+    data = os.urandom(3000)
+    st.recording_path("old").parent.mkdir(parents=True)
+    st.recording_path("old").write_bytes(data)
+    import hashlib
+    st.add("recordings", pd.DataFrame({"run_id": ["old"], "sha256": [hashlib.sha256(data).hexdigest()],
+                                       "bytes": [len(data)]}))  # the layout before numbering
+    assert st.good_recordings(["old"]) == set()
+    st.write_recording("new", os.urandom(3000))
+    assert st.good_recordings(["old", "new"]) == {"new"}
+    st.flush()  # merged: the old row without a format, the new one with it
+    assert st.good_recordings(["old", "new"]) == {"new"}
+    st.add("recordings", pd.DataFrame({"run_id": ["new"], "sha256": ["x"], "bytes": [1],
+                                       "format": [store_mod.RECORDING_FORMAT - 1]}))
+    assert st.good_recordings(["new"]) == set()
+
+
 def test_a_crash_between_a_table_and_its_checksum_loses_nothing(tmp_path, monkeypatch):
     """The new digest is on record before the rename: a kill after the checksum write and
     before the rename leaves the old table, still trusted."""
