@@ -26,7 +26,7 @@ UNITS = {**squeal.UNITS, "mu": "1", "mu_s": "1", "mu_k": "1", "gamma": "s/m",
          "t_end": "s", "output_rate": "Hz", "epsilon": "s/m", "lyapunov_max": "1/s",
          "lyapunov_stderr": "1/s", "chaos_01": "1",
          "dominant_frequency_hz": "Hz", "growth_rate": "1/s", "cea_max_real": "1/s",
-         "cea_frequency_hz": "Hz", "wall_s": "s", "solver_wall_s": "s", "t": "s", "value": "(unit of axis)",
+         "cea_frequency_hz": "Hz", "wall_s": "s", "solver_wall_s": "s", "t_stop_s": "s", "t": "s", "value": "(unit of axis)",
          "bracket_lo": "(unit of axis)", "bracket_hi": "(unit of axis)", "rtol": "1", "atol": "(unit of each state)",
          "transient_fraction": "1", "amplitude_ratio": "1", "poincare_x1": "m", "bytes": "B",
          # counts and indices
@@ -250,11 +250,12 @@ def _nan_row():
             "chaos_01": math.nan, "motion": "failed", "dominant_frequency_hz": math.nan,
             **{f"frequency_{d}_hz": math.nan for d in squeal.DOFS},
             **{f"rms_{d}": math.nan for d in squeal.DOFS}, **{f"peak_{d}": math.nan for d in squeal.DOFS},
-            "growth_rate": math.nan, "amplitude_ratio": math.nan, "steps": 0, "rejected": 0, "rhs_evals": 0}
+            "growth_rate": math.nan, "amplitude_ratio": math.nan, "steps": 0, "rejected": 0, "rhs_evals": 0,
+            "t_stop_s": math.nan}
 
 
 SPEC_COLUMNS = ("t_end", "output_rate", "rtol", "atol", "regularization", "epsilon", "max_steps", "max_events",
-                "transient_fraction", "lyapunov")
+                "transient_fraction", "lyapunov", "stop")
 
 
 def transient_row_base(run: TransientRun) -> dict[str, Any]:
@@ -307,7 +308,8 @@ def transient_task(study_name: str, run: TransientRun, want_recording: str | boo
         s = run.spec
         p = squeal.Params(**{k: run.model[k] for k in NAMES})
         law = _law(run.friction, run.model)
-        res = squeal.simulate(p, law, s.solver_options(), initial=s.initial)
+        res = squeal.simulate(p, law, s.solver_options(), initial=s.initial, stop=s.stop,
+                              transient_fraction=s.transient_fraction)
         diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=s.lyapunov)
         c = squeal.cea(p, law)
         k = int(np.argmax(c.real))
@@ -324,6 +326,7 @@ def transient_task(study_name: str, run: TransientRun, want_recording: str | boo
             "growth_rate": diag.growth_rate, "amplitude_ratio": diag.amplitude_ratio,
             "cea_max_real": float(c.real[k]), "cea_frequency_hz": float(c.frequency_hz[k]),
             "steps": res.steps, "rejected": res.rejected, "rhs_evals": res.rhs_evals, "solver_wall_s": res.wall_s,
+            "t_stop_s": res.t_stop,
         })
         if res.ok and math.isfinite(diag.window[0]):
             i0 = int(np.searchsorted(res.t, diag.window[0]))

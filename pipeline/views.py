@@ -67,6 +67,10 @@ def transient_table(plan: Plan, tr: pd.DataFrame | None, linked: set[str], store
     tr = tr.assign(_pos=_order(tr["run_id"], ids)).sort_values("_pos", kind="stable")
     point = {r.run_id: r.point for r in reversed(plan.runs)}
     tr = tr.drop(columns="_pos").reset_index(drop=True)
+    # rows computed before stop existed: every such run went to t_end unless it failed
+    tr["stop"] = tr["stop"].fillna("none") if "stop" in tr else "none"
+    ts = tr["t_stop_s"] if "t_stop_s" in tr else pd.Series(np.nan, index=tr.index)
+    tr["t_stop_s"] = ts.where(ts.notna() | (tr["status"] != "ok"), tr["t_end"]).astype(float)
     tr["point"] = tr["run_id"].map(point).astype(np.int64)
     if plan.study.sample:
         sample = {r.run_id: r.sample for r in reversed(plan.runs)}

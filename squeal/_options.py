@@ -18,6 +18,9 @@ from ._layout import STATE_NAMES, STATE_UNITS
 from ._params import ParameterError
 
 REGULARIZATIONS = ("tanh", "switch")
+# when a run ends: at t_end, or once its attractor is identified ("settled": the amplitude fell
+# 1000x, or the Poincare maxima repeat; see squeal._transient.settled)
+STOPS = ("none", "settled")
 MAX_SAMPLES = 50_000_000  # samples a run may keep (t_end * output_rate): ~5 GB of states
 
 
@@ -77,6 +80,7 @@ class TransientSpec(SolverOptions):
     transient_fraction: float = _opt(0.5, float, "1", "a fraction in [0, 1)", lambda v: 0 <= v < 1)
     lyapunov: bool = _opt(True, bool, "", "true or false", lambda v: True, sweepable=False)
     initial: Mapping[str, float] = field(default_factory=dict, metadata={"unit": "SI (per state)"})
+    stop: str = _opt("none", str, "", "one of " + ", ".join(repr(v) for v in STOPS), lambda v: v in STOPS)
 
     def __post_init__(self):
         super().__post_init__()
@@ -95,10 +99,13 @@ class TransientSpec(SolverOptions):
     def canonical(self) -> dict[str, Any]:
         """The run's identity: every setting that can change its result, in a fixed form.
         epsilon does not enter with regularization = "switch" (it has no effect there), nor do
-        zero offsets."""
+        zero offsets, nor stop at its default "none" (so the run_ids of runs from before the
+        field existed stay what they were)."""
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "initial"}
         if self.regularization == "switch":
             out.pop("epsilon")
+        if self.stop == "none":
+            out.pop("stop")
         out["initial"] = {k: v for k, v in self.initial.items() if v != 0.0}
         return out
 
