@@ -513,6 +513,46 @@ def bench_recording(quick: bool) -> dict:
     return out
 
 
+# 1 % of critical damping on each DOF of the Fig. 8 set (nominal stiffnesses; k2 at 2 k_c)
+DAMPED_FIG12 = {"c1": 40.0, "c2": 130.0, "c3": 180.0, "c_r": 0.25}
+
+
+def bench_early_stop(quick: bool) -> dict:
+    """stop = "settled" against "none" on the runs of the basin study
+    (studies/paper/beyond-basin-separation.toml, fewer samples and k2 values), as the study
+    has it (undamped) and with 1 % damping, each run as its task computes it (no recording),
+    in one process.  Both sides must give every run the same motion class and the same
+    separation and stick verdicts; the saving is the tasks' summed time."""
+    from pipeline import tasks
+    from pipeline.study import load_study, transient_runs
+    n, t_end, k2 = (2, 0.2, "[1e8]") if quick else (16, 0.5, "[2e7, 5e7, 1e8]")
+    study = ROOT / "studies" / "paper" / "beyond-basin-separation.toml"
+    out = {}
+    for label, damping in (("undamped", {}), ("damped_1pct", DAMPED_FIG12)):
+        sets = [f"sample.n={n}", f"transient.t_end={t_end}", f"sweep.k2={k2}"] + [f"model.{k}={v}" for k, v in damping.items()]
+        runs_of = {stop: transient_runs(load_study(study, sets + [f'transient.stop="{stop}"'])) for stop in ("none", "settled")}
+        for stop, runs in runs_of.items():  # warm: the first call of each path in the process loads code
+            tasks.transient_task("bench", runs[0], False)
+        rows = {"none": [], "settled": []}
+        for pair in zip(runs_of["none"], runs_of["settled"]):  # alternately, so both see the same load
+            for stop, r in zip(("none", "settled"), pair):
+                rows[stop].append(tasks.transient_task("bench", r, False)["row"])
+        a, b = rows["none"], rows["settled"]
+        verdict = lambda r: (r["status"], r["motion"], r["separation_fraction"] > 0, r["stick_fraction"] > 0)
+        agree = sum(verdict(x) == verdict(y) for x, y in zip(a, b))
+        stopped = [y for y in b if y["t_stop_s"] < y["t_end"]]
+        out[label] = {"runs": len(a), "t_end_s": t_end, "stopped": len(stopped),
+                      "stopped_motions": sorted({y["motion"] for y in stopped}),
+                      "simulated_share": sum(y["t_stop_s"] for y in b) / sum(x["t_end"] for x in a),
+                      "task_s_none": sum(x["wall_s"] for x in a), "task_s_settled": sum(y["wall_s"] for y in b),
+                      "solver_s_none": sum(x["solver_wall_s"] for x in a),
+                      "solver_s_settled": sum(y["solver_wall_s"] for y in b),
+                      "verdicts_agree": agree, "agree": agree == len(a)}
+        o = out[label]
+        o["task_saving"] = 1 - o["task_s_settled"] / o["task_s_none"]
+    return out
+
+
 def bench_client(quick: bool) -> dict:
     """The client's own cost per finished task (issue 10, target 6): a synthetic stream of
     real task results (one transient run of the Fig. 8 set with its recording, one CEA chunk of
@@ -629,6 +669,12 @@ def fmt_table(r: dict) -> str:
                 f16[k] = max(f16.get(k, 0.0), e)
         worst = ", ".join(f"{k} {e:.1g}" for k, e in sorted(f16.items(), key=lambda kv: -kv[1])[:4])
         L.append(f"| float16: largest rounding error over the series' range in these runs: {worst} |" + " |" * len(rc["cases"]))
+    if "early_stop" in r:
+        L += ["", "| stop = \"settled\" against \"none\", basin study's runs (task each, no recording) | runs | stopped early | simulated time | task time none / settled | saving | verdicts agree |",
+              "|---|---|---|---|---|---|---|"]
+        for k, c in r["early_stop"].items():
+            L.append(f"| {k.replace('_1pct', ', 1 % damping')} ({c['t_end_s']} s runs) | {c['runs']} | {c['stopped']} ({', '.join(c['stopped_motions']) or '-'}) | "
+                     f"{100 * c['simulated_share']:.0f} % | {c['task_s_none']:.1f} / {c['task_s_settled']:.1f} s | {100 * c['task_saving']:.0f} % | {c['verdicts_agree']} of {c['runs']} |")
     if "client" in r:
         c = r["client"]
         L += ["", "| client's own cost per finished task (synthetic stream, no Dask) | value | target |", "|---|---|---|",
@@ -664,7 +710,8 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     r = {"quick": a.quick, "machine": machine(), "transient": bench_transient(a.quick), "cea": bench_cea(a.quick),
          "recording": bench_recording(a.quick), "client": bench_client(a.quick),
-         "onset_curve": bench_onset_curve(a.quick), "orbits": bench_orbits(a.quick)}
+         "onset_curve": bench_onset_curve(a.quick), "orbits": bench_orbits(a.quick),
+         "early_stop": bench_early_stop(a.quick)}
     if not a.no_pipeline:
         r["pipeline"] = bench_pipeline(a.quick)
     r["total_s"] = time.perf_counter() - t0
@@ -680,6 +727,7 @@ def main(argv=None) -> int:
     bad += [f"cea {k}" for k, c in r["cea"].items() if not c["agree"]]
     bad += ["onset curve"] if not r["onset_curve"]["agree"] else []
     bad += ["orbits"] if not r["orbits"]["agree"] else []
+    bad += [f"early stop {k}" for k, c in r["early_stop"].items() if not c["agree"]]
     if bad:
         print("DISAGREE: " + ", ".join(bad), file=sys.stderr)
         return 1

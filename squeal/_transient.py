@@ -243,7 +243,7 @@ def _integrate_until_settled(p, law, o, model, y, contact, fstate, t_out, blowup
             t=t_out[:k_done], y=ys[:k_done], derived=ds[:k_done], contact=ms[:k_done, 0], fstate=ms[:k_done, 1],
             events=Events(*(np.concatenate([e[i] for e in evs]) for i in range(4))), status="ok", message="",
             steps=steps, rejected=rejected, rhs_evals=rhs, wall_s=0.0, x_eq=x_eq, y0=ys[0], final_state=y,
-            params=p, law=law, options=replace(o, t_end=t))
+            params=p, law=law, options=o)  # settled reads the regularisation, not t_end
         settled_as = settled(so_far, transient_fraction)
         if settled_as:
             break
