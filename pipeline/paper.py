@@ -284,6 +284,54 @@ def _cea_against_transient(*tables):
             "see transient.parquet: cea_max_real, growth_rate, cea_frequency_hz, frequency_x1_hz")
 
 
+def _basin(prob, tr):
+    """beyond-basin-separation: P(separation) against k2/k_c for random disturbances."""
+    kc = float(tr["k_c"].iloc[0])
+    sep = prob[prob["outcome"] == "separation"].assign(r=lambda d: (d["k2"] / kc).round(2)).sort_values("r")
+    r, p, lo, hi, n = (sep[c].to_numpy() for c in ("r", "probability", "ci_low", "ci_high", "n"))
+    # where it stops falling: the first point from which every later probability lies in its interval
+    flat = next(i for i in range(len(p)) if np.all((p[i:] >= lo[i]) & (p[i:] <= hi[i])))
+    falls = bool(np.all(p[1:flat + 1] <= p[:flat]))
+    at = lambda i: f"{p[i]:.3f} [{lo[i]:.3f}, {hi[i]:.3f}]"
+    says = (f"P(separation) [95 %], n = {int(n.min())} a point: k2/k_c = {r[0]:.1f}: {at(0)}, "
+            f"{r[len(r) // 3]:.1f}: {at(len(r) // 3)}, {r[flat]:.1f}: {at(flat)}, {r[-1]:.1f}: {at(-1)}; "
+            f"falls until k2/k_c = {r[flat]:.1f}, then within its interval ({p[flat:].min():.3f}..{p[flat:].max():.3f})")
+    ok = n.min() >= 200 and p[0] > 0.95 and falls and 1.6 <= r[flat] <= 2.4 and lo[-1] > 0
+    return says, (f"the paper's alpha (2.2) is where the probability stops falling, not where it reaches 0: "
+                  f"{p[-1]:.0%} of the disturbances still separate the stiffest pad" if ok else
+                  "differs: not a fall to a plateau near alpha with separation left at the stiff end")
+
+
+def _robustness(prob, on, nominal):
+    """beyond-robustness-cea: P(unstable) against mu under 5 % scatter, and the sampled onsets."""
+    un = prob[prob["outcome"] == "unstable"].sort_values("mu")
+    mu, p, n = un["mu"].to_numpy(), un["probability"].to_numpy(), un["n"].to_numpy()
+    mu_c = float(nominal["value"].iloc[0]) if nominal is not None and len(nominal) else 0.411
+    bound = float((-2 * on["e"] / on["h"]).max())  # e + mu h / 2 = 0: e and h are not scattered
+    v = on.loc[on["direction"] == "destabilising", "value"].to_numpy()
+    at = lambda m: f"{p[np.argmin(abs(mu - m))]:.3f}"
+    says = (f"P(unstable), n = {int(n.min())} a mu: 0 at every mu < {mu_c:.3f} (nominal onset), {at(0.42)} at 0.42, "
+            f"{at(0.5)} at 0.5, {at(0.8)} at 0.8; sampled onsets {v.min():.3f}..{v.max():.3f} (median {np.median(v):.3f}), "
+            f"{int((v < mu_c).sum())} of {len(v)} below the nominal onset, none below the moment-arm bound -2e/h = {bound:.3f}")
+    ok = (n.min() >= 200 and np.all(p[mu < mu_c] == 0) and np.all(np.diff(p) >= -0.02) and p[-1] > 0.9
+          and v.min() >= bound - 1e-9)
+    return says, ("agreed: the onset spreads upwards from the nominal one but never below the geometric bound" if ok
+                  else "differs: unstable below the nominal onset, or onsets below the moment-arm bound")
+
+
+def _sobol(sens):
+    """beyond-robustness-cea-sobol: Sobol' indices of the largest real part at mu = 0.5."""
+    s = sens[sens["output"] == "max_real"].sort_values("total", ascending=False)
+    says = ("total (first-order) index of the largest real part: "
+            + ", ".join(f"{a} {t:.2f} ({f:.2f})" for a, t, f in zip(s["parameter"], s["total"], s["first_order"]))
+            + f"; sums {s['first_order'].sum():.2f} / {s['total'].sum():.2f}, n = {int(s['n'].min())}")
+    top = set(s["parameter"].iloc[:2])
+    k1 = float(s.loc[s["parameter"] == "k1", "total"].iloc[0])
+    ok = top == {"k_r", "I"} and abs(k1) < 0.01 and s["first_order"].sum() < 1 < s["total"].sum()
+    return says, ("the pad's rotation (k_r, I) decides the growth rate, through interactions (first-order sum < 1 < "
+                  "total sum); k1 does not enter" if ok else "differs: k_r and I not the leading totals, or k1 matters")
+
+
 def _need(*pairs):
     """(study, table) pairs a check needs: it is left out when one is missing."""
     return tuple((s, t, True) for s, t in pairs)
@@ -340,6 +388,13 @@ CHECKS = (
         _need(("beyond-orbits-coulomb-mu", "orbits")) + _may(("beyond-orbits-coulomb-mu", "transient")), _orbits),
        ("beyond-orbits-stribeck-v0", "(beyond Fig. 14b: the stick-slip cycle against v0)",
         _need(("beyond-orbits-stribeck-v0", "orbits")) + _may(("beyond-orbits-stribeck-v0", "transient")), _orbits),
+       ("beyond-basin-separation", "(beyond Fig. 12: alpha as a probability over random pad and disc disturbances)",
+        _need(("beyond-basin-separation", "probability"), ("beyond-basin-separation", "transient")), _basin),
+       ("beyond-robustness-cea", "(beyond Fig. 4: the onset under 5 % scatter of stiffnesses and masses)",
+        _need(("beyond-robustness-cea", "probability"), ("beyond-robustness-cea", "onsets"))
+        + _may(("fig04-coulomb-mu", "onsets")), _robustness),
+       ("beyond-robustness-cea-sobol", "(beyond Fig. 4: which scatter drives the growth rate at mu = 0.5)",
+        _need(("beyond-robustness-cea-sobol", "sensitivity")), _sobol),
        ("CEA against transient (all transient studies)", "(beyond the paper)",
         _may(*((st, "transient") for st in _CEA_VS_TRANSIENT)), _cea_against_transient)])
 
@@ -363,7 +418,8 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
 PREFERRED = ("transient-maps", "stability-map", "root-locus", "transient-summary", "bifurcation", "time-history")
 PREFERRED_BY_STUDY = {"fig08-contact-loss": ("bifurcation",), "fig11-chaos": ("bifurcation",),
                       "beyond-bifurcation-v0": ("bifurcation",), "beyond-onset-curve-kr-mu": ("onset-curves",),
-                      "beyond-orbits-coulomb-mu": ("orbits",), "beyond-orbits-stribeck-v0": ("orbits",)}
+                      "beyond-orbits-coulomb-mu": ("orbits",), "beyond-orbits-stribeck-v0": ("orbits",),
+                      "beyond-basin-separation": ("probability",), "beyond-robustness-cea": ("probability",)}
 EXTRA = {"fig05a-coulomb-e": ("root-locus",), "fig08-contact-loss": ("transient-summary",)}  # Fig. 5 left; Fig. 9
 
 
