@@ -41,6 +41,12 @@ PROPERTIES = "params"  # recording property with the run's parameters and run_id
 
 # --- study recordings -------------------------------------------------------------------
 FIGURES = "figures"  # figures/<name>: the study's figures (pipeline/figures.py) as PNG images
+# sampled studies: probability/<outcome> (motion:<class> as probability/motion/<class>) holds
+# probability.parquet's rows along the first swept key as AnyValues (x, probability, ci_low,
+# ci_high, count, n; the key's name in the entity's `key`), PROBABILITY_PLOT draws them with
+# their 95 % interval as a band
+PROBABILITY = "probability"
+PROBABILITY_PLOT = "plots/probability"
 STUDY_LOG = "study"  # TextLog: the study's name and description
 
 
@@ -437,9 +443,53 @@ FIGURE_TITLES = {"root-locus": "Root loci", "stability-map": "Stability map",
                  "transient-maps": "Transient maps"}
 
 
-def study_blueprint(names: list[str]) -> rrb.Blueprint:
-    """One 2D view per figure, side by side, filling the viewer (panels collapsed)."""
+def probability_entity(outcome: str) -> str:
+    return f"{PROBABILITY}/" + outcome.replace(":", "/")
+
+
+def log_probability(rec, key: str, curves: dict[str, dict[str, np.ndarray]], xlog: bool = False) -> None:
+    """Each outcome's probability along the swept `key` as its own entity (the numbers), and
+    the plotted ones (the outcomes that are not motion classes) in one 2D plot: the
+    probability as a line with points, its 95 % interval as a band (outline and a bar at each
+    point), y from 0 to 1."""
+    for o, c in curves.items():
+        rec.log(probability_entity(o), rr.AnyValues(key=key, outcome=o, **{k: np.asarray(v) for k, v in c.items()}),
+                static=True)
+    shown = {o: c for o, c in curves.items() if not o.startswith("motion:")}
+    if not shown:
+        return
+    xs = [np.asarray(c["x"], float) for c in shown.values()]
+    if xlog:
+        xs = [np.log10(np.where(x > 0, x, np.nan)) for x in xs]
+    allx = np.concatenate([x[np.isfinite(x)] for x in xs])
+    x0, x1 = (float(allx.min()), float(allx.max())) if allx.size else (0.0, 1.0)
+    if x1 <= x0:
+        x0, x1 = x0 - 0.5 * (abs(x0) + 1), x1 + 0.5 * (abs(x1) + 1)
+    y0, y1 = -0.03, 1.03
+    X, Y = _canvas(x0, x1, y0, y1)
+    for k, ((o, c), x) in enumerate(zip(shown.items(), xs)):
+        color = COLORS[k % len(COLORS)]
+        p, lo, hi = (np.asarray(c[f], float) for f in ("probability", "ci_low", "ci_high"))
+        good = np.isfinite(x) & np.isfinite(p)
+        line = np.c_[X(x[good]), Y(p[good])]
+        outline = np.r_[np.c_[X(x[good]), Y(lo[good])], np.c_[X(x[good]), Y(hi[good])][::-1]]
+        bars = [np.array([[X(a), Y(b)], [X(a), Y(t)]]) for a, b, t in zip(x[good], lo[good], hi[good])]
+        path = f"{PROBABILITY_PLOT}/{o}"
+        rec.log(f"{path}/band", rr.LineStrips2D([np.r_[outline, outline[:1]]] + bars, colors=(*color, 110), radii=1.0),
+                static=True)
+        rec.log(f"{path}/probability", rr.LineStrips2D([line], colors=color, radii=1.5), static=True)
+        rec.log(f"{path}/points", rr.Points2D(line, colors=color, radii=3.0), static=True)
+        rec.log(f"{path}/label", rr.Points2D([[W + 20, 20 + 25 * k]], labels=f"P({o}), 95 % band", colors=color,
+                                             radii=3.0), static=True)
+    _axes(rec, PROBABILITY_PLOT, x0, x1, y0, y1, key, "probability over the samples [1]", xlog)
+
+
+def study_blueprint(names: list[str], probability: bool = False) -> rrb.Blueprint:
+    """One 2D view per figure, side by side, filling the viewer (panels collapsed); a sampled
+    study adds its probability plot."""
     views = [rrb.Spatial2DView(name=FIGURE_TITLES.get(n, n), origin=f"/{figure_path(n)}") for n in names]
+    if probability:
+        views.append(rrb.Spatial2DView(name="Probability (95 % band)", origin=f"/{PROBABILITY_PLOT}"))
     if not views:
         views = [rrb.TextLogView(name="Study", origin=f"/{STUDY_LOG}")]
     # everything is static: no time panel
@@ -447,14 +497,19 @@ def study_blueprint(names: list[str]) -> rrb.Blueprint:
                          rrb.TimePanel(state="hidden"), collapse_panels=True)
 
 
-def study_recording(study_name: str, figures: dict[str, bytes], description: str = "") -> bytes:
-    """The study's figures (name -> PNG bytes, in the order given) as images, one view each."""
+def study_recording(study_name: str, figures: dict[str, bytes], description: str = "",
+                    probability: tuple[str, dict[str, dict[str, np.ndarray]], bool] | None = None) -> bytes:
+    """The study's figures (name -> PNG bytes, in the order given) as images, one view each;
+    with `probability` (the swept key, outcome -> its curve, whether x is logarithmic) each
+    outcome's probability as its own entity and a plot of them (`log_probability`)."""
     names = list(figures)
-    rec, stream = _stream(study_name, f"{study_name}-study", study_blueprint(names))
+    rec, stream = _stream(study_name, f"{study_name}-study", study_blueprint(names, probability is not None))
     rec.send_recording_name(f"{study_name} (study)")
     rec.send_property(PROPERTIES, rr.AnyValues(study=study_name, figures=", ".join(names)))
     rec.log(STUDY_LOG, rr.TextLog(f"study {study_name}: {description}" if description else f"study {study_name}"),
             static=True)
     for name, png in figures.items():
         rec.log(figure_path(name), rr.EncodedImage(contents=png, media_type="image/png"), static=True)
+    if probability is not None:
+        log_probability(rec, *probability)
     return _finish(rec, stream)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from . import recording
@@ -34,8 +35,30 @@ def write_study_recording(study: Study, store: ResultStore, figures: list[Path] 
     pngs = [p for p in (figures if figures is not None else sorted(store.figures_dir.glob("*.png"))) if p.suffix == ".png"]
     order = {n: i for i, n in enumerate(NAMES)}
     pngs.sort(key=lambda p: order.get(p.stem, len(order)))
-    data = recording.study_recording(study.name, {p.stem: p.read_bytes() for p in pngs}, study.description)
+    data = recording.study_recording(study.name, {p.stem: p.read_bytes() for p in pngs}, study.description,
+                                     probability_curves(study, store.read("probability")))
     store.write_bytes(store.study_recording_path, data)
+
+
+def probability_curves(study: Study, pr: pd.DataFrame | None):
+    """(swept key, outcome -> {x, probability, ci_low, ci_high, count, n}, log x) from
+    probability.parquet along the first swept key that varies (the other swept keys at
+    their first value), or None (not sampled, or nothing swept)."""
+    if pr is None or pr.empty or not study.sample:
+        return None
+    cols = [c for c in swept_columns(study) if c in pr.columns]
+    keys = [c for c in cols if pr[c].nunique() > 1]
+    if not keys:
+        return None
+    key = keys[0]
+    for other in cols:
+        if other != key:
+            pr = pr[pr[other] == pr[other].iloc[0]]
+    curves = {}
+    for o, g in pr.sort_values(key, kind="stable").groupby("outcome", sort=False):
+        curves[o] = {"x": g[key].to_numpy(float), **{c: g[c].to_numpy() for c in ("probability", "ci_low", "ci_high", "count", "n")}}
+    x = pr[key].to_numpy(float)
+    return key, curves, bool(np.all(x > 0) and x.max() / x.min() > 100)
 
 
 def swept_columns(study) -> list[str]:

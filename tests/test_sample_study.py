@@ -372,3 +372,38 @@ def test_saltelli_study_gives_sobol_indices_of_the_growth_rate(ran):
     # the probabilities of a Saltelli study count its independent A and B blocks only
     prob = pd.read_parquet(ran / "ts-sal" / "probability.parquet")
     assert (prob["n"] == 128).all()
+
+
+def _read_static(rrd, contents):
+    """The static columns of `contents` in a recording, read back through a local server
+    (rerun-sdk 0.41: rr.server.Server and its dataset reader, index None for static data)."""
+    import rerun as rr
+    with rr.server.Server(host="127.0.0.1", datasets={"s": [str(rrd)]}) as srv:
+        client = srv.client()  # held: the reader's query runs inside the client
+        return client.get_dataset("s").filter_contents(contents).reader(index=None).to_pandas()
+
+
+@pytest.mark.parametrize("study,key,outcome", [("ts-tr", "k2", "separation"), ("ts-cea", "mu", "unstable")])
+def test_study_recording_holds_each_probability_with_its_interval(ran, study, key, outcome):
+    prob = pd.read_parquet(ran / study / "probability.parquet")
+    df = _read_static(ran / study / "study.rrd", ["/probability/**", "/plots/probability/**"])
+    assert len(df) == 1
+    row = df.iloc[0]
+    outcomes = prob["outcome"].unique()
+    for o in outcomes:  # every outcome is its own entity, with the table's numbers
+        ent = "/probability/" + o.replace(":", "/")
+        mine = prob[prob["outcome"] == o].sort_values(key)
+        assert row[f"{ent}:key"][0] == key and row[f"{ent}:outcome"][0] == o
+        np.testing.assert_array_equal(row[f"{ent}:x"], mine[key].to_numpy())
+        for c in ("probability", "ci_low", "ci_high", "count", "n"):
+            np.testing.assert_array_equal(row[f"{ent}:{c}"], mine[c].to_numpy(), err_msg=f"{ent} {c}")
+        lo, p, hi = (np.asarray(row[f"{ent}:{c}"]) for c in ("ci_low", "probability", "ci_high"))
+        assert np.all(lo <= p) and np.all(p <= hi)
+    # the plot: for each outcome that is not a motion class, a line through its points and a
+    # band of one outline and one bar per point
+    plotted = sorted({c.split("/")[3].split(":")[0] for c in df.columns if c.startswith("/plots/probability/")} - {"axes"})
+    assert plotted == sorted(o for o in outcomes if not o.startswith("motion:"))
+    n_pts = prob[prob["outcome"] == outcome][key].nunique()
+    band = row[f"/plots/probability/{outcome}/band:LineStrips2D:strips"]
+    assert len(band) == 1 + n_pts
+    assert len(row[f"/plots/probability/{outcome}/points:Points2D:positions"]) == n_pts
