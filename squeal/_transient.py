@@ -166,25 +166,24 @@ def settled(res: TransientResult, transient_fraction: float = 0.5) -> str:
       amplitude (every one of the k phases over the window), over at least SETTLE_PERIODS
       periods, and fall in at most 8 bins of 1 % of the amplitude (`diagnose`'s periodic rule).
     Chaotic, quasi-periodic and growing motion never settles: such a run goes to t_end."""
-    from ._diagnostics import DOFS, distinct_levels, envelope, poincare_maxima, state_scale, stuck
+    from ._diagnostics import distinct_levels, poincare_maxima, state_scale, stuck
     t = res.t
     n = len(t)
     if not res.ok or n < 64:
         return ""
     i0 = int(transient_fraction * (n - 1))
-    dev = res.y[:, :4] - res.x_eq[None, :]
     sc = state_scale(res)[:4]
-    norm = np.sqrt(np.sum((dev / sc) ** 2, axis=1))
-    _, env = envelope(t, norm)
-    m = max(len(env) // 10, 1)
-    a_start, a_end = float(np.max(env[:m])), float(np.max(env[-m:]))
-    t_window = float(t[i0])
-    quiet = not np.any(res.events.t >= t_window) and not np.any(stuck(res)[i0:])
-    if a_start > 0 and a_end <= SETTLE_DECAY * a_start and quiet:
+    # the envelope's first and last tenth as `diagnose` takes them (n // 40 samples a block,
+    # 4 blocks a tenth), computed on those samples only: the check runs after every segment
+    bs = n // 40
+    head, tail = res.y[:4 * bs, :4], res.y[36 * bs:40 * bs, :4]
+    amp = lambda y: float(np.max(np.sqrt(np.sum(((y - res.x_eq[None, :]) / sc) ** 2, axis=1))))
+    a_start, a_end = amp(head), amp(tail)
+    if a_start > 0 and a_end <= SETTLE_DECAY * a_start and not np.any(res.events.t >= float(t[i0])):
         from ._linear import cea
-        if not bool(np.any(cea(res.params, res.law).unstable)):
+        if not np.any(stuck(res)[i0:]) and not bool(np.any(cea(res.params, res.law).unstable)):
             return "equilibrium"
-    w = dev[i0:]
+    w = res.y[i0:, :4] - res.x_eq[None, :]
     rms = np.sqrt(np.mean(w ** 2, axis=0)) / sc
     j = int(np.argmax(rms))
     x = w[:, j]
