@@ -177,8 +177,8 @@ def settled(res: TransientResult, transient_fraction: float = 0.5) -> str:
     # 4 blocks a tenth), computed on those samples only: the check runs after every segment
     bs = n // 40
     head, tail = res.y[:4 * bs, :4], res.y[36 * bs:40 * bs, :4]
-    amp = lambda y: float(np.max(np.sqrt(np.sum(((y - res.x_eq[None, :]) / sc) ** 2, axis=1))))
-    a_start, a_end = amp(head), amp(tail)
+    peak_norm = lambda y: float(np.max(np.sqrt(np.sum(((y - res.x_eq[None, :]) / sc) ** 2, axis=1))))
+    a_start, a_end = peak_norm(head), peak_norm(tail)
     if a_start > 0 and a_end <= SETTLE_DECAY * a_start and not np.any(res.events.t >= float(t[i0])):
         from ._linear import cea
         if not np.any(stuck(res)[i0:]) and not bool(np.any(cea(res.params, res.law).unstable)):
