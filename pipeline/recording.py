@@ -475,7 +475,7 @@ def log_probability(rec, key: str, curves: dict[str, dict[str, np.ndarray]], xlo
         outline = np.r_[np.c_[X(x[good]), Y(lo[good])], np.c_[X(x[good]), Y(hi[good])][::-1]]
         bars = [np.array([[X(a), Y(b)], [X(a), Y(t)]]) for a, b, t in zip(x[good], lo[good], hi[good])]
         path = f"{PROBABILITY_PLOT}/{o}"
-        rec.log(f"{path}/band", rr.LineStrips2D([np.r_[outline, outline[:1]]] + bars, colors=(*color, 110), radii=1.0),
+        rec.log(f"{path}/band", rr.LineStrips2D([np.r_[outline, outline[:1]]] + bars, colors=(color & 0xFFFFFF00) | 110, radii=1.0),
                 static=True)
         rec.log(f"{path}/probability", rr.LineStrips2D([line], colors=color, radii=1.5), static=True)
         rec.log(f"{path}/points", rr.Points2D(line, colors=color, radii=3.0), static=True)

@@ -406,4 +406,7 @@ def test_study_recording_holds_each_probability_with_its_interval(ran, study, ke
     n_pts = prob[prob["outcome"] == outcome][key].nunique()
     band = row[f"/plots/probability/{outcome}/band:LineStrips2D:strips"]
     assert len(band) == 1 + n_pts
+    line_rgba = int(row[f"/plots/probability/{outcome}/probability:LineStrips2D:colors"][0])
+    band_rgba = int(row[f"/plots/probability/{outcome}/band:LineStrips2D:colors"][0])
+    assert band_rgba >> 8 == line_rgba >> 8 and band_rgba & 0xFF == 110 and line_rgba & 0xFF == 255  # the band: the line's colour, translucent
     assert len(row[f"/plots/probability/{outcome}/points:Points2D:positions"]) == n_pts
