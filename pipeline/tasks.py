@@ -4,6 +4,7 @@ for a failed run: the failure comes back as a row with its status and message.""
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import traceback
@@ -311,30 +312,7 @@ def transient_task(study_name: str, run: TransientRun, want_recording: str | boo
         res = squeal.simulate(p, law, s.solver_options(), initial=s.initial, stop=s.stop,
                               transient_fraction=s.transient_fraction)
         diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=s.lyapunov)
-        c = squeal.cea(p, law)
-        k = int(np.argmax(c.real))
-        row.update({
-            "status": res.status, "message": res.message,
-            "n_separations": diag.n_separations, "n_events": len(res.events.t),
-            "separation_fraction": diag.separation_fraction, "stick_fraction": diag.stick_fraction,
-            "lyapunov_max": diag.lyapunov_max, "lyapunov_stderr": diag.lyapunov_stderr,
-            "lyapunov_status": diag.lyapunov.status, "chaos_01": diag.chaos_01, "motion": diag.motion,
-            "dominant_frequency_hz": diag.dominant_frequency_hz,
-            **{f"frequency_{d}_hz": diag.dof_frequency_hz.get(d, math.nan) for d in squeal.DOFS},
-            **{f"rms_{d}": diag.rms.get(d, math.nan) for d in squeal.DOFS},
-            **{f"peak_{d}": diag.peak.get(d, math.nan) for d in squeal.DOFS},
-            "growth_rate": diag.growth_rate, "amplitude_ratio": diag.amplitude_ratio,
-            "cea_max_real": float(c.real[k]), "cea_frequency_hz": float(c.frequency_hz[k]),
-            "steps": res.steps, "rejected": res.rejected, "rhs_evals": res.rhs_evals, "solver_wall_s": res.wall_s,
-            "t_stop_s": res.t_stop,
-        })
-        if res.ok and math.isfinite(diag.window[0]):
-            i0 = int(np.searchsorted(res.t, diag.window[0]))
-            x = res.y[i0:, 0] - res.x_eq[0]
-            poincare = squeal.poincare_maxima(x)[1][-200:]
-        events = pd.DataFrame({"run_id": np.full(len(res.events.t), run.run_id, dtype=object),
-                               "index": np.arange(len(res.events.t), dtype=np.int64),
-                               "t": res.events.t, "kind": res.events.kind.astype(object)})
+        poincare, events = fill_transient_row(row, run, res, diag, point_cea(run.friction, run.model))
         if wants_recording(want_recording, row):
             props = {k: v for k, v in row.items() if isinstance(v, (int, float, str)) and k not in ("message", "run_id")}
             rrd = recording.run_recording(study_name, run.run_id, res, diag, props)
@@ -346,6 +324,51 @@ def transient_task(study_name: str, run: TransientRun, want_recording: str | boo
     row["poincare_x1"] = [float(v) for v in poincare]
     row["wall_s"] = time.perf_counter() - t0
     return {"row": row, "events": events, "rrd": rrd}
+
+
+@functools.lru_cache(maxsize=1024)
+def _cea_of_point(friction: str, model: tuple[tuple[str, float], ...]) -> tuple[float, float]:
+    q = dict(model)
+    c = squeal.cea(squeal.Params(**{k: q[k] for k in NAMES}), _law(friction, q))
+    k = int(np.argmax(c.real))
+    return float(c.real[k]), float(c.frequency_hz[k])
+
+
+def point_cea(friction: str, model: dict) -> tuple[float, float]:
+    """(largest real part, its frequency in Hz) of the CEA of a run's parameter point, cached
+    per point: the runs of a batch (a sweep of initial offsets, say) share their point, and
+    the CEA is a pure function of it."""
+    keys = NAMES + squeal.law_fields(friction)
+    return _cea_of_point(friction, tuple((k, float(model[k])) for k in keys))
+
+
+def fill_transient_row(row: dict[str, Any], run: TransientRun, res, diag, cea_point: tuple[float, float]):
+    """The result columns of a finished run into `row`; returns the Poincare maxima of x1 and
+    the events table."""
+    row.update({
+        "status": res.status, "message": res.message,
+        "n_separations": diag.n_separations, "n_events": len(res.events.t),
+        "separation_fraction": diag.separation_fraction, "stick_fraction": diag.stick_fraction,
+        "lyapunov_max": diag.lyapunov_max, "lyapunov_stderr": diag.lyapunov_stderr,
+        "lyapunov_status": diag.lyapunov.status, "chaos_01": diag.chaos_01, "motion": diag.motion,
+        "dominant_frequency_hz": diag.dominant_frequency_hz,
+        **{f"frequency_{d}_hz": diag.dof_frequency_hz.get(d, math.nan) for d in squeal.DOFS},
+        **{f"rms_{d}": diag.rms.get(d, math.nan) for d in squeal.DOFS},
+        **{f"peak_{d}": diag.peak.get(d, math.nan) for d in squeal.DOFS},
+        "growth_rate": diag.growth_rate, "amplitude_ratio": diag.amplitude_ratio,
+        "cea_max_real": cea_point[0], "cea_frequency_hz": cea_point[1],
+        "steps": res.steps, "rejected": res.rejected, "rhs_evals": res.rhs_evals, "solver_wall_s": res.wall_s,
+        "t_stop_s": res.t_stop,
+    })
+    poincare = np.zeros(0)
+    if res.ok and math.isfinite(diag.window[0]):
+        i0 = int(np.searchsorted(res.t, diag.window[0]))
+        x = res.y[i0:, 0] - res.x_eq[0]
+        poincare = squeal.poincare_maxima(x)[1][-200:]
+    events = pd.DataFrame({"run_id": np.full(len(res.events.t), run.run_id, dtype=object),
+                           "index": np.arange(len(res.events.t), dtype=np.int64),
+                           "t": res.events.t, "kind": res.events.kind.astype(object)})
+    return poincare, events
 
 
 def cea_task_for_store(*args) -> dict[str, Any]:
