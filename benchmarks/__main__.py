@@ -553,6 +553,75 @@ def bench_early_stop(quick: bool) -> dict:
     return out
 
 
+def bench_task_overhead(quick: bool) -> dict:
+    """What a transient task computes besides its solver (issue 10, target 1), side by side in
+    one process on the Fig. 8 set (0.5 s runs, the study's defaults otherwise): per run the
+    solver (the compiled integration, `solver_wall_s`), the diagnostics without the Lyapunov
+    exponent, the Lyapunov exponent, the CEA of the run's point as the task gets it (cached
+    per point: the first run of a point pays, the cache is cleared before each round) and the
+    row (columns, Poincare maxima, events table), each the median of `repeats` rounds; then
+    whole tasks with the Lyapunov exponent, without and with the recording (`wall_s /
+    solver_wall_s` of their own rows, the measure of the issue).  Ratios to the solver: the
+    median over the runs."""
+    import dataclasses
+    from pipeline import tasks
+    from pipeline.study import load_study, transient_runs
+    runs = transient_runs(load_study(ROOT / "studies" / "paper" / "fig08-contact-loss.toml"))
+    t_end = 0.05 if quick else 0.5
+    runs = [dataclasses.replace(r, spec=dataclasses.replace(r.spec, t_end=t_end)) for r in runs]
+    if quick:
+        runs = runs[3::4]
+    repeats = 1 if quick else 5
+    parts = ("solver", "diagnostics", "lyapunov", "cea", "row", "task", "task_recording")
+    times = {r.run_id: {k: [] for k in parts} for r in runs}
+    prepared = []
+    for r in runs:
+        s = r.spec
+        p = squeal.Params(**{k: r.model[k] for k in squeal.NAMES})
+        law = tasks._law(r.friction, r.model)
+        prepared.append((r, s, p, law))
+        squeal.simulate(p, law, s.solver_options(), initial=s.initial)  # compiled
+    tasks.transient_task("bench", runs[0], "all")
+    for _ in range(repeats):
+        tasks._cea_of_point.cache_clear()
+        for r, s, p, law in prepared:
+            tm = times[r.run_id]
+            res = squeal.simulate(p, law, s.solver_options(), initial=s.initial)
+            tm["solver"].append(res.wall_s)
+            t0 = time.perf_counter()
+            diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=False)
+            t1 = time.perf_counter()
+            ly = squeal.lyapunov_exponent(res, t_start=diag.window[0])
+            t2 = time.perf_counter()
+            c = tasks.point_cea(r.friction, r.model)
+            t3 = time.perf_counter()
+            diag = dataclasses.replace(diag, lyapunov=ly)
+            tasks.fill_transient_row(tasks.transient_row_base(r), r, res, diag, c)
+            t4 = time.perf_counter()
+            tm["diagnostics"].append(t1 - t0)
+            tm["lyapunov"].append(t2 - t1)
+            tm["cea"].append(t3 - t2)
+            tm["row"].append(t4 - t3)
+            for key, rec in (("task", "none"), ("task_recording", "all")):
+                row = tasks.transient_task("bench", r, rec)["row"]
+                tm[key].append(row["wall_s"] / row["solver_wall_s"])
+    rows = []
+    for r, s, *_ in prepared:
+        tm = times[r.run_id]
+        sol = float(np.median(tm["solver"]))
+        x = {"x2_offset": s.initial.get("x2", 0.0), "solver_s": sol}
+        for k in ("diagnostics", "lyapunov", "cea", "row"):
+            x[k + "_over_solver"] = float(np.median(tm[k])) / sol
+        x["diagnostics_cea_row_over_solver"] = x["diagnostics_over_solver"] + x["cea_over_solver"] + x["row_over_solver"]
+        x["task_over_solver"] = float(np.median(tm["task"]))
+        x["task_recording_over_solver"] = float(np.median(tm["task_recording"]))
+        rows.append(x)
+    keys = [k for k in rows[0] if k.endswith("_over_solver")]
+    return {"t_end_s": t_end, "repeats": repeats, "runs": rows, "solver_s": float(np.median([x["solver_s"] for x in rows])),
+            **{k: float(np.median([x[k] for x in rows])) for k in keys},
+            **{k + "_range": [float(min(x[k] for x in rows)), float(max(x[k] for x in rows))] for k in keys}}
+
+
 def bench_client(quick: bool) -> dict:
     """The client's own cost per finished task (issue 10, target 6): a synthetic stream of
     real task results (one transient run of the Fig. 8 set with its recording, one CEA chunk of
@@ -616,21 +685,23 @@ def bench_client(quick: bool) -> dict:
 def fmt_table(r: dict) -> str:
     L = [f"machine: {r['machine']['cpu']}, {r['machine']['cores']} cores, Python {r['machine']['python']}, "
          f"numba {r['machine']['numba']}, numpy {r['machine']['numpy']} ({r['machine']['date']})", ""]
-    L.append("| transient case | solver | s per simulated s | us per step | ratio (peer / ours) |")
-    L.append("|---|---|---|---|---|")
-    for name, c in r["transient"].items():
-        m = c["mine"]
-        L.append(f"| {name} | squeal DP5 + events ({m['steps']} steps, {m['events']} events) | {m['s_per_sim_s']:.4f} | {m['us_per_step']:.3f} | 1 |")
-        for k, v in c["peers"].items():
-            if "skipped" in v:
-                L.append(f"| {name} | {k} | skipped: {v['skipped']} | | |")
-            else:
-                L.append(f"| {name} | {k}{' (no events)' if 'cyrk' in k else ' (events)'} | {v['s_per_sim_s']:.4f} | | {v['ratio_to_mine']:.1f} |")
-        b = c["bound"]
-        L.append(f"| {name} | evaluation bound: {b['evals_per_step']:.2f} evals/step x {b['rhs_eval_ns']:.1f} ns | {b['bound_s'] / c['t_end_s']:.4f} | | ours / bound = {b['solver_over_bound']:.2f} |")
-    L += ["", "| CEA | batched points/s | per-point eigvals loop points/s | speed-up | same answer |", "|---|---|---|---|---|"]
-    for name, c in r["cea"].items():
-        L.append(f"| {name} | {c['batched_points_per_s']:.3g} | {c['loop_points_per_s']:.3g} | {c['speedup_over_loop']:.1f} | {c['agree']} |")
+    if "transient" in r:
+        L.append("| transient case | solver | s per simulated s | us per step | ratio (peer / ours) |")
+        L.append("|---|---|---|---|---|")
+        for name, c in r["transient"].items():
+            m = c["mine"]
+            L.append(f"| {name} | squeal DP5 + events ({m['steps']} steps, {m['events']} events) | {m['s_per_sim_s']:.4f} | {m['us_per_step']:.3f} | 1 |")
+            for k, v in c["peers"].items():
+                if "skipped" in v:
+                    L.append(f"| {name} | {k} | skipped: {v['skipped']} | | |")
+                else:
+                    L.append(f"| {name} | {k}{' (no events)' if 'cyrk' in k else ' (events)'} | {v['s_per_sim_s']:.4f} | | {v['ratio_to_mine']:.1f} |")
+            b = c["bound"]
+            L.append(f"| {name} | evaluation bound: {b['evals_per_step']:.2f} evals/step x {b['rhs_eval_ns']:.1f} ns | {b['bound_s'] / c['t_end_s']:.4f} | | ours / bound = {b['solver_over_bound']:.2f} |")
+    if "cea" in r:
+        L += ["", "| CEA | batched points/s | per-point eigvals loop points/s | speed-up | same answer |", "|---|---|---|---|---|"]
+        for name, c in r["cea"].items():
+            L.append(f"| {name} | {c['batched_points_per_s']:.3g} | {c['loop_points_per_s']:.3g} | {c['speedup_over_loop']:.1f} | {c['agree']} |")
     if "onset_curve" in r:
         oc = r["onset_curve"]
         L += ["", "| onset curve (Fig. 5d plane, k_r x mu) | points | wall | max residual | max deviation from the root finder (mu) | agree |",
@@ -675,6 +746,19 @@ def fmt_table(r: dict) -> str:
         for k, c in r["early_stop"].items():
             L.append(f"| {k.replace('_1pct', ', 1 % damping')} ({c['t_end_s']} s runs) | {c['runs']} | {c['stopped']} ({', '.join(c['stopped_motions']) or '-'}) | "
                      f"{100 * c['simulated_share']:.0f} % | {c['task_s_none']:.1f} / {c['task_s_settled']:.1f} s | {100 * c['task_saving']:.0f} % | {c['verdicts_agree']} of {c['runs']} |")
+    if "task_overhead" in r:
+        to = r["task_overhead"]
+        rg = lambda k: f"{to[k]:.3f} ({to[k + '_range'][0]:.3f}-{to[k + '_range'][1]:.3f})"
+        L += ["", f"| a task on the Fig. 8 set ({len(to['runs'])} runs of {to['t_end_s']} s, solver median "
+              f"{1e3 * to['solver_s']:.1f} ms; median of {to['repeats']}) | / solver: median (range over the runs) | target |",
+              "|---|---|---|",
+              f"| diagnostics without the Lyapunov exponent | {rg('diagnostics_over_solver')} | |",
+              f"| CEA of the run's point (cached per point) | {rg('cea_over_solver')} | |",
+              f"| the row (columns, Poincare maxima, events) | {rg('row_over_solver')} | |",
+              f"| diagnostics + CEA + row | {rg('diagnostics_cea_row_over_solver')} | 0.15 |",
+              f"| largest Lyapunov exponent | {rg('lyapunov_over_solver')} | 1.1 |",
+              f"| whole task with the Lyapunov exponent, no recording (`wall_s / solver_wall_s`) | {rg('task_over_solver')} | |",
+              f"| whole task with the Lyapunov exponent and recording | {rg('task_recording_over_solver')} | 2.5 |"]
     if "client" in r:
         c = r["client"]
         L += ["", "| client's own cost per finished task (synthetic stream, no Dask) | value | target |", "|---|---|---|",
@@ -702,16 +786,23 @@ def fmt_table(r: dict) -> str:
     return "\n".join(L)
 
 
+SECTIONS = {"transient": bench_transient, "cea": bench_cea, "recording": bench_recording,
+            "task_overhead": bench_task_overhead, "client": bench_client, "onset_curve": bench_onset_curve,
+            "orbits": bench_orbits, "early_stop": bench_early_stop, "pipeline": bench_pipeline}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks")
     ap.add_argument("--quick", action="store_true", help="tiny sizes: checks that every case still runs")
     ap.add_argument("--no-pipeline", action="store_true", help="skip the cases that go through `pipeline run`")
+    ap.add_argument("--only", choices=sorted(SECTIONS), help="one section; prints its table, writes no file")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
-    r = {"quick": a.quick, "machine": machine(), "transient": bench_transient(a.quick), "cea": bench_cea(a.quick),
-         "recording": bench_recording(a.quick), "client": bench_client(a.quick),
-         "onset_curve": bench_onset_curve(a.quick), "orbits": bench_orbits(a.quick),
-         "early_stop": bench_early_stop(a.quick)}
+    if a.only:
+        r = {"quick": a.quick, "machine": machine(), a.only: SECTIONS[a.only](a.quick)}
+        print(fmt_table(r))
+        return 0
+    r = {"quick": a.quick, "machine": machine(), **{k: f(a.quick) for k, f in SECTIONS.items() if k != "pipeline"}}
     if not a.no_pipeline:
         r["pipeline"] = bench_pipeline(a.quick)
     r["total_s"] = time.perf_counter() - t0
