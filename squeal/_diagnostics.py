@@ -3,6 +3,7 @@ motion class."""
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -29,6 +30,14 @@ class Spectrum:
         return dominant_frequency(self.frequency_hz, self.amplitude)
 
 
+@functools.lru_cache(maxsize=8)
+def _hann(n: int) -> tuple[np.ndarray, float]:
+    """The Hann window of n points and its sum (a run's nine spectra share one length)."""
+    w = np.hanning(n)
+    w.flags.writeable = False
+    return w, float(w.sum())
+
+
 def spectrum(x: np.ndarray, fs: float) -> Spectrum:
     """Amplitude spectrum of x (mean removed) with a Hann window; a pure sine of amplitude A
     at a bin frequency shows as A."""
@@ -36,9 +45,9 @@ def spectrum(x: np.ndarray, fs: float) -> Spectrum:
     n = len(x)
     if n < 4:
         return Spectrum(np.zeros(0), np.zeros(0), math.nan)
-    w = np.hanning(n)
+    w, w_sum = _hann(n)
     X = np.fft.rfft((x - x.mean()) * w)
-    amp = 2.0 * np.abs(X) / w.sum()
+    amp = 2.0 * np.abs(X) / w_sum
     amp[0] /= 2.0
     return Spectrum(np.fft.rfftfreq(n, 1.0 / fs), amp, fs / n)
 
@@ -226,6 +235,9 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
 # ---------------------------------------------------------------------------------------
 # 0-1 test for chaos (Gottwald and Melbourne), correlation method
 # ---------------------------------------------------------------------------------------
+CHAOS_ROWS = 10  # frequencies c of the 0-1 test per batch of FFTs
+
+
 def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None = None) -> float:
     """K of the 0-1 test for chaos of the sampled observable x: near 1 for chaotic, near 0
     for regular (periodic or quasi-periodic) dynamics.
@@ -256,12 +268,18 @@ def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None 
         n_cut = N // 10
     c = np.random.default_rng(seed).uniform(math.pi / 5, 4 * math.pi / 5, n_c)
     j = np.arange(1, N + 1)
-    z = np.cumsum(x[None, :] * np.exp(1j * c[:, None] * j[None, :]), axis=1)  # p + i q, (n_c, N)
-    a = np.abs(z) ** 2
-    ca = np.concatenate([np.zeros((n_c, 1)), np.cumsum(a, axis=1)], axis=1)
     L = 1 << int(math.ceil(math.log2(2 * N)))
-    Z = np.fft.fft(z, L, axis=1)
-    r = np.fft.ifft(np.abs(Z) ** 2, axis=1)[:, 1:n_cut + 1].real  # sum_k Re(conj(z_k) z_{k+n})
+    ca = np.empty((n_c, N + 1))  # cumulative sums of |z|^2, from 0
+    ca[:, 0] = 0.0
+    r = np.empty((n_c, n_cut))  # sum_k Re(conj(z_k) z_{k+n}), n = 1 .. n_cut
+    # CHAOS_ROWS frequencies at a time: the FFTs' arrays stay in the cache (all 100 at once
+    # are 13 MB each); every row is computed as it was all at once, bit for bit
+    for r0 in range(0, n_c, CHAOS_ROWS):
+        cc = c[r0:r0 + CHAOS_ROWS]
+        z = np.cumsum(x[None, :] * np.exp(1j * cc[:, None] * j[None, :]), axis=1)  # p + i q
+        np.cumsum(np.abs(z) ** 2, axis=1, out=ca[r0:r0 + CHAOS_ROWS, 1:])
+        Z = np.fft.fft(z, L, axis=1)
+        r[r0:r0 + CHAOS_ROWS] = np.fft.ifft(np.abs(Z) ** 2, axis=1)[:, 1:n_cut + 1].real
     n = np.arange(1, n_cut + 1)
     # M(n) = (1/(N-n)) sum_{k=0}^{N-n-1} |z_{k+n} - z_k|^2
     M = ((ca[:, N][:, None] - ca[:, n]) + ca[:, N - n] - 2 * r) / (N - n)[None, :]
