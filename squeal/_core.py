@@ -614,3 +614,176 @@ def integrate(y0, contact, fstate, t0, t1, model, control, t_out):
 
     return Integration(status, t, y, contact, fstate, h, n_acc, n_rej, n_rhs, ys[:k_out], ds[:k_out], ms[:k_out],
                        ev_t[:n_ev].copy(), ev_k[:n_ev].copy(), ev_c[:n_ev].copy(), ev_f[:n_ev].copy())
+
+
+# ---------------------------------------------------------------------------------------
+# the Benettin pair: a reference and a perturbed trajectory in one call
+# ---------------------------------------------------------------------------------------
+#: what `benettin_pair` returns: status (a solver status, or DEGENERATE), on which trajectory
+#: a failure happened (0 reference, 1 perturbed, 2 both: a shared step), the renormalisations
+#: done, log(d_i / d0) of each, the last separation d, the steps and the time reached
+Pair = namedtuple("Pair", "status which n log_stretch separation steps rejected t")
+DEGENERATE = -1  # the separation became zero or non-finite
+
+
+@njit(cache=True)
+def restart(y, p, law, lp, reg, eps, contact, fstate, ks, g_old, gs):
+    """Entering a mode at y: f(y) into ks[0], the expected signs and the event values.  The
+    pair does not track the reversals of the tanh model (recorded only, they switch nothing)."""
+    set_expected(y, p, reg, contact, fstate, gs)
+    if reg == TANH:
+        gs[1] = 0.0
+    rhs(y, p, law, lp, reg, eps, contact, fstate, ks, 0)
+    event_values(y, p, law, lp, reg, eps, contact, fstate, g_old)
+
+
+@njit(cache=True)
+def benettin_pair(y0, contact, fstate, t_renorm, model, control, scale, d0, u):
+    """The Benettin pair of the largest Lyapunov exponent in one call: the reference
+    trajectory from (y0, contact, fstate) at t_renorm[0] and a perturbed one started at
+    y0 + d0 scale u (on the stick manifold if the reference sticks), integrated together
+    with one step-size sequence (the step is accepted when both errors are within the
+    tolerances) and each with its own modes and events: a step is cut at the first event of
+    either.  At each t_renorm[i] (i >= 1) the separation d = |(y_b - y_a) / scale| is taken,
+    log(d / d0) recorded, and the perturbed state put back at distance d0 along the
+    separation, in the reference's modes.  Returns a `Pair`.
+
+    One step sequence for both makes the integration error of their difference that of the
+    linearised flow along the reference (the Runge-Kutta map of a difference is the map of
+    the variational equation to first order), not the difference of two independent errors
+    of size rtol |y| that would swamp a separation d0 |y|; so the pair needs no tolerances
+    beyond the run's own.  `control.max_steps` bounds the pair's steps in all, max_events the
+    events of either trajectory per renormalisation interval.
+
+    The two states are stepped one after the other (two `dp_step`s), not stage by stage: an
+    interleaved step (both right-hand sides of a stage together, for the processor to
+    overlap) kept numba's reference counts (atomic) around every stage's right-hand side in the
+    compiled loop, and ran about 3x slower than this (the module docstring's speed rule; 116
+    against 36 ms on a Fig. 8 window, measured at different loads)."""
+    p, law, lp, reg, eps = with_derived(model.p), model.law, model.lp, model.reg, model.eps
+    rtol, atol, max_steps, max_events, blowup = (control.rtol, control.atol, control.max_steps, control.max_events,
+                                                 control.blowup)
+    n_seg = t_renorm.shape[0] - 1
+    log_d = np.empty(max(n_seg, 0))
+    ya, yb = y0.copy(), np.empty(N_STATE)
+    for i in range(N_STATE):
+        yb[i] = y0[i] + d0 * scale[i] * u[i]
+    ca, fa, cb, fb = contact, fstate, contact, fstate
+    if reg == SWITCH and fstate == 0:
+        onto_stick(yb, p)
+    na, nb, ta, tb = np.empty(N_STATE), np.empty(N_STATE), np.empty(N_STATE), np.empty(N_STATE)
+    ksa, ksb, Qa, Qb = np.empty((7, N_STATE)), np.empty((7, N_STATE)), np.empty((N_STATE, 4)), np.empty((N_STATE, 4))
+    goa, gna, gsa, tha = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    gob, gnb, gsb, thb = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    g_c = np.empty(4)
+    restart(ya, p, law, lp, reg, eps, ca, fa, ksa, goa, gsa)
+    restart(yb, p, law, lp, reg, eps, cb, fb, ksb, gob, gsb)
+    t = t_renorm[0]
+    if control.h_init > 0:
+        h = control.h_init
+    else:
+        h = select_initial_step(ya, ksa, p, law, lp, reg, eps, ca, fa, t_renorm[n_seg] - t, rtol, atol)
+    n_acc, n_rej = 0, 0
+    step_rejected = False
+    d = d0
+    for s in range(n_seg):
+        t1 = t_renorm[s + 1]
+        ev_a, ev_b = 0, 0
+        while t < t1:
+            if n_acc + n_rej >= max_steps:
+                return Pair(MAX_STEPS, 2, s, log_d[:s], d, n_acc, n_rej, t)
+            if step_underflow(h, t):
+                return Pair(STEP_UNDERFLOW, 2, s, log_d[:s], d, n_acc, n_rej, t)
+            if t + h > t1:
+                h = t1 - t
+            dp_step(ya, h, p, law, lp, reg, eps, ca, fa, ksa, ta, na)
+            dp_step(yb, h, p, law, lp, reg, eps, cb, fb, ksb, tb, nb)
+            err = max(err_norm(ya, na, ksa, h, rtol, atol), err_norm(yb, nb, ksb, h, rtol, atol))
+            if not (err <= 1.0):
+                h *= reject_factor(err)
+                n_rej += 1
+                step_rejected = True
+                continue
+            n_acc += 1
+            fac = accept_factor(err, step_rejected)
+            step_rejected = False
+
+            event_values(na, p, law, lp, reg, eps, ca, fa, gna)
+            event_values(nb, p, law, lp, reg, eps, cb, fb, gnb)
+            cross_a, cross_b = False, False
+            for k in range(4):
+                if gsa[k] != 0.0 and gna[k] * gsa[k] < 0.0:
+                    cross_a = True
+                if gsb[k] != 0.0 and gnb[k] * gsb[k] < 0.0:
+                    cross_b = True
+            if not (cross_a or cross_b):
+                t = t + h
+                for i in range(N_STATE):
+                    ya[i] = na[i]
+                    yb[i] = nb[i]
+                    ksa[0, i] = ksa[6, i]
+                    ksb[0, i] = ksb[6, i]
+                for k in range(4):
+                    goa[k] = gna[k]
+                    gob[k] = gnb[k]
+            else:
+                best_a, best_b = -1, -1
+                th_a, th_b = 2.0, 2.0
+                if cross_a:
+                    dense_coeffs(ksa, Qa)
+                    best_a = locate_events(ya, h, t, Qa, p, law, lp, reg, eps, ca, fa, goa, gna, gsa, tha, ta, g_c)
+                    th_a = tha[best_a]
+                if cross_b:
+                    dense_coeffs(ksb, Qb)
+                    best_b = locate_events(yb, h, t, Qb, p, law, lp, reg, eps, cb, fb, gob, gnb, gsb, thb, tb, g_c)
+                    th_b = thb[best_b]
+                th = min(th_a, th_b)
+                t_b = t + h if th >= 1.0 else t + th * h
+                # both states at the first event from a fresh step of the cut length (as `integrate`)
+                if t_b > t:
+                    dp_step(ya, t_b - t, p, law, lp, reg, eps, ca, fa, ksa, ta, na)
+                    dp_step(yb, t_b - t, p, law, lp, reg, eps, cb, fb, ksb, tb, nb)
+                    for i in range(N_STATE):
+                        ya[i] = na[i]
+                        yb[i] = nb[i]
+                t = t_b
+                if th_a == th:
+                    ev_a += 1
+                    ca, fa, _ = apply_event(best_a, ya, p, law, lp, ca, fa)
+                if th_b == th:
+                    ev_b += 1
+                    cb, fb, _ = apply_event(best_b, yb, p, law, lp, cb, fb)
+                if ev_a > max_events or ev_b > max_events:
+                    return Pair(TOO_MANY_EVENTS, 0 if ev_a > max_events else 1, s, log_d[:s], d, n_acc, n_rej, t)
+                restart(ya, p, law, lp, reg, eps, ca, fa, ksa, goa, gsa)
+                restart(yb, p, law, lp, reg, eps, cb, fb, ksb, gob, gsb)
+            bad_a, bad_b = False, False  # the blow-up guard of `integrate`, on each
+            for i in range(N_STATE):
+                if not math.isfinite(ya[i]):
+                    bad_a = True
+                if not math.isfinite(yb[i]):
+                    bad_b = True
+            for i in range(4):
+                if abs(ya[i]) > blowup:
+                    bad_a = True
+                if abs(yb[i]) > blowup:
+                    bad_b = True
+            if bad_a or bad_b:
+                return Pair(DIVERGED, 0 if bad_a else 1, s, log_d[:s], d, n_acc, n_rej, t)
+            h *= fac
+        # renormalise: the perturbed state back at d0 along the separation, in the reference's modes
+        d2 = 0.0
+        for i in range(N_STATE):
+            dv = (yb[i] - ya[i]) / scale[i]
+            d2 += dv * dv
+        d = math.sqrt(d2)
+        if not (d > 0.0 and math.isfinite(d)):
+            return Pair(DEGENERATE, 1, s, log_d[:s], d, n_acc, n_rej, t)
+        log_d[s] = math.log(d / d0)
+        for i in range(N_STATE):
+            yb[i] = ya[i] + (yb[i] - ya[i]) / scale[i] * (d0 / d) * scale[i]
+        cb, fb = ca, fa
+        if reg == SWITCH and fa == 0:
+            onto_stick(yb, p)
+        restart(yb, p, law, lp, reg, eps, cb, fb, ksb, gob, gsb)
+    return Pair(OK, 0, n_seg, log_d, d, n_acc, n_rej, t)

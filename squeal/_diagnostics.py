@@ -72,10 +72,13 @@ def dominant_frequency(f: np.ndarray, amp: np.ndarray) -> float:
 # every value `diagnose` gives `motion`, in the order figures and tables list them
 MOTIONS = ("equilibrium", "periodic", "quasi-periodic", "chaotic", "growing", "diverged", "failed")
 LYAPUNOV_BLOCKS = 8  # independent sub-windows for the standard error
-# tolerances of the re-integration, at most: two trajectories ~1e-10 m apart need an
-# integration error well below that (at rtol 1e-8 the linear runs of the Fig. 11 set drifted
-# by 0.5-1.5 1/s, at 1e-10 they read 0.0 +- 0.3 1/s)
-LYAPUNOV_RTOL, LYAPUNOV_ATOL = 1e-10, 1e-14
+# tolerances of the re-integration, at most (the defaults of a run).  The pair shares one
+# step sequence (`_core.benettin_pair`), so the integration error of the difference of two
+# trajectories ~1e-11 m apart is that of the linearised flow, relative to the difference, not
+# rtol |y|: at rtol 1e-8 the linear runs of the Fig. 11 set read 0.0 +- 0.3 1/s.  (Integrated
+# separately, each with its own steps, the two needed rtol 1e-10: at 1e-8 those runs drifted
+# by 0.5-1.5 1/s.)
+LYAPUNOV_RTOL, LYAPUNOV_ATOL = 1e-8, 1e-12
 
 
 @dataclass(frozen=True)
@@ -185,9 +188,11 @@ def state_scale(res: TransientResult) -> np.ndarray:
 def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_renorm: float | None = None,
                       d0: float = 1e-6) -> Lyapunov:
     """Largest Lyapunov exponent of the brake model over [t_start, t_end] of a run, from the
-    run's own state at t_start (re-integrated with the run's solver settings, tolerances at
-    most LYAPUNOV_RTOL, LYAPUNOV_ATOL), with its standard error.  A failed re-integration is
-    a status, not an exception."""
+    run's own state at t_start, with its standard error: the Benettin pair (`benettin`'s
+    method: a perturbed trajectory d0 away, in scaled coordinates, renormalised every t_renorm)
+    integrated in one compiled call (`_core.benettin_pair`) with the run's solver settings,
+    tolerances at most LYAPUNOV_RTOL, LYAPUNOV_ATOL.  A failed re-integration is a status, not
+    an exception."""
     if not res.ok:
         return Lyapunov(status="run_failed", message=f"the run ended with status {res.status}")
     o = res.options
@@ -202,34 +207,43 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
     pa = p.as_array()
     lp = law.core_coeffs()
     reg = _core.TANH if o.regularization == "tanh" else _core.SWITCH
-    empty = np.empty(0)
     blowup = 1e4 * float(p.l0)
     rtol, atol = min(float(o.rtol), LYAPUNOV_RTOL), min(float(o.atol), LYAPUNOV_ATOL)
 
     # the state at t_start, with its modes
     k = int(np.searchsorted(res.t, t_start))
     y_s = res.y[k].copy()
-    state0 = (y_s, int(res.contact[k]), int(res.fstate[k]), -1.0)
     t_start = float(res.t[k])
-
-    def flow(s, ta, tb):
-        y, c, f, h = s
-        # a segment is short: 1e5 events are ample (the event buffer is allocated per call)
-        r = _core.integrate(y, c, f, ta, tb, _core.Model(pa, law.law_id, lp, reg, float(o.epsilon)),
-                            _core.Control(rtol, atol, h, int(o.max_steps), min(int(o.max_events), 100_000), blowup), empty)
-        if r.status != _core.OK:
-            return _core.STATUS_NAMES[r.status]
-        return (r.y.copy(), int(r.contact), int(r.fstate), float(r.h))
-
-    def with_vec(s, v):
-        y, c, f, h = s
-        v = v.copy()
-        if f == 0 and reg == _core.SWITCH:  # stay on the stick manifold v_r = 0
-            _core.onto_stick(v, pa)
-        return (v, c, f, h)
-
-    return benettin(flow, lambda s: s[0], with_vec, state0, t_start, float(res.t[-1]), t_renorm,
-                    d0, state_scale(res))
+    t_end = float(res.t[-1])
+    ts = [t_start]  # the renormalisation times
+    t = t_start
+    while t < t_end - 1e-12 * max(1.0, abs(t_end)):
+        t = min(t + t_renorm, t_end)
+        ts.append(t)
+    ts = np.array(ts)
+    scale = state_scale(res)
+    u = np.linspace(0.5, 1.5, len(scale))  # a fixed generic direction
+    u /= np.linalg.norm(u)
+    # a segment is short: 1e5 events in one are chattering
+    r = _core.benettin_pair(y_s, int(res.contact[k]), int(res.fstate[k]), ts,
+                            _core.Model(pa, law.law_id, lp, reg, float(o.epsilon)),
+                            _core.Control(rtol, atol, -1.0, int(o.max_steps), min(int(o.max_events), 100_000), blowup),
+                            scale, float(d0), u)
+    ss = np.concatenate([[0.0], np.cumsum(r.log_stretch)])
+    done = ts[:r.n + 1]
+    if r.status == _core.DEGENERATE:
+        return Lyapunov(status="degenerate", message=f"separation {r.separation!r} at t = {ts[r.n + 1]:.6g}",
+                        t=done, log_stretch=ss)
+    if r.status != _core.OK:
+        name = _core.STATUS_NAMES[r.status]
+        which = ("reference trajectory", "perturbed trajectory", "reference and perturbed trajectories")[r.which]
+        return Lyapunov(status=name, message=f"{name} on the {which} in [{ts[r.n]:.6g}, {ts[r.n + 1]:.6g}]",
+                        t=done, log_stretch=ss)
+    lam, err = slope_with_stderr(ts, ss)
+    if not math.isfinite(err):
+        return Lyapunov(lam, err, "too_short", f"{len(ts) - 1} renormalisations: fewer than "
+                        f"{3 * LYAPUNOV_BLOCKS} give no standard error", ts, ss)
+    return Lyapunov(lam, err, "ok", "", ts, ss)
 
 
 # ---------------------------------------------------------------------------------------

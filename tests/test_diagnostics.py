@@ -211,3 +211,81 @@ def test_dominant_frequency_is_that_of_the_dof_carrying_the_energy_and_stick_fra
     dt = s.diagnose(rt, lyapunov=False)
     assert d.stick_fraction > 0.1
     assert dt.stick_fraction == pytest.approx(d.stick_fraction, rel=0.05)
+
+
+# ---------------------------------------------------------------------------------------
+# The compiled Benettin pair against the generic Benettin of two separately integrated
+# trajectories (the implementation before the pair, at its tolerances rtol 1e-10, atol 1e-14)
+# ---------------------------------------------------------------------------------------
+def _separate_trajectories(r, rtol=1e-10, atol=1e-14):
+    """The Lyapunov exponent of run r by `benettin` over the last half, each segment of the
+    reference and the perturbed trajectory a call of the integrator of its own."""
+    from squeal import _core
+    from squeal._diagnostics import state_scale
+    o, p, law = r.options, r.params, r.law
+    t_start = 0.5 * o.t_end
+    f_low = math.sqrt(min(p.k1 / p.m_p, p.k_r / p.I)) / (2 * math.pi)
+    t_renorm = min(10.0 / f_low, (o.t_end - t_start) / 200)
+    pa, lp = p.as_array(), law.core_coeffs()
+    reg = _core.TANH if o.regularization == "tanh" else _core.SWITCH
+    model = _core.Model(pa, law.law_id, lp, reg, float(o.epsilon))
+    k = int(np.searchsorted(r.t, t_start))
+
+    def flow(st, ta, tb):
+        y, c, f, h = st
+        out = _core.integrate(y, c, f, ta, tb, model, _core.Control(min(o.rtol, rtol), min(o.atol, atol), h,
+                              o.max_steps, 100_000, 1e4 * p.l0), np.empty(0))
+        return _core.STATUS_NAMES[out.status] if out.status else (out.y.copy(), int(out.contact), int(out.fstate), out.h)
+
+    def with_vec(st, v):
+        v = v.copy()
+        if st[2] == 0 and reg == _core.SWITCH:
+            _core.onto_stick(v, pa)
+        return (v,) + st[1:]
+    return s.benettin(flow, lambda st: st[0], with_vec, (r.y[k].copy(), int(r.contact[k]), int(r.fstate[k]), -1.0),
+                      float(r.t[k]), float(r.t[-1]), t_renorm, 1e-6, state_scale(r))
+
+
+def test_pair_matches_separate_trajectories_on_regular_runs():
+    # a periodic stick-slip cycle (exponent ~0), a separating Fig. 8 run (switch model: its
+    # events move the trajectories apart) and a decaying linear run: the pair, at the run's
+    # tolerances, reads what two trajectories integrated apart at rtol 1e-10 read, to a small
+    # fraction of the standard error (measured: 0.00, 0.03 and 0.00 of it).  The decaying run
+    # reads the CEA's decay rate: test_decaying_run_has_the_cea_rate_and_frequency
+    c1 = 2 * 0.002 * math.sqrt(FIG7.k1 * FIG7.m_p)
+    cases = [(FIG7.replace(k1=1e5, v0=0.5), s.Stribeck(0.6, 0.3, 2.0),
+              s.SolverOptions(t_end=1.0, output_rate=5000, regularization="switch"), {"dx1": 0.3}),
+             (FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.5, output_rate=50000, regularization="switch"),
+              {"x2": 1.54e-5}),
+             (FIG7.replace(c1=c1), s.Coulomb(0.4), s.SolverOptions(t_end=1.0, output_rate=20000, rtol=1e-9),
+              {"x1": 1e-7, "x2": 1e-7})]
+    for p, law, o, init in cases:
+        r = s.simulate(p, law, o, initial=init)
+        new, old = s.lyapunov_exponent(r), _separate_trajectories(r)
+        assert new.status == old.status == "ok" and new.n_renorm == old.n_renorm
+        assert abs(new.exponent - old.exponent) < 0.1 * old.stderr
+        assert new.stderr == pytest.approx(old.stderr, rel=0.05)
+        np.testing.assert_array_equal(new.t, old.t)
+
+
+def test_pair_on_the_chaotic_run_agrees_with_separate_trajectories_within_their_spread():
+    # Fig. 8, 92 um: chaotic.  The pair's reference, integrated at rtol 1e-8, is after ~60 ms
+    # (ln 1e8 / 300 1/s) another realisation of the attractor than the separate trajectories'
+    # at 1e-10, so the exponents over the last 0.25 s differ by the spread of that finite-time
+    # estimate, not by rounding: the separate trajectories alone read 313 +- 48, 441 +- 40 and
+    # 369 +- 35 1/s at rtol 1e-10, 3e-11 and 1e-11; the pair reads 382 +- 45 (1.4 of the
+    # standard error above the first)
+    r = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.5, output_rate=50000), initial={"x2": 9.2e-5})
+    new, old = s.lyapunov_exponent(r), _separate_trajectories(r)
+    assert new.status == old.status == "ok"
+    assert new.exponent > 5 * new.stderr and old.exponent > 5 * old.stderr
+    assert abs(new.exponent - old.exponent) < 2 * math.hypot(new.stderr, old.stderr)
+
+
+def test_pair_failures_name_the_trajectory():
+    # a separating run, one event allowed per renormalisation interval of 5 ms (several cycles)
+    r = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.04, output_rate=50000), initial={"x2": 3e-5})
+    assert np.sum(r.events.kind == "separation") > 4
+    ly = s.lyapunov_exponent(dataclasses.replace(r, options=dataclasses.replace(r.options, max_events=1)), t_renorm=0.005)
+    assert ly.status == "too_many_events" and "trajectory in [" in ly.message and math.isnan(ly.exponent)
+    assert ly.n_renorm < 4 and len(ly.log_stretch) == len(ly.t)
