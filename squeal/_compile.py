@@ -11,7 +11,8 @@ def _dispatchers() -> list:
     """The compiled functions a study's tasks call from Python (their callees are compiled,
     and cached, with them)."""
     from . import _core, _eig
-    names = ("integrate", "with_derived", "initial_modes", "set_expected", "apply_event", "select_initial_step")
+    names = ("integrate", "benettin_pair", "with_derived", "initial_modes", "set_expected", "apply_event",
+             "select_initial_step")
     return [getattr(_core, n) for n in names if hasattr(_core, n)] + [_eig.quadratic_eigvals]
 
 
