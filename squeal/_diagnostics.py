@@ -224,6 +224,8 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
     scale = state_scale(res)
     u = np.linspace(0.5, 1.5, len(scale))  # a fixed generic direction
     u /= np.linalg.norm(u)
+    if len(ts) < 2:  # nothing to integrate
+        return Lyapunov(math.nan, math.nan, "too_short", "0 renormalisations: the window is empty", ts, np.zeros(1))
     # a segment is short: 1e5 events in one are chattering
     r = _core.benettin_pair(y_s, int(res.contact[k]), int(res.fstate[k]), ts,
                             _core.Model(pa, law.law_id, lp, reg, float(o.epsilon)),

@@ -289,3 +289,4 @@ def test_pair_failures_name_the_trajectory():
     ly = s.lyapunov_exponent(dataclasses.replace(r, options=dataclasses.replace(r.options, max_events=1)), t_renorm=0.005)
     assert ly.status == "too_many_events" and "trajectory in [" in ly.message and math.isnan(ly.exponent)
     assert ly.n_renorm < 4 and len(ly.log_stretch) == len(ly.t)
+    assert s.lyapunov_exponent(r, t_start=float(r.t[-1])).status == "too_short"  # an empty window
