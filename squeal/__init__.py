@@ -5,7 +5,8 @@ from ._linear import (UNSTABLE_RTOL, ZERO_RTOL, CEAResult, Linearisation, Onset,
                       eigenvalues, fold, jacobian, linearise, onsets, track)
 from ._params import DESCRIPTIONS, NAMES, PRESETS, UNITS, ParameterError, Params, preset
 
-MODEL_VERSION = "3"  # bump when a change alters any computed result (part of every run_id)
+MODEL_VERSION = "4"  # bump when a change alters any computed result (part of every run_id)
+# 4: the Lyapunov exponent from the Benettin pair stepped together (values within their stderr)
 from ._options import MAX_SAMPLES, spec_fields
 from ._compile import cache_is_cold, compile_solver
 from ._transient import (DERIVED_NAMES, DERIVED_UNITS, REGULARIZATIONS, STATE_NAMES, STATE_UNITS,

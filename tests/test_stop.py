@@ -33,13 +33,14 @@ def test_canonical_form_without_stop_is_the_one_from_before_the_field():
     assert s.TransientSpec(stop="settled").canonical()["stop"] == "settled"
 
 
-def test_a_study_without_stop_keeps_every_run_id(tmp_path):
+def test_a_study_without_stop_keeps_every_run_id(tmp_path, monkeypatch):
     from pathlib import Path
     studies = Path(__file__).resolve().parents[1] / "studies"
     # run_ids of these study files as main computed them before `stop` existed (MODEL_VERSION 3)
     before = {"demo.toml": ["7484224ebc7ffd9e", "65a86ac0eaab853c", "45a3c12c4a98624a", "ebf5aaf0ebf2608c"],
               "paper/fig07a-coulomb-transient.toml": ["dc0fcce41a104a75"]}
-    assert s.MODEL_VERSION == "3"  # a new model version changes every run_id on purpose
+    # a new model version changes every run_id on purpose: the ids are compared at version 3
+    monkeypatch.setattr(s, "MODEL_VERSION", "3")
     for f, ids in before.items():
         st = S.load_study(studies / f)
         assert [r.run_id for r in S.transient_runs(st)] == ids
