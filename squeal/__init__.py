@@ -6,7 +6,8 @@ from ._linear import (UNSTABLE_RTOL, ZERO_RTOL, CEAResult, Linearisation, Onset,
 from ._params import DESCRIPTIONS, NAMES, PRESETS, UNITS, ParameterError, Params, preset
 
 MODEL_VERSION = "4"  # bump when a change alters any computed result (part of every run_id)
-# 4: the Lyapunov exponent from the Benettin pair stepped together (values within their stderr)
+# 4: the Lyapunov exponent from the Benettin pair stepped together (values within their stderr);
+#    spectra over the last 5-smooth number of samples of the window (frequencies move ~1e-5)
 from ._options import MAX_SAMPLES, spec_fields
 from ._compile import cache_is_cold, compile_solver
 from ._transient import (DERIVED_NAMES, DERIVED_UNITS, REGULARIZATIONS, STATE_NAMES, STATE_UNITS,

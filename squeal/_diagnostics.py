@@ -38,13 +38,33 @@ def _hann(n: int) -> tuple[np.ndarray, float]:
     return w, float(w.sum())
 
 
+@functools.lru_cache(maxsize=64)
+def fast_length(n: int) -> int:
+    """The largest 2^a 3^b 5^c <= n: an FFT of that length is several times faster than one
+    of a length with a large prime factor (12501 = 3^3 * 463, a 0.5-s window at 50 kHz) and
+    keeps all but at most a few per cent of the samples."""
+    best, p2 = 1, 1
+    while p2 <= n:
+        p3 = p2
+        while p3 <= n:
+            p5 = p3
+            while p5 <= n:
+                best = max(best, p5)
+                p5 *= 5
+            p3 *= 3
+        p2 *= 2
+    return best
+
+
 def spectrum(x: np.ndarray, fs: float) -> Spectrum:
     """Amplitude spectrum of x (mean removed) with a Hann window; a pure sine of amplitude A
-    at a bin frequency shows as A."""
+    at a bin frequency shows as A.  Of a window whose length is not 5-smooth only its last
+    `fast_length(n)` samples are used (the bins are fs over that length)."""
     x = np.asarray(x, float)
-    n = len(x)
-    if n < 4:
+    if len(x) < 4:
         return Spectrum(np.zeros(0), np.zeros(0), math.nan)
+    x = x[len(x) - fast_length(len(x)):]
+    n = len(x)
     w, w_sum = _hann(n)
     X = np.fft.rfft((x - x.mean()) * w)
     amp = 2.0 * np.abs(X) / w_sum
@@ -254,6 +274,11 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
 CHAOS_ROWS = 10  # frequencies c of the 0-1 test per batch of FFTs
 
 
+def _next_fast(n: int) -> int:
+    from scipy.fft import next_fast_len
+    return next_fast_len(n)
+
+
 def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None = None) -> float:
     """K of the 0-1 test for chaos of the sampled observable x: near 1 for chaotic, near 0
     for regular (periodic or quasi-periodic) dynamics.
@@ -284,7 +309,9 @@ def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None 
         n_cut = N // 10
     c = np.random.default_rng(seed).uniform(math.pi / 5, 4 * math.pi / 5, n_c)
     j = np.arange(1, N + 1)
-    L = 1 << int(math.ceil(math.log2(2 * N)))
+    # the lags up to n_cut of the autocorrelation need an FFT of at least N + n_cut points
+    # (no wrap-around reaches them); a 5-smooth length is as fast as a power of two
+    L = _next_fast(N + n_cut + 1)
     ca = np.empty((n_c, N + 1))  # cumulative sums of |z|^2, from 0
     ca[:, 0] = 0.0
     r = np.empty((n_c, n_cut))  # sum_k Re(conj(z_k) z_{k+n}), n = 1 .. n_cut
