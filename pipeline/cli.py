@@ -136,17 +136,23 @@ def _study_files(arg: str, studies_dir: str, sets) -> list[Study]:
 
 
 class _Client:
-    """The Dask client, started on first need and shared by the studies of one command."""
+    """The Dask client, started on first need and shared by the studies of one command; a plan
+    too small to pay for a cluster gets an InProcess runner instead (execute.runs_in_process)."""
 
     def __init__(self, a):
         self.a, self.client, self.where = a, None, None
 
-    def get(self):
+    def get(self, plan=None):
+        """(client, where): the runner for `plan`, and what the manifest calls it."""
+        from .execute import InProcess, runs_in_process
+        if plan is not None and runs_in_process(plan, self.a.scheduler):
+            compile_once()
+            return InProcess(), InProcess.where
         if self.client is None:
             from .execute import make_client
             compile_once()
             self.client, self.where = make_client(self.a.workers, self.a.scheduler)
-        return self.client
+        return self.client, self.where
 
     def close(self):
         if self.client is not None:
@@ -228,7 +234,7 @@ def _study_hash(st: Study) -> str:
 
 def _run_one(a, st: Study, holder: _Client, folder: bool = False) -> tuple[int, str]:
     """Run one study; returns (exit code, one-line summary)."""
-    from .execute import ClusterUnavailable, Counts, Progress, run_plan
+    from .execute import ClusterUnavailable, Counts, InProcess, Progress, run_plan
     from .plan import make_plan
     from .report import write_study_recording
     from .store import ResultStore, StudyLocked
@@ -239,7 +245,7 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False) -> tuple[int, 
     plan = make_plan(st, store, force=a.force)  # reads only
     if plan.todo_chunks or plan.todo_runs or plan.todo_whole:
         try:  # before anything is written: an unreachable cluster leaves no trace
-            client = holder.get()
+            holder.get(plan)
         except ClusterUnavailable as e:
             return _err(str(e), 3), "cluster unavailable"
     try:
@@ -270,8 +276,10 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False) -> tuple[int, 
             progress = Progress(counts, quiet=a.quiet)
             print(plan.summary(a.workers), file=sys.stderr)
             if plan.todo_chunks or plan.todo_runs or plan.todo_whole:
-                client = holder.get()
-                entry["cluster"] = holder.where
+                client, entry["cluster"] = holder.get(plan)
+                if isinstance(client, InProcess):
+                    print(f"  computed in this process: about {plan.estimate_s(1):.1f} s of work, "
+                          "less than starting a cluster costs", file=sys.stderr)
                 entry["workers"] = len(client.scheduler_info()["workers"])
                 progress.update(force=True)
                 t_phase = time.perf_counter()
@@ -641,5 +649,19 @@ def main(argv=None) -> int:
         return _err(f"{e.filename or ''}: {e.strerror or e}".lstrip(": "), 3)
 
 
+def entry() -> None:
+    """The `pipeline` command (and `python -m pipeline`): main(), then exit at once.  Every
+    file is written (atomically) and the cluster closed by then; what is skipped is the
+    interpreter's teardown of some thousand modules (numba, scipy, pandas, matplotlib, rerun),
+    about 0.5 s of CPU here.  An exception escaping main() exits the ordinary way."""
+    code = main()
+    for f in (sys.stdout, sys.stderr):
+        try:
+            f.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

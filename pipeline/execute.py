@@ -1,23 +1,23 @@
-"""Running a plan on Dask.  The only module that imports Dask.
+"""Running a plan on Dask, or in this process when it is too small to pay for a cluster.
+The only module that imports Dask (and only when a cluster is used).
 
 Workers compute and return rows and recording bytes; the client (this process) writes every
 file through the store, as results arrive, so a cluster on other machines needs no shared
-file system and an interrupted study keeps every finished run.
+file system and an interrupted study keeps every finished run.  In this process the same task
+functions are called one after the other and their results journaled the same way.
 """
 
 from __future__ import annotations
 
 import logging
-import signal
 import math
+import os
+import signal
 import sys
 import time
 from dataclasses import dataclass, field
 
-import pandas as pd
 import pyarrow as pa
-from dask.distributed import Client, LocalCluster, as_completed
-from distributed.security import Security
 
 from . import tasks, views
 from .plan import Plan
@@ -94,7 +94,33 @@ LOST_AFTER_S = 60.0
 CHECK_WORKERS_S = 2.0
 
 
-def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0) -> tuple[Client, str]:
+# a plan whose estimated work on one worker is at most this runs in the client process: starting
+# the embedded cluster and warming its workers costs more here (3-5 s on the 2-core machine)
+IN_PROCESS_MAX_S = 3.0
+
+
+class InProcess:
+    """Runs a plan's tasks in this process, one after the other (nothing to parallelise)."""
+
+    where = "in-process (no cluster: the plan is too small)"
+
+    def scheduler_info(self) -> dict:
+        return {"workers": {"in-process": {}}}
+
+
+def runs_in_process(plan: Plan, scheduler: str | None) -> bool:
+    """Whether `pipeline run` computes the plan here instead of on a cluster: only without
+    --scheduler, and when its estimated work is at most IN_PROCESS_MAX_S (the environment
+    variable PIPELINE_IN_PROCESS_MAX_S overrides it; 0 always starts the cluster)."""
+    if scheduler:
+        return False
+    limit = float(os.environ.get("PIPELINE_IN_PROCESS_MAX_S", IN_PROCESS_MAX_S))
+    return plan.estimate_s(1) <= limit
+
+
+def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0):
+    from dask.distributed import Client, LocalCluster
+    from distributed.security import Security
     if scheduler:
         try:
             client = Client(scheduler, timeout=f"{timeout_s}s")
@@ -118,33 +144,52 @@ def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0) ->
     return client, f"LocalCluster({workers} workers)"
 
 
-def run_plan(plan: Plan, store: ResultStore, client: Client, counts: Counts, progress: Progress) -> None:
-    """Submit the plan's missing tasks; journal each result into the run store as it arrives,
-    and now and then publish the study's tables from it."""
+def _jobs(plan: Plan):
+    """(kind, item, function, arguments, key) of each missing task of the plan."""
     study = plan.study
-    runs = store.runs
-    left = [plan.recordings_left]  # with max_recordings: the recordings this run may still write
-    futures = {}
     cp = plan.cea
     if cp is not None:
         L = cp.line_length
         for ch in plan.todo_chunks:
             sl = slice(ch.start, ch.stop)
             cols = {k: v[sl] for k, v in cp.columns.items()}
-            f = client.submit(tasks.cea_task_for_store, cp.friction, cols, cp.run_id[sl], cp.line_id[ch.start // L:ch.stop // L],
-                              cp.axis, L, bool(study.cea["onsets"]), key=ch.key, pure=False)
-            futures[f] = ("cea", ch)
+            yield ("cea", ch, tasks.cea_task_for_store, (cp.friction, cols, cp.run_id[sl], cp.line_id[ch.start // L:ch.stop // L],
+                                                         cp.axis, L, bool(study.cea["onsets"])), ch.key)
     for b in plan.batches:
-        f = client.submit(tasks.transient_batch_task, study.name, b.runs, b.policy, key=b.key, pure=False)
-        futures[f] = ("transient", b)
+        yield "transient", b, tasks.transient_batch_task, (study.name, b.runs, b.policy), b.key
     for a, r in plan.todo_whole:
-        f = client.submit(tasks.WHOLE_STUDY_TASKS[a], r, key=f"{a.replace('_', '-')}-{r.run_id}", pure=False)
-        futures[f] = (a, r)
+        yield a, r, tasks.WHOLE_STUDY_TASKS[a], (r,), f"{a.replace('_', '-')}-{r.run_id}"
+
+
+def _in_process(jobs):
+    """((kind, item), result, error) of each job, computed here in turn.  An exception is the
+    task's failure, as on a worker; Ctrl-C (KeyboardInterrupt) goes through."""
+    for kind, item, fn, args, _ in jobs:
+        try:
+            out, err = fn(*args), None
+        except Exception as e:
+            out, err = None, f"{type(e).__name__}: {e}"
+        yield (kind, item), out, err
+
+
+def _on_cluster(client, jobs):
+    futures = {client.submit(fn, *args, key=key, pure=False): (kind, item) for kind, item, fn, args, key in jobs}
+    for fut, out, err in _completed(client, list(futures)):
+        yield futures.pop(fut), out, err
+
+
+def run_plan(plan: Plan, store: ResultStore, client, counts: Counts, progress: Progress) -> None:
+    """Submit the plan's missing tasks (or, with an InProcess client, compute them here);
+    journal each result into the run store as it arrives, and now and then publish the study's
+    tables from it."""
+    runs = store.runs
+    left = [plan.recordings_left]  # with max_recordings: the recordings this run may still write
+    jobs = list(_jobs(plan))
+    results = _in_process(jobs) if isinstance(client, InProcess) else _on_cluster(client, jobs)
 
     last_flush = time.monotonic()
     flush_cost = 0.0
-    for fut, out, err in _completed(client, list(futures)):
-        kind, item = futures.pop(fut)
+    for (kind, item), out, err in results:
         if kind == "cea":
             _cea_done(runs, item, out, err, counts, progress)
         elif kind in tasks.WHOLE_STUDY_TASKS:
@@ -168,7 +213,7 @@ class _Watch:
     worker dead: the tasks, or a result that lived on a dead worker, would wait for ever) or
     the scheduler cannot be reached."""
 
-    def __init__(self, client: Client):
+    def __init__(self, client):
         self.client = client
         self.last_check = time.monotonic()
         self.no_workers_since = None
@@ -191,9 +236,10 @@ class _Watch:
                                      "finished runs are kept, rerun when workers are back")
 
 
-def _completed(client: Client, futures: list):
+def _completed(client, futures: list):
     """(future, result, error) as the futures finish; raises ClusterUnavailable when the
     cluster is lost."""
+    from dask.distributed import as_completed
     watch = _Watch(client)
     ac = as_completed(futures)
     while not ac.is_empty():

@@ -27,8 +27,6 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import ndtri
-from scipy.stats import qmc
 
 METHODS = ("random", "sobol", "lhs")
 PREFIX_METHODS = ("random", "sobol")  # raising n keeps the first samples
@@ -60,6 +58,7 @@ class Distribution:
         u = np.asarray(u, float)
         if self.kind == "uniform":
             return self.a + u * (self.b - self.a)
+        from scipy.special import ndtri  # scipy.stats costs 0.3-0.5 s to import: only sampled studies pay it
         z = ndtri(np.clip(u, U_EPS, 1 - U_EPS))
         if self.kind == "normal":
             return self.a + self.b * z
@@ -77,6 +76,7 @@ def unit_samples(method: str, d: int, n: int, seed: int) -> np.ndarray:
         raise ValueError("n and d must be >= 1")
     if method == "random":
         return np.random.default_rng(seed).random((n, d))
+    from scipy.stats import qmc
     if method == "sobol":
         with warnings.catch_warnings():  # "balance properties ... n a power of 2": documented above
             warnings.simplefilter("ignore", UserWarning)

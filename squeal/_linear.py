@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
-from scipy.optimize import brentq
 
 from ._eig import quadratic_eigvals
 from ._params import NAMES, Params
@@ -281,6 +280,7 @@ def onsets(point: Callable[[float], tuple[Params, Any]], values, xtol: float = 1
             pp, ll = point(np.float64(v))
             return float(_margin(cea(pp, ll)))
 
+        from scipy.optimize import brentq  # 0.3 s to import: only onset searches pay it
         v = brentq(f, a, b, xtol=xtol * max(abs(a), abs(b), 1e-300), rtol=4 * np.finfo(float).eps, maxiter=200)
         # the crossing mode: the largest-real-part one just on the unstable side
         vu = b if margin[i + 1] > 0 else a

@@ -45,12 +45,22 @@ def write_study(dirpath: Path, text: str, name: str) -> Path:
 
 @pytest.fixture(scope="session")
 def ran_studies(tmp_path_factory):
-    """Both small studies run once through `pipeline run` on a LocalCluster of 2 workers."""
+    """Both small studies run once through `pipeline run` on a LocalCluster of 2 workers (forced:
+    plans this small would otherwise run in the client process)."""
+    import os
     from pipeline.cli import main
     d = tmp_path_factory.mktemp("studies")
     res = d / "results"
     cea = write_study(d, CEA_STUDY, "cea.toml")
     tr = write_study(d, TRANSIENT_STUDY, "tr.toml")
-    codes = [main(["run", str(cea), "--results", str(res), "--quiet"]),
-             main(["run", str(tr), "--results", str(res), "--quiet"])]
+    old = os.environ.get("PIPELINE_IN_PROCESS_MAX_S")
+    os.environ["PIPELINE_IN_PROCESS_MAX_S"] = "0"
+    try:
+        codes = [main(["run", str(cea), "--results", str(res), "--quiet"]),
+                 main(["run", str(tr), "--results", str(res), "--quiet"])]
+    finally:
+        if old is None:
+            os.environ.pop("PIPELINE_IN_PROCESS_MAX_S")
+        else:
+            os.environ["PIPELINE_IN_PROCESS_MAX_S"] = old
     return {"results": res, "cea": cea, "transient": tr, "codes": codes}

@@ -59,10 +59,12 @@ def test_tables_hold_the_current_version_and_the_store_keeps_every_run(tmp_path,
     assert sorted(pd.read_parquet(res / "t-other" / "transient.parquet")["run_id"]) == sorted(first["run_id"])
 
 
-def test_history_keeps_every_invocation(tmp_path, capsys):
+def test_history_keeps_every_invocation(tmp_path, capsys, monkeypatch):
     study = _tr_study(tmp_path, "t-hist")
     res = tmp_path / "res"
-    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+    with monkeypatch.context() as m:  # the embedded cluster even for a plan this small
+        m.setenv("PIPELINE_IN_PROCESS_MAX_S", "0")
+        assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
     assert main(["run", str(study), "--results", str(res), "--quiet", "--set", "transient.rtol=1e-7"]) == 0
     assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
     man = json.loads((res / "t-hist" / "manifest.json").read_text())
@@ -72,6 +74,7 @@ def test_history_keeps_every_invocation(tmp_path, capsys):
     assert "--set transient.rtol=1e-7" in h[1]["command"] and "--results" in h[1]["command"]
     assert h[0]["study_hash"] == h[2]["study_hash"] != h[1]["study_hash"]
     assert h[0]["cluster"] == "LocalCluster(2 workers)" and h[0]["compute_s"] > 0
+    assert h[1]["cluster"].startswith("in-process") and h[1]["workers"] == 1  # too small for a cluster
     assert h[2]["cluster"] is None and h[2]["compute_s"] == 0  # the latest computed nothing
     assert man["done"] == 0 and man["cached"] == 3 and man["started"] == h[2]["started"]  # top level: the latest
     for e in h:
