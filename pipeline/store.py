@@ -252,22 +252,31 @@ class RunStore:
 
     def _read_frames(self, paths: list[Path], columns, filters) -> list[pd.DataFrame]:
         out = []
+        value_set = None
+        if filters is not None:  # one hash set for every file (a Parquet "in" filter costs twice as much)
+            key, _, ids = filters[0]
+            value_set = pa.array(ids, type=pa.string())
+
+        def keep(t: pa.Table) -> pa.Table:
+            if value_set is None:
+                return t
+            vs = value_set if t.schema.field(key).type == pa.string() else value_set.cast(t.schema.field(key).type)
+            mask = pc.is_in(t[key], value_set=vs)
+            return t if pc.all(mask).as_py() is not False else t.filter(mask)  # all wanted: no copy
+
         for p in paths:
             try:
                 if p.suffix == ".arrow":  # a journal part
                     t = pa.ipc.open_file(pa.BufferReader(p.read_bytes())).read_all()
                     if columns is not None:
                         t = t.select([c for c in columns if c in t.column_names])
-                    if filters is not None:
-                        key, _, ids = filters[0]
-                        t = t.filter(pc.is_in(t[key], value_set=pa.array(ids, type=t.schema.field(key).type)))
-                    out.append(t.to_pandas())
+                    out.append(keep(t).to_pandas())
                 else:
                     cols = columns
                     if columns is not None:  # a table or part written before a column existed
                         have = set(pq.read_schema(p).names)
                         cols = [c for c in columns if c in have]
-                    out.append(pq.read_table(p, columns=cols, filters=filters).to_pandas())
+                    out.append(keep(pq.read_table(p, columns=cols)).to_pandas())
             except FileNotFoundError:  # merged away by a concurrent flush: its rows are in the table
                 continue
             except (OSError, pa.ArrowException) as e:  # right digest, unreadable: written damaged

@@ -792,7 +792,21 @@ class CEAPlan:
         return len(self.run_id)
 
 
+_CEA_PLANS: dict[str, CEAPlan] = {}  # the plans of the last few studies: a run plans its study twice
+
+
 def cea_plan(study: Study) -> CEAPlan:
+    """All CEA points of the study (a million points take a few seconds: hashing their
+    run_ids); the same study planned again gets the same (read-only) plan."""
+    key = study.resolved_toml()
+    if key not in _CEA_PLANS:
+        if len(_CEA_PLANS) >= 2:
+            _CEA_PLANS.pop(next(iter(_CEA_PLANS)))
+        _CEA_PLANS[key] = _cea_plan(study)
+    return _CEA_PLANS[key]
+
+
+def _cea_plan(study: Study) -> CEAPlan:
     mk = model_keys(study.friction)
     swept = {k: v for k, v in study.sweep.items() if k in mk}
     axis = study.cea["onset_axis"] or (list(swept)[-1] if swept else None)

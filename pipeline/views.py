@@ -8,6 +8,8 @@ import itertools
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
 
 import squeal
 
@@ -18,30 +20,41 @@ from .store import TABLES, ResultStore
 
 
 def _order(ids: pd.Series, plan_ids) -> np.ndarray:
-    """Position of each id in plan order (first occurrence)."""
-    pos = pd.Series(np.arange(len(plan_ids)), index=pd.Index(plan_ids)).groupby(level=0).first()
-    return pos.reindex(ids.to_numpy()).to_numpy()
+    """Position of each id in plan order (first occurrence), NaN where absent: one hash join
+    in Arrow (pandas' str Index costs seconds on a million ids)."""
+    pos = pc.index_in(_arrow_ids(ids), value_set=_arrow_ids(plan_ids))
+    return pos.to_numpy(zero_copy_only=False).astype(float)
+
+
+def _arrow_ids(ids) -> pa.Array:
+    a = pa.array(ids, type=pa.string()) if not isinstance(ids, (pa.Array, pa.ChunkedArray)) else ids
+    return a.combine_chunks() if isinstance(a, pa.ChunkedArray) else a
 
 
 def cea_table(plan: Plan, cea: pd.DataFrame | None) -> pd.DataFrame | None:
     cp = plan.cea
     if cp is None or cea is None or cea.empty:
         return None
-    cea = cea.assign(_pos=_order(cea["run_id"], cp.run_id)).sort_values(["_pos", "mode"], kind="stable")
-    first = cea["_pos"].to_numpy()[::4].astype(np.int64)  # first plan position of each point
+    plan_ids = _arrow_ids(cp.run_id)
+    pos = _order(cea["run_id"], plan_ids)
+    # rows in plan order, then by mode (every position of a point is a distinct integer)
+    key = pos * 4 + (cea["mode"].to_numpy(np.int64) - 1)
+    order = np.argsort(key, kind="stable")
+    cea = cea.take(order)
+    first = pos[order][::4].astype(np.int64)  # first plan position of each point
     lam = (cea["real"].to_numpy() + 1j * cea["imag"].to_numpy()).reshape(-1, 4)
     # eigenvalues at every plan position, then the branches tracked along each complete line
     at = np.full((cp.n, 4), np.nan + 0j)
-    slot = pd.Series(np.arange(len(first)), index=pd.Index(cea["run_id"].to_numpy()[::4]))
-    have = pd.Index(cp.run_id).isin(slot.index)
-    at[have] = lam[slot.reindex(cp.run_id[have]).to_numpy()]
+    slot = pc.index_in(plan_ids, value_set=_arrow_ids(cea["run_id"].to_numpy()[::4]))
+    have = slot.is_valid().to_numpy(zero_copy_only=False)
+    at[have] = lam[slot.drop_null().to_numpy()]
     L = cp.line_length
     branch = np.full((cp.n, 4), -1, dtype=np.int8)
     complete = ~np.isnan(at.real).any(axis=1).reshape(-1, L).any(axis=1)
     if complete.any():
         _, br = squeal.track(at.reshape(-1, L, 4)[complete])
         branch.reshape(-1, L, 4)[complete] = br
-    out = cea.drop(columns="_pos").reset_index(drop=True)
+    out = cea.reset_index(drop=True)
     out["branch"] = branch[np.repeat(first, 4), np.tile(np.arange(4), len(first))]
     out["line"] = np.repeat(cp.line[first], 4).astype(np.int64)
     if cp.sample is not None:  # a sampled study: the sweep point and sample of each point
