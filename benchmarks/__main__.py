@@ -306,17 +306,52 @@ def run_cli(args, env=None) -> tuple[float, int, str]:
     return w, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss, r.stderr
 
 
+def run_cli_measured(args, env=None, every_s: float = 0.05) -> dict:
+    """`pipeline ARGS` in a subprocess: wall time, and the peak over time of the summed RSS of
+    its process tree (client, nannies, workers) and of its largest process, sampled every
+    `every_s` (ru_maxrss cannot tell: Linux carries it across fork and exec)."""
+    import psutil
+    t0 = time.perf_counter()
+    p = subprocess.Popen([sys.executable, "-m", "pipeline", *args], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, text=True, env={**os.environ, **(env or {})})
+    import threading
+    err = []
+    reader = threading.Thread(target=lambda: err.append(p.stderr.read()), daemon=True)
+    reader.start()
+    peak_tree = peak_one = 0
+    root = psutil.Process(p.pid)
+    while p.poll() is None:
+        try:
+            procs = [root, *root.children(recursive=True)]
+        except psutil.NoSuchProcess:
+            break
+        rss = []
+        for q in procs:
+            try:
+                rss.append(q.memory_info().rss)
+            except psutil.Error:
+                pass
+        peak_tree, peak_one = max(peak_tree, sum(rss)), max(peak_one, max(rss, default=0))
+        time.sleep(every_s)
+    p.wait()
+    w = time.perf_counter() - t0
+    reader.join()
+    if p.returncode != 0:
+        raise RuntimeError(f"pipeline {' '.join(args)} failed ({p.returncode}): {err[0][-2000:]}")
+    return {"wall_s": w, "peak_tree_rss_mib": peak_tree / 2**20, "peak_process_rss_mib": peak_one / 2**20}
+
+
 def bench_pipeline(quick: bool) -> dict:
     out = {}
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         res = d / "res"
-        # a stability map end to end
-        ne, nmu = (10, 100) if quick else (1000, 1000)
+        # a stability map end to end (issue 10, target 5: 1e6 points in 20 s and 1.5 GB)
+        ne, nmu = (100, 1000) if quick else (1000, 1000)
         (d / "map.toml").write_text(MAP_STUDY.format(ne=ne, nmu=nmu))
-        w, rss, _ = run_cli(["run", str(d / "map.toml"), "--results", str(res), "--quiet"])
-        out["cea_map"] = {"points": ne * nmu, "wall_s": w, "points_per_s": ne * nmu / w,
-                          "peak_rss_mib": rss / 1024}  # the largest process of the run (client or worker)
+        m = run_cli_measured(["run", str(d / "map.toml"), "--results", str(res), "--quiet"])
+        out["cea_map"] = {"points": ne * nmu, **m, "points_per_s": ne * nmu / m["wall_s"],
+                          "peak_rss_mib": m["peak_process_rss_mib"]}
         # a 32-run transient study on 1 and 2 workers, then the same study again (all cached)
         nrun = 4 if quick else 32
         t_end = 0.01 if quick else 2.0  # about 0.5 s of work per run with the Lyapunov exponent
@@ -353,11 +388,20 @@ def bench_pipeline(quick: bool) -> dict:
         n_tasks = len(make_plan(_load(d / "sh1.toml"), ResultStore(d / "empty", "x")).batches)
         out["short"] = {"runs": nshort, "t_end_s": 0.01, "tasks": n_tasks, "wall_1_worker_s": sw[1],
                         "wall_2_workers_s": sw[2], "speedup_2_over_1": sw[1] / sw[2]}
-        # first use after compiling: a one-run study end to end (a fresh results root)
+        # first use after compiling (issue 10, target 3: at most 3 s): a one-run study end to end,
+        # a fresh results root each time; in the client process (the plan is too small for a
+        # cluster), and forced onto the embedded cluster for comparison
         (d / "one.toml").write_text(TR_STUDY.format(offsets="[1e-6]", t_end=0.01, rec="true").replace(
             "bench-dask", "bench-one"))
-        w_one, _, _ = run_cli(["run", str(d / "one.toml"), "--results", str(res / "one"), "--quiet"])
-        out["one_run_study_s"] = w_one
+        reps = 1 if quick else 5
+        one = {}
+        for label, env in (("in_process", {}), ("cluster", {"PIPELINE_IN_PROCESS_MAX_S": "0"})):
+            ws = [run_cli_measured(["run", str(d / "one.toml"), "--results", str(res / f"one-{label}-{i}"), "--quiet"],
+                                   env)["wall_s"] for i in range(reps)]
+            one[label] = float(np.median(ws))
+        out["one_run_study_s"] = one["in_process"]
+        out["one_run_study_cluster_s"] = one["cluster"]
+        out["one_run_study_repeats"] = reps
         # logging: the same runs with and without their recordings, inside the task
         from pipeline import tasks
         from pipeline.study import load_study, transient_runs
@@ -770,14 +814,14 @@ def fmt_table(r: dict) -> str:
         pp = r["pipeline"]
         m, dk, lg, mem = pp["cea_map"], pp["dask"], pp["logging"], pp["memory"]
         L += ["", "| pipeline | value |", "|---|---|",
-              f"| {m['points']}-point stability map through `pipeline run` | {m['wall_s']:.1f} s ({m['points_per_s']:.3g} points/s; largest process peak RSS {m['peak_rss_mib']:.0f} MiB) |",
+              f"| {m['points']}-point stability map through `pipeline run` | {m['wall_s']:.1f} s ({m['points_per_s']:.3g} points/s; peak RSS {m['peak_tree_rss_mib']:.0f} MiB summed over client and workers, {m['peak_process_rss_mib']:.0f} MiB its largest process) |",
               f"| {dk['runs']} transient runs of {dk['t_end_s']} s with Lyapunov exponent and recording, 1 worker, end to end | {dk['wall_1_worker_s']:.1f} s |",
               f"| same, 2 workers | {dk['wall_2_workers_s']:.1f} s (speed-up {dk['speedup_2_over_1']:.2f}) |",
               f"| compute phase only (first task submitted to last row merged), 1 / 2 workers | {dk['compute_1_worker_s']:.1f} / {dk['compute_2_workers_s']:.1f} s (speed-up {dk['compute_speedup_2_over_1']:.2f}) |",
               f"| work inside the tasks: solver / whole task (diagnostics, Lyapunov, CEA, recording) | {dk['solver_s_total']:.1f} / {dk['task_s_total']:.1f} s |",
               f"| same study again, all cached | {dk['cached_rerun_s']:.1f} s |",
               f"| {pp['short']['runs']} transient runs of {pp['short']['t_end_s']} s ({pp['short']['tasks']} tasks), 1 / 2 workers, end to end | {pp['short']['wall_1_worker_s']:.1f} / {pp['short']['wall_2_workers_s']:.1f} s (speed-up {pp['short']['speedup_2_over_1']:.2f}) |",
-              f"| a one-run study end to end, solver compiled | {pp['one_run_study_s']:.1f} s |",
+              f"| a one-run study end to end, solver compiled: in the client process (as run) / forced onto the embedded cluster, median of {pp['one_run_study_repeats']} | {pp['one_run_study_s']:.1f} / {pp['one_run_study_cluster_s']:.1f} s |",
               f"| scheduling + logging + start-up per run (2 workers) | {dk['overhead_per_run_s']:.3f} s |",
               f"| recording overhead inside a task | {100 * lg['recording_overhead']:.1f} % |",
               f"| .rrd size per simulated second (the benchmark study's 20 kHz) | {lg['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |",

@@ -187,9 +187,11 @@ def run_plan(plan: Plan, store: ResultStore, client, counts: Counts, progress: P
     jobs = list(_jobs(plan))
     results = _in_process(jobs) if isinstance(client, InProcess) else _on_cluster(client, jobs)
 
-    last_flush = time.monotonic()
+    t_start = last_flush = time.monotonic()
     flush_cost = 0.0
+    finished = 0
     for (kind, item), out, err in results:
+        finished += 1
         if kind == "cea":
             _cea_done(runs, item, out, err, counts, progress)
         elif kind in tasks.WHOLE_STUDY_TASKS:
@@ -198,8 +200,11 @@ def run_plan(plan: Plan, store: ResultStore, client, counts: Counts, progress: P
             _transient_done(runs, item, out, err, counts, progress, left)
         progress.update()
         # merging and publishing rewrite tables: keep them to a small share of the run (the
-        # journal is already safe on disk; this only makes the rows visible in the study's tables)
-        if time.monotonic() - last_flush > max(FLUSH_EVERY_S, 10 * flush_cost):
+        # journal is already safe on disk; this only makes the rows visible in the study's
+        # tables), and skip one that the final merge would follow within FLUSH_EVERY_S
+        now = time.monotonic()
+        left_s = (now - t_start) / finished * (len(jobs) - finished)
+        if now - last_flush > max(FLUSH_EVERY_S, 10 * flush_cost) and left_s > FLUSH_EVERY_S:
             t0 = time.monotonic()
             runs.flush()
             views.publish(plan, store)

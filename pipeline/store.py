@@ -122,14 +122,15 @@ def atomic_write_bytes(path: Path, data: bytes, durable: bool = True) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def atomic_write_parquet(path: Path, df: pd.DataFrame, units: dict[str, str], before_replace=None) -> Path:
-    """Write `df` as Parquet (units in the schema metadata) atomically; `before_replace(digest)`
-    runs between the write and the rename (to record the digest first).  Returns the path."""
+def atomic_write_parquet(path: Path, df: pd.DataFrame | pa.Table, units: dict[str, str], before_replace=None) -> Path:
+    """Write `df` (a DataFrame, or an Arrow table converted from one) as Parquet (units in the
+    schema metadata) atomically; `before_replace(digest)` runs between the write and the
+    rename (to record the digest first).  Returns the path."""
     folder = path.parent
     folder.mkdir(parents=True, exist_ok=True)
-    table = pa.Table.from_pandas(df, preserve_index=False, nthreads=1)  # small frames: a thread pool costs more than it saves
+    table = df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False, nthreads=1)  # small frames: a thread pool costs more than it saves
     meta = dict(table.schema.metadata or {})
-    meta[b"units"] = json.dumps({c: units[c] for c in df.columns if c in units}).encode()
+    meta[b"units"] = json.dumps({c: units[c] for c in table.column_names if c in units}).encode()
     table = table.replace_schema_metadata(meta)
     tmp = folder / f".{uuid.uuid4().hex}.parquet.tmp"
     try:
@@ -140,9 +141,48 @@ def atomic_write_parquet(path: Path, df: pd.DataFrame, units: dict[str, str], be
         if before_replace is not None:
             before_replace(digest)
         os.replace(tmp, path)
+        st = path.stat()  # the bytes just hashed: a reader in this process need not hash them again
+        _DIGESTS[(str(path), st.st_ino, st.st_size, st.st_mtime_ns)] = digest
     finally:
         tmp.unlink(missing_ok=True)
     return path
+
+
+def _stat_key(path: Path) -> tuple:
+    st = path.stat()
+    return (str(path), st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+class EncodedPart:
+    """A journal part encoded by `encode_part` (on a worker): RunStore.add writes it as it is.
+    (A wrapper, not a bytes subclass: Dask ships bytes as plain bytes.)"""
+
+    __slots__ = ("data",)
+
+    def __init__(self, data: bytes):
+        self.data = data
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def __getstate__(self):
+        return self.data
+
+    def __setstate__(self, data):
+        self.data = data
+
+
+# journal parts are compressed: a chunk of CEA rows (mostly constant parameter columns) is a
+# tenth of its size in LZ4, which costs less to write and to hash than it saves
+PART_OPTIONS = pa.ipc.IpcWriteOptions(compression="lz4")
+
+
+def encode_part(t: pa.Table) -> bytes:
+    """Rows as a journal part: an Arrow IPC file (LZ4-compressed buffers)."""
+    sink = pa.BufferOutputStream()
+    with pa.ipc.new_file(sink, t.schema, options=PART_OPTIONS) as w:
+        w.write_table(t)
+    return sink.getvalue().to_pybytes()
 
 
 class StudyLocked(Exception):
@@ -196,6 +236,9 @@ class RunStore:
         self.dir = Path(root) / RUNS_DIR
         self.units = units or {}
         self._lock_path = self.dir / ".lock"
+        # table -> (stat key of its file, the Arrow table flush just wrote there): the next read
+        # of that very file (publishing the study's tables) takes it instead of decoding it again
+        self._written: dict[str, tuple[tuple, pa.Table]] = {}
 
     def table_path(self, table: str) -> Path:
         return self.dir / f"{table}.parquet"
@@ -251,6 +294,9 @@ class RunStore:
         return out
 
     def _read_frames(self, paths: list[Path], columns, filters) -> list[pd.DataFrame]:
+        return [_to_pandas(t) for t in self._read_tables(paths, columns, filters)]
+
+    def _read_tables(self, paths: list[Path], columns, filters) -> list[pa.Table]:
         out = []
         value_set = None
         if filters is not None:  # one hash set for every file (a Parquet "in" filter costs twice as much)
@@ -270,13 +316,18 @@ class RunStore:
                     t = pa.ipc.open_file(pa.BufferReader(p.read_bytes())).read_all()
                     if columns is not None:
                         t = t.select([c for c in columns if c in t.column_names])
-                    out.append(keep(t).to_pandas())
+                    out.append(keep(t))
                 else:
                     cols = columns
+                    written = self._written.pop(p.stem, None) if p.parent == self.dir else None
+                    if written is not None and written[0] == _stat_key(p):  # flush wrote it just now
+                        t = written[1]
+                        out.append(keep(t if cols is None else t.select([c for c in cols if c in t.column_names])))
+                        continue
                     if columns is not None:  # a table or part written before a column existed
                         have = set(pq.read_schema(p).names)
                         cols = [c for c in columns if c in have]
-                    out.append(keep(pq.read_table(p, columns=cols)).to_pandas())
+                    out.append(keep(pq.read_table(p, columns=cols)))
             except FileNotFoundError:  # merged away by a concurrent flush: its rows are in the table
                 continue
             except (OSError, pa.ArrowException) as e:  # right digest, unreadable: written damaged
@@ -299,15 +350,27 @@ class RunStore:
         if not self.dir.exists():  # reading writes nothing, not even the lock file
             return None
         with _flock(self._lock_path, fcntl.LOCK_SH):
-            frames = self._read_frames(self._trusted_paths(table), columns, filters)
-        frames = [f for f in frames if not f.empty]
-        if not frames:
+            tables = self._read_tables(self._trusted_paths(table), columns, filters)
+        tables = [t for t in tables if t.num_rows]
+        if not tables:
             return None
-        return _merge(frames, table)
+        merged = _merge_tables(tables, table)
+        return _to_pandas(merged) if merged is not None else _merge([_to_pandas(t) for t in tables], table)
 
     def existing(self, table: str, ids: Iterable[str] | None = None) -> set:
-        df = self.read(table, columns=[RUN_KEYED[table]], ids=ids)
-        return set() if df is None else set(df[RUN_KEYED[table]].tolist())
+        """The run_ids (line_ids) the store has, of `ids` or all; a key set in Arrow first (a
+        map's 4 rows a point would make 4 Python strings of each id)."""
+        key = RUN_KEYED[table]
+        if ids is not None:
+            ids = list(ids)
+            if not ids:
+                return set()
+        if not self.dir.exists():
+            return set()
+        with _flock(self._lock_path, fcntl.LOCK_SH):
+            tables = self._read_tables(self._trusted_paths(table), [key], None if ids is None else [(key, "in", ids)])
+        keys = [pc.unique(t[key].cast(pa.large_string())) for t in tables if t.num_rows]
+        return set(pc.unique(pa.chunked_array(keys, type=pa.large_string())).to_pylist()) if keys else set()
 
     def add(self, table: str, df: pd.DataFrame | pa.Table | None) -> None:
         """Journal the rows of a finished task at once (atomic, an Arrow IPC file named by its
@@ -315,11 +378,10 @@ class RunStore:
         study keeps them."""
         if df is None or len(df) == 0:
             return
-        t = df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False, nthreads=1)
-        sink = pa.BufferOutputStream()
-        with pa.ipc.new_file(sink, t.schema) as w:
-            w.write_table(t)
-        data = sink.getvalue().to_pybytes()
+        if isinstance(df, EncodedPart):  # encoded on the worker
+            data = df.data
+        else:
+            data = encode_part(df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False, nthreads=1))
         stem = f"{pd.Timestamp.now('UTC').value:020d}-{uuid.uuid4().hex[:8]}"  # sorts oldest first
         digest = hashlib.sha256(data).hexdigest()
         atomic_write_bytes(self.parts_dir(table) / f"{stem}-{digest}.arrow", data, durable=False)
@@ -398,16 +460,20 @@ class RunStore:
                 parts = [f for f in paths if f.parent == self.parts_dir(table)]
                 if not parts:
                     continue
-                frames = self._read_frames(paths, None, None)
+                tables = [t for t in self._read_tables(paths, None, None) if t.num_rows]
                 p = self.table_path(table)
-                merged = _merge(frames, table)
+                merged = _merge_tables(tables, table) if tables else None
+                if merged is None:  # runs in several files, or files of different columns
+                    merged = _merge([_to_pandas(t) for t in tables], table)
                 c = self._checksums()
-                if merged.empty:
+                if len(merged) == 0:
                     p.unlink(missing_ok=True)
                     c.pop(table, None)
                     _save_checksums(self.checksums_path, c)
                 else:
                     write_recorded_table(self.checksums_path, c, table, p, merged, self.units)
+                    if isinstance(merged, pa.Table):
+                        self._written[table] = (_stat_key(p), merged)
                 for f in parts:
                     f.unlink(missing_ok=True)
                 with contextlib.suppress(OSError):
@@ -590,6 +656,28 @@ def study_folders(root: str | Path) -> list[str]:
     """Names of the study folders under a results root (those with a study.toml)."""
     root = Path(root)
     return sorted(p.parent.name for p in root.glob("*/study.toml") if not p.parent.name.startswith("."))
+
+
+def _to_pandas(t: pa.Table) -> pd.DataFrame:
+    # split_blocks: numeric columns without nulls stay where Arrow put them (no consolidating
+    # copy), which halves the peak memory of a big table's read
+    return t.to_pandas(split_blocks=True)
+
+
+def _merge_tables(tables: list[pa.Table], table: str) -> pa.Table | None:
+    """`_merge` in Arrow for the common case (every run in one file only, every file of the same
+    columns): the files concatenated, oldest first, without a copy.  None otherwise (then
+    `_merge` decides which rows win)."""
+    if len(tables) == 1:
+        return tables[0]
+    first = tables[0].schema
+    if any(not t.schema.equals(first, check_metadata=False) for t in tables[1:]):
+        return None
+    key = RUN_KEYED[table]
+    ids = [pc.unique(t[key]) for t in tables]
+    if pc.count_distinct(pa.chunked_array(ids)).as_py() != sum(len(i) for i in ids):
+        return None
+    return pa.concat_tables([t.replace_schema_metadata(first.metadata) for t in tables])
 
 
 def _merge(frames: list[pd.DataFrame], table: str) -> pd.DataFrame:

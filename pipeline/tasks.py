@@ -18,6 +18,7 @@ import squeal
 from squeal import FRICTION_FIELDS, NAMES, STATE_NAMES
 
 from . import recording
+from .store import EncodedPart, encode_part
 from .study import OnsetCurveRun, OrbitsRun, TransientRun
 
 PARAM_COLUMNS = NAMES + FRICTION_FIELDS  # float64, one column each, in every table
@@ -71,14 +72,22 @@ def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray,
     """The eigenvalues of a chunk of whole sweep lines, and the onsets along each line.
     Rows describe points and lines only (no study-local numbering), so the run store can
     serve them to any study."""
+    cea, onsets, lines = _cea_columns(friction, columns, run_ids), None, None
+    cea = pd.DataFrame(cea)
+    onsets, lines = _onsets(friction, columns, line_ids, axis, line_length, want_onsets)
+    return {"cea": cea, "onsets": onsets, "lines": lines}
+
+
+def _cea_columns(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray) -> dict[str, Any]:
+    """The columns of a chunk's cea rows (4 a point), in table order."""
     n = len(run_ids)
     params = squeal.Params(**{k: columns[k] for k in NAMES})
     res = squeal.cea(params, _law(friction, columns))
     pc = _param_cols(friction, columns, n)
     rep = lambda a: np.repeat(a, 4)
-    cea = pd.DataFrame({
+    return {
         "run_id": rep(np.asarray(run_ids, dtype=object)),
-        "friction": friction,
+        "friction": np.full(4 * n, friction, dtype=object),
         **{k: rep(v) for k, v in pc.items()},
         "mode": np.tile(np.arange(1, 5, dtype=np.int8), n),
         "real": res.real.reshape(-1),
@@ -87,7 +96,10 @@ def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray,
         "damping_ratio": res.damping_ratio.reshape(-1),
         "unstable": res.unstable.reshape(-1),
         "in_contact": rep(np.asarray(res.lin.in_contact, bool)),
-    })
+    }
+
+
+def _onsets(friction, columns, line_ids, axis, line_length, want_onsets):
     onsets, lines = None, None
     if want_onsets and axis is not None and line_length > 1:
         onset_rows, line_rows = [], []
@@ -121,7 +133,7 @@ def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray,
             pcs = _param_cols(friction, {k: on[k].to_numpy() for k in on.columns if k in PARAM_COLUMNS}, len(on))
             onsets = pd.DataFrame({"line_id": on["line_id"], "friction": friction, **pcs,
                                    **{k: on[k] for k in ONSET_COLUMNS}})
-    return {"cea": cea, "onsets": onsets, "lines": lines}
+    return onsets, lines
 
 
 ONSET_COLUMNS = ("axis", "value", "direction", "frequency_hz", "bracket_lo", "bracket_hi")
@@ -371,12 +383,18 @@ def fill_transient_row(row: dict[str, Any], run: TransientRun, res, diag, cea_po
     return poincare, events
 
 
-def cea_task_for_store(*args) -> dict[str, Any]:
-    """cea_task, with its (large) eigenvalue rows converted to Arrow on the worker: the client
-    journals them as they are instead of converting 4 rows a point itself."""
-    out = cea_task(*args)
-    out["cea"] = pa.Table.from_pandas(out["cea"], preserve_index=False, nthreads=1)
-    return out
+def cea_task_for_store(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray, line_ids: np.ndarray,
+                       axis: str | None, line_length: int, want_onsets: bool) -> dict[str, Any]:
+    """cea_task, with its (large) eigenvalue rows as a journal part already encoded (Arrow
+    IPC, LZ4: a tenth of the bytes, most columns being constant along a chunk) on the worker:
+    the client writes those bytes as they are instead of converting and encoding 4 rows a
+    point itself.  The rows are built as Arrow columns directly (no DataFrame), with the
+    schema, pandas metadata included, that the DataFrame of cea_task converts to."""
+    cols = _cea_columns(friction, columns, run_ids)
+    schema = pa.Schema.from_pandas(pd.DataFrame({k: v[:4] for k, v in cols.items()}), preserve_index=False)
+    table = pa.Table.from_arrays([pa.array(cols[f.name], type=f.type) for f in schema], schema=schema)
+    onsets, lines = _onsets(friction, columns, line_ids, axis, line_length, want_onsets)
+    return {"cea": EncodedPart(encode_part(table)), "onsets": onsets, "lines": lines}
 
 
 def transient_batch_task(study_name: str, runs: list[TransientRun], want_recording: str | bool) -> dict[str, Any]:

@@ -40,7 +40,15 @@ def cea_table(plan: Plan, cea: pd.DataFrame | None) -> pd.DataFrame | None:
     # rows in plan order, then by mode (every position of a point is a distinct integer)
     key = pos * 4 + (cea["mode"].to_numpy(np.int64) - 1)
     order = np.argsort(key, kind="stable")
-    cea = cea.take(order)
+    # column by column, each source column dropped once taken: a map of a million points holds
+    # one copy of its rows at a time, not two
+    cea = cea.copy(deep=False)
+    cols = list(cea.columns)
+    taken = {}
+    for c in cols:
+        taken[c] = cea.pop(c).take(order).reset_index(drop=True)
+    cea = pd.DataFrame(taken, columns=cols)
+    del taken
     first = pos[order][::4].astype(np.int64)  # first plan position of each point
     lam = (cea["real"].to_numpy() + 1j * cea["imag"].to_numpy()).reshape(-1, 4)
     # eigenvalues at every plan position, then the branches tracked along each complete line
