@@ -262,14 +262,17 @@ def test_onsets_are_zero_crossings_not_threshold_crossings():
     assert lo.max_real < 0 < hi.max_real
 
 
-def test_interrupt_prints_a_resume_command_that_plans_the_same_study(tmp_path):
+@pytest.mark.parametrize("where", ["cluster", "in-process"])
+def test_interrupt_prints_a_resume_command_that_plans_the_same_study(tmp_path, where):
     text = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-int"').replace(
         "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6] }").replace(
         "t_end = 0.01", "t_end = 2.0")  # long enough that the 6 runs are batched into several tasks
     study = write_study(tmp_path, text, "int.toml")
     res = tmp_path / "res"
     args = ["run", str(study), "--results", str(res), "--workers", "1", "--set", "transient.rtol=1e-7"]
-    p = subprocess.Popen([sys.executable, "-m", "pipeline", *args], start_new_session=True,
+    # the same plan on the embedded cluster, or (a limit above its estimate) in the client process
+    env = {**os.environ, "PIPELINE_IN_PROCESS_MAX_S": "0" if where == "cluster" else "1000"}
+    p = subprocess.Popen([sys.executable, "-m", "pipeline", *args], start_new_session=True, env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     parts = res / ".runs" / "parts" / "transient"
     deadline = time.monotonic() + 240
@@ -285,6 +288,7 @@ def test_interrupt_prints_a_resume_command_that_plans_the_same_study(tmp_path):
     assert shlex.split(hint)[0] == "pipeline" and parsed(shlex.split(hint)[1:]) == parsed(args)
     man = json.loads((res / "t-int" / "manifest.json").read_text())
     assert man["state"] == "interrupted"
+    assert man["cluster"].startswith("in-process") == (where == "in-process")
     assert len(err.strip().splitlines()) < 12, err  # no worker tracebacks
 
 
