@@ -163,13 +163,29 @@ def _jobs(plan: Plan):
 
 def _in_process(jobs):
     """((kind, item), result, error) of each job, computed here in turn.  An exception is the
-    task's failure, as on a worker; Ctrl-C (KeyboardInterrupt) goes through."""
+    task's failure, as on a worker.  Ctrl-C and SIGTERM are held while a task runs and raise
+    KeyboardInterrupt once its result has been handed over (and journaled): a KeyboardInterrupt
+    raised inside the compiled solver's return to Python crashes the process (SIGSEGV), which
+    is why the cluster's workers ignore SIGINT."""
+    held: list[int] = []
+
+    def hold(signum, frame):
+        held.append(signum)
+
     for kind, item, fn, args, _ in jobs:
+        if held:
+            raise KeyboardInterrupt
+        old = {s: signal.signal(s, hold) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
             out, err = fn(*args), None
         except Exception as e:
             out, err = None, f"{type(e).__name__}: {e}"
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
         yield (kind, item), out, err
+    if held:
+        raise KeyboardInterrupt
 
 
 def _on_cluster(client, jobs):
