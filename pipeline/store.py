@@ -659,8 +659,8 @@ def study_folders(root: str | Path) -> list[str]:
 
 
 def _to_pandas(t: pa.Table) -> pd.DataFrame:
-    # split_blocks: numeric columns without nulls stay where Arrow put them (no consolidating
-    # copy), which halves the peak memory of a big table's read
+    # split_blocks: a DataFrame block per column instead of consolidating the float columns
+    # into one 2-D block (a copy of them all at once)
     return t.to_pandas(split_blocks=True)
 
 

@@ -72,8 +72,7 @@ def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray,
     """The eigenvalues of a chunk of whole sweep lines, and the onsets along each line.
     Rows describe points and lines only (no study-local numbering), so the run store can
     serve them to any study."""
-    cea, onsets, lines = _cea_columns(friction, columns, run_ids), None, None
-    cea = pd.DataFrame(cea)
+    cea = pd.DataFrame(_cea_columns(friction, columns, run_ids))
     onsets, lines = _onsets(friction, columns, line_ids, axis, line_length, want_onsets)
     return {"cea": cea, "onsets": onsets, "lines": lines}
 
