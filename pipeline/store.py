@@ -335,9 +335,11 @@ class RunStore:
         return out
 
     # --- reading and writing ----------------------------------------------------------------
-    def read(self, table: str, columns: list[str] | None = None, ids: Iterable[str] | None = None) -> pd.DataFrame | None:
+    def read(self, table: str, columns: list[str] | None = None, ids: Iterable[str] | None = None,
+             arrow: bool = False) -> pd.DataFrame | pa.Table | None:
         """The table, journal included (newest rows of a run win); with `ids`, only the rows of
-        those runs (lines, for onsets and lines)."""
+        those runs (lines, for onsets and lines).  With `arrow`, an Arrow table where no run's
+        rows had to be chosen among files (a DataFrame otherwise)."""
         key = RUN_KEYED[table]
         if columns is not None and key not in columns:
             columns = [key] + list(columns)
@@ -355,7 +357,9 @@ class RunStore:
         if not tables:
             return None
         merged = _merge_tables(tables, table)
-        return _to_pandas(merged) if merged is not None else _merge([_to_pandas(t) for t in tables], table)
+        if merged is not None:
+            return merged if arrow else _to_pandas(merged)
+        return _merge([_to_pandas(t) for t in tables], table)
 
     def existing(self, table: str, ids: Iterable[str] | None = None) -> set:
         """The run_ids (line_ids) the store has, of `ids` or all; a key set in Arrow first (a

@@ -31,29 +31,28 @@ def _arrow_ids(ids) -> pa.Array:
     return a.combine_chunks() if isinstance(a, pa.ChunkedArray) else a
 
 
-def cea_table(plan: Plan, cea: pd.DataFrame | None) -> pd.DataFrame | None:
+def cea_table(plan: Plan, cea: pd.DataFrame | pa.Table | None) -> pd.DataFrame | None:
+    """The study's cea.parquet: its points' rows in plan order with their line and tracked
+    branch.  `cea` as the run store reads it: an Arrow table (ordered in Arrow, one take of
+    every column, then converted once) or a DataFrame."""
     cp = plan.cea
-    if cp is None or cea is None or cea.empty:
+    if cp is None or cea is None or len(cea) == 0:
         return None
     plan_ids = _arrow_ids(cp.run_id)
     pos = _order(cea["run_id"], plan_ids)
     # rows in plan order, then by mode (every position of a point is a distinct integer)
-    key = pos * 4 + (cea["mode"].to_numpy(np.int64) - 1)
+    mode = cea["mode"].to_numpy() if isinstance(cea, pa.Table) else cea["mode"].to_numpy(np.int64)
+    key = pos * 4 + (mode.astype(np.int64) - 1)
     order = np.argsort(key, kind="stable")
-    # column by column, each source column dropped once taken: a map of a million points holds
-    # one copy of its rows at a time, not two
-    cea = cea.copy(deep=False)
-    cols = list(cea.columns)
-    taken = {}
-    for c in cols:
-        taken[c] = cea.pop(c).take(order).reset_index(drop=True)
-    cea = pd.DataFrame(taken, columns=cols)
-    del taken
+    if isinstance(cea, pa.Table):
+        cea = cea.take(order).to_pandas(split_blocks=True)
+    else:
+        cea = cea.take(order).reset_index(drop=True)
     first = pos[order][::4].astype(np.int64)  # first plan position of each point
     lam = (cea["real"].to_numpy() + 1j * cea["imag"].to_numpy()).reshape(-1, 4)
     # eigenvalues at every plan position, then the branches tracked along each complete line
     at = np.full((cp.n, 4), np.nan + 0j)
-    slot = pc.index_in(plan_ids, value_set=_arrow_ids(cea["run_id"].to_numpy()[::4]))
+    slot = pc.index_in(plan_ids, value_set=_arrow_ids(pa.array(cea["run_id"].iloc[::4], type=pa.string())))
     have = slot.is_valid().to_numpy(zero_copy_only=False)
     at[have] = lam[slot.drop_null().to_numpy()]
     L = cp.line_length
@@ -312,7 +311,7 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True) -> dict[str,
     runs = store.runs
     out: dict[str, pd.DataFrame | None] = {t: None for t in TABLES}
     if plan.cea is not None:
-        out["cea"] = cea_table(plan, runs.read("cea", ids=pd.unique(plan.cea.run_id)))
+        out["cea"] = cea_table(plan, runs.read("cea", ids=pd.unique(plan.cea.run_id), arrow=True))
         out["onsets"] = onsets_table(plan, runs.read("onsets", ids=list(plan.cea.line_id)))
     if plan.runs:
         ids = list(dict.fromkeys(r.run_id for r in plan.runs))
