@@ -295,6 +295,9 @@ recordings = {rec}
 """
 
 
+ON_CLUSTER = {"PIPELINE_IN_PROCESS_MAX_S": "0"}  # always start the embedded cluster
+
+
 def run_cli(args, env=None) -> tuple[float, int, str]:
     """Wall time, peak RSS of the process tree's largest child (KiB) and stderr."""
     t0 = time.perf_counter()
@@ -361,8 +364,9 @@ def bench_pipeline(quick: bool) -> dict:
             (d / f"tr{workers}.toml").write_text(TR_STUDY.format(offsets=offsets, t_end=t_end, rec="true").replace(
                 "bench-dask", f"bench-dask-{workers}"))
             # a results folder per worker count: one run store would hand the second study the first's runs
+            # on the cluster even when the plan is small enough for the client process (quick mode)
             w, _, err = run_cli(["run", str(d / f"tr{workers}.toml"), "--results", str(res / f"w{workers}"),
-                                 "--workers", str(workers), "--quiet"])
+                                 "--workers", str(workers), "--quiet"], ON_CLUSTER)
             walls[workers] = w
             phases[workers] = ResultStore(res / f"w{workers}", f"bench-dask-{workers}").read_manifest()["compute_s"]
         tr = ResultStore(res / "w2", "bench-dask-2").read("transient")
@@ -382,7 +386,7 @@ def bench_pipeline(quick: bool) -> dict:
             (d / f"sh{workers}.toml").write_text(TR_STUDY.format(offsets=offsets, t_end=0.01, rec="true").replace(
                 "bench-dask", f"bench-short-{workers}"))
             sw[workers], _, _ = run_cli(["run", str(d / f"sh{workers}.toml"), "--results", str(res / f"s{workers}"),
-                                         "--workers", str(workers), "--quiet"])
+                                         "--workers", str(workers), "--quiet"], ON_CLUSTER)
         from pipeline.plan import make_plan
         from pipeline.study import load_study as _load
         n_tasks = len(make_plan(_load(d / "sh1.toml"), ResultStore(d / "empty", "x")).batches)
@@ -395,7 +399,7 @@ def bench_pipeline(quick: bool) -> dict:
             "bench-dask", "bench-one"))
         reps = 1 if quick else 5
         one = {}
-        for label, env in (("in_process", {}), ("cluster", {"PIPELINE_IN_PROCESS_MAX_S": "0"})):
+        for label, env in (("in_process", {}), ("cluster", ON_CLUSTER)):
             ws = [run_cli_measured(["run", str(d / "one.toml"), "--results", str(res / f"one-{label}-{i}"), "--quiet"],
                                    env)["wall_s"] for i in range(reps)]
             one[label] = float(np.median(ws))

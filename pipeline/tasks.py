@@ -284,6 +284,17 @@ def empty_events() -> pd.DataFrame:
                          "t": pd.Series([], dtype=float), "kind": pd.Series([], dtype=object)})
 
 
+EVENTS_SCHEMA = pa.schema([("run_id", pa.string()), ("index", pa.int64()), ("t", pa.float64()), ("kind", pa.string())])
+
+
+def events_table(run_id: str, t: np.ndarray, kind: np.ndarray) -> pa.Table:
+    """A run's events as Arrow (a pandas frame per run cost ~1 ms, a 0.05-s run's solver 3)."""
+    n = len(t)
+    return pa.Table.from_arrays([pa.array([run_id] * n, pa.string()), pa.array(np.arange(n, dtype=np.int64)),
+                                 pa.array(np.asarray(t, float)), pa.array(np.asarray(kind).astype(str), pa.string())],
+                                schema=EVENTS_SCHEMA)
+
+
 def notable(row) -> bool:
     """A run worth a recording under the "notable" policy: it failed, the pad separated, its
     equilibrium is linearly unstable (the CEA's rule on its largest real part) or its motion
@@ -313,7 +324,7 @@ def transient_task(study_name: str, run: TransientRun, want_recording: str | boo
     it, its recording."""
     t0 = time.perf_counter()
     row = transient_row_base(run)
-    events = empty_events()
+    events = EVENTS_SCHEMA.empty_table()
     rrd = None
     poincare = np.zeros(0)
     try:
@@ -376,10 +387,7 @@ def fill_transient_row(row: dict[str, Any], run: TransientRun, res, diag, cea_po
         i0 = int(np.searchsorted(res.t, diag.window[0]))
         x = res.y[i0:, 0] - res.x_eq[0]
         poincare = squeal.poincare_maxima(x)[1][-200:]
-    events = pd.DataFrame({"run_id": np.full(len(res.events.t), run.run_id, dtype=object),
-                           "index": np.arange(len(res.events.t), dtype=np.int64),
-                           "t": res.events.t, "kind": res.events.kind.astype(object)})
-    return poincare, events
+    return poincare, events_table(run.run_id, res.events.t, res.events.kind)
 
 
 def cea_task_for_store(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray, line_ids: np.ndarray,
@@ -404,5 +412,5 @@ def transient_batch_task(study_name: str, runs: list[TransientRun], want_recordi
     # rows as an Arrow table, built here: the client journals it as it is (a DataFrame would
     # cost the client a pandas-to-Arrow conversion per task)
     return {"rows": pa.Table.from_pylist([o["row"] for o in outs]),
-            "events": pd.concat([o["events"] for o in outs], ignore_index=True),
+            "events": pa.concat_tables([o["events"] for o in outs]),
             "rrds": {r.run_id: o["rrd"] for r, o in zip(runs, outs) if o["rrd"] is not None}}
