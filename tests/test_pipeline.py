@@ -380,7 +380,7 @@ def test_a_run_computed_again_gives_bit_identical_rows(ran_studies):
         got, want = np.asarray(again["poincare_x1"].iloc[0], float), np.asarray(stored["poincare_x1"].iloc[0], float)
         assert len(want) > 0 and got.tobytes() == want.tobytes()  # the same bits
         mine = ev[ev["run_id"] == run.run_id].reset_index(drop=True)
-        pd.testing.assert_frame_equal(out["events"], mine, check_exact=True, check_dtype=False)
+        pd.testing.assert_frame_equal(out["events"].to_pandas(), mine, check_exact=True, check_dtype=False)
 
 
 def _policy_study(tmp_path, name, output):
