@@ -699,7 +699,9 @@ def bench_client(quick: bool) -> dict:
 
     def batch_out(batch):
         rows = pa.Table.from_pylist([{**out["row"], "run_id": r.run_id} for r in batch.runs])  # as the task builds it
-        events = pd.concat([out["events"].assign(run_id=r.run_id) for r in batch.runs], ignore_index=True)
+        ev = out["events"]
+        events = pa.concat_tables([tasks.events_table(r.run_id, ev["t"].to_numpy(), ev["kind"].to_numpy(zero_copy_only=False))
+                                   for r in batch.runs])
         return {"rows": rows, "events": events, "rrds": {r.run_id: out["rrd"] for r in batch.runs}}
     import pandas as pd
     import pyarrow as pa
