@@ -11,6 +11,7 @@ from typing import Any, Callable
 import numpy as np
 
 from . import _core
+from ._compile import held_interrupts
 from ._transient import TransientResult
 
 DOFS = ("x1", "x2", "x3", "theta")
@@ -247,10 +248,11 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
     if len(ts) < 2:  # nothing to integrate
         return Lyapunov(math.nan, math.nan, "too_short", "0 renormalisations: the window is empty", ts, np.zeros(1))
     # a segment is short: 1e5 events in one are chattering
-    r = _core.benettin_pair(y_s, int(res.contact[k]), int(res.fstate[k]), ts,
-                            _core.Model(pa, law.law_id, lp, reg, float(o.epsilon)),
-                            _core.Control(rtol, atol, -1.0, int(o.max_steps), min(int(o.max_events), 100_000), blowup),
-                            scale, float(d0), u)
+    with held_interrupts():
+        r = _core.benettin_pair(y_s, int(res.contact[k]), int(res.fstate[k]), ts,
+                                _core.Model(pa, law.law_id, lp, reg, float(o.epsilon)),
+                                _core.Control(rtol, atol, -1.0, int(o.max_steps), min(int(o.max_events), 100_000), blowup),
+                                scale, float(d0), u)
     ss = np.concatenate([[0.0], np.cumsum(r.log_stretch)])
     done = ts[:r.n + 1]
     if r.status == _core.DEGENERATE:

@@ -46,6 +46,7 @@ from typing import Any, Callable
 import numpy as np
 
 from . import _core
+from ._compile import held_interrupts
 from ._friction import law_fields
 from ._linear import jacobian, linearise, onsets
 from ._options import SolverOptions
@@ -650,7 +651,8 @@ def brake_system(p: Params, law, options: SolverOptions = SolverOptions(), param
     def integrate(x0, times, lam):
         m = model(lam)
         c, f = _core.initial_modes(x0, m)
-        return _core.integrate(x0, c, f, 0.0, float(times[-1]), m, control, times)
+        with held_interrupts():
+            return _core.integrate(x0, c, f, 0.0, float(times[-1]), m, control, times)
 
     def flow(x0, times, lam):
         r = integrate(x0, times, lam)

@@ -9,6 +9,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import _core
+from ._compile import held_interrupts
 from ._layout import DERIVED_NAMES, DERIVED_UNITS, STATE_NAMES, STATE_UNITS
 from ._linear import linearise
 from ._options import REGULARIZATIONS, STOPS, SolverOptions, TransientSpec
@@ -116,7 +117,8 @@ def simulate(p: Params, law, options: SolverOptions = SolverOptions(), *,
     settled_as = ""
     if stop == "none":
         control = _core.Control(float(o.rtol), float(o.atol), -1.0, int(o.max_steps), int(o.max_events), blowup)
-        r = _core.integrate(y_start, contact, fstate, 0.0, float(o.t_end), model, control, t_out)
+        with held_interrupts():
+            r = _core.integrate(y_start, contact, fstate, 0.0, float(o.t_end), model, control, t_out)
         status, t_end_reached, y_final = r.status, float(r.t), r.y.copy()
         samples, derived, modes = r.samples, r.derived, r.modes
         ev = (r.event_t, r.event_kind, r.event_contact, r.event_friction)
@@ -228,7 +230,8 @@ def _integrate_until_settled(p, law, o, model, y, contact, fstate, t_out, blowup
         seg_out = np.ascontiguousarray(t_out[k_done:hi])
         control = _core.Control(float(o.rtol), float(o.atol), h, max(int(o.max_steps) - steps - rejected, 0),
                                 max(int(o.max_events) - n_ev, 0), blowup)
-        r = _core.integrate(y, contact, fstate, t, t1, model, control, seg_out)
+        with held_interrupts():
+            r = _core.integrate(y, contact, fstate, t, t1, model, control, seg_out)
         k_new = len(r.samples)
         ys[k_done:k_done + k_new], ds[k_done:k_done + k_new], ms[k_done:k_done + k_new] = r.samples, r.derived, r.modes
         k_done += k_new

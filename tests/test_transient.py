@@ -177,3 +177,34 @@ def test_tolerances_below_their_floors_are_refused_not_run():
     r = sq.simulate(p, sq.Coulomb(0.4), sq.SolverOptions(t_end=1e-4, rtol=1e-16, atol=1e-30, max_steps=20000),
                     initial={"x2": 1e-6})
     assert r.status in ("ok", "max_steps") and r.t[-1] <= 1e-4
+
+
+def test_ctrl_c_during_the_compiled_solver_is_a_clean_keyboard_interrupt(tmp_path):
+    """Ctrl-C while numba's machine code runs in a main thread (pipeline record, the in-process
+    path, a user's script): a KeyboardInterrupt once the call returns, never the SIGSEGV that
+    an interrupt raised inside the compiled call's return gave (5 of 5 before the hold)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    script = tmp_path / "loop.py"
+    script.write_text(
+        "import sys, squeal\n"
+        "p = squeal.preset('paper-fig8')['params']\n"
+        "o = squeal.SolverOptions(t_end=2.0)\n"
+        "squeal.simulate(p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end=0.01))\n"
+        "print('ready', flush=True)\n"
+        "try:\n"
+        "    for _ in range(1000):\n"
+        "        squeal.simulate(p, squeal.Coulomb(0.4), o, initial={'x2': 4.6e-5})\n"
+        "except KeyboardInterrupt:\n"
+        "    print('interrupted', flush=True)\n"
+        "    sys.exit(130)\n")
+    for delay in (0.3, 0.55, 0.8):
+        proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+        assert proc.returncode == 130 and out.strip() == "interrupted", (delay, proc.returncode, out)
