@@ -35,10 +35,11 @@ def held_interrupts():
 def _dispatchers() -> list:
     """The compiled functions a study's tasks call from Python (their callees are compiled,
     and cached, with them)."""
-    from . import _core, _eig
+    from . import _core, _diagnostics, _eig
     names = ("integrate", "benettin_pair", "with_derived", "initial_modes", "set_expected", "apply_event",
              "select_initial_step")
-    return [getattr(_core, n) for n in names if hasattr(_core, n)] + [_eig.quadratic_eigvals]
+    return ([getattr(_core, n) for n in names if hasattr(_core, n)] + [_eig.quadratic_eigvals]
+            + [_diagnostics._translation])
 
 
 def cache_is_cold() -> bool:
@@ -64,10 +65,11 @@ def compile_solver() -> None:
     from ._options import SolverOptions
     from ._params import preset
     from ._transient import simulate
-    from ._diagnostics import diagnose
+    from ._diagnostics import chaos_01, diagnose
     p = preset("paper-fig8")["params"]
     law = Coulomb(0.4)
     res = simulate(p, law, SolverOptions(t_end=2e-3, output_rate=20_000.0), initial={"x2": 4.6e-5})
     diagnose(res, transient_fraction=0.5, lyapunov=True)
+    chaos_01(np.sin(0.7 * np.arange(400.0)))  # the run above is too short for the 0-1 test
     cea(p, law)
     cea(preset("paper-cea")["params"], Coulomb(np.linspace(0.1, 0.5, 3)))

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
+from numba import njit
 
 from . import _core
 from ._compile import held_interrupts
@@ -276,6 +277,32 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
 CHAOS_ROWS = 10  # frequencies c of the 0-1 test per batch of FFTs
 
 
+@njit(cache=True)
+def _translation(x, c, ca):
+    """z[i, n] = sum_{j <= n} x_j exp(i c_i j) (j from 1), and ca[i, n + 1] = sum_{k <= n} |z[i, k]|^2
+    with ca[i, 0] = 0: one pass per frequency, exp(i c j) by its recurrence renewed exactly every
+    256 samples (the rounding of the recurrence stays ~1e-14), instead of n_c x N complex
+    exponentials and three cumulative sums in numpy."""
+    n_c, N = len(c), len(x)
+    z = np.empty((n_c, N), np.complex128)
+    for i in range(n_c):
+        step = complex(math.cos(c[i]), math.sin(c[i]))
+        acc = 0j
+        cum = 0.0
+        ca[i, 0] = 0.0
+        e = step
+        for j in range(N):
+            if j % 256 == 0:
+                a = c[i] * (j + 1)
+                e = complex(math.cos(a), math.sin(a))
+            acc += x[j] * e
+            z[i, j] = acc
+            cum += acc.real * acc.real + acc.imag * acc.imag
+            ca[i, j + 1] = cum
+            e *= step
+    return z
+
+
 def _next_fast(n: int) -> int:
     from scipy.fft import next_fast_len
     return next_fast_len(n)
@@ -321,8 +348,7 @@ def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None 
     # are 13 MB each); every row is computed as it was all at once, bit for bit
     for r0 in range(0, n_c, CHAOS_ROWS):
         cc = c[r0:r0 + CHAOS_ROWS]
-        z = np.cumsum(x[None, :] * np.exp(1j * cc[:, None] * j[None, :]), axis=1)  # p + i q
-        np.cumsum(np.abs(z) ** 2, axis=1, out=ca[r0:r0 + CHAOS_ROWS, 1:])
+        z = _translation(x, cc, ca[r0:r0 + CHAOS_ROWS])  # p + i q, and the cumulative |z|^2
         Z = np.fft.fft(z, L, axis=1)
         r[r0:r0 + CHAOS_ROWS] = np.fft.ifft(np.abs(Z) ** 2, axis=1)[:, 1:n_cut + 1].real
     n = np.arange(1, n_cut + 1)
