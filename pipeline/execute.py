@@ -175,7 +175,9 @@ def _in_process(jobs):
     for kind, item, fn, args, _ in jobs:
         if held:
             raise KeyboardInterrupt
-        old = {s: signal.signal(s, hold) for s in (signal.SIGINT, signal.SIGTERM)}
+        # a signal ignored when the command started (`nohup ... &`) stays ignored
+        old = {s: signal.signal(s, hold) for s in (signal.SIGINT, signal.SIGTERM)
+               if signal.getsignal(s) is not signal.SIG_IGN}
         try:
             out, err = fn(*args), None
         except Exception as e:
