@@ -14,6 +14,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -114,7 +115,12 @@ def runs_in_process(plan: Plan, scheduler: str | None) -> bool:
     variable PIPELINE_IN_PROCESS_MAX_S overrides it; 0 always starts the cluster)."""
     if scheduler:
         return False
-    limit = float(os.environ.get("PIPELINE_IN_PROCESS_MAX_S", IN_PROCESS_MAX_S))
+    try:
+        limit = float(os.environ.get("PIPELINE_IN_PROCESS_MAX_S", IN_PROCESS_MAX_S))
+    except ValueError:
+        print(f"warning: PIPELINE_IN_PROCESS_MAX_S={os.environ['PIPELINE_IN_PROCESS_MAX_S']!r} is not a number "
+              f"of seconds; using {IN_PROCESS_MAX_S:g}", file=sys.stderr)
+        limit = IN_PROCESS_MAX_S
     return plan.estimate_s(1) <= limit
 
 
@@ -177,7 +183,7 @@ def _in_process(jobs):
             raise KeyboardInterrupt
         # a signal ignored when the command started (`nohup ... &`) stays ignored
         old = {s: signal.signal(s, hold) for s in (signal.SIGINT, signal.SIGTERM)
-               if signal.getsignal(s) is not signal.SIG_IGN}
+               if signal.getsignal(s) is not signal.SIG_IGN} if threading.current_thread() is threading.main_thread() else {}
         try:
             out, err = fn(*args), None
         except Exception as e:

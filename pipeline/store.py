@@ -432,8 +432,9 @@ class RunStore:
             elif self._verified(p, {sha}):
                 ok.add(r)
                 seen[r], changed = stamp, True
-        if changed:
-            atomic_write_bytes(self._verified_path, json.dumps(seen).encode(), durable=False)
+        if changed:  # a cache: a read-only or full results folder only means hashing again
+            with contextlib.suppress(OSError):
+                atomic_write_bytes(self._verified_path, json.dumps(seen).encode(), durable=False)
         return ok
 
     @property

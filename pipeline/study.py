@@ -472,6 +472,9 @@ def _orbits_section(src, doc, analyses, friction, model) -> dict[str, Any] | Non
     return out
 
 
+ORBIT_SPEC_KEYS = ("rtol", "atol", "regularization", "epsilon", "max_steps", "max_events")
+
+
 @dataclass(frozen=True)
 class OrbitsRun:
     run_id: str
@@ -487,8 +490,11 @@ def orbits_run(study: Study) -> OrbitsRun | None:
     model = {k: float(study.model[k]) for k in model_keys(study.friction)}
     settings = dict(study.orbits)
     spec = _spec(study.source, "transient", study.transient)
+    # the settings the shooting reads: the integrator's, and the start transient's
+    used = ORBIT_SPEC_KEYS + (("t_end", "initial") if settings["start"] == "transient" else ())
     rid = run_id({"v": squeal.MODEL_VERSION, "analysis": "orbits", "friction": study.friction,
-                  "model": model, "settings": settings, "transient": spec.canonical()})
+                  "model": model, "settings": settings,
+                  "transient": {k: v for k, v in spec.canonical().items() if k in used}})
     return OrbitsRun(rid, study.friction, model, settings, spec)
 
 

@@ -198,33 +198,38 @@ def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:
 # Limit cycles: one continuation per study
 # ---------------------------------------------------------------------------------------
 ORBIT_COLUMNS = ("branch", "index", "period_s", "frequency_hz", *(f"amplitude_{d}" for d in squeal.DOFS),
-                 "min_d_r", "min_abs_v_r", "stable", "max_multiplier", "multipliers", "label", "residual")
+                 "min_d_r", "min_abs_v_r", "stable", "max_multiplier", "multipliers", "label", "residual", "end")
 
 
 def orbits_task(run: OrbitsRun) -> pa.Table:
-    """Every orbit of every branch of the continuation, a row each (raises on failure: the
-    task is then counted failed and computed again next time).  `multipliers` are the
-    moduli of all Floquet multipliers, largest first; `max_multiplier` the largest
-    modulus besides the trivial one (the multiplier nearest 1)."""
+    """Every orbit of every branch of the continuation, a row each; `end` says why its branch
+    stopped.  No branch at all (no Hopf onset in the range, a mode coalescence, a start that
+    did not converge) raises with the reasons: the task is counted failed, its message in the
+    run's summary, and computed again next time.  `multipliers` are the moduli of all Floquet
+    multipliers, largest first; `max_multiplier` the largest modulus besides the trivial one."""
     from squeal._orbits import continue_orbits
     s, base = run.settings, run.model
     k = s["parameter"]
     p = squeal.Params(**{n: base[n] for n in NAMES})
-    branches = continue_orbits(p, _law(run.friction, base), run.spec, k, tuple(s["range"]),
-                               start=s["start"], max_points=s["max_points"])
+    branches, infos = continue_orbits(p, _law(run.friction, base), run.spec, k, tuple(s["range"]),
+                                      start=s["start"], max_points=s["max_points"], return_info=True)
+    failed = [i.end for i in infos if i.end.startswith("failed")]
+    if not branches:  # nothing to tabulate: the run fails, saying why (and is tried again next time)
+        raise RuntimeError("no branch: " + ("; ".join(failed) if failed else
+                                             f"no Hopf onset of {k} in {s['range']}" if s["start"] == "onset"
+                                             else "the transient did not settle to an orbit"))
+    ends = [i.end for i in infos if not i.end.startswith("failed")]  # one per branch, in order
     rows = {c: [] for c in ("branch", "index", "value", "period_s", "amp", "min_d_r", "min_abs_v_r", "stable",
-                            "max_multiplier", "multipliers", "label", "residual")}
+                            "max_multiplier", "multipliers", "label", "residual", "end")}
     for b, branch in enumerate(branches):
         for i, o in enumerate(branch):
-            mult = np.asarray(o.multipliers, complex)
-            trivial = int(np.argmin(np.abs(mult - 1.0)))
-            rest = np.delete(np.abs(mult), trivial)
+            mx = o.max_nontrivial
             for c, v in (("branch", b), ("index", i), ("value", o.value), ("period_s", o.period_s),
                          ("amp", np.asarray(o.amplitude, float)), ("min_d_r", o.min_d_r),
                          ("min_abs_v_r", o.min_abs_v_r), ("stable", bool(o.stable)),
-                         ("max_multiplier", float(rest.max()) if rest.size else math.nan),
-                         ("multipliers", sorted(np.abs(mult).tolist(), reverse=True)),
-                         ("label", o.label), ("residual", o.residual)):
+                         ("max_multiplier", mx if len(o.multipliers) > 1 else math.nan),
+                         ("multipliers", sorted(np.abs(np.asarray(o.multipliers, complex)).tolist(), reverse=True)),
+                         ("label", o.label), ("residual", o.residual), ("end", ends[b])):
                 rows[c].append(v)
     n = len(rows["branch"])
     cols = dict(base)
@@ -240,7 +245,8 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
             "stable": pa.array(rows["stable"], pa.bool_()),
             "max_multiplier": pa.array(rows["max_multiplier"], pa.float64()),
             "multipliers": pa.array(rows["multipliers"], pa.list_(pa.float64())),
-            "label": pa.array(rows["label"], pa.string()), "residual": pa.array(rows["residual"], pa.float64())}
+            "label": pa.array(rows["label"], pa.string()), "residual": pa.array(rows["residual"], pa.float64()),
+            "end": pa.array(rows["end"], pa.string())}
     return pa.table(data)
 
 

@@ -43,8 +43,9 @@ def _hann(n: int) -> tuple[np.ndarray, float]:
 @functools.lru_cache(maxsize=64)
 def fast_length(n: int) -> int:
     """The largest 2^a 3^b 5^c <= n: an FFT of that length is several times faster than one
-    of a length with a large prime factor (12501 = 3^3 * 463, a 0.5-s window at 50 kHz) and
-    keeps all but at most a few per cent of the samples."""
+    of a length with a large prime factor (12501 = 3^3 * 463, a 0.5-s window at 50 kHz).  It
+    drops at most 6.2 % of the samples above n = 1000 (2879 -> 2700), 9.7 % below
+    (359 -> 324); the window's last samples are kept."""
     best, p2 = 1, 1
     while p2 <= n:
         p3 = p2

@@ -290,3 +290,38 @@ def test_pair_failures_name_the_trajectory():
     assert ly.status == "too_many_events" and "trajectory in [" in ly.message and math.isnan(ly.exponent)
     assert ly.n_renorm < 4 and len(ly.log_stretch) == len(ly.t)
     assert s.lyapunov_exponent(r, t_start=float(r.t[-1])).status == "too_short"  # an empty window
+
+
+def test_the_fast_length_is_the_largest_5_smooth_number_not_above_n():
+    from squeal._diagnostics import fast_length
+
+    def smooth(m):
+        for q in (2, 3, 5):
+            while m % q == 0:
+                m //= q
+        return m == 1
+    for n in (4, 7, 100, 359, 1250, 2879, 12501, 65537):
+        f = fast_length(n)
+        assert f <= n and smooth(f) and not any(smooth(m) for m in range(f + 1, n + 1)), n
+
+
+def test_the_0_1_test_autocorrelation_has_no_wrap_around():
+    """chaos_01 takes sum_k Re(conj(z_k) z_{k+n}) for n <= n_cut from one FFT of a fast length
+    >= N + n_cut + 1: K equals the one from the direct sums to 1e-10 (an FFT two points too
+    short wraps the largest lags around and moves this K by 7e-6)."""
+    import math
+    rng = np.random.default_rng(3)
+    x = np.cumsum(rng.standard_normal(600)) * 0.1 + np.sin(0.9 * np.arange(600))
+    n_c, seed = 7, 5
+    K = s.chaos_01(x, n_c=n_c, seed=seed)
+    # the same estimator, every sum written out
+    y = (x - x.mean()) / x.std()
+    N, n_cut = len(y), len(y) // 10
+    c = np.random.default_rng(seed).uniform(math.pi / 5, 4 * math.pi / 5, n_c)
+    Ks = []
+    for ci in c:
+        z = np.cumsum(y * np.exp(1j * ci * np.arange(1, N + 1)))
+        n = np.arange(1, n_cut + 1)
+        M = np.array([np.mean(np.abs(z[k:] - z[:-k]) ** 2) for k in n])
+        Ks.append(np.corrcoef(n, M)[0, 1])
+    assert K == pytest.approx(float(np.median(Ks)), abs=1e-10)

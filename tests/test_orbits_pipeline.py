@@ -179,3 +179,32 @@ def test_the_continuation_is_cached_and_the_readme_lists_its_columns(ran_orbits,
     listed = _readme_columns("orbits")
     missing = [c for c in cols if c not in listed and not any(p.endswith("*") and c.startswith(p[:-1]) for p in listed)]
     assert not missing, missing
+
+
+def test_a_continuation_without_a_branch_fails_saying_why(tmp_path, capsys):
+    """The paper's undamped basic set: its onset is a merger of two modes, no Hopf point, so
+    there is no isolated orbit to continue; the run fails (exit 1) with that reason instead
+    of a silent empty success, and writes no table."""
+    from pipeline.cli import main
+    p = tmp_path / "s.toml"
+    p.write_text(GOOD.replace("range = [0.3, 0.6]", "range = [0.38, 0.45]"))
+    res = tmp_path / "res"
+    assert main(["run", str(p), "--results", str(res)]) == 1
+    err = capsys.readouterr().err
+    assert "no branch" in err and "coalescence of two modes" in err, err
+    assert not (res / "t-orb" / "orbits.parquet").exists()
+
+
+def test_the_orbits_id_holds_only_what_the_shooting_reads(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(GOOD)
+    rid = S.orbits_run(S.load_study(p)).run_id
+    # from the onset the start transient's duration and offsets do not enter ...
+    p.write_text(GOOD.replace('regularization = "tanh"', 'regularization = "tanh"\nt_end = 0.3\ninitial = { x2 = 1e-6 }'))
+    assert S.orbits_run(S.load_study(p)).run_id == rid
+    # ... from a transient they do
+    tr = GOOD.replace('start = "onset"', 'start = "transient"')
+    p.write_text(tr)
+    rid_t = S.orbits_run(S.load_study(p)).run_id
+    p.write_text(tr.replace('regularization = "tanh"', 'regularization = "tanh"\nt_end = 0.3'))
+    assert S.orbits_run(S.load_study(p)).run_id != rid_t
