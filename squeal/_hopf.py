@@ -42,20 +42,26 @@ class HopfCoefficient:
     terms: tuple[complex, complex, complex]  # <p,C(q,q,qb)>, -2<p,B(q,A^-1 B(q,qb))>, <p,B(qb,(2iw-A)^-1 B(q,q))>
 
 
+def critical_eigenpair(A: np.ndarray, omega: float | None = None) -> tuple[float, np.ndarray]:
+    """(omega, q) of the critical pair of A: the eigenvalue with Im > 0 nearest i omega, or
+    (omega None) nearest the imaginary axis relative to its size; q its eigenvector."""
+    lam, V = np.linalg.eig(np.asarray(A, float))
+    up = np.nonzero(lam.imag > 0)[0]
+    if omega is None:
+        k = up[np.argmin(np.abs(lam[up].real) / np.abs(lam[up]))]
+    else:
+        k = up[np.argmin(np.abs(lam[up] - 1j * omega))]
+    return float(lam[k].imag), V[:, k]
+
+
 def first_lyapunov(A: np.ndarray, B: Callable, C: Callable, omega: float | None = None) -> HopfCoefficient:
     """l1 at a Hopf point.  B(u, v) and C(u, v, w) are the symmetric multilinear forms (they
     must take complex vectors, without conjugation).  omega: the critical frequency [rad/s];
     default: the eigenvalue with Im > 0 nearest the imaginary axis (relative to its size)."""
     A = np.asarray(A, float)
     n = A.shape[0]
-    lam, V = np.linalg.eig(A)
-    up = np.nonzero(lam.imag > 0)[0]
-    if omega is None:
-        k = up[np.argmin(np.abs(lam[up].real) / np.abs(lam[up]))]
-    else:
-        k = up[np.argmin(np.abs(lam[up] - 1j * omega))]
-    w = float(lam[k].imag)
-    q = V[:, k] / np.linalg.norm(V[:, k])
+    w, q = critical_eigenpair(A, omega)
+    q = q / np.linalg.norm(q)
     lt, W = np.linalg.eig(A.T)
     j = int(np.argmin(np.abs(lt + 1j * w)))  # A^T p = -i omega p
     p = W[:, j]

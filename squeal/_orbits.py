@@ -47,6 +47,7 @@ import numpy as np
 
 from . import _core
 from ._compile import held_interrupts
+from ._hopf import critical_eigenpair
 from ._friction import law_fields
 from ._linear import jacobian, linearise, onsets
 from ._options import SolverOptions
@@ -560,14 +561,7 @@ def hopf_start(sys: FlowSystem, lam_c: float, amplitude: float, lam_range, *, om
     for `continue_branch` (scaled unknowns), the scale size, and the phase direction."""
     x_eq = sys.equilibrium(lam_c)
     A = sys.jacobian(lam_c)
-    lam, V = np.linalg.eig(A)
-    up = np.nonzero(lam.imag > 0)[0]
-    if omega is None:
-        k = up[np.argmin(np.abs(lam[up].real) / np.abs(lam[up]))]
-    else:
-        k = up[np.argmin(np.abs(lam[up] - 1j * omega))]
-    w = float(lam[k].imag)
-    q = V[:, k]
+    w, q = critical_eigenpair(A, omega)
     # the phase of q that puts the start where the velocity is largest (a section across the flow)
     q = q / q[np.argmax(np.abs(q) / sys.units)]
     qr = q.real
