@@ -141,6 +141,17 @@ class _Client:
 
     def __init__(self, a):
         self.a, self.client, self.where = a, None, None
+        self._closing = None
+
+    def close_soon(self):
+        """Start closing the cluster in a thread (the last study has all its results): the
+        workers' shutdown (~1 s here) then overlaps the publishing and the figures;
+        close() waits for it."""
+        if self.client is None or self._closing is not None:
+            return
+        import threading
+        self._closing = threading.Thread(target=self._close, name="close-cluster", daemon=True)
+        self._closing.start()
 
     def get(self, plan=None):
         """(client, where): the runner for `plan`, and what the manifest calls it."""
@@ -155,6 +166,12 @@ class _Client:
         return self.client, self.where
 
     def close(self):
+        if self._closing is not None:
+            self._closing.join()
+            return
+        self._close()
+
+    def _close(self):
         if self.client is not None:
             try:
                 cluster = self.client.cluster
@@ -204,7 +221,7 @@ def cmd_run(a) -> int:
     old = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         for st in studies:
-            code, line = _run_one(a, st, holder, folder=len(studies) > 1)
+            code, line = _run_one(a, st, holder, folder=len(studies) > 1, last=st is studies[-1])
             results.append((st.name, code, line))
             if code in (2, 3, 130):
                 break
@@ -232,8 +249,9 @@ def _study_hash(st: Study) -> str:
     return hashlib.sha256(st.resolved_toml().encode()).hexdigest()[:16]
 
 
-def _run_one(a, st: Study, holder: _Client, folder: bool = False) -> tuple[int, str]:
-    """Run one study; returns (exit code, one-line summary)."""
+def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = True) -> tuple[int, str]:
+    """Run one study; returns (exit code, one-line summary).  After the last study's tasks the
+    cluster is closed while its tables and figures are written."""
     from .execute import ClusterUnavailable, Counts, InProcess, Progress, run_plan
     from .plan import make_plan
     from .report import write_study_recording
@@ -285,6 +303,8 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False) -> tuple[int, 
                 t_phase = time.perf_counter()
                 run_plan(plan, store, client, counts, progress)
                 entry["compute_s"] = round(time.perf_counter() - t_phase, 3)  # first submit to last merge
+                if last:
+                    holder.close_soon()
             progress.close()
             tables = views.publish(plan, store)
             write_study_recording(st, store, _plot(st, store, tables))
