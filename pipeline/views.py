@@ -31,10 +31,12 @@ def _arrow_ids(ids) -> pa.Array:
     return a.combine_chunks() if isinstance(a, pa.ChunkedArray) else a
 
 
-def cea_table(plan: Plan, cea: pd.DataFrame | pa.Table | None) -> pd.DataFrame | None:
+def cea_table(plan: Plan, cea: pd.DataFrame | pa.Table | None, arrow: bool = False) -> pd.DataFrame | pa.Table | None:
     """The study's cea.parquet: its points' rows in plan order with their line and tracked
-    branch.  `cea` as the run store reads it: an Arrow table (ordered in Arrow, one take of
-    every column, then converted once) or a DataFrame."""
+    branch.  `cea` as the run store reads it: an Arrow table (put in plan order column by
+    column, each source column let go once taken, so that a big map is held about once) or a
+    DataFrame.  With `arrow` (and an Arrow `cea`), the result is an Arrow table: written as it
+    is, without a pandas copy."""
     cp = plan.cea
     if cp is None or cea is None or len(cea) == 0:
         return None
@@ -43,31 +45,64 @@ def cea_table(plan: Plan, cea: pd.DataFrame | pa.Table | None) -> pd.DataFrame |
     # rows in plan order, then by mode (every position of a point is a distinct integer)
     mode = cea["mode"].to_numpy() if isinstance(cea, pa.Table) else cea["mode"].to_numpy(np.int64)
     key = pos * 4 + (mode.astype(np.int64) - 1)
+    del mode
     order = np.argsort(key, kind="stable")
+    del key
     if isinstance(cea, pa.Table):
-        cea = cea.take(order).to_pandas(split_blocks=True)
+        names = cea.column_names
+        meta = {k: v for k, v in (cea.schema.metadata or {}).items() if k != b"pandas"}  # no stale index
+        cols = cea.columns
+        del cea
+        taken = []
+        for i in range(len(cols)):  # one column at a time: the source column is freed once taken
+            taken.append(cols[i].take(order).combine_chunks())
+            cols[i] = None
+        del cols
+        cea = pa.Table.from_arrays(taken, names=names).replace_schema_metadata(meta or None)
+        del taken
+        real, imag = cea["real"].to_numpy(), cea["imag"].to_numpy()
+        run_id = cea["run_id"].take(pa.array(np.arange(0, cea.num_rows, 4)))  # one id a point
     else:
         cea = cea.take(order).reset_index(drop=True)
+        real, imag, run_id = cea["real"].to_numpy(), cea["imag"].to_numpy(), pa.array(cea["run_id"].iloc[::4], type=pa.string())
     first = pos[order][::4].astype(np.int64)  # first plan position of each point
-    lam = (cea["real"].to_numpy() + 1j * cea["imag"].to_numpy()).reshape(-1, 4)
+    del order, pos
+    lam = (real + 1j * imag).reshape(-1, 4)
+    del real, imag
     # eigenvalues at every plan position, then the branches tracked along each complete line
     at = np.full((cp.n, 4), np.nan + 0j)
-    slot = pc.index_in(plan_ids, value_set=_arrow_ids(pa.array(cea["run_id"].iloc[::4], type=pa.string())))
+    slot = pc.index_in(plan_ids, value_set=_arrow_ids(run_id).cast(pa.string()))
+    del run_id
     have = slot.is_valid().to_numpy(zero_copy_only=False)
     at[have] = lam[slot.drop_null().to_numpy()]
+    del lam
     L = cp.line_length
     branch = np.full((cp.n, 4), -1, dtype=np.int8)
     complete = ~np.isnan(at.real).any(axis=1).reshape(-1, L).any(axis=1)
     if complete.any():
         _, br = squeal.track(at.reshape(-1, L, 4)[complete])
         branch.reshape(-1, L, 4)[complete] = br
-    out = cea.reset_index(drop=True)
-    out["branch"] = branch[np.repeat(first, 4), np.tile(np.arange(4), len(first))]
-    out["line"] = np.repeat(cp.line[first], 4).astype(np.int64)
+    del at
+    extra = {"branch": branch[np.repeat(first, 4), np.tile(np.arange(4), len(first))],
+             "line": np.repeat(cp.line[first], 4).astype(np.int64)}
     if cp.sample is not None:  # a sampled study: the sweep point and sample of each point
-        out["point"] = np.repeat(cp.point[first], 4).astype(np.int64)
-        out["sample"] = np.repeat(cp.sample[first], 4).astype(np.int64)
+        extra["point"] = np.repeat(cp.point[first], 4).astype(np.int64)
+        extra["sample"] = np.repeat(cp.sample[first], 4).astype(np.int64)
+    if isinstance(cea, pa.Table):
+        for c, v in extra.items():
+            cea = cea.append_column(c, pa.array(v)) if c not in cea.column_names else \
+                cea.set_column(cea.column_names.index(c), c, pa.array(v))
+        return cea if arrow else to_pandas_once(cea)
+    out = cea.reset_index(drop=True)
+    for c, v in extra.items():
+        out[c] = v
     return out
+
+
+def to_pandas_once(t: pa.Table) -> pd.DataFrame:
+    """An Arrow table as a DataFrame, its buffers released column by column as they are
+    converted (the table must not be used again)."""
+    return t.to_pandas(split_blocks=True, self_destruct=True)
 
 
 def onsets_table(plan: Plan, onsets: pd.DataFrame | None) -> pd.DataFrame | None:
@@ -304,14 +339,17 @@ def cea_statistics_table(plan: Plan, cea: pd.DataFrame | None) -> pd.DataFrame |
     return pd.concat([pd.DataFrame(cols), df], axis=1)
 
 
-def study_tables(plan: Plan, store: ResultStore, link: bool = True) -> dict[str, pd.DataFrame | None]:
+def study_tables(plan: Plan, store: ResultStore, link: bool = True,
+                 arrow: bool = False) -> dict[str, pd.DataFrame | pa.Table | None]:
     """The study's current tables, read from the run store (journal included).  With `link`,
     recordings/ is made to hold exactly the study's recordings; without, nothing in the
-    study's folder is written (the same recordings are counted)."""
+    study's folder is written (the same recordings are counted).  With `arrow`, the cea table
+    of a study without samples may be an Arrow table (for writing it as it is)."""
     runs = store.runs
     out: dict[str, pd.DataFrame | None] = {t: None for t in TABLES}
     if plan.cea is not None:
-        out["cea"] = cea_table(plan, runs.read("cea", ids=pd.unique(plan.cea.run_id), arrow=True))
+        out["cea"] = cea_table(plan, runs.read("cea", ids=pd.unique(plan.cea.run_id), arrow=True),
+                               arrow=arrow and not plan.study.sample)  # the sampled tables need pandas
         out["onsets"] = onsets_table(plan, runs.read("onsets", ids=list(plan.cea.line_id)))
     if plan.runs:
         ids = list(dict.fromkeys(r.run_id for r in plan.runs))
@@ -334,6 +372,8 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True) -> dict[str,
 
 def publish(plan: Plan, store: ResultStore) -> dict[str, pd.DataFrame | None]:
     """Write the study's tables as its current version; returns them."""
-    tables = study_tables(plan, store)
+    tables = study_tables(plan, store, arrow=True)
     store.publish(tables)
+    if isinstance(tables["cea"], pa.Table):  # written from Arrow; the figures read pandas
+        tables["cea"] = to_pandas_once(tables["cea"])
     return tables
