@@ -5,6 +5,7 @@ on along that line, the line number of each onset, the path of each run's record
 from __future__ import annotations
 
 import itertools
+from typing import Callable
 
 import numpy as np
 import pandas as pd
@@ -31,13 +32,15 @@ def _arrow_ids(ids) -> pa.Array:
     return a.combine_chunks() if isinstance(a, pa.ChunkedArray) else a
 
 
-def cea_table(plan: Plan, cea: pd.DataFrame | pa.Table | None, arrow: bool = False) -> pd.DataFrame | pa.Table | None:
+def cea_table(plan: Plan, cea: pd.DataFrame | pa.Table | Callable | None, arrow: bool = False) -> pd.DataFrame | pa.Table | None:
     """The study's cea.parquet: its points' rows in plan order with their line and tracked
     branch.  `cea` as the run store reads it: an Arrow table (put in plan order column by
     column, each source column let go once taken, so that a big map is held about once) or a
-    DataFrame.  With `arrow` (and an Arrow `cea`), the result is an Arrow table: written as it
+    DataFrame, or a function that reads it.  With `arrow` (and an Arrow `cea`), the result is an Arrow table: written as it
     is, without a pandas copy."""
     cp = plan.cea
+    if callable(cea):  # the read itself: no caller's reference keeps the source table alive
+        cea = cea() if cp is not None else None
     if cp is None or cea is None or len(cea) == 0:
         return None
     plan_ids = _arrow_ids(cp.run_id)
@@ -348,7 +351,7 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True,
     runs = store.runs
     out: dict[str, pd.DataFrame | None] = {t: None for t in TABLES}
     if plan.cea is not None:
-        out["cea"] = cea_table(plan, runs.read("cea", ids=pd.unique(plan.cea.run_id), arrow=True),
+        out["cea"] = cea_table(plan, lambda: runs.read("cea", ids=pd.unique(plan.cea.run_id), arrow=True),
                                arrow=arrow and not plan.study.sample)  # the sampled tables need pandas
         out["onsets"] = onsets_table(plan, runs.read("onsets", ids=list(plan.cea.line_id)))
     if plan.runs:
