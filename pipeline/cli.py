@@ -260,7 +260,7 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
     from . import views
 
     store = ResultStore(a.results, st.name, UNITS)
-    plan = make_plan(st, store, force=a.force)  # reads only
+    plan = make_plan(st, store, force=a.force)  # writes no result (only the run store's cache of hashed recordings)
     if plan.todo_chunks or plan.todo_runs or plan.todo_whole:
         try:  # before anything is written: an unreachable cluster leaves no trace
             holder.get(plan)
