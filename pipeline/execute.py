@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import pyarrow as pa
 
 from . import tasks, views
-from .plan import Plan
+from .plan import WHOLE_STUDY, Plan
 from .store import ResultStore
 
 FLUSH_EVERY_S = 15.0
@@ -164,7 +164,7 @@ def _jobs(plan: Plan):
     for b in plan.batches:
         yield "transient", b, tasks.transient_batch_task, (study.name, b.runs, b.policy), b.key
     for a, r in plan.todo_whole:
-        yield a, r, tasks.WHOLE_STUDY_TASKS[a], (r,), f"{a.replace('_', '-')}-{r.run_id}"
+        yield a, r, WHOLE_STUDY[a].task, (r,), f"{a.replace('_', '-')}-{r.run_id}"
 
 
 def _in_process(jobs):
@@ -218,7 +218,7 @@ def run_plan(plan: Plan, store: ResultStore, client, counts: Counts, progress: P
         finished += 1
         if kind == "cea":
             _cea_done(runs, item, out, err, counts, progress)
-        elif kind in tasks.WHOLE_STUDY_TASKS:
+        elif kind in WHOLE_STUDY:
             _whole_done(runs, kind, item, out, err, counts, progress)
         else:
             _transient_done(runs, item, out, err, counts, progress, left)

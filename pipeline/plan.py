@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import pandas as pd
 
@@ -19,12 +19,23 @@ from .study import CEAPlan, Study, TransientRun, cea_plan, onset_curve_run, orbi
 # its recording ~25-40 ms), and a task ~0.05 s of scheduling, shipping and journaling
 CEA_POINTS_PER_S = 1e4
 TRANSIENT_S_PER_SIM_S = 0.3
-# the analyses that are one task per study, and their rough cost: the onset curves of a
-# plane (about 0.5 s per 200 points, a few curves); an orbit continuation (~0.1 s an orbit)
-WHOLE_STUDY = {"onset_curve": onset_curve_run, "orbits": orbits_run}
-WHOLE_STUDY_S = {"onset_curve": 2.0, "orbits": 10.0}
 TRANSIENT_RUN_OVERHEAD_S = 0.05
 TRANSIENT_TASK_OVERHEAD_S = 0.05
+
+
+@dataclass(frozen=True)
+class WholeStudy:
+    """An analysis that is one task per study: how its run is made from the study, the task
+    that computes its rows, and its rough cost for estimates."""
+    run: Callable[[Study], Any]
+    task: Callable[[Any], Any]
+    cost_s: float
+
+
+# the onset curves of a plane (about 0.5 s per 200 points, a few curves); an orbit
+# continuation (~0.1 s an orbit)
+WHOLE_STUDY = {"onset_curve": WholeStudy(onset_curve_run, tasks.onset_curve_task, 2.0),
+               "orbits": WholeStudy(orbits_run, tasks.orbits_task, 10.0)}
 # short transient runs go into one task until its estimated cost reaches this: the scheduler's
 # ~1 ms and the task's own overhead stay a few % of the work, and a batch is still small enough
 # that the workers finish together and a kill loses little
@@ -91,7 +102,7 @@ class Plan:
     def estimate_s(self, workers: int) -> float:
         pts = sum(c.stop - c.start for c in self.todo_chunks)
         tr = sum(run_cost_s(r) for r in self.todo_runs) + TRANSIENT_TASK_OVERHEAD_S * len(self.batches)
-        return (pts / CEA_POINTS_PER_S + tr) / max(workers, 1) + sum(WHOLE_STUDY_S[a] for a, _ in self.todo_whole)
+        return (pts / CEA_POINTS_PER_S + tr) / max(workers, 1) + sum(WHOLE_STUDY[a].cost_s for a, _ in self.todo_whole)
 
     def summary(self, workers: int) -> str:
         lines = [f"study {self.study.name}: {self.study.description}".rstrip(": ")]
@@ -165,9 +176,9 @@ def make_plan(study: Study, store: ResultStore, force: bool = False) -> Plan:
             plan.recordings_left = max(plan.recordings_left, 0)
         # no recording budget left: the tasks build none
         plan.batches = batch_runs(plan.todo_runs, want_recordings="none" if plan.recordings_left == 0 else policy)
-    for a, make in WHOLE_STUDY.items():
+    for a, w in WHOLE_STUDY.items():
         if a in study.analyses:
-            plan.whole[a] = r = make(study)
+            plan.whole[a] = r = w.run(study)
             if not force and runs.existing(a, ids=[r.run_id]):
                 plan.whole_cached.add(a)
     return plan

@@ -250,8 +250,6 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
     return pa.table(data)
 
 
-WHOLE_STUDY_TASKS = {"onset_curve": onset_curve_task, "orbits": orbits_task}
-
 
 # ---------------------------------------------------------------------------------------
 # Transient: one run
