@@ -422,9 +422,11 @@ class RunStore:
             try:
                 st = p.stat()
             except FileNotFoundError:
+                changed |= seen.pop(r, None) is not None  # a removed recording leaves the cache
                 continue
             if st.st_size != n:
                 self.quarantine(p, f"{st.st_size} bytes, {n} recorded")
+                changed |= seen.pop(r, None) is not None
                 continue
             stamp = [sha, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns]
             if seen.get(r) == stamp:  # hashed before and not written to since
@@ -432,6 +434,8 @@ class RunStore:
             elif self._verified(p, {sha}):
                 ok.add(r)
                 seen[r], changed = stamp, True
+            else:  # moved aside by _verified
+                changed |= seen.pop(r, None) is not None
         if changed:  # a cache: a read-only or full results folder only means hashing again
             with contextlib.suppress(OSError):
                 atomic_write_bytes(self._verified_path, json.dumps(seen).encode(), durable=False)

@@ -99,6 +99,12 @@ def test_a_verified_recording_is_not_read_again_until_written_to(tmp_path, monke
         fh.write(bytes(data))
     assert RunStore(tmp_path).good_recordings(["r1", "r2"]) == {"r1"}
     assert not f.exists()  # moved aside
+    import json
+    cache = st.dir / "recordings-verified.json"
+    assert set(json.loads(cache.read_bytes())) == {"r1"}  # the damaged one left the cache
+    st.recording_path("r1").unlink()
+    assert RunStore(tmp_path).good_recordings(["r1"]) == set()
+    assert json.loads(cache.read_bytes()) == {}  # and so does a removed one
 
 
 def test_a_recording_of_an_older_layout_is_made_again(tmp_path):
