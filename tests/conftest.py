@@ -1,5 +1,6 @@
 import os
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -35,6 +36,24 @@ output_rate = 20000
 rtol = 1e-8
 lyapunov = true
 """
+
+
+def wait_for_cluster(address: str, n_workers: int, timeout_s: float = 240.0) -> None:
+    """Block until the scheduler at `address` has `n_workers` workers.  A test that starts
+    `dask scheduler` and `dask worker` itself waits for them before `pipeline run`: on a
+    loaded machine they take longer to start than `pipeline run` waits for a scheduler (10 s),
+    and a worker that registers late would change what the test measures."""
+    from distributed import Client
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            with Client(address, timeout=10) as c:
+                c.wait_for_workers(n_workers, timeout=max(deadline - time.monotonic(), 1.0))
+            return
+        except OSError:  # not listening yet (TimeoutError is an OSError too)
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
 
 
 def write_study(dirpath: Path, text: str, name: str) -> Path:

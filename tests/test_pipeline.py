@@ -19,7 +19,7 @@ from pipeline.plan import batch_runs, make_plan
 from pipeline.store import ResultStore
 from pipeline.viewer import rerun_binary
 
-from conftest import TRANSIENT_STUDY, write_study
+from conftest import TRANSIENT_STUDY, wait_for_cluster, write_study
 
 PARAMS = list(squeal.NAMES) + ["mu", "mu_s", "mu_k", "gamma"]
 
@@ -210,6 +210,7 @@ def test_external_scheduler_and_workers(tmp_path):
                                            "--host", "127.0.0.1", "--no-dashboard"], start_new_session=True,
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         study = write_study(tmp_path, TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-ext"'), "ext.toml")
+        wait_for_cluster(addr, 2)
         r = subprocess.run([sys.executable, "-m", "pipeline", "run", str(study), "--scheduler", addr,
                             "--results", str(tmp_path / "res"), "--quiet"], capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, r.stderr

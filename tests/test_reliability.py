@@ -18,7 +18,7 @@ import pytest
 from pipeline.cli import main
 from pipeline.store import Damaged, ResultStore, RunStore
 
-from conftest import CEA_STUDY, TRANSIENT_STUDY, write_study
+from conftest import CEA_STUDY, TRANSIENT_STUDY, wait_for_cluster, write_study
 
 
 def _rows(ids, value):
@@ -236,6 +236,7 @@ def test_a_lost_cluster_ends_the_run_with_exit_3(tmp_path, monkeypatch):
         study = _tr(tmp_path, "t-lost", (("t_end = 0.01", "t_end = 0.5"),
                                           ("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }",
                                            "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6, 7e-6, 8e-6] }")))
+        wait_for_cluster(f"tcp://127.0.0.1:{port}", 1)
         res = tmp_path / "res"
         import threading
 
