@@ -833,7 +833,73 @@ def fmt_table(r: dict) -> str:
               f"| .rrd size per simulated second (the benchmark study's 20 kHz) | {lg['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |",
               f"| Parquet write per 1000 transient rows | {1000 * lg['parquet_write_s_per_1000_rows']:.1f} ms |",
               f"| peak RSS of a worker-like process: after import / one 1-s run as a task (recording, Lyapunov) | {mem['import_rss_mib']:.0f} / {mem['one_run_task_peak_rss_mib']:.0f} MiB |"]
+    L += targets_table(r)
     return "\n".join(L)
+
+
+def targets_table(r: dict) -> list[str]:
+    """The issues' speed targets against this run's numbers: a row per target that the run
+    measured, with its verdict (in --quick mode the sizes are not the targets' sizes, so the
+    verdicts say nothing)."""
+    rows = []
+
+    def row(target, measured, ok):
+        rows.append(f"| {target} | {measured} | {'yes' if ok else 'no'} |")
+    for name, c in r.get("transient", {}).items():
+        peers = {k: v["ratio_to_mine"] for k, v in c["peers"].items() if "ratio_to_mine" in v}
+        cy = [v for k, v in peers.items() if k.startswith("cyrk")]
+        sp = [v for k, v in peers.items() if k.startswith("scipy")]
+        if cy:
+            row(f"{name}: >= 2x faster than CyRK", f"{max(cy):.1f}x", max(cy) >= 2)
+        if sp:
+            row(f"{name}: >= 25x faster than scipy's best method", f"{min(sp):.0f}x", min(sp) >= 25)
+        row(f"{name}: within 1.5x of the evaluation bound", f"{c['bound']['solver_over_bound']:.2f}x",
+            c["bound"]["solver_over_bound"] <= 1.5)
+    for name, c in r.get("cea", {}).items():
+        row(f"CEA {name}: >= 1e5 points/s on one core", f"{c['batched_points_per_s']:.2g}", c["batched_points_per_s"] >= 1e5)
+    if "onset_curve" in r:
+        oc = r["onset_curve"]
+        row(f"onset curve: {oc['points']} points in <= 1 s", f"{oc['wall_s']:.2f} s", oc["wall_s"] <= 1.0)
+    if "orbits" in r:
+        ob = r["orbits"]
+        per100 = 100 * ob["wall_s"] / max(ob["points"], 1)
+        row("limit cycles: 100 orbits of a branch in <= 10 s", f"{ob['points']} in {ob['wall_s']:.1f} s ({per100:.1f} s per 100)", per100 <= 10)
+    if "task_overhead" in r:
+        to = r["task_overhead"]
+        for k, lim, what in (("diagnostics_cea_row_over_solver", 0.15, "diagnostics + CEA + row"),
+                             ("lyapunov_over_solver", 1.1, "largest Lyapunov exponent"),
+                             ("task_recording_over_solver", 2.5, "whole task with Lyapunov exponent and recording")):
+            row(f"issue 10.1: {what} <= {lim}x the solver ({to['t_end_s']} s Fig. 8 runs)",
+                f"{to[k]:.2f}x ({to[k + '_range'][0]:.2f}-{to[k + '_range'][1]:.2f})", to[k] <= lim)
+    if "recording" in r:
+        rc = r["recording"]
+        for case in rc["cases"]:
+            q = [x["recording_over_solver_cpu"] for x in case["runs"]]
+            mb = [x["rrd_bytes_per_sim_s"] / 1e6 for x in case["runs"]]
+            row(f"issue 10.2: recording <= 0.25x the solver, <= 1.5 MB per simulated s at {rc['output_rate_hz'] / 1e3:.0f} kHz "
+                f"({case['t_end_s']} s runs, CPU time)", f"{min(q):.2f}-{max(q):.2f}x; {min(mb):.2f}-{max(mb):.2f} MB",
+                max(q) <= 0.25 and max(mb) <= 1.5)
+    if "pipeline" in r:
+        pp = r["pipeline"]
+        row("issue 10.3: a compiled one-run study end to end <= 3 s", f"{pp['one_run_study_s']:.1f} s", pp["one_run_study_s"] <= 3)
+        dk, sh = pp["dask"], pp["short"]
+        row(f"issue 10.4: 2 workers >= 1.8x 1 worker, {dk['runs']} runs of {dk['t_end_s']} s, end to end",
+            f"{dk['speedup_2_over_1']:.2f}x (compute phase {dk['compute_speedup_2_over_1']:.2f}x)", dk["speedup_2_over_1"] >= 1.8)
+        row(f"issue 10.4: the same, {sh['runs']} runs of {sh['t_end_s']} s", f"{sh['speedup_2_over_1']:.2f}x", sh["speedup_2_over_1"] >= 1.8)
+        m = pp["cea_map"]
+        row(f"issue 10.5: a {m['points']:.0e}-point map end to end <= 20 s and <= 1.5 GB peak (largest process)",
+            f"{m['wall_s']:.1f} s, {m['peak_process_rss_mib'] * 2**20 / 1e9:.2f} GB ({m['peak_tree_rss_mib'] * 2**20 / 1e9:.2f} GB all processes)",
+            m["wall_s"] <= 20 and m["peak_process_rss_mib"] * 2**20 <= 1.5e9)
+    if "client" in r:
+        c = r["client"]
+        row("issue 10.6: the client <= 5 ms per finished transient run", f"{1e3 * c['client_s_per_transient_run']:.1f} ms",
+            c["client_s_per_transient_run"] <= 5e-3)
+        row("issue 10.6: the client <= 2 ms per 1000 CEA points", f"{1e3 * c['client_s_per_1000_cea_points']:.1f} ms",
+            c["client_s_per_1000_cea_points"] <= 2e-3)
+    if not rows:
+        return []
+    head = "targets (quick sizes: the verdicts say nothing)" if r.get("quick") else "target"
+    return ["", f"| {head} | measured | met |", "|---|---|---|"] + rows
 
 
 SECTIONS = {"transient": bench_transient, "cea": bench_cea, "recording": bench_recording,
