@@ -601,14 +601,20 @@ def _motion_legend(present) -> list[Patch]:
     return [Patch(facecolor=MOTION_COLORS.get(m, "k"), label=m) for m in squeal.MOTIONS if m in set(present)]
 
 
-def transient_summary(study: Study, tr: pd.DataFrame) -> Figure:
+def _along_first_key(study: Study, tr: pd.DataFrame) -> tuple[list[str], pd.DataFrame, list[str]]:
+    """The swept keys, the rows sorted along the first (in a grid, the slice at the other
+    keys' chosen values) and the texts that name the slice."""
     keys = _transient_keys(study, tr)
+    t = tr.sort_values(column(keys[0]))
+    if study.sweep_mode != "grid":
+        return keys, t, []
+    t, texts = _slice(t, study, keys[1:], column)
+    return keys, t, texts
+
+
+def transient_summary(study: Study, tr: pd.DataFrame) -> Figure:
+    keys, t, texts = _along_first_key(study, tr)
     key = keys[0]
-    t = tr.sort_values(column(key))
-    if study.sweep_mode == "grid":
-        t, texts = _slice(t, study, keys[1:], column)
-    else:
-        texts = []
     metrics = [(m, u) for m, u in METRICS if m in t and np.isfinite(t[m].to_numpy(float)).any()]
     n = len(metrics) + 1  # + the motion class
     ncols = 2
@@ -650,13 +656,8 @@ def transient_summary(study: Study, tr: pd.DataFrame) -> Figure:
 
 
 def bifurcation(study: Study, tr: pd.DataFrame) -> Figure | None:
-    keys = _transient_keys(study, tr)
+    keys, t, texts = _along_first_key(study, tr)
     key = keys[0]
-    t = tr.sort_values(column(key))
-    if study.sweep_mode == "grid":
-        t, texts = _slice(t, study, keys[1:], column)
-    else:
-        texts = []
     if "poincare_x1" not in t:
         return None
     pc = [np.asarray(m if m is not None else [], float) for m in t["poincare_x1"]]
