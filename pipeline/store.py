@@ -189,6 +189,26 @@ class StudyLocked(Exception):
     pass
 
 
+# the study locks this process holds (file descriptors): a process forked from it (a Dask
+# worker started by the embedded cluster's nanny) closes its copies, without unlocking, so a
+# study's lock still dies with the process that took it
+_HELD_LOCKS: set[int] = set()
+
+
+def _close_inherited_locks() -> None:
+    if not _HELD_LOCKS:
+        return
+    null = os.open(os.devnull, os.O_RDONLY)
+    for fd in _HELD_LOCKS:  # the number stays valid (its file object closes it later), the lock's copy goes
+        with contextlib.suppress(OSError):
+            os.dup2(null, fd)
+    os.close(null)
+    _HELD_LOCKS.clear()
+
+
+os.register_at_fork(after_in_child=_close_inherited_locks)
+
+
 @contextlib.contextmanager
 def _flock(path: Path, mode: int):
     """An advisory lock the operating system releases when the holder dies."""
@@ -560,11 +580,13 @@ class ResultStore:
         f.write(f"process {os.getpid()}")
         f.flush()
         self._lock_file = f
+        _HELD_LOCKS.add(f.fileno())
         for d in (self.dir, self.recordings_dir, self.figures_dir):  # left by a writer that died
             remove_stale_tmp(d)
 
     def unlock(self) -> None:
         if self._lock_file is not None:
+            _HELD_LOCKS.discard(self._lock_file.fileno())
             fcntl.flock(self._lock_file.fileno(), fcntl.LOCK_UN)
             self._lock_file.close()
             self._lock_file = None

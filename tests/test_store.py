@@ -1,5 +1,7 @@
 """The result store: atomic journaled writes and merging without duplicates."""
 
+import os
+
 import numpy as np
 import pandas as pd
 
@@ -52,6 +54,38 @@ def test_lock_refuses_a_second_writer_and_clears_a_stale_lock(tmp_path):
     b = ResultStore(tmp_path, "s")
     b.lock()
     b.unlock()
+
+
+def test_a_study_lock_dies_with_its_process_even_when_it_forked(tmp_path):
+    """The embedded cluster forks its workers from the client: a process forked while the
+    client holds a study's lock must not keep the lock alive after the client has died."""
+    import subprocess
+    import sys
+    import textwrap
+    script = textwrap.dedent(f"""
+        import os, sys, time
+        from pipeline.store import ResultStore
+        st = ResultStore({str(tmp_path)!r}, "s")
+        st.lock()
+        pid = os.fork()
+        if pid == 0:  # a worker: outlives the client (and lets go of its output pipes)
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, 1)
+            os.dup2(null, 2)
+            time.sleep(60)
+            os._exit(0)
+        print(pid, flush=True)
+        os._exit(0)  # the client dies without unlocking
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, check=True)
+    child = int(out.stdout.split()[0])
+    try:
+        assert os.path.exists(f"/proc/{child}")  # the forked process still runs ...
+        b = ResultStore(tmp_path, "s")
+        b.lock()  # ... and the lock is free
+        b.unlock()
+    finally:
+        os.kill(child, 9)
 
 
 def test_a_part_without_a_column_asked_for_is_read_not_quarantined(tmp_path):
