@@ -124,6 +124,23 @@ def runs_in_process(plan: Plan, scheduler: str | None) -> bool:
     return plan.estimate_s(1) <= limit
 
 
+FORK_ENV = "DASK_DISTRIBUTED__WORKER__MULTIPROCESSING_METHOD"
+
+
+def _fork_workers() -> None:
+    """On Linux, the embedded cluster's workers are forked from this process instead of
+    spawned as fresh interpreters (Dask's default), unless the environment chooses (FORK_ENV).
+    By now the client has imported squeal, numpy, pyarrow and the tasks and loaded the
+    compiled solver, so a forked worker starts with all of it: starting 2 workers, their first
+    tasks and closing them took 11 s spawned and 1.3 s forked here (load ~6; a spawned worker
+    imports for ~2.7 s and its nanny waits ~3 s for it to exit).  Safe here: the tasks use no
+    GPU or OpenMP pool, and rerun drops a forked child's inherited recordings itself
+    (os.register_at_fork in rerun/__init__.py)."""
+    import dask
+    if sys.platform.startswith("linux") and FORK_ENV not in os.environ:
+        dask.config.set({"distributed.worker.multiprocessing-method": "fork"})
+
+
 def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0):
     from dask.distributed import Client, LocalCluster
     from distributed.security import Security
@@ -134,6 +151,7 @@ def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0):
             raise ClusterUnavailable(f"--scheduler {scheduler}: cannot reach the Dask scheduler within "
                                      f"{timeout_s:g} s ({type(e).__name__})") from None
         return client, scheduler
+    _fork_workers()
     # Worker processes inherit an ignored SIGINT: Ctrl-C (which reaches the whole process group)
     # interrupts the client, which stops the cluster, instead of printing a traceback per worker.
     old = signal.signal(signal.SIGINT, signal.SIG_IGN)
