@@ -37,6 +37,7 @@ import fcntl
 import hashlib
 import json
 import os
+import re
 import shutil
 import sys
 import time
@@ -108,6 +109,12 @@ def atomic_write_bytes(path: Path, data: bytes, durable: bool = True) -> str:
     """Write `data` to `path` atomically; returns its sha256.  `durable=False` skips the
     fsync: for journal parts and recordings, whose digests catch what a power loss damages
     (those runs are computed again), while a kill loses nothing either way."""
+    atomic_write(path, data, durable)
+    return hashlib.sha256(data).hexdigest()
+
+
+def atomic_write(path: Path, data: bytes, durable: bool = True) -> None:
+    """atomic_write_bytes without hashing `data` (its digest is known already)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".{path.name}.{uuid.uuid4().hex}.tmp"
     try:
@@ -119,7 +126,6 @@ def atomic_write_bytes(path: Path, data: bytes, durable: bool = True) -> str:
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
-    return hashlib.sha256(data).hexdigest()
 
 
 def atomic_write_parquet(path: Path, df: pd.DataFrame | pa.Table, units: dict[str, str], before_replace=None) -> Path:
@@ -154,27 +160,38 @@ def _stat_key(path: Path) -> tuple:
 
 
 class EncodedPart:
-    """A journal part encoded by `encode_part` (on a worker): RunStore.add writes it as it is.
-    (A wrapper, not a bytes subclass: Dask ships bytes as plain bytes.)"""
+    """A journal part encoded by `encode_part` (on a worker), with the sha256 of its bytes
+    taken there: RunStore.add writes the bytes as they are and names the part by that digest
+    without hashing them again.  The digest travels with the bytes, so the check every reader
+    makes of a part (its bytes on disk against the digest in its name) covers the whole way
+    from the worker's memory through the network and the client to the disk: a part damaged
+    anywhere on it is moved aside and its rows computed again.  (A wrapper, not a bytes
+    subclass: Dask ships bytes as plain bytes.)"""
 
-    __slots__ = ("data",)
+    __slots__ = ("data", "sha256")
 
-    def __init__(self, data: bytes):
+    def __init__(self, data: bytes, sha256: str | None = None):
         self.data = data
+        self.sha256 = hashlib.sha256(data).hexdigest() if sha256 is None else sha256
+
+    @classmethod
+    def of(cls, t: pa.Table) -> "EncodedPart":
+        return cls(encode_part(t))
 
     def __len__(self) -> int:
         return len(self.data)
 
     def __getstate__(self):
-        return self.data
+        return self.data, self.sha256
 
-    def __setstate__(self, data):
-        self.data = data
+    def __setstate__(self, state):
+        self.data, self.sha256 = state
 
 
 # journal parts are compressed: a chunk of CEA rows (mostly constant parameter columns) is a
 # tenth of its size in LZ4, which costs less to write and to hash than it saves
 PART_OPTIONS = pa.ipc.IpcWriteOptions(compression="lz4")
+_SHA256_HEX = re.compile(r"[0-9a-f]{64}")
 
 
 def encode_part(t: pa.Table) -> bytes:
@@ -402,13 +419,14 @@ class RunStore:
         study keeps them."""
         if df is None or len(df) == 0:
             return
-        if isinstance(df, EncodedPart):  # encoded on the worker
-            data = df.data
-        else:
-            data = encode_part(df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False, nthreads=1))
-        stem = f"{pd.Timestamp.now('UTC').value:020d}-{uuid.uuid4().hex[:8]}"  # sorts oldest first
-        digest = hashlib.sha256(data).hexdigest()
-        atomic_write_bytes(self.parts_dir(table) / f"{stem}-{digest}.arrow", data, durable=False)
+        if not isinstance(df, EncodedPart):
+            df = EncodedPart.of(df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False, nthreads=1))
+        # encoded and hashed on the worker (or just above): the digest is not checked here but
+        # by every read of the part, which then tests the bytes on disk (see EncodedPart)
+        if not _SHA256_HEX.fullmatch(df.sha256):  # it names a file: nothing else may reach the path
+            raise ValueError(f"journal part for {table}: {df.sha256!r} is not a sha256 hex digest")
+        stem = f"{time.time_ns():020d}-{uuid.uuid4().hex[:8]}"  # sorts oldest first
+        atomic_write(self.parts_dir(table) / f"{stem}-{df.sha256}.arrow", df.data, durable=False)
 
     def write_recording(self, run_id: str, data: bytes) -> None:
         """The recording, then its digest in the journal: a recording counts only once both are in."""

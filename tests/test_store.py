@@ -100,3 +100,37 @@ def test_a_part_without_a_column_asked_for_is_read_not_quarantined(tmp_path):
     assert sorted(df["run_id"]) == ["a", "b"]
     assert df.set_index("run_id").loc["b", "cea_max_real"] == 1.5
     assert not (tmp_path / ".runs" / "damaged").exists()
+
+
+def test_a_part_is_named_by_the_digest_shipped_with_it_and_a_mismatch_is_never_read(tmp_path, capsys):
+    """RunStore.add names an EncodedPart by the sha256 taken on the worker, without hashing its
+    bytes again; so bytes changed after that digest was taken (damaged on the way to the
+    client, or in the client before the write) make a part that every read rejects: moved to
+    damaged/, its rows not used."""
+    import hashlib
+    import pickle
+    import pyarrow as pa
+    import pytest
+    from pipeline.store import EncodedPart, encode_part
+    t = pa.Table.from_pandas(rows(["a", "b"], 1.0, modes=4), preserve_index=False)
+    part = pickle.loads(pickle.dumps(EncodedPart.of(t)))  # as Dask ships it: the digest travels along
+    assert part.sha256 == hashlib.sha256(encode_part(t)).hexdigest()
+    st = RunStore(tmp_path)
+    st.add("cea", part)
+    (f,) = st.parts_dir("cea").glob("*.arrow")
+    assert f.read_bytes() == part.data and f.stem.endswith("-" + part.sha256)
+    assert st.read("cea", arrow=True).equals(t)
+
+    flipped = bytearray(part.data)
+    flipped[len(flipped) // 2] ^= 0x10
+    st2 = RunStore(tmp_path / "two")
+    st2.add("cea", EncodedPart(bytes(flipped), part.sha256))  # the worker's digest, other bytes
+    assert st2.read("cea") is None
+    assert not list(st2.parts_dir("cea").glob("*.arrow")) and len(list((st2.dir / "damaged").iterdir())) == 1
+    assert "checksum mismatch" in capsys.readouterr().err
+    st2.flush()  # the merge does not take it either
+    assert not st2.table_path("cea").exists()
+
+    with pytest.raises(ValueError, match="not a sha256"):  # the digest names a file: only hex digits
+        st.add("cea", EncodedPart(part.data, "../../x"))
+    assert len(list(st.parts_dir("cea").glob("*.arrow"))) == 1 and not (tmp_path / "x.arrow").exists()
