@@ -311,9 +311,8 @@ def _completed(client, futures: list):
 
 def _cea_done(runs, chunk, out, err, counts: Counts, progress: Progress) -> None:
     what = f"cea points {chunk.start}-{chunk.stop}"
-    if err is None and out["lines"] is not None and out["lines"]["error"].notna().any():
-        bad = out["lines"][out["lines"]["error"].notna()].iloc[0]
-        err = f"onsets of line {bad['line_id']}: {bad['error']}"
+    if err is None:  # a line's failed onset search fails the chunk (found on the worker: lines may come encoded)
+        err = out["line_error"] if "line_error" in out else tasks.line_error(out["lines"])
     # the lines go last: a chunk counts as done only when its lines are in, so a kill
     # between the writes recomputes the chunk instead of losing its onsets
     if out is not None:

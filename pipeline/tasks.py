@@ -18,7 +18,7 @@ import squeal
 from squeal import FRICTION_FIELDS, NAMES, STATE_NAMES
 
 from . import recording
-from .store import EncodedPart, encode_part
+from .store import EncodedPart
 from .study import OnsetCurveRun, OrbitsRun, TransientRun
 
 PARAM_COLUMNS = NAMES + FRICTION_FIELDS  # float64, one column each, in every table
@@ -74,7 +74,15 @@ def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray,
     serve them to any study."""
     cea = pd.DataFrame(_cea_columns(friction, columns, run_ids))
     onsets, lines = _onsets(friction, columns, line_ids, axis, line_length, want_onsets)
-    return {"cea": cea, "onsets": onsets, "lines": lines}
+    return {"cea": cea, "onsets": onsets, "lines": lines, "line_error": line_error(lines)}
+
+
+def line_error(lines: pd.DataFrame | None) -> str | None:
+    """The failure of a chunk whose onset search failed on a line (the first such line), or None."""
+    if lines is None or not lines["error"].notna().any():
+        return None
+    bad = lines[lines["error"].notna()].iloc[0]
+    return f"onsets of line {bad['line_id']}: {bad['error']}"
 
 
 def _cea_columns(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray) -> dict[str, Any]:
@@ -405,7 +413,18 @@ def cea_task_for_store(friction: str, columns: dict[str, np.ndarray], run_ids: n
     schema = pa.Schema.from_pandas(pd.DataFrame({k: v[:4] for k, v in cols.items()}), preserve_index=False)
     table = pa.Table.from_arrays([pa.array(cols[f.name], type=f.type) for f in schema], schema=schema)
     onsets, lines = _onsets(friction, columns, line_ids, axis, line_length, want_onsets)
-    return {"cea": EncodedPart(encode_part(table)), "onsets": onsets, "lines": lines}
+    # onsets and lines too: converting and encoding these two small frames (17 and 4 columns)
+    # was most of the client's time per chunk, more than writing the chunk's 4000 rows
+    return {"cea": EncodedPart.of(table), "onsets": _encoded(onsets), "lines": _encoded(lines),
+            "line_error": line_error(lines)}
+
+
+def _encoded(df: pd.DataFrame | None) -> EncodedPart | None:
+    """A frame as the journal part RunStore.add would make of it (None when it has no rows:
+    add writes nothing for those)."""
+    if df is None or len(df) == 0:
+        return None
+    return EncodedPart.of(pa.Table.from_pandas(df, preserve_index=False, nthreads=1))
 
 
 def transient_batch_task(study_name: str, runs: list[TransientRun], want_recording: str | bool) -> dict[str, Any]:

@@ -447,3 +447,86 @@ def test_a_killed_client_loses_nothing_that_finished(tmp_path, capsys):
     b = pd.read_parquet(clean / "t-kill" / "transient.parquet").set_index("run_id").sort_index()
     cols = [c for c in a.columns if c not in ("wall_s", "solver_wall_s")]
     pd.testing.assert_frame_equal(a[cols], b[cols])
+
+
+def _cea_plan(tmp_path, name):
+    from pipeline import study as S, tasks
+    from pipeline.plan import make_plan
+    st = S.load_study(write_study(tmp_path, CEA_STUDY, "cea.toml"))
+    store = ResultStore(tmp_path / name, st.name, tasks.UNITS)
+    return st, store, make_plan(st, store)
+
+
+class _Quiet:
+    def failure(self, *a):
+        pass
+
+
+def test_a_chunk_journaled_from_the_worker_parts_has_the_rows_of_the_frames(tmp_path):
+    """cea_task_for_store ships the chunk's cea, onsets and lines as parts encoded (and hashed)
+    on the worker; journaled, they are exactly the rows of cea_task's DataFrames journaled by
+    the client, byte for byte in the parts."""
+    from pipeline import execute, tasks
+    from pipeline.execute import Counts
+    from pipeline.store import EncodedPart
+    st, a, plan = _cea_plan(tmp_path, "a")
+    _, b, _ = _cea_plan(tmp_path, "b")
+    (ch,) = plan.chunks
+    cp = plan.cea
+    args = (cp.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, True)
+    shipped, frames = tasks.cea_task_for_store(*args), tasks.cea_task(*args)
+    assert all(isinstance(shipped[k], EncodedPart) for k in ("cea", "onsets", "lines"))
+    execute._cea_done(a.runs, ch, shipped, None, Counts(), _Quiet())
+    execute._cea_done(b.runs, ch, frames, None, Counts(), _Quiet())
+    for t in ("onsets", "lines"):
+        (pa_,), (pb,) = a.runs.parts_dir(t).glob("*.arrow"), b.runs.parts_dir(t).glob("*.arrow")
+        assert pa_.read_bytes() == pb.read_bytes()
+    for t in ("cea", "onsets", "lines"):
+        pd.testing.assert_frame_equal(a.runs.read(t), b.runs.read(t))
+        assert len(a.runs.read(t))
+    a.runs.flush()
+    b.runs.flush()
+    for t in ("cea", "onsets", "lines"):
+        pd.testing.assert_frame_equal(pd.read_parquet(a.runs.table_path(t)), pd.read_parquet(b.runs.table_path(t)))
+
+
+def test_a_chunk_whose_lines_part_arrives_damaged_is_computed_again(tmp_path, capsys):
+    """A lines part whose bytes do not match the digest the worker shipped is moved aside on
+    the next read, so the chunk does not count as done and its onsets are computed again."""
+    from pipeline import execute, tasks
+    from pipeline.execute import Counts
+    from pipeline.plan import make_plan
+    from pipeline.store import EncodedPart
+    st, store, plan = _cea_plan(tmp_path, "res")
+    (ch,) = plan.chunks
+    cp = plan.cea
+    out = tasks.cea_task_for_store(cp.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, True)
+    data = bytearray(out["lines"].data)
+    data[-40] ^= 0x01
+    execute._cea_done(store.runs, ch, {**out, "lines": EncodedPart(bytes(data), out["lines"].sha256)}, None,
+                      Counts(), _Quiet())
+    assert make_plan(st, store).todo_chunks  # the damaged lines do not make the chunk done
+    assert "checksum mismatch" in capsys.readouterr().err
+    execute._cea_done(store.runs, ch, out, None, Counts(), _Quiet())
+    assert not make_plan(st, store).todo_chunks
+
+
+def test_a_failed_onset_search_fails_its_chunk_from_the_worker_parts(tmp_path, monkeypatch):
+    """The onset search's failure on a line is found on the worker (the lines come encoded):
+    the chunk is a failure naming the line, and its lines are still journaled."""
+    import squeal
+    from pipeline import execute, tasks
+    from pipeline.execute import Counts
+    st, store, plan = _cea_plan(tmp_path, "res")
+    (ch,) = plan.chunks
+    cp = plan.cea
+
+    def broken(*a, **k):
+        raise RuntimeError("no bracket")
+    monkeypatch.setattr(squeal, "onsets", broken)
+    out = tasks.cea_task_for_store(cp.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, True)
+    c = Counts()
+    execute._cea_done(store.runs, ch, out, None, c, _Quiet())
+    assert c.failed == 1 and c.done == 0
+    assert c.failures[0][1].startswith(f"onsets of line {cp.line_id[0]}: RuntimeError('no bracket')")
+    assert store.runs.read("lines")["error"].notna().all()
