@@ -11,7 +11,8 @@ Layout of a results root (default results/):
     checksums.json                       the sha256 of each table (what a reader verifies)
     parts/<table>/<time>-<id>-<sha256>.arrow
                                          rows of finished tasks not yet merged (a journal;
-                                         each part named by its own digest)
+                                         each part named by its own digest, taken
+                                         where it was encoded: a CEA chunk's on its worker)
     recordings/<run_id>.rrd              every recording
     damaged/                             files that failed their checksum, moved aside
   <study>/                               one folder per study: its current version
