@@ -186,6 +186,8 @@ class EncodedPart:
         return self.data, self.sha256
 
     def __setstate__(self, state):
+        if isinstance(state, bytes):  # from a worker of an older version: bytes only, hashed here
+            state = state, hashlib.sha256(state).hexdigest()
         self.data, self.sha256 = state
 
 

@@ -115,6 +115,9 @@ def test_a_part_is_named_by_the_digest_shipped_with_it_and_a_mismatch_is_never_r
     t = pa.Table.from_pandas(rows(["a", "b"], 1.0, modes=4), preserve_index=False)
     part = pickle.loads(pickle.dumps(EncodedPart.of(t)))  # as Dask ships it: the digest travels along
     assert part.sha256 == hashlib.sha256(encode_part(t)).hexdigest()
+    old = EncodedPart.__new__(EncodedPart)
+    old.__setstate__(part.data)  # as a worker of the version before shipped it: bytes only
+    assert old.data == part.data and old.sha256 == part.sha256
     st = RunStore(tmp_path)
     st.add("cea", part)
     (f,) = st.parts_dir("cea").glob("*.arrow")
