@@ -279,13 +279,14 @@ CHAOS_ROWS = 10  # frequencies c of the 0-1 test per batch of FFTs
 
 
 @njit(cache=True)
-def _translation(x, c, ca):
-    """z[i, n] = sum_{j <= n} x_j exp(i c_i j) (j from 1), and ca[i, n + 1] = sum_{k <= n} |z[i, k]|^2
-    with ca[i, 0] = 0: one pass per frequency, exp(i c j) by its recurrence renewed exactly every
-    256 samples (the rounding of the recurrence stays ~1e-14), instead of n_c x N complex
-    exponentials and three cumulative sums in numpy."""
+def _translation(x, c, ca, z):
+    """z[i, n] = sum_{j <= n} x_j exp(i c_i j) (j from 1) for n < N, z[i, n] = 0 beyond (the
+    zero padding of the autocorrelation's FFT, written here instead of copied by the FFT), and
+    ca[i, n + 1] = sum_{k <= n} |z[i, k]|^2 with ca[i, 0] = 0: one pass per frequency,
+    exp(i c j) by its recurrence renewed exactly every 256 samples (the rounding of the
+    recurrence stays ~1e-14), instead of n_c x N complex exponentials and three cumulative
+    sums in numpy."""
     n_c, N = len(c), len(x)
-    z = np.empty((n_c, N), np.complex128)
     for i in range(n_c):
         step = complex(math.cos(c[i]), math.sin(c[i]))
         acc = 0j
@@ -301,7 +302,8 @@ def _translation(x, c, ca):
             cum += acc.real * acc.real + acc.imag * acc.imag
             ca[i, j + 1] = cum
             e *= step
-    return z
+        for j in range(N, z.shape[1]):
+            z[i, j] = 0j
 
 
 def _next_fast(n: int) -> int:
@@ -329,6 +331,7 @@ def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None 
     move smoothly and a chaotic flow reads regular.  Subsample it first to a few samples per
     period of its dominant frequency (the practice Gottwald and Melbourne recommend for
     flows; `subsample_step`)."""
+    from scipy import fft as _fft  # imported by _next_fast anyway; not at import (0.3 s)
     x = np.asarray(x, float)
     x = x[np.isfinite(x)]
     N = len(x)
@@ -346,12 +349,22 @@ def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None 
     ca[:, 0] = 0.0
     r = np.empty((n_c, n_cut))  # sum_k Re(conj(z_k) z_{k+n}), n = 1 .. n_cut
     # CHAOS_ROWS frequencies at a time: the FFTs' arrays stay in the cache (all 100 at once
-    # are 13 MB each); every row is computed as it was all at once, bit for bit
+    # are 13 MB each); every row is computed as it was all at once, bit for bit.  One buffer
+    # of L points per row, transformed in place by scipy.fft (the pocketfft of numpy.fft,
+    # vectorised over rows: the same values, bit for bit, in ~60 % of the time); |Z|^2 goes
+    # back into it as a complex array, as numpy.fft.ifft converts a real input, so the
+    # inverse is the same complex transform (scipy's own real-input path rounds otherwise)
+    buf = np.empty((min(CHAOS_ROWS, n_c), L), np.complex128)
     for r0 in range(0, n_c, CHAOS_ROWS):
         cc = c[r0:r0 + CHAOS_ROWS]
-        z = _translation(x, cc, ca[r0:r0 + CHAOS_ROWS])  # p + i q, and the cumulative |z|^2
-        Z = np.fft.fft(z, L, axis=1)
-        r[r0:r0 + CHAOS_ROWS] = np.fft.ifft(np.abs(Z) ** 2, axis=1)[:, 1:n_cut + 1].real
+        z = buf[:len(cc)]
+        _translation(x, cc, ca[r0:r0 + CHAOS_ROWS], z)  # p + i q, zero-padded, and the cumulative |z|^2
+        Z = _fft.fft(z, axis=1, overwrite_x=True)
+        P = np.abs(Z)
+        P **= 2
+        Z.real = P
+        Z.imag = 0.0
+        r[r0:r0 + CHAOS_ROWS] = _fft.ifft(Z, axis=1, overwrite_x=True)[:, 1:n_cut + 1].real
     n = np.arange(1, n_cut + 1)
     # M(n) = (1/(N-n)) sum_{k=0}^{N-n-1} |z_{k+n} - z_k|^2
     M = ((ca[:, N][:, None] - ca[:, n]) + ca[:, N - n] - 2 * r) / (N - n)[None, :]
