@@ -63,16 +63,33 @@ def spectrum(x: np.ndarray, fs: float) -> Spectrum:
     """Amplitude spectrum of x (mean removed) with a Hann window; a pure sine of amplitude A
     at a bin frequency shows as A.  Of a window whose length is not 5-smooth only its last
     `fast_length(n)` samples are used (the bins are fs over that length)."""
-    x = np.asarray(x, float)
-    if len(x) < 4:
-        return Spectrum(np.zeros(0), np.zeros(0), math.nan)
-    x = x[len(x) - fast_length(len(x)):]
-    n = len(x)
+    return spectra([x], fs)[0]
+
+
+def spectra(xs: list, fs: float) -> list[Spectrum]:
+    """`spectrum` of each of several signals of one length, with one FFT call for all: each
+    windowed signal is a row of one array, so the rows' transforms are those of one signal
+    at a time, bit for bit (numpy's pocketfft runs the same plan row by row), the mean and
+    the window taken of each as `spectrum` takes them.  The spectra share one read-only
+    frequency array."""
+    xs = [np.asarray(x, float) for x in xs]
+    if not xs:
+        return []
+    if len(xs[0]) < 4:
+        return [Spectrum(np.zeros(0), np.zeros(0), math.nan) for _ in xs]
+    m = len(xs[0])
+    assert all(len(x) == m for x in xs), "spectra: signals of one length"
+    n = fast_length(m)
     w, w_sum = _hann(n)
-    X = np.fft.rfft((x - x.mean()) * w)
-    amp = 2.0 * np.abs(X) / w_sum
-    amp[0] /= 2.0
-    return Spectrum(np.fft.rfftfreq(n, 1.0 / fs), amp, fs / n)
+    win = np.empty((len(xs), n))
+    for k, x in enumerate(xs):
+        x = x[m - n:]
+        np.multiply(x - x.mean(), w, out=win[k])
+    amp = 2.0 * np.abs(np.fft.rfft(win, axis=1)) / w_sum
+    amp[:, 0] /= 2.0
+    f = np.fft.rfftfreq(n, 1.0 / fs)
+    f.flags.writeable = False
+    return [Spectrum(f, a, fs / n) for a in amp]
 
 
 def dominant_frequency(f: np.ndarray, amp: np.ndarray) -> float:
@@ -448,28 +465,30 @@ def kinetic_energy_spectrum(res: TransientResult, i0: int = 0) -> tuple[np.ndarr
     for x1 and x2, m_d for x3, I for theta).  (frequency [Hz], energy [J] per bin): a DOF
     counts by the kinetic energy it carries, so one that barely moves does not decide the
     dominant frequency."""
-    fs = res.options.output_rate
+    return _energy(res, spectra([res.y[i0:, 4 + j] for j in range(len(MASSES))], res.options.output_rate))
+
+
+def _energy(res: TransientResult, velocity_spectra: list[Spectrum]) -> tuple[np.ndarray, np.ndarray]:
     p = res.params
     e = 0.0
     f = np.zeros(0)
-    for j, m in enumerate(MASSES):
-        sp = spectrum(res.y[i0:, 4 + j], fs)
+    for sp, m in zip(velocity_spectra, MASSES):
         f = sp.frequency_hz
         e = e + 0.5 * float(getattr(p, m)) * sp.amplitude**2
     return f, np.asarray(e, float)
 
 
-def stuck(res: TransientResult, margin: float = STICK_MARGIN) -> np.ndarray:
+def stuck(res: TransientResult, margin: float = STICK_MARGIN, start: int = 0) -> np.ndarray:
     """Per sample: in contact and stuck.  Exact model: the friction state is stick.  tanh
     model (no true stick: the contact creeps at the |v_r| that makes tanh(eps v_r) carry the
     needed force): the friction force is below its sliding limit, |F_f| < (1 - margin)
     mu(|v_r|) F_c, i.e. |tanh(eps v_r)| < 1 - margin, |v_r| < atanh(1 - margin) / eps
     (2.65 / eps for the default 1 %).  Both read the share of time the friction force is
-    not fully mobilised, which is what sticking means."""
-    in_contact = res.contact == 1
+    not fully mobilised, which is what sticking means.  From sample `start` on (stuck(res)[start:])."""
+    in_contact = res.contact[start:] == 1
     if res.options.regularization == "tanh":
-        return in_contact & (np.abs(np.tanh(res.options.epsilon * res["v_r"])) < 1.0 - margin)
-    return in_contact & (res.fstate == 0)
+        return in_contact & (np.abs(np.tanh(res.options.epsilon * res["v_r"][start:])) < 1.0 - margin)
+    return in_contact & (res.fstate[start:] == 0)
 
 
 @dataclass(frozen=True)
@@ -530,15 +549,18 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
     tw = t[i0:]
     fs = res.options.output_rate
     dev = res.y[:, :4] - res.x_eq[None, :]
-    spectra = {d: spectrum(dev[i0:, j], fs) for j, d in enumerate(DOFS)}
-    dof_f = {d: s.dominant() for d, s in spectra.items()}
-    f_ke, e_ke = kinetic_energy_spectrum(res, i0)
+    d_r = res["d_r"][i0:]
+    # the nine spectra of the window (displacements, velocities, d_r) in one FFT call
+    sp = spectra([*(dev[i0:, j] for j in range(len(DOFS))), *(res.y[i0:, 4 + j] for j in range(len(MASSES))), d_r], fs)
+    spectra_ = dict(zip(DOFS, sp[:len(DOFS)]))
+    dof_f = {d: s.dominant() for d, s in spectra_.items()}
+    f_ke, e_ke = _energy(res, sp[len(DOFS):len(DOFS) + len(MASSES)])
     f_dom = dominant_frequency(f_ke, np.sqrt(e_ke))
     rms = {d: float(np.sqrt(np.mean(dev[i0:, j] ** 2))) for j, d in enumerate(DOFS)}
     peak = {d: float(np.max(np.abs(dev[i0:, j]))) for j, d in enumerate(DOFS)}
     contact = res.contact[i0:]
     sep_frac = float(np.mean(contact == 0))
-    stick_frac = float(np.mean(stuck(res)[i0:]))
+    stick_frac = float(np.mean(stuck(res, start=i0)))
 
     sc = state_scale(res)[:4]
     norm = np.sqrt(np.sum((dev / sc) ** 2, axis=1))
@@ -553,8 +575,7 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
     lya = lyapunov_exponent(res, t_start=float(tw[0])) if lyapunov else Lyapunov()
     # 0-1 test on the contact gap d_r, the coordinate of the contact nonlinearity, subsampled
     # to SAMPLES_PER_PERIOD samples per period of its own dominant frequency
-    d_r = res["d_r"][i0:]
-    K = chaos_01(d_r[::subsample_step(fs, spectrum(d_r, fs).dominant(), SAMPLES_PER_PERIOD)])
+    K = chaos_01(d_r[::subsample_step(fs, sp[-1].dominant(), SAMPLES_PER_PERIOD)])
     # Poincare section of the DOF with the largest normalised motion
     j = int(np.argmax([rms[d] / sc[k] for k, d in enumerate(DOFS)]))
     xj = dev[i0:, j]
@@ -572,5 +593,5 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
         motion = "periodic"
     else:
         motion = "quasi-periodic"
-    return Diagnostics((float(tw[0]), float(tw[-1])), spectra, f_dom, dof_f, lya, K, motion,
+    return Diagnostics((float(tw[0]), float(tw[-1])), spectra_, f_dom, dof_f, lya, K, motion,
                        n_sep, sep_frac, stick_frac, rms, peak, g, ratio)

@@ -183,7 +183,7 @@ def settled(res: TransientResult, transient_fraction: float = 0.5) -> str:
     a_start, a_end = peak_norm(head), peak_norm(tail)
     if a_start > 0 and a_end <= SETTLE_DECAY * a_start and not np.any(res.events.t >= float(t[i0])):
         from ._linear import cea
-        if not np.any(stuck(res)[i0:]) and not bool(np.any(cea(res.params, res.law).unstable)):
+        if not np.any(stuck(res, start=i0)) and not bool(np.any(cea(res.params, res.law).unstable)):
             return "equilibrium"
     w = res.y[i0:, :4] - res.x_eq[None, :]
     rms = np.sqrt(np.mean(w ** 2, axis=0)) / sc

@@ -312,16 +312,35 @@ def test_the_0_1_test_autocorrelation_has_no_wrap_around():
     import math
     rng = np.random.default_rng(3)
     x = np.cumsum(rng.standard_normal(600)) * 0.1 + np.sin(0.9 * np.arange(600))
-    n_c, seed = 7, 5
-    K = s.chaos_01(x, n_c=n_c, seed=seed)
-    # the same estimator, every sum written out
-    y = (x - x.mean()) / x.std()
-    N, n_cut = len(y), len(y) // 10
-    c = np.random.default_rng(seed).uniform(math.pi / 5, 4 * math.pi / 5, n_c)
-    Ks = []
-    for ci in c:
-        z = np.cumsum(y * np.exp(1j * ci * np.arange(1, N + 1)))
-        n = np.arange(1, n_cut + 1)
-        M = np.array([np.mean(np.abs(z[k:] - z[:-k]) ** 2) for k in n])
-        Ks.append(np.corrcoef(n, M)[0, 1])
-    assert K == pytest.approx(float(np.median(Ks)), abs=1e-10)
+    # 7 frequencies: one short batch; 23: two full batches of CHAOS_ROWS and a short one that
+    # reuses the FFT buffer (its padding must be zero again)
+    for n_c, seed in ((7, 5), (23, 2)):
+        K = s.chaos_01(x, n_c=n_c, seed=seed)
+        # the same estimator, every sum written out
+        y = (x - x.mean()) / x.std()
+        N, n_cut = len(y), len(y) // 10
+        c = np.random.default_rng(seed).uniform(math.pi / 5, 4 * math.pi / 5, n_c)
+        Ks = []
+        for ci in c:
+            z = np.cumsum(y * np.exp(1j * ci * np.arange(1, N + 1)))
+            n = np.arange(1, n_cut + 1)
+            M = np.array([np.mean(np.abs(z[k:] - z[:-k]) ** 2) for k in n])
+            Ks.append(np.corrcoef(n, M)[0, 1])
+        assert K == pytest.approx(float(np.median(Ks)), abs=1e-10), n_c
+
+
+def test_spectra_of_several_signals_are_each_signals_spectrum_bit_for_bit():
+    """diagnose takes its nine spectra from one FFT call (`spectra`): each must be the
+    spectrum of its signal alone, computed as `spectrum` did it before, bit for bit (the
+    rows' tables depend on it), on strided columns like the solver's."""
+    from squeal._diagnostics import _hann, fast_length, spectra
+    rng = np.random.default_rng(4)
+    y = rng.standard_normal((12501, 5)) + np.sin(0.3 * np.arange(12501))[:, None]
+    got = spectra([y[:, j] for j in range(5)], 50000.0)
+    for j, sp in enumerate(got):
+        x = y[:, j][12501 - fast_length(12501):]
+        w, w_sum = _hann(len(x))
+        amp = 2.0 * np.abs(np.fft.rfft((x - x.mean()) * w)) / w_sum
+        amp[0] /= 2.0
+        assert np.array_equal(sp.amplitude, amp) and np.array_equal(sp.frequency_hz, np.fft.rfftfreq(len(x), 1 / 50000.0))
+        assert np.array_equal(s.spectrum(y[:, j], 50000.0).amplitude, amp)
