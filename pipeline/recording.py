@@ -7,6 +7,7 @@ Entity paths are the constants below; the blueprints use the same constants.
 
 from __future__ import annotations
 
+import functools
 import math
 import tempfile
 from pathlib import Path
@@ -124,6 +125,24 @@ def _fmt(v: float) -> str:
     return f"{v:.4g}"
 
 
+@functools.lru_cache(maxsize=64)
+def _style(kind: str, color: int, radius: float):
+    """The colour and radius of a Points2D or LineStrips2D as an archetype of those two fields
+    alone, converted to Arrow once per process (a log call converts every field it is given:
+    ~30 us of a ~95 us log).  Logged beside an archetype of the data fields, the entity gets
+    the same components as from one archetype of all of them."""
+    return getattr(rr, kind).from_fields(colors=color, radii=radius)
+
+
+def _points(pts, labels=None, color: int = 0, radius: float = 1.0) -> tuple:
+    """Points2D(pts, labels=labels, colors=color, radii=radius) as the two archetypes to log."""
+    return rr.Points2D.from_fields(positions=pts, labels=labels), _style("Points2D", color, radius)
+
+
+def _label_point(k: int, label: str, color: int) -> tuple:
+    return _points([[W + 20, 20 + 25 * k]], label, color, 3.0)
+
+
 def plot2d(rec, path: str, curves: list[tuple], xlabel: str, ylabel: str,
            points: bool = False, xlog: bool = False) -> None:
     """Curves (x, y, name[, label]) drawn in a 2D view on a W x H canvas with a frame, ticks
@@ -132,8 +151,10 @@ def plot2d(rec, path: str, curves: list[tuple], xlabel: str, ylabel: str,
     ys = [np.asarray(c[1], float) for c in curves]
     if xlog:
         xs = [np.log10(np.where(x > 0, x, np.nan)) for x in xs]
-    allx = np.concatenate([x[np.isfinite(x)] for x in xs] or [np.zeros(1)])
-    ally = np.concatenate([y[np.isfinite(y)] for y in ys] or [np.zeros(1)])
+    fx = [np.isfinite(x) for x in xs]
+    fy = [np.isfinite(y) for y in ys]
+    allx = np.concatenate([x[f] for x, f in zip(xs, fx)] or [np.zeros(1)])
+    ally = np.concatenate([y[f] for y, f in zip(ys, fy)] or [np.zeros(1)])
     if allx.size == 0:
         allx = np.zeros(1)
     if ally.size == 0:
@@ -148,13 +169,15 @@ def plot2d(rec, path: str, curves: list[tuple], xlabel: str, ylabel: str,
     y0, y1 = y0 - pad, y1 + pad
     X, Y = _canvas(x0, x1, y0, y1)
     for k, (x, y, name, label) in enumerate(zip(xs, ys, [c[2] for c in curves], [c[-1] for c in curves])):
-        pts = np.c_[X(x), Y(y)]
+        pts = np.empty((len(x), 2))
+        pts[:, 0] = X(x)
+        pts[:, 1] = Y(y)
         color = COLORS[k % len(COLORS)]
-        # break the line where a value is missing
-        good = np.all(np.isfinite(pts), axis=1)
+        # break the line where a value is missing (a finite value maps to a finite point but
+        # for overflow, so the canvas points are checked, as the values were)
+        good = np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1])
         if points:
-            rec.log(f"{path}/{name}", rr.Points2D(pts[good], colors=color, radii=3.0), static=True)
-            rec.log(f"{path}/{name}/label", rr.Points2D([[W + 20, 20 + 25 * k]], labels=label, colors=color, radii=3.0), static=True)
+            rec.log(f"{path}/{name}", *_points(pts[good], None, color, 3.0), static=True)
         else:
             if good.all():
                 segs = [pts] if len(pts) > 1 else []
@@ -162,8 +185,9 @@ def plot2d(rec, path: str, curves: list[tuple], xlabel: str, ylabel: str,
                 segs = np.split(pts, np.nonzero(~good)[0])
                 segs = [s[np.all(np.isfinite(s), axis=1)] for s in segs]
                 segs = [s for s in segs if len(s) > 1]
-            rec.log(f"{path}/{name}", rr.LineStrips2D(segs, colors=color, radii=1.5), static=True)
-            rec.log(f"{path}/{name}/label", rr.Points2D([[W + 20, 20 + 25 * k]], labels=label, colors=color, radii=3.0), static=True)
+            rec.log(f"{path}/{name}", rr.LineStrips2D.from_fields(strips=segs), _style("LineStrips2D", color, 1.5),
+                    static=True)
+        rec.log(f"{path}/{name}/label", *_label_point(k, label, color), static=True)
     _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog)
 
 
@@ -185,14 +209,13 @@ def _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog=False):
     frame = [np.array([[0, 0], [W, 0], [W, H], [0, H], [0, 0]], float)]
     if y0 < 0 < y1:
         frame.append(np.array([[0, Y(0.0)], [W, Y(0.0)]], float))
-    rec.log(f"{path}/axes/frame", rr.LineStrips2D(frame, colors=AXIS_COLOR, radii=0.8), static=True)
+    rec.log(f"{path}/axes/frame", rr.LineStrips2D.from_fields(strips=frame), _style("LineStrips2D", AXIS_COLOR, 0.8),
+            static=True)
     xl = [("1e" + _fmt(v)) if xlog else _fmt(v) for v in xt]
-    rec.log(f"{path}/axes/xticks", rr.Points2D(np.c_[X(xt), np.full(len(xt), H + 15)], labels=xl,
-                                              colors=AXIS_COLOR, radii=1.0), static=True)
-    rec.log(f"{path}/axes/yticks", rr.Points2D(np.c_[np.full(len(yt), -10.0), Y(yt)], labels=[_fmt(v) for v in yt],
-                                              colors=AXIS_COLOR, radii=1.0), static=True)
-    rec.log(f"{path}/axes/labels", rr.Points2D([[W / 2, H + 45], [-10, -25]], labels=[xlabel, ylabel],
-                                               colors=AXIS_COLOR, radii=0.5), static=True)
+    rec.log(f"{path}/axes/xticks", *_points(np.c_[X(xt), np.full(len(xt), H + 15)], xl, AXIS_COLOR, 1.0), static=True)
+    rec.log(f"{path}/axes/yticks", *_points(np.c_[np.full(len(yt), -10.0), Y(yt)], [_fmt(v) for v in yt], AXIS_COLOR, 1.0),
+            static=True)
+    rec.log(f"{path}/axes/labels", *_points([[W / 2, H + 45], [-10, -25]], [xlabel, ylabel], AXIS_COLOR, 0.5), static=True)
 
 
 # ---------------------------------------------------------------------------------------
