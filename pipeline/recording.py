@@ -302,7 +302,11 @@ def _samples(rec, path: str, t: rr.TimeColumn, names, values) -> None:
     Every sample, not an envelope: the viewer averages the samples under each pixel, so an
     envelope changes the plot of the whole run as well as the zoomed-in detail.  `values`:
     one array per series (columns of the solver's arrays, cast one by one)."""
-    struct = pa.StructArray.from_arrays([pa.array(np.asarray(c, np.float32)) for c in values], names=list(names))
+    values = list(values)
+    f32 = np.empty((len(values), len(values[0]) if values else 0), np.float32)
+    for k, c in enumerate(values):
+        f32[k] = c  # cast while copying each (strided) column once; the rows go to Arrow as they are
+    struct = pa.StructArray.from_arrays([pa.array(r) for r in f32], names=list(names))
     archetype, component = SAMPLES.split(":")
     rec.send_columns(path, indexes=[t], columns=rr.DynamicArchetype.columns(archetype, components={component: struct}))
 
@@ -338,10 +342,10 @@ def log_series(rec, res: squeal.TransientResult) -> None:
     _samples(rec, SERIES, _times(res.t), SERIES_FIELDS, [*res.y[:, :n].T, *res.derived.T])
 
 
-def log_in_contact(rec, res: squeal.TransientResult) -> None:
+def log_in_contact(rec, res: squeal.TransientResult, kinds: pa.Array | None = None) -> None:
     """`contact/in_contact` (1/0), a step at each contact event (exact, where the samples
     showed a ramp over one sample)."""
-    c_t, c = _contact_changes(res)
+    c_t, c = _contact_changes(res, kinds)
     rec.log(IN_CONTACT, rr.SeriesLines(colors=COLORS[4], names="in contact (1/0)", interpolation_mode="StepAfter"),
             static=True)
     rec.send_columns(IN_CONTACT, indexes=[_times(np.r_[c_t, res.t[-1]])],
@@ -352,14 +356,15 @@ def _kinds(res: squeal.TransientResult) -> pa.Array:
     return pa.array(res.events.kind, pa.string())
 
 
-def _contact_events(res: squeal.TransientResult) -> np.ndarray:
-    return np.asarray(pc.is_in(_kinds(res), pa.array(["separation", "recontact"])))
+def _contact_events(res: squeal.TransientResult, kinds: pa.Array | None = None) -> np.ndarray:
+    return np.asarray(pc.is_in(_kinds(res) if kinds is None else kinds, pa.array(["separation", "recontact"])))
 
 
-def _contact_changes(res: squeal.TransientResult) -> tuple[np.ndarray, np.ndarray]:
-    """Times (t = 0 and each contact event) and whether the pad is in contact from then on."""
-    kinds = _kinds(res)
-    is_c = np.asarray(pc.is_in(kinds, pa.array(["separation", "recontact"])))
+def _contact_changes(res: squeal.TransientResult, kinds: pa.Array | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Times (t = 0 and each contact event) and whether the pad is in contact from then on;
+    `kinds`: the events' kinds as Arrow (`_kinds`), when the caller has them already."""
+    kinds = _kinds(res) if kinds is None else kinds
+    is_c = _contact_events(res, kinds)
     recontact = np.asarray(pc.equal(kinds, "recontact"))[is_c]
     return np.r_[0.0, np.asarray(res.events.t, float)[is_c]], np.r_[bool(res.contact[0]), recontact]
 
@@ -370,11 +375,12 @@ def _pick(names: list[str], index: np.ndarray) -> pa.Array:
     return pa.array(names, pa.string()).take(pa.array(np.asarray(index, np.int32)))
 
 
-def log_state(rec, res: squeal.TransientResult) -> None:
+def log_state(rec, res: squeal.TransientResult, kinds: pa.Array | None = None) -> None:
     """`state/contact` and `state/friction`: state lanes at the exact event times, the
     friction state after an event as the solver returns it with the event."""
-    is_c = _contact_events(res)
-    c_t, c = _contact_changes(res)
+    kinds = _kinds(res) if kinds is None else kinds
+    is_c = _contact_events(res, kinds)
+    c_t, c = _contact_changes(res, kinds)
     rec.send_columns(STATE_CONTACT, indexes=[_times(c_t)],
                      columns=rr.StateChange.columns(state=_pick(["separated", "contact"], c)))
     f_t, f_s = _friction_states(res, ~is_c)
@@ -391,14 +397,14 @@ def _friction_states(res: squeal.TransientResult, friction_events: np.ndarray) -
     return np.r_[0.0, np.asarray(res.events.t, float)[friction_events]], np.r_[first, after]
 
 
-def log_events(rec, res: squeal.TransientResult) -> None:
+def log_events(rec, res: squeal.TransientResult, kinds: pa.Array | None = None) -> None:
     """`events`: a text-log entry "<kind> at t = <s>.<9 digits> s" at each event time
     (separation and stick as warnings).  The text is joined in Arrow from the time in whole
     nanoseconds, the timeline's value, instead of formatting a Python string per event."""
     ev_t = np.asarray(res.events.t, float)
     if not len(ev_t):
         return
-    kinds = _kinds(res)
+    kinds = _kinds(res) if kinds is None else kinds
     ns = np.round(ev_t * 1e9).astype(np.int64)
     sec = pa.array(ns // 1_000_000_000).cast(pa.string())
     frac = pc.utf8_lpad(pa.array(ns % 1_000_000_000).cast(pa.string()), 9, "0")
@@ -446,9 +452,10 @@ def run_recording(study_name: str, run_id: str, res: squeal.TransientResult, dia
     rec.send_recording_name(run_id)
     log_properties(rec, study_name, run_id, properties)
     log_series(rec, res)
-    log_in_contact(rec, res)
-    log_state(rec, res)
-    log_events(rec, res)
+    kinds = _kinds(res)  # the events' kinds as Arrow, once (0.7 ms for 12,000 events)
+    log_in_contact(rec, res, kinds)
+    log_state(rec, res, kinds)
+    log_events(rec, res, kinds)
     log_spectrum(rec, diag)
     log_phase(rec, res, diag)
     return _finish(rec, stream)
