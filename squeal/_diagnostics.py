@@ -296,19 +296,24 @@ CHAOS_ROWS = 10  # frequencies c of the 0-1 test per batch of FFTs
 
 
 @njit(cache=True)
-def _translation(x, c, ca, z):
+def _translation(x, c, head, tail, z):
     """z[i, n] = sum_{j <= n} x_j exp(i c_i j) (j from 1) for n < N, z[i, n] = 0 beyond (the
     zero padding of the autocorrelation's FFT, written here instead of copied by the FFT), and
-    ca[i, n + 1] = sum_{k <= n} |z[i, k]|^2 with ca[i, 0] = 0: one pass per frequency,
-    exp(i c j) by its recurrence renewed exactly every 256 samples (the rounding of the
-    recurrence stays ~1e-14), instead of n_c x N complex exponentials and three cumulative
-    sums in numpy."""
+    of ca[i, n + 1] = sum_{k <= n} |z[i, k]|^2 (ca[i, 0] = 0) the parts M(n) reads for
+    n <= n_cut: head[i, k] = ca[i, k] for k <= n_cut and tail[i, k] = ca[i, N - n_cut + k]
+    (n_cut = head.shape[1] - 1).  One pass per frequency, exp(i c j) by its recurrence renewed
+    exactly every 256 samples (the rounding of the recurrence stays ~1e-14), instead of
+    n_c x N complex exponentials and three cumulative sums in numpy."""
     n_c, N = len(c), len(x)
+    n_cut = head.shape[1] - 1
+    t0 = N - n_cut
     for i in range(n_c):
         step = complex(math.cos(c[i]), math.sin(c[i]))
         acc = 0j
         cum = 0.0
-        ca[i, 0] = 0.0
+        head[i, 0] = 0.0
+        if t0 == 0:
+            tail[i, 0] = 0.0
         e = step
         for j in range(N):
             if j % 256 == 0:
@@ -317,7 +322,10 @@ def _translation(x, c, ca, z):
             acc += x[j] * e
             z[i, j] = acc
             cum += acc.real * acc.real + acc.imag * acc.imag
-            ca[i, j + 1] = cum
+            if j + 1 <= n_cut:
+                head[i, j + 1] = cum
+            if j + 1 >= t0:
+                tail[i, j + 1 - t0] = cum
             e *= step
         for j in range(N, z.shape[1]):
             z[i, j] = 0j
@@ -362,8 +370,10 @@ def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None 
     # the lags up to n_cut of the autocorrelation need an FFT of at least N + n_cut points
     # (no wrap-around reaches them); a 5-smooth length is as fast as a power of two
     L = _next_fast(N + n_cut + 1)
-    ca = np.empty((n_c, N + 1))  # cumulative sums of |z|^2, from 0
-    ca[:, 0] = 0.0
+    # the cumulative sums of |z|^2 from 0 (ca, N + 1 per frequency) at the lags M(n) reads:
+    # ca[:, :n_cut + 1] and ca[:, N - n_cut:]
+    head = np.empty((n_c, n_cut + 1))
+    tail = np.empty((n_c, n_cut + 1))
     r = np.empty((n_c, n_cut))  # sum_k Re(conj(z_k) z_{k+n}), n = 1 .. n_cut
     # CHAOS_ROWS frequencies at a time: the FFTs' arrays stay in the cache (all 100 at once
     # are 13 MB each); every row is computed as it was all at once, bit for bit.  One buffer
@@ -375,7 +385,7 @@ def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None 
     for r0 in range(0, n_c, CHAOS_ROWS):
         cc = c[r0:r0 + CHAOS_ROWS]
         z = buf[:len(cc)]
-        _translation(x, cc, ca[r0:r0 + CHAOS_ROWS], z)  # p + i q, zero-padded, and the cumulative |z|^2
+        _translation(x, cc, head[r0:r0 + CHAOS_ROWS], tail[r0:r0 + CHAOS_ROWS], z)  # p + i q, zero-padded; sums of |z|^2
         Z = _fft.fft(z, axis=1, overwrite_x=True)
         P = np.abs(Z)
         P **= 2
@@ -384,7 +394,8 @@ def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None 
         r[r0:r0 + CHAOS_ROWS] = _fft.ifft(Z, axis=1, overwrite_x=True)[:, 1:n_cut + 1].real
     n = np.arange(1, n_cut + 1)
     # M(n) = (1/(N-n)) sum_{k=0}^{N-n-1} |z_{k+n} - z_k|^2
-    M = ((ca[:, N][:, None] - ca[:, n]) + ca[:, N - n] - 2 * r) / (N - n)[None, :]
+    # (ca[:, N] - ca[:, n]) + ca[:, N - n] - 2 r, as ca itself would give it
+    M = ((tail[:, n_cut][:, None] - head[:, n]) + tail[:, n_cut - n] - 2 * r) / (N - n)[None, :]
     dn = n - n.mean()
     dM = M - M.mean(axis=1, keepdims=True)
     den = np.sqrt(np.sum(dn**2) * np.sum(dM**2, axis=1))
