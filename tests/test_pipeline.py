@@ -168,6 +168,22 @@ def test_recordings_of_a_served_study_read_back_whole(ran_studies):
             plotted = mine[mine[col].notna()]
             assert len(plotted) == 1 and plotted["time"].iloc[0] == pd.Timedelta(0), col
             assert len(plotted[col].iloc[0][0]) > 10  # a curve, not an empty strip
+        # each plot's style (logged as an archetype of its own, converted once per process)
+        # sits with its data: colour and radius of the curve, its label and the axes
+        from pipeline.recording import AXIS_COLOR, COLORS
+        for entity, kind, color, radius in (("/spectrum/x1/amplitude", "LineStrips2D", COLORS[0], 1.5),
+                                            ("/phase/x1/x1", "LineStrips2D", COLORS[0], 1.5),
+                                            ("/spectrum/x1/amplitude/label", "Points2D", COLORS[0], 3.0),
+                                            ("/phase/x1/axes/frame", "LineStrips2D", AXIS_COLOR, 0.8),
+                                            ("/spectrum/x2/axes/xticks", "Points2D", AXIS_COLOR, 1.0),
+                                            ("/spectrum/x2/axes/labels", "Points2D", AXIS_COLOR, 0.5)):
+            data = f"{entity}:{kind}:{'strips' if kind == 'LineStrips2D' else 'positions'}"
+            row = mine[mine[data].notna()]
+            assert len(row) == 1, entity
+            assert [int(c) for c in row[f"{entity}:{kind}:colors"].iloc[0]] == [color], entity
+            assert [float(r) for r in row[f"{entity}:{kind}:radii"].iloc[0]] == [float(np.float32(radius))], entity
+        labels = mine[mine["/spectrum/x2/axes/labels:Points2D:labels"].notna()]["/spectrum/x2/axes/labels:Points2D:labels"]
+        assert list(labels.iloc[0]) == ["frequency [Hz]", "amplitude of x2 [m]"]
 
 
 def test_study_recording_has_root_loci(ran_studies):
