@@ -300,10 +300,13 @@ EVENTS_SCHEMA = pa.schema([("run_id", pa.string()), ("index", pa.int64()), ("t",
 
 
 def events_table(run_id: str, t: np.ndarray, kind: np.ndarray) -> pa.Table:
-    """A run's events as Arrow (a pandas frame per run cost ~1 ms, a 0.05-s run's solver 3)."""
+    """A run's events as Arrow (a pandas frame per run cost ~1 ms, a 0.05-s run's solver 3).
+    The run_id repeated by Arrow and the kinds (str objects, or numpy strings) converted
+    directly, not through a Python list and a numpy unicode copy: 0.1 instead of 0.5 ms for
+    3000 events, the same table."""
     n = len(t)
-    return pa.Table.from_arrays([pa.array([run_id] * n, pa.string()), pa.array(np.arange(n, dtype=np.int64)),
-                                 pa.array(np.asarray(t, float)), pa.array(np.asarray(kind).astype(str), pa.string())],
+    return pa.Table.from_arrays([pa.repeat(pa.scalar(run_id, pa.string()), n), pa.array(np.arange(n, dtype=np.int64)),
+                                 pa.array(np.asarray(t, float)), pa.array(np.asarray(kind), pa.string())],
                                 schema=EVENTS_SCHEMA)
 
 

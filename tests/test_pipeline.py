@@ -9,6 +9,7 @@ import sys
 import time
 
 import numpy as np
+import pyarrow as pa
 import pandas as pd
 import pytest
 
@@ -451,3 +452,14 @@ def test_max_recordings_keeps_the_first_runs_of_the_plan(tmp_path, capsys):
     capsys.readouterr()
     assert main(["run", str(study), "--results", str(res), "--quiet"]) == 1
     assert "0 done, 4 cached" in capsys.readouterr().err
+
+
+def test_events_table_holds_each_event_with_its_run_id_index_time_and_kind():
+    from pipeline import tasks
+    t = np.array([0.1, 0.25, 0.3])
+    want = pa.table({"run_id": ["r1"] * 3, "index": pa.array([0, 1, 2], pa.int64()), "t": t,
+                     "kind": ["separation", "recontact", "stick"]}, schema=tasks.EVENTS_SCHEMA)
+    for kind in (np.array(["separation", "recontact", "stick"], dtype=object), np.array(["separation", "recontact", "stick"])):
+        assert tasks.events_table("r1", t, kind).equals(want)
+    empty = tasks.events_table("r1", np.zeros(0), np.zeros(0, dtype=object))
+    assert empty.num_rows == 0 and empty.schema == tasks.EVENTS_SCHEMA
