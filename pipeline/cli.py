@@ -103,6 +103,8 @@ def _command(a, study_arg: str | None = None, resume: bool = False) -> str:
         parts += ["--scheduler", a.scheduler]
     elif a.workers != 2:
         parts += ["--workers", str(a.workers)]
+    if getattr(a, "shared_fs", False):
+        parts.append("--shared-fs")
     if a.force and not resume:
         parts.append("--force")
     return shlex.join(parts)
@@ -142,6 +144,7 @@ class _Client:
     def __init__(self, a):
         self.a, self.client, self.where = a, None, None
         self._closing = None
+        self._tokens = {}  # --shared-fs: results root -> (RunStore, token) the workers were checked with
 
     def close_soon(self):
         """Start closing the cluster in a thread (the last study has all its results): the
@@ -165,7 +168,26 @@ class _Client:
             self.client, self.where = make_client(self.a.workers, self.a.scheduler)
         return self.client, self.where
 
+    def shared(self, client, results) -> tuple[str, str] | None:
+        """With --shared-fs on a cluster: (results root, token) for the tasks, once every worker
+        was seen to find the token file under the root's .runs/ (ClusterUnavailable if one does
+        not); None otherwise (in this process the client writes, as without)."""
+        from .execute import InProcess, check_shared_fs, shared_fs_root
+        from .store import RunStore
+        if not getattr(self.a, "shared_fs", False) or isinstance(client, InProcess):
+            return None
+        root = shared_fs_root(results)
+        if root not in self._tokens:
+            runs = RunStore(root)
+            token = runs.write_shared_fs_token()
+            self._tokens[root] = (runs, token)
+            check_shared_fs(client, root, token)
+        return root, self._tokens[root][1]
+
     def close(self):
+        for runs, token in self._tokens.values():
+            runs.remove_shared_fs_token(token)
+        self._tokens = {}
         if self._closing is not None:
             self._closing.join()
             return
@@ -263,7 +285,9 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
     plan = make_plan(st, store, force=a.force)  # writes no result (only the run store's cache of hashed recordings)
     if plan.todo_chunks or plan.todo_runs or plan.todo_whole:
         try:  # before anything is written: an unreachable cluster leaves no trace
-            holder.get(plan)
+            client, _ = holder.get(plan)
+            if plan.todo_runs:  # nor does a --shared-fs that the workers do not see (but its token file)
+                holder.shared(client, a.results)
         except ClusterUnavailable as e:
             return _err(str(e), 3), "cluster unavailable"
     try:
@@ -301,7 +325,8 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
                 entry["workers"] = len(client.scheduler_info()["workers"])
                 progress.update(force=True)
                 t_phase = time.perf_counter()
-                run_plan(plan, store, client, counts, progress)
+                run_plan(plan, store, client, counts, progress,
+                         shared=holder.shared(client, a.results) if plan.todo_runs else None)
                 entry["compute_s"] = round(time.perf_counter() - t_phase, 3)  # first submit to last merge
                 if last:
                     holder.close_soon()
@@ -598,6 +623,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dry-run", action="store_true", help="print the plan and a time estimate, run nothing")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a study value, e.g. --set model.mu=0.3 (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar (failures are still printed)")
+    p.add_argument("--shared-fs", action="store_true",
+                   help="the workers see the results folder at the same absolute path (NFS, ...): they write "
+                        "the recordings themselves and return only their digests (checked before the study starts)")
     common(p)
     p.set_defaults(fn=cmd_run)
 

@@ -3,12 +3,16 @@ The only module that imports Dask (and only when a cluster is used).
 
 Workers compute and return rows and recording bytes; the client (this process) writes every
 file through the store, as results arrive, so a cluster on other machines needs no shared
-file system and an interrupted study keeps every finished run.  In this process the same task
-functions are called one after the other and their results journaled the same way.
+file system and an interrupted study keeps every finished run.  With --shared-fs (the
+workers see the results root at the same path) the workers write the recordings themselves
+and return their digests, which the client journals after checking each file's size.  In
+this process the same task functions are called one after the other and their results
+journaled the same way.
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 import os
@@ -17,6 +21,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import pyarrow as pa
 
@@ -168,8 +173,25 @@ def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0):
     return client, f"LocalCluster({workers} workers)"
 
 
-def _jobs(plan: Plan):
-    """(kind, item, function, arguments, key) of each missing task of the plan."""
+def shared_fs_root(results) -> str:
+    """The results root as the workers are told it with --shared-fs: its absolute path (a
+    worker's working folder is not the client's)."""
+    return str(Path(results).resolve())
+
+
+def check_shared_fs(client, root: str, token: str) -> None:
+    """Before any task is submitted: every worker of the cluster must see the token file the
+    client wrote under `root`/.runs/ (tasks check it again, for workers that join later).
+    Raises ClusterUnavailable naming the folder and the first worker that does not."""
+    seen = client.run(tasks.sees_shared_fs, root, token)
+    for worker, ok in sorted(seen.items()):
+        if not ok:
+            raise ClusterUnavailable(str(tasks.not_visible(root, token, worker)))
+
+
+def _jobs(plan: Plan, shared: tuple[str, str] | None = None):
+    """(kind, item, function, arguments, key) of each missing task of the plan; `shared` =
+    (results root, token) with --shared-fs."""
     study = plan.study
     cp = plan.cea
     if cp is not None:
@@ -179,8 +201,12 @@ def _jobs(plan: Plan):
             cols = {k: v[sl] for k, v in cp.columns.items()}
             yield ("cea", ch, tasks.cea_task_for_store, (cp.friction, cols, cp.run_id[sl], cp.line_id[ch.start // L:ch.stop // L],
                                                          cp.axis, L, bool(study.cea["onsets"])), ch.key)
+    # with --shared-fs the task writes into one results root and returns digests, not bytes:
+    # another task (key) than the same runs' without, or with another root, on a shared scheduler
+    fs = "" if shared is None else "-fs-" + hashlib.sha256(shared[0].encode()).hexdigest()[:12]
     for b in plan.batches:
-        yield "transient", b, tasks.transient_batch_task, (study.name, b.runs, b.policy), b.key
+        args = (study.name, b.runs, b.policy) if shared is None else (study.name, b.runs, b.policy, shared)
+        yield "transient", b, tasks.transient_batch_task, args, b.key + fs
     for a, r in plan.todo_whole:
         yield a, r, WHOLE_STUDY[a].task, (r,), f"{a.replace('_', '-')}-{r.run_id}"
 
@@ -220,13 +246,15 @@ def _on_cluster(client, jobs):
         yield futures.pop(fut), out, err
 
 
-def run_plan(plan: Plan, store: ResultStore, client, counts: Counts, progress: Progress) -> None:
+def run_plan(plan: Plan, store: ResultStore, client, counts: Counts, progress: Progress,
+             shared: tuple[str, str] | None = None) -> None:
     """Submit the plan's missing tasks (or, with an InProcess client, compute them here);
     journal each result into the run store as it arrives, and now and then publish the study's
-    tables from it."""
+    tables from it.  `shared` = (results root, token): --shared-fs, the transient tasks write
+    their recordings themselves (check_shared_fs has run)."""
     runs = store.runs
     left = [plan.recordings_left]  # with max_recordings: the recordings this run may still write
-    jobs = list(_jobs(plan))
+    jobs = list(_jobs(plan, shared))
     results = _in_process(jobs) if isinstance(client, InProcess) else _on_cluster(client, jobs)
 
     t_start = last_flush = time.monotonic()
@@ -340,18 +368,35 @@ def _whole_done(runs, analysis, run, out, err, counts: Counts, progress: Progres
         progress.failure(what, err)
 
 
+NOT_VISIBLE = f"{tasks.SharedFsNotVisible.__name__}: "
+
+
 def _transient_done(runs, batch, out, err, counts: Counts, progress: Progress, left=(None,)) -> None:
     """A batch's results: its recordings first (a row in the store means its recording is
     too), then one journal part per table.  A task that died fails each of its runs.
     `left[0]`: how many more recordings may be written (max_recordings), or None."""
+    if err and err.startswith(NOT_VISIBLE):  # --shared-fs on a worker that does not see the root
+        raise ClusterUnavailable(err[len(NOT_VISIBLE):])
     if err:
         out = {"rows": pa.Table.from_pylist([tasks.failed_row(r, err) for r in batch.runs]), "events": None, "rrds": {}}
-    rrds = out["rrds"]
-    if left[0] is not None:
-        rrds = dict(list(rrds.items())[:left[0]])
-        left[0] -= len(rrds)
-    if rrds:
-        runs.write_recordings(rrds)
+    if "recorded" in out:  # --shared-fs: the worker wrote them; (sha256, size) by run_id
+        recorded = out["recorded"]
+        if left[0] is not None:
+            items = list(recorded.items())
+            recorded = dict(items[:left[0]])
+            for rid, _ in items[left[0]:]:  # beyond max_recordings: not kept
+                runs.recording_path(rid).unlink(missing_ok=True)
+            left[0] -= len(recorded)
+        for rid in runs.journal_recordings(recorded):
+            print(f"warning: run {rid}: its recording, written by a worker, is not in {runs.recording_path(rid).parent} "
+                  "with the size the worker reported; the run is computed again next time", file=sys.stderr)
+    else:
+        rrds = out["rrds"]
+        if left[0] is not None:
+            rrds = dict(list(rrds.items())[:left[0]])
+            left[0] -= len(rrds)
+        if rrds:
+            runs.write_recordings(rrds)
     runs.add("events", out["events"])
     rows = out["rows"]
     runs.add("transient", rows)

@@ -1,6 +1,7 @@
 """Where results live and how they are written: the catalog.  The only module that knows the
 result paths.  Every write is atomic (a temporary file in the same folder, then a rename),
-and only the client process writes.
+and only the client process writes (but for recordings with --shared-fs: workers that see the
+results root at the same path write them, and the client journals their digests).
 
 Layout of a results root (default results/):
   .runs/                                 the run store, shared by every study under the root
@@ -14,6 +15,7 @@ Layout of a results root (default results/):
                                          each part named by its own digest, taken
                                          where it was encoded: a CEA chunk's on its worker)
     recordings/<run_id>.rrd              every recording
+    shared-fs/<token>.token              while a --shared-fs run goes on: what its workers look for
     damaged/                             files that failed their checksum, moved aside
   <study>/                               one folder per study: its current version
     cea.parquet transient.parquet events.parquet onsets.parquet
@@ -69,6 +71,7 @@ CHECKSUMS = "checksums.json"
 # components change, so that a run store's older recordings are made again (their runs
 # recomputed) instead of mixing two layouts in one served study
 RECORDING_FORMAT = 2  # 2: the eight series in one entity `series` (1, unnumbered: `dof` and `contact`)
+SHARED_FS_DIR = "shared-fs"  # .runs/shared-fs/<token>.token: written by a --shared-fs client, read by workers
 STALE_TMP_S = 3600.0  # a temporary file this old in a shared folder belongs to a dead writer
 
 
@@ -437,14 +440,62 @@ class RunStore:
 
     def write_recordings(self, recordings: dict[str, bytes]) -> None:
         """Several recordings (of one task), then their digests in one journal part."""
-        ids, digests, sizes = [], [], []
-        for run_id, data in recordings.items():
-            digests.append(atomic_write_bytes(self.recording_path(run_id), data, durable=False))
-            ids.append(run_id)
-            sizes.append(len(data))
-        if ids:
-            self.add("recordings", pd.DataFrame({"run_id": ids, "sha256": digests, "bytes": sizes,
+        self._journal_recordings({run_id: (self.put_recording(run_id, data), len(data))
+                                  for run_id, data in recordings.items()})
+
+    def put_recording(self, run_id: str, data: bytes) -> str:
+        """Write one recording file atomically (not journaled); returns its sha256.  What the
+        client does with a task's recording bytes, and what a worker does itself with
+        --shared-fs (then the client journals the digest it returns: `journal_recordings`)."""
+        return atomic_write_bytes(self.recording_path(run_id), data, durable=False)
+
+    def journal_recordings(self, recorded: dict[str, tuple[str, int]]) -> list[str]:
+        """Journal recordings that workers wrote themselves (--shared-fs): run_id -> (sha256,
+        size) as the worker computed them while writing.  A cheap check first, no re-hash:
+        each file must be there with that size; one that is not is left out (its run then
+        lacks its recording and is computed again next time).  Returns the run_ids left out."""
+        ok, missing = {}, []
+        for run_id, (sha, size) in recorded.items():
+            try:
+                there = self.recording_path(run_id).stat().st_size == size
+            except FileNotFoundError:
+                there = False
+            if there:
+                ok[run_id] = (sha, size)
+            else:
+                missing.append(run_id)
+        self._journal_recordings(ok)
+        return missing
+
+    def _journal_recordings(self, recorded: dict[str, tuple[str, int]]) -> None:
+        if recorded:
+            ids = list(recorded)
+            self.add("recordings", pd.DataFrame({"run_id": ids, "sha256": [recorded[r][0] for r in ids],
+                                                 "bytes": [int(recorded[r][1]) for r in ids],
                                                  "format": np.full(len(ids), RECORDING_FORMAT, dtype=np.int64)}))
+
+    # --- a shared file system (--shared-fs): can the workers see this run store? ----------
+    def shared_fs_token_path(self, token: str) -> Path:
+        return self.dir / SHARED_FS_DIR / f"{token}.token"
+
+    def write_shared_fs_token(self) -> str:
+        """A fresh token file under .runs/ that a worker must find (same name, same content) to
+        write recordings here itself; returns the token."""
+        token = uuid.uuid4().hex
+        atomic_write_bytes(self.shared_fs_token_path(token), token.encode())
+        return token
+
+    def remove_shared_fs_token(self, token: str) -> None:
+        self.shared_fs_token_path(token).unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            (self.dir / SHARED_FS_DIR).rmdir()
+
+    def sees_shared_fs_token(self, token: str) -> bool:
+        """Whether this process sees the token file the client wrote (one small read)."""
+        try:
+            return self.shared_fs_token_path(token).read_bytes() == token.encode()
+        except OSError:
+            return False
 
     def good_recordings(self, run_ids: Iterable[str]) -> set[str]:
         """Those of `run_ids` whose recording is present, has its recorded digest and the

@@ -1,11 +1,15 @@
 """What one Dask task computes.  Plain functions of plain data: they call squeal, build the
-recording bytes, and return table rows.  They never touch files or Dask, and never raise
-for a failed run: the failure comes back as a row with its status and message."""
+recording bytes, and return table rows.  They never touch Dask, and never raise for a failed
+run: the failure comes back as a row with its status and message.  They touch no file either,
+but for one case: with --shared-fs (a results root the workers see at the same path) a
+transient task writes its recordings into the run store itself and returns their digests."""
 
 from __future__ import annotations
 
 import functools
 import math
+import os
+import socket
 import time
 import traceback
 from typing import Any
@@ -18,7 +22,7 @@ import squeal
 from squeal import FRICTION_FIELDS, NAMES, STATE_NAMES
 
 from . import recording
-from .store import EncodedPart
+from .store import EncodedPart, RunStore
 from .study import OnsetCurveRun, OrbitsRun, TransientRun
 
 PARAM_COLUMNS = NAMES + FRICTION_FIELDS  # float64, one column each, in every table
@@ -430,13 +434,54 @@ def _encoded(df: pd.DataFrame | None) -> EncodedPart | None:
     return EncodedPart.of(pa.Table.from_pandas(df, preserve_index=False, nthreads=1))
 
 
-def transient_batch_task(study_name: str, runs: list[TransientRun], want_recording: str | bool) -> dict[str, Any]:
+class SharedFsNotVisible(Exception):
+    """--shared-fs, but this worker does not see the client's results root: `str()` is the
+    one line the client prints (exit 3)."""
+
+
+def worker_name() -> str:
+    return f"{socket.gethostname()} (pid {os.getpid()})"
+
+
+def sees_shared_fs(root: str, token: str) -> bool:
+    """Whether this process sees the token file a --shared-fs client wrote under `root`/.runs/."""
+    return RunStore(root).sees_shared_fs_token(token)
+
+
+def not_visible(root: str, token: str, worker: str) -> SharedFsNotVisible:
+    return SharedFsNotVisible(
+        f"--shared-fs: worker {worker} cannot see the results folder {root} "
+        f"(no {RunStore(root).shared_fs_token_path(token)} there); mount it at the same absolute path on every "
+        "worker, or run without --shared-fs")
+
+
+def check_shared_fs(root: str, token: str) -> None:
+    """Raises SharedFsNotVisible unless this process sees the token file the client wrote
+    (one small read: every --shared-fs task checks it before it writes)."""
+    if not sees_shared_fs(root, token):
+        raise not_visible(root, token, worker_name())
+
+
+def transient_batch_task(study_name: str, runs: list[TransientRun], want_recording: str | bool,
+                         shared: tuple[str, str] | None = None) -> dict[str, Any]:
     """Several runs in one task (short runs batched by the plan): their rows as one table,
-    their events as one table, their recordings by run_id.  A failed run is its own row; the
-    others go on."""
+    their events as one table, their recordings by run_id ("rrds": the bytes).  A failed run
+    is its own row; the others go on.  With `shared` = (results root, token) (--shared-fs:
+    the worker sees the client's results root), the task first checks that it sees the
+    token file, then writes each recording into the run store itself (atomically, as the
+    client would) and returns "recorded": run_id -> (sha256, size) instead of the bytes; the
+    client journals them."""
+    if shared is not None:
+        check_shared_fs(*shared)
     outs = [transient_task(study_name, r, want_recording) for r in runs]
     # rows as an Arrow table, built here: the client journals it as it is (a DataFrame would
     # cost the client a pandas-to-Arrow conversion per task)
-    return {"rows": pa.Table.from_pylist([o["row"] for o in outs]),
-            "events": pa.concat_tables([o["events"] for o in outs]),
-            "rrds": {r.run_id: o["rrd"] for r, o in zip(runs, outs) if o["rrd"] is not None}}
+    out = {"rows": pa.Table.from_pylist([o["row"] for o in outs]),
+           "events": pa.concat_tables([o["events"] for o in outs])}
+    rrds = {r.run_id: o["rrd"] for r, o in zip(runs, outs) if o["rrd"] is not None}
+    if shared is None:
+        out["rrds"] = rrds
+    else:
+        store = RunStore(shared[0])
+        out["recorded"] = {rid: (store.put_recording(rid, data), len(data)) for rid, data in rrds.items()}
+    return out
