@@ -463,3 +463,186 @@ def test_events_table_holds_each_event_with_its_run_id_index_time_and_kind():
         assert tasks.events_table("r1", t, kind).equals(want)
     empty = tasks.events_table("r1", np.zeros(0), np.zeros(0, dtype=object))
     assert empty.num_rows == 0 and empty.schema == tasks.EVENTS_SCHEMA
+
+
+# --- --shared-fs: the workers write the recordings ----------------------------------------
+def _walk(x):
+    """Every object inside a task's result (dicts, lists, tuples)."""
+    yield x
+    if isinstance(x, dict):
+        for v in x.values():
+            yield from _walk(v)
+    elif isinstance(x, (list, tuple)):
+        for v in x:
+            yield from _walk(v)
+
+
+def test_shared_fs_task_writes_its_recordings_and_returns_only_digests(tmp_path):
+    """Without Dask: the task checks the token, writes each recording atomically into the run
+    store and returns (sha256, size); a root it cannot see fails it before any work."""
+    from pipeline import tasks
+    from pipeline.store import RunStore, file_digest
+    runs = RunStore(tmp_path)
+    token = runs.write_shared_fs_token()
+    batch = _runs(2, 0.01)
+    out = tasks.transient_batch_task("t", batch, "all", (str(tmp_path), token))
+    assert "rrds" not in out and not any(isinstance(x, (bytes, bytearray)) for x in _walk(out))
+    assert sorted(out["recorded"]) == sorted(r.run_id for r in batch)
+    for rid, (sha, size) in out["recorded"].items():
+        p = runs.recording_path(rid)
+        assert p.stat().st_size == size > 1000 and file_digest(p) == sha
+    assert not list(runs.recording_path("x").parent.glob(".*.tmp"))  # atomic: no temporary left
+    # the rows are those of the same task without --shared-fs
+    plain = tasks.transient_batch_task("t", batch, "all")
+    assert set(plain["rrds"]) == set(out["recorded"])
+    drop = ["wall_s", "solver_wall_s"]
+    pd.testing.assert_frame_equal(plain["rows"].drop(drop).to_pandas(), out["rows"].drop(drop).to_pandas(), check_exact=True)
+    # a worker whose view of the path differs: no such root, or not this client's token
+    for root, tok in ((str(tmp_path / "elsewhere"), token), (str(tmp_path), "0" * 32)):
+        with pytest.raises(tasks.SharedFsNotVisible, match=f"cannot see the results folder {root} ") as e:
+            tasks.transient_batch_task("t", batch, "all", (root, tok))
+        assert len(str(e.value).splitlines()) == 1 and "--shared-fs" in str(e.value)
+    assert not (tmp_path / "elsewhere").exists()
+
+
+def test_shared_fs_client_journals_digests_checks_sizes_and_keeps_the_cap(tmp_path, capsys):
+    """The client's side, without Dask: the recorded digests are journaled as the client's own
+    writes are; a file that is not there with its size is not; beyond max_recordings the
+    worker's files are removed; a task that did not see the root ends the study."""
+    from pipeline import execute, tasks
+    from pipeline.store import RunStore, file_digest
+    runs = RunStore(tmp_path)
+    token = runs.write_shared_fs_token()
+    batch = batch_runs(_runs(3, 0.01), True)[0]
+    out = tasks.transient_batch_task("t", batch.runs, "all", (str(tmp_path), token))
+    ids = [r.run_id for r in batch.runs]
+    runs.recording_path(ids[1]).write_bytes(b"truncated")  # not the size the worker returned
+    counts = execute.Counts(total=3)
+    execute._transient_done(runs, batch, out, None, counts, execute.Progress(counts, quiet=True), [None])
+    rec = runs.read("recordings").set_index("run_id")
+    assert sorted(rec.index) == sorted([ids[0], ids[2]])  # never a row for a recording not there
+    for rid in rec.index:
+        assert rec.loc[rid, "sha256"] == file_digest(runs.recording_path(rid)) == out["recorded"][rid][0]
+        assert rec.loc[rid, "bytes"] == out["recorded"][rid][1] and rec.loc[rid, "format"] == 2
+    assert runs.good_recordings(ids) == {ids[0], ids[2]}
+    assert f"run {ids[1]}: its recording" in capsys.readouterr().err
+    assert len(runs.read("transient")) == 3 and counts.done == 3
+    # max_recordings: one left in the budget, the worker wrote three
+    res2 = RunStore(tmp_path / "b")
+    tok2 = res2.write_shared_fs_token()
+    out = tasks.transient_batch_task("t", batch.runs, "all", (str(tmp_path / "b"), tok2))
+    left = [1]
+    execute._transient_done(res2, batch, out, None, counts, execute.Progress(counts, quiet=True), left)
+    assert left == [0] and list(res2.read("recordings")["run_id"]) == [ids[0]]
+    assert [p.stem for p in res2.recording_path("x").parent.glob("*.rrd")] == [ids[0]]
+    # a task that did not see the root: the study ends (exit 3 in the CLI), its runs not journaled
+    err = str(tasks.not_visible("/nowhere", tok2, "w1"))
+    with pytest.raises(execute.ClusterUnavailable, match="cannot see the results folder /nowhere"):
+        execute._transient_done(RunStore(tmp_path / "c"), batch, None, f"SharedFsNotVisible: {err}", counts,
+                                execute.Progress(counts, quiet=True))
+    assert RunStore(tmp_path / "c").read("transient") is None
+
+
+def test_shared_fs_check_names_the_worker_that_does_not_see_the_folder():
+    from pipeline import execute
+
+    class Client:
+        def run(self, fn, *args):
+            return {"tcp://10.0.0.1:1": True, "tcp://10.0.0.2:2": fn("/no/such/root", *args[1:])}
+
+    with pytest.raises(execute.ClusterUnavailable) as e:
+        execute.check_shared_fs(Client(), "/no/such/root", "abc")
+    msg = str(e.value)
+    assert "worker tcp://10.0.0.2:2 cannot see the results folder /no/such/root" in msg and "\n" not in msg
+
+
+def test_shared_fs_study_gives_the_same_rows_and_verified_recordings(ran_studies, tmp_path, monkeypatch):
+    """The session's transient study again on an embedded cluster, with --shared-fs: the same
+    rows but for timing, every recording written by a worker and its digest on record, and
+    the client never received recording bytes."""
+    from pipeline import execute
+    from pipeline.store import RunStore, file_digest
+    seen = []
+    real = execute._transient_done
+
+    def spy(runs, batch, out, err, *a, **k):
+        seen.append((out, err))
+        return real(runs, batch, out, err, *a, **k)
+
+    monkeypatch.setattr(execute, "_transient_done", spy)
+    monkeypatch.setenv("PIPELINE_IN_PROCESS_MAX_S", "0")
+    res = tmp_path / "res"
+    assert main(["run", str(ran_studies["transient"]), "--results", str(res), "--shared-fs", "--quiet"]) == 0
+    assert seen and all(err is None and "rrds" not in out and "recorded" in out for out, err in seen)
+    assert not any(isinstance(x, (bytes, bytearray)) for out, _ in seen for x in _walk(out))
+    a = pd.read_parquet(ran_studies["results"] / "t-tr" / "transient.parquet").set_index("run_id").sort_index()
+    b = pd.read_parquet(res / "t-tr" / "transient.parquet").set_index("run_id").sort_index()
+    pd.testing.assert_frame_equal(a.drop(columns=TIMING), b.drop(columns=TIMING), check_exact=True)
+    pd.testing.assert_frame_equal(pd.read_parquet(ran_studies["results"] / "t-tr" / "events.parquet"),
+                                  pd.read_parquet(res / "t-tr" / "events.parquet"), check_exact=True)
+    runs = RunStore(res)
+    rec = runs.read("recordings").set_index("run_id")
+    assert sorted(rec.index) == sorted(b.index) and (rec["format"] == 2).all()
+    for rid in rec.index:
+        assert file_digest(runs.recording_path(rid)) == rec.loc[rid, "sha256"]
+        assert runs.recording_path(rid).stat().st_size == rec.loc[rid, "bytes"]
+        assert (res / "t-tr" / b.loc[rid, "recording"]).samefile(runs.recording_path(rid))
+    v = rrd("verify", *sorted((res / "t-tr" / "recordings").glob("*.rrd")))
+    assert v.returncode == 0, v.stderr
+    assert not (res / ".runs" / "shared-fs").exists()  # the token is gone with the run
+    man = json.loads((res / "t-tr" / "manifest.json").read_text())
+    assert "--shared-fs" in man["command"]
+    # not part of the study: the same runs are cached for a run without it
+    assert main(["run", str(ran_studies["transient"]), "--results", str(res), "--quiet"]) == 0
+
+
+def test_shared_fs_max_recordings_holds(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("PIPELINE_IN_PROCESS_MAX_S", "0")
+    study = _policy_study(tmp_path, "t-fsmax", "[output]\nmax_recordings = 1\n")
+    res = tmp_path / "res"
+    # the 4 short runs are one task: its worker writes 4 recordings, the client keeps 1
+    assert len(make_plan(S.load_study(study), ResultStore(tmp_path / "x", "t-fsmax")).batches) == 1
+    assert main(["run", str(study), "--results", str(res), "--shared-fs", "--quiet"]) == 1
+    first = S.transient_runs(S.load_study(study))[0].run_id
+    assert [p.stem for p in (res / "t-fsmax" / "recordings").glob("*.rrd")] == [first]
+    assert [p.stem for p in (res / ".runs" / "recordings").glob("*.rrd")] == [first]
+    assert list(pd.read_parquet(res / ".runs" / "recordings.parquet")["run_id"]) == [first]
+    capsys.readouterr()
+    assert main(["run", str(study), "--results", str(res), "--shared-fs", "--quiet"]) == 1
+    assert "0 done, 4 cached" in capsys.readouterr().err
+
+
+def test_shared_fs_a_worker_that_does_not_see_the_folder_fails_the_study(tmp_path):
+    """A real worker whose view of the path differs: an external `dask worker` in its own
+    mount namespace, an empty tmpfs mounted over the results folder.  Exit 3, one line naming
+    the folder and the worker; no table written."""
+    import shutil
+    if shutil.which("unshare") is None or subprocess.run(["unshare", "-r", "-m", "true"]).returncode != 0:
+        pytest.skip("needs unprivileged user and mount namespaces (unshare -r -m)")
+    res = tmp_path / "res"
+    res.mkdir()
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    procs = []
+    try:
+        procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                                       "--port", str(port), "--no-dashboard"], start_new_session=True,
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        worker = (f"mount -t tmpfs tmpfs {res} && exec {sys.executable} -m distributed.cli.dask_worker {addr} "
+                  "--nthreads 1 --host 127.0.0.1 --no-dashboard --no-nanny")
+        procs.append(subprocess.Popen(["unshare", "-r", "-m", "sh", "-c", worker], start_new_session=True,
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        study = write_study(tmp_path, TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-fsno"'), "fsno.toml")
+        from distributed import Client
+        with Client(addr, timeout="30s") as c:  # the worker is up before the study starts
+            c.wait_for_workers(1, timeout=60)
+        r = subprocess.run([sys.executable, "-m", "pipeline", "run", str(study), "--scheduler", addr, "--shared-fs",
+                            "--results", str(res), "--quiet"], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 3, r.stderr
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: --shared-fs: worker tcp://127.0.0.1:"), r.stderr
+        assert f"cannot see the results folder {res.resolve()} " in lines[0]
+        assert not (res / "t-fsno").exists()
+        assert not list(res.rglob("*.parquet")) and not list(res.rglob("*.arrow")) and not list(res.rglob("*.token"))
+    finally:
+        _stop(procs)
