@@ -705,7 +705,7 @@ def bench_client(quick: bool) -> dict:
         return {"rows": rows, "events": events, "rrds": {r.run_id: out["rrd"] for r in batch.runs}}
     import pandas as pd
     import pyarrow as pa
-    per_run = {}
+    per_run, per_run_shared = {}, {}
     with tempfile.TemporaryDirectory() as d:
         runs = RunStore(d, tasks.UNITS)
         counts = execute.Counts()
@@ -717,6 +717,19 @@ def bench_client(quick: bool) -> dict:
             for b, o in zip(batches, outs):
                 execute._transient_done(runs, b, o, None, counts, Quiet())
             per_run[size] = (time.perf_counter() - t0) / n_runs
+            # --shared-fs: the workers wrote the recordings (not timed: their work) and sent
+            # (sha256, size); the client checks each size and journals the digests
+            batches = [TransientBatch(i, [dataclasses.replace(run, run_id=f"s{size}-{i}-{j}") for j in range(size)], f"s{i}")
+                       for i in range(n_runs // size)]
+            outs = []
+            for b in batches:
+                o = batch_out(b)
+                o["recorded"] = {rid: (runs.put_recording(rid, data), len(data)) for rid, data in o.pop("rrds").items()}
+                outs.append(o)
+            t0 = time.perf_counter()
+            for b, o in zip(batches, outs):
+                execute._transient_done(runs, b, o, None, counts, Quiet())
+            per_run_shared[size] = (time.perf_counter() - t0) / n_runs
         t0 = time.perf_counter()
         runs.flush()
         flush_runs = time.perf_counter() - t0
@@ -727,7 +740,9 @@ def bench_client(quick: bool) -> dict:
         t0 = time.perf_counter()
         runs.flush()
         flush_cea = time.perf_counter() - t0
-    return {"runs": 2 * n_runs, "client_s_per_transient_run": per_run[1], "client_s_per_batched_run": per_run[20],
+    return {"runs": 4 * n_runs, "client_s_per_transient_run": per_run[1], "client_s_per_batched_run": per_run[20],
+            "client_s_per_transient_run_shared_fs": per_run_shared[1],
+            "client_s_per_batched_run_shared_fs": per_run_shared[20],
             "rrd_bytes": len(out["rrd"]), "merge_s_for_runs": flush_runs, "chunks_of_1000_points": n_chunks,
             "client_s_per_1000_cea_points": per_chunk, "merge_s_for_chunks": flush_cea}
 
@@ -814,6 +829,8 @@ def fmt_table(r: dict) -> str:
         L += ["", "| client's own cost per finished task (synthetic stream, no Dask) | value | target |", "|---|---|---|",
               f"| a transient run, one to a task: its recording ({c['rrd_bytes'] / 1e6:.2f} MB), row, events, digests journaled | {1e3 * c['client_s_per_transient_run']:.1f} ms | 5 ms |",
               f"| the same, short runs 20 to a task | {1e3 * c['client_s_per_batched_run']:.1f} ms | 5 ms |",
+              f"| with `--shared-fs` (the worker wrote the recording; the client checks its size, journals its digest, row, events), one run to a task | {1e3 * c['client_s_per_transient_run_shared_fs']:.1f} ms | 5 ms |",
+              f"| the same, short runs 20 to a task | {1e3 * c['client_s_per_batched_run_shared_fs']:.1f} ms | 5 ms |",
               f"| 1000 CEA points of a chunk: rows, onsets, lines journaled | {1e3 * c['client_s_per_1000_cea_points']:.1f} ms | 2 ms |",
               f"| merging the journal: {c['runs']} runs / {c['chunks_of_1000_points']} chunks | {c['merge_s_for_runs']:.2f} / {c['merge_s_for_chunks']:.2f} s | |"]
     if "pipeline" in r:
