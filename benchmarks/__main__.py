@@ -721,10 +721,11 @@ def bench_client(quick: bool) -> dict:
             # (sha256, size); the client checks each size and journals the digests
             batches = [TransientBatch(i, [dataclasses.replace(run, run_id=f"s{size}-{i}-{j}") for j in range(size)], f"s{i}")
                        for i in range(n_runs // size)]
-            outs = []
+            outs, token = [], runs.write_shared_fs_token()
             for b in batches:
                 o = batch_out(b)
-                o["recorded"] = {rid: (runs.put_recording(rid, data), len(data)) for rid, data in o.pop("rrds").items()}
+                o["recorded"] = {rid: (runs.put_recording(rid, data, token), len(data)) for rid, data in o.pop("rrds").items()}
+                o["token"] = token
                 outs.append(o)
             t0 = time.perf_counter()
             for b, o in zip(batches, outs):

@@ -385,9 +385,9 @@ def _transient_done(runs, batch, out, err, counts: Counts, progress: Progress, l
             items = list(recorded.items())
             recorded = dict(items[:left[0]])
             for rid, _ in items[left[0]:]:  # beyond max_recordings: not kept
-                runs.recording_path(rid).unlink(missing_ok=True)
+                runs.staged_recording_path(rid, out["token"]).unlink(missing_ok=True)
             left[0] -= len(recorded)
-        for rid in runs.journal_recordings(recorded):
+        for rid in runs.journal_recordings(recorded, out["token"]):
             print(f"warning: run {rid}: its recording, written by a worker, is not in {runs.recording_path(rid).parent} "
                   "with the size the worker reported; the run is computed again next time", file=sys.stderr)
     else:

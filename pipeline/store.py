@@ -16,6 +16,7 @@ Layout of a results root (default results/):
                                          where it was encoded: a CEA chunk's on its worker)
     recordings/<run_id>.rrd              every recording
     shared-fs/<token>.token              while a --shared-fs run goes on: what its workers look for
+    shared-fs/<token>/<run_id>.rrd       recordings its workers wrote, until the client moves them in
     damaged/                             files that failed their checksum, moved aside
   <study>/                               one folder per study: its current version
     cea.parquet transient.parquet events.parquet onsets.parquet
@@ -443,26 +444,37 @@ class RunStore:
         self._journal_recordings({run_id: (self.put_recording(run_id, data), len(data))
                                   for run_id, data in recordings.items()})
 
-    def put_recording(self, run_id: str, data: bytes) -> str:
+    def put_recording(self, run_id: str, data: bytes, token: str | None = None) -> str:
         """Write one recording file atomically (not journaled); returns its sha256.  What the
-        client does with a task's recording bytes, and what a worker does itself with
-        --shared-fs (then the client journals the digest it returns: `journal_recordings`)."""
-        return atomic_write_bytes(self.recording_path(run_id), data, durable=False)
+        client does with a task's recording bytes; a --shared-fs worker does it itself with
+        the client's `token`, into the staging folder (`staged_recording_path`), and the client
+        journals the digest it returns (`journal_recordings`)."""
+        path = self.recording_path(run_id) if token is None else self.staged_recording_path(run_id, token)
+        return atomic_write_bytes(path, data, durable=False)
 
-    def journal_recordings(self, recorded: dict[str, tuple[str, int]]) -> list[str]:
+    def staged_recording_path(self, run_id: str, token: str) -> Path:
+        """Where a --shared-fs worker writes a recording: the client moves it into place when it
+        journals it, so no worker replaces a recording the store holds (a worker the cluster
+        gave up on, still writing, or another study's), and the ones the client does not keep
+        (beyond max_recordings) never leave this folder, which goes with the token."""
+        return self.dir / SHARED_FS_DIR / token / f"{run_id}.rrd"
+
+    def journal_recordings(self, recorded: dict[str, tuple[str, int]], token: str) -> list[str]:
         """Journal recordings that workers wrote themselves (--shared-fs): run_id -> (sha256,
-        size) as the worker computed them while writing.  A cheap check first, no re-hash:
-        each file must be there with that size; one that is not is left out (its run then
-        lacks its recording and is computed again next time).  Returns the run_ids left out."""
+        size) as the worker computed them.  A cheap check first, no re-hash: each staged file
+        must be there with that size, and is then moved into place; one that is not is left
+        out (its run then lacks its recording and is computed again next time).  Returns the
+        run_ids left out."""
         ok, missing = {}, []
         for run_id, (sha, size) in recorded.items():
+            staged = self.staged_recording_path(run_id, token)
             try:
-                there = self.recording_path(run_id).stat().st_size == size
-            except FileNotFoundError:
-                there = False
-            if there:
+                if staged.stat().st_size != size:
+                    raise FileNotFoundError
+                self.recording_path(run_id).parent.mkdir(parents=True, exist_ok=True)
+                os.replace(staged, self.recording_path(run_id))
                 ok[run_id] = (sha, size)
-            else:
+            except FileNotFoundError:
                 missing.append(run_id)
         self._journal_recordings(ok)
         return missing
@@ -480,13 +492,16 @@ class RunStore:
 
     def write_shared_fs_token(self) -> str:
         """A fresh token file under .runs/ that a worker must find (same name, same content) to
-        write recordings here itself; returns the token."""
+        write recordings here itself, and its staging folder; returns the token."""
         token = uuid.uuid4().hex
+        (self.dir / SHARED_FS_DIR / token).mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(self.shared_fs_token_path(token), token.encode())
         return token
 
     def remove_shared_fs_token(self, token: str) -> None:
+        """The token, and its staging folder with what no journal took."""
         self.shared_fs_token_path(token).unlink(missing_ok=True)
+        shutil.rmtree(self.dir / SHARED_FS_DIR / token, ignore_errors=True)
         with contextlib.suppress(OSError):
             (self.dir / SHARED_FS_DIR).rmdir()
 

@@ -468,9 +468,9 @@ def transient_batch_task(study_name: str, runs: list[TransientRun], want_recordi
     their events as one table, their recordings by run_id ("rrds": the bytes).  A failed run
     is its own row; the others go on.  With `shared` = (results root, token) (--shared-fs:
     the worker sees the client's results root), the task first checks that it sees the
-    token file, then writes each recording into the run store itself (atomically, as the
-    client would) and returns "recorded": run_id -> (sha256, size) instead of the bytes; the
-    client journals them."""
+    token file, then writes each recording into the run store's staging folder for that token
+    itself (atomically, as the client would) and returns "recorded": run_id -> (sha256, size)
+    instead of the bytes, and the token; the client moves them into place and journals them."""
     if shared is not None:
         check_shared_fs(*shared)
     outs = [transient_task(study_name, r, want_recording) for r in runs]
@@ -483,5 +483,6 @@ def transient_batch_task(study_name: str, runs: list[TransientRun], want_recordi
         out["rrds"] = rrds
     else:
         store = RunStore(shared[0])
-        out["recorded"] = {rid: (store.put_recording(rid, data), len(data)) for rid, data in rrds.items()}
+        out["recorded"] = {rid: (store.put_recording(rid, data, shared[1]), len(data)) for rid, data in rrds.items()}
+        out["token"] = shared[1]
     return out

@@ -488,10 +488,12 @@ def test_shared_fs_task_writes_its_recordings_and_returns_only_digests(tmp_path)
     out = tasks.transient_batch_task("t", batch, "all", (str(tmp_path), token))
     assert "rrds" not in out and not any(isinstance(x, (bytes, bytearray)) for x in _walk(out))
     assert sorted(out["recorded"]) == sorted(r.run_id for r in batch)
+    assert out["token"] == token
     for rid, (sha, size) in out["recorded"].items():
-        p = runs.recording_path(rid)
+        p = runs.staged_recording_path(rid, token)  # staged: the client moves it into place
         assert p.stat().st_size == size > 1000 and file_digest(p) == sha
-    assert not list(runs.recording_path("x").parent.glob(".*.tmp"))  # atomic: no temporary left
+        assert not runs.recording_path(rid).exists()
+    assert not list(p.parent.glob(".*.tmp"))  # atomic: no temporary left
     # the rows are those of the same task without --shared-fs
     plain = tasks.transient_batch_task("t", batch, "all")
     assert set(plain["rrds"]) == set(out["recorded"])
@@ -516,7 +518,9 @@ def test_shared_fs_client_journals_digests_checks_sizes_and_keeps_the_cap(tmp_pa
     batch = batch_runs(_runs(3, 0.01), True)[0]
     out = tasks.transient_batch_task("t", batch.runs, "all", (str(tmp_path), token))
     ids = [r.run_id for r in batch.runs]
-    runs.recording_path(ids[1]).write_bytes(b"truncated")  # not the size the worker returned
+    runs.staged_recording_path(ids[1], token).write_bytes(b"truncated")  # not the size the worker returned
+    runs.recording_path(ids[1]).parent.mkdir(parents=True, exist_ok=True)
+    runs.recording_path(ids[1]).write_bytes(b"held")  # what the store holds stays until a good one comes
     counts = execute.Counts(total=3)
     execute._transient_done(runs, batch, out, None, counts, execute.Progress(counts, quiet=True), [None])
     rec = runs.read("recordings").set_index("run_id")
@@ -525,6 +529,8 @@ def test_shared_fs_client_journals_digests_checks_sizes_and_keeps_the_cap(tmp_pa
         assert rec.loc[rid, "sha256"] == file_digest(runs.recording_path(rid)) == out["recorded"][rid][0]
         assert rec.loc[rid, "bytes"] == out["recorded"][rid][1] and rec.loc[rid, "format"] == 2
     assert runs.good_recordings(ids) == {ids[0], ids[2]}
+    assert runs.recording_path(ids[1]).read_bytes() == b"held"
+    assert not runs.staged_recording_path(ids[0], token).exists()  # moved in
     assert f"run {ids[1]}: its recording" in capsys.readouterr().err
     assert len(runs.read("transient")) == 3 and counts.done == 3
     # max_recordings: one left in the budget, the worker wrote three
@@ -535,6 +541,9 @@ def test_shared_fs_client_journals_digests_checks_sizes_and_keeps_the_cap(tmp_pa
     execute._transient_done(res2, batch, out, None, counts, execute.Progress(counts, quiet=True), left)
     assert left == [0] and list(res2.read("recordings")["run_id"]) == [ids[0]]
     assert [p.stem for p in res2.recording_path("x").parent.glob("*.rrd")] == [ids[0]]
+    assert not list(res2.staged_recording_path("x", tok2).parent.glob("*.rrd"))  # the others removed
+    res2.remove_shared_fs_token(tok2)
+    assert not (res2.dir / "shared-fs").exists()
     # a task that did not see the root: the study ends (exit 3 in the CLI), its runs not journaled
     err = str(tasks.not_visible("/nowhere", tok2, "w1"))
     with pytest.raises(execute.ClusterUnavailable, match="cannot see the results folder /nowhere"):
