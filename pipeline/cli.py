@@ -274,7 +274,7 @@ def _study_hash(st: Study) -> str:
 def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = True) -> tuple[int, str]:
     """Run one study; returns (exit code, one-line summary).  After the last study's tasks the
     cluster is closed while its tables and figures are written."""
-    from .execute import ClusterUnavailable, Counts, InProcess, Progress, run_plan
+    from .execute import ClusterUnavailable, Counts, Progress
     from .plan import make_plan
     from .report import write_study_recording
     from .store import ResultStore, StudyLocked
@@ -283,7 +283,7 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
 
     store = ResultStore(a.results, st.name, UNITS)
     plan = make_plan(st, store, force=a.force)  # writes no result (only the run store's cache of hashed recordings)
-    if plan.todo_chunks or plan.todo_runs or plan.todo_whole:
+    if plan.has_work:
         try:  # before anything is written: an unreachable cluster leaves no trace
             client, _ = holder.get(plan)
             if plan.todo_runs:  # nor does a --shared-fs that the workers do not see (but its token file)
@@ -296,13 +296,8 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
         return _err(str(e)), "locked"
     previous = store.read_manifest() or {}
     history = [h for h in previous.get("history", []) if isinstance(h, dict)]
-    command = _command(a, st.source if folder else None)
-    entry = {"started": _now(), "finished": None, "state": "running", "command": command,
+    entry = {"started": _now(), "finished": None, "state": "running", "command": _command(a, st.source if folder else None),
              "study_hash": _study_hash(st), "cluster": None, "workers": 0, "compute_s": 0.0}
-    manifest = {"study": st.name, "source": st.source, "description": st.description,
-                "project_version": _versions()["brake-squeal"], "model_version": squeal.MODEL_VERSION,
-                "git_commit": _git_commit(), "packages": _versions(), "python": platform.python_version(),
-                "host": platform.node()}
     state, error = "finished", None
     counts = Counts()
     plan_failed = 0
@@ -317,19 +312,8 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
                              + len(plan.whole_cached))
             progress = Progress(counts, quiet=a.quiet)
             print(plan.summary(a.workers), file=sys.stderr)
-            if plan.todo_chunks or plan.todo_runs or plan.todo_whole:
-                client, entry["cluster"] = holder.get(plan)
-                if isinstance(client, InProcess):
-                    print(f"  computed in this process: about {plan.estimate_s(1):.1f} s of work, "
-                          "less than starting a cluster costs", file=sys.stderr)
-                entry["workers"] = len(client.scheduler_info()["workers"])
-                progress.update(force=True)
-                t_phase = time.perf_counter()
-                run_plan(plan, store, client, counts, progress,
-                         shared=holder.shared(client, a.results) if plan.todo_runs else None)
-                entry["compute_s"] = round(time.perf_counter() - t_phase, 3)  # first submit to last merge
-                if last:
-                    holder.close_soon()
+            if plan.has_work:
+                _compute(a, plan, store, holder, counts, progress, entry, last)
             progress.close()
             tables = views.publish(plan, store)
             write_study_recording(st, store, _plot(st, store, tables))
@@ -349,10 +333,9 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
                           "cached": counts.cached, "failed": counts.failed, "failed_cached": plan_failed})
             if error:
                 entry["error"] = error
-            manifest.update({**entry, "runs": {"total": counts.total, "done": counts.done, "skipped": counts.cached,
-                                               "failed": counts.failed, "failed_cached": plan_failed},
-                             "history": history + [entry]})
-            store.write_manifest(manifest)
+            store.write_manifest({**_manifest_base(st), **entry, "history": history + [entry],
+                                  "runs": {"total": counts.total, "done": counts.done, "skipped": counts.cached,
+                                           "failed": counts.failed, "failed_cached": plan_failed}})
     finally:
         store.unlock()
     if state == "interrupted":
@@ -365,6 +348,32 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
             f"{counts.failed} failed")
     print(f"results in {store.dir}: {line}", file=sys.stderr)
     return (1 if (counts.failed or plan_failed) else 0), line
+
+
+def _compute(a, plan, store, holder: _Client, counts, progress, entry: dict, last: bool) -> None:
+    """The plan's missing tasks, on the cluster or in this process; what ran where, on how
+    many workers and for how long goes into the manifest's `entry`."""
+    from .execute import InProcess, run_plan
+    client, entry["cluster"] = holder.get(plan)
+    if isinstance(client, InProcess):
+        print(f"  computed in this process: about {plan.estimate_s(1):.1f} s of work, "
+              "less than starting a cluster costs", file=sys.stderr)
+    entry["workers"] = len(client.scheduler_info()["workers"])
+    progress.update(force=True)
+    t_phase = time.perf_counter()
+    run_plan(plan, store, client, counts, progress,
+             shared=holder.shared(client, a.results) if plan.todo_runs else None)
+    entry["compute_s"] = round(time.perf_counter() - t_phase, 3)  # first submit to last merge
+    if last:
+        holder.close_soon()
+
+
+def _manifest_base(st: Study) -> dict:
+    """What a study's manifest says of the study and of the software that ran it."""
+    return {"study": st.name, "source": st.source, "description": st.description,
+            "project_version": _versions()["brake-squeal"], "model_version": squeal.MODEL_VERSION,
+            "git_commit": _git_commit(), "packages": _versions(), "python": platform.python_version(),
+            "host": platform.node()}
 
 
 def _plot(st: Study, store, tables) -> list[Path]:

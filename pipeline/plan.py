@@ -80,6 +80,8 @@ class Plan:
     # the analyses computed in one task per study (onset_curve, orbits): analysis -> run
     whole: dict = field(default_factory=dict)
     whole_cached: set = field(default_factory=set)  # the analyses among them already in the store
+    batches: list[TransientBatch] = field(default_factory=list)  # the missing runs, in tasks
+    recordings_left: int | None = None  # with max_recordings: how many more recordings to write
 
     @property
     def curve(self):
@@ -88,8 +90,6 @@ class Plan:
     @property
     def todo_whole(self) -> list[tuple[str, Any]]:
         return [(a, r) for a, r in self.whole.items() if a not in self.whole_cached]
-    batches: list[TransientBatch] = field(default_factory=list)  # the missing runs, in tasks
-    recordings_left: int | None = None  # with max_recordings: how many more recordings to write
 
     @property
     def todo_chunks(self) -> list[CEAChunk]:
@@ -98,6 +98,11 @@ class Plan:
     @property
     def todo_runs(self) -> list[TransientRun]:
         return [r for r in self.runs if r.run_id not in self.cached_runs]
+
+    @property
+    def has_work(self) -> bool:
+        """Whether anything is left to compute (else no cluster is needed)."""
+        return bool(self.todo_chunks or self.todo_runs or self.todo_whole)
 
     def estimate_s(self, workers: int) -> float:
         pts = sum(c.stop - c.start for c in self.todo_chunks)
