@@ -315,7 +315,7 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
             if plan.has_work:
                 _compute(a, plan, store, holder, counts, progress, entry, last)
             progress.close()
-            tables = views.publish(plan, store)
+            tables = views.publish(plan, store, figures=True)
             write_study_recording(st, store, _plot(st, store, tables))
         except KeyboardInterrupt:
             state = "interrupted"

@@ -133,19 +133,62 @@ def atomic_write(path: Path, data: bytes, durable: bool = True) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def atomic_write_parquet(path: Path, df: pd.DataFrame | pa.Table, units: dict[str, str], before_replace=None) -> Path:
-    """Write `df` (a DataFrame, or an Arrow table converted from one) as Parquet (units in the
-    schema metadata) atomically; `before_replace(digest)` runs between the write and the
-    rename (to record the digest first).  Returns the path."""
+class TableStream:
+    """Rows to be written as Parquet piece by piece, so that no step holds them all: a schema
+    (its metadata is the file's), the number of rows, and a function that yields the pieces
+    (Arrow tables of that schema) in order, each written as it comes."""
+
+    def __init__(self, schema: pa.Schema, num_rows: int, pieces):
+        self.schema = schema
+        self.num_rows = num_rows
+        self.pieces = pieces
+
+    def __len__(self) -> int:
+        return self.num_rows
+
+
+# pieces of a TableStream are gathered into row groups of at least this many rows (a map's
+# journal part, 4 rows a point of a 20000-point chunk, is one group; a transient study's
+# parts of a few rows do not make a file of tiny groups)
+MIN_ROW_GROUP = 65536
+
+
+def _write_stream(path: Path, stream: TableStream, schema: pa.Schema) -> None:
+    with pq.ParquetWriter(path, schema) as w:
+        held, n = [], 0
+        for t in stream.pieces():
+            if not t.num_rows:
+                continue
+            held.append(t.replace_schema_metadata(schema.metadata))
+            n += t.num_rows
+            if n >= MIN_ROW_GROUP:
+                w.write_table(held[0] if len(held) == 1 else pa.concat_tables(held).combine_chunks())
+                held, n = [], 0
+        if held:
+            w.write_table(pa.concat_tables(held).combine_chunks())
+
+
+def atomic_write_parquet(path: Path, df: pd.DataFrame | pa.Table | TableStream, units: dict[str, str],
+                         before_replace=None) -> Path:
+    """Write `df` (a DataFrame, an Arrow table converted from one, or a TableStream written
+    piece by piece) as Parquet (units in the schema metadata) atomically; `before_replace(digest)`
+    runs between the write and the rename (to record the digest first).  Returns the path."""
     folder = path.parent
     folder.mkdir(parents=True, exist_ok=True)
-    table = df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False, nthreads=1)  # small frames: a thread pool costs more than it saves
-    meta = dict(table.schema.metadata or {})
-    meta[b"units"] = json.dumps({c: units[c] for c in table.column_names if c in units}).encode()
-    table = table.replace_schema_metadata(meta)
+    if isinstance(df, TableStream):
+        table, schema = None, df.schema
+    else:
+        table = df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False, nthreads=1)  # small frames: a thread pool costs more than it saves
+        schema = table.schema
+    meta = dict(schema.metadata or {})
+    meta[b"units"] = json.dumps({c: units[c] for c in schema.names if c in units}).encode()
+    schema = schema.with_metadata(meta)
     tmp = folder / f".{uuid.uuid4().hex}.parquet.tmp"
     try:
-        pq.write_table(table, tmp)
+        if table is None:
+            _write_stream(tmp, df, schema)
+        else:
+            pq.write_table(table.replace_schema_metadata(meta), tmp)
         with open(tmp, "rb") as f:
             os.fsync(f.fileno())
         digest = file_digest(tmp)
@@ -256,7 +299,7 @@ def read_checksums(path: Path) -> dict[str, list[str]]:
 
 
 def write_recorded_table(checksums_path: Path, c: dict[str, list[str]], table: str, path: Path,
-                         df: pd.DataFrame, units: dict[str, str]) -> None:
+                         df: pd.DataFrame | pa.Table | TableStream, units: dict[str, str]) -> None:
     """Write a table atomically with its digest on record: the new digest is saved beside the
     old one before the rename and the old one dropped after, so a crash at any point leaves a
     table whose digest is on record.  `c` is updated in place."""
@@ -280,9 +323,6 @@ class RunStore:
         self.dir = Path(root) / RUNS_DIR
         self.units = units or {}
         self._lock_path = self.dir / ".lock"
-        # table -> (stat key of its file, the Arrow table flush just wrote there): the next read
-        # of that very file (publishing the study's tables) takes it instead of decoding it again
-        self._written: dict[str, tuple[tuple, pa.Table]] = {}
 
     def table_path(self, table: str) -> Path:
         return self.dir / f"{table}.parquet"
@@ -363,11 +403,6 @@ class RunStore:
                     out.append(keep(t))
                 else:
                     cols = columns
-                    written = self._written.pop(p.stem, None) if p.parent == self.dir else None
-                    if written is not None and written[0] == _stat_key(p):  # flush wrote it just now
-                        t = written[1]
-                        out.append(keep(t if cols is None else t.select([c for c in cols if c in t.column_names])))
-                        continue
                     if columns is not None:  # a table or part written before a column existed
                         have = set(pq.read_schema(p).names)
                         cols = [c for c in columns if c in have]
@@ -404,6 +439,24 @@ class RunStore:
         if merged is not None:
             return merged if arrow else _to_pandas(merged)
         return _merge([_to_pandas(t) for t in tables], table)
+
+    def merged_file(self, table: str) -> pq.ParquetFile | None:
+        """The table's Parquet file, open (a flush that replaces it later leaves this one
+        readable), when it holds all of the table: its digest on record and no journal part
+        waiting; None otherwise (then `read` merges the journal in)."""
+        if not self.dir.exists():
+            return None
+        with _flock(self._lock_path, fcntl.LOCK_SH):
+            paths = self._trusted_paths(table)
+            if paths != [self.table_path(table)]:
+                return None
+            try:
+                return pq.ParquetFile(paths[0])
+            except FileNotFoundError:
+                return None
+            except (OSError, pa.ArrowException) as e:
+                self.quarantine(paths[0], f"unreadable: {str(e).splitlines()[0][:120]}")
+                return None
 
     def existing(self, table: str, ids: Iterable[str] | None = None) -> set:
         """The run_ids (line_ids) the store has, of `ids` or all; a key set in Arrow first (a
@@ -576,10 +629,10 @@ class RunStore:
                 parts = [f for f in paths if f.parent == self.parts_dir(table)]
                 if not parts:
                     continue
-                tables = [t for t in self._read_tables(paths, None, None) if t.num_rows]
                 p = self.table_path(table)
-                merged = _merge_tables(tables, table) if tables else None
-                if merged is None:  # runs in several files, or files of different columns
+                merged = self._merge_stream(paths, table)
+                if merged is None:  # runs in several files, files of different columns, or damaged
+                    tables = [t for t in self._read_tables(paths, None, None) if t.num_rows]
                     merged = _merge([_to_pandas(t) for t in tables], table)
                 c = self._checksums()
                 if len(merged) == 0:
@@ -588,12 +641,55 @@ class RunStore:
                     _save_checksums(self.checksums_path, c)
                 else:
                     write_recorded_table(self.checksums_path, c, table, p, merged, self.units)
-                    if isinstance(merged, pa.Table):
-                        self._written[table] = (_stat_key(p), merged)
                 for f in parts:
                     f.unlink(missing_ok=True)
                 with contextlib.suppress(OSError):
                     self.parts_dir(table).rmdir()
+
+
+    def _merge_stream(self, paths: list[Path], table: str) -> TableStream | None:
+        """The merge of `_merge_tables` (every run in one file only, every file of the same
+        columns: the files one after the other, oldest first) as a TableStream that reads and
+        writes one journal part or row group at a time instead of holding the merged table (a
+        1e6-point map's 4e6 rows are ~0.9 GB in Arrow).  None where that does not hold or a
+        file cannot be read (then the caller merges in memory and moves damaged files aside)."""
+        key = RUN_KEYED[table]
+        files, ids, n = [], [], 0
+        first = None
+        try:
+            for p in paths:
+                if p.suffix == ".arrow":
+                    t = pa.ipc.open_file(pa.BufferReader(p.read_bytes())).read_all()
+                    schema, k, rows = t.schema, t[key], t.num_rows
+                    del t
+                else:
+                    f = pq.ParquetFile(p)
+                    schema, rows = f.schema_arrow, f.metadata.num_rows
+                    k = f.read(columns=[key])[key] if rows else None
+                if not rows:
+                    continue
+                if first is None:
+                    first = schema
+                elif not schema.equals(first, check_metadata=False):
+                    return None
+                ids.append(pc.unique(k))
+                files.append(p)
+                n += rows
+        except (OSError, pa.ArrowException):
+            return None
+        if ids and pc.count_distinct(pa.chunked_array(ids)).as_py() != sum(len(i) for i in ids):
+            return None
+        del ids
+
+        def pieces():
+            for p in files:
+                if p.suffix == ".arrow":
+                    yield pa.ipc.open_file(pa.BufferReader(p.read_bytes())).read_all()
+                else:
+                    f = pq.ParquetFile(p)
+                    for i in range(f.metadata.num_row_groups):
+                        yield f.read_row_group(i)
+        return TableStream(first if first is not None else pa.schema([]), n, pieces)
 
 
 class ResultStore:

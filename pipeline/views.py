@@ -17,7 +17,7 @@ import squeal
 from . import sampling
 
 from .plan import Plan
-from .store import TABLES, ResultStore
+from .store import TABLES, ResultStore, TableStream
 
 
 def _order(ids: pd.Series, plan_ids) -> np.ndarray:
@@ -73,12 +73,31 @@ def cea_table(plan: Plan, cea: pd.DataFrame | pa.Table | Callable | None, arrow:
     lam = (real + 1j * imag).reshape(-1, 4)
     del real, imag
     # eigenvalues at every plan position, then the branches tracked along each complete line
+    extra = _branch_and_line(plan, lam, first, run_id)
+    del lam, run_id
+    if isinstance(cea, pa.Table):
+        for c, v in extra.items():
+            cea = cea.append_column(c, pa.array(v)) if c not in cea.column_names else \
+                cea.set_column(cea.column_names.index(c), c, pa.array(v))
+        return cea if arrow else to_pandas_once(cea)
+    out = cea.reset_index(drop=True)
+    for c, v in extra.items():
+        out[c] = v
+    return out
+
+
+def _branch_and_line(plan: Plan, lam: np.ndarray, first: np.ndarray, run_id: pa.Array) -> dict[str, np.ndarray]:
+    """The columns cea_table adds to rows in plan order (4 a point): `lam` the points'
+    eigenvalues (n, 4), `first` their first plan positions, `run_id` their ids."""
+    cp = plan.cea
+    plan_ids = _arrow_ids(cp.run_id)
     at = np.full((cp.n, 4), np.nan + 0j)
-    slot = pc.index_in(plan_ids, value_set=_arrow_ids(run_id).cast(pa.string()))
-    del run_id
-    have = slot.is_valid().to_numpy(zero_copy_only=False)
-    at[have] = lam[slot.drop_null().to_numpy()]
-    del lam
+    if len(first) == cp.n:  # every plan position the first of its own point: no id to look up
+        at[first] = lam
+    else:
+        slot = pc.index_in(plan_ids, value_set=_arrow_ids(run_id).cast(pa.string()))
+        have = slot.is_valid().to_numpy(zero_copy_only=False)
+        at[have] = lam[slot.drop_null().to_numpy()]
     L = cp.line_length
     branch = np.full((cp.n, 4), -1, dtype=np.int8)
     complete = ~np.isnan(at.real).any(axis=1).reshape(-1, L).any(axis=1)
@@ -91,15 +110,91 @@ def cea_table(plan: Plan, cea: pd.DataFrame | pa.Table | Callable | None, arrow:
     if cp.sample is not None:  # a sampled study: the sweep point and sample of each point
         extra["point"] = np.repeat(cp.point[first], 4).astype(np.int64)
         extra["sample"] = np.repeat(cp.sample[first], 4).astype(np.int64)
-    if isinstance(cea, pa.Table):
-        for c, v in extra.items():
-            cea = cea.append_column(c, pa.array(v)) if c not in cea.column_names else \
-                cea.set_column(cea.column_names.index(c), c, pa.array(v))
-        return cea if arrow else to_pandas_once(cea)
-    out = cea.reset_index(drop=True)
-    for c, v in extra.items():
-        out[c] = v
-    return out
+    return extra
+
+
+def cea_stream(plan: Plan, store: ResultStore) -> TableStream | None:
+    """cea_table's rows, in the same order, as a TableStream that reads the run store's table
+    one row group at a time: for a run store whose row groups each hold runs of plan order
+    that do not interleave with another group's (the journal parts of a map, one group each,
+    in whatever order the tasks finished).  The columns needed to order the rows and track the
+    branches (run_id, mode, real, imag) are read first, group by group; the rows are then
+    read again, group by group, in plan order.  None where that does not hold (rows of this
+    plan in the journal, groups that interleave, a sampled study: then cea_table)."""
+    cp = plan.cea
+    if cp is None or plan.study.sample:
+        return None
+    f = store.runs.merged_file("cea")
+    if f is None or f.metadata.num_rows == 0:
+        return None
+    schema = f.schema_arrow
+    if not {"run_id", "mode", "real", "imag"} <= set(schema.names) or {"branch", "line"} & set(schema.names):
+        return None
+    plan_ids = _arrow_ids(cp.run_id)
+    groups = []  # (row group, rows of the plan or None for all, their order or None if sorted, min key, max key)
+    keys, reals, imags = [], [], []
+    cols = [f.read_row_group(i, columns=["run_id", "mode", "real", "imag"]) for i in range(f.metadata.num_row_groups)]
+    # one hash join for the whole table (the plan's ids hashed once, not once a group)
+    pos_all = pc.index_in(pa.chunked_array([c["run_id"].combine_chunks() for c in cols], type=schema.field("run_id").type),
+                          value_set=plan_ids.cast(schema.field("run_id").type))
+    at = 0
+    for i in range(len(cols)):
+        g, cols[i] = cols[i], None
+        pos = pos_all.slice(at, g.num_rows)
+        at += g.num_rows
+        valid = pos.is_valid().to_numpy(zero_copy_only=False)
+        if not valid.any():
+            continue
+        key = pos.fill_null(0).to_numpy().astype(np.int64) * 4 + (g["mode"].to_numpy().astype(np.int64) - 1)
+        real, imag = g["real"].to_numpy(), g["imag"].to_numpy()
+        del g, pos
+        if valid.all():
+            valid = None
+        else:
+            key, real, imag = key[valid], real[valid], imag[valid]
+        order = None
+        if len(key) > 1 and not (np.diff(key) > 0).all():
+            order = np.argsort(key, kind="stable")
+            key, real, imag = key[order], real[order], imag[order]
+        groups.append((i, valid, order, key[0], key[-1]))
+        keys.append(key)
+        reals.append(real)
+        imags.append(imag)
+    del pos_all, cols
+    if not groups:
+        return None
+    by = sorted(range(len(groups)), key=lambda j: groups[j][3])
+    if any(groups[a][4] >= groups[b][3] for a, b in zip(by, by[1:])):  # two groups interleave
+        return None
+    groups = [groups[j] for j in by]
+    key = np.concatenate([keys[j] for j in by])
+    lam = (np.concatenate([reals[j] for j in by]) + 1j * np.concatenate([imags[j] for j in by]))
+    del keys, reals, imags
+    if len(key) % 4:
+        return None
+    lam = lam.reshape(-1, 4)
+    first = key[::4] // 4  # first plan position of each point
+    del key
+    extra = _branch_and_line(plan, lam, first, plan_ids.take(pa.array(first)))
+    del lam, first
+    meta = {k: v for k, v in (schema.metadata or {}).items() if k != b"pandas"}  # no stale index
+    out_schema = pa.schema([*schema, *(pa.field(c, pa.from_numpy_dtype(v.dtype)) for c, v in extra.items())],
+                           metadata=meta or None)
+
+    def pieces():
+        off = 0
+        for i, valid, order, _, _ in groups:
+            t = f.read_row_group(i)
+            if valid is not None:
+                t = t.filter(pa.array(valid))
+            if order is not None:
+                t = t.take(pa.array(order))
+            n = t.num_rows
+            for c, v in extra.items():
+                t = t.append_column(c, pa.array(v[off:off + n]))
+            off += n
+            yield t.replace_schema_metadata(out_schema.metadata)
+    return TableStream(out_schema, len(extra["line"]), pieces)
 
 
 def to_pandas_once(t: pa.Table) -> pd.DataFrame:
@@ -347,12 +442,15 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True,
     """The study's current tables, read from the run store (journal included).  With `link`,
     recordings/ is made to hold exactly the study's recordings; without, nothing in the
     study's folder is written (the same recordings are counted).  With `arrow`, the cea table
-    of a study without samples may be an Arrow table (for writing it as it is)."""
+    of a study without samples may be an Arrow table or a TableStream (for writing it as it
+    is)."""
     runs = store.runs
     out: dict[str, pd.DataFrame | None] = {t: None for t in TABLES}
     if plan.cea is not None:
-        out["cea"] = cea_table(plan, lambda: runs.read("cea", ids=pd.unique(plan.cea.run_id), arrow=True),
-                               arrow=arrow and not plan.study.sample)  # the sampled tables need pandas
+        out["cea"] = cea_stream(plan, store) if arrow else None  # a big map: never held whole
+        if out["cea"] is None:
+            out["cea"] = cea_table(plan, lambda: runs.read("cea", ids=pd.unique(plan.cea.run_id), arrow=True),
+                                   arrow=arrow and not plan.study.sample)  # the sampled tables need pandas
         out["onsets"] = onsets_table(plan, runs.read("onsets", ids=list(plan.cea.line_id)))
     if plan.runs:
         ids = list(dict.fromkeys(r.run_id for r in plan.runs))
@@ -373,10 +471,22 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True,
     return out
 
 
-def publish(plan: Plan, store: ResultStore) -> dict[str, pd.DataFrame | None]:
-    """Write the study's tables as its current version; returns them."""
+# the columns of cea.parquet that the figures read (pipeline/figures.py), besides the swept keys
+FIGURE_CEA_COLUMNS = ("run_id", "mode", "real", "imag", "unstable", "line", "branch")
+
+
+def publish(plan: Plan, store: ResultStore, figures: bool = False) -> dict[str, pd.DataFrame | None]:
+    """Write the study's tables as its current version; returns them.  With `figures`, the
+    cea table as a DataFrame for the figures: a big map's written piece by piece (not held
+    whole) is read back with the figures' columns only."""
     tables = study_tables(plan, store, arrow=True)
     store.publish(tables)
-    if isinstance(tables["cea"], pa.Table):  # written from Arrow; the figures read pandas
+    if not figures:
+        return tables
+    if isinstance(tables["cea"], TableStream):
+        names = set(tables["cea"].schema.names)
+        cols = [c for c in (*FIGURE_CEA_COLUMNS, *plan.study.sweep) if c in names]
+        tables["cea"] = store.read("cea", columns=list(dict.fromkeys(cols)))
+    elif isinstance(tables["cea"], pa.Table):  # written from Arrow; the figures read pandas
         tables["cea"] = to_pandas_once(tables["cea"])
     return tables
