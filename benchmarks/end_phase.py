@@ -59,5 +59,6 @@ if __name__ == "__main__":  # the workers are spawned: they import this file aga
     timed(views, "publish", "views.publish")
     timed(store.ResultStore, "publish", "ResultStore.publish")
     timed(views, "to_pandas_once")
+    timed(views, "figure_frame")
     timed(cli, "_plot", "figures")
     sys.exit(cli.main(["run", *sys.argv[1:2], "--results", *sys.argv[2:3], "--quiet", *sys.argv[3:]]))

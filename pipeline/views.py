@@ -183,6 +183,8 @@ def cea_stream(plan: Plan, store: ResultStore) -> TableStream | None:
 
     def pieces():
         off = 0
+        for c in kept:
+            kept[c].clear()
         for i, valid, order, _, _ in groups:
             t = f.read_row_group(i)
             if valid is not None:
@@ -193,8 +195,14 @@ def cea_stream(plan: Plan, store: ResultStore) -> TableStream | None:
             for c, v in extra.items():
                 t = t.append_column(c, pa.array(v[off:off + n]))
             off += n
+            for c in kept:
+                kept[c].extend(t[c].chunks)
             yield t.replace_schema_metadata(out_schema.metadata)
-    return TableStream(out_schema, len(extra["line"]), pieces)
+    # the figures' columns, kept as they are written (only those columns' buffers stay)
+    kept = {c: [] for c in dict.fromkeys((*FIGURE_CEA_COLUMNS, *plan.study.sweep)) if c in out_schema.names}
+    stream = TableStream(out_schema, len(extra["line"]), pieces)
+    stream.kept = lambda: pa.table({c: pa.chunked_array(v, type=out_schema.field(c).type) for c, v in kept.items()})
+    return stream
 
 
 def to_pandas_once(t: pa.Table) -> pd.DataFrame:
@@ -475,18 +483,26 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True,
 FIGURE_CEA_COLUMNS = ("run_id", "mode", "real", "imag", "unstable", "line", "branch")
 
 
+def figure_frame(t: pa.Table) -> pd.DataFrame:
+    """The figures' columns of a big map's cea table as a DataFrame; run_id as a categorical
+    (its codes from one Arrow hash of the ids: grouping 4e6 string ids in pandas costs seconds)."""
+    ids = pc.dictionary_encode(t["run_id"].combine_chunks())
+    df = to_pandas_once(t.drop_columns(["run_id"]))
+    df.insert(0, "run_id", pd.Categorical.from_codes(ids.indices.to_numpy(zero_copy_only=False),
+                                                     categories=pd.Index(ids.dictionary.to_pandas())))
+    return df
+
+
 def publish(plan: Plan, store: ResultStore, figures: bool = False) -> dict[str, pd.DataFrame | None]:
     """Write the study's tables as its current version; returns them.  With `figures`, the
-    cea table as a DataFrame for the figures: a big map's written piece by piece (not held
-    whole) is read back with the figures' columns only."""
+    cea table as a DataFrame for the figures: of a big map's, written piece by piece (never
+    held whole), only the columns the figures read (kept as the pieces were written)."""
     tables = study_tables(plan, store, arrow=True)
     store.publish(tables)
     if not figures:
         return tables
     if isinstance(tables["cea"], TableStream):
-        names = set(tables["cea"].schema.names)
-        cols = [c for c in (*FIGURE_CEA_COLUMNS, *plan.study.sweep) if c in names]
-        tables["cea"] = store.read("cea", columns=list(dict.fromkeys(cols)))
+        tables["cea"] = figure_frame(tables["cea"].kept())
     elif isinstance(tables["cea"], pa.Table):  # written from Arrow; the figures read pandas
         tables["cea"] = to_pandas_once(tables["cea"])
     return tables
