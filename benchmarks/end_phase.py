@@ -53,6 +53,9 @@ def timed(owner, name: str, label: str | None = None):
 if __name__ == "__main__":  # the workers are spawned: they import this file again
     import pipeline.execute as execute  # noqa: E402
 
+    import pipeline.plan as plan_mod
+    timed(plan_mod, "make_plan")
+    timed(execute, "make_client")
     timed(execute, "run_plan")
     timed(store.RunStore, "flush", "RunStore.flush")
     timed(views, "cea_table")

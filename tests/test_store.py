@@ -137,3 +137,112 @@ def test_a_part_is_named_by_the_digest_shipped_with_it_and_a_mismatch_is_never_r
     with pytest.raises(ValueError, match="not a sha256"):  # the digest names a file: only hex digits
         st.add("cea", EncodedPart(part.data, "../../x"))
     assert len(list(st.parts_dir("cea").glob("*.arrow"))) == 1 and not (tmp_path / "x.arrow").exists()
+
+
+def test_flush_writes_each_journal_part_as_a_row_group_and_keeps_the_old_ones(tmp_path, monkeypatch):
+    """The merge streams: every part (and every row group of the old table) is written as it
+    is read, oldest first; the rows read back as the parts concatenated."""
+    import pyarrow.parquet as pq
+    from pipeline import store
+    monkeypatch.setattr(store, "MIN_ROW_GROUP", 8)
+    st = RunStore(tmp_path, {"real": "1/s"})
+    parts = [rows([f"r{i}a", f"r{i}b"], i, modes=4) for i in range(3)]
+    for p in parts:
+        st.add("cea", p)
+    st.flush()
+    assert pq.ParquetFile(st.table_path("cea")).metadata.num_row_groups == 3
+    late = rows(["z", "y", "x"], 9.0, modes=4)
+    st.add("cea", late)
+    st.flush()
+    f = pq.ParquetFile(st.table_path("cea"))
+    assert [f.metadata.row_group(i).num_rows for i in range(f.metadata.num_row_groups)] == [8, 8, 8, 12]
+    want = pd.concat([*parts, late], ignore_index=True)
+    pd.testing.assert_frame_equal(pd.read_parquet(st.table_path("cea")), want)
+    assert json_units(st.table_path("cea")) == {"real": "1/s"}
+    # small parts are gathered into groups of at least MIN_ROW_GROUP rows
+    for i in range(4):
+        st.add("transient", pd.DataFrame({"run_id": [f"t{i}"], "status": ["ok"]}))
+    st.flush()
+    assert pq.ParquetFile(st.table_path("transient")).metadata.num_row_groups == 1
+    assert list(pd.read_parquet(st.table_path("transient"))["run_id"]) == ["t0", "t1", "t2", "t3"]
+
+
+def json_units(path):
+    import json
+    import pyarrow.parquet as pq
+    return json.loads(pq.read_schema(path).metadata[b"units"])
+
+
+def _map_store(tmp_path, order, monkeypatch, split=None):
+    """A 6 x 5 map's cea rows journaled chunk by chunk (one chunk a line: 5 points) in `order`,
+    with another study's rows in between, merged (each part a row group); `split` joins
+    chunks into one part."""
+    from pipeline import store as store_mod
+    from pipeline.plan import make_plan
+    from pipeline.study import validate
+    from pipeline.tasks import cea_task
+    monkeypatch.setattr(store_mod, "MIN_ROW_GROUP", 1)
+    st = validate({"study": {"name": "m", "analyses": ["cea"]},
+                   "model": {"preset": "paper-cea", "friction": "coulomb"},
+                   "sweep": {"e": {"start": -0.02, "stop": 0.02, "num": 6}, "mu": {"start": 0.0, "stop": 0.8, "num": 5}},
+                   "cea": {"onset_axis": "mu", "onsets": False, "chunk_points": 5}})
+    other = validate({"study": {"name": "o", "analyses": ["cea"]},
+                      "model": {"preset": "paper-cea", "friction": "coulomb", "k1": 1.1e6},
+                      "sweep": {"mu": {"start": 0.1, "stop": 0.7, "num": 3}}})
+    res = ResultStore(tmp_path, st.name)
+    plan = make_plan(st, res)
+    cp = plan.cea
+    chunk = lambda c: cea_task(st.friction, {k: np.asarray(v)[c * 5:(c + 1) * 5] for k, v in cp.columns.items()},
+                               cp.run_id[c * 5:(c + 1) * 5], [], cp.axis, 5, False)["cea"]
+    ocp = make_plan(other, ResultStore(tmp_path, other.name)).cea
+    res.runs.add("cea", cea_task(other.friction, ocp.columns, ocp.run_id, [], ocp.axis, 3, False)["cea"])
+    for group in (split or [[c] for c in order]):
+        res.runs.add("cea", pd.concat([chunk(c) for c in group], ignore_index=True))
+    res.runs.flush()
+    return plan, res
+
+
+def _streamed(stream):
+    import pyarrow as pa
+    return pa.concat_tables(list(stream.pieces())).replace_schema_metadata(stream.schema.metadata)
+
+
+def test_the_streamed_cea_table_is_cea_table(tmp_path, monkeypatch):
+    """Parts in any order of whole chunks, another study's rows among them: the study's cea
+    table built row group by row group is the one cea_table builds from the whole table."""
+    from pipeline import views
+    for k, order in enumerate(([0, 1, 2, 3, 4, 5], [3, 0, 5, 1, 4, 2])):
+        plan, res = _map_store(tmp_path / str(k), order, monkeypatch)
+        stream = views.cea_stream(plan, res)
+        assert stream is not None
+        want = views.cea_table(plan, res.runs.read("cea", ids=list(plan.cea.run_id), arrow=True), arrow=True)
+        got = _streamed(stream)
+        assert got.schema.equals(want.schema, check_metadata=True) and got.equals(want)
+        assert len(stream) == want.num_rows == 120
+        pd.testing.assert_frame_equal(views.figure_frame(stream.kept()).astype({"run_id": str}),
+                                      views.to_pandas_once(want.select(list(stream.kept().column_names))))
+
+
+def test_the_streamed_cea_table_sorts_within_a_group_and_declines_interleaved_groups(tmp_path, monkeypatch):
+    import pyarrow as pa
+    from pipeline import views
+    # parts holding chunks 3 then 2, 5 then 4: rows out of plan order inside a group, sorted there
+    plan, res = _map_store(tmp_path / "a", None, monkeypatch, split=[[0], [3, 2], [1], [5, 4]])
+    stream = views.cea_stream(plan, res)
+    want = views.cea_table(plan, res.runs.read("cea", ids=list(plan.cea.run_id), arrow=True), arrow=True)
+    assert stream is not None and _streamed(stream).equals(want)
+    # chunks missing (failed, or not computed yet): the branches of the lines there are -1
+    plan, res = _map_store(tmp_path / "d", None, monkeypatch, split=[[4], [0], [2]])
+    stream = views.cea_stream(plan, res)
+    want = views.cea_table(plan, res.runs.read("cea", ids=list(plan.cea.run_id), arrow=True), arrow=True)
+    assert stream is not None and len(stream) == 60 and _streamed(stream).equals(want)
+    # a part of chunks 0 and 2 around a part of chunk 1: groups interleave, cea_table builds it
+    plan, res = _map_store(tmp_path / "b", None, monkeypatch, split=[[0, 2], [1], [3, 4, 5]])
+    assert views.cea_stream(plan, res) is None
+    got = views.study_tables(plan, res, arrow=True)["cea"]
+    want = views.cea_table(plan, res.runs.read("cea", ids=list(plan.cea.run_id), arrow=True), arrow=True)
+    assert isinstance(got, pa.Table) and got.equals(want)
+    # rows in the journal, not merged yet: not streamed either
+    plan, res = _map_store(tmp_path / "c", [0, 1, 2, 3, 4, 5], monkeypatch)
+    res.runs.add("cea", res.runs.read("cea", ids=list(plan.cea.run_id[:5])))
+    assert views.cea_stream(plan, res) is None
