@@ -4,6 +4,7 @@ stages timed, each with the client's peak RSS inside it (VmHWM, reset before the
 
     python benchmarks/end_phase.py STUDY.toml RESULTS [pipeline run options]
     python benchmarks/end_phase.py /tmp/map.toml /tmp/res-map --workers 2
+    cd OTHER_CHECKOUT && python /path/to/benchmarks/end_phase.py ...   (that checkout's code)
 
 (tracemalloc does not see Arrow's allocations; VmHWM does.)  The stages nest (flush inside
 run_plan, cea_table inside publish): a stage's peak is over its whole span."""
@@ -35,7 +36,9 @@ def _reset_peak() -> None:
 
 
 def timed(owner, name: str, label: str | None = None):
-    f = getattr(owner, name)
+    f = getattr(owner, name, None)
+    if f is None:  # an older checkout without this stage
+        return
 
     def wrapper(*a, **k):
         _reset_peak()
@@ -59,6 +62,7 @@ if __name__ == "__main__":  # the workers are spawned: they import this file aga
     timed(execute, "run_plan")
     timed(store.RunStore, "flush", "RunStore.flush")
     timed(views, "cea_table")
+    timed(views, "cea_stream")
     timed(views, "publish", "views.publish")
     timed(store.ResultStore, "publish", "ResultStore.publish")
     timed(views, "to_pandas_once")
