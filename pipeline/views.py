@@ -484,13 +484,8 @@ FIGURE_CEA_COLUMNS = ("run_id", "mode", "real", "imag", "unstable", "line", "bra
 
 
 def figure_frame(t: pa.Table) -> pd.DataFrame:
-    """The figures' columns of a big map's cea table as a DataFrame; run_id as a categorical
-    (its codes from one Arrow hash of the ids: grouping 4e6 string ids in pandas costs seconds)."""
-    ids = pc.dictionary_encode(t["run_id"].combine_chunks())
-    df = to_pandas_once(t.drop_columns(["run_id"]))
-    df.insert(0, "run_id", pd.Categorical.from_codes(ids.indices.to_numpy(zero_copy_only=False),
-                                                     categories=pd.Index(ids.dictionary.to_pandas())))
-    return df
+    """The figures' columns of a big map's cea table (kept as it was written) as a DataFrame."""
+    return to_pandas_once(t)
 
 
 def publish(plan: Plan, store: ResultStore, figures: bool = False) -> dict[str, pd.DataFrame | None]:
