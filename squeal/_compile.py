@@ -35,11 +35,11 @@ def held_interrupts():
 def _dispatchers() -> list:
     """The compiled functions a study's tasks call from Python (their callees are compiled,
     and cached, with them)."""
-    from . import _core, _diagnostics, _eig
+    from . import _core, _diagnostics, _eig, _linear
     names = ("integrate", "benettin_pair", "with_derived", "initial_modes", "set_expected", "apply_event",
              "select_initial_step")
     return ([getattr(_core, n) for n in names if hasattr(_core, n)] + [_eig.quadratic_eigvals]
-            + [_diagnostics._translation])
+            + [_diagnostics._translation, _linear._track_lines])
 
 
 def cache_is_cold() -> bool:
@@ -85,7 +85,7 @@ def compile_solver() -> None:
     import subprocess
     import sys
     from ._friction import Coulomb
-    from ._linear import cea
+    from ._linear import cea, track
     from ._options import SolverOptions
     from ._params import preset
     from ._transient import simulate
@@ -100,7 +100,7 @@ def compile_solver() -> None:
         res = simulate(p, law, SolverOptions(t_end=2e-3, output_rate=20_000.0), initial={"x2": 4.6e-5})
         chaos_01(np.sin(0.7 * np.arange(400.0)))  # the run above is too short for the 0-1 test
         cea(p, law)
-        cea(preset("paper-cea")["params"], Coulomb(np.linspace(0.1, 0.5, 3)))
+        track(cea(preset("paper-cea")["params"], Coulomb(np.linspace(0.1, 0.5, 3))).eig)
     finally:
         if pair is not None:
             pair.wait()

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
+from numba import njit
 
 from ._eig import quadratic_eigvals
 from ._params import NAMES, Params
@@ -228,23 +229,48 @@ def track(eig: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     to a linear extrapolation of the two previous points is chosen, so branches run on
     straight through frequency crossings and split continuously at a coupling.  Returns
     (tracked eigenvalues (..., n, 4) with column b = branch b, branch (..., n, 4) giving the
-    branch of each frequency-sorted mode)."""
-    eig = np.asarray(eig)
-    n = eig.shape[-2]
-    out = np.empty_like(eig)
-    perm_of = np.empty(eig.shape, dtype=np.int64)  # out[..., i, b] = eig[..., i, perm[b]]
-    out[..., 0, :] = eig[..., 0, :]
-    perm_of[..., 0, :] = np.arange(4)
-    for i in range(1, n):
-        pred = out[..., i - 1, :] if i == 1 else 2 * out[..., i - 1, :] - out[..., i - 2, :]
-        cand = eig[..., i, :][..., _PERMS]  # (..., 24, 4)
-        cost = np.sum(np.abs(cand - pred[..., None, :]) ** 2, axis=-1)
-        best = np.argmin(cost, axis=-1)
-        perm = _PERMS[best]
-        perm_of[..., i, :] = perm
-        out[..., i, :] = np.take_along_axis(eig[..., i, :], perm, axis=-1)
-    branch = np.argsort(perm_of, axis=-1)  # inverse permutation: sorted mode -> branch
-    return out, branch
+    branch of each frequency-sorted mode), complex128 and int64."""
+    eig = np.ascontiguousarray(eig, dtype=np.complex128)
+    if eig.shape[-2] == 0:
+        return eig.copy(), np.zeros(eig.shape, dtype=np.int64)
+    flat = eig.reshape(-1, eig.shape[-2], 4)
+    out, branch = np.empty_like(flat), np.empty(flat.shape, dtype=np.int64)
+    _track_lines(flat, _PERMS, out, branch)
+    return out.reshape(eig.shape), branch.reshape(eig.shape)
+
+
+@njit(cache=True)
+def _track_lines(eig, perms, out, branch):
+    """track() on lines (m, n, 4), compiled (the vectorised numpy form it replaces spent ~4 s
+    in its Python loop along a 1e6-point map's lines).  The first minimum wins (the first NaN,
+    if any), as np.argmin.  The squared distance is re^2 + im^2; numpy's form squared its
+    SIMD complex abs, which differs in the last bit, so the two can only part where two
+    permutations cost the same to rounding: identical branches on every line of the paper's
+    CEA studies and the 1e6-point benchmark map (checked when this replaced it)."""
+    m, n = eig.shape[0], eig.shape[1]
+    pred = np.empty(4, dtype=np.complex128)
+    for line in range(m):
+        for b in range(4):
+            out[line, 0, b] = eig[line, 0, b]
+            branch[line, 0, b] = b
+        for i in range(1, n):
+            for b in range(4):
+                pred[b] = out[line, 0, b] if i == 1 else 2 * out[line, i - 1, b] - out[line, i - 2, b]
+            best, best_cost = 0, np.inf
+            for k in range(perms.shape[0]):
+                c = 0.0
+                for b in range(4):
+                    d = eig[line, i, perms[k, b]] - pred[b]
+                    c += d.real * d.real + d.imag * d.imag
+                if np.isnan(c):
+                    best = k
+                    break
+                if c < best_cost:
+                    best, best_cost = k, c
+            for b in range(4):
+                j = perms[best, b]
+                out[line, i, b] = eig[line, i, j]
+                branch[line, i, j] = b  # inverse permutation: sorted mode j -> branch b
 
 
 # ---------------------------------------------------------------------------------------

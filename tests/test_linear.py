@@ -170,6 +170,48 @@ def test_tracking_keeps_branches_continuous_through_coupling():
     assert re[-1] > 100 and re[0] < -100 and abs(re[-1] + re[0]) < 1e-6 * abs(tracked[i]).max()
 
 
+def _track_reference(eig):
+    """The definition of track() written out in numpy, one sweep point at a time: the
+    permutation of the next point's modes nearest (sum of squared distances) to the linear
+    extrapolation of the two tracked points before it."""
+    import itertools
+    perms = np.array(list(itertools.permutations(range(4))))
+    out = np.empty_like(eig)
+    out[..., 0, :] = eig[..., 0, :]
+    for i in range(1, eig.shape[-2]):
+        pred = out[..., 0, :] if i == 1 else 2 * out[..., i - 1, :] - out[..., i - 2, :]
+        cand = eig[..., i, :][..., perms]
+        d = cand - pred[..., None, :]
+        best = np.argmin(np.sum(d.real ** 2 + d.imag ** 2, axis=-1), axis=-1)
+        out[..., i, :] = np.take_along_axis(eig[..., i, :], perms[best], axis=-1)
+    return out
+
+
+def test_compiled_tracking_follows_its_definition_on_many_lines_at_once():
+    """track() of lines stacked in leading axes (a 2-D map's lines, as the study tables call
+    it) gives each line what the point-by-point definition gives, couplings included, and a
+    NaN point (a failed eigenvalue) does not break the other lines."""
+    mus = np.linspace(0.0, 0.8, 120)
+    lines = np.stack([s.cea(BASIC.replace(k_r=np.full_like(mus, kr)), s.Coulomb(mus)).eig
+                      for kr in np.linspace(2e4, 4e5, 12)]).reshape(3, 4, 120, 4)
+    lines[1, 2, 60] = np.nan
+    tracked, branch = s.track(lines)
+    ref = _track_reference(lines)
+    np.testing.assert_array_equal(tracked[0], ref[0])
+    np.testing.assert_array_equal(tracked[2], ref[2])
+    np.testing.assert_array_equal(tracked[1, [0, 1, 3]], ref[1, [0, 1, 3]])
+    ok = np.isfinite(lines).all(axis=-1)
+    np.testing.assert_array_equal(np.take_along_axis(tracked, branch, axis=-1)[ok], lines[ok])
+    assert s.track(lines[..., :0, :])[0].shape == lines[..., :0, :].shape
+    # two modes crossing on a straight line run on through the crossing (sorted by value
+    # they swap at it); a nearest-previous rule would bounce them back
+    t = np.linspace(0.05, 0.95, 10)
+    crossing = np.sort(np.stack([t, 1 - t, 5 + 0 * t, 7 + 0 * t], axis=-1), axis=-1).astype(complex)
+    tracked, _ = s.track(crossing[None])
+    np.testing.assert_array_equal(tracked[0], _track_reference(crossing))
+    np.testing.assert_allclose(tracked[0, :, :2], np.stack([t, 1 - t], axis=-1))
+
+
 def test_stribeck_depends_on_preload_and_coulomb_does_not():
     l0 = np.array([1e-5, 1e-4, 1e-3])
     pc = s.cea(BASIC.replace(l0=l0), s.Coulomb(0.5))
