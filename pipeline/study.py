@@ -850,8 +850,10 @@ def _cea_plan(study: Study) -> CEAPlan:
         point = None
     run_ids = cea_run_ids(study.friction, cols)
     line_ids = line_ids_of(study.friction, axis, run_ids, L)
-    return CEAPlan(study.friction, {k: np.ascontiguousarray(v) for k, v in cols.items()}, run_ids, lines, axis, L,
-                   line_ids, point, sample)
+    # a parameter the sweep does not vary stays one value broadcast (stride 0, read-only): a
+    # 1e6-point map's 20 constant columns would hold 160 MB of the client through the study
+    cols = {k: v if v.ndim == 1 and v.strides == (0,) else np.ascontiguousarray(v) for k, v in cols.items()}
+    return CEAPlan(study.friction, cols, run_ids, lines, axis, L, line_ids, point, sample)
 
 
 def line_ids_of(friction: str, axis: str | None, run_ids: np.ndarray, line_length: int) -> np.ndarray:
