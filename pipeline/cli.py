@@ -185,13 +185,15 @@ class _Client:
         return root, self._tokens[root][1]
 
     def close(self):
+        if self._closing is not None:
+            self._closing.join()
+        else:
+            self._close()
+        # after the workers: a task still running (Ctrl-C, a lost cluster) would write its
+        # staging folder again
         for runs, token in self._tokens.values():
             runs.remove_shared_fs_token(token)
         self._tokens = {}
-        if self._closing is not None:
-            self._closing.join()
-            return
-        self._close()
 
     def _close(self):
         if self.client is not None:

@@ -144,6 +144,22 @@ def _fork_workers() -> None:
     import dask
     if sys.platform.startswith("linux") and FORK_ENV not in os.environ:
         dask.config.set({"distributed.worker.multiprocessing-method": "fork"})
+        global _AT_FORK
+        if not _AT_FORK:
+            os.register_at_fork(after_in_child=_worker_signals)
+            _AT_FORK = True
+
+
+_AT_FORK = False
+
+
+def _worker_signals() -> None:
+    """In a process forked from the client (a worker, also one a nanny restarts later): Ctrl-C
+    ignored, as a spawned worker has it (the client stops the cluster), and SIGTERM back to
+    its default, so the nanny's terminate ends the worker instead of raising the client's
+    KeyboardInterrupt in it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0):
@@ -202,8 +218,9 @@ def _jobs(plan: Plan, shared: tuple[str, str] | None = None):
             yield ("cea", ch, tasks.cea_task_for_store, (cp.friction, cols, cp.run_id[sl], cp.line_id[ch.start // L:ch.stop // L],
                                                          cp.axis, L, bool(study.cea["onsets"])), ch.key)
     # with --shared-fs the task writes into one results root and returns digests, not bytes:
-    # another task (key) than the same runs' without, or with another root, on a shared scheduler
-    fs = "" if shared is None else "-fs-" + hashlib.sha256(shared[0].encode()).hexdigest()[:12]
+    # another task (key) than the same runs' without, or with another root or client (its
+    # token names the staging folder), on a shared scheduler
+    fs = "" if shared is None else "-fs-" + hashlib.sha256("\0".join(shared).encode()).hexdigest()[:12]
     for b in plan.batches:
         args = (study.name, b.runs, b.policy) if shared is None else (study.name, b.runs, b.policy, shared)
         yield "transient", b, tasks.transient_batch_task, args, b.key + fs

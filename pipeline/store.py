@@ -527,7 +527,7 @@ class RunStore:
                 self.recording_path(run_id).parent.mkdir(parents=True, exist_ok=True)
                 os.replace(staged, self.recording_path(run_id))
                 ok[run_id] = (sha, size)
-            except FileNotFoundError:
+            except OSError:  # not there, of another size, or the file system refused (NFS: ESTALE, ...)
                 missing.append(run_id)
         self._journal_recordings(ok)
         return missing
@@ -751,9 +751,11 @@ class ResultStore:
         """Take the study folder for this process; the lock dies with the process."""
         self.dir.mkdir(parents=True, exist_ok=True)
         f = open(self.dir / ".lock", "a+")
+        _HELD_LOCKS.add(f.fileno())  # before the lock: a fork in between must not keep it
         try:
             fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
+            _HELD_LOCKS.discard(f.fileno())
             f.seek(0)
             who = f.read().strip() or "another process"
             f.close()
@@ -763,7 +765,6 @@ class ResultStore:
         f.write(f"process {os.getpid()}")
         f.flush()
         self._lock_file = f
-        _HELD_LOCKS.add(f.fileno())
         for d in (self.dir, self.recordings_dir, self.figures_dir):  # left by a writer that died
             remove_stale_tmp(d)
 

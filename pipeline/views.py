@@ -119,8 +119,9 @@ def cea_stream(plan: Plan, store: ResultStore) -> TableStream | None:
     that do not interleave with another group's (the journal parts of a map, one group each,
     in whatever order the tasks finished).  The columns needed to order the rows and track the
     branches (run_id, mode, real, imag) are read first, group by group; the rows are then
-    read again, group by group, in plan order.  None where that does not hold (rows of this
-    plan in the journal, groups that interleave, a sampled study: then cea_table)."""
+    read again, group by group, in plan order.  None where that does not hold (cea rows
+    still in the journal, this study's or, in a shared run store, another's; groups that
+    interleave; a sampled study: then cea_table, which holds the whole table)."""
     cp = plan.cea
     if cp is None or plan.study.sample:
         return None

@@ -365,6 +365,8 @@ def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None 
     x = (x - x.mean()) / x.std()
     if n_cut is None:
         n_cut = N // 10
+    if not 0 < n_cut < N:
+        raise ValueError(f"chaos_01: n_cut must be between 1 and N - 1 = {N - 1}, got {n_cut}")
     c = np.random.default_rng(seed).uniform(math.pi / 5, 4 * math.pi / 5, n_c)
     j = np.arange(1, N + 1)
     # the lags up to n_cut of the autocorrelation need an FFT of at least N + n_cut points

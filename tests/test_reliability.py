@@ -9,6 +9,7 @@ import signal
 import socket
 import subprocess
 import sys
+import textwrap
 import time
 
 import numpy as np
@@ -530,3 +531,28 @@ def test_a_failed_onset_search_fails_its_chunk_from_the_worker_parts(tmp_path, m
     assert c.failed == 1 and c.done == 0
     assert c.failures[0][1].startswith(f"onsets of line {cp.line_id[0]}: RuntimeError('no bracket')")
     assert store.runs.read("lines")["error"].notna().all()
+
+
+def test_a_forked_worker_ignores_ctrl_c_and_ends_on_sigterm():
+    """The embedded cluster forks its workers from the client (from Dask's event-loop thread,
+    also when a nanny restarts one): they must not inherit the client's handlers, which
+    raise KeyboardInterrupt, but ignore SIGINT and end on SIGTERM as spawned workers do."""
+    script = textwrap.dedent("""
+        import multiprocessing as mp, signal, threading
+        from pipeline import execute
+        signal.signal(signal.SIGTERM, lambda *a: None)  # as cmd_run installs one
+        execute._fork_workers()
+        q = mp.get_context("fork").Queue()
+        def child(q):
+            q.put((int(signal.getsignal(signal.SIGINT)), int(signal.getsignal(signal.SIGTERM))))
+        def start():
+            p = mp.get_context("fork").Process(target=child, args=(q,))
+            p.start()
+            p.join()
+        t = threading.Thread(target=start)
+        t.start()
+        t.join()
+        print(q.get())
+    """)
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == f"({int(signal.SIG_IGN)}, {int(signal.SIG_DFL)})"
