@@ -214,14 +214,19 @@ def _stop(procs):
             p.wait()
 
 
+def _start_scheduler(port: int) -> subprocess.Popen:
+    """`dask scheduler` on 127.0.0.1:port in its own session (_stop ends it by its process group)."""
+    return subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                             "--port", str(port), "--no-dashboard"], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
 def test_external_scheduler_and_workers(tmp_path):
     port = _free_port()
     addr = f"tcp://127.0.0.1:{port}"
     procs = []
     try:
-        procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-                                       "--port", str(port), "--no-dashboard"], start_new_session=True,
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        procs.append(_start_scheduler(port))
         for _ in range(2):
             procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", addr, "--nthreads", "1",
                                            "--host", "127.0.0.1", "--no-dashboard"], start_new_session=True,
@@ -634,9 +639,7 @@ def test_shared_fs_a_worker_that_does_not_see_the_folder_fails_the_study(tmp_pat
     addr = f"tcp://127.0.0.1:{port}"
     procs = []
     try:
-        procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-                                       "--port", str(port), "--no-dashboard"], start_new_session=True,
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        procs.append(_start_scheduler(port))
         worker = (f"mount -t tmpfs tmpfs {res} && exec {sys.executable} -m distributed.cli.dask_worker {addr} "
                   "--nthreads 1 --host 127.0.0.1 --no-dashboard --no-nanny")
         procs.append(subprocess.Popen(["unshare", "-r", "-m", "sh", "-c", worker], start_new_session=True,
