@@ -868,7 +868,7 @@ def targets_table(r: dict) -> list[str]:
         cy = [v for k, v in peers.items() if k.startswith("cyrk")]
         sp = [v for k, v in peers.items() if k.startswith("scipy")]
         if cy:
-            row(f"{name}: >= 2x faster than CyRK", f"{max(cy):.1f}x", max(cy) >= 2)
+            row(f"{name}: >= 2x faster than CyRK", f"{min(cy):.1f}x", min(cy) >= 2)
         if sp:
             row(f"{name}: >= 25x faster than scipy's best method", f"{min(sp):.0f}x", min(sp) >= 25)
         row(f"{name}: within 1.5x of the evaluation bound", f"{c['bound']['solver_over_bound']:.2f}x",

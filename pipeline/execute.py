@@ -396,24 +396,21 @@ def _transient_done(runs, batch, out, err, counts: Counts, progress: Progress, l
         raise ClusterUnavailable(err[len(NOT_VISIBLE):])
     if err:
         out = {"rows": pa.Table.from_pylist([tasks.failed_row(r, err) for r in batch.runs]), "events": None, "rrds": {}}
-    if "recorded" in out:  # --shared-fs: the worker wrote them; (sha256, size) by run_id
-        recorded = out["recorded"]
-        if left[0] is not None:
-            items = list(recorded.items())
-            recorded = dict(items[:left[0]])
-            for rid, _ in items[left[0]:]:  # beyond max_recordings: not kept
+    shared = "recorded" in out  # --shared-fs: the worker wrote them; (sha256, size) by run_id
+    recs = out["recorded"] if shared else out["rrds"]
+    if left[0] is not None:  # max_recordings: the first ones are kept
+        items = list(recs.items())
+        recs = dict(items[:left[0]])
+        if shared:
+            for rid, _ in items[left[0]:]:
                 runs.staged_recording_path(rid, out["token"]).unlink(missing_ok=True)
-            left[0] -= len(recorded)
-        for rid in runs.journal_recordings(recorded, out["token"]):
+        left[0] -= len(recs)
+    if shared:
+        for rid in runs.journal_recordings(recs, out["token"]):
             print(f"warning: run {rid}: its recording, written by a worker, is not in {runs.recording_path(rid).parent} "
                   "with the size the worker reported; the run is computed again next time", file=sys.stderr)
-    else:
-        rrds = out["rrds"]
-        if left[0] is not None:
-            rrds = dict(list(rrds.items())[:left[0]])
-            left[0] -= len(rrds)
-        if rrds:
-            runs.write_recordings(rrds)
+    elif recs:
+        runs.write_recordings(recs)
     runs.add("events", out["events"])
     rows = out["rows"]
     runs.add("transient", rows)

@@ -455,7 +455,7 @@ def not_visible(root: str, token: str, worker: str) -> SharedFsNotVisible:
         "worker, or run without --shared-fs")
 
 
-def check_shared_fs(root: str, token: str) -> None:
+def require_shared_fs(root: str, token: str) -> None:
     """Raises SharedFsNotVisible unless this process sees the token file the client wrote
     (one small read: every --shared-fs task checks it before it writes)."""
     if not sees_shared_fs(root, token):
@@ -472,7 +472,7 @@ def transient_batch_task(study_name: str, runs: list[TransientRun], want_recordi
     itself (atomically, as the client would) and returns "recorded": run_id -> (sha256, size)
     instead of the bytes, and the token; the client moves them into place and journals them."""
     if shared is not None:
-        check_shared_fs(*shared)
+        require_shared_fs(*shared)
     outs = [transient_task(study_name, r, want_recording) for r in runs]
     # rows as an Arrow table, built here: the client journals it as it is (a DataFrame would
     # cost the client a pandas-to-Arrow conversion per task)
