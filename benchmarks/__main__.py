@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 import squeal
-from squeal import _core
-from squeal._reference import _ref_rhs, reference_solve
+from squeal.transient import core as _core
+from squeal.transient.reference import _ref_rhs, reference_solve
 from pipeline.store import DEFAULT_ROOT, ResultStore
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -195,7 +195,7 @@ def bench_cea(quick: bool) -> dict:
 def bench_onset_curve(quick: bool) -> dict:
     """An onset curve of about 200 points (issue 13: at most 1 s) on Fig. 5d's (k_r, mu) plane,
     checked against the root finder on lines of constant k_r that it crosses."""
-    from squeal._continuation import _Axis, _crossings, onset_curves
+    from squeal.linear.continuation import _Axis, _crossings, onset_curves
     p = squeal.preset("paper-cea")["params"]
     point = lambda x, y: (p.replace(k_r=x), squeal.Coulomb(y))
     xr, yr, step = (3e4, 6e5), (0.0, 0.8), (0.02 if quick else 0.0055)
@@ -225,7 +225,7 @@ def bench_orbits(quick: bool) -> dict:
     at the CEA onset, and (full run) its stable orbit at v0 = 1 m/s has the amplitude a
     transient settles to, within 1 %.  The transients are timed on a few of the branch's
     values and scaled to all of them."""
-    from squeal._orbits import continue_orbits
+    from squeal.orbits import continue_orbits
     p = squeal.preset("paper-fig7")["params"].replace(k1=1e5, c1=20.0)
     law = squeal.Stribeck(0.6, 0.3, 0.1)
     opt = squeal.SolverOptions(regularization="tanh")

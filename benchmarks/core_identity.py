@@ -10,7 +10,7 @@ derived quantities, modes, event times and kinds.  The events' contact and frict
 alternately on the Fig. 8 contact-loss run.  Exits 1 on any difference.
 
 This is a check of a refactoring, not a test of the physics (tests/ compares against
-independent facts: scipy, `squeal._reference`); it needs git and the repository's history.
+independent facts: scipy, `squeal.transient.reference`); it needs git and the repository's history.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 import squeal
-from squeal import _core
+from squeal.transient import core as _core
 
 ROOT = Path(__file__).resolve().parent.parent
 OLD_REV = "a3db653"  # review: ... (the last commit with the 16-tuple core)

@@ -17,7 +17,7 @@ import numpy as np
 
 import squeal
 from squeal import NAMES, PRESETS, STATE_NAMES, ParameterError
-from squeal._options import _checked
+from squeal.transient.options import checked_value
 
 from . import sampling
 
@@ -339,7 +339,7 @@ def _sweep_section(src, doc, friction) -> tuple[str, dict[str, list]]:
             for i, v in enumerate(vals):
                 if kk in SPEC_FIELDS:
                     try:
-                        vals[i] = _checked(SPEC_FIELDS[kk], v)
+                        vals[i] = checked_value(SPEC_FIELDS[kk], v)
                     except ParameterError as e:
                         raise StudyError(src, f"sweep.{kk}[{i}]", f"got {v!r}, expected {e.allowed}") from None
                 else:

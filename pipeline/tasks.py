@@ -160,10 +160,10 @@ def _hopf_kind(point, curve, i) -> tuple[float, str]:
     """l1 and criticality at point i of a curve: at a Hopf point from squeal's formula; at a
     coalescence (a double pair, no simple Hopf point) 0 / degenerate when the model is linear
     (Coulomb), else NaN / not_hopf."""
-    from squeal._hopf import _mu_derivatives, brake_lyapunov
+    from squeal.linear import brake_lyapunov, friction_is_linear
     p, law = point(np.float64(curve.x[i]), np.float64(curve.y[i]))
     if curve.formulation != "hopf":
-        return (0.0, "degenerate") if not any(_mu_derivatives(law, float(p.v0))) else (math.nan, "not_hopf")
+        return (0.0, "degenerate") if friction_is_linear(law, p.v0) else (math.nan, "not_hopf")
     r = brake_lyapunov(p, law, omega=2 * np.pi * float(curve.frequency_hz[i]))
     return r.l1, r.criticality
 
@@ -171,7 +171,7 @@ def _hopf_kind(point, curve, i) -> tuple[float, str]:
 def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:
     """Every point of every onset curve of the plane, a row each (raises on failure: the
     task is then counted failed and computed again next time)."""
-    from squeal._continuation import onset_curves
+    from squeal.linear import onset_curves
     s, base = run.settings, run.model
     xk, yk = s["x"], s["y"]
 
@@ -219,7 +219,7 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
     did not converge) raises with the reasons: the task is counted failed, its message in the
     run's summary, and computed again next time.  `multipliers` are the moduli of all Floquet
     multipliers, largest first; `max_multiplier` the largest modulus besides the trivial one."""
-    from squeal._orbits import continue_orbits
+    from squeal.orbits import continue_orbits
     s, base = run.settings, run.model
     k = s["parameter"]
     p = squeal.Params(**{n: base[n] for n in NAMES})

@@ -1,19 +1,108 @@
-"""squeal: physics of the 4-DOF disc-brake squeal model (pure computation, no I/O)."""
+"""squeal: physics of the 4-DOF disc-brake squeal model (pure computation, no I/O).
 
-from ._friction import FRICTION_FIELDS, LAWS, Coulomb, Stribeck, law_fields, make_law
-from ._linear import (UNSTABLE_RTOL, ZERO_RTOL, CEAResult, Linearisation, Onset, cea, coulomb_matrices,
-                      eigenvalues, fold, jacobian, linearise, onsets, track)
-from ._params import DESCRIPTIONS, NAMES, PRESETS, UNITS, ParameterError, Params, preset
+Sub-packages, each one concept: `squeal.model` (parameters, presets, friction laws),
+`squeal.linear` (linearisation, CEA, onsets, onset curves), `squeal.transient` (the compiled
+solver and its results), `squeal.diagnostics` (spectra, Lyapunov exponent, 0-1 test, motion
+class), `squeal.orbits` (periodic orbits, Floquet multipliers, branches).  The names most
+studies need are re-exported here."""
 
 MODEL_VERSION = "4"  # bump when a change alters any computed result (part of every run_id)
 # 4: the Lyapunov exponent from the Benettin pair stepped together (values within their stderr);
 #    spectra over the last 5-smooth number of samples of the window (frequencies move ~1e-5)
-from ._options import MAX_SAMPLES, spec_fields
-from ._compile import cache_is_cold, compile_solver
-from ._transient import (DERIVED_NAMES, DERIVED_UNITS, REGULARIZATIONS, STATE_NAMES, STATE_UNITS,
-                         Events, SolverOptions, TransientResult, TransientSpec, equilibrium_state, simulate)
-from ._diagnostics import (CHAOS_EFOLDS, CHAOS_K, CHAOS_SIGMAS, DOFS, MOTIONS, Diagnostics, Lyapunov, Spectrum, benettin,
-                           chaos_01, diagnose, dominant_frequency, envelope, growth_rate, kinetic_energy_spectrum,
-                           lyapunov_exponent, poincare_maxima, spectrum, stuck, subsample_step)
-from ._orbits import (LABELS as ORBIT_LABELS, BranchInfo, FlowSystem, Orbit, OrbitError, brake_system, continue_branch,
-                      continue_orbits, find_orbit, hopf_start, shoot)
+
+from .diagnostics import (CHAOS_EFOLDS, CHAOS_K, CHAOS_SIGMAS, DOFS, MOTIONS, Diagnostics, Lyapunov, Spectrum,  # noqa: E402
+                          benettin, chaos_01, diagnose, dominant_frequency, kinetic_energy_spectrum, lyapunov_exponent,
+                          spectrum, subsample_step)
+from .linear import (UNSTABLE_RTOL, ZERO_RTOL, CEAResult, HopfCoefficient, Linearisation, Onset, OnsetCurve,  # noqa: E402
+                     brake_lyapunov, cea, coulomb_matrices, eigenvalues, fold, jacobian, linearise, onset_curves, onsets,
+                     track)
+from .model import (DERIVED_NAMES, DERIVED_UNITS, DESCRIPTIONS, FRICTION_FIELDS, LAWS, NAMES, PRESETS,  # noqa: E402
+                    STATE_NAMES, STATE_UNITS, UNITS, Coulomb, ParameterError, Params, Stribeck, law_fields, make_law,
+                    preset)
+from .orbits import LABELS as ORBIT_LABELS  # noqa: E402
+from .orbits import (BranchInfo, FlowSystem, Orbit, OrbitError, brake_system, continue_branch,  # noqa: E402
+                     continue_orbits, find_orbit, hopf_start, shoot)
+from .transient import (MAX_SAMPLES, REGULARIZATIONS, Events, SolverOptions, TransientResult,  # noqa: E402
+                        TransientSpec, envelope, equilibrium_state, growth_rate, poincare_maxima, simulate, spec_fields,
+                        stuck)
+from .warmup import cache_is_cold, compile_solver  # noqa: E402
+
+__all__ = [
+    "MODEL_VERSION",
+    "CHAOS_EFOLDS",
+    "CHAOS_K",
+    "CHAOS_SIGMAS",
+    "DOFS",
+    "MOTIONS",
+    "Diagnostics",
+    "Lyapunov",
+    "Spectrum",
+    "benettin",
+    "chaos_01",
+    "diagnose",
+    "dominant_frequency",
+    "kinetic_energy_spectrum",
+    "lyapunov_exponent",
+    "spectrum",
+    "subsample_step",
+    "UNSTABLE_RTOL",
+    "ZERO_RTOL",
+    "CEAResult",
+    "HopfCoefficient",
+    "Linearisation",
+    "Onset",
+    "OnsetCurve",
+    "brake_lyapunov",
+    "cea",
+    "coulomb_matrices",
+    "eigenvalues",
+    "fold",
+    "jacobian",
+    "linearise",
+    "onset_curves",
+    "onsets",
+    "track",
+    "DERIVED_NAMES",
+    "DERIVED_UNITS",
+    "DESCRIPTIONS",
+    "FRICTION_FIELDS",
+    "LAWS",
+    "NAMES",
+    "PRESETS",
+    "STATE_NAMES",
+    "STATE_UNITS",
+    "UNITS",
+    "Coulomb",
+    "ParameterError",
+    "Params",
+    "Stribeck",
+    "law_fields",
+    "make_law",
+    "preset",
+    "ORBIT_LABELS",
+    "BranchInfo",
+    "FlowSystem",
+    "Orbit",
+    "OrbitError",
+    "brake_system",
+    "continue_branch",
+    "continue_orbits",
+    "find_orbit",
+    "hopf_start",
+    "shoot",
+    "MAX_SAMPLES",
+    "REGULARIZATIONS",
+    "Events",
+    "SolverOptions",
+    "TransientResult",
+    "TransientSpec",
+    "envelope",
+    "equilibrium_state",
+    "growth_rate",
+    "poincare_maxima",
+    "simulate",
+    "spec_fields",
+    "stuck",
+    "cache_is_cold",
+    "compile_solver",
+]

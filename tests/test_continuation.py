@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import squeal
-from squeal._continuation import RESIDUAL_TOL, continue_onset, continue_onsets, onset_curves
+from squeal.linear.continuation import RESIDUAL_TOL, continue_onset, continue_onsets, onset_curves
 
 
 def _two_dof(K, C=None):
@@ -124,7 +124,7 @@ def test_brake_curve_starts_at_the_fig4_onset_and_every_point_is_converged(brake
 
 def test_brake_curve_crossings_match_the_root_finder_on_lines_of_constant_k_r(brake_curves):
     """Independent of the continuation: squeal.onsets along mu at k_r values the curve crosses."""
-    from squeal._continuation import _Axis, _crossings
+    from squeal.linear.continuation import _Axis, _crossings
     ax, ay = _Axis(*XR, "log"), _Axis(*YR, "linear")
     checked = 0
     for kr in np.geomspace(XR[0] * 1.01, XR[1] * 0.99, 60):
@@ -190,7 +190,7 @@ def stribeck_point(x, y):
 
 
 def test_brake_hopf_curve_agrees_with_the_root_finder_and_turns_where_the_onsets_merge():
-    from squeal._continuation import _Axis, _crossings
+    from squeal.linear.continuation import _Axis, _crossings
     XS, YS = (0.2, 5.0), (0.0, 20.0)
     curves = onset_curves(stribeck_point, 2.0, XS, YS, scale=("log", "linear"), seed_edges=True)
     assert len(curves) == 1  # the two onsets at v0 = 2 and the edge starts lie on one curve

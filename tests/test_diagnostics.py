@@ -103,7 +103,7 @@ def test_poincare_levels_count_periods():
     one = np.sin(2 * np.pi * 50 * t)
     two = np.sin(2 * np.pi * 50 * t) + 0.5 * np.sin(2 * np.pi * 25 * t)
     qp = np.sin(2 * np.pi * 50 * t) + 0.5 * np.sin(2 * np.pi * 50 * math.sqrt(2) / 3 * t)
-    lv = [s._diagnostics.distinct_levels(s.poincare_maxima(x)[1], 0.01 * np.abs(x).max()) for x in (one, two, qp)]
+    lv = [s.transient.distinct_levels(s.poincare_maxima(x)[1], 0.01 * np.abs(x).max()) for x in (one, two, qp)]
     assert lv[0] <= 2 and lv[1] <= 4 and lv[2] > 8
 
 
@@ -220,8 +220,8 @@ def test_dominant_frequency_is_that_of_the_dof_carrying_the_energy_and_stick_fra
 def _separate_trajectories(r, rtol=1e-10, atol=1e-14):
     """The Lyapunov exponent of run r by `benettin` over the last half, each segment of the
     reference and the perturbed trajectory a call of the integrator of its own."""
-    from squeal import _core
-    from squeal._diagnostics import state_scale
+    from squeal.transient import core as _core
+    from squeal.transient.signals import state_scale
     o, p, law = r.options, r.params, r.law
     t_start = 0.5 * o.t_end
     f_low = math.sqrt(min(p.k1 / p.m_p, p.k_r / p.I)) / (2 * math.pi)
@@ -293,7 +293,7 @@ def test_pair_failures_name_the_trajectory():
 
 
 def test_the_fast_length_is_the_largest_5_smooth_number_not_above_n():
-    from squeal._diagnostics import fast_length
+    from squeal.diagnostics.spectra import fast_length
 
     def smooth(m):
         for q in (2, 3, 5):
@@ -333,7 +333,7 @@ def test_spectra_of_several_signals_are_each_signals_spectrum_bit_for_bit():
     """diagnose takes its nine spectra from one FFT call (`spectra`): each must be the
     spectrum of its signal alone, computed as `spectrum` did it before, bit for bit (the
     rows' tables depend on it), on strided columns like the solver's."""
-    from squeal._diagnostics import _hann, fast_length, spectra
+    from squeal.diagnostics.spectra import _hann, fast_length, spectra
     rng = np.random.default_rng(4)
     y = rng.standard_normal((12501, 5)) + np.sin(0.3 * np.arange(12501))[:, None]
     got = spectra([y[:, j] for j in range(5)], 50000.0)

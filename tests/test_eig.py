@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from squeal._eig import eigvals
+from squeal.linear.eig import eigvals
 
 
 def assert_same_spectrum(w, w0, rtol):
@@ -49,7 +49,7 @@ def test_badly_scaled_matrices(seed, logscale):
 @pytest.mark.parametrize("decoupled", [False, True])
 @pytest.mark.parametrize("damped", [False, True])
 def test_quadratic_eigenproblem_equals_companion_form(decoupled, damped):
-    from squeal._eig import quadratic_eigvals
+    from squeal.linear.eig import quadratic_eigvals
     rng = np.random.default_rng(int(decoupled) * 2 + int(damped))
     p = 200
     m = rng.uniform(0.1, 1.0, (p, 4))

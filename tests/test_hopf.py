@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import squeal
-from squeal._hopf import brake_forms, brake_lyapunov, first_lyapunov
+from squeal.linear.hopf import brake_forms, brake_lyapunov, first_lyapunov
 
 
 def normal_form(a, b, w):
@@ -105,9 +105,9 @@ STRIBECK = squeal.Stribeck(0.6, 0.3, 0.1)
 
 
 def test_brake_forms_match_finite_differences_of_the_reference_rhs():
-    """B(u, u) and C(u, u, u) against central differences of squeal._reference's own
+    """B(u, u) and C(u, u, u) against central differences of squeal.transient.reference's own
     right-hand side (exact stick-slip model, sliding), along random directions."""
-    from squeal._reference import _ref_rhs, _unpack
+    from squeal.transient.reference import _ref_rhs, _unpack
     p, law = STRIBECK_SET.replace(v0=0.5), squeal.Stribeck(0.6, 0.3, 2.0)
     A, B, C = brake_forms(p, law)
     lin = squeal.linearise(p, law)

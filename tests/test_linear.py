@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import squeal as s
-from squeal import _core
+from squeal.transient import core as _core
 
 BASIC = s.preset("paper-cea")["params"]
 

@@ -11,7 +11,7 @@ from pipeline import figures
 from pipeline import study as S
 from pipeline.cli import main
 from pipeline.tasks import UNITS
-from squeal._continuation import RESIDUAL_TOL, _Axis, _crossings, onset_curves
+from squeal.linear.continuation import RESIDUAL_TOL, _Axis, _crossings, onset_curves
 
 GOOD = """
 [study]
@@ -134,7 +134,7 @@ def test_the_curves_cross_each_cea_line_where_its_onset_is(ran):
         cross = []
         for _, c in oc.groupby("curve"):
             c = c.sort_values("index")
-            cc = squeal._continuation.OnsetCurve(c["k_r"].to_numpy(), c["mu"].to_numpy(), None, None, None, None,
+            cc = squeal.OnsetCurve(c["k_r"].to_numpy(), c["mu"].to_numpy(), None, None, None, None,
                                                  False, "", (0, 0))
             cross += list(ay.to_v(_crossings(cc, kr, ax, ay)))
         assert sorted(cross) == pytest.approx(sorted(o["value"]), abs=1e-3), kr
@@ -180,7 +180,7 @@ def test_stribeck_hopf_curve_carries_l1_of_each_point():
     damping) makes every onset subcritical."""
     import tomllib
     from pipeline.tasks import onset_curve_task
-    from squeal._hopf import brake_lyapunov
+    from squeal.linear import brake_lyapunov
     st = S.validate(tomllib.loads("""
 [study]
 name = "t-oc-stribeck"

@@ -8,7 +8,7 @@ import pytest
 from numba import njit
 
 import squeal
-from squeal._orbits import FlowSystem, continue_branch, hopf_start, shoot
+from squeal.orbits import FlowSystem, continue_branch, hopf_start, shoot
 
 W = 2.0  # rad/s of the normal forms
 
@@ -137,7 +137,7 @@ def stick_slip_set(**kw):
 def settled_orbit():
     """The stick-slip cycle at v0 = 2 m/s (c1 = 0: the CEA is unstable at every v0), shot
     from a point of a 1 s transient."""
-    from squeal._orbits import find_orbit, settled_orbit_guess
+    from squeal.orbits import find_orbit, settled_orbit_guess
     p, law = stick_slip_set(v0=2.0)
     opt = squeal.SolverOptions(regularization="tanh")
     y, T, _ = settled_orbit_guess(p, law, opt, t_settle=1.0)
@@ -175,8 +175,8 @@ def test_branch_from_the_hopf_point_starts_at_the_cea_onset():
     point.  The branch starts there with vanishing amplitude and a multiplier pair at 1, and
     grows to v0 above the onset, where the equilibrium is stable: subcritical, as the first
     Lyapunov coefficient says."""
-    from squeal._hopf import brake_lyapunov
-    from squeal._orbits import continue_orbits
+    from squeal.linear import brake_lyapunov
+    from squeal.orbits import continue_orbits
     p, law = stick_slip_set(c1=20.0)
     opt = squeal.SolverOptions(regularization="tanh")
     rng = (1.0, 4.0)
@@ -204,7 +204,7 @@ def test_subcritical_brake_branch_folds_into_the_stable_creep_cycle():
     """The whole branch of the test above: the unstable cycle grows with v0 until the pad
     nearly sticks, folds there (a real multiplier through +1) and returns, stable and creeping,
     to low v0: between the onset and the fold the equilibrium and the large cycle coexist."""
-    from squeal._orbits import continue_orbits
+    from squeal.orbits import continue_orbits
     p, law = stick_slip_set(c1=20.0)
     vc = squeal.onsets(lambda v: (p.replace(v0=np.asarray(v, float)), law), np.linspace(1.0, 4.0, 61))[0].value
     (br,) = continue_orbits(p, law, squeal.SolverOptions(regularization="tanh"), "v0", (1.0, 4.0), start="onset",
@@ -229,7 +229,7 @@ def test_coulomb_branch_is_vertical_at_the_onset_until_contact_loss_sets_the_amp
     multiplier) until min d_r reaches 0 (grazing); beyond, separation bends it to mu > mu_c,
     stable, one separation per period."""
     import math
-    from squeal._orbits import continue_orbits
+    from squeal.orbits import continue_orbits
     p = squeal.preset("paper-cea")["params"]
     c = lambda k, m: 2 * 0.005 * math.sqrt(k * m)
     p = p.replace(c1=c(p.k1, p.m_p), c2=c(p.k2, p.m_p), c3=c(p.k3, p.m_d), c_r=c(p.k_r, p.I))
@@ -257,7 +257,8 @@ def test_labels_at_multiplier_crossings_grazing_and_stick_onset():
     (period doubling), a complex pair through |mu| = 1 (Neimark-Sacker), min d_r through 0
     (grazing, on the separated side), the first sticking orbit (stick onset)."""
     import dataclasses
-    from squeal._orbits import Orbit, _label
+    from squeal.orbits import Orbit
+    from squeal.orbits.branch import _label
 
     def orbit(mults, min_d_r=1e-6, sticks=False):
         m = np.array([1.0] + list(mults), complex)
@@ -282,7 +283,7 @@ def test_the_undamped_coulomb_onset_is_a_coalescence_and_starts_no_branch():
     """The basic CEA set as the paper has it (all damping 0): at mu_c = 0.411 two modes merge
     (flutter), no Hopf point; below it every single-mode motion of the linear regime is
     periodic, so orbits are not isolated.  No branch, and the reason is given."""
-    from squeal._orbits import continue_orbits
+    from squeal.orbits import continue_orbits
     p = squeal.preset("paper-cea")["params"]
     branches, infos = continue_orbits(p, squeal.Coulomb(0.5), squeal.SolverOptions(regularization="tanh"), "mu",
                                       (0.3, 0.6), start="onset", max_points=10, onset_grid=31, return_info=True)

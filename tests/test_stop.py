@@ -125,7 +125,7 @@ def test_a_periodic_run_stops_with_the_frequency_of_the_full_run():
     assert ds.dof_frequency_hz["x1"] == pytest.approx(df.dof_frequency_hz["x1"], rel=1e-3)
     assert ds.stick_fraction == pytest.approx(df.stick_fraction, abs=0.02)  # the same orbit's stick share
     # at least SETTLE_PERIODS periods in the shortened analysis window
-    assert (ds.window[1] - ds.window[0]) * ds.dominant_frequency_hz >= s._transient.SETTLE_PERIODS
+    assert (ds.window[1] - ds.window[0]) * ds.dominant_frequency_hz >= s.transient.settle.SETTLE_PERIODS
 
 
 def test_a_chaotic_run_goes_to_t_end():

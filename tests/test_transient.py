@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import squeal as s
-from squeal._reference import reference_solve
+from squeal.transient.reference import reference_solve
 
 FIG8 = s.preset("paper-fig8")["params"]
 FIG7 = s.preset("paper-fig7")["params"]
@@ -134,7 +134,7 @@ def test_step_underflow_when_the_step_cannot_move_t():
     """At t = 1e6 s the step Fig. 8 needs (about 1e-6 s) is below the resolution of t
     (1e-14 t): the core stops with step_underflow instead of looping on a t that does not move.
     (simulate starts at t = 0; the Lyapunov re-integrations start the core at later times.)"""
-    from squeal import _core
+    from squeal.transient import core as _core
     o = s.SolverOptions(t_end=1e-3, output_rate=20000, regularization="switch")
     r0 = s.simulate(FIG8, s.Coulomb(0.4), o, initial={"x2": 4.6e-5})
     model = _core.Model(FIG8.as_array(), r0.law.law_id, r0.law.core_coeffs(), _core.SWITCH, float(o.epsilon))

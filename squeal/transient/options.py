@@ -14,8 +14,8 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any, Callable, Mapping
 
-from ._layout import STATE_NAMES, STATE_UNITS
-from ._params import ParameterError
+from ..model.layout import STATE_NAMES
+from ..model.params import ParameterError
 
 REGULARIZATIONS = ("tanh", "switch")
 # when a run ends: at t_end, or once its attractor is identified ("settled": the amplitude fell
@@ -52,7 +52,7 @@ class SolverOptions:
     def __post_init__(self):
         for f in fields(self):
             if "kind" in f.metadata:
-                object.__setattr__(self, f.name, _checked(f, getattr(self, f.name)))
+                object.__setattr__(self, f.name, checked_value(f, getattr(self, f.name)))
         if self.t_end * self.output_rate > MAX_SAMPLES:
             raise ParameterError("output_rate", self.output_rate,
                                  f"at most {MAX_SAMPLES / self.t_end:.4g} Hz for t_end = {self.t_end:g} s "
@@ -115,7 +115,7 @@ def spec_fields(cls=TransientSpec) -> dict[str, Any]:
     return {f.name: f for f in fields(cls) if "kind" in f.metadata}
 
 
-def _checked(f, v):
+def checked_value(f, v):
     kind, allowed = f.metadata["kind"], f.metadata["allowed"]
     if kind is bool:
         ok = isinstance(v, bool)

@@ -10,7 +10,7 @@ a sample are (d_r, v_r, F_c, F_f).
 
 from __future__ import annotations
 
-from ._params import NAMES
+from .params import NAMES
 
 #: the model parameters in the order the core (and the independent reference) unpack them
 CORE_NAMES = ("m_p", "m_d", "I", "h", "e", "k1", "k2", "k3", "k_r", "k_c", "c1", "c2", "c3", "c_r", "c_c",

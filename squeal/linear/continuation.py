@@ -30,7 +30,7 @@ from typing import Callable
 
 import numpy as np
 
-from ._linear import linearise, onsets
+from .stability import linearise, onsets
 
 RESIDUAL_TOL = 1e-9  # |Re lambda| / |lambda| of the critical pair at every curve point
 KINDS = ("onset", "regular", "turning_point", "second_pair", "boundary", "closed")

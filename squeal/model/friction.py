@@ -13,7 +13,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ._params import ParameterError, check_field
+from .params import ParameterError, check_field
 
 # The friction columns every results table carries (NaN where a law does not use one).
 FRICTION_FIELDS = ("mu", "mu_s", "mu_k", "gamma")

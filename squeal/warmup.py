@@ -4,42 +4,20 @@ later process (a Dask worker) only loads it."""
 
 from __future__ import annotations
 
-import contextlib
-import signal
-import threading
-
 import numpy as np
-
-
-@contextlib.contextmanager
-def held_interrupts():
-    """Hold Ctrl-C (SIGINT) while a compiled function runs and raise KeyboardInterrupt once it
-    has returned: a KeyboardInterrupt raised as numba's machine code returns to Python ends the
-    process with SIGSEGV (measured: 5 of 5 interrupts of `simulate` in a main thread).  Only
-    where Python's own handler is installed, in the main thread (a Dask worker ignores SIGINT,
-    a program with its own handler keeps it)."""
-    if threading.current_thread() is not threading.main_thread() or \
-            signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-        yield
-        return
-    held = []
-    signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-    if held:
-        raise KeyboardInterrupt
 
 
 def _dispatchers() -> list:
     """The compiled functions a study's tasks call from Python (their callees are compiled,
     and cached, with them)."""
-    from . import _core, _diagnostics, _eig, _linear
+    from .transient import core as _core
+    from .diagnostics import chaos as _chaos
+    from .linear import eig as _eig
+    from .linear import stability as _linear
     names = ("integrate", "benettin_pair", "with_derived", "initial_modes", "set_expected", "apply_event",
              "select_initial_step")
     return ([getattr(_core, n) for n in names if hasattr(_core, n)] + [_eig.quadratic_eigvals]
-            + [_diagnostics._translation, _linear._track_lines])
+            + [_chaos._translation, _linear._track_lines])
 
 
 def cache_is_cold() -> bool:
@@ -61,10 +39,10 @@ def _compile_pair() -> None:
     """Compile (or load) the Lyapunov pair with the argument types `lyapunov_exponent` gives it,
     from a state at equilibrium: no transient needed, so another process can do this while the
     first compiles the transient solver."""
-    from . import _core
-    from ._friction import Coulomb
-    from ._params import preset
-    from ._transient import equilibrium_state
+    from .transient import core as _core
+    from .model.friction import Coulomb
+    from .model.params import preset
+    from .transient.solver import equilibrium_state
     p = preset("paper-fig8")["params"]
     law = Coulomb(0.4)
     y = equilibrium_state(p, law)
@@ -84,15 +62,16 @@ def compile_solver() -> None:
     machine has two cores.  If that process fails, this one compiles it."""
     import subprocess
     import sys
-    from ._friction import Coulomb
-    from ._linear import cea, track
-    from ._options import SolverOptions
-    from ._params import preset
-    from ._transient import simulate
-    from ._diagnostics import chaos_01, diagnose
+    from .model.friction import Coulomb
+    from .linear.stability import cea, track
+    from .transient.options import SolverOptions
+    from .model.params import preset
+    from .transient.solver import simulate
+    from .diagnostics.chaos import chaos_01
+    from .diagnostics.motion import diagnose
     pair = None
     if cache_is_cold():
-        pair = subprocess.Popen([sys.executable, "-c", "from squeal._compile import _compile_pair; _compile_pair()"],
+        pair = subprocess.Popen([sys.executable, "-c", "from squeal.warmup import _compile_pair; _compile_pair()"],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         p = preset("paper-fig8")["params"]

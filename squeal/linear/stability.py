@@ -14,8 +14,8 @@ from typing import Any, Callable
 import numpy as np
 from numba import njit
 
-from ._eig import quadratic_eigvals
-from ._params import NAMES, Params
+from .eig import quadratic_eigvals
+from ..model.params import NAMES, Params
 
 # A mode counts as unstable when its real part exceeds this fraction of |lambda|.  An
 # undamped system has exactly zero real parts below the coupling onset, but at a merge the

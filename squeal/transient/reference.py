@@ -9,8 +9,8 @@ import numpy as np
 from numba import njit
 from scipy.integrate import solve_ivp
 
-from ._layout import CORE_NAMES
-from ._params import Params
+from ..model.layout import CORE_NAMES
+from ..model.params import Params
 
 
 def _unpack(p: Params):

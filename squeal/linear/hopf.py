@@ -28,8 +28,8 @@ from typing import Callable
 
 import numpy as np
 
-from ._linear import jacobian, linearise
-from ._params import Params
+from .stability import jacobian, linearise
+from ..model.params import Params
 
 DEGENERATE_RTOL = 1e-9  # |Re c| below this share of its terms' sizes: l1 counts as 0
 
@@ -92,6 +92,13 @@ def _mu_derivatives(law, v0: float) -> tuple[float, float, float]:
         g = -float(law.gamma)
         return d * g, d * g * g, d * g * g * g
     raise ValueError(f"no friction derivatives for law {name!r}")
+
+
+def friction_is_linear(law, v0: float) -> bool:
+    """Whether the friction law is linear in the sliding speed at v0 (Coulomb: mu constant), so
+    that the model's only nonlinearity at an onset is the contact's and the Hopf point is
+    degenerate (l1 = 0)."""
+    return not any(_mu_derivatives(law, float(v0)))
 
 
 def brake_forms(p: Params, law):

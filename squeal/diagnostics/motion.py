@@ -1,0 +1,157 @@
+"""What a run did: its diagnostics (spectra, Lyapunov exponent, 0-1 test, Poincare section,
+separation and sticking) and its motion class."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..transient.result import TransientResult
+from .chaos import chaos_01, subsample_step
+from .lyapunov import Lyapunov, lyapunov_exponent
+from .spectra import Spectrum, dominant_frequency, spectra
+from ..transient.signals import (distinct_levels, envelope, growth_rate, poincare_maxima,
+                                 state_scale, stuck)
+
+
+DOFS = ("x1", "x2", "x3", "theta")
+# every value `diagnose` gives `motion`, in the order figures and tables list them
+MOTIONS = ("equilibrium", "periodic", "quasi-periodic", "chaotic", "growing", "diverged", "failed")
+
+# ---------------------------------------------------------------------------------------
+# Poincare section, envelope, classification
+# ---------------------------------------------------------------------------------------
+
+
+MASSES = ("m_p", "m_p", "m_d", "I")  # the inertia of each DOF
+CHAOS_K = 0.8  # 0-1 test: K above this reads chaotic
+CHAOS_SIGMAS = 3.0  # Lyapunov exponent: positive by more than this many standard errors
+CHAOS_EFOLDS = 5.0  # ... and by more than this many e-foldings of the separation over the window
+SAMPLES_PER_PERIOD = 3.0  # 0-1 test: subsampling of the response
+
+
+def kinetic_energy_spectrum(res: TransientResult, i0: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Kinetic-energy spectrum of the samples from i0 on: sum over the DOFs of
+    0.5 m_j |V_j(f)|^2, V_j the amplitude spectrum of the DOF's velocity and m_j its mass (m_p
+    for x1 and x2, m_d for x3, I for theta).  (frequency [Hz], energy [J] per bin): a DOF
+    counts by the kinetic energy it carries, so one that barely moves does not decide the
+    dominant frequency."""
+    return _energy(res, spectra([res.y[i0:, 4 + j] for j in range(len(MASSES))], res.options.output_rate))
+
+
+def _energy(res: TransientResult, velocity_spectra: list[Spectrum]) -> tuple[np.ndarray, np.ndarray]:
+    p = res.params
+    e = 0.0
+    f = np.zeros(0)
+    for sp, m in zip(velocity_spectra, MASSES):
+        f = sp.frequency_hz
+        e = e + 0.5 * float(getattr(p, m)) * sp.amplitude**2
+    return f, np.asarray(e, float)
+
+
+@dataclass(frozen=True)
+class Diagnostics:
+    window: tuple[float, float]
+    spectra: dict[str, Spectrum] = field(repr=False)
+    dominant_frequency_hz: float  # peak of the kinetic-energy spectrum
+    dof_frequency_hz: dict[str, float]  # peak of each DOF's displacement spectrum
+    lyapunov: Lyapunov
+    chaos_01: float  # K of the 0-1 test
+    motion: str
+    n_separations: int
+    separation_fraction: float
+    stick_fraction: float
+    rms: dict[str, float]
+    peak: dict[str, float]
+    growth_rate: float
+    amplitude_ratio: float  # deviation amplitude at the end / at the start
+
+    @property
+    def lyapunov_max(self) -> float:
+        return self.lyapunov.exponent
+
+    @property
+    def lyapunov_stderr(self) -> float:
+        return self.lyapunov.stderr
+
+
+def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bool = True,
+             periodic_levels: int = 8) -> Diagnostics:
+    """Post-transient statistics and motion class over the analysis window, the last
+    (1 - transient_fraction) of the run.
+
+    motion, in this order:
+    - "equilibrium": the deviation amplitude at the end is below 1e-3 of that at the start,
+      or below 1e-9 (scaled norm);
+    - "growing": the end amplitude is more than twice the mid-run one and the envelope
+      grows;
+    - "chaotic": both indicators agree.  The largest Lyapunov exponent is positive by more
+      than CHAOS_SIGMAS standard errors and by more than CHAOS_EFOLDS / window (at least an
+      e^5-fold growth of the separation over the window: a smaller exponent is not resolved
+      by it, whatever its error says), and the 0-1 test of the contact gap d_r, subsampled
+      to SAMPLES_PER_PERIOD samples per period of its dominant frequency, gives K > CHAOS_K.
+      Without a Lyapunov estimate (off or failed) a run is never chaotic;
+    - "periodic": the maxima of the most moving DOF fall in at most `periodic_levels` bins of
+      1 % of its amplitude;
+    - "quasi-periodic": otherwise (bounded, not periodic, not chaotic by both indicators).
+    A run that did not finish is "diverged" or "failed".
+    The stick fraction is defined by `stuck`."""
+    t = res.t
+    n = len(t)
+    n_sep = int(np.sum(res.events.kind == "separation"))
+    if not res.ok or n < 8:
+        nan = math.nan
+        return Diagnostics((nan, nan), {}, nan, {}, Lyapunov(status="run_failed", message=res.message), nan,
+                           "diverged" if res.status == "diverged" else "failed", n_sep, nan, nan, {}, {}, nan, nan)
+    i0 = int(transient_fraction * (n - 1))
+    tw = t[i0:]
+    fs = res.options.output_rate
+    dev = res.y[:, :4] - res.x_eq[None, :]
+    d_r = res["d_r"][i0:]
+    # the nine spectra of the window (displacements, velocities, d_r) in one FFT call
+    sp = spectra([*(dev[i0:, j] for j in range(len(DOFS))), *(res.y[i0:, 4 + j] for j in range(len(MASSES))), d_r], fs)
+    spectra_ = dict(zip(DOFS, sp[:len(DOFS)]))
+    dof_f = {d: s.dominant() for d, s in spectra_.items()}
+    f_ke, e_ke = _energy(res, sp[len(DOFS):len(DOFS) + len(MASSES)])
+    f_dom = dominant_frequency(f_ke, np.sqrt(e_ke))
+    rms = {d: float(np.sqrt(np.mean(dev[i0:, j] ** 2))) for j, d in enumerate(DOFS)}
+    peak = {d: float(np.max(np.abs(dev[i0:, j]))) for j, d in enumerate(DOFS)}
+    contact = res.contact[i0:]
+    sep_frac = float(np.mean(contact == 0))
+    stick_frac = float(np.mean(stuck(res, start=i0)))
+
+    sc = state_scale(res)[:4]
+    norm = np.sqrt(np.sum((dev / sc) ** 2, axis=1))
+    tb, env = envelope(t, norm)
+    g = growth_rate(tb, env)
+    m = max(len(env) // 10, 1)
+    a_start = float(np.max(env[:m]))
+    a_end = float(np.max(env[-m:]))
+    a_mid = float(np.max(env[len(env) // 2 - m: len(env) // 2 + 1])) if len(env) > 2 * m else a_start
+    ratio = a_end / a_start if a_start > 0 else math.nan
+
+    lya = lyapunov_exponent(res, t_start=float(tw[0])) if lyapunov else Lyapunov()
+    # 0-1 test on the contact gap d_r, the coordinate of the contact nonlinearity, subsampled
+    # to SAMPLES_PER_PERIOD samples per period of its own dominant frequency
+    K = chaos_01(d_r[::subsample_step(fs, sp[-1].dominant(), SAMPLES_PER_PERIOD)])
+    # Poincare section of the DOF with the largest normalised motion
+    j = int(np.argmax([rms[d] / sc[k] for k, d in enumerate(DOFS)]))
+    xj = dev[i0:, j]
+    _, vmax = poincare_maxima(xj)
+    levels = distinct_levels(vmax, 0.01 * float(np.max(np.abs(xj)))) if len(vmax) else 0
+
+    if a_end <= 1e-3 * a_start or a_end < 1e-9:
+        motion = "equilibrium"
+    elif a_end > 2.0 * a_mid and g > 0:
+        motion = "growing"
+    elif (lya.ok and lya.exponent > CHAOS_SIGMAS * lya.stderr and lya.exponent * (tw[-1] - tw[0]) > CHAOS_EFOLDS
+          and K > CHAOS_K):
+        motion = "chaotic"
+    elif 0 < levels <= periodic_levels:
+        motion = "periodic"
+    else:
+        motion = "quasi-periodic"
+    return Diagnostics((float(tw[0]), float(tw[-1])), spectra_, f_dom, dof_f, lya, K, motion,
+                       n_sep, sep_frac, stick_frac, rms, peak, g, ratio)

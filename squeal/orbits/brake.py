@@ -1,0 +1,271 @@
+"""The brake model's periodic orbits: its flow as a `FlowSystem`, orbits found from a settled run,
+and branches continued in a model parameter."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from ..transient import core as _core
+from .._interrupts import held_interrupts
+from ..model.friction import law_fields
+from ..linear.stability import jacobian, linearise, onsets
+from ..transient.options import SolverOptions
+from ..model.params import NAMES, Params
+
+from .shooting import FlowSystem, Orbit, OrbitError, shoot
+from .branch import BranchInfo, continue_branch, hopf_start
+
+
+SHOOT_RTOL = 1e-10  # the shooting's integration tolerances (tighter of these and the options')
+SHOOT_ATOL = 1e-16
+MEASURE_SAMPLES = 2000  # samples per period for the amplitude, min d_r, min v_r
+TANH_FD_PARAM = 1e-3  # tanh: the largest difference step of v0 (when continued), times 1/epsilon
+COALESCENCE_RTOL = 1e-3  # an onset whose two nearest eigenvalues are this close (relative) is a coalescence
+STICK_EPS = 3.0  # tanh: |v_r| < STICK_EPS / epsilon counts as sticking
+
+
+def _point(p: Params, law, parameter: str | None, value: float):
+    """(params, law) with the continued parameter set to value (a model parameter or a friction
+    coefficient)."""
+    if parameter is None:
+        return p, law
+    if parameter in NAMES:
+        return p.replace(**{parameter: float(value)}), law
+    if parameter in law_fields(law.name):
+        return p, dataclasses.replace(law, **{parameter: float(value)})
+    raise KeyError(f"{parameter!r}: not a model parameter ({', '.join(NAMES)}) nor a coefficient of the "
+                   f"{law.name} law ({', '.join(law_fields(law.name))})")
+
+
+def _value(p: Params, law, parameter: str | None) -> float:
+    if parameter is None:
+        return float("nan")
+    return float(getattr(p, parameter) if parameter in NAMES else getattr(law, parameter))
+
+
+def brake_system(p: Params, law, options: SolverOptions = SolverOptions(), parameter: str | None = None,
+                 omega: float | None = None, rtol: float | None = None, atol: float | None = None,
+                 monodromy: str = "central") -> FlowSystem:
+    """The brake model (Eq. 1-2 with the compiled core and its events) as a FlowSystem in the
+    continued `parameter`.  options: regularization and epsilon as in a transient, the
+    tolerances tightened to SHOOT_RTOL / SHOOT_ATOL unless given.  omega [rad/s]: the angular
+    frequency that makes velocities comparable with displacements in the scaling (default: the
+    least stable CEA mode's)."""
+    from ..transient.solver import equilibrium_state
+    rtol = min(float(options.rtol), SHOOT_RTOL) if rtol is None else float(rtol)
+    atol = min(float(options.atol), SHOOT_ATOL) if atol is None else float(atol)
+    reg = _core.TANH if options.regularization == "tanh" else _core.SWITCH
+    eps = float(options.epsilon)
+    max_events = min(int(options.max_events), 100_000)
+    control = _core.Control(rtol, atol, -1.0, int(options.max_steps), max_events, 1e4 * float(p.l0))
+    cache: dict[float, Any] = {}
+
+    def model(lam):
+        m = cache.get(lam)
+        if m is None:
+            pp, ll = _point(p, law, parameter, lam)
+            m = _core.Model(pp.as_array(), ll.law_id, ll.core_coeffs(), reg, eps)
+            if len(cache) > 8:
+                cache.clear()
+            cache[lam] = m
+        return m
+
+    def integrate(x0, times, lam):
+        m = model(lam)
+        c, f = _core.initial_modes(x0, m)
+        with held_interrupts():
+            return _core.integrate(x0, c, f, 0.0, float(times[-1]), m, control, times)
+
+    def flow(x0, times, lam):
+        r = integrate(x0, times, lam)
+        if r.status != _core.OK or len(r.samples) < len(times):
+            return np.full((len(times), 8), np.nan)
+        return r.samples
+
+    def rhs(x, lam):
+        m = model(lam)
+        c, f = _core.initial_modes(x, m)
+        return _core.rhs_value(np.asarray(x, float), m, c, f)
+
+    def equilibrium(lam):
+        return equilibrium_state(*_point(p, law, parameter, lam))
+
+    def jac(lam):
+        return jacobian(linearise(*_point(p, law, parameter, lam)))
+
+    lever = max(abs(float(p.e)), 0.5 * float(p.h))
+    if omega is None:
+        lam_ = np.linalg.eigvals(jac(_value(p, law, parameter)))
+        omega = float(np.abs(lam_[np.argmax(lam_.real)].imag)) or float(np.max(np.abs(lam_.imag)))
+    units = np.r_[1.0, 1.0, 1.0, 1.0 / lever, omega, omega, omega, omega / lever]
+
+    def measure(x0, T, lam):
+        times = T * np.arange(1, MEASURE_SAMPLES + 1) / MEASURE_SAMPLES
+        r = integrate(np.asarray(x0, float), times, lam)
+        eq = equilibrium(lam)
+        if r.status != _core.OK or len(r.samples) < len(times):
+            nan = float("nan")
+            return {"amplitude": np.full(4, nan), "min_d_r": nan, "min_abs_v_r": nan, "min_v_r": nan, "size": nan}
+        Y = np.vstack([x0, r.samples])
+        dev = np.max(np.abs(Y - eq), axis=0)
+        kinds = r.event_kind
+        n_sep = int(np.sum(kinds == _core.SEPARATION))
+        n_stick = int(np.sum(kinds == _core.STICK))
+        n_rev = int(np.sum(kinds == _core.REVERSAL))
+        d = r.derived
+        min_d_r = float(d[:, 0].min())
+        min_v = float(d[:, 1].min())
+        min_abs_v = float(np.abs(d[:, 1]).min())
+        if n_sep and min_d_r > 0:  # a separation between samples
+            min_d_r = 0.0
+        if (n_stick or n_rev) and min_v > 0:
+            min_v = 0.0
+        if n_stick:
+            min_abs_v = 0.0
+        sticks = n_stick > 0 if reg == _core.SWITCH else min_abs_v < STICK_EPS / eps
+        return {"amplitude": dev[:4], "min_d_r": min_d_r, "min_abs_v_r": min_abs_v, "min_v_r": min_v,
+                "n_separations": n_sep, "n_sticks": n_stick, "sticks": bool(sticks), "size": float(np.max(dev / units))}
+
+    cap = np.full(8, np.inf)
+    param_cap = np.inf
+    if reg == _core.TANH and parameter == "v0":
+        # v0 shifts v_r, which changes the friction on the scale 1/epsilon where the orbit creeps:
+        # the parameter's difference step well inside it (1e-7 of the range is not, for v0 in m/s)
+        param_cap = TANH_FD_PARAM / eps
+    return FlowSystem(n=8, flow=flow, rhs=rhs, units=units, measure=measure, equilibrium=equilibrium, jacobian=jac,
+                      noise=rtol, fd_cap=cap, param_cap=param_cap, monodromy=monodromy)
+
+
+def find_orbit(p: Params, law, options: SolverOptions, guess_state, guess_period, *, parameter: str | None = None,
+               tol: float = 1e-10, system: FlowSystem | None = None) -> Orbit:
+    """The periodic orbit of the brake model at (p, law) near the state `guess_state` (8,) and
+    period `guess_period` [s]: shooting with the compiled solver, Newton, the section through
+    the guess across the flow.  `parameter` only names what Orbit.value reports.  Raises
+    OrbitError when Newton fails."""
+    sys = system or brake_system(p, law, options, parameter)
+    lam = _value(p, law, parameter)
+    o = shoot(sys, np.asarray(guess_state, float), float(guess_period), lam if parameter else 0.0, tol=tol)
+    return dataclasses.replace(o, value=lam)
+
+
+def settled_orbit_guess(p: Params, law, options: SolverOptions, *, t_settle: float, initial=None,
+                        y0=None) -> tuple[np.ndarray, float, Any]:
+    """A point on the motion a long transient settles to, and its period: the transient from
+    `initial` offsets (default x1 = 1e-6 m, the paper's studies) run for t_settle; the section is
+    the maximum of the position (x1..x3, theta as a length) that moves most over the last
+    quarter (where its velocity changes sign from + to -, mostly in slip and in contact).  The
+    period is the mean spacing of the last few sections; a period-k motion gives its base."""
+    from ..transient.solver import simulate
+    n_out = 20000
+    o = dataclasses.replace(options.solver_options() if hasattr(options, "solver_options") else options,
+                            t_end=float(t_settle), output_rate=n_out / float(t_settle))
+    r = simulate(p, law, o, initial=initial if initial is not None or y0 is not None else {"x1": 1e-6}, y0=y0)
+    if not r.ok:
+        raise OrbitError(f"the settling transient failed: {r.status}: {r.message}")
+    tail = r.y[-n_out // 4:]
+    t = r.t[-n_out // 4:]
+    lever = max(abs(float(p.e)), 0.5 * float(p.h))
+    w = np.r_[1.0, 1.0, 1.0, lever]
+    k = int(np.argmax(np.ptp(tail[:, :4] * w, axis=0)))
+    v = tail[:, 4 + k]
+    idx = np.nonzero((v[:-1] > 0) & (v[1:] <= 0))[0]
+    # keep the crossings near the top of the motion (a pair of local maxima per period is
+    # possible; take the larger ones)
+    x = tail[:, k]
+    if len(idx) < 3:
+        raise OrbitError("the settled transient shows fewer than 3 periods in its last quarter: "
+                         "raise t_settle or the motion has no period")
+    top = x[idx] > x.min() + 0.5 * np.ptp(x)
+    idx = idx[top]
+    if len(idx) < 3:
+        raise OrbitError("the settled transient has no clear maximum per period")
+    # linear interpolation of the zero of v
+    tc = t[idx] + (t[idx + 1] - t[idx]) * v[idx] / (v[idx] - v[idx + 1])
+    T = float(np.mean(np.diff(tc[-4:])))
+    # the state at the last crossing: integrate from the sample before it to the crossing
+    j = idx[-1]
+    sys = brake_system(p, law, options)
+    y = sys.flow(r.y[-n_out // 4 + j], np.array([tc[-1] - t[j]]), 0.0)[0] if tc[-1] > t[j] else r.y[-n_out // 4 + j]
+    return y, T, r
+
+
+def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, range: tuple[float, float], *,
+                    start: str = "onset", max_points: int = 100, t_settle: float | None = None,
+                    initial=None, amplitude: float = 1e-2, onset_grid: int = 161, ds: float = 0.05,
+                    ds_max: float = 0.3, max_param_step: float | None = None, tol: float = 1e-10,
+                    monodromy: str = "central", return_info: bool = False):
+    """Branches of periodic orbits of the brake model in `parameter` over `range` (SI).
+
+    start="onset": one branch from each Hopf point that `squeal.onsets` finds along the
+      parameter on a grid of `onset_grid` values over the range: the first orbit lies along
+      the critical eigenvector with size `amplitude` times the static compression d_r*
+      (label hopf), the branch goes on away from the equilibrium, both senses of the
+      parameter as the branch turns, until the range ends or max_points.
+    start="transient": one branch from the motion a transient settles to at range[0] (from
+      `initial`, default options.initial (a TransientSpec's) or x1 = 1e-6 m, for t_settle s,
+      default options.t_end), continued
+      towards range[1].
+    monodromy: "central" (default) or "forward" differences for the multipliers (see FlowSystem).
+    A branch ends where the range ends, after max_points, where a step fails, or where its orbit
+    shrinks below half the start's size (back to a Hopf point: that orbit is labelled hopf).
+    A branch is a list of Orbit in order along it.  With return_info, also a list of
+    BranchInfo (why each stopped, the flow evaluations) and, for a start that failed, why."""
+    if start not in ("onset", "transient"):
+        raise ValueError(f"start must be 'onset' or 'transient', not {start!r}")
+    a, b = float(range[0]), float(range[1])
+    if not a != b:
+        raise ValueError("the range must have two different ends")
+    branches: list[list[Orbit]] = []
+    infos: list[Any] = []
+    if initial is None:  # a TransientSpec's offsets (the [transient] section of a study)
+        initial = dict(getattr(options, "initial", None) or {}) or None
+    p0, law0 = _point(p, law, parameter, a)
+    if start == "transient":
+        try:
+            y, T, _ = settled_orbit_guess(p0, law0, options, t_settle=float(t_settle or options.t_end), initial=initial)
+            sys = brake_system(p, law, options, parameter, omega=2 * np.pi / T, monodromy=monodromy)
+            first = shoot(sys, y, T, a, tol=tol)
+            d0 = float(linearise(p0, law0).F_c / p0.k_c)
+            br, info = continue_branch(sys, first, (a, b), direction=np.sign(b - a), max_points=max_points, ds=ds,
+                                       ds_max=ds_max, max_param_step=max_param_step, tol=tol,
+                                       min_size=0.5 * amplitude * d0)
+            branches.append(br)
+            infos.append(info)
+        except OrbitError as err:
+            infos.append(BranchInfo(f"failed: {err}"))
+        return (branches, infos) if return_info else branches
+    grid = np.linspace(a, b, onset_grid)
+
+    def point(v):
+        v = np.asarray(v, float)
+        if parameter in NAMES:
+            return p.replace(**{parameter: v}), law
+        return p, dataclasses.replace(law, **{parameter: v})
+
+    for on in onsets(point, grid):
+        pc, lc = _point(p, law, parameter, on.value)
+        lin = linearise(pc, lc)
+        d0 = float(lin.F_c / pc.k_c)
+        w = 2 * np.pi * on.frequency_hz
+        ev = np.linalg.eigvals(jacobian(lin))
+        near = np.sort(np.abs(ev - 1j * w))
+        if near[1] < COALESCENCE_RTOL * w:
+            # two modes merge at the onset (the undamped flutter of the Coulomb CEA set): no Hopf
+            # point, and below it the linear regime's orbits form families, not isolated orbits
+            infos.append(BranchInfo(f"failed at the onset {on.value:.6g}: a coalescence of two modes, not a Hopf "
+                                    "point (an undamped model: its orbits are not isolated; give it damping)"))
+            continue
+        sys = brake_system(p, law, options, parameter, omega=w, monodromy=monodromy)
+        try:
+            first, tq, size, pdir = hopf_start(sys, on.value, amplitude * d0, (a, b), omega=w, tol=tol)
+            br, info = continue_branch(sys, first, (a, b), tangent=tq, size0=size, start_label="hopf",
+                                       max_points=max_points, ds=ds, ds_max=ds_max, max_param_step=max_param_step,
+                                       tol=tol, min_size=0.5 * size)
+            branches.append(br)
+            infos.append(info)
+        except OrbitError as err:
+            infos.append(BranchInfo(f"failed at the onset {on.value:.6g}: {err}"))
+    return (branches, infos) if return_info else branches

@@ -1,0 +1,253 @@
+"""Continuation of a branch of periodic orbits (pseudo-arclength) and its special points."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..linear.hopf import critical_eigenpair
+
+from .shooting import UNIT_TOL, FlowSystem, Orbit, OrbitError, _Shooter, _measured_size, _newton, _orbit, _scale_for
+
+
+def _null_vector(J: np.ndarray) -> np.ndarray:
+    _, _, Vt = np.linalg.svd(J)
+    t = Vt[-1]
+    return t / np.linalg.norm(t)
+
+
+def _counts(mult: np.ndarray) -> tuple[int, int, int]:
+    """(real multipliers > 1, real multipliers < -1, complex pairs outside) among the non-trivial."""
+    k = int(np.argmin(np.abs(mult - 1.0)))
+    m = np.delete(mult, k)
+    out = np.abs(m) > 1.0 + UNIT_TOL
+    real = np.abs(m.imag) <= 1e-6 * np.maximum(np.abs(m), 1e-300)
+    return (int(np.sum(out & real & (m.real > 0))), int(np.sum(out & real & (m.real < 0))),
+            int(np.sum(out & ~real) // 2))
+
+
+@dataclass
+class BranchInfo:
+    """Why a branch stopped, and its cost (returned by `continue_branch`)."""
+    end: str  # boundary | max_points | step_failed | hopf (returned to a small orbit) | failed
+    evaluations: int = 0
+
+
+def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float], *, direction: float = +1.0,
+                    tangent: np.ndarray | None = None, start_label: str = "", max_points: int = 100,
+                    ds: float = 0.05, ds_max: float = 0.3, ds_min: float = 1e-6, max_param_step: float | None = None,
+                    size0: float | None = None, tol: float = 1e-10, min_size: float = 0.0,
+                    phase_direction: np.ndarray | None = None, refine_folds: bool = True
+                    ) -> tuple[list[Orbit], BranchInfo]:
+    """The branch of periodic orbits through the converged `start` (included, first), by
+    pseudo-arclength continuation in the parameter within lam_range, until the range ends or
+    max_points.  direction +1 / -1: the sense of the parameter at the start (or, with
+    `tangent` in scaled unknowns (z, tau, s), the initial tangent, as from a Hopf point).
+    max_param_step: the largest parameter change per step as a fraction of the range (default
+    2 / max_points).  min_size: stop when the orbit shrinks below this size (back to a Hopf point)."""
+    lo, hi = float(min(lam_range)), float(max(lam_range))
+    width = hi - lo
+    max_param_step = 2.0 / max_points if max_param_step is None else max_param_step
+    ev0 = sys.evaluations
+    size = size0
+    if size is None:
+        size = _measured_size(sys, start.state0, start.period_s, start.value)
+    scale = _scale_for(sys, size, start.period_s)
+    sh = _Shooter(sys, scale, start.period_s, lo, width)
+    u = sh.pack(start.state0, start.period_s, start.value)
+    phase = sh.phase_row(start.state0, start.value, phase_direction)
+    x_s, T_s, lam_s = sh.unpack(u)
+    J = sh.assemble(*sh.derivatives(x_s, T_s, lam_s, central=True)[1:], phase)
+    t = _null_vector(J)
+    if tangent is not None:  # the sense of the given tangent (a Hopf start: away from the equilibrium)
+        if t @ np.asarray(tangent, float) < 0:
+            t = -t
+    elif t[-1] * direction < 0:
+        t = -t
+    pts = [dataclasses.replace(start, label=start_label or start.label)]
+    tangents = [t[-1]]
+    end = "max_points"
+    step = ds
+    while len(pts) < max_points:
+        # keep the parameter step within max_param_step
+        step_eff = min(step, max_param_step / max(abs(t[-1]), 1e-12))
+        u_pred = u + step_eff * t
+        s_pred = u_pred[-1]
+        at_edge = False
+        if s_pred > 1.0 or s_pred < 0.0:
+            edge = 1.0 if s_pred > 1.0 else 0.0
+            frac = (edge - u[-1]) / (u_pred[-1] - u[-1])
+            if frac * step_eff < ds_min or abs(edge - u[-1]) < 1e-12:
+                end = "boundary"
+                break
+            step_eff *= frac
+            u_pred = u + step_eff * t
+            at_edge = True
+        try:
+            if at_edge:
+                # a last point on the edge: the parameter fixed there
+                row = np.zeros(len(u))
+                row[-1] = 1.0
+                u_new, shot = _newton(sh, u_pred, phase, free_param=True, arclength=(row, np.r_[u[:-1], 0.0], u_pred[-1]),
+                                      tol=tol, max_move=max(0.5, 2 * step_eff), J=J)
+            else:
+                u_new, shot = _newton(sh, u_pred, phase, free_param=True, arclength=(t, u, step_eff), tol=tol,
+                                      max_move=max(0.5 * step_eff, 1e-9) + 0.25 * step_eff, J=J)
+        except (OrbitError, np.linalg.LinAlgError):
+            step *= 0.5
+            if step < ds_min:
+                end = "step_failed"
+                break
+            continue
+        orb, new_size = _orbit(sys, sh, shot)
+        t_new = _null_vector(shot.J)
+        if t_new @ t < 0:
+            t_new = -t_new
+        if t[-1] * t_new[-1] < 0 and _turns_stability(pts[-1].multipliers, orb.multipliers):
+            fold = _refine_fold(sys, sh, phase, u, t, step_eff, t[-1], t_new[-1], tol, J) if refine_folds else None
+            if fold is not None:
+                pts.append(fold)
+                tangents.append(0.0)
+            elif abs(t_new[-1]) < abs(t[-1]):
+                orb = dataclasses.replace(orb, label="fold")
+            elif not pts[-1].label:
+                pts[-1] = dataclasses.replace(pts[-1], label="fold")
+        # rescale the unknowns for the next step: the state scale follows the orbit's size
+        new_scale = _scale_for(sys, new_size, shot.T)
+        sh_new = _Shooter(sys, new_scale, sh.T_ref, lo, width)
+        t_phys = t_new.copy()
+        t_phys[: sys.n] *= sh.scale / new_scale
+        t_phys /= np.linalg.norm(t_phys)
+        sh = sh_new
+        u = sh.pack(shot.x0, shot.T, shot.lam)
+        phase = sh.phase_row(shot.x0, shot.lam)
+        # the Jacobian and the tangent in the new scaling (from the same differences of the flow)
+        J = sh.assemble(shot.M, shot.fT, shot.dlam, phase)
+        t = _null_vector(J)
+        if t @ t_phys < 0:
+            t = -t
+        pts.append(orb)
+        tangents.append(t[-1])
+        if at_edge:
+            end = "boundary"
+            break
+        if min_size > 0 and new_size < min_size:
+            end = "hopf"  # shrunk back to an equilibrium: the branch ends at a Hopf point
+            if not pts[-1].label:
+                pts[-1] = dataclasses.replace(pts[-1], label="hopf")
+            break
+        if shot.iterations <= 3:
+            step = min(step * 1.5, ds_max)
+    return _label(pts, tangents), BranchInfo(end, sys.evaluations - ev0)
+
+
+FOLD_RESOLUTION = 1e-4  # a fold's neighbours have a real multiplier this far on either side of 1
+
+
+def _turns_stability(ma: np.ndarray, mb: np.ndarray) -> bool:
+    """A real non-trivial multiplier passes +1 between two orbits, resolved beyond the
+    differences' noise (near a Hopf point the multiplier is 1 within it, and the parameter's
+    direction along the branch is noise: no fold there)."""
+    def real_near_one(m):
+        k = int(np.argmin(np.abs(m - 1.0)))
+        m = np.delete(m, k)
+        real = m[(np.abs(m.imag) <= 1e-6 * np.maximum(np.abs(m), 1e-300)) & (m.real > 0)].real
+        return real
+    ra, rb = real_near_one(ma), real_near_one(mb)
+    out_a = int(np.sum(ra > 1 + FOLD_RESOLUTION))
+    out_b = int(np.sum(rb > 1 + FOLD_RESOLUTION))
+    unresolved = np.any(np.abs(ra - 1) < FOLD_RESOLUTION) or np.any(np.abs(rb - 1) < FOLD_RESOLUTION)
+    return out_a != out_b and not unresolved
+
+
+def _label(pts: list[Orbit], tangents: list[float]) -> list[Orbit]:
+    """Labels at the special points between neighbours (a start label is kept)."""
+    out = list(pts)
+
+    def put(k, lab):
+        if not out[k].label:
+            out[k] = dataclasses.replace(out[k], label=lab)
+
+    for i in range(len(pts) - 1):
+        a, b = pts[i], pts[i + 1]
+        ca, cb = _counts(a.multipliers), _counts(b.multipliers)
+        if ca[1] != cb[1]:
+            put(i + 1, "period_doubling")
+        if ca[2] != cb[2]:
+            put(i + 1, "neimark_sacker")
+        if np.isfinite(a.min_d_r) and np.isfinite(b.min_d_r) and (a.min_d_r > 0) != (b.min_d_r > 0):
+            put(i + 1 if b.min_d_r <= 0 else i, "grazing")
+        if a.sticks != b.sticks:
+            put(i + 1 if b.sticks else i, "stick_onset")
+    return out
+
+
+def _refine_fold(sys, sh, phase, u, t, step, g0, g1, tol, J, iters=12):
+    """The orbit where the parameter turns between u (tangent t, parameter component g0) and
+    the point at arclength `step` along t (g1, of the other sign): the Illinois method on the
+    arclength sigma, each trial a corrected orbit; its tangent's parameter component -> 0."""
+    a, b, fa, fb = 0.0, step, g0, g1
+    side = 0
+    best = None
+    for _ in range(iters):
+        c = (a * fb - b * fa) / (fb - fa)
+        if not (a < c < b):
+            c = 0.5 * (a + b)
+        try:
+            _, shot = _newton(sh, u + c * t, phase, free_param=True, arclength=(t, u, c), tol=tol, J=J)
+        except OrbitError:
+            return None
+        tn = _null_vector(shot.J)
+        if tn @ t < 0:
+            tn = -tn
+        fc = tn[-1]
+        best = shot
+        if abs(fc) < 1e-9:
+            break
+        if (fc > 0) == (fa > 0):
+            a, fa = c, fc
+            if side == 1:
+                fb *= 0.5
+            side = 1
+        else:
+            b, fb = c, fc
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        if b - a < 1e-10 * step:
+            break
+    return _orbit(sys, sh, best, "fold")[0]
+
+
+def hopf_start(sys: FlowSystem, lam_c: float, amplitude: float, lam_range, *, omega: float | None = None,
+               tol: float = 1e-10) -> tuple[Orbit, np.ndarray, float, np.ndarray]:
+    """The first orbit of the branch born at the Hopf point lam_c: a small orbit of `amplitude`
+    (size in the system's units) along the critical eigenvector, corrected by Newton with the
+    parameter free and the size fixed along the eigenvector.  Returns the orbit, the tangent
+    for `continue_branch` (scaled unknowns), the scale size, and the phase direction."""
+    x_eq = sys.equilibrium(lam_c)
+    A = sys.jacobian(lam_c)
+    w, q = critical_eigenpair(A, omega)
+    # the phase of q that puts the start where the velocity is largest (a section across the flow)
+    q = q / q[np.argmax(np.abs(q) / sys.units)]
+    qr = q.real
+    size_q = float(np.max(np.abs(q) / sys.units))
+    qr = qr / size_q  # size 1 in the system's units (the orbit x_eq + a Re(q e^{i w t}) has size a)
+    T = 2 * np.pi / w
+    lo, hi = float(min(lam_range)), float(max(lam_range))
+    scale = _scale_for(sys, amplitude, T)
+    sh = _Shooter(sys, scale, T, lo, hi - lo)
+    direction = (A @ qr)  # the velocity at x_eq + a qr (linear part): the section's normal
+    phase = sh.phase_row(x_eq, lam_c, direction)
+    u0 = sh.pack(x_eq, T, lam_c)
+    tq = np.r_[qr / sh.scale * amplitude, 0.0, 0.0]
+    tq /= np.linalg.norm(tq)
+    # fix the projection on the eigenvector: t . (u - u_eq) = |a qr / scale|
+    d = np.linalg.norm(qr / sh.scale * amplitude)
+    u_pred = u0 + d * tq
+    _, shot = _newton(sh, u_pred, phase, free_param=True, arclength=(tq, u0, d), tol=tol)
+    orb, size = _orbit(sys, sh, shot, "hopf")
+    orb = dataclasses.replace(orb, value=float(shot.lam))
+    return orb, tq, size, direction
