@@ -231,7 +231,7 @@ def bench_orbits(quick: bool) -> dict:
     opt = squeal.SolverOptions(regularization="tanh")
     rng, n = (1.0, 4.0), (10 if quick else 100)
     onset = squeal.onsets(lambda v: (p.replace(v0=np.asarray(v, float)), law), np.linspace(*rng, 61))[0].value
-    run = lambda: continue_orbits(p, law, opt, "v0", rng, start="onset", max_points=n, onset_grid=61, return_info=True)
+    run = lambda: continue_orbits(p, law, opt, "v0", rng, squeal.Continuation(max_points=n), start="onset", onset_grid=61)
     t0 = time.perf_counter()
     (branch,), (info,) = run()
     wall = time.perf_counter() - t0

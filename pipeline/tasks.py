@@ -219,12 +219,11 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
     did not converge) raises with the reasons: the task is counted failed, its message in the
     run's summary, and computed again next time.  `multipliers` are the moduli of all Floquet
     multipliers, largest first; `max_multiplier` the largest modulus besides the trivial one."""
-    from squeal.orbits import continue_orbits
     s, base = run.settings, run.model
     k = s["parameter"]
     p = squeal.Params(**{n: base[n] for n in NAMES})
-    branches, infos = continue_orbits(p, _law(run.friction, base), run.spec, k, tuple(s["range"]),
-                                      start=s["start"], max_points=s["max_points"], return_info=True)
+    branches, infos = squeal.continue_orbits(p, _law(run.friction, base), run.spec, k, tuple(s["range"]),
+                                      squeal.Continuation(max_points=s["max_points"]), start=s["start"])
     failed = [i.end for i in infos if i.end.startswith("failed")]
     if not branches:  # nothing to tabulate: the run fails, saying why (and is tried again next time)
         raise RuntimeError("no branch: " + ("; ".join(failed) if failed else

@@ -20,7 +20,7 @@ from .model import (DERIVED_NAMES, DERIVED_UNITS, DESCRIPTIONS, FRICTION_FIELDS,
                     STATE_NAMES, STATE_UNITS, UNITS, Coulomb, ParameterError, Params, Stribeck, law_fields, make_law,
                     preset)
 from .orbits import LABELS as ORBIT_LABELS  # noqa: E402
-from .orbits import (BranchInfo, FlowSystem, Orbit, OrbitError, brake_system, continue_branch,  # noqa: E402
+from .orbits import (BranchInfo, Branches, Continuation, FlowSystem, Orbit, OrbitError, brake_system, continue_branch,  # noqa: E402
                      continue_orbits, find_orbit, hopf_start, shoot)
 from .transient import (MAX_SAMPLES, REGULARIZATIONS, Events, SolverOptions, TransientResult,  # noqa: E402
                         TransientSpec, envelope, equilibrium_state, growth_rate, poincare_maxima, simulate, spec_fields,
@@ -81,6 +81,8 @@ __all__ = [
     "preset",
     "ORBIT_LABELS",
     "BranchInfo",
+    "Branches",
+    "Continuation",
     "FlowSystem",
     "Orbit",
     "OrbitError",

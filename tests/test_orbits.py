@@ -8,7 +8,7 @@ import pytest
 from numba import njit
 
 import squeal
-from squeal.orbits import FlowSystem, continue_branch, hopf_start, shoot
+from squeal.orbits import Continuation, FlowSystem, continue_branch, hopf_start, shoot
 
 W = 2.0  # rad/s of the normal forms
 
@@ -72,7 +72,7 @@ def test_hopf_normal_form_branch_from_the_hopf_point():
     s = normal_form("hopf")
     first, tq, size, _ = hopf_start(s, 0.0, 1e-3, (-0.2, 0.5))
     assert first.label == "hopf" and abs(first.value) < 1e-5 and np.hypot(*first.state0) < 1.1e-3
-    br, info = continue_branch(s, first, (-0.2, 0.5), tangent=tq, size0=size, max_points=80)
+    br, info = continue_branch(s, first, (-0.2, 0.5), Continuation(max_points=80), tangent=tq, size0=size)
     assert info.end == "boundary"
     mu = np.array([o.value for o in br])
     r = np.array([np.hypot(*o.state0) for o in br])
@@ -92,7 +92,8 @@ def test_a_branch_between_two_hopf_points_ends_at_the_second():
     end "hopf"), on the known curve all along, with its fold-free maximum at mu = 1/2."""
     s = normal_form("two_hopf")
     first, tq, size, _ = hopf_start(s, 0.0, 1e-2, (-0.2, 1.2))
-    br, info = continue_branch(s, first, (-0.2, 1.2), tangent=tq, size0=size, max_points=150, min_size=0.5 * size)
+    br, info = continue_branch(s, first, (-0.2, 1.2), Continuation(max_points=150), tangent=tq, size0=size,
+                               min_size=0.5 * size)
     assert info.end == "hopf" and br[0].label == br[-1].label == "hopf"
     assert br[-1].value == pytest.approx(1.0, abs=1e-3) and np.hypot(*br[-1].state0) < 1e-2
     for o in br:
@@ -106,7 +107,7 @@ def test_bautin_subcritical_branch_folds_at_minus_a_quarter():
     multiplier exp(T (2 r^2 - 4 r^4)))."""
     s = normal_form("bautin")
     first, tq, size, _ = hopf_start(s, 0.0, 1e-3, (-0.5, 0.3))
-    br, info = continue_branch(s, first, (-0.5, 0.3), tangent=tq, size0=size, max_points=120)
+    br, info = continue_branch(s, first, (-0.5, 0.3), Continuation(max_points=120), tangent=tq, size0=size)
     assert info.end == "boundary"
     labels = [o.label for o in br]
     assert labels[0] == "hopf" and labels.count("fold") == 1
@@ -183,7 +184,7 @@ def test_branch_from_the_hopf_point_starts_at_the_cea_onset():
     on = squeal.onsets(lambda v: (p.replace(v0=np.asarray(v, float)), law), np.linspace(*rng, 61))
     assert len(on) == 1
     vc = on[0].value
-    branches = continue_orbits(p, law, opt, "v0", rng, start="onset", max_points=12, onset_grid=61)
+    branches = continue_orbits(p, law, opt, "v0", rng, Continuation(max_points=12), start="onset", onset_grid=61).branches
     assert len(branches) == 1
     br = branches[0]
     first = br[0]
@@ -207,8 +208,8 @@ def test_subcritical_brake_branch_folds_into_the_stable_creep_cycle():
     from squeal.orbits import continue_orbits
     p, law = stick_slip_set(c1=20.0)
     vc = squeal.onsets(lambda v: (p.replace(v0=np.asarray(v, float)), law), np.linspace(1.0, 4.0, 61))[0].value
-    (br,) = continue_orbits(p, law, squeal.SolverOptions(regularization="tanh"), "v0", (1.0, 4.0), start="onset",
-                            max_points=100, onset_grid=61)
+    (br,) = continue_orbits(p, law, squeal.SolverOptions(regularization="tanh"), "v0", (1.0, 4.0),
+                            Continuation(max_points=100), start="onset", onset_grid=61).branches
     labels = [o.label for o in br]
     assert labels.count("fold") == 1 and labels.count("stick_onset") == 1
     k = labels.index("fold")
@@ -236,7 +237,7 @@ def test_coulomb_branch_is_vertical_at_the_onset_until_contact_loss_sets_the_amp
     rng = (0.3, 0.6)
     (on,) = squeal.onsets(lambda v: (p, squeal.Coulomb(np.asarray(v, float))), np.linspace(*rng, 61))
     (br,) = continue_orbits(p, squeal.Coulomb(0.5), squeal.SolverOptions(regularization="tanh"), "mu", rng,
-                            start="onset", max_points=60, onset_grid=61)
+                            Continuation(max_points=60), start="onset", onset_grid=61).branches
     labels = [o.label for o in br]
     assert labels[0] == "hopf" and labels.count("grazing") == 1
     g = labels.index("grazing")
@@ -286,5 +287,5 @@ def test_the_undamped_coulomb_onset_is_a_coalescence_and_starts_no_branch():
     from squeal.orbits import continue_orbits
     p = squeal.preset("paper-cea")["params"]
     branches, infos = continue_orbits(p, squeal.Coulomb(0.5), squeal.SolverOptions(regularization="tanh"), "mu",
-                                      (0.3, 0.6), start="onset", max_points=10, onset_grid=31, return_info=True)
+                                      (0.3, 0.6), Continuation(max_points=10), start="onset", onset_grid=31)
     assert branches == [] and len(infos) == 1 and "coalescence" in infos[0].end and "0.411" in infos[0].end

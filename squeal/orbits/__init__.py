@@ -37,11 +37,13 @@ stick_onset (sticking begins or ends between neighbours, marked on the sticking 
 event, or with tanh |v_r| < 3/epsilon somewhere on the orbit).
 """
 
-from .brake import brake_system, continue_orbits, find_orbit, settled_orbit_guess
-from .branch import BranchInfo, continue_branch, hopf_start
+from .brake import Branches, brake_system, continue_orbits, find_orbit, settled_orbit_guess
+from .branch import BranchInfo, Continuation, continue_branch, hopf_start
 from .shooting import LABELS, FlowSystem, Orbit, OrbitError, shoot
 
 __all__ = [
+    "Branches",
+    "Continuation",
     "brake_system",
     "continue_orbits",
     "find_orbit",

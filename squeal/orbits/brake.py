@@ -4,7 +4,7 @@ and branches continued in a model parameter."""
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -16,7 +16,7 @@ from ..transient.options import SolverOptions
 from ..model.params import NAMES, Params
 
 from .shooting import FlowSystem, Orbit, OrbitError, shoot
-from .branch import BranchInfo, continue_branch, hopf_start
+from .branch import Continuation, BranchInfo, continue_branch, hopf_start
 
 
 SHOOT_RTOL = 1e-10  # the shooting's integration tolerances (tighter of these and the options')
@@ -192,27 +192,34 @@ def settled_orbit_guess(p: Params, law, options: SolverOptions, *, t_settle: flo
     return y, T, r
 
 
-def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, range: tuple[float, float], *,
-                    start: str = "onset", max_points: int = 100, t_settle: float | None = None,
-                    initial=None, amplitude: float = 1e-2, onset_grid: int = 161, ds: float = 0.05,
-                    ds_max: float = 0.3, max_param_step: float | None = None, tol: float = 1e-10,
-                    monodromy: str = "central", return_info: bool = False):
+class Branches(NamedTuple):
+    """What `continue_orbits` returns: the branches (each a list of Orbit in order along it) and,
+    for each start, why its branch stopped and the flow evaluations it took (a `BranchInfo`;
+    for a start that failed, why)."""
+    branches: list[list[Orbit]]
+    infos: list[BranchInfo]
+
+
+def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, range: tuple[float, float],
+                    settings: Continuation = Continuation(), *, start: str = "onset", t_settle: float | None = None,
+                    initial=None, amplitude: float = 1e-2, onset_grid: int = 161,
+                    monodromy: str = "central") -> Branches:
     """Branches of periodic orbits of the brake model in `parameter` over `range` (SI).
 
     start="onset": one branch from each Hopf point that `squeal.onsets` finds along the
       parameter on a grid of `onset_grid` values over the range: the first orbit lies along
       the critical eigenvector with size `amplitude` times the static compression d_r*
       (label hopf), the branch goes on away from the equilibrium, both senses of the
-      parameter as the branch turns, until the range ends or max_points.
+      parameter as the branch turns, until the range ends or settings.max_points.
     start="transient": one branch from the motion a transient settles to at range[0] (from
       `initial`, default options.initial (a TransientSpec's) or x1 = 1e-6 m, for t_settle s,
       default options.t_end), continued
       towards range[1].
+    settings: the continuation's (`Continuation`: max_points, steps, tolerance).
     monodromy: "central" (default) or "forward" differences for the multipliers (see FlowSystem).
     A branch ends where the range ends, after max_points, where a step fails, or where its orbit
     shrinks below half the start's size (back to a Hopf point: that orbit is labelled hopf).
-    A branch is a list of Orbit in order along it.  With return_info, also a list of
-    BranchInfo (why each stopped, the flow evaluations) and, for a start that failed, why."""
+    Returns the `Branches` and why each stopped."""
     if start not in ("onset", "transient"):
         raise ValueError(f"start must be 'onset' or 'transient', not {start!r}")
     a, b = float(range[0]), float(range[1])
@@ -227,16 +234,15 @@ def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, rang
         try:
             y, T, _ = settled_orbit_guess(p0, law0, options, t_settle=float(t_settle or options.t_end), initial=initial)
             sys = brake_system(p, law, options, parameter, omega=2 * np.pi / T, monodromy=monodromy)
-            first = shoot(sys, y, T, a, tol=tol)
+            first = shoot(sys, y, T, a, tol=settings.tol)
             d0 = float(linearise(p0, law0).F_c / p0.k_c)
-            br, info = continue_branch(sys, first, (a, b), direction=np.sign(b - a), max_points=max_points, ds=ds,
-                                       ds_max=ds_max, max_param_step=max_param_step, tol=tol,
+            br, info = continue_branch(sys, first, (a, b), settings, direction=np.sign(b - a),
                                        min_size=0.5 * amplitude * d0)
             branches.append(br)
             infos.append(info)
         except OrbitError as err:
             infos.append(BranchInfo(f"failed: {err}"))
-        return (branches, infos) if return_info else branches
+        return Branches(branches, infos)
     grid = np.linspace(a, b, onset_grid)
 
     def point(v):
@@ -260,12 +266,11 @@ def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, rang
             continue
         sys = brake_system(p, law, options, parameter, omega=w, monodromy=monodromy)
         try:
-            first, tq, size, pdir = hopf_start(sys, on.value, amplitude * d0, (a, b), omega=w, tol=tol)
-            br, info = continue_branch(sys, first, (a, b), tangent=tq, size0=size, start_label="hopf",
-                                       max_points=max_points, ds=ds, ds_max=ds_max, max_param_step=max_param_step,
-                                       tol=tol, min_size=0.5 * size)
+            first, tq, size, pdir = hopf_start(sys, on.value, amplitude * d0, (a, b), omega=w, tol=settings.tol)
+            br, info = continue_branch(sys, first, (a, b), settings, tangent=tq, size0=size, start_label="hopf",
+                                       min_size=0.5 * size)
             branches.append(br)
             infos.append(info)
         except OrbitError as err:
             infos.append(BranchInfo(f"failed at the onset {on.value:.6g}: {err}"))
-    return (branches, infos) if return_info else branches
+    return Branches(branches, infos)

@@ -35,69 +35,61 @@ class BranchInfo:
     evaluations: int = 0
 
 
-def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float], *, direction: float = +1.0,
-                    tangent: np.ndarray | None = None, start_label: str = "", max_points: int = 100,
-                    ds: float = 0.05, ds_max: float = 0.3, ds_min: float = 1e-6, max_param_step: float | None = None,
-                    size0: float | None = None, tol: float = 1e-10, min_size: float = 0.0,
-                    phase_direction: np.ndarray | None = None, refine_folds: bool = True
-                    ) -> tuple[list[Orbit], BranchInfo]:
+@dataclass(frozen=True)
+class Continuation:
+    """Settings of a pseudo-arclength continuation: at most `max_points` orbits; the step in
+    the scaled unknowns starts at `ds`, grows (x1.5 after an easy correction) up to `ds_max` and
+    halves after a failed one down to `ds_min`; the parameter moves at most `max_param_step` of
+    the range per step (default 2 / max_points); Newton converges to `tol`; folds are refined to
+    where the parameter turns unless `refine_folds` is off."""
+    max_points: int = 100
+    ds: float = 0.05
+    ds_max: float = 0.3
+    ds_min: float = 1e-6
+    max_param_step: float | None = None
+    tol: float = 1e-10
+    refine_folds: bool = True
+
+    @property
+    def param_step(self) -> float:
+        return 2.0 / self.max_points if self.max_param_step is None else self.max_param_step
+
+
+def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float],
+                    settings: Continuation = Continuation(), *, direction: float = +1.0,
+                    tangent: np.ndarray | None = None, start_label: str = "", size0: float | None = None,
+                    min_size: float = 0.0, phase_direction: np.ndarray | None = None) -> tuple[list[Orbit], BranchInfo]:
     """The branch of periodic orbits through the converged `start` (included, first), by
     pseudo-arclength continuation in the parameter within lam_range, until the range ends or
-    max_points.  direction +1 / -1: the sense of the parameter at the start (or, with
+    settings.max_points.  direction +1 / -1: the sense of the parameter at the start (or, with
     `tangent` in scaled unknowns (z, tau, s), the initial tangent, as from a Hopf point).
-    max_param_step: the largest parameter change per step as a fraction of the range (default
-    2 / max_points).  min_size: stop when the orbit shrinks below this size (back to a Hopf point)."""
+    min_size: stop when the orbit shrinks below this size (back to a Hopf point)."""
+    cs = settings
     lo, hi = float(min(lam_range)), float(max(lam_range))
-    width = hi - lo
-    max_param_step = 2.0 / max_points if max_param_step is None else max_param_step
     ev0 = sys.evaluations
-    size = size0
-    if size is None:
-        size = _measured_size(sys, start.state0, start.period_s, start.value)
-    scale = _scale_for(sys, size, start.period_s)
-    sh = _Shooter(sys, scale, start.period_s, lo, width)
+    size = _measured_size(sys, start.state0, start.period_s, start.value) if size0 is None else size0
+    sh = _Shooter(sys, _scale_for(sys, size, start.period_s), start.period_s, lo, hi - lo)
     u = sh.pack(start.state0, start.period_s, start.value)
     phase = sh.phase_row(start.state0, start.value, phase_direction)
-    x_s, T_s, lam_s = sh.unpack(u)
-    J = sh.assemble(*sh.derivatives(x_s, T_s, lam_s, central=True)[1:], phase)
+    J = sh.assemble(*sh.derivatives(*sh.unpack(u), central=True)[1:], phase)
     t = _null_vector(J)
-    if tangent is not None:  # the sense of the given tangent (a Hopf start: away from the equilibrium)
-        if t @ np.asarray(tangent, float) < 0:
-            t = -t
-    elif t[-1] * direction < 0:
-        t = -t
+    if (t @ np.asarray(tangent, float) < 0) if tangent is not None else (t[-1] * direction < 0):
+        t = -t  # the sense asked for (a Hopf start: away from the equilibrium)
     pts = [dataclasses.replace(start, label=start_label or start.label)]
     tangents = [t[-1]]
     end = "max_points"
-    step = ds
-    while len(pts) < max_points:
-        # keep the parameter step within max_param_step
-        step_eff = min(step, max_param_step / max(abs(t[-1]), 1e-12))
-        u_pred = u + step_eff * t
-        s_pred = u_pred[-1]
-        at_edge = False
-        if s_pred > 1.0 or s_pred < 0.0:
-            edge = 1.0 if s_pred > 1.0 else 0.0
-            frac = (edge - u[-1]) / (u_pred[-1] - u[-1])
-            if frac * step_eff < ds_min or abs(edge - u[-1]) < 1e-12:
-                end = "boundary"
-                break
-            step_eff *= frac
-            u_pred = u + step_eff * t
-            at_edge = True
+    step = cs.ds
+    while len(pts) < cs.max_points:
+        pred = _predict(u, t, min(step, cs.param_step / max(abs(t[-1]), 1e-12)), cs.ds_min)
+        if pred is None:
+            end = "boundary"
+            break
+        u_pred, step_eff, at_edge = pred
         try:
-            if at_edge:
-                # a last point on the edge: the parameter fixed there
-                row = np.zeros(len(u))
-                row[-1] = 1.0
-                u_new, shot = _newton(sh, u_pred, phase, free_param=True, arclength=(row, np.r_[u[:-1], 0.0], u_pred[-1]),
-                                      tol=tol, max_move=max(0.5, 2 * step_eff), J=J)
-            else:
-                u_new, shot = _newton(sh, u_pred, phase, free_param=True, arclength=(t, u, step_eff), tol=tol,
-                                      max_move=max(0.5 * step_eff, 1e-9) + 0.25 * step_eff, J=J)
+            shot = _correct(sh, u, u_pred, t, step_eff, phase, at_edge, cs.tol, J)
         except (OrbitError, np.linalg.LinAlgError):
             step *= 0.5
-            if step < ds_min:
+            if step < cs.ds_min:
                 end = "step_failed"
                 break
             continue
@@ -106,7 +98,7 @@ def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float
         if t_new @ t < 0:
             t_new = -t_new
         if t[-1] * t_new[-1] < 0 and _turns_stability(pts[-1].multipliers, orb.multipliers):
-            fold = _refine_fold(sys, sh, phase, u, t, step_eff, t[-1], t_new[-1], tol, J) if refine_folds else None
+            fold = _refine_fold(sys, sh, phase, u, t, step_eff, t[-1], t_new[-1], cs.tol, J) if cs.refine_folds else None
             if fold is not None:
                 pts.append(fold)
                 tangents.append(0.0)
@@ -114,20 +106,7 @@ def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float
                 orb = dataclasses.replace(orb, label="fold")
             elif not pts[-1].label:
                 pts[-1] = dataclasses.replace(pts[-1], label="fold")
-        # rescale the unknowns for the next step: the state scale follows the orbit's size
-        new_scale = _scale_for(sys, new_size, shot.T)
-        sh_new = _Shooter(sys, new_scale, sh.T_ref, lo, width)
-        t_phys = t_new.copy()
-        t_phys[: sys.n] *= sh.scale / new_scale
-        t_phys /= np.linalg.norm(t_phys)
-        sh = sh_new
-        u = sh.pack(shot.x0, shot.T, shot.lam)
-        phase = sh.phase_row(shot.x0, shot.lam)
-        # the Jacobian and the tangent in the new scaling (from the same differences of the flow)
-        J = sh.assemble(shot.M, shot.fT, shot.dlam, phase)
-        t = _null_vector(J)
-        if t @ t_phys < 0:
-            t = -t
+        sh, u, phase, J, t = _rescaled(sys, sh, shot, new_size, t_new)
         pts.append(orb)
         tangents.append(t[-1])
         if at_edge:
@@ -139,8 +118,52 @@ def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float
                 pts[-1] = dataclasses.replace(pts[-1], label="hopf")
             break
         if shot.iterations <= 3:
-            step = min(step * 1.5, ds_max)
+            step = min(step * 1.5, cs.ds_max)
     return _label(pts, tangents), BranchInfo(end, sys.evaluations - ev0)
+
+
+def _predict(u, t, step_eff, ds_min):
+    """The predictor u + step t, cut to the edge of the parameter range (scaled to [0, 1]) if it
+    crosses it: (u_pred, step, at_edge), or None when the branch is at the edge already."""
+    u_pred = u + step_eff * t
+    s_pred = u_pred[-1]
+    if 0.0 <= s_pred <= 1.0:
+        return u_pred, step_eff, False
+    edge = 1.0 if s_pred > 1.0 else 0.0
+    frac = (edge - u[-1]) / (u_pred[-1] - u[-1])
+    if frac * step_eff < ds_min or abs(edge - u[-1]) < 1e-12:
+        return None
+    step_eff *= frac
+    return u + step_eff * t, step_eff, True
+
+
+def _correct(sh, u, u_pred, t, step_eff, phase, at_edge, tol, J):
+    """Newton on [G = 0, arclength] from the predictor; on the edge, the parameter fixed there."""
+    if at_edge:
+        row = np.zeros(len(u))
+        row[-1] = 1.0
+        return _newton(sh, u_pred, phase, free_param=True, arclength=(row, np.r_[u[:-1], 0.0], u_pred[-1]),
+                       tol=tol, max_move=max(0.5, 2 * step_eff), J=J)[1]
+    return _newton(sh, u_pred, phase, free_param=True, arclength=(t, u, step_eff), tol=tol,
+                   max_move=max(0.5 * step_eff, 1e-9) + 0.25 * step_eff, J=J)[1]
+
+
+def _rescaled(sys, sh, shot, new_size, t_new):
+    """The unknowns rescaled for the next step (the state scale follows the orbit's size): the
+    new shooter, the packed orbit, its phase row, and the Jacobian and tangent in the new
+    scaling (from the same differences of the flow)."""
+    new_scale = _scale_for(sys, new_size, shot.T)
+    t_phys = t_new.copy()
+    t_phys[: sys.n] *= sh.scale / new_scale
+    t_phys /= np.linalg.norm(t_phys)
+    sh = _Shooter(sys, new_scale, sh.T_ref, sh.lo, sh.width)
+    u = sh.pack(shot.x0, shot.T, shot.lam)
+    phase = sh.phase_row(shot.x0, shot.lam)
+    J = sh.assemble(shot.M, shot.fT, shot.dlam, phase)
+    t = _null_vector(J)
+    if t @ t_phys < 0:
+        t = -t
+    return sh, u, phase, J, t
 
 
 FOLD_RESOLUTION = 1e-4  # a fold's neighbours have a real multiplier this far on either side of 1
