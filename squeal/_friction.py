@@ -18,6 +18,10 @@ from ._params import ParameterError, check_field
 # The friction columns every results table carries (NaN where a law does not use one).
 FRICTION_FIELDS = ("mu", "mu_s", "mu_k", "gamma")
 
+# physical ranges (a friction coefficient far beyond any pad's overflows the model's arithmetic)
+MAX_MU = 10.0
+MAX_GAMMA = 1e6  # s/m
+
 
 @dataclass(frozen=True)
 class Coulomb:
@@ -28,7 +32,7 @@ class Coulomb:
     law_id: ClassVar[int] = 0
 
     def __post_init__(self):
-        check_field("mu", self.mu, ">= 0", lambda a: a >= 0)
+        check_field("mu", self.mu, ">= 0 and <= 10", lambda a: (a >= 0) & (a <= MAX_MU))
 
     def mu_of(self, v_abs):
         return np.asarray(self.mu, float) + 0.0 * np.asarray(v_abs, float)
@@ -58,9 +62,9 @@ class Stribeck:
     law_id: ClassVar[int] = 1
 
     def __post_init__(self):
-        check_field("mu_s", self.mu_s, ">= 0", lambda a: a >= 0)
-        check_field("mu_k", self.mu_k, ">= 0", lambda a: a >= 0)
-        check_field("gamma", self.gamma, ">= 0", lambda a: a >= 0)
+        check_field("mu_s", self.mu_s, ">= 0 and <= 10", lambda a: (a >= 0) & (a <= MAX_MU))
+        check_field("mu_k", self.mu_k, ">= 0 and <= 10", lambda a: (a >= 0) & (a <= MAX_MU))
+        check_field("gamma", self.gamma, ">= 0 and <= 1e6 (s/m)", lambda a: (a >= 0) & (a <= MAX_GAMMA))
         if np.any(np.asarray(self.mu_s) < np.asarray(self.mu_k)):
             raise ParameterError("mu_s", float(np.min(self.mu_s)), f">= mu_k ({float(np.max(self.mu_k))!r})")
 

@@ -14,10 +14,6 @@ from typing import Any
 
 import numpy as np
 
-# field -> (unit, allowed-range description, predicate)
-_POS = ("> 0", lambda a: a > 0)
-_NONNEG = (">= 0", lambda a: a >= 0)
-_ANY = ("finite", lambda a: np.isfinite(a))
 
 UNITS: dict[str, str] = {
     "m_p": "kg", "m_d": "kg", "I": "kg m^2", "h": "m", "e": "m",
@@ -36,17 +32,26 @@ DESCRIPTIONS: dict[str, str] = {
     "l0": "pre-compression of the contact spring (sets the brake force)", "v0": "disc sliding speed",
 }
 
-# physical floors: a mass or inertia far below any brake part's makes the model degenerate
-# (natural frequencies beyond any step size), so it is refused, not run and failed
-_MASS = (">= 1e-6 (kg)", lambda a: a >= 1e-6)
-_INERTIA = (">= 1e-12 (kg m^2)", lambda a: a >= 1e-12)
-_RULES = {
-    "m_p": _MASS, "m_d": _MASS, "I": _INERTIA, "h": _POS, "e": _ANY,
-    "k1": _POS, "k2": _POS, "k3": _POS, "k_r": _POS, "k_c": _POS,
-    "c1": _NONNEG, "c2": _NONNEG, "c3": _NONNEG, "c_r": _NONNEG, "c_c": _NONNEG,
-    "l0": _POS, "v0": _POS,
-}
+# physical ranges: a mass or inertia far below any brake part's makes the model degenerate
+# (natural frequencies beyond any step size), and a value far beyond any brake's overflows the
+# model's arithmetic (a stiffness of 1e308 N/m over a mass of 0.4 kg is inf), so each is
+# refused, not run and failed.  The bounds are decades beyond the paper's values.
+def _rule(lo: str, hi: float, unit: str):
+    """(allowed, predicate) for lo (">= x" or "> x") <= hi: the text is what an error names."""
+    op, x = lo.split()
+    x = float(x)
+    low = (lambda a: a >= x) if op == ">=" else (lambda a: a > x)
+    return (f"{lo} and <= {hi:g} ({unit})", lambda a: low(a) & (a <= hi))
 
+
+# field -> (lowest allowed, highest allowed)
+_RANGES = {
+    "m_p": (">= 1e-6", 1e6), "m_d": (">= 1e-6", 1e6), "I": (">= 1e-12", 1e6), "h": ("> 0", 10.0),
+    "e": (">= -10", 10.0), "l0": ("> 0", 1.0), "v0": ("> 0", 1e3),
+    **{k: ("> 0", 1e15) for k in ("k1", "k2", "k3", "k_r", "k_c")},
+    **{k: (">= 0", 1e12) for k in ("c1", "c2", "c3", "c_r", "c_c")},
+}
+_RULES = {k: _rule(lo, hi, UNITS[k]) for k, (lo, hi) in _RANGES.items()}
 
 class ParameterError(ValueError):
     """A parameter value outside its allowed range. `.field` names it."""

@@ -10,9 +10,12 @@ BASIC = s.preset("paper-cea")["params"]
 
 
 @pytest.mark.parametrize("field,value,allowed", [
-    ("m_p", 0.0, ">= 1e-6 (kg)"), ("m_d", 1e-300, ">= 1e-6 (kg)"), ("k2", -1e7, "> 0"), ("c1", -0.1, ">= 0"),
-    ("l0", 0.0, "> 0"), ("e", float("nan"), "finite"), ("I", float("inf"), ">= 1e-12 (kg m^2)"),
-    ("I", 1e-13, ">= 1e-12 (kg m^2)"), ("v0", -2.0, "> 0"),
+    ("m_p", 0.0, ">= 1e-6 and <= 1e+06 (kg)"), ("m_d", 1e-300, ">= 1e-6"), ("k2", -1e7, "> 0"), ("c1", -0.1, ">= 0"),
+    ("l0", 0.0, "> 0"), ("e", float("nan"), "finite"), ("I", float("inf"), ">= 1e-12 and <= 1e+06 (kg m^2)"),
+    ("I", 1e-13, ">= 1e-12"), ("v0", -2.0, "> 0"),
+    # beyond any brake: these overflow the model's arithmetic (k2 / m_p is inf)
+    ("k2", 1e308, "<= 1e+15 (N/m)"), ("k_r", 1e16, "<= 1e+15 (N m/rad)"), ("c2", 1e300, "<= 1e+12 (N s/m)"),
+    ("m_p", 1e10, "<= 1e+06 (kg)"), ("e", -20.0, ">= -10 and <= 10 (m)"), ("v0", 1e5, "<= 1000 (m/s)"),
 ])
 def test_bad_values_name_field_value_and_range(field, value, allowed):
     with pytest.raises(s.ParameterError) as e:
