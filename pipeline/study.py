@@ -7,7 +7,10 @@ import dataclasses
 import hashlib
 import itertools
 import json
+import math
+import os
 import re
+import stat
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +34,11 @@ _NUM = (int, float)
 # limits checked before anything is expanded or allocated
 MAX_CEA_POINTS = 20_000_000
 MAX_TRANSIENT_RUNS = 1_000_000
+# a study file is a few kB of TOML: a larger one (or a longer explicit list of values, where a
+# range would do) is refused before it is parsed or converted
+MAX_STUDY_BYTES = 4 << 20
+MAX_LIST_VALUES = 100_000
+MAX_MESSAGE = 300  # characters of a value quoted in an error message
 CEA_KEYS: dict[str, tuple] = {
     "onsets": (bool, True, lambda v: True, "true or false"),
     "onset_axis": (str, None, lambda v: True, "a key of [sweep]"),
@@ -66,6 +74,8 @@ class StudyError(Exception):
 
     def __init__(self, source: str, key: str, message: str):
         self.source, self.key = source, key
+        if len(message) > MAX_MESSAGE:  # a huge value quoted in full would bury the line
+            message = message[:MAX_MESSAGE // 2] + " ... " + message[-MAX_MESSAGE // 2:]
         super().__init__(f"{source}: {key}: {message}" if key else f"{source}: {message}")
 
 
@@ -163,15 +173,46 @@ def sweepable_keys(friction: str) -> tuple[str, ...]:
         f"initial.{s}" for s in STATE_NAMES)
 
 
-def _expand_values(src, key, spec) -> list:
+def _count_values(src, key, spec) -> int:
+    """How many values a sweep axis has, from its list's length or its range's num (nothing
+    expanded): the study's size is checked from these before any axis is."""
     if isinstance(spec, list):
         if not spec:
             raise StudyError(src, key, "empty sweep: give at least one value")
-        return list(spec)
+        if len(spec) > MAX_LIST_VALUES:
+            raise StudyError(src, key, f"a list of {len(spec)} values; at most {MAX_LIST_VALUES} "
+                             "(for more, a range {start, stop, num[, scale]})")
+        return len(spec)
     if isinstance(spec, dict):
         extra = set(spec) - {"start", "stop", "num", "scale"}
         if extra:
             raise StudyError(src, f"{key}.{sorted(extra)[0]}", "unknown key; a range has start, stop, num, scale")
+        if "num" not in spec:
+            raise StudyError(src, key, "a range needs start, stop and num (missing num)")
+        num = spec["num"]
+        if isinstance(num, bool) or not isinstance(num, int) or not 1 <= num <= MAX_CEA_POINTS:
+            raise StudyError(src, f"{key}.num", f"got {num!r}, expected an integer in 1..{MAX_CEA_POINTS:.0e}")
+        return num
+    raise StudyError(src, key, f"got {spec!r}, expected a list of values or a range {{start, stop, num[, scale]}}")
+
+
+def _check_size(src, mode, counts: dict[str, int], analyses) -> None:
+    """The study's sweep points against the limits, from the axes' counts."""
+    if mode == "zip" and len(set(counts.values())) > 1:
+        lens = ", ".join(f"{k}: {n}" for k, n in counts.items())
+        raise StudyError(src, "sweep", f"zip sweeps need equal lengths ({lens})")
+    pts = (next(iter(counts.values())) if mode == "zip" else math.prod(counts.values())) if counts else 1
+    if "cea" in analyses and pts > MAX_CEA_POINTS:
+        raise StudyError(src, "sweep", f"{pts:.4g} points; at most {MAX_CEA_POINTS:.0e} per study")
+    if "transient" in analyses and pts > MAX_TRANSIENT_RUNS:
+        raise StudyError(src, "sweep", f"{pts:.4g} transient runs; at most {MAX_TRANSIENT_RUNS:.0e} per study")
+
+
+def _expand_values(src, key, spec) -> list:
+    """The values of a sweep axis (its count checked by _count_values)."""
+    if isinstance(spec, list):
+        return list(spec)
+    if isinstance(spec, dict):
         try:
             start, stop, num = spec["start"], spec["stop"], spec["num"]
         except KeyError as e:
@@ -179,8 +220,6 @@ def _expand_values(src, key, spec) -> list:
         for k, v in (("start", start), ("stop", stop)):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
                 raise StudyError(src, f"{key}.{k}", f"got {v!r}, expected a finite number")
-        if isinstance(num, bool) or not isinstance(num, int) or not 1 <= num <= MAX_CEA_POINTS:
-            raise StudyError(src, f"{key}.num", f"got {num!r}, expected an integer in 1..{MAX_CEA_POINTS:.0e}")
         scale = spec.get("scale", "linear")
         # 12 significant digits: a range gives the same values (and run_ids) as the list
         # a person would type, e.g. 0.175 rather than 0.17500000000000002
@@ -191,7 +230,6 @@ def _expand_values(src, key, spec) -> list:
                 raise StudyError(src, key, "a log range needs start > 0 and stop > 0")
             return [float(f"{v:.12g}") for v in np.geomspace(start, stop, num)]
         raise StudyError(src, f"{key}.scale", f"got {scale!r}, expected 'linear' or 'log'")
-    raise StudyError(src, key, f"got {spec!r}, expected a list of values or a range {{start, stop, num[, scale]}}")
 
 
 def parse_override(src: str, text: str) -> tuple[list[str], Any]:
@@ -206,24 +244,51 @@ def parse_override(src: str, text: str) -> tuple[list[str], Any]:
         value = tomllib.loads(f"v = {val.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         value = val.strip()
+    except RecursionError:
+        raise StudyError(src, "--set", f"{key.strip()}: arrays or tables nested too deeply") from None
     return parts, value
+
+
+def read_study_text(path: Path) -> str:
+    """The text of a study file: a regular file (a FIFO or a device is refused without
+    reading it) of at most MAX_STUDY_BYTES, UTF-8."""
+    src = str(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except FileNotFoundError:
+        raise StudyError(src, "", "no such study file") from None
+    except OSError as e:
+        raise StudyError(src, "", f"cannot read: {e.strerror}") from None
+    with os.fdopen(fd, "rb") as f:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise StudyError(src, "", "not a regular file; a study file is a TOML file")
+        try:
+            data = f.read(MAX_STUDY_BYTES + 1)
+        except OSError as e:
+            raise StudyError(src, "", f"cannot read: {e.strerror}") from None
+    if len(data) > MAX_STUDY_BYTES:
+        raise StudyError(src, "", f"larger than {MAX_STUDY_BYTES >> 20} MB; a study file is a few kB of TOML "
+                         "(sweep a range {start, stop, num} rather than listing values)")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise StudyError(src, "", f"not UTF-8 text (byte {e.start}); a study file is TOML, which is UTF-8") from None
+
+
+def parse_toml(src: str, text: str) -> dict:
+    """tomllib.loads, its errors (and a nesting too deep for it) as StudyError."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise StudyError(src, "", f"not valid TOML: {e}") from None
+    except RecursionError:
+        raise StudyError(src, "", "not valid TOML: arrays or tables nested too deeply") from None
 
 
 def load_study(path: str | Path, overrides: list[str] = ()) -> Study:
     path = Path(path)
     src = str(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise StudyError(src, "", "no such study file") from None
-    except UnicodeDecodeError as e:
-        raise StudyError(src, "", f"not UTF-8 text (byte {e.start}); a study file is TOML, which is UTF-8") from None
-    except OSError as e:
-        raise StudyError(src, "", f"cannot read: {e.strerror}") from None
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise StudyError(src, "", f"not valid TOML: {e}") from None
+    doc = parse_toml(src, read_study_text(path))
     for o in overrides:
         parts, value = parse_override(src, o)
         d = doc
@@ -248,7 +313,7 @@ def validate(doc: dict, src: str = "<study>") -> Study:
     output = _defaults_section(src, doc, "output", OUTPUT_KEYS)
     if isinstance(output["recordings"], bool):
         output["recordings"] = "all" if output["recordings"] else "none"
-    mode, sweep = _sweep_section(src, doc, friction)
+    mode, sweep = _sweep_section(src, doc, friction, analyses)
     bad = [k for k in sweep if k not in mkeys]
     if bad and "transient" not in analyses:
         raise StudyError(src, f"sweep.{bad[0]}", "a transient setting, but the study has no 'transient' analysis")
@@ -319,35 +384,36 @@ def _defaults_section(src, doc, name, keys) -> dict[str, Any]:
             for k, (typ, default, check, allowed) in keys.items()}
 
 
-def _sweep_section(src, doc, friction) -> tuple[str, dict[str, list]]:
-    """The sweep's mode and key -> values (initial offsets as initial.<state>), each value checked."""
+def _sweep_section(src, doc, friction, analyses) -> tuple[str, dict[str, list]]:
+    """The sweep's mode and key -> values (initial offsets as initial.<state>), each value
+    checked; the study's size is checked first, from the axes' counts."""
     sw = dict(_section(src, doc, "sweep"))
     mode = sw.pop("mode", "grid")
     if mode not in ("grid", "zip"):
         raise StudyError(src, "sweep.mode", f"got {mode!r}, expected 'grid' or 'zip'")
     skeys = sweepable_keys(friction)
-    sweep = {}
+    axes = {}
     for k, spec in sw.items():
         if k == "initial" and isinstance(spec, dict) and not ({"start", "stop", "num"} & set(spec)):
-            items = [(f"initial.{s}", v) for s, v in spec.items()]
+            axes.update((f"initial.{s}", v) for s, v in spec.items())
         else:
-            items = [(k, spec)]
-        for kk, spec in items:
-            if kk not in skeys:
-                raise StudyError(src, f"sweep.{kk}", "not sweepable; allowed: " + ", ".join(skeys))
-            vals = _expand_values(src, f"sweep.{kk}", spec)
-            for i, v in enumerate(vals):
-                if kk in SPEC_FIELDS:
-                    try:
-                        vals[i] = _checked(SPEC_FIELDS[kk], v)
-                    except ParameterError as e:
-                        raise StudyError(src, f"sweep.{kk}[{i}]", f"got {v!r}, expected {e.allowed}") from None
-                else:
-                    vals[i] = _typecheck(src, f"sweep.{kk}[{i}]", v, _NUM, lambda x: True, "a number (SI units)")
-            sweep[kk] = vals
-    if mode == "zip" and len({len(v) for v in sweep.values()}) > 1:
-        lens = ", ".join(f"{k}: {len(v)}" for k, v in sweep.items())
-        raise StudyError(src, "sweep", f"zip sweeps need equal lengths ({lens})")
+            axes[k] = spec
+    for kk in axes:
+        if kk not in skeys:
+            raise StudyError(src, f"sweep.{kk}", "not sweepable; allowed: " + ", ".join(skeys))
+    _check_size(src, mode, {kk: _count_values(src, f"sweep.{kk}", spec) for kk, spec in axes.items()}, analyses)
+    sweep = {}
+    for kk, spec in axes.items():
+        vals = _expand_values(src, f"sweep.{kk}", spec)
+        for i, v in enumerate(vals):
+            if kk in SPEC_FIELDS:
+                try:
+                    vals[i] = _checked(SPEC_FIELDS[kk], v)
+                except ParameterError as e:
+                    raise StudyError(src, f"sweep.{kk}[{i}]", f"got {v!r}, expected {e.allowed}") from None
+            else:
+                vals[i] = _typecheck(src, f"sweep.{kk}[{i}]", v, _NUM, lambda x: True, "a number (SI units)")
+        sweep[kk] = vals
     return mode, sweep
 
 
