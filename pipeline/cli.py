@@ -449,9 +449,14 @@ def _state(store) -> str:
 def _as_run(a):
     """The study as last run, from `results/<name>/study.toml`: STUDY is the name of a study
     folder in the results root (or a study file, whose name is used)."""
-    from .store import ResultStore, study_folders
+    from .store import ResultStore, plain_name, study_folders
     from .tasks import UNITS
     name = a.study
+    if not plain_name(name):  # a path: a study file (whose name is used), never a folder outside the root
+        if not Path(name).is_file():
+            raise StudyError(a.study, "", f"not a study name (a folder in {a.results}/: no '/', '..' or "
+                                          "absolute path) nor a study file")
+        name = load_study(name).name
     store = ResultStore(a.results, name, UNITS)
     if not store.exists:
         f = _find_study_file(a.study, a.studies)

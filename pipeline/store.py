@@ -37,12 +37,14 @@ again; a study's tables are views, rebuilt from the run store by the next `pipel
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import hashlib
 import json
 import os
 import re
 import shutil
+import stat
 import sys
 import time
 import uuid
@@ -254,6 +256,23 @@ def encode_part(t: pa.Table) -> bytes:
 
 class StudyLocked(Exception):
     pass
+
+
+class UnsafePath(StudyLocked):
+    """The study folder cannot be taken: a path in it is a symbolic link (or not a file) that
+    the tool did not make, and nothing is written through one."""
+
+
+def refuse_link(path: Path) -> None:
+    """UnsafePath if `path` is a symbolic link (an absent path is fine)."""
+    if path.is_symlink():
+        raise UnsafePath(f"{path} is a symbolic link; nothing is written through one: remove it "
+                         "(a study folder and its recordings/ and figures/ are real folders)")
+
+
+def plain_name(name: str) -> bool:
+    """Whether `name` is one folder inside a results root: no '/', '..', absolute path."""
+    return bool(name) and name not in (".", "..") and "/" not in name and "\0" not in name
 
 
 # the study locks this process holds (file descriptors): a process forked from it (a Dask
@@ -696,6 +715,8 @@ class ResultStore:
     """One study's folder under a results root, and the run store beside it."""
 
     def __init__(self, root: str | Path, study_name: str, units: dict[str, str] | None = None):
+        if not plain_name(study_name):
+            raise ValueError(f"{study_name!r}: not a study name (one folder inside {root})")
         self.root = Path(root)
         self.name = study_name
         self.dir = self.root / study_name
@@ -749,8 +770,11 @@ class ResultStore:
     # --- locking: one writer per study folder ---------------------------------------------
     def lock(self) -> None:
         """Take the study folder for this process; the lock dies with the process."""
+        refuse_link(self.dir)
         self.dir.mkdir(parents=True, exist_ok=True)
-        f = open(self.dir / ".lock", "a+")
+        for d in (self.recordings_dir, self.figures_dir):
+            refuse_link(d)
+        f = self._open_lock_file()
         _HELD_LOCKS.add(f.fileno())  # before the lock: a fork in between must not keep it
         try:
             fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -767,6 +791,21 @@ class ResultStore:
         self._lock_file = f
         for d in (self.dir, self.recordings_dir, self.figures_dir):  # left by a writer that died
             remove_stale_tmp(d)
+
+    def _open_lock_file(self):
+        """.lock, opened without following a symbolic link (one would truncate its target)."""
+        path = self.dir / ".lock"
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK, 0o644)
+        except OSError as e:
+            if e.errno == errno.ELOOP:
+                refuse_link(path)
+            raise
+        f = os.fdopen(fd, "r+")
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            f.close()
+            raise UnsafePath(f"{path} is not a regular file; remove it")
+        return f
 
     def unlock(self) -> None:
         if self._lock_file is not None:
@@ -833,6 +872,7 @@ class ResultStore:
         Returns the run_ids linked."""
         want = self.study_recordings(run_ids, limit)
         d = self.recordings_dir
+        refuse_link(d)  # its files would be removed and links made in the folder it points to
         have = {p.stem for p in d.glob("*.rrd")} if d.exists() else set()
         for r in have - want:
             (d / f"{r}.rrd").unlink(missing_ok=True)
