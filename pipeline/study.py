@@ -259,9 +259,10 @@ def read_study_text(path: Path) -> str:
         raise StudyError(src, "", "no such study file") from None
     except OSError as e:
         raise StudyError(src, "", f"cannot read: {e.strerror}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise StudyError(src, "", "not a regular file; a study file is a TOML file")
     with os.fdopen(fd, "rb") as f:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            raise StudyError(src, "", "not a regular file; a study file is a TOML file")
         try:
             data = f.read(MAX_STUDY_BYTES + 1)
         except OSError as e:
