@@ -113,9 +113,9 @@ def _command(a, study_arg: str | None = None, resume: bool = False) -> str:
 # ---------------------------------------------------------------------------------------
 def cmd_validate(a) -> int:
     st = _resolve_study(a.study, a.studies, a.set)
-    from .study import cea_plan, transient_runs
-    n_cea = cea_plan(st).n if "cea" in st.analyses else 0
-    n_tr = len(transient_runs(st)) if "transient" in st.analyses else 0
+    from .study import n_cea_points, n_points
+    n_cea = n_cea_points(st) if "cea" in st.analyses else 0  # counted, not planned (a big map hashes for minutes)
+    n_tr = n_points(st) * st.n_samples if "transient" in st.analyses else 0
     print(f"{st.source}: ok: study {st.name!r}, analyses {', '.join(st.analyses)}; "
           f"{n_cea} CEA points, {n_tr} transient runs")
     return 0

@@ -714,6 +714,14 @@ def n_points(study: Study) -> int:
     return int(np.prod([len(v) for v in study.sweep.values()], dtype=float))
 
 
+def n_cea_points(study: Study) -> int:
+    """The number of points cea_plan has (the swept model parameters only), without planning."""
+    mk = model_keys(study.friction)
+    lens = [len(v) for k, v in study.sweep.items() if k in mk]
+    pts = (lens[0] if study.sweep_mode == "zip" else math.prod(lens)) if lens else 1
+    return pts * study.n_samples
+
+
 def combinations(study: Study, keys) -> list[dict[str, Any]]:
     """The distinct values that `keys` take together over the points the study runs (a
     product for a grid, the zipped tuples for a zip sweep); unswept keys are left out."""
