@@ -564,15 +564,20 @@ def cmd_record(a) -> int:
     return 0
 
 
+def view_recording(store, run_id: str) -> Path | None:
+    """The file `view NAME RUN_ID` opens: the run's recording, hashed now against its digest
+    (a damaged one is moved aside), in the current layout; None when it must be computed."""
+    p = store.intact_recording(run_id)
+    return p if p is not None and run_id in store.runs.good_recordings([run_id]) else None
+
+
 def cmd_view(a) -> int:
     from .viewer import rerun_binary
     st, store = _as_run(a)
     if a.run_id:
-        p = store.recording_path(a.run_id)
-        if not p.exists():
-            p = store.runs.recording_path(a.run_id)
-        if not p.exists() or a.run_id not in store.runs.good_recordings([a.run_id]):
-            print(f"{st.name}: no recording of run {a.run_id} yet: computing it", file=sys.stderr)
+        p = view_recording(store, a.run_id)
+        if p is None:
+            print(f"{st.name}: no intact recording of run {a.run_id}: computing it", file=sys.stderr)
             try:
                 p = record_run(st, store, a.run_id)
             except RecordFailed as e:
@@ -589,13 +594,13 @@ def cmd_view(a) -> int:
 
 
 def cmd_serve(a) -> int:
-    import rerun as rr
+    from .serving import WritesNotRefused, read_only_server
     st, store = _as_run(a)
     if a.port is not None and not 0 < a.port < 65536:
         return _err(f"--port {a.port}: expected a port number in 1..65535")
-    recs = store.recording_files()
+    recs = store.intact_recordings()  # hashed now: a damaged one is moved aside, not served
     if not recs:
-        return _err(f"{st.name}: no recordings in {store.recordings_dir}; run: pipeline run {st.name}")
+        return _err(f"{st.name}: no intact recordings in {store.recordings_dir}; run: pipeline run {st.name}")
     if a.port is not None:
         import socket
         with socket.socket() as s:
@@ -603,9 +608,14 @@ def cmd_serve(a) -> int:
                 s.bind(("127.0.0.1", a.port))
             except OSError as e:
                 return _err(f"--port {a.port}: cannot listen on 127.0.0.1:{a.port} ({e.strerror})", 3)
-    with rr.server.Server(host="127.0.0.1", port=a.port, datasets={st.name: [str(r) for r in recs]}) as srv:
-        url = srv.url() if callable(srv.url) else srv.url
-        print(f"serving {len(recs)} recordings of {st.name} as dataset {st.name!r} at {url}\n"
+    try:
+        srv = read_only_server(st.name, recs, a.port, allow_writes=a.allow_local_writes)
+    except WritesNotRefused as e:
+        return _err(str(e), 3)
+    with srv:
+        url = srv.url()
+        print(f"serving {len(recs)} recordings of {st.name} as dataset {st.name!r} at {url}"
+              f"{' (read and WRITE access for every local user)' if a.allow_local_writes else ' (read-only)'}\n"
               f"  viewer:  rerun --bind 127.0.0.1 {url}\n"
               f"  python:  rr.catalog.CatalogClient({url!r}).get_dataset({st.name!r})\n"
               "Ctrl-C stops.", flush=True)
@@ -615,6 +625,29 @@ def cmd_serve(a) -> int:
         except KeyboardInterrupt:
             pass
     return 0
+
+
+def cmd_verify(a) -> int:
+    from .store import ResultStore, RunStore, damaged_run_store_files, damaged_study_files, study_folders
+    from .tasks import UNITS
+    stores = [_as_run(a)[1]] if a.study else [ResultStore(a.results, n, UNITS) for n in study_folders(a.results)]
+    runs = RunStore(a.results, UNITS)
+    n, bad, sha = damaged_run_store_files(runs)
+    rec = runs.dir / "recordings"
+    known = {(st.st_dev, st.st_ino): not any(b == f for b, _ in bad)
+             for f in (rec.glob("*.rrd") if rec.exists() else []) for st in [f.stat()]}
+    for store in stores:
+        m, b = damaged_study_files(store, sha, known)
+        n, bad = n + m, bad + b
+    for f, why in bad:  # one line each (with --repair, the line that says where it went)
+        if a.repair:
+            runs.quarantine(f, why)
+        else:
+            print(f"damaged: {f} ({why})")
+    print(f"{n} files checked under {a.results}: {len(bad) or 'none'} damaged"
+          + (" (moved aside; `pipeline run` computes them again)" if bad and a.repair else
+             " (`pipeline verify --repair` moves them aside)" if bad else ""), file=sys.stderr)
+    return 3 if bad else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -686,8 +719,21 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("serve", help="serve a study's recordings as one Rerun dataset on 127.0.0.1")
     p.add_argument("study")
     p.add_argument("--port", type=int, default=None, help="port (default: a free one)")
+    p.add_argument("--allow-local-writes", action="store_true",
+                   help="do not refuse the catalog's write calls: every local user can then add files "
+                        "readable by you to the dataset (and read their first bytes), create folders and delete the dataset")
     common(p)
     p.set_defaults(fn=cmd_serve)
+
+    p = sub.add_parser("verify", help="check every table and recording against its sha256, hashed now",
+                       description="Hash every table, journal part and recording of the run store, and of the "
+                                   "study folder NAME (or of every study folder), against its digest on record. "
+                                   "One line per damaged file; exit 0 when all are intact, 3 when one is damaged.")
+    p.add_argument("study", nargs="?", help="a study folder (default: every one)")
+    p.add_argument("--repair", action="store_true",
+                   help="move the damaged files to results/.runs/damaged/ (their runs are computed again by the next `pipeline run`)")
+    common(p)
+    p.set_defaults(fn=cmd_verify)
     return ap
 
 

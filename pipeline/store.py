@@ -601,6 +601,21 @@ class RunStore:
                 atomic_write_bytes(self._verified_path, json.dumps(seen).encode(), durable=False)
         return ok
 
+    def recording_digests(self, run_ids: Iterable[str] | None = None) -> dict[str, str]:
+        """run_id -> the sha256 on record for its recording (any layout), of `run_ids` or all."""
+        rec = self.read("recordings", columns=["sha256"], ids=None if run_ids is None else list(run_ids))
+        return {} if rec is None else dict(zip(rec["run_id"], rec["sha256"]))
+
+    @staticmethod
+    def intact(path: Path, sha: str | None) -> bool:
+        """Whether `path` has the digest `sha`, hashed now from its bytes: no stat cache, since
+        a disk fault (a flipped bit on the medium) changes no size or time.  For the places
+        where a recording is handed to a user (view, serve, linking into a study, verify)."""
+        try:
+            return sha is not None and file_digest(path) == sha
+        except FileNotFoundError:
+            return False
+
     @property
     def _verified_path(self) -> Path:
         return self.dir / "recordings-verified.json"
@@ -836,10 +851,16 @@ class ResultStore:
         have = {p.stem for p in d.glob("*.rrd")} if d.exists() else set()
         for r in have - want:
             (d / f"{r}.rrd").unlink(missing_ok=True)
-        for r in want:
+        linked = {r for r in want if self.recording_path(r).exists()
+                  and os.path.samefile(self.recording_path(r), self.runs.recording_path(r))}
+        sha = self.runs.recording_digests(want - linked) if want - linked else {}
+        for r in want - linked:
             dst, src = self.recording_path(r), self.runs.recording_path(r)
-            if dst.exists() and os.path.samefile(dst, src):
+            if not self.runs.intact(src, sha.get(r)):  # hashed now: the stat cache cannot see bit rot
+                self._discard_recording(src, sha.get(r))
+                dst.unlink(missing_ok=True)  # an older copy of the run's recording
                 continue
+            linked.add(r)
             d.mkdir(parents=True, exist_ok=True)
             tmp = d / f".{r}.{uuid.uuid4().hex}.tmp"
             try:
@@ -847,7 +868,39 @@ class ResultStore:
             except OSError:
                 shutil.copyfile(src, tmp)
             os.replace(tmp, dst)
-        return want
+        return linked
+
+    def intact_recording(self, run_id: str) -> Path | None:
+        """The recording of `run_id` to hand to a user: the study folder's copy, else the run
+        store's, hashed now against its digest on record; None when neither is intact (a damaged
+        one is moved aside, and its run is computed again)."""
+        sha = self.runs.recording_digests([run_id]).get(run_id)
+        for p in (self.recording_path(run_id), self.runs.recording_path(run_id)):
+            if p.exists():
+                if self.runs.intact(p, sha):
+                    return p
+                self._discard_recording(p, sha)
+        return None
+
+    def intact_recordings(self) -> list[Path]:
+        """The study's recordings (recordings/) whose bytes have their digest on record, hashed
+        now; a damaged one is moved aside (with the run store's name for the same file)."""
+        files = self.recording_files()
+        sha = self.runs.recording_digests([p.stem for p in files]) if files else {}
+        ok = [p for p in files if self.runs.intact(p, sha.get(p.stem))]
+        for p in set(files) - set(ok):
+            self._discard_recording(p, sha.get(p.stem))
+        return ok
+
+    def _discard_recording(self, p: Path, sha: str | None) -> None:
+        """Move a damaged recording aside; when it is the study's hard link of the run store's
+        file, that name too (the same bytes: `pipeline run` would link them again)."""
+        why = "checksum mismatch" if sha else "no checksum on record"
+        src = self.runs.recording_path(p.stem)
+        with contextlib.suppress(OSError):
+            if p != src and os.path.samefile(p, src):
+                self.runs.quarantine(src, why)
+        self.runs.quarantine(p, why)
 
     def write_bytes(self, path: Path, data: bytes) -> None:
         atomic_write_bytes(path, data)
@@ -912,3 +965,60 @@ def _merge(frames: list[pd.DataFrame], table: str) -> pd.DataFrame:
     out = out[gen == newest]
     # a read of some columns only (the key, say) drops duplicates on the key columns it has
     return out.drop_duplicates(subset=[k for k in KEYS[table] if k in out.columns], keep="last", ignore_index=True)
+
+
+# --- `pipeline verify`: every file against its digest, hashed now, nothing moved ---------------
+def damaged_run_store_files(runs: RunStore) -> tuple[int, list[tuple[Path, str]], dict[str, str]]:
+    """The run store's tables, journal parts and recordings, each hashed now against its digest
+    on record.  Returns (files checked, [(damaged file, why)], run_id -> recording digest as
+    read from the intact recordings table and parts); reads only, moves nothing."""
+    n, bad, c = 0, [], runs._checksums()
+    intact_rec = []
+    for t in RUN_TABLES:
+        p = runs.table_path(t)
+        files = ([(p, set(c.get(t, ())))] if p.exists() else []) + \
+            [(f, {f.stem.rsplit("-", 1)[-1]}) for f in runs._part_files(t)]
+        for f, expected in files:
+            n += 1
+            if file_digest(f) in expected:
+                intact_rec += [f] if t == "recordings" else []
+            else:
+                bad.append((f, "checksum mismatch" if expected else "no checksum on record"))
+    sha = {}
+    for f in intact_rec:  # the table first, then the parts oldest first: a newer row wins
+        try:
+            t = (pa.ipc.open_file(pa.BufferReader(f.read_bytes())).read_all() if f.suffix == ".arrow"
+                 else pq.read_table(f, columns=["run_id", "sha256"]))
+            sha.update(zip(t["run_id"].to_pylist(), t["sha256"].to_pylist()))
+        except (OSError, pa.ArrowException) as e:
+            bad.append((f, f"unreadable: {str(e).splitlines()[0][:120]}"))
+    d = runs.dir / "recordings"
+    for f in sorted(d.glob("*.rrd")) if d.exists() else []:
+        n += 1
+        if not runs.intact(f, sha.get(f.stem)):
+            bad.append((f, "checksum mismatch" if f.stem in sha else "no checksum on record"))
+    return n, bad, sha
+
+
+def damaged_study_files(store: ResultStore, sha: dict[str, str],
+                        known: dict[tuple, bool] | None = None) -> tuple[int, list[tuple[Path, str]]]:
+    """A study folder's tables (against its checksums.json) and recordings (against the run
+    store's digests `sha`), hashed now; `known` maps (device, inode) of files already hashed
+    to whether they were intact (a hard link into the run store is not read twice)."""
+    n, bad, c = 0, [], read_checksums(store.checksums_path)
+    known = {} if known is None else known
+    for t in TABLES:
+        p = store.table_path(t)
+        if p.exists():
+            n += 1
+            if file_digest(p) not in c.get(t, ()):
+                bad.append((p, "checksum mismatch" if c.get(t) else "no checksum on record"))
+    for p in store.recording_files():
+        n += 1
+        st = p.stat()
+        ok = known.get((st.st_dev, st.st_ino))
+        if ok is None:
+            ok = RunStore.intact(p, sha.get(p.stem))
+        if not ok:
+            bad.append((p, "checksum mismatch" if p.stem in sha else "no checksum on record"))
+    return n, bad
