@@ -630,6 +630,8 @@ def cmd_serve(a) -> int:
 def cmd_verify(a) -> int:
     from .store import ResultStore, RunStore, damaged_run_store_files, damaged_study_files, study_folders
     from .tasks import UNITS
+    if not Path(a.results).is_dir():
+        return _err(f"--results {a.results}: no such folder")
     stores = [_as_run(a)[1]] if a.study else [ResultStore(a.results, n, UNITS) for n in study_folders(a.results)]
     runs = RunStore(a.results, UNITS)
     n, bad, sha = damaged_run_store_files(runs)

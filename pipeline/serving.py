@@ -15,9 +15,15 @@ from __future__ import annotations
 
 import uuid
 
-# every method of rerun.cloud.v1alpha1.RerunCloudService in rerun-sdk 0.41 that changes the
-# catalog or a file, or hands out write access (the others read: FindEntries, ReadDatasetEntry,
-# QueryDataset, FetchChunks, ScanSegmentTable, GetDatasetSchema, Version, ...)
+# the methods of rerun.cloud.v1alpha1.RerunCloudService in rerun-sdk 0.41 (pinned <0.42 in
+# pyproject.toml; tests/test_serve_verify.py checks that the installed bindings have no other):
+# those that read stay open, those that change the catalog or a file, or hand out write access, fail
+READ_METHODS = (
+    "DoBandwidthTest", "FetchChunks", "FindChunks", "FindEntries", "GetAssetsForSegment", "GetDatasetManifestSchema",
+    "GetDatasetSchema", "GetRrdManifest", "GetSchemas", "GetSegmentProperties", "GetSegmentTableSchema",
+    "GetTableSchema", "QueryDataset", "QueryTasks", "QueryTasksOnCompletion", "ReadDatasetEntry", "ReadTableEntry",
+    "ScanDatasetManifest", "ScanSegmentTable", "ScanTable", "Version", "WatchEvents", "WhoAmI",
+)
 WRITE_METHODS = (
     "CreateDatasetEntry", "CreateTableEntry", "DeleteEntry", "UpdateEntry", "UpdateDatasetEntry",
     "UpdateTableEntry", "RegisterWithDataset", "UnregisterFromDataset", "RegisterTable", "WriteTable",

@@ -968,6 +968,17 @@ def _merge(frames: list[pd.DataFrame], table: str) -> pd.DataFrame:
 
 
 # --- `pipeline verify`: every file against its digest, hashed now, nothing moved ---------------
+def _damage(f: Path, expected: set[str]) -> str | None:
+    """Why `f` is damaged, or None: intact, or gone (merged away by a concurrent run)."""
+    try:
+        d = file_digest(f)
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        return f"unreadable: {e.strerror}"
+    return None if d in expected else "checksum mismatch" if expected else "no checksum on record"
+
+
 def damaged_run_store_files(runs: RunStore) -> tuple[int, list[tuple[Path, str]], dict[str, str]]:
     """The run store's tables, journal parts and recordings, each hashed now against its digest
     on record.  Returns (files checked, [(damaged file, why)], run_id -> recording digest as
@@ -980,23 +991,25 @@ def damaged_run_store_files(runs: RunStore) -> tuple[int, list[tuple[Path, str]]
             [(f, {f.stem.rsplit("-", 1)[-1]}) for f in runs._part_files(t)]
         for f, expected in files:
             n += 1
-            if file_digest(f) in expected:
-                intact_rec += [f] if t == "recordings" else []
-            else:
-                bad.append((f, "checksum mismatch" if expected else "no checksum on record"))
+            if (why := _damage(f, expected)) is not None:
+                bad.append((f, why))
+            elif t == "recordings":
+                intact_rec.append(f)
     sha = {}
     for f in intact_rec:  # the table first, then the parts oldest first: a newer row wins
         try:
             t = (pa.ipc.open_file(pa.BufferReader(f.read_bytes())).read_all() if f.suffix == ".arrow"
                  else pq.read_table(f, columns=["run_id", "sha256"]))
             sha.update(zip(t["run_id"].to_pylist(), t["sha256"].to_pylist()))
+        except FileNotFoundError:
+            continue
         except (OSError, pa.ArrowException) as e:
             bad.append((f, f"unreadable: {str(e).splitlines()[0][:120]}"))
     d = runs.dir / "recordings"
     for f in sorted(d.glob("*.rrd")) if d.exists() else []:
         n += 1
-        if not runs.intact(f, sha.get(f.stem)):
-            bad.append((f, "checksum mismatch" if f.stem in sha else "no checksum on record"))
+        if (why := _damage(f, {sha[f.stem]} if f.stem in sha else set())) is not None:
+            bad.append((f, why))
     return n, bad, sha
 
 
@@ -1007,18 +1020,17 @@ def damaged_study_files(store: ResultStore, sha: dict[str, str],
     to whether they were intact (a hard link into the run store is not read twice)."""
     n, bad, c = 0, [], read_checksums(store.checksums_path)
     known = {} if known is None else known
-    for t in TABLES:
-        p = store.table_path(t)
-        if p.exists():
-            n += 1
-            if file_digest(p) not in c.get(t, ()):
-                bad.append((p, "checksum mismatch" if c.get(t) else "no checksum on record"))
-    for p in store.recording_files():
+    files = [(store.table_path(t), set(c.get(t, ()))) for t in TABLES if store.table_path(t).exists()]
+    files += [(p, {sha[p.stem]} if p.stem in sha else set()) for p in store.recording_files()]
+    for f, expected in files:
         n += 1
-        st = p.stat()
+        try:
+            st = f.stat()
+        except FileNotFoundError:
+            continue
         ok = known.get((st.st_dev, st.st_ino))
-        if ok is None:
-            ok = RunStore.intact(p, sha.get(p.stem))
-        if not ok:
-            bad.append((p, "checksum mismatch" if p.stem in sha else "no checksum on record"))
+        why = (None if ok else "checksum mismatch" if expected else "no checksum on record") if ok is not None \
+            else _damage(f, expected)
+        if why is not None:
+            bad.append((f, why))
     return n, bad

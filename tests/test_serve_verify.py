@@ -151,7 +151,11 @@ attempt("create_dataset", lambda: c.create_dataset("p"))
 attempt("register", lambda: c.get_dataset(name).register("file://" + secret))
 import pyarrow as pa
 attempt("create_table", lambda: c.create_table("t", pa.schema([("a", pa.int64())]), url="file://" + tabledir))
+attempt("set_name", lambda: c.get_dataset(name).set_name("renamed"))
+attempt("unregister", lambda: c.get_dataset(name).unregister(segments_to_drop=c.get_dataset(name).segment_ids()[:1],
+                                                          layers_to_drop=[]))
 attempt("delete", lambda: c.get_dataset(name).delete())
+attempt("rows", lambda: c.get_dataset(name).reader(index="time").count())
 attempt("datasets", lambda: c.dataset_names())
 attempt("segments", lambda: sorted(c.get_dataset(name).segment_ids()))
 print(json.dumps(out))
@@ -178,9 +182,34 @@ def test_serve_refuses_writes_from_another_process(res, tmp_path):
     finally:
         os.killpg(srv.pid, 15)
         srv.wait(timeout=30)
-    for k in ("create_dataset", "register", "create_table", "delete"):
+    for k in ("create_dataset", "register", "create_table", "set_name", "unregister", "delete"):
         assert got[k].startswith("refused:") and "injected error" in got[k], (k, got[k])
         assert "private" not in got[k]
     assert got["datasets"] == "ok: " + repr(["t-tr"])
     assert got["segments"] == "ok: " + repr(sorted(run_ids(store_of(res))))
     assert not tabledir.exists()
+    assert got["rows"].startswith("ok: ") and int(got["rows"][4:]) > 100, got["rows"]  # reading still works
+
+
+def test_serve_refuses_to_start_when_writes_cannot_be_refused(res, monkeypatch, capsys):
+    """A rerun-sdk whose error hook does nothing: serve does not serve (exit 3, one line)."""
+    import rerun as rr
+    monkeypatch.setattr(rr.server.Server, "_inject_error", lambda self, method: None)
+    assert main(["serve", "t-tr", "--results", str(res)]) == 3
+    out = capsys.readouterr()
+    assert "serving" not in out.out
+    err = out.err.strip().splitlines()
+    assert len(err) == 1 and "cannot be made to refuse writes" in err[0] and "--allow-local-writes" in err[0]
+
+
+def test_every_catalog_method_is_classified():
+    """A rerun-sdk with a method serving.py does not know (a new write call would stay open)."""
+    import mmap
+    import rerun_bindings
+    from pipeline.serving import READ_METHODS, WRITE_METHODS
+    so = next(Path(rerun_bindings.__file__).parent.glob("rerun_bindings*.so"))
+    with open(so, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
+        found = {x.decode() for x in re.findall(rb"rerun\.cloud\.v1alpha1\.([A-Z][A-Za-z]*)Request", m)}
+    found -= {"Http", "Multipart"}  # not methods: HttpRequest, MultipartRequest messages
+    assert len(found) > 30 and found == set(READ_METHODS) | set(WRITE_METHODS), found ^ (set(READ_METHODS) | set(WRITE_METHODS))
+    assert not set(READ_METHODS) & set(WRITE_METHODS)
