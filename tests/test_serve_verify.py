@@ -128,6 +128,10 @@ def test_verify_reports_each_damaged_file(res, capsys):
     assert main(["verify", "--results", str(res), "--repair"]) == 3
     assert not store.runs.recording_path(ids[2]).exists() and not store.recording_path(ids[2]).exists()
     assert main(["verify", "--results", str(res)]) == 0
+    # the next run computes what was moved aside, and the study is whole again
+    assert main(["run", str(store.study_toml_path), "--results", str(res), "--quiet"]) == 0
+    assert run_ids(store) == ids and store.runs.table_path("transient").exists()
+    assert main(["verify", "--results", str(res)]) == 0
 
 
 def test_verify_checks_the_study_tables(res, capsys):
