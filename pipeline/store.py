@@ -32,6 +32,8 @@ Integrity: every table, journal part and recording is written with a sha256 that
 checks before it uses the file.  A file that fails (a flipped byte, a truncation, a lost
 write) is moved to .runs/damaged/ with a one-line warning, and the runs it held are computed
 again; a study's tables are views, rebuilt from the run store by the next `pipeline run`.
+Recordings are checked by a stat cache when a run plans (see `_verified_recordings`) and
+hashed again whenever one is handed out; `pipeline verify` hashes every file, moving nothing.
 """
 
 from __future__ import annotations
@@ -624,8 +626,10 @@ class RunStore:
         """run_id -> [sha256, inode, size, mtime_ns, ctime_ns] of recordings hashed before: a
         file with the same inode, size and times has not been written to since (any write, a
         flipped byte or a truncation, moves ctime, which no user call can set back), so
-        planning or `show` does not read every recording again.  A cache: unreadable means
-        empty, a lost update only means hashing again."""
+        planning or `show` does not read every recording again.  A fault on the medium changes
+        no stat field: where a recording is handed out (view, serve, linking into a study,
+        `pipeline verify`) it is hashed again (`intact`).  A cache: unreadable means empty, a
+        lost update only means hashing again."""
         try:
             d = json.loads(self._verified_path.read_bytes())
             return d if isinstance(d, dict) else {}
