@@ -32,6 +32,8 @@ Integrity: every table, journal part and recording is written with a sha256 that
 checks before it uses the file.  A file that fails (a flipped byte, a truncation, a lost
 write) is moved to .runs/damaged/ with a one-line warning, and the runs it held are computed
 again; a study's tables are views, rebuilt from the run store by the next `pipeline run`.
+Recordings are checked by a stat cache when a run plans (see `_verified_recordings`) and
+hashed again whenever one is handed out; `pipeline verify` hashes every file, moving nothing.
 """
 
 from __future__ import annotations
@@ -620,6 +622,21 @@ class RunStore:
                 atomic_write_bytes(self._verified_path, json.dumps(seen).encode(), durable=False)
         return ok
 
+    def recording_digests(self, run_ids: Iterable[str] | None = None) -> dict[str, str]:
+        """run_id -> the sha256 on record for its recording (any layout), of `run_ids` or all."""
+        rec = self.read("recordings", columns=["sha256"], ids=None if run_ids is None else list(run_ids))
+        return {} if rec is None else dict(zip(rec["run_id"], rec["sha256"]))
+
+    @staticmethod
+    def intact(path: Path, sha: str | None) -> bool:
+        """Whether `path` has the digest `sha`, hashed now from its bytes: no stat cache, since
+        a disk fault (a flipped bit on the medium) changes no size or time.  For the places
+        where a recording is handed to a user (view, serve, linking into a study, verify)."""
+        try:
+            return sha is not None and file_digest(path) == sha
+        except FileNotFoundError:
+            return False
+
     @property
     def _verified_path(self) -> Path:
         return self.dir / "recordings-verified.json"
@@ -628,8 +645,10 @@ class RunStore:
         """run_id -> [sha256, inode, size, mtime_ns, ctime_ns] of recordings hashed before: a
         file with the same inode, size and times has not been written to since (any write, a
         flipped byte or a truncation, moves ctime, which no user call can set back), so
-        planning or `show` does not read every recording again.  A cache: unreadable means
-        empty, a lost update only means hashing again."""
+        planning or `show` does not read every recording again.  A fault on the medium changes
+        no stat field: where a recording is handed out (view, serve, linking into a study,
+        `pipeline verify`) it is hashed again (`intact`).  A cache: unreadable means empty, a
+        lost update only means hashing again."""
         try:
             d = json.loads(self._verified_path.read_bytes())
             return d if isinstance(d, dict) else {}
@@ -876,10 +895,16 @@ class ResultStore:
         have = {p.stem for p in d.glob("*.rrd")} if d.exists() else set()
         for r in have - want:
             (d / f"{r}.rrd").unlink(missing_ok=True)
-        for r in want:
+        linked = {r for r in want if self.recording_path(r).exists()
+                  and os.path.samefile(self.recording_path(r), self.runs.recording_path(r))}
+        sha = self.runs.recording_digests(want - linked) if want - linked else {}
+        for r in want - linked:
             dst, src = self.recording_path(r), self.runs.recording_path(r)
-            if dst.exists() and os.path.samefile(dst, src):
+            if not self.runs.intact(src, sha.get(r)):  # hashed now: the stat cache cannot see bit rot
+                self._discard_recording(src, sha.get(r))
+                dst.unlink(missing_ok=True)  # an older copy of the run's recording
                 continue
+            linked.add(r)
             d.mkdir(parents=True, exist_ok=True)
             tmp = d / f".{r}.{uuid.uuid4().hex}.tmp"
             try:
@@ -887,7 +912,39 @@ class ResultStore:
             except OSError:
                 shutil.copyfile(src, tmp)
             os.replace(tmp, dst)
-        return want
+        return linked
+
+    def intact_recording(self, run_id: str) -> Path | None:
+        """The recording of `run_id` to hand to a user: the study folder's copy, else the run
+        store's, hashed now against its digest on record; None when neither is intact (a damaged
+        one is moved aside, and its run is computed again)."""
+        sha = self.runs.recording_digests([run_id]).get(run_id)
+        for p in (self.recording_path(run_id), self.runs.recording_path(run_id)):
+            if p.exists():
+                if self.runs.intact(p, sha):
+                    return p
+                self._discard_recording(p, sha)
+        return None
+
+    def intact_recordings(self) -> list[Path]:
+        """The study's recordings (recordings/) whose bytes have their digest on record, hashed
+        now; a damaged one is moved aside (with the run store's name for the same file)."""
+        files = self.recording_files()
+        sha = self.runs.recording_digests([p.stem for p in files]) if files else {}
+        ok = [p for p in files if self.runs.intact(p, sha.get(p.stem))]
+        for p in set(files) - set(ok):
+            self._discard_recording(p, sha.get(p.stem))
+        return ok
+
+    def _discard_recording(self, p: Path, sha: str | None) -> None:
+        """Move a damaged recording aside; when it is the study's hard link of the run store's
+        file, that name too (the same bytes: `pipeline run` would link them again)."""
+        why = "checksum mismatch" if sha else "no checksum on record"
+        src = self.runs.recording_path(p.stem)
+        with contextlib.suppress(OSError):
+            if p != src and os.path.samefile(p, src):
+                self.runs.quarantine(src, why)
+        self.runs.quarantine(p, why)
 
     def write_bytes(self, path: Path, data: bytes) -> None:
         atomic_write_bytes(path, data)
@@ -952,3 +1009,72 @@ def _merge(frames: list[pd.DataFrame], table: str) -> pd.DataFrame:
     out = out[gen == newest]
     # a read of some columns only (the key, say) drops duplicates on the key columns it has
     return out.drop_duplicates(subset=[k for k in KEYS[table] if k in out.columns], keep="last", ignore_index=True)
+
+
+# --- `pipeline verify`: every file against its digest, hashed now, nothing moved ---------------
+def _damage(f: Path, expected: set[str]) -> str | None:
+    """Why `f` is damaged, or None: intact, or gone (merged away by a concurrent run)."""
+    try:
+        d = file_digest(f)
+    except FileNotFoundError:
+        return None
+    except OSError as e:
+        return f"unreadable: {e.strerror}"
+    return None if d in expected else "checksum mismatch" if expected else "no checksum on record"
+
+
+def damaged_run_store_files(runs: RunStore) -> tuple[int, list[tuple[Path, str]], dict[str, str]]:
+    """The run store's tables, journal parts and recordings, each hashed now against its digest
+    on record.  Returns (files checked, [(damaged file, why)], run_id -> recording digest as
+    read from the intact recordings table and parts); reads only, moves nothing."""
+    n, bad, c = 0, [], runs._checksums()
+    intact_rec = []
+    for t in RUN_TABLES:
+        p = runs.table_path(t)
+        files = ([(p, set(c.get(t, ())))] if p.exists() else []) + \
+            [(f, {f.stem.rsplit("-", 1)[-1]}) for f in runs._part_files(t)]
+        for f, expected in files:
+            n += 1
+            if (why := _damage(f, expected)) is not None:
+                bad.append((f, why))
+            elif t == "recordings":
+                intact_rec.append(f)
+    sha = {}
+    for f in intact_rec:  # the table first, then the parts oldest first: a newer row wins
+        try:
+            t = (pa.ipc.open_file(pa.BufferReader(f.read_bytes())).read_all() if f.suffix == ".arrow"
+                 else pq.read_table(f, columns=["run_id", "sha256"]))
+            sha.update(zip(t["run_id"].to_pylist(), t["sha256"].to_pylist()))
+        except FileNotFoundError:
+            continue
+        except (OSError, pa.ArrowException) as e:
+            bad.append((f, f"unreadable: {str(e).splitlines()[0][:120]}"))
+    d = runs.dir / "recordings"
+    for f in sorted(d.glob("*.rrd")) if d.exists() else []:
+        n += 1
+        if (why := _damage(f, {sha[f.stem]} if f.stem in sha else set())) is not None:
+            bad.append((f, why))
+    return n, bad, sha
+
+
+def damaged_study_files(store: ResultStore, sha: dict[str, str],
+                        known: dict[tuple, bool] | None = None) -> tuple[int, list[tuple[Path, str]]]:
+    """A study folder's tables (against its checksums.json) and recordings (against the run
+    store's digests `sha`), hashed now; `known` maps (device, inode) of files already hashed
+    to whether they were intact (a hard link into the run store is not read twice)."""
+    n, bad, c = 0, [], read_checksums(store.checksums_path)
+    known = {} if known is None else known
+    files = [(store.table_path(t), set(c.get(t, ()))) for t in TABLES if store.table_path(t).exists()]
+    files += [(p, {sha[p.stem]} if p.stem in sha else set()) for p in store.recording_files()]
+    for f, expected in files:
+        n += 1
+        try:
+            st = f.stat()
+        except FileNotFoundError:
+            continue
+        ok = known.get((st.st_dev, st.st_ino))
+        why = (None if ok else "checksum mismatch" if expected else "no checksum on record") if ok is not None \
+            else _damage(f, expected)
+        if why is not None:
+            bad.append((f, why))
+    return n, bad
