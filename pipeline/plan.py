@@ -131,8 +131,9 @@ class Plan:
 
 def make_plan(study: Study, store: ResultStore, force: bool = False) -> Plan:
     """The study's tasks, each marked cached when the run store already holds all it would
-    compute (a chunk: the eigenvalues of its points and, with onsets, its lines; a run: its
-    row, and its recording where the study keeps recordings)."""
+    compute (a chunk: the eigenvalues of its points and, with onsets, its lines and as many
+    onsets as each line found; a run: its row, as many events as it counted, and its
+    recording where the study keeps recordings)."""
     plan = Plan(study, None)
     runs = store.runs
     if "cea" in study.analyses:
@@ -144,7 +145,8 @@ def make_plan(study: Study, store: ResultStore, force: bool = False) -> Plan:
         if want_lines and not force:
             ln = runs.read("lines", ids=list(cp.line_id))
             if ln is not None:
-                done_lines = set(ln.loc[ln["error"].isna(), "line_id"])
+                ln = ln[ln["error"].isna()]
+                done_lines = set(_complete(ln, "line_id", "n_onsets", runs.row_counts("onsets", ln["line_id"])))
         L = cp.line_length
         lines_per_chunk = max(1, study.cea["chunk_points"] // L)
         step = lines_per_chunk * L
@@ -160,9 +162,12 @@ def make_plan(study: Study, store: ResultStore, force: bool = False) -> Plan:
         policy, cap = study.output["recordings"], study.output["max_recordings"]
         plan.recordings_left = cap
         if not force:
-            df = runs.read("transient", columns=["run_id", "status", *NOTABLE_COLUMNS], ids=[r.run_id for r in plan.runs])
+            df = runs.read("transient", columns=["run_id", "status", "n_events", *NOTABLE_COLUMNS],
+                           ids=[r.run_id for r in plan.runs])
             if df is not None and not df.empty:
                 done = df[df["status"] != "error"]  # "error" (an exception, a lost worker) is retried
+                # a run whose events are not all in the store (a damaged events table or part) is computed again
+                done = done[done["run_id"].isin(_complete(done, "run_id", "n_events", runs.row_counts("events", done["run_id"])))]
                 if policy != "none":
                     # a run the policy records (the first max_recordings of them, in plan order)
                     # kept without its (intact) recording is computed again; the others need none
@@ -187,6 +192,14 @@ def make_plan(study: Study, store: ResultStore, force: bool = False) -> Plan:
             if not force and runs.existing(a, ids=[r.run_id]):
                 plan.whole_cached.add(a)
     return plan
+
+
+def _complete(rows: pd.DataFrame, key: str, count: str, have: dict[str, int]) -> list[str]:
+    """The `key`s of `rows` whose `count` column (the rows a run says it made in another
+    table) equals the rows `have` of it (rows of a run store older than the column pass)."""
+    if count not in rows:
+        return rows[key].tolist()
+    return [k for k, n in zip(rows[key], rows[count]) if have.get(k, 0) == n]
 
 
 def batch_runs(runs: list[TransientRun], want_recordings: str | bool, target_s: float = BATCH_TARGET_S,

@@ -473,6 +473,22 @@ class RunStore:
         keys = [pc.unique(t[key].cast(pa.large_string())) for t in tables if t.num_rows]
         return set(pc.unique(pa.chunked_array(keys, type=pa.large_string())).to_pylist()) if keys else set()
 
+    def row_counts(self, table: str, ids: Iterable[str]) -> dict[str, int]:
+        """How many rows the store holds of each of `ids` (run_ids; line_ids for onsets), 0 for
+        none: what a plan compares with the count a run's own row records (n_events of a
+        transient row, n_onsets of a line), so a run whose events or onsets were lost (a
+        damaged table moved aside, a journal part lost in a power cut) is computed again."""
+        key = RUN_KEYED[table]
+        ids = list(ids)
+        out = dict.fromkeys(ids, 0)
+        t = self.read(table, columns=[key], ids=ids, arrow=True) if ids else None
+        if t is not None and not isinstance(t, pa.Table):  # rows chosen among files: a DataFrame
+            t = pa.table({key: pa.array(t[key], pa.string())})
+        if t is not None and t.num_rows:
+            vc = pc.value_counts(t[key].cast(pa.string()))
+            out.update(zip(vc.field("values").to_pylist(), vc.field("counts").to_pylist()))
+        return out
+
     def add(self, table: str, df: pd.DataFrame | pa.Table | None) -> None:
         """Journal the rows of a finished task at once (atomic, an Arrow IPC file named by its
         digest: cheap to write, so the client keeps up with many workers): an interrupted
