@@ -1,0 +1,113 @@
+"""No silent loss of results: a run or chunk counts as cached only when every table it owns is
+in the run store, so that each file of the run store damaged in turn (zeroed, truncated,
+deleted, a flipped byte) gives, after `pipeline run` again, the study tables of a clean run."""
+
+import shutil
+
+import pandas as pd
+import pytest
+
+from pipeline.cli import main
+from pipeline.store import RunStore
+
+from conftest import CEA_STUDY, TRANSIENT_STUDY, write_study
+
+STUDIES = {"transient": (TRANSIENT_STUDY, "t-tr"), "cea": (CEA_STUDY, "t-cea")}
+STUDY_TABLES = ("transient", "events", "cea", "onsets")
+NOT_REPEATABLE = ("wall_s", "solver_wall_s")  # timings
+# the run store's files each study owns: tables and journal parts, and the recordings
+TARGETS = {"transient": ("table:transient", "table:events", "table:recordings", "part:transient", "part:events",
+                         "part:recordings", "recording"),
+           "cea": ("table:cea", "table:onsets", "table:lines", "part:cea", "part:onsets", "part:lines")}
+KEYS = {"transient": ["run_id"], "events": ["run_id", "index"], "cea": ["run_id", "mode"], "onsets": ["line_id", "value"]}
+
+
+def _run(d, kind) -> int:
+    text, name = STUDIES[kind]
+    return main(["run", str(write_study(d, text, f"{name}.toml")), "--results", str(d / "results"), "--quiet"])
+
+
+def _tables(root, name) -> dict:
+    out = {}
+    for t in STUDY_TABLES:
+        p = root / name / f"{t}.parquet"
+        if p.exists():
+            df = pd.read_parquet(p).drop(columns=list(NOT_REPEATABLE), errors="ignore")
+            out[t] = df.sort_values(KEYS[t], kind="stable").reset_index(drop=True)
+    recs = root / name / "recordings"
+    out["recordings"] = sorted(p.name for p in recs.glob("*.rrd")) if recs.exists() else []
+    return out
+
+
+@pytest.fixture(scope="module")
+def clean(tmp_path_factory):
+    """Each study run once with its rows merged into the run store's tables, and once with
+    them left in the journal (no merge: as a killed client or a power cut leaves them)."""
+    out = {}
+    mp = pytest.MonkeyPatch()
+    for journal in (False, True):
+        for kind in STUDIES:
+            d = tmp_path_factory.mktemp(f"{kind}-{'journal' if journal else 'merged'}")
+            if journal:
+                mp.setattr(RunStore, "flush", lambda self, tables=None: None)
+            try:
+                assert _run(d, kind) == 0
+            finally:
+                mp.undo()
+            out[kind, journal] = d
+    return out
+
+
+def _damage(f, how):
+    data = f.read_bytes()
+    if how == "zeroed":
+        f.write_bytes(bytes(len(data)))
+    elif how == "truncated":
+        f.write_bytes(data[: len(data) // 2])
+    elif how == "deleted":
+        f.unlink()
+    else:
+        b = bytearray(data)
+        b[len(b) // 2] ^= 0x10
+        f.write_bytes(bytes(b))
+
+
+def _files(runs: RunStore, target: str, study_dir) -> list:
+    what, _, table = target.partition(":")
+    if what == "table":
+        return [runs.table_path(table)]
+    if what == "part":
+        return runs._part_files(table)
+    # the recording of the run with the most events
+    tr = pd.read_parquet(study_dir / "transient.parquet")
+    return [runs.recording_path(tr.sort_values("n_events")["run_id"].iloc[-1])]
+
+
+@pytest.mark.parametrize("how", ["zeroed", "truncated", "deleted", "flipped"])
+@pytest.mark.parametrize("kind,target", [(k, t) for k, ts in TARGETS.items() for t in ts])
+def test_a_damaged_run_store_file_is_computed_again(clean, tmp_path, kind, target, how, capsys):
+    """Damage one table, journal part or recording of the run store, run the study again:
+    exit 0 and every study table equal to a clean run's."""
+    journal = target.startswith("part:")
+    name = STUDIES[kind][1]
+    src = clean[kind, journal]
+    ref = _tables(src / "results", name)
+    shutil.copytree(src, tmp_path / "d")
+    d = tmp_path / "d"
+    runs = RunStore(d / "results")
+    files = _files(runs, target, d / "results" / name)
+    assert files and all(f.exists() for f in files), target
+    for f in files:
+        _damage(f, how)
+    assert _run(d, kind) == 0
+    err = capsys.readouterr().err
+    got = _tables(d / "results", name)
+    assert set(got) == set(ref)
+    for t in ref:
+        if t == "recordings":
+            assert got[t] == ref[t]
+        else:
+            pd.testing.assert_frame_equal(got[t], ref[t], check_dtype=False, obj=t)
+    if how != "deleted":
+        assert "is damaged" in err
+    assert ": 0 done," not in err  # what was lost was computed again, not counted cached
