@@ -133,6 +133,15 @@ def atomic_write(path: Path, data: bytes, durable: bool = True) -> None:
         tmp.unlink(missing_ok=True)
 
 
+def fsync_dir(folder: Path) -> None:
+    """Make the renames and removals in `folder` durable (a power cut keeps them)."""
+    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 class TableStream:
     """Rows to be written as Parquet piece by piece, so that no step holds them all: a schema
     (its metadata is the file's), the number of rows, and a function that yields the pieces
@@ -657,6 +666,10 @@ class RunStore:
                     _save_checksums(self.checksums_path, c)
                 else:
                     write_recorded_table(self.checksums_path, c, table, p, merged, self.units)
+                # the parts are unsynced (cheap to write; a lost one is found and its runs
+                # computed again): the merged table, fsynced, is where they start to count,
+                # so its name and digest are made durable before the parts go
+                fsync_dir(self.dir)
                 for f in parts:
                     f.unlink(missing_ok=True)
                 with contextlib.suppress(OSError):

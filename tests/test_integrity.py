@@ -64,6 +64,8 @@ def _damage(f, how):
         f.write_bytes(bytes(len(data)))
     elif how == "truncated":
         f.write_bytes(data[: len(data) // 2])
+    elif how == "emptied":  # what a power cut leaves of a file written but not fsynced
+        f.write_bytes(b"")
     elif how == "deleted":
         f.unlink()
     else:
@@ -83,7 +85,7 @@ def _files(runs: RunStore, target: str, study_dir) -> list:
     return [runs.recording_path(tr.sort_values("n_events")["run_id"].iloc[-1])]
 
 
-@pytest.mark.parametrize("how", ["zeroed", "truncated", "deleted", "flipped"])
+@pytest.mark.parametrize("how", ["zeroed", "truncated", "emptied", "deleted", "flipped"])
 @pytest.mark.parametrize("kind,target", [(k, t) for k, ts in TARGETS.items() for t in ts])
 def test_a_damaged_run_store_file_is_computed_again(clean, tmp_path, kind, target, how, capsys):
     """Damage one table, journal part or recording of the run store, run the study again:
@@ -111,3 +113,22 @@ def test_a_damaged_run_store_file_is_computed_again(clean, tmp_path, kind, targe
     if how != "deleted":
         assert "is damaged" in err
     assert ": 0 done," not in err  # what was lost was computed again, not counted cached
+
+
+def test_the_merged_table_is_durable_before_its_journal_parts_go(tmp_path, monkeypatch):
+    """The journal parts are not fsynced: a flush makes the merged table and its directory
+    entry durable before it removes them (else a power cut could lose both)."""
+    import os
+    from pathlib import Path
+    st = RunStore(tmp_path)
+    st.add("events", pd.DataFrame({"run_id": ["a", "a", "b"], "index": [0, 1, 0], "t": [0.1, 0.2, 0.3]}))
+    parts = st._part_files("events")
+    log = []
+    real_fsync, real_unlink = os.fsync, Path.unlink
+    monkeypatch.setattr(os, "fsync", lambda fd: (log.append(("fsync", os.readlink(f"/proc/self/fd/{fd}"))), real_fsync(fd)))
+    monkeypatch.setattr(Path, "unlink", lambda self, missing_ok=False: (log.append(("unlink", str(self))),
+                                                                      real_unlink(self, missing_ok=missing_ok)))
+    st.flush()
+    first_unlink = log.index(("unlink", str(parts[0])))
+    assert ("fsync", str(st.dir.resolve())) in log[:first_unlink]
+    assert len(st.read("events")) == 3
