@@ -296,7 +296,7 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
         store.lock()
     except StudyLocked as e:
         return _err(str(e)), "locked"
-    previous = store.read_manifest() or {}
+    previous = store.previous_manifest()
     history = [h for h in previous.get("history", []) if isinstance(h, dict)]
     entry = {"started": _now(), "finished": None, "state": "running", "command": _command(a, st.source if folder else None),
              "study_hash": _study_hash(st), "cluster": None, "workers": 0, "compute_s": 0.0}

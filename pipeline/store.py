@@ -892,6 +892,21 @@ class ResultStore:
             return None
         return m if isinstance(m, dict) else None
 
+    def previous_manifest(self) -> dict:
+        """The manifest a new run extends ({} for none).  One that cannot be read, or whose
+        history is not a list, is moved to manifest.json.damaged-<time> with a one-line
+        warning (a new history starts; the old one is kept for whoever wants it)."""
+        if not self.manifest_path.exists():
+            return {}
+        m = self.read_manifest()
+        if m is not None and isinstance(m.get("history", []), list):
+            return m
+        dst = self.dir / f"{self.manifest_path.name}.damaged-{time.strftime('%Y%m%dT%H%M%S')}"
+        os.replace(self.manifest_path, dst)
+        print(f"warning: {self.manifest_path} cannot be read (not a JSON object with a list `history`); "
+              f"moved to {dst}; a new history starts", file=sys.stderr)
+        return {}
+
     def write_manifest(self, manifest: dict) -> None:
         self.write_text(self.manifest_path, json.dumps(manifest, indent=2) + "\n")
 

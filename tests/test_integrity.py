@@ -132,3 +132,20 @@ def test_the_merged_table_is_durable_before_its_journal_parts_go(tmp_path, monke
     first_unlink = log.index(("unlink", str(parts[0])))
     assert ("fsync", str(st.dir.resolve())) in log[:first_unlink]
     assert len(st.read("events")) == 3
+
+
+@pytest.mark.parametrize("text", ['{"study": "t-tr", "history": [{"sta', '{"history": "none"}', "[]"])
+def test_a_damaged_manifest_is_kept_aside_not_silently_replaced(clean, tmp_path, text, capsys):
+    """A manifest.json that is not JSON, or not a manifest: the next run moves it aside with a
+    one-line warning and starts a new history, instead of dropping the old one unseen."""
+    import json
+    shutil.copytree(clean["transient", False], tmp_path / "d")
+    d = tmp_path / "d"
+    m = d / "results" / "t-tr" / "manifest.json"
+    m.write_text(text)
+    assert _run(d, "transient") == 0
+    err = capsys.readouterr().err
+    kept = list(m.parent.glob("manifest.json.damaged-*"))
+    assert len(kept) == 1 and kept[0].read_text() == text
+    assert sum(line.startswith(f"warning: {m} cannot be read") and str(kept[0]) in line for line in err.splitlines()) == 1
+    assert len(json.loads(m.read_text())["history"]) == 1
