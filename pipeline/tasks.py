@@ -268,18 +268,21 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
 # ---------------------------------------------------------------------------------------
 def failed_row(run: TransientRun, message: str) -> dict[str, Any]:
     """The row of a run whose task raised or whose worker was lost (status "error": retried)."""
-    return {**transient_row_base(run), **_nan_row(), "status": "error", "message": message,
-            "cea_max_real": math.nan, "cea_frequency_hz": math.nan, "poincare_x1": [], "wall_s": math.nan}
+    return {**transient_row_base(run), **_nan_row(message), "poincare_x1": [], "wall_s": math.nan}
 
 
-def _nan_row():
-    return {"n_separations": 0, "n_events": 0, "separation_fraction": math.nan, "stick_fraction": math.nan,
+def _nan_row(message: str, cea_point: tuple[float, float] = (math.nan, math.nan)):
+    """The result columns of a failed run (status "error"), in the order fill_transient_row
+    writes them: a failed run's row has the columns of a finished one, in the same order."""
+    return {"status": "error", "message": message,
+            "n_separations": 0, "n_events": 0, "separation_fraction": math.nan, "stick_fraction": math.nan,
             "lyapunov_max": math.nan, "lyapunov_stderr": math.nan, "lyapunov_status": "run_failed",
             "chaos_01": math.nan, "motion": "failed", "dominant_frequency_hz": math.nan,
             **{f"frequency_{d}_hz": math.nan for d in squeal.DOFS},
             **{f"rms_{d}": math.nan for d in squeal.DOFS}, **{f"peak_{d}": math.nan for d in squeal.DOFS},
-            "growth_rate": math.nan, "amplitude_ratio": math.nan, "steps": 0, "rejected": 0, "rhs_evals": 0,
-            "t_stop_s": math.nan}
+            "growth_rate": math.nan, "amplitude_ratio": math.nan,
+            "cea_max_real": cea_point[0], "cea_frequency_hz": cea_point[1],
+            "steps": 0, "rejected": 0, "rhs_evals": 0, "solver_wall_s": math.nan, "t_stop_s": math.nan}
 
 
 SPEC_COLUMNS = ("t_end", "output_rate", "rtol", "atol", "regularization", "epsilon", "max_steps", "max_events",
@@ -358,10 +361,10 @@ def transient_task(study_name: str, run: TransientRun, want_recording: str | boo
             props = {k: v for k, v in row.items() if isinstance(v, (int, float, str)) and k not in ("message", "run_id")}
             rrd = recording.run_recording(study_name, run.run_id, res, diag, props)
     except Exception as e:  # anything unexpected: the run fails, the study goes on
-        row.update(_nan_row())
-        row.setdefault("cea_max_real", math.nan)  # every row has the columns a plan reads
-        row.setdefault("cea_frequency_hz", math.nan)
-        row.update({"status": "error", "message": f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=3).replace("\n", " ")[-500:]})
+        # every row has the columns a plan reads (the point's CEA kept where it was found)
+        row.update(_nan_row(f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=3).replace("\n", " ")[-500:],
+                            (row.get("cea_max_real", math.nan), row.get("cea_frequency_hz", math.nan))))
+        events = EVENTS_SCHEMA.empty_table()  # as many events as its row counts: none
     row["poincare_x1"] = [float(v) for v in poincare]
     row["wall_s"] = time.perf_counter() - t0
     return {"row": row, "events": events, "rrd": rrd}

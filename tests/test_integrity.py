@@ -149,3 +149,29 @@ def test_a_damaged_manifest_is_kept_aside_not_silently_replaced(clean, tmp_path,
     assert len(kept) == 1 and kept[0].read_text() == text
     assert sum(line.startswith(f"warning: {m} cannot be read") and str(kept[0]) in line for line in err.splitlines()) == 1
     assert len(json.loads(m.read_text())["history"]) == 1
+
+
+@pytest.mark.parametrize("failing", [0, 1])
+def test_a_failed_run_gives_the_column_order_of_a_clean_table(clean, tmp_path, monkeypatch, failing):
+    """The solver raises for one run (the first of its task, or the second): transient.parquet,
+    in the study and in the run store, has the columns of a clean run's in the same order."""
+    import pipeline.tasks as tasks
+    from pipeline.store import ResultStore
+    real = tasks.squeal.simulate
+    calls = []
+
+    def simulate(*a, **k):
+        calls.append(1)
+        if len(calls) - 1 == failing:
+            raise RuntimeError("injected")
+        return real(*a, **k)
+
+    monkeypatch.setattr(tasks.squeal, "simulate", simulate)
+    d = tmp_path / "d"
+    d.mkdir()
+    assert _run(d, "transient") == 1
+    ref = clean["transient", False] / "results"
+    for rel in ("t-tr/transient.parquet", ".runs/transient.parquet"):
+        assert pd.read_parquet(d / "results" / rel).columns.tolist() == pd.read_parquet(ref / rel).columns.tolist(), rel
+    tr = ResultStore(d / "results", "t-tr").read("transient")
+    assert (tr["status"] == "error").sum() == 1
