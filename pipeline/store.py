@@ -519,8 +519,17 @@ class RunStore:
 
     def write_recordings(self, recordings: dict[str, bytes]) -> None:
         """Several recordings (of one task), then their digests in one journal part."""
-        self._journal_recordings({run_id: (self.put_recording(run_id, data), len(data))
-                                  for run_id, data in recordings.items()})
+        with self._recordings_locked():
+            self._journal_recordings({run_id: (self.put_recording(run_id, data), len(data))
+                                      for run_id, data in recordings.items()})
+
+    def _recordings_locked(self):
+        """Held while a client puts recordings in place and journals their digests, and while
+        a reader judges a recording that does not match its digest: two studies that share a
+        run (two processes) write its recording one after the other, each file followed by its
+        digest, so the newest digest on record is the file's; a reader that saw an older one
+        judges again, and only then moves the file aside."""
+        return _flock(self.dir / ".recordings.lock", fcntl.LOCK_EX)
 
     def put_recording(self, run_id: str, data: bytes, token: str | None = None) -> str:
         """Write one recording file atomically (not journaled); returns its sha256.  What the
@@ -543,6 +552,10 @@ class RunStore:
         must be there with that size, and is then moved into place; one that is not is left
         out (its run then lacks its recording and is computed again next time).  Returns the
         run_ids left out."""
+        with self._recordings_locked():
+            return self._journal_staged(recorded, token)
+
+    def _journal_staged(self, recorded: dict[str, tuple[str, int]], token: str) -> list[str]:
         ok, missing = {}, []
         for run_id, (sha, size) in recorded.items():
             staged = self.staged_recording_path(run_id, token)
@@ -594,37 +607,61 @@ class RunStore:
         """Those of `run_ids` whose recording is present, has its recorded digest and the
         current layout (RECORDING_FORMAT; older ones are made again); a damaged one is moved
         aside (and its run computed again)."""
-        rec = self.read("recordings", ids=list(run_ids))
-        if rec is None:
+        rows = self._recording_rows(self.read("recordings", ids=list(run_ids)))
+        if not rows:
             return set()
-        if "format" not in rec:  # written before the layout had a number: format 1
-            return set()
-        rec = rec[rec["format"] == RECORDING_FORMAT]
         seen = self._verified_recordings()
-        ok, changed = set(), False
-        for r, sha, n in zip(rec["run_id"], rec["sha256"], rec["bytes"]):
-            p = self.recording_path(r)
-            try:
-                st = p.stat()
-            except FileNotFoundError:
-                changed |= seen.pop(r, None) is not None  # a removed recording leaves the cache
-                continue
-            if st.st_size != n:
-                self.quarantine(p, f"{st.st_size} bytes, {n} recorded")
-                changed |= seen.pop(r, None) is not None
-                continue
-            stamp = [sha, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns]
-            if seen.get(r) == stamp:  # hashed before and not written to since
+        before = dict(seen)
+        ok, bad = set(), {}
+        for r, sha, n in rows:
+            why = self._recording_fault(r, sha, n, seen)
+            if why is None:
                 ok.add(r)
-            elif self._verified(p, {sha}):
-                ok.add(r)
-                seen[r], changed = stamp, True
-            else:  # moved aside by _verified
-                changed |= seen.pop(r, None) is not None
-        if changed:  # a cache: a read-only or full results folder only means hashing again
+            elif why != "missing":
+                bad[r] = why
+        if bad:  # judged again under the writers' lock: another client may have just replaced one
+            with self._recordings_locked():
+                fresh = {r: (sha, n) for r, sha, n in self._recording_rows(self.read("recordings", ids=list(bad)))}
+                for r, why in bad.items():
+                    if r in fresh and (why := self._recording_fault(r, *fresh[r], seen)) is None:
+                        ok.add(r)
+                    elif why != "missing":
+                        self.quarantine(self.recording_path(r), why)
+        if seen != before:  # a cache: a read-only or full results folder only means hashing again
             with contextlib.suppress(OSError):
                 atomic_write_bytes(self._verified_path, json.dumps(seen).encode(), durable=False)
         return ok
+
+    @staticmethod
+    def _recording_rows(rec: pd.DataFrame | None) -> list[tuple[str, str, int]]:
+        """(run_id, sha256, bytes) of the recordings table's rows of the current layout."""
+        if rec is None or "format" not in rec:  # no format: written before the layout had a number (1)
+            return []
+        rec = rec[rec["format"] == RECORDING_FORMAT]
+        return list(zip(rec["run_id"], rec["sha256"], rec["bytes"]))
+
+    def _recording_fault(self, run_id: str, sha: str, n: int, seen: dict[str, list]) -> str | None:
+        """What is wrong with a recording against its recorded digest and size: None (it is
+        intact; `seen` then has its stamp), "missing", or why it is damaged."""
+        p = self.recording_path(run_id)
+        try:
+            st = p.stat()
+        except FileNotFoundError:
+            seen.pop(run_id, None)  # a removed recording leaves the cache
+            return "missing"
+        stamp = [sha, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns]
+        if st.st_size == n and seen.get(run_id) == stamp:  # hashed before and not written to since
+            return None
+        seen.pop(run_id, None)
+        if st.st_size != n:
+            return f"{st.st_size} bytes, {n} recorded"
+        try:
+            if cached_digest(p) != sha:
+                return "checksum mismatch"
+        except FileNotFoundError:
+            return "missing"
+        seen[run_id] = stamp
+        return None
 
     @property
     def _verified_path(self) -> Path:

@@ -175,3 +175,45 @@ def test_a_failed_run_gives_the_column_order_of_a_clean_table(clean, tmp_path, m
         assert pd.read_parquet(d / "results" / rel).columns.tolist() == pd.read_parquet(ref / rel).columns.tolist(), rel
     tr = ResultStore(d / "results", "t-tr").read("transient")
     assert (tr["status"] == "error").sum() == 1
+
+
+def _two_writers(tmp_path, monkeypatch, where):
+    """Client A writes run r's recording and journals its digest; client B (another study
+    sharing the run, another process: another RunStore) writes its own recording of r while A
+    is delayed at `where`: between its file and its journal part ("writer"), or between
+    reading the recorded digest and checking the file ("reader")."""
+    import os
+    import threading
+    a, b = RunStore(tmp_path), RunStore(tmp_path)
+    data_a, data_b = os.urandom(4000), os.urandom(4000)  # the two studies' recordings of one run
+    if where == "reader":
+        a.write_recordings({"r": data_a})
+    gate = threading.Event()
+    real = RunStore._journal_recordings if where == "writer" else RunStore._verified_recordings
+
+    def delayed(self, *args):
+        if self is a and not gate.is_set():
+            gate.set()
+            threading.Event().wait(0.5)  # the injected delay, in which B writes
+        return real(self, *args)
+
+    monkeypatch.setattr(RunStore, "_journal_recordings" if where == "writer" else "_verified_recordings", delayed)
+    t = threading.Thread(target=(lambda: a.write_recordings({"r": data_a})) if where == "writer"
+                         else (lambda: a.good_recordings(["r"])))
+    t.start()
+    gate.wait(10)
+    b.write_recordings({"r": data_b})
+    t.join()
+    monkeypatch.undo()
+    return a
+
+
+@pytest.mark.parametrize("where", ["writer", "reader"])
+def test_a_recording_two_studies_write_at_once_is_not_quarantined(tmp_path, monkeypatch, capsys, where):
+    """Two clients write and journal the same run's recording at once (an injected delay in
+    one of them): the run store ends with a recording whose digest is the one on record,
+    nothing moved aside as damaged."""
+    a = _two_writers(tmp_path, monkeypatch, where)
+    assert RunStore(tmp_path).good_recordings(["r"]) == {"r"}
+    assert "is damaged" not in capsys.readouterr().err
+    assert not (a.dir / "damaged").exists()
