@@ -137,6 +137,15 @@ def atomic_write(path: Path, data: bytes, durable: bool = True) -> None:
         tmp.unlink(missing_ok=True)
 
 
+def fsync_dir(folder: Path) -> None:
+    """Make the renames and removals in `folder` durable (a power cut keeps them)."""
+    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 class TableStream:
     """Rows to be written as Parquet piece by piece, so that no step holds them all: a schema
     (its metadata is the file's), the number of rows, and a function that yields the pieces
@@ -494,6 +503,22 @@ class RunStore:
         keys = [pc.unique(t[key].cast(pa.large_string())) for t in tables if t.num_rows]
         return set(pc.unique(pa.chunked_array(keys, type=pa.large_string())).to_pylist()) if keys else set()
 
+    def row_counts(self, table: str, ids: Iterable[str]) -> dict[str, int]:
+        """How many rows the store holds of each of `ids` (run_ids; line_ids for onsets), 0 for
+        none: what a plan compares with the count a run's own row records (n_events of a
+        transient row, n_onsets of a line), so a run whose events or onsets were lost (a
+        damaged table moved aside, a journal part lost in a power cut) is computed again."""
+        key = RUN_KEYED[table]
+        ids = list(ids)
+        out = dict.fromkeys(ids, 0)
+        t = self.read(table, columns=[key], ids=ids, arrow=True) if ids else None
+        if t is not None and not isinstance(t, pa.Table):  # rows chosen among files: a DataFrame
+            t = pa.table({key: pa.array(t[key], pa.string())})
+        if t is not None and t.num_rows:
+            vc = pc.value_counts(t[key].cast(pa.string()))
+            out.update(zip(vc.field("values").to_pylist(), vc.field("counts").to_pylist()))
+        return out
+
     def add(self, table: str, df: pd.DataFrame | pa.Table | None) -> None:
         """Journal the rows of a finished task at once (atomic, an Arrow IPC file named by its
         digest: cheap to write, so the client keeps up with many workers): an interrupted
@@ -515,8 +540,17 @@ class RunStore:
 
     def write_recordings(self, recordings: dict[str, bytes]) -> None:
         """Several recordings (of one task), then their digests in one journal part."""
-        self._journal_recordings({run_id: (self.put_recording(run_id, data), len(data))
-                                  for run_id, data in recordings.items()})
+        with self._recordings_locked():
+            self._journal_recordings({run_id: (self.put_recording(run_id, data), len(data))
+                                      for run_id, data in recordings.items()})
+
+    def _recordings_locked(self):
+        """Held while a client puts recordings in place and journals their digests, and while
+        a reader judges a recording that does not match its digest: two studies that share a
+        run (two processes) write its recording one after the other, each file followed by its
+        digest, so the newest digest on record is the file's; a reader that saw an older one
+        judges again, and only then moves the file aside."""
+        return _flock(self.dir / ".recordings.lock", fcntl.LOCK_EX)
 
     def put_recording(self, run_id: str, data: bytes, token: str | None = None) -> str:
         """Write one recording file atomically (not journaled); returns its sha256.  What the
@@ -539,6 +573,10 @@ class RunStore:
         must be there with that size, and is then moved into place; one that is not is left
         out (its run then lacks its recording and is computed again next time).  Returns the
         run_ids left out."""
+        with self._recordings_locked():
+            return self._journal_staged(recorded, token)
+
+    def _journal_staged(self, recorded: dict[str, tuple[str, int]], token: str) -> list[str]:
         ok, missing = {}, []
         for run_id, (sha, size) in recorded.items():
             staged = self.staged_recording_path(run_id, token)
@@ -590,34 +628,27 @@ class RunStore:
         """Those of `run_ids` whose recording is present, has its recorded digest and the
         current layout (RECORDING_FORMAT; older ones are made again); a damaged one is moved
         aside (and its run computed again)."""
-        rec = self.read("recordings", ids=list(run_ids))
-        if rec is None:
+        rows = self._recording_rows(self.read("recordings", ids=list(run_ids)))
+        if not rows:
             return set()
-        if "format" not in rec:  # written before the layout had a number: format 1
-            return set()
-        rec = rec[rec["format"] == RECORDING_FORMAT]
         seen = self._verified_recordings()
-        ok, changed = set(), False
-        for r, sha, n in zip(rec["run_id"], rec["sha256"], rec["bytes"]):
-            p = self.recording_path(r)
-            try:
-                st = p.stat()
-            except FileNotFoundError:
-                changed |= seen.pop(r, None) is not None  # a removed recording leaves the cache
-                continue
-            if st.st_size != n:
-                self.quarantine(p, f"{st.st_size} bytes, {n} recorded")
-                changed |= seen.pop(r, None) is not None
-                continue
-            stamp = [sha, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns]
-            if seen.get(r) == stamp:  # hashed before and not written to since
+        before = dict(seen)
+        ok, bad = set(), {}
+        for r, sha, n in rows:
+            why = self._recording_fault(r, sha, n, seen)
+            if why is None:
                 ok.add(r)
-            elif self._verified(p, {sha}):
-                ok.add(r)
-                seen[r], changed = stamp, True
-            else:  # moved aside by _verified
-                changed |= seen.pop(r, None) is not None
-        if changed:  # a cache: a read-only or full results folder only means hashing again
+            elif why != "missing":
+                bad[r] = why
+        if bad:  # judged again under the writers' lock: another client may have just replaced one
+            with self._recordings_locked():
+                fresh = {r: (sha, n) for r, sha, n in self._recording_rows(self.read("recordings", ids=list(bad)))}
+                for r, why in bad.items():
+                    if r in fresh and (why := self._recording_fault(r, *fresh[r], seen)) is None:
+                        ok.add(r)
+                    elif why != "missing":
+                        self.quarantine(self.recording_path(r), why)
+        if seen != before:  # a cache: a read-only or full results folder only means hashing again
             with contextlib.suppress(OSError):
                 atomic_write_bytes(self._verified_path, json.dumps(seen).encode(), durable=False)
         return ok
@@ -636,6 +667,37 @@ class RunStore:
             return sha is not None and file_digest(path) == sha
         except FileNotFoundError:
             return False
+
+    @staticmethod
+    def _recording_rows(rec: pd.DataFrame | None) -> list[tuple[str, str, int]]:
+        """(run_id, sha256, bytes) of the recordings table's rows of the current layout."""
+        if rec is None or "format" not in rec:  # no format: written before the layout had a number (1)
+            return []
+        rec = rec[rec["format"] == RECORDING_FORMAT]
+        return list(zip(rec["run_id"], rec["sha256"], rec["bytes"]))
+
+    def _recording_fault(self, run_id: str, sha: str, n: int, seen: dict[str, list]) -> str | None:
+        """What is wrong with a recording against its recorded digest and size: None (it is
+        intact; `seen` then has its stamp), "missing", or why it is damaged."""
+        p = self.recording_path(run_id)
+        try:
+            st = p.stat()
+        except FileNotFoundError:
+            seen.pop(run_id, None)  # a removed recording leaves the cache
+            return "missing"
+        stamp = [sha, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns]
+        if st.st_size == n and seen.get(run_id) == stamp:  # hashed before and not written to since
+            return None
+        seen.pop(run_id, None)
+        if st.st_size != n:
+            return f"{st.st_size} bytes, {n} recorded"
+        try:
+            if cached_digest(p) != sha:
+                return "checksum mismatch"
+        except FileNotFoundError:
+            return "missing"
+        seen[run_id] = stamp
+        return None
 
     @property
     def _verified_path(self) -> Path:
@@ -679,6 +741,10 @@ class RunStore:
                     _save_checksums(self.checksums_path, c)
                 else:
                     write_recorded_table(self.checksums_path, c, table, p, merged, self.units)
+                # the parts are unsynced (cheap to write; a lost one is found and its runs
+                # computed again): the merged table, fsynced, is where they start to count,
+                # so its name and digest are made durable before the parts go
+                fsync_dir(self.dir)
                 for f in parts:
                     f.unlink(missing_ok=True)
                 with contextlib.suppress(OSError):
@@ -959,6 +1025,21 @@ class ResultStore:
         except (OSError, ValueError):
             return None
         return m if isinstance(m, dict) else None
+
+    def previous_manifest(self) -> dict:
+        """The manifest a new run extends ({} for none).  One that cannot be read, or whose
+        history is not a list, is moved to manifest.json.damaged-<time> with a one-line
+        warning (a new history starts; the old one is kept for whoever wants it)."""
+        if not self.manifest_path.exists():
+            return {}
+        m = self.read_manifest()
+        if m is not None and isinstance(m.get("history", []), list):
+            return m
+        dst = self.dir / f"{self.manifest_path.name}.damaged-{time.strftime('%Y%m%dT%H%M%S')}"
+        os.replace(self.manifest_path, dst)
+        print(f"warning: {self.manifest_path} cannot be read (not a JSON object with a list `history`); "
+              f"moved to {dst}; a new history starts", file=sys.stderr)
+        return {}
 
     def write_manifest(self, manifest: dict) -> None:
         self.write_text(self.manifest_path, json.dumps(manifest, indent=2) + "\n")
