@@ -30,7 +30,7 @@ bench: $(STAMP)
 	$(BIN)/python -m benchmarks
 
 screenshots: $(STAMP)
-	$(BIN)/python -m pipeline.screenshots
+	$(BIN)/python -m pipeline.report.screenshots
 
 # Every study of the paper (issue 4), on 2 workers.
 paper: $(STAMP)

@@ -387,8 +387,8 @@ def bench_pipeline(quick: bool) -> dict:
                 "bench-dask", f"bench-short-{workers}"))
             sw[workers], _, _ = run_cli(["run", str(d / f"sh{workers}.toml"), "--results", str(res / f"s{workers}"),
                                          "--workers", str(workers), "--quiet"], ON_CLUSTER)
-        from pipeline.plan import make_plan
-        from pipeline.study import load_study as _load
+        from pipeline.compute.plan import make_plan
+        from pipeline.study.schema import load_study as _load
         n_tasks = len(make_plan(_load(d / "sh1.toml"), ResultStore(d / "empty", "x")).batches)
         out["short"] = {"runs": nshort, "t_end_s": 0.01, "tasks": n_tasks, "wall_1_worker_s": sw[1],
                         "wall_2_workers_s": sw[2], "speedup_2_over_1": sw[1] / sw[2]}
@@ -407,8 +407,8 @@ def bench_pipeline(quick: bool) -> dict:
         out["one_run_study_cluster_s"] = one["cluster"]
         out["one_run_study_repeats"] = reps
         # logging: the same runs with and without their recordings, inside the task
-        from pipeline import tasks
-        from pipeline.study import load_study, transient_runs
+        from pipeline.compute import tasks
+        from pipeline.study.schema import load_study, transient_runs
         st = load_study(d / "tr2.toml")
         import dataclasses
         runs = [dataclasses.replace(r, spec=dataclasses.replace(r.spec, lyapunov=False, t_end=0.5 if not quick else 0.01))
@@ -433,8 +433,8 @@ def bench_pipeline(quick: bool) -> dict:
         hwm = "print(next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')))"
         code = textwrap.dedent(f"""
             import squeal
-            from pipeline import tasks
-            from pipeline.study import TransientRun
+            from pipeline.compute import tasks
+            from pipeline.study.schema import TransientRun
             p = squeal.preset('paper-fig8')['params']
             run = TransientRun('mem', 'coulomb', {{**p.as_dict(), 'mu': 0.4}},
                                squeal.TransientSpec(t_end={0.05 if quick else 1.0}, output_rate=50000.0, rtol=1e-8,
@@ -458,7 +458,7 @@ def _recording_options():
     logger, blueprint: True = the cached chunks run_recording sends, False = logged per run)."""
     import pyarrow as pa
     import rerun as rr
-    from pipeline import recording as R
+    from pipeline.report import recording as R
 
     def two_entities(rec, res):  # before: `dof` and `contact`, four float32 fields each
         t = R._times(res.t)
@@ -483,7 +483,7 @@ def _recording_options():
 
 
 def _record_option(rid, res, diag, series, cached_blueprint) -> bytes:
-    from pipeline import recording as R
+    from pipeline.report import recording as R
     rec, stream = R._stream("bench", rid, R._blueprint_chunks() if cached_blueprint else R.run_blueprint())
     rec.send_recording_name(rid)
     R.log_properties(rec, "bench", rid, {"run": rid})
@@ -511,8 +511,9 @@ def bench_recording(quick: bool) -> dict:
     it; the solver, run_recording and each recording layout of _recording_options timed in
     turn, 5 rounds (--quick: 2), the best of each in wall and CPU time."""
     import dataclasses
-    from pipeline import recording, tasks
-    from pipeline.study import load_study, transient_runs
+    from pipeline.report import recording
+    from pipeline.compute import tasks
+    from pipeline.study.schema import load_study, transient_runs
     runs = transient_runs(load_study(ROOT / "studies" / "paper" / "fig08-contact-loss.toml"))
     runs = [runs[0], runs[3], runs[-1]]  # no separation, some, every cycle
     lengths = [0.05] if quick else [runs[0].spec.t_end, 0.5]
@@ -571,8 +572,8 @@ def bench_early_stop(quick: bool) -> dict:
     has it (undamped) and with 1 % damping, each run as its task computes it (no recording),
     in one process.  Both sides must give every run the same motion class and the same
     separation and stick verdicts; the saving is the tasks' summed time."""
-    from pipeline import tasks
-    from pipeline.study import load_study, transient_runs
+    from pipeline.compute import tasks
+    from pipeline.study.schema import load_study, transient_runs
     n, t_end, k2 = (2, 0.2, "[1e8]") if quick else (16, 0.5, "[2e7, 5e7, 1e8]")
     study = ROOT / "studies" / "paper" / "beyond-basin-separation.toml"
     out = {}
@@ -612,8 +613,8 @@ def bench_task_overhead(quick: bool) -> dict:
     solver_wall_s` of their own rows, the measure of the issue).  Ratios to the solver: the
     median over the runs."""
     import dataclasses
-    from pipeline import tasks
-    from pipeline.study import load_study, transient_runs
+    from pipeline.compute import tasks
+    from pipeline.study.schema import load_study, transient_runs
     runs = transient_runs(load_study(ROOT / "studies" / "paper" / "fig08-contact-loss.toml"))
     t_end = 0.05 if quick else 0.5
     runs = [dataclasses.replace(r, spec=dataclasses.replace(r.spec, t_end=t_end)) for r in runs]
@@ -677,9 +678,10 @@ def bench_client(quick: bool) -> dict:
     without Dask; the final merge of the journal timed apart."""
     import dataclasses
     import tempfile
-    from pipeline import execute, tasks
+    from pipeline.compute import execute
+    from pipeline.compute import tasks
     from pipeline.store import RunStore
-    from pipeline.study import load_study, transient_runs
+    from pipeline.study.schema import load_study, transient_runs
     st = load_study(ROOT / "studies" / "paper" / "fig08-contact-loss.toml")
     run = transient_runs(st)[3]
     run = dataclasses.replace(run, spec=dataclasses.replace(run.spec, t_end=0.05, lyapunov=False))
@@ -695,7 +697,7 @@ def bench_client(quick: bool) -> dict:
         def failure(self, *a):
             pass
     n_runs, n_chunks = (40, 3) if quick else (400, 20)
-    from pipeline.plan import CEAChunk, TransientBatch
+    from pipeline.compute.plan import CEAChunk, TransientBatch
 
     def batch_out(batch):
         rows = pa.Table.from_pylist([{**out["row"], "run_id": r.run_id} for r in batch.runs])  # as the task builds it

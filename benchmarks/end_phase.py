@@ -17,7 +17,11 @@ sys.path.insert(0, str(Path.cwd()))
 
 import pyarrow as pa  # noqa: E402
 
-from pipeline import cli, store, views  # noqa: E402
+from pipeline import cli
+
+from pipeline import store
+
+from pipeline.report import views# noqa: E402
 
 T0 = time.perf_counter()
 
@@ -54,9 +58,9 @@ def timed(owner, name: str, label: str | None = None):
 
 
 if __name__ == "__main__":  # the workers are spawned: they import this file again
-    import pipeline.execute as execute  # noqa: E402
+    import pipeline.compute.execute as execute  # noqa: E402
 
-    import pipeline.plan as plan_mod
+    import pipeline.compute.plan as plan_mod
     timed(plan_mod, "make_plan")
     timed(execute, "make_client")
     timed(execute, "run_plan")

@@ -20,8 +20,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import squeal  # noqa: E402
-from pipeline import tasks  # noqa: E402
-from pipeline.study import load_study, transient_runs  # noqa: E402
+from pipeline.compute import tasks# noqa: E402
+from pipeline.study.schema import load_study, transient_runs  # noqa: E402
 
 
 def module_at(commit: str, d: Path):

@@ -18,8 +18,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import squeal  # noqa: E402
-from pipeline import tasks  # noqa: E402
-from pipeline.study import load_study, transient_runs  # noqa: E402
+from pipeline.compute import tasks# noqa: E402
+from pipeline.study.schema import load_study, transient_runs  # noqa: E402
 from recording_ab import module_at  # noqa: E402
 from rerun.chunk import RrdReader  # noqa: E402
 

@@ -5,7 +5,7 @@ saved from another tree (an older commit checked out elsewhere).
     python -m benchmarks.row_identity --compare rows.pkl     (in this tree)
 
 The runs: the Fig. 8 set (0.5 s, defaults, the switch model too) and the cases of
-tests/test_diagnostics.py, each through `pipeline.tasks.transient_task` (no recording), plus
+tests/test_diagnostics.py, each through `pipeline.compute.tasks.transient_task` (no recording), plus
 the diagnostics' spectra.  Every column is compared bit for bit except the timings
 (`wall_s`, `solver_wall_s`); the Lyapunov columns, which an integration of the pair with other
 steps may move, are reported with their difference in units of the old standard error.
@@ -23,8 +23,8 @@ import sys
 import numpy as np
 
 import squeal
-from pipeline import tasks
-from pipeline.study import TransientRun
+from pipeline.compute import tasks
+from pipeline.study.schema import TransientRun
 
 TIMING = {"wall_s", "solver_wall_s"}
 LYAPUNOV = {"lyapunov_max", "lyapunov_stderr", "lyapunov_status", "motion"}

@@ -5,7 +5,7 @@ client as `pipeline run` has it (squeal and the tasks imported, the solver compi
     python benchmarks/worker_start.py spawn|fork|forkserver
 
 (the method goes through DASK_DISTRIBUTED__WORKER__MULTIPROCESSING_METHOD, which
-pipeline.execute leaves as it finds it)."""
+pipeline.compute.execute leaves as it finds it)."""
 import os
 import sys
 import time
@@ -16,15 +16,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 def warm(i):
     import squeal  # noqa: F401
-    import pipeline.tasks  # noqa: F401
+    import pipeline.compute.tasks  # noqa: F401
     return os.getpid()
 
 
 if __name__ == "__main__":
     os.environ["DASK_DISTRIBUTED__WORKER__MULTIPROCESSING_METHOD"] = sys.argv[1]
     import squeal  # noqa: F401
-    import pipeline.tasks  # noqa: F401
-    from pipeline.execute import make_client
+    import pipeline.compute.tasks  # noqa: F401
+    from pipeline.compute.execute import make_client
     t1 = time.perf_counter()
     client, _ = make_client(2, None)
     t2 = time.perf_counter()

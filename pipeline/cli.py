@@ -22,7 +22,7 @@ from pathlib import Path
 import squeal
 
 from .store import DEFAULT_ROOT, Damaged
-from .study import Study, StudyError, load_study
+from .study.schema import Study, StudyError, load_study
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_RESULTS = DEFAULT_ROOT
@@ -113,7 +113,7 @@ def _command(a, study_arg: str | None = None, resume: bool = False) -> str:
 # ---------------------------------------------------------------------------------------
 def cmd_validate(a) -> int:
     st = _resolve_study(a.study, a.studies, a.set)
-    from .study import n_cea_points, n_points
+    from .study.schema import n_cea_points, n_points
     n_cea = n_cea_points(st) if "cea" in st.analyses else 0  # counted, not planned (a big map hashes for minutes)
     n_tr = n_points(st) * st.n_samples if "transient" in st.analyses else 0
     print(f"{st.source}: ok: study {st.name!r}, analyses {', '.join(st.analyses)}; "
@@ -158,12 +158,12 @@ class _Client:
 
     def get(self, plan=None):
         """(client, where): the runner for `plan`, and what the manifest calls it."""
-        from .execute import InProcess, runs_in_process
+        from .compute.execute import InProcess, runs_in_process
         if plan is not None and runs_in_process(plan, self.a.scheduler):
             compile_once()
             return InProcess(), InProcess.where
         if self.client is None:
-            from .execute import make_client
+            from .compute.execute import make_client
             compile_once()
             self.client, self.where = make_client(self.a.workers, self.a.scheduler)
         return self.client, self.where
@@ -172,7 +172,7 @@ class _Client:
         """With --shared-fs on a cluster: (results root, token) for the tasks, once every worker
         was seen to find the token file under the root's .runs/ (ClusterUnavailable if one does
         not); None otherwise (in this process the client writes, as without)."""
-        from .execute import InProcess, check_shared_fs, shared_fs_root
+        from .compute.execute import InProcess, check_shared_fs, shared_fs_root
         from .store import RunStore
         if not getattr(self.a, "shared_fs", False) or isinstance(client, InProcess):
             return None
@@ -224,9 +224,9 @@ def compile_once(stream=None) -> bool:
 
 
 def cmd_run(a) -> int:
-    from .plan import make_plan
+    from .compute.plan import make_plan
     from .store import ResultStore
-    from .tasks import UNITS
+    from .compute.tasks import UNITS
 
     if a.workers < 1:
         return _err(f"--workers {a.workers}: must be >= 1")
@@ -276,12 +276,12 @@ def _study_hash(st: Study) -> str:
 def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = True) -> tuple[int, str]:
     """Run one study; returns (exit code, one-line summary).  After the last study's tasks the
     cluster is closed while its tables and figures are written."""
-    from .execute import ClusterUnavailable, Counts, Progress
-    from .plan import make_plan
-    from .report import write_study_recording
+    from .compute.execute import ClusterUnavailable, Counts, Progress
+    from .compute.plan import make_plan
+    from .report.summary import write_study_recording
     from .store import ResultStore, StudyLocked
-    from .tasks import UNITS
-    from . import views
+    from .compute.tasks import UNITS
+    from .report import views
 
     store = ResultStore(a.results, st.name, UNITS)
     plan = make_plan(st, store, force=a.force)  # writes no result (only the run store's cache of hashed recordings)
@@ -355,7 +355,7 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
 def _compute(a, plan, store, holder: _Client, counts, progress, entry: dict, last: bool) -> None:
     """The plan's missing tasks, on the cluster or in this process; what ran where, on how
     many workers and for how long goes into the manifest's `entry`."""
-    from .execute import InProcess, run_plan
+    from .compute.execute import InProcess, run_plan
     client, entry["cluster"] = holder.get(plan)
     if isinstance(client, InProcess):
         print(f"  computed in this process: about {plan.estimate_s(1):.1f} s of work, "
@@ -381,7 +381,7 @@ def _manifest_base(st: Study) -> dict:
 def _plot(st: Study, store, tables) -> list[Path]:
     """The study's figures from the tables just published; a figure that cannot be drawn
     costs a warning, not the results."""
-    from .report import write_study_figures
+    from .report.summary import write_study_figures
     try:
         return write_study_figures(st, store, tables)
     except Exception as e:
@@ -392,7 +392,7 @@ def _plot(st: Study, store, tables) -> list[Path]:
 
 def cmd_plot(a) -> int:
     """Figures and study.rrd of the study as last run, from the tables published in its folder."""
-    from .report import write_study_figures, write_study_recording
+    from .report.summary import write_study_figures, write_study_recording
     from .store import TABLES, StudyLocked
     st, store = _as_run(a)
     if not any(store.table_path(t).exists() for t in TABLES):
@@ -450,7 +450,7 @@ def _as_run(a):
     """The study as last run, from `results/<name>/study.toml`: STUDY is the name of a study
     folder in the results root (or a study file, whose name is used)."""
     from .store import ResultStore, plain_name, study_folders
-    from .tasks import UNITS
+    from .compute.tasks import UNITS
     name = a.study
     if not plain_name(name):  # a path: a study file (whose name is used), never a folder outside the root
         if not Path(name).is_file():
@@ -472,7 +472,7 @@ def _as_run(a):
 
 def _compare_with_file(a, st: Study, store) -> str | None:
     """Whether the study file in studies/ differs from the study as run, and what it would add."""
-    from .plan import make_plan
+    from .compute.plan import make_plan
     f = _find_study_file(st.name, a.studies)
     if f is None or not f.exists():
         return None
@@ -494,8 +494,8 @@ def _compare_with_file(a, st: Study, store) -> str | None:
 
 
 def cmd_show(a) -> int:
-    from .plan import make_plan
-    from .report import describe
+    from .compute.plan import make_plan
+    from .report.summary import describe
     st, store = _as_run(a)
     store.verify()  # the tables a user reads with pandas
     plan = make_plan(st, store)
@@ -524,7 +524,7 @@ def cmd_history(a) -> int:
 
 
 def _find_run(st: Study, run_id: str):
-    from .study import transient_runs
+    from .study.schema import transient_runs
     if "transient" not in st.analyses:
         raise StudyError(st.name, "", "the study has no transient runs (analyses: " + ", ".join(st.analyses) + ")")
     for r in transient_runs(st):
@@ -538,7 +538,7 @@ def record_run(st: Study, store, run_id: str, output_rate: float | None = None) 
     """Compute the recording of one run of the study here, into the run store; returns its
     path.  Runs are deterministic: the run computed again is the run of the table."""
     import dataclasses
-    from . import tasks
+    from .compute import tasks
     run = _find_run(st, run_id)
     if output_rate is not None:
         try:
@@ -569,18 +569,11 @@ def cmd_record(a) -> int:
     return 0
 
 
-def view_recording(store, run_id: str) -> Path | None:
-    """The file `view NAME RUN_ID` opens: the run's recording, hashed now against its digest
-    (a damaged one is moved aside), in the current layout; None when it must be computed."""
-    p = store.intact_recording(run_id)
-    return p if p is not None and run_id in store.runs.good_recordings([run_id]) else None
-
-
 def cmd_view(a) -> int:
-    from .viewer import rerun_binary
+    from .report.viewer import rerun_binary
     st, store = _as_run(a)
     if a.run_id:
-        p = view_recording(store, a.run_id)
+        p = store.viewable_recording(a.run_id)
         if p is None:
             print(f"{st.name}: no intact recording of run {a.run_id}: computing it", file=sys.stderr)
             try:
@@ -599,7 +592,7 @@ def cmd_view(a) -> int:
 
 
 def cmd_serve(a) -> int:
-    from .serving import WritesNotRefused, read_only_server
+    from .report.serving import WritesNotRefused, read_only_server
     st, store = _as_run(a)
     if a.port is not None and not 0 < a.port < 65536:
         return _err(f"--port {a.port}: expected a port number in 1..65535")
@@ -634,7 +627,7 @@ def cmd_serve(a) -> int:
 
 def cmd_verify(a) -> int:
     from .store import ResultStore, RunStore, damaged_run_store_files, damaged_study_files, study_folders
-    from .tasks import UNITS
+    from .compute.tasks import UNITS
     if not Path(a.results).is_dir():
         return _err(f"--results {a.results}: no such folder")
     stores = [_as_run(a)[1]] if a.study else [ResultStore(a.results, n, UNITS) for n in study_folders(a.results)]

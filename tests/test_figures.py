@@ -1,4 +1,4 @@
-"""The study figures (pipeline/figures.py): which figures a study gets, what their axes say,
+"""The study figures (pipeline/report/figures.py): which figures a study gets, what their axes say,
 that the pictures are not blank, and that study.rrd shows them in the real viewer.
 
 The CEA tables are computed by the task function itself (no Dask); the transient tables of
@@ -16,10 +16,11 @@ from matplotlib.colors import to_rgb
 from PIL import Image
 
 import squeal
-from pipeline import figures, views
+from pipeline.report import figures
+from pipeline.report import views
 from pipeline.cli import main
-from pipeline.study import cea_plan, load_study, validate
-from pipeline.tasks import cea_task
+from pipeline.study.schema import cea_plan, load_study, validate
+from pipeline.compute.tasks import cea_task
 
 
 def study(sweep: dict, analyses=("cea",), model=None, cea=None, name="t-fig", description="a test study"):
@@ -230,14 +231,14 @@ def test_a_run_leaves_figures_and_pipeline_plot_redraws_them(ran_studies, capsys
 
 def test_study_recording_holds_the_figures_as_images(ran_studies):
     import subprocess
-    from pipeline.viewer import rerun_binary
+    from pipeline.report.viewer import rerun_binary
     out = subprocess.run([rerun_binary(), "rrd", "print", str(ran_studies["results"] / "t-cea" / "study.rrd")],
                          capture_output=True, text=True, env={**os.environ, "CI": "1"}, timeout=60).stdout
     assert "/figures/root-locus" in out and "EncodedImage" in out
 
 
 def test_the_viewer_shows_the_study_figures(ran_studies, tmp_path):
-    from pipeline.viewer import VULKAN_PACKAGES, HeadlessViewer, vulkan_available
+    from pipeline.report.viewer import VULKAN_PACKAGES, HeadlessViewer, vulkan_available
     if not vulkan_available():
         pytest.skip(f"no Vulkan driver: apt-get install {VULKAN_PACKAGES}")
     with HeadlessViewer() as v:
@@ -255,8 +256,8 @@ def test_the_viewer_shows_the_study_figures(ran_studies, tmp_path):
 def test_a_single_run_gets_its_time_history_recomputed_from_its_specification(tmp_path):
     """Fig. 7a/b have no swept parameter: the figure is the run's time history, computed again
     from the run's specification; it must be the run the row describes (else no figure)."""
-    from pipeline import tasks
-    from pipeline.study import transient_runs
+    from pipeline.compute import tasks
+    from pipeline.study.schema import transient_runs
     p = tmp_path / "one.toml"
     p.write_text('[study]\nname = "t-one"\ndescription = "one Stribeck run"\nanalyses = ["transient"]\n'
                  '[model]\npreset = "paper-fig7"\nfriction = "stribeck"\n'

@@ -155,7 +155,7 @@ def test_a_damaged_manifest_is_kept_aside_not_silently_replaced(clean, tmp_path,
 def test_a_failed_run_gives_the_column_order_of_a_clean_table(clean, tmp_path, monkeypatch, failing):
     """The solver raises for one run (the first of its task, or the second): transient.parquet,
     in the study and in the run store, has the columns of a clean run's in the same order."""
-    import pipeline.tasks as tasks
+    import pipeline.compute.tasks as tasks
     from pipeline.store import ResultStore
     real = tasks.squeal.simulate
     calls = []

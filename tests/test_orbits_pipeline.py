@@ -80,7 +80,7 @@ def _synthetic_orbits(st):
 
 
 def test_the_orbits_figure_draws_stable_solid_unstable_dashed_and_marks_special_points(tmp_path):
-    from pipeline import figures
+    from pipeline.report import figures
     p = tmp_path / "s.toml"
     p.write_text(GOOD)
     st = S.load_study(p)
@@ -138,7 +138,7 @@ def test_the_branch_starts_at_the_cea_onset_and_grazes_where_min_d_r_crosses_zer
     import pandas as pd
     import pyarrow.parquet as pq
     import squeal
-    from pipeline.tasks import UNITS
+    from pipeline.compute.tasks import UNITS
     assert ran_orbits["code"] == 0
     path = ran_orbits["res"] / "t-orb-run" / "orbits.parquet"
     o = pd.read_parquet(path).sort_values(["branch", "index"])

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from pipeline.cli import main
-from pipeline.paper import _unstable_points, rows
+from pipeline.report.paper import _unstable_points, rows
 
 STUDIES = Path(__file__).resolve().parent.parent / "studies" / "paper"
 SUBSET = ["fig04-coulomb-mu", "fig05c-coulomb-k2", "fig06e-stribeck-k2", "fig12-separation-threshold",

@@ -1,10 +1,12 @@
-"""The paper table's checks of the sampled studies (pipeline/paper.py) on synthetic tables:
+"""The paper table's checks of the sampled studies (pipeline/report/paper.py) on synthetic tables:
 the verdict follows the numbers, and turns when a number is wrong."""
 
 import numpy as np
 import pandas as pd
 
-from pipeline import paper, sampling
+from pipeline.report import paper
+
+from pipeline.study import sampling
 
 KC = 5e7
 

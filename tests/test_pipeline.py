@@ -16,9 +16,9 @@ import pytest
 import squeal
 from pipeline import study as S
 from pipeline.cli import main
-from pipeline.plan import batch_runs, make_plan
+from pipeline.compute.plan import batch_runs, make_plan
 from pipeline.store import ResultStore
-from pipeline.viewer import rerun_binary
+from pipeline.report.viewer import rerun_binary
 
 from conftest import TRANSIENT_STUDY, wait_for_cluster, write_study
 
@@ -171,7 +171,7 @@ def test_recordings_of_a_served_study_read_back_whole(ran_studies):
             assert len(plotted[col].iloc[0][0]) > 10  # a curve, not an empty strip
         # each plot's style (logged as an archetype of its own, converted once per process)
         # sits with its data: colour and radius of the curve, its label and the axes
-        from pipeline.recording import AXIS_COLOR, COLORS
+        from pipeline.report.recording import AXIS_COLOR, COLORS
         for entity, kind, color, radius in (("/spectrum/x1/amplitude", "LineStrips2D", COLORS[0], 1.5),
                                             ("/phase/x1/x1", "LineStrips2D", COLORS[0], 1.5),
                                             ("/spectrum/x1/amplitude/label", "Points2D", COLORS[0], 3.0),
@@ -332,7 +332,7 @@ def _runs(n, t_end):
 
 
 def test_plan_batches_short_runs_by_their_estimated_cost():
-    from pipeline import plan as P
+    from pipeline.compute import plan as P
     short = _runs(2000, 0.01)
     b = batch_runs(short, True)
     # every run once, in plan order, in tasks of about BATCH_TARGET_S estimated seconds
@@ -351,7 +351,7 @@ def test_plan_batches_short_runs_by_their_estimated_cost():
 
 
 def test_a_dead_batch_fails_each_of_its_runs(tmp_path):
-    from pipeline import execute
+    from pipeline.compute import execute
     from pipeline.store import RunStore
     runs = RunStore(tmp_path)
     batch = batch_runs(_runs(3, 0.01), True)[0]
@@ -391,7 +391,7 @@ TIMING = ["wall_s", "solver_wall_s"]
 
 def test_a_run_computed_again_gives_bit_identical_rows(ran_studies):
     """Runs are deterministic: what `pipeline record` and the recordings policies rest on."""
-    from pipeline import tasks
+    from pipeline.compute import tasks
     tr = pd.read_parquet(ran_studies["results"] / "t-tr" / "transient.parquet").set_index("run_id")
     ev = pd.read_parquet(ran_studies["results"] / "t-tr" / "events.parquet")
     for run in S.transient_runs(S.load_study(ran_studies["transient"])):
@@ -460,7 +460,7 @@ def test_max_recordings_keeps_the_first_runs_of_the_plan(tmp_path, capsys):
 
 
 def test_events_table_holds_each_event_with_its_run_id_index_time_and_kind():
-    from pipeline import tasks
+    from pipeline.compute import tasks
     t = np.array([0.1, 0.25, 0.3])
     want = pa.table({"run_id": ["r1"] * 3, "index": pa.array([0, 1, 2], pa.int64()), "t": t,
                      "kind": ["separation", "recontact", "stick"]}, schema=tasks.EVENTS_SCHEMA)
@@ -485,7 +485,7 @@ def _walk(x):
 def test_shared_fs_task_writes_its_recordings_and_returns_only_digests(tmp_path):
     """Without Dask: the task checks the token, writes each recording atomically into the run
     store and returns (sha256, size); a root it cannot see fails it before any work."""
-    from pipeline import tasks
+    from pipeline.compute import tasks
     from pipeline.store import RunStore, file_digest
     runs = RunStore(tmp_path)
     token = runs.write_shared_fs_token()
@@ -516,7 +516,8 @@ def test_shared_fs_client_journals_digests_checks_sizes_and_keeps_the_cap(tmp_pa
     """The client's side, without Dask: the recorded digests are journaled as the client's own
     writes are; a file that is not there with its size is not; beyond max_recordings the
     worker's files are removed; a task that did not see the root ends the study."""
-    from pipeline import execute, tasks
+    from pipeline.compute import execute
+    from pipeline.compute import tasks
     from pipeline.store import RunStore, file_digest
     runs = RunStore(tmp_path)
     token = runs.write_shared_fs_token()
@@ -558,7 +559,7 @@ def test_shared_fs_client_journals_digests_checks_sizes_and_keeps_the_cap(tmp_pa
 
 
 def test_shared_fs_check_names_the_worker_that_does_not_see_the_folder():
-    from pipeline import execute
+    from pipeline.compute import execute
 
     class Client:
         def run(self, fn, *args):
@@ -574,7 +575,7 @@ def test_shared_fs_study_gives_the_same_rows_and_verified_recordings(ran_studies
     """The session's transient study again on an embedded cluster, with --shared-fs: the same
     rows but for timing, every recording written by a worker and its digest on record, and
     the client never received recording bytes."""
-    from pipeline import execute
+    from pipeline.compute import execute
     from pipeline.store import RunStore, file_digest
     seen = []
     real = execute._transient_done

@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 
 from pipeline.cli import main
-from pipeline.store import Damaged, ResultStore, RunStore
+from pipeline.store import ResultStore, RunStore
 
 from conftest import CEA_STUDY, TRANSIENT_STUDY, wait_for_cluster, write_study
 
@@ -81,7 +81,7 @@ def test_a_verified_recording_is_not_read_again_until_written_to(tmp_path, monke
     """Planning (and `show`) checks every recording of a study: a recording hashed once is
     trusted while its inode, size and times stand (no process re-reads gigabytes), and a byte
     written into it afterwards is still caught."""
-    import pipeline.store as store_mod
+    import pipeline.store.atomic as store_mod
     st = _filled_store(tmp_path)
     st.write_recording("r2", os.urandom(5000))
     assert st.good_recordings(["r1", "r2"]) == {"r1", "r2"}
@@ -222,7 +222,7 @@ def _free_port():
 def test_a_lost_cluster_ends_the_run_with_exit_3(tmp_path, monkeypatch):
     """An external cluster whose only worker dies: the run stops after LOST_AFTER_S with one
     line and exit 3, the manifest says failed, and what finished is kept."""
-    from pipeline import execute
+    from pipeline.compute import execute
     monkeypatch.setattr(execute, "LOST_AFTER_S", 3.0)
     monkeypatch.setattr(execute, "CHECK_WORKERS_S", 0.5)
     port = _free_port()
@@ -306,7 +306,7 @@ def test_degenerate_values_are_refused_at_validation(tmp_path, capsys):
 
 def test_the_embedded_cluster_admits_only_its_client():
     """TLS with temporary credentials: a client without them cannot use the scheduler."""
-    from pipeline.execute import make_client
+    from pipeline.compute.execute import make_client
     client, where = make_client(1, None)
     try:
         addr = client.scheduler.address
@@ -332,9 +332,10 @@ def test_the_embedded_cluster_admits_only_its_client():
 def test_a_chunk_killed_between_its_rows_and_its_lines_is_recomputed(tmp_path, monkeypatch):
     """The cea and onsets rows of a chunk are in the journal, its lines are not (a kill
     between the writes): the chunk is not cached, so its onsets cannot be lost."""
-    from pipeline import execute, study as S, tasks
-    from pipeline.execute import Counts
-    from pipeline.plan import make_plan
+    from pipeline import study as S
+    from pipeline.compute import execute, tasks
+    from pipeline.compute.execute import Counts
+    from pipeline.compute.plan import make_plan
     st = S.load_study(write_study(tmp_path, CEA_STUDY, "cea.toml"))
     store = ResultStore(tmp_path / "res", st.name, tasks.UNITS)
     plan = make_plan(st, store)
@@ -451,8 +452,9 @@ def test_a_killed_client_loses_nothing_that_finished(tmp_path, capsys):
 
 
 def _cea_plan(tmp_path, name):
-    from pipeline import study as S, tasks
-    from pipeline.plan import make_plan
+    from pipeline import study as S
+    from pipeline.compute import tasks
+    from pipeline.compute.plan import make_plan
     st = S.load_study(write_study(tmp_path, CEA_STUDY, "cea.toml"))
     store = ResultStore(tmp_path / name, st.name, tasks.UNITS)
     return st, store, make_plan(st, store)
@@ -467,8 +469,9 @@ def test_a_chunk_journaled_from_the_worker_parts_has_the_rows_of_the_frames(tmp_
     """cea_task_for_store ships the chunk's cea, onsets and lines as parts encoded (and hashed)
     on the worker; journaled, they are exactly the rows of cea_task's DataFrames journaled by
     the client, byte for byte in the parts."""
-    from pipeline import execute, tasks
-    from pipeline.execute import Counts
+    from pipeline.compute import execute
+    from pipeline.compute import tasks
+    from pipeline.compute.execute import Counts
     from pipeline.store import EncodedPart
     st, a, plan = _cea_plan(tmp_path, "a")
     _, b, _ = _cea_plan(tmp_path, "b")
@@ -494,9 +497,10 @@ def test_a_chunk_journaled_from_the_worker_parts_has_the_rows_of_the_frames(tmp_
 def test_a_chunk_whose_lines_part_arrives_damaged_is_computed_again(tmp_path, capsys):
     """A lines part whose bytes do not match the digest the worker shipped is moved aside on
     the next read, so the chunk does not count as done and its onsets are computed again."""
-    from pipeline import execute, tasks
-    from pipeline.execute import Counts
-    from pipeline.plan import make_plan
+    from pipeline.compute import execute
+    from pipeline.compute import tasks
+    from pipeline.compute.execute import Counts
+    from pipeline.compute.plan import make_plan
     from pipeline.store import EncodedPart
     st, store, plan = _cea_plan(tmp_path, "res")
     (ch,) = plan.chunks
@@ -516,8 +520,9 @@ def test_a_failed_onset_search_fails_its_chunk_from_the_worker_parts(tmp_path, m
     """The onset search's failure on a line is found on the worker (the lines come encoded):
     the chunk is a failure naming the line, and its lines are still journaled."""
     import squeal
-    from pipeline import execute, tasks
-    from pipeline.execute import Counts
+    from pipeline.compute import execute
+    from pipeline.compute import tasks
+    from pipeline.compute.execute import Counts
     st, store, plan = _cea_plan(tmp_path, "res")
     (ch,) = plan.chunks
     cp = plan.cea
@@ -539,7 +544,7 @@ def test_a_forked_worker_ignores_ctrl_c_and_ends_on_sigterm():
     raise KeyboardInterrupt, but ignore SIGINT and end on SIGTERM as spawned workers do."""
     script = textwrap.dedent("""
         import multiprocessing as mp, signal, threading
-        from pipeline import execute
+        from pipeline.compute import execute
         signal.signal(signal.SIGTERM, lambda *a: None)  # as cmd_run installs one
         execute._fork_workers()
         q = mp.get_context("fork").Queue()

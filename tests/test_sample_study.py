@@ -8,10 +8,11 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline import sampling, views
+from pipeline.study import sampling
+
+from pipeline.report import views
 from pipeline import study as S
 from pipeline.cli import main
-from pipeline.tasks import UNITS
 
 from conftest import write_study
 
@@ -163,7 +164,7 @@ def test_sampled_cea_plan_knows_point_and_sample(tmp_path):
 
 def test_transient_outcomes_count_the_samples_of_each_point(tmp_path):
     st = _load(tmp_path, GOOD.replace("n = 8", "n = 4"), "o.toml")
-    from pipeline.plan import Plan
+    from pipeline.compute.plan import Plan
     plan = Plan(st, None, runs=S.transient_runs(st))
     rows = []
     for r in plan.runs:  # made-up results: point 0 separates in 3 of 4 runs, point 1 in 1 (one run failed)
@@ -313,10 +314,10 @@ def test_sampled_tables_have_units_and_are_in_the_readme(ran):
 
 def test_probability_figure_draws_each_outcome_with_its_wilson_band(tmp_path):
     from matplotlib.collections import PolyCollection
-    from pipeline import figures
+    from pipeline.report import figures
     st = _load(tmp_path, GOOD.replace('analyses = ["cea", "transient"]', 'analyses = ["transient"]')
                .replace("k2 = [5e7, 1e8]", "k2 = [5e7, 1e8, 1.5e8]"), "f.toml")
-    from pipeline.plan import Plan
+    from pipeline.compute.plan import Plan
     plan = Plan(st, None, runs=S.transient_runs(st))
     rng = np.random.default_rng(0)
     rows = [{"run_id": r.run_id, "separation_fraction": float(rng.random() < 0.3 * r.point), "stick_fraction": 0.1,

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from pipeline import sampling
-from pipeline.sampling import Distribution
+from pipeline.study import sampling
+from pipeline.study.sampling import Distribution
 
 
 @pytest.mark.parametrize("method", sampling.METHODS)

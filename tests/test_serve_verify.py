@@ -6,15 +6,14 @@ import os
 import re
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 from conftest import TRANSIENT_STUDY, write_study
-from pipeline.cli import main, view_recording
+from pipeline.cli import main
 from pipeline.store import ResultStore
-from pipeline.tasks import UNITS
+from pipeline.compute.tasks import UNITS
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -82,10 +81,10 @@ def test_view_does_not_open_a_rotten_recording(res):
     """A flipped byte in the study's copy (a hard link of the run store's): view picks neither name."""
     store = store_of(res)
     r = run_ids(store)[0]
-    clean = view_recording(store, run_ids(store)[1])
+    clean = store.viewable_recording(run_ids(store)[1])
     assert clean == store.recording_path(run_ids(store)[1])
     rot(store.recording_path(r))
-    assert view_recording(store, r) is None  # then cmd_view computes it again
+    assert store.viewable_recording(r) is None  # then cmd_view computes it again
     assert not store.recording_path(r).exists() and not store.runs.recording_path(r).exists()
     assert len(list((store.runs.dir / "damaged").glob(f"{r}.rrd.*"))) == 2
 
@@ -210,7 +209,7 @@ def test_every_catalog_method_is_classified():
     """A rerun-sdk with a method serving.py does not know (a new write call would stay open)."""
     import mmap
     import rerun_bindings
-    from pipeline.serving import READ_METHODS, WRITE_METHODS
+    from pipeline.report.serving import READ_METHODS, WRITE_METHODS
     so = next(Path(rerun_bindings.__file__).parent.glob("rerun_bindings*.so"))
     with open(so, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
         found = {x.decode() for x in re.findall(rb"rerun\.cloud\.v1alpha1\.([A-Z][A-Za-z]*)Request", m)}

@@ -5,7 +5,8 @@ import os
 import numpy as np
 import pandas as pd
 
-from pipeline.store import ResultStore, RunStore, _merge
+from pipeline.store import ResultStore, RunStore
+from pipeline.store.runs import _merge
 
 
 def rows(ids, value, modes=1):
@@ -143,7 +144,7 @@ def test_flush_writes_each_journal_part_as_a_row_group_and_keeps_the_old_ones(tm
     """The merge streams: every part (and every row group of the old table) is written as it
     is read, oldest first; the rows read back as the parts concatenated."""
     import pyarrow.parquet as pq
-    from pipeline import store
+    from pipeline.store import atomic as store
     monkeypatch.setattr(store, "MIN_ROW_GROUP", 8)
     st = RunStore(tmp_path, {"real": "1/s"})
     parts = [rows([f"r{i}a", f"r{i}b"], i, modes=4) for i in range(3)]
@@ -177,10 +178,10 @@ def _map_store(tmp_path, order, monkeypatch, split=None):
     """A 6 x 5 map's cea rows journaled chunk by chunk (one chunk a line: 5 points) in `order`,
     with another study's rows in between, merged (each part a row group); `split` joins
     chunks into one part."""
-    from pipeline import store as store_mod
-    from pipeline.plan import make_plan
-    from pipeline.study import validate
-    from pipeline.tasks import cea_task
+    from pipeline.store import atomic as store_mod
+    from pipeline.compute.plan import make_plan
+    from pipeline.study.schema import validate
+    from pipeline.compute.tasks import cea_task
     monkeypatch.setattr(store_mod, "MIN_ROW_GROUP", 1)
     st = validate({"study": {"name": "m", "analyses": ["cea"]},
                    "model": {"preset": "paper-cea", "friction": "coulomb"},
@@ -210,7 +211,7 @@ def _streamed(stream):
 def test_the_streamed_cea_table_is_cea_table(tmp_path, monkeypatch):
     """Parts in any order of whole chunks, another study's rows among them: the study's cea
     table built row group by row group is the one cea_table builds from the whole table."""
-    from pipeline import views
+    from pipeline.report import views
     for k, order in enumerate(([0, 1, 2, 3, 4, 5], [3, 0, 5, 1, 4, 2])):
         plan, res = _map_store(tmp_path / str(k), order, monkeypatch)
         stream = views.cea_stream(plan, res)
@@ -225,7 +226,7 @@ def test_the_streamed_cea_table_is_cea_table(tmp_path, monkeypatch):
 
 def test_the_streamed_cea_table_sorts_within_a_group_and_declines_interleaved_groups(tmp_path, monkeypatch):
     import pyarrow as pa
-    from pipeline import views
+    from pipeline.report import views
     # parts holding chunks 3 then 2, 5 then 4: rows out of plan order inside a group, sorted there
     plan, res = _map_store(tmp_path / "a", None, monkeypatch, split=[[0], [3, 2], [1], [5, 4]])
     stream = views.cea_stream(plan, res)

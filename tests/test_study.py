@@ -181,7 +181,7 @@ def test_recordings_policy_and_its_old_spellings(value, policy):
 
 
 def test_which_runs_a_policy_records():
-    from pipeline.tasks import wants_recording
+    from pipeline.compute.tasks import wants_recording
     quiet = {"status": "ok", "n_separations": 0, "cea_max_real": -3.0, "cea_frequency_hz": 1400.0, "motion": "periodic"}
     cases = {"quiet": quiet, "failed": {**quiet, "status": "max_steps"}, "separated": {**quiet, "n_separations": 2},
              "unstable": {**quiet, "cea_max_real": 5.0}, "chaotic": {**quiet, "motion": "chaotic"},

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from pipeline.viewer import VULKAN_PACKAGES, HeadlessViewer, vulkan_available
+from pipeline.report.viewer import VULKAN_PACKAGES, HeadlessViewer, vulkan_available
 
 if not vulkan_available():
     if os.environ.get("CI") not in (None, "", "0", "1"):  # CI sets CI=true: never skip there

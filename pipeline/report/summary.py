@@ -9,9 +9,9 @@ import numpy as np
 import pandas as pd
 
 from . import recording
-from .plan import Plan
-from .store import TABLES, ResultStore
-from .study import Study
+from ..compute.plan import Plan
+from ..store import TABLES, ResultStore
+from ..study.schema import Study
 from .views import study_tables
 
 
@@ -22,7 +22,7 @@ def published_tables(store: ResultStore) -> dict[str, pd.DataFrame | None]:
 
 def write_study_figures(study: Study, store: ResultStore,
                         tables: dict[str, pd.DataFrame | None] | None = None) -> list[Path]:
-    """The study's figures (pipeline/figures.py) as PNG and SVG in results/<study>/figures/,
+    """The study's figures (pipeline/report/figures.py) as PNG and SVG in results/<study>/figures/,
     drawn from `tables` (those just published) or the published tables in the folder."""
     from . import figures  # matplotlib is loaded only when figures are drawn
     return figures.write_figures(study, tables if tables is not None else published_tables(store), store.figures_dir)

@@ -1,8 +1,8 @@
 """The README's "Reproducing the paper" table, measured from the Parquet tables.
 
     pipeline run studies/paper/       # all studies of the paper (about a minute on 2 workers)
-    python -m pipeline.paper          # prints the table (markdown) from results/
-    python -m pipeline.paper --gallery docs/figures   # also copies each study's figure there
+    python -m pipeline.report.paper          # prints the table (markdown) from results/
+    python -m pipeline.report.paper --gallery docs/figures   # also copies each study's figure there
 
 Each row: study, what the paper says, what the tables say, agreed / differs, and a link to the
 study's figure in the gallery (docs/figures/, named by the paper's figure number: the study
@@ -22,7 +22,7 @@ import pandas as pd
 
 from squeal import CHAOS_EFOLDS, CHAOS_K, CHAOS_SIGMAS
 
-from .store import DEFAULT_ROOT, Damaged, ResultStore, study_folders
+from ..store import DEFAULT_ROOT, Damaged, ResultStore, study_folders
 
 
 def _read(res: Path, study: str, table: str) -> pd.DataFrame | None:
@@ -413,7 +413,7 @@ def rows(res: Path) -> list[tuple[str, str, str, str]]:
     return R
 
 
-# the figure of a study that the table links (pipeline/figures.py names), best first; a study
+# the figure of a study that the table links (pipeline/report/figures.py names), best first; a study
 # gets the first one it has.  Chaos and contact loss are read off the bifurcation diagram.
 PREFERRED = ("transient-maps", "stability-map", "root-locus", "transient-summary", "bifurcation", "time-history")
 PREFERRED_BY_STUDY = {"fig08-contact-loss": ("bifurcation",), "fig11-chaos": ("bifurcation",),
@@ -449,7 +449,7 @@ def write_gallery(res: Path, out: Path) -> list[Path]:
     """Copy each study's figure(s) into out, as 256-colour PNGs (a third of the size, the same look)."""
     from PIL import Image
     import io
-    from .store import atomic_write_bytes
+    from ..store import atomic_write_bytes
     written = []
     for st, figs in gallery_figures(res).items():
         for name, src in figs:
@@ -467,7 +467,7 @@ def figure_links(figs: list[tuple[str, Path]], gallery: str = "docs/figures") ->
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m pipeline.paper")
+    ap = argparse.ArgumentParser(prog="python -m pipeline.report.paper")
     ap.add_argument("--results", default=DEFAULT_ROOT)
     ap.add_argument("--gallery", metavar="DIR", help="copy each study's figure into DIR (e.g. docs/figures)")
     a = ap.parse_args(argv)

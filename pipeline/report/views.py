@@ -14,10 +14,10 @@ import pyarrow.compute as pc
 
 import squeal
 
-from . import sampling
+from ..study import sampling
 
-from .plan import Plan
-from .store import TABLES, ResultStore, TableStream
+from ..compute.plan import Plan
+from ..store import TABLES, ResultStore, TableStream
 
 
 def _order(ids: pd.Series, plan_ids) -> np.ndarray:
@@ -244,7 +244,7 @@ def transient_table(plan: Plan, tr: pd.DataFrame | None, linked: set[str], store
 def events_table(plan: Plan, ev: pd.DataFrame | None) -> pd.DataFrame | None:
     if not plan.runs:
         return None
-    from .tasks import empty_events
+    from ..compute.tasks import empty_events
     if ev is None or ev.empty:
         return empty_events()
     ids = [r.run_id for r in plan.runs]
@@ -301,7 +301,7 @@ def _with_points(study, frames: list[pd.DataFrame], keys: list[str], n_points: i
 def transient_outcomes(plan: Plan, tr: pd.DataFrame) -> list[pd.DataFrame]:
     """The transient outcomes of each sweep point over its samples (a run counts where the
     outcome is defined: a finite separation/stick fraction or CEA; every run has a motion)."""
-    from .study import n_points
+    from ..study.schema import n_points
     P = n_points(plan.study)
     by_id = tr.drop_duplicates("run_id").set_index("run_id")
     runs = [r for r in plan.runs if r.sample < _independent(plan.study)]
@@ -345,14 +345,14 @@ N_BOOTSTRAP = 500
 
 def sensitivity_table(plan: Plan, tr: pd.DataFrame | None, cea: pd.DataFrame | None) -> pd.DataFrame | None:
     """A row per (sweep point, sampled parameter, output) of a Saltelli study: first-order
-    and total Sobol' indices with 95 % bootstrap intervals (pipeline/sampling.py), from the
+    and total Sobol' indices with 95 % bootstrap intervals (pipeline/study/sampling.py), from the
     outputs of its n (d + 2) runs a point; a point with a missing or non-finite output gets
     NaN indices for it."""
     study = plan.study
     sm = study.sample
     if not sm or sm["method"] != "saltelli":
         return None
-    from .study import model_keys, n_points
+    from ..study.schema import model_keys, n_points
     keys = sorted(sm["dists"])
     d, n, N = len(keys), sm["n"], study.n_samples
     design = sampling.SaltelliDesign(np.zeros((n, d)), np.zeros((n, d)), np.zeros((d, n, d)))  # for split()
@@ -407,7 +407,7 @@ def probability_table(plan: Plan, tr: pd.DataFrame | None, cea: pd.DataFrame | N
     study = plan.study
     if not study.sample:
         return None
-    from .study import model_keys, n_points
+    from ..study.schema import model_keys, n_points
     frames = []
     if plan.runs and tr is not None and not tr.empty:
         frames.append(_with_points(study, transient_outcomes(plan, tr), list(study.sweep), n_points(study)))
@@ -431,7 +431,7 @@ def cea_statistics_table(plan: Plan, cea: pd.DataFrame | None) -> pd.DataFrame |
     study = plan.study
     if not study.sample or plan.cea is None or cea is None or cea.empty:
         return None
-    from .study import model_keys
+    from ..study.schema import model_keys
     points, mx, _ = _cea_max_real(plan, cea)
     P = int(plan.cea.point.max()) + 1
     rows = []
@@ -480,7 +480,7 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True,
     return out
 
 
-# the columns of cea.parquet that the figures read (pipeline/figures.py), besides the swept keys
+# the columns of cea.parquet that the figures read (pipeline/report/figures.py), besides the swept keys
 FIGURE_CEA_COLUMNS = ("run_id", "mode", "real", "imag", "unstable", "line", "branch")
 
 

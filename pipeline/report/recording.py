@@ -41,7 +41,7 @@ PHASE = "phase/x1"  # 2D plot: x1 - x1* [um] against dx1 / (2 pi f) [um]
 PROPERTIES = "params"  # recording property with the run's parameters and run_id
 
 # --- study recordings -------------------------------------------------------------------
-FIGURES = "figures"  # figures/<name>: the study's figures (pipeline/figures.py) as PNG images
+FIGURES = "figures"  # figures/<name>: the study's figures (pipeline/report/figures.py) as PNG images
 # sampled studies: probability/<outcome> (motion:<class> as probability/motion/<class>) holds
 # probability.parquet's rows along the first swept key as AnyValues (x, probability, ci_low,
 # ci_high, count, n; the key's name in the entity's `key`), PROBABILITY_PLOT draws them with
@@ -543,3 +543,40 @@ def study_recording(study_name: str, figures: dict[str, bytes], description: str
     if probability is not None:
         log_probability(rec, *probability)
     return _finish(rec, stream)
+
+
+# ---------------------------------------------------------------------------------------
+# reading a run's recording back
+# ---------------------------------------------------------------------------------------
+def read_series(path: str | Path):
+    """A run recording's samples as a tidy table: `time` [s], the eight series (x1, x2, x3,
+    theta, d_r, v_r, F_c, F_f; SI units, float32 as recorded) and `in_contact` (1 in contact,
+    0 separated, the step function the recording holds, at each sample).  Read straight from
+    the file (rerun's RrdReader), no server."""
+    import pandas as pd
+    series, contact = [], []
+    for chunk in RrdReader(path).stream():
+        ent = str(chunk.entity_path).lstrip("/")
+        if ent not in (SERIES, IN_CONTACT):
+            continue
+        rb = chunk.to_record_batch()
+        names = rb.schema.names
+        if TIMELINE not in names:
+            continue  # the entity's static style
+        t = pc.cast(rb.column(names.index(TIMELINE)), pa.int64()).to_numpy(zero_copy_only=False) * 1e-9
+        if ent == SERIES:
+            v = pc.list_flatten(rb.column(names.index(SAMPLES)))
+            series.append(pd.DataFrame({"time": t, **{f: v.field(f).to_numpy(zero_copy_only=False)
+                                                       for f in SERIES_FIELDS}}))
+        else:
+            v = pc.list_flatten(rb.column(names.index("Scalars:scalars"))).to_numpy(zero_copy_only=False)
+            contact.append(pd.DataFrame({"time": t, "in_contact": v}))
+    if not series:
+        raise ValueError(f"{path}: no {SERIES!r} entity: not a run recording of this layout")
+    df = pd.concat(series, ignore_index=True).sort_values("time", kind="stable").reset_index(drop=True)
+    if contact:
+        c = pd.concat(contact, ignore_index=True).sort_values("time", kind="stable")
+        c = c.drop_duplicates("time", keep="last")
+        df = pd.merge_asof(df, c, on="time", direction="backward")
+        df["in_contact"] = df["in_contact"].astype("Int8")
+    return df

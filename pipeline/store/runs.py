@@ -39,14 +39,10 @@ hashed again whenever one is handed out; `pipeline verify` hashes every file, mo
 from __future__ import annotations
 
 import contextlib
-import errno
 import fcntl
-import hashlib
 import json
 import os
-import re
 import shutil
-import stat
 import sys
 import time
 import uuid
@@ -58,291 +54,11 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
-
-TABLES = ("cea", "transient", "events", "onsets", "onset_curve", "orbits", "probability", "cea_statistics",
-          "sensitivity")  # a study's tables
-RUN_TABLES = ("cea", "onsets", "lines", "transient", "events", "recordings", "onset_curve", "orbits")  # the run store's
-# the columns that identify a row: a new row replaces an old one with the same key
-KEYS = {"cea": ("run_id", "mode"), "transient": ("run_id",), "events": ("run_id", "index"),
-        "onsets": ("line_id", "value"), "lines": ("line_id",), "recordings": ("run_id",),
-        "onset_curve": ("run_id", "curve", "index"), "orbits": ("run_id", "branch", "index")}
-# rows of these tables belong to a run (or a line): a recomputed run replaces all of its rows
-RUN_KEYED = {"cea": "run_id", "transient": "run_id", "events": "run_id", "onsets": "line_id", "lines": "line_id",
-             "recordings": "run_id", "onset_curve": "run_id", "orbits": "run_id"}
-DEFAULT_ROOT = "results"  # the results root the command line, the paper table and the screenshots use
-RUNS_DIR = ".runs"
-CHECKSUMS = "checksums.json"
-# the layout of a run's recording (pipeline/recording.py): bump when its entity paths or
-# components change, so that a run store's older recordings are made again (their runs
-# recomputed) instead of mixing two layouts in one served study
-RECORDING_FORMAT = 2  # 2: the eight series in one entity `series` (1, unnumbered: `dof` and `contact`)
-SHARED_FS_DIR = "shared-fs"  # .runs/shared-fs/<token>.token: written by a --shared-fs client, read by workers
-STALE_TMP_S = 3600.0  # a temporary file this old in a shared folder belongs to a dead writer
+from .atomic import EncodedPart, TableStream, SHA256_HEX, save_checksums, atomic_write, atomic_write_bytes, cached_digest, file_digest, fsync_dir, read_checksums, remove_stale_tmp, write_recorded_table
+from .locks import locked_file
+from .schemas import CHECKSUMS, KEYS, RECORDING_FORMAT, RUNS_DIR, RUN_KEYED, RUN_TABLES, SHARED_FS_DIR, STALE_TMP_S, UNITS
 
 
-class Damaged(Exception):
-    """A result file that fails its checksum or cannot be read."""
-
-
-def file_digest(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(1 << 23):
-            h.update(chunk)
-    return h.hexdigest()
-
-
-_DIGESTS: dict[tuple, str] = {}  # (path, inode, size, mtime): digest, checked once per process
-
-
-def cached_digest(path: Path) -> str:
-    st = path.stat()
-    key = (str(path), st.st_ino, st.st_size, st.st_mtime_ns)
-    if key not in _DIGESTS:
-        _DIGESTS[key] = file_digest(path)
-    return _DIGESTS[key]
-
-
-def remove_stale_tmp(folder: Path, older_than_s: float = 0.0) -> None:
-    """Temporary files of writers that died before their rename."""
-    if not folder.exists():
-        return
-    now = time.time()
-    for t in folder.glob(".*.tmp"):
-        with contextlib.suppress(OSError):
-            if now - t.stat().st_mtime >= older_than_s:
-                t.unlink()
-
-
-def atomic_write_bytes(path: Path, data: bytes, durable: bool = True) -> str:
-    """Write `data` to `path` atomically; returns its sha256.  `durable=False` skips the
-    fsync: for journal parts and recordings, whose digests catch what a power loss damages
-    (those runs are computed again), while a kill loses nothing either way."""
-    atomic_write(path, data, durable)
-    return hashlib.sha256(data).hexdigest()
-
-
-def atomic_write(path: Path, data: bytes, durable: bool = True) -> None:
-    """atomic_write_bytes without hashing `data` (its digest is known already)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".{path.name}.{uuid.uuid4().hex}.tmp"
-    try:
-        with open(tmp, "wb") as f:
-            f.write(data)
-            f.flush()
-            if durable:
-                os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
-def fsync_dir(folder: Path) -> None:
-    """Make the renames and removals in `folder` durable (a power cut keeps them)."""
-    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-class TableStream:
-    """Rows to be written as Parquet piece by piece, so that no step holds them all: a schema
-    (its metadata is the file's), the number of rows, and a function that yields the pieces
-    (Arrow tables of that schema) in order, each written as it comes."""
-
-    def __init__(self, schema: pa.Schema, num_rows: int, pieces):
-        self.schema = schema
-        self.num_rows = num_rows
-        self.pieces = pieces
-
-    def __len__(self) -> int:
-        return self.num_rows
-
-
-# pieces of a TableStream are gathered into row groups of at least this many rows (a map's
-# journal part, 4 rows a point of a 20000-point chunk, is one group; a transient study's
-# parts of a few rows do not make a file of tiny groups)
-MIN_ROW_GROUP = 65536
-
-
-def _write_stream(path: Path, stream: TableStream, schema: pa.Schema) -> None:
-    with pq.ParquetWriter(path, schema) as w:
-        held, n = [], 0
-        for t in stream.pieces():
-            if not t.num_rows:
-                continue
-            held.append(t.replace_schema_metadata(schema.metadata))
-            n += t.num_rows
-            if n >= MIN_ROW_GROUP:
-                w.write_table(held[0] if len(held) == 1 else pa.concat_tables(held).combine_chunks())
-                held, n = [], 0
-        if held:
-            w.write_table(pa.concat_tables(held).combine_chunks())
-
-
-def atomic_write_parquet(path: Path, df: pd.DataFrame | pa.Table | TableStream, units: dict[str, str],
-                         before_replace=None) -> Path:
-    """Write `df` (a DataFrame, an Arrow table converted from one, or a TableStream written
-    piece by piece) as Parquet (units in the schema metadata) atomically; `before_replace(digest)`
-    runs between the write and the rename (to record the digest first).  Returns the path."""
-    folder = path.parent
-    folder.mkdir(parents=True, exist_ok=True)
-    if isinstance(df, TableStream):
-        table, schema = None, df.schema
-    else:
-        table = df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False, nthreads=1)  # small frames: a thread pool costs more than it saves
-        schema = table.schema
-    meta = dict(schema.metadata or {})
-    meta[b"units"] = json.dumps({c: units[c] for c in schema.names if c in units}).encode()
-    schema = schema.with_metadata(meta)
-    tmp = folder / f".{uuid.uuid4().hex}.parquet.tmp"
-    try:
-        if table is None:
-            _write_stream(tmp, df, schema)
-        else:
-            pq.write_table(table.replace_schema_metadata(meta), tmp)
-        with open(tmp, "rb") as f:
-            os.fsync(f.fileno())
-        digest = file_digest(tmp)
-        if before_replace is not None:
-            before_replace(digest)
-        os.replace(tmp, path)
-        st = path.stat()  # the bytes just hashed: a reader in this process need not hash them again
-        _DIGESTS[(str(path), st.st_ino, st.st_size, st.st_mtime_ns)] = digest
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
-
-
-def _stat_key(path: Path) -> tuple:
-    st = path.stat()
-    return (str(path), st.st_ino, st.st_size, st.st_mtime_ns)
-
-
-class EncodedPart:
-    """A journal part encoded by `encode_part` (on a worker), with the sha256 of its bytes
-    taken there: RunStore.add writes the bytes as they are and names the part by that digest
-    without hashing them again.  The digest travels with the bytes, so the check every reader
-    makes of a part (its bytes on disk against the digest in its name) covers the whole way
-    from the worker's memory through the network and the client to the disk: a part damaged
-    anywhere on it is moved aside and its rows computed again.  (A wrapper, not a bytes
-    subclass: Dask ships bytes as plain bytes.)"""
-
-    __slots__ = ("data", "sha256")
-
-    def __init__(self, data: bytes, sha256: str | None = None):
-        self.data = data
-        self.sha256 = hashlib.sha256(data).hexdigest() if sha256 is None else sha256
-
-    @classmethod
-    def of(cls, t: pa.Table) -> "EncodedPart":
-        return cls(encode_part(t))
-
-    def __len__(self) -> int:
-        return len(self.data)
-
-    def __getstate__(self):
-        return self.data, self.sha256
-
-    def __setstate__(self, state):
-        if isinstance(state, bytes):  # from a worker of an older version: bytes only, hashed here
-            state = state, hashlib.sha256(state).hexdigest()
-        self.data, self.sha256 = state
-
-
-# journal parts are compressed: a chunk of CEA rows (mostly constant parameter columns) is a
-# tenth of its size in LZ4, which costs less to write and to hash than it saves
-PART_OPTIONS = pa.ipc.IpcWriteOptions(compression="lz4")
-_SHA256_HEX = re.compile(r"[0-9a-f]{64}")
-
-
-def encode_part(t: pa.Table) -> bytes:
-    """Rows as a journal part: an Arrow IPC file (LZ4-compressed buffers)."""
-    sink = pa.BufferOutputStream()
-    with pa.ipc.new_file(sink, t.schema, options=PART_OPTIONS) as w:
-        w.write_table(t)
-    return sink.getvalue().to_pybytes()
-
-
-class StudyLocked(Exception):
-    pass
-
-
-class UnsafePath(StudyLocked):
-    """The study folder cannot be taken: a path in it is a symbolic link (or not a file) that
-    the tool did not make, and nothing is written through one."""
-
-
-def refuse_link(path: Path) -> None:
-    """UnsafePath if `path` is a symbolic link (an absent path is fine)."""
-    if path.is_symlink():
-        raise UnsafePath(f"{path} is a symbolic link; nothing is written through one: remove it "
-                         "(a study folder and its recordings/ and figures/ are real folders)")
-
-
-def plain_name(name: str) -> bool:
-    """Whether `name` is one folder inside a results root: no '/', '..', absolute path."""
-    return bool(name) and name not in (".", "..") and "/" not in name and "\0" not in name
-
-
-# the study locks this process holds (file descriptors): a process forked from it (a Dask
-# worker started by the embedded cluster's nanny) closes its copies, without unlocking, so a
-# study's lock still dies with the process that took it
-_HELD_LOCKS: set[int] = set()
-
-
-def _close_inherited_locks() -> None:
-    if not _HELD_LOCKS:
-        return
-    null = os.open(os.devnull, os.O_RDONLY)
-    for fd in _HELD_LOCKS:  # the number stays valid (its file object closes it later), the lock's copy goes
-        with contextlib.suppress(OSError):
-            os.dup2(null, fd)
-    os.close(null)
-    _HELD_LOCKS.clear()
-
-
-os.register_at_fork(after_in_child=_close_inherited_locks)
-
-
-@contextlib.contextmanager
-def _flock(path: Path, mode: int):
-    """An advisory lock the operating system releases when the holder dies."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a+") as f:
-        fcntl.flock(f.fileno(), mode)
-        try:
-            yield
-        finally:
-            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
-
-
-def read_checksums(path: Path) -> dict[str, list[str]]:
-    """table -> its accepted sha256 digests; {} when absent or unreadable (then no table is
-    trusted: each fails its check and is rebuilt or recomputed)."""
-    try:
-        c = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
-    return c if isinstance(c, dict) else {}
-
-
-def write_recorded_table(checksums_path: Path, c: dict[str, list[str]], table: str, path: Path,
-                         df: pd.DataFrame | pa.Table | TableStream, units: dict[str, str]) -> None:
-    """Write a table atomically with its digest on record: the new digest is saved beside the
-    old one before the rename and the old one dropped after, so a crash at any point leaves a
-    table whose digest is on record.  `c` is updated in place."""
-    def record(digest):
-        c[table] = [*c.get(table, [])[-1:], digest]
-        _save_checksums(checksums_path, c)
-    atomic_write_parquet(path, df, units, before_replace=record)
-    c[table] = c[table][-1:]
-    _save_checksums(checksums_path, c)
-
-
-def _save_checksums(path: Path, c: dict[str, list[str]]) -> None:
-    atomic_write_bytes(path, (json.dumps(c, indent=1, sort_keys=True) + "\n").encode())
 
 
 class RunStore:
@@ -351,7 +67,7 @@ class RunStore:
 
     def __init__(self, root: str | Path, units: dict[str, str] | None = None):
         self.dir = Path(root) / RUNS_DIR
-        self.units = units or {}
+        self.units = UNITS if units is None else units
         self._lock_path = self.dir / ".lock"
 
     def table_path(self, table: str) -> Path:
@@ -460,7 +176,7 @@ class RunStore:
             filters = [(key, "in", ids)]
         if not self.dir.exists():  # reading writes nothing, not even the lock file
             return None
-        with _flock(self._lock_path, fcntl.LOCK_SH):
+        with locked_file(self._lock_path, fcntl.LOCK_SH):
             tables = self._read_tables(self._trusted_paths(table), columns, filters)
         tables = [t for t in tables if t.num_rows]
         if not tables:
@@ -476,7 +192,7 @@ class RunStore:
         waiting; None otherwise (then `read` merges the journal in)."""
         if not self.dir.exists():
             return None
-        with _flock(self._lock_path, fcntl.LOCK_SH):
+        with locked_file(self._lock_path, fcntl.LOCK_SH):
             paths = self._trusted_paths(table)
             if paths != [self.table_path(table)]:
                 return None
@@ -498,7 +214,7 @@ class RunStore:
                 return set()
         if not self.dir.exists():
             return set()
-        with _flock(self._lock_path, fcntl.LOCK_SH):
+        with locked_file(self._lock_path, fcntl.LOCK_SH):
             tables = self._read_tables(self._trusted_paths(table), [key], None if ids is None else [(key, "in", ids)])
         keys = [pc.unique(t[key].cast(pa.large_string())) for t in tables if t.num_rows]
         return set(pc.unique(pa.chunked_array(keys, type=pa.large_string())).to_pylist()) if keys else set()
@@ -529,7 +245,7 @@ class RunStore:
             df = EncodedPart.of(df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False, nthreads=1))
         # encoded and hashed on the worker (or just above): the digest is not checked here but
         # by every read of the part, which then tests the bytes on disk (see EncodedPart)
-        if not _SHA256_HEX.fullmatch(df.sha256):  # it names a file: nothing else may reach the path
+        if not SHA256_HEX.fullmatch(df.sha256):  # it names a file: nothing else may reach the path
             raise ValueError(f"journal part for {table}: {df.sha256!r} is not a sha256 hex digest")
         stem = f"{time.time_ns():020d}-{uuid.uuid4().hex[:8]}"  # sorts oldest first
         atomic_write(self.parts_dir(table) / f"{stem}-{df.sha256}.arrow", df.data, durable=False)
@@ -550,7 +266,7 @@ class RunStore:
         run (two processes) write its recording one after the other, each file followed by its
         digest, so the newest digest on record is the file's; a reader that saw an older one
         judges again, and only then moves the file aside."""
-        return _flock(self.dir / ".recordings.lock", fcntl.LOCK_EX)
+        return locked_file(self.dir / ".recordings.lock", fcntl.LOCK_EX)
 
     def put_recording(self, run_id: str, data: bytes, token: str | None = None) -> str:
         """Write one recording file atomically (not journaled); returns its sha256.  What the
@@ -720,7 +436,7 @@ class RunStore:
     def flush(self, tables: Iterable[str] = RUN_TABLES) -> None:
         """Merge the journal into the tables (each one atomic, its new digest on record before
         the rename, the old one dropped after), then drop the merged parts."""
-        with _flock(self._lock_path, fcntl.LOCK_EX):
+        with locked_file(self._lock_path, fcntl.LOCK_EX):
             remove_stale_tmp(self.dir)  # only flush writes here, under this lock
             for d in (self.dir / "recordings", *(self.parts_dir(t) for t in RUN_TABLES)):
                 remove_stale_tmp(d, STALE_TMP_S)  # other processes write here without the lock
@@ -738,7 +454,7 @@ class RunStore:
                 if len(merged) == 0:
                     p.unlink(missing_ok=True)
                     c.pop(table, None)
-                    _save_checksums(self.checksums_path, c)
+                    save_checksums(self.checksums_path, c)
                 else:
                     write_recorded_table(self.checksums_path, c, table, p, merged, self.units)
                 # the parts are unsynced (cheap to write; a lost one is found and its runs
@@ -796,261 +512,6 @@ class RunStore:
         return TableStream(first if first is not None else pa.schema([]), n, pieces)
 
 
-class ResultStore:
-    """One study's folder under a results root, and the run store beside it."""
-
-    def __init__(self, root: str | Path, study_name: str, units: dict[str, str] | None = None):
-        if not plain_name(study_name):
-            raise ValueError(f"{study_name!r}: not a study name (one folder inside {root})")
-        self.root = Path(root)
-        self.name = study_name
-        self.dir = self.root / study_name
-        self.units = units or {}
-        self.runs = RunStore(root, units)
-        self._lock_file = None
-
-    # --- paths ---------------------------------------------------------------------------
-    def table_path(self, table: str) -> Path:
-        return self.dir / f"{table}.parquet"
-
-    @property
-    def recordings_dir(self) -> Path:
-        return self.dir / "recordings"
-
-    def recording_path(self, run_id: str) -> Path:
-        return self.recordings_dir / f"{run_id}.rrd"
-
-    def recording_relpath(self, run_id: str) -> str:
-        return f"recordings/{run_id}.rrd"
-
-    def recording_files(self) -> list[Path]:
-        """The study's run recordings, sorted by run_id."""
-        d = self.recordings_dir
-        return sorted(d.glob("*.rrd")) if d.exists() else []
-
-    @property
-    def study_recording_path(self) -> Path:
-        return self.dir / "study.rrd"
-
-    @property
-    def manifest_path(self) -> Path:
-        return self.dir / "manifest.json"
-
-    @property
-    def study_toml_path(self) -> Path:
-        return self.dir / "study.toml"
-
-    @property
-    def figures_dir(self) -> Path:
-        return self.dir / "figures"
-
-    def figure_path(self, name: str, suffix: str = ".png") -> Path:
-        """figures/<name>.png (or .svg): a figure of pipeline/figures.py."""
-        return self.figures_dir / f"{name}{suffix}"
-
-    @property
-    def exists(self) -> bool:
-        return self.study_toml_path.exists()
-
-    # --- locking: one writer per study folder ---------------------------------------------
-    def lock(self) -> None:
-        """Take the study folder for this process; the lock dies with the process."""
-        refuse_link(self.dir)
-        self.dir.mkdir(parents=True, exist_ok=True)
-        for d in (self.recordings_dir, self.figures_dir):
-            refuse_link(d)
-        f = self._open_lock_file()
-        _HELD_LOCKS.add(f.fileno())  # before the lock: a fork in between must not keep it
-        try:
-            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            _HELD_LOCKS.discard(f.fileno())
-            f.seek(0)
-            who = f.read().strip() or "another process"
-            f.close()
-            raise StudyLocked(f"{self.dir} is being written by {who}; wait for it or stop it") from None
-        f.seek(0)
-        f.truncate()
-        f.write(f"process {os.getpid()}")
-        f.flush()
-        self._lock_file = f
-        for d in (self.dir, self.recordings_dir, self.figures_dir):  # left by a writer that died
-            remove_stale_tmp(d)
-
-    def _open_lock_file(self):
-        """.lock, opened without following a symbolic link (one would truncate its target)."""
-        path = self.dir / ".lock"
-        try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK, 0o644)
-        except OSError as e:
-            if e.errno == errno.ELOOP:
-                refuse_link(path)
-            raise
-        f = os.fdopen(fd, "r+")
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            f.close()
-            raise UnsafePath(f"{path} is not a regular file; remove it")
-        return f
-
-    def unlock(self) -> None:
-        if self._lock_file is not None:
-            _HELD_LOCKS.discard(self._lock_file.fileno())
-            fcntl.flock(self._lock_file.fileno(), fcntl.LOCK_UN)
-            self._lock_file.close()
-            self._lock_file = None
-
-    # --- the study's tables ---------------------------------------------------------------
-    @property
-    def checksums_path(self) -> Path:
-        return self.dir / CHECKSUMS
-
-    def _damaged(self, table: str, c: dict[str, list[str]]) -> Damaged | None:
-        p = self.table_path(table)
-        if p.exists() and cached_digest(p) not in c.get(table, ()):
-            return Damaged(f"{p} is damaged (checksum mismatch); `pipeline run {self.name}` rebuilds it from the run store")
-        return None
-
-    def verify(self) -> None:
-        """Raises Damaged if a table of the study fails its checksum."""
-        c = read_checksums(self.checksums_path)
-        for t in TABLES:
-            if (e := self._damaged(t, c)) is not None:
-                raise e
-
-    def read(self, table: str, columns: list[str] | None = None) -> pd.DataFrame | None:
-        """A table of the study; raises Damaged if it fails its checksum or cannot be read
-        (`pipeline run` rebuilds it from the run store)."""
-        p = self.table_path(table)
-        if not p.exists():
-            return None
-        if (e := self._damaged(table, read_checksums(self.checksums_path))) is not None:
-            raise e
-        try:
-            return pd.read_parquet(p, columns=columns)
-        except (OSError, pa.ArrowException) as e:
-            raise Damaged(f"{p} cannot be read ({str(e).splitlines()[0][:100]}); "
-                          f"`pipeline run {self.name}` rebuilds it from the run store") from None
-
-    def publish(self, tables: dict[str, pd.DataFrame | None]) -> None:
-        """Write the study's current tables (each atomically, its digest on record before
-        the rename); a table the study does not have any more is removed."""
-        c = read_checksums(self.checksums_path)
-        for t in TABLES:
-            df = tables.get(t)
-            if df is None:
-                self.table_path(t).unlink(missing_ok=True)
-                c.pop(t, None)
-            else:
-                write_recorded_table(self.checksums_path, c, t, self.table_path(t), df, self.units)
-        _save_checksums(self.checksums_path, c)
-
-    def study_recordings(self, run_ids: Iterable[str], limit: int | None = None) -> set[str]:
-        """The run_ids whose recording the study shows: intact in the run store, the first
-        `limit` of them in the order given."""
-        run_ids = list(run_ids)
-        good = self.runs.good_recordings(run_ids)
-        return set([r for r in run_ids if r in good][:limit])
-
-    def link_recordings(self, run_ids: Iterable[str], limit: int | None = None) -> set[str]:
-        """recordings/ holds exactly the recordings of `run_ids` that the run store has (hard
-        links, or copies across file systems), the first `limit` of them in the order given.
-        Returns the run_ids linked."""
-        want = self.study_recordings(run_ids, limit)
-        d = self.recordings_dir
-        refuse_link(d)  # its files would be removed and links made in the folder it points to
-        have = {p.stem for p in d.glob("*.rrd")} if d.exists() else set()
-        for r in have - want:
-            (d / f"{r}.rrd").unlink(missing_ok=True)
-        linked = {r for r in want if self.recording_path(r).exists()
-                  and os.path.samefile(self.recording_path(r), self.runs.recording_path(r))}
-        sha = self.runs.recording_digests(want - linked) if want - linked else {}
-        for r in want - linked:
-            dst, src = self.recording_path(r), self.runs.recording_path(r)
-            if not self.runs.intact(src, sha.get(r)):  # hashed now: the stat cache cannot see bit rot
-                self._discard_recording(src, sha.get(r))
-                dst.unlink(missing_ok=True)  # an older copy of the run's recording
-                continue
-            linked.add(r)
-            d.mkdir(parents=True, exist_ok=True)
-            tmp = d / f".{r}.{uuid.uuid4().hex}.tmp"
-            try:
-                os.link(src, tmp)
-            except OSError:
-                shutil.copyfile(src, tmp)
-            os.replace(tmp, dst)
-        return linked
-
-    def intact_recording(self, run_id: str) -> Path | None:
-        """The recording of `run_id` to hand to a user: the study folder's copy, else the run
-        store's, hashed now against its digest on record; None when neither is intact (a damaged
-        one is moved aside, and its run is computed again)."""
-        sha = self.runs.recording_digests([run_id]).get(run_id)
-        for p in (self.recording_path(run_id), self.runs.recording_path(run_id)):
-            if p.exists():
-                if self.runs.intact(p, sha):
-                    return p
-                self._discard_recording(p, sha)
-        return None
-
-    def intact_recordings(self) -> list[Path]:
-        """The study's recordings (recordings/) whose bytes have their digest on record, hashed
-        now; a damaged one is moved aside (with the run store's name for the same file)."""
-        files = self.recording_files()
-        sha = self.runs.recording_digests([p.stem for p in files]) if files else {}
-        ok = [p for p in files if self.runs.intact(p, sha.get(p.stem))]
-        for p in set(files) - set(ok):
-            self._discard_recording(p, sha.get(p.stem))
-        return ok
-
-    def _discard_recording(self, p: Path, sha: str | None) -> None:
-        """Move a damaged recording aside; when it is the study's hard link of the run store's
-        file, that name too (the same bytes: `pipeline run` would link them again)."""
-        why = "checksum mismatch" if sha else "no checksum on record"
-        src = self.runs.recording_path(p.stem)
-        with contextlib.suppress(OSError):
-            if p != src and os.path.samefile(p, src):
-                self.runs.quarantine(src, why)
-        self.runs.quarantine(p, why)
-
-    def write_bytes(self, path: Path, data: bytes) -> None:
-        atomic_write_bytes(path, data)
-
-    def write_text(self, path: Path, text: str) -> None:
-        atomic_write_bytes(path, text.encode())
-
-    # --- manifest ----------------------------------------------------------------------------
-    def read_manifest(self) -> dict | None:
-        try:
-            m = json.loads(self.manifest_path.read_text())
-        except (OSError, ValueError):
-            return None
-        return m if isinstance(m, dict) else None
-
-    def previous_manifest(self) -> dict:
-        """The manifest a new run extends ({} for none).  One that cannot be read, or whose
-        history is not a list, is moved to manifest.json.damaged-<time> with a one-line
-        warning (a new history starts; the old one is kept for whoever wants it)."""
-        if not self.manifest_path.exists():
-            return {}
-        m = self.read_manifest()
-        if m is not None and isinstance(m.get("history", []), list):
-            return m
-        dst = self.dir / f"{self.manifest_path.name}.damaged-{time.strftime('%Y%m%dT%H%M%S')}"
-        os.replace(self.manifest_path, dst)
-        print(f"warning: {self.manifest_path} cannot be read (not a JSON object with a list `history`); "
-              f"moved to {dst}; a new history starts", file=sys.stderr)
-        return {}
-
-    def write_manifest(self, manifest: dict) -> None:
-        self.write_text(self.manifest_path, json.dumps(manifest, indent=2) + "\n")
-
-
-def study_folders(root: str | Path) -> list[str]:
-    """Names of the study folders under a results root (those with a study.toml)."""
-    root = Path(root)
-    return sorted(p.parent.name for p in root.glob("*/study.toml") if not p.parent.name.startswith("."))
-
-
 def _to_pandas(t: pa.Table) -> pd.DataFrame:
     # split_blocks: a DataFrame block per column instead of consolidating the float columns
     # into one 2-D block (a copy of them all at once)
@@ -1090,72 +551,3 @@ def _merge(frames: list[pd.DataFrame], table: str) -> pd.DataFrame:
     out = out[gen == newest]
     # a read of some columns only (the key, say) drops duplicates on the key columns it has
     return out.drop_duplicates(subset=[k for k in KEYS[table] if k in out.columns], keep="last", ignore_index=True)
-
-
-# --- `pipeline verify`: every file against its digest, hashed now, nothing moved ---------------
-def _damage(f: Path, expected: set[str]) -> str | None:
-    """Why `f` is damaged, or None: intact, or gone (merged away by a concurrent run)."""
-    try:
-        d = file_digest(f)
-    except FileNotFoundError:
-        return None
-    except OSError as e:
-        return f"unreadable: {e.strerror}"
-    return None if d in expected else "checksum mismatch" if expected else "no checksum on record"
-
-
-def damaged_run_store_files(runs: RunStore) -> tuple[int, list[tuple[Path, str]], dict[str, str]]:
-    """The run store's tables, journal parts and recordings, each hashed now against its digest
-    on record.  Returns (files checked, [(damaged file, why)], run_id -> recording digest as
-    read from the intact recordings table and parts); reads only, moves nothing."""
-    n, bad, c = 0, [], runs._checksums()
-    intact_rec = []
-    for t in RUN_TABLES:
-        p = runs.table_path(t)
-        files = ([(p, set(c.get(t, ())))] if p.exists() else []) + \
-            [(f, {f.stem.rsplit("-", 1)[-1]}) for f in runs._part_files(t)]
-        for f, expected in files:
-            n += 1
-            if (why := _damage(f, expected)) is not None:
-                bad.append((f, why))
-            elif t == "recordings":
-                intact_rec.append(f)
-    sha = {}
-    for f in intact_rec:  # the table first, then the parts oldest first: a newer row wins
-        try:
-            t = (pa.ipc.open_file(pa.BufferReader(f.read_bytes())).read_all() if f.suffix == ".arrow"
-                 else pq.read_table(f, columns=["run_id", "sha256"]))
-            sha.update(zip(t["run_id"].to_pylist(), t["sha256"].to_pylist()))
-        except FileNotFoundError:
-            continue
-        except (OSError, pa.ArrowException) as e:
-            bad.append((f, f"unreadable: {str(e).splitlines()[0][:120]}"))
-    d = runs.dir / "recordings"
-    for f in sorted(d.glob("*.rrd")) if d.exists() else []:
-        n += 1
-        if (why := _damage(f, {sha[f.stem]} if f.stem in sha else set())) is not None:
-            bad.append((f, why))
-    return n, bad, sha
-
-
-def damaged_study_files(store: ResultStore, sha: dict[str, str],
-                        known: dict[tuple, bool] | None = None) -> tuple[int, list[tuple[Path, str]]]:
-    """A study folder's tables (against its checksums.json) and recordings (against the run
-    store's digests `sha`), hashed now; `known` maps (device, inode) of files already hashed
-    to whether they were intact (a hard link into the run store is not read twice)."""
-    n, bad, c = 0, [], read_checksums(store.checksums_path)
-    known = {} if known is None else known
-    files = [(store.table_path(t), set(c.get(t, ()))) for t in TABLES if store.table_path(t).exists()]
-    files += [(p, {sha[p.stem]} if p.stem in sha else set()) for p in store.recording_files()]
-    for f, expected in files:
-        n += 1
-        try:
-            st = f.stat()
-        except FileNotFoundError:
-            continue
-        ok = known.get((st.st_dev, st.st_ino))
-        why = (None if ok else "checksum mismatch" if expected else "no checksum on record") if ok is not None \
-            else _damage(f, expected)
-        if why is not None:
-            bad.append((f, why))
-    return n, bad

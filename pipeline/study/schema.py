@@ -23,6 +23,7 @@ from squeal import NAMES, PRESETS, STATE_NAMES, ParameterError
 from squeal.transient.options import checked_value
 
 from . import sampling
+from ..errors import MAX_MESSAGE, StudyError  # noqa: F401 (StudyError: part of this module's API)
 
 ANALYSES = ("cea", "transient", "onset_curve", "orbits")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
@@ -38,7 +39,6 @@ MAX_TRANSIENT_RUNS = 1_000_000
 # range would do) is refused before it is parsed or converted
 MAX_STUDY_BYTES = 4 << 20
 MAX_LIST_VALUES = 100_000
-MAX_MESSAGE = 300  # characters of a value quoted in an error message
 CEA_KEYS: dict[str, tuple] = {
     "onsets": (bool, True, lambda v: True, "true or false"),
     "onset_axis": (str, None, lambda v: True, "a key of [sweep]"),
@@ -67,16 +67,6 @@ DIST_HINT = ("a distribution: { uniform = [lo, hi] }, { normal = [mean, sd] } or
 
 
 SECTIONS = ("study", "model", "sweep", "cea", "transient", "output", "onset_curve", "orbits", "sample")
-
-
-class StudyError(Exception):
-    """Bad study input: `str()` is the one-line message for people."""
-
-    def __init__(self, source: str, key: str, message: str):
-        self.source, self.key = source, key
-        if len(message) > MAX_MESSAGE:  # a huge value quoted in full would bury the line
-            message = message[:MAX_MESSAGE // 2] + " ... " + message[-MAX_MESSAGE // 2:]
-        super().__init__(f"{source}: {key}: {message}" if key else f"{source}: {message}")
 
 
 # ---------------------------------------------------------------------------------------

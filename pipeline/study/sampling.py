@@ -1,5 +1,5 @@
 """Sampling designs and the estimators of a sampled study.  Pure computation: no files, no
-Dask, no study format (pipeline/study.py validates `[sample]` and calls these).
+Dask, no study format (pipeline/study/schema.py validates `[sample]` and calls these).
 
 Designs map points of the unit cube to the distributions of the sampled quantities:
   uniform   = [lo, hi]              lo + u (hi - lo)

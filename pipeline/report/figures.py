@@ -43,9 +43,9 @@ from matplotlib.patches import Patch
 
 import squeal
 
-from .store import atomic_write_bytes
-from .study import Study
-from .tasks import UNITS
+from ..store import atomic_write_bytes
+from ..study.schema import Study
+from ..compute.tasks import UNITS
 
 ROOT_LOCUS = "root-locus"
 STABILITY_MAP = "stability-map"
@@ -808,7 +808,7 @@ def time_history(study: Study, row: pd.Series) -> Figure | None:
     tables hold no time series, so the run is computed again from its specification (runs are
     deterministic: the same run_id gives bit-identical results); a run whose recomputation
     does not reproduce its row (events, steps) is not drawn."""
-    from .study import transient_runs
+    from ..study.schema import transient_runs
     runs = [r for r in transient_runs(study) if r.run_id == row["run_id"]]
     if not runs or row.get("status") != "ok":
         return None

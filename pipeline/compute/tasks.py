@@ -19,38 +19,13 @@ import pandas as pd
 import pyarrow as pa
 
 import squeal
-from squeal import FRICTION_FIELDS, NAMES, STATE_NAMES
+from squeal import NAMES, STATE_NAMES
 
-from . import recording
-from .store import EncodedPart, RunStore
-from .study import OnsetCurveRun, OrbitsRun, TransientRun
-
-PARAM_COLUMNS = NAMES + FRICTION_FIELDS  # float64, one column each, in every table
-
-UNITS = {**squeal.UNITS, "mu": "1", "mu_s": "1", "mu_k": "1", "gamma": "s/m",
-         "real": "1/s", "imag": "rad/s", "frequency_hz": "Hz", "damping_ratio": "1",
-         "t_end": "s", "output_rate": "Hz", "epsilon": "s/m", "lyapunov_max": "1/s",
-         "lyapunov_stderr": "1/s", "chaos_01": "1",
-         "dominant_frequency_hz": "Hz", "growth_rate": "1/s", "cea_max_real": "1/s",
-         "cea_frequency_hz": "Hz", "wall_s": "s", "solver_wall_s": "s", "t_stop_s": "s", "t": "s", "value": "(unit of axis)",
-         "bracket_lo": "(unit of axis)", "bracket_hi": "(unit of axis)", "rtol": "1", "atol": "(unit of each state)",
-         "transient_fraction": "1", "amplitude_ratio": "1", "poincare_x1": "m", "bytes": "B",
-         # counts and indices
-         **{k: "1" for k in ("mode", "branch", "line", "point", "index", "n_onsets", "n_separations", "n_events",
-                             "steps", "rejected", "rhs_evals", "max_steps", "max_events")},
-         "separation_fraction": "1", "stick_fraction": "1", "curve": "1", "residual": "1",
-         "l1": "1/s per (SI state)^2 (<q, q> = 1)",
-         # orbits.parquet
-         "period_s": "s", "min_d_r": "m", "min_abs_v_r": "m/s", "multipliers": "1", "max_multiplier": "1",
-         **{f"amplitude_{d}": u for d, u in zip(squeal.DOFS, squeal.STATE_UNITS)},
-         # sampled studies (probability.parquet, cea_statistics.parquet)
-         "sample": "1", "count": "1", "n": "1", "probability": "1", "ci_low": "1", "ci_high": "1",
-         **{f"max_real_{s}": "1/s" for s in ("mean", "q05", "q50", "q95")},
-         **{f"{i}{s}": "1" for i in ("first_order", "total") for s in ("", "_low", "_high")},
-         **{f"init_{s}": u for s, u in zip(STATE_NAMES, squeal.STATE_UNITS)},
-         **{f"rms_{d}": u for d, u in zip(squeal.DOFS, squeal.STATE_UNITS)},
-         **{f"peak_{d}": u for d, u in zip(squeal.DOFS, squeal.STATE_UNITS)},
-         **{f"frequency_{d}_hz": "Hz" for d in squeal.DOFS}}
+from ..report import recording
+from ..store.atomic import EncodedPart
+from ..store import RunStore
+from ..store.schemas import EVENTS_SCHEMA, ONSET_COLUMNS, PARAM_COLUMNS, SPEC_COLUMNS, UNITS  # noqa: F401 (UNITS: tasks.UNITS)
+from ..study.schema import OnsetCurveRun, OrbitsRun, TransientRun
 
 
 def _law(friction: str, model: dict):
@@ -147,13 +122,9 @@ def _onsets(friction, columns, line_ids, axis, line_length, want_onsets):
     return onsets, lines
 
 
-ONSET_COLUMNS = ("axis", "value", "direction", "frequency_hz", "bracket_lo", "bracket_hi")
-
-
 # ---------------------------------------------------------------------------------------
 # Onset curves: one task per study (about a second)
 # ---------------------------------------------------------------------------------------
-ONSET_CURVE_COLUMNS = ("curve", "index", "frequency_hz", "residual", "kind", "l1", "criticality")
 
 
 def _hopf_kind(point, curve, i) -> tuple[float, str]:
@@ -209,8 +180,6 @@ def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:
 # ---------------------------------------------------------------------------------------
 # Limit cycles: one continuation per study
 # ---------------------------------------------------------------------------------------
-ORBIT_COLUMNS = ("branch", "index", "period_s", "frequency_hz", *(f"amplitude_{d}" for d in squeal.DOFS),
-                 "min_d_r", "min_abs_v_r", "stable", "max_multiplier", "multipliers", "label", "residual", "end")
 
 
 def orbits_task(run: OrbitsRun) -> pa.Table:
@@ -261,7 +230,6 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
     return pa.table(data)
 
 
-
 # ---------------------------------------------------------------------------------------
 # Transient: one run
 # ---------------------------------------------------------------------------------------
@@ -284,10 +252,6 @@ def _nan_row(message: str, cea_point: tuple[float, float] = (math.nan, math.nan)
             "steps": 0, "rejected": 0, "rhs_evals": 0, "solver_wall_s": math.nan, "t_stop_s": math.nan}
 
 
-SPEC_COLUMNS = ("t_end", "output_rate", "rtol", "atol", "regularization", "epsilon", "max_steps", "max_events",
-                "transient_fraction", "lyapunov", "stop")
-
-
 def transient_row_base(run: TransientRun) -> dict[str, Any]:
     """The columns of a transient row that describe the run (its parameters and settings)."""
     s = run.spec
@@ -300,9 +264,6 @@ def transient_row_base(run: TransientRun) -> dict[str, Any]:
 def empty_events() -> pd.DataFrame:
     return pd.DataFrame({"run_id": pd.Series([], dtype=object), "index": pd.Series([], dtype=np.int64),
                          "t": pd.Series([], dtype=float), "kind": pd.Series([], dtype=object)})
-
-
-EVENTS_SCHEMA = pa.schema([("run_id", pa.string()), ("index", pa.int64()), ("t", pa.float64()), ("kind", pa.string())])
 
 
 def events_table(run_id: str, t: np.ndarray, kind: np.ndarray) -> pa.Table:

@@ -2,7 +2,7 @@
 of Fig. 5a as figure images) rendered by the real Rerun viewer (headless, software Vulkan)
 into docs/, for the README.
 
-    python -m pipeline.screenshots [--results DIR]
+    python -m pipeline.report.screenshots [--results DIR]
 """
 
 from __future__ import annotations
@@ -12,15 +12,15 @@ import sys
 import time
 from pathlib import Path
 
-from .cli import main as pipeline
-from .store import DEFAULT_ROOT, ResultStore
+from ..cli import main as pipeline
+from ..store import DEFAULT_ROOT, ResultStore
 from .viewer import VULKAN_PACKAGES, HeadlessViewer, vulkan_available
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m pipeline.screenshots")
+    ap = argparse.ArgumentParser(prog="python -m pipeline.report.screenshots")
     ap.add_argument("--results", default=DEFAULT_ROOT)
     ap.add_argument("--out", default=str(ROOT / "docs"))
     a = ap.parse_args(argv)

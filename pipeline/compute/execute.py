@@ -25,9 +25,12 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from . import tasks, views
+from . import tasks
+
+from ..report import views
 from .plan import WHOLE_STUDY, Plan
-from .store import ResultStore
+from ..errors import ClusterUnavailable  # noqa: F401
+from ..store import ResultStore
 
 FLUSH_EVERY_S = 15.0
 
@@ -89,10 +92,6 @@ class Progress:
         if self.tty:
             self.stream.write("\n")
         self.stream.flush()
-
-
-class ClusterUnavailable(Exception):
-    """The scheduler cannot be reached (or the cluster cannot be started): `str()` is one line."""
 
 
 # a cluster without any worker for this long is lost (the run ends with exit 3)

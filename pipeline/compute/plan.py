@@ -9,8 +9,8 @@ from typing import Any, Callable
 import pandas as pd
 
 from . import tasks
-from .store import ResultStore
-from .study import CEAPlan, Study, TransientRun, cea_plan, onset_curve_run, orbits_run, transient_runs
+from ..store import ResultStore
+from ..study.schema import CEAPlan, Study, TransientRun, cea_plan, onset_curve_run, orbits_run, transient_runs
 
 # rough costs for --dry-run estimates and for batching, per worker, from `python -m benchmarks`
 # on the 2-core development machine: a 1e6-point map took 50 s end to end on 2 workers; a
