@@ -133,7 +133,7 @@ def test_a_recording_of_an_older_layout_is_made_again(tmp_path):
 def test_a_crash_between_a_table_and_its_checksum_loses_nothing(tmp_path, monkeypatch):
     """The new digest is on record before the rename: a kill after the checksum write and
     before the rename leaves the old table, still trusted."""
-    from pipeline import store as store_mod
+    import pipeline.store.atomic as store_mod
     st = _filled_store(tmp_path)
     before = st.read("cea")
     real_replace = os.replace
