@@ -7,6 +7,7 @@ Entity paths are the constants below; the blueprints use the same constants.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import tempfile
@@ -20,7 +21,6 @@ import rerun as rr
 import rerun.blueprint as rrb
 import rerun.blueprint.encodings  # noqa: F401  (rrb.encodings: component mappings)
 import rerun_bindings
-from rerun.blueprint.api import create_in_memory_blueprint
 from rerun.chunk import ChunkStore, RrdReader
 
 import squeal
@@ -65,19 +65,46 @@ AXIS_COLOR = _rgba(160, 160, 160)
 
 def _stream(app_id: str, recording_id: str, blueprint) -> tuple[rr.RecordingStream, Any]:
     """A recording into memory with its blueprint (an rrb.Blueprint, or the ChunkStore of one
-    from _blueprint_chunks) as the default and active one."""
+    from _blueprint_chunks) as the default and active one.  First frees the streams of the
+    recordings made before (see _free_finished)."""
+    _free_finished()
     rec = rr.RecordingStream(app_id, recording_id=recording_id)
     stream = rec.binary_stream()
-    if isinstance(blueprint, ChunkStore):
-        # what rec.send_blueprint does, with the blueprint's chunks made once instead of
-        # logging its 55 entities again (rerun 0.41's sinks.send_blueprint)
-        bp = rr.RecordingStream._from_native(rerun_bindings.new_blueprint(
-            application_id=app_id, make_default=False, make_thread_default=False, default_enabled=True))
-        bp.send_chunks(blueprint)
-        rerun_bindings.send_blueprint(bp.memory_recording().storage, True, True, recording=rec.to_native())
-    else:
-        rec.send_blueprint(blueprint, make_default=True, make_active=True)
+    # what rec.send_blueprint does (rerun 0.41's sinks.send_blueprint), with the blueprint's
+    # chunks made once instead of logging its 55 entities again, and the blueprint stream
+    # closed after
+    with _blueprint_storage(app_id, blueprint) as storage:
+        rerun_bindings.send_blueprint(storage, True, True, recording=rec.to_native())
     return rec, stream
+
+
+def _free_finished() -> None:
+    """Frees the recording streams no longer referenced (their batcher and sink threads and
+    buffers).  rerun 0.41 moves a dropped RecordingStream to a list of orphans that only
+    rr.init empties (rerun_bindings.flush_and_cleanup_orphaned_recordings), so a worker that
+    makes recordings with RecordingStream kept every one of them: 2.6 MB and 4 threads a
+    recorded run.  Safe beside a recording in progress: only streams that Python no longer
+    holds are freed."""
+    rerun_bindings.flush_and_cleanup_orphaned_recordings()
+
+
+@contextlib.contextmanager
+def _blueprint_storage(app_id: str, blueprint):
+    """The memory storage of a blueprint stream holding `blueprint` (an rrb.Blueprint, or a
+    ChunkStore of one), as rerun's create_in_memory_blueprint makes it.  The stream is
+    disconnected after: its memory sink holds the stream, which would otherwise never be
+    freed."""
+    bp = rr.RecordingStream._from_native(rerun_bindings.new_blueprint(
+        application_id=app_id, make_default=False, make_thread_default=False, default_enabled=True))
+    try:
+        if isinstance(blueprint, ChunkStore):
+            bp.send_chunks(blueprint)
+        else:
+            bp.set_time("blueprint", sequence=0)
+            blueprint.to_blueprint()._log_to_stream(bp)
+        yield bp.memory_recording().storage
+    finally:
+        bp.disconnect()
 
 
 _RUN_BLUEPRINT: list[ChunkStore] = []
@@ -88,16 +115,16 @@ def _blueprint_chunks() -> ChunkStore:
     same blueprint, and sending its chunks costs half of logging it (4 of 8 ms).  Chunks
     take the identity (application id) of the stream they are sent to."""
     if not _RUN_BLUEPRINT:
-        mem = create_in_memory_blueprint(application_id="squeal", blueprint=run_blueprint())
-        with tempfile.TemporaryDirectory() as d:
+        with _blueprint_storage("squeal", run_blueprint()) as storage, tempfile.TemporaryDirectory() as d:
             path = Path(d) / "run.rbl"
-            path.write_bytes(mem.storage.drain_as_bytes())
+            path.write_bytes(storage.drain_as_bytes())
             reader = RrdReader(path)
             _RUN_BLUEPRINT.append(ChunkStore.from_chunks(list(reader.stream(store=reader.blueprints()[0]))))
     return _RUN_BLUEPRINT[0]
 
 
 def _finish(rec, stream) -> bytes:
+    """The recording's bytes; its stream is disconnected (and freed once the caller drops it)."""
     rec.flush()
     data = stream.read()
     rec.disconnect()
