@@ -230,6 +230,11 @@ def cmd_run(a) -> int:
 
     if a.workers < 1:
         return _err(f"--workers {a.workers}: must be >= 1")
+    if a.scheduler:
+        from .execute import bad_scheduler_address
+        bad = bad_scheduler_address(a.scheduler)
+        if bad:
+            return _err(bad)
     studies = _study_files(a.study, a.studies, a.set)
     if a.dry_run:
         total = 0.0
@@ -303,6 +308,7 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
     state, error = "finished", None
     counts = Counts()
     plan_failed = 0
+    progress = None
     try:
         try:
             store.runs.flush()  # rows journaled by an interrupted earlier run
@@ -325,6 +331,8 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
             views.publish(plan, store)
         except ClusterUnavailable as e:
             state, error = "failed", str(e)
+            if progress is not None:
+                progress.close()  # ends the status line: the error goes on a line of its own
             store.runs.flush()
             views.publish(plan, store)
         except BaseException as e:  # disk full, ...: the manifest says so, main() prints the line
@@ -344,8 +352,8 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
         print(f"\ninterrupted: finished runs are kept in {store.runs.dir}. Resume with:\n  "
               + _command(a, st.source if folder else None, resume=True), file=sys.stderr)
         return 130, "interrupted"
-    if error:
-        return _err(error, 3), "cluster lost"
+    if error:  # the cluster was lost: one line, with the command that resumes
+        return _err(f"{error}; resume with: {_command(a, st.source if folder else None, resume=True)}", 3), "cluster lost"
     line = (f"{counts.done} done, {counts.cached} cached ({plan_failed} of them failed), "
             f"{counts.failed} failed")
     print(f"results in {store.dir}: {line}", file=sys.stderr)

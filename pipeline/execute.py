@@ -162,16 +162,53 @@ def _worker_signals() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
+def bad_scheduler_address(address: str) -> str | None:
+    """Why `address` is no Dask scheduler address (a one-line message), or None: a known
+    scheme (tcp:// when none is given) and, for tcp and tls, host:port."""
+    from distributed.comm import registry
+    from distributed.comm.addressing import parse_address, parse_host_port
+    try:
+        scheme, loc = parse_address(address)
+        if scheme not in registry.backends:
+            return f"--scheduler {address}: unknown scheme {scheme}:// (expected one of {', '.join(sorted(registry.backends))})"
+        if scheme in ("tcp", "tls") and not 0 < parse_host_port(loc)[1] < 65536:
+            raise ValueError("the port must be in 1..65535")
+    except ValueError as e:
+        return f"--scheduler {address}: not a Dask scheduler address ({e}); expected e.g. tcp://127.0.0.1:8786"
+    return None
+
+
+def _connect(scheduler: str, timeout_s: float):
+    """A Client of the scheduler at `scheduler` (a well-formed address); ClusterUnavailable
+    when it cannot be reached, or when tls:// finds no credentials in the Dask configuration."""
+    from dask.distributed import Client
+    try:
+        return Client(scheduler, timeout=f"{timeout_s}s")
+    except (OSError, TimeoutError, ValueError) as e:
+        raise ClusterUnavailable(f"--scheduler {scheduler}: cannot reach the Dask scheduler within "
+                                 f"{timeout_s:g} s ({type(e).__name__})") from None
+    except TypeError as e:  # distributed: "TLS expects a `ssl_context` argument ..."
+        if not scheduler.startswith("tls://"):
+            raise
+        raise ClusterUnavailable(f"--scheduler {scheduler}: no TLS credentials for this client; set "
+                                 "distributed.comm.tls.ca-file, distributed.comm.tls.client.cert and "
+                                 "distributed.comm.tls.client.key in the Dask configuration") from None
+
+
+def quiet_distributed() -> None:
+    """No more log lines from Dask in this process: called when the cluster is lost or being
+    closed, when its tracebacks (a reconnecting client cancelled, a heartbeat to a scheduler
+    that is going) say nothing the one-line result does not."""
+    for name in ["distributed", *logging.root.manager.loggerDict]:
+        if name == "distributed" or name.startswith("distributed."):
+            logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
 def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0):
     from dask.distributed import Client, LocalCluster
     from distributed.security import Security
     if scheduler:
-        try:
-            client = Client(scheduler, timeout=f"{timeout_s}s")
-        except (OSError, TimeoutError, ValueError) as e:
-            raise ClusterUnavailable(f"--scheduler {scheduler}: cannot reach the Dask scheduler within "
-                                     f"{timeout_s:g} s ({type(e).__name__})") from None
-        return client, scheduler
+        return _connect(scheduler, timeout_s), scheduler
     _fork_workers()
     # Worker processes inherit an ignored SIGINT: Ctrl-C (which reaches the whole process group)
     # interrupts the client, which stops the cluster, instead of printing a traceback per worker.
@@ -318,7 +355,7 @@ class _Watch:
         try:
             n = len(self.client.scheduler_info()["workers"])
         except Exception as e:  # the scheduler is gone
-            raise ClusterUnavailable(f"lost the Dask scheduler ({type(e).__name__}); finished runs are kept") from None
+            raise _lost(self.client, type(e).__name__) from None
         if n:
             self.no_workers_since = None
         elif self.no_workers_since is None:
@@ -328,10 +365,19 @@ class _Watch:
                                      "finished runs are kept, rerun when workers are back")
 
 
+def _lost(client, reason: str) -> ClusterUnavailable:
+    """The cluster went away (`reason`: the connection to the scheduler lost, a task cancelled
+    by Dask, not by this client, which never cancels): the runs in flight did not fail."""
+    quiet_distributed()  # the client's reconnection attempts would print their tracebacks
+    address = getattr(getattr(client, "scheduler", None), "address", None) or "(address unknown)"
+    return ClusterUnavailable(f"lost the Dask scheduler {address} ({reason}); finished runs are kept")
+
+
 def _completed(client, futures: list):
     """(future, result, error) as the futures finish; raises ClusterUnavailable when the
     cluster is lost."""
     from dask.distributed import as_completed
+    from distributed.client import FutureCancelledError
     watch = _Watch(client)
     ac = as_completed(futures)
     while not ac.is_empty():
@@ -343,6 +389,8 @@ def _completed(client, futures: list):
             while True:
                 try:
                     out = fut.result(timeout=CHECK_WORKERS_S)
+                except FutureCancelledError as e:  # not by this client: the scheduler is gone
+                    raise _lost(client, e.reason) from None
                 except Exception as e:
                     if isinstance(e, TimeoutError) and fut.status != "error":
                         watch.check()  # its result was on a worker that died: being recomputed

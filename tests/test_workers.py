@@ -3,12 +3,21 @@ run-time items around them (the time left, a figure that cannot be written).  Ea
 injects the fault and compares with a clean run."""
 
 import gc
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
 
+import pandas as pd
 import psutil
 
 from pipeline import recording, study as S, tasks
+from pipeline.cli import main
+from pipeline.store import RunStore
 
-from conftest import TRANSIENT_STUDY, write_study
+from conftest import TRANSIENT_STUDY, wait_for_cluster, write_study
 
 
 def _run_result(tmp_path):
@@ -44,3 +53,92 @@ def test_a_process_making_hundreds_of_recordings_does_not_grow(tmp_path):
     assert len(data) > 100_000  # a whole recording each time, not an empty stream
     assert me.num_threads() - threads0 <= 2, me.num_threads() - threads0
     assert grown < 30, f"{grown:.0f} MB over 300 recordings"
+
+
+def _scheduler_and_worker(port):
+    """`dask scheduler` on 127.0.0.1:port and one `dask worker` of one thread, as subprocesses."""
+    sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                              "--port", str(port), "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", f"tcp://127.0.0.1:{port}",
+                               "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wait_for_cluster(f"tcp://127.0.0.1:{port}", 1)
+    return [worker, sched]
+
+
+def _stop(procs):
+    for p in procs:
+        if p.poll() is None:
+            p.kill()
+        p.wait()
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _run(study, res, port, **kw):
+    return subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(study), "--results", str(res), "--quiet",
+                             "--scheduler", f"tcp://127.0.0.1:{port}"], stderr=subprocess.PIPE, text=True, **kw)
+
+
+def _table(res, name):
+    t = pd.read_parquet(res / name / "transient.parquet").set_index("run_id").sort_index()
+    return t[[c for c in t.columns if c not in ("wall_s", "solver_wall_s")]]
+
+
+def test_a_lost_scheduler_ends_the_run_with_one_line_and_exit_3(tmp_path):
+    """SIGKILL of an external scheduler while its worker computes a study of 90 short runs:
+    exit 3 and one line naming the scheduler and the command that resumes (no traceback, no
+    failed run per task in flight); the manifest says failed, the run store holds only the
+    runs that finished (no error rows); a rerun on a new scheduler completes and equals a
+    clean run."""
+    text = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-lost-sched"').replace("mu = 0.4\n", "").replace(
+        "[sweep]\n", "[sweep]\nmu = { start = 0.35, stop = 0.45, num = 30 }\n")
+    study = write_study(tmp_path, text, "lost.toml")
+    res, parts = tmp_path / "res", tmp_path / "res" / ".runs" / "parts" / "transient"
+    procs = _scheduler_and_worker(_free_port())
+    port = procs[1].args[procs[1].args.index("--port") + 1]
+    try:
+        p = _run(study, res, port)
+        deadline = time.monotonic() + 300
+        while not (parts.exists() and list(parts.glob("*.arrow"))) and time.monotonic() < deadline:
+            assert p.poll() is None, p.stderr.read()
+            time.sleep(0.02)
+        procs[1].send_signal(signal.SIGKILL)  # the scheduler, by its pid
+        err = p.communicate(timeout=300)[1]
+    finally:
+        _stop(procs)
+    assert p.returncode == 3, err
+    lines = [l for l in err.splitlines() if l.strip() and not l.startswith(("study ", "  transient:", "  estimated"))]
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"error: lost the Dask scheduler tcp://127.0.0.1:{port}") and \
+        f"resume with: pipeline run {study}" in lines[0], lines[0]
+    man = json.loads((res / "t-lost-sched" / "manifest.json").read_text())
+    assert man["state"] == "failed" and "lost the Dask scheduler" in man["error"]
+    kept = pd.read_parquet(RunStore(res).table_path("transient"))
+    assert 1 <= len(kept) < 90 and (kept["status"] == "ok").all(), kept["status"].value_counts()
+    procs = _scheduler_and_worker(_free_port())
+    port = procs[1].args[procs[1].args.index("--port") + 1]
+    try:
+        again, clean = _run(study, res, port), _run(study, tmp_path / "clean", port)
+        assert again.wait(timeout=600) == 0 and clean.wait(timeout=600) == 0, again.stderr.read() + clean.stderr.read()
+    finally:
+        _stop(procs)
+    pd.testing.assert_frame_equal(_table(res, "t-lost-sched"), _table(tmp_path / "clean", "t-lost-sched"))
+
+
+def test_a_bad_scheduler_address_is_one_line(tmp_path, capsys):
+    """A malformed --scheduler is bad input (exit 2); a tls:// address without TLS credentials
+    (a TypeError traceback inside distributed before) is an environment failure (exit 3);
+    one line each, nothing written."""
+    study = write_study(tmp_path, TRANSIENT_STUDY, "tr.toml")
+    for address, code, says in (("tcp://", 2, "not a Dask scheduler address"), ("foo://h:1", 2, "unknown scheme"),
+                                ("tcp://h:99999", 2, "1..65535"), ("tls://127.0.0.1:1", 3, "no TLS credentials")):
+        capsys.readouterr()
+        assert main(["run", str(study), "--results", str(tmp_path / "res"), "--scheduler", address]) == code, address
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith(f"error: --scheduler {address}: ") and says in err[0], err
+    assert not (tmp_path / "res").exists()
