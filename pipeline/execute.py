@@ -12,6 +12,7 @@ journaled the same way.
 
 from __future__ import annotations
 
+import bisect
 import hashlib
 import logging
 import math
@@ -41,6 +42,28 @@ class Counts:
     failures: list = field(default_factory=list)
 
 
+ETA_WINDOW_S = 30.0  # the time left is extrapolated from the runs finished in about this long
+ETA_MIN_RESULTS = 4  # ... and from at least this many results (a task each)
+
+
+def time_left(history: list[tuple[float, int]], now: float, todo: int, window_s: float = ETA_WINDOW_S,
+              min_results: int = ETA_MIN_RESULTS) -> float:
+    """Seconds left until `todo` runs are finished, at the rate of the recent ones: `history`
+    holds (time, runs finished) at the start and after each result, oldest first.  The rate
+    is taken from the last `window_s` (at least the last `min_results` results) up to `now`,
+    not from the start: the first results (workers warming up, or fast) say little of the
+    rest, and a stall since the last result slows the rate.  NaN before the first result."""
+    done = history[-1][1]
+    if done <= 0:
+        return math.nan
+    if done >= todo:
+        return 0.0
+    # from the last sample at or before the window's start, or min_results results back
+    i = bisect.bisect_right([t for t, _ in history], now - window_s) - 1
+    t0, f0 = history[max(0, min(i, len(history) - 1 - min_results))]
+    return (todo - done) * max(now - t0, 1e-9) / (done - f0)
+
+
 class Progress:
     """One status line: done, cached, failed, total and time left; failures as they happen."""
 
@@ -49,23 +72,35 @@ class Progress:
         self.t0 = time.monotonic()
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         self._last = 0.0
+        self.history: list[tuple[float, int]] = [(self.t0, 0)]  # (time, runs finished): time_left's
 
     def _line(self) -> str:
         c = self.c
         finished = c.done + c.failed
         todo = c.total - c.cached
-        el = time.monotonic() - self.t0
-        left = (el / finished * (todo - finished)) if finished else math.nan
+        now = time.monotonic()
+        el = now - self.t0
+        self._note(now)
+        left = time_left(self.history, now, todo)
         w = 30
         frac = (finished + c.cached) / c.total if c.total else 1.0
         bar = "#" * int(w * frac) + "." * (w - int(w * frac))
         eta = f"{left:5.0f} s left" if math.isfinite(left) else "  ... s left"
         return f"[{bar}] {c.done} done, {c.cached} cached, {c.failed} failed / {c.total} | {el:.0f} s, {eta}"
 
+    def _note(self, now: float) -> None:
+        """A sample for time_left when runs finished since the last (the last 500 are plenty)."""
+        finished = self.c.done + self.c.failed
+        if finished != self.history[-1][1]:
+            self.history.append((now, finished))
+            if len(self.history) > 1000:
+                self.history = self.history[-500:]
+
     def update(self, force: bool = False) -> None:
         if self.quiet:
             return
         now = time.monotonic()
+        self._note(now)
         if not force and now - self._last < (0.2 if self.tty else 5.0):
             return
         self._last = now

@@ -3,6 +3,7 @@ run-time items around them (the time left, a figure that cannot be written).  Ea
 injects the fault and compares with a clean run."""
 
 import gc
+import math
 import json
 import signal
 import socket
@@ -12,6 +13,7 @@ import time
 
 import pandas as pd
 import psutil
+import pytest
 
 from pipeline import recording, study as S, tasks
 from pipeline.cli import main
@@ -142,3 +144,22 @@ def test_a_bad_scheduler_address_is_one_line(tmp_path, capsys):
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith(f"error: --scheduler {address}: ") and says in err[0], err
     assert not (tmp_path / "res").exists()
+
+
+def test_the_time_left_follows_the_recent_rate():
+    """The time left of a study whose first runs were fast (cached CEA points, warm workers:
+    10 runs/s for 10 s) and whose later runs take longer (2 runs/s): extrapolated from the
+    start it says 89 s where 140 s are left (the trial's "37 s left" with 85 s to go); from
+    the recent rate it says 140 s.  A stall raises it; before the first result it is unknown."""
+    from pipeline.execute import time_left
+    fast = [(t, 10 * t) for t in range(1, 11)]  # 100 runs by t = 10 s
+    slow = [(10 + t, 100 + 2 * t) for t in range(1, 61)]  # 2 runs a second, for 60 s
+    history = [(0.0, 0), *fast, *slow]
+    now, done, todo = 70.0, 220, 500
+    assert now / done * (todo - done) < 90  # the estimate from the start
+    assert time_left(history, now, todo) == pytest.approx(140, rel=0.02)
+    assert time_left(history, now + 60, todo) > 2 * 140  # nothing finished for a minute
+    # results in bursts (a task of 19 runs every 10 s): 1.9 runs/s, right after a burst
+    bursts = [(0.0, 0), *[(10.0 * k, 19 * k) for k in range(1, 11)]]
+    assert time_left(bursts, 100.0, 1000) == pytest.approx((1000 - 190) / 1.9, rel=0.02)
+    assert math.isnan(time_left([(0.0, 0)], 5.0, 10)) and time_left(history, now, done) == 0.0
