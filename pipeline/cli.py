@@ -388,10 +388,13 @@ def _manifest_base(st: Study) -> dict:
 
 def _plot(st: Study, store, tables) -> list[Path]:
     """The study's figures from the tables just published; a figure that cannot be drawn
-    costs a warning, not the results."""
+    costs a warning, not the results.  One that cannot be written (disk full, ...) is an
+    environment failure: the OSError, naming the file, ends the run (exit 3)."""
     from .report import write_study_figures
     try:
         return write_study_figures(st, store, tables)
+    except OSError:
+        raise
     except Exception as e:
         print(f"warning: {st.name}: figures not drawn ({type(e).__name__}: {e}); "
               f"retry with: pipeline plot {st.name}", file=sys.stderr)

@@ -154,7 +154,11 @@ def write_figures(study: Study, tables: dict[str, pd.DataFrame | None], out_dir:
     for name, fig in make_figures(study, tables).items():
         for fmt in formats:
             path = out_dir / f"{name}.{fmt}"
-            atomic_write_bytes(path, render(fig, fmt, dpi))
+            data = render(fig, fmt, dpi)
+            try:
+                atomic_write_bytes(path, data)
+            except OSError as e:  # disk full, ...: a write's error names no file
+                raise OSError(e.errno, e.strerror or str(e), str(path)) from None
             written.append(path)
     for name in NAMES:  # a figure of an earlier version of the study that this one does not have
         for fmt in FORMATS:

@@ -163,3 +163,25 @@ def test_the_time_left_follows_the_recent_rate():
     bursts = [(0.0, 0), *[(10.0 * k, 19 * k) for k in range(1, 11)]]
     assert time_left(bursts, 100.0, 1000) == pytest.approx((1000 - 190) / 1.9, rel=0.02)
     assert math.isnan(time_left([(0.0, 0)], 5.0, 10)) and time_left(history, now, done) == 0.0
+
+
+def test_a_figure_that_cannot_be_written_is_exit_3_naming_the_file(tmp_path, monkeypatch, capsys):
+    """ENOSPC while a figure is written (the write's OSError names no file): exit 3, one line
+    naming the figure's path, the manifest says failed (it was exit 0 and a warning); run
+    again with space, the figures are there."""
+    import errno
+    from pipeline import figures
+
+    def full(path, data, durable=True):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    study = write_study(tmp_path, TRANSIENT_STUDY, "tr.toml")
+    res = tmp_path / "res"
+    monkeypatch.setattr(figures, "atomic_write_bytes", full)
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 3
+    err = [l for l in capsys.readouterr().err.splitlines() if l.startswith("error:")]
+    assert len(err) == 1 and "No space left on device" in err[0], err
+    assert str(res / "t-tr" / "figures") in err[0], err
+    assert json.loads((res / "t-tr" / "manifest.json").read_text())["state"] == "failed"
+    monkeypatch.undo()
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+    assert list((res / "t-tr" / "figures").glob("*.png"))
