@@ -196,9 +196,16 @@ class _Client:
         self._tokens = {}
 
     def _close(self):
+        """Close the client and the embedded cluster, Dask's loggers quiet first (in this
+        process: the scheduler, the nannies, the client; and in the cluster's own workers):
+        the tracebacks of a heartbeat or a reconnection racing the close say nothing."""
         if self.client is not None:
+            from .execute import quiet_distributed
             try:
+                quiet_distributed()
                 cluster = self.client.cluster
+                if cluster is not None and self.client.status == "running":
+                    self.client.run(quiet_distributed)
                 self.client.close()
                 if cluster is not None:
                     cluster.close()

@@ -4,6 +4,7 @@ injects the fault and compares with a clean run."""
 
 import gc
 import math
+import os
 import json
 import signal
 import socket
@@ -185,3 +186,28 @@ def test_a_figure_that_cannot_be_written_is_exit_3_naming_the_file(tmp_path, mon
     monkeypatch.undo()
     assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
     assert list((res / "t-tr" / "figures").glob("*.png"))
+
+
+CLOSE_AFTER_THE_SCHEDULER = """
+import argparse, time
+from pipeline.cli import _Client
+holder = _Client(argparse.Namespace(workers=1, scheduler=None, shared_fs=False))
+client, _ = holder.get()
+assert client.submit(sum, [1, 2]).result() == 3
+cluster = client.cluster
+cluster.sync(cluster.scheduler.close)  # the fault: the scheduler goes first
+time.sleep(2)
+holder.close()
+time.sleep(1)
+"""
+
+
+def test_closing_the_cluster_prints_no_traceback():
+    """The embedded cluster closed after its scheduler went first (the fault: a close that
+    races the workers' heartbeats and the client's reconnection): nothing from Dask on
+    stderr, where the client's reconnection traceback was printed before."""
+    env = {**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "5s"}  # the client's reconnection: 30 s
+    p = subprocess.run([sys.executable, "-c", CLOSE_AFTER_THE_SCHEDULER], capture_output=True, text=True, timeout=300,
+                       env=env)
+    assert p.returncode == 0, p.stderr
+    assert "Traceback" not in p.stderr and "distributed." not in p.stderr, p.stderr
