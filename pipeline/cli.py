@@ -196,9 +196,16 @@ class _Client:
         self._tokens = {}
 
     def _close(self):
+        """Close the client and the embedded cluster, Dask's loggers quiet first (in this
+        process: the scheduler, the nannies, the client; and in the cluster's own workers):
+        the tracebacks of a heartbeat or a reconnection racing the close say nothing."""
         if self.client is not None:
+            from .compute.execute import quiet_distributed
             try:
+                quiet_distributed()
                 cluster = self.client.cluster
+                if cluster is not None and self.client.status == "running":
+                    self.client.run(quiet_distributed)
                 self.client.close()
                 if cluster is not None:
                     cluster.close()
@@ -230,6 +237,11 @@ def cmd_run(a) -> int:
 
     if a.workers < 1:
         return _err(f"--workers {a.workers}: must be >= 1")
+    if a.scheduler:
+        from .compute.execute import bad_scheduler_address
+        bad = bad_scheduler_address(a.scheduler)
+        if bad:
+            return _err(bad)
     studies = _study_files(a.study, a.studies, a.set)
     if a.dry_run:
         total = 0.0
@@ -303,6 +315,7 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
     state, error = "finished", None
     counts = Counts()
     plan_failed = 0
+    progress = None
     try:
         try:
             store.runs.flush()  # rows journaled by an interrupted earlier run
@@ -325,6 +338,8 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
             views.publish(plan, store)
         except ClusterUnavailable as e:
             state, error = "failed", str(e)
+            if progress is not None:
+                progress.close()  # ends the status line: the error goes on a line of its own
             store.runs.flush()
             views.publish(plan, store)
         except BaseException as e:  # disk full, ...: the manifest says so, main() prints the line
@@ -344,8 +359,8 @@ def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = T
         print(f"\ninterrupted: finished runs are kept in {store.runs.dir}. Resume with:\n  "
               + _command(a, st.source if folder else None, resume=True), file=sys.stderr)
         return 130, "interrupted"
-    if error:
-        return _err(error, 3), "cluster lost"
+    if error:  # the cluster was lost: one line, with the command that resumes
+        return _err(f"{error}; resume with: {_command(a, st.source if folder else None, resume=True)}", 3), "cluster lost"
     line = (f"{counts.done} done, {counts.cached} cached ({plan_failed} of them failed), "
             f"{counts.failed} failed")
     print(f"results in {store.dir}: {line}", file=sys.stderr)
@@ -380,10 +395,13 @@ def _manifest_base(st: Study) -> dict:
 
 def _plot(st: Study, store, tables) -> list[Path]:
     """The study's figures from the tables just published; a figure that cannot be drawn
-    costs a warning, not the results."""
+    costs a warning, not the results.  One that cannot be written (disk full, ...) is an
+    environment failure: the OSError, naming the file, ends the run (exit 3)."""
     from .report.summary import write_study_figures
     try:
         return write_study_figures(st, store, tables)
+    except OSError:
+        raise
     except Exception as e:
         print(f"warning: {st.name}: figures not drawn ({type(e).__name__}: {e}); "
               f"retry with: pipeline plot {st.name}", file=sys.stderr)

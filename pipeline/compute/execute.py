@@ -12,6 +12,7 @@ journaled the same way.
 
 from __future__ import annotations
 
+import bisect
 import hashlib
 import logging
 import math
@@ -44,6 +45,28 @@ class Counts:
     failures: list = field(default_factory=list)
 
 
+ETA_WINDOW_S = 30.0  # the time left is extrapolated from the runs finished in about this long
+ETA_MIN_RESULTS = 4  # ... and from at least this many results (a task each)
+
+
+def time_left(history: list[tuple[float, int]], now: float, todo: int, window_s: float = ETA_WINDOW_S,
+              min_results: int = ETA_MIN_RESULTS) -> float:
+    """Seconds left until `todo` runs are finished, at the rate of the recent ones: `history`
+    holds (time, runs finished) at the start and after each result, oldest first.  The rate
+    is taken from the last `window_s` (at least the last `min_results` results) up to `now`,
+    not from the start: the first results (workers warming up, or fast) say little of the
+    rest, and a stall since the last result slows the rate.  NaN before the first result."""
+    done = history[-1][1]
+    if done <= 0:
+        return math.nan
+    if done >= todo:
+        return 0.0
+    # from the last sample at or before the window's start, or min_results results back
+    i = bisect.bisect_right([t for t, _ in history], now - window_s) - 1
+    t0, f0 = history[max(0, min(i, len(history) - 1 - min_results))]
+    return (todo - done) * max(now - t0, 1e-9) / (done - f0)
+
+
 class Progress:
     """One status line: done, cached, failed, total and time left; failures as they happen."""
 
@@ -52,23 +75,35 @@ class Progress:
         self.t0 = time.monotonic()
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         self._last = 0.0
+        self.history: list[tuple[float, int]] = [(self.t0, 0)]  # (time, runs finished): time_left's
 
     def _line(self) -> str:
         c = self.c
         finished = c.done + c.failed
         todo = c.total - c.cached
-        el = time.monotonic() - self.t0
-        left = (el / finished * (todo - finished)) if finished else math.nan
+        now = time.monotonic()
+        el = now - self.t0
+        self._note(now)
+        left = time_left(self.history, now, todo)
         w = 30
         frac = (finished + c.cached) / c.total if c.total else 1.0
         bar = "#" * int(w * frac) + "." * (w - int(w * frac))
         eta = f"{left:5.0f} s left" if math.isfinite(left) else "  ... s left"
         return f"[{bar}] {c.done} done, {c.cached} cached, {c.failed} failed / {c.total} | {el:.0f} s, {eta}"
 
+    def _note(self, now: float) -> None:
+        """A sample for time_left when runs finished since the last (the last 500 are plenty)."""
+        finished = self.c.done + self.c.failed
+        if finished != self.history[-1][1]:
+            self.history.append((now, finished))
+            if len(self.history) > 1000:
+                self.history = self.history[-500:]
+
     def update(self, force: bool = False) -> None:
         if self.quiet:
             return
         now = time.monotonic()
+        self._note(now)
         if not force and now - self._last < (0.2 if self.tty else 5.0):
             return
         self._last = now
@@ -161,16 +196,53 @@ def _worker_signals() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
+def bad_scheduler_address(address: str) -> str | None:
+    """Why `address` is no Dask scheduler address (a one-line message), or None: a known
+    scheme (tcp:// when none is given) and, for tcp and tls, host:port."""
+    from distributed.comm import registry
+    from distributed.comm.addressing import parse_address, parse_host_port
+    try:
+        scheme, loc = parse_address(address)
+        if scheme not in registry.backends:
+            return f"--scheduler {address}: unknown scheme {scheme}:// (expected one of {', '.join(sorted(registry.backends))})"
+        if scheme in ("tcp", "tls") and not 0 < parse_host_port(loc)[1] < 65536:
+            raise ValueError("the port must be in 1..65535")
+    except ValueError as e:
+        return f"--scheduler {address}: not a Dask scheduler address ({e}); expected e.g. tcp://127.0.0.1:8786"
+    return None
+
+
+def _connect(scheduler: str, timeout_s: float):
+    """A Client of the scheduler at `scheduler` (a well-formed address); ClusterUnavailable
+    when it cannot be reached, or when tls:// finds no credentials in the Dask configuration."""
+    from dask.distributed import Client
+    try:
+        return Client(scheduler, timeout=f"{timeout_s}s")
+    except (OSError, TimeoutError, ValueError) as e:
+        raise ClusterUnavailable(f"--scheduler {scheduler}: cannot reach the Dask scheduler within "
+                                 f"{timeout_s:g} s ({type(e).__name__})") from None
+    except TypeError:  # distributed: "TLS expects a `ssl_context` argument ..."
+        if not scheduler.startswith("tls://"):
+            raise
+        raise ClusterUnavailable(f"--scheduler {scheduler}: no TLS credentials for this client; set "
+                                 "distributed.comm.tls.ca-file, distributed.comm.tls.client.cert and "
+                                 "distributed.comm.tls.client.key in the Dask configuration") from None
+
+
+def quiet_distributed() -> None:
+    """No more log lines from Dask in this process: called when the cluster is lost or being
+    closed, when its tracebacks (a reconnecting client cancelled, a heartbeat to a scheduler
+    that is going) say nothing the one-line result does not."""
+    for name in ["distributed", *logging.root.manager.loggerDict]:
+        if name == "distributed" or name.startswith("distributed."):
+            logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
 def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0):
     from dask.distributed import Client, LocalCluster
     from distributed.security import Security
     if scheduler:
-        try:
-            client = Client(scheduler, timeout=f"{timeout_s}s")
-        except (OSError, TimeoutError, ValueError) as e:
-            raise ClusterUnavailable(f"--scheduler {scheduler}: cannot reach the Dask scheduler within "
-                                     f"{timeout_s:g} s ({type(e).__name__})") from None
-        return client, scheduler
+        return _connect(scheduler, timeout_s), scheduler
     _fork_workers()
     # Worker processes inherit an ignored SIGINT: Ctrl-C (which reaches the whole process group)
     # interrupts the client, which stops the cluster, instead of printing a traceback per worker.
@@ -317,7 +389,7 @@ class _Watch:
         try:
             n = len(self.client.scheduler_info()["workers"])
         except Exception as e:  # the scheduler is gone
-            raise ClusterUnavailable(f"lost the Dask scheduler ({type(e).__name__}); finished runs are kept") from None
+            raise _lost(self.client, type(e).__name__) from None
         if n:
             self.no_workers_since = None
         elif self.no_workers_since is None:
@@ -327,10 +399,19 @@ class _Watch:
                                      "finished runs are kept, rerun when workers are back")
 
 
+def _lost(client, reason: str) -> ClusterUnavailable:
+    """The cluster went away (`reason`: the connection to the scheduler lost, a task cancelled
+    by Dask, not by this client, which never cancels): the runs in flight did not fail."""
+    quiet_distributed()  # the client's reconnection attempts would print their tracebacks
+    address = getattr(getattr(client, "scheduler", None), "address", None) or "(address unknown)"
+    return ClusterUnavailable(f"lost the Dask scheduler {address} ({reason}); finished runs are kept")
+
+
 def _completed(client, futures: list):
     """(future, result, error) as the futures finish; raises ClusterUnavailable when the
     cluster is lost."""
     from dask.distributed import as_completed
+    from distributed.client import FutureCancelledError
     watch = _Watch(client)
     ac = as_completed(futures)
     while not ac.is_empty():
@@ -342,6 +423,8 @@ def _completed(client, futures: list):
             while True:
                 try:
                     out = fut.result(timeout=CHECK_WORKERS_S)
+                except FutureCancelledError as e:  # not by this client: the scheduler is gone
+                    raise _lost(client, e.reason) from None
                 except Exception as e:
                     if isinstance(e, TimeoutError) and fut.status != "error":
                         watch.check()  # its result was on a worker that died: being recomputed
