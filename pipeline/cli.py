@@ -7,21 +7,18 @@ environment failure (unreachable cluster, disk full, ...), 130 interrupted.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
-import hashlib
 import os
-import platform
-import shlex
 import signal
 import subprocess
 import sys
 import time
-from importlib import metadata
 from pathlib import Path
 
 import squeal
 
-from .store import DEFAULT_ROOT, Damaged
+from .errors import Interrupted, PipelineError
+from .session import compile_once  # noqa: F401 (pipeline.cli.compile_once)
+from .store import DEFAULT_ROOT
 from .study.schema import Study, StudyError, load_study
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
@@ -32,32 +29,6 @@ DEFAULT_STUDIES = "studies"
 def _err(msg: str, code: int = 2) -> int:
     print(f"error: {msg}", file=sys.stderr)
     return code
-
-
-def _versions() -> dict[str, str]:
-    out = {}
-    for pkg in ("brake-squeal", "numpy", "scipy", "numba", "dask", "distributed", "pandas", "pyarrow", "rerun-sdk"):
-        try:
-            out[pkg] = metadata.version(pkg)
-        except metadata.PackageNotFoundError:
-            out[pkg] = "not installed"
-    return out
-
-
-def _git_commit() -> str | None:
-    try:
-        r = subprocess.run(["git", "-C", str(PROJECT_ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
-        if r.returncode == 0:
-            dirty = subprocess.run(["git", "-C", str(PROJECT_ROOT), "status", "--porcelain", "--untracked-files=no"],
-                                   capture_output=True, text=True, timeout=5).stdout.strip()
-            return r.stdout.strip() + ("-dirty" if dirty else "")
-    except (OSError, subprocess.SubprocessError):
-        pass
-    return None
-
-
-def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
 def _find_study_file(arg: str, studies_dir: str) -> Path | None:
@@ -89,27 +60,6 @@ def _resolve_study(arg: str, studies_dir: str, sets=()) -> Study:
     return load_study(f, sets)
 
 
-def _command(a, study_arg: str | None = None, resume: bool = False) -> str:
-    """The command line of a run, with every option that changes what it plans or where it
-    writes (for the manifest, and as the hint that resumes it)."""
-    parts = ["pipeline", "run", study_arg or a.study]
-    for s in a.set:
-        parts += ["--set", s]
-    if a.results != DEFAULT_RESULTS:
-        parts += ["--results", a.results]
-    if a.studies != DEFAULT_STUDIES:
-        parts += ["--studies", a.studies]
-    if a.scheduler:
-        parts += ["--scheduler", a.scheduler]
-    elif a.workers != 2:
-        parts += ["--workers", str(a.workers)]
-    if getattr(a, "shared_fs", False):
-        parts.append("--shared-fs")
-    if a.force and not resume:
-        parts.append("--force")
-    return shlex.join(parts)
-
-
 # ---------------------------------------------------------------------------------------
 def cmd_validate(a) -> int:
     st = _resolve_study(a.study, a.studies, a.set)
@@ -137,133 +87,42 @@ def _study_files(arg: str, studies_dir: str, sets) -> list[Study]:
     return [_resolve_study(arg, studies_dir, sets)]
 
 
-class _Client:
-    """The Dask client, started on first need and shared by the studies of one command; a plan
-    too small to pay for a cluster gets an InProcess runner instead (execute.runs_in_process)."""
-
-    def __init__(self, a):
-        self.a, self.client, self.where = a, None, None
-        self._closing = None
-        self._tokens = {}  # --shared-fs: results root -> (RunStore, token) the workers were checked with
-
-    def close_soon(self):
-        """Start closing the cluster in a thread (the last study has all its results): the
-        workers' shutdown (~1 s here) then overlaps the publishing and the figures;
-        close() waits for it."""
-        if self.client is None or self._closing is not None:
-            return
-        import threading
-        self._closing = threading.Thread(target=self._close, name="close-cluster", daemon=True)
-        self._closing.start()
-
-    def get(self, plan=None):
-        """(client, where): the runner for `plan`, and what the manifest calls it."""
-        from .compute.execute import InProcess, runs_in_process
-        if plan is not None and runs_in_process(plan, self.a.scheduler):
-            compile_once()
-            return InProcess(), InProcess.where
-        if self.client is None:
-            from .compute.execute import make_client
-            compile_once()
-            self.client, self.where = make_client(self.a.workers, self.a.scheduler)
-        return self.client, self.where
-
-    def shared(self, client, results) -> tuple[str, str] | None:
-        """With --shared-fs on a cluster: (results root, token) for the tasks, once every worker
-        was seen to find the token file under the root's .runs/ (ClusterUnavailable if one does
-        not); None otherwise (in this process the client writes, as without)."""
-        from .compute.execute import InProcess, check_shared_fs, shared_fs_root
-        from .store import RunStore
-        if not getattr(self.a, "shared_fs", False) or isinstance(client, InProcess):
-            return None
-        root = shared_fs_root(results)
-        if root not in self._tokens:
-            runs = RunStore(root)
-            token = runs.write_shared_fs_token()
-            self._tokens[root] = (runs, token)
-            check_shared_fs(client, root, token)
-        return root, self._tokens[root][1]
-
-    def close(self):
-        if self._closing is not None:
-            self._closing.join()
-        else:
-            self._close()
-        # after the workers: a task still running (Ctrl-C, a lost cluster) would write its
-        # staging folder again
-        for runs, token in self._tokens.values():
-            runs.remove_shared_fs_token(token)
-        self._tokens = {}
-
-    def _close(self):
-        """Close the client and the embedded cluster, Dask's loggers quiet first (in this
-        process: the scheduler, the nannies, the client; and in the cluster's own workers):
-        the tracebacks of a heartbeat or a reconnection racing the close say nothing."""
-        if self.client is not None:
-            from .compute.execute import quiet_distributed
-            try:
-                quiet_distributed()
-                cluster = self.client.cluster
-                if cluster is not None and self.client.status == "running":
-                    self.client.run(quiet_distributed)
-                self.client.close()
-                if cluster is not None:
-                    cluster.close()
-            except Exception:
-                pass
-
-
-COMPILING = "compiling the solver, once: about a minute"
-
-
-def compile_once(stream=None) -> bool:
-    """With a cold numba cache (a fresh clone, an edited solver), compile the solver here,
-    once, before the workers start: they then load it from the cache instead of each
-    compiling it at the same time, silently.  Returns whether it compiled."""
-    if not squeal.cache_is_cold():
-        return False
-    stream = stream or sys.stderr
-    print(COMPILING, file=stream, flush=True)
-    t0 = time.perf_counter()
-    squeal.compile_solver()
-    print(f"compiled in {time.perf_counter() - t0:.0f} s", file=stream, flush=True)
-    return True
-
-
 def cmd_run(a) -> int:
     from .compute.plan import make_plan
+    from .session import Cluster, run
     from .store import ResultStore
-    from .compute.tasks import UNITS
 
-    if a.workers < 1:
-        return _err(f"--workers {a.workers}: must be >= 1")
-    if a.scheduler:
-        from .compute.execute import bad_scheduler_address
-        bad = bad_scheduler_address(a.scheduler)
-        if bad:
-            return _err(bad)
+    cluster = Cluster(a.workers, a.scheduler, a.shared_fs)  # a bad --workers or --scheduler: exit 2
     studies = _study_files(a.study, a.studies, a.set)
     if a.dry_run:
         total = 0.0
         for st in studies:
-            plan = make_plan(st, ResultStore(a.results, st.name, UNITS), force=a.force)
+            plan = make_plan(st, ResultStore(a.results, st.name), force=a.force)
             print(plan.summary(a.workers))
             total += plan.estimate_s(a.workers)
         if len(studies) > 1:
             print(f"{len(studies)} studies, estimated {total:.0f} s in all (rough)")
         return 0
-    holder = _Client(a)
     results = []
     old = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         for st in studies:
-            code, line = _run_one(a, st, holder, folder=len(studies) > 1, last=st is studies[-1])
+            try:
+                r = run(st, results=a.results, force=a.force, progress=not a.quiet, cluster=cluster,
+                        last=st is studies[-1])
+                print(f"results in {r.folder}: {r.summary}", file=sys.stderr)
+                code, line = r.exit_code, r.summary
+            except Interrupted as e:
+                print(f"\n{e}. Resume with:\n  {e.resume}", file=sys.stderr)
+                code, line = 130, "interrupted"
+            except PipelineError as e:
+                code, line = _err(str(e), e.exit_code), type(e).__name__
             results.append((st.name, code, line))
             if code in (2, 3, 130):
                 break
     finally:
         signal.signal(signal.SIGTERM, old)
-        holder.close()
+        cluster.close()
     codes = [c for _, c, _ in results]
     if len(studies) > 1:
         for name, code, line in results:
@@ -279,133 +138,6 @@ def cmd_run(a) -> int:
 
 def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt
-
-
-def _study_hash(st: Study) -> str:
-    return hashlib.sha256(st.resolved_toml().encode()).hexdigest()[:16]
-
-
-def _run_one(a, st: Study, holder: _Client, folder: bool = False, last: bool = True) -> tuple[int, str]:
-    """Run one study; returns (exit code, one-line summary).  After the last study's tasks the
-    cluster is closed while its tables and figures are written."""
-    from .compute.execute import ClusterUnavailable, Counts, Progress
-    from .compute.plan import make_plan
-    from .report.summary import write_study_recording
-    from .store import ResultStore, StudyLocked
-    from .compute.tasks import UNITS
-    from .report import views
-
-    store = ResultStore(a.results, st.name, UNITS)
-    plan = make_plan(st, store, force=a.force)  # writes no result (only the run store's cache of hashed recordings)
-    if plan.has_work:
-        try:  # before anything is written: an unreachable cluster leaves no trace
-            client, _ = holder.get(plan)
-            if plan.todo_runs:  # nor does a --shared-fs that the workers do not see (but its token file)
-                holder.shared(client, a.results)
-        except ClusterUnavailable as e:
-            return _err(str(e), 3), "cluster unavailable"
-    try:
-        store.lock()
-    except StudyLocked as e:
-        return _err(str(e)), "locked"
-    previous = store.previous_manifest()
-    history = [h for h in previous.get("history", []) if isinstance(h, dict)]
-    entry = {"started": _now(), "finished": None, "state": "running", "command": _command(a, st.source if folder else None),
-             "study_hash": _study_hash(st), "cluster": None, "workers": 0, "compute_s": 0.0}
-    state, error = "finished", None
-    counts = Counts()
-    plan_failed = 0
-    progress = None
-    try:
-        try:
-            store.runs.flush()  # rows journaled by an interrupted earlier run
-            plan = make_plan(st, store, force=a.force)
-            plan_failed = len(plan.failed_runs)
-            store.write_text(store.study_toml_path, st.resolved_toml())
-            counts.total = len(plan.chunks) + len(plan.runs) + len(plan.whole)
-            counts.cached = ((len(plan.chunks) - len(plan.todo_chunks)) + len(plan.cached_runs)
-                             + len(plan.whole_cached))
-            progress = Progress(counts, quiet=a.quiet)
-            print(plan.summary(a.workers), file=sys.stderr)
-            if plan.has_work:
-                _compute(a, plan, store, holder, counts, progress, entry, last)
-            progress.close()
-            tables = views.publish(plan, store, figures=True)
-            write_study_recording(st, store, _plot(st, store, tables))
-        except KeyboardInterrupt:
-            state = "interrupted"
-            store.runs.flush()
-            views.publish(plan, store)
-        except ClusterUnavailable as e:
-            state, error = "failed", str(e)
-            if progress is not None:
-                progress.close()  # ends the status line: the error goes on a line of its own
-            store.runs.flush()
-            views.publish(plan, store)
-        except BaseException as e:  # disk full, ...: the manifest says so, main() prints the line
-            state, error = "failed", f"{type(e).__name__}: {e}"
-            raise
-        finally:
-            entry.update({"finished": _now(), "state": state, "total": counts.total, "done": counts.done,
-                          "cached": counts.cached, "failed": counts.failed, "failed_cached": plan_failed})
-            if error:
-                entry["error"] = error
-            store.write_manifest({**_manifest_base(st), **entry, "history": history + [entry],
-                                  "runs": {"total": counts.total, "done": counts.done, "skipped": counts.cached,
-                                           "failed": counts.failed, "failed_cached": plan_failed}})
-    finally:
-        store.unlock()
-    if state == "interrupted":
-        print(f"\ninterrupted: finished runs are kept in {store.runs.dir}. Resume with:\n  "
-              + _command(a, st.source if folder else None, resume=True), file=sys.stderr)
-        return 130, "interrupted"
-    if error:  # the cluster was lost: one line, with the command that resumes
-        return _err(f"{error}; resume with: {_command(a, st.source if folder else None, resume=True)}", 3), "cluster lost"
-    line = (f"{counts.done} done, {counts.cached} cached ({plan_failed} of them failed), "
-            f"{counts.failed} failed")
-    print(f"results in {store.dir}: {line}", file=sys.stderr)
-    return (1 if (counts.failed or plan_failed) else 0), line
-
-
-def _compute(a, plan, store, holder: _Client, counts, progress, entry: dict, last: bool) -> None:
-    """The plan's missing tasks, on the cluster or in this process; what ran where, on how
-    many workers and for how long goes into the manifest's `entry`."""
-    from .compute.execute import InProcess, run_plan
-    client, entry["cluster"] = holder.get(plan)
-    if isinstance(client, InProcess):
-        print(f"  computed in this process: about {plan.estimate_s(1):.1f} s of work, "
-              "less than starting a cluster costs", file=sys.stderr)
-    entry["workers"] = len(client.scheduler_info()["workers"])
-    progress.update(force=True)
-    t_phase = time.perf_counter()
-    run_plan(plan, store, client, counts, progress,
-             shared=holder.shared(client, a.results) if plan.todo_runs else None)
-    entry["compute_s"] = round(time.perf_counter() - t_phase, 3)  # first submit to last merge
-    if last:
-        holder.close_soon()
-
-
-def _manifest_base(st: Study) -> dict:
-    """What a study's manifest says of the study and of the software that ran it."""
-    return {"study": st.name, "source": st.source, "description": st.description,
-            "project_version": _versions()["brake-squeal"], "model_version": squeal.MODEL_VERSION,
-            "git_commit": _git_commit(), "packages": _versions(), "python": platform.python_version(),
-            "host": platform.node()}
-
-
-def _plot(st: Study, store, tables) -> list[Path]:
-    """The study's figures from the tables just published; a figure that cannot be drawn
-    costs a warning, not the results.  One that cannot be written (disk full, ...) is an
-    environment failure: the OSError, naming the file, ends the run (exit 3)."""
-    from .report.summary import write_study_figures
-    try:
-        return write_study_figures(st, store, tables)
-    except OSError:
-        raise
-    except Exception as e:
-        print(f"warning: {st.name}: figures not drawn ({type(e).__name__}: {e}); "
-              f"retry with: pipeline plot {st.name}", file=sys.stderr)
-        return []
 
 
 def cmd_plot(a) -> int:
@@ -468,19 +200,18 @@ def _as_run(a):
     """The study as last run, from `results/<name>/study.toml`: STUDY is the name of a study
     folder in the results root (or a study file, whose name is used)."""
     from .store import ResultStore, plain_name, study_folders
-    from .compute.tasks import UNITS
     name = a.study
     if not plain_name(name):  # a path: a study file (whose name is used), never a folder outside the root
         if not Path(name).is_file():
             raise StudyError(a.study, "", f"not a study name (a folder in {a.results}/: no '/', '..' or "
                                           "absolute path) nor a study file")
         name = load_study(name).name
-    store = ResultStore(a.results, name, UNITS)
+    store = ResultStore(a.results, name)
     if not store.exists:
         f = _find_study_file(a.study, a.studies)
         if f is not None and f.exists():
             name = load_study(f).name
-            store = ResultStore(a.results, name, UNITS)
+            store = ResultStore(a.results, name)
     if not store.exists:
         have = study_folders(a.results)
         raise StudyError(a.study, "", f"no results of that name in {a.results}/ (have: {', '.join(have) or 'none'}); "
@@ -645,11 +376,10 @@ def cmd_serve(a) -> int:
 
 def cmd_verify(a) -> int:
     from .store import ResultStore, RunStore, damaged_run_store_files, damaged_study_files, study_folders
-    from .compute.tasks import UNITS
     if not Path(a.results).is_dir():
         return _err(f"--results {a.results}: no such folder")
-    stores = [_as_run(a)[1]] if a.study else [ResultStore(a.results, n, UNITS) for n in study_folders(a.results)]
-    runs = RunStore(a.results, UNITS)
+    stores = [_as_run(a)[1]] if a.study else [ResultStore(a.results, n) for n in study_folders(a.results)]
+    runs = RunStore(a.results)
     n, bad, sha = damaged_run_store_files(runs)
     rec = runs.dir / "recordings"
     known = {(st.st_dev, st.st_ino): not any(b == f for b, _ in bad)
@@ -759,10 +489,8 @@ def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     try:
         return a.fn(a)
-    except StudyError as e:
-        return _err(str(e))
-    except Damaged as e:  # a study table failed its checksum: an environment failure
-        return _err(str(e), 3)
+    except PipelineError as e:  # bad input (2), a damaged file (3), ...: one line
+        return _err(str(e), e.exit_code)
     except BrokenPipeError:
         return 0
     except KeyboardInterrupt:

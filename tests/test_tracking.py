@@ -16,7 +16,9 @@ import pytest
 
 import squeal
 from pipeline import study as S
-from pipeline.cli import _command, build_parser, main
+from pipeline.cli import build_parser, main
+from pipeline.session import Cluster, run_command
+from pipeline.study import load_study
 
 from conftest import CEA_STUDY, TRANSIENT_STUDY, write_study
 
@@ -186,14 +188,15 @@ def test_hints_can_be_followed(tmp_path, capsys):
     assert main(["validate", "t-hint", "--studies", str(tmp_path), "--set", "transient.t_endd=1"]) == 2
     err = capsys.readouterr().err
     assert "transient.t_endd: unknown key" in err and "no such study" not in err
-    # the resume command reproduces every --set and --results (and drops --force)
-    a = build_parser().parse_args(["run", "t-hint", "--set", "model.mu=0.3", "--set", "transient.t_end=0.2",
-                                   "--results", "out", "--force", "--workers", "1"])
-    cmd = _command(a, resume=True)
-    assert shlex.split(cmd) == ["pipeline", "run", "t-hint", "--set", "model.mu=0.3", "--set", "transient.t_end=0.2",
+    # the resume command reproduces every --set and --results (and drops --force), with the
+    # study file's path, so that it runs from anywhere the file is found
+    st = load_study(study, ["model.mu=0.3", "transient.t_end=0.2"])
+    cmd = run_command(st, "out", Cluster(workers=1))
+    assert shlex.split(cmd) == ["pipeline", "run", str(study), "--set", "model.mu=0.3", "--set", "transient.t_end=0.2",
                                 "--results", "out", "--workers", "1"]
     b = build_parser().parse_args(shlex.split(cmd)[1:])
-    assert (b.set, b.results, b.force) == (a.set, a.results, False)
+    assert (b.set, b.results, b.force) == (["model.mu=0.3", "transient.t_end=0.2"], "out", False)
+    assert load_study(b.study, b.set).resolved_toml() == st.resolved_toml()
 
 
 def test_unreachable_scheduler_is_one_line_exit_3_nothing_written(tmp_path, capsys):

@@ -191,9 +191,9 @@ def test_a_figure_that_cannot_be_written_is_exit_3_naming_the_file(tmp_path, mon
 
 
 CLOSE_AFTER_THE_SCHEDULER = """
-import argparse, time
-from pipeline.cli import _Client
-holder = _Client(argparse.Namespace(workers=1, scheduler=None, shared_fs=False))
+import time
+from pipeline import Cluster
+holder = Cluster(workers=1)
 client, _ = holder.get()
 assert client.submit(sum, [1, 2]).result() == 3
 cluster = client.cluster

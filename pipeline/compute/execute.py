@@ -38,10 +38,13 @@ FLUSH_EVERY_S = 15.0
 
 @dataclass
 class Counts:
+    """A study run's tasks so far: computed, taken from the run store, failed, in all; and
+    `failed_cached`, the cached ones that had failed before (they are not tried again)."""
     done: int = 0
     cached: int = 0
     failed: int = 0
     total: int = 0
+    failed_cached: int = 0
     failures: list = field(default_factory=list)
 
 
@@ -68,10 +71,11 @@ def time_left(history: list[tuple[float, int]], now: float, todo: int, window_s:
 
 
 class Progress:
-    """One status line: done, cached, failed, total and time left; failures as they happen."""
+    """One status line: done, cached, failed, total and time left; failures as they happen.
+    `callback(counts)`, if given, is called at every update as well (a notebook's own bar)."""
 
-    def __init__(self, counts: Counts, stream=None, quiet: bool = False):
-        self.c, self.stream, self.quiet = counts, stream or sys.stderr, quiet
+    def __init__(self, counts: Counts, stream=None, quiet: bool = False, callback=None):
+        self.c, self.stream, self.quiet, self.callback = counts, stream or sys.stderr, quiet, callback
         self.t0 = time.monotonic()
         self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
         self._last = 0.0
@@ -100,6 +104,8 @@ class Progress:
                 self.history = self.history[-500:]
 
     def update(self, force: bool = False) -> None:
+        if self.callback is not None:
+            self.callback(self.c)
         if self.quiet:
             return
         now = time.monotonic()

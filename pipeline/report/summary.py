@@ -3,6 +3,7 @@ study.rrd, which shows them."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,20 @@ def write_study_figures(study: Study, store: ResultStore,
     drawn from `tables` (those just published) or the published tables in the folder."""
     from . import figures  # matplotlib is loaded only when figures are drawn
     return figures.write_figures(study, tables if tables is not None else published_tables(store), store.figures_dir)
+
+
+def write_study_figures_or_warn(study: Study, store: ResultStore, tables) -> list[Path]:
+    """The study's figures from the tables just published; a figure that cannot be drawn
+    costs a warning, not the results.  One that cannot be written (disk full, ...) is an
+    environment failure: the OSError, naming the file, ends the run (exit 3)."""
+    try:
+        return write_study_figures(study, store, tables)
+    except OSError:
+        raise
+    except Exception as e:
+        print(f"warning: {study.name}: figures not drawn ({type(e).__name__}: {e}); "
+              f"retry with: pipeline plot {study.name}", file=sys.stderr)
+        return []
 
 
 def write_study_recording(study: Study, store: ResultStore, figures: list[Path] | None = None) -> None:

@@ -14,7 +14,7 @@ import stat
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -92,6 +92,9 @@ class Study:
     # [sample], resolved: n, seed, method and dists (key -> sampling.Distribution; keys are
     # model parameters or initial.<state>); None for a study without sampling
     sample: dict[str, Any] | None = None
+    # the --set overrides applied to the file, as KEY=VALUE (TOML values): with `source`, what
+    # runs the study again (they are in the resolved values above too)
+    overrides: tuple[str, ...] = dataclasses.field(default=(), compare=False)
 
     @property
     def n_samples(self) -> int:
@@ -276,7 +279,11 @@ def parse_toml(src: str, text: str) -> dict:
         raise StudyError(src, "", "not valid TOML: arrays or tables nested too deeply") from None
 
 
-def load_study(path: str | Path, overrides: list[str] = ()) -> Study:
+def load_study(path: str | Path, set: Mapping[str, Any] | Sequence[str] = ()) -> Study:
+    """The study of a file, validated: every key checked, every default resolved.  `set`
+    overrides values, as a mapping {"model.mu": 0.3} or as KEY=VALUE strings (TOML values,
+    what `--set` takes); a bad one is a StudyError naming the key."""
+    overrides = [f"{k}={_toml_value(v)}" for k, v in set.items()] if isinstance(set, Mapping) else list(set)
     path = Path(path)
     src = str(path)
     doc = parse_toml(src, read_study_text(path))
@@ -288,7 +295,7 @@ def load_study(path: str | Path, overrides: list[str] = ()) -> Study:
             if not isinstance(d, dict):
                 raise StudyError(src, "--set", f"{'.'.join(parts)}: {p} is not a table")
         d[parts[-1]] = value
-    return validate(doc, src)
+    return dataclasses.replace(validate(doc, src), overrides=tuple(overrides))
 
 
 def validate(doc: dict, src: str = "<study>") -> Study:
