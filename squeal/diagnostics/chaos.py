@@ -125,6 +125,39 @@ def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None 
     return float(np.median(K))
 
 
+MIN_MAXIMA = 100  # fewer maxima than this give no K (chaos_01's own minimum)
+REGULAR_K = 0.2  # K below this reads regular (CHAOS_K, in motion, above which it reads chaotic)
+
+
+def chaos_01_flow(x: np.ndarray, **kw) -> float:
+    """K of the 0-1 test of a sampled flow, read as a map: one value per oscillation.  NaN with
+    fewer than MIN_MAXIMA oscillations.
+
+    The map is the Poincare section of the local maxima of x (dx/dt = 0, x'' < 0,
+    `poincare_maxima`).  A section whose number of maxima per cycle varies (two tones of
+    nearly equal slope) is not transversal: its return map of a quasi-periodic flow is an
+    interval exchange, which the test reads as chaotic (sin(t) + 0.7 sin(sqrt(2) t + 1): K
+    0.97).  The time-tau map at the mean oscillation period (every round(mean spacing of the
+    maxima)-th sample) is a translation on the torus of any quasi-periodic flow, regular for
+    every tau, but on a chaotic flow it is correlated and reads lower (Fig. 8 set, 92 um,
+    0.5 s: 0.72 against 0.99 on the maxima).  So K is that of the maxima, or that of the
+    time-tau map where it says regular (< REGULAR_K) and the maxima do not.
+
+    Either map replaces the subsampling step that the tallest spectral peak used to set: with
+    two nearly equal peaks it flipped between them (Fig. 8 set, 123 um, 0.5 s: a step of 6
+    samples read 0.18, 16 samples 0.97; K against the step had no plateau: 0.57 at 8, 0.40 at
+    10, 0.67 at 12); the maxima read 0.98-0.99 over windows of 0.25, 0.5 and 1 s."""
+    from ..transient.signals import poincare_maxima
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    i, v = poincare_maxima(x)
+    if len(v) < MIN_MAXIMA:
+        return math.nan
+    k_section = chaos_01(v, **kw)
+    k_tau = chaos_01(x[::max(1, int(round(float(np.mean(np.diff(i))))))], **kw)
+    return k_tau if k_tau < REGULAR_K <= k_section else k_section
+
+
 def subsample_step(fs: float, f_dominant: float, samples_per_period: float = 4.0) -> int:
     """Every how many samples (rate fs) to keep so that a signal of dominant frequency
     f_dominant has about `samples_per_period` samples per period (at least 1)."""
