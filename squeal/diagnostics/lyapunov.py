@@ -19,6 +19,10 @@ from ..transient.signals import (state_scale)
 # Largest Lyapunov exponent (Benettin: two nearby trajectories, periodic renormalisation)
 # ---------------------------------------------------------------------------------------
 LYAPUNOV_BLOCKS = 8  # independent sub-windows for the standard error
+# perturbation directions, each its own realisation of the pair: on a chaotic run the pair's
+# shared steps differ with the direction, so the reference trajectories part after ~ln(1e8) /
+# lambda and sample the attractor independently; their spread is part of the error
+LYAPUNOV_DIRECTIONS = 4
 # tolerances of the re-integration, at most (the defaults of a run).  The pair shares one
 # step sequence (`_core.benettin_pair`), so the integration error of the difference of two
 # trajectories ~1e-11 m apart is that of the linearised flow, relative to the difference, not
@@ -42,6 +46,8 @@ class Lyapunov:
     message: str = ""
     t: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # renormalisation times
     log_stretch: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)  # cumulative log(d/d0)
+    # the exponent of each perturbation direction (`lyapunov_exponent`; one for `benettin`)
+    realisations: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
 
     @property
     def ok(self) -> bool:
@@ -120,14 +126,41 @@ def benettin(flow: Callable[[Any, float, float], Any], vec: Callable[[Any], np.n
     return Lyapunov(lam, err, "ok", "", ts, ss)
 
 
+def directions(n: int, dim: int, seed: int = 0) -> list[np.ndarray]:
+    """n unit perturbation directions, the same for every run: for seed 0 the fixed generic one
+    of `benettin` and n - 1 normal draws, for another seed n draws of its own."""
+    u = np.linspace(0.5, 1.5, dim)
+    out = [u / np.linalg.norm(u)] if seed == 0 else []
+    rng = np.random.default_rng(seed + 1)
+    while len(out) < n:
+        v = rng.standard_normal(dim)
+        out.append(v / np.linalg.norm(v))
+    return out
+
+
+def combined(exps: np.ndarray, errs: np.ndarray) -> tuple[float, float]:
+    """The exponent of several realisations (their mean) and its standard error: the larger of
+    their own sub-window error (root mean square) and the standard error of their mean from
+    their spread.  On a regular run the realisations follow one trajectory and agree, so the
+    spread says nothing and the error is one realisation's; on a chaotic one the spread can be
+    several times the sub-window errors (Fig. 8 set, 123 um, 2 s: 185 +- 54, 315 +- 50 and
+    404 +- 16 1/s from three directions)."""
+    lam = float(np.mean(exps))
+    rms = float(np.sqrt(np.mean(errs ** 2)))
+    spread = float(np.std(exps, ddof=1) / math.sqrt(len(exps))) if len(exps) > 1 else 0.0
+    return lam, max(rms, spread)
+
+
 def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_renorm: float | None = None,
-                      d0: float = 1e-6) -> Lyapunov:
+                      d0: float = 1e-6, n_directions: int = LYAPUNOV_DIRECTIONS, seed: int = 0) -> Lyapunov:
     """Largest Lyapunov exponent of the brake model over [t_start, t_end] of a run, from the
     run's own state at t_start, with its standard error: the Benettin pair (`benettin`'s
     method: a perturbed trajectory d0 away, in scaled coordinates, renormalised every t_renorm)
     integrated in one compiled call (`_core.benettin_pair`) with the run's solver settings,
-    tolerances at most LYAPUNOV_RTOL, LYAPUNOV_ATOL.  A failed re-integration is a status, not
-    an exception."""
+    tolerances at most LYAPUNOV_RTOL, LYAPUNOV_ATOL, once for each of `n_directions`
+    perturbation directions (`directions` of `seed`); the exponent and its error combine them
+    (`combined`), `t` and `log_stretch` are the first direction's.  A failed re-integration
+    (of any direction) is a status, not an exception."""
     if not res.ok:
         return Lyapunov(status="run_failed", message=f"the run ended with status {res.status}")
     o = res.options
@@ -139,15 +172,8 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
         # renormalisations for the sub-window error)
         f_low = math.sqrt(min(p.k1 / p.m_p, p.k_r / p.I)) / (2 * math.pi)
         t_renorm = min(10.0 / f_low, (o.t_end - t_start) / 200)
-    pa = p.as_array()
-    lp = law.core_coeffs()
-    reg = _core.TANH if o.regularization == "tanh" else _core.SWITCH
-    blowup = 1e4 * float(p.l0)
-    rtol, atol = min(float(o.rtol), LYAPUNOV_RTOL), min(float(o.atol), LYAPUNOV_ATOL)
-
     # the state at t_start, with its modes
     k = int(np.searchsorted(res.t, t_start))
-    y_s = res.y[k].copy()
     t_start = float(res.t[k])
     t_end = float(res.t[-1])
     ts = [t_start]  # the renormalisation times
@@ -156,16 +182,30 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
         t = min(t + t_renorm, t_end)
         ts.append(t)
     ts = np.array(ts)
-    scale = state_scale(res)
-    u = np.linspace(0.5, 1.5, len(scale))  # a fixed generic direction
-    u /= np.linalg.norm(u)
     if len(ts) < 2:  # nothing to integrate
         return Lyapunov(math.nan, math.nan, "too_short", "0 renormalisations: the window is empty", ts, np.zeros(1))
+    scale = state_scale(res)
+    runs = []
+    for u in directions(n_directions, len(scale), seed):
+        ly = _pair(res, k, ts, scale, d0, u)
+        if not ly.ok:
+            return ly
+        runs.append(ly)
+    lam, err = combined(np.array([r.exponent for r in runs]), np.array([r.stderr for r in runs]))
+    return Lyapunov(lam, err, "ok", "", runs[0].t, runs[0].log_stretch, np.array([r.exponent for r in runs]))
+
+
+def _pair(res: TransientResult, k: int, ts: np.ndarray, scale: np.ndarray, d0: float, u: np.ndarray) -> Lyapunov:
+    """One realisation: the pair from sample k along direction u over the renormalisation times ts."""
+    o, p, law = res.options, res.params, res.law
+    reg = _core.TANH if o.regularization == "tanh" else _core.SWITCH
+    rtol, atol = min(float(o.rtol), LYAPUNOV_RTOL), min(float(o.atol), LYAPUNOV_ATOL)
     # a segment is short: 1e5 events in one are chattering
     with held_interrupts():
-        r = _core.benettin_pair(y_s, int(res.contact[k]), int(res.fstate[k]), ts,
-                                _core.Model(pa, law.law_id, lp, reg, float(o.epsilon)),
-                                _core.Control(rtol, atol, -1.0, int(o.max_steps), min(int(o.max_events), 100_000), blowup),
+        r = _core.benettin_pair(res.y[k].copy(), int(res.contact[k]), int(res.fstate[k]), ts,
+                                _core.Model(p.as_array(), law.law_id, law.core_coeffs(), reg, float(o.epsilon)),
+                                _core.Control(rtol, atol, -1.0, int(o.max_steps), min(int(o.max_events), 100_000),
+                                              1e4 * float(p.l0)),
                                 scale, float(d0), u)
     ss = np.concatenate([[0.0], np.cumsum(r.log_stretch)])
     done = ts[:r.n + 1]
@@ -181,4 +221,4 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
     if not math.isfinite(err):
         return Lyapunov(lam, err, "too_short", f"{len(ts) - 1} renormalisations: fewer than "
                         f"{3 * LYAPUNOV_BLOCKS} give no standard error", ts, ss)
-    return Lyapunov(lam, err, "ok", "", ts, ss)
+    return Lyapunov(lam, err, "ok", "", ts, ss, np.array([lam]))
