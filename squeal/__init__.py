@@ -6,13 +6,18 @@ solver and its results), `squeal.diagnostics` (spectra, Lyapunov exponent, 0-1 t
 class), `squeal.orbits` (periodic orbits, Floquet multipliers, branches).  The names most
 studies need are re-exported here."""
 
-MODEL_VERSION = "4"  # bump when a change alters any computed result (part of every run_id)
+MODEL_VERSION = "5"  # bump when a change alters any computed result (part of every run_id)
+# 5: the 0-1 test on one value per oscillation of d_r (its maxima, or the time-tau map where
+#    that says regular) instead of a step from the tallest spectral peak; the motion class
+#    "undetermined" where the exponent and K disagree; "growing" only while the envelope
+#    still rises; the Lyapunov exponent the mean of 4 perturbation directions, its error the
+#    larger of their sub-window error and their spread
 # 4: the Lyapunov exponent from the Benettin pair stepped together (values within their stderr);
 #    spectra over the last 5-smooth number of samples of the window (frequencies move ~1e-5)
 
-from .diagnostics import (CHAOS_EFOLDS, CHAOS_K, CHAOS_SIGMAS, DOFS, MOTIONS, Diagnostics, Lyapunov, Spectrum,  # noqa: E402
-                          benettin, chaos_01, diagnose, dominant_frequency, kinetic_energy_spectrum, lyapunov_exponent,
-                          spectrum, subsample_step)
+from .diagnostics import (CHAOS_EFOLDS, CHAOS_K, CHAOS_SIGMAS, DOFS, MOTIONS, REGULAR_K, Diagnostics, Lyapunov,  # noqa: E402
+                          Spectrum, benettin, chaos_01, chaos_01_flow, diagnose, dominant_frequency,
+                          kinetic_energy_spectrum, lyapunov_exponent, spectrum, subsample_step)
 from .linear import (UNSTABLE_RTOL, ZERO_RTOL, CEAResult, HopfCoefficient, Linearisation, Onset, OnsetCurve,  # noqa: E402
                      brake_lyapunov, cea, coulomb_matrices, eigenvalues, fold, jacobian, linearise, onset_curves, onsets,
                      track)
@@ -34,11 +39,13 @@ __all__ = [
     "CHAOS_SIGMAS",
     "DOFS",
     "MOTIONS",
+    "REGULAR_K",
     "Diagnostics",
     "Lyapunov",
     "Spectrum",
     "benettin",
     "chaos_01",
+    "chaos_01_flow",
     "diagnose",
     "dominant_frequency",
     "kinetic_energy_spectrum",

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..transient.result import TransientResult
-from .chaos import chaos_01, subsample_step
+from .chaos import REGULAR_K, chaos_01_flow
 from .lyapunov import Lyapunov, lyapunov_exponent
 from .spectra import Spectrum, dominant_frequency, spectra
 from ..transient.signals import (distinct_levels, envelope, growth_rate, poincare_maxima,
@@ -18,7 +18,7 @@ from ..transient.signals import (distinct_levels, envelope, growth_rate, poincar
 
 DOFS = ("x1", "x2", "x3", "theta")
 # every value `diagnose` gives `motion`, in the order figures and tables list them
-MOTIONS = ("equilibrium", "periodic", "quasi-periodic", "chaotic", "growing", "diverged", "failed")
+MOTIONS = ("equilibrium", "periodic", "quasi-periodic", "chaotic", "undetermined", "growing", "diverged", "failed")
 
 # ---------------------------------------------------------------------------------------
 # Poincare section, envelope, classification
@@ -29,7 +29,7 @@ MASSES = ("m_p", "m_p", "m_d", "I")  # the inertia of each DOF
 CHAOS_K = 0.8  # 0-1 test: K above this reads chaotic
 CHAOS_SIGMAS = 3.0  # Lyapunov exponent: positive by more than this many standard errors
 CHAOS_EFOLDS = 5.0  # ... and by more than this many e-foldings of the separation over the window
-SAMPLES_PER_PERIOD = 3.0  # 0-1 test: subsampling of the response
+GROWING_RISE = 1.1  # growing: the envelope's last tenth above its previous tenth by this factor
 
 
 def kinetic_energy_spectrum(res: TransientResult, i0: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -85,17 +85,23 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
     motion, in this order:
     - "equilibrium": the deviation amplitude at the end is below 1e-3 of that at the start,
       or below 1e-9 (scaled norm);
-    - "growing": the end amplitude is more than twice the mid-run one and the envelope
-      grows;
-    - "chaotic": both indicators agree.  The largest Lyapunov exponent is positive by more
-      than CHAOS_SIGMAS standard errors and by more than CHAOS_EFOLDS / window (at least an
-      e^5-fold growth of the separation over the window: a smaller exponent is not resolved
-      by it, whatever its error says), and the 0-1 test of the contact gap d_r, subsampled
-      to SAMPLES_PER_PERIOD samples per period of its dominant frequency, gives K > CHAOS_K.
-      Without a Lyapunov estimate (off or failed) a run is never chaotic;
+    - "growing": the envelope is still rising at the end of the window: its last tenth is
+      more than twice its mid-run value and more than GROWING_RISE times the tenth before it
+      (a run that grew and reached its orbit within the window is not growing);
+    - "chaotic": both indicators agree.  The largest Lyapunov exponent is resolved: positive
+      by more than CHAOS_SIGMAS standard errors and by more than CHAOS_EFOLDS / window (at
+      least an e^5-fold growth of the separation over the window: a smaller exponent is not
+      resolved by it, whatever its error says); and the 0-1 test of the contact gap d_r on its
+      map of one value per oscillation (`chaos_01_flow`: its maxima, or its time-tau map) gives
+      K > CHAOS_K;
     - "periodic": the maxima of the most moving DOF fall in at most `periodic_levels` bins of
       1 % of its amplitude;
-    - "quasi-periodic": otherwise (bounded, not periodic, not chaotic by both indicators).
+    - "quasi-periodic": both indicators say regular: the exponent is not resolved (or was not
+      measured, `lyapunov=False`: then the 0-1 test alone decides) and K < REGULAR_K;
+    - "undetermined": otherwise: the indicators disagree (a resolved exponent with K <=
+      CHAOS_K, or K >= REGULAR_K without one), K falls between REGULAR_K and CHAOS_K, or the
+      window is too short to tell (fewer than 100 maxima for K, or a Lyapunov estimate that
+      was asked for and failed or is too short for its error).
     A run that did not finish is "diverged" or "failed".
     The stick fraction is defined by `stuck`."""
     t = res.t
@@ -133,9 +139,9 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
     ratio = a_end / a_start if a_start > 0 else math.nan
 
     lya = lyapunov_exponent(res, t_start=float(tw[0])) if lyapunov else Lyapunov()
-    # 0-1 test on the contact gap d_r, the coordinate of the contact nonlinearity, subsampled
-    # to SAMPLES_PER_PERIOD samples per period of its own dominant frequency
-    K = chaos_01(d_r[::subsample_step(fs, sp[-1].dominant(), SAMPLES_PER_PERIOD)])
+    # 0-1 test on the contact gap d_r, the coordinate of the contact nonlinearity, on its
+    # map of one value per oscillation: no subsampling step to choose
+    K = chaos_01_flow(d_r)
     # Poincare section of the DOF with the largest normalised motion
     j = int(np.argmax([rms[d] / sc[k] for k, d in enumerate(DOFS)]))
     xj = dev[i0:, j]
@@ -144,14 +150,43 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
 
     if a_end <= 1e-3 * a_start or a_end < 1e-9:
         motion = "equilibrium"
-    elif a_end > 2.0 * a_mid and g > 0:
+    elif a_end > 2.0 * a_mid and g > 0 and still_rising(env):
         motion = "growing"
-    elif (lya.ok and lya.exponent > CHAOS_SIGMAS * lya.stderr and lya.exponent * (tw[-1] - tw[0]) > CHAOS_EFOLDS
-          and K > CHAOS_K):
-        motion = "chaotic"
-    elif 0 < levels <= periodic_levels:
+    elif 0 < levels <= periodic_levels and not (exponent_resolved(lya, tw[-1] - tw[0]) and K > CHAOS_K):
         motion = "periodic"
     else:
-        motion = "quasi-periodic"
+        motion = bounded_motion(lya, K, float(tw[-1] - tw[0]))
     return Diagnostics((float(tw[0]), float(tw[-1])), spectra_, f_dom, dof_f, lya, K, motion,
                        n_sep, sep_frac, stick_frac, rms, peak, g, ratio)
+
+
+def still_rising(env: np.ndarray) -> bool:
+    """The envelope's last tenth (block maxima) is above GROWING_RISE times the tenth before."""
+    m = max(len(env) // 10, 1)
+    if len(env) < 2 * m:
+        return True
+    return float(np.max(env[-m:])) > GROWING_RISE * float(np.max(env[-2 * m:-m]))
+
+
+def exponent_resolved(lya: Lyapunov, window: float) -> bool:
+    """The Lyapunov exponent is positive by more than CHAOS_SIGMAS standard errors and gives
+    more than CHAOS_EFOLDS e-foldings of the separation over the window."""
+    return bool(lya.ok and lya.exponent > CHAOS_SIGMAS * lya.stderr and lya.exponent * window > CHAOS_EFOLDS)
+
+
+def bounded_motion(lya: Lyapunov, K: float, window: float) -> str:
+    """"chaotic", "quasi-periodic" or "undetermined" for a bounded run that is not periodic,
+    from the exponent (`exponent_resolved`; status "off" = not measured) and the 0-1 test K
+    (`diagnose` gives the rule)."""
+    if not math.isfinite(K) or (lyapunov_asked(lya) and not lya.ok):
+        return "undetermined"  # the window is too short to tell, or the estimate failed
+    resolved = exponent_resolved(lya, window)
+    if resolved and K > CHAOS_K:
+        return "chaotic"
+    if not resolved and K < REGULAR_K:
+        return "quasi-periodic"
+    return "undetermined"
+
+
+def lyapunov_asked(lya: Lyapunov) -> bool:
+    return lya.status != "off"
