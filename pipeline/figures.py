@@ -87,7 +87,8 @@ METRICS = (("separation_fraction", "1"), ("stick_fraction", "1"), ("lyapunov_max
 MAP_METRICS = (("separation_fraction", "1"), ("stick_fraction", "1"), ("lyapunov_max", "1/s"))
 # one fixed colour per motion class, the same in every figure
 MOTION_COLORS = {"equilibrium": "#7f7f7f", "periodic": "#1f77b4", "quasi-periodic": "#2ca02c",
-                 "chaotic": "#d62728", "growing": "#ff7f0e", "diverged": "#9467bd", "failed": "#000000"}
+                 "chaotic": "#d62728", "undetermined": "#bcbd22", "growing": "#ff7f0e", "diverged": "#9467bd",
+                 "failed": "#000000"}
 BRANCH_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728")
 STABLE_GREY = "#cfcfcf"
 

@@ -114,8 +114,9 @@ def describe(plan: Plan, store: ResultStore) -> str:
         keys = [c for c in swept if c in pr.columns]
         for _, r in sel.head(16).iterrows():
             at = ", ".join(f"{k} = {r[k]:.4g}" if isinstance(r[k], float) else f"{k} = {r[k]}" for k in keys)
-            lines.append(f"    point {r['point']}{' (' + at + ')' if at else ''}: P({r['outcome']}) = "
-                         f"{r['probability']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}] ({r['count']}/{r['n']})")
+            p = (f"{r['probability']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}] ({r['count']}/{r['n']})" if r["n"] > 0
+                 else "not measured")
+            lines.append(f"    point {r['point']}{' (' + at + ')' if at else ''}: P({r['outcome']}) = {p}")
         if len(sel) > 16:
             lines.append(f"    ... {len(sel) - 16} more")
     missing = len(plan.todo_runs) + sum(c.stop - c.start for c in plan.todo_chunks)

@@ -300,7 +300,8 @@ def _with_points(study, frames: list[pd.DataFrame], keys: list[str], n_points: i
 
 def transient_outcomes(plan: Plan, tr: pd.DataFrame) -> list[pd.DataFrame]:
     """The transient outcomes of each sweep point over its samples (a run counts where the
-    outcome is defined: a finite separation/stick fraction or CEA; every run has a motion)."""
+    outcome is defined: a finite separation/stick fraction or CEA; every run has a motion, but
+    `motion:chaotic` counts only the runs whose Lyapunov exponent was asked for)."""
     from .study import n_points
     P = n_points(plan.study)
     by_id = tr.drop_duplicates("run_id").set_index("run_id")
@@ -317,7 +318,11 @@ def transient_outcomes(plan: Plan, tr: pd.DataFrame) -> list[pd.DataFrame]:
     out = [_proportions(points, "separation", sep > 0, np.isfinite(sep), P),
            _proportions(points, "stick", stick > 0, np.isfinite(stick), P),
            _proportions(points, "cea_unstable", unstable, np.isfinite(re_) & np.isfinite(f), P)]
-    out += [_proportions(points, f"motion:{m}", motion == m, every, P) for m in MOTIONS]
+    # chaos is not measured without the Lyapunov exponent (lyapunov = false): n = 0 there
+    measured = (rows["lyapunov_status"].to_numpy(object) != "off" if "lyapunov_status" in rows.columns
+                else every)
+    out += [_proportions(points, f"motion:{m}", motion == m, measured if m == "chaotic" else every, P)
+            for m in MOTIONS]
     return out
 
 

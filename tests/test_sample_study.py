@@ -171,7 +171,8 @@ def test_transient_outcomes_count_the_samples_of_each_point(tmp_path):
         sep = [[0.1, 0.2, 0.0, 0.3], [0.0, 0.5, 0.0, np.nan]][r.point][r.sample]
         rows.append({"run_id": r.run_id, "separation_fraction": sep, "stick_fraction": np.nan if failed else 0.2,
                      "cea_max_real": [10.0, -1.0][r.point], "cea_frequency_hz": 1000.0,
-                     "motion": "failed" if failed else ("chaotic" if sep > 0 else "equilibrium")})
+                     "motion": "failed" if failed else ("chaotic" if sep > 0 else "equilibrium"),
+                     "lyapunov_status": "run_failed" if failed else ["ok", "off"][r.point]})
     prob = views.probability_table(plan, pd.DataFrame(rows), None)
     get = lambda p, o: prob[(prob["point"] == p) & (prob["outcome"] == o)].iloc[0]
     assert list(prob.columns[:1]) == ["k2"] and list(prob["k2"].unique()) == [5e7, 1e8]
@@ -185,6 +186,10 @@ def test_transient_outcomes_count_the_samples_of_each_point(tmp_path):
     assert get(1, "motion:failed")["count"] == 1 and get(1, "motion:failed")["n"] == 4
     assert get(0, "motion:chaotic")["count"] == 3 and get(0, "motion:equilibrium")["count"] == 1
     assert get(0, "motion:periodic")["count"] == 0
+    # point 1 has no Lyapunov exponent (lyapunov = false but its failed run): chaos is not
+    # measured there, so it has no probability instead of 0 (the failed run is not chaotic)
+    assert (get(1, "motion:chaotic")["n"], get(1, "motion:chaotic")["count"]) == (1, 0)
+    assert get(1, "motion:equilibrium")["n"] == 4
     assert set(prob["outcome"]) == set(views.TRANSIENT_OUTCOMES)
     assert len(prob) == 2 * len(views.TRANSIENT_OUTCOMES)
 
@@ -292,7 +297,16 @@ def test_sampled_transient_rows_carry_point_and_sample(ran):
         sep = prob[(prob["point"] == p) & (prob["outcome"] == "separation")].iloc[0]
         assert sep["count"] == (rows["separation_fraction"] > 0).sum() and sep["k2"] == [5e7, 1e8][p]
         motions = prob[(prob["point"] == p) & prob["outcome"].str.startswith("motion:")]
-        assert motions["count"].sum() == 4 and (motions["n"] == 4).all()
+        chaotic = motions["outcome"] == "motion:chaotic"  # lyapunov = false: not measured
+        assert motions["count"].sum() == 4 and (motions.loc[~chaotic, "n"] == 4).all()
+        assert motions.loc[chaotic, "n"].tolist() == [0] and np.isnan(motions.loc[chaotic, "probability"]).all()
+
+
+def test_show_says_chaos_was_not_measured_without_the_exponent(ran, capsys):
+    """lyapunov = false: `show` printed P(motion:chaotic) = 0.000 [0.000, 0.029] before."""
+    assert main(["show", "ts-tr", "--results", str(ran)]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if "P(motion:chaotic)" in ln]
+    assert lines and all(ln.endswith("P(motion:chaotic) = not measured") for ln in lines)
 
 
 def test_sampled_tables_have_units_and_are_in_the_readme(ran):
@@ -398,7 +412,9 @@ def test_study_recording_holds_each_probability_with_its_interval(ran, study, ke
         for c in ("probability", "ci_low", "ci_high", "count", "n"):
             np.testing.assert_array_equal(row[f"{ent}:{c}"], mine[c].to_numpy(), err_msg=f"{ent} {c}")
         lo, p, hi = (np.asarray(row[f"{ent}:{c}"]) for c in ("ci_low", "probability", "ci_high"))
-        assert np.all(lo <= p) and np.all(p <= hi)
+        n = np.asarray(row[f"{ent}:n"])
+        assert np.array_equal(np.isnan(p), n == 0)  # no probability where not measured
+        assert np.all(lo[n > 0] <= p[n > 0]) and np.all(p[n > 0] <= hi[n > 0])
     # the plot: for each outcome that is not a motion class, a line through its points and a
     # band of one outline and one bar per point
     plotted = sorted({c.split("/")[3].split(":")[0] for c in df.columns if c.startswith("/plots/probability/")} - {"axes"})
