@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from squeal import CHAOS_EFOLDS, CHAOS_K, CHAOS_SIGMAS
 
 from .store import DEFAULT_ROOT, Damaged, ResultStore, study_folders
 
@@ -158,19 +157,16 @@ def _chaos(t):
     mo = ", ".join(f"{x * 1e6:.0f} um: {m} ({_nz(l, 1)} +- {e:.1f} 1/s, K {_nz(k, 2)})"
                    for x, m, l, e, k in zip(t["init_x2"], t["motion"], t["lyapunov_max"], t["lyapunov_stderr"], t["chaos_01"]))
     chaotic = t[t["motion"] == "chaotic"]
-    regular = t[t["motion"] != "chaotic"]
-    # the two indicators on the runs that are not chaotic: does either one say chaos (by
-    # the thresholds of squeal.diagnose)?
-    lya_pos = regular[(regular["lyapunov_max"] > CHAOS_SIGMAS * regular["lyapunov_stderr"])
-                      & (regular["lyapunov_max"] * window > CHAOS_EFOLDS)]
-    k_hi = regular[regular["chaos_01"] > CHAOS_K]
-    disagree = (f"; indicators disagree at {', '.join(f'{x * 1e6:.0f}' for x in sorted(set(lya_pos['init_x2']) | set(k_hi['init_x2'])))} um"
-                if len(lya_pos) or len(k_hi) else "; no run where only one indicator says chaos")
+    regular = t[~t["motion"].isin(("chaotic", "undetermined"))]
+    # the runs where the two indicators disagree or cannot tell (squeal.diagnose)
+    undetermined = t[t["motion"] == "undetermined"]
+    disagree = (f"; undetermined (the indicators disagree or cannot tell) at {', '.join(f'{x * 1e6:.0f}' for x in undetermined['init_x2'])} um"
+                if len(undetermined) else "; no run where only one indicator says chaos")
     return (f"initial x2 offset: motion (largest Lyapunov exponent +- standard error, 0-1 test K) over the last {window:g} s - {mo}",
             (f"agreed: chaotic by both indicators at {', '.join(f'{x * 1e6:.0f}' for x in chaotic['init_x2'])} um "
              f"(exponent {chaotic['lyapunov_max'].min():.0f}-{chaotic['lyapunov_max'].max():.0f} 1/s, K {chaotic['chaos_01'].min():.2f}-{chaotic['chaos_01'].max():.2f}); "
-             f"the rest regular (K <= {regular['chaos_01'].max():.2f}, exponent <= {regular['lyapunov_max'].max():.0f} 1/s)" if len(chaotic) else
-             f"differs: no run chaotic by both indicators (K <= {t['chaos_01'].max():.2f}, exponent <= {t['lyapunov_max'].max():.0f} 1/s)")
+             f"the rest regular (K <= {_nz(regular['chaos_01'].max(), 2)}, exponent <= {regular['lyapunov_max'].max():.0f} 1/s)" if len(chaotic) else
+             f"differs: no run chaotic by both indicators (K <= {_nz(t['chaos_01'].max(), 2)}, exponent <= {t['lyapunov_max'].max():.0f} 1/s)")
             + disagree)
 
 

@@ -65,3 +65,21 @@ def test_sobol_check_needs_kr_and_I_on_top_and_interactions():
     assert "k_r 0.63 (0.06)" in says and "sums 0.21 / 2.27" in says and verdict.startswith("the pad's rotation")
     assert paper._sobol(sens.assign(total=[0.63, 0.2, 0.46, 0.34, 0.15, 0.07, 0.001, 0.0]))[1].startswith("differs")
     assert paper._sobol(sens.assign(total=[0.63, 0.62, 0.46, 0.34, 0.15, 0.07, 0.001, 0.2]))[1].startswith("differs")
+
+
+def _chaos_table(motions):
+    x = np.array([8, 46, 92, 123]) * 1e-6
+    return pd.DataFrame({"init_x2": x, "motion": motions, "lyapunov_max": [0.0, 3.0, 354.0, 355.0],
+                         "lyapunov_stderr": [0.5, 2.5, 27.0, 38.0], "chaos_01": [-0.001, 0.0, 0.997, 0.98],
+                         "t_end": 2.0, "transient_fraction": 0.5})
+
+
+def test_chaos_check_names_the_undetermined_runs_and_keeps_them_out_of_the_regular():
+    says, verdict = paper._chaos(_chaos_table(["quasi-periodic", "quasi-periodic", "chaotic", "chaotic"]))
+    assert "92 um: chaotic (354.0 +- 27.0 1/s, K 1.00)" in says and "over the last 1 s" in says
+    assert verdict.startswith("agreed: chaotic by both indicators at 92, 123 um") and "K <= 0.00," in verdict
+    assert verdict.endswith("no run where only one indicator says chaos")
+    says, verdict = paper._chaos(_chaos_table(["quasi-periodic", "quasi-periodic", "chaotic", "undetermined"]))
+    assert verdict.startswith("agreed: chaotic by both indicators at 92 um")
+    assert "exponent <= 3 1/s" in verdict  # the undetermined 123 um run is not among the regular
+    assert verdict.endswith("undetermined (the indicators disagree or cannot tell) at 123 um")

@@ -63,7 +63,7 @@ def test_lorenz_reads_chaotic_on_the_flow_map_without_a_step():
 @pytest.mark.slow
 def test_the_chaotic_fig8_run_keeps_its_class_at_every_length():
     """Fig. 8 set, 123 um: chaotic over windows of 0.25, 0.5 and 1 s.  The old K, from a step
-    set by the tallest spectral peak, depends on the step (measured 0.17 at 6, 0.97 at 16):
+    set by the tallest spectral peak, depends on the step (measured 0.17 at 6, 0.80 at 16):
     here it must vary by more than 0.3 over steps 6-16 while chaos_01_flow stays above 0.95."""
     for t_end in (0.5, 1.0, 2.0):
         d = s.diagnose(_fig8(1.23e-4, t_end))

@@ -145,8 +145,9 @@ def chaos_01_flow(x: np.ndarray, **kw) -> float:
 
     Either map replaces the subsampling step that the tallest spectral peak used to set: with
     two nearly equal peaks it flipped between them (Fig. 8 set, 123 um, 0.5 s: a step of 6
-    samples read 0.18, 16 samples 0.97; K against the step had no plateau: 0.57 at 8, 0.40 at
-    10, 0.67 at 12); the maxima read 0.98-0.99 over windows of 0.25, 0.5 and 1 s."""
+    samples read 0.17; K against the step had no plateau: 0.35, 0.34, 0.67, 0.80, 0.78, 0.55,
+    0.88 at 8, 10, 12, 16, 20, 30, 50); the maxima read 0.98-0.99 over windows of 0.25, 0.5
+    and 1 s."""
     from ..transient.signals import poincare_maxima
     x = np.asarray(x, float)
     x = x[np.isfinite(x)]

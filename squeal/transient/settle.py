@@ -35,7 +35,7 @@ def settled(res: TransientResult, transient_fraction: float = 0.5) -> str:
       repeat, for some period of k <= SETTLE_MAX_PERIOD maxima, within SETTLE_REPEAT of its
       amplitude (every one of the k phases over the window), over at least SETTLE_PERIODS
       periods, and fall in at most 8 bins of 1 % of the amplitude (`diagnose`'s periodic rule).
-    Chaotic, quasi-periodic and growing motion never settles: such a run goes to t_end."""
+    Chaotic, quasi-periodic, undetermined and growing motion never settles: such a run goes to t_end."""
     t = res.t
     n = len(t)
     if not res.ok or n < 64:
