@@ -9,6 +9,7 @@ import pytest
 import squeal
 from pipeline.report import figures
 from pipeline import study as S
+from pipeline.analyses.onset_curve import onset_curve_run
 from pipeline.cli import main
 from pipeline.compute.tasks import UNITS
 from squeal.linear.continuation import RESIDUAL_TOL, _Axis, _crossings, onset_curves
@@ -83,9 +84,9 @@ def test_the_section_resolves_with_defaults_and_round_trips(tmp_path):
     again = S.load_study(q)
     assert again.onset_curve == st.onset_curve and again.resolved_toml() == st.resolved_toml()
     # a different setting is a different run; the same study the same run
-    assert S.onset_curve_run(st).run_id == S.onset_curve_run(again).run_id
+    assert onset_curve_run(st).run_id == onset_curve_run(again).run_id
     p.write_text(GOOD.replace('y = "mu"', 'y = "mu"\nstep = 0.02'))
-    assert S.onset_curve_run(S.load_study(p)).run_id != S.onset_curve_run(st).run_id
+    assert onset_curve_run(S.load_study(p)).run_id != onset_curve_run(st).run_id
 
 
 @pytest.fixture(scope="module")
@@ -179,7 +180,7 @@ def test_stribeck_hopf_curve_carries_l1_of_each_point():
     the point and frequency, and falling exponential friction (mu''' < 0: cubic negative
     damping) makes every onset subcritical."""
     import tomllib
-    from pipeline.compute.tasks import onset_curve_task
+    from pipeline.analyses.onset_curve import onset_curve_task
     from squeal.linear import brake_lyapunov
     st = S.validate(tomllib.loads("""
 [study]
@@ -196,7 +197,7 @@ x_range = [0.2, 5.0]
 y_range = [0.0, 20.0]
 x_scale = "log"
 """))
-    df = onset_curve_task(S.onset_curve_run(st))
+    df = onset_curve_task(onset_curve_run(st))
     assert len(df) > 50 and (df["residual"] <= RESIDUAL_TOL).all()
     assert (df["criticality"] == "subcritical").all() and (df["l1"] > 0).all()
     base = squeal.preset("paper-fig7")["params"].replace(c1=20.0)

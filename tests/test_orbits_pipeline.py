@@ -3,6 +3,7 @@
 import pytest
 
 from pipeline import study as S
+from pipeline.analyses.orbits import orbits_run
 
 GOOD = """
 [study]
@@ -54,15 +55,15 @@ def test_the_section_resolves_round_trips_and_its_identity_follows_the_transient
     q.write_text(st.resolved_toml())
     again = S.load_study(q)
     assert again.orbits == st.orbits
-    run = S.orbits_run(st)
-    assert S.orbits_run(again).run_id == run.run_id
+    run = orbits_run(st)
+    assert orbits_run(again).run_id == run.run_id
     assert run.spec.regularization == "tanh"
     # the shooting uses [transient]: another tolerance is another computation
     p.write_text(GOOD.replace('regularization = "tanh"', 'regularization = "tanh"\nrtol = 1e-9'))
-    assert S.orbits_run(S.load_study(p)).run_id != run.run_id
+    assert orbits_run(S.load_study(p)).run_id != run.run_id
     # and another range too
     p.write_text(GOOD.replace("range = [0.3, 0.6]", "range = [0.3, 0.7]"))
-    assert S.orbits_run(S.load_study(p)).run_id != run.run_id
+    assert orbits_run(S.load_study(p)).run_id != run.run_id
 
 
 def _synthetic_orbits(st):
@@ -198,13 +199,13 @@ def test_a_continuation_without_a_branch_fails_saying_why(tmp_path, capsys):
 def test_the_orbits_id_holds_only_what_the_shooting_reads(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text(GOOD)
-    rid = S.orbits_run(S.load_study(p)).run_id
+    rid = orbits_run(S.load_study(p)).run_id
     # from the onset the start transient's duration and offsets do not enter ...
     p.write_text(GOOD.replace('regularization = "tanh"', 'regularization = "tanh"\nt_end = 0.3\ninitial = { x2 = 1e-6 }'))
-    assert S.orbits_run(S.load_study(p)).run_id == rid
+    assert orbits_run(S.load_study(p)).run_id == rid
     # ... from a transient they do
     tr = GOOD.replace('start = "onset"', 'start = "transient"')
     p.write_text(tr)
-    rid_t = S.orbits_run(S.load_study(p)).run_id
+    rid_t = orbits_run(S.load_study(p)).run_id
     p.write_text(tr.replace('regularization = "tanh"', 'regularization = "tanh"\nt_end = 0.3'))
-    assert S.orbits_run(S.load_study(p)).run_id != rid_t
+    assert orbits_run(S.load_study(p)).run_id != rid_t

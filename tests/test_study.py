@@ -159,8 +159,8 @@ def test_resolved_study_round_trips(tmp_path):
 
 
 def test_range_values_are_the_typed_ones():
-    assert S._expand_values("f", "mu", {"start": 0.0, "stop": 0.8, "num": 161})[35] == 0.175
-    assert S._expand_values("f", "k", {"start": 1e6, "stop": 1e9, "num": 4, "scale": "log"}) == [1e6, 1e7, 1e8, 1e9]
+    assert S.schema._expand_values("f", "mu", {"start": 0.0, "stop": 0.8, "num": 161})[35] == 0.175
+    assert S.schema._expand_values("f", "k", {"start": 1e6, "stop": 1e9, "num": 4, "scale": "log"}) == [1e6, 1e7, 1e8, 1e9]
 
 
 def test_every_shipped_study_validates():

@@ -29,7 +29,8 @@ import pyarrow as pa
 from . import tasks
 
 from ..report import views
-from .plan import WHOLE_STUDY, Plan
+from ..analyses import whole_study
+from .plan import Plan
 from ..errors import ClusterUnavailable  # noqa: F401
 from ..store import ResultStore
 
@@ -302,7 +303,7 @@ def _jobs(plan: Plan, shared: tuple[str, str] | None = None):
         args = (study.name, b.runs, b.policy) if shared is None else (study.name, b.runs, b.policy, shared)
         yield "transient", b, tasks.transient_batch_task, args, b.key + fs
     for a, r in plan.todo_whole:
-        yield a, r, WHOLE_STUDY[a].task, (r,), f"{a.replace('_', '-')}-{r.run_id}"
+        yield a, r, whole_study()[a].task, (r,), f"{a.replace('_', '-')}-{r.run_id}"
 
 
 def _in_process(jobs):
@@ -358,7 +359,7 @@ def run_plan(plan: Plan, store: ResultStore, client, counts: Counts, progress: P
         finished += 1
         if kind == "cea":
             _cea_done(runs, item, out, err, counts, progress)
-        elif kind in WHOLE_STUDY:
+        elif kind in whole_study():
             _whole_done(runs, kind, item, out, err, counts, progress)
         else:
             _transient_done(runs, item, out, err, counts, progress, left)

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import pandas as pd
 
 from . import tasks
 from ..store import ResultStore
-from ..study.schema import CEAPlan, Study, TransientRun, cea_plan, onset_curve_run, orbits_run, transient_runs
+from ..analyses import whole_study
+from ..study.schema import CEAPlan, Study, TransientRun, cea_plan, transient_runs
 
 # rough costs for --dry-run estimates and for batching, per worker, from `python -m benchmarks`
 # on the 2-core development machine: a 1e6-point map took 50 s end to end on 2 workers; a
@@ -23,19 +24,6 @@ TRANSIENT_RUN_OVERHEAD_S = 0.05
 TRANSIENT_TASK_OVERHEAD_S = 0.05
 
 
-@dataclass(frozen=True)
-class WholeStudy:
-    """An analysis that is one task per study: how its run is made from the study, the task
-    that computes its rows, and its rough cost for estimates."""
-    run: Callable[[Study], Any]
-    task: Callable[[Any], Any]
-    cost_s: float
-
-
-# the onset curves of a plane (about 0.5 s per 200 points, a few curves); an orbit
-# continuation (~0.1 s an orbit)
-WHOLE_STUDY = {"onset_curve": WholeStudy(onset_curve_run, tasks.onset_curve_task, 2.0),
-               "orbits": WholeStudy(orbits_run, tasks.orbits_task, 10.0)}
 # short transient runs go into one task until its estimated cost reaches this: the scheduler's
 # ~1 ms and the task's own overhead stay a few % of the work, and a batch is still small enough
 # that the workers finish together and a kill loses little
@@ -107,7 +95,7 @@ class Plan:
     def estimate_s(self, workers: int) -> float:
         pts = sum(c.stop - c.start for c in self.todo_chunks)
         tr = sum(run_cost_s(r) for r in self.todo_runs) + TRANSIENT_TASK_OVERHEAD_S * len(self.batches)
-        return (pts / CEA_POINTS_PER_S + tr) / max(workers, 1) + sum(WHOLE_STUDY[a].cost_s for a, _ in self.todo_whole)
+        return (pts / CEA_POINTS_PER_S + tr) / max(workers, 1) + sum(whole_study()[a].cost_s for a, _ in self.todo_whole)
 
     def summary(self, workers: int) -> str:
         lines = [f"study {self.study.name}: {self.study.description}".rstrip(": ")]
@@ -122,8 +110,7 @@ class Plan:
                          f"{len(self.cached_runs)} cached ({len(self.failed_runs)} of them failed), "
                          f"{len(self.todo_runs)} missing, in {len(self.batches)} tasks")
         for a, r in self.whole.items():
-            s = r.settings
-            what = f"{s['x']} x {s['y']}" if a == "onset_curve" else f"along {s['parameter']} from {s['start']}"
+            what = whole_study()[a].describe(r.settings)
             lines.append(f"  {a}: {what} in 1 task; " + ("cached" if a in self.whole_cached else "missing"))
         lines.append(f"  estimated time on {workers} worker(s): {self.estimate_s(workers):.0f} s (rough)")
         return "\n".join(lines)
@@ -186,9 +173,9 @@ def make_plan(study: Study, store: ResultStore, force: bool = False) -> Plan:
             plan.recordings_left = max(plan.recordings_left, 0)
         # no recording budget left: the tasks build none
         plan.batches = batch_runs(plan.todo_runs, want_recordings="none" if plan.recordings_left == 0 else policy)
-    for a, w in WHOLE_STUDY.items():
+    for a, w in whole_study().items():
         if a in study.analyses:
-            plan.whole[a] = r = w.run(study)
+            plan.whole[a] = r = w.make_run(study)
             if not force and runs.existing(a, ids=[r.run_id]):
                 plan.whole_cached.add(a)
     return plan

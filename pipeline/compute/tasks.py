@@ -25,7 +25,7 @@ from ..report import recording
 from ..store.atomic import EncodedPart
 from ..store import RunStore
 from ..store.schemas import EVENTS_SCHEMA, ONSET_COLUMNS, PARAM_COLUMNS, SPEC_COLUMNS, UNITS  # noqa: F401 (UNITS: tasks.UNITS)
-from ..study.schema import OnsetCurveRun, OrbitsRun, TransientRun
+from ..study.schema import TransientRun
 
 
 def _law(friction: str, model: dict):
@@ -120,114 +120,6 @@ def _onsets(friction, columns, line_ids, axis, line_length, want_onsets):
             onsets = pd.DataFrame({"line_id": on["line_id"], "friction": friction, **pcs,
                                    **{k: on[k] for k in ONSET_COLUMNS}})
     return onsets, lines
-
-
-# ---------------------------------------------------------------------------------------
-# Onset curves: one task per study (about a second)
-# ---------------------------------------------------------------------------------------
-
-
-def _hopf_kind(point, curve, i) -> tuple[float, str]:
-    """l1 and criticality at point i of a curve: at a Hopf point from squeal's formula; at a
-    coalescence (a double pair, no simple Hopf point) 0 / degenerate when the model is linear
-    (Coulomb), else NaN / not_hopf."""
-    from squeal.linear import brake_lyapunov, friction_is_linear
-    p, law = point(np.float64(curve.x[i]), np.float64(curve.y[i]))
-    if curve.formulation != "hopf":
-        return (0.0, "degenerate") if friction_is_linear(law, p.v0) else (math.nan, "not_hopf")
-    r = brake_lyapunov(p, law, omega=2 * np.pi * float(curve.frequency_hz[i]))
-    return r.l1, r.criticality
-
-
-def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:
-    """Every point of every onset curve of the plane, a row each (raises on failure: the
-    task is then counted failed and computed again next time)."""
-    from squeal.linear import onset_curves
-    s, base = run.settings, run.model
-    xk, yk = s["x"], s["y"]
-
-    def point(x, y):
-        q = dict(base)
-        q[xk], q[yk] = x, y
-        return squeal.Params(**{k: q[k] for k in NAMES}), _law(run.friction, q)
-
-    curves = onset_curves(point, base[xk], tuple(s["x_range"]), tuple(s["y_range"]),
-                          y_values=np.linspace(*s["y_range"], s["onset_grid"]),
-                          scale=(s["x_scale"], s["y_scale"]), ds_max=s["step"], max_points=s["max_points"],
-                          seed_edges=s["seed_edges"])
-    frames = []
-    for ci, c in enumerate(curves):
-        n = len(c)
-        cols = dict(base)
-        cols[xk], cols[yk] = c.x, c.y
-        hk = [_hopf_kind(point, c, i) for i in range(n)]
-        frames.append(pd.DataFrame({
-            "run_id": np.full(n, run.run_id, dtype=object), "friction": run.friction,
-            **_param_cols(run.friction, cols, n),
-            "curve": np.full(n, ci, dtype=np.int64), "index": np.arange(n, dtype=np.int64),
-            "frequency_hz": c.frequency_hz, "residual": c.residual, "kind": c.kind.astype(object),
-            "l1": np.array([h[0] for h in hk], float), "criticality": np.array([h[1] for h in hk], dtype=object)}))
-    if not frames:  # no onset along y at the base x: an empty table that still has its columns
-        empty = {k: pd.Series([], dtype=float) for k in PARAM_COLUMNS}
-        return pd.DataFrame({"run_id": pd.Series([], dtype=object), "friction": pd.Series([], dtype=object), **empty,
-                             "curve": pd.Series([], dtype=np.int64), "index": pd.Series([], dtype=np.int64),
-                             "frequency_hz": pd.Series([], dtype=float), "residual": pd.Series([], dtype=float),
-                             "kind": pd.Series([], dtype=object), "l1": pd.Series([], dtype=float),
-                             "criticality": pd.Series([], dtype=object)})
-    return pd.concat(frames, ignore_index=True)
-
-
-# ---------------------------------------------------------------------------------------
-# Limit cycles: one continuation per study
-# ---------------------------------------------------------------------------------------
-
-
-def orbits_task(run: OrbitsRun) -> pa.Table:
-    """Every orbit of every branch of the continuation, a row each; `end` says why its branch
-    stopped.  No branch at all (no Hopf onset in the range, a mode coalescence, a start that
-    did not converge) raises with the reasons: the task is counted failed, its message in the
-    run's summary, and computed again next time.  `multipliers` are the moduli of all Floquet
-    multipliers, largest first; `max_multiplier` the largest modulus besides the trivial one."""
-    s, base = run.settings, run.model
-    k = s["parameter"]
-    p = squeal.Params(**{n: base[n] for n in NAMES})
-    branches, infos = squeal.continue_orbits(p, _law(run.friction, base), run.spec, k, tuple(s["range"]),
-                                      squeal.Continuation(max_points=s["max_points"]), start=s["start"])
-    failed = [i.end for i in infos if i.end.startswith("failed")]
-    if not branches:  # nothing to tabulate: the run fails, saying why (and is tried again next time)
-        raise RuntimeError("no branch: " + ("; ".join(failed) if failed else
-                                             f"no Hopf onset of {k} in {s['range']}" if s["start"] == "onset"
-                                             else "the transient did not settle to an orbit"))
-    ends = [i.end for i in infos if not i.end.startswith("failed")]  # one per branch, in order
-    rows = {c: [] for c in ("branch", "index", "value", "period_s", "amp", "min_d_r", "min_abs_v_r", "stable",
-                            "max_multiplier", "multipliers", "label", "residual", "end")}
-    for b, branch in enumerate(branches):
-        for i, o in enumerate(branch):
-            mx = o.max_nontrivial
-            for c, v in (("branch", b), ("index", i), ("value", o.value), ("period_s", o.period_s),
-                         ("amp", np.asarray(o.amplitude, float)), ("min_d_r", o.min_d_r),
-                         ("min_abs_v_r", o.min_abs_v_r), ("stable", bool(o.stable)),
-                         ("max_multiplier", mx if len(o.multipliers) > 1 else math.nan),
-                         ("multipliers", sorted(np.abs(np.asarray(o.multipliers, complex)).tolist(), reverse=True)),
-                         ("label", o.label), ("residual", o.residual), ("end", ends[b])):
-                rows[c].append(v)
-    n = len(rows["branch"])
-    cols = dict(base)
-    cols[k] = np.asarray(rows["value"], float)
-    amp = np.asarray(rows["amp"], float).reshape(n, len(squeal.DOFS))
-    period = np.asarray(rows["period_s"], float)
-    data = {"run_id": pa.array([run.run_id] * n, pa.string()), "friction": pa.array([run.friction] * n, pa.string()),
-            **{c: pa.array(v) for c, v in _param_cols(run.friction, cols, n).items()},
-            "branch": pa.array(rows["branch"], pa.int64()), "index": pa.array(rows["index"], pa.int64()),
-            "period_s": pa.array(period), "frequency_hz": pa.array(1.0 / period if n else period),
-            **{f"amplitude_{d}": pa.array(amp[:, j]) for j, d in enumerate(squeal.DOFS)},
-            "min_d_r": pa.array(rows["min_d_r"], pa.float64()), "min_abs_v_r": pa.array(rows["min_abs_v_r"], pa.float64()),
-            "stable": pa.array(rows["stable"], pa.bool_()),
-            "max_multiplier": pa.array(rows["max_multiplier"], pa.float64()),
-            "multipliers": pa.array(rows["multipliers"], pa.list_(pa.float64())),
-            "label": pa.array(rows["label"], pa.string()), "residual": pa.array(rows["residual"], pa.float64()),
-            "end": pa.array(rows["end"], pa.string())}
-    return pa.table(data)
 
 
 # ---------------------------------------------------------------------------------------

@@ -126,24 +126,32 @@ def make_figures(study: Study, tables: dict[str, pd.DataFrame | None]) -> dict[s
                 fig = time_history(study, tr.iloc[0])
                 if fig is not None:
                     out[TIME_HISTORY] = fig
-        oc = _rows(tables, "onset_curve")
-        if oc is not None and study.onset_curve is not None:
-            s = study.onset_curve
-            keys = _cea_keys(study, cea) if cea is not None and "cea" in study.analyses else []
-            if (study.sweep_mode == "grid" and len(keys) == 2 and set(keys) == {s["x"], s["y"]}
-                    and _onset_axis(study, keys) == s["y"]):
-                out[ONSET_CURVES] = stability_map(study, cea, _rows(tables, "onsets"), curves=oc)
-            else:
-                out[ONSET_CURVES] = onset_curves_figure(study, oc)
-        orb = _rows(tables, "orbits")
-        if orb is not None and study.orbits is not None:
-            out[ORBITS] = orbits_figure(study, orb, tr if "transient" in study.analyses else None)
+        from ..analyses import whole_study
+        for a in whole_study().values():  # onset curves, orbits: their module says what they draw
+            if a.name in study.analyses and _rows(tables, a.tables[0]) is not None:
+                out.update(a.draw(study, {t: _rows(tables, t) for t in tables}))
         pr = _rows(tables, "probability")
         if pr is not None and study.sample:
             fig = probability(study, pr)
             if fig is not None:
                 out[PROBABILITY] = fig
     return out
+
+
+def onset_curve_figures(study: Study, tables: dict[str, pd.DataFrame | None]) -> dict[str, Figure]:
+    """The onset curves over the stability map when the study's CEA grid is the curves' plane
+    (and its onset axis their y), else on their own."""
+    oc, cea, s = tables["onset_curve"], tables.get("cea"), study.onset_curve
+    keys = _cea_keys(study, cea) if cea is not None and "cea" in study.analyses else []
+    if (study.sweep_mode == "grid" and len(keys) == 2 and set(keys) == {s["x"], s["y"]}
+            and _onset_axis(study, keys) == s["y"]):
+        return {ONSET_CURVES: stability_map(study, cea, tables.get("onsets"), curves=oc)}
+    return {ONSET_CURVES: onset_curves_figure(study, oc)}
+
+
+def orbits_figures(study: Study, tables: dict[str, pd.DataFrame | None]) -> dict[str, Figure]:
+    tr = tables.get("transient")
+    return {ORBITS: orbits_figure(study, tables["orbits"], tr if "transient" in study.analyses else None)}
 
 
 def write_figures(study: Study, tables: dict[str, pd.DataFrame | None], out_dir: Path,

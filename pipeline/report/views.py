@@ -473,11 +473,12 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True,
         linked = store.link_recordings(ids, cap) if link else store.study_recordings(ids, cap)
         out["transient"] = transient_table(plan, runs.read("transient", ids=ids), linked, store)
         out["events"] = events_table(plan, runs.read("events", ids=ids))
-    for a, order in (("onset_curve", ["curve", "index"]), ("orbits", ["branch", "index"])):
+    from ..analyses import whole_study
+    for a, spec in whole_study().items():
         if a in plan.whole:
             t = runs.read(a, ids=[plan.whole[a].run_id])
             if t is not None and not t.empty:
-                out[a] = t.sort_values(order, kind="stable").reset_index(drop=True)
+                out[a] = t.sort_values(list(spec.order), kind="stable").reset_index(drop=True)
     if plan.study.sample:
         out["probability"] = probability_table(plan, out["transient"], out["cea"])
         out["cea_statistics"] = cea_statistics_table(plan, out["cea"])

@@ -25,7 +25,7 @@ from squeal.transient.options import checked_value
 from . import sampling
 from ..errors import MAX_MESSAGE, StudyError  # noqa: F401 (StudyError: part of this module's API)
 
-ANALYSES = ("cea", "transient", "onset_curve", "orbits")
+from ..analyses import NAMES as ANALYSES  # noqa: E402 (the names only: the registry loads on use)
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 
 # [transient]: the fields of squeal.TransientSpec (keys, types, defaults, allowed values)
@@ -52,7 +52,6 @@ OUTPUT_KEYS: dict[str, tuple] = {
                    " / ".join(f'"{p}"' for p in RECORDING_POLICIES) + " (or true / false: all / none)"),
     "max_recordings": (int, None, lambda v: v >= 0, "an integer >= 0 (at most this many recordings per study)"),
 }
-ANALYSIS_HINT = {"cea": "[cea]", "transient": "[transient]", "onset_curve": "[onset_curve]", "orbits": "[orbits]"}
 # saltelli: the Saltelli design for Sobol' indices, n (d + 2) samples a point (A, B and the d
 # mixed matrices, from one scrambled Sobol' sequence of 2 d dimensions)
 SAMPLE_METHODS = sampling.METHODS + ("saltelli",)
@@ -66,7 +65,7 @@ DIST_HINT = ("a distribution: { uniform = [lo, hi] }, { normal = [mean, sd] } or
              "{ lognormal = [median, sigma_log] }")
 
 
-SECTIONS = ("study", "model", "sweep", "cea", "transient", "output", "onset_curve", "orbits", "sample")
+SECTIONS = ("study", "model", "sweep", "cea", "transient", "output", *[a for a in ANALYSES if a not in ("cea", "transient")], "sample")
 
 
 # ---------------------------------------------------------------------------------------
@@ -87,14 +86,21 @@ class Study:
     cea: dict[str, Any]
     output: dict[str, Any]
     source: str
-    onset_curve: dict[str, Any] | None = None  # the resolved [onset_curve] section (analysis onset_curve)
-    orbits: dict[str, Any] | None = None  # the resolved [orbits] section (analysis orbits)
+    # the resolved sections of the one-task-a-study analyses it has (pipeline.analyses), by name:
+    # study.onset_curve, study.orbits read them (None for an analysis the study does not have)
+    settings: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
     # [sample], resolved: n, seed, method and dists (key -> sampling.Distribution; keys are
     # model parameters or initial.<state>); None for a study without sampling
     sample: dict[str, Any] | None = None
     # the --set overrides applied to the file, as KEY=VALUE (TOML values): with `source`, what
     # runs the study again (they are in the resolved values above too)
     overrides: tuple[str, ...] = dataclasses.field(default=(), compare=False)
+
+    def __getattr__(self, name: str):
+        from ..analyses import NAMES as _ANALYSES
+        if name in _ANALYSES:
+            return self.__dict__.get("settings", {}).get(name)
+        raise AttributeError(name)
 
     @property
     def n_samples(self) -> int:
@@ -114,10 +120,7 @@ class Study:
             "transient": self.transient,
             "output": {k: v for k, v in self.output.items() if v is not None},
         }
-        if self.onset_curve is not None:
-            doc["onset_curve"] = self.onset_curve
-        if self.orbits is not None:
-            doc["orbits"] = self.orbits
+        doc.update(self.settings)
         if self.sample:
             sm = self.sample
             doc["sample"] = {"n": sm["n"], "seed": sm["seed"], "method": sm["method"],
@@ -321,11 +324,11 @@ def validate(doc: dict, src: str = "<study>") -> Study:
     if ax is not None and ax not in mkeys:
         raise StudyError(src, "cea.onset_axis", f"got {ax!r}, expected a model parameter")
 
-    curve = _onset_curve_section(src, doc, analyses, friction, model)
-    orbits = _orbits_section(src, doc, analyses, friction, model)
+    from ..analyses import whole_study
+    settings = {n: r for n, a in whole_study().items() if (r := a.resolve(src, doc, analyses, friction, model)) is not None}
     sample = _sample_section(src, doc, analyses, mkeys, sweep, transient) if "sample" in doc else None
     study = Study(name, desc, tuple(analyses), preset_name, friction, model, mode, sweep, transient, cea,
-                  output, src, onset_curve=curve, orbits=orbits, sample=sample)
+                  output, src, settings=settings, sample=sample)
     check_values(study)
     return study
 
@@ -415,22 +418,11 @@ def _sweep_section(src, doc, friction, analyses) -> tuple[str, dict[str, list]]:
     return mode, sweep
 
 
-# [onset_curve]: key -> (type, default (None: required), check, allowed)
+# a [lo, hi] key of an analysis's section: (type, default (None: required), check, allowed)
 _RANGE = (list, None, lambda v: len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
                                                    and np.isfinite(x) for x in v) and v[0] < v[1],
           "[lo, hi], two finite numbers with lo < hi")
-ONSET_CURVE_KEYS: dict[str, tuple] = {
-    "x": (str, None, lambda v: True, "a model parameter (the continued one)"),
-    "y": (str, None, lambda v: True, "a model parameter (the onset axis)"),
-    "x_range": _RANGE,
-    "y_range": _RANGE,
-    "x_scale": (str, "linear", lambda v: v in ("linear", "log"), "'linear' or 'log'"),
-    "y_scale": (str, "linear", lambda v: v in ("linear", "log"), "'linear' or 'log'"),
-    "step": (_NUM, 0.01, lambda v: 0 < v <= 0.25, "a number in (0, 0.25] (largest step, in units of the scaled plane)"),
-    "max_points": (int, 2000, lambda v: 0 < v <= 100_000, "an integer in 1..100000 (per direction)"),
-    "onset_grid": (int, 161, lambda v: 2 <= v <= 100_000, "an integer in 2..100000 (points of the onset search)"),
-    "seed_edges": (bool, False, lambda v: True, "true or false (also start from onsets on the plane's edges)"),
-}
+
 
 
 def _keyed_section(src, doc, name, keys, analyses) -> dict[str, Any] | None:
@@ -473,93 +465,6 @@ def _model_parameter(src, key, friction, value) -> str:
     if value not in mkeys:
         raise StudyError(src, key, f"got {value!r}, expected a model parameter: " + ", ".join(mkeys))
     return value
-
-
-def _onset_curve_section(src, doc, analyses, friction, model) -> dict[str, Any] | None:
-    """The resolved [onset_curve] section (None when the study has no onset_curve analysis)."""
-    out = _keyed_section(src, doc, "onset_curve", ONSET_CURVE_KEYS, analyses)
-    if out is None:
-        return None
-    for k in ("x", "y"):
-        _model_parameter(src, f"onset_curve.{k}", friction, out[k])
-    if out["x"] == out["y"]:
-        raise StudyError(src, "onset_curve.y", f"got {out['y']!r}, expected a parameter other than x")
-    for k in ("x", "y"):
-        out[f"{k}_range"] = _parameter_range(src, f"onset_curve.{k}_range", friction, model, out[k],
-                                             *out[f"{k}_range"], out[f"{k}_scale"])
-    x0 = model[out["x"]]
-    lo, hi = out["x_range"]
-    if not lo <= x0 <= hi:
-        raise StudyError(src, "onset_curve.x_range", f"got {[lo, hi]!r}, expected it to hold the base value "
-                         f"{out['x']} = {x0!r} (where the onsets along {out['y']} are searched)")
-    return out
-
-
-@dataclass(frozen=True)
-class OnsetCurveRun:
-    run_id: str
-    friction: str
-    model: dict  # NAMES + law fields (the base point; x and y vary along the curves)
-    settings: dict  # the resolved [onset_curve] section
-
-
-def onset_curve_run(study: Study) -> OnsetCurveRun | None:
-    if study.onset_curve is None:
-        return None
-    model = {k: float(study.model[k]) for k in model_keys(study.friction)}
-    settings = dict(study.onset_curve)
-    rid = run_id({"v": squeal.MODEL_VERSION, "analysis": "onset_curve", "friction": study.friction,
-                  "model": model, "settings": settings})
-    return OnsetCurveRun(rid, study.friction, model, settings)
-
-
-# [orbits]: key -> (type, default (None: required), check, allowed)
-ORBIT_STARTS = ("onset", "transient")
-ORBITS_KEYS: dict[str, tuple] = {
-    "parameter": (str, None, lambda v: True, "a model parameter (the continued one)"),
-    "range": _RANGE,
-    "start": (str, "onset", lambda v: v in ORBIT_STARTS, " or ".join(repr(s) for s in ORBIT_STARTS)
-              + " (from the critical eigenvector at a Hopf point in range, or from a settled transient at range[0])"),
-    "max_points": (int, 100, lambda v: 0 < v <= 10_000, "an integer in 1..10000 (orbits per branch)"),
-}
-
-
-def _orbits_section(src, doc, analyses, friction, model) -> dict[str, Any] | None:
-    """The resolved [orbits] section (None when the study has no orbits analysis); the
-    [transient] settings (regularization, epsilon, tolerances, the start's t_end and initial
-    offsets) apply to the shooting."""
-    out = _keyed_section(src, doc, "orbits", ORBITS_KEYS, analyses)
-    if out is None:
-        return None
-    p = _model_parameter(src, "orbits.parameter", friction, out["parameter"])
-    out["range"] = _parameter_range(src, "orbits.range", friction, model, p, *out["range"])
-    return out
-
-
-ORBIT_SPEC_KEYS = ("rtol", "atol", "regularization", "epsilon", "max_steps", "max_events")
-
-
-@dataclass(frozen=True)
-class OrbitsRun:
-    run_id: str
-    friction: str
-    model: dict  # NAMES + law fields (the base point; the parameter varies along the branches)
-    settings: dict  # the resolved [orbits] section
-    spec: squeal.TransientSpec  # the [transient] settings the shooting uses
-
-
-def orbits_run(study: Study) -> OrbitsRun | None:
-    if study.orbits is None:
-        return None
-    model = {k: float(study.model[k]) for k in model_keys(study.friction)}
-    settings = dict(study.orbits)
-    spec = _spec(study.source, "transient", study.transient)
-    # the settings the shooting reads: the integrator's, and the start transient's
-    used = ORBIT_SPEC_KEYS + (("t_end", "initial") if settings["start"] == "transient" else ())
-    rid = run_id({"v": squeal.MODEL_VERSION, "analysis": "orbits", "friction": study.friction,
-                  "model": model, "settings": settings,
-                  "transient": {k: v for k, v in spec.canonical().items() if k in used}})
-    return OrbitsRun(rid, study.friction, model, settings, spec)
 
 
 def _distribution(src, key, spec) -> sampling.Distribution:
