@@ -525,7 +525,7 @@ def bench_recording(quick: bool) -> dict:
         for r in (runs[1:] if quick else runs):
             s = dataclasses.replace(r.spec, t_end=t_end)
             p = squeal.Params(**{k: r.model[k] for k in squeal.NAMES})
-            law = tasks._law(r.friction, r.model)
+            law = squeal.law_of(r.friction, r.model)
             res = squeal.simulate(p, law, s.solver_options(), initial=s.initial)
             diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=False)
             recording.run_recording("bench", r.run_id, res, diag, {"run": r.run_id})  # the blueprint cache
@@ -627,7 +627,7 @@ def bench_task_overhead(quick: bool) -> dict:
     for r in runs:
         s = r.spec
         p = squeal.Params(**{k: r.model[k] for k in squeal.NAMES})
-        law = tasks._law(r.friction, r.model)
+        law = squeal.law_of(r.friction, r.model)
         prepared.append((r, s, p, law))
         squeal.simulate(p, law, s.solver_options(), initial=s.initial)  # compiled
     tasks.transient_task("bench", runs[0], "all")

@@ -53,7 +53,7 @@ def main(argv) -> int:
             for r in runs:
                 s = dataclasses.replace(r.spec, t_end=t_end)
                 p = squeal.Params(**{k: r.model[k] for k in squeal.NAMES})
-                law = tasks._law(r.friction, r.model)
+                law = squeal.law_of(r.friction, r.model)
                 res = squeal.simulate(p, law, s.solver_options(), initial=s.initial)
                 diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=False)
                 fns = {"solver": lambda: squeal.simulate(p, law, s.solver_options(), initial=s.initial),

@@ -54,7 +54,7 @@ def main(argv) -> int:
             for t_end in lengths:
                 s = dataclasses.replace(r.spec, t_end=t_end)
                 p = squeal.Params(**{k: r.model[k] for k in squeal.NAMES})
-                res = squeal.simulate(p, tasks._law(r.friction, r.model), s.solver_options(), initial=s.initial)
+                res = squeal.simulate(p, squeal.law_of(r.friction, r.model), s.solver_options(), initial=s.initial)
                 diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=False)
                 a, b = (content(m.run_recording("identity", r.run_id, res, diag, {"run": r.run_id}), Path(d) / f"{k}.rrd")
                         for k, m in enumerate(mods))

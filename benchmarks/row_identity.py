@@ -65,7 +65,7 @@ def compute(quick: bool) -> dict:
         row = tasks.transient_task("identity", r, False)["row"]
         s = r.spec
         p = squeal.Params(**{k: r.model[k] for k in squeal.NAMES})
-        res = squeal.simulate(p, tasks._law(r.friction, r.model), s.solver_options(), initial=s.initial)
+        res = squeal.simulate(p, squeal.law_of(r.friction, r.model), s.solver_options(), initial=s.initial)
         d = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=False)
         out[r.run_id] = {"row": row, "spectra": {k: (v.frequency_hz, v.amplitude) for k, v in d.spectra.items()}}
         print(f"{r.run_id:24s} {row['status']:6s} lyapunov {row['lyapunov_max']:9.3f} +- {row['lyapunov_stderr']:7.3f} "

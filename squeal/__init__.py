@@ -22,7 +22,7 @@ from .linear import (UNSTABLE_RTOL, ZERO_RTOL, CEAResult, HopfCoefficient, Linea
                      brake_lyapunov, cea, coulomb_matrices, eigenvalues, fold, jacobian, linearise, onset_curves, onsets,
                      track)
 from .model import (DERIVED_NAMES, DERIVED_UNITS, DESCRIPTIONS, FRICTION_FIELDS, LAWS, NAMES, PRESETS,  # noqa: E402
-                    STATE_NAMES, STATE_UNITS, UNITS, Coulomb, ParameterError, Params, Stribeck, law_fields, make_law,
+                    STATE_NAMES, STATE_UNITS, UNITS, Coulomb, ParameterError, Params, Stribeck, law_fields, law_of, make_law,
                     preset)
 from .orbits import LABELS as ORBIT_LABELS  # noqa: E402
 from .orbits import (BranchInfo, Branches, Continuation, FlowSystem, Orbit, OrbitError, brake_system, continue_branch,  # noqa: E402
@@ -84,6 +84,7 @@ __all__ = [
     "Params",
     "Stribeck",
     "law_fields",
+    "law_of",
     "make_law",
     "preset",
     "ORBIT_LABELS",

@@ -270,7 +270,7 @@ def test_a_single_run_gets_its_time_history_recomputed_from_its_specification(tm
     fig = figs[figures.TIME_HISTORY]
     axes = fig.axes
     assert all(has_unit(ax.get_ylabel()) for ax in axes) and has_unit(axes[3].get_xlabel())
-    res = squeal.simulate(squeal.Params(**{k: run.model[k] for k in squeal.NAMES}),
+    res = squeal.simulate(squeal.Params.of(run.model),
                           squeal.make_law("stribeck", **{k: run.model[k] for k in squeal.law_fields("stribeck")}),
                           run.spec.solver_options(), initial=run.spec.initial)
     x, y = axes[0].lines[0].get_data()

@@ -145,7 +145,7 @@ def test_the_branch_starts_at_the_cea_onset_and_grazes_where_min_d_r_crosses_zer
     o = pd.read_parquet(path).sort_values(["branch", "index"])
     assert list(o["branch"].unique()) == [0] and list(o["index"]) == list(range(len(o)))
     st = S.load_study(ran_orbits["study"])
-    p = squeal.Params(**{k: st.model[k] for k in squeal.NAMES})
+    p = squeal.Params.of(st.model)
     onset = [x.value for x in squeal.onsets(lambda v: (p, squeal.Coulomb(np.asarray(v, float))),
                                             np.linspace(0.3, 0.6, 61)) if x.direction == "destabilising"]
     assert len(onset) == 1

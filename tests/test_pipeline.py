@@ -57,7 +57,7 @@ def test_transient_tables_match_squeal(ran_studies):
     st = S.load_study(ran_studies["transient"])
     for run in S.transient_runs(st):
         row = tr[tr["run_id"] == run.run_id].iloc[0]
-        p = squeal.Params(**{k: run.model[k] for k in squeal.NAMES})
+        p = squeal.Params.of(run.model)
         res = squeal.simulate(p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8),
                               initial=run.spec.initial)
         assert row["init_x2"] == run.spec.initial["x2"]
@@ -114,7 +114,7 @@ def test_recordings_verify_and_hold_the_run(ran_studies):
     # float32 field per series
     col = df["/series:squeal:samples"].dropna()
     assert list(col.iloc[0][0]) == [*squeal.DOFS, *squeal.DERIVED_NAMES]
-    p = squeal.Params(**{k: run.model[k] for k in squeal.NAMES})
+    p = squeal.Params.of(run.model)
     res = squeal.simulate(p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8),
                           initial=run.spec.initial)
     df = df.sort_values("time")

@@ -11,6 +11,23 @@ from pipeline.study import sampling
 from pipeline.study.sampling import Distribution
 
 
+# the Ishigami function, a known answer for the Sobol' estimators (Saltelli et al. 2010)
+def ishigami(x: np.ndarray, a: float = 7.0, b: float = 0.1) -> np.ndarray:
+    """The Ishigami function of (n, 3) points in [-pi, pi]^3."""
+    return np.sin(x[:, 0]) + a * np.sin(x[:, 1]) ** 2 + b * x[:, 2] ** 4 * np.sin(x[:, 0])
+
+
+def ishigami_indices(a: float = 7.0, b: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """Analytic first-order and total indices of the Ishigami function (inputs uniform on
+    [-pi, pi]): V1 = (1 + b pi^4 / 5)^2 / 2, V2 = a^2 / 8, V3 = 0, V13 = 8 b^2 pi^8 / 225."""
+    pi4 = math.pi ** 4
+    v1 = 0.5 * (1 + b * pi4 / 5) ** 2
+    v2 = a * a / 8
+    v13 = 8 * b * b * pi4 * pi4 / 225
+    v = v1 + v2 + v13
+    return np.array([v1, v2, 0.0]) / v, np.array([v1 + v13, v2, v13]) / v
+
+
 @pytest.mark.parametrize("method", sampling.METHODS)
 def test_same_seed_same_samples_other_seed_other_samples(method):
     a = sampling.unit_samples(method, 3, 64, seed=7)
@@ -123,11 +140,11 @@ def test_wilson_of_no_runs_is_nan():
 def _ishigami_outputs(n, seed=0):
     des = sampling.saltelli_design(3, n, seed)
     x = -np.pi + 2 * np.pi * des.all_points()
-    return des, des.split(sampling.ishigami(x))
+    return des, des.split(ishigami(x))
 
 
 def test_ishigami_analytic_indices():
-    s1, st = sampling.ishigami_indices()
+    s1, st = ishigami_indices()
     # the values quoted in the literature (Saltelli et al. 2008, Table 4.1; Sobol' and Levitan 1999)
     assert np.allclose(s1, [0.3139, 0.4424, 0.0], atol=1e-4)
     assert np.allclose(st, [0.5576, 0.4424, 0.2437], atol=1e-4)
@@ -149,7 +166,7 @@ def test_saltelli_design_structure():
 def test_sobol_estimators_recover_the_ishigami_indices():
     des, (fa, fb, fab) = _ishigami_outputs(2 ** 13)
     res = sampling.sobol_indices(fa, fb, fab, n_bootstrap=200, seed=0)
-    s1, st = sampling.ishigami_indices()
+    s1, st = ishigami_indices()
     assert np.allclose(res.first_order, s1, atol=0.02), res.first_order
     assert np.allclose(res.total, st, atol=0.02), res.total
     # the bootstrap intervals are ordered and cover the analytic values
@@ -160,7 +177,7 @@ def test_sobol_estimators_recover_the_ishigami_indices():
 
 
 def test_sobol_estimators_converge():
-    s1, st = sampling.ishigami_indices()
+    s1, st = ishigami_indices()
     err = []
     for n in (2 ** 8, 2 ** 14):
         _, (fa, fb, fab) = _ishigami_outputs(n, seed=1)

@@ -11,6 +11,11 @@ import pytest
 from pipeline import study as S
 from pipeline.cli import main
 
+
+def cea_point_id(friction: str, model: dict[str, float]) -> str:
+    """run_id of one CEA point from its parameters (the scalar form of `cea_run_ids`)."""
+    return str(S.cea_run_ids(friction, {k: np.array([v]) for k, v in model.items()})[0])
+
 GOOD = """
 [study]
 name = "t"
@@ -140,14 +145,14 @@ def test_cea_run_ids_depend_on_the_parameters_only():
     cp = S.cea_plan(st)
     assert len(set(cp.run_id)) == cp.n  # every point its own key
     for i in range(cp.n):  # the batch key equals the key of the point computed on its own
-        assert cp.run_id[i] == S.cea_point_id("stribeck", {k: float(v[i]) for k, v in cp.columns.items()})
+        assert cp.run_id[i] == cea_point_id("stribeck", {k: float(v[i]) for k, v in cp.columns.items()})
     # the same point from another study with another sweep has the same key
     other = S.validate(__import__("tomllib").loads(GOOD.replace("k2 = [5e7, 1e8]", "k2 = [1e8]")), "o.toml")
     assert set(S.cea_plan(other).run_id) < set(cp.run_id)
     # -0.0 and 0.0 are one value; friction law and model version are part of the key
     m = {k: float(v[0]) for k, v in cp.columns.items()}
-    assert S.cea_point_id("stribeck", {**m, "c1": -0.0}) == S.cea_point_id("stribeck", {**m, "c1": 0.0})
-    assert S.cea_point_id("stribeck", m) != S.cea_point_id("stribeck", {**m, "c1": 1e-300})
+    assert cea_point_id("stribeck", {**m, "c1": -0.0}) == cea_point_id("stribeck", {**m, "c1": 0.0})
+    assert cea_point_id("stribeck", m) != cea_point_id("stribeck", {**m, "c1": 1e-300})
 
 
 def test_resolved_study_round_trips(tmp_path):

@@ -17,7 +17,6 @@ import psutil
 import pytest
 
 from pipeline import study as S
-from pipeline.compute import tasks
 from pipeline.report import recording
 from pipeline.cli import main
 from pipeline.store import RunStore
@@ -31,8 +30,8 @@ def _run_result(tmp_path):
     st = S.load_study(write_study(tmp_path, TRANSIENT_STUDY.replace("t_end = 0.01", "t_end = 0.005"), "tr.toml"))
     run = S.transient_runs(st)[0]
     s = run.spec
-    p = squeal.Params(**{k: run.model[k] for k in squeal.NAMES})
-    res = squeal.simulate(p, tasks._law(run.friction, run.model), s.solver_options(), initial=s.initial)
+    p = squeal.Params.of(run.model)
+    res = squeal.simulate(p, squeal.law_of(run.friction, run.model), s.solver_options(), initial=s.initial)
     diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=s.lyapunov)
     return st, run, res, diag
 

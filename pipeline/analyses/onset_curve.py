@@ -12,9 +12,8 @@ import numpy as np
 import pandas as pd
 
 import squeal
-from squeal import NAMES
 
-from ..compute.tasks import _law, _param_cols
+from ..store.schemas import param_columns
 from ..errors import StudyError
 from ..store import PARAM_COLUMNS
 from . import Analysis
@@ -95,7 +94,7 @@ def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:
     def point(x, y):
         q = dict(base)
         q[xk], q[yk] = x, y
-        return squeal.Params(**{k: q[k] for k in NAMES}), _law(run.friction, q)
+        return squeal.Params.of(q), squeal.law_of(run.friction, q)
 
     curves = onset_curves(point, base[xk], tuple(s["x_range"]), tuple(s["y_range"]),
                           y_values=np.linspace(*s["y_range"], s["onset_grid"]),
@@ -109,7 +108,7 @@ def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:
         hk = [_hopf_kind(point, c, i) for i in range(n)]
         frames.append(pd.DataFrame({
             "run_id": np.full(n, run.run_id, dtype=object), "friction": run.friction,
-            **_param_cols(run.friction, cols, n),
+            **param_columns(run.friction, cols, n),
             "curve": np.full(n, ci, dtype=np.int64), "index": np.arange(n, dtype=np.int64),
             "frequency_hz": c.frequency_hz, "residual": c.residual, "kind": c.kind.astype(object),
             "l1": np.array([h[0] for h in hk], float), "criticality": np.array([h[1] for h in hk], dtype=object)}))

@@ -12,9 +12,8 @@ import numpy as np
 import pyarrow as pa
 
 import squeal
-from squeal import NAMES
 
-from ..compute.tasks import _law, _param_cols
+from ..store.schemas import param_columns
 from . import Analysis
 from ..study.schema import (_RANGE, Study, _keyed_section, _model_parameter, _parameter_range, _spec, model_keys,
                             run_id)
@@ -76,8 +75,8 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
     multipliers, largest first; `max_multiplier` the largest modulus besides the trivial one."""
     s, base = run.settings, run.model
     k = s["parameter"]
-    p = squeal.Params(**{n: base[n] for n in NAMES})
-    branches, infos = squeal.continue_orbits(p, _law(run.friction, base), run.spec, k, tuple(s["range"]),
+    p = squeal.Params.of(base)
+    branches, infos = squeal.continue_orbits(p, squeal.law_of(run.friction, base), run.spec, k, tuple(s["range"]),
                                       squeal.Continuation(max_points=s["max_points"]), start=s["start"])
     failed = [i.end for i in infos if i.end.startswith("failed")]
     if not branches:  # nothing to tabulate: the run fails, saying why (and is tried again next time)
@@ -103,7 +102,7 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
     amp = np.asarray(rows["amp"], float).reshape(n, len(squeal.DOFS))
     period = np.asarray(rows["period_s"], float)
     data = {"run_id": pa.array([run.run_id] * n, pa.string()), "friction": pa.array([run.friction] * n, pa.string()),
-            **{c: pa.array(v) for c, v in _param_cols(run.friction, cols, n).items()},
+            **{c: pa.array(v) for c, v in param_columns(run.friction, cols, n).items()},
             "branch": pa.array(rows["branch"], pa.int64()), "index": pa.array(rows["index"], pa.int64()),
             "period_s": pa.array(period), "frequency_hz": pa.array(1.0 / period if n else period),
             **{f"amplitude_{d}": pa.array(amp[:, j]) for j, d in enumerate(squeal.DOFS)},

@@ -24,23 +24,8 @@ from squeal import NAMES, STATE_NAMES
 from ..report import recording
 from ..store.atomic import EncodedPart
 from ..store import RunStore
-from ..store.schemas import EVENTS_SCHEMA, ONSET_COLUMNS, PARAM_COLUMNS, SPEC_COLUMNS, UNITS  # noqa: F401 (UNITS: tasks.UNITS)
+from ..store.schemas import EVENTS_SCHEMA, ONSET_COLUMNS, PARAM_COLUMNS, SPEC_COLUMNS, UNITS, param_columns  # noqa: F401 (UNITS: tasks.UNITS)
 from ..study.schema import TransientRun
-
-
-def _law(friction: str, model: dict):
-    return squeal.make_law(friction, **{k: model[k] for k in squeal.law_fields(friction)})
-
-
-def _param_cols(friction: str, cols: dict[str, Any], n: int) -> dict[str, np.ndarray]:
-    out = {}
-    fk = squeal.law_fields(friction)
-    for k in PARAM_COLUMNS:
-        if k in NAMES or k in fk:
-            out[k] = np.broadcast_to(np.asarray(cols[k], float), (n,)).copy()
-        else:
-            out[k] = np.full(n, np.nan)
-    return out
 
 
 # ---------------------------------------------------------------------------------------
@@ -67,9 +52,9 @@ def line_error(lines: pd.DataFrame | None) -> str | None:
 def _cea_columns(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray) -> dict[str, Any]:
     """The columns of a chunk's cea rows (4 a point), in table order."""
     n = len(run_ids)
-    params = squeal.Params(**{k: columns[k] for k in NAMES})
-    res = squeal.cea(params, _law(friction, columns))
-    pc = _param_cols(friction, columns, n)
+    params = squeal.Params.of(columns)
+    res = squeal.cea(params, squeal.law_of(friction, columns))
+    pc = param_columns(friction, columns, n)
     rep = lambda a: np.repeat(a, 4)
     return {
         "run_id": rep(np.asarray(run_ids, dtype=object)),
@@ -100,7 +85,7 @@ def _onsets(friction, columns, line_ids, axis, line_length, want_onsets):
             def point(v, base=base):
                 q = dict(base)
                 q[axis] = v
-                return squeal.Params(**{k: q[k] for k in NAMES}), _law(friction, q)
+                return squeal.Params.of(q), squeal.law_of(friction, q)
 
             try:
                 found = squeal.onsets(point, vals)
@@ -116,7 +101,7 @@ def _onsets(friction, columns, line_ids, axis, line_length, want_onsets):
             {"n_onsets": np.int64, "error": object})
         if onset_rows:
             on = pd.DataFrame(onset_rows)
-            pcs = _param_cols(friction, {k: on[k].to_numpy() for k in on.columns if k in PARAM_COLUMNS}, len(on))
+            pcs = param_columns(friction, {k: on[k].to_numpy() for k in on.columns if k in PARAM_COLUMNS}, len(on))
             onsets = pd.DataFrame({"line_id": on["line_id"], "friction": friction, **pcs,
                                    **{k: on[k] for k in ONSET_COLUMNS}})
     return onsets, lines
@@ -147,7 +132,7 @@ def _nan_row(message: str, cea_point: tuple[float, float] = (math.nan, math.nan)
 def transient_row_base(run: TransientRun) -> dict[str, Any]:
     """The columns of a transient row that describe the run (its parameters and settings)."""
     s = run.spec
-    params = {k: float(v[0]) for k, v in _param_cols(run.friction, run.model, 1).items()}
+    params = {k: float(v[0]) for k, v in param_columns(run.friction, run.model, 1).items()}
     return {"run_id": run.run_id, "friction": run.friction, **params,
             **{k: getattr(s, k) for k in SPEC_COLUMNS},
             **{f"init_{k}": float(s.initial.get(k, 0.0)) for k in STATE_NAMES}}
@@ -203,8 +188,8 @@ def transient_task(study_name: str, run: TransientRun, want_recording: str | boo
     poincare = np.zeros(0)
     try:
         s = run.spec
-        p = squeal.Params(**{k: run.model[k] for k in NAMES})
-        law = _law(run.friction, run.model)
+        p = squeal.Params.of(run.model)
+        law = squeal.law_of(run.friction, run.model)
         res = squeal.simulate(p, law, s.solver_options(), initial=s.initial, stop=s.stop,
                               transient_fraction=s.transient_fraction)
         diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=s.lyapunov)
@@ -225,7 +210,7 @@ def transient_task(study_name: str, run: TransientRun, want_recording: str | boo
 @functools.lru_cache(maxsize=1024)
 def _cea_of_point(friction: str, model: tuple[tuple[str, float], ...]) -> tuple[float, float]:
     q = dict(model)
-    c = squeal.cea(squeal.Params(**{k: q[k] for k in NAMES}), _law(friction, q))
+    c = squeal.cea(squeal.Params.of(q), squeal.law_of(friction, q))
     k = int(np.argmax(c.real))
     return float(c.real[k]), float(c.frequency_hz[k])
 

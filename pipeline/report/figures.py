@@ -826,7 +826,7 @@ def time_history(study: Study, row: pd.Series) -> Figure | None:
     if not runs or row.get("status") != "ok":
         return None
     r = runs[0]
-    p = squeal.Params(**{k: r.model[k] for k in squeal.NAMES})
+    p = squeal.Params.of(r.model)
     law = squeal.make_law(r.friction, **{k: r.model[k] for k in squeal.law_fields(r.friction)})
     res = squeal.simulate(p, law, r.spec.solver_options(), initial=r.spec.initial)
     if not res.ok or len(res.events.t) != int(row["n_events"]) or res.steps != int(row["steps"]):

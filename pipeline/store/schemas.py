@@ -41,6 +41,15 @@ SPEC_COLUMNS = ("t_end", "output_rate", "rtol", "atol", "regularization", "epsil
 
 EVENTS_SCHEMA = pa.schema([("run_id", pa.string()), ("index", pa.int64()), ("t", pa.float64()), ("kind", pa.string())])
 
+def param_columns(friction: str, values, n: int) -> dict:
+    """The PARAM_COLUMNS of n rows, float64: the model's and the friction law's values (scalars or
+    arrays of n), NaN for the coefficients the law does not have."""
+    import numpy as np
+    fk = squeal.law_fields(friction)
+    return {k: np.broadcast_to(np.asarray(values[k], float), (n,)).copy() if k in NAMES or k in fk else np.full(n, np.nan)
+            for k in PARAM_COLUMNS}
+
+
 # the unit of every column of every table (in each Parquet file's metadata)
 UNITS = {**squeal.UNITS, "mu": "1", "mu_s": "1", "mu_k": "1", "gamma": "s/m",
          "real": "1/s", "imag": "rad/s", "frequency_hz": "Hz", "damping_ratio": "1",

@@ -190,19 +190,3 @@ def sobol_indices(f_A, f_B, f_AB, n_bootstrap: int = 500, confidence: float = 0.
     l1, h1 = np.quantile(b1, q, axis=0)
     lt, ht = np.quantile(bt, q, axis=0)
     return SobolIndices(s1, st, l1, h1, lt, ht, n)
-
-
-def ishigami(x: np.ndarray, a: float = 7.0, b: float = 0.1) -> np.ndarray:
-    """The Ishigami function of (n, 3) points in [-pi, pi]^3."""
-    return np.sin(x[:, 0]) + a * np.sin(x[:, 1]) ** 2 + b * x[:, 2] ** 4 * np.sin(x[:, 0])
-
-
-def ishigami_indices(a: float = 7.0, b: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
-    """Analytic first-order and total indices of the Ishigami function (inputs uniform on
-    [-pi, pi]): V1 = (1 + b pi^4 / 5)^2 / 2, V2 = a^2 / 8, V3 = 0, V13 = 8 b^2 pi^8 / 225."""
-    pi4 = math.pi ** 4
-    v1 = 0.5 * (1 + b * pi4 / 5) ** 2
-    v2 = a * a / 8
-    v13 = 8 * b * b * pi4 * pi4 / 225
-    v = v1 + v2 + v13
-    return np.array([v1, v2, 0.0]) / v, np.array([v1 + v13, v2, v13]) / v

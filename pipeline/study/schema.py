@@ -453,7 +453,7 @@ def _parameter_range(src, key, friction, model, p, lo, hi, scale="linear") -> li
     vals = {n: model[n] for n in mkeys}
     vals[p] = np.array([lo, hi])
     try:
-        squeal.Params(**{n: vals[n] for n in NAMES})
+        squeal.Params.of(vals)
         squeal.make_law(friction, **{n: vals[n] for n in squeal.law_fields(friction)})
     except ParameterError as e:
         raise StudyError(src, key, f"{e.value!r} is not allowed for {p}: must be {e.allowed}") from None
@@ -702,7 +702,7 @@ def check_values(study: Study) -> None:
         for combo in combinations(study, tkeys):
             _point_spec(study, combo)
     # the equilibrium must be in contact for the base point (the transient starts there)
-    base = squeal.Params(**{n: study.model[n] for n in NAMES})
+    base = squeal.Params.of(study.model)
     lin = squeal.linearise(base, squeal.make_law(study.friction, **{k: study.model[k] for k in fk}))
     if not bool(lin.in_contact):
         raise StudyError(src, "model.l0", "the pad is not in contact at the static equilibrium; raise l0")
@@ -863,11 +863,6 @@ def cea_run_ids(friction: str, cols: dict[str, np.ndarray]) -> np.ndarray:
     for i in range(n):
         out[i] = sha(head + raw[i * width:(i + 1) * width]).hexdigest()[:16]
     return out
-
-
-def cea_point_id(friction: str, model: dict[str, float]) -> str:
-    """run_id of one CEA point from its parameters (the scalar form of `cea_run_ids`)."""
-    return str(cea_run_ids(friction, {k: np.array([v]) for k, v in model.items()})[0])
 
 
 # ---------------------------------------------------------------------------------------

@@ -105,3 +105,9 @@ def make_law(name: str, **coeffs):
     if missing:
         raise KeyError(f"friction law {name!r} needs {', '.join(sorted(missing))}")
     return cls(**coeffs)
+
+
+def law_of(name: str, values) -> Any:
+    """The friction law `name` with its coefficients taken from a mapping (a run's model, a
+    table row; other keys are ignored)."""
+    return make_law(name, **{k: values[k] for k in law_fields(name)})

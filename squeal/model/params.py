@@ -99,6 +99,12 @@ class Params:
             allowed, ok = _RULES[f.name]
             check_field(f.name, v, allowed, ok)
 
+    @classmethod
+    def of(cls, values) -> "Params":
+        """The parameters among a mapping's keys (a run's model, a table row, a study's
+        columns; other keys, the friction coefficients say, are ignored)."""
+        return cls(**{k: values[k] for k in NAMES})
+
     def replace(self, **kw) -> "Params":
         unknown = set(kw) - set(NAMES)
         if unknown:
