@@ -417,10 +417,10 @@ def bench_pipeline(quick: bool) -> dict:
         with_rec, _ = best_of(lambda: [tasks.transient_task("b", r, True) for r in runs], 2)
         without, outs = best_of(lambda: [tasks.transient_task("b", r, False) for r in runs], 2)
         one = tasks.transient_task("b", runs[-1], True)
-        rrd_bytes = len(one["rrd"])
+        rrd_bytes = len(one.rrd)
         import pandas as pd
         from pipeline.store import atomic_write_parquet
-        big = pd.concat([pd.DataFrame([o["row"]]) for o in outs] * 100, ignore_index=True)
+        big = pd.concat([pd.DataFrame([o.row]) for o in outs] * 100, ignore_index=True)
         wp, _ = best_of(lambda: atomic_write_parquet(d / "x.parquet", big, {}), 3)
         sim = sum(r.spec.t_end for r in runs)
         out["logging"] = {"runs": len(runs), "with_recording_s": with_rec, "without_recording_s": without,
@@ -585,7 +585,7 @@ def bench_early_stop(quick: bool) -> dict:
         rows = {"none": [], "settled": []}
         for pair in zip(runs_of["none"], runs_of["settled"]):  # alternately, so both see the same load
             for stop, r in zip(("none", "settled"), pair):
-                rows[stop].append(tasks.transient_task("bench", r, False)["row"])
+                rows[stop].append(tasks.transient_task("bench", r, False).row)
         a, b = rows["none"], rows["settled"]
         verdict = lambda r: (r["status"], r["motion"], r["separation_fraction"] > 0, r["stick_fraction"] > 0)
         agree = sum(verdict(x) == verdict(y) for x, y in zip(a, b))
@@ -652,7 +652,7 @@ def bench_task_overhead(quick: bool) -> dict:
             tm["cea"].append(t3 - t2)
             tm["row"].append(t4 - t3)
             for key, rec in (("task", "none"), ("task_recording", "all")):
-                row = tasks.transient_task("bench", r, rec)["row"]
+                row = tasks.transient_task("bench", r, rec).row
                 tm[key].append(row["wall_s"] / row["solver_wall_s"])
     rows = []
     for r, s, *_ in prepared:
@@ -700,11 +700,11 @@ def bench_client(quick: bool) -> dict:
     from pipeline.compute.plan import CEAChunk, TransientBatch
 
     def batch_out(batch):
-        rows = pa.Table.from_pylist([{**out["row"], "run_id": r.run_id} for r in batch.runs])  # as the task builds it
-        ev = out["events"]
+        rows = pa.Table.from_pylist([{**out.row, "run_id": r.run_id} for r in batch.runs])  # as the task builds it
+        ev = out.events
         events = pa.concat_tables([tasks.events_table(r.run_id, ev["t"].to_numpy(), ev["kind"].to_numpy(zero_copy_only=False))
                                    for r in batch.runs])
-        return {"rows": rows, "events": events, "rrds": {r.run_id: out["rrd"] for r in batch.runs}}
+        return tasks.BatchOutput(rows, events, {r.run_id: out.rrd for r in batch.runs})
     import pandas as pd
     import pyarrow as pa
     per_run, per_run_shared = {}, {}
@@ -717,7 +717,7 @@ def bench_client(quick: bool) -> dict:
             outs = [batch_out(b) for b in batches]  # what the workers send back
             t0 = time.perf_counter()
             for b, o in zip(batches, outs):
-                execute._transient_done(runs, b, o, None, counts, Quiet())
+                execute._transient_done(runs, b, o, None, counts, Quiet(), execute.RecordingBudget(None))
             per_run[size] = (time.perf_counter() - t0) / n_runs
             # --shared-fs: the workers wrote the recordings (not timed: their work) and sent
             # (sha256, size); the client checks each size and journals the digests
@@ -726,12 +726,11 @@ def bench_client(quick: bool) -> dict:
             outs, token = [], runs.write_shared_fs_token()
             for b in batches:
                 o = batch_out(b)
-                o["recorded"] = {rid: (runs.put_recording(rid, data, token), len(data)) for rid, data in o.pop("rrds").items()}
-                o["token"] = token
-                outs.append(o)
+                outs.append(dataclasses.replace(o, rrds={}, token=token, recorded={
+                    rid: (runs.put_recording(rid, data, token), len(data)) for rid, data in o.rrds.items()}))
             t0 = time.perf_counter()
             for b, o in zip(batches, outs):
-                execute._transient_done(runs, b, o, None, counts, Quiet())
+                execute._transient_done(runs, b, o, None, counts, Quiet(), execute.RecordingBudget(None))
             per_run_shared[size] = (time.perf_counter() - t0) / n_runs
         t0 = time.perf_counter()
         runs.flush()
@@ -746,7 +745,7 @@ def bench_client(quick: bool) -> dict:
     return {"runs": 4 * n_runs, "client_s_per_transient_run": per_run[1], "client_s_per_batched_run": per_run[20],
             "client_s_per_transient_run_shared_fs": per_run_shared[1],
             "client_s_per_batched_run_shared_fs": per_run_shared[20],
-            "rrd_bytes": len(out["rrd"]), "merge_s_for_runs": flush_runs, "chunks_of_1000_points": n_chunks,
+            "rrd_bytes": len(out.rrd), "merge_s_for_runs": flush_runs, "chunks_of_1000_points": n_chunks,
             "client_s_per_1000_cea_points": per_chunk, "merge_s_for_chunks": flush_cea}
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 import squeal
 
 from .errors import Interrupted, PipelineError
-from .session import compile_once  # noqa: F401 (pipeline.cli.compile_once)
+from .session import COMPILING, compile_once  # noqa: F401 (pipeline.cli.compile_once, .COMPILING)
 from .store import DEFAULT_ROOT
 from .study.schema import Study, StudyError, load_study
 
@@ -296,9 +296,9 @@ def record_run(st: Study, store, run_id: str, output_rate: float | None = None) 
             raise StudyError("--output-rate", "", f"got {output_rate!r}, expected {e.allowed}") from None
     compile_once()
     out = tasks.transient_task(st.name, run, "all")
-    if out["rrd"] is None:
-        raise RecordFailed(f"run {run_id}: {out['row']['status']}: {out['row']['message']}")
-    store.runs.write_recording(run_id, out["rrd"])
+    if out.rrd is None:
+        raise RecordFailed(f"run {run_id}: {out.row['status']}: {out.row['message']}")
+    store.runs.write_recording(run_id, out.rrd)
     return store.runs.recording_path(run_id)
 
 

@@ -37,7 +37,7 @@ def cea_tables(st) -> dict:
     cp = cea_plan(st)
     out = cea_task(st.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, True)
     plan = SimpleNamespace(cea=cp)
-    return {"cea": views.cea_table(plan, out["cea"]), "onsets": views.onsets_table(plan, out["onsets"]),
+    return {"cea": views.cea_table(plan, out.cea), "onsets": views.onsets_table(plan, out.onsets),
             "transient": None}
 
 
@@ -264,7 +264,7 @@ def test_a_single_run_gets_its_time_history_recomputed_from_its_specification(tm
                  '[transient]\nt_end = 0.02\noutput_rate = 20000\ninitial = { x1 = 1e-6 }\nlyapunov = false\n')
     st = load_study(p)
     (run,) = transient_runs(st)
-    row = pd.DataFrame([tasks.transient_task(st.name, run, False)["row"]])
+    row = pd.DataFrame([tasks.transient_task(st.name, run, False).row])
     figs = figures.make_figures(st, {"transient": row})
     assert set(figs) == {figures.TIME_HISTORY}
     fig = figs[figures.TIME_HISTORY]

@@ -396,14 +396,14 @@ def test_a_run_computed_again_gives_bit_identical_rows(ran_studies):
     ev = pd.read_parquet(ran_studies["results"] / "t-tr" / "events.parquet")
     for run in S.transient_runs(S.load_study(ran_studies["transient"])):
         out = tasks.transient_task("t-tr", run, "none")  # here, not on a worker: the same bits
-        again = pd.DataFrame([out["row"]]).set_index("run_id")
+        again = pd.DataFrame([out.row]).set_index("run_id")
         stored = tr.loc[[run.run_id], again.columns]
         pd.testing.assert_frame_equal(again.drop(columns=TIMING + ["poincare_x1"]),
                                       stored.drop(columns=TIMING + ["poincare_x1"]), check_exact=True, check_dtype=False)
         got, want = np.asarray(again["poincare_x1"].iloc[0], float), np.asarray(stored["poincare_x1"].iloc[0], float)
         assert len(want) > 0 and got.tobytes() == want.tobytes()  # the same bits
         mine = ev[ev["run_id"] == run.run_id].reset_index(drop=True)
-        pd.testing.assert_frame_equal(out["events"].to_pandas(), mine, check_exact=True, check_dtype=False)
+        pd.testing.assert_frame_equal(out.events.to_pandas(), mine, check_exact=True, check_dtype=False)
 
 
 def _policy_study(tmp_path, name, output):
@@ -492,18 +492,18 @@ def test_shared_fs_task_writes_its_recordings_and_returns_only_digests(tmp_path)
     batch = _runs(2, 0.01)
     out = tasks.transient_batch_task("t", batch, "all", (str(tmp_path), token))
     assert "rrds" not in out and not any(isinstance(x, (bytes, bytearray)) for x in _walk(out))
-    assert sorted(out["recorded"]) == sorted(r.run_id for r in batch)
-    assert out["token"] == token
-    for rid, (sha, size) in out["recorded"].items():
+    assert sorted(out.recorded) == sorted(r.run_id for r in batch)
+    assert out.token == token
+    for rid, (sha, size) in out.recorded.items():
         p = runs.staged_recording_path(rid, token)  # staged: the client moves it into place
         assert p.stat().st_size == size > 1000 and file_digest(p) == sha
         assert not runs.recording_path(rid).exists()
     assert not list(p.parent.glob(".*.tmp"))  # atomic: no temporary left
     # the rows are those of the same task without --shared-fs
     plain = tasks.transient_batch_task("t", batch, "all")
-    assert set(plain["rrds"]) == set(out["recorded"])
+    assert set(plain.rrds) == set(out.recorded)
     drop = ["wall_s", "solver_wall_s"]
-    pd.testing.assert_frame_equal(plain["rows"].drop(drop).to_pandas(), out["rows"].drop(drop).to_pandas(), check_exact=True)
+    pd.testing.assert_frame_equal(plain.rows.drop(drop).to_pandas(), out.rows.drop(drop).to_pandas(), check_exact=True)
     # a worker whose view of the path differs: no such root, or not this client's token
     for root, tok in ((str(tmp_path / "elsewhere"), token), (str(tmp_path), "0" * 32)):
         with pytest.raises(tasks.SharedFsNotVisible, match=f"cannot see the results folder {root} ") as e:
@@ -528,12 +528,12 @@ def test_shared_fs_client_journals_digests_checks_sizes_and_keeps_the_cap(tmp_pa
     runs.recording_path(ids[1]).parent.mkdir(parents=True, exist_ok=True)
     runs.recording_path(ids[1]).write_bytes(b"held")  # what the store holds stays until a good one comes
     counts = execute.Counts(total=3)
-    execute._transient_done(runs, batch, out, None, counts, execute.Progress(counts, quiet=True), [None])
+    execute._transient_done(runs, batch, out, None, counts, execute.Progress(counts, quiet=True))
     rec = runs.read("recordings").set_index("run_id")
     assert sorted(rec.index) == sorted([ids[0], ids[2]])  # never a row for a recording not there
     for rid in rec.index:
-        assert rec.loc[rid, "sha256"] == file_digest(runs.recording_path(rid)) == out["recorded"][rid][0]
-        assert rec.loc[rid, "bytes"] == out["recorded"][rid][1] and rec.loc[rid, "format"] == 2
+        assert rec.loc[rid, "sha256"] == file_digest(runs.recording_path(rid)) == out.recorded[rid][0]
+        assert rec.loc[rid, "bytes"] == out.recorded[rid][1] and rec.loc[rid, "format"] == 2
     assert runs.good_recordings(ids) == {ids[0], ids[2]}
     assert runs.recording_path(ids[1]).read_bytes() == b"held"
     assert not runs.staged_recording_path(ids[0], token).exists()  # moved in
@@ -543,9 +543,9 @@ def test_shared_fs_client_journals_digests_checks_sizes_and_keeps_the_cap(tmp_pa
     res2 = RunStore(tmp_path / "b")
     tok2 = res2.write_shared_fs_token()
     out = tasks.transient_batch_task("t", batch.runs, "all", (str(tmp_path / "b"), tok2))
-    left = [1]
+    left = execute.RecordingBudget(1)
     execute._transient_done(res2, batch, out, None, counts, execute.Progress(counts, quiet=True), left)
-    assert left == [0] and list(res2.read("recordings")["run_id"]) == [ids[0]]
+    assert left.left == 0 and list(res2.read("recordings")["run_id"]) == [ids[0]]
     assert [p.stem for p in res2.recording_path("x").parent.glob("*.rrd")] == [ids[0]]
     assert not list(res2.staged_recording_path("x", tok2).parent.glob("*.rrd"))  # the others removed
     res2.remove_shared_fs_token(tok2)
@@ -588,7 +588,7 @@ def test_shared_fs_study_gives_the_same_rows_and_verified_recordings(ran_studies
     monkeypatch.setenv("PIPELINE_IN_PROCESS_MAX_S", "0")
     res = tmp_path / "res"
     assert main(["run", str(ran_studies["transient"]), "--results", str(res), "--shared-fs", "--quiet"]) == 0
-    assert seen and all(err is None and "rrds" not in out and "recorded" in out for out, err in seen)
+    assert seen and all(err is None and not out.rrds and out.shared for out, err in seen)
     assert not any(isinstance(x, (bytes, bytearray)) for out, _ in seen for x in _walk(out))
     a = pd.read_parquet(ran_studies["results"] / "t-tr" / "transient.parquet").set_index("run_id").sort_index()
     b = pd.read_parquet(res / "t-tr" / "transient.parquet").set_index("run_id").sort_index()

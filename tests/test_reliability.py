@@ -2,6 +2,7 @@
 behind, a lost cluster ends the run with exit 3, and every failure is one line with its exit
 code.  Each test injects the fault."""
 
+import dataclasses
 import json
 import os
 import shutil
@@ -342,7 +343,7 @@ def test_a_chunk_killed_between_its_rows_and_its_lines_is_recomputed(tmp_path, m
     (ch,) = plan.chunks
     cp = plan.cea
     out = tasks.cea_task(cp.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, True)
-    assert len(out["onsets"]) == 1
+    assert len(out.onsets) == 1
     real_add = store.runs.add
 
     def killed(table, df):
@@ -506,9 +507,9 @@ def test_a_chunk_whose_lines_part_arrives_damaged_is_computed_again(tmp_path, ca
     (ch,) = plan.chunks
     cp = plan.cea
     out = tasks.cea_task_for_store(cp.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, True)
-    data = bytearray(out["lines"].data)
+    data = bytearray(out.lines.data)
     data[-40] ^= 0x01
-    execute._cea_done(store.runs, ch, {**out, "lines": EncodedPart(bytes(data), out["lines"].sha256)}, None,
+    execute._cea_done(store.runs, ch, dataclasses.replace(out, lines=EncodedPart(bytes(data), out.lines.sha256)), None,
                       Counts(), _Quiet())
     assert make_plan(st, store).todo_chunks  # the damaged lines do not make the chunk done
     assert "checksum mismatch" in capsys.readouterr().err

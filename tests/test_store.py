@@ -194,9 +194,9 @@ def _map_store(tmp_path, order, monkeypatch, split=None):
     plan = make_plan(st, res)
     cp = plan.cea
     chunk = lambda c: cea_task(st.friction, {k: np.asarray(v)[c * 5:(c + 1) * 5] for k, v in cp.columns.items()},
-                               cp.run_id[c * 5:(c + 1) * 5], [], cp.axis, 5, False)["cea"]
+                               cp.run_id[c * 5:(c + 1) * 5], [], cp.axis, 5, False).cea
     ocp = make_plan(other, ResultStore(tmp_path, other.name)).cea
-    res.runs.add("cea", cea_task(other.friction, ocp.columns, ocp.run_id, [], ocp.axis, 3, False)["cea"])
+    res.runs.add("cea", cea_task(other.friction, ocp.columns, ocp.run_id, [], ocp.axis, 3, False).cea)
     for group in (split or [[c] for c in order]):
         res.runs.add("cea", pd.concat([chunk(c) for c in group], ignore_index=True))
     res.runs.flush()

@@ -212,3 +212,27 @@ def test_closing_the_cluster_prints_no_traceback():
                        env=env)
     assert p.returncode == 0, p.stderr
     assert "Traceback" not in p.stderr and "distributed." not in p.stderr, p.stderr
+
+
+FORKED_AFTER_A_RECORDING = """
+import os, sys
+os.environ["PIPELINE_IN_PROCESS_MAX_S"] = "0"  # the study's runs on the forked cluster
+import pipeline
+from pipeline.compute import tasks
+st = pipeline.load_study(sys.argv[1])
+run = pipeline.study.transient_runs(st)[0]
+assert tasks.transient_task(st.name, run, "all").rrd  # a recording made in this process first
+r = pipeline.run(st, results=sys.argv[2], workers=1, progress=False)
+print(r.counts.done, r.counts.failed, len(r.tables["transient"].recording.dropna()))
+"""
+
+
+def test_a_cluster_forked_after_a_recording_records_its_runs(tmp_path):
+    """The client made a recording before it forked its workers (a small study run in the
+    process, then a bigger one on the cluster): rerun refused to flush the streams a worker
+    inherited ("Fork detected"), and every recording on that worker failed its run."""
+    f = write_study(tmp_path, TRANSIENT_STUDY.replace("t_end = 0.01", "t_end = 0.004"), "tr.toml")
+    p = subprocess.run([sys.executable, "-c", FORKED_AFTER_A_RECORDING, str(f), str(tmp_path / "res")],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert p.stdout.split() == ["3", "0", "3"], p.stdout + p.stderr[-2000:]

@@ -22,6 +22,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import Any, NamedTuple
 from pathlib import Path
 
 import pyarrow as pa
@@ -185,6 +186,10 @@ def _fork_workers() -> None:
     import dask
     if sys.platform.startswith("linux") and FORK_ENV not in os.environ:
         dask.config.set({"distributed.worker.multiprocessing-method": "fork"})
+        if "rerun_bindings" in sys.modules:  # recordings this process made (a study run here before):
+            # free their streams now, or each forked worker inherits them and rerun refuses to
+            # flush them there ("Fork detected"), which failed every recording of the worker
+            sys.modules["rerun_bindings"].flush_and_cleanup_orphaned_recordings()
         global _AT_FORK
         if not _AT_FORK:
             os.register_at_fork(after_in_child=_worker_signals)
@@ -283,9 +288,33 @@ def check_shared_fs(client, root: str, token: str) -> None:
             raise ClusterUnavailable(str(tasks.not_visible(root, token, worker)))
 
 
+class Job(NamedTuple):
+    """One task of a plan: its kind ("cea", "transient", or a one-task-a-study analysis), the
+    plan's item it computes (a chunk, a batch, a run), the function and its arguments, and its
+    Dask key (a content hash: the same work on a shared scheduler is one task)."""
+    kind: str
+    item: Any
+    fn: Any
+    args: tuple
+    key: str
+
+
+@dataclass
+class RecordingBudget:
+    """How many more recordings a study run may write (max_recordings), or None: no limit."""
+    left: int | None
+
+    def take(self, run_ids: list[str]) -> list[str]:
+        """The first of `run_ids` that fit in what is left (and take them from it)."""
+        if self.left is None:
+            return run_ids
+        kept = run_ids[:self.left]
+        self.left -= len(kept)
+        return kept
+
+
 def _jobs(plan: Plan, shared: tuple[str, str] | None = None):
-    """(kind, item, function, arguments, key) of each missing task of the plan; `shared` =
-    (results root, token) with --shared-fs."""
+    """The Job of each missing task of the plan; `shared` = (results root, token) with --shared-fs."""
     study = plan.study
     cp = plan.cea
     if cp is not None:
@@ -293,17 +322,18 @@ def _jobs(plan: Plan, shared: tuple[str, str] | None = None):
         for ch in plan.todo_chunks:
             sl = slice(ch.start, ch.stop)
             cols = {k: v[sl] for k, v in cp.columns.items()}
-            yield ("cea", ch, tasks.cea_task_for_store, (cp.friction, cols, cp.run_id[sl], cp.line_id[ch.start // L:ch.stop // L],
-                                                         cp.axis, L, bool(study.cea["onsets"])), ch.key)
+            yield Job("cea", ch, tasks.cea_task_for_store, (cp.friction, cols, cp.run_id[sl],
+                                                            cp.line_id[ch.start // L:ch.stop // L], cp.axis, L,
+                                                            bool(study.cea["onsets"])), ch.key)
     # with --shared-fs the task writes into one results root and returns digests, not bytes:
     # another task (key) than the same runs' without, or with another root or client (its
     # token names the staging folder), on a shared scheduler
     fs = "" if shared is None else "-fs-" + hashlib.sha256("\0".join(shared).encode()).hexdigest()[:12]
     for b in plan.batches:
         args = (study.name, b.runs, b.policy) if shared is None else (study.name, b.runs, b.policy, shared)
-        yield "transient", b, tasks.transient_batch_task, args, b.key + fs
+        yield Job("transient", b, tasks.transient_batch_task, args, b.key + fs)
     for a, r in plan.todo_whole:
-        yield a, r, whole_study()[a].task, (r,), f"{a.replace('_', '-')}-{r.run_id}"
+        yield Job(a, r, whole_study()[a].task, (r,), f"{a.replace('_', '-')}-{r.run_id}")
 
 
 def _in_process(jobs):
@@ -348,7 +378,7 @@ def run_plan(plan: Plan, store: ResultStore, client, counts: Counts, progress: P
     tables from it.  `shared` = (results root, token): --shared-fs, the transient tasks write
     their recordings themselves (check_shared_fs has run)."""
     runs = store.runs
-    left = [plan.recordings_left]  # with max_recordings: the recordings this run may still write
+    budget = RecordingBudget(plan.recordings_left)  # with max_recordings: what this run may still write
     jobs = list(_jobs(plan, shared))
     results = _in_process(jobs) if isinstance(client, InProcess) else _on_cluster(client, jobs)
 
@@ -362,7 +392,7 @@ def run_plan(plan: Plan, store: ResultStore, client, counts: Counts, progress: P
         elif kind in whole_study():
             _whole_done(runs, kind, item, out, err, counts, progress)
         else:
-            _transient_done(runs, item, out, err, counts, progress, left)
+            _transient_done(runs, item, out, err, counts, progress, budget)
         progress.update()
         # merging and publishing rewrite tables: keep them to a small share of the run (the
         # journal is already safe on disk; this only makes the rows visible in the study's
@@ -446,13 +476,13 @@ def _completed(client, futures: list):
 def _cea_done(runs, chunk, out, err, counts: Counts, progress: Progress) -> None:
     what = f"cea points {chunk.start}-{chunk.stop}"
     if err is None:  # a line's failed onset search fails the chunk (found on the worker: lines may come encoded)
-        err = out["line_error"] if "line_error" in out else tasks.line_error(out["lines"])
+        err = out.line_error
     # the lines go last: a chunk counts as done only when its lines are in, so a kill
     # between the writes recomputes the chunk instead of losing its onsets
     if out is not None:
-        runs.add("cea", out["cea"])
-        runs.add("onsets", out["onsets"])
-        runs.add("lines", out["lines"])
+        runs.add("cea", out.cea)
+        runs.add("onsets", out.onsets)
+        runs.add("lines", out.lines)
     if err:
         counts.failed += 1
         counts.failures.append((what, err))
@@ -477,31 +507,30 @@ def _whole_done(runs, analysis, run, out, err, counts: Counts, progress: Progres
 NOT_VISIBLE = f"{tasks.SharedFsNotVisible.__name__}: "
 
 
-def _transient_done(runs, batch, out, err, counts: Counts, progress: Progress, left=(None,)) -> None:
+def _transient_done(runs, batch, out, err, counts: Counts, progress: Progress, budget: "RecordingBudget | None" = None) -> None:
     """A batch's results: its recordings first (a row in the store means its recording is
     too), then one journal part per table.  A task that died fails each of its runs.
-    `left[0]`: how many more recordings may be written (max_recordings), or None."""
+    `budget`: how many more recordings may be written (max_recordings)."""
     if err and err.startswith(NOT_VISIBLE):  # --shared-fs on a worker that does not see the root
         raise ClusterUnavailable(err[len(NOT_VISIBLE):])
     if err:
-        out = {"rows": pa.Table.from_pylist([tasks.failed_row(r, err) for r in batch.runs]), "events": None, "rrds": {}}
-    shared = "recorded" in out  # --shared-fs: the worker wrote them; (sha256, size) by run_id
-    recs = out["recorded"] if shared else out["rrds"]
-    if left[0] is not None:  # max_recordings: the first ones are kept
-        items = list(recs.items())
-        recs = dict(items[:left[0]])
-        if shared:
-            for rid, _ in items[left[0]:]:
-                runs.staged_recording_path(rid, out["token"]).unlink(missing_ok=True)
-        left[0] -= len(recs)
-    if shared:
-        for rid in runs.journal_recordings(recs, out["token"]):
+        out = tasks.BatchOutput(pa.Table.from_pylist([tasks.failed_row(r, err) for r in batch.runs]), None)
+    recs = out.recorded if out.shared else out.rrds
+    kept = budget.take(list(recs)) if budget is not None else list(recs)
+    if len(kept) < len(recs):  # max_recordings: the first ones are kept
+        if out.shared:
+            for rid in recs:
+                if rid not in kept:
+                    runs.staged_recording_path(rid, out.token).unlink(missing_ok=True)
+        recs = {rid: recs[rid] for rid in kept}
+    if out.shared:
+        for rid in runs.journal_recordings(recs, out.token):
             print(f"warning: run {rid}: its recording, written by a worker, is not in {runs.recording_path(rid).parent} "
                   "with the size the worker reported; the run is computed again next time", file=sys.stderr)
     elif recs:
         runs.write_recordings(recs)
-    runs.add("events", out["events"])
-    rows = out["rows"]
+    runs.add("events", out.events)
+    rows = out.rows
     runs.add("transient", rows)
     for rid, status, message in zip(*(rows.column(c).to_pylist() for c in ("run_id", "status", "message"))):
         if status == "ok":

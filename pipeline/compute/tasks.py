@@ -12,6 +12,7 @@ import os
 import socket
 import time
 import traceback
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -29,16 +30,54 @@ from ..study.schema import TransientRun
 
 
 # ---------------------------------------------------------------------------------------
+# what a task returns (pickled from the worker to the client)
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ChunkOutput:
+    """A CEA chunk's rows: eigenvalues (4 a point), onsets and lines (None without onsets), as
+    DataFrames or, from cea_task_for_store, as journal parts encoded on the worker; and the
+    first line whose onset search failed (the chunk then fails), or None."""
+    cea: Any
+    onsets: Any
+    lines: Any
+    line_error: str | None = None
+
+
+@dataclass(frozen=True)
+class RunOutput:
+    """One transient run: its row, its events and, where the recordings policy keeps one, its recording."""
+    row: dict[str, Any]
+    events: pa.Table
+    rrd: bytes | None = None
+
+
+@dataclass(frozen=True)
+class BatchOutput:
+    """A batch of transient runs: their rows and events as one table each, and their recordings:
+    the bytes by run_id, or with --shared-fs (`recorded` not None) run_id -> (sha256, size) of
+    the files the worker wrote into the staging folder of `token`."""
+    rows: pa.Table
+    events: pa.Table | None
+    rrds: dict[str, bytes] = field(default_factory=dict)
+    recorded: dict[str, tuple[str, int]] | None = None
+    token: str | None = None
+
+    @property
+    def shared(self) -> bool:
+        return self.recorded is not None
+
+
+# ---------------------------------------------------------------------------------------
 # CEA: a chunk of whole sweep lines
 # ---------------------------------------------------------------------------------------
 def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray, line_ids: np.ndarray,
-             axis: str | None, line_length: int, want_onsets: bool) -> dict[str, pd.DataFrame | None]:
+             axis: str | None, line_length: int, want_onsets: bool) -> ChunkOutput:
     """The eigenvalues of a chunk of whole sweep lines, and the onsets along each line.
     Rows describe points and lines only (no study-local numbering), so the run store can
     serve them to any study."""
     cea = pd.DataFrame(_cea_columns(friction, columns, run_ids))
     onsets, lines = _onsets(friction, columns, line_ids, axis, line_length, want_onsets)
-    return {"cea": cea, "onsets": onsets, "lines": lines, "line_error": line_error(lines)}
+    return ChunkOutput(cea, onsets, lines, line_error(lines))
 
 
 def line_error(lines: pd.DataFrame | None) -> str | None:
@@ -204,7 +243,7 @@ def transient_task(study_name: str, run: TransientRun, want_recording: str | boo
         events = EVENTS_SCHEMA.empty_table()  # as many events as its row counts: none
     row["poincare_x1"] = [float(v) for v in poincare]
     row["wall_s"] = time.perf_counter() - t0
-    return {"row": row, "events": events, "rrd": rrd}
+    return RunOutput(row, events, rrd)
 
 
 @functools.lru_cache(maxsize=1024)
@@ -250,7 +289,7 @@ def fill_transient_row(row: dict[str, Any], run: TransientRun, res, diag, cea_po
 
 
 def cea_task_for_store(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray, line_ids: np.ndarray,
-                       axis: str | None, line_length: int, want_onsets: bool) -> dict[str, Any]:
+                       axis: str | None, line_length: int, want_onsets: bool) -> ChunkOutput:
     """cea_task, with its (large) eigenvalue rows as a journal part already encoded (Arrow
     IPC, LZ4: a tenth of the bytes, most columns being constant along a chunk) on the worker:
     the client writes those bytes as they are instead of converting and encoding 4 rows a
@@ -262,8 +301,7 @@ def cea_task_for_store(friction: str, columns: dict[str, np.ndarray], run_ids: n
     onsets, lines = _onsets(friction, columns, line_ids, axis, line_length, want_onsets)
     # onsets and lines too: converting and encoding these two small frames (17 and 4 columns)
     # was most of the client's time per chunk, more than writing the chunk's 4000 rows
-    return {"cea": EncodedPart.of(table), "onsets": _encoded(onsets), "lines": _encoded(lines),
-            "line_error": line_error(lines)}
+    return ChunkOutput(EncodedPart.of(table), _encoded(onsets), _encoded(lines), line_error(lines))
 
 
 def _encoded(df: pd.DataFrame | None) -> EncodedPart | None:
@@ -303,26 +341,23 @@ def require_shared_fs(root: str, token: str) -> None:
 
 
 def transient_batch_task(study_name: str, runs: list[TransientRun], want_recording: str | bool,
-                         shared: tuple[str, str] | None = None) -> dict[str, Any]:
+                         shared: tuple[str, str] | None = None) -> BatchOutput:
     """Several runs in one task (short runs batched by the plan): their rows as one table,
-    their events as one table, their recordings by run_id ("rrds": the bytes).  A failed run
+    their events as one table, their recordings by run_id (`rrds`: the bytes).  A failed run
     is its own row; the others go on.  With `shared` = (results root, token) (--shared-fs:
     the worker sees the client's results root), the task first checks that it sees the
     token file, then writes each recording into the run store's staging folder for that token
-    itself (atomically, as the client would) and returns "recorded": run_id -> (sha256, size)
+    itself (atomically, as the client would) and returns `recorded`: run_id -> (sha256, size)
     instead of the bytes, and the token; the client moves them into place and journals them."""
     if shared is not None:
         require_shared_fs(*shared)
     outs = [transient_task(study_name, r, want_recording) for r in runs]
     # rows as an Arrow table, built here: the client journals it as it is (a DataFrame would
     # cost the client a pandas-to-Arrow conversion per task)
-    out = {"rows": pa.Table.from_pylist([o["row"] for o in outs]),
-           "events": pa.concat_tables([o["events"] for o in outs])}
-    rrds = {r.run_id: o["rrd"] for r, o in zip(runs, outs) if o["rrd"] is not None}
+    rows, events = pa.Table.from_pylist([o.row for o in outs]), pa.concat_tables([o.events for o in outs])
+    rrds = {r.run_id: o.rrd for r, o in zip(runs, outs) if o.rrd is not None}
     if shared is None:
-        out["rrds"] = rrds
-    else:
-        store = RunStore(shared[0])
-        out["recorded"] = {rid: (store.put_recording(rid, data, shared[1]), len(data)) for rid, data in rrds.items()}
-        out["token"] = shared[1]
-    return out
+        return BatchOutput(rows, events, rrds)
+    store = RunStore(shared[0])
+    return BatchOutput(rows, events, recorded={rid: (store.put_recording(rid, data, shared[1]), len(data))
+                                               for rid, data in rrds.items()}, token=shared[1])

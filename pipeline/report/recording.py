@@ -84,8 +84,13 @@ def _free_finished() -> None:
     rr.init empties (rerun_bindings.flush_and_cleanup_orphaned_recordings), so a worker that
     makes recordings with RecordingStream kept every one of them: 2.6 MB and 4 threads a
     recorded run.  Safe beside a recording in progress: only streams that Python no longer
-    holds are freed."""
-    rerun_bindings.flush_and_cleanup_orphaned_recordings()
+    holds are freed.  In a process forked from one that had orphans (rerun refuses to flush a
+    parent's streams: "Fork detected"), nothing is freed: the run's recording goes on."""
+    try:
+        rerun_bindings.flush_and_cleanup_orphaned_recordings()
+    except RuntimeError as e:
+        if "Fork detected" not in str(e):
+            raise
 
 
 @contextlib.contextmanager
