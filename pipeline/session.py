@@ -233,8 +233,8 @@ def run(study: Study | str | Path, *, results: str | Path = DEFAULT_ROOT, worker
     lacks are computed on `workers` local processes, or on the Dask scheduler at `scheduler`,
     or on `cluster` (shared by several studies); the cached ones are taken from the run store.
 
-    progress: True prints the status line on stderr (as `pipeline run`), False prints nothing
-    but failures, a callable is called with the task counts at every update.
+    progress: True prints the status line on stderr (as `pipeline run`), False only the plan
+    and the failures, a callable is called with the task counts at every update instead.
     last: with a `cluster` given, whether this is its last study (its workers then close while
     the tables and figures are written).
     Returns a RunResult; raises the errors of pipeline.errors (module docstring)."""
@@ -307,8 +307,7 @@ def _compute_and_publish(st: Study, store: ResultStore, cluster: Cluster, counts
     bar = Progress(counts, quiet=progress is False or callable(progress),
                    callback=progress if callable(progress) else None)
     try:
-        if progress is not False:
-            print(plan.summary(cluster.workers), file=sys.stderr)
+        print(plan.summary(cluster.workers), file=sys.stderr)
         if plan.has_work:
             _compute(plan, store, cluster, counts, bar, entry, last)
     finally:

@@ -1,3 +1,4 @@
+import pipeline
 import os
 import textwrap
 import time
@@ -67,7 +68,6 @@ def ran_studies(tmp_path_factory):
     """Both small studies run once through `pipeline run` on a LocalCluster of 2 workers (forced:
     plans this small would otherwise run in the client process)."""
     import os
-    from pipeline.cli import main
     d = tmp_path_factory.mktemp("studies")
     res = d / "results"
     cea = write_study(d, CEA_STUDY, "cea.toml")
@@ -75,8 +75,8 @@ def ran_studies(tmp_path_factory):
     old = os.environ.get("PIPELINE_IN_PROCESS_MAX_S")
     os.environ["PIPELINE_IN_PROCESS_MAX_S"] = "0"
     try:
-        codes = [main(["run", str(cea), "--results", str(res), "--quiet"]),
-                 main(["run", str(tr), "--results", str(res), "--quiet"])]
+        codes = [pipeline.run(str(cea), results=str(res), progress=False).exit_code,
+                 pipeline.run(str(tr), results=str(res), progress=False).exit_code]
     finally:
         if old is None:
             os.environ.pop("PIPELINE_IN_PROCESS_MAX_S")

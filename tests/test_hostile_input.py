@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+import pipeline
 from pipeline.cli import main
 from pipeline.store import ResultStore, UnsafePath
 
@@ -34,7 +35,7 @@ def cea_run(tmp_path_factory):
     """The small CEA study run once (in this process); tests copy its results root."""
     d = tmp_path_factory.mktemp("cea")
     st = write_study(d, CEA_STUDY, "cea.toml")
-    assert main(["run", str(st), "--results", str(d / "res"), "--quiet"]) == 0
+    assert pipeline.run(str(st), results=str(d / "res"), progress=False).exit_code == 0
     return d / "res"
 
 
@@ -66,7 +67,7 @@ def test_a_linked_recordings_folder_is_refused_and_its_target_kept(tmp_path, cap
     before it removes the folder's files or links recordings into it."""
     res = tmp_path / "res"
     st = write_study(tmp_path, TRANSIENT_STUDY.replace("t_end = 0.01", "t_end = 0.002"), "tr.toml")
-    assert main(["run", str(st), "--results", str(res), "--quiet"]) == 0
+    assert pipeline.run(str(st), results=str(res), progress=False).exit_code == 0
     rec = res / "t-tr" / "recordings"
     assert len(list(rec.glob("*.rrd"))) == 3  # the study's own (hard) links to the run store
     outside = tmp_path / "outside"

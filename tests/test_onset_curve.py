@@ -6,6 +6,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
+import pipeline
 import squeal
 from pipeline.report import figures
 from pipeline import study as S
@@ -95,7 +96,7 @@ def ran(tmp_path_factory):
     p = d / "oc.toml"
     p.write_text(GOOD)
     res = d / "results"
-    code = main(["run", str(p), "--results", str(res), "--quiet"])
+    code = pipeline.run(str(p), results=str(res), progress=False).exit_code
     return {"code": code, "res": res, "study": p}
 
 

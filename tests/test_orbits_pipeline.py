@@ -2,6 +2,7 @@
 
 import pytest
 
+import pipeline
 from pipeline import study as S
 from pipeline.analyses.orbits import orbits_run
 
@@ -122,12 +123,11 @@ max_points = 60
 
 @pytest.fixture(scope="module")
 def ran_orbits(tmp_path_factory):
-    from pipeline.cli import main
     d = tmp_path_factory.mktemp("orb")
     p = d / "orb.toml"
     p.write_text(DAMPED)
     res = d / "results"
-    return {"code": main(["run", str(p), "--results", str(res), "--quiet"]), "res": res, "study": p}
+    return {"code": pipeline.run(str(p), results=str(res), progress=False).exit_code, "res": res, "study": p}
 
 
 def test_the_branch_starts_at_the_cea_onset_and_grazes_where_min_d_r_crosses_zero(ran_orbits):

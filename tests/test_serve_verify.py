@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from conftest import TRANSIENT_STUDY, write_study
+import pipeline
 from pipeline.cli import main
 from pipeline.store import ResultStore
 from pipeline.compute.tasks import UNITS
@@ -128,7 +129,7 @@ def test_verify_reports_each_damaged_file(res, capsys):
     assert not store.runs.recording_path(ids[2]).exists() and not store.recording_path(ids[2]).exists()
     assert main(["verify", "--results", str(res)]) == 0
     # the next run computes what was moved aside, and the study is whole again
-    assert main(["run", str(store.study_toml_path), "--results", str(res), "--quiet"]) == 0
+    assert pipeline.run(str(store.study_toml_path), results=str(res), progress=False).exit_code == 0
     assert run_ids(store) == ids and store.runs.table_path("transient").exists()
     assert main(["verify", "--results", str(res)]) == 0
 

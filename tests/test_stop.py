@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import pipeline
 import squeal as s
 from pipeline import study as S
 from pipeline.cli import main
@@ -162,7 +163,7 @@ initial = {{ x2 = 4.6e-5 }}
 recordings = false
 """
     p = write_study(tmp_path, text, "st.toml")
-    assert main(["run", str(p), "--results", str(tmp_path / "res"), "--quiet"]) == 0
+    assert pipeline.run(str(p), results=str(tmp_path / "res"), progress=False).exit_code == 0
     tr = pd.read_parquet(tmp_path / "res" / "st" / "transient.parquet").set_index("stop")
     assert tr.loc["none", "t_stop_s"] == 0.2 and tr.loc["none", "t_end"] == 0.2
     assert tr.loc["settled", "t_stop_s"] <= 0.1 and tr.loc["settled", "t_end"] == 0.2

@@ -16,6 +16,7 @@ import pandas as pd
 import psutil
 import pytest
 
+import pipeline
 from pipeline import study as S
 from pipeline.report import recording
 from pipeline.cli import main
@@ -185,7 +186,7 @@ def test_a_figure_that_cannot_be_written_is_exit_3_naming_the_file(tmp_path, mon
     assert str(res / "t-tr" / "figures") in err[0], err
     assert json.loads((res / "t-tr" / "manifest.json").read_text())["state"] == "failed"
     monkeypatch.undo()
-    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
     assert list((res / "t-tr" / "figures").glob("*.png"))
 
 
