@@ -355,6 +355,51 @@ def step_underflow(h, t):
     return h < 1e-14 * max(abs(t), 1e-300) or h < 1e-300
 
 
+@njit(cache=True, inline="always")
+def step_status(n_acc, n_rej, max_steps, h, t):
+    """OK while another step may be tried: else the step budget is spent (MAX_STEPS) or the
+    step no longer moves t (STEP_UNDERFLOW).  Scalars only (the module docstring's speed rule)."""
+    if n_acc + n_rej >= max_steps:
+        return MAX_STEPS
+    if step_underflow(h, t):
+        return STEP_UNDERFLOW
+    return OK
+
+
+@njit(cache=True, inline="always")
+def controlled(err, h, after_reject):
+    """The step-size controller on a step's error norm: (True, the factor for the next step)
+    when the step is accepted, (False, the smaller step to try again) when it is not."""
+    if not (err <= 1.0):
+        return False, h * reject_factor(err)
+    return True, accept_factor(err, after_reject)
+
+
+@njit(cache=True)
+def cut_step(y, t, t_b, p, law, lp, reg, eps, contact, fstate, ks, ytmp, ynew):
+    """The state at an event time t_b in (t, t + h] from a fresh step of the cut length (5th
+    order, not the 4th-order interpolant), so that each switch adds no more than one step's
+    error; returns the right-hand side evaluations it took.  Runs only at events."""
+    if not t_b > t:
+        return 0
+    dp_step(y, t_b - t, p, law, lp, reg, eps, contact, fstate, ks, ytmp, ynew)
+    for i in range(N_STATE):
+        y[i] = ynew[i]
+    return 6
+
+
+@njit(cache=True)
+def out_of_range(y, blowup):
+    """The blow-up guard: a non-finite state, or a displacement beyond the physical range."""
+    for i in range(N_STATE):
+        if not math.isfinite(y[i]):
+            return True
+    for i in range(4):
+        if abs(y[i]) > blowup:
+            return True
+    return False
+
+
 @njit(cache=True)
 def select_initial_step(y, ks, p, law, lp, reg, eps, contact, fstate, t_span, rtol, atol):
     """Hairer, Norsett & Wanner II.4, as scipy does; f(y) is in row 0 of ks, row 1 is scratch."""
@@ -525,24 +570,20 @@ def integrate(y0, contact, fstate, t0, t1, model, control, t_out):
     step_rejected = False
 
     while t < t1:
-        if n_acc + n_rej >= max_steps:
-            status = MAX_STEPS
-            break
-        if step_underflow(h, t):
-            status = STEP_UNDERFLOW
+        status = step_status(n_acc, n_rej, max_steps, h, t)
+        if status != OK:
             break
         if t + h > t1:
             h = t1 - t
         dp_step(y, h, p, law, lp, reg, eps, contact, fstate, ks, ytmp, ynew)
         n_rhs += 6
-        err = err_norm(y, ynew, ks, h, rtol, atol)
-        if not (err <= 1.0):
-            h *= reject_factor(err)
+        accepted, fac = controlled(err_norm(y, ynew, ks, h, rtol, atol), h, step_rejected)
+        if not accepted:
+            h = fac
             n_rej += 1
             step_rejected = True
             continue
         n_acc += 1
-        fac = accept_factor(err, step_rejected)
         step_rejected = False
 
         event_values(ynew, p, law, lp, reg, eps, contact, fstate, g_new)
@@ -579,13 +620,7 @@ def integrate(y0, contact, fstate, t0, t1, model, control, t_out):
             for k in range(4):
                 g_old[k] = g_new[k]
         else:
-            # the state at the event from a fresh step of the cut length (5th order, not the
-            # 4th-order interpolant), so that each switch adds no more than one step's error
-            if t_b > t:
-                dp_step(y, t_b - t, p, law, lp, reg, eps, contact, fstate, ks, ytmp, ynew)
-                n_rhs += 6
-                for i in range(N_STATE):
-                    y[i] = ynew[i]
+            n_rhs += cut_step(y, t, t_b, p, law, lp, reg, eps, contact, fstate, ks, ytmp, ynew)
             t = t_b
             if n_ev >= max_events:
                 status = TOO_MANY_EVENTS
@@ -600,14 +635,7 @@ def integrate(y0, contact, fstate, t0, t1, model, control, t_out):
             n_rhs += 1
             event_values(y, p, law, lp, reg, eps, contact, fstate, g_old)
 
-        bad = False  # the blow-up guard: a non-finite state or a displacement beyond the physical range
-        for i in range(N_STATE):
-            if not math.isfinite(y[i]):
-                bad = True
-        for i in range(4):
-            if abs(y[i]) > blowup:
-                bad = True
-        if bad:
+        if out_of_range(y, blowup):
             status = DIVERGED
             break
         h *= fac
@@ -690,22 +718,21 @@ def benettin_pair(y0, contact, fstate, t_renorm, model, control, scale, d0, u):
         t1 = t_renorm[s + 1]
         ev_a, ev_b = 0, 0
         while t < t1:
-            if n_acc + n_rej >= max_steps:
-                return Pair(MAX_STEPS, 2, s, log_d[:s], d, n_acc, n_rej, t)
-            if step_underflow(h, t):
-                return Pair(STEP_UNDERFLOW, 2, s, log_d[:s], d, n_acc, n_rej, t)
+            st = step_status(n_acc, n_rej, max_steps, h, t)
+            if st != OK:
+                return Pair(st, 2, s, log_d[:s], d, n_acc, n_rej, t)
             if t + h > t1:
                 h = t1 - t
             dp_step(ya, h, p, law, lp, reg, eps, ca, fa, ksa, ta, na)
             dp_step(yb, h, p, law, lp, reg, eps, cb, fb, ksb, tb, nb)
             err = max(err_norm(ya, na, ksa, h, rtol, atol), err_norm(yb, nb, ksb, h, rtol, atol))
-            if not (err <= 1.0):
-                h *= reject_factor(err)
+            accepted, fac = controlled(err, h, step_rejected)
+            if not accepted:
+                h = fac
                 n_rej += 1
                 step_rejected = True
                 continue
             n_acc += 1
-            fac = accept_factor(err, step_rejected)
             step_rejected = False
 
             event_values(na, p, law, lp, reg, eps, ca, fa, gna)
@@ -740,12 +767,8 @@ def benettin_pair(y0, contact, fstate, t_renorm, model, control, scale, d0, u):
                 th = min(th_a, th_b)
                 t_b = t + h if th >= 1.0 else t + th * h
                 # both states at the first event from a fresh step of the cut length (as `integrate`)
-                if t_b > t:
-                    dp_step(ya, t_b - t, p, law, lp, reg, eps, ca, fa, ksa, ta, na)
-                    dp_step(yb, t_b - t, p, law, lp, reg, eps, cb, fb, ksb, tb, nb)
-                    for i in range(N_STATE):
-                        ya[i] = na[i]
-                        yb[i] = nb[i]
+                cut_step(ya, t, t_b, p, law, lp, reg, eps, ca, fa, ksa, ta, na)
+                cut_step(yb, t, t_b, p, law, lp, reg, eps, cb, fb, ksb, tb, nb)
                 t = t_b
                 if th_a == th:
                     ev_a += 1
@@ -757,18 +780,8 @@ def benettin_pair(y0, contact, fstate, t_renorm, model, control, scale, d0, u):
                     return Pair(TOO_MANY_EVENTS, 0 if ev_a > max_events else 1, s, log_d[:s], d, n_acc, n_rej, t)
                 restart(ya, p, law, lp, reg, eps, ca, fa, ksa, goa, gsa)
                 restart(yb, p, law, lp, reg, eps, cb, fb, ksb, gob, gsb)
-            bad_a, bad_b = False, False  # the blow-up guard of `integrate`, on each
-            for i in range(N_STATE):
-                if not math.isfinite(ya[i]):
-                    bad_a = True
-                if not math.isfinite(yb[i]):
-                    bad_b = True
-            for i in range(4):
-                if abs(ya[i]) > blowup:
-                    bad_a = True
-                if abs(yb[i]) > blowup:
-                    bad_b = True
-            if bad_a or bad_b:
+            bad_a = out_of_range(ya, blowup)  # the blow-up guard of `integrate`, on each
+            if bad_a or out_of_range(yb, blowup):
                 return Pair(DIVERGED, 0 if bad_a else 1, s, log_d[:s], d, n_acc, n_rej, t)
             h *= fac
         # renormalise: the perturbed state back at d0 along the separation, in the reference's modes
