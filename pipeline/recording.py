@@ -82,10 +82,32 @@ def _free_finished() -> None:
     """Frees the recording streams no longer referenced (their batcher and sink threads and
     buffers).  rerun 0.41 moves a dropped RecordingStream to a list of orphans that only
     rr.init empties (rerun_bindings.flush_and_cleanup_orphaned_recordings), so a worker that
-    makes recordings with RecordingStream kept every one of them: 2.6 MB and 4 threads a
+    makes recordings with RecordingStream kept every one of them: 2.2 MB and 4 threads a
     recorded run.  Safe beside a recording in progress: only streams that Python no longer
-    holds are freed."""
-    rerun_bindings.flush_and_cleanup_orphaned_recordings()
+    holds are freed.  In a process forked while the parent held a stream, rerun refuses
+    (it cannot flush the parent's streams): nothing is freed there, the recordings are made
+    as before (the recordings free theirs at once, so a forked worker inherits none)."""
+    global _CANNOT_FREE
+    if _CANNOT_FREE:
+        return
+    try:
+        rerun_bindings.flush_and_cleanup_orphaned_recordings()
+    except RuntimeError:  # "Fork detected during flush"
+        _CANNOT_FREE = True
+
+
+_CANNOT_FREE = False
+
+
+def _record(app_id: str, recording_id: str, blueprint, log) -> bytes:
+    """The .rrd bytes of a recording with `blueprint` (as _stream) that `log(rec)` fills;
+    its streams are freed before it returns."""
+    rec, stream = _stream(app_id, recording_id, blueprint)
+    log(rec)
+    data = _finish(rec, stream)
+    del rec, stream
+    _free_finished()
+    return data
 
 
 @contextlib.contextmanager
@@ -475,17 +497,17 @@ def log_phase(rec, res: squeal.TransientResult, diag: squeal.Diagnostics) -> Non
 def run_recording(study_name: str, run_id: str, res: squeal.TransientResult, diag: squeal.Diagnostics,
                   properties: dict[str, Any]) -> bytes:
     """The recording of one transient run, as .rrd bytes (recording id = run_id)."""
-    rec, stream = _stream(study_name, run_id, _blueprint_chunks())
-    rec.send_recording_name(run_id)
-    log_properties(rec, study_name, run_id, properties)
-    log_series(rec, res)
-    kinds = _kinds(res)  # the events' kinds as Arrow, once (0.7 ms for 12,000 events)
-    log_in_contact(rec, res, kinds)
-    log_state(rec, res, kinds)
-    log_events(rec, res, kinds)
-    log_spectrum(rec, diag)
-    log_phase(rec, res, diag)
-    return _finish(rec, stream)
+    def log(rec):
+        rec.send_recording_name(run_id)
+        log_properties(rec, study_name, run_id, properties)
+        log_series(rec, res)
+        kinds = _kinds(res)  # the events' kinds as Arrow, once (0.7 ms for 12,000 events)
+        log_in_contact(rec, res, kinds)
+        log_state(rec, res, kinds)
+        log_events(rec, res, kinds)
+        log_spectrum(rec, diag)
+        log_phase(rec, res, diag)
+    return _record(study_name, run_id, _blueprint_chunks(), log)
 
 
 # ---------------------------------------------------------------------------------------
@@ -560,13 +582,14 @@ def study_recording(study_name: str, figures: dict[str, bytes], description: str
     with `probability` (the swept key, outcome -> its curve, whether x is logarithmic) each
     outcome's probability as its own entity and a plot of them (`log_probability`)."""
     names = list(figures)
-    rec, stream = _stream(study_name, f"{study_name}-study", study_blueprint(names, probability is not None))
-    rec.send_recording_name(f"{study_name} (study)")
-    rec.send_property(PROPERTIES, rr.AnyValues(study=study_name, figures=", ".join(names)))
-    rec.log(STUDY_LOG, rr.TextLog(f"study {study_name}: {description}" if description else f"study {study_name}"),
-            static=True)
-    for name, png in figures.items():
-        rec.log(figure_path(name), rr.EncodedImage(contents=png, media_type="image/png"), static=True)
-    if probability is not None:
-        log_probability(rec, *probability)
-    return _finish(rec, stream)
+
+    def log(rec):
+        rec.send_recording_name(f"{study_name} (study)")
+        rec.send_property(PROPERTIES, rr.AnyValues(study=study_name, figures=", ".join(names)))
+        rec.log(STUDY_LOG, rr.TextLog(f"study {study_name}: {description}" if description else f"study {study_name}"),
+                static=True)
+        for name, png in figures.items():
+            rec.log(figure_path(name), rr.EncodedImage(contents=png, media_type="image/png"), static=True)
+        if probability is not None:
+            log_probability(rec, *probability)
+    return _record(study_name, f"{study_name}-study", study_blueprint(names, probability is not None), log)

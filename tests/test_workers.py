@@ -211,3 +211,32 @@ def test_closing_the_cluster_prints_no_traceback():
                        env=env)
     assert p.returncode == 0, p.stderr
     assert "Traceback" not in p.stderr and "distributed." not in p.stderr, p.stderr
+
+
+def test_a_forked_worker_frees_its_recordings_too(tmp_path):
+    """A worker forked from a client that made recordings before (the study recording of an
+    earlier study, as the embedded cluster's forked workers are): its recordings are freed
+    as well (rerun refuses to free anything in a child that inherited a stream)."""
+    import multiprocessing
+    st, run, res, diag = _run_result(tmp_path)
+    recording.study_recording("s", {}, "made by the client")  # in the parent, before the fork
+    recording.run_recording(st.name, "parent", res, diag, {})
+
+    def child(q):
+        me = psutil.Process()
+        try:
+            recording.run_recording(st.name, "warm", res, diag, {})
+            threads = me.num_threads()
+            for i in range(50):
+                recording.run_recording(st.name, f"run-{i}", res, diag, {})
+            q.put((me.num_threads() - threads, recording._CANNOT_FREE))
+        except Exception as e:  # a recording that fails in the child fails the test, not a timeout
+            q.put((repr(e), None))
+
+    ctx = multiprocessing.get_context("fork")
+    q = ctx.Queue()
+    p = ctx.Process(target=child, args=(q,))
+    p.start()
+    grown, gave_up = q.get(timeout=300)
+    p.join(timeout=60)
+    assert not gave_up and grown <= 2, (grown, gave_up)
