@@ -415,26 +415,30 @@ def _completed(client, futures: list):
     from distributed.client import FutureCancelledError
     watch = _Watch(client)
     ac = as_completed(futures)
+    # the futures from here on only in `ac`, which drops each as it is yielded: a future
+    # held keeps its result (a batch's recordings, MBs) in its worker's memory to the end
+    futures.clear()
     while not ac.is_empty():
         if not ac.has_ready():
             time.sleep(0.02)
             watch.check()
             continue
-        for fut in ac.next_batch(block=False):
-            while True:
-                try:
-                    out = fut.result(timeout=CHECK_WORKERS_S)
-                except FutureCancelledError as e:  # not by this client: the scheduler is gone
-                    raise _lost(client, e.reason) from None
-                except Exception as e:
-                    if isinstance(e, TimeoutError) and fut.status != "error":
-                        watch.check()  # its result was on a worker that died: being recomputed
-                        continue
-                    out, err = None, f"{type(e).__name__}: {e}"  # the task died (worker lost, ...)
-                else:
-                    err = None
-                yield fut, out, err
-                break
+        fut = next(ac)  # one at a time: a batch of them, held while the first is journaled, held theirs
+        while True:
+            try:
+                out = fut.result(timeout=CHECK_WORKERS_S)
+            except FutureCancelledError as e:  # not by this client: the scheduler is gone
+                raise _lost(client, e.reason) from None
+            except Exception as e:
+                if isinstance(e, TimeoutError) and fut.status != "error":
+                    watch.check()  # its result was on a worker that died: being recomputed
+                    continue
+                out, err = None, f"{type(e).__name__}: {e}"  # the task died (worker lost, ...)
+            else:
+                err = None
+            yield fut, out, err
+            break
+        del fut, out
 
 
 def _cea_done(runs, chunk, out, err, counts: Counts, progress: Progress) -> None:

@@ -240,3 +240,28 @@ def test_a_forked_worker_frees_its_recordings_too(tmp_path):
     grown, gave_up = q.get(timeout=300)
     p.join(timeout=60)
     assert not gave_up and grown <= 2, (grown, gave_up)
+
+
+def _big_result(i):
+    return bytes(1_000_000)
+
+
+def test_a_result_is_released_on_its_worker_once_journaled():
+    """20 tasks of 1 MB results through the cluster runner: once the client has a result, its
+    worker no longer holds it (the list of all futures, kept to the end, held every batch's
+    recordings in the workers' memory: 100 MB a worker over 300 recorded runs)."""
+    from dask.distributed import Client, LocalCluster
+    from pipeline.execute import _on_cluster
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        jobs = [("test", i, _big_result, (i,), f"big-{i}") for i in range(20)]
+        held = []
+        for (kind, i), out, err in _on_cluster(client, jobs):
+            assert err is None and len(out) == 1_000_000
+            del out
+            time.sleep(0.1)  # the client's release reaches the scheduler
+            held.append(client.run_on_scheduler(
+                lambda dask_scheduler: sum(ts.state == "memory" for ts in dask_scheduler.tasks.values())))
+        # held beyond the results not yet handed over: the one in hand, a release in flight
+        extra = [h - (len(jobs) - k - 1) for k, h in enumerate(held)]
+        assert max(extra) <= 2, held
