@@ -237,3 +237,57 @@ def test_a_cluster_forked_after_a_recording_records_its_runs(tmp_path):
                        capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
     assert p.stdout.split() == ["3", "0", "3"], p.stdout + p.stderr[-2000:]
+
+
+def test_a_forked_worker_frees_its_recordings_too(tmp_path):
+    """A worker forked from a client that made recordings before (the study recording of an
+    earlier study, as the embedded cluster's forked workers are): its recordings are freed
+    as well (rerun refuses to free anything in a child that inherited a stream)."""
+    import multiprocessing
+    st, run, res, diag = _run_result(tmp_path)
+    recording.study_recording("s", {}, "made by the client")  # in the parent, before the fork
+    recording.run_recording(st.name, "parent", res, diag, {})
+
+    def child(q):
+        me = psutil.Process()
+        try:
+            recording.run_recording(st.name, "warm", res, diag, {})
+            threads = me.num_threads()
+            for i in range(50):
+                recording.run_recording(st.name, f"run-{i}", res, diag, {})
+            q.put((me.num_threads() - threads, recording._CANNOT_FREE))
+        except Exception as e:  # a recording that fails in the child fails the test, not a timeout
+            q.put((repr(e), None))
+
+    ctx = multiprocessing.get_context("fork")
+    q = ctx.Queue()
+    p = ctx.Process(target=child, args=(q,))
+    p.start()
+    grown, gave_up = q.get(timeout=300)
+    p.join(timeout=60)
+    assert not gave_up and grown <= 2, (grown, gave_up)
+
+
+def _big_result(i):
+    return bytes(1_000_000)
+
+
+def test_a_result_is_released_on_its_worker_once_journaled():
+    """20 tasks of 1 MB results through the cluster runner: once the client has a result, its
+    worker no longer holds it (the list of all futures, kept to the end, held every batch's
+    recordings in the workers' memory: 100 MB a worker over 300 recorded runs)."""
+    from dask.distributed import Client, LocalCluster
+    from pipeline.compute.execute import _on_cluster
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        jobs = [("test", i, _big_result, (i,), f"big-{i}") for i in range(20)]
+        held = []
+        for (kind, i), out, err in _on_cluster(client, jobs):
+            assert err is None and len(out) == 1_000_000
+            del out
+            time.sleep(0.1)  # the client's release reaches the scheduler
+            held.append(client.run_on_scheduler(
+                lambda dask_scheduler: sum(ts.state == "memory" for ts in dask_scheduler.tasks.values())))
+        # held beyond the results not yet handed over: the one in hand, a release in flight
+        extra = [h - (len(jobs) - k - 1) for k, h in enumerate(held)]
+        assert max(extra) <= 2, held
