@@ -4,12 +4,12 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-fast bench screenshots paper clean
+.PHONY: demo test test-fast bench screenshots paper docs clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test,bench]'
+	$(BIN)/python -m pip install -q -e '.[test,bench,docs]'
 	touch $(STAMP)
 
 # A real study end to end: CEA of the paper's Fig. 4 and four contact-loss transients.
@@ -18,10 +18,12 @@ demo: $(STAMP)
 	$(BIN)/pipeline run studies/demo.toml
 	$(BIN)/pipeline show demo
 
-# The whole suite (slow physics cases included), then the benchmarks in quick mode.
+# The whole suite (slow physics cases included; tests/test_docs.py checks the generated pages),
+# the benchmarks in quick mode, then the documentation site built strictly (no broken link).
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 	$(BIN)/python -m benchmarks --quick
+	$(MAKE) docs
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"
@@ -35,6 +37,10 @@ screenshots: $(STAMP)
 # Every study of the paper (issue 4), on 2 workers.
 paper: $(STAMP)
 	$(BIN)/pipeline run studies/paper/
+
+# The documentation site from docs/ into site/ (the reference pages: python docs/gen_pages.py).
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir site
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -399,7 +399,9 @@ def cmd_verify(a) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
     ap = argparse.ArgumentParser(prog="pipeline", description="Brake-squeal parameter studies: CEA and nonlinear transients on Dask.")
+    ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = ap.add_subparsers(dest="cmd", required=True)
 
     def common(p, results=True):

@@ -296,32 +296,21 @@ def test_interrupt_prints_a_resume_command_that_plans_the_same_study(tmp_path, w
 
 
 def _readme_columns(table: str) -> set[str]:
-    """The column names the README's "Result tables" row of `table` lists, expanded
-    (`rms_*`, `frequency_{x1,x2}_hz`, `init_x1` ... `init_dtheta`)."""
-    import re
+    """The column names the documentation's result tables page describes for `table`
+    (docs/tables.toml, from which docs/reference/tables.md is generated), the shared ones and
+    the {dof} and {state} patterns expanded."""
+    import sys
     from pathlib import Path
-    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-    head = text[text.index("## Result tables"):]
-    intro = head[:head.index("| table |")]
-    common = set(re.findall(r"`([a-zA-Z_0-9]+)`", intro)) | set(re.search(r"own float64 column \(`([^`]+)`", intro).group(1).split())
-    row = next(l for l in head.splitlines() if l.startswith(f"| `{table}.parquet`"))
-    names = set(re.findall(r"`([a-zA-Z_0-9*{},]+)`", row))
-    out = set(common)
-    for n in names:
-        if "{" in n:
-            pre, rest = n.split("{", 1)
-            alts, post = rest.split("}", 1)
-            out |= {pre + a + post for a in alts.split(",")}
-        else:
-            out.add(n)
-    if "init_x1" in out:
-        out |= {f"init_{s}" for s in squeal.STATE_NAMES}
-    return out
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "docs"))
+    try:
+        import gen_pages
+    finally:
+        sys.path.pop(0)
+    return gen_pages.documented_columns(table)
 
 
 def test_readme_lists_every_column_of_every_table(ran_studies):
-    """The README's table schemas name each column the files hold (prefixes like `rms_*`
-    stand for the four DOFs)."""
+    """The documentation's table schemas name each column the files hold."""
     for study, tables in (("t-cea", ("cea", "onsets")), ("t-tr", ("transient", "events"))):
         for t in tables:
             listed = _readme_columns(t)
