@@ -18,12 +18,11 @@ demo: $(STAMP)
 	$(BIN)/pipeline run studies/demo.toml
 	$(BIN)/pipeline show demo
 
-# The whole suite (slow physics cases included; tests/test_docs.py checks the generated pages),
-# the benchmarks in quick mode, then the documentation site built strictly (no broken link).
+# The whole suite (slow physics cases included; tests/test_docs.py checks that the generated
+# docs pages are current and that the site builds strictly), then the benchmarks in quick mode.
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 	$(BIN)/python -m benchmarks --quick
-	$(MAKE) docs
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest -q -m "not slow"

@@ -98,3 +98,9 @@ def test_version_is_the_projects_everywhere(capsys):
     assert _manifest_base(pipeline.load_study(ROOT / "studies" / "demo.toml"))["project_version"] == version
     changelog = (ROOT / "CHANGELOG.md").read_text()
     assert re.search(r"^## \[([^]]+)\]", changelog, re.M).group(1) == version
+
+
+def test_the_figures_page_names_every_figure():
+    from pipeline.report import figures
+    text = (ROOT / "docs" / "figures.md").read_text()
+    assert not [n for n in figures.NAMES if f"`{n}`" not in text]
