@@ -104,3 +104,10 @@ def test_the_figures_page_names_every_figure():
     from pipeline.report import figures
     text = (ROOT / "docs" / "figures.md").read_text()
     assert not [n for n in figures.NAMES if f"`{n}`" not in text]
+
+
+def test_readme_study_file_is_a_valid_study(tmp_path):
+    block = re.search(r"```toml\n(.*?)```", (ROOT / "README.md").read_text(), re.S).group(1)
+    (tmp_path / "s.toml").write_text(block)
+    study = pipeline.load_study(tmp_path / "s.toml")
+    assert study.name == "fig04-coulomb-mu" and len(study.sweep["mu"]) == 81
