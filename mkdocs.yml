@@ -44,7 +44,7 @@ nav:
   - Figures: figures.md
   - Recordings: recordings.md
   - Operations: operations.md
-  - The model and the numerics: model.md
+  - The model and the numerics: MODEL.md
   - Reproducing the paper: paper.md
   - Performance:
       - performance.md

@@ -115,7 +115,7 @@ def study_page() -> str:
         rows += [(f"`{f}`", schemas.UNITS[f], f"{FRICTION_WORDS[f]}, `{law}` law", _law_allowed(law, f))
                  for f in squeal.law_fields(law)]
     out.append(_table(("key", "unit", "what", "allowed"), rows))
-    out.append("\n### Presets\n\nThe values each preset sets (SI units; the [model page](../model.md#presets-and-the-values-the-paper-leaves-open) "
+    out.append("\n### Presets\n\nThe values each preset sets (SI units; the [model page](../MODEL.md#presets-and-the-values-the-paper-leaves-open) "
                "says where the paper is silent and what they choose).\n\n")
     head = ("key", *(f"`{p}`" for p in presets))
     rows = [(f"`{n}`", *(f"{getattr(presets[p]['params'], n):g}" for p in presets)) for n in squeal.NAMES]
