@@ -53,6 +53,7 @@ def test_every_key_and_unit_column_is_described():
 def test_the_study_reference_lists_every_key_the_schema_accepts():
     from pipeline.study import schema
     text = (gen_pages.OUT / "study-files.md").read_text()
+    assert not [s for s in schema.SECTIONS if f"\n## [{s}]\n" not in text]
     for section, keys in (("cea", schema.CEA_KEYS), ("output", schema.OUTPUT_KEYS), ("onset_curve", schema.ONSET_CURVE_KEYS),
                           ("orbits", schema.ORBITS_KEYS), ("sample", schema.SAMPLE_KEYS), ("transient", schema.SPEC_FIELDS)):
         body = text.split(f"## [{section}]", 1)[1].split("\n## ", 1)[0]
