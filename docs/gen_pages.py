@@ -153,12 +153,12 @@ def study_page() -> str:
     out.append("\n")
     out.append(_keyed("output", schema.OUTPUT_KEYS, "Optional: which transient runs get a recording."))
     out.append("\n")
-    out.append(_keyed("onset_curve", schema.ONSET_CURVE_KEYS, "Required with analysis `\"onset_curve\"`, refused without it."))
-    out.append("\n")
-    out.append(_keyed("orbits", schema.ORBITS_KEYS, "Required with analysis `\"orbits\"`, refused without it. "
-                      "These `[transient]` settings apply to the shooting: "
-                      + ", ".join(f"`{k}`" for k in schema.ORBIT_SPEC_KEYS)
-                      + " (and `t_end`, `initial` with `start = \"transient\"`)."))
+    from pipeline.analyses import orbits, whole_study
+    notes = {"orbits": " These `[transient]` settings apply to the shooting: "
+             + ", ".join(f"`{k}`" for k in orbits.ORBIT_SPEC_KEYS) + " (and `t_end`, `initial` with `start = \"transient\"`)."}
+    for name, a in whole_study().items():  # the one-task-a-study analyses, from their registry
+        out.append(_keyed(a.section, a.keys, f"Required with analysis `\"{name}\"`, refused without it." + notes.get(name, "")))
+        out.append("\n")
     out.append("\n")
     out.append(_keyed("sample", schema.SAMPLE_KEYS, "Optional. Besides these keys, any model parameter and, "
                       "under `initial`, any state may be given " + schema.DIST_HINT + "."))

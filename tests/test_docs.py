@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 import pipeline
+from pipeline.analyses import whole_study
 from pipeline.cli import build_parser, main
 from pipeline.store import schemas
 
@@ -54,8 +55,8 @@ def test_the_study_reference_lists_every_key_the_schema_accepts():
     from pipeline.study import schema
     text = (gen_pages.OUT / "study-files.md").read_text()
     assert not [s for s in schema.SECTIONS if f"\n## [{s}]\n" not in text]
-    for section, keys in (("cea", schema.CEA_KEYS), ("output", schema.OUTPUT_KEYS), ("onset_curve", schema.ONSET_CURVE_KEYS),
-                          ("orbits", schema.ORBITS_KEYS), ("sample", schema.SAMPLE_KEYS), ("transient", schema.SPEC_FIELDS)):
+    for section, keys in (("cea", schema.CEA_KEYS), ("output", schema.OUTPUT_KEYS), ("onset_curve", whole_study()["onset_curve"].keys),
+                          ("orbits", whole_study()["orbits"].keys), ("sample", schema.SAMPLE_KEYS), ("transient", schema.SPEC_FIELDS)):
         body = text.split(f"## [{section}]", 1)[1].split("\n## ", 1)[0]
         assert not [k for k in keys if f"| `{k}` |" not in body], section
 
