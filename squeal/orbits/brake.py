@@ -104,30 +104,8 @@ def brake_system(p: Params, law, options: SolverOptions = SolverOptions(), param
 
     def measure(x0, T, lam):
         times = T * np.arange(1, MEASURE_SAMPLES + 1) / MEASURE_SAMPLES
-        r = integrate(np.asarray(x0, float), times, lam)
-        eq = equilibrium(lam)
-        if r.status != _core.OK or len(r.samples) < len(times):
-            nan = float("nan")
-            return {"amplitude": np.full(4, nan), "min_d_r": nan, "min_abs_v_r": nan, "min_v_r": nan, "size": nan}
-        Y = np.vstack([x0, r.samples])
-        dev = np.max(np.abs(Y - eq), axis=0)
-        kinds = r.event_kind
-        n_sep = int(np.sum(kinds == _core.SEPARATION))
-        n_stick = int(np.sum(kinds == _core.STICK))
-        n_rev = int(np.sum(kinds == _core.REVERSAL))
-        d = r.derived
-        min_d_r = float(d[:, 0].min())
-        min_v = float(d[:, 1].min())
-        min_abs_v = float(np.abs(d[:, 1]).min())
-        if n_sep and min_d_r > 0:  # a separation between samples
-            min_d_r = 0.0
-        if (n_stick or n_rev) and min_v > 0:
-            min_v = 0.0
-        if n_stick:
-            min_abs_v = 0.0
-        sticks = n_stick > 0 if reg == _core.SWITCH else min_abs_v < STICK_EPS / eps
-        return {"amplitude": dev[:4], "min_d_r": min_d_r, "min_abs_v_r": min_abs_v, "min_v_r": min_v,
-                "n_separations": n_sep, "n_sticks": n_stick, "sticks": bool(sticks), "size": float(np.max(dev / units))}
+        return _orbit_measures(integrate(np.asarray(x0, float), times, lam), x0, equilibrium(lam), len(times),
+                               reg, eps, units)
 
     cap = np.full(8, np.inf)
     param_cap = np.inf
@@ -137,6 +115,36 @@ def brake_system(p: Params, law, options: SolverOptions = SolverOptions(), param
         param_cap = TANH_FD_PARAM / eps
     return FlowSystem(n=8, flow=flow, rhs=rhs, units=units, measure=measure, equilibrium=equilibrium, jacobian=jac,
                       noise=rtol, fd_cap=cap, param_cap=param_cap, monodromy=monodromy)
+
+
+def _orbit_measures(r, x0, eq, n_times: int, reg: int, eps: float, units: np.ndarray) -> dict:
+    """What `brake_system`'s measure reports of one period integrated from x0 (`r`, the core's
+    Integration at MEASURE_SAMPLES times): the largest deviation of each DOF from the
+    equilibrium `eq`, min d_r, min |v_r| and min v_r (an event between samples counts: a
+    separation makes min d_r 0, a stick or reversal min v_r 0), the events, whether it sticks,
+    and its size in `units`."""
+    if r.status != _core.OK or len(r.samples) < n_times:
+        nan = float("nan")
+        return {"amplitude": np.full(4, nan), "min_d_r": nan, "min_abs_v_r": nan, "min_v_r": nan, "size": nan}
+    Y = np.vstack([x0, r.samples])
+    dev = np.max(np.abs(Y - eq), axis=0)
+    kinds = r.event_kind
+    n_sep = int(np.sum(kinds == _core.SEPARATION))
+    n_stick = int(np.sum(kinds == _core.STICK))
+    n_rev = int(np.sum(kinds == _core.REVERSAL))
+    d = r.derived
+    min_d_r = float(d[:, 0].min())
+    min_v = float(d[:, 1].min())
+    min_abs_v = float(np.abs(d[:, 1]).min())
+    if n_sep and min_d_r > 0:  # a separation between samples
+        min_d_r = 0.0
+    if (n_stick or n_rev) and min_v > 0:
+        min_v = 0.0
+    if n_stick:
+        min_abs_v = 0.0
+    sticks = n_stick > 0 if reg == _core.SWITCH else min_abs_v < STICK_EPS / eps
+    return {"amplitude": dev[:4], "min_d_r": min_d_r, "min_abs_v_r": min_abs_v, "min_v_r": min_v,
+            "n_separations": n_sep, "n_sticks": n_stick, "sticks": bool(sticks), "size": float(np.max(dev / units))}
 
 
 def find_orbit(p: Params, law, options: SolverOptions, guess_state, guess_period, *, parameter: str | None = None,
