@@ -123,9 +123,6 @@ class RunStore:
                 out.append(f)
         return out
 
-    def _read_frames(self, paths: list[Path], columns, filters) -> list[pd.DataFrame]:
-        return [_to_pandas(t) for t in self._read_tables(paths, columns, filters)]
-
     def _read_tables(self, paths: list[Path], columns, filters) -> list[pa.Table]:
         out = []
         value_set = None

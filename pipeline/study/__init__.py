@@ -2,13 +2,12 @@
 sampled disturbances (`sampling`)."""
 
 from . import sampling
-from .schema import (NAME_RE, SPEC_FIELDS, TRANSIENT_DEFAULTS, MAX_CEA_POINTS, MAX_TRANSIENT_RUNS, MAX_STUDY_BYTES, MAX_LIST_VALUES, CEA_KEYS, RECORDING_POLICIES, OUTPUT_KEYS, SAMPLE_METHODS, SAMPLE_KEYS, DIST_HINT, SECTIONS, Study, model_keys, sweepable_keys, parse_override, read_study_text, parse_toml, load_study, validate, sample_values, sweep_points, n_points, n_cea_points, combinations, check_values, run_id, TransientRun, transient_run, transient_runs, CEAPlan, cea_plan, line_ids_of, cea_run_ids, dumps_toml, ANALYSES, StudyError)
+from .schema import (NAME_RE, SPEC_FIELDS, MAX_CEA_POINTS, MAX_TRANSIENT_RUNS, MAX_STUDY_BYTES, MAX_LIST_VALUES, CEA_KEYS, RECORDING_POLICIES, OUTPUT_KEYS, SAMPLE_METHODS, SAMPLE_KEYS, DIST_HINT, SECTIONS, Study, model_keys, sweepable_keys, parse_override, read_study_text, parse_toml, load_study, validate, sample_values, sweep_points, n_points, n_cea_points, combinations, check_values, run_id, TransientRun, transient_run, transient_runs, CEAPlan, cea_plan, line_ids_of, cea_run_ids, dumps_toml, ANALYSES, StudyError)
 
 __all__ = [
     "sampling",
     "NAME_RE",
     "SPEC_FIELDS",
-    "TRANSIENT_DEFAULTS",
     "MAX_CEA_POINTS",
     "MAX_TRANSIENT_RUNS",
     "MAX_STUDY_BYTES",

@@ -30,7 +30,6 @@ NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 
 # [transient]: the fields of squeal.TransientSpec (keys, types, defaults, allowed values)
 SPEC_FIELDS = squeal.spec_fields()
-TRANSIENT_DEFAULTS = {k: f.default for k, f in SPEC_FIELDS.items()}
 _NUM = (int, float)
 # limits checked before anything is expanded or allocated
 MAX_CEA_POINTS = 20_000_000
