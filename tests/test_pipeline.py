@@ -13,7 +13,6 @@ import pyarrow as pa
 import pandas as pd
 import pytest
 
-import pipeline
 import squeal
 from pipeline import study as S
 from pipeline.cli import main
@@ -296,7 +295,7 @@ def test_failed_run_is_recorded_and_study_goes_on(tmp_path, capsys):
     study = write_study(tmp_path, text, "fail.toml")
     # both runs are short: one task computes them, and the failed one is still its own row
     assert len(make_plan(S.load_study(study), ResultStore(tmp_path / "x", "t-fail")).batches) == 1
-    code = pipeline.run(str(study), results=str(tmp_path / "res"), progress=False).exit_code
+    code = main(["run", str(study), "--results", str(tmp_path / "res"), "--quiet"])
     err = capsys.readouterr().err
     assert code == 1
     assert "FAILED run" in err and "max_steps" in err and "1 done" in err
@@ -304,7 +303,7 @@ def test_failed_run_is_recorded_and_study_goes_on(tmp_path, capsys):
     assert tr.loc[0.0005, "status"] == "ok"
     assert tr.loc[0.01, "status"] == "max_steps" and "max_steps" in tr.loc[0.01, "message"]
     # a numerical failure is a result: it is cached, and the study still exits 1
-    assert pipeline.run(str(study), results=str(tmp_path / "res"), progress=False).exit_code == 1
+    assert main(["run", str(study), "--results", str(tmp_path / "res"), "--quiet"]) == 1
     assert "0 done, 2 cached" in capsys.readouterr().err
 
 
@@ -417,7 +416,7 @@ def _policy_study(tmp_path, name, output):
 def test_recordings_policy_failed_records_only_the_failed_runs(tmp_path, capsys, monkeypatch):
     study = _policy_study(tmp_path, "t-pol", '[output]\nrecordings = "failed"\n')
     res = tmp_path / "res"
-    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 1
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 1
     tr = pd.read_parquet(res / "t-pol" / "transient.parquet")
     failed = set(tr.loc[tr["status"] != "ok", "run_id"])
     assert len(failed) == 2 and len(tr) == 4  # t_end 0.01 exceeds max_steps at both rtols
@@ -425,7 +424,7 @@ def test_recordings_policy_failed_records_only_the_failed_runs(tmp_path, capsys,
     assert set(tr.loc[tr["recording"].notna(), "run_id"]) == failed
     capsys.readouterr()
     # the ok runs need no recording under this policy: all cached
-    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 1
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 1
     assert "0 done, 4 cached" in capsys.readouterr().err
     # one of them on demand, into the run store; bad input is one line and exit 2
     ok = tr.loc[tr["status"] == "ok", "run_id"].iloc[0]
@@ -451,12 +450,12 @@ def test_recordings_policy_failed_records_only_the_failed_runs(tmp_path, capsys,
 def test_max_recordings_keeps_the_first_runs_of_the_plan(tmp_path, capsys):
     study = _policy_study(tmp_path, "t-max", "[output]\nmax_recordings = 1\n")
     res = tmp_path / "res"
-    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 1
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 1
     first = S.transient_runs(S.load_study(study))[0].run_id
     assert [p.stem for p in (res / "t-max" / "recordings").glob("*.rrd")] == [first]
     assert [p.stem for p in (res / ".runs" / "recordings").glob("*.rrd")] == [first]
     capsys.readouterr()
-    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 1
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 1
     assert "0 done, 4 cached" in capsys.readouterr().err
 
 
@@ -492,7 +491,7 @@ def test_shared_fs_task_writes_its_recordings_and_returns_only_digests(tmp_path)
     token = runs.write_shared_fs_token()
     batch = _runs(2, 0.01)
     out = tasks.transient_batch_task("t", batch, "all", (str(tmp_path), token))
-    assert "rrds" not in out and not any(isinstance(x, (bytes, bytearray)) for x in _walk(out))
+    assert not out.rrds and not any(isinstance(x, (bytes, bytearray)) for x in _walk(vars(out)))
     assert sorted(out.recorded) == sorted(r.run_id for r in batch)
     assert out.token == token
     for rid, (sha, size) in out.recorded.items():

@@ -195,7 +195,7 @@ def test_damaged_store_and_recordings_are_recomputed_end_to_end(tmp_path, capsys
     capsys.readouterr()
     assert main(["show", "t-dmg", "--results", str(res)]) == 3
     assert "damaged" in capsys.readouterr().err
-    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
     err = capsys.readouterr().err
     assert "transient.parquet is damaged" in err and "3 done, 0 cached" in err, err  # its runs computed again
     cols = [c for c in clean.columns if c not in ("wall_s", "solver_wall_s")]
@@ -206,7 +206,7 @@ def test_damaged_store_and_recordings_are_recomputed_end_to_end(tmp_path, capsys
     rec = sorted((runs.dir / "recordings").glob("*.rrd"))[0]
     rec.write_bytes(rec.read_bytes()[:100])
     capsys.readouterr()
-    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
     err = capsys.readouterr().err
     assert f"{rec.name} is damaged" in err and "1 done, 2 cached" in err, err
     again = pd.read_parquet(res / "t-dmg" / "transient.parquet").set_index("run_id").sort_index()
@@ -280,7 +280,7 @@ def test_every_failure_is_one_line_and_its_exit_code(tmp_path, capsys):
     # `list` on a garbled manifest
     study = _tr(tmp_path, "t-man")
     res = tmp_path / "res"
-    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
     (res / "t-man" / "manifest.json").write_text('{"runs": 7}')
     capsys.readouterr()
     assert main(["list", "--results", str(res), "--studies", str(tmp_path)]) == 0
@@ -400,7 +400,7 @@ def test_a_full_disk_is_one_line_exit_3_and_a_rerun_recovers(tmp_path, capsys):
     try:
         study = _tr(tmp_path, "t-full")
         clean = tmp_path / "clean"
-        assert pipeline.run(str(study), results=str(clean), progress=False).exit_code == 0
+        assert main(["run", str(study), "--results", str(clean), "--quiet"]) == 0
         filler = small / "filler"
         with open(filler, "wb") as f:  # leave ~150 kB: less than the run's recordings need
             f.write(b"\0" * (4 * 2 ** 20 - 150 * 2 ** 10))
@@ -411,7 +411,7 @@ def test_a_full_disk_is_one_line_exit_3_and_a_rerun_recovers(tmp_path, capsys):
         assert len(err) == 1 and "No space left" in err[0], err
         assert not [p for p in res.rglob("*") if p.name.endswith(".tmp")]
         filler.unlink()
-        assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
+        assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
         assert "is damaged" not in capsys.readouterr().err  # nothing half-written was found
         a = pd.read_parquet(res / "t-full" / "transient.parquet").set_index("run_id").sort_index()
         b = pd.read_parquet(clean / "t-full" / "transient.parquet").set_index("run_id").sort_index()
@@ -440,7 +440,7 @@ def test_a_killed_client_loses_nothing_that_finished(tmp_path, capsys):
     finished = len(list(parts.glob("*.arrow")))
     assert finished >= 1
     capsys.readouterr()
-    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
     err = capsys.readouterr().err
     import re
     done, cached = map(int, re.search(r"(\d+) done, (\d+) cached", err.splitlines()[-1]).groups())
@@ -481,7 +481,7 @@ def test_a_chunk_journaled_from_the_worker_parts_has_the_rows_of_the_frames(tmp_
     cp = plan.cea
     args = (cp.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, True)
     shipped, frames = tasks.cea_task_for_store(*args), tasks.cea_task(*args)
-    assert all(isinstance(shipped[k], EncodedPart) for k in ("cea", "onsets", "lines"))
+    assert all(isinstance(getattr(shipped, k), EncodedPart) for k in ("cea", "onsets", "lines"))
     execute._cea_done(a.runs, ch, shipped, None, Counts(), _Quiet())
     execute._cea_done(b.runs, ch, frames, None, Counts(), _Quiet())
     for t in ("onsets", "lines"):

@@ -33,12 +33,12 @@ def test_tables_hold_the_current_version_and_the_store_keeps_every_run(tmp_path,
     study = _tr_study(tmp_path)
     res = tmp_path / "res"
     d = res / "t-track"
-    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
     first = pd.read_parquet(d / "transient.parquet")
     assert len(first) == 3 and (first["t_end"] == 0.004).all()
     capsys.readouterr()
     # the same study with another duration: its tables hold only the new version ...
-    assert pipeline.run(pipeline.load_study(str(study), ['transient.t_end=0.002']), results=str(res), progress=False).exit_code == 0
+    assert main(["run", str(study), "--results", str(res), "--quiet", "--set", "transient.t_end=0.002"]) == 0
     err = capsys.readouterr().err
     assert "3 done, 0 cached" in err
     tr = pd.read_parquet(d / "transient.parquet")
@@ -51,13 +51,13 @@ def test_tables_hold_the_current_version_and_the_store_keeps_every_run(tmp_path,
     # ... and the run store all six runs, so going back recomputes nothing
     store = pd.read_parquet(res / ".runs" / "transient.parquet")
     assert len(store) == 6 and store["run_id"].is_unique
-    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
     assert "0 done, 3 cached (0 of them failed), 0 failed" in capsys.readouterr().err
     back = pd.read_parquet(d / "transient.parquet")
     pd.testing.assert_frame_equal(back.drop(columns=["recording"]), first.drop(columns=["recording"]))
     # another study holding the same points takes them from the store
     other = write_study(tmp_path, study.read_text().replace('name = "t-track"', 'name = "t-other"'), "other.toml")
-    assert pipeline.run(str(other), results=str(res), progress=False).exit_code == 0
+    assert main(["run", str(other), "--results", str(res), "--quiet"]) == 0
     assert "0 done, 3 cached" in capsys.readouterr().err
     assert sorted(pd.read_parquet(res / "t-other" / "transient.parquet")["run_id"]) == sorted(first["run_id"])
 
@@ -95,7 +95,7 @@ def test_history_keeps_every_invocation(tmp_path, capsys, monkeypatch):
 def test_show_describes_the_study_as_run_and_what_the_file_would_add(tmp_path, capsys):
     study = _tr_study(tmp_path, "t-show")
     res = tmp_path / "res"
-    assert pipeline.run(pipeline.load_study(str(study), ['transient.t_end=0.002']), results=str(res), progress=False).exit_code == 0
+    assert main(["run", str(study), "--results", str(res), "--quiet", "--set", "transient.t_end=0.002"]) == 0
     capsys.readouterr()
     assert main(["show", "t-show", "--results", str(res), "--studies", str(tmp_path)]) == 0
     out = capsys.readouterr().out
@@ -124,7 +124,7 @@ def test_narrowed_cea_sweep_has_no_stale_onsets(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "onsets" not in out and "0.411" not in out
     # back to the full sweep: everything from the store, the onset again
-    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
     assert "0 done, 1 cached" in capsys.readouterr().err
     assert len(pd.read_parquet(d / "onsets.parquet")) == 1
 
@@ -330,7 +330,7 @@ def test_list_names_each_study_and_its_state(tmp_path, capsys):
     write_study(studies, small.replace('friction = "coulomb"', 'friction = "glue"'), "bad.toml")
     gone = write_study(tmp_path, small.replace('name = "t-cea"', 'name = "t-gone"'), "gone.toml")
     for p in (ran, gone):
-        assert pipeline.run(str(p), results=str(res), progress=False).exit_code == 0
+        assert main(["run", str(p), "--results", str(res), "--quiet"]) == 0
     capsys.readouterr()
     assert main(["list", "--studies", str(studies), "--results", str(res)]) == 0
     lines = {ln.split()[1] if not ln.startswith("(") else ln.split()[3]: ln
