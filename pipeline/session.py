@@ -61,11 +61,11 @@ class Cluster:
 
     def __init__(self, workers: int = 2, scheduler: str | None = None, shared_fs: bool = False):
         from .compute.execute import bad_scheduler_address
+        from .errors import StudyError
         if workers < 1:
-            raise ValueError(f"workers = {workers}: must be >= 1")
+            raise StudyError(f"--workers {workers}", "", "must be >= 1")
         if scheduler and (bad := bad_scheduler_address(scheduler)):
-            from .errors import StudyError
-            raise StudyError("--scheduler", "", bad.split(": ", 1)[-1] if bad.startswith("--scheduler") else bad)
+            raise StudyError(f"--scheduler {scheduler}", "", bad.split(": ", 1)[1])
         self.workers, self.scheduler, self.shared_fs = workers, scheduler, shared_fs
         self.client, self.where = None, None
         self._closing = None

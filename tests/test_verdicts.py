@@ -106,7 +106,7 @@ def test_bounded_motion_rule(ly, K, motion):
 
 def test_undetermined_is_a_listed_class():
     assert "undetermined" in s.MOTIONS
-    from pipeline import figures, views
+    from pipeline.report import figures, views
     assert set(figures.MOTION_COLORS) == set(s.MOTIONS)
     assert "motion:undetermined" in views.TRANSIENT_OUTCOMES
 
