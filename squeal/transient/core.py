@@ -389,18 +389,6 @@ def cut_step(y, t, t_b, p, law, lp, reg, eps, contact, fstate, ks, ytmp, ynew):
 
 
 @njit(cache=True)
-def out_of_range(y, blowup):
-    """The blow-up guard: a non-finite state, or a displacement beyond the physical range."""
-    for i in range(N_STATE):
-        if not math.isfinite(y[i]):
-            return True
-    for i in range(4):
-        if abs(y[i]) > blowup:
-            return True
-    return False
-
-
-@njit(cache=True)
 def select_initial_step(y, ks, p, law, lp, reg, eps, contact, fstate, t_span, rtol, atol):
     """Hairer, Norsett & Wanner II.4, as scipy does; f(y) is in row 0 of ks, row 1 is scratch."""
     d0 = 0.0
@@ -635,7 +623,14 @@ def integrate(y0, contact, fstate, t0, t1, model, control, t_out):
             n_rhs += 1
             event_values(y, p, law, lp, reg, eps, contact, fstate, g_old)
 
-        if out_of_range(y, blowup):
+        bad = False  # the blow-up guard, written out: it runs every step (the speed rule)
+        for i in range(N_STATE):
+            if not math.isfinite(y[i]):
+                bad = True
+        for i in range(4):
+            if abs(y[i]) > blowup:
+                bad = True
+        if bad:
             status = DIVERGED
             break
         h *= fac
@@ -780,8 +775,18 @@ def benettin_pair(y0, contact, fstate, t_renorm, model, control, scale, d0, u):
                     return Pair(TOO_MANY_EVENTS, 0 if ev_a > max_events else 1, s, log_d[:s], d, n_acc, n_rej, t)
                 restart(ya, p, law, lp, reg, eps, ca, fa, ksa, goa, gsa)
                 restart(yb, p, law, lp, reg, eps, cb, fb, ksb, gob, gsb)
-            bad_a = out_of_range(ya, blowup)  # the blow-up guard of `integrate`, on each
-            if bad_a or out_of_range(yb, blowup):
+            bad_a, bad_b = False, False  # the blow-up guard of `integrate`, on each
+            for i in range(N_STATE):
+                if not math.isfinite(ya[i]):
+                    bad_a = True
+                if not math.isfinite(yb[i]):
+                    bad_b = True
+            for i in range(4):
+                if abs(ya[i]) > blowup:
+                    bad_a = True
+                if abs(yb[i]) > blowup:
+                    bad_b = True
+            if bad_a or bad_b:
                 return Pair(DIVERGED, 0 if bad_a else 1, s, log_d[:s], d, n_acc, n_rej, t)
             h *= fac
         # renormalise: the perturbed state back at d0 along the separation, in the reference's modes
