@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-fast bench screenshots paper clean
+.PHONY: demo lint test test-fast bench screenshots paper clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -18,13 +18,19 @@ demo: $(STAMP)
 	$(BIN)/pipeline run studies/demo.toml
 	$(BIN)/pipeline show demo
 
-# The whole suite (slow physics cases included), then the benchmarks in quick mode.
-test: $(STAMP)
+# ruff: the lint rules and the formatting of pyproject.toml's [tool.ruff].
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+# The lint, the whole suite (slow physics and cluster cases included), then the benchmarks in quick mode.
+test: lint
 	$(BIN)/python -m pytest -q
 	$(BIN)/python -m benchmarks --quick
 
+# Without the slow physics cases and without the tests that start a cluster or the viewer.
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -m "not slow and not cluster"
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks

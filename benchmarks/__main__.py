@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 
 import squeal
+from pipeline.store import DEFAULT_ROOT, ResultStore
 from squeal.transient import core as _core
 from squeal.transient.reference import _ref_rhs, reference_solve
-from pipeline.store import DEFAULT_ROOT, ResultStore
 
 ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / DEFAULT_ROOT / "benchmarks"
@@ -73,8 +73,8 @@ def transient_cases():
 
 
 def cyrk_solver():
-    from numba import njit
     from CyRK import nbsolve_ivp
+    from numba import njit
 
     @njit(cache=True)
     def f(t, y, q, law, lp, eps):
@@ -154,7 +154,7 @@ def rhs_latency_ns(p, law) -> float:
     @njit(cache=True)
     def chain(n, y, q, lp, law_id, K):
         # each evaluation takes the previous one's output as its input: the latency a stage sees
-        for i in range(n):
+        for _ in range(n):
             _core.rhs(y, q, law_id, lp, _core.TANH, 1e4, 1, 1, K, 0)
             for j in range(8):
                 y[j] = y[j] + 1e-30 * K[0, j]
@@ -419,6 +419,7 @@ def bench_pipeline(quick: bool) -> dict:
         one = tasks.transient_task("b", runs[-1], True)
         rrd_bytes = len(one["rrd"])
         import pandas as pd
+
         from pipeline.store import atomic_write_parquet
         big = pd.concat([pd.DataFrame([o["row"]]) for o in outs] * 100, ignore_index=True)
         wp, _ = best_of(lambda: atomic_write_parquet(d / "x.parquet", big, {}), 3)
@@ -458,6 +459,7 @@ def _recording_options():
     logger, blueprint: True = the cached chunks run_recording sends, False = logged per run)."""
     import pyarrow as pa
     import rerun as rr
+
     from pipeline.report import recording as R
 
     def two_entities(rec, res):  # before: `dof` and `contact`, four float32 fields each
@@ -511,8 +513,9 @@ def bench_recording(quick: bool) -> dict:
     it; the solver, run_recording and each recording layout of _recording_options timed in
     turn, 5 rounds (--quick: 2), the best of each in wall and CPU time."""
     import dataclasses
-    from pipeline.report import recording
+
     from pipeline.compute import tasks
+    from pipeline.report import recording
     from pipeline.study.schema import load_study, transient_runs
     runs = transient_runs(load_study(ROOT / "studies" / "paper" / "fig08-contact-loss.toml"))
     runs = [runs[0], runs[3], runs[-1]]  # no separation, some, every cycle
@@ -580,7 +583,7 @@ def bench_early_stop(quick: bool) -> dict:
     for label, damping in (("undamped", {}), ("damped_1pct", DAMPED_FIG12)):
         sets = [f"sample.n={n}", f"transient.t_end={t_end}", f"sweep.k2={k2}"] + [f"model.{k}={v}" for k, v in damping.items()]
         runs_of = {stop: transient_runs(load_study(study, sets + [f'transient.stop="{stop}"'])) for stop in ("none", "settled")}
-        for stop, runs in runs_of.items():  # warm: the first call of each path in the process loads code
+        for runs in runs_of.values():  # warm: the first call of each path in the process loads code
             tasks.transient_task("bench", runs[0], False)
         rows = {"none": [], "settled": []}
         for pair in zip(runs_of["none"], runs_of["settled"]):  # alternately, so both see the same load
@@ -613,6 +616,7 @@ def bench_task_overhead(quick: bool) -> dict:
     solver_wall_s` of their own rows, the measure of the issue).  Ratios to the solver: the
     median over the runs."""
     import dataclasses
+
     from pipeline.compute import tasks
     from pipeline.study.schema import load_study, transient_runs
     runs = transient_runs(load_study(ROOT / "studies" / "paper" / "fig08-contact-loss.toml"))
@@ -678,8 +682,8 @@ def bench_client(quick: bool) -> dict:
     without Dask; the final merge of the journal timed apart."""
     import dataclasses
     import tempfile
-    from pipeline.compute import execute
-    from pipeline.compute import tasks
+
+    from pipeline.compute import execute, tasks
     from pipeline.store import RunStore
     from pipeline.study.schema import load_study, transient_runs
     st = load_study(ROOT / "studies" / "paper" / "fig08-contact-loss.toml")
@@ -705,7 +709,6 @@ def bench_client(quick: bool) -> dict:
         events = pa.concat_tables([tasks.events_table(r.run_id, ev["t"].to_numpy(), ev["kind"].to_numpy(zero_copy_only=False))
                                    for r in batch.runs])
         return {"rows": rows, "events": events, "rrds": {r.run_id: out["rrd"] for r in batch.runs}}
-    import pandas as pd
     import pyarrow as pa
     per_run, per_run_shared = {}, {}
     with tempfile.TemporaryDirectory() as d:

@@ -125,7 +125,7 @@ def cmd_run(a) -> int:
         cluster.close()
     codes = [c for _, c, _ in results]
     if len(studies) > 1:
-        for name, code, line in results:
+        for name, _code, line in results:
             print(f"  {name:32s} {line}", file=sys.stderr)
         left = len(studies) - len(results)
         print(f"{len(results)} of {len(studies)} studies run" + (f" ({left} not started)" if left else "")
@@ -287,6 +287,7 @@ def record_run(st: Study, store, run_id: str, output_rate: float | None = None) 
     """Compute the recording of one run of the study here, into the run store; returns its
     path.  Runs are deterministic: the run computed again is the run of the table."""
     import dataclasses
+
     from .compute import tasks
     run = _find_run(st, run_id)
     if output_rate is not None:

@@ -18,10 +18,10 @@ import shlex
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
-from typing import Callable
 
 import squeal
 
@@ -71,7 +71,7 @@ class Cluster:
         self._closing = None
         self._tokens = {}  # shared_fs: results root -> (RunStore, token) the workers were checked with
 
-    def __enter__(self) -> "Cluster":
+    def __enter__(self) -> Cluster:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -195,7 +195,7 @@ def _git_commit() -> str | None:
 
 
 def _now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
 def run_command(study: Study, results: str | Path = DEFAULT_ROOT, cluster: Cluster | None = None,

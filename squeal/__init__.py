@@ -15,21 +15,94 @@ MODEL_VERSION = "5"  # bump when a change alters any computed result (part of ev
 # 4: the Lyapunov exponent from the Benettin pair stepped together (values within their stderr);
 #    spectra over the last 5-smooth number of samples of the window (frequencies move ~1e-5)
 
-from .diagnostics import (CHAOS_EFOLDS, CHAOS_K, CHAOS_SIGMAS, DOFS, MOTIONS, REGULAR_K, Diagnostics, Lyapunov,  # noqa: E402
-                          Spectrum, benettin, chaos_01, chaos_01_flow, diagnose, dominant_frequency,
-                          kinetic_energy_spectrum, lyapunov_exponent, spectrum, subsample_step)
-from .linear import (UNSTABLE_RTOL, ZERO_RTOL, CEAResult, HopfCoefficient, Linearisation, Onset, OnsetCurve,  # noqa: E402
-                     brake_lyapunov, cea, coulomb_matrices, eigenvalues, fold, jacobian, linearise, onset_curves, onsets,
-                     track)
-from .model import (DERIVED_NAMES, DERIVED_UNITS, DESCRIPTIONS, FRICTION_FIELDS, LAWS, NAMES, PRESETS,  # noqa: E402
-                    STATE_NAMES, STATE_UNITS, UNITS, Coulomb, ParameterError, Params, Stribeck, law_fields, make_law,
-                    preset)
+from .diagnostics import (  # noqa: E402
+                          CHAOS_EFOLDS,
+                          CHAOS_K,
+                          CHAOS_SIGMAS,
+                          DOFS,
+                          MOTIONS,
+                          REGULAR_K,
+                          Diagnostics,
+                          Lyapunov,
+                          Spectrum,
+                          benettin,
+                          chaos_01,
+                          chaos_01_flow,
+                          diagnose,
+                          dominant_frequency,
+                          kinetic_energy_spectrum,
+                          lyapunov_exponent,
+                          spectrum,
+                          subsample_step,
+)
+from .linear import (  # noqa: E402
+                          UNSTABLE_RTOL,
+                          ZERO_RTOL,
+                          CEAResult,
+                          HopfCoefficient,
+                          Linearisation,
+                          Onset,
+                          OnsetCurve,
+                          brake_lyapunov,
+                          cea,
+                          coulomb_matrices,
+                          eigenvalues,
+                          fold,
+                          jacobian,
+                          linearise,
+                          onset_curves,
+                          onsets,
+                          track,
+)
+from .model import (  # noqa: E402
+                          DERIVED_NAMES,
+                          DERIVED_UNITS,
+                          DESCRIPTIONS,
+                          FRICTION_FIELDS,
+                          LAWS,
+                          NAMES,
+                          PRESETS,
+                          STATE_NAMES,
+                          STATE_UNITS,
+                          UNITS,
+                          Coulomb,
+                          ParameterError,
+                          Params,
+                          Stribeck,
+                          law_fields,
+                          make_law,
+                          preset,
+)
 from .orbits import LABELS as ORBIT_LABELS  # noqa: E402
-from .orbits import (BranchInfo, Branches, Continuation, FlowSystem, Orbit, OrbitError, brake_system, continue_branch,  # noqa: E402
-                     continue_orbits, find_orbit, hopf_start, shoot)
-from .transient import (MAX_SAMPLES, REGULARIZATIONS, Events, SolverOptions, TransientResult,  # noqa: E402
-                        TransientSpec, envelope, equilibrium_state, growth_rate, poincare_maxima, simulate, spec_fields,
-                        stuck)
+from .orbits import (  # noqa: E402
+                          Branches,
+                          BranchInfo,
+                          Continuation,
+                          FlowSystem,
+                          Orbit,
+                          OrbitError,
+                          brake_system,
+                          continue_branch,
+                          continue_orbits,
+                          find_orbit,
+                          hopf_start,
+                          shoot,
+)
+from .transient import (  # noqa: E402
+                          MAX_SAMPLES,
+                          REGULARIZATIONS,
+                          Events,
+                          SolverOptions,
+                          TransientResult,
+                          TransientSpec,
+                          envelope,
+                          equilibrium_state,
+                          growth_rate,
+                          poincare_maxima,
+                          simulate,
+                          spec_fields,
+                          stuck,
+)
 from .warmup import cache_is_cold, compile_solver  # noqa: E402
 
 __all__ = [

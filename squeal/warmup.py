@@ -10,10 +10,10 @@ import numpy as np
 def _dispatchers() -> list:
     """The compiled functions a study's tasks call from Python (their callees are compiled,
     and cached, with them)."""
-    from .transient import core as _core
     from .diagnostics import chaos as _chaos
     from .linear import eig as _eig
     from .linear import stability as _linear
+    from .transient import core as _core
     names = ("integrate", "benettin_pair", "with_derived", "initial_modes", "set_expected", "apply_event",
              "select_initial_step")
     return ([getattr(_core, n) for n in names if hasattr(_core, n)] + [_eig.quadratic_eigvals]
@@ -39,9 +39,9 @@ def _compile_pair() -> None:
     """Compile (or load) the Lyapunov pair with the argument types `lyapunov_exponent` gives it,
     from a state at equilibrium: no transient needed, so another process can do this while the
     first compiles the transient solver."""
-    from .transient import core as _core
     from .model.friction import Coulomb
     from .model.params import preset
+    from .transient import core as _core
     from .transient.solver import equilibrium_state
     p = preset("paper-fig8")["params"]
     law = Coulomb(0.4)
@@ -62,13 +62,14 @@ def compile_solver() -> None:
     machine has two cores.  If that process fails, this one compiles it."""
     import subprocess
     import sys
-    from .model.friction import Coulomb
-    from .linear.stability import cea, track
-    from .transient.options import SolverOptions
-    from .model.params import preset
-    from .transient.solver import simulate
+
     from .diagnostics.chaos import chaos_01
     from .diagnostics.motion import diagnose
+    from .linear.stability import cea, track
+    from .model.friction import Coulomb
+    from .model.params import preset
+    from .transient.options import SolverOptions
+    from .transient.solver import simulate
     pair = None
     if cache_is_cold():
         pair = subprocess.Popen([sys.executable, "-c", "from squeal.warmup import _compile_pair; _compile_pair()"],

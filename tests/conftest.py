@@ -67,6 +67,7 @@ def ran_studies(tmp_path_factory):
     """Both small studies run once through `pipeline run` on a LocalCluster of 2 workers (forced:
     plans this small would otherwise run in the client process)."""
     import os
+
     from pipeline.cli import main
     d = tmp_path_factory.mktemp("studies")
     res = d / "results"

@@ -11,12 +11,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import TRANSIENT_STUDY, write_study
 
 import pipeline
 import squeal
 from pipeline.cli import main
-
-from conftest import TRANSIENT_STUDY, write_study
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -128,7 +128,7 @@ def test_brake_curve_crossings_match_the_root_finder_on_lines_of_constant_k_r(br
     ax, ay = _Axis(*XR, "log"), _Axis(*YR, "linear")
     checked = 0
     for kr in np.geomspace(XR[0] * 1.01, XR[1] * 0.99, 60):
-        found = squeal.onsets(lambda v: brake_point(np.full(np.shape(v), kr) if np.ndim(v) else kr, v),
+        found = squeal.onsets(lambda v, kr=kr: brake_point(np.full(np.shape(v), kr) if np.ndim(v) else kr, v),
                               np.linspace(0, 0.8, 161))
         cross = np.sort(np.concatenate([ay.to_v(_crossings(c, kr, ax, ay)) for c in brake_curves]))
         # every onset on the line is where a curve crosses it, and no curve crosses elsewhere
@@ -199,7 +199,7 @@ def test_brake_hopf_curve_agrees_with_the_root_finder_and_turns_where_the_onsets
     assert len(c.starts_on_curve) >= 2
     ax, ay = _Axis(*XS, "log"), _Axis(*YS, "linear")
     for v0 in np.geomspace(0.21, 4.9, 12):
-        found = squeal.onsets(lambda g: stribeck_point(np.full(np.shape(g), v0) if np.ndim(g) else v0, g),
+        found = squeal.onsets(lambda g, v0=v0: stribeck_point(np.full(np.shape(g), v0) if np.ndim(g) else v0, g),
                               np.linspace(*YS, 201))
         cross = np.sort(ay.to_v(_crossings(c, v0, ax, ay)))
         assert len(cross) == len(found), v0

@@ -2,7 +2,8 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from squeal.linear.eig import eigvals
 
@@ -24,12 +25,12 @@ def test_random_matrices(n):
 
 
 def test_structured_matrices():
-    I = np.eye(8)
-    jordan = np.diag(np.full(7, 1.0), 1) + 2.0 * I  # defective: one eigenvalue 2, multiplicity 8
+    eye = np.eye(8)
+    jordan = np.diag(np.full(7, 1.0), 1) + 2.0 * eye  # defective: one eigenvalue 2, multiplicity 8
     rot = np.kron(np.eye(4), np.array([[0.0, -3.0], [3.0, 0.0]]))  # +-3i four times
     zero = np.zeros((8, 8))
     graded = np.diag(10.0 ** np.arange(-7, 9, 2.0)) + np.diag(np.ones(7), 1)
-    A = np.stack([I, rot, zero, graded])
+    A = np.stack([eye, rot, zero, graded])
     assert_same_spectrum(eigvals(A), np.linalg.eigvals(A), 1e-12)
     # a defective eigenvalue is only determined to ~eps^(1/8) by any backward-stable method
     assert np.max(np.abs(eigvals(jordan[None])[0] - 2.0)) < 1e-1

@@ -16,11 +16,10 @@ from matplotlib.colors import to_rgb
 from PIL import Image
 
 import squeal
-from pipeline.report import figures
-from pipeline.report import views
 from pipeline.cli import main
-from pipeline.study.schema import cea_plan, load_study, validate
 from pipeline.compute.tasks import cea_task
+from pipeline.report import figures, views
+from pipeline.study.schema import cea_plan, load_study, validate
 
 
 def study(sweep: dict, analyses=("cea",), model=None, cea=None, name="t-fig", description="a test study"):
@@ -126,7 +125,7 @@ def test_cea_over_two_parameters_draws_the_stability_map_and_root_loci_at_the_ba
                                       real=("real", "max"))
     at = worst[np.isclose(worst["e"], -0.005) & np.isclose(worst["mu"], 0.6)].iloc[0]
     assert at["unstable"] and z[6, 3] == pytest.approx(at["real"])
-    assert (z[worst.sort_values(["mu", "e"])["unstable"].to_numpy().reshape(9, 9) == False] < mesh.norm.vmin).all()
+    assert (z[~worst.sort_values(["mu", "e"])["unstable"].to_numpy(dtype=bool).reshape(9, 9)] < mesh.norm.vmin).all()
     assert tuple(mesh.cmap.get_under()[:3]) == pytest.approx(to_rgb(figures.STABLE_GREY))
     # the onsets (critical mu along each line of constant e) are drawn over the map
     pts = np.concatenate([c.get_offsets() for c in ax.collections if not isinstance(c, QuadMesh)])
@@ -231,6 +230,7 @@ def test_a_run_leaves_figures_and_pipeline_plot_redraws_them(ran_studies, capsys
 
 def test_study_recording_holds_the_figures_as_images(ran_studies):
     import subprocess
+
     from pipeline.report.viewer import rerun_binary
     out = subprocess.run([rerun_binary(), "rrd", "print", str(ran_studies["results"] / "t-cea" / "study.rrd")],
                          capture_output=True, text=True, env={**os.environ, "CI": "1"}, timeout=60).stdout

@@ -86,10 +86,10 @@ def test_general_formula_matches_the_planar_formula_on_random_planar_systems():
         Q = (Q + Q.transpose(0, 2, 1)) / 2  # F2_i(x) = x^T Q_i x
         Cc = rng.normal(size=(2, 2, 2, 2))
         Cc = sum(Cc.transpose(0, *perm) for perm in [(1, 2, 3), (1, 3, 2), (2, 1, 3), (2, 3, 1), (3, 1, 2), (3, 2, 1)]) / 6
-        F2 = lambda x: np.einsum("ijk,j,k->i", Q, x, x)
-        F3 = lambda x: np.einsum("ijkl,j,k,l->i", Cc, x, x, x)
-        B = lambda u, v: 2 * np.einsum("ijk,j,k->i", Q, u, v)
-        C = lambda u, v, x: 6 * np.einsum("ijkl,j,k,l->i", Cc, u, v, x)
+        F2 = lambda x, Q=Q: np.einsum("ijk,j,k->i", Q, x, x)
+        F3 = lambda x, Cc=Cc: np.einsum("ijkl,j,k,l->i", Cc, x, x, x)
+        B = lambda u, v, Q=Q: 2 * np.einsum("ijk,j,k->i", Q, u, v)
+        C = lambda u, v, x, Cc=Cc: 6 * np.einsum("ijkl,j,k,l->i", Cc, u, v, x)
         r = first_lyapunov(A, B, C)
         assert r.l1 == pytest.approx(_planar_l1(A, F2, F3), rel=1e-9)
 

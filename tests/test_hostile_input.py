@@ -9,11 +9,10 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import CEA_STUDY, TRANSIENT_STUDY, write_study
 
 from pipeline.cli import main
 from pipeline.store import ResultStore, UnsafePath
-
-from conftest import CEA_STUDY, TRANSIENT_STUDY, write_study
 
 
 def _one_line(capsys) -> str:

@@ -6,11 +6,10 @@ import shutil
 
 import pandas as pd
 import pytest
+from conftest import CEA_STUDY, TRANSIENT_STUDY, write_study
 
 from pipeline.cli import main
 from pipeline.store import RunStore
-
-from conftest import CEA_STUDY, TRANSIENT_STUDY, write_study
 
 STUDIES = {"transient": (TRANSIENT_STUDY, "t-tr"), "cea": (CEA_STUDY, "t-cea")}
 STUDY_TABLES = ("transient", "events", "cea", "onsets")

@@ -2,7 +2,8 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import squeal as s
 from squeal.transient import core as _core
@@ -22,7 +23,7 @@ def random_params(rng, n=None):
 
 def paper_eq5(q, mu):
     """Eq. (5) typed in from the paper, entry by entry."""
-    m_p, m_d, I, h, e = q["m_p"], q["m_d"], q["I"], q["h"], q["e"]
+    m_p, m_d, I, h, e = q["m_p"], q["m_d"], q["I"], q["h"], q["e"]  # noqa: E741 (I: the paper's pad moment of inertia)
     k1, k2, k3, kr, kc = q["k1"], q["k2"], q["k3"], q["k_r"], q["k_c"]
     c1, c2, c3, cr, cc, l0 = q["c1"], q["c2"], q["c3"], q["c_r"], q["c_c"], q["l0"]
     M = np.diag([m_p, m_p, m_d, I])

@@ -7,10 +7,10 @@ import pyarrow.parquet as pq
 import pytest
 
 import squeal
-from pipeline.report import figures
 from pipeline import study as S
 from pipeline.cli import main
 from pipeline.compute.tasks import UNITS
+from pipeline.report import figures
 from squeal.linear.continuation import RESIDUAL_TOL, _Axis, _crossings, onset_curves
 
 GOOD = """
@@ -179,6 +179,7 @@ def test_stribeck_hopf_curve_carries_l1_of_each_point():
     the point and frequency, and falling exponential friction (mu''' < 0: cubic negative
     damping) makes every onset subcritical."""
     import tomllib
+
     from pipeline.compute.tasks import onset_curve_task
     from squeal.linear import brake_lyapunov
     st = S.validate(tomllib.loads("""

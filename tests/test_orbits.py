@@ -230,6 +230,7 @@ def test_coulomb_branch_is_vertical_at_the_onset_until_contact_loss_sets_the_amp
     multiplier) until min d_r reaches 0 (grazing); beyond, separation bends it to mu > mu_c,
     stable, one separation per period."""
     import math
+
     from squeal.orbits import continue_orbits
     p = squeal.preset("paper-cea")["params"]
     c = lambda k, m: 2 * 0.005 * math.sqrt(k * m)
@@ -258,6 +259,7 @@ def test_labels_at_multiplier_crossings_grazing_and_stick_onset():
     (period doubling), a complex pair through |mu| = 1 (Neimark-Sacker), min d_r through 0
     (grazing, on the separated side), the first sticking orbit (stick onset)."""
     import dataclasses
+
     from squeal.orbits import Orbit
     from squeal.orbits.branch import _label
 

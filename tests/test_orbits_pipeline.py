@@ -134,9 +134,11 @@ def test_the_branch_starts_at_the_cea_onset_and_grazes_where_min_d_r_crosses_zer
     onset the CEA root finder gives (independently), vanishing; the grazing label where the
     smallest contact compression first reaches 0; every numeric column with a unit."""
     import json
+
     import numpy as np
     import pandas as pd
     import pyarrow.parquet as pq
+
     import squeal
     from pipeline.compute.tasks import UNITS
     assert ran_orbits["code"] == 0
@@ -171,8 +173,9 @@ def test_the_branch_starts_at_the_cea_onset_and_grazes_where_min_d_r_crosses_zer
 
 def test_the_continuation_is_cached_and_the_readme_lists_its_columns(ran_orbits, capsys):
     import pyarrow.parquet as pq
-    from pipeline.cli import main
     from test_tracking import _readme_columns
+
+    from pipeline.cli import main
     assert main(["run", str(ran_orbits["study"]), "--results", str(ran_orbits["res"])]) == 0
     assert "0 done, 1 cached" in capsys.readouterr().err
     cols = pq.read_schema(ran_orbits["res"] / "t-orb-run" / "orbits.parquet").names

@@ -5,7 +5,6 @@ import numpy as np
 import pandas as pd
 
 from pipeline.report import paper
-
 from pipeline.study import sampling
 
 KC = 5e7

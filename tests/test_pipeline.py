@@ -9,18 +9,17 @@ import sys
 import time
 
 import numpy as np
-import pyarrow as pa
 import pandas as pd
+import pyarrow as pa
 import pytest
+from conftest import TRANSIENT_STUDY, wait_for_cluster, write_study
 
 import squeal
 from pipeline import study as S
 from pipeline.cli import main
 from pipeline.compute.plan import batch_runs, make_plan
-from pipeline.store import ResultStore
 from pipeline.report.viewer import rerun_binary
-
-from conftest import TRANSIENT_STUDY, wait_for_cluster, write_study
+from pipeline.store import ResultStore
 
 PARAMS = list(squeal.NAMES) + ["mu", "mu_s", "mu_k", "gamma"]
 
@@ -516,8 +515,7 @@ def test_shared_fs_client_journals_digests_checks_sizes_and_keeps_the_cap(tmp_pa
     """The client's side, without Dask: the recorded digests are journaled as the client's own
     writes are; a file that is not there with its size is not; beyond max_recordings the
     worker's files are removed; a task that did not see the root ends the study."""
-    from pipeline.compute import execute
-    from pipeline.compute import tasks
+    from pipeline.compute import execute, tasks
     from pipeline.store import RunStore, file_digest
     runs = RunStore(tmp_path)
     token = runs.write_shared_fs_token()

@@ -15,11 +15,10 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import CEA_STUDY, TRANSIENT_STUDY, wait_for_cluster, write_study
 
 from pipeline.cli import main
 from pipeline.store import ResultStore, RunStore
-
-from conftest import CEA_STUDY, TRANSIENT_STUDY, wait_for_cluster, write_study
 
 
 def _rows(ids, value):
@@ -405,7 +404,7 @@ def test_a_full_disk_is_one_line_exit_3_and_a_rerun_recovers(tmp_path, capsys):
         res = small / "res"
         capsys.readouterr()
         assert main(["run", str(study), "--results", str(res), "--quiet"]) == 3
-        err = [l for l in capsys.readouterr().err.splitlines() if l.startswith("error:")]
+        err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("error:")]
         assert len(err) == 1 and "No space left" in err[0], err
         assert not [p for p in res.rglob("*") if p.name.endswith(".tmp")]
         filler.unlink()
@@ -469,8 +468,7 @@ def test_a_chunk_journaled_from_the_worker_parts_has_the_rows_of_the_frames(tmp_
     """cea_task_for_store ships the chunk's cea, onsets and lines as parts encoded (and hashed)
     on the worker; journaled, they are exactly the rows of cea_task's DataFrames journaled by
     the client, byte for byte in the parts."""
-    from pipeline.compute import execute
-    from pipeline.compute import tasks
+    from pipeline.compute import execute, tasks
     from pipeline.compute.execute import Counts
     from pipeline.store import EncodedPart
     st, a, plan = _cea_plan(tmp_path, "a")
@@ -497,8 +495,7 @@ def test_a_chunk_journaled_from_the_worker_parts_has_the_rows_of_the_frames(tmp_
 def test_a_chunk_whose_lines_part_arrives_damaged_is_computed_again(tmp_path, capsys):
     """A lines part whose bytes do not match the digest the worker shipped is moved aside on
     the next read, so the chunk does not count as done and its onsets are computed again."""
-    from pipeline.compute import execute
-    from pipeline.compute import tasks
+    from pipeline.compute import execute, tasks
     from pipeline.compute.execute import Counts
     from pipeline.compute.plan import make_plan
     from pipeline.store import EncodedPart
@@ -520,8 +517,7 @@ def test_a_failed_onset_search_fails_its_chunk_from_the_worker_parts(tmp_path, m
     """The onset search's failure on a line is found on the worker (the lines come encoded):
     the chunk is a failure naming the line, and its lines are still journaled."""
     import squeal
-    from pipeline.compute import execute
-    from pipeline.compute import tasks
+    from pipeline.compute import execute, tasks
     from pipeline.compute.execute import Counts
     st, store, plan = _cea_plan(tmp_path, "res")
     (ch,) = plan.chunks

@@ -7,14 +7,12 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from conftest import write_study
 
-from pipeline.study import sampling
-
-from pipeline.report import views
 from pipeline import study as S
 from pipeline.cli import main
-
-from conftest import write_study
+from pipeline.report import views
+from pipeline.study import sampling
 
 GOOD = """
 [study]
@@ -328,6 +326,7 @@ def test_sampled_tables_have_units_and_are_in_the_readme(ran):
 
 def test_probability_figure_draws_each_outcome_with_its_wilson_band(tmp_path):
     from matplotlib.collections import PolyCollection
+
     from pipeline.report import figures
     st = _load(tmp_path, GOOD.replace('analyses = ["cea", "transient"]', 'analyses = ["transient"]')
                .replace("k2 = [5e7, 1e8]", "k2 = [5e7, 1e8, 1.5e8]"), "f.toml")
@@ -341,12 +340,12 @@ def test_probability_figure_draws_each_outcome_with_its_wilson_band(tmp_path):
     fig = figures.make_figures(st, {"probability": prob, "transient": None, "cea": None})[figures.PROBABILITY]
     left, right = fig.axes[:2]
     sep = prob[prob["outcome"] == "separation"].sort_values("k2")
-    line = next(l for l in left.get_lines() if "separation" in l.get_label())
+    line = next(ln for ln in left.get_lines() if "separation" in ln.get_label())
     assert np.allclose(line.get_ydata(), sep["probability"])
     band = [c for c in left.collections if isinstance(c, PolyCollection)][0]
     ys = band.get_paths()[0].vertices[:, 1]
     assert np.isclose(ys.min(), sep["ci_low"].min()) and np.isclose(ys.max(), sep["ci_high"].max())
-    assert {l.get_label() for l in right.get_lines()} == {"periodic", "chaotic"}
+    assert {ln.get_label() for ln in right.get_lines()} == {"periodic", "chaotic"}
     assert "[" in left.get_ylabel() and "[" in left.get_xlabel()
 
 

@@ -9,11 +9,11 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import TRANSIENT_STUDY, write_study
+
 from pipeline.cli import main
-from pipeline.store import ResultStore
 from pipeline.compute.tasks import UNITS
+from pipeline.store import ResultStore
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -208,7 +208,9 @@ def test_serve_refuses_to_start_when_writes_cannot_be_refused(res, monkeypatch, 
 def test_every_catalog_method_is_classified():
     """A rerun-sdk with a method serving.py does not know (a new write call would stay open)."""
     import mmap
+
     import rerun_bindings
+
     from pipeline.report.serving import READ_METHODS, WRITE_METHODS
     so = next(Path(rerun_bindings.__file__).parent.glob("rerun_bindings*.so"))
     with open(so, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:

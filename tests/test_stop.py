@@ -6,12 +6,11 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import write_study
 
 import squeal as s
 from pipeline import study as S
 from pipeline.cli import main
-
-from conftest import write_study
 
 FIG7 = s.preset("paper-fig7")["params"]
 FIG8 = s.preset("paper-fig8")["params"]

@@ -42,7 +42,9 @@ def test_add_journals_and_flush_merges(tmp_path):
 
 def test_lock_refuses_a_second_writer_and_clears_a_stale_lock(tmp_path):
     import os
+
     import pytest
+
     from pipeline.store import StudyLocked
     a = ResultStore(tmp_path, "s")
     a.lock()
@@ -93,6 +95,7 @@ def test_a_part_without_a_column_asked_for_is_read_not_quarantined(tmp_path):
     """A journal part written before a column existed (an old error row has no cea_max_real)
     gives the columns it has; it is not damaged."""
     import pandas as pd
+
     from pipeline.store import RunStore
     runs = RunStore(tmp_path)
     runs.add("transient", pd.DataFrame({"run_id": ["a"], "status": ["error"]}))
@@ -110,8 +113,10 @@ def test_a_part_is_named_by_the_digest_shipped_with_it_and_a_mismatch_is_never_r
     damaged/, its rows not used."""
     import hashlib
     import pickle
+
     import pyarrow as pa
     import pytest
+
     from pipeline.store import EncodedPart, encode_part
     t = pa.Table.from_pandas(rows(["a", "b"], 1.0, modes=4), preserve_index=False)
     part = pickle.loads(pickle.dumps(EncodedPart.of(t)))  # as Dask ships it: the digest travels along
@@ -144,6 +149,7 @@ def test_flush_writes_each_journal_part_as_a_row_group_and_keeps_the_old_ones(tm
     """The merge streams: every part (and every row group of the old table) is written as it
     is read, oldest first; the rows read back as the parts concatenated."""
     import pyarrow.parquet as pq
+
     from pipeline.store import atomic as store
     monkeypatch.setattr(store, "MIN_ROW_GROUP", 8)
     st = RunStore(tmp_path, {"real": "1/s"})
@@ -170,6 +176,7 @@ def test_flush_writes_each_journal_part_as_a_row_group_and_keeps_the_old_ones(tm
 
 def json_units(path):
     import json
+
     import pyarrow.parquet as pq
     return json.loads(pq.read_schema(path).metadata[b"units"])
 
@@ -178,10 +185,10 @@ def _map_store(tmp_path, order, monkeypatch, split=None):
     """A 6 x 5 map's cea rows journaled chunk by chunk (one chunk a line: 5 points) in `order`,
     with another study's rows in between, merged (each part a row group); `split` joins
     chunks into one part."""
-    from pipeline.store import atomic as store_mod
     from pipeline.compute.plan import make_plan
-    from pipeline.study.schema import validate
     from pipeline.compute.tasks import cea_task
+    from pipeline.store import atomic as store_mod
+    from pipeline.study.schema import validate
     monkeypatch.setattr(store_mod, "MIN_ROW_GROUP", 1)
     st = validate({"study": {"name": "m", "analyses": ["cea"]},
                    "model": {"preset": "paper-cea", "friction": "coulomb"},
@@ -226,6 +233,7 @@ def test_the_streamed_cea_table_is_cea_table(tmp_path, monkeypatch):
 
 def test_the_streamed_cea_table_sorts_within_a_group_and_declines_interleaved_groups(tmp_path, monkeypatch):
     import pyarrow as pa
+
     from pipeline.report import views
     # parts holding chunks 3 then 2, 5 then 4: rows out of plan order inside a group, sorted there
     plan, res = _map_store(tmp_path / "a", None, monkeypatch, split=[[0], [3, 2], [1], [5, 4]])

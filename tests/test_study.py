@@ -10,6 +10,7 @@ import pytest
 
 from pipeline import study as S
 from pipeline.cli import main
+from pipeline.study import schema
 
 GOOD = """
 [study]
@@ -129,8 +130,8 @@ def test_run_ids_are_stable_and_shared_between_studies(tmp_path):
     c = S.load_study(write(tmp_path, GOOD, "c.toml"), ["transient.epsilon=2e4"])
     assert not set(r.run_id for r in S.transient_runs(c)) & set(ra)
     # deterministic across processes
-    code = ("from pipeline import study as S; st = S.load_study(%r); "
-            "print(','.join(r.run_id for r in S.transient_runs(st)))" % str(tmp_path / "a.toml"))
+    code = (f"from pipeline import study as S; st = S.load_study({str(tmp_path / 'a.toml')!r}); "
+            "print(','.join(r.run_id for r in S.transient_runs(st)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out.split(",") == [r.run_id for r in S.transient_runs(a)]
 
@@ -159,8 +160,8 @@ def test_resolved_study_round_trips(tmp_path):
 
 
 def test_range_values_are_the_typed_ones():
-    assert S._expand_values("f", "mu", {"start": 0.0, "stop": 0.8, "num": 161})[35] == 0.175
-    assert S._expand_values("f", "k", {"start": 1e6, "stop": 1e9, "num": 4, "scale": "log"}) == [1e6, 1e7, 1e8, 1e9]
+    assert schema._expand_values("f", "mu", {"start": 0.0, "stop": 0.8, "num": 161})[35] == 0.175
+    assert schema._expand_values("f", "k", {"start": 1e6, "stop": 1e9, "num": 4, "scale": "log"}) == [1e6, 1e7, 1e8, 1e9]
 
 
 def test_every_shipped_study_validates():

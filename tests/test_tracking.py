@@ -13,14 +13,13 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from conftest import CEA_STUDY, TRANSIENT_STUDY, write_study
 
 import squeal
 from pipeline import study as S
 from pipeline.cli import build_parser, main
 from pipeline.session import Cluster, run_command
 from pipeline.study import load_study
-
-from conftest import CEA_STUDY, TRANSIENT_STUDY, write_study
 
 
 def _tr_study(tmp_path, name="t-track", extra=""):
@@ -304,7 +303,7 @@ def _readme_columns(table: str) -> set[str]:
     head = text[text.index("## Result tables"):]
     intro = head[:head.index("| table |")]
     common = set(re.findall(r"`([a-zA-Z_0-9]+)`", intro)) | set(re.search(r"own float64 column \(`([^`]+)`", intro).group(1).split())
-    row = next(l for l in head.splitlines() if l.startswith(f"| `{table}.parquet`"))
+    row = next(ln for ln in head.splitlines() if ln.startswith(f"| `{table}.parquet`"))
     names = set(re.findall(r"`([a-zA-Z_0-9*{},]+)`", row))
     out = set(common)
     for n in names:

@@ -3,9 +3,9 @@ run-time items around them (the time left, a figure that cannot be written).  Ea
 injects the fault and compares with a clean run."""
 
 import gc
+import json
 import math
 import os
-import json
 import signal
 import socket
 import subprocess
@@ -15,14 +15,13 @@ import time
 import pandas as pd
 import psutil
 import pytest
+from conftest import TRANSIENT_STUDY, wait_for_cluster, write_study
 
 from pipeline import study as S
+from pipeline.cli import main
 from pipeline.compute import tasks
 from pipeline.report import recording
-from pipeline.cli import main
 from pipeline.store import RunStore
-
-from conftest import TRANSIENT_STUDY, wait_for_cluster, write_study
 
 
 def _run_result(tmp_path):
@@ -117,7 +116,7 @@ def test_a_lost_scheduler_ends_the_run_with_one_line_and_exit_3(tmp_path):
     finally:
         _stop(procs)
     assert p.returncode == 3, err
-    lines = [l for l in err.splitlines() if l.strip() and not l.startswith(("study ", "  transient:", "  estimated"))]
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith(("study ", "  transient:", "  estimated"))]
     assert len(lines) == 1, err
     assert lines[0].startswith(f"error: lost the Dask scheduler tcp://127.0.0.1:{port}") and \
         f"resume with: pipeline run {study}" in lines[0], lines[0]
@@ -173,6 +172,7 @@ def test_a_figure_that_cannot_be_written_is_exit_3_naming_the_file(tmp_path, mon
     naming the figure's path, the manifest says failed (it was exit 0 and a warning); run
     again with space, the figures are there."""
     import errno
+
     from pipeline.report import figures
 
     def full(path, data, durable=True):
@@ -181,7 +181,7 @@ def test_a_figure_that_cannot_be_written_is_exit_3_naming_the_file(tmp_path, mon
     res = tmp_path / "res"
     monkeypatch.setattr(figures, "atomic_write_bytes", full)
     assert main(["run", str(study), "--results", str(res), "--quiet"]) == 3
-    err = [l for l in capsys.readouterr().err.splitlines() if l.startswith("error:")]
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("error:")]
     assert len(err) == 1 and "No space left on device" in err[0], err
     assert str(res / "t-tr" / "figures") in err[0], err
     assert json.loads((res / "t-tr" / "manifest.json").read_text())["state"] == "failed"

@@ -26,12 +26,11 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from . import tasks
-
-from ..report import views
-from .plan import WHOLE_STUDY, Plan
 from ..errors import ClusterUnavailable  # noqa: F401
+from ..report import views
 from ..store import ResultStore
+from . import tasks
+from .plan import WHOLE_STUDY, Plan
 
 FLUSH_EVERY_S = 15.0
 

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import pandas as pd
 
-from . import tasks
 from ..store import ResultStore
 from ..study.schema import CEAPlan, Study, TransientRun, cea_plan, onset_curve_run, orbits_run, transient_runs
+from . import tasks
 
 # rough costs for --dry-run estimates and for batching, per worker, from `python -m benchmarks`
 # on the 2-core development machine: a 1e6-point map took 50 s end to end on 2 workers; a

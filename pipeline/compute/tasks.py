@@ -22,8 +22,8 @@ import squeal
 from squeal import NAMES, STATE_NAMES
 
 from ..report import recording
-from ..store.atomic import EncodedPart
 from ..store import RunStore
+from ..store.atomic import EncodedPart
 from ..store.schemas import EVENTS_SCHEMA, ONSET_COLUMNS, PARAM_COLUMNS, SPEC_COLUMNS, UNITS  # noqa: F401 (UNITS: tasks.UNITS)
 from ..study.schema import OnsetCurveRun, OrbitsRun, TransientRun
 

@@ -43,9 +43,9 @@ from matplotlib.patches import Patch
 
 import squeal
 
+from ..compute.tasks import UNITS
 from ..store import atomic_write_bytes
 from ..study.schema import Study
-from ..compute.tasks import UNITS
 
 ROOT_LOCUS = "root-locus"
 STABILITY_MAP = "stability-map"

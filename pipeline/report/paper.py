@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-
 from ..store import DEFAULT_ROOT, Damaged, ResultStore, study_folders
 
 
@@ -154,8 +153,8 @@ def _chaos(t):
     """Fig. 8-9, 10-11: the motion class and both chaos indicators by initial offset."""
     t = t.sort_values("init_x2")
     window = float((t["t_end"] * (1 - t["transient_fraction"])).iloc[0])
-    mo = ", ".join(f"{x * 1e6:.0f} um: {m} ({_nz(l, 1)} +- {e:.1f} 1/s, K {_nz(k, 2)})"
-                   for x, m, l, e, k in zip(t["init_x2"], t["motion"], t["lyapunov_max"], t["lyapunov_stderr"], t["chaos_01"]))
+    mo = ", ".join(f"{x * 1e6:.0f} um: {m} ({_nz(lam, 1)} +- {e:.1f} 1/s, K {_nz(k, 2)})"
+                   for x, m, lam, e, k in zip(t["init_x2"], t["motion"], t["lyapunov_max"], t["lyapunov_stderr"], t["chaos_01"]))
     chaotic = t[t["motion"] == "chaotic"]
     regular = t[~t["motion"].isin(("chaotic", "undetermined"))]
     # the runs where the two indicators disagree or cannot tell (squeal.diagnose)
@@ -443,11 +442,13 @@ def gallery_figures(res: Path) -> dict[str, list[tuple[str, Path]]]:
 
 def write_gallery(res: Path, out: Path) -> list[Path]:
     """Copy each study's figure(s) into out, as 256-colour PNGs (a third of the size, the same look)."""
-    from PIL import Image
     import io
+
+    from PIL import Image
+
     from ..store import atomic_write_bytes
     written = []
-    for st, figs in gallery_figures(res).items():
+    for figs in gallery_figures(res).values():
         for name, src in figs:
             buf = io.BytesIO()
             Image.open(src).convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE) \

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from . import recording
 from ..compute.plan import Plan
 from ..store import TABLES, ResultStore
 from ..study.schema import Study
+from . import recording
 from .views import study_tables
 
 

@@ -5,7 +5,7 @@ on along that line, the line number of each onset, the path of each run's record
 from __future__ import annotations
 
 import itertools
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import pandas as pd
@@ -14,10 +14,9 @@ import pyarrow.compute as pc
 
 import squeal
 
-from ..study import sampling
-
 from ..compute.plan import Plan
 from ..store import TABLES, ResultStore, TableStream
+from ..study import sampling
 
 
 def _order(ids: pd.Series, plan_ids) -> np.ndarray:

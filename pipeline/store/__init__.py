@@ -2,45 +2,45 @@
 the tables' schemas (`schemas`), atomic files and digests (`atomic`), locks (`locks`), and
 `pipeline verify` (`verify`).  The only package that knows the result paths."""
 
-from .schemas import (
-    TABLES,
-    RUN_TABLES,
-    KEYS,
-    RUN_KEYED,
-    DEFAULT_ROOT,
-    RUNS_DIR,
-    CHECKSUMS,
-    RECORDING_FORMAT,
-    SHARED_FS_DIR,
-    STALE_TMP_S,
-    PARAM_COLUMNS,
-    ONSET_COLUMNS,
-    SPEC_COLUMNS,
-    EVENTS_SCHEMA,
-    UNITS,
-)
 from .atomic import (
-    Damaged,
-    file_digest,
-    cached_digest,
-    remove_stale_tmp,
-    atomic_write_bytes,
-    atomic_write,
-    fsync_dir,
-    TableStream,
     MIN_ROW_GROUP,
-    atomic_write_parquet,
-    EncodedPart,
     PART_OPTIONS,
     SHA256_HEX,
+    Damaged,
+    EncodedPart,
+    TableStream,
+    atomic_write,
+    atomic_write_bytes,
+    atomic_write_parquet,
+    cached_digest,
     encode_part,
+    file_digest,
+    fsync_dir,
     read_checksums,
-    write_recorded_table,
+    remove_stale_tmp,
     save_checksums,
+    write_recorded_table,
 )
-from .locks import StudyLocked, UnsafePath, refuse_link, plain_name, HELD_LOCKS, locked_file
-from .runs import RunStore
 from .folders import ResultStore, study_folders
+from .locks import HELD_LOCKS, StudyLocked, UnsafePath, locked_file, plain_name, refuse_link
+from .runs import RunStore
+from .schemas import (
+    CHECKSUMS,
+    DEFAULT_ROOT,
+    EVENTS_SCHEMA,
+    KEYS,
+    ONSET_COLUMNS,
+    PARAM_COLUMNS,
+    RECORDING_FORMAT,
+    RUN_KEYED,
+    RUN_TABLES,
+    RUNS_DIR,
+    SHARED_FS_DIR,
+    SPEC_COLUMNS,
+    STALE_TMP_S,
+    TABLES,
+    UNITS,
+)
 from .verify import damaged_run_store_files, damaged_study_files
 
 __all__ = [

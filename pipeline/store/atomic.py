@@ -3,8 +3,6 @@ and the digests read back: what every other part of the store writes through."""
 
 from __future__ import annotations
 
-from ..errors import Damaged  # noqa: F401
-
 import contextlib
 import hashlib
 import json
@@ -17,6 +15,8 @@ from pathlib import Path
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+from ..errors import Damaged  # noqa: F401
 
 
 def file_digest(path: Path) -> str:
@@ -166,7 +166,7 @@ class EncodedPart:
         self.sha256 = hashlib.sha256(data).hexdigest() if sha256 is None else sha256
 
     @classmethod
-    def of(cls, t: pa.Table) -> "EncodedPart":
+    def of(cls, t: pa.Table) -> EncodedPart:
         return cls(encode_part(t))
 
     def __len__(self) -> int:

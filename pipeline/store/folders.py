@@ -13,18 +13,24 @@ import stat
 import sys
 import time
 import uuid
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import pandas as pd
 import pyarrow as pa
-from .atomic import Damaged, save_checksums, atomic_write_bytes, cached_digest, read_checksums, remove_stale_tmp, write_recorded_table
-from .locks import StudyLocked, UnsafePath, HELD_LOCKS, plain_name, refuse_link
+
+from .atomic import (
+    Damaged,
+    atomic_write_bytes,
+    cached_digest,
+    read_checksums,
+    remove_stale_tmp,
+    save_checksums,
+    write_recorded_table,
+)
+from .locks import HELD_LOCKS, StudyLocked, UnsafePath, plain_name, refuse_link
 from .runs import RunStore
 from .schemas import CHECKSUMS, TABLES, UNITS
-
-
-
 
 
 class ResultStore:

@@ -3,13 +3,12 @@ and paths that are refused rather than followed through a link."""
 
 from __future__ import annotations
 
-from ..errors import StudyLocked, UnsafePath  # noqa: F401
-
 import contextlib
 import fcntl
 import os
 from pathlib import Path
 
+from ..errors import StudyLocked, UnsafePath  # noqa: F401
 
 
 def refuse_link(path: Path) -> None:

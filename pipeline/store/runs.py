@@ -46,19 +46,41 @@ import shutil
 import sys
 import time
 import uuid
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
-from .atomic import EncodedPart, TableStream, SHA256_HEX, save_checksums, atomic_write, atomic_write_bytes, cached_digest, file_digest, fsync_dir, read_checksums, remove_stale_tmp, write_recorded_table
+
+from .atomic import (
+    SHA256_HEX,
+    EncodedPart,
+    TableStream,
+    atomic_write,
+    atomic_write_bytes,
+    cached_digest,
+    file_digest,
+    fsync_dir,
+    read_checksums,
+    remove_stale_tmp,
+    save_checksums,
+    write_recorded_table,
+)
 from .locks import locked_file
-from .schemas import CHECKSUMS, KEYS, RECORDING_FORMAT, RUNS_DIR, RUN_KEYED, RUN_TABLES, SHARED_FS_DIR, STALE_TMP_S, UNITS
-
-
+from .schemas import (
+    CHECKSUMS,
+    KEYS,
+    RECORDING_FORMAT,
+    RUN_KEYED,
+    RUN_TABLES,
+    RUNS_DIR,
+    SHARED_FS_DIR,
+    STALE_TMP_S,
+    UNITS,
+)
 
 
 class RunStore:

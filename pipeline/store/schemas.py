@@ -7,9 +7,6 @@ import pyarrow as pa
 import squeal
 from squeal import FRICTION_FIELDS, NAMES, STATE_NAMES
 
-
-
-
 TABLES = ("cea", "transient", "events", "onsets", "onset_curve", "orbits", "probability", "cea_statistics",
           "sensitivity")  # a study's tables
 RUN_TABLES = ("cea", "onsets", "lines", "transient", "events", "recordings", "onset_curve", "orbits")  # the run store's

@@ -7,13 +7,11 @@ from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
+
 from .atomic import file_digest, read_checksums
 from .folders import ResultStore
 from .runs import RunStore
 from .schemas import RUN_TABLES, TABLES
-
-
-
 
 
 # --- `pipeline verify`: every file against its digest, hashed now, nothing moved ---------------

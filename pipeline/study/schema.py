@@ -12,9 +12,10 @@ import os
 import re
 import stat
 import tomllib
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -22,8 +23,8 @@ import squeal
 from squeal import NAMES, PRESETS, STATE_NAMES, ParameterError
 from squeal.transient.options import checked_value
 
-from . import sampling
 from ..errors import MAX_MESSAGE, StudyError  # noqa: F401 (StudyError: part of this module's API)
+from . import sampling
 
 ANALYSES = ("cea", "transient", "onset_curve", "orbits")
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
@@ -581,7 +582,7 @@ def _sample_section(src, doc, analyses, mkeys, sweep, transient) -> dict[str, An
     sec = _section(src, doc, "sample")
     allowed = tuple(SAMPLE_KEYS) + ("initial",) + mkeys
     out, dists = {}, {}
-    for k, v in sec.items():
+    for k in sec:
         if k not in allowed:
             raise StudyError(src, f"sample.{k}", "unknown key; allowed: n, seed, method, initial or a model "
                              "parameter: " + ", ".join(mkeys))
@@ -664,7 +665,7 @@ def _check_samples(study: Study) -> None:
                     squeal.make_law(study.friction, **coeffs)
                 except ParameterError as e:
                     at = ", ".join(f"{k} = {v!r}" for k, v in coeffs.items())
-                    raise StudyError(src, f"sample.{e.field}" if e.field in vals else f"sample",
+                    raise StudyError(src, f"sample.{e.field}" if e.field in vals else "sample",
                                      f"sample {i}: {e.value!r} is not allowed: must be {e.allowed} (at {at})") from None
     init = [k for k in vals if k.startswith("initial.")]
     if init:

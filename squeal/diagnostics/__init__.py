@@ -3,8 +3,7 @@ the motion class."""
 
 from .chaos import REGULAR_K, chaos_01, chaos_01_flow, subsample_step
 from .lyapunov import Lyapunov, benettin, lyapunov_exponent
-from .motion import (CHAOS_EFOLDS, CHAOS_K, CHAOS_SIGMAS, DOFS, MOTIONS, Diagnostics, diagnose,
-                     kinetic_energy_spectrum)
+from .motion import CHAOS_EFOLDS, CHAOS_K, CHAOS_SIGMAS, DOFS, MOTIONS, Diagnostics, diagnose, kinetic_energy_spectrum
 from .spectra import Spectrum, dominant_frequency, spectrum
 
 __all__ = [

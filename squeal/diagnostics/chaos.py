@@ -7,8 +7,6 @@ import math
 import numpy as np
 from numba import njit
 
-
-
 # ---------------------------------------------------------------------------------------
 # 0-1 test for chaos (Gottwald and Melbourne), correlation method
 # ---------------------------------------------------------------------------------------
@@ -88,7 +86,6 @@ def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None 
     if not 0 < n_cut < N:
         raise ValueError(f"chaos_01: n_cut must be between 1 and N - 1 = {N - 1}, got {n_cut}")
     c = np.random.default_rng(seed).uniform(math.pi / 5, 4 * math.pi / 5, n_c)
-    j = np.arange(1, N + 1)
     # the lags up to n_cut of the autocorrelation need an FFT of at least N + n_cut points
     # (no wrap-around reaches them); a 5-smooth length is as fast as a power of two
     L = _next_fast(N + n_cut + 1)

@@ -4,16 +4,16 @@ perturbed trajectory, renormalised periodically)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from ..transient import core as _core
 from .._interrupts import held_interrupts
+from ..transient import core as _core
 from ..transient.result import TransientResult
-from ..transient.signals import (state_scale)
-
+from ..transient.signals import state_scale
 
 # ---------------------------------------------------------------------------------------
 # Largest Lyapunov exponent (Benettin: two nearby trajectories, periodic renormalisation)
@@ -164,7 +164,7 @@ def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_reno
     if not res.ok:
         return Lyapunov(status="run_failed", message=f"the run ended with status {res.status}")
     o = res.options
-    p, law = res.params, res.law
+    p = res.params
     if t_start is None:
         t_start = 0.5 * o.t_end
     if t_renorm is None:

@@ -25,8 +25,8 @@ that grows after easy corrections and halves after failed ones.  `residual` of e
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 

@@ -97,24 +97,24 @@ def _hqr(a, n, wr, wi):
     while nn >= 1:
         its = 0
         while True:
-            l = 1
+            lo = 1
             for ll in range(nn, 1, -1):
                 s = abs(a[ll - 1, ll - 1]) + abs(a[ll, ll])
                 if s == 0.0:
                     s = anorm
                 if abs(a[ll, ll - 1]) + s == s:
                     a[ll, ll - 1] = 0.0
-                    l = ll
+                    lo = ll
                     break
             x = a[nn, nn]
-            if l == nn:
+            if lo == nn:
                 wr[nn] = x + t
                 wi[nn] = 0.0
                 nn -= 1
             else:
                 y = a[nn - 1, nn - 1]
                 w = a[nn, nn - 1] * a[nn - 1, nn]
-                if l == nn - 1:
+                if lo == nn - 1:
                     p = 0.5 * (y - x)
                     q = p * p + w
                     z = math.sqrt(abs(q))
@@ -146,7 +146,7 @@ def _hqr(a, n, wr, wi):
                         w = -0.4375 * s * s
                     its += 1
                     m = nn - 2
-                    while m >= l:
+                    while m >= lo:
                         z = a[m, m]
                         r = x - z
                         s = y - z
@@ -157,7 +157,7 @@ def _hqr(a, n, wr, wi):
                         p /= s
                         q /= s
                         r /= s
-                        if m == l:
+                        if m == lo:
                             break
                         u = abs(a[m, m - 1]) * (abs(q) + abs(r))
                         v = abs(p) * (abs(a[m - 1, m - 1]) + abs(z) + abs(a[m + 1, m + 1]))
@@ -183,7 +183,7 @@ def _hqr(a, n, wr, wi):
                         s = _sign(math.sqrt(p * p + q * q + r * r), p)
                         if s != 0.0:
                             if k == m:
-                                if l != m:
+                                if lo != m:
                                     a[k, k - 1] = -a[k, k - 1]
                             else:
                                 a[k, k - 1] = -s * x
@@ -201,14 +201,14 @@ def _hqr(a, n, wr, wi):
                                 a[k + 1, j] -= p * y
                                 a[k, j] -= p * x
                             mmin = nn if nn < k + 3 else k + 3
-                            for i in range(l, mmin + 1):
+                            for i in range(lo, mmin + 1):
                                 p = x * a[i, k] + y * a[i, k + 1]
                                 if k != nn - 1:
                                     p += z * a[i, k + 2]
                                     a[i, k + 2] -= p * r
                                 a[i, k + 1] -= p * q
                                 a[i, k] -= p
-            if not (l < nn - 1):
+            if not (lo < nn - 1):
                 break
     return True
 

@@ -23,13 +23,13 @@ for the paper's eps v0 = 2e4), so l1 is that of the exact sliding model.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
-from .stability import jacobian, linearise
 from ..model.params import Params
+from .stability import jacobian, linearise
 
 DEGENERATE_RTOL = 1e-9  # |Re c| below this share of its terms' sizes: l1 counts as 0
 

@@ -8,14 +8,15 @@ loop over points.
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 from numba import njit
 
-from .eig import quadratic_eigvals
 from ..model.params import NAMES, Params
+from .eig import quadratic_eigvals
 
 # A mode counts as unstable when its real part exceeds this fraction of |lambda|.  An
 # undamped system has exactly zero real parts below the coupling onset, but at a merge the
@@ -54,7 +55,7 @@ def coulomb_matrices(p: Params, mu) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     q = _b(p, mu=mu)
     mu = q["mu"]
     z = np.zeros_like(q["m_p"])
-    m_p, m_d, I, h, e = q["m_p"], q["m_d"], q["I"], q["h"], q["e"]
+    m_p, m_d, I, h, e = q["m_p"], q["m_d"], q["I"], q["h"], q["e"]  # noqa: E741 (I: the paper's pad moment of inertia)
     kc, cc, l0 = q["k_c"], q["c_c"], q["l0"]
     M = _stack4([[m_p, z, z, z], [z, m_p, z, z], [z, z, m_d, z], [z, z, z, I]])
 

@@ -14,7 +14,6 @@ from typing import Any
 
 import numpy as np
 
-
 UNITS: dict[str, str] = {
     "m_p": "kg", "m_d": "kg", "I": "kg m^2", "h": "m", "e": "m",
     "k1": "N/m", "k2": "N/m", "k3": "N/m", "k_r": "N m/rad", "k_c": "N/m",
@@ -75,7 +74,7 @@ class Params:
 
     m_p: Any
     m_d: Any
-    I: Any
+    I: Any  # noqa: E741 (I: the paper's pad moment of inertia)
     h: Any
     e: Any
     k1: Any
@@ -99,7 +98,7 @@ class Params:
             allowed, ok = _RULES[f.name]
             check_field(f.name, v, allowed, ok)
 
-    def replace(self, **kw) -> "Params":
+    def replace(self, **kw) -> Params:
         unknown = set(kw) - set(NAMES)
         if unknown:
             raise KeyError(f"unknown model parameter(s) {sorted(unknown)}; allowed: {', '.join(NAMES)}")
@@ -152,14 +151,14 @@ def _crit(zeta: float, k: float, m: float) -> float:
 ZETA_TRANSIENT = 0.005
 
 
-def _transient_damping(m_p, m_d, I, k2, k3, k_r) -> dict[str, float]:
+def _transient_damping(m_p, m_d, I, k2, k3, k_r) -> dict[str, float]:  # noqa: E741 (I: the paper's pad moment of inertia)
     z = ZETA_TRANSIENT
     return {"c1": 0.0, "c2": _crit(z, k2, m_p), "c3": _crit(z, k3, m_d), "c_r": _crit(z, k_r, I), "c_c": 0.0}
 
 
 def _fig8(k2_ratio: float, k3_ratio: float) -> Params:
     k_c = 5e7
-    m_p, m_d, I, k2, k3, k_r = 0.4, 0.5, 5e-4, k2_ratio * k_c, k3_ratio * k_c, 3e5
+    m_p, m_d, I, k2, k3, k_r = 0.4, 0.5, 5e-4, k2_ratio * k_c, k3_ratio * k_c, 3e5  # noqa: E741 (I: the paper's pad moment of inertia)
     return Params(m_p=m_p, m_d=m_d, I=I, h=0.03, e=-0.006, k1=0.2 * k_c, k2=k2, k3=k3,
                   k_r=k_r, k_c=k_c, l0=1e-4, v0=2.0)
 

@@ -8,16 +8,14 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..transient import core as _core
 from .._interrupts import held_interrupts
-from ..model.friction import law_fields
 from ..linear.stability import jacobian, linearise, onsets
-from ..transient.options import SolverOptions
+from ..model.friction import law_fields
 from ..model.params import NAMES, Params
-
+from ..transient import core as _core
+from ..transient.options import SolverOptions
+from .branch import BranchInfo, Continuation, continue_branch, hopf_start
 from .shooting import FlowSystem, Orbit, OrbitError, shoot
-from .branch import Continuation, BranchInfo, continue_branch, hopf_start
-
 
 SHOOT_RTOL = 1e-10  # the shooting's integration tolerances (tighter of these and the options')
 SHOOT_ATOL = 1e-16

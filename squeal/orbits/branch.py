@@ -8,8 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..linear.hopf import critical_eigenpair
-
-from .shooting import UNIT_TOL, FlowSystem, Orbit, OrbitError, _Shooter, _measured_size, _newton, _orbit, _scale_for
+from .shooting import UNIT_TOL, FlowSystem, Orbit, OrbitError, _measured_size, _newton, _orbit, _scale_for, _Shooter
 
 
 def _null_vector(J: np.ndarray) -> np.ndarray:

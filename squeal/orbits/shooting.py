@@ -3,11 +3,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
-
 
 LABELS = ("", "hopf", "fold", "period_doubling", "neimark_sacker", "grazing", "stick_onset")
 UNIT_TOL = 1e-6  # |mu| within this of 1 counts as on the unit circle for the crossing counts

@@ -38,9 +38,45 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from ..model.layout import (C1, C2, C3, C_C, C_R, DTHETA, DX1, DX2, DX3, H, INERTIA, INV_I, INV_MD, INV_MP,
-                      INV_STICK, K1, K2, K3, K_C, K_R, L0, M_D, M_P, N_MODEL, N_PARAMS, N_STATE, OFFSET,
-                      PARAM_INDEX, THETA, V0, X1, X2, X3, D_R, V_R, F_C, F_F)
+from ..model.layout import (
+    C1,
+    C2,
+    C3,
+    C_C,
+    C_R,
+    D_R,
+    DTHETA,
+    DX1,
+    DX2,
+    DX3,
+    F_C,
+    F_F,
+    INERTIA,
+    INV_I,
+    INV_MD,
+    INV_MP,
+    INV_STICK,
+    K1,
+    K2,
+    K3,
+    K_C,
+    K_R,
+    L0,
+    M_D,
+    M_P,
+    N_MODEL,
+    N_PARAMS,
+    N_STATE,
+    OFFSET,
+    PARAM_INDEX,
+    THETA,
+    V0,
+    V_R,
+    X1,
+    X2,
+    X3,
+    H,
+)
 
 # event kinds
 SEPARATION, RECONTACT, STICK, SLIP, REVERSAL = 0, 1, 2, 3, 4

@@ -11,8 +11,9 @@ the solver would hit, and raises `ParameterError` naming the field.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, fields
-from typing import Any, Callable, Mapping
+from typing import Any
 
 from ..model.layout import STATE_NAMES
 from ..model.params import ParameterError
@@ -62,7 +63,7 @@ class SolverOptions:
     def n_samples(self) -> int:
         return int(math.floor(self.t_end * self.output_rate + 1e-9)) + 1
 
-    def solver_options(self) -> "SolverOptions":
+    def solver_options(self) -> SolverOptions:
         return SolverOptions(**{f.name: getattr(self, f.name) for f in fields(SolverOptions)})
 
 

@@ -20,7 +20,7 @@ def _unpack(p: Params):
 
 @njit(cache=True)
 def _ref_rhs(t, s, q, law, lp, reg, eps, contact, fstate):
-    m_p, m_d, I, h, e, k1, k2, k3, k_r, k_c, c1, c2, c3, c_r, c_c, l0, v0 = q
+    m_p, m_d, I, h, e, k1, k2, k3, k_r, k_c, c1, c2, c3, c_r, c_c, l0, v0 = q  # noqa: E741 (I: the paper's pad moment of inertia)
     x1, x2, x3, th, u1, u2, u3, w = s
     dr = l0 + x3 - x2 - e * th
     vr = v0 - u1 - 0.5 * h * w
@@ -53,7 +53,7 @@ def reference_solve(p: Params, law, y0, t_end, *, regularization="tanh", epsilon
     lp = law.core_coeffs()
     law_id = law.law_id
     reg = 0 if regularization == "tanh" else 1
-    m_p, m_d, I, h, e, k1, k2, k3, k_r, k_c, c1, c2, c3, c_r, c_c, l0, v0 = q
+    m_p, m_d, I, h, e, k1, k2, k3, k_r, k_c, c1, c2, c3, c_r, c_c, l0, v0 = q  # noqa: E741 (I: the paper's pad moment of inertia)
     mus = float(law.mu_static)
 
     def d_r(s):

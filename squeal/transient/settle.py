@@ -9,7 +9,6 @@ from . import core as _core
 from .result import Events, TransientResult
 from .signals import distinct_levels, poincare_maxima, state_scale, stuck
 
-
 # ---------------------------------------------------------------------------------------
 # stop = "settled": the attractor identified from the run so far
 # ---------------------------------------------------------------------------------------

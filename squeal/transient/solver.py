@@ -3,19 +3,19 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
 from dataclasses import replace
-from typing import Mapping
 
 import numpy as np
 
-from . import core as _core
 from .._interrupts import held_interrupts
-from ..model.layout import STATE_NAMES
 from ..linear.stability import linearise
+from ..model.layout import STATE_NAMES
+from ..model.params import ParameterError, Params
+from . import core as _core
 from .options import STOPS, SolverOptions
 from .result import Events, TransientResult
 from .settle import integrate_until_settled
-from ..model.params import Params, ParameterError
 
 
 def equilibrium_state(p: Params, law) -> np.ndarray:
