@@ -7,6 +7,39 @@ import pytest
 
 os.environ.setdefault("CI", "1")  # Rerun analytics off for every viewer/CLI the tests start
 
+# Fixtures that start the embedded Dask cluster or the Rerun viewer: a test that uses one is a
+# `cluster` test (make test-fast leaves those out).  Tests that start a scheduler, workers or a
+# Rerun server themselves carry @pytest.mark.cluster.
+CLUSTER_FIXTURES = {"ran_studies", "viewer"}
+_running = {}  # the test being run, for the guard below
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if CLUSTER_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.cluster)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    _running["item"] = item
+    yield
+    _running.pop("item", None)
+
+
+def pytest_configure(config):
+    """A test (or a fixture of it) not marked `cluster` that starts the embedded cluster in this
+    process fails, naming the marker: otherwise make test-fast would quietly start clusters."""
+    from pipeline.compute import execute
+    real = execute.make_client
+
+    def make_client(workers, scheduler, *args, **kwargs):
+        item = _running.get("item")
+        if scheduler is None and item is not None and item.get_closest_marker("cluster") is None:
+            pytest.fail(f"{item.nodeid} starts a Dask cluster: mark it @pytest.mark.cluster", pytrace=False)
+        return real(workers, scheduler, *args, **kwargs)
+    execute.make_client = make_client
+
 CEA_STUDY = """
 [study]
 name = "t-cea"

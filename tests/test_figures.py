@@ -237,6 +237,7 @@ def test_study_recording_holds_the_figures_as_images(ran_studies):
     assert "/figures/root-locus" in out and "EncodedImage" in out
 
 
+@pytest.mark.cluster
 def test_the_viewer_shows_the_study_figures(ran_studies, tmp_path):
     from pipeline.report.viewer import VULKAN_PACKAGES, HeadlessViewer, vulkan_available
     if not vulkan_available():

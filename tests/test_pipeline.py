@@ -24,6 +24,7 @@ from pipeline.store import ResultStore
 PARAMS = list(squeal.NAMES) + ["mu", "mu_s", "mu_k", "gamma"]
 
 
+@pytest.mark.cluster
 def test_cea_tables_match_squeal(ran_studies):
     assert ran_studies["codes"] == [0, 0]
     d = ran_studies["results"] / "t-cea"
@@ -94,6 +95,7 @@ def rrd(*args):
                           env={**os.environ, "CI": "1"}, timeout=60)
 
 
+@pytest.mark.cluster
 def test_recordings_verify_and_hold_the_run(ran_studies):
     import rerun as rr
     d = ran_studies["results"] / "t-tr"
@@ -144,6 +146,7 @@ def test_recordings_verify_and_hold_the_run(ran_studies):
         assert path in printed
 
 
+@pytest.mark.cluster
 def test_recordings_of_a_served_study_read_back_whole(ran_studies):
     """All columns of all recordings in one dataframe, without a content filter: no column
     type pandas cannot convert (a bar chart's dense union), no large static payload that
@@ -220,6 +223,7 @@ def _start_scheduler(port: int) -> subprocess.Popen:
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
+@pytest.mark.cluster
 def test_external_scheduler_and_workers(tmp_path):
     port = _free_port()
     addr = f"tcp://127.0.0.1:{port}"
@@ -243,6 +247,7 @@ def test_external_scheduler_and_workers(tmp_path):
         _stop(procs)
 
 
+@pytest.mark.cluster
 def test_resume_after_kill_loses_nothing(tmp_path):
     text = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-kill"').replace(
         "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6, 7e-6, 8e-6] }").replace(
@@ -306,6 +311,7 @@ def test_failed_run_is_recorded_and_study_goes_on(tmp_path, capsys):
     assert "0 done, 2 cached" in capsys.readouterr().err
 
 
+@pytest.mark.cluster
 def test_serve_offers_the_recordings_as_one_dataset(ran_studies):
     import rerun as rr
     d = ran_studies["results"]
@@ -569,6 +575,7 @@ def test_shared_fs_check_names_the_worker_that_does_not_see_the_folder():
     assert "worker tcp://10.0.0.2:2 cannot see the results folder /no/such/root" in msg and "\n" not in msg
 
 
+@pytest.mark.cluster
 def test_shared_fs_study_gives_the_same_rows_and_verified_recordings(ran_studies, tmp_path, monkeypatch):
     """The session's transient study again on an embedded cluster, with --shared-fs: the same
     rows but for timing, every recording written by a worker and its digest on record, and
@@ -609,6 +616,7 @@ def test_shared_fs_study_gives_the_same_rows_and_verified_recordings(ran_studies
     assert main(["run", str(ran_studies["transient"]), "--results", str(res), "--quiet"]) == 0
 
 
+@pytest.mark.cluster
 def test_shared_fs_max_recordings_holds(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("PIPELINE_IN_PROCESS_MAX_S", "0")
     study = _policy_study(tmp_path, "t-fsmax", "[output]\nmax_recordings = 1\n")
@@ -625,6 +633,7 @@ def test_shared_fs_max_recordings_holds(tmp_path, capsys, monkeypatch):
     assert "0 done, 4 cached" in capsys.readouterr().err
 
 
+@pytest.mark.cluster
 def test_shared_fs_a_worker_that_does_not_see_the_folder_fails_the_study(tmp_path):
     """A real worker whose view of the path differs: an external `dask worker` in its own
     mount namespace, an empty tmpfs mounted over the results folder.  Exit 3, one line naming

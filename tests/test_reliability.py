@@ -218,6 +218,7 @@ def _free_port():
         return s.getsockname()[1]
 
 
+@pytest.mark.cluster
 def test_a_lost_cluster_ends_the_run_with_exit_3(tmp_path, monkeypatch):
     """An external cluster whose only worker dies: the run stops after LOST_AFTER_S with one
     line and exit 3, the manifest says failed, and what finished is kept."""
@@ -361,6 +362,7 @@ def test_a_chunk_killed_between_its_rows_and_its_lines_is_recomputed(tmp_path, m
     assert not make_plan(st, store).todo_chunks
 
 
+@pytest.mark.cluster
 def test_same_named_studies_on_one_scheduler_keep_their_own_results(tmp_path):
     """Two studies of one name, differing in h, at once on one shared scheduler: each
     folder holds the rows of its own study."""
@@ -418,6 +420,7 @@ def test_a_full_disk_is_one_line_exit_3_and_a_rerun_recovers(tmp_path, capsys):
         subprocess.run(["umount", str(small)], capture_output=True)
 
 
+@pytest.mark.cluster
 def test_a_killed_client_loses_nothing_that_finished(tmp_path, capsys):
     """SIGKILL of `pipeline run` and its workers after the first finished run: the rerun takes
     what finished from the journal and ends with the tables of a clean run."""

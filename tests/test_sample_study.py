@@ -397,6 +397,7 @@ def _read_static(rrd, contents):
         return client.get_dataset("s").filter_contents(contents).reader(index=None).to_pandas()
 
 
+@pytest.mark.cluster
 @pytest.mark.parametrize("study,key,outcome", [("ts-tr", "k2", "separation"), ("ts-cea", "mu", "unstable")])
 def test_study_recording_holds_each_probability_with_its_interval(ran, study, key, outcome):
     prob = pd.read_parquet(ran / study / "probability.parquet")

@@ -165,6 +165,7 @@ print(json.dumps(out))
 """
 
 
+@pytest.mark.cluster
 def test_serve_refuses_writes_from_another_process(res, tmp_path):
     """Another local process calls the catalog's write methods on the served study: each is
     refused, the dataset and the file system stay as they were, reading still works."""
@@ -194,6 +195,7 @@ def test_serve_refuses_writes_from_another_process(res, tmp_path):
     assert got["rows"].startswith("ok: ") and int(got["rows"][4:]) > 100, got["rows"]  # reading still works
 
 
+@pytest.mark.cluster
 def test_serve_refuses_to_start_when_writes_cannot_be_refused(res, monkeypatch, capsys):
     """A rerun-sdk whose error hook does nothing: serve does not serve (exit 3, one line)."""
     import rerun as rr

@@ -60,6 +60,7 @@ def test_tables_hold_the_current_version_and_the_store_keeps_every_run(tmp_path,
     assert sorted(pd.read_parquet(res / "t-other" / "transient.parquet")["run_id"]) == sorted(first["run_id"])
 
 
+@pytest.mark.cluster
 def test_history_keeps_every_invocation(tmp_path, capsys, monkeypatch):
     study = _tr_study(tmp_path, "t-hist")
     res = tmp_path / "res"
@@ -264,7 +265,7 @@ def test_onsets_are_zero_crossings_not_threshold_crossings():
     assert lo.max_real < 0 < hi.max_real
 
 
-@pytest.mark.parametrize("where", ["cluster", "in-process"])
+@pytest.mark.parametrize("where", [pytest.param("cluster", marks=pytest.mark.cluster), "in-process"])
 def test_interrupt_prints_a_resume_command_that_plans_the_same_study(tmp_path, where):
     text = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-int"').replace(
         "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6] }").replace(

@@ -93,6 +93,7 @@ def _table(res, name):
     return t[[c for c in t.columns if c not in ("wall_s", "solver_wall_s")]]
 
 
+@pytest.mark.cluster
 def test_a_lost_scheduler_ends_the_run_with_one_line_and_exit_3(tmp_path):
     """SIGKILL of an external scheduler while its worker computes a study of 90 short runs:
     exit 3 and one line naming the scheduler and the command that resumes (no traceback, no
