@@ -1,7 +1,6 @@
 """Onset curves by pseudo-arclength continuation: closed-form boundaries first, then the brake
 model against its own stability map and the 1-D root finder on lines the curve crosses."""
 
-import time
 
 import numpy as np
 import pytest
@@ -167,14 +166,20 @@ def test_brake_curve_agrees_with_the_stability_map_of_the_plane(brake_curves):
     assert np.all(crossed[mixed]), np.argwhere(mixed & ~crossed)
 
 
-def test_brake_onset_curve_of_200_points_is_fast():
-    onset_curves(brake_point, 3e5, XR, YR, scale=("log", "linear"), ds_max=0.01)  # warm
-    t = time.perf_counter()
-    cs = onset_curves(brake_point, 3e5, XR, YR, scale=("log", "linear"), ds_max=0.0055)
-    wall = time.perf_counter() - t
+def test_brake_onset_curve_of_200_points_takes_few_evaluations():
+    """The cost of a curve counted in model evaluations, not seconds (the target was 200 points
+    in about 1 s): 737 calls evaluating 2085 (k_r, mu) points gave 195 points when this was
+    written; a continuation that loses its predictor or its step control needs many more."""
+    calls, points = [], []
+
+    def counted(x, y):
+        calls.append(1)
+        points.append(max(np.size(x), np.size(y)))
+        return brake_point(x, y)
+    cs = onset_curves(counted, 3e5, XR, YR, scale=("log", "linear"), ds_max=0.0055)
     n = sum(len(c) for c in cs)
     assert n >= 190
-    assert wall < 5.0  # issue target 1 s on one free core; loose here for a shared machine
+    assert len(calls) <= 6 * n and sum(points) <= 16 * n, (len(calls), sum(points), n)
 
 
 # ---------------------------------------------------------------------------------------

@@ -5,7 +5,6 @@ refused in one line with a non-zero exit and nothing outside the results root is
 import os
 import shutil
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -160,20 +159,21 @@ def test_a_huge_or_deeply_nested_study_file_is_one_line(tmp_path, capsys):
 
 def test_a_study_too_large_is_refused_before_its_sweep_is_expanded(tmp_path, capsys, monkeypatch):
     """A 2e7-run range took 263 s and 1.2 GB to refuse: it was expanded first.  Nothing may
-    expand it now (np.linspace fails the test); the time bound is generous (the check is a
-    product of counts, milliseconds) so that a loaded machine does not fail it."""
+    expand it now: np.linspace, np.geomspace and the expansion itself fail the test (the refusal
+    is a product of counts)."""
     import numpy as np
+
+    from pipeline.study import schema
     monkeypatch.setattr(np, "linspace", lambda *a, **k: pytest.fail("a sweep was expanded"))
     monkeypatch.setattr(np, "geomspace", lambda *a, **k: pytest.fail("a sweep was expanded"))
+    monkeypatch.setattr(schema, "_expand_values", lambda *a, **k: pytest.fail("a sweep was expanded"))
     x2 = "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }"
     for sweep, phrase in (("mu = { start = 0.1, stop = 0.5, num = 20000000 }", "2e+07 transient runs"),
                           ("mu = { start = 0.1, stop = 0.5, num = 2000 }\nk2 = { start = 1e7, stop = 2e7, num = 1000 }",
                            "2e+06 transient runs")):
         st = write_study(tmp_path, TRANSIENT_STUDY.replace(x2, sweep), "big.toml")
-        t0 = time.monotonic()
         line = _validate(capsys, st)
         assert phrase in line and "sweep" in line, line
-        assert time.monotonic() - t0 < 10
     # --set goes through the same check (3 offsets x 2e7)
     st = write_study(tmp_path, TRANSIENT_STUDY, "tr.toml")
     assert "6e+07 transient runs" in _validate(capsys, st, "--set", "sweep.mu={start=0.1, stop=0.5, num=20000000}")

@@ -248,16 +248,15 @@ def test_a_lost_cluster_ends_the_run_with_exit_3(tmp_path, monkeypatch):
                 time.sleep(0.05)
             worker.send_signal(signal.SIGKILL)
         threading.Thread(target=kill_soon, daemon=True).start()
-        t0 = time.monotonic()
         signal.alarm(400)  # a hang here would stall the suite: end it instead
         code = main(["run", str(study), "--results", str(res), "--quiet", "--scheduler", f"tcp://127.0.0.1:{port}"])
         signal.alarm(0)
         assert code == 3
         man = json.loads((res / "t-lost" / "manifest.json").read_text())
-        assert man["state"] == "failed" and "no Dask worker" in man["error"]
+        # ended by the watch with this test's LOST_AFTER_S (a hang is ended by the alarm)
+        assert man["state"] == "failed" and "no Dask worker for 3 s" in man["error"], man["error"]
         done = pd.read_parquet(res / "t-lost" / "transient.parquet")
         assert 1 <= len(done) < 8  # what finished before the loss is kept and published
-        assert time.monotonic() - t0 < 300
     finally:
         for p in (worker, sched):
             p.kill()
@@ -292,16 +291,19 @@ def test_every_failure_is_one_line_and_its_exit_code(tmp_path, capsys):
         assert len(err) == 1 and "cannot listen" in err[0]
 
 
-def test_degenerate_values_are_refused_at_validation(tmp_path, capsys):
+def test_degenerate_values_are_refused_at_validation(tmp_path, capsys, monkeypatch):
+    """Refused by the checks of the study file: nothing is solved or compiled on the way (each
+    would fail the test)."""
+    import squeal
+    for name in ("simulate", "cea", "linearise", "compile_solver"):
+        monkeypatch.setattr(squeal, name, lambda *a, _n=name, **k: pytest.fail(f"validation called squeal.{_n}"))
     for sub, key in ((("[model]", "[model]\nm_p = 1e-300"), "model.m_p"),
                      (("output_rate = 20000", "output_rate = 1e12"), "transient.output_rate"),
                      (("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [5e-6, 1e300] }"), "sweep.initial.x2")):
         st = write_study(tmp_path, TRANSIENT_STUDY.replace(*sub), "deg.toml")
-        t0 = time.monotonic()
         assert main(["validate", str(st)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and key in err[0], err
-        assert time.monotonic() - t0 < 5
 
 
 def test_the_embedded_cluster_admits_only_its_client():

@@ -199,17 +199,24 @@ def test_hints_can_be_followed(tmp_path, capsys):
     assert load_study(b.study, b.set).resolved_toml() == st.resolved_toml()
 
 
-def test_unreachable_scheduler_is_one_line_exit_3_nothing_written(tmp_path, capsys):
+def test_unreachable_scheduler_is_one_line_exit_3_nothing_written(tmp_path, capsys, monkeypatch):
+    """One attempt to connect, with a bounded timeout (not a wait measured in seconds here)."""
+    import dask.distributed
+    real, tries = dask.distributed.Client, []
+
+    def client(address, timeout=None, **kw):
+        tries.append(timeout)
+        return real(address, timeout=timeout, **kw)
+    monkeypatch.setattr(dask.distributed, "Client", client)
     study = _tr_study(tmp_path, "t-sched")
     res = tmp_path / "res"
-    t0 = time.monotonic()
     code = main(["run", str(study), "--results", str(res), "--scheduler", "tcp://127.0.0.1:1", "--quiet"])
     err = capsys.readouterr().err.strip()
     assert code == 3
     assert err.splitlines()[-1].startswith("error: --scheduler tcp://127.0.0.1:1: cannot reach"), err
     assert "Traceback" not in err
     assert not res.exists()
-    assert time.monotonic() - t0 < 60
+    assert tries == ["10.0s"], tries
 
 
 def test_cached_failures_are_counted_and_a_folder_run_summarises(tmp_path, capsys):
