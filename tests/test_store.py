@@ -51,9 +51,29 @@ def test_lock_refuses_a_second_writer_and_clears_a_stale_lock(tmp_path):
     with pytest.raises(StudyLocked, match=str(os.getpid())):
         ResultStore(tmp_path, "s").lock()
     a.unlock()
-    # a lock file left by a dead process (or naming a live one, such as pid 1) locks nothing:
-    # the operating system released its lock when that process ended
-    (tmp_path / "s" / ".lock").write_text("process 1")
+
+
+def test_a_lock_held_by_another_process_refuses_and_a_dead_holders_lock_is_free(tmp_path):
+    """Another process holds the study's flock: lock() here refuses, naming it; once that
+    process is killed (its lock file still names it) the lock is free."""
+    import signal
+    import subprocess
+    import sys
+
+    import pytest
+
+    from pipeline.store import StudyLocked
+    holder = subprocess.Popen([sys.executable, "-c", "import sys; from pipeline.store import ResultStore; "
+                               f"st = ResultStore({str(tmp_path)!r}, 's'); st.lock(); print('held', flush=True); "
+                               "sys.stdin.read()"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(StudyLocked, match=f"process {holder.pid}"):
+            ResultStore(tmp_path, "s").lock()
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait(timeout=60)
+    assert (tmp_path / "s" / ".lock").read_text() == f"process {holder.pid}"  # left by the dead holder
     b = ResultStore(tmp_path, "s")
     b.lock()
     b.unlock()
