@@ -2,6 +2,7 @@
 
     python -m benchmarks            full run (a few minutes), writes results/benchmarks/latest.json
     python -m benchmarks --quick    seconds; CI runs it so that the benchmarks never rot
+    python -m benchmarks.compare OLD NEW CASE    two commits on one case (--list: the cases)
 
 Every case first checks that both sides computed the same thing, then times them alternately
 (best of several repeats), and reports ratios.  Targets are read off the table, not asserted.
