@@ -14,7 +14,9 @@ STUDIES = Path(__file__).resolve().parent.parent / "studies" / "paper"
 SUBSET = ["fig04-coulomb-mu", "fig05c-coulomb-k2", "fig06e-stribeck-k2", "fig12-separation-threshold",
           "fig13-stick-slip-k1", "fig14b-stick-slip-v0"]
 
-pytestmark = pytest.mark.slow
+# six paper studies, two of them big enough for the embedded cluster; the module fixture alone
+# takes minutes on a loaded 2-core machine
+pytestmark = [pytest.mark.slow, pytest.mark.cluster, pytest.mark.timeout(3600)]
 
 
 @pytest.fixture(scope="module")

@@ -248,12 +248,11 @@ def test_a_lost_cluster_ends_the_run_with_exit_3(tmp_path, monkeypatch):
                 time.sleep(0.05)
             worker.send_signal(signal.SIGKILL)
         threading.Thread(target=kill_soon, daemon=True).start()
-        signal.alarm(400)  # a hang here would stall the suite: end it instead
+        # a hang here is ended by the test's timeout (pytest-timeout, pyproject.toml)
         code = main(["run", str(study), "--results", str(res), "--quiet", "--scheduler", f"tcp://127.0.0.1:{port}"])
-        signal.alarm(0)
         assert code == 3
         man = json.loads((res / "t-lost" / "manifest.json").read_text())
-        # ended by the watch with this test's LOST_AFTER_S (a hang is ended by the alarm)
+        # ended by the watch with this test's LOST_AFTER_S, not by the timeout
         assert man["state"] == "failed" and "no Dask worker for 3 s" in man["error"], man["error"]
         done = pd.read_parquet(res / "t-lost" / "transient.parquet")
         assert 1 <= len(done) < 8  # what finished before the loss is kept and published
