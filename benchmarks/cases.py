@@ -157,16 +157,20 @@ def recording_content(rrd: bytes) -> str:
     return hashlib.sha256(repr({e: sorted(v, key=repr) for e, v in sorted(out.items())}).encode()).hexdigest()
 
 
-def case_recording(quick: bool, repeats: int) -> dict:
+def solve(run, spec):
+    """The run's transient through squeal's public API (Params, make_law, simulate)."""
     import squeal
-    from pipeline.compute import tasks
+    p = squeal.Params(**{k: run.model[k] for k in squeal.NAMES})
+    law = squeal.make_law(run.friction, **{k: run.model[k] for k in squeal.law_fields(run.friction)})
+    res = squeal.simulate(p, law, spec.solver_options(), initial=spec.initial)
+    return res, squeal.diagnose(res, transient_fraction=spec.transient_fraction, lyapunov=False)
+
+
+def case_recording(quick: bool, repeats: int) -> dict:
     from pipeline.report import recording
     values, timings, info = {}, {}, {}
     for r in fig8_runs(quick):
-        s = dataclasses.replace(r.spec, t_end=0.01 if quick else 0.5)
-        p = squeal.Params(**{k: r.model[k] for k in squeal.NAMES})
-        res = squeal.simulate(p, tasks._law(r.friction, r.model), s.solver_options(), initial=s.initial)
-        diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=False)
+        res, diag = solve(r, dataclasses.replace(r.spec, t_end=0.01 if quick else 0.5))
         rec = lambda r=r, res=res, diag=diag: recording.run_recording("compare", r.run_id, res, diag, {"run": r.run_id})  # noqa: E731
         rec()  # the blueprint cache
         timings[r.run_id], rrd = best_of(rec, repeats)
@@ -338,10 +342,7 @@ def reference_values() -> dict:
     r = fig8_runs(True)[0]
     r = dataclasses.replace(r, spec=dataclasses.replace(r.spec, t_end=0.05))
     out[f"row {r.run_id}"] = row_digest(tasks.transient_task("compare", r, False)["row"])
-    s = dataclasses.replace(r.spec, t_end=0.01)
-    p = squeal.Params(**{k: r.model[k] for k in squeal.NAMES})
-    res = squeal.simulate(p, tasks._law(r.friction, r.model), s.solver_options(), initial=s.initial)
-    diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=False)
+    res, diag = solve(r, dataclasses.replace(r.spec, t_end=0.01))
     out[f"recording {r.run_id}"] = recording_content(recording.run_recording("compare", r.run_id, res, diag,
                                                                              {"run": r.run_id}))
     return out

@@ -10,7 +10,7 @@ os.environ.setdefault("CI", "1")  # Rerun analytics off for every viewer/CLI the
 # Fixtures that start the embedded Dask cluster or the Rerun viewer: a test that uses one is a
 # `cluster` test (make test-fast leaves those out).  Tests that start a scheduler, workers or a
 # Rerun server themselves carry @pytest.mark.cluster.
-CLUSTER_FIXTURES = {"ran_studies", "viewer"}
+CLUSTER_FIXTURES = {"ran_studies", "viewer", "ran_orbits"}
 _running = {}  # the test being run, for the guard below
 
 

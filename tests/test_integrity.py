@@ -84,7 +84,9 @@ def _files(runs: RunStore, target: str, study_dir) -> list:
     return [runs.recording_path(tr.sort_values("n_events")["run_id"].iloc[-1])]
 
 
-@pytest.mark.parametrize("how", ["zeroed", "truncated", "emptied", "deleted", "flipped"])
+# make test-fast flips a bit of each file; the other four kinds of damage run in make test
+@pytest.mark.parametrize("how", [pytest.param(h, marks=pytest.mark.slow) for h in ("zeroed", "truncated", "emptied", "deleted")]
+                         + ["flipped"])
 @pytest.mark.parametrize("kind,target", [(k, t) for k, ts in TARGETS.items() for t in ts])
 def test_a_damaged_run_store_file_is_computed_again(clean, tmp_path, kind, target, how, capsys):
     """Damage one table, journal part or recording of the run store, run the study again:

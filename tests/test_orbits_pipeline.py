@@ -184,6 +184,7 @@ def test_the_continuation_is_cached_and_the_readme_lists_its_columns(ran_orbits,
     assert not missing, missing
 
 
+@pytest.mark.cluster
 def test_a_continuation_without_a_branch_fails_saying_why(tmp_path, capsys):
     """The paper's undamped basic set: its onset is a merger of two modes, no Hopf point, so
     there is no isolated orbit to continue; the run fails (exit 1) with that reason instead

@@ -305,6 +305,7 @@ def test_degenerate_values_are_refused_at_validation(tmp_path, capsys, monkeypat
         assert len(err) == 1 and key in err[0], err
 
 
+@pytest.mark.cluster
 def test_the_embedded_cluster_admits_only_its_client():
     """TLS with temporary credentials: a client without them cannot use the scheduler."""
     from pipeline.compute.execute import make_client
