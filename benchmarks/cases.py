@@ -118,6 +118,11 @@ def fig8_runs(quick: bool):
     return [runs[0], runs[3], runs[-1]][: 1 if quick else 3]
 
 
+def task_row(out) -> dict:
+    """The row of a transient task's output (a dict before 2f996c7, a RunOutput from it on)."""
+    return out["row"] if isinstance(out, dict) else out.row
+
+
 def row_digest(row: dict) -> str:
     keep = {k: v for k, v in sorted(row.items()) if k not in TIMING_COLUMNS}
     return hashlib.sha256(repr(keep).encode()).hexdigest()
@@ -129,7 +134,7 @@ def case_rows(quick: bool, repeats: int) -> dict:
     for r in fig8_runs(quick):
         r = dataclasses.replace(r, spec=dataclasses.replace(r.spec, t_end=0.05 if quick else r.spec.t_end))
         timings[r.run_id], out = best_of(lambda r=r: tasks.transient_task("compare", r, False), repeats)
-        values[r.run_id] = row_digest(out["row"])
+        values[r.run_id] = row_digest(task_row(out))
     return {"values": values, "timings": timings}
 
 
@@ -341,7 +346,7 @@ def reference_values() -> dict:
         out[f"transient {name}"] = transient_digest(squeal.simulate(p, law, o, initial=init))
     r = fig8_runs(True)[0]
     r = dataclasses.replace(r, spec=dataclasses.replace(r.spec, t_end=0.05))
-    out[f"row {r.run_id}"] = row_digest(tasks.transient_task("compare", r, False)["row"])
+    out[f"row {r.run_id}"] = row_digest(task_row(tasks.transient_task("compare", r, False)))
     res, diag = solve(r, dataclasses.replace(r.spec, t_end=0.01))
     out[f"recording {r.run_id}"] = recording_content(recording.run_recording("compare", r.run_id, res, diag,
                                                                              {"run": r.run_id}))

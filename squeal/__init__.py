@@ -70,6 +70,7 @@ from .model import (  # noqa: E402
                           Params,
                           Stribeck,
                           law_fields,
+                          law_of,
                           make_law,
                           preset,
 )
@@ -157,6 +158,7 @@ __all__ = [
     "Params",
     "Stribeck",
     "law_fields",
+    "law_of",
     "make_law",
     "preset",
     "ORBIT_LABELS",

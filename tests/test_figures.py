@@ -36,7 +36,7 @@ def cea_tables(st) -> dict:
     cp = cea_plan(st)
     out = cea_task(st.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, True)
     plan = SimpleNamespace(cea=cp)
-    return {"cea": views.cea_table(plan, out["cea"]), "onsets": views.onsets_table(plan, out["onsets"]),
+    return {"cea": views.cea_table(plan, out.cea), "onsets": views.onsets_table(plan, out.onsets),
             "transient": None}
 
 
@@ -265,13 +265,13 @@ def test_a_single_run_gets_its_time_history_recomputed_from_its_specification(tm
                  '[transient]\nt_end = 0.02\noutput_rate = 20000\ninitial = { x1 = 1e-6 }\nlyapunov = false\n')
     st = load_study(p)
     (run,) = transient_runs(st)
-    row = pd.DataFrame([tasks.transient_task(st.name, run, False)["row"]])
+    row = pd.DataFrame([tasks.transient_task(st.name, run, False).row])
     figs = figures.make_figures(st, {"transient": row})
     assert set(figs) == {figures.TIME_HISTORY}
     fig = figs[figures.TIME_HISTORY]
     axes = fig.axes
     assert all(has_unit(ax.get_ylabel()) for ax in axes) and has_unit(axes[3].get_xlabel())
-    res = squeal.simulate(squeal.Params(**{k: run.model[k] for k in squeal.NAMES}),
+    res = squeal.simulate(squeal.Params.of(run.model),
                           squeal.make_law("stribeck", **{k: run.model[k] for k in squeal.law_fields("stribeck")}),
                           run.spec.solver_options(), initial=run.spec.initial)
     x, y = axes[0].lines[0].get_data()

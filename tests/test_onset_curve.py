@@ -6,8 +6,10 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
+import pipeline
 import squeal
 from pipeline import study as S
+from pipeline.analyses.onset_curve import onset_curve_run
 from pipeline.cli import main
 from pipeline.compute.tasks import UNITS
 from pipeline.report import figures
@@ -83,9 +85,9 @@ def test_the_section_resolves_with_defaults_and_round_trips(tmp_path):
     again = S.load_study(q)
     assert again.onset_curve == st.onset_curve and again.resolved_toml() == st.resolved_toml()
     # a different setting is a different run; the same study the same run
-    assert S.onset_curve_run(st).run_id == S.onset_curve_run(again).run_id
+    assert onset_curve_run(st).run_id == onset_curve_run(again).run_id
     p.write_text(GOOD.replace('y = "mu"', 'y = "mu"\nstep = 0.02'))
-    assert S.onset_curve_run(S.load_study(p)).run_id != S.onset_curve_run(st).run_id
+    assert onset_curve_run(S.load_study(p)).run_id != onset_curve_run(st).run_id
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +96,7 @@ def ran(tmp_path_factory):
     p = d / "oc.toml"
     p.write_text(GOOD)
     res = d / "results"
-    code = main(["run", str(p), "--results", str(res), "--quiet"])
+    code = pipeline.run(str(p), results=str(res), progress=False).exit_code
     return {"code": code, "res": res, "study": p}
 
 
@@ -180,7 +182,7 @@ def test_stribeck_hopf_curve_carries_l1_of_each_point():
     damping) makes every onset subcritical."""
     import tomllib
 
-    from pipeline.compute.tasks import onset_curve_task
+    from pipeline.analyses.onset_curve import onset_curve_task
     from squeal.linear import brake_lyapunov
     st = S.validate(tomllib.loads("""
 [study]
@@ -197,7 +199,7 @@ x_range = [0.2, 5.0]
 y_range = [0.0, 20.0]
 x_scale = "log"
 """))
-    df = onset_curve_task(S.onset_curve_run(st))
+    df = onset_curve_task(onset_curve_run(st))
     assert len(df) > 50 and (df["residual"] <= RESIDUAL_TOL).all()
     assert (df["criticality"] == "subcritical").all() and (df["l1"] > 0).all()
     base = squeal.preset("paper-fig7")["params"].replace(c1=20.0)

@@ -2,7 +2,9 @@
 
 import pytest
 
+import pipeline
 from pipeline import study as S
+from pipeline.analyses.orbits import orbits_run
 
 GOOD = """
 [study]
@@ -54,15 +56,15 @@ def test_the_section_resolves_round_trips_and_its_identity_follows_the_transient
     q.write_text(st.resolved_toml())
     again = S.load_study(q)
     assert again.orbits == st.orbits
-    run = S.orbits_run(st)
-    assert S.orbits_run(again).run_id == run.run_id
+    run = orbits_run(st)
+    assert orbits_run(again).run_id == run.run_id
     assert run.spec.regularization == "tanh"
     # the shooting uses [transient]: another tolerance is another computation
     p.write_text(GOOD.replace('regularization = "tanh"', 'regularization = "tanh"\nrtol = 1e-9'))
-    assert S.orbits_run(S.load_study(p)).run_id != run.run_id
+    assert orbits_run(S.load_study(p)).run_id != run.run_id
     # and another range too
     p.write_text(GOOD.replace("range = [0.3, 0.6]", "range = [0.3, 0.7]"))
-    assert S.orbits_run(S.load_study(p)).run_id != run.run_id
+    assert orbits_run(S.load_study(p)).run_id != run.run_id
 
 
 def _synthetic_orbits(st):
@@ -121,12 +123,11 @@ max_points = 60
 
 @pytest.fixture(scope="module")
 def ran_orbits(tmp_path_factory):
-    from pipeline.cli import main
     d = tmp_path_factory.mktemp("orb")
     p = d / "orb.toml"
     p.write_text(DAMPED)
     res = d / "results"
-    return {"code": main(["run", str(p), "--results", str(res), "--quiet"]), "res": res, "study": p}
+    return {"code": pipeline.run(str(p), results=str(res), progress=False).exit_code, "res": res, "study": p}
 
 
 def test_the_branch_starts_at_the_cea_onset_and_grazes_where_min_d_r_crosses_zero(ran_orbits):
@@ -146,7 +147,7 @@ def test_the_branch_starts_at_the_cea_onset_and_grazes_where_min_d_r_crosses_zer
     o = pd.read_parquet(path).sort_values(["branch", "index"])
     assert list(o["branch"].unique()) == [0] and list(o["index"]) == list(range(len(o)))
     st = S.load_study(ran_orbits["study"])
-    p = squeal.Params(**{k: st.model[k] for k in squeal.NAMES})
+    p = squeal.Params.of(st.model)
     onset = [x.value for x in squeal.onsets(lambda v: (p, squeal.Coulomb(np.asarray(v, float))),
                                             np.linspace(0.3, 0.6, 61)) if x.direction == "destabilising"]
     assert len(onset) == 1
@@ -202,13 +203,13 @@ def test_a_continuation_without_a_branch_fails_saying_why(tmp_path, capsys):
 def test_the_orbits_id_holds_only_what_the_shooting_reads(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text(GOOD)
-    rid = S.orbits_run(S.load_study(p)).run_id
+    rid = orbits_run(S.load_study(p)).run_id
     # from the onset the start transient's duration and offsets do not enter ...
     p.write_text(GOOD.replace('regularization = "tanh"', 'regularization = "tanh"\nt_end = 0.3\ninitial = { x2 = 1e-6 }'))
-    assert S.orbits_run(S.load_study(p)).run_id == rid
+    assert orbits_run(S.load_study(p)).run_id == rid
     # ... from a transient they do
     tr = GOOD.replace('start = "onset"', 'start = "transient"')
     p.write_text(tr)
-    rid_t = S.orbits_run(S.load_study(p)).run_id
+    rid_t = orbits_run(S.load_study(p)).run_id
     p.write_text(tr.replace('regularization = "tanh"', 'regularization = "tanh"\nt_end = 0.3'))
-    assert S.orbits_run(S.load_study(p)).run_id != rid_t
+    assert orbits_run(S.load_study(p)).run_id != rid_t

@@ -2,6 +2,7 @@
 behind, a lost cluster ends the run with exit 3, and every failure is one line with its exit
 code.  Each test injects the fault."""
 
+import dataclasses
 import json
 import os
 import shutil
@@ -17,6 +18,7 @@ import pandas as pd
 import pytest
 from conftest import CEA_STUDY, TRANSIENT_STUDY, wait_for_cluster, write_study
 
+import pipeline
 from pipeline.cli import main
 from pipeline.store import ResultStore, RunStore
 
@@ -178,7 +180,7 @@ def _tr(tmp_path, name, extra_sub=(("t_end = 0.01", "t_end = 0.004"),)):
 def test_damaged_store_and_recordings_are_recomputed_end_to_end(tmp_path, capsys):
     study = _tr(tmp_path, "t-dmg")
     res = tmp_path / "res"
-    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
     clean = pd.read_parquet(res / "t-dmg" / "transient.parquet").set_index("run_id").sort_index()
     runs = RunStore(res)
     # flip a byte in the store's transient table
@@ -192,7 +194,7 @@ def test_damaged_store_and_recordings_are_recomputed_end_to_end(tmp_path, capsys
     capsys.readouterr()
     assert main(["show", "t-dmg", "--results", str(res)]) == 3
     assert "damaged" in capsys.readouterr().err
-    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
     err = capsys.readouterr().err
     assert "transient.parquet is damaged" in err and "3 done, 0 cached" in err, err  # its runs computed again
     cols = [c for c in clean.columns if c not in ("wall_s", "solver_wall_s")]
@@ -203,7 +205,7 @@ def test_damaged_store_and_recordings_are_recomputed_end_to_end(tmp_path, capsys
     rec = sorted((runs.dir / "recordings").glob("*.rrd"))[0]
     rec.write_bytes(rec.read_bytes()[:100])
     capsys.readouterr()
-    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
     err = capsys.readouterr().err
     assert f"{rec.name} is damaged" in err and "1 done, 2 cached" in err, err
     again = pd.read_parquet(res / "t-dmg" / "transient.parquet").set_index("run_id").sort_index()
@@ -276,7 +278,7 @@ def test_every_failure_is_one_line_and_its_exit_code(tmp_path, capsys):
     # `list` on a garbled manifest
     study = _tr(tmp_path, "t-man")
     res = tmp_path / "res"
-    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
     (res / "t-man" / "manifest.json").write_text('{"runs": 7}')
     capsys.readouterr()
     assert main(["list", "--results", str(res), "--studies", str(tmp_path)]) == 0
@@ -344,7 +346,7 @@ def test_a_chunk_killed_between_its_rows_and_its_lines_is_recomputed(tmp_path, m
     (ch,) = plan.chunks
     cp = plan.cea
     out = tasks.cea_task(cp.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, True)
-    assert len(out["onsets"]) == 1
+    assert len(out.onsets) == 1
     real_add = store.runs.add
 
     def killed(table, df):
@@ -401,7 +403,7 @@ def test_a_full_disk_is_one_line_exit_3_and_a_rerun_recovers(tmp_path, capsys):
     try:
         study = _tr(tmp_path, "t-full")
         clean = tmp_path / "clean"
-        assert main(["run", str(study), "--results", str(clean), "--quiet"]) == 0
+        assert pipeline.run(str(study), results=str(clean), progress=False).exit_code == 0
         filler = small / "filler"
         with open(filler, "wb") as f:  # leave ~150 kB: less than the run's recordings need
             f.write(b"\0" * (4 * 2 ** 20 - 150 * 2 ** 10))
@@ -412,7 +414,7 @@ def test_a_full_disk_is_one_line_exit_3_and_a_rerun_recovers(tmp_path, capsys):
         assert len(err) == 1 and "No space left" in err[0], err
         assert not [p for p in res.rglob("*") if p.name.endswith(".tmp")]
         filler.unlink()
-        assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+        assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
         assert "is damaged" not in capsys.readouterr().err  # nothing half-written was found
         a = pd.read_parquet(res / "t-full" / "transient.parquet").set_index("run_id").sort_index()
         b = pd.read_parquet(clean / "t-full" / "transient.parquet").set_index("run_id").sort_index()
@@ -442,13 +444,13 @@ def test_a_killed_client_loses_nothing_that_finished(tmp_path, capsys):
     finished = len(list(parts.glob("*.arrow")))
     assert finished >= 1
     capsys.readouterr()
-    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
     err = capsys.readouterr().err
     import re
     done, cached = map(int, re.search(r"(\d+) done, (\d+) cached", err.splitlines()[-1]).groups())
     assert cached >= 1 and done >= 1, err  # what finished before the kill is not computed again
     clean = tmp_path / "clean"
-    assert main(["run", str(study), "--results", str(clean), "--quiet"]) == 0
+    assert pipeline.run(str(study), results=str(clean), progress=False).exit_code == 0
     a = pd.read_parquet(res / "t-kill" / "transient.parquet").set_index("run_id").sort_index()
     b = pd.read_parquet(clean / "t-kill" / "transient.parquet").set_index("run_id").sort_index()
     cols = [c for c in a.columns if c not in ("wall_s", "solver_wall_s")]
@@ -508,9 +510,9 @@ def test_a_chunk_whose_lines_part_arrives_damaged_is_computed_again(tmp_path, ca
     (ch,) = plan.chunks
     cp = plan.cea
     out = tasks.cea_task_for_store(cp.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, True)
-    data = bytearray(out["lines"].data)
+    data = bytearray(out.lines.data)
     data[-40] ^= 0x01
-    execute._cea_done(store.runs, ch, {**out, "lines": EncodedPart(bytes(data), out["lines"].sha256)}, None,
+    execute._cea_done(store.runs, ch, dataclasses.replace(out, lines=EncodedPart(bytes(data), out.lines.sha256)), None,
                       Counts(), _Quiet())
     assert make_plan(st, store).todo_chunks  # the damaged lines do not make the chunk done
     assert "checksum mismatch" in capsys.readouterr().err

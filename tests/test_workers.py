@@ -17,9 +17,9 @@ import psutil
 import pytest
 from conftest import TRANSIENT_STUDY, wait_for_cluster, write_study
 
+import pipeline
 from pipeline import study as S
 from pipeline.cli import main
-from pipeline.compute import tasks
 from pipeline.report import recording
 from pipeline.store import RunStore
 
@@ -30,8 +30,8 @@ def _run_result(tmp_path):
     st = S.load_study(write_study(tmp_path, TRANSIENT_STUDY.replace("t_end = 0.01", "t_end = 0.005"), "tr.toml"))
     run = S.transient_runs(st)[0]
     s = run.spec
-    p = squeal.Params(**{k: run.model[k] for k in squeal.NAMES})
-    res = squeal.simulate(p, tasks._law(run.friction, run.model), s.solver_options(), initial=s.initial)
+    p = squeal.Params.of(run.model)
+    res = squeal.simulate(p, squeal.law_of(run.friction, run.model), s.solver_options(), initial=s.initial)
     diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=s.lyapunov)
     return st, run, res, diag
 
@@ -187,7 +187,7 @@ def test_a_figure_that_cannot_be_written_is_exit_3_naming_the_file(tmp_path, mon
     assert str(res / "t-tr" / "figures") in err[0], err
     assert json.loads((res / "t-tr" / "manifest.json").read_text())["state"] == "failed"
     monkeypatch.undo()
-    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
     assert list((res / "t-tr" / "figures").glob("*.png"))
 
 
@@ -214,3 +214,83 @@ def test_closing_the_cluster_prints_no_traceback():
                        env=env)
     assert p.returncode == 0, p.stderr
     assert "Traceback" not in p.stderr and "distributed." not in p.stderr, p.stderr
+
+
+FORKED_AFTER_A_RECORDING = """
+import os, sys
+os.environ["PIPELINE_IN_PROCESS_MAX_S"] = "0"  # the study's runs on the forked cluster
+import pipeline
+from pipeline.compute import tasks
+st = pipeline.load_study(sys.argv[1])
+run = pipeline.study.transient_runs(st)[0]
+assert tasks.transient_task(st.name, run, "all").rrd  # a recording made in this process first
+r = pipeline.run(st, results=sys.argv[2], workers=1, progress=False)
+print(r.counts.done, r.counts.failed, len(r.tables["transient"].recording.dropna()))
+"""
+
+
+def test_a_cluster_forked_after_a_recording_records_its_runs(tmp_path):
+    """The client made a recording before it forked its workers (a small study run in the
+    process, then a bigger one on the cluster): rerun refused to flush the streams a worker
+    inherited ("Fork detected"), and every recording on that worker failed its run."""
+    f = write_study(tmp_path, TRANSIENT_STUDY.replace("t_end = 0.01", "t_end = 0.004"), "tr.toml")
+    p = subprocess.run([sys.executable, "-c", FORKED_AFTER_A_RECORDING, str(f), str(tmp_path / "res")],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert p.stdout.split() == ["3", "0", "3"], p.stdout + p.stderr[-2000:]
+
+
+def test_a_forked_worker_frees_its_recordings_too(tmp_path):
+    """A worker forked from a client that made recordings before (the study recording of an
+    earlier study, as the embedded cluster's forked workers are): its recordings are freed
+    as well (rerun refuses to free anything in a child that inherited a stream)."""
+    import multiprocessing
+    st, run, res, diag = _run_result(tmp_path)
+    recording.study_recording("s", {}, "made by the client")  # in the parent, before the fork
+    recording.run_recording(st.name, "parent", res, diag, {})
+
+    def child(q):
+        me = psutil.Process()
+        try:
+            recording.run_recording(st.name, "warm", res, diag, {})
+            threads = me.num_threads()
+            for i in range(50):
+                recording.run_recording(st.name, f"run-{i}", res, diag, {})
+            q.put((me.num_threads() - threads, recording._CANNOT_FREE))
+        except Exception as e:  # a recording that fails in the child fails the test, not a timeout
+            q.put((repr(e), None))
+
+    ctx = multiprocessing.get_context("fork")
+    q = ctx.Queue()
+    p = ctx.Process(target=child, args=(q,))
+    p.start()
+    grown, gave_up = q.get(timeout=300)
+    p.join(timeout=60)
+    assert not gave_up and grown <= 2, (grown, gave_up)
+
+
+def _big_result(i):
+    return bytes(1_000_000)
+
+
+@pytest.mark.cluster
+def test_a_result_is_released_on_its_worker_once_journaled():
+    """20 tasks of 1 MB results through the cluster runner: once the client has a result, its
+    worker no longer holds it (the list of all futures, kept to the end, held every batch's
+    recordings in the workers' memory: 100 MB a worker over 300 recorded runs)."""
+    from dask.distributed import Client, LocalCluster
+
+    from pipeline.compute.execute import _on_cluster
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        jobs = [("test", i, _big_result, (i,), f"big-{i}") for i in range(20)]
+        held = []
+        for _key, out, err in _on_cluster(client, jobs):
+            assert err is None and len(out) == 1_000_000
+            del out
+            time.sleep(0.1)  # the client's release reaches the scheduler
+            held.append(client.run_on_scheduler(
+                lambda dask_scheduler: sum(ts.state == "memory" for ts in dask_scheduler.tasks.values())))
+        # held beyond the results not yet handed over: the one in hand, a release in flight
+        extra = [h - (len(jobs) - k - 1) for k, h in enumerate(held)]
+        assert max(extra) <= 2, held

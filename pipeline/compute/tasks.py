@@ -12,6 +12,7 @@ import os
 import socket
 import time
 import traceback
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -24,36 +25,59 @@ from squeal import NAMES, STATE_NAMES
 from ..report import recording
 from ..store import RunStore
 from ..store.atomic import EncodedPart
-from ..store.schemas import EVENTS_SCHEMA, ONSET_COLUMNS, PARAM_COLUMNS, SPEC_COLUMNS, UNITS  # noqa: F401 (UNITS: tasks.UNITS)
-from ..study.schema import OnsetCurveRun, OrbitsRun, TransientRun
+from ..store.schemas import EVENTS_SCHEMA, ONSET_COLUMNS, PARAM_COLUMNS, SPEC_COLUMNS, UNITS, param_columns  # noqa: F401 (UNITS: tasks.UNITS)
+from ..study.schema import TransientRun
 
 
-def _law(friction: str, model: dict):
-    return squeal.make_law(friction, **{k: model[k] for k in squeal.law_fields(friction)})
+# ---------------------------------------------------------------------------------------
+# what a task returns (pickled from the worker to the client)
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ChunkOutput:
+    """A CEA chunk's rows: eigenvalues (4 a point), onsets and lines (None without onsets), as
+    DataFrames or, from cea_task_for_store, as journal parts encoded on the worker; and the
+    first line whose onset search failed (the chunk then fails), or None."""
+    cea: Any
+    onsets: Any
+    lines: Any
+    line_error: str | None = None
 
 
-def _param_cols(friction: str, cols: dict[str, Any], n: int) -> dict[str, np.ndarray]:
-    out = {}
-    fk = squeal.law_fields(friction)
-    for k in PARAM_COLUMNS:
-        if k in NAMES or k in fk:
-            out[k] = np.broadcast_to(np.asarray(cols[k], float), (n,)).copy()
-        else:
-            out[k] = np.full(n, np.nan)
-    return out
+@dataclass(frozen=True)
+class RunOutput:
+    """One transient run: its row, its events and, where the recordings policy keeps one, its recording."""
+    row: dict[str, Any]
+    events: pa.Table
+    rrd: bytes | None = None
+
+
+@dataclass(frozen=True)
+class BatchOutput:
+    """A batch of transient runs: their rows and events as one table each, and their recordings:
+    the bytes by run_id, or with --shared-fs (`recorded` not None) run_id -> (sha256, size) of
+    the files the worker wrote into the staging folder of `token`."""
+    rows: pa.Table
+    events: pa.Table | None
+    rrds: dict[str, bytes] = field(default_factory=dict)
+    recorded: dict[str, tuple[str, int]] | None = None
+    token: str | None = None
+
+    @property
+    def shared(self) -> bool:
+        return self.recorded is not None
 
 
 # ---------------------------------------------------------------------------------------
 # CEA: a chunk of whole sweep lines
 # ---------------------------------------------------------------------------------------
 def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray, line_ids: np.ndarray,
-             axis: str | None, line_length: int, want_onsets: bool) -> dict[str, pd.DataFrame | None]:
+             axis: str | None, line_length: int, want_onsets: bool) -> ChunkOutput:
     """The eigenvalues of a chunk of whole sweep lines, and the onsets along each line.
     Rows describe points and lines only (no study-local numbering), so the run store can
     serve them to any study."""
     cea = pd.DataFrame(_cea_columns(friction, columns, run_ids))
     onsets, lines = _onsets(friction, columns, line_ids, axis, line_length, want_onsets)
-    return {"cea": cea, "onsets": onsets, "lines": lines, "line_error": line_error(lines)}
+    return ChunkOutput(cea, onsets, lines, line_error(lines))
 
 
 def line_error(lines: pd.DataFrame | None) -> str | None:
@@ -67,9 +91,9 @@ def line_error(lines: pd.DataFrame | None) -> str | None:
 def _cea_columns(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray) -> dict[str, Any]:
     """The columns of a chunk's cea rows (4 a point), in table order."""
     n = len(run_ids)
-    params = squeal.Params(**{k: columns[k] for k in NAMES})
-    res = squeal.cea(params, _law(friction, columns))
-    pc = _param_cols(friction, columns, n)
+    params = squeal.Params.of(columns)
+    res = squeal.cea(params, squeal.law_of(friction, columns))
+    pc = param_columns(friction, columns, n)
     rep = lambda a: np.repeat(a, 4)
     return {
         "run_id": rep(np.asarray(run_ids, dtype=object)),
@@ -100,7 +124,7 @@ def _onsets(friction, columns, line_ids, axis, line_length, want_onsets):
             def point(v, base=base):
                 q = dict(base)
                 q[axis] = v
-                return squeal.Params(**{k: q[k] for k in NAMES}), _law(friction, q)
+                return squeal.Params.of(q), squeal.law_of(friction, q)
 
             try:
                 found = squeal.onsets(point, vals)
@@ -116,118 +140,10 @@ def _onsets(friction, columns, line_ids, axis, line_length, want_onsets):
             {"n_onsets": np.int64, "error": object})
         if onset_rows:
             on = pd.DataFrame(onset_rows)
-            pcs = _param_cols(friction, {k: on[k].to_numpy() for k in on.columns if k in PARAM_COLUMNS}, len(on))
+            pcs = param_columns(friction, {k: on[k].to_numpy() for k in on.columns if k in PARAM_COLUMNS}, len(on))
             onsets = pd.DataFrame({"line_id": on["line_id"], "friction": friction, **pcs,
                                    **{k: on[k] for k in ONSET_COLUMNS}})
     return onsets, lines
-
-
-# ---------------------------------------------------------------------------------------
-# Onset curves: one task per study (about a second)
-# ---------------------------------------------------------------------------------------
-
-
-def _hopf_kind(point, curve, i) -> tuple[float, str]:
-    """l1 and criticality at point i of a curve: at a Hopf point from squeal's formula; at a
-    coalescence (a double pair, no simple Hopf point) 0 / degenerate when the model is linear
-    (Coulomb), else NaN / not_hopf."""
-    from squeal.linear import brake_lyapunov, friction_is_linear
-    p, law = point(np.float64(curve.x[i]), np.float64(curve.y[i]))
-    if curve.formulation != "hopf":
-        return (0.0, "degenerate") if friction_is_linear(law, p.v0) else (math.nan, "not_hopf")
-    r = brake_lyapunov(p, law, omega=2 * np.pi * float(curve.frequency_hz[i]))
-    return r.l1, r.criticality
-
-
-def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:
-    """Every point of every onset curve of the plane, a row each (raises on failure: the
-    task is then counted failed and computed again next time)."""
-    from squeal.linear import onset_curves
-    s, base = run.settings, run.model
-    xk, yk = s["x"], s["y"]
-
-    def point(x, y):
-        q = dict(base)
-        q[xk], q[yk] = x, y
-        return squeal.Params(**{k: q[k] for k in NAMES}), _law(run.friction, q)
-
-    curves = onset_curves(point, base[xk], tuple(s["x_range"]), tuple(s["y_range"]),
-                          y_values=np.linspace(*s["y_range"], s["onset_grid"]),
-                          scale=(s["x_scale"], s["y_scale"]), ds_max=s["step"], max_points=s["max_points"],
-                          seed_edges=s["seed_edges"])
-    frames = []
-    for ci, c in enumerate(curves):
-        n = len(c)
-        cols = dict(base)
-        cols[xk], cols[yk] = c.x, c.y
-        hk = [_hopf_kind(point, c, i) for i in range(n)]
-        frames.append(pd.DataFrame({
-            "run_id": np.full(n, run.run_id, dtype=object), "friction": run.friction,
-            **_param_cols(run.friction, cols, n),
-            "curve": np.full(n, ci, dtype=np.int64), "index": np.arange(n, dtype=np.int64),
-            "frequency_hz": c.frequency_hz, "residual": c.residual, "kind": c.kind.astype(object),
-            "l1": np.array([h[0] for h in hk], float), "criticality": np.array([h[1] for h in hk], dtype=object)}))
-    if not frames:  # no onset along y at the base x: an empty table that still has its columns
-        empty = {k: pd.Series([], dtype=float) for k in PARAM_COLUMNS}
-        return pd.DataFrame({"run_id": pd.Series([], dtype=object), "friction": pd.Series([], dtype=object), **empty,
-                             "curve": pd.Series([], dtype=np.int64), "index": pd.Series([], dtype=np.int64),
-                             "frequency_hz": pd.Series([], dtype=float), "residual": pd.Series([], dtype=float),
-                             "kind": pd.Series([], dtype=object), "l1": pd.Series([], dtype=float),
-                             "criticality": pd.Series([], dtype=object)})
-    return pd.concat(frames, ignore_index=True)
-
-
-# ---------------------------------------------------------------------------------------
-# Limit cycles: one continuation per study
-# ---------------------------------------------------------------------------------------
-
-
-def orbits_task(run: OrbitsRun) -> pa.Table:
-    """Every orbit of every branch of the continuation, a row each; `end` says why its branch
-    stopped.  No branch at all (no Hopf onset in the range, a mode coalescence, a start that
-    did not converge) raises with the reasons: the task is counted failed, its message in the
-    run's summary, and computed again next time.  `multipliers` are the moduli of all Floquet
-    multipliers, largest first; `max_multiplier` the largest modulus besides the trivial one."""
-    s, base = run.settings, run.model
-    k = s["parameter"]
-    p = squeal.Params(**{n: base[n] for n in NAMES})
-    branches, infos = squeal.continue_orbits(p, _law(run.friction, base), run.spec, k, tuple(s["range"]),
-                                      squeal.Continuation(max_points=s["max_points"]), start=s["start"])
-    failed = [i.end for i in infos if i.end.startswith("failed")]
-    if not branches:  # nothing to tabulate: the run fails, saying why (and is tried again next time)
-        raise RuntimeError("no branch: " + ("; ".join(failed) if failed else
-                                             f"no Hopf onset of {k} in {s['range']}" if s["start"] == "onset"
-                                             else "the transient did not settle to an orbit"))
-    ends = [i.end for i in infos if not i.end.startswith("failed")]  # one per branch, in order
-    rows = {c: [] for c in ("branch", "index", "value", "period_s", "amp", "min_d_r", "min_abs_v_r", "stable",
-                            "max_multiplier", "multipliers", "label", "residual", "end")}
-    for b, branch in enumerate(branches):
-        for i, o in enumerate(branch):
-            mx = o.max_nontrivial
-            for c, v in (("branch", b), ("index", i), ("value", o.value), ("period_s", o.period_s),
-                         ("amp", np.asarray(o.amplitude, float)), ("min_d_r", o.min_d_r),
-                         ("min_abs_v_r", o.min_abs_v_r), ("stable", bool(o.stable)),
-                         ("max_multiplier", mx if len(o.multipliers) > 1 else math.nan),
-                         ("multipliers", sorted(np.abs(np.asarray(o.multipliers, complex)).tolist(), reverse=True)),
-                         ("label", o.label), ("residual", o.residual), ("end", ends[b])):
-                rows[c].append(v)
-    n = len(rows["branch"])
-    cols = dict(base)
-    cols[k] = np.asarray(rows["value"], float)
-    amp = np.asarray(rows["amp"], float).reshape(n, len(squeal.DOFS))
-    period = np.asarray(rows["period_s"], float)
-    data = {"run_id": pa.array([run.run_id] * n, pa.string()), "friction": pa.array([run.friction] * n, pa.string()),
-            **{c: pa.array(v) for c, v in _param_cols(run.friction, cols, n).items()},
-            "branch": pa.array(rows["branch"], pa.int64()), "index": pa.array(rows["index"], pa.int64()),
-            "period_s": pa.array(period), "frequency_hz": pa.array(1.0 / period if n else period),
-            **{f"amplitude_{d}": pa.array(amp[:, j]) for j, d in enumerate(squeal.DOFS)},
-            "min_d_r": pa.array(rows["min_d_r"], pa.float64()), "min_abs_v_r": pa.array(rows["min_abs_v_r"], pa.float64()),
-            "stable": pa.array(rows["stable"], pa.bool_()),
-            "max_multiplier": pa.array(rows["max_multiplier"], pa.float64()),
-            "multipliers": pa.array(rows["multipliers"], pa.list_(pa.float64())),
-            "label": pa.array(rows["label"], pa.string()), "residual": pa.array(rows["residual"], pa.float64()),
-            "end": pa.array(rows["end"], pa.string())}
-    return pa.table(data)
 
 
 # ---------------------------------------------------------------------------------------
@@ -255,7 +171,7 @@ def _nan_row(message: str, cea_point: tuple[float, float] = (math.nan, math.nan)
 def transient_row_base(run: TransientRun) -> dict[str, Any]:
     """The columns of a transient row that describe the run (its parameters and settings)."""
     s = run.spec
-    params = {k: float(v[0]) for k, v in _param_cols(run.friction, run.model, 1).items()}
+    params = {k: float(v[0]) for k, v in param_columns(run.friction, run.model, 1).items()}
     return {"run_id": run.run_id, "friction": run.friction, **params,
             **{k: getattr(s, k) for k in SPEC_COLUMNS},
             **{f"init_{k}": float(s.initial.get(k, 0.0)) for k in STATE_NAMES}}
@@ -311,8 +227,8 @@ def transient_task(study_name: str, run: TransientRun, want_recording: str | boo
     poincare = np.zeros(0)
     try:
         s = run.spec
-        p = squeal.Params(**{k: run.model[k] for k in NAMES})
-        law = _law(run.friction, run.model)
+        p = squeal.Params.of(run.model)
+        law = squeal.law_of(run.friction, run.model)
         res = squeal.simulate(p, law, s.solver_options(), initial=s.initial, stop=s.stop,
                               transient_fraction=s.transient_fraction)
         diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=s.lyapunov)
@@ -327,13 +243,13 @@ def transient_task(study_name: str, run: TransientRun, want_recording: str | boo
         events = EVENTS_SCHEMA.empty_table()  # as many events as its row counts: none
     row["poincare_x1"] = [float(v) for v in poincare]
     row["wall_s"] = time.perf_counter() - t0
-    return {"row": row, "events": events, "rrd": rrd}
+    return RunOutput(row, events, rrd)
 
 
 @functools.lru_cache(maxsize=1024)
 def _cea_of_point(friction: str, model: tuple[tuple[str, float], ...]) -> tuple[float, float]:
     q = dict(model)
-    c = squeal.cea(squeal.Params(**{k: q[k] for k in NAMES}), _law(friction, q))
+    c = squeal.cea(squeal.Params.of(q), squeal.law_of(friction, q))
     k = int(np.argmax(c.real))
     return float(c.real[k]), float(c.frequency_hz[k])
 
@@ -373,7 +289,7 @@ def fill_transient_row(row: dict[str, Any], run: TransientRun, res, diag, cea_po
 
 
 def cea_task_for_store(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray, line_ids: np.ndarray,
-                       axis: str | None, line_length: int, want_onsets: bool) -> dict[str, Any]:
+                       axis: str | None, line_length: int, want_onsets: bool) -> ChunkOutput:
     """cea_task, with its (large) eigenvalue rows as a journal part already encoded (Arrow
     IPC, LZ4: a tenth of the bytes, most columns being constant along a chunk) on the worker:
     the client writes those bytes as they are instead of converting and encoding 4 rows a
@@ -385,8 +301,7 @@ def cea_task_for_store(friction: str, columns: dict[str, np.ndarray], run_ids: n
     onsets, lines = _onsets(friction, columns, line_ids, axis, line_length, want_onsets)
     # onsets and lines too: converting and encoding these two small frames (17 and 4 columns)
     # was most of the client's time per chunk, more than writing the chunk's 4000 rows
-    return {"cea": EncodedPart.of(table), "onsets": _encoded(onsets), "lines": _encoded(lines),
-            "line_error": line_error(lines)}
+    return ChunkOutput(EncodedPart.of(table), _encoded(onsets), _encoded(lines), line_error(lines))
 
 
 def _encoded(df: pd.DataFrame | None) -> EncodedPart | None:
@@ -426,26 +341,23 @@ def require_shared_fs(root: str, token: str) -> None:
 
 
 def transient_batch_task(study_name: str, runs: list[TransientRun], want_recording: str | bool,
-                         shared: tuple[str, str] | None = None) -> dict[str, Any]:
+                         shared: tuple[str, str] | None = None) -> BatchOutput:
     """Several runs in one task (short runs batched by the plan): their rows as one table,
-    their events as one table, their recordings by run_id ("rrds": the bytes).  A failed run
+    their events as one table, their recordings by run_id (`rrds`: the bytes).  A failed run
     is its own row; the others go on.  With `shared` = (results root, token) (--shared-fs:
     the worker sees the client's results root), the task first checks that it sees the
     token file, then writes each recording into the run store's staging folder for that token
-    itself (atomically, as the client would) and returns "recorded": run_id -> (sha256, size)
+    itself (atomically, as the client would) and returns `recorded`: run_id -> (sha256, size)
     instead of the bytes, and the token; the client moves them into place and journals them."""
     if shared is not None:
         require_shared_fs(*shared)
     outs = [transient_task(study_name, r, want_recording) for r in runs]
     # rows as an Arrow table, built here: the client journals it as it is (a DataFrame would
     # cost the client a pandas-to-Arrow conversion per task)
-    out = {"rows": pa.Table.from_pylist([o["row"] for o in outs]),
-           "events": pa.concat_tables([o["events"] for o in outs])}
-    rrds = {r.run_id: o["rrd"] for r, o in zip(runs, outs) if o["rrd"] is not None}
+    rows, events = pa.Table.from_pylist([o.row for o in outs]), pa.concat_tables([o.events for o in outs])
+    rrds = {r.run_id: o.rrd for r, o in zip(runs, outs) if o.rrd is not None}
     if shared is None:
-        out["rrds"] = rrds
-    else:
-        store = RunStore(shared[0])
-        out["recorded"] = {rid: (store.put_recording(rid, data, shared[1]), len(data)) for rid, data in rrds.items()}
-        out["token"] = shared[1]
-    return out
+        return BatchOutput(rows, events, rrds)
+    store = RunStore(shared[0])
+    return BatchOutput(rows, events, recorded={rid: (store.put_recording(rid, data, shared[1]), len(data))
+                                               for rid, data in rrds.items()}, token=shared[1])
