@@ -63,7 +63,12 @@ def test_progress_callback_sees_every_run(tmp_path):
     assert [d for d, _ in seen] == sorted(d for d, _ in seen)
 
 
-def test_failures_are_exceptions_with_the_exit_status_of_the_command_line(tmp_path):
+def test_failures_are_exceptions_with_the_exit_status_of_the_command_line(tmp_path, monkeypatch):
+    import functools
+
+    from pipeline.compute import execute
+    # an unreachable scheduler given up after 1 s instead of the command line's 10 (its exception is tested)
+    monkeypatch.setattr(execute, "make_client", functools.partial(execute.make_client, timeout_s=1.0))
     f = _study(tmp_path)
     res = tmp_path / "res"
     with pytest.raises(pipeline.ClusterUnavailable) as e:

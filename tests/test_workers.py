@@ -205,6 +205,7 @@ time.sleep(1)
 """
 
 
+@pytest.mark.cluster
 def test_closing_the_cluster_prints_no_traceback():
     """The embedded cluster closed after its scheduler went first (the fault: a close that
     races the workers' heartbeats and the client's reconnection): nothing from Dask on
