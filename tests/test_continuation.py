@@ -1,7 +1,6 @@
 """Onset curves by pseudo-arclength continuation: closed-form boundaries first, then the brake
 model against its own stability map and the 1-D root finder on lines the curve crosses."""
 
-import time
 
 import numpy as np
 import pytest
@@ -128,7 +127,7 @@ def test_brake_curve_crossings_match_the_root_finder_on_lines_of_constant_k_r(br
     ax, ay = _Axis(*XR, "log"), _Axis(*YR, "linear")
     checked = 0
     for kr in np.geomspace(XR[0] * 1.01, XR[1] * 0.99, 60):
-        found = squeal.onsets(lambda v: brake_point(np.full(np.shape(v), kr) if np.ndim(v) else kr, v),
+        found = squeal.onsets(lambda v, kr=kr: brake_point(np.full(np.shape(v), kr) if np.ndim(v) else kr, v),
                               np.linspace(0, 0.8, 161))
         cross = np.sort(np.concatenate([ay.to_v(_crossings(c, kr, ax, ay)) for c in brake_curves]))
         # every onset on the line is where a curve crosses it, and no curve crosses elsewhere
@@ -167,14 +166,20 @@ def test_brake_curve_agrees_with_the_stability_map_of_the_plane(brake_curves):
     assert np.all(crossed[mixed]), np.argwhere(mixed & ~crossed)
 
 
-def test_brake_onset_curve_of_200_points_is_fast():
-    onset_curves(brake_point, 3e5, XR, YR, scale=("log", "linear"), ds_max=0.01)  # warm
-    t = time.perf_counter()
-    cs = onset_curves(brake_point, 3e5, XR, YR, scale=("log", "linear"), ds_max=0.0055)
-    wall = time.perf_counter() - t
+def test_brake_onset_curve_of_200_points_takes_few_evaluations():
+    """The cost of a curve counted in model evaluations, not seconds (the target was 200 points
+    in about 1 s): 737 calls evaluating 2085 (k_r, mu) points gave 195 points when this was
+    written; a continuation that loses its predictor or its step control needs many more."""
+    calls, points = [], []
+
+    def counted(x, y):
+        calls.append(1)
+        points.append(max(np.size(x), np.size(y)))
+        return brake_point(x, y)
+    cs = onset_curves(counted, 3e5, XR, YR, scale=("log", "linear"), ds_max=0.0055)
     n = sum(len(c) for c in cs)
     assert n >= 190
-    assert wall < 5.0  # issue target 1 s on one free core; loose here for a shared machine
+    assert len(calls) <= 6 * n and sum(points) <= 16 * n, (len(calls), sum(points), n)
 
 
 # ---------------------------------------------------------------------------------------
@@ -199,7 +204,7 @@ def test_brake_hopf_curve_agrees_with_the_root_finder_and_turns_where_the_onsets
     assert len(c.starts_on_curve) >= 2
     ax, ay = _Axis(*XS, "log"), _Axis(*YS, "linear")
     for v0 in np.geomspace(0.21, 4.9, 12):
-        found = squeal.onsets(lambda g: stribeck_point(np.full(np.shape(g), v0) if np.ndim(g) else v0, g),
+        found = squeal.onsets(lambda g, v0=v0: stribeck_point(np.full(np.shape(g), v0) if np.ndim(g) else v0, g),
                               np.linspace(*YS, 201))
         cross = np.sort(ay.to_v(_crossings(c, v0, ax, ay)))
         assert len(cross) == len(found), v0

@@ -135,9 +135,11 @@ def test_the_branch_starts_at_the_cea_onset_and_grazes_where_min_d_r_crosses_zer
     onset the CEA root finder gives (independently), vanishing; the grazing label where the
     smallest contact compression first reaches 0; every numeric column with a unit."""
     import json
+
     import numpy as np
     import pandas as pd
     import pyarrow.parquet as pq
+
     import squeal
     from pipeline.compute.tasks import UNITS
     assert ran_orbits["code"] == 0
@@ -172,8 +174,9 @@ def test_the_branch_starts_at_the_cea_onset_and_grazes_where_min_d_r_crosses_zer
 
 def test_the_continuation_is_cached_and_the_readme_lists_its_columns(ran_orbits, capsys):
     import pyarrow.parquet as pq
-    from pipeline.cli import main
     from test_tracking import _readme_columns
+
+    from pipeline.cli import main
     assert main(["run", str(ran_orbits["study"]), "--results", str(ran_orbits["res"])]) == 0
     assert "0 done, 1 cached" in capsys.readouterr().err
     cols = pq.read_schema(ran_orbits["res"] / "t-orb-run" / "orbits.parquet").names
@@ -182,6 +185,7 @@ def test_the_continuation_is_cached_and_the_readme_lists_its_columns(ran_orbits,
     assert not missing, missing
 
 
+@pytest.mark.cluster
 def test_a_continuation_without_a_branch_fails_saying_why(tmp_path, capsys):
     """The paper's undamped basic set: its onset is a merger of two modes, no Hopf point, so
     there is no isolated orbit to continue; the run fails (exit 1) with that reason instead

@@ -16,12 +16,11 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import CEA_STUDY, TRANSIENT_STUDY, wait_for_cluster, write_study
 
 import pipeline
 from pipeline.cli import main
 from pipeline.store import ResultStore, RunStore
-
-from conftest import CEA_STUDY, TRANSIENT_STUDY, wait_for_cluster, write_study
 
 
 def _rows(ids, value):
@@ -221,6 +220,7 @@ def _free_port():
         return s.getsockname()[1]
 
 
+@pytest.mark.cluster
 def test_a_lost_cluster_ends_the_run_with_exit_3(tmp_path, monkeypatch):
     """An external cluster whose only worker dies: the run stops after LOST_AFTER_S with one
     line and exit 3, the manifest says failed, and what finished is kept."""
@@ -250,16 +250,14 @@ def test_a_lost_cluster_ends_the_run_with_exit_3(tmp_path, monkeypatch):
                 time.sleep(0.05)
             worker.send_signal(signal.SIGKILL)
         threading.Thread(target=kill_soon, daemon=True).start()
-        t0 = time.monotonic()
-        signal.alarm(400)  # a hang here would stall the suite: end it instead
+        # a hang here is ended by the test's timeout (pytest-timeout, pyproject.toml)
         code = main(["run", str(study), "--results", str(res), "--quiet", "--scheduler", f"tcp://127.0.0.1:{port}"])
-        signal.alarm(0)
         assert code == 3
         man = json.loads((res / "t-lost" / "manifest.json").read_text())
-        assert man["state"] == "failed" and "no Dask worker" in man["error"]
+        # ended by the watch with this test's LOST_AFTER_S, not by the timeout
+        assert man["state"] == "failed" and "no Dask worker for 3 s" in man["error"], man["error"]
         done = pd.read_parquet(res / "t-lost" / "transient.parquet")
         assert 1 <= len(done) < 8  # what finished before the loss is kept and published
-        assert time.monotonic() - t0 < 300
     finally:
         for p in (worker, sched):
             p.kill()
@@ -294,18 +292,22 @@ def test_every_failure_is_one_line_and_its_exit_code(tmp_path, capsys):
         assert len(err) == 1 and "cannot listen" in err[0]
 
 
-def test_degenerate_values_are_refused_at_validation(tmp_path, capsys):
+def test_degenerate_values_are_refused_at_validation(tmp_path, capsys, monkeypatch):
+    """Refused by the checks of the study file: nothing is solved or compiled on the way (each
+    would fail the test)."""
+    import squeal
+    for name in ("simulate", "cea", "linearise", "compile_solver"):
+        monkeypatch.setattr(squeal, name, lambda *a, _n=name, **k: pytest.fail(f"validation called squeal.{_n}"))
     for sub, key in ((("[model]", "[model]\nm_p = 1e-300"), "model.m_p"),
                      (("output_rate = 20000", "output_rate = 1e12"), "transient.output_rate"),
                      (("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [5e-6, 1e300] }"), "sweep.initial.x2")):
         st = write_study(tmp_path, TRANSIENT_STUDY.replace(*sub), "deg.toml")
-        t0 = time.monotonic()
         assert main(["validate", str(st)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and key in err[0], err
-        assert time.monotonic() - t0 < 5
 
 
+@pytest.mark.cluster
 def test_the_embedded_cluster_admits_only_its_client():
     """TLS with temporary credentials: a client without them cannot use the scheduler."""
     from pipeline.compute.execute import make_client
@@ -364,6 +366,7 @@ def test_a_chunk_killed_between_its_rows_and_its_lines_is_recomputed(tmp_path, m
     assert not make_plan(st, store).todo_chunks
 
 
+@pytest.mark.cluster
 def test_same_named_studies_on_one_scheduler_keep_their_own_results(tmp_path):
     """Two studies of one name, differing in h, at once on one shared scheduler: each
     folder holds the rows of its own study."""
@@ -407,7 +410,7 @@ def test_a_full_disk_is_one_line_exit_3_and_a_rerun_recovers(tmp_path, capsys):
         res = small / "res"
         capsys.readouterr()
         assert main(["run", str(study), "--results", str(res), "--quiet"]) == 3
-        err = [l for l in capsys.readouterr().err.splitlines() if l.startswith("error:")]
+        err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("error:")]
         assert len(err) == 1 and "No space left" in err[0], err
         assert not [p for p in res.rglob("*") if p.name.endswith(".tmp")]
         filler.unlink()
@@ -421,6 +424,7 @@ def test_a_full_disk_is_one_line_exit_3_and_a_rerun_recovers(tmp_path, capsys):
         subprocess.run(["umount", str(small)], capture_output=True)
 
 
+@pytest.mark.cluster
 def test_a_killed_client_loses_nothing_that_finished(tmp_path, capsys):
     """SIGKILL of `pipeline run` and its workers after the first finished run: the rerun takes
     what finished from the journal and ends with the tables of a clean run."""
@@ -471,8 +475,7 @@ def test_a_chunk_journaled_from_the_worker_parts_has_the_rows_of_the_frames(tmp_
     """cea_task_for_store ships the chunk's cea, onsets and lines as parts encoded (and hashed)
     on the worker; journaled, they are exactly the rows of cea_task's DataFrames journaled by
     the client, byte for byte in the parts."""
-    from pipeline.compute import execute
-    from pipeline.compute import tasks
+    from pipeline.compute import execute, tasks
     from pipeline.compute.execute import Counts
     from pipeline.store import EncodedPart
     st, a, plan = _cea_plan(tmp_path, "a")
@@ -499,8 +502,7 @@ def test_a_chunk_journaled_from_the_worker_parts_has_the_rows_of_the_frames(tmp_
 def test_a_chunk_whose_lines_part_arrives_damaged_is_computed_again(tmp_path, capsys):
     """A lines part whose bytes do not match the digest the worker shipped is moved aside on
     the next read, so the chunk does not count as done and its onsets are computed again."""
-    from pipeline.compute import execute
-    from pipeline.compute import tasks
+    from pipeline.compute import execute, tasks
     from pipeline.compute.execute import Counts
     from pipeline.compute.plan import make_plan
     from pipeline.store import EncodedPart
@@ -522,8 +524,7 @@ def test_a_failed_onset_search_fails_its_chunk_from_the_worker_parts(tmp_path, m
     """The onset search's failure on a line is found on the worker (the lines come encoded):
     the chunk is a failure naming the line, and its lines are still journaled."""
     import squeal
-    from pipeline.compute import execute
-    from pipeline.compute import tasks
+    from pipeline.compute import execute, tasks
     from pipeline.compute.execute import Counts
     st, store, plan = _cea_plan(tmp_path, "res")
     (ch,) = plan.chunks

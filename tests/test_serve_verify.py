@@ -9,12 +9,12 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import TRANSIENT_STUDY, write_study
+
 import pipeline
 from pipeline.cli import main
-from pipeline.store import ResultStore
 from pipeline.compute.tasks import UNITS
+from pipeline.store import ResultStore
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -166,6 +166,7 @@ print(json.dumps(out))
 """
 
 
+@pytest.mark.cluster
 def test_serve_refuses_writes_from_another_process(res, tmp_path):
     """Another local process calls the catalog's write methods on the served study: each is
     refused, the dataset and the file system stay as they were, reading still works."""
@@ -195,6 +196,7 @@ def test_serve_refuses_writes_from_another_process(res, tmp_path):
     assert got["rows"].startswith("ok: ") and int(got["rows"][4:]) > 100, got["rows"]  # reading still works
 
 
+@pytest.mark.cluster
 def test_serve_refuses_to_start_when_writes_cannot_be_refused(res, monkeypatch, capsys):
     """A rerun-sdk whose error hook does nothing: serve does not serve (exit 3, one line)."""
     import rerun as rr
@@ -209,7 +211,9 @@ def test_serve_refuses_to_start_when_writes_cannot_be_refused(res, monkeypatch, 
 def test_every_catalog_method_is_classified():
     """A rerun-sdk with a method serving.py does not know (a new write call would stay open)."""
     import mmap
+
     import rerun_bindings
+
     from pipeline.report.serving import READ_METHODS, WRITE_METHODS
     so = next(Path(rerun_bindings.__file__).parent.glob("rerun_bindings*.so"))
     with open(so, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:

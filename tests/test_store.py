@@ -42,16 +42,38 @@ def test_add_journals_and_flush_merges(tmp_path):
 
 def test_lock_refuses_a_second_writer_and_clears_a_stale_lock(tmp_path):
     import os
+
     import pytest
+
     from pipeline.store import StudyLocked
     a = ResultStore(tmp_path, "s")
     a.lock()
     with pytest.raises(StudyLocked, match=str(os.getpid())):
         ResultStore(tmp_path, "s").lock()
     a.unlock()
-    # a lock file left by a dead process (or naming a live one, such as pid 1) locks nothing:
-    # the operating system released its lock when that process ended
-    (tmp_path / "s" / ".lock").write_text("process 1")
+
+
+def test_a_lock_held_by_another_process_refuses_and_a_dead_holders_lock_is_free(tmp_path):
+    """Another process holds the study's flock: lock() here refuses, naming it; once that
+    process is killed (its lock file still names it) the lock is free."""
+    import signal
+    import subprocess
+    import sys
+
+    import pytest
+
+    from pipeline.store import StudyLocked
+    holder = subprocess.Popen([sys.executable, "-c", "import sys; from pipeline.store import ResultStore; "
+                               f"st = ResultStore({str(tmp_path)!r}, 's'); st.lock(); print('held', flush=True); "
+                               "sys.stdin.read()"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(StudyLocked, match=f"process {holder.pid}"):
+            ResultStore(tmp_path, "s").lock()
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait(timeout=60)
+    assert (tmp_path / "s" / ".lock").read_text() == f"process {holder.pid}"  # left by the dead holder
     b = ResultStore(tmp_path, "s")
     b.lock()
     b.unlock()
@@ -93,6 +115,7 @@ def test_a_part_without_a_column_asked_for_is_read_not_quarantined(tmp_path):
     """A journal part written before a column existed (an old error row has no cea_max_real)
     gives the columns it has; it is not damaged."""
     import pandas as pd
+
     from pipeline.store import RunStore
     runs = RunStore(tmp_path)
     runs.add("transient", pd.DataFrame({"run_id": ["a"], "status": ["error"]}))
@@ -110,8 +133,10 @@ def test_a_part_is_named_by_the_digest_shipped_with_it_and_a_mismatch_is_never_r
     damaged/, its rows not used."""
     import hashlib
     import pickle
+
     import pyarrow as pa
     import pytest
+
     from pipeline.store import EncodedPart, encode_part
     t = pa.Table.from_pandas(rows(["a", "b"], 1.0, modes=4), preserve_index=False)
     part = pickle.loads(pickle.dumps(EncodedPart.of(t)))  # as Dask ships it: the digest travels along
@@ -144,6 +169,7 @@ def test_flush_writes_each_journal_part_as_a_row_group_and_keeps_the_old_ones(tm
     """The merge streams: every part (and every row group of the old table) is written as it
     is read, oldest first; the rows read back as the parts concatenated."""
     import pyarrow.parquet as pq
+
     from pipeline.store import atomic as store
     monkeypatch.setattr(store, "MIN_ROW_GROUP", 8)
     st = RunStore(tmp_path, {"real": "1/s"})
@@ -170,6 +196,7 @@ def test_flush_writes_each_journal_part_as_a_row_group_and_keeps_the_old_ones(tm
 
 def json_units(path):
     import json
+
     import pyarrow.parquet as pq
     return json.loads(pq.read_schema(path).metadata[b"units"])
 
@@ -178,10 +205,10 @@ def _map_store(tmp_path, order, monkeypatch, split=None):
     """A 6 x 5 map's cea rows journaled chunk by chunk (one chunk a line: 5 points) in `order`,
     with another study's rows in between, merged (each part a row group); `split` joins
     chunks into one part."""
-    from pipeline.store import atomic as store_mod
     from pipeline.compute.plan import make_plan
-    from pipeline.study.schema import validate
     from pipeline.compute.tasks import cea_task
+    from pipeline.store import atomic as store_mod
+    from pipeline.study.schema import validate
     monkeypatch.setattr(store_mod, "MIN_ROW_GROUP", 1)
     st = validate({"study": {"name": "m", "analyses": ["cea"]},
                    "model": {"preset": "paper-cea", "friction": "coulomb"},
@@ -226,6 +253,7 @@ def test_the_streamed_cea_table_is_cea_table(tmp_path, monkeypatch):
 
 def test_the_streamed_cea_table_sorts_within_a_group_and_declines_interleaved_groups(tmp_path, monkeypatch):
     import pyarrow as pa
+
     from pipeline.report import views
     # parts holding chunks 3 then 2, 5 then 4: rows out of plan order inside a group, sorted there
     plan, res = _map_store(tmp_path / "a", None, monkeypatch, split=[[0], [3, 2], [1], [5, 4]])

@@ -134,8 +134,8 @@ def test_run_ids_are_stable_and_shared_between_studies(tmp_path):
     c = S.load_study(write(tmp_path, GOOD, "c.toml"), ["transient.epsilon=2e4"])
     assert not set(r.run_id for r in S.transient_runs(c)) & set(ra)
     # deterministic across processes
-    code = ("from pipeline import study as S; st = S.load_study(%r); "
-            "print(','.join(r.run_id for r in S.transient_runs(st)))" % str(tmp_path / "a.toml"))
+    code = (f"from pipeline import study as S; st = S.load_study({str(tmp_path / 'a.toml')!r}); "
+            "print(','.join(r.run_id for r in S.transient_runs(st)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out.split(",") == [r.run_id for r in S.transient_runs(a)]
 

@@ -13,6 +13,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
+from conftest import CEA_STUDY, TRANSIENT_STUDY, write_study
 
 import pipeline
 import squeal
@@ -20,8 +21,6 @@ from pipeline import study as S
 from pipeline.cli import build_parser, main
 from pipeline.session import Cluster, run_command
 from pipeline.study import load_study
-
-from conftest import CEA_STUDY, TRANSIENT_STUDY, write_study
 
 
 def _tr_study(tmp_path, name="t-track", extra=""):
@@ -62,6 +61,7 @@ def test_tables_hold_the_current_version_and_the_store_keeps_every_run(tmp_path,
     assert sorted(pd.read_parquet(res / "t-other" / "transient.parquet")["run_id"]) == sorted(first["run_id"])
 
 
+@pytest.mark.cluster
 def test_history_keeps_every_invocation(tmp_path, capsys, monkeypatch):
     study = _tr_study(tmp_path, "t-hist")
     res = tmp_path / "res"
@@ -200,17 +200,24 @@ def test_hints_can_be_followed(tmp_path, capsys):
     assert load_study(b.study, b.set).resolved_toml() == st.resolved_toml()
 
 
-def test_unreachable_scheduler_is_one_line_exit_3_nothing_written(tmp_path, capsys):
+def test_unreachable_scheduler_is_one_line_exit_3_nothing_written(tmp_path, capsys, monkeypatch):
+    """One attempt to connect, with a bounded timeout (not a wait measured in seconds here)."""
+    import dask.distributed
+    real, tries = dask.distributed.Client, []
+
+    def client(address, timeout=None, **kw):
+        tries.append(timeout)
+        return real(address, timeout=timeout, **kw)
+    monkeypatch.setattr(dask.distributed, "Client", client)
     study = _tr_study(tmp_path, "t-sched")
     res = tmp_path / "res"
-    t0 = time.monotonic()
     code = main(["run", str(study), "--results", str(res), "--scheduler", "tcp://127.0.0.1:1", "--quiet"])
     err = capsys.readouterr().err.strip()
     assert code == 3
     assert err.splitlines()[-1].startswith("error: --scheduler tcp://127.0.0.1:1: cannot reach"), err
     assert "Traceback" not in err
     assert not res.exists()
-    assert time.monotonic() - t0 < 60
+    assert tries == ["10.0s"], tries
 
 
 def test_cached_failures_are_counted_and_a_folder_run_summarises(tmp_path, capsys):
@@ -266,7 +273,7 @@ def test_onsets_are_zero_crossings_not_threshold_crossings():
     assert lo.max_real < 0 < hi.max_real
 
 
-@pytest.mark.parametrize("where", ["cluster", "in-process"])
+@pytest.mark.parametrize("where", [pytest.param("cluster", marks=pytest.mark.cluster), "in-process"])
 def test_interrupt_prints_a_resume_command_that_plans_the_same_study(tmp_path, where):
     text = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-int"').replace(
         "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6] }").replace(

@@ -3,9 +3,9 @@ run-time items around them (the time left, a figure that cannot be written).  Ea
 injects the fault and compares with a clean run."""
 
 import gc
+import json
 import math
 import os
-import json
 import signal
 import socket
 import subprocess
@@ -15,14 +15,13 @@ import time
 import pandas as pd
 import psutil
 import pytest
+from conftest import TRANSIENT_STUDY, wait_for_cluster, write_study
 
 import pipeline
 from pipeline import study as S
-from pipeline.report import recording
 from pipeline.cli import main
+from pipeline.report import recording
 from pipeline.store import RunStore
-
-from conftest import TRANSIENT_STUDY, wait_for_cluster, write_study
 
 
 def _run_result(tmp_path):
@@ -94,6 +93,7 @@ def _table(res, name):
     return t[[c for c in t.columns if c not in ("wall_s", "solver_wall_s")]]
 
 
+@pytest.mark.cluster
 def test_a_lost_scheduler_ends_the_run_with_one_line_and_exit_3(tmp_path):
     """SIGKILL of an external scheduler while its worker computes a study of 90 short runs:
     exit 3 and one line naming the scheduler and the command that resumes (no traceback, no
@@ -117,7 +117,7 @@ def test_a_lost_scheduler_ends_the_run_with_one_line_and_exit_3(tmp_path):
     finally:
         _stop(procs)
     assert p.returncode == 3, err
-    lines = [l for l in err.splitlines() if l.strip() and not l.startswith(("study ", "  transient:", "  estimated"))]
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith(("study ", "  transient:", "  estimated"))]
     assert len(lines) == 1, err
     assert lines[0].startswith(f"error: lost the Dask scheduler tcp://127.0.0.1:{port}") and \
         f"resume with: pipeline run {study}" in lines[0], lines[0]
@@ -173,6 +173,7 @@ def test_a_figure_that_cannot_be_written_is_exit_3_naming_the_file(tmp_path, mon
     naming the figure's path, the manifest says failed (it was exit 0 and a warning); run
     again with space, the figures are there."""
     import errno
+
     from pipeline.report import figures
 
     def full(path, data, durable=True):
@@ -181,7 +182,7 @@ def test_a_figure_that_cannot_be_written_is_exit_3_naming_the_file(tmp_path, mon
     res = tmp_path / "res"
     monkeypatch.setattr(figures, "atomic_write_bytes", full)
     assert main(["run", str(study), "--results", str(res), "--quiet"]) == 3
-    err = [l for l in capsys.readouterr().err.splitlines() if l.startswith("error:")]
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("error:")]
     assert len(err) == 1 and "No space left on device" in err[0], err
     assert str(res / "t-tr" / "figures") in err[0], err
     assert json.loads((res / "t-tr" / "manifest.json").read_text())["state"] == "failed"
@@ -204,6 +205,7 @@ time.sleep(1)
 """
 
 
+@pytest.mark.cluster
 def test_closing_the_cluster_prints_no_traceback():
     """The embedded cluster closed after its scheduler went first (the fault: a close that
     races the workers' heartbeats and the client's reconnection): nothing from Dask on
@@ -272,17 +274,19 @@ def _big_result(i):
     return bytes(1_000_000)
 
 
+@pytest.mark.cluster
 def test_a_result_is_released_on_its_worker_once_journaled():
     """20 tasks of 1 MB results through the cluster runner: once the client has a result, its
     worker no longer holds it (the list of all futures, kept to the end, held every batch's
     recordings in the workers' memory: 100 MB a worker over 300 recorded runs)."""
     from dask.distributed import Client, LocalCluster
+
     from pipeline.compute.execute import _on_cluster
     with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
             Client(cluster) as client:
         jobs = [("test", i, _big_result, (i,), f"big-{i}") for i in range(20)]
         held = []
-        for (kind, i), out, err in _on_cluster(client, jobs):
+        for _key, out, err in _on_cluster(client, jobs):
             assert err is None and len(out) == 1_000_000
             del out
             time.sleep(0.1)  # the client's release reaches the scheduler

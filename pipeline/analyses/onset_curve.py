@@ -13,12 +13,11 @@ import pandas as pd
 
 import squeal
 
-from ..store.schemas import param_columns
 from ..errors import StudyError
 from ..store import PARAM_COLUMNS
+from ..store.schemas import param_columns
+from ..study.schema import _NUM, _RANGE, Study, _keyed_section, _model_parameter, _parameter_range, model_keys, run_id
 from . import Analysis
-from ..study.schema import (_RANGE, _NUM, Study, _keyed_section, _model_parameter, _parameter_range, model_keys,
-                            run_id)
 
 ONSET_CURVE_KEYS: dict[str, tuple] = {
     "x": (str, None, lambda v: True, "a model parameter (the continued one)"),

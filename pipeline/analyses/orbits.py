@@ -14,9 +14,8 @@ import pyarrow as pa
 import squeal
 
 from ..store.schemas import param_columns
+from ..study.schema import _RANGE, Study, _keyed_section, _model_parameter, _parameter_range, _spec, model_keys, run_id
 from . import Analysis
-from ..study.schema import (_RANGE, Study, _keyed_section, _model_parameter, _parameter_range, _spec, model_keys,
-                            run_id)
 
 # [orbits]: key -> (type, default (None: required), check, allowed)
 ORBIT_STARTS = ("onset", "transient")

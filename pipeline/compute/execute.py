@@ -22,18 +22,17 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
 from pathlib import Path
+from typing import Any, NamedTuple
 
 import pyarrow as pa
 
-from . import tasks
-
-from ..report import views
 from ..analyses import whole_study
-from .plan import Plan
 from ..errors import ClusterUnavailable  # noqa: F401
+from ..report import views
 from ..store import ResultStore
+from . import tasks
+from .plan import Plan
 
 FLUSH_EVERY_S = 15.0
 
@@ -511,7 +510,7 @@ def _whole_done(runs, analysis, run, out, err, counts: Counts, progress: Progres
 NOT_VISIBLE = f"{tasks.SharedFsNotVisible.__name__}: "
 
 
-def _transient_done(runs, batch, out, err, counts: Counts, progress: Progress, budget: "RecordingBudget | None" = None) -> None:
+def _transient_done(runs, batch, out, err, counts: Counts, progress: Progress, budget: RecordingBudget | None = None) -> None:
     """A batch's results: its recordings first (a row in the store means its recording is
     too), then one journal part per table.  A task that died fails each of its runs.
     `budget`: how many more recordings may be written (max_recordings)."""

@@ -8,10 +8,10 @@ from typing import Any
 
 import pandas as pd
 
-from . import tasks
-from ..store import ResultStore
 from ..analyses import whole_study
+from ..store import ResultStore
 from ..study.schema import CEAPlan, Study, TransientRun, cea_plan, transient_runs
+from . import tasks
 
 # rough costs for --dry-run estimates and for batching, per worker, from `python -m benchmarks`
 # on the 2-core development machine: a 1e6-point map took 50 s end to end on 2 workers; a

@@ -2,7 +2,46 @@
 sampled disturbances (`sampling`)."""
 
 from . import sampling
-from .schema import (NAME_RE, SPEC_FIELDS, MAX_CEA_POINTS, MAX_TRANSIENT_RUNS, MAX_STUDY_BYTES, MAX_LIST_VALUES, CEA_KEYS, RECORDING_POLICIES, OUTPUT_KEYS, SAMPLE_METHODS, SAMPLE_KEYS, DIST_HINT, SECTIONS, Study, model_keys, sweepable_keys, parse_override, read_study_text, parse_toml, load_study, validate, sample_values, sweep_points, n_points, n_cea_points, combinations, check_values, run_id, TransientRun, transient_run, transient_runs, CEAPlan, cea_plan, line_ids_of, cea_run_ids, dumps_toml, ANALYSES, StudyError)
+from .schema import (
+    ANALYSES,
+    CEA_KEYS,
+    DIST_HINT,
+    MAX_CEA_POINTS,
+    MAX_LIST_VALUES,
+    MAX_STUDY_BYTES,
+    MAX_TRANSIENT_RUNS,
+    NAME_RE,
+    OUTPUT_KEYS,
+    RECORDING_POLICIES,
+    SAMPLE_KEYS,
+    SAMPLE_METHODS,
+    SECTIONS,
+    SPEC_FIELDS,
+    CEAPlan,
+    Study,
+    StudyError,
+    TransientRun,
+    cea_plan,
+    cea_run_ids,
+    check_values,
+    combinations,
+    dumps_toml,
+    line_ids_of,
+    load_study,
+    model_keys,
+    n_cea_points,
+    n_points,
+    parse_override,
+    parse_toml,
+    read_study_text,
+    run_id,
+    sample_values,
+    sweep_points,
+    sweepable_keys,
+    transient_run,
+    transient_runs,
+    validate,
+)
 
 __all__ = [
     "sampling",
