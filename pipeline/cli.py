@@ -146,7 +146,7 @@ def cmd_plot(a) -> int:
     from .store import TABLES, StudyLocked
     st, store = _as_run(a)
     if not any(store.table_path(t).exists() for t in TABLES):
-        return _err(f"{st.name}: no tables in {store.dir}; run: pipeline run {st.name}")
+        return _err(f"{st.name}: no tables in {store.dir}; run: {store.run_hint()}")
     try:
         store.lock()
     except StudyLocked as e:
@@ -332,7 +332,7 @@ def cmd_view(a) -> int:
         files = [p]
     else:
         if not store.study_recording_path.exists():
-            return _err(f"{st.name}: no study.rrd yet; run: pipeline run {st.name}")
+            return _err(f"{st.name}: no study.rrd yet; run: {store.run_hint()}")
         files = [store.study_recording_path]
     cmd = [rerun_binary(), "--bind", "127.0.0.1", *map(str, files)]
     env = {**os.environ, "CI": os.environ.get("CI", "1")}
@@ -347,7 +347,7 @@ def cmd_serve(a) -> int:
         return _err(f"--port {a.port}: expected a port number in 1..65535")
     recs = store.intact_recordings()  # hashed now: a damaged one is moved aside, not served
     if not recs:
-        return _err(f"{st.name}: no intact recordings in {store.recordings_dir}; run: pipeline run {st.name}")
+        return _err(f"{st.name}: no intact recordings in {store.recordings_dir}; run: {store.run_hint()}")
     if a.port is not None:
         import socket
         with socket.socket() as s:

@@ -14,7 +14,7 @@ from .study import Study, load_study
 
 class Results:
     """One study folder of a results root, read.  Every table is checked against its digest
-    before it is returned (`Damaged` if it fails: `pipeline run NAME` rebuilds it).
+    before it is returned (`Damaged` if it fails: its message names the `pipeline run` that rebuilds it).
 
     Tables (None where the study has none): `cea`, `transient`, `events`, `onsets`,
     `onset_curve`, `orbits`, `probability`, `cea_statistics`, `sensitivity`; or

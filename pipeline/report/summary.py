@@ -137,7 +137,7 @@ def describe(plan: Plan, store: ResultStore) -> str:
     missing = len(plan.todo_runs) + sum(c.stop - c.start for c in plan.todo_chunks)
     if missing:
         lines.append(f"  {len(plan.todo_runs)} runs and {sum(c.stop - c.start for c in plan.todo_chunks)} CEA points "
-                     f"of this study are not computed yet: pipeline run {plan.study.name}")
+                     f"of this study are not computed yet: {store.run_hint()}")
     if len(lines) == 1:
-        lines.append("  no results yet: pipeline run " + plan.study.name)
+        lines.append("  no results yet: " + store.run_hint())
     return "\n".join(lines)

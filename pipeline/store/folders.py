@@ -8,6 +8,7 @@ import errno
 import fcntl
 import json
 import os
+import shlex
 import shutil
 import stat
 import sys
@@ -21,7 +22,7 @@ import pyarrow as pa
 from .atomic import Damaged, save_checksums, atomic_write_bytes, cached_digest, read_checksums, remove_stale_tmp, write_recorded_table
 from .locks import StudyLocked, UnsafePath, HELD_LOCKS, plain_name, refuse_link
 from .runs import RunStore
-from .schemas import CHECKSUMS, TABLES, UNITS
+from .schemas import CHECKSUMS, DEFAULT_ROOT, TABLES, UNITS
 
 
 
@@ -138,7 +139,7 @@ class ResultStore:
     def _damaged(self, table: str, c: dict[str, list[str]]) -> Damaged | None:
         p = self.table_path(table)
         if p.exists() and cached_digest(p) not in c.get(table, ()):
-            return Damaged(f"{p} is damaged (checksum mismatch); `pipeline run {self.name}` rebuilds it from the run store")
+            return Damaged(f"{p} is damaged (checksum mismatch); `{self.run_hint()}` rebuilds it from the run store")
         return None
 
     def verify(self) -> None:
@@ -160,7 +161,7 @@ class ResultStore:
             return pd.read_parquet(p, columns=columns)
         except (OSError, pa.ArrowException) as e:
             raise Damaged(f"{p} cannot be read ({str(e).splitlines()[0][:100]}); "
-                          f"`pipeline run {self.name}` rebuilds it from the run store") from None
+                          f"`{self.run_hint()}` rebuilds it from the run store") from None
 
     def publish(self, tables: dict[str, pd.DataFrame | None]) -> None:
         """Write the study's current tables (each atomically, its digest on record before
@@ -277,6 +278,18 @@ class ResultStore:
         print(f"warning: {self.manifest_path} cannot be read (not a JSON object with a list `history`); "
               f"moved to {dst}; a new history starts", file=sys.stderr)
         return {}
+
+    def run_hint(self) -> str:
+        """The `pipeline run` command that computes this study again: the study file and the
+        --set overrides its manifest records (the study's name without a manifest)."""
+        man = self.read_manifest() or {}
+        src, sets = man.get("source"), man.get("overrides")
+        parts = ["pipeline", "run", src if isinstance(src, str) and src else self.name]
+        for o in sets if isinstance(sets, list) else []:
+            parts += ["--set", str(o)]
+        if str(self.root) != DEFAULT_ROOT:
+            parts += ["--results", str(self.root)]
+        return shlex.join(parts)
 
     def write_manifest(self, manifest: dict) -> None:
         self.write_text(self.manifest_path, json.dumps(manifest, indent=2) + "\n")

@@ -702,8 +702,13 @@ def check_values(study: Study) -> None:
         for combo in combinations(study, tkeys):
             _point_spec(study, combo)
     # the equilibrium must be in contact for the base point (the transient starts there)
-    base = squeal.Params.of(study.model)
-    lin = squeal.linearise(base, squeal.make_law(study.friction, **{k: study.model[k] for k in fk}))
+    try:  # the [model] values themselves, also of a swept key (a --set on one lands there)
+        base = squeal.Params.of(study.model)
+        law = squeal.make_law(study.friction, **{k: study.model[k] for k in fk})
+    except ParameterError as e:
+        swept = f" (swept: set sweep.{e.field} to change its values)" if e.field in study.sweep else ""
+        raise StudyError(src, f"model.{e.field}", f"{e.value!r} is not allowed: must be {e.allowed}{swept}") from None
+    lin = squeal.linearise(base, law)
     if not bool(lin.in_contact):
         raise StudyError(src, "model.l0", "the pad is not in contact at the static equilibrium; raise l0")
 

@@ -1,0 +1,70 @@
+"""What a new user meets: each message, hint and figure says what is true."""
+import json
+import shlex
+from pathlib import Path
+
+import pytest
+
+from pipeline.cli import main
+
+SMALL_CEA = """
+[study]
+name = "{name}"
+analyses = ["cea"]
+[model]
+preset = "paper-cea"
+friction = "coulomb"
+[sweep]
+mu = {{ start = 0.0, stop = 0.8, num = 9 }}
+"""
+
+
+def small_study(tmp_path: Path, name: str = "mine", file: str = "mine.toml", text: str = SMALL_CEA) -> Path:
+    d = tmp_path / "elsewhere"
+    d.mkdir(exist_ok=True)
+    p = d / file
+    p.write_text(text.format(name=name))
+    return p
+
+
+def cli(*args) -> int:
+    return main([str(a) for a in args])
+
+
+def run_hint(hint: str, capsys) -> int:
+    """Run a printed `pipeline ...` hint as printed."""
+    parts = shlex.split(hint)
+    assert parts[0] == "pipeline"
+    capsys.readouterr()
+    return main(parts[1:])
+
+
+@pytest.mark.parametrize("key, study", [("model.mu=-0.1", "fig04-coulomb-mu"),
+                                        ("model.k3=-1e8", "studies/paper/fig05f-coulomb-k3.toml")])
+def test_a_bad_value_of_a_swept_key_is_one_line_and_exit_2(key, study, capsys):
+    """Injected: a --set on a key the study sweeps (its [model] value is checked too)."""
+    assert cli("validate", study, "--set", key) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and key.split("=")[0] in err and "swept" in err
+
+
+def _hint_after(text: str, marker: str) -> str:
+    line = next(ln for ln in text.splitlines() if marker in ln)
+    return line.split(marker, 1)[1].strip().strip("`").split("`")[0]
+
+
+def test_hints_of_a_study_outside_studies_run_as_printed_with_their_sets(tmp_path, capsys):
+    """Injected: a study file outside studies/, run with a --set; a table then damaged."""
+    f = small_study(tmp_path)
+    res = tmp_path / "res"
+    assert cli("run", f, "--set", "model.k2=6e7", "--results", res, "--quiet") == 0
+    table = res / "mine" / "cea.parquet"
+    table.write_bytes(table.read_bytes()[:-40] + b"x" * 40)
+    capsys.readouterr()
+    assert cli("show", "mine", "--results", res) == 3
+    hint = _hint_after(capsys.readouterr().err, "; ")
+    assert "--set model.k2=6e7" in hint and str(f) in hint
+    assert run_hint(hint, capsys) == 0
+    assert cli("show", "mine", "--results", res) == 0
+    man = json.loads((res / "mine" / "manifest.json").read_text())
+    assert man["overrides"] == ["model.k2=6e7"]
