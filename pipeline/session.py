@@ -264,7 +264,9 @@ def _run(st: Study, results, cluster: Cluster, force: bool, progress, last: bool
                  "command": run_command(st, results, cluster, force),
                  "study_hash": hashlib.sha256(st.resolved_toml().encode()).hexdigest()[:16],
                  "cluster": None, "workers": 0, "compute_s": 0.0}
-        history = [h for h in store.previous_manifest().get("history", []) if isinstance(h, dict)]
+        previous = store.previous_manifest()
+        _warn_if_other_file(st, store, previous)
+        history = [h for h in previous.get("history", []) if isinstance(h, dict)]
         made = {"plan": plan}  # the plan made under the lock, once there is one
         try:
             _compute_and_publish(st, store, cluster, counts, entry, force, progress, last, made)
@@ -314,6 +316,16 @@ def _compute_and_publish(st: Study, store: ResultStore, cluster: Cluster, counts
         bar.close()  # ends the status line: what follows goes on a line of its own
     tables = views.publish(plan, store, figures=True)
     write_study_recording(st, store, write_study_figures_or_warn(st, store, tables))
+
+
+def _warn_if_other_file(st: Study, store: ResultStore, previous: dict) -> None:
+    """A study folder written from another study file (two files with one [study] name) is
+    replaced: say so, and how to keep both."""
+    src = previous.get("source")
+    if isinstance(src, str) and src and Path(src).resolve() != Path(st.source).resolve():
+        print(f"warning: {store.dir} holds the results of {src}, also named {st.name!r}; this run of {st.source} "
+              "replaces them (to keep both, give one file another [study] name, or run it with --results DIR)",
+              file=sys.stderr)
 
 
 def _keep_finished(store: ResultStore, plan) -> None:

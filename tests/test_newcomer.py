@@ -68,3 +68,17 @@ def test_hints_of_a_study_outside_studies_run_as_printed_with_their_sets(tmp_pat
     assert cli("show", "mine", "--results", res) == 0
     man = json.loads((res / "mine" / "manifest.json").read_text())
     assert man["overrides"] == ["model.k2=6e7"]
+
+
+def test_a_name_clash_says_it_replaces_another_files_results(tmp_path, capsys):
+    """Injected: two study files with one [study] name run into one results root."""
+    import pipeline
+    a, b = small_study(tmp_path, "demo", "a.toml"), small_study(tmp_path, "demo", "b.toml")
+    res = tmp_path / "res"
+    pipeline.run(str(a), results=res, progress=False)
+    assert "replaces" not in capsys.readouterr().err
+    pipeline.run(str(a), results=res, progress=False)  # the same file again: no warning
+    assert "replaces" not in capsys.readouterr().err
+    pipeline.run(str(b), results=res, progress=False)
+    err = capsys.readouterr().err
+    assert "warning:" in err and str(a) in err and "--results" in err
