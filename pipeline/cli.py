@@ -314,8 +314,26 @@ def cmd_record(a) -> int:
         p = record_run(st, store, a.run_id, a.output_rate)
     except RecordFailed as e:
         return _err(str(e), 1)
-    print(p)
+    print(_publish_recording(st, store, a.run_id) or p)
     return 0
+
+
+def _publish_recording(st: Study, store, run_id: str) -> Path | None:
+    """The study's tables published again with the new recording: its link in recordings/
+    and the transient table's `recording` column; the link, or None when the study's
+    max_recordings leaves the run out."""
+    from .compute.plan import make_plan
+    from .report import views
+    store.lock()
+    try:
+        views.publish(make_plan(st, store), store)
+    finally:
+        store.unlock()
+    p = store.recording_path(run_id)
+    if not p.exists():
+        print(f"{st.name}: run {run_id} is beyond the study's max_recordings = {st.output['max_recordings']}: "
+              "its recording is in the run store only", file=sys.stderr)
+    return p if p.exists() else None
 
 
 def cmd_view(a) -> int:

@@ -82,3 +82,38 @@ def test_a_name_clash_says_it_replaces_another_files_results(tmp_path, capsys):
     pipeline.run(str(b), results=res, progress=False)
     err = capsys.readouterr().err
     assert "warning:" in err and str(a) in err and "--results" in err
+
+
+TINY_TRANSIENT = """
+[study]
+name = "{name}"
+analyses = ["transient"]
+[model]
+preset = "paper-fig8"
+friction = "coulomb"
+mu = 0.4
+[sweep]
+initial = {{ x2 = [5e-6, 3e-5] }}
+[transient]
+t_end = 0.002
+output_rate = 20000
+[output]
+recordings = "none"
+"""
+
+
+def test_record_links_the_recording_and_fills_the_tables_column(tmp_path, capsys):
+    """Injected: a study that records none; one run then recorded with `pipeline record`."""
+    import pipeline
+    f = small_study(tmp_path, "tiny", "tiny.toml", TINY_TRANSIENT)
+    res = tmp_path / "res"
+    pipeline.run(str(f), results=res, progress=False)
+    tr = pipeline.open_results("tiny", res).transient
+    assert tr["recording"].isna().all()
+    rid = tr["run_id"].iloc[1]
+    capsys.readouterr()
+    assert cli("record", "tiny", rid, "--results", res) == 0
+    printed = Path(capsys.readouterr().out.strip())
+    assert printed == res / "tiny" / "recordings" / f"{rid}.rrd" and printed.is_file()
+    tr = pipeline.open_results("tiny", res).transient.set_index("run_id")
+    assert tr.loc[rid, "recording"] == f"recordings/{rid}.rrd" and tr["recording"].notna().sum() == 1
