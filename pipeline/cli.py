@@ -24,6 +24,9 @@ from .study.schema import Study, StudyError, load_study
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_RESULTS = DEFAULT_ROOT
 DEFAULT_STUDIES = "studies"
+SET_HELP = ("override a study value, e.g. --set model.mu=0.3 (repeatable); the value is TOML "
+            "(0.3, [1, 2], \"tanh\"), a bare word is taken as a string: --set transient.regularization=tanh")
+UNSET_HELP = "remove a key of the study file before the --sets, e.g. --unset sweep.mu (its default applies; repeatable)"
 
 
 def _err(msg: str, code: int = 2) -> int:
@@ -51,18 +54,18 @@ def _find_study_file(arg: str, studies_dir: str) -> Path | None:
     return None
 
 
-def _resolve_study(arg: str, studies_dir: str, sets=()) -> Study:
+def _resolve_study(arg: str, studies_dir: str, sets=(), unset=()) -> Study:
     """A study file, or the name of a study in studies/ (its [study] name or file stem);
     the overrides apply to the file found, so a bad --set names its key."""
     f = _find_study_file(arg, studies_dir)
     if f is None:
         raise StudyError(arg, "", f"no such study file, and no study of that name in {studies_dir}/")
-    return load_study(f, sets)
+    return load_study(f, sets, unset)
 
 
 # ---------------------------------------------------------------------------------------
 def cmd_validate(a) -> int:
-    st = _resolve_study(a.study, a.studies, a.set)
+    st = _resolve_study(a.study, a.studies, a.set, a.unset)
     from .study.schema import n_cea_points, n_points
     n_cea = n_cea_points(st) if "cea" in st.analyses else 0  # counted, not planned (a big map hashes for minutes)
     n_tr = n_points(st) * st.n_samples if "transient" in st.analyses else 0
@@ -71,20 +74,20 @@ def cmd_validate(a) -> int:
     return 0
 
 
-def _study_files(arg: str, studies_dir: str, sets) -> list[Study]:
+def _study_files(arg: str, studies_dir: str, sets, unset=()) -> list[Study]:
     """One study, or every study file of a folder (all validated before any runs)."""
     p = Path(arg)
     if p.is_dir():
         files = sorted(p.glob("*.toml"))
         if not files:
             raise StudyError(arg, "", "no study files (*.toml) in this folder")
-        studies = [load_study(f, sets) for f in files]
+        studies = [load_study(f, sets, unset) for f in files]
         names = [s.name for s in studies]
         dup = {n for n in names if names.count(n) > 1}
         if dup:
             raise StudyError(arg, "study.name", f"two study files share the name {sorted(dup)[0]!r}")
         return studies
-    return [_resolve_study(arg, studies_dir, sets)]
+    return [_resolve_study(arg, studies_dir, sets, unset)]
 
 
 def cmd_run(a) -> int:
@@ -93,7 +96,7 @@ def cmd_run(a) -> int:
     from .store import ResultStore
 
     cluster = Cluster(a.workers, a.scheduler, a.shared_fs)  # a bad --workers or --scheduler: exit 2
-    studies = _study_files(a.study, a.studies, a.set)
+    studies = _study_files(a.study, a.studies, a.set, a.unset)
     if a.dry_run:
         total = 0.0
         for st in studies:
@@ -433,7 +436,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://127.0.0.1:8786")
     p.add_argument("--force", action="store_true", help="recompute runs that already have results")
     p.add_argument("--dry-run", action="store_true", help="print the plan and a time estimate, run nothing")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a study value, e.g. --set model.mu=0.3 (repeatable)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+    p.add_argument("--unset", action="append", default=[], metavar="KEY", help=UNSET_HELP)
     p.add_argument("--quiet", action="store_true", help="no progress bar (failures are still printed)")
     p.add_argument("--shared-fs", action="store_true",
                    help="the workers see the results folder at the same absolute path (NFS, ...): they write "
@@ -443,7 +447,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("validate", help="check a study file without running it")
     p.add_argument("study")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+    p.add_argument("--unset", action="append", default=[], metavar="KEY", help=UNSET_HELP)
     common(p, results=False)
     p.set_defaults(fn=cmd_validate)
 

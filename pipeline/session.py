@@ -203,6 +203,8 @@ def run_command(study: Study, results: str | Path = DEFAULT_ROOT, cluster: Clust
     """The `pipeline run` command line of a run, with every option that changes what it plans
     or where it writes: for the manifest, and (without --force) as the hint that resumes it."""
     parts = ["pipeline", "run", study.source]
+    for k in study.unset:
+        parts += ["--unset", k]
     for s in study.overrides:
         parts += ["--set", s]
     if str(results) != DEFAULT_ROOT:
@@ -221,7 +223,7 @@ def run_command(study: Study, results: str | Path = DEFAULT_ROOT, cluster: Clust
 def _manifest_base(st: Study) -> dict:
     """What a study's manifest says of the study and of the software that ran it."""
     v = versions()
-    return {"study": st.name, "source": st.source, "overrides": list(st.overrides), "description": st.description,
+    return {"study": st.name, "source": st.source, "overrides": list(st.overrides), "unset": list(st.unset), "description": st.description,
             "project_version": v["brake-squeal"], "model_version": squeal.MODEL_VERSION,
             "git_commit": _git_commit(), "packages": v, "python": platform.python_version(), "host": platform.node()}
 

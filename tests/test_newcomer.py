@@ -117,3 +117,18 @@ def test_record_links_the_recording_and_fills_the_tables_column(tmp_path, capsys
     assert printed == res / "tiny" / "recordings" / f"{rid}.rrd" and printed.is_file()
     tr = pipeline.open_results("tiny", res).transient.set_index("run_id")
     assert tr.loc[rid, "recording"] == f"recordings/{rid}.rrd" and tr["recording"].notna().sum() == 1
+
+
+def test_unset_removes_a_key_and_the_resume_command_keeps_it(tmp_path, capsys):
+    """Injected: a key removed by --unset (the default applies); a key the file lacks."""
+    import pipeline
+    from pipeline.session import run_command
+    f = small_study(tmp_path)
+    st = pipeline.load_study(f, unset=["sweep.mu"])
+    assert not st.sweep and st.unset == ("sweep.mu",)
+    assert shlex.split(run_command(st))[3:5] == ["--unset", "sweep.mu"]
+    assert cli("validate", f, "--unset", "sweep.mu") == 0
+    assert "1 CEA points" in capsys.readouterr().out
+    assert cli("validate", f, "--unset", "sweep.nope") == 2
+    err = capsys.readouterr().err
+    assert "--unset" in err and "sweep.nope" in err and len(err.strip().splitlines()) == 1

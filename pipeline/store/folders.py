@@ -285,6 +285,9 @@ class ResultStore:
         man = self.read_manifest() or {}
         src, sets = man.get("source"), man.get("overrides")
         parts = ["pipeline", "run", src if isinstance(src, str) and src else self.name]
+        unset = man.get("unset")
+        for k in unset if isinstance(unset, list) else []:
+            parts += ["--unset", str(k)]
         for o in sets if isinstance(sets, list) else []:
             parts += ["--set", str(o)]
         if str(self.root) != DEFAULT_ROOT:

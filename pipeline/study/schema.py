@@ -95,6 +95,8 @@ class Study:
     # the --set overrides applied to the file, as KEY=VALUE (TOML values): with `source`, what
     # runs the study again (they are in the resolved values above too)
     overrides: tuple[str, ...] = dataclasses.field(default=(), compare=False)
+    # the keys --unset removed from the file before the overrides (its default applies)
+    unset: tuple[str, ...] = dataclasses.field(default=(), compare=False)
 
     def __getattr__(self, name: str):
         from ..analyses import NAMES as _ANALYSES
@@ -282,14 +284,18 @@ def parse_toml(src: str, text: str) -> dict:
         raise StudyError(src, "", "not valid TOML: arrays or tables nested too deeply") from None
 
 
-def load_study(path: str | Path, set: Mapping[str, Any] | Sequence[str] = ()) -> Study:
+def load_study(path: str | Path, set: Mapping[str, Any] | Sequence[str] = (), unset: Sequence[str] = ()) -> Study:
     """The study of a file, validated: every key checked, every default resolved.  `set`
     overrides values, as a mapping {"model.mu": 0.3} or as KEY=VALUE strings (TOML values,
-    what `--set` takes); a bad one is a StudyError naming the key."""
+    what `--set` takes; a bare word is a string); `unset` removes keys of the file first
+    (["sweep.mu"]: its default, or the preset's value, applies); a bad one is a StudyError
+    naming the key."""
     overrides = [f"{k}={_toml_value(v)}" for k, v in set.items()] if isinstance(set, Mapping) else list(set)
     path = Path(path)
     src = str(path)
     doc = parse_toml(src, read_study_text(path))
+    for key in unset:
+        _unset(src, doc, key)
     for o in overrides:
         parts, value = parse_override(src, o)
         d = doc
@@ -298,7 +304,18 @@ def load_study(path: str | Path, set: Mapping[str, Any] | Sequence[str] = ()) ->
             if not isinstance(d, dict):
                 raise StudyError(src, "--set", f"{'.'.join(parts)}: {p} is not a table")
         d[parts[-1]] = value
-    return dataclasses.replace(validate(doc, src), overrides=tuple(overrides))
+    return dataclasses.replace(validate(doc, src), overrides=tuple(overrides), unset=tuple(unset))
+
+
+def _unset(src: str, doc: dict, key: str) -> None:
+    """Remove `section.key` (or a whole section) from a parsed study file."""
+    parts = [p.strip() for p in key.split(".")]
+    d = doc
+    for p in parts[:-1]:
+        d = d.get(p) if isinstance(d, dict) else None
+    if not all(parts) or not isinstance(d, dict) or parts[-1] not in d:
+        raise StudyError(src, "--unset", f"{key!r}: no such key in the file (expected section.key, e.g. sweep.mu)")
+    del d[parts[-1]]
 
 
 def validate(doc: dict, src: str = "<study>") -> Study:
