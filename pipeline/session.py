@@ -158,7 +158,8 @@ class RunResult:
     @property
     def summary(self) -> str:
         c = self.counts
-        return f"{c.done} done, {c.cached} cached ({c.failed_cached} of them failed), {c.failed} failed"
+        of = f" of {c.total} CEA tasks and transient runs" + (f" ({c.what})" if c.what else "")
+        return f"{c.done} done, {c.cached} cached ({c.failed_cached} of them failed), {c.failed} failed{of}"
 
     @property
     def results(self):
@@ -287,7 +288,9 @@ def _run(st: Study, results, cluster: Cluster, force: bool, progress, last: bool
         store.unlock()
     resume = run_command(st, results, cluster)
     if state == "interrupted":
-        raise Interrupted(f"interrupted: finished runs are kept in {store.runs.dir}", resume)
+        raise Interrupted(f"interrupted after {counts.done} of the {counts.total - counts.cached} CEA tasks and "
+                          f"transient runs to compute had finished ({counts.what}; {counts.cached} cached); "
+                          f"the finished ones are kept in {store.runs.dir}", resume)
     if error:  # the cluster was lost: one line, with the command that resumes
         raise ClusterUnavailable(f"{error}; resume with: {resume}")
     return RunResult(st, store.dir, state, counts, 1 if (counts.failed or counts.failed_cached) else 0,
@@ -307,6 +310,7 @@ def _compute_and_publish(st: Study, store: ResultStore, cluster: Cluster, counts
     counts.failed_cached = len(plan.failed_runs)
     store.write_text(store.study_toml_path, st.resolved_toml())
     counts.total = len(plan.chunks) + len(plan.runs) + len(plan.whole)
+    counts.what = plan.what()
     counts.cached = (len(plan.chunks) - len(plan.todo_chunks)) + len(plan.cached_runs) + len(plan.whole_cached)
     bar = Progress(counts, quiet=progress is False or callable(progress),
                    callback=progress if callable(progress) else None)

@@ -132,3 +132,38 @@ def test_unset_removes_a_key_and_the_resume_command_keeps_it(tmp_path, capsys):
     assert cli("validate", f, "--unset", "sweep.nope") == 2
     err = capsys.readouterr().err
     assert "--unset" in err and "sweep.nope" in err and len(err.strip().splitlines()) == 1
+
+
+def test_ctrl_c_says_how_many_finished(tmp_path, monkeypatch):
+    """Injected: SIGINT after the first finished run; the message counts what finished."""
+    import signal
+    import pipeline
+    from pipeline.compute import execute
+    text = TINY_TRANSIENT.replace("[5e-6, 3e-5]", "[1e-6, 2e-6, 3e-6, 4e-6]").replace("0.002", "1.0")
+    f = small_study(tmp_path, "int", "int.toml", text)
+    real, calls = execute._transient_done, []
+
+    def done(*a, **k):
+        real(*a, **k)
+        calls.append(1)
+        if len(calls) == 1:
+            signal.raise_signal(signal.SIGINT)
+    monkeypatch.setattr(execute, "_transient_done", done)
+    monkeypatch.setenv("PIPELINE_IN_PROCESS_MAX_S", "1000")
+    with pytest.raises(pipeline.Interrupted) as e:
+        pipeline.run(f, results=tmp_path / "res", progress=False)
+    n = pipeline.open_results("int", tmp_path / "res").manifest["runs"]["done"]
+    assert f"interrupted after {n} of the 4 CEA tasks and transient runs" in str(e.value)
+    assert "4 transient runs" in str(e.value)
+
+
+def test_the_plan_and_summary_count_points_and_tasks(tmp_path, capsys):
+    """The demo's single CEA point: no `lines of 1 along -`; the summary says points and runs."""
+    import pipeline
+    from pipeline.compute.plan import make_plan
+    from pipeline.store import ResultStore
+    st = pipeline.load_study("studies/demo.toml")
+    line = make_plan(st, ResultStore(tmp_path, "demo")).summary(2).splitlines()[1]
+    assert line.startswith("  cea: 1 point in 1 task;") and "along" not in line
+    r = pipeline.run(small_study(tmp_path), results=tmp_path / "res", progress=False)
+    assert r.summary.endswith("of 1 CEA tasks and transient runs (9 CEA points)")

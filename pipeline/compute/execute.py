@@ -48,6 +48,7 @@ class Counts:
     total: int = 0
     failed_cached: int = 0
     failures: list = field(default_factory=list)
+    what: str = ""  # the study's points and runs, in words (Plan.what)
 
 
 ETA_WINDOW_S = 30.0  # the time left is extrapolated from the runs finished in about this long

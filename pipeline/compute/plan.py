@@ -92,6 +92,14 @@ class Plan:
         """Whether anything is left to compute (else no cluster is needed)."""
         return bool(self.todo_chunks or self.todo_runs or self.todo_whole)
 
+    def what(self) -> str:
+        """What the study computes, counted in points and runs ("41 CEA points and 3 transient runs")."""
+        parts = [f"{self.cea.n} CEA point{'s' * (self.cea.n != 1)}"] if self.cea is not None else []
+        if self.runs:
+            parts.append(f"{len(self.runs)} transient run{'s' * (len(self.runs) != 1)}")
+        parts += list(self.whole)
+        return " and ".join(parts) or "nothing"
+
     def estimate_s(self, workers: int) -> float:
         pts = sum(c.stop - c.start for c in self.todo_chunks)
         tr = sum(run_cost_s(r) for r in self.todo_runs) + TRANSIENT_TASK_OVERHEAD_S * len(self.batches)
@@ -102,9 +110,10 @@ class Plan:
         if self.cea is not None:
             n = self.cea.n
             cached = sum(c.stop - c.start for c in self.chunks if c.cached)
-            lines.append(f"  cea: {n} points in {len(self.chunks)} tasks"
-                         f" (lines of {self.cea.line_length} along {self.cea.axis or '-'}); "
-                         f"{cached} cached, {n - cached} missing")
+            along = (f" (lines of {self.cea.line_length} along {self.cea.axis})"
+                     if self.cea.axis and self.cea.line_length > 1 else "")
+            lines.append(f"  cea: {n} point{'s' * (n != 1)} in {len(self.chunks)} task{'s' * (len(self.chunks) != 1)}"
+                         f"{along}; {cached} cached, {n - cached} missing")
         if self.runs:
             lines.append(f"  transient: {len(self.runs)} runs; "
                          f"{len(self.cached_runs)} cached ({len(self.failed_runs)} of them failed), "
