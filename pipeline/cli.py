@@ -355,6 +355,10 @@ def cmd_view(a) -> int:
         if not store.study_recording_path.exists():
             return _err(f"{st.name}: no study.rrd yet; run: {store.run_hint()}")
         files = [store.study_recording_path]
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return _err("no display (neither DISPLAY nor WAYLAND_DISPLAY is set): the viewer opens a window. "
+                    f"Headless: `pipeline serve {st.name}` and a viewer elsewhere, or render to PNG as "
+                    "`make screenshots` does (docs/recordings.md)", 3)
     cmd = [rerun_binary(), "--bind", "127.0.0.1", *map(str, files)]
     env = {**os.environ, "CI": os.environ.get("CI", "1")}
     print(" ".join(cmd), file=sys.stderr)

@@ -167,3 +167,20 @@ def test_the_plan_and_summary_count_points_and_tasks(tmp_path, capsys):
     assert line.startswith("  cea: 1 point in 1 task;") and "along" not in line
     r = pipeline.run(small_study(tmp_path), results=tmp_path / "res", progress=False)
     assert r.summary.endswith("of 1 CEA tasks and transient runs (9 CEA points)")
+
+
+def test_view_without_a_display_says_so_and_how_to_render_headless(tmp_path, capsys, monkeypatch):
+    """Injected: no DISPLAY nor WAYLAND_DISPLAY; the viewer must not be started."""
+    import pipeline
+    from pipeline import cli as cli_mod
+    pipeline.run(small_study(tmp_path), results=tmp_path / "res", progress=False)
+    started = []
+    monkeypatch.setattr(cli_mod.subprocess, "call", lambda cmd, env=None: started.append(cmd) or 0)
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    capsys.readouterr()
+    assert cli("view", "mine", "--results", tmp_path / "res") == 3 and not started
+    err = capsys.readouterr().err
+    assert "no display" in err and "make screenshots" in err and len(err.strip().splitlines()) == 1
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert cli("view", "mine", "--results", tmp_path / "res") == 0 and started

@@ -425,12 +425,12 @@ def test_recordings_policy_failed_records_only_the_failed_runs(tmp_path, capsys,
     assert set(tr.loc[tr["recording"].notna(), "run_id"]) == failed
     capsys.readouterr()
     # the ok runs need no recording under this policy: all cached
-    assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 1
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 1  # the command prints the counts
     assert "0 done, 4 cached" in capsys.readouterr().err
     # one of them on demand, into the run store; bad input is one line and exit 2
     ok = tr.loc[tr["status"] == "ok", "run_id"].iloc[0]
     assert main(["record", "t-pol", ok, "--results", str(res)]) == 0
-    assert capsys.readouterr().out.strip() == str(res / ".runs" / "recordings" / f"{ok}.rrd")
+    assert capsys.readouterr().out.strip() == str(res / "t-pol" / "recordings" / f"{ok}.rrd")  # linked
     assert rrd("verify", res / ".runs" / "recordings" / f"{ok}.rrd").returncode == 0
     assert main(["record", "t-pol", "0123456789abcdef", "--results", str(res)]) == 2
     err = capsys.readouterr().err.strip()
@@ -441,6 +441,7 @@ def test_recordings_policy_failed_records_only_the_failed_runs(tmp_path, capsys,
     from pipeline import cli
     opened = []
     monkeypatch.setattr(cli.subprocess, "call", lambda cmd, env=None: opened.append(cmd) or 0)
+    monkeypatch.setenv("DISPLAY", ":0")  # the viewer is not started: a display is not needed
     other = tr.loc[tr["status"] == "ok", "run_id"].iloc[1]
     assert not (res / ".runs" / "recordings" / f"{other}.rrd").exists()
     assert main(["view", "t-pol", other, "--results", str(res)]) == 0
