@@ -171,18 +171,21 @@ def cmd_list(a) -> int:
     from .store import ResultStore, study_folders
     d = Path(a.studies)
     files = sorted(d.rglob("*.toml")) if d.exists() else []
-    seen = set()
+    seen, rows = set(), []
     for f in files:
         try:
             st = load_study(f)
         except StudyError as e:
-            print(f"{str(f):45s} INVALID: {e}")
+            rows.append((str(f), "INVALID:", str(e)))
             continue
         seen.add(st.name)
-        print(f"{str(f):45s} {st.name:28s} {_state(ResultStore(a.results, st.name))}")
+        rows.append((str(f), st.name, _state(ResultStore(a.results, st.name))))
     for name in study_folders(a.results):
         if name not in seen:
-            print(f"{'(no study file)':45s} {name:28s} {_state(ResultStore(a.results, name))}")
+            rows.append(("(no study file)", name, _state(ResultStore(a.results, name))))
+    w = [max((len(r[i]) for r in rows), default=0) for i in (0, 1)]  # columns as wide as their longest entry
+    for f, name, state in rows:
+        print(f"{f:{w[0]}s}  {name:{w[1]}s}  {state}")
     if not files and not seen and not study_folders(a.results):
         print(f"no study files in {d}/ and no results in {a.results}/")
     return 0

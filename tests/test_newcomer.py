@@ -184,3 +184,14 @@ def test_view_without_a_display_says_so_and_how_to_render_headless(tmp_path, cap
     assert "no display" in err and "make screenshots" in err and len(err.strip().splitlines()) == 1
     monkeypatch.setenv("DISPLAY", ":0")
     assert cli("view", "mine", "--results", tmp_path / "res") == 0 and started
+
+
+def test_list_columns_hold_long_names(tmp_path, capsys):
+    """Injected: a study name and a file path longer than any fixed column."""
+    long = "a-study-with-a-name-much-longer-than-twenty-eight-characters"
+    small_study(tmp_path, long, "x" * 50 + ".toml")
+    small_study(tmp_path, "b", "b.toml")
+    assert cli("list", "--studies", tmp_path / "elsewhere", "--results", tmp_path / "res") == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == 2 and len({ln.index("not run") for ln in lines}) == 1
+    assert all(f" {long} " in ln or " b " in ln for ln in lines)
