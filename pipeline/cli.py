@@ -226,13 +226,17 @@ def _as_run(a):
 
 
 def _compare_with_file(a, st: Study, store) -> str | None:
-    """Whether the study file in studies/ differs from the study as run, and what it would add."""
+    """Whether the study file it ran from (the manifest's, else the one in studies/) differs
+    from the study as run (with the same --set and --unset), and what running it would add."""
     from .compute.plan import make_plan
-    f = _find_study_file(st.name, a.studies)
+    man = store.read_manifest() or {}
+    src, sets, unset = man.get("source"), man.get("overrides") or [], man.get("unset") or []
+    recorded = isinstance(src, str) and Path(src).is_file()
+    f = Path(src) if recorded else _find_study_file(st.name, a.studies)
     if f is None or not f.exists():
         return None
     try:
-        cur = load_study(f)
+        cur = load_study(f, sets, unset) if recorded else load_study(f)
     except StudyError as e:
         return f"{f} does not validate: {e}"
     if cur.resolved_toml() == st.resolved_toml():
@@ -245,7 +249,8 @@ def _compare_with_file(a, st: Study, store) -> str | None:
     if plan.todo_runs:
         add.append(f"{len(plan.todo_runs)} transient runs")
     return (f"{f} differs from the study as run; running it would compute "
-            + (" and ".join(add) if add else "nothing new (all in the run store)") + f": pipeline run {f}")
+            + (" and ".join(add) if add else "nothing new (all in the run store)")
+            + f": {store.run_hint() if recorded else f'pipeline run {f}'}")
 
 
 def cmd_show(a) -> int:
@@ -275,7 +280,25 @@ def cmd_history(a) -> int:
               f"{h.get('done', 0)} done, {h.get('cached', 0)} cached ({h.get('failed_cached', 0)} of them failed), "
               f"{h.get('failed', 0)} failed; study {h.get('study_hash')}; {h.get('cluster') or 'no cluster'}, "
               f"compute {h.get('compute_s', 0):.1f} s\n       {h.get('command')}")
+        if i > 0:
+            print("       " + _changed(hist[i - 1], h))
     return 0
+
+
+def _changed(before: dict, after: dict) -> str:
+    """The study values that differ between two history entries, in words."""
+    old, new = before.get("values"), after.get("values")
+    if not isinstance(old, dict) or not isinstance(new, dict):
+        return "changed: " + ("nothing" if before.get("study_hash") == after.get("study_hash") else
+                              "not recorded (an older entry)")
+    diff = [f"{k}: {_short(old.get(k, '(unset)'))} -> {_short(new.get(k, '(unset)'))}"
+            for k in sorted(old.keys() | new.keys()) if old.get(k, "(unset)") != new.get(k, "(unset)")]
+    return "changed: " + ("; ".join(diff) if diff else "nothing")
+
+
+def _short(v) -> str:
+    t = str(v)
+    return t if len(t) <= 60 else t[:57] + "..."
 
 
 def _find_run(st: Study, run_id: str):

@@ -221,6 +221,19 @@ def run_command(study: Study, results: str | Path = DEFAULT_ROOT, cluster: Clust
     return shlex.join(parts)
 
 
+def study_values(st: Study) -> dict:
+    """The resolved study as a flat {"model.mu": 0.4, "sweep.mu": [...], ...} map: what each
+    history entry records, so that `pipeline history` shows what changed from one run to the next."""
+    import tomllib
+
+    def flat(d: dict, pre: str = "") -> dict:
+        out = {}
+        for k, v in d.items():
+            out.update(flat(v, f"{pre}{k}.") if isinstance(v, dict) else {f"{pre}{k}": v})
+        return out
+    return flat(tomllib.loads(st.resolved_toml()))
+
+
 def _manifest_base(st: Study) -> dict:
     """What a study's manifest says of the study and of the software that ran it."""
     v = versions()
@@ -266,6 +279,7 @@ def _run(st: Study, results, cluster: Cluster, force: bool, progress, last: bool
         entry = {"started": _now(), "finished": None, "state": "running",
                  "command": run_command(st, results, cluster, force),
                  "study_hash": hashlib.sha256(st.resolved_toml().encode()).hexdigest()[:16],
+                 "values": study_values(st),
                  "cluster": None, "workers": 0, "compute_s": 0.0}
         previous = store.previous_manifest()
         _warn_if_other_file(st, store, previous)

@@ -195,3 +195,50 @@ def test_list_columns_hold_long_names(tmp_path, capsys):
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 2 and len({ln.index("not run") for ln in lines}) == 1
     assert all(f" {long} " in ln or " b " in ln for ln in lines)
+
+
+def test_show_sees_edits_of_the_file_it_ran_from_outside_studies(tmp_path, capsys):
+    """Injected: a study file outside studies/ run with a --set, then edited (two more points)."""
+    f = small_study(tmp_path)
+    res = tmp_path / "res"
+    assert cli("run", f, "--set", "model.k2=6e7", "--results", res, "--quiet") == 0
+    capsys.readouterr()
+    assert cli("show", "mine", "--results", res) == 0
+    assert f"{f} is the study as run" in capsys.readouterr().out  # its --set applied to compare
+    f.write_text(f.read_text().replace("num = 9", "num = 11"))
+    assert cli("show", "mine", "--results", res) == 0
+    out = capsys.readouterr().out
+    assert "differs from the study as run" in out and "would compute" in out
+    hint = out.split("would compute", 1)[1].split(": ", 1)[1].strip()
+    assert "--set model.k2=6e7" in hint and run_hint(hint, capsys) == 0
+
+
+@pytest.fixture(scope="module")
+def onset_curve_run(tmp_path_factory):
+    """The onset_curve study of tests/test_onset_curve.py, run once."""
+    import pipeline
+    from test_onset_curve import GOOD
+    d = tmp_path_factory.mktemp("oc")
+    (d / "oc.toml").write_text(GOOD)
+    pipeline.run(str(d / "oc.toml"), results=d / "res", progress=False)
+    return d / "res"
+
+
+def test_show_tells_of_the_onset_curve_table(onset_curve_run, capsys):
+    assert cli("show", "t-oc", "--results", onset_curve_run) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if "onset_curve.parquet" in ln)
+    assert "rows in" in line and "curve" in line
+
+
+def test_history_shows_the_keys_that_changed(tmp_path, capsys):
+    """Injected: the same study run twice, a --set changed between the runs."""
+    f = small_study(tmp_path)
+    res = tmp_path / "res"
+    assert cli("run", f, "--results", res, "--quiet") == 0
+    assert cli("run", f, "--set", "model.k2=6e7", "--results", res, "--quiet") == 0
+    assert cli("run", f, "--set", "model.k2=6e7", "--results", res, "--quiet") == 0
+    capsys.readouterr()
+    assert cli("history", "mine", "--results", res) == 0
+    changed = [ln.strip() for ln in capsys.readouterr().out.splitlines() if "changed:" in ln]
+    assert changed[0].startswith("changed: model.k2: ") and changed[0].endswith("-> 60000000.0")
+    assert changed[1] == "changed: nothing"

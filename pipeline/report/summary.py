@@ -120,6 +120,14 @@ def describe(plan: Plan, store: ResultStore) -> str:
     ev = tabs["events"]
     if ev is not None and not ev.empty:
         lines.append("  events.parquet: " + ", ".join(f"{k} {v}" for k, v in ev["kind"].value_counts().items()))
+    from ..analyses import whole_study
+    for a, spec in whole_study().items():  # onset_curve, orbits: the analyses of one task a study
+        t = tabs.get(a)
+        if t is not None and not t.empty:
+            group = next((c for c in spec.order if c not in ("run_id", "index") and c in t.columns), None)
+            by = f" in {t[group].nunique()} {group}{'s' * (t[group].nunique() != 1)}" if group else ""
+            lines.append(f"  {a}.parquet: {len(t)} rows{by}; columns: {', '.join(map(str, t.columns[:12]))}"
+                         + (", ..." if len(t.columns) > 12 else ""))
     pr = tabs.get("probability")
     if pr is not None and not pr.empty:  # a sampled study: the main outcomes per point
         sm = plan.study.sample
