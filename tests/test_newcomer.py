@@ -242,3 +242,36 @@ def test_history_shows_the_keys_that_changed(tmp_path, capsys):
     changed = [ln.strip() for ln in capsys.readouterr().out.splitlines() if "changed:" in ln]
     assert changed[0].startswith("changed: model.k2: ") and changed[0].endswith("-> 60000000.0")
     assert changed[1] == "changed: nothing"
+
+
+def _within(inner, outer, tol=1.0) -> bool:
+    return (inner.x0 >= outer.x0 - tol and inner.y0 >= outer.y0 - tol
+            and inner.x1 <= outer.x1 + tol and inner.y1 <= outer.y1 + tol)
+
+
+def test_the_onset_curve_figure_keeps_its_scale_and_legend_on_the_canvas(onset_curve_run):
+    """The study asks x_scale = "log" over a range (1.5e5..6e5) that alone would be drawn
+    linear; the legend, with its long labels, must lie inside the canvas."""
+    import pipeline
+    from pipeline.report import figures
+    res = pipeline.open_results("t-oc", onset_curve_run)
+    fig = figures.make_figures(res.study, res.tables)[figures.ONSET_CURVES]
+    fig.canvas.draw()
+    ax = fig.axes[0]
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "linear"
+    canvas = fig.bbox
+    legends = fig.legends + [a.get_legend() for a in fig.axes if a.get_legend()]
+    assert legends and all(_within(lg.get_window_extent(), canvas) for lg in legends)
+    cbar = fig.axes[1].get_window_extent()
+    assert 0 <= cbar.x0 - ax.get_window_extent().x1 < 0.05 * canvas.width  # the colour bar beside the map
+    labels = [t.get_text() for lg in legends for t in lg.get_texts()]
+    assert any(lb.startswith("onset, destabilising") for lb in labels)
+
+
+def test_transient_figure_titles_state_t_end_and_the_regularisation():
+    import pipeline
+    from pipeline.report.figures import _fixed
+    st = pipeline.load_study("studies/demo.toml")
+    assert "t_end = 0.05 s, tanh (ε = 1e+04 s/m) regularisation" in _fixed(st, set())
+    st = pipeline.load_study("studies/demo.toml", set=["transient.regularization=\"switch\""])
+    assert "switch regularisation" in _fixed(st, set())

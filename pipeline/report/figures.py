@@ -235,7 +235,13 @@ def _fixed(study: Study, swept: set[str]) -> str:
     law = squeal.law_fields(study.friction)
     coeffs = ", ".join(f"{SYMBOL.get(k, k)} = {_fmt(study.model[k])}{'' if unit_of(k) == '1' else ' ' + unit_of(k)}"
                        for k in law if k not in swept)
-    return f"preset {study.preset}, {study.friction} friction" + (f" ({coeffs})" if coeffs else "")
+    out = f"preset {study.preset}, {study.friction} friction" + (f" ({coeffs})" if coeffs else "")
+    if "transient" in study.analyses:  # what a transient's outcome depends on besides the model
+        tr = study.transient
+        reg = tr["regularization"] + (f" (ε = {_fmt(tr['epsilon'])} s/m)" if tr["regularization"] == "tanh" else "")
+        out += (f"; t_end = {_fmt(tr['t_end'])} s" if "t_end" not in swept else "") + \
+            (f", {reg} regularisation" if "regularization" not in swept else "")
+    return out
 
 
 def _title(fig: Figure, study: Study, swept: set[str], extra: str = "") -> None:
@@ -459,7 +465,7 @@ def onset_curves_figure(study: Study, oc: pd.DataFrame) -> Figure:
     _draw_curves(ax, study, oc, sx, sy)
     ax.set_xlim(xr * sx)
     ax.set_ylim(yr * sy)
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=2, frameon=False, markerscale=1.4)
     ax.set_title(f"Onset curves over ({quantity(xk)}, {quantity(yk)})")
     _title(fig, study, {xk, yk})
     return fig
@@ -548,6 +554,8 @@ def stability_map(study: Study, cea: pd.DataFrame, onsets: pd.DataFrame | None,
     fig = Figure(figsize=(9, 6.8), layout="constrained")
     ax = fig.subplots()
     xlog, ylog = _is_log(x), _is_log(y)
+    if curves is not None:  # the [onset_curve] section says how its plane is drawn
+        xlog, ylog = study.onset_curve["x_scale"] == "log", study.onset_curve["y_scale"] == "log"
     sx = _scaled_axis(ax, "x", xk, x, xlog)
     sy = _scaled_axis(ax, "y", yk, y, ylog)
     zmax = float(np.nanmax(z)) if np.any(z > 0) else 1.0
@@ -575,7 +583,8 @@ def stability_map(study: Study, cea: pd.DataFrame, onsets: pd.DataFrame | None,
         n = len(ax.get_legend_handles_labels()[0])
         _draw_curves(ax, study, curves, sx, sy)
         handles += ax.get_legend_handles_labels()[0][n:]
-    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, frameon=False)
+    # below the map and its colour bar, inside the canvas (constrained layout makes room)
+    fig.legend(handles=handles, loc="outside lower center", ncol=2, frameon=False, markerscale=1.8)
     ax.set_xlim(_edges(x, xlog)[[0, -1]] * sx)
     ax.set_ylim(_edges(y, ylog)[[0, -1]] * sy)
     ax.set_title(f"Stability map over ({quantity(xk)}, {quantity(yk)})" + (f" at {', '.join(texts)}" if texts else ""))
@@ -767,6 +776,10 @@ OUTCOME_LABELS = {"separation": "sustained separation (separation fraction > 0)"
                   "unstable": "linearly unstable (CEA)"}
 
 
+PROB_MARKERS = ("o", "s", "^", "D", "v", "P", "X")
+PROB_DASHES = ("-", "--", "-.", ":")
+
+
 def probability(study: Study, pr: pd.DataFrame) -> Figure | None:
     """Probability of each outcome against the first swept key (the others at one value),
     with the 95 % Wilson interval as a band: the outcomes (separation, stick, CEA) on the
@@ -788,22 +801,25 @@ def probability(study: Study, pr: pd.DataFrame) -> Figure | None:
     fig = Figure(figsize=(12 if present else 10, 6), layout="constrained")
     axes = fig.subplots(1, 2 if present else 1, sharey=True, squeeze=False).ravel()
 
-    def band(ax, rows, color, label):
+    def band(ax, rows, color, label, i):
+        """One outcome's line; each of a panel has its own marker and dash, larger ones
+        first, so that lines on one another (all at 0) stay apart to the eye."""
         x, sx = _xpos(ax, key, rows[column(key)])
         ax.fill_between(x * sx, rows["ci_low"], rows["ci_high"], color=color, alpha=0.2, linewidth=0)
-        ax.plot(x * sx, rows["probability"], "o-", ms=4, lw=1.6, color=color, label=label)
+        ax.plot(x * sx, rows["probability"], marker=PROB_MARKERS[i % len(PROB_MARKERS)], ms=9 - 1.5 * (i % 4),
+                ls=PROB_DASHES[i % len(PROB_DASHES)], lw=1.6, color=color, label=label, zorder=3 + i)
 
-    for o in ("separation", "stick", "cea_unstable", "unstable"):
+    for i, o in enumerate(("separation", "stick", "cea_unstable", "unstable")):
         rows = t[t["outcome"] == o]
         if len(rows):
-            band(axes[0], rows, OUTCOME_COLORS[o], OUTCOME_LABELS[o])
+            band(axes[0], rows, OUTCOME_COLORS[o], OUTCOME_LABELS[o], i)
     axes[0].set_ylabel("probability over the samples [1]")
     axes[0].set_ylim(-0.03, 1.03)
     axes[0].legend(loc="best")
     axes[0].set_title("outcomes (band: 95 % Wilson interval)")
     if present:
-        for m in present:
-            band(axes[1], motions[motions["outcome"] == f"motion:{m}"], MOTION_COLORS.get(m, "k"), m)
+        for i, m in enumerate(present):
+            band(axes[1], motions[motions["outcome"] == f"motion:{m}"], MOTION_COLORS.get(m, "k"), m, i)
         axes[1].legend(title="motion class", loc="best")
         axes[1].set_title("motion class")
     n = sorted(set(t["n"]))
