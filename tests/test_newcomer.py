@@ -7,6 +7,8 @@ import pytest
 
 from pipeline.cli import main
 
+ROOT = Path(__file__).resolve().parent.parent
+
 SMALL_CEA = """
 [study]
 name = "{name}"
@@ -40,7 +42,7 @@ def run_hint(hint: str, capsys) -> int:
 
 
 @pytest.mark.parametrize("key, study", [("model.mu=-0.1", "fig04-coulomb-mu"),
-                                        ("model.k3=-1e8", "studies/paper/fig05f-coulomb-k3.toml")])
+                                        ("model.k3=-1e8", str(ROOT / "studies" / "paper" / "fig05f-coulomb-k3.toml"))])
 def test_a_bad_value_of_a_swept_key_is_one_line_and_exit_2(key, study, capsys):
     """Injected: a --set on a key the study sweeps (its [model] value is checked too)."""
     assert cli("validate", study, "--set", key) == 2
@@ -162,7 +164,7 @@ def test_the_plan_and_summary_count_points_and_tasks(tmp_path, capsys):
     import pipeline
     from pipeline.compute.plan import make_plan
     from pipeline.store import ResultStore
-    st = pipeline.load_study("studies/demo.toml")
+    st = pipeline.load_study(str(ROOT / "studies" / "demo.toml"))
     line = make_plan(st, ResultStore(tmp_path, "demo")).summary(2).splitlines()[1]
     assert line.startswith("  cea: 1 point in 1 task;") and "along" not in line
     r = pipeline.run(small_study(tmp_path), results=tmp_path / "res", progress=False)
@@ -271,7 +273,22 @@ def test_the_onset_curve_figure_keeps_its_scale_and_legend_on_the_canvas(onset_c
 def test_transient_figure_titles_state_t_end_and_the_regularisation():
     import pipeline
     from pipeline.report.figures import _fixed
-    st = pipeline.load_study("studies/demo.toml")
+    st = pipeline.load_study(str(ROOT / "studies" / "demo.toml"))
     assert "t_end = 0.05 s, tanh (ε = 1e+04 s/m) regularisation" in _fixed(st, set())
-    st = pipeline.load_study("studies/demo.toml", set=["transient.regularization=\"switch\""])
+    st = pipeline.load_study(str(ROOT / "studies" / "demo.toml"), set=["transient.regularization=\"switch\""])
     assert "switch regularisation" in _fixed(st, set())
+
+
+def test_the_docs_name_run_ids_that_exist():
+    """Every run_id the getting-started page shows is a run of the demo study."""
+    import re
+    import pipeline
+    from pipeline.study.schema import transient_runs
+    text = (ROOT / "docs" / "getting-started.md").read_text()
+    ids = set(re.findall(r"\bdemo ([0-9a-f]{16})\b", text))
+    assert ids and ids <= {r.run_id for r in transient_runs(pipeline.load_study(str(ROOT / "studies" / "demo.toml")))}
+
+
+def test_the_docs_make_no_unmeasured_speed_claims():
+    text = " ".join(p.read_text() for p in (ROOT / "docs").glob("*.md")) + (ROOT / "README.md").read_text()
+    assert "well under a second" not in text and "about 3 MB" not in text and "353 tests" not in text
