@@ -17,6 +17,7 @@ demo: $(STAMP)
 	$(BIN)/pipeline run studies/paper/fig04-coulomb-mu.toml
 	$(BIN)/pipeline run studies/demo.toml
 	$(BIN)/pipeline show demo
+	$(BIN)/pipeline show fig04-coulomb-mu   # last: the Fig. 4 onset mu_c, and the figures to open
 
 # The whole suite (slow physics cases included; tests/test_docs.py checks that the generated
 # docs pages are current and that the site builds strictly), then the benchmarks in quick mode.

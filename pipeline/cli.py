@@ -267,6 +267,9 @@ def cmd_show(a) -> int:
     note = _compare_with_file(a, st, store)
     if note:
         print("  " + note)
+    figs = sorted(store.figures_dir.glob("*.png")) if store.figures_dir.is_dir() else []
+    if figs:
+        print("  figures to open: " + " ".join(map(str, figs)))
     return 0
 
 

@@ -292,3 +292,19 @@ def test_the_docs_name_run_ids_that_exist():
 def test_the_docs_make_no_unmeasured_speed_claims():
     text = " ".join(p.read_text() for p in (ROOT / "docs").glob("*.md")) + (ROOT / "README.md").read_text()
     assert "well under a second" not in text and "about 3 MB" not in text and "353 tests" not in text
+
+
+def test_make_demo_ends_with_the_fig4_onset_and_its_figures(tmp_path, capsys):
+    """The demo target's last command shows fig04-coulomb-mu: its onsets and figure paths."""
+    import pipeline
+    last = [ln.strip() for ln in (ROOT / "Makefile").read_text().split("\ndemo:", 1)[1].split("\n\n")[0].splitlines()][-1]
+    assert last.split("#")[0].split() == ["$(BIN)/pipeline", "show", "fig04-coulomb-mu"]
+    res = tmp_path / "res"
+    pipeline.run(pipeline.load_study(ROOT / "studies" / "paper" / "fig04-coulomb-mu.toml",
+                                     set={"sweep.mu": {"start": 0.0, "stop": 0.8, "num": 17}}), results=res, progress=False)
+    capsys.readouterr()
+    assert cli("show", "fig04-coulomb-mu", "--results", res) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert any("critical values along mu" in ln for ln in out) and any(": mu = 0.41" in ln for ln in out)
+    figs = out[-1].split("figures to open: ", 1)[1].split()
+    assert figs and all(Path(f).is_file() and f.endswith(".png") for f in figs)
