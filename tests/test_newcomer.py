@@ -308,3 +308,20 @@ def test_make_demo_ends_with_the_fig4_onset_and_its_figures(tmp_path, capsys):
     assert any("critical values along mu" in ln for ln in out) and any(": mu = 0.41" in ln for ln in out)
     figs = out[-1].split("figures to open: ", 1)[1].split()
     assert figs and all(Path(f).is_file() and f.endswith(".png") for f in figs)
+
+
+def test_probability_lines_at_one_value_stay_apart_by_marker_and_dash():
+    """Injected: three outcomes all at probability 0 at every point (drawn on one another)."""
+    import numpy as np
+    import pandas as pd
+    import pipeline
+    from pipeline.report.figures import probability
+    st = pipeline.load_study(ROOT / "studies" / "paper" / "beyond-basin-separation.toml")
+    k2 = np.asarray(st.sweep["k2"], float)
+    pr = pd.DataFrame([{"point": i, "k2": v, "outcome": o, "n": 200, "count": 0, "probability": 0.0,
+                        "ci_low": 0.0, "ci_high": 0.02} for o in ("separation", "stick", "unstable")
+                       for i, v in enumerate(k2)])
+    ax = probability(st, pr).axes[0]
+    lines = ax.get_lines()
+    assert len(lines) == 3
+    assert len({(ln.get_marker(), ln.get_linestyle()) for ln in lines}) == 3
