@@ -211,7 +211,7 @@ def test_show_sees_edits_of_the_file_it_ran_from_outside_studies(tmp_path, capsy
     assert cli("show", "mine", "--results", res) == 0
     out = capsys.readouterr().out
     assert "differs from the study as run" in out and "would compute" in out
-    hint = out.split("would compute", 1)[1].split(": ", 1)[1].strip()
+    hint = out.split("would compute", 1)[1].splitlines()[0].split(": ", 1)[1].strip()
     assert "--set model.k2=6e7" in hint and run_hint(hint, capsys) == 0
 
 
