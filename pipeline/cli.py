@@ -239,8 +239,9 @@ def _compare_with_file(a, st: Study, store) -> str | None:
         cur = load_study(f, sets, unset) if recorded else load_study(f)
     except StudyError as e:
         return f"{f} does not validate: {e}"
+    flags = " ".join([f"--unset {k}" for k in unset] + [f"--set {o}" for o in sets]) if recorded else ""
     if cur.resolved_toml() == st.resolved_toml():
-        return f"{f} is the study as run"
+        return f"{f}{f' (with {flags})' if flags else ''} is the study as run"
     plan = make_plan(cur, store)
     pts = sum(c.stop - c.start for c in plan.todo_chunks)
     add = []

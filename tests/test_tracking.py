@@ -101,6 +101,10 @@ def test_show_describes_the_study_as_run_and_what_the_file_would_add(tmp_path, c
     out = capsys.readouterr().out
     assert "transient.parquet: 3 runs" in out
     assert "init_x2" in out  # the swept parameter of each run
+    assert f"{study} (with --set transient.t_end=0.002) is the study as run" in out  # the file as it was run
+    study.write_text(study.read_text().replace("mu = 0.4", "mu = 0.41"))  # then edited
+    assert main(["show", "t-show", "--results", str(res)]) == 0
+    out = capsys.readouterr().out
     assert f"{study} differs from the study as run; running it would compute 3 transient runs" in out
     # a name that has no results: one line, exit 2
     assert main(["show", "nope", "--results", str(res), "--studies", str(tmp_path)]) == 2
