@@ -206,7 +206,7 @@ def test_show_sees_edits_of_the_file_it_ran_from_outside_studies(tmp_path, capsy
     assert cli("run", f, "--set", "model.k2=6e7", "--results", res, "--quiet") == 0
     capsys.readouterr()
     assert cli("show", "mine", "--results", res) == 0
-    assert f"{f} is the study as run" in capsys.readouterr().out  # its --set applied to compare
+    assert f"{f} (with --set model.k2=6e7) is the study as run" in capsys.readouterr().out
     f.write_text(f.read_text().replace("num = 9", "num = 11"))
     assert cli("show", "mine", "--results", res) == 0
     out = capsys.readouterr().out
