@@ -17,6 +17,7 @@ demo: $(STAMP)
 	$(BIN)/pipeline run studies/paper/fig04-coulomb-mu.toml
 	$(BIN)/pipeline run studies/demo.toml
 	$(BIN)/pipeline show demo
+	$(BIN)/pipeline show fig04-coulomb-mu   # last: the Fig. 4 onset mu_c, and the figures to open
 
 # ruff: the lint rules and the formatting of pyproject.toml's [tool.ruff].
 lint: $(STAMP)

@@ -24,6 +24,9 @@ from .study.schema import Study, StudyError, load_study
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_RESULTS = DEFAULT_ROOT
 DEFAULT_STUDIES = "studies"
+SET_HELP = ("override a study value, e.g. --set model.mu=0.3 (repeatable); the value is TOML "
+            "(0.3, [1, 2], \"tanh\"), a bare word is taken as a string: --set transient.regularization=tanh")
+UNSET_HELP = "remove a key of the study file before the --sets, e.g. --unset sweep.mu (its default applies; repeatable)"
 
 
 def _err(msg: str, code: int = 2) -> int:
@@ -51,18 +54,18 @@ def _find_study_file(arg: str, studies_dir: str) -> Path | None:
     return None
 
 
-def _resolve_study(arg: str, studies_dir: str, sets=()) -> Study:
+def _resolve_study(arg: str, studies_dir: str, sets=(), unset=()) -> Study:
     """A study file, or the name of a study in studies/ (its [study] name or file stem);
     the overrides apply to the file found, so a bad --set names its key."""
     f = _find_study_file(arg, studies_dir)
     if f is None:
         raise StudyError(arg, "", f"no such study file, and no study of that name in {studies_dir}/")
-    return load_study(f, sets)
+    return load_study(f, sets, unset)
 
 
 # ---------------------------------------------------------------------------------------
 def cmd_validate(a) -> int:
-    st = _resolve_study(a.study, a.studies, a.set)
+    st = _resolve_study(a.study, a.studies, a.set, a.unset)
     from .study.schema import n_cea_points, n_points
     n_cea = n_cea_points(st) if "cea" in st.analyses else 0  # counted, not planned (a big map hashes for minutes)
     n_tr = n_points(st) * st.n_samples if "transient" in st.analyses else 0
@@ -71,20 +74,20 @@ def cmd_validate(a) -> int:
     return 0
 
 
-def _study_files(arg: str, studies_dir: str, sets) -> list[Study]:
+def _study_files(arg: str, studies_dir: str, sets, unset=()) -> list[Study]:
     """One study, or every study file of a folder (all validated before any runs)."""
     p = Path(arg)
     if p.is_dir():
         files = sorted(p.glob("*.toml"))
         if not files:
             raise StudyError(arg, "", "no study files (*.toml) in this folder")
-        studies = [load_study(f, sets) for f in files]
+        studies = [load_study(f, sets, unset) for f in files]
         names = [s.name for s in studies]
         dup = {n for n in names if names.count(n) > 1}
         if dup:
             raise StudyError(arg, "study.name", f"two study files share the name {sorted(dup)[0]!r}")
         return studies
-    return [_resolve_study(arg, studies_dir, sets)]
+    return [_resolve_study(arg, studies_dir, sets, unset)]
 
 
 def cmd_run(a) -> int:
@@ -93,7 +96,7 @@ def cmd_run(a) -> int:
     from .store import ResultStore
 
     cluster = Cluster(a.workers, a.scheduler, a.shared_fs)  # a bad --workers or --scheduler: exit 2
-    studies = _study_files(a.study, a.studies, a.set)
+    studies = _study_files(a.study, a.studies, a.set, a.unset)
     if a.dry_run:
         total = 0.0
         for st in studies:
@@ -146,7 +149,7 @@ def cmd_plot(a) -> int:
     from .store import TABLES, StudyLocked
     st, store = _as_run(a)
     if not any(store.table_path(t).exists() for t in TABLES):
-        return _err(f"{st.name}: no tables in {store.dir}; run: pipeline run {st.name}")
+        return _err(f"{st.name}: no tables in {store.dir}; run: {store.run_hint()}")
     try:
         store.lock()
     except StudyLocked as e:
@@ -168,18 +171,21 @@ def cmd_list(a) -> int:
     from .store import ResultStore, study_folders
     d = Path(a.studies)
     files = sorted(d.rglob("*.toml")) if d.exists() else []
-    seen = set()
+    seen, rows = set(), []
     for f in files:
         try:
             st = load_study(f)
         except StudyError as e:
-            print(f"{str(f):45s} INVALID: {e}")
+            rows.append((str(f), "INVALID:", str(e)))
             continue
         seen.add(st.name)
-        print(f"{str(f):45s} {st.name:28s} {_state(ResultStore(a.results, st.name))}")
+        rows.append((str(f), st.name, _state(ResultStore(a.results, st.name))))
     for name in study_folders(a.results):
         if name not in seen:
-            print(f"{'(no study file)':45s} {name:28s} {_state(ResultStore(a.results, name))}")
+            rows.append(("(no study file)", name, _state(ResultStore(a.results, name))))
+    w = [max((len(r[i]) for r in rows), default=0) for i in (0, 1)]  # columns as wide as their longest entry
+    for f, name, state in rows:
+        print(f"{f:{w[0]}s}  {name:{w[1]}s}  {state}")
     if not files and not seen and not study_folders(a.results):
         print(f"no study files in {d}/ and no results in {a.results}/")
     return 0
@@ -220,17 +226,22 @@ def _as_run(a):
 
 
 def _compare_with_file(a, st: Study, store) -> str | None:
-    """Whether the study file in studies/ differs from the study as run, and what it would add."""
+    """Whether the study file it ran from (the manifest's, else the one in studies/) differs
+    from the study as run (with the same --set and --unset), and what running it would add."""
     from .compute.plan import make_plan
-    f = _find_study_file(st.name, a.studies)
+    man = store.read_manifest() or {}
+    src, sets, unset = man.get("source"), man.get("overrides") or [], man.get("unset") or []
+    recorded = isinstance(src, str) and Path(src).is_file()
+    f = Path(src) if recorded else _find_study_file(st.name, a.studies)
     if f is None or not f.exists():
         return None
     try:
-        cur = load_study(f)
+        cur = load_study(f, sets, unset) if recorded else load_study(f)
     except StudyError as e:
         return f"{f} does not validate: {e}"
+    flags = " ".join([f"--unset {k}" for k in unset] + [f"--set {o}" for o in sets]) if recorded else ""
     if cur.resolved_toml() == st.resolved_toml():
-        return f"{f} is the study as run"
+        return f"{f}{f' (with {flags})' if flags else ''} is the study as run"
     plan = make_plan(cur, store)
     pts = sum(c.stop - c.start for c in plan.todo_chunks)
     add = []
@@ -239,7 +250,8 @@ def _compare_with_file(a, st: Study, store) -> str | None:
     if plan.todo_runs:
         add.append(f"{len(plan.todo_runs)} transient runs")
     return (f"{f} differs from the study as run; running it would compute "
-            + (" and ".join(add) if add else "nothing new (all in the run store)") + f": pipeline run {f}")
+            + (" and ".join(add) if add else "nothing new (all in the run store)")
+            + f": {store.run_hint() if recorded else f'pipeline run {f}'}")
 
 
 def cmd_show(a) -> int:
@@ -256,6 +268,9 @@ def cmd_show(a) -> int:
     note = _compare_with_file(a, st, store)
     if note:
         print("  " + note)
+    figs = sorted(store.figures_dir.glob("*.png")) if store.figures_dir.is_dir() else []
+    if figs:
+        print("  figures to open: " + " ".join(map(str, figs)))
     return 0
 
 
@@ -269,7 +284,25 @@ def cmd_history(a) -> int:
               f"{h.get('done', 0)} done, {h.get('cached', 0)} cached ({h.get('failed_cached', 0)} of them failed), "
               f"{h.get('failed', 0)} failed; study {h.get('study_hash')}; {h.get('cluster') or 'no cluster'}, "
               f"compute {h.get('compute_s', 0):.1f} s\n       {h.get('command')}")
+        if i > 0:
+            print("       " + _changed(hist[i - 1], h))
     return 0
+
+
+def _changed(before: dict, after: dict) -> str:
+    """The study values that differ between two history entries, in words."""
+    old, new = before.get("values"), after.get("values")
+    if not isinstance(old, dict) or not isinstance(new, dict):
+        return "changed: " + ("nothing" if before.get("study_hash") == after.get("study_hash") else
+                              "not recorded (an older entry)")
+    diff = [f"{k}: {_short(old.get(k, '(unset)'))} -> {_short(new.get(k, '(unset)'))}"
+            for k in sorted(old.keys() | new.keys()) if old.get(k, "(unset)") != new.get(k, "(unset)")]
+    return "changed: " + ("; ".join(diff) if diff else "nothing")
+
+
+def _short(v) -> str:
+    t = str(v)
+    return t if len(t) <= 60 else t[:57] + "..."
 
 
 def _find_run(st: Study, run_id: str):
@@ -315,8 +348,26 @@ def cmd_record(a) -> int:
         p = record_run(st, store, a.run_id, a.output_rate)
     except RecordFailed as e:
         return _err(str(e), 1)
-    print(p)
+    print(_publish_recording(st, store, a.run_id) or p)
     return 0
+
+
+def _publish_recording(st: Study, store, run_id: str) -> Path | None:
+    """The study's tables published again with the new recording: its link in recordings/
+    and the transient table's `recording` column; the link, or None when the study's
+    max_recordings leaves the run out."""
+    from .compute.plan import make_plan
+    from .report import views
+    store.lock()
+    try:
+        views.publish(make_plan(st, store), store)
+    finally:
+        store.unlock()
+    p = store.recording_path(run_id)
+    if not p.exists():
+        print(f"{st.name}: run {run_id} is beyond the study's max_recordings = {st.output['max_recordings']}: "
+              "its recording is in the run store only", file=sys.stderr)
+    return p if p.exists() else None
 
 
 def cmd_view(a) -> int:
@@ -333,8 +384,12 @@ def cmd_view(a) -> int:
         files = [p]
     else:
         if not store.study_recording_path.exists():
-            return _err(f"{st.name}: no study.rrd yet; run: pipeline run {st.name}")
+            return _err(f"{st.name}: no study.rrd yet; run: {store.run_hint()}")
         files = [store.study_recording_path]
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return _err("no display (neither DISPLAY nor WAYLAND_DISPLAY is set): the viewer opens a window. "
+                    f"Headless: `pipeline serve {st.name}` and a viewer elsewhere, or render to PNG as "
+                    "`make screenshots` does (docs/recordings.md)", 3)
     cmd = [rerun_binary(), "--bind", "127.0.0.1", *map(str, files)]
     env = {**os.environ, "CI": os.environ.get("CI", "1")}
     print(" ".join(cmd), file=sys.stderr)
@@ -348,7 +403,7 @@ def cmd_serve(a) -> int:
         return _err(f"--port {a.port}: expected a port number in 1..65535")
     recs = store.intact_recordings()  # hashed now: a damaged one is moved aside, not served
     if not recs:
-        return _err(f"{st.name}: no intact recordings in {store.recordings_dir}; run: pipeline run {st.name}")
+        return _err(f"{st.name}: no intact recordings in {store.recordings_dir}; run: {store.run_hint()}")
     if a.port is not None:
         import socket
         with socket.socket() as s:
@@ -416,7 +471,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://127.0.0.1:8786")
     p.add_argument("--force", action="store_true", help="recompute runs that already have results")
     p.add_argument("--dry-run", action="store_true", help="print the plan and a time estimate, run nothing")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a study value, e.g. --set model.mu=0.3 (repeatable)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+    p.add_argument("--unset", action="append", default=[], metavar="KEY", help=UNSET_HELP)
     p.add_argument("--quiet", action="store_true", help="no progress bar (failures are still printed)")
     p.add_argument("--shared-fs", action="store_true",
                    help="the workers see the results folder at the same absolute path (NFS, ...): they write "
@@ -426,7 +482,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("validate", help="check a study file without running it")
     p.add_argument("study")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+    p.add_argument("--unset", action="append", default=[], metavar="KEY", help=UNSET_HELP)
     common(p, results=False)
     p.set_defaults(fn=cmd_validate)
 

@@ -158,7 +158,8 @@ class RunResult:
     @property
     def summary(self) -> str:
         c = self.counts
-        return f"{c.done} done, {c.cached} cached ({c.failed_cached} of them failed), {c.failed} failed"
+        of = f" of {c.total} CEA tasks and transient runs" + (f" ({c.what})" if c.what else "")
+        return f"{c.done} done, {c.cached} cached ({c.failed_cached} of them failed), {c.failed} failed{of}"
 
     @property
     def results(self):
@@ -203,6 +204,8 @@ def run_command(study: Study, results: str | Path = DEFAULT_ROOT, cluster: Clust
     """The `pipeline run` command line of a run, with every option that changes what it plans
     or where it writes: for the manifest, and (without --force) as the hint that resumes it."""
     parts = ["pipeline", "run", study.source]
+    for k in study.unset:
+        parts += ["--unset", k]
     for s in study.overrides:
         parts += ["--set", s]
     if str(results) != DEFAULT_ROOT:
@@ -218,10 +221,23 @@ def run_command(study: Study, results: str | Path = DEFAULT_ROOT, cluster: Clust
     return shlex.join(parts)
 
 
+def study_values(st: Study) -> dict:
+    """The resolved study as a flat {"model.mu": 0.4, "sweep.mu": [...], ...} map: what each
+    history entry records, so that `pipeline history` shows what changed from one run to the next."""
+    import tomllib
+
+    def flat(d: dict, pre: str = "") -> dict:
+        out = {}
+        for k, v in d.items():
+            out.update(flat(v, f"{pre}{k}.") if isinstance(v, dict) else {f"{pre}{k}": v})
+        return out
+    return flat(tomllib.loads(st.resolved_toml()))
+
+
 def _manifest_base(st: Study) -> dict:
     """What a study's manifest says of the study and of the software that ran it."""
     v = versions()
-    return {"study": st.name, "source": st.source, "overrides": list(st.overrides), "description": st.description,
+    return {"study": st.name, "source": st.source, "overrides": list(st.overrides), "unset": list(st.unset), "description": st.description,
             "project_version": v["brake-squeal"], "model_version": squeal.MODEL_VERSION,
             "git_commit": _git_commit(), "packages": v, "python": platform.python_version(), "host": platform.node()}
 
@@ -263,8 +279,11 @@ def _run(st: Study, results, cluster: Cluster, force: bool, progress, last: bool
         entry = {"started": _now(), "finished": None, "state": "running",
                  "command": run_command(st, results, cluster, force),
                  "study_hash": hashlib.sha256(st.resolved_toml().encode()).hexdigest()[:16],
+                 "values": study_values(st),
                  "cluster": None, "workers": 0, "compute_s": 0.0}
-        history = [h for h in store.previous_manifest().get("history", []) if isinstance(h, dict)]
+        previous = store.previous_manifest()
+        _warn_if_other_file(st, store, previous)
+        history = [h for h in previous.get("history", []) if isinstance(h, dict)]
         made = {"plan": plan}  # the plan made under the lock, once there is one
         try:
             _compute_and_publish(st, store, cluster, counts, entry, force, progress, last, made)
@@ -283,7 +302,9 @@ def _run(st: Study, results, cluster: Cluster, force: bool, progress, last: bool
         store.unlock()
     resume = run_command(st, results, cluster)
     if state == "interrupted":
-        raise Interrupted(f"interrupted: finished runs are kept in {store.runs.dir}", resume)
+        raise Interrupted(f"interrupted after {counts.done} of the {counts.total - counts.cached} CEA tasks and "
+                          f"transient runs to compute had finished ({counts.what}; {counts.cached} cached); "
+                          f"the finished ones are kept in {store.runs.dir}", resume)
     if error:  # the cluster was lost: one line, with the command that resumes
         raise ClusterUnavailable(f"{error}; resume with: {resume}")
     return RunResult(st, store.dir, state, counts, 1 if (counts.failed or counts.failed_cached) else 0,
@@ -303,6 +324,7 @@ def _compute_and_publish(st: Study, store: ResultStore, cluster: Cluster, counts
     counts.failed_cached = len(plan.failed_runs)
     store.write_text(store.study_toml_path, st.resolved_toml())
     counts.total = len(plan.chunks) + len(plan.runs) + len(plan.whole)
+    counts.what = plan.what()
     counts.cached = (len(plan.chunks) - len(plan.todo_chunks)) + len(plan.cached_runs) + len(plan.whole_cached)
     bar = Progress(counts, quiet=progress is False or callable(progress),
                    callback=progress if callable(progress) else None)
@@ -314,6 +336,16 @@ def _compute_and_publish(st: Study, store: ResultStore, cluster: Cluster, counts
         bar.close()  # ends the status line: what follows goes on a line of its own
     tables = views.publish(plan, store, figures=True)
     write_study_recording(st, store, write_study_figures_or_warn(st, store, tables))
+
+
+def _warn_if_other_file(st: Study, store: ResultStore, previous: dict) -> None:
+    """A study folder written from another study file (two files with one [study] name) is
+    replaced: say so, and how to keep both."""
+    src = previous.get("source")
+    if isinstance(src, str) and src and Path(src).resolve() != Path(st.source).resolve():
+        print(f"warning: {store.dir} holds the results of {src}, also named {st.name!r}; this run of {st.source} "
+              "replaces them (to keep both, give one file another [study] name, or run it with --results DIR)",
+              file=sys.stderr)
 
 
 def _keep_finished(store: ResultStore, plan) -> None:
