@@ -4,12 +4,12 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-fast bench screenshots paper clean
+.PHONY: demo test test-fast bench screenshots paper clean slurm
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test,bench]'
+	$(BIN)/python -m pip install -q -e '.[test,bench,hpc]'
 	touch $(STAMP)
 
 # A real study end to end: CEA of the paper's Fig. 4 and four contact-loss transients.
@@ -35,6 +35,11 @@ screenshots: $(STAMP)
 # Every study of the paper (issue 4), on 2 workers.
 paper: $(STAMP)
 	$(BIN)/pipeline run studies/paper/
+
+# The cluster tests against a single-node SLURM on this host (root; installs slurm-wlm and munge).
+slurm: $(STAMP)
+	bash tests/slurm/start.sh
+	$(BIN)/python -m pytest -q tests/test_slurm.py; rc=$$?; bash tests/slurm/stop.sh; exit $$rc
 
 clean:
 	rm -rf $(VENV) build *.egg-info

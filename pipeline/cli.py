@@ -92,12 +92,14 @@ def cmd_run(a) -> int:
     from .session import Cluster, run
     from .store import ResultStore
 
-    cluster = Cluster(a.workers, a.scheduler, a.shared_fs)  # a bad --workers or --scheduler: exit 2
+    # a bad --workers, --scheduler, --cluster, --cluster-option or --adapt: exit 2
+    cluster = Cluster(a.workers, a.scheduler, a.shared_fs, kind=a.cluster,
+                      options=_cluster_options(a.cluster_option), adapt=_adapt(a.adapt))
     studies = _study_files(a.study, a.studies, a.set)
     if a.dry_run:
         total = 0.0
         for st in studies:
-            plan = make_plan(st, ResultStore(a.results, st.name), force=a.force)
+            plan = make_plan(st, ResultStore(a.results, st.name), force=a.force, batch_s=cluster.batch_s())
             print(plan.summary(a.workers))
             total += plan.estimate_s(a.workers)
         if len(studies) > 1:
@@ -134,6 +136,33 @@ def cmd_run(a) -> int:
         if c in codes:
             return c
     return 0
+
+
+def _cluster_options(items: list[str]) -> dict:
+    """--cluster-option KEY=VALUE...: a dict; a VALUE that reads as JSON (a number, true,
+    {"host": "127.0.0.1"}) is that value, any other a string (2GB, 00:30:00)."""
+    import json
+    out = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise StudyError("--cluster-option", "", f"{item!r}: expected KEY=VALUE, e.g. walltime=01:00:00")
+        try:
+            out[key.strip()] = json.loads(value)
+        except ValueError:
+            out[key.strip()] = value
+    return out
+
+
+def _adapt(text: str | None) -> tuple[int, int] | None:
+    """--adapt MIN,MAX: (min, max) worker jobs."""
+    if text is None:
+        return None
+    try:
+        lo, hi = (int(x) for x in text.split(","))
+    except ValueError:
+        raise StudyError("--adapt", "", f"{text!r}: expected MIN,MAX worker jobs, e.g. 0,20") from None
+    return lo, hi
 
 
 def _raise_interrupt(signum, frame):
@@ -409,15 +438,25 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="run a study", description="Expand a study into runs and compute the missing ones on Dask.")
     p.add_argument("study", help="study file, a folder of study files (run in turn on one cluster), or the name of a study in studies/")
-    p.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    p.add_argument("--workers", type=int, default=2,
+                   help="local worker processes, or worker jobs with --cluster slurm/pbs/lsf/sge (default 2)")
     p.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://127.0.0.1:8786")
+    p.add_argument("--cluster", default="local", choices=["local", "slurm", "pbs", "lsf", "sge"],
+                   help="where the workers run: the embedded local cluster (default), or batch jobs that "
+                        "dask-jobqueue submits (the hpc extra; docs/cluster.md)")
+    p.add_argument("--cluster-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="a worker job's setting over ~/.config/dask/jobqueue.yaml, e.g. walltime=01:00:00, "
+                        "queue=short, account=..., cores=4, memory=8GB (repeatable)")
+    p.add_argument("--adapt", metavar="MIN,MAX", help="a batch cluster scaled with the load between MIN and MAX "
+                   "worker jobs, instead of --workers jobs")
     p.add_argument("--force", action="store_true", help="recompute runs that already have results")
     p.add_argument("--dry-run", action="store_true", help="print the plan and a time estimate, run nothing")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a study value, e.g. --set model.mu=0.3 (repeatable)")
     p.add_argument("--quiet", action="store_true", help="no progress bar (failures are still printed)")
-    p.add_argument("--shared-fs", action="store_true",
+    p.add_argument("--shared-fs", action=argparse.BooleanOptionalAction, default=None,
                    help="the workers see the results folder at the same absolute path (NFS, ...): they write "
-                        "the recordings themselves and return only their digests (checked before the study starts)")
+                        "the recordings themselves and return only their digests (checked before the study "
+                        "starts); the default with --cluster slurm/pbs/lsf/sge")
     common(p)
     p.set_defaults(fn=cmd_run)
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
+import json
 import platform
 import shlex
 import subprocess
@@ -48,28 +49,62 @@ def compile_once(stream=None) -> bool:
 
 
 class Cluster:
-    """Where a study's tasks run: the embedded local cluster of `workers` processes, or the Dask
-    scheduler at `scheduler`, started on first need and shared by the studies run with it; a
-    plan too small to pay for a cluster runs in this process instead.  A context manager:
+    """Where a study's tasks run: the embedded local cluster of `workers` processes, the Dask
+    scheduler at `scheduler`, or a batch cluster (kind "slurm", "pbs", "lsf" or "sge") whose
+    `workers` worker jobs dask-jobqueue submits; started on first need and shared by the
+    studies run with it; a plan too small to pay for a cluster runs in this process instead.
+    A context manager (closing it cancels every job it submitted):
 
         with pipeline.Cluster(workers=2) as cluster:
             for study in studies:
                 pipeline.run(study, cluster=cluster)
 
     shared_fs: the workers see the results root at the same absolute path and write the
-    recordings themselves (checked on every worker before the first task)."""
+    recordings themselves (checked on every worker before the first task); the default for a
+    batch cluster, whose results folder is then also probed for what the run store needs.
+    options: a batch cluster's job (cores, memory, walltime, queue, account, ...: the
+    arguments of dask-jobqueue's cluster class) over Dask's configuration (jobqueue.yaml).
+    adapt: (min, max) jobs, scaled with the load, instead of `workers` jobs."""
 
-    def __init__(self, workers: int = 2, scheduler: str | None = None, shared_fs: bool = False):
-        from .compute.execute import bad_scheduler_address
+    def __init__(self, workers: int = 2, scheduler: str | None = None, shared_fs: bool | None = None,
+                 kind: str = "local", options: dict | None = None, adapt: tuple[int, int] | None = None):
+        from .compute.execute import BATCH_CLUSTERS, bad_scheduler_address
+        from .errors import StudyError
         if workers < 1:
             raise ValueError(f"workers = {workers}: must be >= 1")
         if scheduler and (bad := bad_scheduler_address(scheduler)):
-            from .errors import StudyError
             raise StudyError("--scheduler", "", bad.split(": ", 1)[-1] if bad.startswith("--scheduler") else bad)
-        self.workers, self.scheduler, self.shared_fs = workers, scheduler, shared_fs
+        if kind != "local" and kind not in BATCH_CLUSTERS:
+            raise StudyError("--cluster", "", f"{kind!r}: expected local, {', '.join(BATCH_CLUSTERS)}")
+        if kind != "local" and scheduler:
+            raise StudyError("--cluster", kind, "starts its own scheduler: not with --scheduler")
+        if (options or adapt) and kind == "local":
+            raise StudyError("--cluster-option" if options else "--adapt", "", "only with --cluster slurm, pbs, lsf or sge")
+        if adapt is not None and not (len(adapt) == 2 and 0 <= adapt[0] <= adapt[1] and adapt[1] >= 1):
+            raise StudyError("--adapt", "", f"{adapt}: expected MIN,MAX jobs with 0 <= MIN <= MAX and MAX >= 1")
+        self.workers, self.scheduler, self.kind = workers, scheduler, kind
+        self.options, self.adapt = dict(options or {}), tuple(adapt) if adapt else None
+        self.shared_fs = self.batch if shared_fs is None else shared_fs
         self.client, self.where = None, None
         self._closing = None
         self._tokens = {}  # shared_fs: results root -> (RunStore, token) the workers were checked with
+        self._probed = set()  # results roots whose file system was probed (batch clusters)
+
+    @property
+    def batch(self) -> bool:
+        """Whether the workers are batch jobs (dask-jobqueue)."""
+        return self.kind != "local"
+
+    def batch_s(self) -> float | None:
+        """The estimated seconds of work per transient task on this cluster: None (the plan's
+        default) but on a batch cluster, where it grows with the workers so that one client
+        keeps them busy (compute.plan.batch_target_s)."""
+        if not self.batch:
+            return None
+        from .compute.execute import workers_per_job
+        from .compute.plan import batch_target_s
+        jobs = self.adapt[1] if self.adapt else self.workers
+        return batch_target_s(jobs * workers_per_job(self.kind, self.options))
 
     def __enter__(self) -> "Cluster":
         return self
@@ -85,18 +120,24 @@ class Cluster:
             return InProcess(), InProcess.where
         if self.client is None:
             compile_once()
-            self.client, self.where = make_client(self.workers, self.scheduler)
+            self.client, self.where = make_client(self.workers, self.scheduler, kind=self.kind,
+                                                  options=self.options, adapt=self.adapt)
         return self.client, self.where
 
     def shared(self, client, results) -> tuple[str, str] | None:
         """With shared_fs on a cluster: (results root, token) for the tasks, once every worker
         was seen to find the token file under the root's .runs/ (ClusterUnavailable if one does
         not); None otherwise (in this process the client writes, as without)."""
-        from .compute.execute import InProcess, check_shared_fs, shared_fs_root
+        from .compute.execute import InProcess, check_shared_fs, probe_store_fs, shared_fs_root
         from .store import RunStore
-        if not self.shared_fs or isinstance(client, InProcess):
+        if isinstance(client, InProcess):
             return None
         root = shared_fs_root(results)
+        if self.batch and root not in self._probed:  # flock, hard links, atomic rename
+            probe_store_fs(root)
+            self._probed.add(root)
+        if not self.shared_fs:
+            return None
         if root not in self._tokens:
             runs = RunStore(root)
             token = runs.write_shared_fs_token()
@@ -207,15 +248,31 @@ def run_command(study: Study, results: str | Path = DEFAULT_ROOT, cluster: Clust
         parts += ["--set", s]
     if str(results) != DEFAULT_ROOT:
         parts += ["--results", str(results)]
-    if cluster is not None and cluster.scheduler:
-        parts += ["--scheduler", cluster.scheduler]
-    elif cluster is not None and cluster.workers != 2:
-        parts += ["--workers", str(cluster.workers)]
-    if cluster is not None and cluster.shared_fs:
-        parts.append("--shared-fs")
+    if cluster is not None:
+        parts += _cluster_args(cluster)
     if force:
         parts.append("--force")
     return shlex.join(parts)
+
+
+def _cluster_args(cluster: Cluster) -> list[str]:
+    """The options of `pipeline run` that make `cluster` again."""
+    parts = []
+    if cluster.scheduler:
+        parts += ["--scheduler", cluster.scheduler]
+    if cluster.batch:
+        parts += ["--cluster", cluster.kind]
+        for k, v in cluster.options.items():
+            parts += ["--cluster-option", f"{k}={v if isinstance(v, str) else json.dumps(v)}"]
+    if cluster.adapt:
+        parts += ["--adapt", f"{cluster.adapt[0]},{cluster.adapt[1]}"]
+    elif not cluster.scheduler and cluster.workers != 2:
+        parts += ["--workers", str(cluster.workers)]
+    if cluster.shared_fs != cluster.batch:
+        parts.append("--shared-fs" if cluster.shared_fs else "--no-shared-fs")
+    return parts
+
+
 
 
 def _manifest_base(st: Study) -> dict:
@@ -227,7 +284,7 @@ def _manifest_base(st: Study) -> dict:
 
 
 def run(study: Study | str | Path, *, results: str | Path = DEFAULT_ROOT, workers: int = 2,
-        scheduler: str | None = None, force: bool = False, shared_fs: bool = False,
+        scheduler: str | None = None, force: bool = False, shared_fs: bool | None = None,
         progress: bool | Callable = True, cluster: Cluster | None = None, last: bool = True) -> RunResult:
     """Run a study (a Study, or the path of a study file) into `results`/<name>/: the runs it
     lacks are computed on `workers` local processes, or on the Dask scheduler at `scheduler`,
@@ -252,7 +309,7 @@ def _run(st: Study, results, cluster: Cluster, force: bool, progress, last: bool
     from .compute.execute import Counts
     from .compute.plan import make_plan
     store = ResultStore(results, st.name)
-    plan = make_plan(st, store, force=force)  # writes no result (only the run store's cache of hashed recordings)
+    plan = make_plan(st, store, force=force, batch_s=cluster.batch_s())  # writes no result (only the run store's cache of hashed recordings)
     if plan.has_work:  # before anything is written: an unreachable cluster leaves no trace,
         client, _ = cluster.get(plan)
         if plan.todo_runs:  # nor does a --shared-fs that the workers do not see (but its token file)
@@ -299,7 +356,7 @@ def _compute_and_publish(st: Study, store: ResultStore, cluster: Cluster, counts
     from .report import views
     from .report.summary import write_study_figures_or_warn, write_study_recording
     store.runs.flush()  # rows journaled by an interrupted earlier run
-    plan = made["plan"] = make_plan(st, store, force=force)
+    plan = made["plan"] = make_plan(st, store, force=force, batch_s=cluster.batch_s())
     counts.failed_cached = len(plan.failed_runs)
     store.write_text(store.study_toml_path, st.resolved_toml())
     counts.total = len(plan.chunks) + len(plan.runs) + len(plan.whole)

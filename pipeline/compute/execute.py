@@ -244,11 +244,82 @@ def quiet_distributed() -> None:
             logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
-def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0):
+# the batch systems of dask-jobqueue (the `hpc` extra): --cluster KIND -> its cluster class
+BATCH_CLUSTERS = {"slurm": "SLURMCluster", "pbs": "PBSCluster", "lsf": "LSFCluster", "sge": "SGECluster"}
+HPC_EXTRA = "pip install 'brake-squeal[hpc]'"
+
+
+def job_options(kind: str, options: dict) -> dict:
+    """The keyword arguments of dask-jobqueue's cluster class for `kind`: `options` (from
+    --cluster-option or Cluster(options=...)) over Dask's configuration (jobqueue.KIND in
+    ~/.config/dask/jobqueue.yaml, read by dask-jobqueue itself).  Where neither sets them: a
+    job of 1 core and 2GB, and one single-threaded worker process per core (the tasks are
+    single-threaded)."""
+    import dask
+    conf = dask.config.get(f"jobqueue.{kind}", default={}) or {}
+    kw = {k.replace("-", "_"): v for k, v in options.items()}
+    if kw.get("cores") is None and conf.get("cores") is None:
+        kw["cores"] = 1
+    if kw.get("memory") is None and conf.get("memory") is None:
+        kw["memory"] = "2GB"
+    if kw.get("processes") is None and conf.get("processes") is None:
+        kw["processes"] = kw.get("cores") or conf.get("cores")
+    return kw
+
+
+def workers_per_job(kind: str, options: dict) -> int:
+    """Dask worker processes in one job of a batch cluster."""
+    import dask
+    kw = job_options(kind, options)
+    return int(kw.get("processes") or dask.config.get(f"jobqueue.{kind}.processes", default=1) or 1)
+
+
+def _job_cluster(kind: str, jobs: int, options: dict, adapt: tuple[int, int] | None):
+    """dask-jobqueue's cluster for `kind`, its jobs submitted (`jobs` of them, or adaptive
+    between adapt = (min, max) jobs).  Bad options are StudyError (exit 2); a batch system
+    that refuses the first submission is ClusterUnavailable (exit 3)."""
+    from ..errors import StudyError
+    try:
+        import dask_jobqueue
+    except ImportError:
+        raise StudyError("--cluster", kind, f"needs dask-jobqueue, which is not installed: {HPC_EXTRA}") from None
+    kw = job_options(kind, options)
+    try:
+        cluster = getattr(dask_jobqueue, BATCH_CLUSTERS[kind])(**kw)
+    except (TypeError, ValueError) as e:  # an unknown keyword, cores without memory, ...
+        raise StudyError("--cluster-option", kind, f"{e} (keys: the arguments of dask_jobqueue."
+                         f"{BATCH_CLUSTERS[kind]}, e.g. cores, memory, walltime, queue, account)") from None
+    try:
+        if adapt:
+            cluster.adapt(minimum_jobs=adapt[0], maximum_jobs=adapt[1])
+        else:  # cluster.scale(jobs=...), but submitted here: a refused job raises instead of being logged
+            while len(cluster.worker_spec) < jobs:
+                cluster.worker_spec.update(cluster.new_worker_spec())
+            cluster.sync(cluster._correct_state)
+    except Exception as e:
+        try:
+            cluster.close()
+        except Exception:
+            pass
+        lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+        raise ClusterUnavailable(f"--cluster {kind}: the batch system refused the worker job: "
+                                 f"{lines[-1] if lines else type(e).__name__}") from None
+    return cluster
+
+
+def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0, kind: str = "local",
+                options: dict | None = None, adapt: tuple[int, int] | None = None):
+    """(client, where): a Client of the scheduler at `scheduler`, of a batch cluster whose
+    `workers` jobs (or `adapt` = (min, max) jobs) dask-jobqueue submits (kind slurm, pbs, lsf,
+    sge), or of the embedded LocalCluster of `workers` processes."""
     from dask.distributed import Client, LocalCluster
     from distributed.security import Security
     if scheduler:
         return _connect(scheduler, timeout_s), scheduler
+    if kind != "local":
+        cluster = _job_cluster(kind, workers, options or {}, adapt)
+        jobs = f"{adapt[0]}-{adapt[1]} jobs, adaptive" if adapt else f"{workers} jobs"
+        return Client(cluster), f"{type(cluster).__name__}({jobs} of {workers_per_job(kind, options or {})} workers)"
     _fork_workers()
     # Worker processes inherit an ignored SIGINT: Ctrl-C (which reaches the whole process group)
     # interrupts the client, which stops the cluster, instead of printing a traceback per worker.
@@ -264,6 +335,43 @@ def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0):
         signal.signal(signal.SIGINT, old)
     client = Client(cluster)
     return client, f"LocalCluster({workers} workers)"
+
+
+def probe_store_fs(root: str) -> None:
+    """What the run store needs of the file system under `root`, tried on a scratch folder at
+    the start of a run on a batch cluster (whose results folder is a shared file system as a
+    rule): flock (the study lock), hard links (the quarantine keeps a damaged file's copy) and
+    an atomic rename over an existing file (every table and journal part).  Raises
+    ClusterUnavailable naming the first one missing; leaves nothing behind."""
+    import fcntl
+    import shutil
+    import tempfile
+    Path(root).mkdir(parents=True, exist_ok=True)
+    d = Path(tempfile.mkdtemp(prefix=".fs-probe-", dir=root))
+    try:
+        a, b = d / "a", d / "b"
+        a.write_bytes(b"a")
+        b.write_bytes(b"b")
+        for feature, step in (("flock (file locks)", lambda: _flock_once(a, fcntl)),
+                              ("hard links", lambda: os.link(a, d / "c")),
+                              ("atomic rename over an existing file", lambda: os.replace(a, b))):
+            try:
+                step()
+            except OSError as e:
+                raise ClusterUnavailable(f"{root}: the file system does not support {feature} "
+                                         f"({e.strerror or e}), which the results folder needs; "
+                                         "use --results on a file system that does (docs/cluster.md)") from None
+        if b.read_bytes() != b"a" or a.exists():
+            raise ClusterUnavailable(f"{root}: a rename over an existing file did not replace it; "
+                                     "the results folder needs atomic rename (docs/cluster.md)")
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def _flock_once(path: Path, fcntl) -> None:
+    with open(path, "rb") as f:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fcntl.flock(f.fileno(), fcntl.LOCK_UN)
 
 
 def shared_fs_root(results) -> str:
@@ -386,6 +494,8 @@ class _Watch:
         self.client = client
         self.last_check = time.monotonic()
         self.no_workers_since = None
+        # a batch cluster's jobs may wait in the queue for long: none is lost before its first worker
+        self.waiting = getattr(getattr(client, "cluster", None), "job_cls", None) is not None
 
     def check(self) -> None:
         now = time.monotonic()
@@ -397,7 +507,9 @@ class _Watch:
         except Exception as e:  # the scheduler is gone
             raise _lost(self.client, type(e).__name__) from None
         if n:
-            self.no_workers_since = None
+            self.no_workers_since, self.waiting = None, False
+        elif self.waiting:
+            return
         elif self.no_workers_since is None:
             self.no_workers_since = now
         elif now - self.no_workers_since > LOST_AFTER_S:

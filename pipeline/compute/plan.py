@@ -41,6 +41,17 @@ WHOLE_STUDY = {"onset_curve": WholeStudy(onset_curve_run, tasks.onset_curve_task
 # that the workers finish together and a kill loses little
 BATCH_TARGET_S = 1.0
 BATCH_MAX_RUNS = 1000
+# one client (with the scheduler of a batch cluster in its process) handles a finished task in
+# about this long, whatever its runs (benchmarks/client_throughput.py, docs/cluster.md); with W
+# workers and tasks of T s it is busy W * CLIENT_S_PER_TASK / T of the time, kept <= CLIENT_BUSY
+CLIENT_S_PER_TASK = 0.004
+CLIENT_BUSY = 0.5
+
+
+def batch_target_s(workers: int) -> float:
+    """The estimated seconds per transient task at which one client keeps `workers` busy:
+    BATCH_TARGET_S up to ~125 workers, then growing with them (1000 workers: 8 s)."""
+    return max(BATCH_TARGET_S, workers * CLIENT_S_PER_TASK / CLIENT_BUSY)
 # the columns of a transient row that the "notable" recordings policy looks at
 NOTABLE_COLUMNS = ["n_separations", "cea_max_real", "cea_frequency_hz", "motion"]
 
@@ -129,11 +140,12 @@ class Plan:
         return "\n".join(lines)
 
 
-def make_plan(study: Study, store: ResultStore, force: bool = False) -> Plan:
+def make_plan(study: Study, store: ResultStore, force: bool = False, batch_s: float | None = None) -> Plan:
     """The study's tasks, each marked cached when the run store already holds all it would
     compute (a chunk: the eigenvalues of its points and, with onsets, its lines and as many
     onsets as each line found; a run: its row, as many events as it counted, and its
-    recording where the study keeps recordings)."""
+    recording where the study keeps recordings).  batch_s: the estimated seconds of work per
+    transient task (default BATCH_TARGET_S; more on a large batch cluster)."""
     plan = Plan(study, None)
     runs = store.runs
     if "cea" in study.analyses:
@@ -185,7 +197,8 @@ def make_plan(study: Study, store: ResultStore, force: bool = False) -> Plan:
         if cap is not None:  # the runs recomputed for their recordings take theirs from the budget
             plan.recordings_left = max(plan.recordings_left, 0)
         # no recording budget left: the tasks build none
-        plan.batches = batch_runs(plan.todo_runs, want_recordings="none" if plan.recordings_left == 0 else policy)
+        plan.batches = batch_runs(plan.todo_runs, want_recordings="none" if plan.recordings_left == 0 else policy,
+                                  target_s=batch_s or BATCH_TARGET_S)
     for a, w in WHOLE_STUDY.items():
         if a in study.analyses:
             plan.whole[a] = r = w.run(study)
