@@ -75,6 +75,14 @@ def _study(tmp_path, name, n=3, t_end=0.01):
     return write_study(tmp_path, text, f"{name}.toml")
 
 
+def _run_embedded(f, results):
+    """The study on the embedded cluster, in a process of its own (a fork of this one, which has
+    written recordings, would inherit rerun's state)."""
+    p = subprocess.run([sys.executable, "-m", "pipeline", "run", str(f), "--results", str(results), "--quiet"],
+                       capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert p.returncode == 0, p.stderr[-2000:]
+
+
 def _tables(results, name):
     res = pipeline.open_results(name, results=results)
     out = {}
@@ -94,7 +102,7 @@ def test_a_study_on_slurm_jobs_has_the_tables_of_the_embedded_cluster(slurm, tmp
     """Workers as SLURM jobs, recordings written by them (shared fs is the default): the same
     tables as the embedded cluster; no job is left once the command has returned."""
     f = _study(tmp_path, "t-slurm")
-    assert main(["run", str(f), "--results", str(tmp_path / "local"), "--quiet"]) == 0
+    _run_embedded(f, tmp_path / "local")
     assert main(["run", str(f), "--results", str(tmp_path / "slurm"), "--quiet", "--cluster", "slurm"]) == 0
     _assert_same_tables(_tables(tmp_path / "local", "t-slurm"), _tables(tmp_path / "slurm", "t-slurm"))
     man = pipeline.open_results("t-slurm", results=tmp_path / "slurm").manifest
@@ -108,7 +116,8 @@ def test_a_cancelled_worker_job_is_a_lost_worker_and_the_study_finishes(slurm, t
     """scancel of one of the two worker jobs after the first finished task: Dask computes its
     tasks on the other worker; the tables equal the embedded cluster's."""
     f = _study(tmp_path, "t-scancel", n=60)
-    monkeypatch.setattr(pipeline.compute.plan, "BATCH_TARGET_S", 0.2)  # many small tasks
+    from pipeline.compute import plan
+    monkeypatch.setattr(plan, "BATCH_TARGET_S", 0.2)  # many small tasks
     cancelled = []
 
     def progress(c):
@@ -118,7 +127,7 @@ def test_a_cancelled_worker_job_is_a_lost_worker_and_the_study_finishes(slurm, t
     with pipeline.Cluster(workers=2, kind="slurm") as cl:
         r = pipeline.run(f, results=tmp_path / "slurm", cluster=cl, progress=progress)
     assert cancelled and r.exit_code == 0 and r.counts.done == 60
-    assert pipeline.run(f, results=tmp_path / "local", progress=False, workers=2).exit_code == 0
+    _run_embedded(f, tmp_path / "local")
     _assert_same_tables(_tables(tmp_path / "local", "t-scancel"), _tables(tmp_path / "slurm", "t-scancel"))
     assert _wait_no_jobs(30) == []
 
@@ -132,7 +141,8 @@ def test_no_job_is_left_when_the_client_ends(slurm, tmp_path, sig):
     under test)."""
     f = _study(tmp_path, "t-kill", n=400, t_end=0.05)
     p = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(f), "--results", str(tmp_path / "res"),
-                          "--cluster", "slurm"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+                          "--cluster", "slurm"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # not ignored, as in `cmd &`
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and not (tmp_path / "res" / ".runs").exists() or len(_squeue()) < 2:
@@ -158,17 +168,17 @@ def test_walltime_shorter_than_the_study_keeps_the_runs_and_resumes(slurm, tmp_p
     resumes, which then finishes the study."""
     from pipeline.compute import execute
     monkeypatch.setattr(execute, "LOST_AFTER_S", 3.0)
-    f = _study(tmp_path, "t-wall", n=260, t_end=0.5)
+    f = _study(tmp_path, "t-wall", n=600, t_end=1.0)  # ~100 s on 2 workers
     res = tmp_path / "res"
     code = main(["run", str(f), "--results", str(res), "--quiet", "--cluster", "slurm",
                  "--cluster-option", "walltime=00:01:00"])
     assert code == 3
     man = pipeline.open_results("t-wall", results=res).manifest
-    assert man["state"] == "failed" and 0 < man["runs"]["done"] < 260
+    assert man["state"] == "failed" and 0 < man["runs"]["done"] < 600
     assert "walltime=00:01:00" in man["command"]
     assert _wait_no_jobs(30) == []
     r = pipeline.run(f, results=res, progress=False, cluster=pipeline.Cluster(kind="slurm"))
-    assert r.counts.cached == man["runs"]["done"] and r.counts.done + r.counts.cached == 260
+    assert r.counts.cached == man["runs"]["done"] and r.counts.done + r.counts.cached == 600
 
 
 # without SLURM: options, the missing extra, the file-system probe, the batch size

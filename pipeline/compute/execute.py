@@ -279,10 +279,15 @@ def _job_cluster(kind: str, jobs: int, options: dict, adapt: tuple[int, int] | N
     between adapt = (min, max) jobs).  Bad options are StudyError (exit 2); a batch system
     that refuses the first submission is ClusterUnavailable (exit 3)."""
     from ..errors import StudyError
+    main = threading.current_thread() is threading.main_thread()
+    ctrl_c = signal.getsignal(signal.SIGINT) if main else None
     try:
         import dask_jobqueue
     except ImportError:
         raise StudyError("--cluster", kind, f"needs dask-jobqueue, which is not installed: {HPC_EXTRA}") from None
+    finally:  # importing it makes Ctrl-C a silent sys.exit() (dask_jobqueue/runner.py): Ctrl-C stays ours
+        if main and ctrl_c is not None:
+            signal.signal(signal.SIGINT, ctrl_c)
     kw = job_options(kind, options)
     try:
         cluster = getattr(dask_jobqueue, BATCH_CLUSTERS[kind])(**kw)
