@@ -41,6 +41,7 @@ def _wait_no_jobs(timeout_s: float) -> list[str]:
 def slurm(tmp_path_factory):
     """A running SLURM and a Dask configuration (jobqueue.yaml, as HPC users keep one) for its
     worker jobs: the scheduler on 127.0.0.1, job logs in a temporary folder."""
+    was_up = subprocess.run("sinfo -h", shell=True, capture_output=True).returncode == 0
     p = subprocess.run(["bash", str(SLURM / "start.sh")], capture_output=True, text=True, timeout=600)
     if p.returncode != 0:
         why = (p.stderr.strip().splitlines() or ["start.sh failed"])[-1]
@@ -65,6 +66,8 @@ def slurm(tmp_path_factory):
         else:
             os.environ[k] = v
     subprocess.run(["scancel", "--full", "-u", "root"], capture_output=True)
+    if not was_up:  # started here: stopped here (.ci/run and `make slurm` start and stop it themselves)
+        subprocess.run(["bash", str(SLURM / "stop.sh")], capture_output=True, timeout=60)
 
 
 def _study(tmp_path, name, n=3, t_end=0.01):
@@ -168,7 +171,7 @@ def test_walltime_shorter_than_the_study_keeps_the_runs_and_resumes(slurm, tmp_p
     resumes, which then finishes the study."""
     from pipeline.compute import execute
     monkeypatch.setattr(execute, "LOST_AFTER_S", 3.0)
-    f = _study(tmp_path, "t-wall", n=600, t_end=1.0)  # ~100 s on 2 workers
+    f = _study(tmp_path, "t-wall", n=600, t_end=1.5)  # ~150 s of work on 2 workers: past walltime and its check
     res = tmp_path / "res"
     code = main(["run", str(f), "--results", str(res), "--quiet", "--cluster", "slurm",
                  "--cluster-option", "walltime=00:01:00"])
