@@ -133,7 +133,7 @@ class Cluster:
         if isinstance(client, InProcess):
             return None
         root = shared_fs_root(results)
-        if self.batch and root not in self._probed:  # flock, hard links, atomic rename
+        if self.batch and root not in self._probed:  # flock, atomic rename (hard links: a warning)
             probe_store_fs(root)
             self._probed.add(root)
         if not self.shared_fs:
@@ -271,8 +271,6 @@ def _cluster_args(cluster: Cluster) -> list[str]:
     if cluster.shared_fs != cluster.batch:
         parts.append("--shared-fs" if cluster.shared_fs else "--no-shared-fs")
     return parts
-
-
 
 
 def _manifest_base(st: Study) -> dict:

@@ -193,6 +193,11 @@ def test_cluster_options_and_adapt_resume_as_given(tmp_path):
     assert cl.shared_fs and cl.batch
     assert run_command(st, "out", cl) == (f"pipeline run {st.source} --results out --cluster slurm "
                                           "--cluster-option walltime=01:00:00 --cluster-option cores=4 --adapt 0,20")
+    from pipeline.cli import _adapt, _cluster_options, build_parser
+    import shlex
+    a = build_parser().parse_args(shlex.split(run_command(st, "out", cl))[1:])
+    assert (a.cluster, _cluster_options(a.cluster_option), _adapt(a.adapt), a.shared_fs) == (
+        "slurm", {"walltime": "01:00:00", "cores": 4}, (0, 20), None)
     cl = pipeline.Cluster(workers=8, kind="slurm", shared_fs=False)
     assert run_command(st, "out", cl).endswith("--cluster slurm --workers 8 --no-shared-fs")
     for argv in (["--adapt", "5,1"], ["--cluster-option", "walltime"], ["--cluster", "slurm", "--scheduler", "tcp://127.0.0.1:1"],
@@ -212,17 +217,17 @@ def test_a_missing_dask_jobqueue_is_one_line_naming_the_extra(tmp_path, monkeypa
     assert not (tmp_path / "r" / "t-extra").exists()
 
 
-@pytest.mark.parametrize("fault, feature", [("link", "hard links"), ("flock", "flock"), ("replace", "atomic rename")])
+@pytest.mark.parametrize("fault, feature", [("flock", "flock"), ("replace", "atomic rename")])
 def test_a_file_system_without_what_the_store_needs_is_refused(tmp_path, monkeypatch, fault, feature):
-    """The probe on a file system that lacks hard links, flock or rename (the call raises
-    EPERM/ENOLCK, as on some FUSE and SMB mounts): a refusal naming it, nothing left behind."""
+    """The probe on a file system that lacks flock or rename (the call raises ENOLCK/EPERM,
+    as on some FUSE and SMB mounts): a refusal naming it, nothing left behind."""
     import errno
     import fcntl
     from pipeline.compute import execute
 
     def refuse(*a, **k):
         raise OSError(errno.ENOLCK if fault == "flock" else errno.EPERM, "Operation not supported")
-    target = {"link": (os, "link"), "flock": (fcntl, "flock"), "replace": (os, "replace")}[fault]
+    target = {"flock": (fcntl, "flock"), "replace": (os, "replace")}[fault]
     execute.probe_store_fs(str(tmp_path))  # passes here
     monkeypatch.setattr(*target, refuse)
     with pytest.raises(pipeline.ClusterUnavailable, match=feature) as e:
@@ -230,6 +235,17 @@ def test_a_file_system_without_what_the_store_needs_is_refused(tmp_path, monkeyp
     assert e.value.exit_code == 3 and str(tmp_path) in str(e.value)
     monkeypatch.undo()
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_file_system_without_hard_links_is_a_warning(tmp_path, monkeypatch, capsys):
+    """os.link fails (EPERM): the store copies recordings instead; the probe only warns."""
+    from pipeline.compute import execute
+
+    def refuse(*a, **k):
+        raise PermissionError(1, "Operation not permitted")
+    monkeypatch.setattr(os, "link", refuse)
+    execute.probe_store_fs(str(tmp_path))
+    assert "no hard links" in capsys.readouterr().err and list(tmp_path.iterdir()) == []
 
 
 def test_a_large_batch_cluster_gets_larger_tasks(tmp_path):

@@ -345,9 +345,10 @@ def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0, ki
 def probe_store_fs(root: str) -> None:
     """What the run store needs of the file system under `root`, tried on a scratch folder at
     the start of a run on a batch cluster (whose results folder is a shared file system as a
-    rule): flock (the study lock), hard links (the quarantine keeps a damaged file's copy) and
-    an atomic rename over an existing file (every table and journal part).  Raises
-    ClusterUnavailable naming the first one missing; leaves nothing behind."""
+    rule): flock (one writer per study folder) and an atomic rename over an existing file
+    (every table, journal part and recording) are needed: ClusterUnavailable naming the one
+    missing; hard links (a study folder's recordings are links into the run store) are not:
+    without them a warning says the recordings are copied.  Leaves nothing behind."""
     import fcntl
     import shutil
     import tempfile
@@ -357,8 +358,12 @@ def probe_store_fs(root: str) -> None:
         a, b = d / "a", d / "b"
         a.write_bytes(b"a")
         b.write_bytes(b"b")
+        try:
+            os.link(a, d / "c")
+        except OSError as e:
+            print(f"warning: {root}: no hard links on this file system ({e.strerror or e}): each study "
+                  "folder's recordings are copies of the run store's (twice the disk)", file=sys.stderr)
         for feature, step in (("flock (file locks)", lambda: _flock_once(a, fcntl)),
-                              ("hard links", lambda: os.link(a, d / "c")),
                               ("atomic rename over an existing file", lambda: os.replace(a, b))):
             try:
                 step()

@@ -41,16 +41,17 @@ WHOLE_STUDY = {"onset_curve": WholeStudy(onset_curve_run, tasks.onset_curve_task
 # that the workers finish together and a kill loses little
 BATCH_TARGET_S = 1.0
 BATCH_MAX_RUNS = 1000
-# one client (with the scheduler of a batch cluster in its process) handles a finished task in
-# about this long, whatever its runs (benchmarks/client_throughput.py, docs/cluster.md); with W
-# workers and tasks of T s it is busy W * CLIENT_S_PER_TASK / T of the time, kept <= CLIENT_BUSY
-CLIENT_S_PER_TASK = 0.004
+# one client (with the scheduler of a batch cluster in its process) spends about this long on a
+# finished task whatever its runs: journaling measured 10 ms, the scheduler's share taken as
+# as much again (benchmarks/client_throughput.py, docs/cluster.md); with W workers and tasks
+# of T s it is busy W * CLIENT_S_PER_TASK / T of the time, kept <= CLIENT_BUSY
+CLIENT_S_PER_TASK = 0.02
 CLIENT_BUSY = 0.5
 
 
 def batch_target_s(workers: int) -> float:
     """The estimated seconds per transient task at which one client keeps `workers` busy:
-    BATCH_TARGET_S up to ~125 workers, then growing with them (1000 workers: 8 s)."""
+    BATCH_TARGET_S up to 25 workers, then growing with them (100 workers: 4 s, 1000: 40 s)."""
     return max(BATCH_TARGET_S, workers * CLIENT_S_PER_TASK / CLIENT_BUSY)
 # the columns of a transient row that the "notable" recordings policy looks at
 NOTABLE_COLUMNS = ["n_separations", "cea_max_real", "cea_frequency_hz", "motion"]
