@@ -7,7 +7,7 @@
    scheduler and the client in one process as dask-jobqueue has them;
 3. end to end: a study of 1-ms runs on 8 workers, one run per task and batched as the plan does.
 
-    python benchmarks/client_throughput.py [--quick]
+    python benchmarks/client_throughput.py [--quick] [--workers 8,16,32]
 
 Writes results/benchmarks/client_throughput.json and prints a summary.  On a 2-core machine
 the worker processes share the cores with the client, so 2 and 3 are upper bounds of the cost.
@@ -85,7 +85,7 @@ def scheduler_cost(workers: int, n_tasks: int) -> dict:
     from pipeline.compute.execute import make_client
     client, _ = make_client(workers, None)
     try:
-        client.wait_for_workers(workers, timeout=120)
+        client.wait_for_workers(workers, timeout=600)
         client.gather(client.map(_noop, range(workers), pure=False))  # warm
         t0 = time.perf_counter()
         for f in as_completed(client.map(_noop, range(n_tasks), pure=False)):
@@ -119,23 +119,23 @@ def end_to_end(tmp: Path, workers: int, n: int) -> list[dict]:
     return rows
 
 
-def main(quick: bool) -> dict:
+def main(quick: bool, workers: tuple[int, ...]) -> dict:
     os.environ["PIPELINE_IN_PROCESS_MAX_S"] = "0"
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         c = client_costs(tmp, 20 if quick else 100)
         print(f"client: {c['task_s'] * 1e3:.2f} ms per task + {c['run_s'] * 1e3:.3f} ms per run", flush=True)
         s = []
-        for w in (8,) if quick else (8, 16, 32):
-            s.append(scheduler_cost(w, 500 if quick else 3000))
+        for w in workers:
+            s.append(scheduler_cost(w, 500 if quick else 1000))
             print(f"scheduler, {w} workers: {s[-1]['s_per_task'] * 1e3:.2f} ms per task "
                   f"({s[-1]['tasks_per_s']:.0f} tasks/s, load {s[-1]['load']:.1f})", flush=True)
-        e = end_to_end(tmp, 8, 200 if quick else 1000)
+        e = end_to_end(tmp, 8, 200 if quick else 300)
         for row in e:
             print(f"end to end, {row['workers']} workers, {row['case']}: {row['runs_per_s']:.0f} runs/s "
                   f"({row['runs']} runs in {row['compute_s']:.1f} s, load {row['load']:.1f})", flush=True)
     per_task = c["task_s"] + max(x["s_per_task"] for x in s)
-    out = {"command": "python benchmarks/client_throughput.py" + (" --quick" if quick else ""),
+    out = {"command": " ".join(["python", "benchmarks/client_throughput.py", *sys.argv[1:]]),
            "cores": os.cpu_count(), "client": c, "scheduler": s, "end_to_end": e,
            "client_s_per_task": per_task, "client_s_per_run": c["run_s"],
            "runs_per_s_one_run_per_task": 1 / (per_task + c["run_s"]),
@@ -148,4 +148,5 @@ def main(quick: bool) -> dict:
 
 
 if __name__ == "__main__":
-    main("--quick" in sys.argv)
+    ws = sys.argv[sys.argv.index("--workers") + 1] if "--workers" in sys.argv else ("8" if "--quick" in sys.argv else "8,16,32")
+    main("--quick" in sys.argv, tuple(int(w) for w in ws.split(",")))
