@@ -258,3 +258,36 @@ def test_a_large_batch_cluster_gets_larger_tasks(tmp_path):
     store = pipeline.results.ResultStore(tmp_path / "r", "t-batch")
     small, large = (planmod.make_plan(st, store, batch_s=s) for s in (None, big))
     assert len(large.batches) < len(small.batches) and sum(len(b.runs) for b in large.batches) == 400
+
+
+def test_a_batch_cluster_waits_for_its_first_worker_then_is_lost_without_any(monkeypatch):
+    """Worker jobs still in the queue: no worker for longer than LOST_AFTER_S is no lost
+    cluster; once a worker was seen (then its job ended: walltime), it is."""
+    from pipeline.compute import execute
+    monkeypatch.setattr(execute, "LOST_AFTER_S", 0.0)
+    monkeypatch.setattr(execute, "CHECK_WORKERS_S", 0.0)
+
+    class Client:
+        workers = {}
+        cluster = type("JobCluster", (), {"job_cls": object})()
+
+        def scheduler_info(self):
+            return {"workers": self.workers}
+    c = Client()
+    w = execute._Watch(c)
+    for _ in range(3):
+        w.check()
+        time.sleep(0.01)
+    c.workers = {"tcp://w": {}}
+    w.check()
+    c.workers = {}
+    w.check()
+    time.sleep(0.01)
+    with pytest.raises(pipeline.ClusterUnavailable, match="no Dask worker"):
+        w.check()
+    c.cluster = None  # the embedded cluster or --scheduler: lost without ever having a worker
+    w = execute._Watch(c)
+    w.check()
+    time.sleep(0.01)
+    with pytest.raises(pipeline.ClusterUnavailable):
+        w.check()
