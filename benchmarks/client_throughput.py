@@ -92,6 +92,9 @@ def scheduler_cost(workers: int, n_tasks: int) -> dict:
             f.result()
         dt = time.perf_counter() - t0
     finally:
+        from pipeline.compute.execute import quiet_distributed
+        quiet_distributed()  # the workers' heartbeats racing the close say nothing
+        client.run(quiet_distributed)
         cluster = client.cluster
         client.close()
         cluster.close()
@@ -128,6 +131,8 @@ def main(quick: bool, workers: tuple[int, ...]) -> dict:
         s = []
         for w in workers:
             s.append(scheduler_cost(w, 500 if quick else 1000))
+            _save({"command": " ".join(["python", "benchmarks/client_throughput.py", *sys.argv[1:]]),
+                   "partial": True, "client": c, "scheduler": s})  # kept if a larger cluster never finishes
             print(f"scheduler, {w} workers: {s[-1]['s_per_task'] * 1e3:.2f} ms per task "
                   f"({s[-1]['tasks_per_s']:.0f} tasks/s, load {s[-1]['load']:.1f})", flush=True)
         e = end_to_end(tmp, 8, 200 if quick else 300)
@@ -142,9 +147,13 @@ def main(quick: bool, workers: tuple[int, ...]) -> dict:
            "tasks_per_s": 1 / per_task}
     print(f"one client: {out['tasks_per_s']:.0f} tasks/s; at 1 run per task {out['runs_per_s_one_run_per_task']:.0f} runs/s, "
           f"at most {1 / c['run_s']:.0f} runs/s however batched", flush=True)
+    _save(out)
+    return out
+
+
+def _save(out: dict) -> None:
     OUT.parent.mkdir(parents=True, exist_ok=True)
     OUT.write_text(json.dumps(out, indent=1) + "\n")
-    return out
 
 
 if __name__ == "__main__":
