@@ -4,12 +4,12 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo lint test test-fast bench screenshots paper docs clean
+.PHONY: demo lint test test-fast bench screenshots paper docs clean slurm
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test,bench,docs]'
+	$(BIN)/python -m pip install -q -e '.[test,bench,docs,hpc]'
 	touch $(STAMP)
 
 # A real study end to end: CEA of the paper's Fig. 4 and four contact-loss transients.
@@ -48,6 +48,11 @@ paper: $(STAMP)
 # The documentation site from docs/ into site/ (the reference pages: python docs/gen_pages.py).
 docs: $(STAMP)
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir site
+
+# The cluster tests against a single-node SLURM on this host (root; installs slurm-wlm and munge).
+slurm: $(STAMP)
+	bash tests/slurm/start.sh
+	$(BIN)/python -m pytest -q tests/test_slurm.py; rc=$$?; bash tests/slurm/stop.sh; exit $$rc
 
 clean:
 	rm -rf $(VENV) build *.egg-info
