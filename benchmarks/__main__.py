@@ -53,10 +53,19 @@ def machine() -> dict:
     except OSError:
         pass
     from importlib.metadata import version
-    return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-            "numpy": np.__version__, "numba": version("numba"), "scipy": version("scipy"),
-            "dask": version("dask"), "rerun-sdk": version("rerun-sdk"), "host": platform.node(),
-            "date": time.strftime("%Y-%m-%d %H:%M:%S %Z")}
+
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": version("numba"),
+        "scipy": version("scipy"),
+        "dask": version("dask"),
+        "rerun-sdk": version("rerun-sdk"),
+        "host": platform.node(),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+    }
 
 
 # ---------------------------------------------------------------------------------------
@@ -68,7 +77,13 @@ def transient_cases():
     law8 = squeal.Coulomb(0.4)
     d8 = float(squeal.linearise(f8, law8).F_c / f8.k_c)
     return [
-        ("fig8-contact-loss", f8, law8, {"x2": 3 * d8}, "Fig. 8 set started separated (x2 = 3 d_r*), Coulomb 0.4, tanh"),
+        (
+            "fig8-contact-loss",
+            f8,
+            law8,
+            {"x2": 3 * d8},
+            "Fig. 8 set started separated (x2 = 3 d_r*), Coulomb 0.4, tanh",
+        ),
         ("fig7-stribeck", f7, squeal.Stribeck(0.6, 0.3, 0.1), {"x1": 1e-6}, "Fig. 7 set, Stribeck 0.6/0.3/0.1, tanh"),
     ]
 
@@ -84,9 +99,19 @@ def cyrk_solver():
 
     def solve(p, law, y0, t_end, rtol, atol, t_eval):
         q = tuple(float(getattr(p, n)) for n in squeal.NAMES)
-        r = nbsolve_ivp(f, (0.0, t_end), y0, args=(q, law.law_id, law.core_coeffs(), 1e4), rtol=rtol, atol=atol,
-                        rk_method=1, t_eval=t_eval, warnings=False)
+        r = nbsolve_ivp(
+            f,
+            (0.0, t_end),
+            y0,
+            args=(q, law.law_id, law.core_coeffs(), 1e4),
+            rtol=rtol,
+            atol=atol,
+            rk_method=1,
+            t_eval=t_eval,
+            warnings=False,
+        )
         return r
+
     return solve
 
 
@@ -121,19 +146,34 @@ def bench_transient(quick: bool) -> dict:
         for method in ("RK45", "DOP853", "LSODA"):
             t, y, et, ek = reference_solve(p, law, y0, T_check, rtol=rtol, atol=atol, method=method, t_eval=[T_check])
             checks[f"scipy-{method}"] = rel(y[-1])
-            peers[f"scipy-{method}"] = (lambda method=method: reference_solve(p, law, y0, T, rtol=rtol, atol=atol,
-                                                                               method=method, t_eval=t_eval))
+            peers[f"scipy-{method}"] = lambda method=method: reference_solve(
+                p, law, y0, T, rtol=rtol, atol=atol, method=method, t_eval=t_eval
+            )
         rcy = cy(p, law, y0, T_check, rtol, atol, np.empty(0))
         checks["cyrk-RK45"] = rel(rcy.y[:, -1])
         peers["cyrk-RK45"] = lambda: cy(p, law, y0, T, rtol, atol, t_eval)
         cy(p, law, y0, T, rtol, atol, t_eval)
         ok = {k: v < 1e-4 for k, v in checks.items()}
         w_mine, r = best_of(mine, reps)
-        res = {"description": desc, "t_end_s": T, "rtol": rtol, "atol": atol, "output_rate_hz": fs,
-               "agreement_final_state_at_5ms_rel": checks, "agree": ok,
-               "mine": {"wall_s": w_mine, "s_per_sim_s": w_mine / T, "steps": r.steps, "rejected": r.rejected,
-                        "rhs_evals": r.rhs_evals, "us_per_step": w_mine / r.steps * 1e6, "events": len(r.events.t)},
-               "peers": {}}
+        res = {
+            "description": desc,
+            "t_end_s": T,
+            "rtol": rtol,
+            "atol": atol,
+            "output_rate_hz": fs,
+            "agreement_final_state_at_5ms_rel": checks,
+            "agree": ok,
+            "mine": {
+                "wall_s": w_mine,
+                "s_per_sim_s": w_mine / T,
+                "steps": r.steps,
+                "rejected": r.rejected,
+                "rhs_evals": r.rhs_evals,
+                "us_per_step": w_mine / r.steps * 1e6,
+                "events": len(r.events.t),
+            },
+            "peers": {},
+        }
         for k, fn in peers.items():
             if not ok[k]:
                 res["peers"][k] = {"skipped": f"answers differ by {checks[k]:.2e}"}
@@ -143,8 +183,12 @@ def bench_transient(quick: bool) -> dict:
         # the evaluation bound: one right-hand side in a dependent chain, as RK stages are
         lat = rhs_latency_ns(p, law)
         bound = lat * 1e-9 * r.rhs_evals
-        res["bound"] = {"rhs_eval_ns": lat, "evals_per_step": r.rhs_evals / r.steps, "bound_s": bound,
-                        "solver_over_bound": w_mine / bound}
+        res["bound"] = {
+            "rhs_eval_ns": lat,
+            "evals_per_step": r.rhs_evals / r.steps,
+            "bound_s": bound,
+            "solver_over_bound": w_mine / bound,
+        }
         out[name] = res
     return out
 
@@ -177,8 +221,10 @@ def bench_cea(quick: bool) -> dict:
     n = 20_000 if quick else 200_000
     p = squeal.preset("paper-cea")["params"]
     out = {}
-    for name, law in (("coulomb-basic", squeal.Coulomb(np.linspace(0, 0.8, n))),
-                      ("stribeck-basic", squeal.Stribeck(0.6, 0.3, np.linspace(0.01, 1.0, n)))):
+    for name, law in (
+        ("coulomb-basic", squeal.Coulomb(np.linspace(0, 0.8, n))),
+        ("stribeck-basic", squeal.Stribeck(0.6, 0.3, np.linspace(0.01, 1.0, n))),
+    ):
         squeal.cea(p, law)
         w, r = best_of(lambda: squeal.cea(p, law), 3)
         m = 2000 if quick else 10_000
@@ -188,8 +234,13 @@ def bench_cea(quick: bool) -> dict:
         mx = np.array([e.real.max() for e in ev])
         scale = np.abs(r.eig[:m]).max(axis=1)
         agree = bool(np.all(np.abs(mx - r.max_real[:m]) <= 1e-7 * scale))
-        out[name] = {"points": n, "batched_points_per_s": n / w, "loop_points_per_s": m / wl,
-                     "speedup_over_loop": (n / w) / (m / wl), "agree": agree}
+        out[name] = {
+            "points": n,
+            "batched_points_per_s": n / w,
+            "loop_points_per_s": m / wl,
+            "speedup_over_loop": (n / w) / (m / wl),
+            "agree": agree,
+        }
     return out
 
 
@@ -197,6 +248,7 @@ def bench_onset_curve(quick: bool) -> dict:
     """An onset curve of about 200 points (issue 13: at most 1 s) on Fig. 5d's (k_r, mu) plane,
     checked against the root finder on lines of constant k_r that it crosses."""
     from squeal.linear.continuation import _Axis, _crossings, onset_curves
+
     p = squeal.preset("paper-cea")["params"]
     point = lambda x, y: (p.replace(k_r=x), squeal.Coulomb(y))
     xr, yr, step = (3e4, 6e5), (0.0, 0.8), (0.02 if quick else 0.0055)
@@ -207,14 +259,21 @@ def bench_onset_curve(quick: bool) -> dict:
     ax, ay = _Axis(*xr, "log"), _Axis(*yr, "linear")
     err = 0.0
     for kr in np.geomspace(c.x.min(), c.x.max(), 7)[1:-1]:
-        found = squeal.onsets(lambda v: point(np.full(np.shape(v), kr) if np.ndim(v) else kr, v), np.linspace(0, 0.8, 161))
+        found = squeal.onsets(
+            lambda v: point(np.full(np.shape(v), kr) if np.ndim(v) else kr, v), np.linspace(0, 0.8, 161)
+        )
         cross = np.sort(ay.to_v(_crossings(c, kr, ax, ay)))
         if len(cross) != len(found):
             err = np.inf
             break
         err = max(err, float(np.max(np.abs(cross - np.sort([o.value for o in found])))))
-    return {"points": len(c), "wall_s": w, "max_residual": float(c.residual.max()),
-            "max_dev_from_root_finder": err, "agree": bool(err <= 1e-3 and c.residual.max() <= 1e-9)}
+    return {
+        "points": len(c),
+        "wall_s": w,
+        "max_residual": float(c.residual.max()),
+        "max_dev_from_root_finder": err,
+        "agree": bool(err <= 1e-3 and c.residual.max() <= 1e-9),
+    }
 
 
 def bench_orbits(quick: bool) -> dict:
@@ -227,12 +286,15 @@ def bench_orbits(quick: bool) -> dict:
     transient settles to, within 1 %.  The transients are timed on a few of the branch's
     values and scaled to all of them."""
     from squeal.orbits import continue_orbits
+
     p = squeal.preset("paper-fig7")["params"].replace(k1=1e5, c1=20.0)
     law = squeal.Stribeck(0.6, 0.3, 0.1)
     opt = squeal.SolverOptions(regularization="tanh")
     rng, n = (1.0, 4.0), (10 if quick else 100)
     onset = squeal.onsets(lambda v: (p.replace(v0=np.asarray(v, float)), law), np.linspace(*rng, 61))[0].value
-    run = lambda: continue_orbits(p, law, opt, "v0", rng, squeal.Continuation(max_points=n), start="onset", onset_grid=61)
+    run = lambda: continue_orbits(
+        p, law, opt, "v0", rng, squeal.Continuation(max_points=n), start="onset", onset_grid=61
+    )
     t0 = time.perf_counter()
     (branch,), (info,) = run()
     wall = time.perf_counter() - t0
@@ -248,16 +310,25 @@ def bench_orbits(quick: bool) -> dict:
     amp_dev = None
     if not quick:
         last = branch[-1]
-        r = squeal.simulate(p.replace(v0=last.value), law, squeal.SolverOptions(regularization="tanh", t_end=2.0),
-                            initial={"x1": 1e-3})
-        tail = r.y[len(r.y) * 3 // 4:, :4]
+        r = squeal.simulate(
+            p.replace(v0=last.value), law, squeal.SolverOptions(regularization="tanh", t_end=2.0), initial={"x1": 1e-3}
+        )
+        tail = r.y[len(r.y) * 3 // 4 :, :4]
         amp_dev = float(np.max(np.abs(np.max(np.abs(tail - r.x_eq), axis=0)[[0, 3]] / last.amplitude[[0, 3]] - 1)))
         agree = agree and last.stable and amp_dev <= 1e-2 and info.end == "boundary"
     brute = per_transient * len(branch)
-    return {"points": len(branch), "wall_s": wall, "flow_evaluations": info.evaluations, "end": info.end,
-            "labels": sorted({o.label for o in branch} - {""}), "transient_1s_wall_s": per_transient,
-            "brute_force_s": brute, "ratio_brute_over_orbits": brute / wall, "amplitude_dev_from_transient": amp_dev,
-            "agree": agree}
+    return {
+        "points": len(branch),
+        "wall_s": wall,
+        "flow_evaluations": info.evaluations,
+        "end": info.end,
+        "labels": sorted({o.label for o in branch} - {""}),
+        "transient_1s_wall_s": per_transient,
+        "brute_force_s": brute,
+        "ratio_brute_over_orbits": brute / wall,
+        "amplitude_dev_from_transient": amp_dev,
+        "agree": agree,
+    }
 
 
 # ---------------------------------------------------------------------------------------
@@ -302,8 +373,9 @@ ON_CLUSTER = {"PIPELINE_IN_PROCESS_MAX_S": "0"}  # always start the embedded clu
 def run_cli(args, env=None) -> tuple[float, int, str]:
     """Wall time, peak RSS of the process tree's largest child (KiB) and stderr."""
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True,
-                       env={**os.environ, **(env or {})})
+    r = subprocess.run(
+        [sys.executable, "-m", "pipeline", *args], capture_output=True, text=True, env={**os.environ, **(env or {})}
+    )
     w = time.perf_counter() - t0
     if r.returncode != 0:
         raise RuntimeError(f"pipeline {' '.join(args)} failed ({r.returncode}): {r.stderr[-2000:]}")
@@ -315,10 +387,17 @@ def run_cli_measured(args, env=None, every_s: float = 0.05) -> dict:
     its process tree (client, nannies, workers) and of its largest process, sampled every
     `every_s` (ru_maxrss cannot tell: Linux carries it across fork and exec)."""
     import psutil
+
     t0 = time.perf_counter()
-    p = subprocess.Popen([sys.executable, "-m", "pipeline", *args], stdout=subprocess.DEVNULL,
-                         stderr=subprocess.PIPE, text=True, env={**os.environ, **(env or {})})
+    p = subprocess.Popen(
+        [sys.executable, "-m", "pipeline", *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, **(env or {})},
+    )
     import threading
+
     err = []
     reader = threading.Thread(target=lambda: err.append(p.stderr.read()), daemon=True)
     reader.start()
@@ -354,55 +433,102 @@ def bench_pipeline(quick: bool) -> dict:
         ne, nmu = (100, 1000) if quick else (1000, 1000)
         (d / "map.toml").write_text(MAP_STUDY.format(ne=ne, nmu=nmu))
         m = run_cli_measured(["run", str(d / "map.toml"), "--results", str(res), "--quiet"])
-        out["cea_map"] = {"points": ne * nmu, **m, "points_per_s": ne * nmu / m["wall_s"],
-                          "peak_rss_mib": m["peak_process_rss_mib"]}
+        out["cea_map"] = {
+            "points": ne * nmu,
+            **m,
+            "points_per_s": ne * nmu / m["wall_s"],
+            "peak_rss_mib": m["peak_process_rss_mib"],
+        }
         # a 32-run transient study on 1 and 2 workers, then the same study again (all cached)
         nrun = 4 if quick else 32
         t_end = 0.01 if quick else 2.0  # about 0.5 s of work per run with the Lyapunov exponent
         offsets = "[" + ", ".join(f"{1e-6 * (1 + k)}" for k in range(nrun)) + "]"
         walls, phases = {}, {}
         for workers in (1, 2):
-            (d / f"tr{workers}.toml").write_text(TR_STUDY.format(offsets=offsets, t_end=t_end, rec="true").replace(
-                "bench-dask", f"bench-dask-{workers}"))
+            (d / f"tr{workers}.toml").write_text(
+                TR_STUDY.format(offsets=offsets, t_end=t_end, rec="true").replace("bench-dask", f"bench-dask-{workers}")
+            )
             # a results folder per worker count: one run store would hand the second study the first's runs
             # on the cluster even when the plan is small enough for the client process (quick mode)
-            w, _, err = run_cli(["run", str(d / f"tr{workers}.toml"), "--results", str(res / f"w{workers}"),
-                                 "--workers", str(workers), "--quiet"], ON_CLUSTER)
+            w, _, err = run_cli(
+                [
+                    "run",
+                    str(d / f"tr{workers}.toml"),
+                    "--results",
+                    str(res / f"w{workers}"),
+                    "--workers",
+                    str(workers),
+                    "--quiet",
+                ],
+                ON_CLUSTER,
+            )
             walls[workers] = w
             phases[workers] = ResultStore(res / f"w{workers}", f"bench-dask-{workers}").read_manifest()["compute_s"]
         tr = ResultStore(res / "w2", "bench-dask-2").read("transient")
         solver = float(tr["solver_wall_s"].sum())
         task = float(tr["wall_s"].sum())
         w_cached, _, _ = run_cli(["run", str(d / "tr2.toml"), "--results", str(res / "w2"), "--quiet"])
-        out["dask"] = {"runs": nrun, "t_end_s": t_end, "wall_1_worker_s": walls[1], "wall_2_workers_s": walls[2],
-                       "speedup_2_over_1": walls[1] / walls[2], "compute_1_worker_s": phases[1],
-                       "compute_2_workers_s": phases[2], "compute_speedup_2_over_1": phases[1] / phases[2],
-                       "solver_s_total": solver, "task_s_total": task,
-                       "overhead_per_run_s": (walls[2] * 2 - solver) / nrun, "cached_rerun_s": w_cached}
+        out["dask"] = {
+            "runs": nrun,
+            "t_end_s": t_end,
+            "wall_1_worker_s": walls[1],
+            "wall_2_workers_s": walls[2],
+            "speedup_2_over_1": walls[1] / walls[2],
+            "compute_1_worker_s": phases[1],
+            "compute_2_workers_s": phases[2],
+            "compute_speedup_2_over_1": phases[1] / phases[2],
+            "solver_s_total": solver,
+            "task_s_total": task,
+            "overhead_per_run_s": (walls[2] * 2 - solver) / nrun,
+            "cached_rerun_s": w_cached,
+        }
         # many short runs on 1 and 2 workers: batched into tasks by the plan
         nshort = 40 if quick else 2000
         offsets = "[" + ", ".join(f"{1e-7 * (1 + k)}" for k in range(nshort)) + "]"
         sw = {}
         for workers in (1, 2):
-            (d / f"sh{workers}.toml").write_text(TR_STUDY.format(offsets=offsets, t_end=0.01, rec="true").replace(
-                "bench-dask", f"bench-short-{workers}"))
-            sw[workers], _, _ = run_cli(["run", str(d / f"sh{workers}.toml"), "--results", str(res / f"s{workers}"),
-                                         "--workers", str(workers), "--quiet"], ON_CLUSTER)
+            (d / f"sh{workers}.toml").write_text(
+                TR_STUDY.format(offsets=offsets, t_end=0.01, rec="true").replace("bench-dask", f"bench-short-{workers}")
+            )
+            sw[workers], _, _ = run_cli(
+                [
+                    "run",
+                    str(d / f"sh{workers}.toml"),
+                    "--results",
+                    str(res / f"s{workers}"),
+                    "--workers",
+                    str(workers),
+                    "--quiet",
+                ],
+                ON_CLUSTER,
+            )
         from pipeline.compute.plan import make_plan
         from pipeline.study.schema import load_study as _load
+
         n_tasks = len(make_plan(_load(d / "sh1.toml"), ResultStore(d / "empty", "x")).batches)
-        out["short"] = {"runs": nshort, "t_end_s": 0.01, "tasks": n_tasks, "wall_1_worker_s": sw[1],
-                        "wall_2_workers_s": sw[2], "speedup_2_over_1": sw[1] / sw[2]}
+        out["short"] = {
+            "runs": nshort,
+            "t_end_s": 0.01,
+            "tasks": n_tasks,
+            "wall_1_worker_s": sw[1],
+            "wall_2_workers_s": sw[2],
+            "speedup_2_over_1": sw[1] / sw[2],
+        }
         # first use after compiling (issue 10, target 3: at most 3 s): a one-run study end to end,
         # a fresh results root each time; in the client process (the plan is too small for a
         # cluster), and forced onto the embedded cluster for comparison
-        (d / "one.toml").write_text(TR_STUDY.format(offsets="[1e-6]", t_end=0.01, rec="true").replace(
-            "bench-dask", "bench-one"))
+        (d / "one.toml").write_text(
+            TR_STUDY.format(offsets="[1e-6]", t_end=0.01, rec="true").replace("bench-dask", "bench-one")
+        )
         reps = 1 if quick else 5
         one = {}
         for label, env in (("in_process", {}), ("cluster", ON_CLUSTER)):
-            ws = [run_cli_measured(["run", str(d / "one.toml"), "--results", str(res / f"one-{label}-{i}"), "--quiet"],
-                                   env)["wall_s"] for i in range(reps)]
+            ws = [
+                run_cli_measured(
+                    ["run", str(d / "one.toml"), "--results", str(res / f"one-{label}-{i}"), "--quiet"], env
+                )["wall_s"]
+                for i in range(reps)
+            ]
             one[label] = float(np.median(ws))
         out["one_run_study_s"] = one["in_process"]
         out["one_run_study_cluster_s"] = one["cluster"]
@@ -410,10 +536,14 @@ def bench_pipeline(quick: bool) -> dict:
         # logging: the same runs with and without their recordings, inside the task
         from pipeline.compute import tasks
         from pipeline.study.schema import load_study, transient_runs
+
         st = load_study(d / "tr2.toml")
         import dataclasses
-        runs = [dataclasses.replace(r, spec=dataclasses.replace(r.spec, lyapunov=False, t_end=0.5 if not quick else 0.01))
-                for r in transient_runs(st)[: (2 if quick else 8)]]
+
+        runs = [
+            dataclasses.replace(r, spec=dataclasses.replace(r.spec, lyapunov=False, t_end=0.5 if not quick else 0.01))
+            for r in transient_runs(st)[: (2 if quick else 8)]
+        ]
         tasks.transient_task("b", runs[0], True)
         with_rec, _ = best_of(lambda: [tasks.transient_task("b", r, True) for r in runs], 2)
         without, outs = best_of(lambda: [tasks.transient_task("b", r, False) for r in runs], 2)
@@ -422,18 +552,26 @@ def bench_pipeline(quick: bool) -> dict:
         import pandas as pd
 
         from pipeline.store import atomic_write_parquet
+
         big = pd.concat([pd.DataFrame([o.row]) for o in outs] * 100, ignore_index=True)
         wp, _ = best_of(lambda: atomic_write_parquet(d / "x.parquet", big, {}), 3)
         sim = sum(r.spec.t_end for r in runs)
-        out["logging"] = {"runs": len(runs), "with_recording_s": with_rec, "without_recording_s": without,
-                          "recording_overhead": with_rec / without - 1, "rrd_bytes_per_sim_s": rrd_bytes / runs[-1].spec.t_end,
-                          "parquet_write_s_per_1000_rows": wp / len(big) * 1000, "sim_s": sim,
-                          "scheduling_and_logging_share_of_solver": (walls[2] * 2 - solver) / solver}
+        out["logging"] = {
+            "runs": len(runs),
+            "with_recording_s": with_rec,
+            "without_recording_s": without,
+            "recording_overhead": with_rec / without - 1,
+            "rrd_bytes_per_sim_s": rrd_bytes / runs[-1].spec.t_end,
+            "parquet_write_s_per_1000_rows": wp / len(big) * 1000,
+            "sim_s": sim,
+            "scheduling_and_logging_share_of_solver": (walls[2] * 2 - solver) / solver,
+        }
         # memory of a worker during a 1-second run
         # VmHWM, not ru_maxrss: Linux carries ru_maxrss across exec, so a child would report
         # this (large) benchmark process's peak
         hwm = "print(next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')))"
-        code = textwrap.dedent(f"""
+        code = (
+            textwrap.dedent(f"""
             import squeal
             from pipeline.compute import tasks
             from pipeline.study.schema import TransientRun
@@ -444,13 +582,20 @@ def bench_pipeline(quick: bool) -> dict:
                                                     transient_fraction=0.5, lyapunov=True, max_steps=50000000,
                                                     initial={{'x2': 4.6e-5}}))
             tasks.transient_task('mem', run, True)
-        """) + hwm
-        base = subprocess.run([sys.executable, "-c", "import squeal\n" + hwm], capture_output=True, text=True).stdout.strip()
+        """)
+            + hwm
+        )
+        base = subprocess.run(
+            [sys.executable, "-c", "import squeal\n" + hwm], capture_output=True, text=True
+        ).stdout.strip()
         peak = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
         if peak.returncode != 0:
             raise RuntimeError(peak.stderr[-2000:])
-        out["memory"] = {"import_rss_mib": int(base) / 1024, "one_run_task_peak_rss_mib": int(peak.stdout.strip()) / 1024,
-                         "map_peak_rss_mib": out["cea_map"]["peak_rss_mib"]}
+        out["memory"] = {
+            "import_rss_mib": int(base) / 1024,
+            "one_run_task_peak_rss_mib": int(peak.stdout.strip()) / 1024,
+            "map_peak_rss_mib": out["cea_map"]["peak_rss_mib"],
+        }
     return out
 
 
@@ -469,24 +614,35 @@ def _recording_options():
         R._samples(rec, "contact", t, squeal.DERIVED_NAMES, res.derived.T)
 
     def sequence(rec, res):  # the sample number as the timeline: the viewer shows #n, not seconds
-        R._samples(rec, R.SERIES, rr.TimeColumn("sample", sequence=np.arange(len(res.t))), R.SERIES_FIELDS,
-                   [*res.y[:, :4].T, *res.derived.T])
+        R._samples(
+            rec,
+            R.SERIES,
+            rr.TimeColumn("sample", sequence=np.arange(len(res.t))),
+            R.SERIES_FIELDS,
+            [*res.y[:, :4].T, *res.derived.T],
+        )
 
     def float16(rec, res):
         v = np.c_[res.y[:, :4], res.derived].astype(np.float16)
         st = pa.StructArray.from_arrays([pa.array(v[:, k]) for k in range(v.shape[1])], names=list(R.SERIES_FIELDS))
-        rec.send_columns(R.SERIES, indexes=[R._times(res.t)],
-                         columns=rr.DynamicArchetype.columns("squeal", components={"samples": st}))
+        rec.send_columns(
+            R.SERIES,
+            indexes=[R._times(res.t)],
+            columns=rr.DynamicArchetype.columns("squeal", components={"samples": st}),
+        )
 
-    return [("two entities dof + contact, float32, blueprint logged per run (before)", two_entities, False),
-            ("one entity series, float32, blueprint logged per run", R.log_series, False),
-            ("one entity series, float32, blueprint chunks made once (run_recording)", R.log_series, True),
-            ("... with a sequence timeline (sample number) instead of the time in ns", sequence, True),
-            ("... with float16 fields", float16, True)]
+    return [
+        ("two entities dof + contact, float32, blueprint logged per run (before)", two_entities, False),
+        ("one entity series, float32, blueprint logged per run", R.log_series, False),
+        ("one entity series, float32, blueprint chunks made once (run_recording)", R.log_series, True),
+        ("... with a sequence timeline (sample number) instead of the time in ns", sequence, True),
+        ("... with float16 fields", float16, True),
+    ]
 
 
 def _record_option(rid, res, diag, series, cached_blueprint) -> bytes:
     from pipeline.report import recording as R
+
     rec, stream = R._stream("bench", rid, R._blueprint_chunks() if cached_blueprint else R.run_blueprint())
     rec.send_recording_name(rid)
     R.log_properties(rec, "bench", rid, {"run": rid})
@@ -517,6 +673,7 @@ def bench_recording(quick: bool) -> dict:
 
     from pipeline.report import recording
     from pipeline.study.schema import load_study, transient_runs
+
     runs = transient_runs(load_study(ROOT / "studies" / "paper" / "fig08-contact-loss.toml"))
     runs = [runs[0], runs[3], runs[-1]]  # no separation, some, every cycle
     lengths = [0.05] if quick else [runs[0].spec.t_end, 0.5]
@@ -525,17 +682,21 @@ def bench_recording(quick: bool) -> dict:
     out = {"output_rate_hz": runs[0].spec.output_rate, "options": [o[0] for o in options], "cases": []}
     for t_end in lengths:
         case = []
-        for r in (runs[1:] if quick else runs):
+        for r in runs[1:] if quick else runs:
             s = dataclasses.replace(r.spec, t_end=t_end)
             p = squeal.Params(**{k: r.model[k] for k in squeal.NAMES})
             law = squeal.law_of(r.friction, r.model)
             res = squeal.simulate(p, law, s.solver_options(), initial=s.initial)
             diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=False)
             recording.run_recording("bench", r.run_id, res, diag, {"run": r.run_id})  # the blueprint cache
-            fns = {"solver": lambda: squeal.simulate(p, law, s.solver_options(), initial=s.initial),
-                   "run_recording": lambda: recording.run_recording("bench", r.run_id, res, diag, {"run": r.run_id}),
-                   **{name: (lambda series=series, cached=cached: _record_option(r.run_id, res, diag, series, cached))
-                      for name, series, cached in options}}
+            fns = {
+                "solver": lambda: squeal.simulate(p, law, s.solver_options(), initial=s.initial),
+                "run_recording": lambda: recording.run_recording("bench", r.run_id, res, diag, {"run": r.run_id}),
+                **{
+                    name: (lambda series=series, cached=cached: _record_option(r.run_id, res, diag, series, cached))
+                    for name, series, cached in options
+                },
+            }
             wall, cpu, size = {k: [] for k in fns}, {k: [] for k in fns}, {}
             for _ in range(rounds):
                 for k, fn in fns.items():
@@ -548,16 +709,29 @@ def bench_recording(quick: bool) -> dict:
             v = np.c_[res.y[:, :4], res.derived]
             span = np.ptp(v, axis=0)
             f16 = np.max(np.abs(v.astype(np.float16).astype(float) - v), axis=0) / np.where(span > 0, span, np.inf)
-            case.append({"x2_offset": s.initial.get("x2", 0.0), "events": len(res.events.t), "samples": len(res.t),
-                         "solver_s": sw, "solver_cpu_s": sc,
-                         "recording_s": min(wall["run_recording"]), "recording_cpu_s": min(cpu["run_recording"]),
-                         "recording_over_solver": min(wall["run_recording"]) / sw,
-                         "recording_over_solver_cpu": min(cpu["run_recording"]) / sc,
-                         "rrd_bytes_per_sim_s": size["run_recording"] / t_end,
-                         "options": {name: {"recording_over_solver": min(wall[name]) / sw,
-                                            "recording_over_solver_cpu": min(cpu[name]) / sc,
-                                            "rrd_bytes_per_sim_s": size[name] / t_end} for name, *_ in options},
-                         "float16_error_over_range": dict(zip(recording.SERIES_FIELDS, map(float, f16)))})
+            case.append(
+                {
+                    "x2_offset": s.initial.get("x2", 0.0),
+                    "events": len(res.events.t),
+                    "samples": len(res.t),
+                    "solver_s": sw,
+                    "solver_cpu_s": sc,
+                    "recording_s": min(wall["run_recording"]),
+                    "recording_cpu_s": min(cpu["run_recording"]),
+                    "recording_over_solver": min(wall["run_recording"]) / sw,
+                    "recording_over_solver_cpu": min(cpu["run_recording"]) / sc,
+                    "rrd_bytes_per_sim_s": size["run_recording"] / t_end,
+                    "options": {
+                        name: {
+                            "recording_over_solver": min(wall[name]) / sw,
+                            "recording_over_solver_cpu": min(cpu[name]) / sc,
+                            "rrd_bytes_per_sim_s": size[name] / t_end,
+                        }
+                        for name, *_ in options
+                    },
+                    "float16_error_over_range": dict(zip(recording.SERIES_FIELDS, map(float, f16))),
+                }
+            )
         out["cases"].append({"t_end_s": t_end, "runs": case})
     first = out["cases"][0]["runs"]
     out["recording_over_solver"] = float(np.median([x["recording_over_solver"] for x in first]))
@@ -577,12 +751,17 @@ def bench_early_stop(quick: bool) -> dict:
     separation and stick verdicts; the saving is the tasks' summed time."""
     from pipeline.compute import tasks
     from pipeline.study.schema import load_study, transient_runs
+
     n, t_end, k2 = (2, 0.2, "[1e8]") if quick else (16, 0.5, "[2e7, 5e7, 1e8]")
     study = ROOT / "studies" / "paper" / "beyond-basin-separation.toml"
     out = {}
     for label, damping in (("undamped", {}), ("damped_1pct", DAMPED_FIG12)):
-        sets = [f"sample.n={n}", f"transient.t_end={t_end}", f"sweep.k2={k2}"] + [f"model.{k}={v}" for k, v in damping.items()]
-        runs_of = {stop: transient_runs(load_study(study, sets + [f'transient.stop="{stop}"'])) for stop in ("none", "settled")}
+        sets = [f"sample.n={n}", f"transient.t_end={t_end}", f"sweep.k2={k2}"] + [
+            f"model.{k}={v}" for k, v in damping.items()
+        ]
+        runs_of = {
+            stop: transient_runs(load_study(study, sets + [f'transient.stop="{stop}"'])) for stop in ("none", "settled")
+        }
         for runs in runs_of.values():  # warm: the first call of each path in the process loads code
             tasks.transient_task("bench", runs[0], False)
         rows = {"none": [], "settled": []}
@@ -593,13 +772,19 @@ def bench_early_stop(quick: bool) -> dict:
         verdict = lambda r: (r["status"], r["motion"], r["separation_fraction"] > 0, r["stick_fraction"] > 0)
         agree = sum(verdict(x) == verdict(y) for x, y in zip(a, b))
         stopped = [y for y in b if y["t_stop_s"] < y["t_end"]]
-        out[label] = {"runs": len(a), "t_end_s": t_end, "stopped": len(stopped),
-                      "stopped_motions": sorted({y["motion"] for y in stopped}),
-                      "simulated_share": sum(y["t_stop_s"] for y in b) / sum(x["t_end"] for x in a),
-                      "task_s_none": sum(x["wall_s"] for x in a), "task_s_settled": sum(y["wall_s"] for y in b),
-                      "solver_s_none": sum(x["solver_wall_s"] for x in a),
-                      "solver_s_settled": sum(y["solver_wall_s"] for y in b),
-                      "verdicts_agree": agree, "agree": agree == len(a)}
+        out[label] = {
+            "runs": len(a),
+            "t_end_s": t_end,
+            "stopped": len(stopped),
+            "stopped_motions": sorted({y["motion"] for y in stopped}),
+            "simulated_share": sum(y["t_stop_s"] for y in b) / sum(x["t_end"] for x in a),
+            "task_s_none": sum(x["wall_s"] for x in a),
+            "task_s_settled": sum(y["wall_s"] for y in b),
+            "solver_s_none": sum(x["solver_wall_s"] for x in a),
+            "solver_s_settled": sum(y["solver_wall_s"] for y in b),
+            "verdicts_agree": agree,
+            "agree": agree == len(a),
+        }
         o = out[label]
         o["task_saving"] = 1 - o["task_s_settled"] / o["task_s_none"]
     return out
@@ -619,6 +804,7 @@ def bench_task_overhead(quick: bool) -> dict:
 
     from pipeline.compute import tasks
     from pipeline.study.schema import load_study, transient_runs
+
     runs = transient_runs(load_study(ROOT / "studies" / "paper" / "fig08-contact-loss.toml"))
     t_end = 0.05 if quick else 0.5
     runs = [dataclasses.replace(r, spec=dataclasses.replace(r.spec, t_end=t_end)) for r in runs]
@@ -665,14 +851,21 @@ def bench_task_overhead(quick: bool) -> dict:
         x = {"x2_offset": s.initial.get("x2", 0.0), "solver_s": sol}
         for k in ("diagnostics", "lyapunov", "cea", "row"):
             x[k + "_over_solver"] = float(np.median(tm[k])) / sol
-        x["diagnostics_cea_row_over_solver"] = x["diagnostics_over_solver"] + x["cea_over_solver"] + x["row_over_solver"]
+        x["diagnostics_cea_row_over_solver"] = (
+            x["diagnostics_over_solver"] + x["cea_over_solver"] + x["row_over_solver"]
+        )
         x["task_over_solver"] = float(np.median(tm["task"]))
         x["task_recording_over_solver"] = float(np.median(tm["task_recording"]))
         rows.append(x)
     keys = [k for k in rows[0] if k.endswith("_over_solver")]
-    return {"t_end_s": t_end, "repeats": repeats, "runs": rows, "solver_s": float(np.median([x["solver_s"] for x in rows])),
-            **{k: float(np.median([x[k] for x in rows])) for k in keys},
-            **{k + "_range": [float(min(x[k] for x in rows)), float(max(x[k] for x in rows))] for k in keys}}
+    return {
+        "t_end_s": t_end,
+        "repeats": repeats,
+        "runs": rows,
+        "solver_s": float(np.median([x["solver_s"] for x in rows])),
+        **{k: float(np.median([x[k] for x in rows])) for k in keys},
+        **{k + "_range": [float(min(x[k] for x in rows)), float(max(x[k] for x in rows))] for k in keys},
+    }
 
 
 def bench_client(quick: bool) -> dict:
@@ -686,6 +879,7 @@ def bench_client(quick: bool) -> dict:
     from pipeline.compute import execute, tasks
     from pipeline.store import RunStore
     from pipeline.study.schema import load_study, transient_runs
+
     st = load_study(ROOT / "studies" / "paper" / "fig08-contact-loss.toml")
     run = transient_runs(st)[3]
     run = dataclasses.replace(run, spec=dataclasses.replace(run.spec, t_end=0.05, lyapunov=False))
@@ -700,23 +894,32 @@ def bench_client(quick: bool) -> dict:
     class Quiet:
         def failure(self, *a):
             pass
+
     n_runs, n_chunks = (40, 3) if quick else (400, 20)
     from pipeline.compute.plan import CEAChunk, TransientBatch
 
     def batch_out(batch):
         rows = pa.Table.from_pylist([{**out.row, "run_id": r.run_id} for r in batch.runs])  # as the task builds it
         ev = out.events
-        events = pa.concat_tables([tasks.events_table(r.run_id, ev["t"].to_numpy(), ev["kind"].to_numpy(zero_copy_only=False))
-                                   for r in batch.runs])
+        events = pa.concat_tables(
+            [
+                tasks.events_table(r.run_id, ev["t"].to_numpy(), ev["kind"].to_numpy(zero_copy_only=False))
+                for r in batch.runs
+            ]
+        )
         return tasks.BatchOutput(rows, events, {r.run_id: out.rrd for r in batch.runs})
+
     import pyarrow as pa
+
     per_run, per_run_shared = {}, {}
     with tempfile.TemporaryDirectory() as d:
         runs = RunStore(d, tasks.UNITS)
         counts = execute.Counts()
         for size in (1, 20):  # a long run is a task of its own; short runs come 20 to a task
-            batches = [TransientBatch(i, [dataclasses.replace(run, run_id=f"r{size}-{i}-{j}") for j in range(size)], f"b{i}")
-                       for i in range(n_runs // size)]
+            batches = [
+                TransientBatch(i, [dataclasses.replace(run, run_id=f"r{size}-{i}-{j}") for j in range(size)], f"b{i}")
+                for i in range(n_runs // size)
+            ]
             outs = [batch_out(b) for b in batches]  # what the workers send back
             t0 = time.perf_counter()
             for b, o in zip(batches, outs):
@@ -724,13 +927,23 @@ def bench_client(quick: bool) -> dict:
             per_run[size] = (time.perf_counter() - t0) / n_runs
             # --shared-fs: the workers wrote the recordings (not timed: their work) and sent
             # (sha256, size); the client checks each size and journals the digests
-            batches = [TransientBatch(i, [dataclasses.replace(run, run_id=f"s{size}-{i}-{j}") for j in range(size)], f"s{i}")
-                       for i in range(n_runs // size)]
+            batches = [
+                TransientBatch(i, [dataclasses.replace(run, run_id=f"s{size}-{i}-{j}") for j in range(size)], f"s{i}")
+                for i in range(n_runs // size)
+            ]
             outs, token = [], runs.write_shared_fs_token()
             for b in batches:
                 o = batch_out(b)
-                outs.append(dataclasses.replace(o, rrds={}, token=token, recorded={
-                    rid: (runs.put_recording(rid, data, token), len(data)) for rid, data in o.rrds.items()}))
+                outs.append(
+                    dataclasses.replace(
+                        o,
+                        rrds={},
+                        token=token,
+                        recorded={
+                            rid: (runs.put_recording(rid, data, token), len(data)) for rid, data in o.rrds.items()
+                        },
+                    )
+                )
             t0 = time.perf_counter()
             for b, o in zip(batches, outs):
                 execute._transient_done(runs, b, o, None, counts, Quiet(), execute.RecordingBudget(None))
@@ -745,57 +958,96 @@ def bench_client(quick: bool) -> dict:
         t0 = time.perf_counter()
         runs.flush()
         flush_cea = time.perf_counter() - t0
-    return {"runs": 4 * n_runs, "client_s_per_transient_run": per_run[1], "client_s_per_batched_run": per_run[20],
-            "client_s_per_transient_run_shared_fs": per_run_shared[1],
-            "client_s_per_batched_run_shared_fs": per_run_shared[20],
-            "rrd_bytes": len(out.rrd), "merge_s_for_runs": flush_runs, "chunks_of_1000_points": n_chunks,
-            "client_s_per_1000_cea_points": per_chunk, "merge_s_for_chunks": flush_cea}
+    return {
+        "runs": 4 * n_runs,
+        "client_s_per_transient_run": per_run[1],
+        "client_s_per_batched_run": per_run[20],
+        "client_s_per_transient_run_shared_fs": per_run_shared[1],
+        "client_s_per_batched_run_shared_fs": per_run_shared[20],
+        "rrd_bytes": len(out.rrd),
+        "merge_s_for_runs": flush_runs,
+        "chunks_of_1000_points": n_chunks,
+        "client_s_per_1000_cea_points": per_chunk,
+        "merge_s_for_chunks": flush_cea,
+    }
 
 
 def fmt_table(r: dict) -> str:
-    L = [f"machine: {r['machine']['cpu']}, {r['machine']['cores']} cores, Python {r['machine']['python']}, "
-         f"numba {r['machine']['numba']}, numpy {r['machine']['numpy']} ({r['machine']['date']})", ""]
+    L = [
+        f"machine: {r['machine']['cpu']}, {r['machine']['cores']} cores, Python {r['machine']['python']}, "
+        f"numba {r['machine']['numba']}, numpy {r['machine']['numpy']} ({r['machine']['date']})",
+        "",
+    ]
     if "transient" in r:
         L.append("| transient case | solver | s per simulated s | us per step | ratio (peer / ours) |")
         L.append("|---|---|---|---|---|")
         for name, c in r["transient"].items():
             m = c["mine"]
-            L.append(f"| {name} | squeal DP5 + events ({m['steps']} steps, {m['events']} events) | {m['s_per_sim_s']:.4f} | {m['us_per_step']:.3f} | 1 |")
+            L.append(
+                f"| {name} | squeal DP5 + events ({m['steps']} steps, {m['events']} events) | {m['s_per_sim_s']:.4f} | {m['us_per_step']:.3f} | 1 |"
+            )
             for k, v in c["peers"].items():
                 if "skipped" in v:
                     L.append(f"| {name} | {k} | skipped: {v['skipped']} | | |")
                 else:
-                    L.append(f"| {name} | {k}{' (no events)' if 'cyrk' in k else ' (events)'} | {v['s_per_sim_s']:.4f} | | {v['ratio_to_mine']:.1f} |")
+                    L.append(
+                        f"| {name} | {k}{' (no events)' if 'cyrk' in k else ' (events)'} | {v['s_per_sim_s']:.4f} | | {v['ratio_to_mine']:.1f} |"
+                    )
             b = c["bound"]
-            L.append(f"| {name} | evaluation bound: {b['evals_per_step']:.2f} evals/step x {b['rhs_eval_ns']:.1f} ns | {b['bound_s'] / c['t_end_s']:.4f} | | ours / bound = {b['solver_over_bound']:.2f} |")
+            L.append(
+                f"| {name} | evaluation bound: {b['evals_per_step']:.2f} evals/step x {b['rhs_eval_ns']:.1f} ns | {b['bound_s'] / c['t_end_s']:.4f} | | ours / bound = {b['solver_over_bound']:.2f} |"
+            )
     if "cea" in r:
-        L += ["", "| CEA | batched points/s | per-point eigvals loop points/s | speed-up | same answer |", "|---|---|---|---|---|"]
+        L += [
+            "",
+            "| CEA | batched points/s | per-point eigvals loop points/s | speed-up | same answer |",
+            "|---|---|---|---|---|",
+        ]
         for name, c in r["cea"].items():
-            L.append(f"| {name} | {c['batched_points_per_s']:.3g} | {c['loop_points_per_s']:.3g} | {c['speedup_over_loop']:.1f} | {c['agree']} |")
+            L.append(
+                f"| {name} | {c['batched_points_per_s']:.3g} | {c['loop_points_per_s']:.3g} | {c['speedup_over_loop']:.1f} | {c['agree']} |"
+            )
     if "onset_curve" in r:
         oc = r["onset_curve"]
-        L += ["", "| onset curve (Fig. 5d plane, k_r x mu) | points | wall | max residual | max deviation from the root finder (mu) | agree |",
-              "|---|---|---|---|---|---|",
-              f"| pseudo-arclength, coalescence | {oc['points']} | {oc['wall_s']:.3f} s | {oc['max_residual']:.2g} | {oc['max_dev_from_root_finder']:.2g} | {oc['agree']} |"]
+        L += [
+            "",
+            "| onset curve (Fig. 5d plane, k_r x mu) | points | wall | max residual | max deviation from the root finder (mu) | agree |",
+            "|---|---|---|---|---|---|",
+            f"| pseudo-arclength, coalescence | {oc['points']} | {oc['wall_s']:.3f} s | {oc['max_residual']:.2g} | {oc['max_dev_from_root_finder']:.2g} | {oc['agree']} |",
+        ]
     if "orbits" in r:
         ob = r["orbits"]
         dev = "" if ob["amplitude_dev_from_transient"] is None else f"{ob['amplitude_dev_from_transient']:.2g}"
-        L += ["", "| limit-cycle branch (stick-slip set, c1 = 20, v0 in [1, 4], from the Hopf point) | points | wall | flow evaluations | brute force: one 1 s transient per point | ratio | amplitude vs transient | agree |",
-              "|---|---|---|---|---|---|---|---|",
-              f"| shooting + pseudo-arclength ({', '.join(ob['labels'])}; end: {ob['end']}) | {ob['points']} | {ob['wall_s']:.2f} s | "
-              f"{ob['flow_evaluations']} | {ob['brute_force_s']:.1f} s ({ob['transient_1s_wall_s']:.3f} s each) | {ob['ratio_brute_over_orbits']:.1f} | {dev} | {ob['agree']} |"]
+        L += [
+            "",
+            "| limit-cycle branch (stick-slip set, c1 = 20, v0 in [1, 4], from the Hopf point) | points | wall | flow evaluations | brute force: one 1 s transient per point | ratio | amplitude vs transient | agree |",
+            "|---|---|---|---|---|---|---|---|",
+            f"| shooting + pseudo-arclength ({', '.join(ob['labels'])}; end: {ob['end']}) | {ob['points']} | {ob['wall_s']:.2f} s | "
+            f"{ob['flow_evaluations']} | {ob['brute_force_s']:.1f} s ({ob['transient_1s_wall_s']:.3f} s each) | {ob['ratio_brute_over_orbits']:.1f} | {dev} | {ob['agree']} |",
+        ]
     if "recording" in r:
         rc = r["recording"]
         for case in rc["cases"]:
-            L += ["", f"| recording of a {case['t_end_s']} s Fig. 8 run at {rc['output_rate_hz'] / 1e3:.0f} kHz | events | solver | recording, wall / CPU | recording / solver, wall / CPU | .rrd per simulated s |",
-                  "|---|---|---|---|---|---|"]
+            L += [
+                "",
+                f"| recording of a {case['t_end_s']} s Fig. 8 run at {rc['output_rate_hz'] / 1e3:.0f} kHz | events | solver | recording, wall / CPU | recording / solver, wall / CPU | .rrd per simulated s |",
+                "|---|---|---|---|---|---|",
+            ]
             for x in case["runs"]:
-                L.append(f"| initial x2 offset {x['x2_offset']:.3g} m | {x['events']} | {1e3 * x['solver_s']:.1f} ms | "
-                         f"{1e3 * x['recording_s']:.1f} / {1e3 * x['recording_cpu_s']:.1f} ms | "
-                         f"{x['recording_over_solver']:.2f} / {x['recording_over_solver_cpu']:.2f} | {x['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |")
-        L += ["", "| recording layout (the same runs, side by side) | " + " | ".join(
-            f"{c['t_end_s']} s runs: recording / solver in CPU time; MB per simulated s" for c in rc["cases"]) + " |",
-              "|---|" + "---|" * len(rc["cases"])]
+                L.append(
+                    f"| initial x2 offset {x['x2_offset']:.3g} m | {x['events']} | {1e3 * x['solver_s']:.1f} ms | "
+                    f"{1e3 * x['recording_s']:.1f} / {1e3 * x['recording_cpu_s']:.1f} ms | "
+                    f"{x['recording_over_solver']:.2f} / {x['recording_over_solver_cpu']:.2f} | {x['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |"
+                )
+        L += [
+            "",
+            "| recording layout (the same runs, side by side) | "
+            + " | ".join(
+                f"{c['t_end_s']} s runs: recording / solver in CPU time; MB per simulated s" for c in rc["cases"]
+            )
+            + " |",
+            "|---|" + "---|" * len(rc["cases"]),
+        ]
         for name in rc["options"]:
             cells = []
             for c in rc["cases"]:
@@ -809,52 +1061,71 @@ def fmt_table(r: dict) -> str:
             for k, e in x["float16_error_over_range"].items():
                 f16[k] = max(f16.get(k, 0.0), e)
         worst = ", ".join(f"{k} {e:.1g}" for k, e in sorted(f16.items(), key=lambda kv: -kv[1])[:4])
-        L.append(f"| float16: largest rounding error over the series' range in these runs: {worst} |" + " |" * len(rc["cases"]))
+        L.append(
+            f"| float16: largest rounding error over the series' range in these runs: {worst} |"
+            + " |" * len(rc["cases"])
+        )
     if "early_stop" in r:
-        L += ["", "| stop = \"settled\" against \"none\", basin study's runs (task each, no recording) | runs | stopped early | simulated time | task time none / settled | saving | verdicts agree |",
-              "|---|---|---|---|---|---|---|"]
+        L += [
+            "",
+            '| stop = "settled" against "none", basin study\'s runs (task each, no recording) | runs | stopped early | simulated time | task time none / settled | saving | verdicts agree |',
+            "|---|---|---|---|---|---|---|",
+        ]
         for k, c in r["early_stop"].items():
-            L.append(f"| {k.replace('_1pct', ', 1 % damping')} ({c['t_end_s']} s runs) | {c['runs']} | {c['stopped']} ({', '.join(c['stopped_motions']) or '-'}) | "
-                     f"{100 * c['simulated_share']:.0f} % | {c['task_s_none']:.1f} / {c['task_s_settled']:.1f} s | {100 * c['task_saving']:.0f} % | {c['verdicts_agree']} of {c['runs']} |")
+            L.append(
+                f"| {k.replace('_1pct', ', 1 % damping')} ({c['t_end_s']} s runs) | {c['runs']} | {c['stopped']} ({', '.join(c['stopped_motions']) or '-'}) | "
+                f"{100 * c['simulated_share']:.0f} % | {c['task_s_none']:.1f} / {c['task_s_settled']:.1f} s | {100 * c['task_saving']:.0f} % | {c['verdicts_agree']} of {c['runs']} |"
+            )
     if "task_overhead" in r:
         to = r["task_overhead"]
         rg = lambda k: f"{to[k]:.3f} ({to[k + '_range'][0]:.3f}-{to[k + '_range'][1]:.3f})"
-        L += ["", f"| a task on the Fig. 8 set ({len(to['runs'])} runs of {to['t_end_s']} s, solver median "
-              f"{1e3 * to['solver_s']:.1f} ms; median of {to['repeats']}) | / solver: median (range over the runs) | target |",
-              "|---|---|---|",
-              f"| diagnostics without the Lyapunov exponent | {rg('diagnostics_over_solver')} | |",
-              f"| CEA of the run's point (cached per point) | {rg('cea_over_solver')} | |",
-              f"| the row (columns, Poincare maxima, events) | {rg('row_over_solver')} | |",
-              f"| diagnostics + CEA + row | {rg('diagnostics_cea_row_over_solver')} | 0.15 |",
-              f"| largest Lyapunov exponent | {rg('lyapunov_over_solver')} | 1.1 |",
-              f"| whole task with the Lyapunov exponent, no recording (`wall_s / solver_wall_s`) | {rg('task_over_solver')} | |",
-              f"| whole task with the Lyapunov exponent and recording | {rg('task_recording_over_solver')} | 2.5 |"]
+        L += [
+            "",
+            f"| a task on the Fig. 8 set ({len(to['runs'])} runs of {to['t_end_s']} s, solver median "
+            f"{1e3 * to['solver_s']:.1f} ms; median of {to['repeats']}) | / solver: median (range over the runs) | target |",
+            "|---|---|---|",
+            f"| diagnostics without the Lyapunov exponent | {rg('diagnostics_over_solver')} | |",
+            f"| CEA of the run's point (cached per point) | {rg('cea_over_solver')} | |",
+            f"| the row (columns, Poincare maxima, events) | {rg('row_over_solver')} | |",
+            f"| diagnostics + CEA + row | {rg('diagnostics_cea_row_over_solver')} | 0.15 |",
+            f"| largest Lyapunov exponent | {rg('lyapunov_over_solver')} | 1.1 |",
+            f"| whole task with the Lyapunov exponent, no recording (`wall_s / solver_wall_s`) | {rg('task_over_solver')} | |",
+            f"| whole task with the Lyapunov exponent and recording | {rg('task_recording_over_solver')} | 2.5 |",
+        ]
     if "client" in r:
         c = r["client"]
-        L += ["", "| client's own cost per finished task (synthetic stream, no Dask) | value | target |", "|---|---|---|",
-              f"| a transient run, one to a task: its recording ({c['rrd_bytes'] / 1e6:.2f} MB), row, events, digests journaled | {1e3 * c['client_s_per_transient_run']:.1f} ms | 5 ms |",
-              f"| the same, short runs 20 to a task | {1e3 * c['client_s_per_batched_run']:.1f} ms | 5 ms |",
-              f"| with `--shared-fs` (the worker wrote the recording; the client checks its size, journals its digest, row, events), one run to a task | {1e3 * c['client_s_per_transient_run_shared_fs']:.1f} ms | 5 ms |",
-              f"| the same, short runs 20 to a task | {1e3 * c['client_s_per_batched_run_shared_fs']:.1f} ms | 5 ms |",
-              f"| 1000 CEA points of a chunk: rows, onsets, lines journaled | {1e3 * c['client_s_per_1000_cea_points']:.1f} ms | 2 ms |",
-              f"| merging the journal: {c['runs']} runs / {c['chunks_of_1000_points']} chunks | {c['merge_s_for_runs']:.2f} / {c['merge_s_for_chunks']:.2f} s | |"]
+        L += [
+            "",
+            "| client's own cost per finished task (synthetic stream, no Dask) | value | target |",
+            "|---|---|---|",
+            f"| a transient run, one to a task: its recording ({c['rrd_bytes'] / 1e6:.2f} MB), row, events, digests journaled | {1e3 * c['client_s_per_transient_run']:.1f} ms | 5 ms |",
+            f"| the same, short runs 20 to a task | {1e3 * c['client_s_per_batched_run']:.1f} ms | 5 ms |",
+            f"| with `--shared-fs` (the worker wrote the recording; the client checks its size, journals its digest, row, events), one run to a task | {1e3 * c['client_s_per_transient_run_shared_fs']:.1f} ms | 5 ms |",
+            f"| the same, short runs 20 to a task | {1e3 * c['client_s_per_batched_run_shared_fs']:.1f} ms | 5 ms |",
+            f"| 1000 CEA points of a chunk: rows, onsets, lines journaled | {1e3 * c['client_s_per_1000_cea_points']:.1f} ms | 2 ms |",
+            f"| merging the journal: {c['runs']} runs / {c['chunks_of_1000_points']} chunks | {c['merge_s_for_runs']:.2f} / {c['merge_s_for_chunks']:.2f} s | |",
+        ]
     if "pipeline" in r:
         pp = r["pipeline"]
         m, dk, lg, mem = pp["cea_map"], pp["dask"], pp["logging"], pp["memory"]
-        L += ["", "| pipeline | value |", "|---|---|",
-              f"| {m['points']}-point stability map through `pipeline run` | {m['wall_s']:.1f} s ({m['points_per_s']:.3g} points/s; peak RSS {m['peak_tree_rss_mib']:.0f} MiB summed over client and workers, {m['peak_process_rss_mib']:.0f} MiB its largest process) |",
-              f"| {dk['runs']} transient runs of {dk['t_end_s']} s with Lyapunov exponent and recording, 1 worker, end to end | {dk['wall_1_worker_s']:.1f} s |",
-              f"| same, 2 workers | {dk['wall_2_workers_s']:.1f} s (speed-up {dk['speedup_2_over_1']:.2f}) |",
-              f"| compute phase only (first task submitted to last row merged), 1 / 2 workers | {dk['compute_1_worker_s']:.1f} / {dk['compute_2_workers_s']:.1f} s (speed-up {dk['compute_speedup_2_over_1']:.2f}) |",
-              f"| work inside the tasks: solver / whole task (diagnostics, Lyapunov, CEA, recording) | {dk['solver_s_total']:.1f} / {dk['task_s_total']:.1f} s |",
-              f"| same study again, all cached | {dk['cached_rerun_s']:.1f} s |",
-              f"| {pp['short']['runs']} transient runs of {pp['short']['t_end_s']} s ({pp['short']['tasks']} tasks), 1 / 2 workers, end to end | {pp['short']['wall_1_worker_s']:.1f} / {pp['short']['wall_2_workers_s']:.1f} s (speed-up {pp['short']['speedup_2_over_1']:.2f}) |",
-              f"| a one-run study end to end, solver compiled: in the client process (as run) / forced onto the embedded cluster, median of {pp['one_run_study_repeats']} | {pp['one_run_study_s']:.1f} / {pp['one_run_study_cluster_s']:.1f} s |",
-              f"| scheduling + logging + start-up per run (2 workers) | {dk['overhead_per_run_s']:.3f} s |",
-              f"| recording overhead inside a task | {100 * lg['recording_overhead']:.1f} % |",
-              f"| .rrd size per simulated second (the benchmark study's 20 kHz) | {lg['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |",
-              f"| Parquet write per 1000 transient rows | {1000 * lg['parquet_write_s_per_1000_rows']:.1f} ms |",
-              f"| peak RSS of a worker-like process: after import / one 1-s run as a task (recording, Lyapunov) | {mem['import_rss_mib']:.0f} / {mem['one_run_task_peak_rss_mib']:.0f} MiB |"]
+        L += [
+            "",
+            "| pipeline | value |",
+            "|---|---|",
+            f"| {m['points']}-point stability map through `pipeline run` | {m['wall_s']:.1f} s ({m['points_per_s']:.3g} points/s; peak RSS {m['peak_tree_rss_mib']:.0f} MiB summed over client and workers, {m['peak_process_rss_mib']:.0f} MiB its largest process) |",
+            f"| {dk['runs']} transient runs of {dk['t_end_s']} s with Lyapunov exponent and recording, 1 worker, end to end | {dk['wall_1_worker_s']:.1f} s |",
+            f"| same, 2 workers | {dk['wall_2_workers_s']:.1f} s (speed-up {dk['speedup_2_over_1']:.2f}) |",
+            f"| compute phase only (first task submitted to last row merged), 1 / 2 workers | {dk['compute_1_worker_s']:.1f} / {dk['compute_2_workers_s']:.1f} s (speed-up {dk['compute_speedup_2_over_1']:.2f}) |",
+            f"| work inside the tasks: solver / whole task (diagnostics, Lyapunov, CEA, recording) | {dk['solver_s_total']:.1f} / {dk['task_s_total']:.1f} s |",
+            f"| same study again, all cached | {dk['cached_rerun_s']:.1f} s |",
+            f"| {pp['short']['runs']} transient runs of {pp['short']['t_end_s']} s ({pp['short']['tasks']} tasks), 1 / 2 workers, end to end | {pp['short']['wall_1_worker_s']:.1f} / {pp['short']['wall_2_workers_s']:.1f} s (speed-up {pp['short']['speedup_2_over_1']:.2f}) |",
+            f"| a one-run study end to end, solver compiled: in the client process (as run) / forced onto the embedded cluster, median of {pp['one_run_study_repeats']} | {pp['one_run_study_s']:.1f} / {pp['one_run_study_cluster_s']:.1f} s |",
+            f"| scheduling + logging + start-up per run (2 workers) | {dk['overhead_per_run_s']:.3f} s |",
+            f"| recording overhead inside a task | {100 * lg['recording_overhead']:.1f} % |",
+            f"| .rrd size per simulated second (the benchmark study's 20 kHz) | {lg['rrd_bytes_per_sim_s'] / 1e6:.2f} MB |",
+            f"| Parquet write per 1000 transient rows | {1000 * lg['parquet_write_s_per_1000_rows']:.1f} ms |",
+            f"| peak RSS of a worker-like process: after import / one 1-s run as a task (recording, Lyapunov) | {mem['import_rss_mib']:.0f} / {mem['one_run_task_peak_rss_mib']:.0f} MiB |",
+        ]
     L += targets_table(r)
     return "\n".join(L)
 
@@ -867,6 +1138,7 @@ def targets_table(r: dict) -> list[str]:
 
     def row(target, measured, ok):
         rows.append(f"| {target} | {measured} | {'yes' if ok else 'no'} |")
+
     for name, c in r.get("transient", {}).items():
         peers = {k: v["ratio_to_mine"] for k, v in c["peers"].items() if "ratio_to_mine" in v}
         cy = [v for k, v in peers.items() if k.startswith("cyrk")]
@@ -875,58 +1147,104 @@ def targets_table(r: dict) -> list[str]:
             row(f"{name}: >= 2x faster than CyRK", f"{min(cy):.1f}x", min(cy) >= 2)
         if sp:
             row(f"{name}: >= 25x faster than scipy's best method", f"{min(sp):.0f}x", min(sp) >= 25)
-        row(f"{name}: within 1.5x of the evaluation bound", f"{c['bound']['solver_over_bound']:.2f}x",
-            c["bound"]["solver_over_bound"] <= 1.5)
+        row(
+            f"{name}: within 1.5x of the evaluation bound",
+            f"{c['bound']['solver_over_bound']:.2f}x",
+            c["bound"]["solver_over_bound"] <= 1.5,
+        )
     for name, c in r.get("cea", {}).items():
-        row(f"CEA {name}: >= 1e5 points/s on one core", f"{c['batched_points_per_s']:.2g}", c["batched_points_per_s"] >= 1e5)
+        row(
+            f"CEA {name}: >= 1e5 points/s on one core",
+            f"{c['batched_points_per_s']:.2g}",
+            c["batched_points_per_s"] >= 1e5,
+        )
     if "onset_curve" in r:
         oc = r["onset_curve"]
         row(f"onset curve: {oc['points']} points in <= 1 s", f"{oc['wall_s']:.2f} s", oc["wall_s"] <= 1.0)
     if "orbits" in r:
         ob = r["orbits"]
         per100 = 100 * ob["wall_s"] / max(ob["points"], 1)
-        row("limit cycles: 100 orbits of a branch in <= 10 s", f"{ob['points']} in {ob['wall_s']:.1f} s ({per100:.1f} s per 100)", per100 <= 10)
+        row(
+            "limit cycles: 100 orbits of a branch in <= 10 s",
+            f"{ob['points']} in {ob['wall_s']:.1f} s ({per100:.1f} s per 100)",
+            per100 <= 10,
+        )
     if "task_overhead" in r:
         to = r["task_overhead"]
-        for k, lim, what in (("diagnostics_cea_row_over_solver", 0.15, "diagnostics + CEA + row"),
-                             ("lyapunov_over_solver", 1.1, "largest Lyapunov exponent"),
-                             ("task_recording_over_solver", 2.5, "whole task with Lyapunov exponent and recording")):
-            row(f"issue 10.1: {what} <= {lim}x the solver ({to['t_end_s']} s Fig. 8 runs)",
-                f"{to[k]:.2f}x ({to[k + '_range'][0]:.2f}-{to[k + '_range'][1]:.2f})", to[k] <= lim)
+        for k, lim, what in (
+            ("diagnostics_cea_row_over_solver", 0.15, "diagnostics + CEA + row"),
+            ("lyapunov_over_solver", 1.1, "largest Lyapunov exponent"),
+            ("task_recording_over_solver", 2.5, "whole task with Lyapunov exponent and recording"),
+        ):
+            row(
+                f"issue 10.1: {what} <= {lim}x the solver ({to['t_end_s']} s Fig. 8 runs)",
+                f"{to[k]:.2f}x ({to[k + '_range'][0]:.2f}-{to[k + '_range'][1]:.2f})",
+                to[k] <= lim,
+            )
     if "recording" in r:
         rc = r["recording"]
         for case in rc["cases"]:
             q = [x["recording_over_solver_cpu"] for x in case["runs"]]
             mb = [x["rrd_bytes_per_sim_s"] / 1e6 for x in case["runs"]]
-            row(f"issue 10.2: recording <= 0.25x the solver, <= 1.5 MB per simulated s at {rc['output_rate_hz'] / 1e3:.0f} kHz "
-                f"({case['t_end_s']} s runs, CPU time)", f"{min(q):.2f}-{max(q):.2f}x; {min(mb):.2f}-{max(mb):.2f} MB",
-                max(q) <= 0.25 and max(mb) <= 1.5)
+            row(
+                f"issue 10.2: recording <= 0.25x the solver, <= 1.5 MB per simulated s at {rc['output_rate_hz'] / 1e3:.0f} kHz "
+                f"({case['t_end_s']} s runs, CPU time)",
+                f"{min(q):.2f}-{max(q):.2f}x; {min(mb):.2f}-{max(mb):.2f} MB",
+                max(q) <= 0.25 and max(mb) <= 1.5,
+            )
     if "pipeline" in r:
         pp = r["pipeline"]
-        row("issue 10.3: a compiled one-run study end to end <= 3 s", f"{pp['one_run_study_s']:.1f} s", pp["one_run_study_s"] <= 3)
+        row(
+            "issue 10.3: a compiled one-run study end to end <= 3 s",
+            f"{pp['one_run_study_s']:.1f} s",
+            pp["one_run_study_s"] <= 3,
+        )
         dk, sh = pp["dask"], pp["short"]
-        row(f"issue 10.4: 2 workers >= 1.8x 1 worker, {dk['runs']} runs of {dk['t_end_s']} s, end to end",
-            f"{dk['speedup_2_over_1']:.2f}x (compute phase {dk['compute_speedup_2_over_1']:.2f}x)", dk["speedup_2_over_1"] >= 1.8)
-        row(f"issue 10.4: the same, {sh['runs']} runs of {sh['t_end_s']} s", f"{sh['speedup_2_over_1']:.2f}x", sh["speedup_2_over_1"] >= 1.8)
+        row(
+            f"issue 10.4: 2 workers >= 1.8x 1 worker, {dk['runs']} runs of {dk['t_end_s']} s, end to end",
+            f"{dk['speedup_2_over_1']:.2f}x (compute phase {dk['compute_speedup_2_over_1']:.2f}x)",
+            dk["speedup_2_over_1"] >= 1.8,
+        )
+        row(
+            f"issue 10.4: the same, {sh['runs']} runs of {sh['t_end_s']} s",
+            f"{sh['speedup_2_over_1']:.2f}x",
+            sh["speedup_2_over_1"] >= 1.8,
+        )
         m = pp["cea_map"]
-        row(f"issue 10.5: a {m['points']:.0e}-point map end to end <= 20 s and <= 1.5 GB peak (largest process)",
+        row(
+            f"issue 10.5: a {m['points']:.0e}-point map end to end <= 20 s and <= 1.5 GB peak (largest process)",
             f"{m['wall_s']:.1f} s, {m['peak_process_rss_mib'] * 2**20 / 1e9:.2f} GB ({m['peak_tree_rss_mib'] * 2**20 / 1e9:.2f} GB all processes)",
-            m["wall_s"] <= 20 and m["peak_process_rss_mib"] * 2**20 <= 1.5e9)
+            m["wall_s"] <= 20 and m["peak_process_rss_mib"] * 2**20 <= 1.5e9,
+        )
     if "client" in r:
         c = r["client"]
-        row("issue 10.6: the client <= 5 ms per finished transient run", f"{1e3 * c['client_s_per_transient_run']:.1f} ms",
-            c["client_s_per_transient_run"] <= 5e-3)
-        row("issue 10.6: the client <= 2 ms per 1000 CEA points", f"{1e3 * c['client_s_per_1000_cea_points']:.1f} ms",
-            c["client_s_per_1000_cea_points"] <= 2e-3)
+        row(
+            "issue 10.6: the client <= 5 ms per finished transient run",
+            f"{1e3 * c['client_s_per_transient_run']:.1f} ms",
+            c["client_s_per_transient_run"] <= 5e-3,
+        )
+        row(
+            "issue 10.6: the client <= 2 ms per 1000 CEA points",
+            f"{1e3 * c['client_s_per_1000_cea_points']:.1f} ms",
+            c["client_s_per_1000_cea_points"] <= 2e-3,
+        )
     if not rows:
         return []
     head = "targets (quick sizes: the verdicts say nothing)" if r.get("quick") else "target"
     return ["", f"| {head} | measured | met |", "|---|---|---|"] + rows
 
 
-SECTIONS = {"transient": bench_transient, "cea": bench_cea, "recording": bench_recording,
-            "task_overhead": bench_task_overhead, "client": bench_client, "onset_curve": bench_onset_curve,
-            "orbits": bench_orbits, "early_stop": bench_early_stop, "pipeline": bench_pipeline}
+SECTIONS = {
+    "transient": bench_transient,
+    "cea": bench_cea,
+    "recording": bench_recording,
+    "task_overhead": bench_task_overhead,
+    "client": bench_client,
+    "onset_curve": bench_onset_curve,
+    "orbits": bench_orbits,
+    "early_stop": bench_early_stop,
+    "pipeline": bench_pipeline,
+}
 
 
 def main(argv=None) -> int:

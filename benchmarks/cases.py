@@ -57,9 +57,11 @@ def best_of(fn, repeats: int) -> tuple[float, object]:
 
 # --- squeal: the solver and the diagnostics ------------------------------------------------
 
+
 def transients(quick: bool) -> list[tuple[str, object, object, object, dict]]:
     """(name, params, law, solver options, initial offsets): the paper's Fig. 7 and Fig. 8 cases."""
     import squeal
+
     f7, f8 = squeal.preset("paper-fig7")["params"], squeal.preset("paper-fig8")["params"]
     t = 0.05 if quick else 0.5
     out = []
@@ -75,17 +77,31 @@ def transient_digest(res) -> str:
     """Every output of a run bit for bit: samples, modes, events, counts and status."""
     ev = res.events
     counts = np.array([res.steps, res.rejected, res.rhs_evals], dtype=np.int64)
-    return sha(res.t, res.y, res.derived, res.contact, res.fstate, ev.t, np.asarray(ev.kind, dtype=str),
-               ev.contact, ev.friction, counts, np.array([res.status]))
+    return sha(
+        res.t,
+        res.y,
+        res.derived,
+        res.contact,
+        res.fstate,
+        ev.t,
+        np.asarray(ev.kind, dtype=str),
+        ev.contact,
+        ev.friction,
+        counts,
+        np.array([res.status]),
+    )
 
 
 def case_transient(quick: bool, repeats: int) -> dict:
     import squeal
+
     values, timings = {}, {}
     for name, p, law, o, init in transients(quick):
         res = squeal.simulate(p, law, o, initial=init)  # compiled, cached
         values[name] = transient_digest(res)
-        timings[name], _ = best_of(lambda p=p, law=law, o=o, init=init: squeal.simulate(p, law, o, initial=init), repeats)
+        timings[name], _ = best_of(
+            lambda p=p, law=law, o=o, init=init: squeal.simulate(p, law, o, initial=init), repeats
+        )
     return {"values": values, "timings": timings}
 
 
@@ -97,6 +113,7 @@ def diagnose_values(d) -> str:
 
 def case_diagnose(quick: bool, repeats: int) -> dict:
     import squeal
+
     values, timings = {}, {}
     for name, p, law, o, init in transients(quick):
         if not name.startswith("fig8-tanh"):
@@ -110,9 +127,11 @@ def case_diagnose(quick: bool, repeats: int) -> dict:
 
 # --- pipeline: one task, one recording --------------------------------------------------
 
+
 def fig8_runs(quick: bool):
     import pipeline
     from pipeline.study.schema import load_study, transient_runs
+
     root = Path(pipeline.__file__).resolve().parent.parent  # the checkout measured: its own study files
     runs = transient_runs(load_study(root / "studies" / "paper" / "fig08-contact-loss.toml"))
     return [runs[0], runs[3], runs[-1]][: 1 if quick else 3]
@@ -130,6 +149,7 @@ def row_digest(row: dict) -> str:
 
 def case_rows(quick: bool, repeats: int) -> dict:
     from pipeline.compute import tasks
+
     values, timings = {}, {}
     for r in fig8_runs(quick):
         r = dataclasses.replace(r, spec=dataclasses.replace(r.spec, t_end=0.05 if quick else r.spec.t_end))
@@ -143,6 +163,7 @@ def recording_content(rrd: bytes) -> str:
     chunk; row ids, chunk ids, log times and the start time aside (they differ between any two
     recordings)."""
     from rerun.chunk import RrdReader
+
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "r.rrd"
         path.write_bytes(rrd)
@@ -165,6 +186,7 @@ def recording_content(rrd: bytes) -> str:
 def solve(run, spec):
     """The run's transient through squeal's public API (Params, make_law, simulate)."""
     import squeal
+
     p = squeal.Params(**{k: run.model[k] for k in squeal.NAMES})
     law = squeal.make_law(run.friction, **{k: run.model[k] for k in squeal.law_fields(run.friction)})
     res = squeal.simulate(p, law, spec.solver_options(), initial=spec.initial)
@@ -173,6 +195,7 @@ def solve(run, spec):
 
 def case_recording(quick: bool, repeats: int) -> dict:
     from pipeline.report import recording
+
     values, timings, info = {}, {}, {}
     for r in fig8_runs(quick):
         res, diag = solve(r, dataclasses.replace(r.spec, t_end=0.01 if quick else 0.5))
@@ -223,9 +246,14 @@ def pipeline_run(study: Path, results: Path, *flags: str) -> dict:
     """`python -m pipeline run` of the code on sys.path: wall time, the peak of the summed RSS
     of its process tree and of its largest process, the CPU time of the client process."""
     import psutil
+
     t0 = time.perf_counter()
-    p = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(study), "--results", str(results), "--quiet",
-                          *flags], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "pipeline", "run", str(study), "--results", str(results), "--quiet", *flags],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     root, peak_tree, peak_one, cpu = psutil.Process(p.pid), 0, 0, 0.0
     while p.poll() is None:
         try:
@@ -245,12 +273,17 @@ def pipeline_run(study: Path, results: Path, *flags: str) -> dict:
     err = p.stderr.read()
     if p.wait() != 0:
         raise RuntimeError(f"pipeline run {study} failed ({p.returncode}): {err[-2000:]}")
-    return {"wall_s": time.perf_counter() - t0, "peak_tree_rss_mib": peak_tree / 2**20,
-            "peak_process_rss_mib": peak_one / 2**20, "client_cpu_s": cpu}
+    return {
+        "wall_s": time.perf_counter() - t0,
+        "peak_tree_rss_mib": peak_tree / 2**20,
+        "peak_process_rss_mib": peak_one / 2**20,
+        "client_cpu_s": cpu,
+    }
 
 
 def study_tables(results: Path, name: str) -> dict:
     from pipeline.store import ResultStore
+
     st = ResultStore(results, name)
     out = {}
     for table in ("cea", "transient", "events"):
@@ -298,8 +331,13 @@ def case_workers(quick: bool, repeats: int) -> dict:
         offsets = "[" + ", ".join(f"{1e-7 * (1 + k):g}" for k in range(n)) + "]"
         name = f"cmp-{label}"
         for w in (1, 2):
-            r = case_study(TR_STUDY.format(name=name, offsets=offsets, t_end=t_end, rec="false"), name, repeats,
-                           "--workers", str(w))
+            r = case_study(
+                TR_STUDY.format(name=name, offsets=offsets, t_end=t_end, rec="false"),
+                name,
+                repeats,
+                "--workers",
+                str(w),
+            )
             out["values"].update({f"{label} {k}": v for k, v in r["values"].items()})
             out["timings"].update({f"{label} {w} worker(s) {k}": v for k, v in r["timings"].items()})
     return out
@@ -309,6 +347,7 @@ def case_worker_start(quick: bool, repeats: int) -> dict:
     """What starting the embedded cluster costs: make_client(2), one task per worker, closing."""
     import pipeline.compute.tasks  # noqa: F401 (the client as `pipeline run` has it)
     from pipeline.compute.execute import make_client
+
     timings = {}
     for _ in range(repeats):
         t1 = time.perf_counter()
@@ -331,8 +370,14 @@ def machine() -> dict:
 
     import llvmlite.binding
     import numba
-    return {"machine": platform.machine(), "cpu": llvmlite.binding.get_host_cpu_name(), "numpy": np.__version__,
-            "numba": numba.__version__, "python": platform.python_version()}
+
+    return {
+        "machine": platform.machine(),
+        "cpu": llvmlite.binding.get_host_cpu_name(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "python": platform.python_version(),
+    }
 
 
 def reference_values() -> dict:
@@ -341,6 +386,7 @@ def reference_values() -> dict:
     import squeal
     from pipeline.compute import tasks
     from pipeline.report import recording
+
     out = {}
     for name, p, law, o, init in transients(True)[:3]:
         out[f"transient {name}"] = transient_digest(squeal.simulate(p, law, o, initial=init))
@@ -348,12 +394,14 @@ def reference_values() -> dict:
     r = dataclasses.replace(r, spec=dataclasses.replace(r.spec, t_end=0.05))
     out[f"row {r.run_id}"] = row_digest(task_row(tasks.transient_task("compare", r, False)))
     res, diag = solve(r, dataclasses.replace(r.spec, t_end=0.01))
-    out[f"recording {r.run_id}"] = recording_content(recording.run_recording("compare", r.run_id, res, diag,
-                                                                             {"run": r.run_id}))
+    out[f"recording {r.run_id}"] = recording_content(
+        recording.run_recording("compare", r.run_id, res, diag, {"run": r.run_id})
+    )
     return out
 
 
 REFERENCE_COMMAND = "python benchmarks/cases.py --reference tests/data/reference_values.json"
+
 
 def case_end_phase(quick: bool, repeats: int) -> dict:
     """Where a big map's end phase goes: `pipeline run` in this process with its stages timed
@@ -363,6 +411,7 @@ def case_end_phase(quick: bool, repeats: int) -> dict:
     from pipeline import cli, store
     from pipeline.compute import execute, plan
     from pipeline.report import views
+
     timings, info = {}, {}
 
     def timed(owner, name):
@@ -381,10 +430,20 @@ def case_end_phase(quick: bool, repeats: int) -> dict:
                 timings[key] = timings.get(key, 0.0) + time.perf_counter() - t
                 hwm = int(re.search(r"VmHWM:\s+(\d+)", Path("/proc/self/status").read_text()).group(1)) / 1024
                 info[f"{key} peak MiB"] = max(info.get(f"{key} peak MiB", 0.0), hwm)
+
         setattr(owner, name, wrapper)
-    for owner, name in ((plan, "make_plan"), (execute, "make_client"), (execute, "run_plan"), (store.RunStore, "flush"),
-                        (views, "cea_table"), (views, "cea_stream"), (views, "publish"), (store.ResultStore, "publish"),
-                        (views, "figure_frame")):
+
+    for owner, name in (
+        (plan, "make_plan"),
+        (execute, "make_client"),
+        (execute, "run_plan"),
+        (store.RunStore, "flush"),
+        (views, "cea_table"),
+        (views, "cea_stream"),
+        (views, "publish"),
+        (store.ResultStore, "publish"),
+        (views, "figure_frame"),
+    ):
         timed(owner, name)
     n = 100 if quick else 1000
     with tempfile.TemporaryDirectory() as d:
@@ -411,6 +470,7 @@ CASES = {
 
 def main(argv=None) -> int:
     import argparse
+
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["--reference"]:  # the stored values of tests/test_reference_values.py
         ref = {"command": REFERENCE_COMMAND, "machine": machine(), "values": reference_values()}

@@ -12,6 +12,7 @@
 Writes results/benchmarks/client_throughput.json and prints a summary.  On a 2-core machine
 the worker processes share the cores with the client, so 2 and 3 are upper bounds of the cost.
 """
+
 from __future__ import annotations
 
 import json
@@ -46,6 +47,7 @@ recordings = "none"
 
 def _study(tmp: Path, n: int):
     import pipeline
+
     f = tmp / f"bench-{n}.toml"
     f.write_text(STUDY.format(xs=[round(1e-6 * (i + 1), 9) for i in range(n)]))
     return pipeline.load_study(f)
@@ -57,6 +59,7 @@ def client_costs(tmp: Path, repeats: int) -> dict:
     from pipeline.compute.plan import batch_runs
     from pipeline.store import ResultStore
     from pipeline.study.schema import transient_runs
+
     st = _study(tmp, 20)
     out = {}
     for k in (1, 20):
@@ -84,6 +87,7 @@ def scheduler_cost(workers: int, n_tasks: int) -> dict:
     from dask.distributed import as_completed
 
     from pipeline.compute.execute import make_client
+
     client, _ = make_client(workers, None)
     try:
         client.wait_for_workers(workers, timeout=600)
@@ -94,19 +98,26 @@ def scheduler_cost(workers: int, n_tasks: int) -> dict:
         dt = time.perf_counter() - t0
     finally:
         from pipeline.compute.execute import quiet_distributed
+
         quiet_distributed()  # the workers' heartbeats racing the close say nothing
         client.run(quiet_distributed)
         cluster = client.cluster
         client.close()
         cluster.close()
-    return {"workers": workers, "tasks": n_tasks, "s_per_task": dt / n_tasks, "tasks_per_s": n_tasks / dt,
-            "load": os.getloadavg()[0]}
+    return {
+        "workers": workers,
+        "tasks": n_tasks,
+        "s_per_task": dt / n_tasks,
+        "tasks_per_s": n_tasks / dt,
+        "load": os.getloadavg()[0],
+    }
 
 
 def end_to_end(tmp: Path, workers: int, n: int) -> list[dict]:
     """A study of n 1-ms runs on `workers` local workers: one run per task, and batched."""
     import pipeline
     from pipeline.compute import plan as planmod
+
     st = _study(tmp, n)
     rows = []
     for label, target in (("1 run per task", 1e-9), ("batched (BATCH_TARGET_S)", planmod.BATCH_TARGET_S)):
@@ -118,8 +129,17 @@ def end_to_end(tmp: Path, workers: int, n: int) -> list[dict]:
             planmod.BATCH_TARGET_S = old
         m = r.results.manifest
         tasks_n = len(planmod.batch_runs(planmod.transient_runs(st), "none", target_s=target))
-        rows.append({"case": label, "workers": workers, "runs": n, "tasks": tasks_n, "compute_s": m["compute_s"],
-                     "runs_per_s": n / m["compute_s"], "load": os.getloadavg()[0]})
+        rows.append(
+            {
+                "case": label,
+                "workers": workers,
+                "runs": n,
+                "tasks": tasks_n,
+                "compute_s": m["compute_s"],
+                "runs_per_s": n / m["compute_s"],
+                "load": os.getloadavg()[0],
+            }
+        )
     return rows
 
 
@@ -132,22 +152,43 @@ def main(quick: bool, workers: tuple[int, ...]) -> dict:
         s = []
         for w in workers:
             s.append(scheduler_cost(w, 500 if quick else 1000))
-            _save({"command": " ".join(["python", "benchmarks/client_throughput.py", *sys.argv[1:]]),
-                   "partial": True, "client": c, "scheduler": s})  # kept if a larger cluster never finishes
-            print(f"scheduler, {w} workers: {s[-1]['s_per_task'] * 1e3:.2f} ms per task "
-                  f"({s[-1]['tasks_per_s']:.0f} tasks/s, load {s[-1]['load']:.1f})", flush=True)
+            _save(
+                {
+                    "command": " ".join(["python", "benchmarks/client_throughput.py", *sys.argv[1:]]),
+                    "partial": True,
+                    "client": c,
+                    "scheduler": s,
+                }
+            )  # kept if a larger cluster never finishes
+            print(
+                f"scheduler, {w} workers: {s[-1]['s_per_task'] * 1e3:.2f} ms per task "
+                f"({s[-1]['tasks_per_s']:.0f} tasks/s, load {s[-1]['load']:.1f})",
+                flush=True,
+            )
         e = end_to_end(tmp, 8, 200 if quick else 300)
         for row in e:
-            print(f"end to end, {row['workers']} workers, {row['case']}: {row['runs_per_s']:.0f} runs/s "
-                  f"({row['runs']} runs in {row['compute_s']:.1f} s, load {row['load']:.1f})", flush=True)
+            print(
+                f"end to end, {row['workers']} workers, {row['case']}: {row['runs_per_s']:.0f} runs/s "
+                f"({row['runs']} runs in {row['compute_s']:.1f} s, load {row['load']:.1f})",
+                flush=True,
+            )
     per_task = c["task_s"] + max(x["s_per_task"] for x in s)
-    out = {"command": " ".join(["python", "benchmarks/client_throughput.py", *sys.argv[1:]]),
-           "cores": os.cpu_count(), "client": c, "scheduler": s, "end_to_end": e,
-           "client_s_per_task": per_task, "client_s_per_run": c["run_s"],
-           "runs_per_s_one_run_per_task": 1 / (per_task + c["run_s"]),
-           "tasks_per_s": 1 / per_task}
-    print(f"one client: {out['tasks_per_s']:.0f} tasks/s; at 1 run per task {out['runs_per_s_one_run_per_task']:.0f} runs/s, "
-          f"at most {1 / c['run_s']:.0f} runs/s however batched", flush=True)
+    out = {
+        "command": " ".join(["python", "benchmarks/client_throughput.py", *sys.argv[1:]]),
+        "cores": os.cpu_count(),
+        "client": c,
+        "scheduler": s,
+        "end_to_end": e,
+        "client_s_per_task": per_task,
+        "client_s_per_run": c["run_s"],
+        "runs_per_s_one_run_per_task": 1 / (per_task + c["run_s"]),
+        "tasks_per_s": 1 / per_task,
+    }
+    print(
+        f"one client: {out['tasks_per_s']:.0f} tasks/s; at 1 run per task {out['runs_per_s_one_run_per_task']:.0f} runs/s, "
+        f"at most {1 / c['run_s']:.0f} runs/s however batched",
+        flush=True,
+    )
     _save(out)
     return out
 
@@ -158,5 +199,9 @@ def _save(out: dict) -> None:
 
 
 if __name__ == "__main__":
-    ws = sys.argv[sys.argv.index("--workers") + 1] if "--workers" in sys.argv else ("8" if "--quick" in sys.argv else "8,16,32")
+    ws = (
+        sys.argv[sys.argv.index("--workers") + 1]
+        if "--workers" in sys.argv
+        else ("8" if "--quick" in sys.argv else "8,16,32")
+    )
     main("--quick" in sys.argv, tuple(int(w) for w in ws.split(",")))

@@ -44,15 +44,17 @@ def checkout(rev: str):
     if Path(rev).is_dir():
         yield Path(rev).resolve()
         return
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--verify", f"{rev}^{{commit}}"],
-                            capture_output=True, text=True)
+    commit = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--verify", f"{rev}^{{commit}}"], capture_output=True, text=True
+    )
     if commit.returncode != 0:
         print(f"error: {rev!r} is neither a folder nor a commit of {ROOT}", file=sys.stderr)
         raise SystemExit(2)
     with tempfile.TemporaryDirectory(prefix=f"compare-{rev[:12].replace('/', '-')}-") as d:
         tree = Path(d) / "tree"
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(tree), commit.stdout.strip()],
-                       check=True)
+        subprocess.run(
+            ["git", "-C", str(ROOT), "worktree", "add", "--detach", "-q", str(tree), commit.stdout.strip()], check=True
+        )
         try:
             yield tree
         finally:
@@ -64,11 +66,16 @@ def run_case(tree: Path, case: str, quick: bool, repeats: int) -> dict:
     with tempfile.TemporaryDirectory() as d:
         out = Path(d) / "out.json"
         env = {**os.environ, "PYTHONPATH": str(tree), "CI": "1"}
-        args = [sys.executable, str(CASES_PY), case, str(out), "--repeats", str(repeats)] + (["--quick"] if quick else [])
+        args = [sys.executable, str(CASES_PY), case, str(out), "--repeats", str(repeats)] + (
+            ["--quick"] if quick else []
+        )
         r = subprocess.run(args, cwd=tree, env=env, capture_output=True, text=True)
         if r.returncode != 0:
-            print(f"error: case {case} failed in {tree} (exit {r.returncode}; a commit before the case's "
-                  f"entry points existed?):\n{r.stderr[-3000:]}", file=sys.stderr)
+            print(
+                f"error: case {case} failed in {tree} (exit {r.returncode}; a commit before the case's "
+                f"entry points existed?):\n{r.stderr[-3000:]}",
+                file=sys.stderr,
+            )
             raise SystemExit(3)
         return json.loads(out.read_text())
 
@@ -76,11 +83,15 @@ def run_case(tree: Path, case: str, quick: bool, repeats: int) -> dict:
 def report(names: tuple[str, str], results: list[tuple[dict, dict]]) -> int:
     """Prints the values (identical or not) and the median timings; the number of differing values."""
     old, new = results[0]
-    differ = [k for k in sorted(set(old["values"]) | set(new["values"])) if old["values"].get(k) != new["values"].get(k)]
+    differ = [
+        k for k in sorted(set(old["values"]) | set(new["values"])) if old["values"].get(k) != new["values"].get(k)
+    ]
     for k in sorted(set(old["values"]) | set(new["values"])):
         print(f"{'DIFFERS  ' if k in differ else 'identical'} {k}")
     if old.get("timings"):
-        print(f"\n| timing (best of repeats, median of rounds) | {names[0]} | {names[1]} | new / old |\n|---|---|---|---|")
+        print(
+            f"\n| timing (best of repeats, median of rounds) | {names[0]} | {names[1]} | new / old |\n|---|---|---|---|"
+        )
     for k in old.get("timings", {}):
         a = statistics.median(r[0]["timings"][k] for r in results)
         b = statistics.median(r[1]["timings"].get(k, float("nan")) for r in results)
@@ -104,10 +115,12 @@ def compare_commits(a: argparse.Namespace) -> int:
 
 # --- two results roots ---------------------------------------------------------------------
 
+
 def same_column(a, b) -> bool:
     import numpy as np
     import pyarrow as pa
     import pyarrow.compute as pc
+
     if a.type != b.type or len(a) != len(b):
         return False
     if a.equals(b):
@@ -120,6 +133,7 @@ def same_column(a, b) -> bool:
 def _parquet_files(root: Path) -> dict[Path, str | None]:
     """Each table of a results root (relative path) and, for the run store's, its table name."""
     from pipeline.store import KEYS, TABLES, ResultStore, RunStore, study_folders
+
     runs = RunStore(root)
     out = {}
     for table in KEYS:
@@ -135,6 +149,7 @@ def compare_tables(a_root: Path, b_root: Path) -> list[str]:
     import pyarrow.parquet as pq
 
     from pipeline.store import KEYS
+
     out = []
     fa, fb = _parquet_files(a_root), _parquet_files(b_root)
     for p in sorted(set(fa) ^ set(fb)):
@@ -161,8 +176,9 @@ def compare_tables(a_root: Path, b_root: Path) -> list[str]:
 
 
 def tables_main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.compare tables",
-                                 description="Whether two results roots hold the same tables.")
+    ap = argparse.ArgumentParser(
+        prog="python -m benchmarks.compare tables", description="Whether two results roots hold the same tables."
+    )
     ap.add_argument("a", type=Path)
     ap.add_argument("b", type=Path)
     a = ap.parse_args(argv)
@@ -181,8 +197,11 @@ def main(argv: list[str] | None = None) -> int:
         for name, (_, what) in CASES.items():
             print(f"{name:14s} {what}")
         return 0
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.compare", description=__doc__.split("\n\n")[0],
-                                 epilog="Also: --list (the cases), tables RESULTS_A RESULTS_B.")
+    ap = argparse.ArgumentParser(
+        prog="python -m benchmarks.compare",
+        description=__doc__.split("\n\n")[0],
+        epilog="Also: --list (the cases), tables RESULTS_A RESULTS_B.",
+    )
     ap.add_argument("old", help="commit (or folder) measured first")
     ap.add_argument("new", help="commit (or folder) compared with it")
     ap.add_argument("case", choices=list(CASES))

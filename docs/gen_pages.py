@@ -79,8 +79,12 @@ def _law_allowed(law: str, name: str) -> str:
     raise AssertionError(f"{law}.{name}: NaN accepted")
 
 
-FRICTION_WORDS = {"mu": "friction coefficient (Coulomb)", "mu_s": "static friction coefficient",
-                  "mu_k": "kinetic friction coefficient", "gamma": "decay rate of mu(v_r) (Stribeck, Eq. 4)"}
+FRICTION_WORDS = {
+    "mu": "friction coefficient (Coulomb)",
+    "mu_s": "static friction coefficient",
+    "mu_k": "kinetic friction coefficient",
+    "gamma": "decay rate of mu(v_r) (Stribeck, Eq. 4)",
+}
 
 
 def _keyed(name: str, keys: dict, note: str) -> str:
@@ -90,33 +94,60 @@ def _keyed(name: str, keys: dict, note: str) -> str:
 
 def study_page() -> str:
     presets = squeal.PRESETS
-    out = [HEADER, "# Study file reference\n\n",
-           "Every section and key a study file accepts, with its default and what is allowed, as the\n"
-           "validation checks it. A key not listed here is refused (exit 2, one line naming the file\n"
-           "and the key). See [Study files](../study-files.md) for how the sections work together.\n\n",
-           "Sections: " + ", ".join(f"`[{s}]`" for s in schema.SECTIONS) + ".\n\n"]
+    out = [
+        HEADER,
+        "# Study file reference\n\n",
+        "Every section and key a study file accepts, with its default and what is allowed, as the\n"
+        "validation checks it. A key not listed here is refused (exit 2, one line naming the file\n"
+        "and the key). See [Study files](../study-files.md) for how the sections work together.\n\n",
+        "Sections: " + ", ".join(f"`[{s}]`" for s in schema.SECTIONS) + ".\n\n",
+    ]
 
     out.append("## [study]\n\n")
-    out.append(_table(("key", "default", "allowed"), [
-        ("`name`", "required", f"a plain name matching `{schema.NAME_RE.pattern}`: results go to `results/<name>/`"),
-        ("`description`", '`""`', "text (figure titles carry it)"),
-        ("`analyses`", "required", "a list of " + ", ".join(f'"{a}"' for a in schema.ANALYSES)),
-    ]))
+    out.append(
+        _table(
+            ("key", "default", "allowed"),
+            [
+                (
+                    "`name`",
+                    "required",
+                    f"a plain name matching `{schema.NAME_RE.pattern}`: results go to `results/<name>/`",
+                ),
+                ("`description`", '`""`', "text (figure titles carry it)"),
+                ("`analyses`", "required", "a list of " + ", ".join(f'"{a}"' for a in schema.ANALYSES)),
+            ],
+        )
+    )
 
-    out.append("\n## [model]\n\n`preset`, `friction` and any model parameter or friction coefficient of the law, "
-               "in SI units; a value not given is the preset's.\n\n")
-    out.append(_table(("key", "default", "allowed"), [
-        ("`preset`", "required", " or ".join(f"`{p}`" for p in presets)),
-        ("`friction`", "required", " or ".join(f"`{law}` ({', '.join(squeal.law_fields(law))})" for law in squeal.LAWS)),
-    ]))
+    out.append(
+        "\n## [model]\n\n`preset`, `friction` and any model parameter or friction coefficient of the law, "
+        "in SI units; a value not given is the preset's.\n\n"
+    )
+    out.append(
+        _table(
+            ("key", "default", "allowed"),
+            [
+                ("`preset`", "required", " or ".join(f"`{p}`" for p in presets)),
+                (
+                    "`friction`",
+                    "required",
+                    " or ".join(f"`{law}` ({', '.join(squeal.law_fields(law))})" for law in squeal.LAWS),
+                ),
+            ],
+        )
+    )
     out.append("\n### Model parameters\n\n")
     rows = [(f"`{n}`", squeal.UNITS[n], squeal.DESCRIPTIONS[n], _param_allowed(n)) for n in squeal.NAMES]
     for law in squeal.LAWS:
-        rows += [(f"`{f}`", schemas.UNITS[f], f"{FRICTION_WORDS[f]}, `{law}` law", _law_allowed(law, f))
-                 for f in squeal.law_fields(law)]
+        rows += [
+            (f"`{f}`", schemas.UNITS[f], f"{FRICTION_WORDS[f]}, `{law}` law", _law_allowed(law, f))
+            for f in squeal.law_fields(law)
+        ]
     out.append(_table(("key", "unit", "what", "allowed"), rows))
-    out.append("\n### Presets\n\nThe values each preset sets (SI units; the [model page](../MODEL.md#presets-and-the-values-the-paper-leaves-open) "
-               "says where the paper is silent and what they choose).\n\n")
+    out.append(
+        "\n### Presets\n\nThe values each preset sets (SI units; the [model page](../MODEL.md#presets-and-the-values-the-paper-leaves-open) "
+        "says where the paper is silent and what they choose).\n\n"
+    )
     head = ("key", *(f"`{p}`" for p in presets))
     rows = [(f"`{n}`", *(f"{getattr(presets[p]['params'], n):g}" for p in presets)) for n in squeal.NAMES]
     for law in squeal.LAWS:
@@ -124,44 +155,83 @@ def study_page() -> str:
     rows.append(("source", *(presets[p]["source"] for p in presets)))
     out.append(_table(head, rows))
 
-    out.append("\n## [sweep]\n\nOptional. `mode` and any number of swept keys. A swept key is a list of values, "
-               f"at most {schema.MAX_LIST_VALUES:,}, or a range `{{ start, stop, num, scale }}` (`scale`: "
-               "`\"linear\"`, the default, or `\"log\"`). Values are rounded to 12 significant digits. "
-               f"At most {schema.MAX_CEA_POINTS:.0e} CEA points and {schema.MAX_TRANSIENT_RUNS:.0e} transient runs "
-               "per study.\n\n")
-    sweepable = sorted(set(schema.sweepable_keys("coulomb")) | set(schema.sweepable_keys("stribeck")),
-                       key=lambda k: (k.startswith("initial."), k in schema.SPEC_FIELDS, k))
-    out.append(_table(("key", "default", "allowed"), [
-        ("`mode`", '`"grid"`', '`"grid"` (cartesian product) or `"zip"` (paired, equal lengths)'),
-        ("a swept key", "-", ", ".join(f"`{k}`" for k in sweepable)),
-    ]))
+    out.append(
+        "\n## [sweep]\n\nOptional. `mode` and any number of swept keys. A swept key is a list of values, "
+        f"at most {schema.MAX_LIST_VALUES:,}, or a range `{{ start, stop, num, scale }}` (`scale`: "
+        '`"linear"`, the default, or `"log"`). Values are rounded to 12 significant digits. '
+        f"At most {schema.MAX_CEA_POINTS:.0e} CEA points and {schema.MAX_TRANSIENT_RUNS:.0e} transient runs "
+        "per study.\n\n"
+    )
+    sweepable = sorted(
+        set(schema.sweepable_keys("coulomb")) | set(schema.sweepable_keys("stribeck")),
+        key=lambda k: (k.startswith("initial."), k in schema.SPEC_FIELDS, k),
+    )
+    out.append(
+        _table(
+            ("key", "default", "allowed"),
+            [
+                ("`mode`", '`"grid"`', '`"grid"` (cartesian product) or `"zip"` (paired, equal lengths)'),
+                ("a swept key", "-", ", ".join(f"`{k}`" for k in sweepable)),
+            ],
+        )
+    )
 
     out.append("\n")
     out.append(_keyed("cea", schema.CEA_KEYS, "Optional."))
 
-    out.append("\n## [transient]\n\nThe fields of `squeal.TransientSpec`; `initial` is a table of offsets from the "
-               "static equilibrium, one key per state (" + ", ".join(f"`{s}`" for s in squeal.STATE_NAMES)
-               + f"), default none. At most {squeal.MAX_SAMPLES:.0e} samples a run (`t_end * output_rate`).\n\n")
+    out.append(
+        "\n## [transient]\n\nThe fields of `squeal.TransientSpec`; `initial` is a table of offsets from the "
+        "static equilibrium, one key per state ("
+        + ", ".join(f"`{s}`" for s in squeal.STATE_NAMES)
+        + f"), default none. At most {squeal.MAX_SAMPLES:.0e} samples a run (`t_end * output_rate`).\n\n"
+    )
     rows = []
     for k, f in schema.SPEC_FIELDS.items():
         unit = f.metadata["unit"]
-        rows.append((f"`{k}`", _code(f.default), unit if unit not in ("", "1") else "-", f.metadata["allowed"],
-                     "yes" if f.metadata["sweepable"] else "no"))
-    rows.append(("`initial`", "`{}`", "SI (per state)", "a table of " + ", ".join(squeal.STATE_NAMES), "yes, as `initial.<state>`"))
+        rows.append(
+            (
+                f"`{k}`",
+                _code(f.default),
+                unit if unit not in ("", "1") else "-",
+                f.metadata["allowed"],
+                "yes" if f.metadata["sweepable"] else "no",
+            )
+        )
+    rows.append(
+        (
+            "`initial`",
+            "`{}`",
+            "SI (per state)",
+            "a table of " + ", ".join(squeal.STATE_NAMES),
+            "yes, as `initial.<state>`",
+        )
+    )
     out.append(_table(("key", "default", "unit", "allowed", "sweepable"), rows))
 
     out.append("\n")
     out.append(_keyed("output", schema.OUTPUT_KEYS, "Optional: which transient runs get a recording."))
     out.append("\n")
     from pipeline.analyses import orbits, whole_study
-    notes = {"orbits": " These `[transient]` settings apply to the shooting: "
-             + ", ".join(f"`{k}`" for k in orbits.ORBIT_SPEC_KEYS) + " (and `t_end`, `initial` with `start = \"transient\"`)."}
+
+    notes = {
+        "orbits": " These `[transient]` settings apply to the shooting: "
+        + ", ".join(f"`{k}`" for k in orbits.ORBIT_SPEC_KEYS)
+        + ' (and `t_end`, `initial` with `start = "transient"`).'
+    }
     for name, a in whole_study().items():  # the one-task-a-study analyses, from their registry
-        out.append(_keyed(a.section, a.keys, f"Required with analysis `\"{name}\"`, refused without it." + notes.get(name, "")))
+        out.append(
+            _keyed(a.section, a.keys, f'Required with analysis `"{name}"`, refused without it.' + notes.get(name, ""))
+        )
         out.append("\n")
     out.append("\n")
-    out.append(_keyed("sample", schema.SAMPLE_KEYS, "Optional. Besides these keys, any model parameter and, "
-                      "under `initial`, any state may be given " + schema.DIST_HINT + "."))
+    out.append(
+        _keyed(
+            "sample",
+            schema.SAMPLE_KEYS,
+            "Optional. Besides these keys, any model parameter and, "
+            "under `initial`, any state may be given " + schema.DIST_HINT + ".",
+        )
+    )
     return "".join(out)
 
 
@@ -197,9 +267,13 @@ def _usage(p: argparse.ArgumentParser) -> str:
 
 def cli_page() -> str:
     ap = cli.build_parser()
-    out = [HEADER, "# Command line reference\n\n", f"`{ap.prog}`: {ap.description}\n\n",
-           "Exit status: 0 all runs ok, 1 some runs failed, 2 bad input (nothing written), 3 the environment "
-           "failed (nothing half-written), 130 interrupted; see [Operations](../operations.md#exit-status).\n\n"]
+    out = [
+        HEADER,
+        "# Command line reference\n\n",
+        f"`{ap.prog}`: {ap.description}\n\n",
+        "Exit status: 0 all runs ok, 1 some runs failed, 2 bad input (nothing written), 3 the environment "
+        "failed (nothing half-written), 130 interrupted; see [Operations](../operations.md#exit-status).\n\n",
+    ]
     top = [r for r in _option_rows(ap) if r[0].startswith("`-")]
     if top:
         out.append(_table(("option", "what", "default"), top) + "\n")
@@ -246,20 +320,34 @@ def _unit(col: str) -> str:
 
 def tables_page() -> str:
     docs = column_docs()
-    out = [HEADER, "# Result tables\n\n",
-           "`results/<study>/<table>.parquet`, each readable with `pandas.read_parquet` (or as DataFrames "
-           "through `pipeline.open_results`). " + docs["common"]["intro"] + "\n\n",
-           "## Columns of every table\n\n"]
+    out = [
+        HEADER,
+        "# Result tables\n\n",
+        "`results/<study>/<table>.parquet`, each readable with `pandas.read_parquet` (or as DataFrames "
+        "through `pipeline.open_results`). " + docs["common"]["intro"] + "\n\n",
+        "## Columns of every table\n\n",
+    ]
     rows = [(f"`{c}`", _unit(c), d) for c, d in docs["common"]["columns"].items()]
-    rows += [(f"`{c}`", _unit(c), squeal.DESCRIPTIONS.get(c) or FRICTION_WORDS.get(c, "")) for c in schemas.PARAM_COLUMNS]
+    rows += [
+        (f"`{c}`", _unit(c), squeal.DESCRIPTIONS.get(c) or FRICTION_WORDS.get(c, "")) for c in schemas.PARAM_COLUMNS
+    ]
     out.append(_table(("column", "unit", "what"), rows))
     out.append("\n## The tables\n\n")
     run_store = [t for t in schemas.RUN_TABLES if t not in schemas.TABLES]
-    out.append(_table(("table", "a row per", "key columns"),
-                      [(f"[`{t}`](#{t})", docs[t]["row"], ", ".join(f"`{k}`" for k in schemas.KEYS.get(t, ())) or "-")
-                       for t in (*schemas.TABLES, *run_store)]))
-    out.append("\nKey columns identify a row: a new row replaces an old one with the same key. "
-               + ", ".join(f"`{t}`" for t in run_store) + " are tables of the run store `results/.runs/` only.\n")
+    out.append(
+        _table(
+            ("table", "a row per", "key columns"),
+            [
+                (f"[`{t}`](#{t})", docs[t]["row"], ", ".join(f"`{k}`" for k in schemas.KEYS.get(t, ())) or "-")
+                for t in (*schemas.TABLES, *run_store)
+            ],
+        )
+    )
+    out.append(
+        "\nKey columns identify a row: a new row replaces an old one with the same key. "
+        + ", ".join(f"`{t}`" for t in run_store)
+        + " are tables of the run store `results/.runs/` only.\n"
+    )
     for t in (*schemas.TABLES, *run_store):
         spec = docs[t]
         out.append(f"\n## {t}\n\nA row per {spec['row']}.")
@@ -274,36 +362,55 @@ def tables_page() -> str:
 # --- recordings -------------------------------------------------------------------------------
 def recordings_page() -> str:
     r = recording
-    fields = ", ".join(f"`{f}` [{u}]" for f, u in zip(r.SERIES_FIELDS, (*squeal.STATE_UNITS[:4], *squeal.DERIVED_UNITS)))
+    fields = ", ".join(
+        f"`{f}` [{u}]" for f, u in zip(r.SERIES_FIELDS, (*squeal.STATE_UNITS[:4], *squeal.DERIVED_UNITS))
+    )
     run_rows = [
-        (f"`{r.SERIES}`", f"the eight series on the `{r.TIMELINE}` timeline: one row per sample, component "
-                          f"`{r.SAMPLES}`, a struct of float32 fields {fields}"),
+        (
+            f"`{r.SERIES}`",
+            f"the eight series on the `{r.TIMELINE}` timeline: one row per sample, component "
+            f"`{r.SAMPLES}`, a struct of float32 fields {fields}",
+        ),
         (f"`{r.IN_CONTACT}`", "1 in contact, 0 separated: a step at each contact event"),
         (f"`{r.STATE_CONTACT}`", "state lane: contact / separated"),
         (f"`{r.STATE_FRICTION}`", "state lane: slip+ / slip- / stick"),
         (f"`{r.EVENTS}`", "a text-log entry at each event time"),
-        (", ".join(f"`{p}`" for p in r.SPECTRUM.values()), "amplitude spectra over the analysis window (2D views, abscissa in Hz, logged at t = 0)"),
+        (
+            ", ".join(f"`{p}`" for p in r.SPECTRUM.values()),
+            "amplitude spectra over the analysis window (2D views, abscissa in Hz, logged at t = 0)",
+        ),
         (f"`{r.PHASE}`", "phase portrait x1 - x1* [um] against dx1 / (2 pi f) [um]"),
         (f"property `{r.PROPERTIES}`", "run_id, study, every parameter and summary column of the run's table row"),
     ]
     study_rows = [
-        (f"`{r.FIGURES}/<name>`", "each figure of the study as an image, one 2D view each (e.g. "
-                                  f"`{r.FIGURES}/stability-map`)"),
+        (
+            f"`{r.FIGURES}/<name>`",
+            f"each figure of the study as an image, one 2D view each (e.g. `{r.FIGURES}/stability-map`)",
+        ),
         (f"`{r.STUDY_LOG}`", "text log: the study's name and description"),
-        (f"`{r.PROBABILITY}/<outcome>`", "sampled studies: one entity per outcome of probability.parquet "
-                                         f"(e.g. `{r.probability_entity('motion:chaotic')}`), static values `x`, "
-                                         "`probability`, `ci_low`, `ci_high`, `count`, `n`, `key`, `outcome`"),
-        (f"`{r.PROBABILITY_PLOT}`", "sampled studies: a 2D view of the outcomes that are not motion classes, with their intervals"),
+        (
+            f"`{r.PROBABILITY}/<outcome>`",
+            "sampled studies: one entity per outcome of probability.parquet "
+            f"(e.g. `{r.probability_entity('motion:chaotic')}`), static values `x`, "
+            "`probability`, `ci_low`, `ci_high`, `count`, `n`, `key`, `outcome`",
+        ),
+        (
+            f"`{r.PROBABILITY_PLOT}`",
+            "sampled studies: a 2D view of the outcomes that are not motion classes, with their intervals",
+        ),
     ]
-    return "".join([
-        HEADER, "# Recording reference\n\n",
-        f"Entity paths of a run's recording `recordings/<run_id>.rrd` (recording layout "
-        f"{schemas.RECORDING_FORMAT}, `RECORDING_FORMAT`), the same in every recording. "
-        "See [Recordings](../recordings.md) for how to open and read them.\n\n",
-        _table(("entity path", "what"), run_rows),
-        "\n## study.rrd\n\n",
-        _table(("entity path", "what"), study_rows),
-    ])
+    return "".join(
+        [
+            HEADER,
+            "# Recording reference\n\n",
+            f"Entity paths of a run's recording `recordings/<run_id>.rrd` (recording layout "
+            f"{schemas.RECORDING_FORMAT}, `RECORDING_FORMAT`), the same in every recording. "
+            "See [Recordings](../recordings.md) for how to open and read them.\n\n",
+            _table(("entity path", "what"), run_rows),
+            "\n## study.rrd\n\n",
+            _table(("entity path", "what"), study_rows),
+        ]
+    )
 
 
 PAGES = {"study-files.md": study_page, "cli.md": cli_page, "tables.md": tables_page, "recordings.md": recordings_page}

@@ -24,8 +24,10 @@ from .study.schema import Study, StudyError, load_study
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_RESULTS = DEFAULT_ROOT
 DEFAULT_STUDIES = "studies"
-SET_HELP = ("override a study value, e.g. --set model.mu=0.3 (repeatable); the value is TOML "
-            "(0.3, [1, 2], \"tanh\"), a bare word is taken as a string: --set transient.regularization=tanh")
+SET_HELP = (
+    "override a study value, e.g. --set model.mu=0.3 (repeatable); the value is TOML "
+    '(0.3, [1, 2], "tanh"), a bare word is taken as a string: --set transient.regularization=tanh'
+)
 UNSET_HELP = "remove a key of the study file before the --sets, e.g. --unset sweep.mu (its default applies; repeatable)"
 
 
@@ -67,10 +69,13 @@ def _resolve_study(arg: str, studies_dir: str, sets=(), unset=()) -> Study:
 def cmd_validate(a) -> int:
     st = _resolve_study(a.study, a.studies, a.set, a.unset)
     from .study.schema import n_cea_points, n_points
+
     n_cea = n_cea_points(st) if "cea" in st.analyses else 0  # counted, not planned (a big map hashes for minutes)
     n_tr = n_points(st) * st.n_samples if "transient" in st.analyses else 0
-    print(f"{st.source}: ok: study {st.name!r}, analyses {', '.join(st.analyses)}; "
-          f"{n_cea} CEA points, {n_tr} transient runs")
+    print(
+        f"{st.source}: ok: study {st.name!r}, analyses {', '.join(st.analyses)}; "
+        f"{n_cea} CEA points, {n_tr} transient runs"
+    )
     return 0
 
 
@@ -96,8 +101,14 @@ def cmd_run(a) -> int:
     from .store import ResultStore
 
     # a bad --workers, --scheduler, --cluster, --cluster-option or --adapt: exit 2
-    cluster = Cluster(a.workers, a.scheduler, a.shared_fs, kind=a.cluster,
-                      options=_cluster_options(a.cluster_option), adapt=_adapt(a.adapt))
+    cluster = Cluster(
+        a.workers,
+        a.scheduler,
+        a.shared_fs,
+        kind=a.cluster,
+        options=_cluster_options(a.cluster_option),
+        adapt=_adapt(a.adapt),
+    )
     studies = _study_files(a.study, a.studies, a.set, a.unset)
     if a.dry_run:
         total = 0.0
@@ -113,8 +124,9 @@ def cmd_run(a) -> int:
     try:
         for st in studies:
             try:
-                r = run(st, results=a.results, force=a.force, progress=not a.quiet, cluster=cluster,
-                        last=st is studies[-1])
+                r = run(
+                    st, results=a.results, force=a.force, progress=not a.quiet, cluster=cluster, last=st is studies[-1]
+                )
                 print(f"results in {r.folder}: {r.summary}", file=sys.stderr)
                 code, line = r.exit_code, r.summary
             except Interrupted as e:
@@ -133,8 +145,12 @@ def cmd_run(a) -> int:
         for name, _code, line in results:
             print(f"  {name:32s} {line}", file=sys.stderr)
         left = len(studies) - len(results)
-        print(f"{len(results)} of {len(studies)} studies run" + (f" ({left} not started)" if left else "")
-              + f"; {sum(c == 0 for c in codes)} all ok, {sum(c == 1 for c in codes)} with failed runs", file=sys.stderr)
+        print(
+            f"{len(results)} of {len(studies)} studies run"
+            + (f" ({left} not started)" if left else "")
+            + f"; {sum(c == 0 for c in codes)} all ok, {sum(c == 1 for c in codes)} with failed runs",
+            file=sys.stderr,
+        )
     for c in (130, 3, 2, 1):
         if c in codes:
             return c
@@ -145,6 +161,7 @@ def _cluster_options(items: list[str]) -> dict:
     """--cluster-option KEY=VALUE...: a dict; a VALUE that reads as JSON (a number, true,
     {"host": "127.0.0.1"}) is that value, any other a string (2GB, 00:30:00)."""
     import json
+
     out = {}
     for item in items:
         key, eq, value = item.partition("=")
@@ -176,6 +193,7 @@ def cmd_plot(a) -> int:
     """Figures and study.rrd of the study as last run, from the tables published in its folder."""
     from .report.summary import write_study_figures, write_study_recording
     from .store import TABLES, StudyLocked
+
     st, store = _as_run(a)
     if not any(store.table_path(t).exists() for t in TABLES):
         return _err(f"{st.name}: no tables in {store.dir}; run: {store.run_hint()}")
@@ -186,7 +204,9 @@ def cmd_plot(a) -> int:
     try:
         paths = write_study_figures(st, store)
         if not paths:
-            return _err(f"{st.name}: the tables in {store.dir} hold nothing to draw (a figure needs a swept parameter)", 1)
+            return _err(
+                f"{st.name}: the tables in {store.dir} hold nothing to draw (a figure needs a swept parameter)", 1
+            )
         write_study_recording(st, store, paths)
     finally:
         store.unlock()
@@ -198,6 +218,7 @@ def cmd_plot(a) -> int:
 
 def cmd_list(a) -> int:
     from .store import ResultStore, study_folders
+
     d = Path(a.studies)
     files = sorted(d.rglob("*.toml")) if d.exists() else []
     seen, rows = set(), []
@@ -227,19 +248,25 @@ def _state(store) -> str:
     r = man.get("runs", {})
     if not isinstance(r, dict):
         return "manifest unreadable"
-    return (f"{man.get('state')} {man.get('finished') or ''}: {r.get('done', 0)} done, "
-            f"{r.get('skipped', 0)} cached, {r.get('failed', 0)} failed")
+    return (
+        f"{man.get('state')} {man.get('finished') or ''}: {r.get('done', 0)} done, "
+        f"{r.get('skipped', 0)} cached, {r.get('failed', 0)} failed"
+    )
 
 
 def _as_run(a):
     """The study as last run, from `results/<name>/study.toml`: STUDY is the name of a study
     folder in the results root (or a study file, whose name is used)."""
     from .store import ResultStore, plain_name, study_folders
+
     name = a.study
     if not plain_name(name):  # a path: a study file (whose name is used), never a folder outside the root
         if not Path(name).is_file():
-            raise StudyError(a.study, "", f"not a study name (a folder in {a.results}/: no '/', '..' or "
-                                          "absolute path) nor a study file")
+            raise StudyError(
+                a.study,
+                "",
+                f"not a study name (a folder in {a.results}/: no '/', '..' or absolute path) nor a study file",
+            )
         name = load_study(name).name
     store = ResultStore(a.results, name)
     if not store.exists:
@@ -249,8 +276,11 @@ def _as_run(a):
             store = ResultStore(a.results, name)
     if not store.exists:
         have = study_folders(a.results)
-        raise StudyError(a.study, "", f"no results of that name in {a.results}/ (have: {', '.join(have) or 'none'}); "
-                                      f"run: pipeline run {a.study}")
+        raise StudyError(
+            a.study,
+            "",
+            f"no results of that name in {a.results}/ (have: {', '.join(have) or 'none'}); run: pipeline run {a.study}",
+        )
     return load_study(store.study_toml_path), store
 
 
@@ -258,6 +288,7 @@ def _compare_with_file(a, st: Study, store) -> str | None:
     """Whether the study file it ran from (the manifest's, else the one in studies/) differs
     from the study as run (with the same --set and --unset), and what running it would add."""
     from .compute.plan import make_plan
+
     man = store.read_manifest() or {}
     src, sets, unset = man.get("source"), man.get("overrides") or [], man.get("unset") or []
     recorded = isinstance(src, str) and Path(src).is_file()
@@ -278,14 +309,17 @@ def _compare_with_file(a, st: Study, store) -> str | None:
         add.append(f"{pts} CEA points")
     if plan.todo_runs:
         add.append(f"{len(plan.todo_runs)} transient runs")
-    return (f"{f} differs from the study as run; running it would compute "
-            + (" and ".join(add) if add else "nothing new (all in the run store)")
-            + f": {store.run_hint() if recorded else f'pipeline run {f}'}")
+    return (
+        f"{f} differs from the study as run; running it would compute "
+        + (" and ".join(add) if add else "nothing new (all in the run store)")
+        + f": {store.run_hint() if recorded else f'pipeline run {f}'}"
+    )
 
 
 def cmd_show(a) -> int:
     from .compute.plan import make_plan
     from .report.summary import describe
+
     st, store = _as_run(a)
     store.verify()  # the tables a user reads with pandas
     plan = make_plan(st, store)
@@ -309,10 +343,12 @@ def cmd_history(a) -> int:
     hist = man.get("history", [])
     print(f"study {st.name}: {len(hist)} invocation(s) of pipeline run")
     for i, h in enumerate(hist):
-        print(f"  {i + 1:3d}. {h.get('started')} .. {h.get('finished') or '-'} {h.get('state')}: "
-              f"{h.get('done', 0)} done, {h.get('cached', 0)} cached ({h.get('failed_cached', 0)} of them failed), "
-              f"{h.get('failed', 0)} failed; study {h.get('study_hash')}; {h.get('cluster') or 'no cluster'}, "
-              f"compute {h.get('compute_s', 0):.1f} s\n       {h.get('command')}")
+        print(
+            f"  {i + 1:3d}. {h.get('started')} .. {h.get('finished') or '-'} {h.get('state')}: "
+            f"{h.get('done', 0)} done, {h.get('cached', 0)} cached ({h.get('failed_cached', 0)} of them failed), "
+            f"{h.get('failed', 0)} failed; study {h.get('study_hash')}; {h.get('cluster') or 'no cluster'}, "
+            f"compute {h.get('compute_s', 0):.1f} s\n       {h.get('command')}"
+        )
         if i > 0:
             print("       " + _changed(hist[i - 1], h))
     return 0
@@ -322,10 +358,14 @@ def _changed(before: dict, after: dict) -> str:
     """The study values that differ between two history entries, in words."""
     old, new = before.get("values"), after.get("values")
     if not isinstance(old, dict) or not isinstance(new, dict):
-        return "changed: " + ("nothing" if before.get("study_hash") == after.get("study_hash") else
-                              "not recorded (an older entry)")
-    diff = [f"{k}: {_short(old.get(k, '(unset)'))} -> {_short(new.get(k, '(unset)'))}"
-            for k in sorted(old.keys() | new.keys()) if old.get(k, "(unset)") != new.get(k, "(unset)")]
+        return "changed: " + (
+            "nothing" if before.get("study_hash") == after.get("study_hash") else "not recorded (an older entry)"
+        )
+    diff = [
+        f"{k}: {_short(old.get(k, '(unset)'))} -> {_short(new.get(k, '(unset)'))}"
+        for k in sorted(old.keys() | new.keys())
+        if old.get(k, "(unset)") != new.get(k, "(unset)")
+    ]
     return "changed: " + ("; ".join(diff) if diff else "nothing")
 
 
@@ -336,13 +376,17 @@ def _short(v) -> str:
 
 def _find_run(st: Study, run_id: str):
     from .study.schema import transient_runs
+
     if "transient" not in st.analyses:
         raise StudyError(st.name, "", "the study has no transient runs (analyses: " + ", ".join(st.analyses) + ")")
     for r in transient_runs(st):
         if r.run_id == run_id:
             return r
-    raise StudyError(st.name, "", f"no transient run {run_id!r} in the study as last run "
-                                  f"(its run_ids are in {st.name}/transient.parquet)")
+    raise StudyError(
+        st.name,
+        "",
+        f"no transient run {run_id!r} in the study as last run (its run_ids are in {st.name}/transient.parquet)",
+    )
 
 
 def record_run(st: Study, store, run_id: str, output_rate: float | None = None) -> Path:
@@ -351,6 +395,7 @@ def record_run(st: Study, store, run_id: str, output_rate: float | None = None) 
     import dataclasses
 
     from .compute import tasks
+
     run = _find_run(st, run_id)
     if output_rate is not None:
         try:
@@ -387,6 +432,7 @@ def _publish_recording(st: Study, store, run_id: str) -> Path | None:
     max_recordings leaves the run out."""
     from .compute.plan import make_plan
     from .report import views
+
     store.lock()
     try:
         views.publish(make_plan(st, store), store)
@@ -394,13 +440,17 @@ def _publish_recording(st: Study, store, run_id: str) -> Path | None:
         store.unlock()
     p = store.recording_path(run_id)
     if not p.exists():
-        print(f"{st.name}: run {run_id} is beyond the study's max_recordings = {st.output['max_recordings']}: "
-              "its recording is in the run store only", file=sys.stderr)
+        print(
+            f"{st.name}: run {run_id} is beyond the study's max_recordings = {st.output['max_recordings']}: "
+            "its recording is in the run store only",
+            file=sys.stderr,
+        )
     return p if p.exists() else None
 
 
 def cmd_view(a) -> int:
     from .report.viewer import rerun_binary
+
     st, store = _as_run(a)
     if a.run_id:
         p = store.viewable_recording(a.run_id)
@@ -416,9 +466,12 @@ def cmd_view(a) -> int:
             return _err(f"{st.name}: no study.rrd yet; run: {store.run_hint()}")
         files = [store.study_recording_path]
     if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        return _err("no display (neither DISPLAY nor WAYLAND_DISPLAY is set): the viewer opens a window. "
-                    f"Headless: `pipeline serve {st.name}` and a viewer elsewhere, or render to PNG as "
-                    "`make screenshots` does (docs/recordings.md)", 3)
+        return _err(
+            "no display (neither DISPLAY nor WAYLAND_DISPLAY is set): the viewer opens a window. "
+            f"Headless: `pipeline serve {st.name}` and a viewer elsewhere, or render to PNG as "
+            "`make screenshots` does (docs/recordings.md)",
+            3,
+        )
     cmd = [rerun_binary(), "--bind", "127.0.0.1", *map(str, files)]
     env = {**os.environ, "CI": os.environ.get("CI", "1")}
     print(" ".join(cmd), file=sys.stderr)
@@ -427,6 +480,7 @@ def cmd_view(a) -> int:
 
 def cmd_serve(a) -> int:
     from .report.serving import WritesNotRefused, read_only_server
+
     st, store = _as_run(a)
     if a.port is not None and not 0 < a.port < 65536:
         return _err(f"--port {a.port}: expected a port number in 1..65535")
@@ -435,6 +489,7 @@ def cmd_serve(a) -> int:
         return _err(f"{st.name}: no intact recordings in {store.recordings_dir}; run: {store.run_hint()}")
     if a.port is not None:
         import socket
+
         with socket.socket() as s:
             try:
                 s.bind(("127.0.0.1", a.port))
@@ -446,11 +501,14 @@ def cmd_serve(a) -> int:
         return _err(str(e), 3)
     with srv:
         url = srv.url()
-        print(f"serving {len(recs)} recordings of {st.name} as dataset {st.name!r} at {url}"
-              f"{' (read and WRITE access for every local user)' if a.allow_local_writes else ' (read-only)'}\n"
-              f"  viewer:  rerun --bind 127.0.0.1 {url}\n"
-              f"  python:  rr.catalog.CatalogClient({url!r}).get_dataset({st.name!r})\n"
-              "Ctrl-C stops.", flush=True)
+        print(
+            f"serving {len(recs)} recordings of {st.name} as dataset {st.name!r} at {url}"
+            f"{' (read and WRITE access for every local user)' if a.allow_local_writes else ' (read-only)'}\n"
+            f"  viewer:  rerun --bind 127.0.0.1 {url}\n"
+            f"  python:  rr.catalog.CatalogClient({url!r}).get_dataset({st.name!r})\n"
+            "Ctrl-C stops.",
+            flush=True,
+        )
         try:
             while True:
                 time.sleep(1)
@@ -461,14 +519,18 @@ def cmd_serve(a) -> int:
 
 def cmd_verify(a) -> int:
     from .store import ResultStore, RunStore, damaged_run_store_files, damaged_study_files, study_folders
+
     if not Path(a.results).is_dir():
         return _err(f"--results {a.results}: no such folder")
     stores = [_as_run(a)[1]] if a.study else [ResultStore(a.results, n) for n in study_folders(a.results)]
     runs = RunStore(a.results)
     n, bad, sha = damaged_run_store_files(runs)
     rec = runs.dir / "recordings"
-    known = {(st.st_dev, st.st_ino): not any(b == f for b, _ in bad)
-             for f in (rec.glob("*.rrd") if rec.exists() else []) for st in [f.stat()]}
+    known = {
+        (st.st_dev, st.st_ino): not any(b == f for b, _ in bad)
+        for f in (rec.glob("*.rrd") if rec.exists() else [])
+        for st in [f.stat()]
+    }
     for store in stores:
         m, b = damaged_study_files(store, sha, known)
         n, bad = n + m, bad + b
@@ -477,45 +539,85 @@ def cmd_verify(a) -> int:
             runs.quarantine(f, why)
         else:
             print(f"damaged: {f} ({why})")
-    print(f"{n} files checked under {a.results}: {len(bad) or 'none'} damaged"
-          + (" (moved aside; `pipeline run` computes them again)" if bad and a.repair else
-             " (`pipeline verify --repair` moves them aside)" if bad else ""), file=sys.stderr)
+    print(
+        f"{n} files checked under {a.results}: {len(bad) or 'none'} damaged"
+        + (
+            " (moved aside; `pipeline run` computes them again)"
+            if bad and a.repair
+            else " (`pipeline verify --repair` moves them aside)"
+            if bad
+            else ""
+        ),
+        file=sys.stderr,
+    )
     return 3 if bad else 0
 
 
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
-    ap = argparse.ArgumentParser(prog="pipeline", description="Brake-squeal parameter studies: CEA and nonlinear transients on Dask.")
+
+    ap = argparse.ArgumentParser(
+        prog="pipeline", description="Brake-squeal parameter studies: CEA and nonlinear transients on Dask."
+    )
     ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = ap.add_subparsers(dest="cmd", required=True)
 
     def common(p, results=True):
         p.add_argument("--studies", default=DEFAULT_STUDIES, help="folder of study files (default: studies/)")
         if results:
-            p.add_argument("--results", default=DEFAULT_RESULTS, help="results folder (default: results/); a study writes DIR/<study name>/")
+            p.add_argument(
+                "--results",
+                default=DEFAULT_RESULTS,
+                help="results folder (default: results/); a study writes DIR/<study name>/",
+            )
 
-    p = sub.add_parser("run", help="run a study", description="Expand a study into runs and compute the missing ones on Dask.")
-    p.add_argument("study", help="study file, a folder of study files (run in turn on one cluster), or the name of a study in studies/")
-    p.add_argument("--workers", type=int, default=2,
-                   help="local worker processes, or worker jobs with --cluster slurm/pbs/lsf/sge (default 2)")
+    p = sub.add_parser(
+        "run", help="run a study", description="Expand a study into runs and compute the missing ones on Dask."
+    )
+    p.add_argument(
+        "study",
+        help="study file, a folder of study files (run in turn on one cluster), or the name of a study in studies/",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        help="local worker processes, or worker jobs with --cluster slurm/pbs/lsf/sge (default 2)",
+    )
     p.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://127.0.0.1:8786")
-    p.add_argument("--cluster", default="local", choices=["local", "slurm", "pbs", "lsf", "sge"],
-                   help="where the workers run: the embedded local cluster (default), or batch jobs that "
-                        "dask-jobqueue submits (the hpc extra; docs/cluster.md)")
-    p.add_argument("--cluster-option", action="append", default=[], metavar="KEY=VALUE",
-                   help="a worker job's setting over ~/.config/dask/jobqueue.yaml, e.g. walltime=01:00:00, "
-                        "queue=short, account=..., cores=4, memory=8GB (repeatable)")
-    p.add_argument("--adapt", metavar="MIN,MAX", help="a batch cluster scaled with the load between MIN and MAX "
-                   "worker jobs, instead of --workers jobs")
+    p.add_argument(
+        "--cluster",
+        default="local",
+        choices=["local", "slurm", "pbs", "lsf", "sge"],
+        help="where the workers run: the embedded local cluster (default), or batch jobs that "
+        "dask-jobqueue submits (the hpc extra; docs/cluster.md)",
+    )
+    p.add_argument(
+        "--cluster-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a worker job's setting over ~/.config/dask/jobqueue.yaml, e.g. walltime=01:00:00, "
+        "queue=short, account=..., cores=4, memory=8GB (repeatable)",
+    )
+    p.add_argument(
+        "--adapt",
+        metavar="MIN,MAX",
+        help="a batch cluster scaled with the load between MIN and MAX worker jobs, instead of --workers jobs",
+    )
     p.add_argument("--force", action="store_true", help="recompute runs that already have results")
     p.add_argument("--dry-run", action="store_true", help="print the plan and a time estimate, run nothing")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     p.add_argument("--unset", action="append", default=[], metavar="KEY", help=UNSET_HELP)
     p.add_argument("--quiet", action="store_true", help="no progress bar (failures are still printed)")
-    p.add_argument("--shared-fs", action=argparse.BooleanOptionalAction, default=None,
-                   help="the workers see the results folder at the same absolute path (NFS, ...): they write "
-                        "the recordings themselves and return only their digests (checked before the study "
-                        "starts); the default with --cluster slurm/pbs/lsf/sge")
+    p.add_argument(
+        "--shared-fs",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="the workers see the results folder at the same absolute path (NFS, ...): they write "
+        "the recordings themselves and return only their digests (checked before the study "
+        "starts); the default with --cluster slurm/pbs/lsf/sge",
+    )
     common(p)
     p.set_defaults(fn=cmd_run)
 
@@ -540,45 +642,67 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.set_defaults(fn=cmd_history)
 
-    p = sub.add_parser("plot", help="draw a study's figures (PNG, SVG) and its study.rrd from its tables",
-                       description="Write results/<study>/figures/*.png and *.svg from the study's published "
-                                   "tables and refresh study.rrd, which shows them.")
+    p = sub.add_parser(
+        "plot",
+        help="draw a study's figures (PNG, SVG) and its study.rrd from its tables",
+        description="Write results/<study>/figures/*.png and *.svg from the study's published "
+        "tables and refresh study.rrd, which shows them.",
+    )
     p.add_argument("study", help="name of a study folder in the results root (or a study file)")
     common(p)
     p.set_defaults(fn=cmd_plot)
 
-    p = sub.add_parser("view", help="open a study's recording (or one run's, computed first if absent) in the Rerun viewer")
+    p = sub.add_parser(
+        "view", help="open a study's recording (or one run's, computed first if absent) in the Rerun viewer"
+    )
     p.add_argument("study")
     p.add_argument("run_id", nargs="?")
     common(p)
     p.set_defaults(fn=cmd_view)
 
-    p = sub.add_parser("record", help="compute the recording of one transient run on demand, into the run store",
-                       description="Compute the recording of a run of the study as last run (runs are "
-                                   "deterministic: the same rows), whatever its [output] recordings policy.")
+    p = sub.add_parser(
+        "record",
+        help="compute the recording of one transient run on demand, into the run store",
+        description="Compute the recording of a run of the study as last run (runs are "
+        "deterministic: the same rows), whatever its [output] recordings policy.",
+    )
     p.add_argument("study")
     p.add_argument("run_id")
-    p.add_argument("--output-rate", type=float, default=None, metavar="HZ",
-                   help="sample rate of the recording (default: the run's output_rate)")
+    p.add_argument(
+        "--output-rate",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="sample rate of the recording (default: the run's output_rate)",
+    )
     common(p)
     p.set_defaults(fn=cmd_record)
 
     p = sub.add_parser("serve", help="serve a study's recordings as one Rerun dataset on 127.0.0.1")
     p.add_argument("study")
     p.add_argument("--port", type=int, default=None, help="port (default: a free one)")
-    p.add_argument("--allow-local-writes", action="store_true",
-                   help="do not refuse the catalog's write calls: every local user can then add files "
-                        "readable by you to the dataset (and read their first bytes), create folders and delete the dataset")
+    p.add_argument(
+        "--allow-local-writes",
+        action="store_true",
+        help="do not refuse the catalog's write calls: every local user can then add files "
+        "readable by you to the dataset (and read their first bytes), create folders and delete the dataset",
+    )
     common(p)
     p.set_defaults(fn=cmd_serve)
 
-    p = sub.add_parser("verify", help="check every table and recording against its sha256, hashed now",
-                       description="Hash every table, journal part and recording of the run store, and of the "
-                                   "study folder NAME (or of every study folder), against its digest on record. "
-                                   "One line per damaged file; exit 0 when all are intact, 3 when one is damaged.")
+    p = sub.add_parser(
+        "verify",
+        help="check every table and recording against its sha256, hashed now",
+        description="Hash every table, journal part and recording of the run store, and of the "
+        "study folder NAME (or of every study folder), against its digest on record. "
+        "One line per damaged file; exit 0 when all are intact, 3 when one is damaged.",
+    )
     p.add_argument("study", nargs="?", help="a study folder (default: every one)")
-    p.add_argument("--repair", action="store_true",
-                   help="move the damaged files to results/.runs/damaged/ (their runs are computed again by the next `pipeline run`)")
+    p.add_argument(
+        "--repair",
+        action="store_true",
+        help="move the damaged files to results/.runs/damaged/ (their runs are computed again by the next `pipeline run`)",
+    )
     common(p)
     p.set_defaults(fn=cmd_verify)
     return ap

@@ -24,7 +24,7 @@ class StudyError(PipelineError):
     def __init__(self, source: str, key: str, message: str):
         self.source, self.key = source, key
         if len(message) > MAX_MESSAGE:  # a huge value quoted in full would bury the line
-            message = message[:MAX_MESSAGE // 2] + " ... " + message[-MAX_MESSAGE // 2:]
+            message = message[: MAX_MESSAGE // 2] + " ... " + message[-MAX_MESSAGE // 2 :]
         super().__init__(f"{source}: {key}: {message}" if key else f"{source}: {message}")
 
 

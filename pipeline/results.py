@@ -69,15 +69,18 @@ class Results:
         one is moved aside: `pipeline view NAME RUN_ID` computes it again)."""
         p = self._store.viewable_recording(run_id)
         if p is None:
-            raise KeyError(f"{self.name}: no intact recording of run {run_id!r} "
-                           f"(the transient table's `recording` column lists those the study has; "
-                           f"`pipeline record {self.name} {run_id}` makes one)")
+            raise KeyError(
+                f"{self.name}: no intact recording of run {run_id!r} "
+                f"(the transient table's `recording` column lists those the study has; "
+                f"`pipeline record {self.name} {run_id}` makes one)"
+            )
         return p
 
     def recording(self, run_id: str) -> pd.DataFrame:
         """The run's recorded samples as a tidy DataFrame: time [s], x1, x2, x3, theta, d_r,
         v_r, F_c, F_f (SI units, float32 as recorded) and in_contact."""
         from .report.recording import read_series
+
         return read_series(self.recording_path(run_id))
 
     def __repr__(self) -> str:

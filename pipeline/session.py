@@ -66,10 +66,18 @@ class Cluster:
     arguments of dask-jobqueue's cluster class) over Dask's configuration (jobqueue.yaml).
     adapt: (min, max) jobs, scaled with the load, instead of `workers` jobs."""
 
-    def __init__(self, workers: int = 2, scheduler: str | None = None, shared_fs: bool | None = None,
-                 kind: str = "local", options: dict | None = None, adapt: tuple[int, int] | None = None):
+    def __init__(
+        self,
+        workers: int = 2,
+        scheduler: str | None = None,
+        shared_fs: bool | None = None,
+        kind: str = "local",
+        options: dict | None = None,
+        adapt: tuple[int, int] | None = None,
+    ):
         from .compute.execute import BATCH_CLUSTERS, bad_scheduler_address
         from .errors import StudyError
+
         if workers < 1:
             raise StudyError(f"--workers {workers}", "", "must be >= 1")
         if scheduler and (bad := bad_scheduler_address(scheduler)):
@@ -79,7 +87,9 @@ class Cluster:
         if kind != "local" and scheduler:
             raise StudyError("--cluster", kind, "starts its own scheduler: not with --scheduler")
         if (options or adapt) and kind == "local":
-            raise StudyError("--cluster-option" if options else "--adapt", "", "only with --cluster slurm, pbs, lsf or sge")
+            raise StudyError(
+                "--cluster-option" if options else "--adapt", "", "only with --cluster slurm, pbs, lsf or sge"
+            )
         if adapt is not None and not (len(adapt) == 2 and 0 <= adapt[0] <= adapt[1] and adapt[1] >= 1):
             raise StudyError("--adapt", "", f"{adapt}: expected MIN,MAX jobs with 0 <= MIN <= MAX and MAX >= 1")
         self.workers, self.scheduler, self.kind = workers, scheduler, kind
@@ -103,6 +113,7 @@ class Cluster:
             return None
         from .compute.execute import workers_per_job
         from .compute.plan import batch_target_s
+
         jobs = self.adapt[1] if self.adapt else self.workers
         return batch_target_s(jobs * workers_per_job(self.kind, self.options))
 
@@ -115,13 +126,15 @@ class Cluster:
     def get(self, plan=None):
         """(client, where): the runner for `plan`, and what the manifest calls it."""
         from .compute.execute import InProcess, make_client, runs_in_process
+
         if plan is not None and runs_in_process(plan, self.scheduler):
             compile_once()
             return InProcess(), InProcess.where
         if self.client is None:
             compile_once()
-            self.client, self.where = make_client(self.workers, self.scheduler, kind=self.kind,
-                                                  options=self.options, adapt=self.adapt)
+            self.client, self.where = make_client(
+                self.workers, self.scheduler, kind=self.kind, options=self.options, adapt=self.adapt
+            )
         return self.client, self.where
 
     def shared(self, client, results) -> tuple[str, str] | None:
@@ -130,6 +143,7 @@ class Cluster:
         not); None otherwise (in this process the client writes, as without)."""
         from .compute.execute import InProcess, check_shared_fs, probe_store_fs, shared_fs_root
         from .store import RunStore
+
         if isinstance(client, InProcess):
             return None
         root = shared_fs_root(results)
@@ -152,6 +166,7 @@ class Cluster:
         if self.client is None or self._closing is not None:
             return
         import threading
+
         self._closing = threading.Thread(target=self._close, name="close-cluster", daemon=True)
         self._closing.start()
 
@@ -173,6 +188,7 @@ class Cluster:
         the tracebacks of a heartbeat or a reconnection racing the close say nothing."""
         if self.client is not None:
             from .compute.execute import quiet_distributed
+
             try:
                 quiet_distributed()
                 cluster = self.client.cluster
@@ -189,6 +205,7 @@ class Cluster:
 class RunResult:
     """What `run` did: the study, its folder, the state the manifest records ("finished"), the
     task counts, and the exit status the command line gives it (0 all ok, 1 some runs failed)."""
+
     study: Study
     folder: Path
     state: str
@@ -206,6 +223,7 @@ class RunResult:
     def results(self):
         """The study's results (pipeline.Results): its tables, history and recordings."""
         from .results import Results
+
         return Results(ResultStore(self.folder.parent, self.study.name))
 
     @property
@@ -226,10 +244,16 @@ def versions() -> dict[str, str]:
 
 def _git_commit() -> str | None:
     try:
-        r = subprocess.run(["git", "-C", str(PROJECT_ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
+        r = subprocess.run(
+            ["git", "-C", str(PROJECT_ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5
+        )
         if r.returncode == 0:
-            dirty = subprocess.run(["git", "-C", str(PROJECT_ROOT), "status", "--porcelain", "--untracked-files=no"],
-                                   capture_output=True, text=True, timeout=5).stdout.strip()
+            dirty = subprocess.run(
+                ["git", "-C", str(PROJECT_ROOT), "status", "--porcelain", "--untracked-files=no"],
+                capture_output=True,
+                text=True,
+                timeout=5,
+            ).stdout.strip()
             return r.stdout.strip() + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
         pass
@@ -240,8 +264,9 @@ def _now() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
 
 
-def run_command(study: Study, results: str | Path = DEFAULT_ROOT, cluster: Cluster | None = None,
-                force: bool = False) -> str:
+def run_command(
+    study: Study, results: str | Path = DEFAULT_ROOT, cluster: Cluster | None = None, force: bool = False
+) -> str:
     """The `pipeline run` command line of a run, with every option that changes what it plans
     or where it writes: for the manifest, and (without --force) as the hint that resumes it."""
     parts = ["pipeline", "run", study.source]
@@ -268,6 +293,7 @@ def study_values(st: Study) -> dict:
         for k, v in d.items():
             out.update(flat(v, f"{pre}{k}.") if isinstance(v, dict) else {f"{pre}{k}": v})
         return out
+
     return flat(tomllib.loads(st.resolved_toml()))
 
 
@@ -292,14 +318,33 @@ def _cluster_args(cluster: Cluster) -> list[str]:
 def _manifest_base(st: Study) -> dict:
     """What a study's manifest says of the study and of the software that ran it."""
     v = versions()
-    return {"study": st.name, "source": st.source, "overrides": list(st.overrides), "unset": list(st.unset), "description": st.description,
-            "project_version": v["brake-squeal"], "model_version": squeal.MODEL_VERSION,
-            "git_commit": _git_commit(), "packages": v, "python": platform.python_version(), "host": platform.node()}
+    return {
+        "study": st.name,
+        "source": st.source,
+        "overrides": list(st.overrides),
+        "unset": list(st.unset),
+        "description": st.description,
+        "project_version": v["brake-squeal"],
+        "model_version": squeal.MODEL_VERSION,
+        "git_commit": _git_commit(),
+        "packages": v,
+        "python": platform.python_version(),
+        "host": platform.node(),
+    }
 
 
-def run(study: Study | str | Path, *, results: str | Path = DEFAULT_ROOT, workers: int = 2,
-        scheduler: str | None = None, force: bool = False, shared_fs: bool | None = None,
-        progress: bool | Callable = True, cluster: Cluster | None = None, last: bool = True) -> RunResult:
+def run(
+    study: Study | str | Path,
+    *,
+    results: str | Path = DEFAULT_ROOT,
+    workers: int = 2,
+    scheduler: str | None = None,
+    force: bool = False,
+    shared_fs: bool | None = None,
+    progress: bool | Callable = True,
+    cluster: Cluster | None = None,
+    last: bool = True,
+) -> RunResult:
     """Run a study (a Study, or the path of a study file) into `results`/<name>/: the runs it
     lacks are computed on `workers` local processes, or on the Dask scheduler at `scheduler`,
     or on `cluster` (shared by several studies); the cached ones are taken from the run store.
@@ -322,8 +367,11 @@ def run(study: Study | str | Path, *, results: str | Path = DEFAULT_ROOT, worker
 def _run(st: Study, results, cluster: Cluster, force: bool, progress, last: bool) -> RunResult:
     from .compute.execute import Counts
     from .compute.plan import make_plan
+
     store = ResultStore(results, st.name)
-    plan = make_plan(st, store, force=force, batch_s=cluster.batch_s())  # writes no result (only the run store's cache of hashed recordings)
+    plan = make_plan(
+        st, store, force=force, batch_s=cluster.batch_s()
+    )  # writes no result (only the run store's cache of hashed recordings)
     if plan.has_work:  # before anything is written: an unreachable cluster leaves no trace,
         client, _ = cluster.get(plan)
         if plan.todo_runs:  # nor does a --shared-fs that the workers do not see (but its token file)
@@ -331,11 +379,17 @@ def _run(st: Study, results, cluster: Cluster, force: bool, progress, last: bool
     store.lock()
     try:
         counts, state, error = Counts(), "finished", None
-        entry = {"started": _now(), "finished": None, "state": "running",
-                 "command": run_command(st, results, cluster, force),
-                 "study_hash": hashlib.sha256(st.resolved_toml().encode()).hexdigest()[:16],
-                 "values": study_values(st),
-                 "cluster": None, "workers": 0, "compute_s": 0.0}
+        entry = {
+            "started": _now(),
+            "finished": None,
+            "state": "running",
+            "command": run_command(st, results, cluster, force),
+            "study_hash": hashlib.sha256(st.resolved_toml().encode()).hexdigest()[:16],
+            "values": study_values(st),
+            "cluster": None,
+            "workers": 0,
+            "compute_s": 0.0,
+        }
         previous = store.previous_manifest()
         _warn_if_other_file(st, store, previous)
         history = [h for h in previous.get("history", []) if isinstance(h, dict)]
@@ -357,23 +411,29 @@ def _run(st: Study, results, cluster: Cluster, force: bool, progress, last: bool
         store.unlock()
     resume = run_command(st, results, cluster)
     if state == "interrupted":
-        raise Interrupted(f"interrupted after {counts.done} of the {counts.total - counts.cached} CEA tasks and "
-                          f"transient runs to compute had finished ({counts.what}; {counts.cached} cached); "
-                          f"the finished ones are kept in {store.runs.dir}", resume)
+        raise Interrupted(
+            f"interrupted after {counts.done} of the {counts.total - counts.cached} CEA tasks and "
+            f"transient runs to compute had finished ({counts.what}; {counts.cached} cached); "
+            f"the finished ones are kept in {store.runs.dir}",
+            resume,
+        )
     if error:  # the cluster was lost: one line, with the command that resumes
         raise ClusterUnavailable(f"{error}; resume with: {resume}")
-    return RunResult(st, store.dir, state, counts, 1 if (counts.failed or counts.failed_cached) else 0,
-                     entry["command"])
+    return RunResult(
+        st, store.dir, state, counts, 1 if (counts.failed or counts.failed_cached) else 0, entry["command"]
+    )
 
 
-def _compute_and_publish(st: Study, store: ResultStore, cluster: Cluster, counts, entry: dict, force: bool,
-                         progress, last: bool, made: dict) -> None:
+def _compute_and_publish(
+    st: Study, store: ResultStore, cluster: Cluster, counts, entry: dict, force: bool, progress, last: bool, made: dict
+) -> None:
     """Plan again under the lock (with what an interrupted earlier run journaled), compute
     what is missing, publish the tables, draw the figures and study.rrd."""
     from .compute.execute import Progress
     from .compute.plan import make_plan
     from .report import views
     from .report.summary import write_study_figures_or_warn, write_study_recording
+
     store.runs.flush()  # rows journaled by an interrupted earlier run
     plan = made["plan"] = make_plan(st, store, force=force, batch_s=cluster.batch_s())
     counts.failed_cached = len(plan.failed_runs)
@@ -381,8 +441,9 @@ def _compute_and_publish(st: Study, store: ResultStore, cluster: Cluster, counts
     counts.total = len(plan.chunks) + len(plan.runs) + len(plan.whole)
     counts.what = plan.what()
     counts.cached = (len(plan.chunks) - len(plan.todo_chunks)) + len(plan.cached_runs) + len(plan.whole_cached)
-    bar = Progress(counts, quiet=progress is False or callable(progress),
-                   callback=progress if callable(progress) else None)
+    bar = Progress(
+        counts, quiet=progress is False or callable(progress), callback=progress if callable(progress) else None
+    )
     try:
         print(plan.summary(cluster.workers), file=sys.stderr)
         if plan.has_work:
@@ -398,14 +459,17 @@ def _warn_if_other_file(st: Study, store: ResultStore, previous: dict) -> None:
     replaced: say so, and how to keep both."""
     src = previous.get("source")
     if isinstance(src, str) and src and Path(src).resolve() != Path(st.source).resolve():
-        print(f"warning: {store.dir} holds the results of {src}, also named {st.name!r}; this run of {st.source} "
-              "replaces them (to keep both, give one file another [study] name, or run it with --results DIR)",
-              file=sys.stderr)
+        print(
+            f"warning: {store.dir} holds the results of {src}, also named {st.name!r}; this run of {st.source} "
+            "replaces them (to keep both, give one file another [study] name, or run it with --results DIR)",
+            file=sys.stderr,
+        )
 
 
 def _keep_finished(store: ResultStore, plan) -> None:
     """After an interruption or a lost cluster: what finished is merged and published."""
     from .report import views
+
     store.runs.flush()
     views.publish(plan, store)
 
@@ -414,26 +478,51 @@ def _compute(plan, store: ResultStore, cluster: Cluster, counts, progress, entry
     """The plan's missing tasks, on the cluster or in this process; what ran where, on how
     many workers and for how long goes into the manifest's `entry`."""
     from .compute.execute import InProcess, run_plan
+
     client, entry["cluster"] = cluster.get(plan)
     if isinstance(client, InProcess) and not progress.quiet:
-        print(f"  computed in this process: about {plan.estimate_s(1):.1f} s of work, "
-              "less than starting a cluster costs", file=sys.stderr)
+        print(
+            f"  computed in this process: about {plan.estimate_s(1):.1f} s of work, less than starting a cluster costs",
+            file=sys.stderr,
+        )
     entry["workers"] = len(client.scheduler_info()["workers"])
     progress.update(force=True)
     t_phase = time.perf_counter()
-    run_plan(plan, store, client, counts, progress,
-             shared=cluster.shared(client, store.root) if plan.todo_runs else None)
+    run_plan(
+        plan, store, client, counts, progress, shared=cluster.shared(client, store.root) if plan.todo_runs else None
+    )
     entry["compute_s"] = round(time.perf_counter() - t_phase, 3)  # first submit to last merge
     if last:
         cluster.close_soon()
 
 
-def _write_manifest(st: Study, store: ResultStore, entry: dict, history: list, counts, state: str,
-                    error: str | None) -> None:
-    entry.update({"finished": _now(), "state": state, "total": counts.total, "done": counts.done,
-                  "cached": counts.cached, "failed": counts.failed, "failed_cached": counts.failed_cached})
+def _write_manifest(
+    st: Study, store: ResultStore, entry: dict, history: list, counts, state: str, error: str | None
+) -> None:
+    entry.update(
+        {
+            "finished": _now(),
+            "state": state,
+            "total": counts.total,
+            "done": counts.done,
+            "cached": counts.cached,
+            "failed": counts.failed,
+            "failed_cached": counts.failed_cached,
+        }
+    )
     if error:
         entry["error"] = error
-    store.write_manifest({**_manifest_base(st), **entry, "history": history + [entry],
-                          "runs": {"total": counts.total, "done": counts.done, "skipped": counts.cached,
-                                   "failed": counts.failed, "failed_cached": counts.failed_cached}})
+    store.write_manifest(
+        {
+            **_manifest_base(st),
+            **entry,
+            "history": history + [entry],
+            "runs": {
+                "total": counts.total,
+                "done": counts.done,
+                "skipped": counts.cached,
+                "failed": counts.failed,
+                "failed_cached": counts.failed_cached,
+            },
+        }
+    )

@@ -14,8 +14,10 @@ def held_interrupts():
     process with SIGSEGV (measured: 5 of 5 interrupts of `simulate` in a main thread).  Only
     where Python's own handler is installed, in the main thread (a Dask worker ignores SIGINT,
     a program with its own handler keeps it)."""
-    if threading.current_thread() is not threading.main_thread() or \
-            signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
         yield
         return
     held = []

@@ -14,10 +14,21 @@ def _dispatchers() -> list:
     from .linear import eig as _eig
     from .linear import stability as _linear
     from .transient import core as _core
-    names = ("integrate", "benettin_pair", "with_derived", "initial_modes", "set_expected", "apply_event",
-             "select_initial_step")
-    return ([getattr(_core, n) for n in names if hasattr(_core, n)] + [_eig.quadratic_eigvals]
-            + [_chaos._translation, _linear._track_lines])
+
+    names = (
+        "integrate",
+        "benettin_pair",
+        "with_derived",
+        "initial_modes",
+        "set_expected",
+        "apply_event",
+        "select_initial_step",
+    )
+    return (
+        [getattr(_core, n) for n in names if hasattr(_core, n)]
+        + [_eig.quadratic_eigvals]
+        + [_chaos._translation, _linear._track_lines]
+    )
 
 
 def cache_is_cold() -> bool:
@@ -43,15 +54,24 @@ def _compile_pair() -> None:
     from .model.params import preset
     from .transient import core as _core
     from .transient.solver import equilibrium_state
+
     p = preset("paper-fig8")["params"]
     law = Coulomb(0.4)
     y = equilibrium_state(p, law)
     model = _core.Model(p.as_array(), law.law_id, law.core_coeffs(), _core.TANH, 1e4)
     contact, fstate = _core.initial_modes(y, model)
     u = np.linspace(0.5, 1.5, 8)
-    _core.benettin_pair(y, int(contact), int(fstate), np.array([0.0, 1e-5, 2e-5]), model,
-                        _core.Control(1e-8, 1e-12, -1.0, 100_000, 100_000, 1e4 * float(p.l0)),
-                        np.ones(8), 1e-6, u / np.linalg.norm(u))
+    _core.benettin_pair(
+        y,
+        int(contact),
+        int(fstate),
+        np.array([0.0, 1e-5, 2e-5]),
+        model,
+        _core.Control(1e-8, 1e-12, -1.0, 100_000, 100_000, 1e4 * float(p.l0)),
+        np.ones(8),
+        1e-6,
+        u / np.linalg.norm(u),
+    )
 
 
 def compile_solver() -> None:
@@ -70,10 +90,14 @@ def compile_solver() -> None:
     from .model.params import preset
     from .transient.options import SolverOptions
     from .transient.solver import simulate
+
     pair = None
     if cache_is_cold():
-        pair = subprocess.Popen([sys.executable, "-c", "from squeal.warmup import _compile_pair; _compile_pair()"],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        pair = subprocess.Popen(
+            [sys.executable, "-c", "from squeal.warmup import _compile_pair; _compile_pair()"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
     try:
         p = preset("paper-fig8")["params"]
         law = Coulomb(0.4)

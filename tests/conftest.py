@@ -33,6 +33,7 @@ def pytest_configure(config):
     """A test (or a fixture of it) not marked `cluster` that starts the embedded cluster in this
     process fails, naming the marker: otherwise make test-fast would quietly start clusters."""
     from pipeline.compute import execute
+
     real = execute.make_client
 
     def make_client(workers, scheduler, *args, **kwargs):
@@ -40,7 +41,9 @@ def pytest_configure(config):
         if scheduler is None and item is not None and item.get_closest_marker("cluster") is None:
             pytest.fail(f"{item.nodeid} starts a Dask cluster: mark it @pytest.mark.cluster", pytrace=False)
         return real(workers, scheduler, *args, **kwargs)
+
     execute.make_client = make_client
+
 
 CEA_STUDY = """
 [study]
@@ -79,6 +82,7 @@ def wait_for_cluster(address: str, n_workers: int, timeout_s: float = 240.0) -> 
     loaded machine they take longer to start than `pipeline run` waits for a scheduler (10 s),
     and a worker that registers late would change what the test measures."""
     from distributed import Client
+
     deadline = time.monotonic() + timeout_s
     while True:
         try:
@@ -102,6 +106,7 @@ def ran_studies(tmp_path_factory):
     """Both small studies run once through `pipeline run` on a LocalCluster of 2 workers (forced:
     plans this small would otherwise run in the client process)."""
     import os
+
     d = tmp_path_factory.mktemp("studies")
     res = d / "results"
     cea = write_study(d, CEA_STUDY, "cea.toml")
@@ -109,8 +114,10 @@ def ran_studies(tmp_path_factory):
     old = os.environ.get("PIPELINE_IN_PROCESS_MAX_S")
     os.environ["PIPELINE_IN_PROCESS_MAX_S"] = "0"
     try:
-        codes = [pipeline.run(str(cea), results=str(res), progress=False).exit_code,
-                 pipeline.run(str(tr), results=str(res), progress=False).exit_code]
+        codes = [
+            pipeline.run(str(cea), results=str(res), progress=False).exit_code,
+            pipeline.run(str(tr), results=str(res), progress=False).exit_code,
+        ]
     finally:
         if old is None:
             os.environ.pop("PIPELINE_IN_PROCESS_MAX_S")

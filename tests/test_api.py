@@ -67,6 +67,7 @@ def test_failures_are_exceptions_with_the_exit_status_of_the_command_line(tmp_pa
     import functools
 
     from pipeline.compute import execute
+
     # an unreachable scheduler given up after 1 s instead of the command line's 10 (its exception is tested)
     monkeypatch.setattr(execute, "make_client", functools.partial(execute.make_client, timeout_s=1.0))
     f = _study(tmp_path)
@@ -97,12 +98,16 @@ def test_a_failed_run_is_a_result_with_exit_code_1(tmp_path):
 def test_ctrl_c_is_interrupted_with_the_command_that_resumes(tmp_path, monkeypatch):
     """Ctrl-C (SIGINT in the main thread) after the first finished task: `Interrupted`, the
     manifest says interrupted, what finished is kept, and the resume command finishes the study."""
-    text = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-int"').replace(
-        "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6] }").replace(
-        "t_end = 0.01", "t_end = 2.0").replace("lyapunov = true", "lyapunov = false")  # batched into several tasks
+    text = (
+        TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-int"')
+        .replace("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6] }")
+        .replace("t_end = 0.01", "t_end = 2.0")
+        .replace("lyapunov = true", "lyapunov = false")
+    )  # batched into several tasks
     f = write_study(tmp_path, text, "t-int.toml")
     res = tmp_path / "res"
     from pipeline.compute import execute
+
     real = execute._transient_done
     calls = []
 
@@ -111,6 +116,7 @@ def test_ctrl_c_is_interrupted_with_the_command_that_resumes(tmp_path, monkeypat
         calls.append(1)
         if len(calls) == 1:
             signal.raise_signal(signal.SIGINT)
+
     monkeypatch.setattr(execute, "_transient_done", done)
     monkeypatch.setenv("PIPELINE_IN_PROCESS_MAX_S", "1000")  # in this process, where SIGINT is Ctrl-C's
     assert threading.current_thread() is threading.main_thread()
@@ -131,8 +137,12 @@ def test_a_recording_reads_back_as_the_solver_samples(tmp_path):
     row = res.transient.sort_values("init_x2").iloc[-1]
     got = res.recording(row.run_id)
     p = squeal.preset("paper-fig8")["params"]
-    sim = squeal.simulate(p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8),
-                          initial={"x2": row.init_x2})
+    sim = squeal.simulate(
+        p,
+        squeal.Coulomb(0.4),
+        squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8),
+        initial={"x2": row.init_x2},
+    )
     np.testing.assert_allclose(got["time"], sim.t, atol=1e-9)
     for q in ("x1", "x2", "d_r", "F_f"):
         np.testing.assert_array_equal(got[q].to_numpy(), sim[q].astype(np.float32), err_msg=q)
@@ -142,8 +152,13 @@ def test_a_recording_reads_back_as_the_solver_samples(tmp_path):
 
 
 def test_the_documented_example_runs(tmp_path):
-    p = subprocess.run([sys.executable, str(ROOT / "docs" / "examples" / "first_study.py"), str(tmp_path / "res")],
-                       cwd=ROOT, capture_output=True, text=True, timeout=600)
+    p = subprocess.run(
+        [sys.executable, str(ROOT / "docs" / "examples" / "first_study.py"), str(tmp_path / "res")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert p.returncode == 0, p.stderr[-2000:]
     lines = p.stdout.splitlines()
     assert lines[0].startswith("demo: 5 done, 0 cached") and "'transient'" in lines[0]

@@ -1,7 +1,6 @@
 """Onset curves by pseudo-arclength continuation: closed-form boundaries first, then the brake
 model against its own stability map and the 1-D root finder on lines the curve crosses."""
 
-
 import numpy as np
 import pytest
 
@@ -17,6 +16,7 @@ def _two_dof(K, C=None):
         KK = np.stack([np.stack(r, -1) for r in K(x, y)], -2)
         CC = np.zeros((n, 2, 2)) if C is None else np.broadcast_to(C, (n, 2, 2))
         return M, CC, KK
+
     return mats
 
 
@@ -30,7 +30,11 @@ def test_closed_coalescence_curve_is_the_circle_with_two_turning_points():
     curves = continue_onsets(CIRCLE, [(XC, YC - R, None), (XC, YC + R, None)], (0, 1), (0, 1), ds_max=0.01)
     assert len(curves) == 1  # both onsets at x = xc lie on one closed curve
     c = curves[0]
-    assert c.formulation == "coalescence" and c.closed and np.array(c.starts_on_curve) == pytest.approx(np.array([[XC, YC - R], [XC, YC + R]]))
+    assert (
+        c.formulation == "coalescence"
+        and c.closed
+        and np.array(c.starts_on_curve) == pytest.approx(np.array([[XC, YC - R], [XC, YC + R]]))
+    )
     assert np.max(np.abs(np.hypot(c.x - XC, c.y - YC) - R)) < 1e-12
     assert np.all(c.residual <= RESIDUAL_TOL)
     # it goes all the way round: the angles cover the circle without a gap wider than 2 steps
@@ -81,8 +85,9 @@ def test_second_pair_marks_where_another_pair_is_critical():
         K = np.zeros((n, 4, 4))
         K[:, :2, :2] = CIRCLE(x, y)[2]
         d = x - 0.47
-        K[:, 2, 2], K[:, 2, 3], K[:, 3, 2], K[:, 3, 3] = 4 + d, 1.0, -0.05**2, 4 - d
+        K[:, 2, 2], K[:, 2, 3], K[:, 3, 2], K[:, 3, 3] = 4 + d, 1.0, -(0.05**2), 4 - d
         return np.broadcast_to(np.eye(4), (n, 4, 4)), np.zeros((n, 4, 4)), K
+
     c = continue_onset(mats, (XC, YC - R), (0, 1), (0, 1), ds_max=0.01)
     assert c.closed and np.all(c.residual <= RESIDUAL_TOL)
     assert np.array_equal(c.other_unstable, np.abs(c.x - 0.47) < 0.05)
@@ -124,11 +129,13 @@ def test_brake_curve_starts_at_the_fig4_onset_and_every_point_is_converged(brake
 def test_brake_curve_crossings_match_the_root_finder_on_lines_of_constant_k_r(brake_curves):
     """Independent of the continuation: squeal.onsets along mu at k_r values the curve crosses."""
     from squeal.linear.continuation import _Axis, _crossings
+
     ax, ay = _Axis(*XR, "log"), _Axis(*YR, "linear")
     checked = 0
     for kr in np.geomspace(XR[0] * 1.01, XR[1] * 0.99, 60):
-        found = squeal.onsets(lambda v, kr=kr: brake_point(np.full(np.shape(v), kr) if np.ndim(v) else kr, v),
-                              np.linspace(0, 0.8, 161))
+        found = squeal.onsets(
+            lambda v, kr=kr: brake_point(np.full(np.shape(v), kr) if np.ndim(v) else kr, v), np.linspace(0, 0.8, 161)
+        )
         cross = np.sort(np.concatenate([ay.to_v(_crossings(c, kr, ax, ay)) for c in brake_curves]))
         # every onset on the line is where a curve crosses it, and no curve crosses elsewhere
         assert len(cross) == len(found), (kr, cross, [o.value for o in found])
@@ -176,6 +183,7 @@ def test_brake_onset_curve_of_200_points_takes_few_evaluations():
         calls.append(1)
         points.append(max(np.size(x), np.size(y)))
         return brake_point(x, y)
+
     cs = onset_curves(counted, 3e5, XR, YR, scale=("log", "linear"), ds_max=0.0055)
     n = sum(len(c) for c in cs)
     assert n >= 190
@@ -196,6 +204,7 @@ def stribeck_point(x, y):
 
 def test_brake_hopf_curve_agrees_with_the_root_finder_and_turns_where_the_onsets_merge():
     from squeal.linear.continuation import _Axis, _crossings
+
     XS, YS = (0.2, 5.0), (0.0, 20.0)
     curves = onset_curves(stribeck_point, 2.0, XS, YS, scale=("log", "linear"), seed_edges=True)
     assert len(curves) == 1  # the two onsets at v0 = 2 and the edge starts lie on one curve
@@ -204,8 +213,9 @@ def test_brake_hopf_curve_agrees_with_the_root_finder_and_turns_where_the_onsets
     assert len(c.starts_on_curve) >= 2
     ax, ay = _Axis(*XS, "log"), _Axis(*YS, "linear")
     for v0 in np.geomspace(0.21, 4.9, 12):
-        found = squeal.onsets(lambda g, v0=v0: stribeck_point(np.full(np.shape(g), v0) if np.ndim(g) else v0, g),
-                              np.linspace(*YS, 201))
+        found = squeal.onsets(
+            lambda g, v0=v0: stribeck_point(np.full(np.shape(g), v0) if np.ndim(g) else v0, g), np.linspace(*YS, 201)
+        )
         cross = np.sort(ay.to_v(_crossings(c, v0, ax, ay)))
         assert len(cross) == len(found), v0
         assert cross == pytest.approx(np.sort([o.value for o in found]), abs=2e-3)  # chord error in gamma
@@ -213,6 +223,13 @@ def test_brake_hopf_curve_agrees_with_the_root_finder_and_turns_where_the_onsets
     assert len(tp) == 1
     # the turning point is the largest v0 on the curve, beyond every line with two onsets
     assert c.x[tp[0]] == pytest.approx(c.x.max(), rel=1e-3)
-    assert c.x.max() > 3.9 and len(squeal.onsets(
-        lambda g: stribeck_point(np.full(np.shape(g), c.x.max() * 1.01) if np.ndim(g) else c.x.max() * 1.01, g),
-        np.linspace(*YS, 201))) == 0
+    assert (
+        c.x.max() > 3.9
+        and len(
+            squeal.onsets(
+                lambda g: stribeck_point(np.full(np.shape(g), c.x.max() * 1.01) if np.ndim(g) else c.x.max() * 1.01, g),
+                np.linspace(*YS, 201),
+            )
+        )
+        == 0
+    )

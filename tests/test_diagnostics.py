@@ -52,8 +52,7 @@ def test_decaying_run_has_the_cea_rate_and_frequency():
     p = FIG7.replace(c1=2 * 0.002 * math.sqrt(FIG7.k1 * FIG7.m_p))
     law = s.Coulomb(0.4)
     c = s.cea(p, law)
-    r = s.simulate(p, law, s.SolverOptions(t_end=1.0, output_rate=20000, rtol=1e-9),
-                   initial={"x1": 1e-7, "x2": 1e-7})
+    r = s.simulate(p, law, s.SolverOptions(t_end=1.0, output_rate=20000, rtol=1e-9), initial={"x1": 1e-7, "x2": 1e-7})
     d = s.diagnose(r)
     assert c.max_real < 0
     # the mean of four perturbation directions (-10.39, -10.33, -10.37, -11.48: the last has
@@ -79,8 +78,7 @@ def test_unstable_stribeck_run_grows_at_the_cea_rate():
 def test_stick_slip_limit_cycle_is_periodic_with_zero_exponent():
     p = FIG7.replace(k1=1e5, v0=0.5)
     law = s.Stribeck(0.6, 0.3, 2.0)
-    r = s.simulate(p, law, s.SolverOptions(t_end=1.0, output_rate=5000, regularization="switch"),
-                   initial={"dx1": 0.3})
+    r = s.simulate(p, law, s.SolverOptions(t_end=1.0, output_rate=5000, regularization="switch"), initial={"dx1": 0.3})
     d = s.diagnose(r)
     assert d.motion == "periodic"
     assert abs(d.lyapunov_max) < 5.0 / (d.window[1] - d.window[0])
@@ -133,8 +131,12 @@ def test_linear_undamped_run_has_zero_exponent_within_its_error():
 def test_linear_fig11_run_reads_zero_at_the_lyapunov_tolerances():
     # Fig. 11 set, 22 um: never separates; at the run's rtol 1e-8 the re-integration read
     # 0.92 +- 0.09 1/s, an integration error of the two trajectories' difference, not chaos
-    r = s.simulate(s.preset("paper-fig11")["params"], s.Coulomb(0.4), s.SolverOptions(t_end=2.0, output_rate=50000),
-                   initial={"x2": 2.2e-5})
+    r = s.simulate(
+        s.preset("paper-fig11")["params"],
+        s.Coulomb(0.4),
+        s.SolverOptions(t_end=2.0, output_rate=50000),
+        initial={"x2": 2.2e-5},
+    )
     ly = s.lyapunov_exponent(r)
     assert not np.any(r.events.kind == "separation")
     assert abs(ly.exponent) < 2 * ly.stderr and ly.stderr < 1
@@ -188,10 +190,12 @@ def test_01_test_on_lorenz_needs_subsampling():
     args = (10.0, 28.0, 8.0 / 3.0)
     dt = 0.01
     t = np.arange(2000, 30000) * dt
-    z = solve_ivp(lorenz, (0.0, t[-1]), [1.0, 1.0, 1.0], t_eval=t, method="DOP853", rtol=1e-9, atol=1e-9, args=args).y[2]
+    z = solve_ivp(lorenz, (0.0, t[-1]), [1.0, 1.0, 1.0], t_eval=t, method="DOP853", rtol=1e-9, atol=1e-9, args=args).y[
+        2
+    ]
     f = s.spectrum(z, 1 / dt).dominant()  # the lobe oscillation, ~1.3 per time unit
     assert 1.0 < f < 1.6
-    assert s.chaos_01(z[::s.subsample_step(1 / dt, f, 3)]) > 0.9
+    assert s.chaos_01(z[:: s.subsample_step(1 / dt, f, 3)]) > 0.9
     # oversampled (~75 samples per period) the same chaotic flow reads regular
     assert s.chaos_01(z) < 0.3
 
@@ -226,6 +230,7 @@ def _separate_trajectories(r, rtol=1e-10, atol=1e-14):
     reference and the perturbed trajectory a call of the integrator of its own."""
     from squeal.transient import core as _core
     from squeal.transient.signals import state_scale
+
     o, p, law = r.options, r.params, r.law
     t_start = 0.5 * o.t_end
     f_low = math.sqrt(min(p.k1 / p.m_p, p.k_r / p.I)) / (2 * math.pi)
@@ -237,17 +242,37 @@ def _separate_trajectories(r, rtol=1e-10, atol=1e-14):
 
     def flow(st, ta, tb):
         y, c, f, h = st
-        out = _core.integrate(y, c, f, ta, tb, model, _core.Control(min(o.rtol, rtol), min(o.atol, atol), h,
-                              o.max_steps, 100_000, 1e4 * p.l0), np.empty(0))
-        return _core.STATUS_NAMES[out.status] if out.status else (out.y.copy(), int(out.contact), int(out.fstate), out.h)
+        out = _core.integrate(
+            y,
+            c,
+            f,
+            ta,
+            tb,
+            model,
+            _core.Control(min(o.rtol, rtol), min(o.atol, atol), h, o.max_steps, 100_000, 1e4 * p.l0),
+            np.empty(0),
+        )
+        return (
+            _core.STATUS_NAMES[out.status] if out.status else (out.y.copy(), int(out.contact), int(out.fstate), out.h)
+        )
 
     def with_vec(st, v):
         v = v.copy()
         if st[2] == 0 and reg == _core.SWITCH:
             _core.onto_stick(v, pa)
         return (v,) + st[1:]
-    return s.benettin(flow, lambda st: st[0], with_vec, (r.y[k].copy(), int(r.contact[k]), int(r.fstate[k]), -1.0),
-                      float(r.t[k]), float(r.t[-1]), t_renorm, 1e-6, state_scale(r))
+
+    return s.benettin(
+        flow,
+        lambda st: st[0],
+        with_vec,
+        (r.y[k].copy(), int(r.contact[k]), int(r.fstate[k]), -1.0),
+        float(r.t[k]),
+        float(r.t[-1]),
+        t_renorm,
+        1e-6,
+        state_scale(r),
+    )
 
 
 def test_pair_matches_separate_trajectories_on_regular_runs():
@@ -257,12 +282,21 @@ def test_pair_matches_separate_trajectories_on_regular_runs():
     # fraction of the standard error (measured: 0.00, 0.03 and 0.00 of it).  The decaying run
     # reads the CEA's decay rate: test_decaying_run_has_the_cea_rate_and_frequency
     c1 = 2 * 0.002 * math.sqrt(FIG7.k1 * FIG7.m_p)
-    cases = [(FIG7.replace(k1=1e5, v0=0.5), s.Stribeck(0.6, 0.3, 2.0),
-              s.SolverOptions(t_end=1.0, output_rate=5000, regularization="switch"), {"dx1": 0.3}),
-             (FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.5, output_rate=50000, regularization="switch"),
-              {"x2": 1.54e-5}),
-             (FIG7.replace(c1=c1), s.Coulomb(0.4), s.SolverOptions(t_end=1.0, output_rate=20000, rtol=1e-9),
-              {"x1": 1e-7, "x2": 1e-7})]
+    cases = [
+        (
+            FIG7.replace(k1=1e5, v0=0.5),
+            s.Stribeck(0.6, 0.3, 2.0),
+            s.SolverOptions(t_end=1.0, output_rate=5000, regularization="switch"),
+            {"dx1": 0.3},
+        ),
+        (FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.5, output_rate=50000, regularization="switch"), {"x2": 1.54e-5}),
+        (
+            FIG7.replace(c1=c1),
+            s.Coulomb(0.4),
+            s.SolverOptions(t_end=1.0, output_rate=20000, rtol=1e-9),
+            {"x1": 1e-7, "x2": 1e-7},
+        ),
+    ]
     for p, law, o, init in cases:
         r = s.simulate(p, law, o, initial=init)
         new, old = s.lyapunov_exponent(r, n_directions=1), _separate_trajectories(r)  # one direction, the same
@@ -290,7 +324,9 @@ def test_pair_failures_name_the_trajectory():
     # a separating run, one event allowed per renormalisation interval of 5 ms (several cycles)
     r = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.04, output_rate=50000), initial={"x2": 3e-5})
     assert np.sum(r.events.kind == "separation") > 4
-    ly = s.lyapunov_exponent(dataclasses.replace(r, options=dataclasses.replace(r.options, max_events=1)), t_renorm=0.005)
+    ly = s.lyapunov_exponent(
+        dataclasses.replace(r, options=dataclasses.replace(r.options, max_events=1)), t_renorm=0.005
+    )
     assert ly.status == "too_many_events" and "trajectory in [" in ly.message and math.isnan(ly.exponent)
     assert ly.n_renorm < 4 and len(ly.log_stretch) == len(ly.t)
     assert s.lyapunov_exponent(r, t_start=float(r.t[-1])).status == "too_short"  # an empty window
@@ -304,6 +340,7 @@ def test_the_fast_length_is_the_largest_5_smooth_number_not_above_n():
             while m % q == 0:
                 m //= q
         return m == 1
+
     for n in (4, 7, 100, 359, 1250, 2879, 12501, 65537):
         f = fast_length(n)
         assert f <= n and smooth(f) and not any(smooth(m) for m in range(f + 1, n + 1)), n
@@ -314,6 +351,7 @@ def test_the_0_1_test_autocorrelation_has_no_wrap_around():
     >= N + n_cut + 1: K equals the one from the direct sums to 1e-10 (an FFT two points too
     short wraps the largest lags around and moves this K by 7e-6)."""
     import math
+
     rng = np.random.default_rng(3)
     x = np.cumsum(rng.standard_normal(600)) * 0.1 + np.sin(0.9 * np.arange(600))
     # 7 frequencies: one short batch; 23: two full batches of CHAOS_ROWS and a short one that
@@ -338,13 +376,16 @@ def test_spectra_of_several_signals_are_each_signals_spectrum_bit_for_bit():
     spectrum of its signal alone, computed as `spectrum` did it before, bit for bit (the
     rows' tables depend on it), on strided columns like the solver's."""
     from squeal.diagnostics.spectra import _hann, fast_length, spectra
+
     rng = np.random.default_rng(4)
     y = rng.standard_normal((12501, 5)) + np.sin(0.3 * np.arange(12501))[:, None]
     got = spectra([y[:, j] for j in range(5)], 50000.0)
     for j, sp in enumerate(got):
-        x = y[:, j][12501 - fast_length(12501):]
+        x = y[:, j][12501 - fast_length(12501) :]
         w, w_sum = _hann(len(x))
         amp = 2.0 * np.abs(np.fft.rfft((x - x.mean()) * w)) / w_sum
         amp[0] /= 2.0
-        assert np.array_equal(sp.amplitude, amp) and np.array_equal(sp.frequency_hz, np.fft.rfftfreq(len(x), 1 / 50000.0))
+        assert np.array_equal(sp.amplitude, amp) and np.array_equal(
+            sp.frequency_hz, np.fft.rfftfreq(len(x), 1 / 50000.0)
+        )
         assert np.array_equal(s.spectrum(y[:, j], 50000.0).amplitude, amp)

@@ -53,10 +53,17 @@ def test_every_key_and_unit_column_is_described():
 
 def test_the_study_reference_lists_every_key_the_schema_accepts():
     from pipeline.study import schema
+
     text = (gen_pages.OUT / "study-files.md").read_text()
     assert not [s for s in schema.SECTIONS if f"\n## [{s}]\n" not in text]
-    for section, keys in (("cea", schema.CEA_KEYS), ("output", schema.OUTPUT_KEYS), ("onset_curve", whole_study()["onset_curve"].keys),
-                          ("orbits", whole_study()["orbits"].keys), ("sample", schema.SAMPLE_KEYS), ("transient", schema.SPEC_FIELDS)):
+    for section, keys in (
+        ("cea", schema.CEA_KEYS),
+        ("output", schema.OUTPUT_KEYS),
+        ("onset_curve", whole_study()["onset_curve"].keys),
+        ("orbits", whole_study()["orbits"].keys),
+        ("sample", schema.SAMPLE_KEYS),
+        ("transient", schema.SPEC_FIELDS),
+    ):
         body = text.split(f"## [{section}]", 1)[1].split("\n## ", 1)[0]
         assert not [k for k in keys if f"| `{k}` |" not in body], section
 
@@ -65,9 +72,20 @@ def test_mkdocs_builds_strictly(tmp_path):
     """No broken link or anchor, no missing API reference (mkdocs --strict fails on a warning)."""
     if shutil.which("mkdocs", path=str(Path(sys.executable).parent)) is None and not os.environ.get("CI"):
         pytest.skip("mkdocs not installed (pip install -e '.[docs]')")
-    r = subprocess.run([str(Path(sys.executable).parent / "mkdocs"), "build", "--strict", "--quiet", "--site-dir",
-                        str(tmp_path / "site")], cwd=ROOT, capture_output=True, text=True,
-                       env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
+    r = subprocess.run(
+        [
+            str(Path(sys.executable).parent / "mkdocs"),
+            "build",
+            "--strict",
+            "--quiet",
+            "--site-dir",
+            str(tmp_path / "site"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "NO_MKDOCS_2_WARNING": "1"},
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     assert (tmp_path / "site" / "api" / "squeal" / "index.html").read_text().count('id="squeal.simulate"') == 1
 
@@ -97,6 +115,7 @@ def test_version_is_the_projects_everywhere(capsys):
         main(["--version"])
     assert e.value.code == 0 and capsys.readouterr().out.strip() == f"pipeline {version}"
     from pipeline.session import _manifest_base
+
     assert _manifest_base(pipeline.load_study(ROOT / "studies" / "demo.toml"))["project_version"] == version
     changelog = (ROOT / "CHANGELOG.md").read_text()
     assert re.search(r"^## \[([^]]+)\]", changelog, re.M).group(1) == version
@@ -104,6 +123,7 @@ def test_version_is_the_projects_everywhere(capsys):
 
 def test_the_figures_page_names_every_figure():
     from pipeline.report import figures
+
     text = (ROOT / "docs" / "figures.md").read_text()
     assert not [n for n in figures.NAMES if f"`{n}`" not in text]
 

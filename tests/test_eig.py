@@ -51,6 +51,7 @@ def test_badly_scaled_matrices(seed, logscale):
 @pytest.mark.parametrize("damped", [False, True])
 def test_quadratic_eigenproblem_equals_companion_form(decoupled, damped):
     from squeal.linear.eig import quadratic_eigvals
+
     rng = np.random.default_rng(int(decoupled) * 2 + int(damped))
     p = 200
     m = rng.uniform(0.1, 1.0, (p, 4))

@@ -23,8 +23,11 @@ from pipeline.study.schema import cea_plan, load_study, validate
 
 
 def study(sweep: dict, analyses=("cea",), model=None, cea=None, name="t-fig", description="a test study"):
-    doc = {"study": {"name": name, "description": description, "analyses": list(analyses)},
-           "model": {"preset": "paper-cea", "friction": "coulomb", **(model or {})}, "sweep": sweep}
+    doc = {
+        "study": {"name": name, "description": description, "analyses": list(analyses)},
+        "model": {"preset": "paper-cea", "friction": "coulomb", **(model or {})},
+        "sweep": sweep,
+    }
     if cea:
         doc["cea"] = cea
     return validate(doc)
@@ -36,8 +39,7 @@ def cea_tables(st) -> dict:
     cp = cea_plan(st)
     out = cea_task(st.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, True)
     plan = SimpleNamespace(cea=cp)
-    return {"cea": views.cea_table(plan, out.cea), "onsets": views.onsets_table(plan, out.onsets),
-            "transient": None}
+    return {"cea": views.cea_table(plan, out.cea), "onsets": views.onsets_table(plan, out.onsets), "transient": None}
 
 
 def has_unit(label: str) -> bool:
@@ -60,25 +62,43 @@ def cea_line():
 
 @pytest.fixture(scope="module")
 def cea_grid():
-    st = study({"e": {"start": -0.02, "stop": 0.02, "num": 9}, "mu": {"start": 0.0, "stop": 0.8, "num": 9}},
-               model={"mu": 0.5}, cea={"onset_axis": "mu"})
+    st = study(
+        {"e": {"start": -0.02, "stop": 0.02, "num": 9}, "mu": {"start": 0.0, "stop": 0.8, "num": 9}},
+        model={"mu": 0.5},
+        cea={"onset_axis": "mu"},
+    )
     return st, cea_tables(st)
 
 
 def transient_grid():
     """A made-up 2-parameter transient sweep (k2 x initial x2 offset): every value is a
     function of its cell, so a map can be checked cell by cell."""
-    st = validate({"study": {"name": "t-fig-tr", "description": "separation over (k2, offset)", "analyses": ["transient"]},
-                   "model": {"preset": "paper-fig8", "friction": "coulomb", "mu": 0.4},
-                   "sweep": {"k2": [1e7, 2e7, 3e7, 4e7, 5e7], "initial": {"x2": [1.5e-5, 3e-5, 4.6e-5, 9.2e-5]}},
-                   "transient": {"t_end": 0.01, "lyapunov": True}})
+    st = validate(
+        {
+            "study": {"name": "t-fig-tr", "description": "separation over (k2, offset)", "analyses": ["transient"]},
+            "model": {"preset": "paper-fig8", "friction": "coulomb", "mu": 0.4},
+            "sweep": {"k2": [1e7, 2e7, 3e7, 4e7, 5e7], "initial": {"x2": [1.5e-5, 3e-5, 4.6e-5, 9.2e-5]}},
+            "transient": {"t_end": 0.01, "lyapunov": True},
+        }
+    )
     rows = []
     for i, k2 in enumerate(st.sweep["k2"]):
         for j, x2 in enumerate(st.sweep["initial.x2"]):
-            rows.append({"run_id": f"r{i}{j}", "k2": k2, "init_x2": x2, "status": "ok",
-                         "separation_fraction": 0.1 * i + 0.01 * j, "stick_fraction": 0.0,
-                         "lyapunov_max": float(i - j), "dominant_frequency_hz": 1000.0 + i, "rms_x1": 1e-6 * (1 + j),
-                         "motion": "chaotic" if i > j else "periodic", "poincare_x1": [1e-6, 2e-6]})
+            rows.append(
+                {
+                    "run_id": f"r{i}{j}",
+                    "k2": k2,
+                    "init_x2": x2,
+                    "status": "ok",
+                    "separation_fraction": 0.1 * i + 0.01 * j,
+                    "stick_fraction": 0.0,
+                    "lyapunov_max": float(i - j),
+                    "dominant_frequency_hz": 1000.0 + i,
+                    "rms_x1": 1e-6 * (1 + j),
+                    "motion": "chaotic" if i > j else "periodic",
+                    "poincare_x1": [1e-6, 2e-6],
+                }
+            )
     return st, pd.DataFrame(rows)
 
 
@@ -121,8 +141,9 @@ def test_cea_over_two_parameters_draws_the_stability_map_and_root_loci_at_the_ba
     z = np.asarray(mesh.get_array()).reshape(9, 9)  # rows: mu, columns: e
     # the stable points fall below the colour scale (drawn grey), the unstable ones on it
     cea = tabs["cea"]
-    worst = cea.groupby("run_id").agg(e=("e", "first"), mu=("mu", "first"), unstable=("unstable", "any"),
-                                      real=("real", "max"))
+    worst = cea.groupby("run_id").agg(
+        e=("e", "first"), mu=("mu", "first"), unstable=("unstable", "any"), real=("real", "max")
+    )
     at = worst[np.isclose(worst["e"], -0.005) & np.isclose(worst["mu"], 0.6)].iloc[0]
     assert at["unstable"] and z[6, 3] == pytest.approx(at["real"])
     assert (z[~worst.sort_values(["mu", "e"])["unstable"].to_numpy(dtype=bool).reshape(9, 9)] < mesh.norm.vmin).all()
@@ -170,8 +191,13 @@ def test_a_transient_sweep_along_one_parameter_gives_the_summary_and_the_bifurca
     summary = figs[figures.TRANSIENT_SUMMARY].axes
     ylabels = [ax.get_ylabel() for ax in summary]
     # each metric on its own axis, in its own unit (not one normalised axis)
-    for want in ("separation fraction [1]", "stick fraction [1]", "largest Lyapunov exponent [1/s]",
-                 "dominant frequency [Hz]", "motion class [-]"):
+    for want in (
+        "separation fraction [1]",
+        "stick fraction [1]",
+        "largest Lyapunov exponent [1/s]",
+        "dominant frequency [Hz]",
+        "motion class [-]",
+    ):
         assert want in ylabels, ylabels
     assert any(lab.startswith("RMS of x1 - x1* [") for lab in ylabels)
     assert all(has_unit(lab) for lab in ylabels)
@@ -186,8 +212,11 @@ def test_a_transient_sweep_along_one_parameter_gives_the_summary_and_the_bifurca
 
 def test_figures_are_not_blank_and_every_axis_has_a_unit(cea_line, cea_grid):
     st2, tr = transient_grid()
-    cases = [figures.make_figures(*cea_line), figures.make_figures(*cea_grid),
-             figures.make_figures(st2, {"transient": tr})]
+    cases = [
+        figures.make_figures(*cea_line),
+        figures.make_figures(*cea_grid),
+        figures.make_figures(st2, {"transient": tr}),
+    ]
     for figs in cases:
         for name, fig in figs.items():
             for ax in fig.axes:
@@ -232,14 +261,21 @@ def test_study_recording_holds_the_figures_as_images(ran_studies):
     import subprocess
 
     from pipeline.report.viewer import rerun_binary
-    out = subprocess.run([rerun_binary(), "rrd", "print", str(ran_studies["results"] / "t-cea" / "study.rrd")],
-                         capture_output=True, text=True, env={**os.environ, "CI": "1"}, timeout=60).stdout
+
+    out = subprocess.run(
+        [rerun_binary(), "rrd", "print", str(ran_studies["results"] / "t-cea" / "study.rrd")],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "CI": "1"},
+        timeout=60,
+    ).stdout
     assert "/figures/root-locus" in out and "EncodedImage" in out
 
 
 @pytest.mark.cluster
 def test_the_viewer_shows_the_study_figures(ran_studies, tmp_path):
     from pipeline.report.viewer import VULKAN_PACKAGES, HeadlessViewer, vulkan_available
+
     if not vulkan_available():
         pytest.skip(f"no Vulkan driver: apt-get install {VULKAN_PACKAGES}")
     with HeadlessViewer() as v:
@@ -259,10 +295,13 @@ def test_a_single_run_gets_its_time_history_recomputed_from_its_specification(tm
     from the run's specification; it must be the run the row describes (else no figure)."""
     from pipeline.compute import tasks
     from pipeline.study.schema import transient_runs
+
     p = tmp_path / "one.toml"
-    p.write_text('[study]\nname = "t-one"\ndescription = "one Stribeck run"\nanalyses = ["transient"]\n'
-                 '[model]\npreset = "paper-fig7"\nfriction = "stribeck"\n'
-                 '[transient]\nt_end = 0.02\noutput_rate = 20000\ninitial = { x1 = 1e-6 }\nlyapunov = false\n')
+    p.write_text(
+        '[study]\nname = "t-one"\ndescription = "one Stribeck run"\nanalyses = ["transient"]\n'
+        '[model]\npreset = "paper-fig7"\nfriction = "stribeck"\n'
+        "[transient]\nt_end = 0.02\noutput_rate = 20000\ninitial = { x1 = 1e-6 }\nlyapunov = false\n"
+    )
     st = load_study(p)
     (run,) = transient_runs(st)
     row = pd.DataFrame([tasks.transient_task(st.name, run, False).row])
@@ -271,9 +310,12 @@ def test_a_single_run_gets_its_time_history_recomputed_from_its_specification(tm
     fig = figs[figures.TIME_HISTORY]
     axes = fig.axes
     assert all(has_unit(ax.get_ylabel()) for ax in axes) and has_unit(axes[3].get_xlabel())
-    res = squeal.simulate(squeal.Params.of(run.model),
-                          squeal.make_law("stribeck", **{k: run.model[k] for k in squeal.law_fields("stribeck")}),
-                          run.spec.solver_options(), initial=run.spec.initial)
+    res = squeal.simulate(
+        squeal.Params.of(run.model),
+        squeal.make_law("stribeck", **{k: run.model[k] for k in squeal.law_fields("stribeck")}),
+        run.spec.solver_options(),
+        initial=run.spec.initial,
+    )
     x, y = axes[0].lines[0].get_data()
     np.testing.assert_allclose(x, res.t * 1e3)
     scale = 1e6 if "um" in axes[0].get_ylabel() or "µm" in axes[0].get_ylabel() else 1e3

@@ -37,8 +37,10 @@ def test_normal_form_in_rotated_coordinates_with_a_stable_mode_added():
     Q, _ = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))
     At = Q @ A @ Q.T
     Bt = lambda u, v: np.zeros(3, complex)
+
     def Ct(u, v, x):  # C in the rotated coordinates: Q C2(Q^T u, ...) on the planar block
         return Q @ np.r_[C2((Q.T @ u)[:2], (Q.T @ v)[:2], (Q.T @ x)[:2]), 0.0]
+
     r = first_lyapunov(At, Bt, Ct)
     assert r.l1 == pytest.approx(2 * a / w, rel=1e-10)
 
@@ -67,9 +69,11 @@ def _planar_l1(A, F2, F3):
     # g(z, zb) = <p, F2(zq + zb qb) + F3(...)>; coefficients by sampling on the unit circle
     n = 64
     th = 2 * np.pi * np.arange(n) / n
+
     def coeff(F, j, k):  # coefficient of z^j zb^k of <p, F(z q + zb qb)> for |z| = 1, z = e^{i th}
         vals = np.array([np.vdot(p, F(np.exp(1j * t) * q + np.exp(-1j * t) * qb)) for t in th])
         return np.mean(vals * np.exp(-1j * (j - k) * th))
+
     g20 = 2 * coeff(F2, 2, 0)
     g11 = coeff(F2, 1, 1)
     g21 = 2 * coeff(F3, 2, 1)
@@ -85,7 +89,10 @@ def test_general_formula_matches_the_planar_formula_on_random_planar_systems():
         Q = rng.normal(size=(2, 2, 2))
         Q = (Q + Q.transpose(0, 2, 1)) / 2  # F2_i(x) = x^T Q_i x
         Cc = rng.normal(size=(2, 2, 2, 2))
-        Cc = sum(Cc.transpose(0, *perm) for perm in [(1, 2, 3), (1, 3, 2), (2, 1, 3), (2, 3, 1), (3, 1, 2), (3, 2, 1)]) / 6
+        Cc = (
+            sum(Cc.transpose(0, *perm) for perm in [(1, 2, 3), (1, 3, 2), (2, 1, 3), (2, 3, 1), (3, 1, 2), (3, 2, 1)])
+            / 6
+        )
         F2 = lambda x, Q=Q: np.einsum("ijk,j,k->i", Q, x, x)
         F3 = lambda x, Cc=Cc: np.einsum("ijkl,j,k,l->i", Cc, x, x, x)
         B = lambda u, v, Q=Q: 2 * np.einsum("ijk,j,k->i", Q, u, v)
@@ -108,6 +115,7 @@ def test_brake_forms_match_finite_differences_of_the_reference_rhs():
     """B(u, u) and C(u, u, u) against central differences of squeal.transient.reference's own
     right-hand side (exact stick-slip model, sliding), along random directions."""
     from squeal.transient.reference import _ref_rhs, _unpack
+
     p, law = STRIBECK_SET.replace(v0=0.5), squeal.Stribeck(0.6, 0.3, 2.0)
     A, B, C = brake_forms(p, law)
     lin = squeal.linearise(p, law)
@@ -120,7 +128,9 @@ def test_brake_forms_match_finite_differences_of_the_reference_rhs():
         u = rng.normal(size=8) * np.r_[np.full(4, 1e-6), np.full(4, 1e-2)]
         hstep = 1.0
         d2 = (f(s0 + hstep * u) - 2 * f(s0) + f(s0 - hstep * u)) / hstep**2
-        d3 = (f(s0 + 2 * hstep * u) - 2 * f(s0 + hstep * u) + 2 * f(s0 - hstep * u) - f(s0 - 2 * hstep * u)) / (2 * hstep**3)
+        d3 = (f(s0 + 2 * hstep * u) - 2 * f(s0 + hstep * u) + 2 * f(s0 - hstep * u) - f(s0 - 2 * hstep * u)) / (
+            2 * hstep**3
+        )
         scale2 = np.max(np.abs(B(u, u)))
         assert scale2 > 0
         np.testing.assert_allclose(d2, B(u, u), atol=1e-4 * scale2)

@@ -23,9 +23,12 @@ def _one_line(capsys) -> str:
 
 def _snapshot(folder: Path) -> dict:
     """Every file under `folder` (not following links) with its bytes."""
-    return {str(p.relative_to(folder)): (p.read_bytes() if p.is_file() and not p.is_symlink() else os.readlink(p)
-                                         if p.is_symlink() else None)
-            for p in sorted(folder.rglob("*"))}
+    return {
+        str(p.relative_to(folder)): (
+            p.read_bytes() if p.is_file() and not p.is_symlink() else os.readlink(p) if p.is_symlink() else None
+        )
+        for p in sorted(folder.rglob("*"))
+    }
 
 
 @pytest.fixture(scope="module")
@@ -151,11 +154,15 @@ def test_a_huge_or_deeply_nested_study_file_is_one_line(tmp_path, capsys):
     big = tmp_path / "big.toml"
     big.write_text(CEA_STUDY + "# " + "x" * (5 << 20) + "\n")
     assert "larger than 4 MB" in _validate(capsys, big)
-    deep = write_study(tmp_path, CEA_STUDY.replace('description = "', 'description = ' + "[" * 5000 + "]" * 5000
-                                                   + '\nx = "'), "deep.toml")
+    deep = write_study(
+        tmp_path,
+        CEA_STUDY.replace('description = "', "description = " + "[" * 5000 + "]" * 5000 + '\nx = "'),
+        "deep.toml",
+    )
     assert "nested too deeply" in _validate(capsys, deep)
-    assert "nested too deeply" in _validate(capsys, write_study(tmp_path, CEA_STUDY, "cea.toml"), "--set",
-                                            "sweep.mu=" + "[" * 5000 + "]" * 5000)
+    assert "nested too deeply" in _validate(
+        capsys, write_study(tmp_path, CEA_STUDY, "cea.toml"), "--set", "sweep.mu=" + "[" * 5000 + "]" * 5000
+    )
 
 
 def test_a_study_too_large_is_refused_before_its_sweep_is_expanded(tmp_path, capsys, monkeypatch):
@@ -165,13 +172,18 @@ def test_a_study_too_large_is_refused_before_its_sweep_is_expanded(tmp_path, cap
     import numpy as np
 
     from pipeline.study import schema
+
     monkeypatch.setattr(np, "linspace", lambda *a, **k: pytest.fail("a sweep was expanded"))
     monkeypatch.setattr(np, "geomspace", lambda *a, **k: pytest.fail("a sweep was expanded"))
     monkeypatch.setattr(schema, "_expand_values", lambda *a, **k: pytest.fail("a sweep was expanded"))
     x2 = "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }"
-    for sweep, phrase in (("mu = { start = 0.1, stop = 0.5, num = 20000000 }", "2e+07 transient runs"),
-                          ("mu = { start = 0.1, stop = 0.5, num = 2000 }\nk2 = { start = 1e7, stop = 2e7, num = 1000 }",
-                           "2e+06 transient runs")):
+    for sweep, phrase in (
+        ("mu = { start = 0.1, stop = 0.5, num = 20000000 }", "2e+07 transient runs"),
+        (
+            "mu = { start = 0.1, stop = 0.5, num = 2000 }\nk2 = { start = 1e7, stop = 2e7, num = 1000 }",
+            "2e+06 transient runs",
+        ),
+    ):
         st = write_study(tmp_path, TRANSIENT_STUDY.replace(x2, sweep), "big.toml")
         line = _validate(capsys, st)
         assert phrase in line and "sweep" in line, line
@@ -179,24 +191,33 @@ def test_a_study_too_large_is_refused_before_its_sweep_is_expanded(tmp_path, cap
     st = write_study(tmp_path, TRANSIENT_STUDY, "tr.toml")
     assert "6e+07 transient runs" in _validate(capsys, st, "--set", "sweep.mu={start=0.1, stop=0.5, num=20000000}")
     # a CEA grid of two 1e4-point axes (1e8 points)
-    st = write_study(tmp_path, CEA_STUDY.replace("num = 41 }", "num = 10000 }\nk2 = { start = 1e7, stop = 2e7, num = 10000 }"),
-                     "cea.toml")
+    st = write_study(
+        tmp_path,
+        CEA_STUDY.replace("num = 41 }", "num = 10000 }\nk2 = { start = 1e7, stop = 2e7, num = 10000 }"),
+        "cea.toml",
+    )
     assert "1e+08 points" in _validate(capsys, st)
 
 
 def test_a_long_explicit_list_is_refused_by_its_length(tmp_path, capsys):
-    st = write_study(tmp_path, CEA_STUDY.replace("mu = { start = 0.0, stop = 0.8, num = 41 }",
-                                                 "mu = [" + ",".join(["0.5"] * 200_001) + "]"), "list.toml")
+    st = write_study(
+        tmp_path,
+        CEA_STUDY.replace("mu = { start = 0.0, stop = 0.8, num = 41 }", "mu = [" + ",".join(["0.5"] * 200_001) + "]"),
+        "list.toml",
+    )
     line = _validate(capsys, st)
     assert "sweep.mu" in line and "200001 values; at most 100000" in line and len(line) < 400
 
 
-@pytest.mark.parametrize("old,new,key,allowed", [
-    ("[model]", "[model]\nk2 = 1e308", "model.k2", "<= 1e+15 (N/m)"),
-    ("[model]", "[model]\nm_p = 1e300", "model.m_p", "<= 1e+06 (kg)"),
-    ("stop = 0.8", "stop = 1e300", "sweep.mu", "<= 10"),
-    ("[sweep]", "[sweep]\nk_c = [1e8, 1e308]", "sweep.k_c", "<= 1e+15 (N/m)"),
-])
+@pytest.mark.parametrize(
+    "old,new,key,allowed",
+    [
+        ("[model]", "[model]\nk2 = 1e308", "model.k2", "<= 1e+15 (N/m)"),
+        ("[model]", "[model]\nm_p = 1e300", "model.m_p", "<= 1e+06 (kg)"),
+        ("stop = 0.8", "stop = 1e300", "sweep.mu", "<= 10"),
+        ("[sweep]", "[sweep]\nk_c = [1e8, 1e308]", "sweep.k_c", "<= 1e+15 (N/m)"),
+    ],
+)
 def test_a_value_that_overflows_the_model_is_refused_at_validation(tmp_path, capsys, old, new, key, allowed):
     """k2 = 1e308 validated, then every CEA chunk failed with ZeroDivisionError (k2 / m_p is
     inf in the eigenvalue kernel)."""

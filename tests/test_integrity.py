@@ -15,10 +15,24 @@ STUDIES = {"transient": (TRANSIENT_STUDY, "t-tr"), "cea": (CEA_STUDY, "t-cea")}
 STUDY_TABLES = ("transient", "events", "cea", "onsets")
 NOT_REPEATABLE = ("wall_s", "solver_wall_s")  # timings
 # the run store's files each study owns: tables and journal parts, and the recordings
-TARGETS = {"transient": ("table:transient", "table:events", "table:recordings", "part:transient", "part:events",
-                         "part:recordings", "recording"),
-           "cea": ("table:cea", "table:onsets", "table:lines", "part:cea", "part:onsets", "part:lines")}
-KEYS = {"transient": ["run_id"], "events": ["run_id", "index"], "cea": ["run_id", "mode"], "onsets": ["line_id", "value"]}
+TARGETS = {
+    "transient": (
+        "table:transient",
+        "table:events",
+        "table:recordings",
+        "part:transient",
+        "part:events",
+        "part:recordings",
+        "recording",
+    ),
+    "cea": ("table:cea", "table:onsets", "table:lines", "part:cea", "part:onsets", "part:lines"),
+}
+KEYS = {
+    "transient": ["run_id"],
+    "events": ["run_id", "index"],
+    "cea": ["run_id", "mode"],
+    "onsets": ["line_id", "value"],
+}
 
 
 def _run(d, kind) -> int:
@@ -85,8 +99,10 @@ def _files(runs: RunStore, target: str, study_dir) -> list:
 
 
 # make test-fast flips a bit of each file; the other four kinds of damage run in make test
-@pytest.mark.parametrize("how", [pytest.param(h, marks=pytest.mark.slow) for h in ("zeroed", "truncated", "emptied", "deleted")]
-                         + ["flipped"])
+@pytest.mark.parametrize(
+    "how",
+    [pytest.param(h, marks=pytest.mark.slow) for h in ("zeroed", "truncated", "emptied", "deleted")] + ["flipped"],
+)
 @pytest.mark.parametrize("kind,target", [(k, t) for k, ts in TARGETS.items() for t in ts])
 def test_a_damaged_run_store_file_is_computed_again(clean, tmp_path, kind, target, how, capsys):
     """Damage one table, journal part or recording of the run store, run the study again:
@@ -121,14 +137,20 @@ def test_the_merged_table_is_durable_before_its_journal_parts_go(tmp_path, monke
     entry durable before it removes them (else a power cut could lose both)."""
     import os
     from pathlib import Path
+
     st = RunStore(tmp_path)
     st.add("events", pd.DataFrame({"run_id": ["a", "a", "b"], "index": [0, 1, 0], "t": [0.1, 0.2, 0.3]}))
     parts = st._part_files("events")
     log = []
     real_fsync, real_unlink = os.fsync, Path.unlink
-    monkeypatch.setattr(os, "fsync", lambda fd: (log.append(("fsync", os.readlink(f"/proc/self/fd/{fd}"))), real_fsync(fd)))
-    monkeypatch.setattr(Path, "unlink", lambda self, missing_ok=False: (log.append(("unlink", str(self))),
-                                                                      real_unlink(self, missing_ok=missing_ok)))
+    monkeypatch.setattr(
+        os, "fsync", lambda fd: (log.append(("fsync", os.readlink(f"/proc/self/fd/{fd}"))), real_fsync(fd))
+    )
+    monkeypatch.setattr(
+        Path,
+        "unlink",
+        lambda self, missing_ok=False: (log.append(("unlink", str(self))), real_unlink(self, missing_ok=missing_ok)),
+    )
     st.flush()
     first_unlink = log.index(("unlink", str(parts[0])))
     assert ("fsync", str(st.dir.resolve())) in log[:first_unlink]
@@ -140,6 +162,7 @@ def test_a_damaged_manifest_is_kept_aside_not_silently_replaced(clean, tmp_path,
     """A manifest.json that is not JSON, or not a manifest: the next run moves it aside with a
     one-line warning and starts a new history, instead of dropping the old one unseen."""
     import json
+
     shutil.copytree(clean["transient", False], tmp_path / "d")
     d = tmp_path / "d"
     m = d / "results" / "t-tr" / "manifest.json"
@@ -148,7 +171,9 @@ def test_a_damaged_manifest_is_kept_aside_not_silently_replaced(clean, tmp_path,
     err = capsys.readouterr().err
     kept = list(m.parent.glob("manifest.json.damaged-*"))
     assert len(kept) == 1 and kept[0].read_text() == text
-    assert sum(line.startswith(f"warning: {m} cannot be read") and str(kept[0]) in line for line in err.splitlines()) == 1
+    assert (
+        sum(line.startswith(f"warning: {m} cannot be read") and str(kept[0]) in line for line in err.splitlines()) == 1
+    )
     assert len(json.loads(m.read_text())["history"]) == 1
 
 
@@ -158,6 +183,7 @@ def test_a_failed_run_gives_the_column_order_of_a_clean_table(clean, tmp_path, m
     in the study and in the run store, has the columns of a clean run's in the same order."""
     import pipeline.compute.tasks as tasks
     from pipeline.store import ResultStore
+
     real = tasks.squeal.simulate
     calls = []
 
@@ -185,6 +211,7 @@ def _two_writers(tmp_path, monkeypatch, where):
     reading the recorded digest and checking the file ("reader")."""
     import os
     import threading
+
     a, b = RunStore(tmp_path), RunStore(tmp_path)
     data_a, data_b = os.urandom(4000), os.urandom(4000)  # the two studies' recordings of one run
     if where == "reader":
@@ -199,8 +226,9 @@ def _two_writers(tmp_path, monkeypatch, where):
         return real(self, *args)
 
     monkeypatch.setattr(RunStore, "_journal_recordings" if where == "writer" else "_verified_recordings", delayed)
-    t = threading.Thread(target=(lambda: a.write_recordings({"r": data_a})) if where == "writer"
-                         else (lambda: a.good_recordings(["r"])))
+    t = threading.Thread(
+        target=(lambda: a.write_recordings({"r": data_a})) if where == "writer" else (lambda: a.good_recordings(["r"]))
+    )
     t.start()
     gate.wait(10)
     b.write_recordings({"r": data_b})

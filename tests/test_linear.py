@@ -15,10 +15,26 @@ def random_params(rng, n=None):
     def u(lo, hi, log=False):
         x = rng.uniform(np.log10(lo), np.log10(hi), n) if log else rng.uniform(lo, hi, n)
         return 10**x if log else x
-    return s.Params(m_p=u(0.1, 1), m_d=u(0.1, 1), I=u(1e-4, 1e-3), h=u(0.005, 0.04), e=u(-0.02, 0.02),
-                    k1=u(1e6, 1e9, True), k2=u(1e6, 1e9, True), k3=u(1e6, 1e9, True), k_r=u(1e4, 1e6, True),
-                    k_c=u(1e6, 1e9, True), c1=u(0, 50), c2=u(0, 50), c3=u(0, 50), c_r=u(0, 1e-2),
-                    c_c=u(0, 50), l0=u(1e-5, 1e-3, True), v0=u(0.1, 20))
+
+    return s.Params(
+        m_p=u(0.1, 1),
+        m_d=u(0.1, 1),
+        I=u(1e-4, 1e-3),
+        h=u(0.005, 0.04),
+        e=u(-0.02, 0.02),
+        k1=u(1e6, 1e9, True),
+        k2=u(1e6, 1e9, True),
+        k3=u(1e6, 1e9, True),
+        k_r=u(1e4, 1e6, True),
+        k_c=u(1e6, 1e9, True),
+        c1=u(0, 50),
+        c2=u(0, 50),
+        c3=u(0, 50),
+        c_r=u(0, 1e-2),
+        c_c=u(0, 50),
+        l0=u(1e-5, 1e-3, True),
+        v0=u(0.1, 20),
+    )
 
 
 def paper_eq5(q, mu):
@@ -27,14 +43,22 @@ def paper_eq5(q, mu):
     k1, k2, k3, kr, kc = q["k1"], q["k2"], q["k3"], q["k_r"], q["k_c"]
     c1, c2, c3, cr, cc, l0 = q["c1"], q["c2"], q["c3"], q["c_r"], q["c_c"], q["l0"]
     M = np.diag([m_p, m_p, m_d, I])
-    C = np.array([[c1, mu * cc, -mu * cc, mu * e * cc],
-                  [0, c2 + cc, -cc, e * cc],
-                  [0, -cc, c3 + cc, -e * cc],
-                  [0, e * cc + 0.5 * mu * h * cc, -e * cc - 0.5 * mu * h * cc, cr + e**2 * cc + 0.5 * mu * h * e * cc]])
-    K = np.array([[k1, mu * kc, -mu * kc, mu * e * kc],
-                  [0, k2 + kc, -kc, e * kc],
-                  [0, -kc, k3 + kc, -e * kc],
-                  [0, e * kc + 0.5 * mu * h * kc, -e * kc - 0.5 * mu * h * kc, kr + e**2 * kc + 0.5 * mu * h * e * kc]])
+    C = np.array(
+        [
+            [c1, mu * cc, -mu * cc, mu * e * cc],
+            [0, c2 + cc, -cc, e * cc],
+            [0, -cc, c3 + cc, -e * cc],
+            [0, e * cc + 0.5 * mu * h * cc, -e * cc - 0.5 * mu * h * cc, cr + e**2 * cc + 0.5 * mu * h * e * cc],
+        ]
+    )
+    K = np.array(
+        [
+            [k1, mu * kc, -mu * kc, mu * e * kc],
+            [0, k2 + kc, -kc, e * kc],
+            [0, -kc, k3 + kc, -e * kc],
+            [0, e * kc + 0.5 * mu * h * kc, -e * kc - 0.5 * mu * h * kc, kr + e**2 * kc + 0.5 * mu * h * e * kc],
+        ]
+    )
     F = np.array([mu * kc * l0, kc * l0, -kc * l0, e * kc * l0 + 0.5 * mu * h * kc * l0])
     return M, C, K, F
 
@@ -62,7 +86,9 @@ def test_equilibrium_solves_eq6_and_nonlinear_rhs_vanishes():
             assert lin.in_contact and lin.F_c > 0
             # the nonlinear Eq. (1)-(2) in the slip state is at rest there
             y = np.concatenate([lin.x_eq, np.zeros(4)])
-            dy = _core.rhs_value(y, _core.Model(pr["params"].as_array(), law.law_id, law.core_coeffs(), _core.SWITCH, 0.0), 1, 1)
+            dy = _core.rhs_value(
+                y, _core.Model(pr["params"].as_array(), law.law_id, law.core_coeffs(), _core.SWITCH, 0.0), 1, 1
+            )
             acc_scale = pr["params"].k_c * pr["params"].l0 / pr["params"].m_p
             assert np.max(np.abs(dy)) < 1e-9 * acc_scale
 
@@ -176,6 +202,7 @@ def _track_reference(eig):
     permutation of the next point's modes nearest (sum of squared distances) to the linear
     extrapolation of the two tracked points before it."""
     import itertools
+
     perms = np.array(list(itertools.permutations(range(4))))
     out = np.empty_like(eig)
     out[..., 0, :] = eig[..., 0, :]
@@ -183,7 +210,7 @@ def _track_reference(eig):
         pred = out[..., 0, :] if i == 1 else 2 * out[..., i - 1, :] - out[..., i - 2, :]
         cand = eig[..., i, :][..., perms]
         d = cand - pred[..., None, :]
-        best = np.argmin(np.sum(d.real ** 2 + d.imag ** 2, axis=-1), axis=-1)
+        best = np.argmin(np.sum(d.real**2 + d.imag**2, axis=-1), axis=-1)
         out[..., i, :] = np.take_along_axis(eig[..., i, :], perms[best], axis=-1)
     return out
 
@@ -193,8 +220,9 @@ def test_compiled_tracking_follows_its_definition_on_many_lines_at_once():
     it) gives each line what the point-by-point definition gives, couplings included, and a
     NaN point (a failed eigenvalue) does not break the other lines."""
     mus = np.linspace(0.0, 0.8, 120)
-    lines = np.stack([s.cea(BASIC.replace(k_r=np.full_like(mus, kr)), s.Coulomb(mus)).eig
-                      for kr in np.linspace(2e4, 4e5, 12)]).reshape(3, 4, 120, 4)
+    lines = np.stack(
+        [s.cea(BASIC.replace(k_r=np.full_like(mus, kr)), s.Coulomb(mus)).eig for kr in np.linspace(2e4, 4e5, 12)]
+    ).reshape(3, 4, 120, 4)
     lines[1, 2, 60] = np.nan
     tracked, branch = s.track(lines)
     ref = _track_reference(lines)

@@ -1,4 +1,5 @@
 """What a new user meets: each message, hint and figure says what is true."""
+
 import json
 import shlex
 from pathlib import Path
@@ -41,8 +42,13 @@ def run_hint(hint: str, capsys) -> int:
     return main(parts[1:])
 
 
-@pytest.mark.parametrize("key, study", [("model.mu=-0.1", "fig04-coulomb-mu"),
-                                        ("model.k3=-1e8", str(ROOT / "studies" / "paper" / "fig05f-coulomb-k3.toml"))])
+@pytest.mark.parametrize(
+    "key, study",
+    [
+        ("model.mu=-0.1", "fig04-coulomb-mu"),
+        ("model.k3=-1e8", str(ROOT / "studies" / "paper" / "fig05f-coulomb-k3.toml")),
+    ],
+)
 def test_a_bad_value_of_a_swept_key_is_one_line_and_exit_2(key, study, capsys):
     """Injected: a --set on a key the study sweeps (its [model] value is checked too)."""
     assert cli("validate", study, "--set", key) == 2
@@ -75,6 +81,7 @@ def test_hints_of_a_study_outside_studies_run_as_printed_with_their_sets(tmp_pat
 def test_a_name_clash_says_it_replaces_another_files_results(tmp_path, capsys):
     """Injected: two study files with one [study] name run into one results root."""
     import pipeline
+
     a, b = small_study(tmp_path, "demo", "a.toml"), small_study(tmp_path, "demo", "b.toml")
     res = tmp_path / "res"
     pipeline.run(str(a), results=res, progress=False)
@@ -107,6 +114,7 @@ recordings = "none"
 def test_record_links_the_recording_and_fills_the_tables_column(tmp_path, capsys):
     """Injected: a study that records none; one run then recorded with `pipeline record`."""
     import pipeline
+
     f = small_study(tmp_path, "tiny", "tiny.toml", TINY_TRANSIENT)
     res = tmp_path / "res"
     pipeline.run(str(f), results=res, progress=False)
@@ -125,6 +133,7 @@ def test_unset_removes_a_key_and_the_resume_command_keeps_it(tmp_path, capsys):
     """Injected: a key removed by --unset (the default applies); a key the file lacks."""
     import pipeline
     from pipeline.session import run_command
+
     f = small_study(tmp_path)
     st = pipeline.load_study(f, unset=["sweep.mu"])
     assert not st.sweep and st.unset == ("sweep.mu",)
@@ -142,6 +151,7 @@ def test_ctrl_c_says_how_many_finished(tmp_path, monkeypatch):
 
     import pipeline
     from pipeline.compute import execute
+
     text = TINY_TRANSIENT.replace("[5e-6, 3e-5]", "[1e-6, 2e-6, 3e-6, 4e-6]").replace("0.002", "1.0")
     f = small_study(tmp_path, "int", "int.toml", text)
     real, calls = execute._transient_done, []
@@ -151,6 +161,7 @@ def test_ctrl_c_says_how_many_finished(tmp_path, monkeypatch):
         calls.append(1)
         if len(calls) == 1:
             signal.raise_signal(signal.SIGINT)
+
     monkeypatch.setattr(execute, "_transient_done", done)
     monkeypatch.setenv("PIPELINE_IN_PROCESS_MAX_S", "1000")
     with pytest.raises(pipeline.Interrupted) as e:
@@ -165,6 +176,7 @@ def test_the_plan_and_summary_count_points_and_tasks(tmp_path, capsys):
     import pipeline
     from pipeline.compute.plan import make_plan
     from pipeline.store import ResultStore
+
     st = pipeline.load_study(str(ROOT / "studies" / "demo.toml"))
     line = make_plan(st, ResultStore(tmp_path, "demo")).summary(2).splitlines()[1]
     assert line.startswith("  cea: 1 point in 1 task;") and "along" not in line
@@ -176,6 +188,7 @@ def test_view_without_a_display_says_so_and_how_to_render_headless(tmp_path, cap
     """Injected: no DISPLAY nor WAYLAND_DISPLAY; the viewer must not be started."""
     import pipeline
     from pipeline import cli as cli_mod
+
     pipeline.run(small_study(tmp_path), results=tmp_path / "res", progress=False)
     started = []
     monkeypatch.setattr(cli_mod.subprocess, "call", lambda cmd, env=None: started.append(cmd) or 0)
@@ -222,6 +235,7 @@ def onset_curve_run(tmp_path_factory):
     from test_onset_curve import GOOD
 
     import pipeline
+
     d = tmp_path_factory.mktemp("oc")
     (d / "oc.toml").write_text(GOOD)
     pipeline.run(str(d / "oc.toml"), results=d / "res", progress=False)
@@ -249,8 +263,12 @@ def test_history_shows_the_keys_that_changed(tmp_path, capsys):
 
 
 def _within(inner, outer, tol=1.0) -> bool:
-    return (inner.x0 >= outer.x0 - tol and inner.y0 >= outer.y0 - tol
-            and inner.x1 <= outer.x1 + tol and inner.y1 <= outer.y1 + tol)
+    return (
+        inner.x0 >= outer.x0 - tol
+        and inner.y0 >= outer.y0 - tol
+        and inner.x1 <= outer.x1 + tol
+        and inner.y1 <= outer.y1 + tol
+    )
 
 
 def test_the_onset_curve_figure_keeps_its_scale_and_legend_on_the_canvas(onset_curve_run):
@@ -258,6 +276,7 @@ def test_the_onset_curve_figure_keeps_its_scale_and_legend_on_the_canvas(onset_c
     linear; the legend, with its long labels, must lie inside the canvas."""
     import pipeline
     from pipeline.report import figures
+
     res = pipeline.open_results("t-oc", onset_curve_run)
     fig = figures.make_figures(res.study, res.tables)[figures.ONSET_CURVES]
     fig.canvas.draw()
@@ -275,9 +294,10 @@ def test_the_onset_curve_figure_keeps_its_scale_and_legend_on_the_canvas(onset_c
 def test_transient_figure_titles_state_t_end_and_the_regularisation():
     import pipeline
     from pipeline.report.figures import _fixed
+
     st = pipeline.load_study(str(ROOT / "studies" / "demo.toml"))
     assert "t_end = 0.05 s, tanh (ε = 1e+04 s/m) regularisation" in _fixed(st, set())
-    st = pipeline.load_study(str(ROOT / "studies" / "demo.toml"), set=["transient.regularization=\"switch\""])
+    st = pipeline.load_study(str(ROOT / "studies" / "demo.toml"), set=['transient.regularization="switch"'])
     assert "switch regularisation" in _fixed(st, set())
 
 
@@ -287,6 +307,7 @@ def test_the_docs_name_run_ids_that_exist():
 
     import pipeline
     from pipeline.study.schema import transient_runs
+
     text = (ROOT / "docs" / "getting-started.md").read_text()
     ids = set(re.findall(r"\bdemo ([0-9a-f]{16})\b", text))
     assert ids and ids <= {r.run_id for r in transient_runs(pipeline.load_study(str(ROOT / "studies" / "demo.toml")))}
@@ -300,11 +321,20 @@ def test_the_docs_make_no_unmeasured_speed_claims():
 def test_make_demo_ends_with_the_fig4_onset_and_its_figures(tmp_path, capsys):
     """The demo target's last command shows fig04-coulomb-mu: its onsets and figure paths."""
     import pipeline
-    last = [ln.strip() for ln in (ROOT / "Makefile").read_text().split("\ndemo:", 1)[1].split("\n\n")[0].splitlines()][-1]
+
+    last = [ln.strip() for ln in (ROOT / "Makefile").read_text().split("\ndemo:", 1)[1].split("\n\n")[0].splitlines()][
+        -1
+    ]
     assert last.split("#")[0].split() == ["$(BIN)/pipeline", "show", "fig04-coulomb-mu"]
     res = tmp_path / "res"
-    pipeline.run(pipeline.load_study(ROOT / "studies" / "paper" / "fig04-coulomb-mu.toml",
-                                     set={"sweep.mu": {"start": 0.0, "stop": 0.8, "num": 17}}), results=res, progress=False)
+    pipeline.run(
+        pipeline.load_study(
+            ROOT / "studies" / "paper" / "fig04-coulomb-mu.toml",
+            set={"sweep.mu": {"start": 0.0, "stop": 0.8, "num": 17}},
+        ),
+        results=res,
+        progress=False,
+    )
     capsys.readouterr()
     assert cli("show", "fig04-coulomb-mu", "--results", res) == 0
     out = capsys.readouterr().out.splitlines()
@@ -320,11 +350,25 @@ def test_probability_lines_at_one_value_stay_apart_by_marker_and_dash():
 
     import pipeline
     from pipeline.report.figures import probability
+
     st = pipeline.load_study(ROOT / "studies" / "paper" / "beyond-basin-separation.toml")
     k2 = np.asarray(st.sweep["k2"], float)
-    pr = pd.DataFrame([{"point": i, "k2": v, "outcome": o, "n": 200, "count": 0, "probability": 0.0,
-                        "ci_low": 0.0, "ci_high": 0.02} for o in ("separation", "stick", "unstable")
-                       for i, v in enumerate(k2)])
+    pr = pd.DataFrame(
+        [
+            {
+                "point": i,
+                "k2": v,
+                "outcome": o,
+                "n": 200,
+                "count": 0,
+                "probability": 0.0,
+                "ci_low": 0.0,
+                "ci_high": 0.02,
+            }
+            for o in ("separation", "stick", "unstable")
+            for i, v in enumerate(k2)
+        ]
+    )
     ax = probability(st, pr).axes[0]
     lines = ax.get_lines()
     assert len(lines) == 3

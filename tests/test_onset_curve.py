@@ -68,7 +68,7 @@ def test_bad_onset_curve_sections_give_one_line_naming_file_key_and_allowed(tmp_
 
 def test_missing_section_names_the_section(tmp_path):
     p = tmp_path / "s.toml"
-    p.write_text(GOOD[:GOOD.index("[onset_curve]")])
+    p.write_text(GOOD[: GOOD.index("[onset_curve]")])
     with pytest.raises(S.StudyError, match=r"onset_curve\.x: missing"):
         S.load_study(p)
 
@@ -77,9 +77,18 @@ def test_the_section_resolves_with_defaults_and_round_trips(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text(GOOD)
     st = S.load_study(p)
-    assert st.onset_curve == {"x": "k_r", "y": "mu", "x_range": [1.5e5, 6e5], "y_range": [0.0, 0.8],
-                              "x_scale": "log", "y_scale": "linear", "step": 0.01, "max_points": 2000,
-                              "onset_grid": 161, "seed_edges": False}
+    assert st.onset_curve == {
+        "x": "k_r",
+        "y": "mu",
+        "x_range": [1.5e5, 6e5],
+        "y_range": [0.0, 0.8],
+        "x_scale": "log",
+        "y_scale": "linear",
+        "step": 0.01,
+        "max_points": 2000,
+        "onset_grid": 161,
+        "seed_edges": False,
+    }
     q = tmp_path / "resolved.toml"
     q.write_text(st.resolved_toml().replace("[sweep]\nmode", "[sweep]\nmode", 1))
     again = S.load_study(q)
@@ -106,8 +115,13 @@ def test_the_table_is_the_continuation_of_the_plane(ran):
     oc = pd.read_parquet(path)
     # the same curves as squeal's own, point for point
     base = squeal.preset("paper-cea")["params"]
-    ref = onset_curves(lambda x, y: (base.replace(k_r=x), squeal.make_law("coulomb", mu=y)), 3e5,
-                       (1.5e5, 6e5), (0.0, 0.8), scale=("log", "linear"))
+    ref = onset_curves(
+        lambda x, y: (base.replace(k_r=x), squeal.make_law("coulomb", mu=y)),
+        3e5,
+        (1.5e5, 6e5),
+        (0.0, 0.8),
+        scale=("log", "linear"),
+    )
     assert sorted(oc["curve"].unique()) == list(range(len(ref)))
     for ci, c in enumerate(ref):
         rows = oc[oc["curve"] == ci].sort_values("index")
@@ -136,8 +150,7 @@ def test_the_curves_cross_each_cea_line_where_its_onset_is(ran):
         cross = []
         for _, c in oc.groupby("curve"):
             c = c.sort_values("index")
-            cc = squeal.OnsetCurve(c["k_r"].to_numpy(), c["mu"].to_numpy(), None, None, None, None,
-                                                 False, "", (0, 0))
+            cc = squeal.OnsetCurve(c["k_r"].to_numpy(), c["mu"].to_numpy(), None, None, None, None, False, "", (0, 0))
             cross += list(ay.to_v(_crossings(cc, kr, ax, ay)))
         assert sorted(cross) == pytest.approx(sorted(o["value"]), abs=1e-3), kr
         n += len(o)
@@ -146,6 +159,7 @@ def test_the_curves_cross_each_cea_line_where_its_onset_is(ran):
 
 def test_readme_lists_every_onset_curve_column(ran):
     from test_tracking import _readme_columns
+
     listed = _readme_columns("onset_curve")
     cols = pq.read_schema(ran["res"] / "t-oc" / "onset_curve.parquet").names
     assert not [c for c in cols if c not in listed]
@@ -161,8 +175,9 @@ def test_a_rerun_is_cached_and_the_figure_is_drawn_over_the_map(ran, capsys):
 
 
 def test_without_a_cea_grid_the_curves_are_drawn_alone(ran):
-    st = S.validate(__import__("tomllib").loads(GOOD.replace('analyses = ["cea", "onset_curve"]',
-                                                              'analyses = ["onset_curve"]')))
+    st = S.validate(
+        __import__("tomllib").loads(GOOD.replace('analyses = ["cea", "onset_curve"]', 'analyses = ["onset_curve"]'))
+    )
     oc = pd.read_parquet(ran["res"] / "t-oc" / "onset_curve.parquet")
     out = figures.make_figures(st, {"onset_curve": oc})
     assert list(out) == [figures.ONSET_CURVES]
@@ -184,7 +199,9 @@ def test_stribeck_hopf_curve_carries_l1_of_each_point():
 
     from pipeline.analyses.onset_curve import onset_curve_task
     from squeal.linear import brake_lyapunov
-    st = S.validate(tomllib.loads("""
+
+    st = S.validate(
+        tomllib.loads("""
 [study]
 name = "t-oc-stribeck"
 analyses = ["onset_curve"]
@@ -198,13 +215,15 @@ y = "gamma"
 x_range = [0.2, 5.0]
 y_range = [0.0, 20.0]
 x_scale = "log"
-"""))
+""")
+    )
     df = onset_curve_task(onset_curve_run(st))
     assert len(df) > 50 and (df["residual"] <= RESIDUAL_TOL).all()
     assert (df["criticality"] == "subcritical").all() and (df["l1"] > 0).all()
     base = squeal.preset("paper-fig7")["params"].replace(c1=20.0)
     for i in (0, len(df) // 2, len(df) - 1):
         r = df.iloc[i]
-        ref = brake_lyapunov(base.replace(v0=r["v0"]), squeal.Stribeck(0.6, 0.3, r["gamma"]),
-                             omega=2 * np.pi * r["frequency_hz"])
+        ref = brake_lyapunov(
+            base.replace(v0=r["v0"]), squeal.Stribeck(0.6, 0.3, r["gamma"]), omega=2 * np.pi * r["frequency_hz"]
+        )
         assert r["l1"] == pytest.approx(ref.l1, rel=1e-12)

@@ -47,9 +47,13 @@ def _flow(x0, times, mu, w, kind, nsteps):
 def normal_form(kind: str, w: float = W, nsteps: int = 1000) -> FlowSystem:
     k = {"hopf": 0, "bautin": 1, "two_hopf": 2}[kind]
     a = (lambda mu: mu * (1 - mu)) if k == 2 else (lambda mu: mu)
-    return FlowSystem(n=2, flow=lambda x0, t, mu: _flow(x0, t, mu, w, k, nsteps),
-                      rhs=lambda x, mu: np.array(_f(x[0], x[1], mu, w, k)),
-                      equilibrium=lambda mu: np.zeros(2), jacobian=lambda mu: np.array([[a(mu), -w], [w, a(mu)]]))
+    return FlowSystem(
+        n=2,
+        flow=lambda x0, t, mu: _flow(x0, t, mu, w, k, nsteps),
+        rhs=lambda x, mu: np.array(_f(x[0], x[1], mu, w, k)),
+        equilibrium=lambda mu: np.zeros(2),
+        jacobian=lambda mu: np.array([[a(mu), -w], [w, a(mu)]]),
+    )
 
 
 @pytest.mark.parametrize("mu", [0.05, 0.25, 0.8])
@@ -92,8 +96,9 @@ def test_a_branch_between_two_hopf_points_ends_at_the_second():
     end "hopf"), on the known curve all along, with its fold-free maximum at mu = 1/2."""
     s = normal_form("two_hopf")
     first, tq, size, _ = hopf_start(s, 0.0, 1e-2, (-0.2, 1.2))
-    br, info = continue_branch(s, first, (-0.2, 1.2), Continuation(max_points=150), tangent=tq, size0=size,
-                               min_size=0.5 * size)
+    br, info = continue_branch(
+        s, first, (-0.2, 1.2), Continuation(max_points=150), tangent=tq, size0=size, min_size=0.5 * size
+    )
     assert info.end == "hopf" and br[0].label == br[-1].label == "hopf"
     assert br[-1].value == pytest.approx(1.0, abs=1e-3) and np.hypot(*br[-1].state0) < 1e-2
     for o in br:
@@ -139,6 +144,7 @@ def settled_orbit():
     """The stick-slip cycle at v0 = 2 m/s (c1 = 0: the CEA is unstable at every v0), shot
     from a point of a 1 s transient."""
     from squeal.orbits import find_orbit, settled_orbit_guess
+
     p, law = stick_slip_set(v0=2.0)
     opt = squeal.SolverOptions(regularization="tanh")
     y, T, _ = settled_orbit_guess(p, law, opt, t_settle=1.0)
@@ -158,8 +164,12 @@ def test_stable_brake_orbit_matches_a_long_transient(settled_orbit):
     """An independent transient (another start, 2 s, the default tolerances) settles to the
     orbit's amplitude and period within 1 %."""
     p, law, opt, o = settled_orbit
-    r = squeal.simulate(p, law, squeal.SolverOptions(regularization="tanh", t_end=2.0, output_rate=50000),
-                        initial={"x2": 5e-6, "dx1": 0.01})
+    r = squeal.simulate(
+        p,
+        law,
+        squeal.SolverOptions(regularization="tanh", t_end=2.0, output_rate=50000),
+        initial={"x2": 5e-6, "dx1": 0.01},
+    )
     assert r.ok
     tail = slice(len(r.t) * 3 // 4, None)
     amp = np.max(np.abs(r.y[tail, :4] - r.x_eq), axis=0)
@@ -178,13 +188,16 @@ def test_branch_from_the_hopf_point_starts_at_the_cea_onset():
     Lyapunov coefficient says."""
     from squeal.linear import brake_lyapunov
     from squeal.orbits import continue_orbits
+
     p, law = stick_slip_set(c1=20.0)
     opt = squeal.SolverOptions(regularization="tanh")
     rng = (1.0, 4.0)
     on = squeal.onsets(lambda v: (p.replace(v0=np.asarray(v, float)), law), np.linspace(*rng, 61))
     assert len(on) == 1
     vc = on[0].value
-    branches = continue_orbits(p, law, opt, "v0", rng, Continuation(max_points=12), start="onset", onset_grid=61).branches
+    branches = continue_orbits(
+        p, law, opt, "v0", rng, Continuation(max_points=12), start="onset", onset_grid=61
+    ).branches
     assert len(branches) == 1
     br = branches[0]
     first = br[0]
@@ -206,10 +219,19 @@ def test_subcritical_brake_branch_folds_into_the_stable_creep_cycle():
     nearly sticks, folds there (a real multiplier through +1) and returns, stable and creeping,
     to low v0: between the onset and the fold the equilibrium and the large cycle coexist."""
     from squeal.orbits import continue_orbits
+
     p, law = stick_slip_set(c1=20.0)
     vc = squeal.onsets(lambda v: (p.replace(v0=np.asarray(v, float)), law), np.linspace(1.0, 4.0, 61))[0].value
-    (br,) = continue_orbits(p, law, squeal.SolverOptions(regularization="tanh"), "v0", (1.0, 4.0),
-                            Continuation(max_points=100), start="onset", onset_grid=61).branches
+    (br,) = continue_orbits(
+        p,
+        law,
+        squeal.SolverOptions(regularization="tanh"),
+        "v0",
+        (1.0, 4.0),
+        Continuation(max_points=100),
+        start="onset",
+        onset_grid=61,
+    ).branches
     labels = [o.label for o in br]
     assert labels.count("fold") == 1 and labels.count("stick_onset") == 1
     k = labels.index("fold")
@@ -218,7 +240,7 @@ def test_subcritical_brake_branch_folds_into_the_stable_creep_cycle():
     # unstable before the fold wherever the multiplier is resolved, stable after it
     assert not any(o.stable for o in br[:k] if o.max_nontrivial > 1 + 1e-3)
     assert any(o.max_nontrivial > 1 + 1e-3 for o in br[:k])
-    assert all(o.stable for o in br[k + 1:])
+    assert all(o.stable for o in br[k + 1 :])
     assert br[-1].value == pytest.approx(1.0) and br[-1].sticks
     assert all(o.min_d_r > 0 for o in br)  # no contact loss on this branch
 
@@ -232,17 +254,26 @@ def test_coulomb_branch_is_vertical_at_the_onset_until_contact_loss_sets_the_amp
     import math
 
     from squeal.orbits import continue_orbits
+
     p = squeal.preset("paper-cea")["params"]
     c = lambda k, m: 2 * 0.005 * math.sqrt(k * m)
     p = p.replace(c1=c(p.k1, p.m_p), c2=c(p.k2, p.m_p), c3=c(p.k3, p.m_d), c_r=c(p.k_r, p.I))
     rng = (0.3, 0.6)
     (on,) = squeal.onsets(lambda v: (p, squeal.Coulomb(np.asarray(v, float))), np.linspace(*rng, 61))
-    (br,) = continue_orbits(p, squeal.Coulomb(0.5), squeal.SolverOptions(regularization="tanh"), "mu", rng,
-                            Continuation(max_points=60), start="onset", onset_grid=61).branches
+    (br,) = continue_orbits(
+        p,
+        squeal.Coulomb(0.5),
+        squeal.SolverOptions(regularization="tanh"),
+        "mu",
+        rng,
+        Continuation(max_points=60),
+        start="onset",
+        onset_grid=61,
+    ).branches
     labels = [o.label for o in br]
     assert labels[0] == "hopf" and labels.count("grazing") == 1
     g = labels.index("grazing")
-    before, after = br[:g], br[g + 1:]
+    before, after = br[:g], br[g + 1 :]
     assert len(before) > 5 and len(after) > 5
     assert all(abs(o.value - on.value) < 1e-7 for o in before)  # vertical: the linear regime
     assert all(o.min_d_r > 0 and o.n_separations == 0 for o in before)
@@ -265,13 +296,25 @@ def test_labels_at_multiplier_crossings_grazing_and_stick_onset():
 
     def orbit(mults, min_d_r=1e-6, sticks=False):
         m = np.array([1.0] + list(mults), complex)
-        return Orbit(value=0.0, period_s=1.0, state0=np.zeros(3), amplitude=np.zeros(1), min_d_r=min_d_r,
-                     min_abs_v_r=1.0, multipliers=m, stable=bool(np.all(np.abs(m[1:]) < 1)), label="",
-                     residual=0.0, sticks=sticks)
+        return Orbit(
+            value=0.0,
+            period_s=1.0,
+            state0=np.zeros(3),
+            amplitude=np.zeros(1),
+            min_d_r=min_d_r,
+            min_abs_v_r=1.0,
+            multipliers=m,
+            stable=bool(np.all(np.abs(m[1:]) < 1)),
+            label="",
+            residual=0.0,
+            sticks=sticks,
+        )
 
     pd = _label([orbit([-0.9, 0.5]), orbit([-0.99, 0.5]), orbit([-1.05, 0.5])], [1.0, 1.0, 1.0])
     assert [o.label for o in pd] == ["", "", "period_doubling"]
-    ns = _label([orbit([0.9 * np.exp(1j), 0.9 * np.exp(-1j)]), orbit([1.1 * np.exp(1j), 1.1 * np.exp(-1j)])], [1.0, 1.0])
+    ns = _label(
+        [orbit([0.9 * np.exp(1j), 0.9 * np.exp(-1j)]), orbit([1.1 * np.exp(1j), 1.1 * np.exp(-1j)])], [1.0, 1.0]
+    )
     assert [o.label for o in ns] == ["", "neimark_sacker"]
     gr = _label([orbit([0.5], 2e-6), orbit([0.5], 1e-7), orbit([0.5], -1e-7), orbit([0.5], -1e-6)], [1.0] * 4)
     assert [o.label for o in gr] == ["", "", "grazing", ""]
@@ -287,7 +330,16 @@ def test_the_undamped_coulomb_onset_is_a_coalescence_and_starts_no_branch():
     (flutter), no Hopf point; below it every single-mode motion of the linear regime is
     periodic, so orbits are not isolated.  No branch, and the reason is given."""
     from squeal.orbits import continue_orbits
+
     p = squeal.preset("paper-cea")["params"]
-    branches, infos = continue_orbits(p, squeal.Coulomb(0.5), squeal.SolverOptions(regularization="tanh"), "mu",
-                                      (0.3, 0.6), Continuation(max_points=10), start="onset", onset_grid=31)
+    branches, infos = continue_orbits(
+        p,
+        squeal.Coulomb(0.5),
+        squeal.SolverOptions(regularization="tanh"),
+        "mu",
+        (0.3, 0.6),
+        Continuation(max_points=10),
+        start="onset",
+        onset_grid=31,
+    )
     assert branches == [] and len(infos) == 1 and "coalescence" in infos[0].end and "0.411" in infos[0].end

@@ -71,18 +71,33 @@ def _synthetic_orbits(st):
     """Two branches: a stable one and one that loses stability at a fold."""
     import numpy as np
     import pandas as pd
+
     rows = []
-    for b, (mus, stab, labels) in enumerate([
+    for b, (mus, stab, labels) in enumerate(
+        [
             (np.linspace(0.42, 0.6, 5), [True] * 5, ["hopf", "", "", "grazing", ""]),
-            (np.linspace(0.45, 0.55, 4), [True, True, False, False], ["", "", "fold", ""])]):
+            (np.linspace(0.45, 0.55, 4), [True, True, False, False], ["", "", "fold", ""]),
+        ]
+    ):
         for i, (m, s_, lab) in enumerate(zip(mus, stab, labels)):
-            rows.append({"mu": m, "branch": b, "index": i, "amplitude_x1": 1e-6 * (i + 1), "frequency_hz": 3800.0 + i,
-                         "stable": s_, "label": lab, "max_multiplier": 0.5 if s_ else 1.5})
+            rows.append(
+                {
+                    "mu": m,
+                    "branch": b,
+                    "index": i,
+                    "amplitude_x1": 1e-6 * (i + 1),
+                    "frequency_hz": 3800.0 + i,
+                    "stable": s_,
+                    "label": lab,
+                    "max_multiplier": 0.5 if s_ else 1.5,
+                }
+            )
     return pd.DataFrame(rows)
 
 
 def test_the_orbits_figure_draws_stable_solid_unstable_dashed_and_marks_special_points(tmp_path):
     from pipeline.report import figures
+
     p = tmp_path / "s.toml"
     p.write_text(GOOD)
     st = S.load_study(p)
@@ -142,14 +157,18 @@ def test_the_branch_starts_at_the_cea_onset_and_grazes_where_min_d_r_crosses_zer
 
     import squeal
     from pipeline.compute.tasks import UNITS
+
     assert ran_orbits["code"] == 0
     path = ran_orbits["res"] / "t-orb-run" / "orbits.parquet"
     o = pd.read_parquet(path).sort_values(["branch", "index"])
     assert list(o["branch"].unique()) == [0] and list(o["index"]) == list(range(len(o)))
     st = S.load_study(ran_orbits["study"])
     p = squeal.Params.of(st.model)
-    onset = [x.value for x in squeal.onsets(lambda v: (p, squeal.Coulomb(np.asarray(v, float))),
-                                            np.linspace(0.3, 0.6, 61)) if x.direction == "destabilising"]
+    onset = [
+        x.value
+        for x in squeal.onsets(lambda v: (p, squeal.Coulomb(np.asarray(v, float))), np.linspace(0.3, 0.6, 61))
+        if x.direction == "destabilising"
+    ]
     assert len(onset) == 1
     first = o.iloc[0]
     assert first["label"] == "hopf" and abs(first["mu"] - onset[0]) < 1e-6 * onset[0]
@@ -161,7 +180,7 @@ def test_the_branch_starts_at_the_cea_onset_and_grazes_where_min_d_r_crosses_zer
     g = np.flatnonzero(o["label"].to_numpy() == "grazing")
     assert len(g) == 1
     dr = o["min_d_r"].to_numpy()
-    assert (dr[:g[0]] > 0).all() and dr[g[0]] <= 1e-8 and (dr[g[0] + 1:] < 0).all()
+    assert (dr[: g[0]] > 0).all() and dr[g[0]] <= 1e-8 and (dr[g[0] + 1 :] < 0).all()
     # the trivial multiplier is not max_multiplier; each row holds all 8 moduli, largest first
     m = np.stack(o["multipliers"].to_numpy())
     assert m.shape == (len(o), 8) and (np.diff(m, axis=1) <= 0).all()
@@ -177,6 +196,7 @@ def test_the_continuation_is_cached_and_the_readme_lists_its_columns(ran_orbits,
     from test_tracking import _readme_columns
 
     from pipeline.cli import main
+
     assert main(["run", str(ran_orbits["study"]), "--results", str(ran_orbits["res"])]) == 0
     assert "0 done, 1 cached" in capsys.readouterr().err
     cols = pq.read_schema(ran_orbits["res"] / "t-orb-run" / "orbits.parquet").names
@@ -191,6 +211,7 @@ def test_a_continuation_without_a_branch_fails_saying_why(tmp_path, capsys):
     there is no isolated orbit to continue; the run fails (exit 1) with that reason instead
     of a silent empty success, and writes no table."""
     from pipeline.cli import main
+
     p = tmp_path / "s.toml"
     p.write_text(GOOD.replace("range = [0.3, 0.6]", "range = [0.38, 0.45]"))
     res = tmp_path / "res"
@@ -205,7 +226,9 @@ def test_the_orbits_id_holds_only_what_the_shooting_reads(tmp_path):
     p.write_text(GOOD)
     rid = orbits_run(S.load_study(p)).run_id
     # from the onset the start transient's duration and offsets do not enter ...
-    p.write_text(GOOD.replace('regularization = "tanh"', 'regularization = "tanh"\nt_end = 0.3\ninitial = { x2 = 1e-6 }'))
+    p.write_text(
+        GOOD.replace('regularization = "tanh"', 'regularization = "tanh"\nt_end = 0.3\ninitial = { x2 = 1e-6 }')
+    )
     assert orbits_run(S.load_study(p)).run_id == rid
     # ... from a transient they do
     tr = GOOD.replace('start = "onset"', 'start = "transient"')

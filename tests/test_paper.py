@@ -11,8 +11,14 @@ from pipeline.cli import main
 from pipeline.report.paper import _unstable_points, rows
 
 STUDIES = Path(__file__).resolve().parent.parent / "studies" / "paper"
-SUBSET = ["fig04-coulomb-mu", "fig05c-coulomb-k2", "fig06e-stribeck-k2", "fig12-separation-threshold",
-          "fig13-stick-slip-k1", "fig14b-stick-slip-v0"]
+SUBSET = [
+    "fig04-coulomb-mu",
+    "fig05c-coulomb-k2",
+    "fig06e-stribeck-k2",
+    "fig12-separation-threshold",
+    "fig13-stick-slip-k1",
+    "fig14b-stick-slip-v0",
+]
 
 # six paper studies, two of them big enough for the embedded cluster; the module fixture alone
 # takes minutes on a loaded 2-core machine
@@ -25,7 +31,9 @@ def res(tmp_path_factory):
     sub = d / "studies"
     sub.mkdir()
     for name in SUBSET:
-        (sub / f"{name}.toml").write_text((STUDIES / f"{name}.toml").read_text().replace("recordings = true", "recordings = false"))
+        (sub / f"{name}.toml").write_text(
+            (STUDIES / f"{name}.toml").read_text().replace("recordings = true", "recordings = false")
+        )
     assert main(["run", str(sub), "--results", str(d / "results"), "--quiet"]) == 0
     return d / "results"
 

@@ -12,8 +12,18 @@ KC = 5e7
 
 def _prob(x, key, counts, n, outcome):
     lo, hi = sampling.wilson(np.asarray(counts), np.asarray(n))
-    return pd.DataFrame({key: x, "point": np.arange(len(x)), "outcome": outcome, "count": counts, "n": n,
-                         "probability": np.asarray(counts) / np.asarray(n), "ci_low": lo, "ci_high": hi})
+    return pd.DataFrame(
+        {
+            key: x,
+            "point": np.arange(len(x)),
+            "outcome": outcome,
+            "count": counts,
+            "n": n,
+            "probability": np.asarray(counts) / np.asarray(n),
+            "ci_low": lo,
+            "ci_high": hi,
+        }
+    )
 
 
 def _basin(counts, n=200):
@@ -70,9 +80,17 @@ def test_sobol_check_needs_kr_and_I_on_top_and_interactions():
 
 def _chaos_table(motions):
     x = np.array([8, 46, 92, 123]) * 1e-6
-    return pd.DataFrame({"init_x2": x, "motion": motions, "lyapunov_max": [0.0, 3.0, 354.0, 355.0],
-                         "lyapunov_stderr": [0.5, 2.5, 27.0, 38.0], "chaos_01": [-0.001, 0.0, 0.997, 0.98],
-                         "t_end": 2.0, "transient_fraction": 0.5})
+    return pd.DataFrame(
+        {
+            "init_x2": x,
+            "motion": motions,
+            "lyapunov_max": [0.0, 3.0, 354.0, 355.0],
+            "lyapunov_stderr": [0.5, 2.5, 27.0, 38.0],
+            "chaos_01": [-0.001, 0.0, 0.997, 0.98],
+            "t_end": 2.0,
+            "transient_fraction": 0.5,
+        }
+    )
 
 
 def test_chaos_check_names_the_undetermined_runs_and_keeps_them_out_of_the_regular():

@@ -10,14 +10,27 @@ import squeal as s
 BASIC = s.preset("paper-cea")["params"]
 
 
-@pytest.mark.parametrize("field,value,allowed", [
-    ("m_p", 0.0, ">= 1e-6 and <= 1e+06 (kg)"), ("m_d", 1e-300, ">= 1e-6"), ("k2", -1e7, "> 0"), ("c1", -0.1, ">= 0"),
-    ("l0", 0.0, "> 0"), ("e", float("nan"), "finite"), ("I", float("inf"), ">= 1e-12 and <= 1e+06 (kg m^2)"),
-    ("I", 1e-13, ">= 1e-12"), ("v0", -2.0, "> 0"),
-    # beyond any brake: these overflow the model's arithmetic (k2 / m_p is inf)
-    ("k2", 1e308, "<= 1e+15 (N/m)"), ("k_r", 1e16, "<= 1e+15 (N m/rad)"), ("c2", 1e300, "<= 1e+12 (N s/m)"),
-    ("m_p", 1e10, "<= 1e+06 (kg)"), ("e", -20.0, ">= -10 and <= 10 (m)"), ("v0", 1e5, "<= 1000 (m/s)"),
-])
+@pytest.mark.parametrize(
+    "field,value,allowed",
+    [
+        ("m_p", 0.0, ">= 1e-6 and <= 1e+06 (kg)"),
+        ("m_d", 1e-300, ">= 1e-6"),
+        ("k2", -1e7, "> 0"),
+        ("c1", -0.1, ">= 0"),
+        ("l0", 0.0, "> 0"),
+        ("e", float("nan"), "finite"),
+        ("I", float("inf"), ">= 1e-12 and <= 1e+06 (kg m^2)"),
+        ("I", 1e-13, ">= 1e-12"),
+        ("v0", -2.0, "> 0"),
+        # beyond any brake: these overflow the model's arithmetic (k2 / m_p is inf)
+        ("k2", 1e308, "<= 1e+15 (N/m)"),
+        ("k_r", 1e16, "<= 1e+15 (N m/rad)"),
+        ("c2", 1e300, "<= 1e+12 (N s/m)"),
+        ("m_p", 1e10, "<= 1e+06 (kg)"),
+        ("e", -20.0, ">= -10 and <= 10 (m)"),
+        ("v0", 1e5, "<= 1000 (m/s)"),
+    ],
+)
 def test_bad_values_name_field_value_and_range(field, value, allowed):
     with pytest.raises(s.ParameterError) as e:
         BASIC.replace(**{field: value})
@@ -71,14 +84,25 @@ def test_presets_hold_the_papers_values():
 
 
 @settings(max_examples=40, deadline=None)
-@given(k2=st.floats(1e6, 1e9), k3=st.floats(1e6, 1e9), kc=st.floats(1e6, 1e9), e=st.floats(-0.02, 0.02),
-       mu=st.floats(0.0, 0.9), off=st.floats(-3.0, 3.0), reg=st.sampled_from(["tanh", "switch"]))
+@given(
+    k2=st.floats(1e6, 1e9),
+    k3=st.floats(1e6, 1e9),
+    kc=st.floats(1e6, 1e9),
+    e=st.floats(-0.02, 0.02),
+    mu=st.floats(0.0, 0.9),
+    off=st.floats(-3.0, 3.0),
+    reg=st.sampled_from(["tanh", "switch"]),
+)
 def test_property_transients_end_ok_or_with_a_named_failure(k2, k3, kc, e, mu, off, reg):
     p = s.preset("paper-fig8")["params"].replace(k2=k2, k3=k3, k_c=kc, e=e)
     law = s.Coulomb(mu)
     d_eq = float(s.linearise(p, law).F_c / kc)
-    r = s.simulate(p, law, s.SolverOptions(t_end=2e-3, output_rate=20000, regularization=reg, max_steps=200_000),
-                   initial={"x2": off * d_eq})
+    r = s.simulate(
+        p,
+        law,
+        s.SolverOptions(t_end=2e-3, output_rate=20000, regularization=reg, max_steps=200_000),
+        initial={"x2": off * d_eq},
+    )
     assert np.all(np.isfinite(r.y)) and np.all(np.isfinite(r.derived))
     if r.ok:
         assert len(r.t) == 41
@@ -88,7 +112,9 @@ def test_property_transients_end_ok_or_with_a_named_failure(k2, k3, kc, e, mu, o
     else:
         # stopped before t_end, for the reason its status names
         assert len(r.t) < 41 and r.message
-        assert {"max_steps": lambda: r.steps + r.rejected == 200_000,
-                "diverged": lambda: "physical range" in r.message,
-                "step_underflow": lambda: "resolution of t" in r.message,
-                "too_many_events": lambda: len(r.events.t) == r.options.max_events}[r.status]()
+        assert {
+            "max_steps": lambda: r.steps + r.rejected == 200_000,
+            "diverged": lambda: "physical range" in r.message,
+            "step_underflow": lambda: "resolution of t" in r.message,
+            "too_many_events": lambda: len(r.events.t) == r.options.max_events,
+        }[r.status]()

@@ -58,8 +58,12 @@ def test_transient_tables_match_squeal(ran_studies):
     for run in S.transient_runs(st):
         row = tr[tr["run_id"] == run.run_id].iloc[0]
         p = squeal.Params.of(run.model)
-        res = squeal.simulate(p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8),
-                              initial=run.spec.initial)
+        res = squeal.simulate(
+            p,
+            squeal.Coulomb(0.4),
+            squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8),
+            initial=run.spec.initial,
+        )
         assert row["init_x2"] == run.spec.initial["x2"]
         assert row["n_separations"] == np.sum(res.events.kind == "separation")
         assert row["steps"] == res.steps
@@ -91,13 +95,19 @@ def test_rerun_skips_everything_and_adds_no_rows(ran_studies, capsys):
 
 
 def rrd(*args):
-    return subprocess.run([rerun_binary(), "rrd", *map(str, args)], capture_output=True, text=True,
-                          env={**os.environ, "CI": "1"}, timeout=60)
+    return subprocess.run(
+        [rerun_binary(), "rrd", *map(str, args)],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "CI": "1"},
+        timeout=60,
+    )
 
 
 @pytest.mark.cluster
 def test_recordings_verify_and_hold_the_run(ran_studies):
     import rerun as rr
+
     d = ran_studies["results"] / "t-tr"
     files = sorted((d / "recordings").glob("*.rrd"))
     assert len(files) == 3
@@ -116,13 +126,15 @@ def test_recordings_verify_and_hold_the_run(ran_studies):
     col = df["/series:squeal:samples"].dropna()
     assert list(col.iloc[0][0]) == [*squeal.DOFS, *squeal.DERIVED_NAMES]
     p = squeal.Params.of(run.model)
-    res = squeal.simulate(p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8),
-                          initial=run.spec.initial)
+    res = squeal.simulate(
+        p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8), initial=run.spec.initial
+    )
     df = df.sort_values("time")
     # every sample at the solver's time; rows of in_contact alone (its steps at events) hold no samples
     series = df.dropna(subset=["/series:squeal:samples"])
-    np.testing.assert_array_equal(series["time"].to_numpy().astype("timedelta64[ns]").astype(np.int64),
-                                  np.round(res.t * 1e9).astype(np.int64))
+    np.testing.assert_array_equal(
+        series["time"].to_numpy().astype("timedelta64[ns]").astype(np.int64), np.round(res.t * 1e9).astype(np.int64)
+    )
     # each value is the solver's, rounded to float32: exactly, not within a tolerance
     rows = [v[0] for v in series["/series:squeal:samples"]]
     for q in (*squeal.DOFS, *squeal.DERIVED_NAMES):
@@ -132,7 +144,9 @@ def test_recordings_verify_and_hold_the_run(ran_studies):
     ic = df.dropna(subset=["/contact/in_contact:Scalars:scalars"])
     c_ev = np.isin(res.events.kind, ["separation", "recontact"])
     assert c_ev.sum() > 0  # the largest offset starts separated
-    np.testing.assert_allclose(ic["time"].dt.total_seconds().to_numpy(), np.r_[0.0, res.events.t[c_ev], res.t[-1]], atol=1e-9)
+    np.testing.assert_allclose(
+        ic["time"].dt.total_seconds().to_numpy(), np.r_[0.0, res.events.t[c_ev], res.t[-1]], atol=1e-9
+    )
     steps = np.array([v[0] for v in ic["/contact/in_contact:Scalars:scalars"]])
     np.testing.assert_array_equal(steps[1:-1], (res.events.kind[c_ev] == "recontact").astype(float))
     assert steps[0] == res.contact[0] and steps[-1] == steps[-2]
@@ -152,17 +166,25 @@ def test_recordings_of_a_served_study_read_back_whole(ran_studies):
     type pandas cannot convert (a bar chart's dense union), no large static payload that
     the read would repeat in every row (the 2D plots are logged once, at t = 0)."""
     import rerun as rr
+
     d = ran_studies["results"] / "t-tr"
     st = S.load_study(ran_studies["transient"])
     runs = S.transient_runs(st)
-    with rr.server.Server(host="127.0.0.1", datasets={"t": [str(d / "recordings" / f"{r.run_id}.rrd") for r in runs]}) as srv:
+    with rr.server.Server(
+        host="127.0.0.1", datasets={"t": [str(d / "recordings" / f"{r.run_id}.rrd") for r in runs]}
+    ) as srv:
         client = srv.client()  # held: the reader's query runs inside the client
         ds = client.get_dataset("t")
         df = ds.reader(index="time").to_pandas()
     assert sorted(df["rerun_segment_id"].unique()) == sorted(r.run_id for r in runs)
-    for col in ("/series:squeal:samples", "/contact/in_contact:Scalars:scalars", "/events:TextLog:text",
-                "/state/contact:StateChange:state", "/spectrum/x1/amplitude:LineStrips2D:strips",
-                "/phase/x1/x1:LineStrips2D:strips"):
+    for col in (
+        "/series:squeal:samples",
+        "/contact/in_contact:Scalars:scalars",
+        "/events:TextLog:text",
+        "/state/contact:StateChange:state",
+        "/spectrum/x1/amplitude:LineStrips2D:strips",
+        "/phase/x1/x1:LineStrips2D:strips",
+    ):
         assert col in df.columns, col
     for r in runs:
         mine = df[df["rerun_segment_id"] == r.run_id]
@@ -174,18 +196,23 @@ def test_recordings_of_a_served_study_read_back_whole(ran_studies):
         # each plot's style (logged as an archetype of its own, converted once per process)
         # sits with its data: colour and radius of the curve, its label and the axes
         from pipeline.report.recording import AXIS_COLOR, COLORS
-        for entity, kind, color, radius in (("/spectrum/x1/amplitude", "LineStrips2D", COLORS[0], 1.5),
-                                            ("/phase/x1/x1", "LineStrips2D", COLORS[0], 1.5),
-                                            ("/spectrum/x1/amplitude/label", "Points2D", COLORS[0], 3.0),
-                                            ("/phase/x1/axes/frame", "LineStrips2D", AXIS_COLOR, 0.8),
-                                            ("/spectrum/x2/axes/xticks", "Points2D", AXIS_COLOR, 1.0),
-                                            ("/spectrum/x2/axes/labels", "Points2D", AXIS_COLOR, 0.5)):
+
+        for entity, kind, color, radius in (
+            ("/spectrum/x1/amplitude", "LineStrips2D", COLORS[0], 1.5),
+            ("/phase/x1/x1", "LineStrips2D", COLORS[0], 1.5),
+            ("/spectrum/x1/amplitude/label", "Points2D", COLORS[0], 3.0),
+            ("/phase/x1/axes/frame", "LineStrips2D", AXIS_COLOR, 0.8),
+            ("/spectrum/x2/axes/xticks", "Points2D", AXIS_COLOR, 1.0),
+            ("/spectrum/x2/axes/labels", "Points2D", AXIS_COLOR, 0.5),
+        ):
             data = f"{entity}:{kind}:{'strips' if kind == 'LineStrips2D' else 'positions'}"
             row = mine[mine[data].notna()]
             assert len(row) == 1, entity
             assert [int(c) for c in row[f"{entity}:{kind}:colors"].iloc[0]] == [color], entity
             assert [float(r) for r in row[f"{entity}:{kind}:radii"].iloc[0]] == [float(np.float32(radius))], entity
-        labels = mine[mine["/spectrum/x2/axes/labels:Points2D:labels"].notna()]["/spectrum/x2/axes/labels:Points2D:labels"]
+        labels = mine[mine["/spectrum/x2/axes/labels:Points2D:labels"].notna()][
+            "/spectrum/x2/axes/labels:Points2D:labels"
+        ]
         assert list(labels.iloc[0]) == ["frequency [Hz]", "amplitude of x2 [m]"]
 
 
@@ -218,9 +245,21 @@ def _stop(procs):
 
 def _start_scheduler(port: int) -> subprocess.Popen:
     """`dask scheduler` on 127.0.0.1:port in its own session (_stop ends it by its process group)."""
-    return subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-                             "--port", str(port), "--no-dashboard"], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "distributed.cli.dask_scheduler",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--no-dashboard",
+        ],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
 
 
 @pytest.mark.cluster
@@ -231,13 +270,43 @@ def test_external_scheduler_and_workers(tmp_path):
     try:
         procs.append(_start_scheduler(port))
         for _ in range(2):
-            procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", addr, "--nthreads", "1",
-                                           "--host", "127.0.0.1", "--no-dashboard"], start_new_session=True,
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+            procs.append(
+                subprocess.Popen(
+                    [
+                        sys.executable,
+                        "-m",
+                        "distributed.cli.dask_worker",
+                        addr,
+                        "--nthreads",
+                        "1",
+                        "--host",
+                        "127.0.0.1",
+                        "--no-dashboard",
+                    ],
+                    start_new_session=True,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+            )
         study = write_study(tmp_path, TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-ext"'), "ext.toml")
         wait_for_cluster(addr, 2)
-        r = subprocess.run([sys.executable, "-m", "pipeline", "run", str(study), "--scheduler", addr,
-                            "--results", str(tmp_path / "res"), "--quiet"], capture_output=True, text=True, timeout=300)
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pipeline",
+                "run",
+                str(study),
+                "--scheduler",
+                addr,
+                "--results",
+                str(tmp_path / "res"),
+                "--quiet",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert r.returncode == 0, r.stderr
         tr = pd.read_parquet(tmp_path / "res" / "t-ext" / "transient.parquet")
         assert len(tr) == 3 and (tr["status"] == "ok").all()
@@ -249,17 +318,28 @@ def test_external_scheduler_and_workers(tmp_path):
 
 @pytest.mark.cluster
 def test_resume_after_kill_loses_nothing(tmp_path):
-    text = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-kill"').replace(
-        "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6, 7e-6, 8e-6] }").replace(
-        "t_end = 0.01", "t_end = 1.0")
+    text = (
+        TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-kill"')
+        .replace(
+            "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }",
+            "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6, 7e-6, 8e-6] }",
+        )
+        .replace("t_end = 0.01", "t_end = 1.0")
+    )
     study = write_study(tmp_path, text, "kill.toml")
     # runs of 1 s are batched 2 to a task: the kill comes after 2 of the 4 tasks
-    assert [len(b.runs) for b in make_plan(S.load_study(study), ResultStore(tmp_path / "x", "t-kill")).batches] == [2] * 4
+    assert [len(b.runs) for b in make_plan(S.load_study(study), ResultStore(tmp_path / "x", "t-kill")).batches] == [
+        2
+    ] * 4
     res = tmp_path / "res"
     out = tmp_path / "res" / "t-kill"
     journal = res / ".runs" / "parts" / "transient"
-    p = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(study), "--results", str(res), "--workers", "1",
-                          "--quiet"], start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "pipeline", "run", str(study), "--results", str(res), "--workers", "1", "--quiet"],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         deadline = time.monotonic() + 240
         while time.monotonic() < deadline:
@@ -277,8 +357,12 @@ def test_resume_after_kill_loses_nothing(tmp_path):
     finished = pd.concat([pd.read_feather(f) for f in journal.glob("*.arrow")])
     assert 2 <= len(finished) < 8
     rec_mtimes = {r: (res / ".runs" / "recordings" / f"{r}.rrd").stat().st_mtime_ns for r in finished["run_id"]}
-    r = subprocess.run([sys.executable, "-m", "pipeline", "run", str(study), "--results", str(res), "--quiet"],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-m", "pipeline", "run", str(study), "--results", str(res), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     assert f"{8 - len(finished)} done, {len(finished)} cached (0 of them failed), 0 failed" in r.stderr
     tr = pd.read_parquet(out / "transient.parquet")
@@ -293,9 +377,11 @@ def test_resume_after_kill_loses_nothing(tmp_path):
 
 
 def test_failed_run_is_recorded_and_study_goes_on(tmp_path, capsys):
-    text = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-fail"').replace(
-        "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "t_end = [0.0005, 0.01]").replace(
-        "t_end = 0.01\n", "max_steps = 400\ninitial = { x2 = 4.6e-5 }\n")
+    text = (
+        TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-fail"')
+        .replace("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "t_end = [0.0005, 0.01]")
+        .replace("t_end = 0.01\n", "max_steps = 400\ninitial = { x2 = 4.6e-5 }\n")
+    )
     study = write_study(tmp_path, text, "fail.toml")
     # both runs are short: one task computes them, and the failed one is still its own row
     assert len(make_plan(S.load_study(study), ResultStore(tmp_path / "x", "t-fail")).batches) == 1
@@ -314,11 +400,27 @@ def test_failed_run_is_recorded_and_study_goes_on(tmp_path, capsys):
 @pytest.mark.cluster
 def test_serve_offers_the_recordings_as_one_dataset(ran_studies):
     import rerun as rr
+
     d = ran_studies["results"]
     port = _free_port()
-    p = subprocess.Popen([sys.executable, "-m", "pipeline", "serve", str(ran_studies["transient"]), "--results", str(d),
-                          "--port", str(port)], start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True, env={**os.environ, "CI": "1"})
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "pipeline",
+            "serve",
+            str(ran_studies["transient"]),
+            "--results",
+            str(d),
+            "--port",
+            str(port),
+        ],
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "CI": "1"},
+    )
     try:
         line = p.stdout.readline()
         assert f"127.0.0.1:{port}" in line and "3 recordings" in line
@@ -331,13 +433,16 @@ def test_serve_offers_the_recordings_as_one_dataset(ran_studies):
 
 
 def _runs(n, t_end):
-    text = TRANSIENT_STUDY.replace("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }",
-                                   "initial = { x2 = [" + ", ".join(f"{1e-7 * (k + 1)}" for k in range(n)) + "] }")
+    text = TRANSIENT_STUDY.replace(
+        "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }",
+        "initial = { x2 = [" + ", ".join(f"{1e-7 * (k + 1)}" for k in range(n)) + "] }",
+    )
     return S.transient_runs(S.validate(__import__("tomllib").loads(text.replace("t_end = 0.01", f"t_end = {t_end}"))))
 
 
 def test_plan_batches_short_runs_by_their_estimated_cost():
     from pipeline.compute import plan as P
+
     short = _runs(2000, 0.01)
     b = batch_runs(short, True)
     # every run once, in plan order, in tasks of about BATCH_TARGET_S estimated seconds
@@ -358,6 +463,7 @@ def test_plan_batches_short_runs_by_their_estimated_cost():
 def test_a_dead_batch_fails_each_of_its_runs(tmp_path):
     from pipeline.compute import execute
     from pipeline.store import RunStore
+
     runs = RunStore(tmp_path)
     batch = batch_runs(_runs(3, 0.01), True)[0]
     counts = execute.Counts(total=3)
@@ -372,8 +478,12 @@ def test_a_cold_numba_cache_is_detected(tmp_path):
     # an empty cache folder is a fresh clone: nothing compiled; this one's cache is warm (the
     # session's studies ran)
     code = "import squeal; print(squeal.cache_is_cold())"
-    cold = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)})
+    cold = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)},
+    )
     assert cold.stdout.strip() == "True", cold.stderr
     squeal.compile_solver()
     assert squeal.cache_is_cold() is False
@@ -381,6 +491,7 @@ def test_a_cold_numba_cache_is_detected(tmp_path):
 
 def test_the_solver_is_compiled_in_the_client_only_when_the_cache_is_cold(monkeypatch, capsys):
     from pipeline import cli
+
     calls = []
     monkeypatch.setattr(squeal, "compile_solver", lambda: calls.append(1))
     monkeypatch.setattr(squeal, "cache_is_cold", lambda: False)
@@ -397,14 +508,19 @@ TIMING = ["wall_s", "solver_wall_s"]
 def test_a_run_computed_again_gives_bit_identical_rows(ran_studies):
     """Runs are deterministic: what `pipeline record` and the recordings policies rest on."""
     from pipeline.compute import tasks
+
     tr = pd.read_parquet(ran_studies["results"] / "t-tr" / "transient.parquet").set_index("run_id")
     ev = pd.read_parquet(ran_studies["results"] / "t-tr" / "events.parquet")
     for run in S.transient_runs(S.load_study(ran_studies["transient"])):
         out = tasks.transient_task("t-tr", run, "none")  # here, not on a worker: the same bits
         again = pd.DataFrame([out.row]).set_index("run_id")
         stored = tr.loc[[run.run_id], again.columns]
-        pd.testing.assert_frame_equal(again.drop(columns=TIMING + ["poincare_x1"]),
-                                      stored.drop(columns=TIMING + ["poincare_x1"]), check_exact=True, check_dtype=False)
+        pd.testing.assert_frame_equal(
+            again.drop(columns=TIMING + ["poincare_x1"]),
+            stored.drop(columns=TIMING + ["poincare_x1"]),
+            check_exact=True,
+            check_dtype=False,
+        )
         got, want = np.asarray(again["poincare_x1"].iloc[0], float), np.asarray(stored["poincare_x1"].iloc[0], float)
         assert len(want) > 0 and got.tobytes() == want.tobytes()  # the same bits
         mine = ev[ev["run_id"] == run.run_id].reset_index(drop=True)
@@ -412,9 +528,13 @@ def test_a_run_computed_again_gives_bit_identical_rows(ran_studies):
 
 
 def _policy_study(tmp_path, name, output):
-    text = TRANSIENT_STUDY.replace('name = "t-tr"', f'name = "{name}"').replace(
-        "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "t_end = [0.0005, 0.01]\nrtol = [1e-8, 1e-9]").replace(
-        "t_end = 0.01\n", "max_steps = 400\ninitial = { x2 = 4.6e-5 }\n").replace("rtol = 1e-8\n", "") + output
+    text = (
+        TRANSIENT_STUDY.replace('name = "t-tr"', f'name = "{name}"')
+        .replace("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "t_end = [0.0005, 0.01]\nrtol = [1e-8, 1e-9]")
+        .replace("t_end = 0.01\n", "max_steps = 400\ninitial = { x2 = 4.6e-5 }\n")
+        .replace("rtol = 1e-8\n", "")
+        + output
+    )
     return write_study(tmp_path, text, f"{name}.toml")
 
 
@@ -443,6 +563,7 @@ def test_recordings_policy_failed_records_only_the_failed_runs(tmp_path, capsys,
     assert "--output-rate" in capsys.readouterr().err
     # view computes an absent recording first, then opens it
     from pipeline import cli
+
     opened = []
     monkeypatch.setattr(cli.subprocess, "call", lambda cmd, env=None: opened.append(cmd) or 0)
     monkeypatch.setenv("DISPLAY", ":0")  # the viewer is not started: a display is not needed
@@ -467,10 +588,21 @@ def test_max_recordings_keeps_the_first_runs_of_the_plan(tmp_path, capsys):
 
 def test_events_table_holds_each_event_with_its_run_id_index_time_and_kind():
     from pipeline.compute import tasks
+
     t = np.array([0.1, 0.25, 0.3])
-    want = pa.table({"run_id": ["r1"] * 3, "index": pa.array([0, 1, 2], pa.int64()), "t": t,
-                     "kind": ["separation", "recontact", "stick"]}, schema=tasks.EVENTS_SCHEMA)
-    for kind in (np.array(["separation", "recontact", "stick"], dtype=object), np.array(["separation", "recontact", "stick"])):
+    want = pa.table(
+        {
+            "run_id": ["r1"] * 3,
+            "index": pa.array([0, 1, 2], pa.int64()),
+            "t": t,
+            "kind": ["separation", "recontact", "stick"],
+        },
+        schema=tasks.EVENTS_SCHEMA,
+    )
+    for kind in (
+        np.array(["separation", "recontact", "stick"], dtype=object),
+        np.array(["separation", "recontact", "stick"]),
+    ):
         assert tasks.events_table("r1", t, kind).equals(want)
     empty = tasks.events_table("r1", np.zeros(0), np.zeros(0, dtype=object))
     assert empty.num_rows == 0 and empty.schema == tasks.EVENTS_SCHEMA
@@ -493,6 +625,7 @@ def test_shared_fs_task_writes_its_recordings_and_returns_only_digests(tmp_path)
     store and returns (sha256, size); a root it cannot see fails it before any work."""
     from pipeline.compute import tasks
     from pipeline.store import RunStore, file_digest
+
     runs = RunStore(tmp_path)
     token = runs.write_shared_fs_token()
     batch = _runs(2, 0.01)
@@ -524,6 +657,7 @@ def test_shared_fs_client_journals_digests_checks_sizes_and_keeps_the_cap(tmp_pa
     worker's files are removed; a task that did not see the root ends the study."""
     from pipeline.compute import execute, tasks
     from pipeline.store import RunStore, file_digest
+
     runs = RunStore(tmp_path)
     token = runs.write_shared_fs_token()
     batch = batch_runs(_runs(3, 0.01), True)[0]
@@ -558,8 +692,14 @@ def test_shared_fs_client_journals_digests_checks_sizes_and_keeps_the_cap(tmp_pa
     # a task that did not see the root: the study ends (exit 3 in the CLI), its runs not journaled
     err = str(tasks.not_visible("/nowhere", tok2, "w1"))
     with pytest.raises(execute.ClusterUnavailable, match="cannot see the results folder /nowhere"):
-        execute._transient_done(RunStore(tmp_path / "c"), batch, None, f"SharedFsNotVisible: {err}", counts,
-                                execute.Progress(counts, quiet=True))
+        execute._transient_done(
+            RunStore(tmp_path / "c"),
+            batch,
+            None,
+            f"SharedFsNotVisible: {err}",
+            counts,
+            execute.Progress(counts, quiet=True),
+        )
     assert RunStore(tmp_path / "c").read("transient") is None
 
 
@@ -583,6 +723,7 @@ def test_shared_fs_study_gives_the_same_rows_and_verified_recordings(ran_studies
     the client never received recording bytes."""
     from pipeline.compute import execute
     from pipeline.store import RunStore, file_digest
+
     seen = []
     real = execute._transient_done
 
@@ -599,8 +740,11 @@ def test_shared_fs_study_gives_the_same_rows_and_verified_recordings(ran_studies
     a = pd.read_parquet(ran_studies["results"] / "t-tr" / "transient.parquet").set_index("run_id").sort_index()
     b = pd.read_parquet(res / "t-tr" / "transient.parquet").set_index("run_id").sort_index()
     pd.testing.assert_frame_equal(a.drop(columns=TIMING), b.drop(columns=TIMING), check_exact=True)
-    pd.testing.assert_frame_equal(pd.read_parquet(ran_studies["results"] / "t-tr" / "events.parquet"),
-                                  pd.read_parquet(res / "t-tr" / "events.parquet"), check_exact=True)
+    pd.testing.assert_frame_equal(
+        pd.read_parquet(ran_studies["results"] / "t-tr" / "events.parquet"),
+        pd.read_parquet(res / "t-tr" / "events.parquet"),
+        check_exact=True,
+    )
     runs = RunStore(res)
     rec = runs.read("recordings").set_index("run_id")
     assert sorted(rec.index) == sorted(b.index) and (rec["format"] == 2).all()
@@ -640,6 +784,7 @@ def test_shared_fs_a_worker_that_does_not_see_the_folder_fails_the_study(tmp_pat
     mount namespace, an empty tmpfs mounted over the results folder.  Exit 3, one line naming
     the folder and the worker; no table written."""
     import shutil
+
     if shutil.which("unshare") is None or subprocess.run(["unshare", "-r", "-m", "true"]).returncode != 0:
         pytest.skip("needs unprivileged user and mount namespaces (unshare -r -m)")
     res = tmp_path / "res"
@@ -649,16 +794,41 @@ def test_shared_fs_a_worker_that_does_not_see_the_folder_fails_the_study(tmp_pat
     procs = []
     try:
         procs.append(_start_scheduler(port))
-        worker = (f"mount -t tmpfs tmpfs {res} && exec {sys.executable} -m distributed.cli.dask_worker {addr} "
-                  "--nthreads 1 --host 127.0.0.1 --no-dashboard --no-nanny")
-        procs.append(subprocess.Popen(["unshare", "-r", "-m", "sh", "-c", worker], start_new_session=True,
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        worker = (
+            f"mount -t tmpfs tmpfs {res} && exec {sys.executable} -m distributed.cli.dask_worker {addr} "
+            "--nthreads 1 --host 127.0.0.1 --no-dashboard --no-nanny"
+        )
+        procs.append(
+            subprocess.Popen(
+                ["unshare", "-r", "-m", "sh", "-c", worker],
+                start_new_session=True,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+            )
+        )
         study = write_study(tmp_path, TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-fsno"'), "fsno.toml")
         from distributed import Client
+
         with Client(addr, timeout="30s") as c:  # the worker is up before the study starts
             c.wait_for_workers(1, timeout=60)
-        r = subprocess.run([sys.executable, "-m", "pipeline", "run", str(study), "--scheduler", addr, "--shared-fs",
-                            "--results", str(res), "--quiet"], capture_output=True, text=True, timeout=300)
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pipeline",
+                "run",
+                str(study),
+                "--scheduler",
+                addr,
+                "--shared-fs",
+                "--results",
+                str(res),
+                "--quiet",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert r.returncode == 3, r.stderr
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: --shared-fs: worker tcp://127.0.0.1:"), r.stderr

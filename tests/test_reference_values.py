@@ -20,8 +20,9 @@ REF = json.loads((Path(__file__).parent / "data" / "reference_values.json").read
 @pytest.fixture(scope="module")
 def values():
     if cases.machine() != REF["machine"]:
-        pytest.skip(f"reference values made on {REF['machine']}, this is {cases.machine()}: "
-                    f"regenerate with `{REF['command']}`")
+        pytest.skip(
+            f"reference values made on {REF['machine']}, this is {cases.machine()}: regenerate with `{REF['command']}`"
+        )
     return cases.reference_values()
 
 
@@ -33,6 +34,7 @@ def test_output_is_bit_identical_to_the_stored_reference(values, name):
 def test_a_changed_sample_changes_the_digest():
     """The digest sees every sample: one bit of one sample flipped gives another value."""
     import squeal
+
     name, p, law, o, init = cases.transients(True)[0]
     res = squeal.simulate(p, law, o, initial=init)
     before = cases.transient_digest(res)

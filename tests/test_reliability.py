@@ -24,8 +24,14 @@ from pipeline.store import ResultStore, RunStore
 
 
 def _rows(ids, value):
-    return pd.DataFrame({"run_id": np.repeat(ids, 4), "mode": np.tile(np.arange(4), len(ids)),
-                         "real": np.linspace(value, value + 1, 4 * len(ids)), "note": "x" * 30})
+    return pd.DataFrame(
+        {
+            "run_id": np.repeat(ids, 4),
+            "mode": np.tile(np.arange(4), len(ids)),
+            "real": np.linspace(value, value + 1, 4 * len(ids)),
+            "note": "x" * 30,
+        }
+    )
 
 
 def _filled_store(root):
@@ -83,6 +89,7 @@ def test_a_verified_recording_is_not_read_again_until_written_to(tmp_path, monke
     trusted while its inode, size and times stand (no process re-reads gigabytes), and a byte
     written into it afterwards is still caught."""
     import pipeline.store.atomic as store_mod
+
     st = _filled_store(tmp_path)
     st.write_recording("r2", os.urandom(5000))
     assert st.good_recordings(["r1", "r2"]) == {"r1", "r2"}
@@ -102,6 +109,7 @@ def test_a_verified_recording_is_not_read_again_until_written_to(tmp_path, monke
     assert RunStore(tmp_path).good_recordings(["r1", "r2"]) == {"r1"}
     assert not f.exists()  # moved aside
     import json
+
     cache = st.dir / "recordings-verified.json"
     assert set(json.loads(cache.read_bytes())) == {"r1"}  # the damaged one left the cache
     st.recording_path("r1").unlink()
@@ -114,20 +122,26 @@ def test_a_recording_of_an_older_layout_is_made_again(tmp_path):
     recordings table, or an older number) has no usable recordings: their runs are computed
     again rather than mixing two layouts in one served study."""
     import pipeline.store as store_mod
+
     st = RunStore(tmp_path)
     data = os.urandom(3000)
     st.recording_path("old").parent.mkdir(parents=True)
     st.recording_path("old").write_bytes(data)
     import hashlib
-    st.add("recordings", pd.DataFrame({"run_id": ["old"], "sha256": [hashlib.sha256(data).hexdigest()],
-                                       "bytes": [len(data)]}))  # the layout before numbering
+
+    st.add(
+        "recordings",
+        pd.DataFrame({"run_id": ["old"], "sha256": [hashlib.sha256(data).hexdigest()], "bytes": [len(data)]}),
+    )  # the layout before numbering
     assert st.good_recordings(["old"]) == set()
     st.write_recording("new", os.urandom(3000))
     assert st.good_recordings(["old", "new"]) == {"new"}
     st.flush()  # merged: the old row without a format, the new one with it
     assert st.good_recordings(["old", "new"]) == {"new"}
-    st.add("recordings", pd.DataFrame({"run_id": ["new"], "sha256": ["x"], "bytes": [1],
-                                       "format": [store_mod.RECORDING_FORMAT - 1]}))
+    st.add(
+        "recordings",
+        pd.DataFrame({"run_id": ["new"], "sha256": ["x"], "bytes": [1], "format": [store_mod.RECORDING_FORMAT - 1]}),
+    )
     assert st.good_recordings(["new"]) == set()
 
 
@@ -135,6 +149,7 @@ def test_a_crash_between_a_table_and_its_checksum_loses_nothing(tmp_path, monkey
     """The new digest is on record before the rename: a kill after the checksum write and
     before the rename leaves the old table, still trusted."""
     import pipeline.store.atomic as store_mod
+
     st = _filled_store(tmp_path)
     before = st.read("cea")
     real_replace = os.replace
@@ -143,6 +158,7 @@ def test_a_crash_between_a_table_and_its_checksum_loses_nothing(tmp_path, monkey
         if str(dst).endswith("cea.parquet"):
             raise KeyboardInterrupt  # the process dies here
         real_replace(src, dst)
+
     monkeypatch.setattr(store_mod.os, "replace", crash)
     with pytest.raises(KeyboardInterrupt):
         st.flush()
@@ -225,20 +241,55 @@ def test_a_lost_cluster_ends_the_run_with_exit_3(tmp_path, monkeypatch):
     """An external cluster whose only worker dies: the run stops after LOST_AFTER_S with one
     line and exit 3, the manifest says failed, and what finished is kept."""
     from pipeline.compute import execute
+
     monkeypatch.setattr(execute, "LOST_AFTER_S", 3.0)
     monkeypatch.setattr(execute, "CHECK_WORKERS_S", 0.5)
     port = _free_port()
     env = {**os.environ, "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
-    sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-                              "--port", str(port), "--no-dashboard"], stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL, env=env)
-    worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", f"tcp://127.0.0.1:{port}",
-                               "--no-nanny", "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    sched = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "distributed.cli.dask_scheduler",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--no-dashboard",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+    )
+    worker = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "distributed.cli.dask_worker",
+            f"tcp://127.0.0.1:{port}",
+            "--no-nanny",
+            "--nthreads",
+            "1",
+            "--host",
+            "127.0.0.1",
+            "--no-dashboard",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+    )
     try:
-        study = _tr(tmp_path, "t-lost", (("t_end = 0.01", "t_end = 0.5"),
-                                          ("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }",
-                                           "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6, 7e-6, 8e-6] }")))
+        study = _tr(
+            tmp_path,
+            "t-lost",
+            (
+                ("t_end = 0.01", "t_end = 0.5"),
+                (
+                    "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }",
+                    "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6, 7e-6, 8e-6] }",
+                ),
+            ),
+        )
         wait_for_cluster(f"tcp://127.0.0.1:{port}", 1)
         res = tmp_path / "res"
         import threading
@@ -249,6 +300,7 @@ def test_a_lost_cluster_ends_the_run_with_exit_3(tmp_path, monkeypatch):
             while time.monotonic() < deadline and not (parts.exists() and list(parts.glob("*.arrow"))):
                 time.sleep(0.05)
             worker.send_signal(signal.SIGKILL)
+
         threading.Thread(target=kill_soon, daemon=True).start()
         # a hang here is ended by the test's timeout (pytest-timeout, pyproject.toml)
         code = main(["run", str(study), "--results", str(res), "--quiet", "--scheduler", f"tcp://127.0.0.1:{port}"])
@@ -296,11 +348,14 @@ def test_degenerate_values_are_refused_at_validation(tmp_path, capsys, monkeypat
     """Refused by the checks of the study file: nothing is solved or compiled on the way (each
     would fail the test)."""
     import squeal
+
     for name in ("simulate", "cea", "linearise", "compile_solver"):
         monkeypatch.setattr(squeal, name, lambda *a, _n=name, **k: pytest.fail(f"validation called squeal.{_n}"))
-    for sub, key in ((("[model]", "[model]\nm_p = 1e-300"), "model.m_p"),
-                     (("output_rate = 20000", "output_rate = 1e12"), "transient.output_rate"),
-                     (("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [5e-6, 1e300] }"), "sweep.initial.x2")):
+    for sub, key in (
+        (("[model]", "[model]\nm_p = 1e-300"), "model.m_p"),
+        (("output_rate = 20000", "output_rate = 1e12"), "transient.output_rate"),
+        (("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [5e-6, 1e300] }"), "sweep.initial.x2"),
+    ):
         st = write_study(tmp_path, TRANSIENT_STUDY.replace(*sub), "deg.toml")
         assert main(["validate", str(st)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
@@ -311,6 +366,7 @@ def test_degenerate_values_are_refused_at_validation(tmp_path, capsys, monkeypat
 def test_the_embedded_cluster_admits_only_its_client():
     """TLS with temporary credentials: a client without them cannot use the scheduler."""
     from pipeline.compute.execute import make_client
+
     client, where = make_client(1, None)
     try:
         addr = client.scheduler.address
@@ -318,12 +374,16 @@ def test_the_embedded_cluster_admits_only_its_client():
         assert client.submit(sum, [1, 2]).result() == 3
         # a client without the credentials, in its own process (a refused TLS handshake may
         # also just hang: either way it must not get to run anything)
-        probe = ("import sys\nfrom dask.distributed import Client\n"
-                 "try:\n    c = Client(sys.argv[1], timeout='5s')\n    print(c.submit(sum, [1, 2]).result(timeout=5))\n"
-                 "except Exception as e:\n    print('refused', type(e).__name__)\n")
+        probe = (
+            "import sys\nfrom dask.distributed import Client\n"
+            "try:\n    c = Client(sys.argv[1], timeout='5s')\n    print(c.submit(sum, [1, 2]).result(timeout=5))\n"
+            "except Exception as e:\n    print('refused', type(e).__name__)\n"
+        )
         for a in (addr, addr.replace("tls://", "tcp://")):
             try:
-                out = subprocess.run([sys.executable, "-c", probe, a], capture_output=True, text=True, timeout=90).stdout
+                out = subprocess.run(
+                    [sys.executable, "-c", probe, a], capture_output=True, text=True, timeout=90
+                ).stdout
             except subprocess.TimeoutExpired:
                 out = "hung"
             assert "3" not in out.split() and out.strip(), (a, out)
@@ -340,6 +400,7 @@ def test_a_chunk_killed_between_its_rows_and_its_lines_is_recomputed(tmp_path, m
     from pipeline.compute import execute, tasks
     from pipeline.compute.execute import Counts
     from pipeline.compute.plan import make_plan
+
     st = S.load_study(write_study(tmp_path, CEA_STUDY, "cea.toml"))
     store = ResultStore(tmp_path / "res", st.name, tasks.UNITS)
     plan = make_plan(st, store)
@@ -353,10 +414,13 @@ def test_a_chunk_killed_between_its_rows_and_its_lines_is_recomputed(tmp_path, m
         if table == "lines":
             raise KeyboardInterrupt
         real_add(table, df)
+
     monkeypatch.setattr(store.runs, "add", killed)
 
     class P:
-        def failure(self, *a): pass
+        def failure(self, *a):
+            pass
+
     with pytest.raises(KeyboardInterrupt):
         execute._cea_done(store.runs, ch, out, None, Counts(), P())
     monkeypatch.setattr(store.runs, "add", real_add)
@@ -371,16 +435,32 @@ def test_same_named_studies_on_one_scheduler_keep_their_own_results(tmp_path):
     """Two studies of one name, differing in h, at once on one shared scheduler: each
     folder holds the rows of its own study."""
     from dask.distributed import LocalCluster
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None)
+
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None)
     try:
         study = write_study(tmp_path, CEA_STUDY.replace("num = 41", "num = 401"), "cea.toml")
         procs = []
         for i, h in enumerate((0.03, 0.035)):
-            procs.append(subprocess.Popen(
-                [sys.executable, "-m", "pipeline", "run", str(study), "--results", str(tmp_path / f"r{i}"),
-                 "--quiet", "--scheduler", cluster.scheduler_address, "--set", f"model.h={h}"],
-                stderr=subprocess.PIPE, text=True))
+            procs.append(
+                subprocess.Popen(
+                    [
+                        sys.executable,
+                        "-m",
+                        "pipeline",
+                        "run",
+                        str(study),
+                        "--results",
+                        str(tmp_path / f"r{i}"),
+                        "--quiet",
+                        "--scheduler",
+                        cluster.scheduler_address,
+                        "--set",
+                        f"model.h={h}",
+                    ],
+                    stderr=subprocess.PIPE,
+                    text=True,
+                )
+            )
         for p in procs:
             assert p.wait(timeout=600) == 0, p.stderr.read()
         for i, h in enumerate((0.03, 0.035)):
@@ -397,8 +477,10 @@ def test_a_full_disk_is_one_line_exit_3_and_a_rerun_recovers(tmp_path, capsys):
     no temporary or damaged file; with space freed, a rerun finishes and matches a clean run."""
     small = tmp_path / "small"
     small.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(small)],
-                      capture_output=True).returncode != 0:
+    if (
+        subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(small)], capture_output=True).returncode
+        != 0
+    ):
         pytest.skip("cannot mount a tmpfs here (needs root)")
     try:
         study = _tr(tmp_path, "t-full")
@@ -406,7 +488,7 @@ def test_a_full_disk_is_one_line_exit_3_and_a_rerun_recovers(tmp_path, capsys):
         assert main(["run", str(study), "--results", str(clean), "--quiet"]) == 0
         filler = small / "filler"
         with open(filler, "wb") as f:  # leave ~150 kB: less than the run's recordings need
-            f.write(b"\0" * (4 * 2 ** 20 - 150 * 2 ** 10))
+            f.write(b"\0" * (4 * 2**20 - 150 * 2**10))
         res = small / "res"
         capsys.readouterr()
         assert main(["run", str(study), "--results", str(res), "--quiet"]) == 3
@@ -428,12 +510,21 @@ def test_a_full_disk_is_one_line_exit_3_and_a_rerun_recovers(tmp_path, capsys):
 def test_a_killed_client_loses_nothing_that_finished(tmp_path, capsys):
     """SIGKILL of `pipeline run` and its workers after the first finished run: the rerun takes
     what finished from the journal and ends with the tables of a clean run."""
-    study = _tr(tmp_path, "t-kill", (("t_end = 0.01", "t_end = 1.0"),  # several runs a task, more than one task
-                                     ("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }",
-                                      "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6] }")))
+    study = _tr(
+        tmp_path,
+        "t-kill",
+        (
+            ("t_end = 0.01", "t_end = 1.0"),  # several runs a task, more than one task
+            ("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6] }"),
+        ),
+    )
     res = tmp_path / "res"
-    p = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(study), "--results", str(res), "--workers", "1"],
-                         start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "pipeline", "run", str(study), "--results", str(res), "--workers", "1"],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     parts = res / ".runs" / "parts" / "transient"
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline and not (parts.exists() and list(parts.glob("*.arrow"))):
@@ -447,6 +538,7 @@ def test_a_killed_client_loses_nothing_that_finished(tmp_path, capsys):
     assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
     err = capsys.readouterr().err
     import re
+
     done, cached = map(int, re.search(r"(\d+) done, (\d+) cached", err.splitlines()[-1]).groups())
     assert cached >= 1 and done >= 1, err  # what finished before the kill is not computed again
     clean = tmp_path / "clean"
@@ -461,6 +553,7 @@ def _cea_plan(tmp_path, name):
     from pipeline import study as S
     from pipeline.compute import tasks
     from pipeline.compute.plan import make_plan
+
     st = S.load_study(write_study(tmp_path, CEA_STUDY, "cea.toml"))
     store = ResultStore(tmp_path / name, st.name, tasks.UNITS)
     return st, store, make_plan(st, store)
@@ -478,6 +571,7 @@ def test_a_chunk_journaled_from_the_worker_parts_has_the_rows_of_the_frames(tmp_
     from pipeline.compute import execute, tasks
     from pipeline.compute.execute import Counts
     from pipeline.store import EncodedPart
+
     st, a, plan = _cea_plan(tmp_path, "a")
     _, b, _ = _cea_plan(tmp_path, "b")
     (ch,) = plan.chunks
@@ -506,14 +600,21 @@ def test_a_chunk_whose_lines_part_arrives_damaged_is_computed_again(tmp_path, ca
     from pipeline.compute.execute import Counts
     from pipeline.compute.plan import make_plan
     from pipeline.store import EncodedPart
+
     st, store, plan = _cea_plan(tmp_path, "res")
     (ch,) = plan.chunks
     cp = plan.cea
     out = tasks.cea_task_for_store(cp.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, True)
     data = bytearray(out.lines.data)
     data[-40] ^= 0x01
-    execute._cea_done(store.runs, ch, dataclasses.replace(out, lines=EncodedPart(bytes(data), out.lines.sha256)), None,
-                      Counts(), _Quiet())
+    execute._cea_done(
+        store.runs,
+        ch,
+        dataclasses.replace(out, lines=EncodedPart(bytes(data), out.lines.sha256)),
+        None,
+        Counts(),
+        _Quiet(),
+    )
     assert make_plan(st, store).todo_chunks  # the damaged lines do not make the chunk done
     assert "checksum mismatch" in capsys.readouterr().err
     execute._cea_done(store.runs, ch, out, None, Counts(), _Quiet())
@@ -526,12 +627,14 @@ def test_a_failed_onset_search_fails_its_chunk_from_the_worker_parts(tmp_path, m
     import squeal
     from pipeline.compute import execute, tasks
     from pipeline.compute.execute import Counts
+
     st, store, plan = _cea_plan(tmp_path, "res")
     (ch,) = plan.chunks
     cp = plan.cea
 
     def broken(*a, **k):
         raise RuntimeError("no bracket")
+
     monkeypatch.setattr(squeal, "onsets", broken)
     out = tasks.cea_task_for_store(cp.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, True)
     c = Counts()

@@ -48,7 +48,12 @@ BAD = [
     ("k_c = { lognormal = [1e8, 0.1] }", "k_c = { uniform = [1e8] }", "sample.k_c.uniform", "two finite numbers"),
     ("k_c = { lognormal = [1e8, 0.1] }", "k_c = { normal = [1e8, 0] }", "sample.k_c.normal", "sd > 0"),
     ("k_c = { lognormal = [1e8, 0.1] }", "k_c = { lognormal = [-1e8, 0.1] }", "sample.k_c.lognormal", "median > 0"),
-    ("k_c = { lognormal = [1e8, 0.1] }", "k_c = { normal = [1e8, 1e9] }", "sample.k_c", "narrow the distribution"),  # negative k_c
+    (
+        "k_c = { lognormal = [1e8, 0.1] }",
+        "k_c = { normal = [1e8, 1e9] }",
+        "sample.k_c",
+        "narrow the distribution",
+    ),  # negative k_c
     ("k_c = { lognormal = [1e8, 0.1] }", "k2 = { normal = [5e7, 1e6] }", "sample.k2", "not both"),  # also swept
     ("x2 = { uniform = [0.0, 3e-5] }", "x9 = { uniform = [0.0, 3e-5] }", "sample.initial.x9", "not a state"),
     ("x2 = { uniform = [0.0, 3e-5] }", "x2 = { uniform = [0.0, 0.5] }", "sample.initial.x2", "at most 0.1 m"),
@@ -113,8 +118,10 @@ def test_same_seed_same_runs_and_raising_n_reuses_the_first_runs(tmp_path):
 
 
 def test_key_order_in_the_file_does_not_change_the_samples(tmp_path):
-    swapped = GOOD.replace("initial = { x2 = { uniform = [0.0, 3e-5] }, dx3 = { normal = [0.0, 0.01] } }",
-                           "initial = { dx3 = { normal = [0.0, 0.01] }, x2 = { uniform = [0.0, 3e-5] } }")
+    swapped = GOOD.replace(
+        "initial = { x2 = { uniform = [0.0, 3e-5] }, dx3 = { normal = [0.0, 0.01] } }",
+        "initial = { dx3 = { normal = [0.0, 0.01] }, x2 = { uniform = [0.0, 3e-5] } }",
+    )
     assert swapped != GOOD
     a = [r.run_id for r in S.transient_runs(_load(tmp_path))]
     assert a == [r.run_id for r in S.transient_runs(_load(tmp_path, swapped, "sw.toml"))]
@@ -163,15 +170,23 @@ def test_sampled_cea_plan_knows_point_and_sample(tmp_path):
 def test_transient_outcomes_count_the_samples_of_each_point(tmp_path):
     st = _load(tmp_path, GOOD.replace("n = 8", "n = 4"), "o.toml")
     from pipeline.compute.plan import Plan
+
     plan = Plan(st, None, runs=S.transient_runs(st))
     rows = []
     for r in plan.runs:  # made-up results: point 0 separates in 3 of 4 runs, point 1 in 1 (one run failed)
         failed = r.point == 1 and r.sample == 3
         sep = [[0.1, 0.2, 0.0, 0.3], [0.0, 0.5, 0.0, np.nan]][r.point][r.sample]
-        rows.append({"run_id": r.run_id, "separation_fraction": sep, "stick_fraction": np.nan if failed else 0.2,
-                     "cea_max_real": [10.0, -1.0][r.point], "cea_frequency_hz": 1000.0,
-                     "motion": "failed" if failed else ("chaotic" if sep > 0 else "equilibrium"),
-                     "lyapunov_status": "run_failed" if failed else ["ok", "off"][r.point]})
+        rows.append(
+            {
+                "run_id": r.run_id,
+                "separation_fraction": sep,
+                "stick_fraction": np.nan if failed else 0.2,
+                "cea_max_real": [10.0, -1.0][r.point],
+                "cea_frequency_hz": 1000.0,
+                "motion": "failed" if failed else ("chaotic" if sep > 0 else "equilibrium"),
+                "lyapunov_status": "run_failed" if failed else ["ok", "off"][r.point],
+            }
+        )
     prob = views.probability_table(plan, pd.DataFrame(rows), None)
     get = lambda p, o: prob[(prob["point"] == p) & (prob["outcome"] == o)].iloc[0]
     assert list(prob.columns[:1]) == ["k2"] and list(prob["k2"].unique()) == [5e7, 1e8]
@@ -256,9 +271,11 @@ v0 = { uniform = [1.0, 3.0] }
 def ran(tmp_path_factory):
     d = tmp_path_factory.mktemp("sampled")
     res = d / "results"
-    codes = [main(["run", str(write_study(d, CEA_SAMPLED, "c.toml")), "--results", str(res), "--quiet"]),
-             main(["run", str(write_study(d, TR_SAMPLED, "t.toml")), "--results", str(res), "--quiet"]),
-             main(["run", str(write_study(d, SALTELLI, "s.toml")), "--results", str(res), "--quiet"])]
+    codes = [
+        main(["run", str(write_study(d, CEA_SAMPLED, "c.toml")), "--results", str(res), "--quiet"]),
+        main(["run", str(write_study(d, TR_SAMPLED, "t.toml")), "--results", str(res), "--quiet"]),
+        main(["run", str(write_study(d, SALTELLI, "s.toml")), "--results", str(res), "--quiet"]),
+    ]
     assert codes == [0, 0, 0]
     return res
 
@@ -266,8 +283,9 @@ def ran(tmp_path_factory):
 def test_sampled_cea_probability_and_statistics_match_the_eigenvalues(ran):
     cea = pd.read_parquet(ran / "ts-cea" / "cea.parquet")
     assert {"point", "sample"} <= set(cea.columns) and cea["run_id"].nunique() == 5 * 40
-    per = cea.groupby("run_id").agg(point=("point", "first"), mu=("mu", "first"), mx=("real", "max"),
-                                    unstable=("unstable", "any"))
+    per = cea.groupby("run_id").agg(
+        point=("point", "first"), mu=("mu", "first"), mx=("real", "max"), unstable=("unstable", "any")
+    )
     prob = pd.read_parquet(ran / "ts-cea" / "probability.parquet")
     assert list(prob.columns) == ["mu", "point", "outcome", "count", "n", "probability", "ci_low", "ci_high"]
     assert list(prob["outcome"].unique()) == ["unstable"] and list(prob["point"]) == list(range(5))
@@ -310,8 +328,12 @@ def test_show_says_chaos_was_not_measured_without_the_exponent(ran, capsys):
 
 def test_sampled_tables_have_units_and_are_in_the_readme(ran):
     from test_tracking import _readme_columns
-    for study, tables in (("ts-cea", ("cea", "probability", "cea_statistics")), ("ts-tr", ("transient", "probability")),
-                          ("ts-sal", ("sensitivity",))):
+
+    for study, tables in (
+        ("ts-cea", ("cea", "probability", "cea_statistics")),
+        ("ts-tr", ("transient", "probability")),
+        ("ts-sal", ("sensitivity",)),
+    ):
         for t in tables:
             p = ran / study / f"{t}.parquet"
             df = pd.read_parquet(p)
@@ -319,8 +341,11 @@ def test_sampled_tables_have_units_and_are_in_the_readme(ran):
             numeric = [c for c in df.columns if pd.api.types.is_numeric_dtype(df[c]) and df[c].dtype != bool]
             assert not [c for c in numeric if c not in units], (study, t)
             listed = _readme_columns(t)
-            missing = [c for c in df.columns if c not in listed and not any(
-                q.endswith("*") and c.startswith(q[:-1]) for q in listed)]
+            missing = [
+                c
+                for c in df.columns
+                if c not in listed and not any(q.endswith("*") and c.startswith(q[:-1]) for q in listed)
+            ]
             assert not missing, (study, t, missing)
 
 
@@ -328,14 +353,29 @@ def test_probability_figure_draws_each_outcome_with_its_wilson_band(tmp_path):
     from matplotlib.collections import PolyCollection
 
     from pipeline.report import figures
-    st = _load(tmp_path, GOOD.replace('analyses = ["cea", "transient"]', 'analyses = ["transient"]')
-               .replace("k2 = [5e7, 1e8]", "k2 = [5e7, 1e8, 1.5e8]"), "f.toml")
+
+    st = _load(
+        tmp_path,
+        GOOD.replace('analyses = ["cea", "transient"]', 'analyses = ["transient"]').replace(
+            "k2 = [5e7, 1e8]", "k2 = [5e7, 1e8, 1.5e8]"
+        ),
+        "f.toml",
+    )
     from pipeline.compute.plan import Plan
+
     plan = Plan(st, None, runs=S.transient_runs(st))
     rng = np.random.default_rng(0)
-    rows = [{"run_id": r.run_id, "separation_fraction": float(rng.random() < 0.3 * r.point), "stick_fraction": 0.1,
-             "cea_max_real": 1.0, "cea_frequency_hz": 1e3, "motion": ["periodic", "chaotic"][int(rng.random() < 0.5)]}
-            for r in plan.runs]
+    rows = [
+        {
+            "run_id": r.run_id,
+            "separation_fraction": float(rng.random() < 0.3 * r.point),
+            "stick_fraction": 0.1,
+            "cea_max_real": 1.0,
+            "cea_frequency_hz": 1e3,
+            "motion": ["periodic", "chaotic"][int(rng.random() < 0.5)],
+        }
+        for r in plan.runs
+    ]
     prob = views.probability_table(plan, pd.DataFrame(rows), None)
     fig = figures.make_figures(st, {"probability": prob, "transient": None, "cea": None})[figures.PROBABILITY]
     left, right = fig.axes[:2]
@@ -360,7 +400,7 @@ def test_saltelli_samples_are_the_design_blocks(tmp_path):
     assert st.n_samples == 64 * (3 + 2)
     v = S.sample_values(st)
     keys = sorted(st.sample["dists"])  # e, k_r, v0
-    blk = lambda k, b: v[k][b * 64:(b + 1) * 64]  # block 0 = A, 1 = B, 2 + i = AB_i
+    blk = lambda k, b: v[k][b * 64 : (b + 1) * 64]  # block 0 = A, 1 = B, 2 + i = AB_i
     for i, ki in enumerate(keys):
         for k in keys:
             assert np.array_equal(blk(k, 2 + i), blk(k, 1) if k == ki else blk(k, 0)), (ki, k)
@@ -382,7 +422,9 @@ def test_saltelli_study_gives_sobol_indices_of_the_growth_rate(ran):
         # v0 does not enter the Coulomb CEA: its mixed matrix gives A's outputs, total index 0 exactly
         assert rows.loc["v0", "total"] == 0.0 and abs(rows.loc["v0", "first_order"]) < 0.05
         assert rows.loc["k_r", "total"] > 0.3  # the rotational stiffness drives the coupling
-        assert (rows["total_low"] <= rows["total"] + 1e-12).all() and (rows["total"] <= rows["total_high"] + 1e-12).all()
+        assert (rows["total_low"] <= rows["total"] + 1e-12).all() and (
+            rows["total"] <= rows["total_high"] + 1e-12
+        ).all()
     # the probabilities of a Saltelli study count its independent A and B blocks only
     prob = pd.read_parquet(ran / "ts-sal" / "probability.parquet")
     assert (prob["n"] == 128).all()
@@ -392,6 +434,7 @@ def _read_static(rrd, contents):
     """The static columns of `contents` in a recording, read back through a local server
     (rerun-sdk 0.41: rr.server.Server and its dataset reader, index None for static data)."""
     import rerun as rr
+
     with rr.server.Server(host="127.0.0.1", datasets={"s": [str(rrd)]}) as srv:
         client = srv.client()  # held: the reader's query runs inside the client
         return client.get_dataset("s").filter_contents(contents).reader(index=None).to_pandas()
@@ -418,12 +461,16 @@ def test_study_recording_holds_each_probability_with_its_interval(ran, study, ke
         assert np.all(lo[n > 0] <= p[n > 0]) and np.all(p[n > 0] <= hi[n > 0])
     # the plot: for each outcome that is not a motion class, a line through its points and a
     # band of one outline and one bar per point
-    plotted = sorted({c.split("/")[3].split(":")[0] for c in df.columns if c.startswith("/plots/probability/")} - {"axes"})
+    plotted = sorted(
+        {c.split("/")[3].split(":")[0] for c in df.columns if c.startswith("/plots/probability/")} - {"axes"}
+    )
     assert plotted == sorted(o for o in outcomes if not o.startswith("motion:"))
     n_pts = prob[prob["outcome"] == outcome][key].nunique()
     band = row[f"/plots/probability/{outcome}/band:LineStrips2D:strips"]
     assert len(band) == 1 + n_pts
     line_rgba = int(row[f"/plots/probability/{outcome}/probability:LineStrips2D:colors"][0])
     band_rgba = int(row[f"/plots/probability/{outcome}/band:LineStrips2D:colors"][0])
-    assert band_rgba >> 8 == line_rgba >> 8 and band_rgba & 0xFF == 110 and line_rgba & 0xFF == 255  # the band: the line's colour, translucent
+    assert (
+        band_rgba >> 8 == line_rgba >> 8 and band_rgba & 0xFF == 110 and line_rgba & 0xFF == 255
+    )  # the band: the line's colour, translucent
     assert len(row[f"/plots/probability/{outcome}/points:Points2D:positions"]) == n_pts

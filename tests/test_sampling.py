@@ -20,7 +20,7 @@ def ishigami(x: np.ndarray, a: float = 7.0, b: float = 0.1) -> np.ndarray:
 def ishigami_indices(a: float = 7.0, b: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
     """Analytic first-order and total indices of the Ishigami function (inputs uniform on
     [-pi, pi]): V1 = (1 + b pi^4 / 5)^2 / 2, V2 = a^2 / 8, V3 = 0, V13 = 8 b^2 pi^8 / 225."""
-    pi4 = math.pi ** 4
+    pi4 = math.pi**4
     v1 = 0.5 * (1 + b * pi4 / 5) ** 2
     v2 = a * a / 8
     v13 = 8 * b * b * pi4 * pi4 / 225
@@ -68,15 +68,25 @@ def test_distributions_map_to_their_quantiles():
     u = np.array([0.025, 0.5, 0.975])
     assert np.allclose(Distribution("uniform", 2.0, 6.0).ppf(u), [2.1, 4.0, 5.9])
     assert np.allclose(Distribution("normal", 10.0, 2.0).ppf(u), 10.0 + 2.0 * np.array([-1.959964, 0, 1.959964]))
-    assert np.allclose(Distribution("lognormal", 1e8, 0.1).ppf(u), 1e8 * np.exp(0.1 * np.array([-1.959964, 0, 1.959964])))
+    assert np.allclose(
+        Distribution("lognormal", 1e8, 0.1).ppf(u), 1e8 * np.exp(0.1 * np.array([-1.959964, 0, 1.959964]))
+    )
     # the ends of the cube stay finite
-    assert np.isfinite(Distribution("normal", 0.0, 1.0).ppf(np.array([0.0, 1.0 - 2 ** -53]))).all()
+    assert np.isfinite(Distribution("normal", 0.0, 1.0).ppf(np.array([0.0, 1.0 - 2**-53]))).all()
 
 
 def test_sampled_moments_match_the_distributions():
     n = 4096
-    s = sampling.sample({"k2": Distribution("normal", 2e7, 1e6), "kc": Distribution("lognormal", 1e8, 0.1),
-                         "x2": Distribution("uniform", 0.0, 6e-5)}, n, seed=0, method="sobol")
+    s = sampling.sample(
+        {
+            "k2": Distribution("normal", 2e7, 1e6),
+            "kc": Distribution("lognormal", 1e8, 0.1),
+            "x2": Distribution("uniform", 0.0, 6e-5),
+        },
+        n,
+        seed=0,
+        method="sobol",
+    )
     assert abs(s["k2"].mean() - 2e7) < 1e6 * 0.01 and abs(s["k2"].std() / 1e6 - 1) < 0.01
     assert abs(np.median(s["kc"]) / 1e8 - 1) < 0.005 and abs(np.log(s["kc"]).std() / 0.1 - 1) < 0.01
     assert s["x2"].min() >= 0 and s["x2"].max() <= 6e-5 and abs(s["x2"].mean() / 3e-5 - 1) < 0.005
@@ -89,9 +99,19 @@ def test_samples_do_not_depend_on_key_order():
     assert all(np.array_equal(s1[k], s2[k]) for k in d1)
 
 
-@pytest.mark.parametrize("kind,a,b", [("uniform", 1.0, 1.0), ("uniform", 2.0, 1.0), ("normal", 0.0, 0.0),
-                                      ("normal", 0.0, -1.0), ("lognormal", 0.0, 0.1), ("lognormal", 1.0, 0.0),
-                                      ("normal", math.nan, 1.0), ("beta", 1.0, 2.0)])
+@pytest.mark.parametrize(
+    "kind,a,b",
+    [
+        ("uniform", 1.0, 1.0),
+        ("uniform", 2.0, 1.0),
+        ("normal", 0.0, 0.0),
+        ("normal", 0.0, -1.0),
+        ("lognormal", 0.0, 0.1),
+        ("lognormal", 1.0, 0.0),
+        ("normal", math.nan, 1.0),
+        ("beta", 1.0, 2.0),
+    ],
+)
 def test_impossible_distributions_are_refused(kind, a, b):
     with pytest.raises(ValueError):
         Distribution(kind, a, b)
@@ -164,7 +184,7 @@ def test_saltelli_design_structure():
 
 
 def test_sobol_estimators_recover_the_ishigami_indices():
-    des, (fa, fb, fab) = _ishigami_outputs(2 ** 13)
+    des, (fa, fb, fab) = _ishigami_outputs(2**13)
     res = sampling.sobol_indices(fa, fb, fab, n_bootstrap=200, seed=0)
     s1, st = ishigami_indices()
     assert np.allclose(res.first_order, s1, atol=0.02), res.first_order
@@ -173,13 +193,13 @@ def test_sobol_estimators_recover_the_ishigami_indices():
     assert (res.first_order_low <= res.first_order).all() and (res.first_order <= res.first_order_high).all()
     assert (res.first_order_low - 0.01 <= s1).all() and (s1 <= res.first_order_high + 0.01).all()
     assert (res.total_low - 0.01 <= st).all() and (st <= res.total_high + 0.01).all()
-    assert res.n == 2 ** 13
+    assert res.n == 2**13
 
 
 def test_sobol_estimators_converge():
     s1, st = ishigami_indices()
     err = []
-    for n in (2 ** 8, 2 ** 14):
+    for n in (2**8, 2**14):
         _, (fa, fb, fab) = _ishigami_outputs(n, seed=1)
         r = sampling.sobol_indices(fa, fb, fab, n_bootstrap=50)
         err.append(np.abs(r.first_order - s1).max() + np.abs(r.total - st).max())
@@ -187,9 +207,9 @@ def test_sobol_estimators_converge():
 
 
 def test_sobol_estimators_match_scipy():
-    _, (fa, fb, fab) = _ishigami_outputs(2 ** 10)
+    _, (fa, fb, fab) = _ishigami_outputs(2**10)
     ours = sampling.sobol_indices(fa, fb, fab, n_bootstrap=10)
-    ref = stats.sobol_indices(func={"f_A": fa[None], "f_B": fb[None], "f_AB": fab[:, None, :]}, n=2 ** 10)
+    ref = stats.sobol_indices(func={"f_A": fa[None], "f_B": fb[None], "f_AB": fab[:, None, :]}, n=2**10)
     assert np.allclose(ours.first_order, ref.first_order, rtol=1e-10, atol=1e-12)
     assert np.allclose(ours.total, ref.total_order, rtol=1e-10, atol=1e-12)
 

@@ -51,6 +51,7 @@ def _stat_cache_matches(path: Path) -> None:
     `cp -a` gave new inodes): the run store's stat cache is set to the file as it is now, as
     it would be after a real fault."""
     import json
+
     runs = path.parent.parent if path.parent.parent.name == ".runs" else path.parent.parent.parent / ".runs"
     f = runs / "recordings-verified.json"
     if not f.exists() or path.suffix != ".rrd":
@@ -121,9 +122,13 @@ def test_verify_reports_each_damaged_file(res, capsys):
     capsys.readouterr()
     assert main(["verify", "t-tr", "--results", str(res)]) == 3
     lines = capsys.readouterr().out.splitlines()
-    assert sorted(lines) == sorted([f"damaged: {store.runs.recording_path(ids[2])} (checksum mismatch)",
-                                    f"damaged: {store.recording_path(ids[2])} (checksum mismatch)",
-                                    f"damaged: {store.runs.table_path('transient')} (checksum mismatch)"])
+    assert sorted(lines) == sorted(
+        [
+            f"damaged: {store.runs.recording_path(ids[2])} (checksum mismatch)",
+            f"damaged: {store.recording_path(ids[2])} (checksum mismatch)",
+            f"damaged: {store.runs.table_path('transient')} (checksum mismatch)",
+        ]
+    )
     assert store.runs.recording_path(ids[2]).exists()  # nothing moved without --repair
     assert main(["verify", "--results", str(res), "--repair"]) == 3
     assert not store.runs.recording_path(ids[2]).exists() and not store.recording_path(ids[2]).exists()
@@ -174,15 +179,28 @@ def test_serve_refuses_writes_from_another_process(res, tmp_path):
     secret.write_text("RRF2-not-a-recording: private\n")
     tabledir = tmp_path / "made-by-a-stranger"
     env = {**os.environ, "CI": "1", "PYTHONUNBUFFERED": "1"}
-    srv = subprocess.Popen([sys.executable, "-m", "pipeline", "serve", "t-tr", "--results", str(res)], cwd=ROOT,
-                           env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    srv = subprocess.Popen(
+        [sys.executable, "-m", "pipeline", "serve", "t-tr", "--results", str(res)],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     try:
         first = srv.stdout.readline()
         assert "(read-only)" in first, first + (srv.stderr.read() if srv.poll() is not None else "")
         url = re.search(r"rerun\+http://127\.0\.0\.1:\d+", first).group(0)
-        out = subprocess.run([sys.executable, "-c", CLIENT, url, "t-tr", str(secret), str(tabledir)], env=env,
-                             capture_output=True, text=True, timeout=120)
+        out = subprocess.run(
+            [sys.executable, "-c", CLIENT, url, "t-tr", str(secret), str(tabledir)],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         import json
+
         got = json.loads(out.stdout.splitlines()[-1]) if out.stdout.strip() else out.stderr
     finally:
         os.killpg(srv.pid, 15)
@@ -200,6 +218,7 @@ def test_serve_refuses_writes_from_another_process(res, tmp_path):
 def test_serve_refuses_to_start_when_writes_cannot_be_refused(res, monkeypatch, capsys):
     """A rerun-sdk whose error hook does nothing: serve does not serve (exit 3, one line)."""
     import rerun as rr
+
     monkeypatch.setattr(rr.server.Server, "_inject_error", lambda self, method: None)
     assert main(["serve", "t-tr", "--results", str(res)]) == 3
     out = capsys.readouterr()
@@ -215,9 +234,12 @@ def test_every_catalog_method_is_classified():
     import rerun_bindings
 
     from pipeline.report.serving import READ_METHODS, WRITE_METHODS
+
     so = next(Path(rerun_bindings.__file__).parent.glob("rerun_bindings*.so"))
     with open(so, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
         found = {x.decode() for x in re.findall(rb"rerun\.cloud\.v1alpha1\.([A-Z][A-Za-z]*)Request", m)}
     found -= {"Http", "Multipart"}  # not methods: HttpRequest, MultipartRequest messages
-    assert len(found) > 30 and found == set(READ_METHODS) | set(WRITE_METHODS), found ^ (set(READ_METHODS) | set(WRITE_METHODS))
+    assert len(found) > 30 and found == set(READ_METHODS) | set(WRITE_METHODS), found ^ (
+        set(READ_METHODS) | set(WRITE_METHODS)
+    )
     assert not set(READ_METHODS) & set(WRITE_METHODS)

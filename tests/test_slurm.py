@@ -48,12 +48,24 @@ def slurm(tmp_path_factory):
             pytest.fail(f"SLURM did not start under CI: {why}")
         pytest.skip(f"no SLURM here: {why}")
     conf = tmp_path_factory.mktemp("dask")
-    (conf / "jobqueue.yaml").write_text(json.dumps({"jobqueue": {"slurm": {
-        "queue": "debug", "walltime": "00:10:00", "death-timeout": DEATH_TIMEOUT_S,
-        "log-directory": str(conf / "logs"),
-        "scheduler-options": {"host": "127.0.0.1", "dashboard_address": "127.0.0.1:0"}}}}))
+    (conf / "jobqueue.yaml").write_text(
+        json.dumps(
+            {
+                "jobqueue": {
+                    "slurm": {
+                        "queue": "debug",
+                        "walltime": "00:10:00",
+                        "death-timeout": DEATH_TIMEOUT_S,
+                        "log-directory": str(conf / "logs"),
+                        "scheduler-options": {"host": "127.0.0.1", "dashboard_address": "127.0.0.1:0"},
+                    }
+                }
+            }
+        )
+    )
     import dask
     import dask.config
+
     old_env = {k: os.environ.get(k) for k in ("DASK_CONFIG", "PIPELINE_IN_PROCESS_MAX_S")}
     os.environ["DASK_CONFIG"] = str(conf)  # for `pipeline run` subprocesses
     os.environ["PIPELINE_IN_PROCESS_MAX_S"] = "0"  # small studies on the cluster all the same
@@ -71,17 +83,25 @@ def slurm(tmp_path_factory):
 
 def _study(tmp_path, name, n=3, t_end=0.01):
     xs = ", ".join(f"{1e-6 * (i + 1):.3g}" for i in range(n))
-    text = (TRANSIENT_STUDY.replace('name = "t-tr"', f'name = "{name}"')
-            .replace("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", f"initial = {{ x2 = [{xs}] }}")
-            .replace("t_end = 0.01", f"t_end = {t_end}").replace("lyapunov = true", "lyapunov = false"))
+    text = (
+        TRANSIENT_STUDY.replace('name = "t-tr"', f'name = "{name}"')
+        .replace("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", f"initial = {{ x2 = [{xs}] }}")
+        .replace("t_end = 0.01", f"t_end = {t_end}")
+        .replace("lyapunov = true", "lyapunov = false")
+    )
     return write_study(tmp_path, text, f"{name}.toml")
 
 
 def _run_embedded(f, results):
     """The study on the embedded cluster, in a process of its own (a fork of this one, which has
     written recordings, would inherit rerun's state)."""
-    p = subprocess.run([sys.executable, "-m", "pipeline", "run", str(f), "--results", str(results), "--quiet"],
-                       capture_output=True, text=True, timeout=600, cwd=ROOT)
+    p = subprocess.run(
+        [sys.executable, "-m", "pipeline", "run", str(f), "--results", str(results), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=ROOT,
+    )
     assert p.returncode == 0, p.stderr[-2000:]
 
 
@@ -119,6 +139,7 @@ def test_a_cancelled_worker_job_is_a_lost_worker_and_the_study_finishes(slurm, t
     tasks on the other worker; the tables equal the embedded cluster's."""
     f = _study(tmp_path, "t-scancel", n=60)
     from pipeline.compute import plan
+
     monkeypatch.setattr(plan, "BATCH_TARGET_S", 0.2)  # many small tasks
     cancelled = []
 
@@ -126,6 +147,7 @@ def test_a_cancelled_worker_job_is_a_lost_worker_and_the_study_finishes(slurm, t
         if c.done and not cancelled and len(jobs := _squeue()) == 2:
             subprocess.run(["scancel", jobs[0]], check=True)
             cancelled.append(jobs[0])
+
     with pipeline.Cluster(workers=2, kind="slurm") as cl:
         r = pipeline.run(f, results=tmp_path / "slurm", cluster=cl, progress=progress)
     assert cancelled and r.exit_code == 0 and r.counts.done == 60
@@ -142,9 +164,14 @@ def test_no_job_is_left_when_the_client_ends(slurm, tmp_path, sig):
     killed process) is gone, within the death-timeout (bounded wait: that is the behaviour
     under test)."""
     f = _study(tmp_path, "t-kill", n=400, t_end=0.05)
-    p = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(f), "--results", str(tmp_path / "res"),
-                          "--cluster", "slurm"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # not ignored, as in `cmd &`
+    p = subprocess.Popen(
+        [sys.executable, "-m", "pipeline", "run", str(f), "--results", str(tmp_path / "res"), "--cluster", "slurm"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # not ignored, as in `cmd &`
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and not (tmp_path / "res" / ".runs").exists() or len(_squeue()) < 2:
@@ -169,11 +196,13 @@ def test_walltime_shorter_than_the_study_keeps_the_runs_and_resumes(slurm, tmp_p
     ends them mid-study; the run ends with exit 3, the finished runs kept and the command that
     resumes, which then finishes the study."""
     from pipeline.compute import execute
+
     monkeypatch.setattr(execute, "LOST_AFTER_S", 3.0)
     f = _study(tmp_path, "t-wall", n=600, t_end=1.5)  # ~150 s of work on 2 workers: past walltime and its check
     res = tmp_path / "res"
-    code = main(["run", str(f), "--results", str(res), "--quiet", "--cluster", "slurm",
-                 "--cluster-option", "walltime=00:01:00"])
+    code = main(
+        ["run", str(f), "--results", str(res), "--quiet", "--cluster", "slurm", "--cluster-option", "walltime=00:01:00"]
+    )
     assert code == 3
     man = pipeline.open_results("t-wall", results=res).manifest
     assert man["state"] == "failed" and 0 < man["runs"]["done"] < 600
@@ -185,23 +214,36 @@ def test_walltime_shorter_than_the_study_keeps_the_runs_and_resumes(slurm, tmp_p
 
 # without SLURM: options, the missing extra, the file-system probe, the batch size
 
+
 def test_cluster_options_and_adapt_resume_as_given(tmp_path):
     from pipeline.session import run_command
+
     st = pipeline.load_study(_study(tmp_path, "t-cmd"))
     cl = pipeline.Cluster(kind="slurm", options={"walltime": "01:00:00", "cores": 4}, adapt=(0, 20))
     assert cl.shared_fs and cl.batch
-    assert run_command(st, "out", cl) == (f"pipeline run {st.source} --results out --cluster slurm "
-                                          "--cluster-option walltime=01:00:00 --cluster-option cores=4 --adapt 0,20")
+    assert run_command(st, "out", cl) == (
+        f"pipeline run {st.source} --results out --cluster slurm "
+        "--cluster-option walltime=01:00:00 --cluster-option cores=4 --adapt 0,20"
+    )
     import shlex
 
     from pipeline.cli import _adapt, _cluster_options, build_parser
+
     a = build_parser().parse_args(shlex.split(run_command(st, "out", cl))[1:])
     assert (a.cluster, _cluster_options(a.cluster_option), _adapt(a.adapt), a.shared_fs) == (
-        "slurm", {"walltime": "01:00:00", "cores": 4}, (0, 20), None)
+        "slurm",
+        {"walltime": "01:00:00", "cores": 4},
+        (0, 20),
+        None,
+    )
     cl = pipeline.Cluster(workers=8, kind="slurm", shared_fs=False)
     assert run_command(st, "out", cl).endswith("--cluster slurm --workers 8 --no-shared-fs")
-    for argv in (["--adapt", "5,1"], ["--cluster-option", "walltime"], ["--cluster", "slurm", "--scheduler", "tcp://127.0.0.1:1"],
-                 ["--cluster-option", "queue=x"]):
+    for argv in (
+        ["--adapt", "5,1"],
+        ["--cluster-option", "walltime"],
+        ["--cluster", "slurm", "--scheduler", "tcp://127.0.0.1:1"],
+        ["--cluster-option", "queue=x"],
+    ):
         assert main(["run", str(st.source), "--results", str(tmp_path / "r"), *argv]) == 2
     assert not (tmp_path / "r").exists()
 
@@ -228,6 +270,7 @@ def test_a_file_system_without_what_the_store_needs_is_refused(tmp_path, monkeyp
 
     def refuse(*a, **k):
         raise OSError(errno.ENOLCK if fault == "flock" else errno.EPERM, "Operation not supported")
+
     target = {"flock": (fcntl, "flock"), "replace": (os, "replace")}[fault]
     execute.probe_store_fs(str(tmp_path))  # passes here
     monkeypatch.setattr(*target, refuse)
@@ -244,6 +287,7 @@ def test_a_file_system_without_hard_links_is_a_warning(tmp_path, monkeypatch, ca
 
     def refuse(*a, **k):
         raise PermissionError(1, "Operation not permitted")
+
     monkeypatch.setattr(os, "link", refuse)
     execute.probe_store_fs(str(tmp_path))
     assert "no hard links" in capsys.readouterr().err and list(tmp_path.iterdir()) == []
@@ -251,6 +295,7 @@ def test_a_file_system_without_hard_links_is_a_warning(tmp_path, monkeypatch, ca
 
 def test_a_large_batch_cluster_gets_larger_tasks(tmp_path):
     from pipeline.compute import plan as planmod
+
     assert pipeline.Cluster(workers=2).batch_s() is None
     assert pipeline.Cluster(workers=4, kind="slurm").batch_s() == planmod.BATCH_TARGET_S
     big = pipeline.Cluster(workers=1000, kind="slurm").batch_s()
@@ -265,6 +310,7 @@ def test_a_batch_cluster_waits_for_its_first_worker_then_is_lost_without_any(mon
     """Worker jobs still in the queue: no worker for longer than LOST_AFTER_S is no lost
     cluster; once a worker was seen (then its job ended: walltime), it is."""
     from pipeline.compute import execute
+
     monkeypatch.setattr(execute, "LOST_AFTER_S", 0.0)
     monkeypatch.setattr(execute, "CHECK_WORKERS_S", 0.0)
 
@@ -274,6 +320,7 @@ def test_a_batch_cluster_waits_for_its_first_worker_then_is_lost_without_any(mon
 
         def scheduler_info(self):
             return {"workers": self.workers}
+
     c = Client()
     w = execute._Watch(c)
     for _ in range(3):

@@ -23,22 +23,43 @@ FIG8 = s.preset("paper-fig8")["params"]
 def test_canonical_form_without_stop_is_the_one_from_before_the_field():
     # the literal canonical forms main produced before `stop` existed (commit 8c1644a)
     assert s.TransientSpec(t_end=0.2, initial={"x2": 1e-6, "dx3": 0.0}).canonical() == {
-        "t_end": 0.2, "output_rate": 50000.0, "rtol": 1e-08, "atol": 1e-12, "regularization": "tanh",
-        "epsilon": 10000.0, "max_steps": 50000000, "max_events": 1000000, "transient_fraction": 0.5,
-        "lyapunov": True, "initial": {"x2": 1e-06}}
+        "t_end": 0.2,
+        "output_rate": 50000.0,
+        "rtol": 1e-08,
+        "atol": 1e-12,
+        "regularization": "tanh",
+        "epsilon": 10000.0,
+        "max_steps": 50000000,
+        "max_events": 1000000,
+        "transient_fraction": 0.5,
+        "lyapunov": True,
+        "initial": {"x2": 1e-06},
+    }
     assert s.TransientSpec(regularization="switch", lyapunov=False).canonical() == {
-        "t_end": 0.1, "output_rate": 50000.0, "rtol": 1e-08, "atol": 1e-12, "regularization": "switch",
-        "max_steps": 50000000, "max_events": 1000000, "transient_fraction": 0.5, "lyapunov": False, "initial": {}}
+        "t_end": 0.1,
+        "output_rate": 50000.0,
+        "rtol": 1e-08,
+        "atol": 1e-12,
+        "regularization": "switch",
+        "max_steps": 50000000,
+        "max_events": 1000000,
+        "transient_fraction": 0.5,
+        "lyapunov": False,
+        "initial": {},
+    }
     assert s.TransientSpec(stop="none").canonical() == s.TransientSpec().canonical()
     assert s.TransientSpec(stop="settled").canonical()["stop"] == "settled"
 
 
 def test_a_study_without_stop_keeps_every_run_id(tmp_path, monkeypatch):
     from pathlib import Path
+
     studies = Path(__file__).resolve().parents[1] / "studies"
     # run_ids of these study files as main computed them before `stop` existed (MODEL_VERSION 3)
-    before = {"demo.toml": ["7484224ebc7ffd9e", "65a86ac0eaab853c", "45a3c12c4a98624a", "ebf5aaf0ebf2608c"],
-              "paper/fig07a-coulomb-transient.toml": ["dc0fcce41a104a75"]}
+    before = {
+        "demo.toml": ["7484224ebc7ffd9e", "65a86ac0eaab853c", "45a3c12c4a98624a", "ebf5aaf0ebf2608c"],
+        "paper/fig07a-coulomb-transient.toml": ["dc0fcce41a104a75"],
+    }
     # a new model version changes every run_id on purpose: the ids are compared at version 3
     monkeypatch.setattr(s, "MODEL_VERSION", "3")
     for f, ids in before.items():
@@ -52,7 +73,9 @@ def test_a_study_without_stop_keeps_every_run_id(tmp_path, monkeypatch):
 
 
 def test_bad_stop_gives_one_line_error_naming_file_key_and_allowed(tmp_path, capsys):
-    p = write_study(tmp_path, """
+    p = write_study(
+        tmp_path,
+        """
 [study]
 name = "st"
 analyses = ["transient"]
@@ -62,7 +85,9 @@ friction = "coulomb"
 [transient]
 t_end = 0.01
 stop = "early"
-""", "bad.toml")
+""",
+        "bad.toml",
+    )
     with pytest.raises(S.StudyError) as ei:
         S.load_study(p)
     msg = str(ei.value)
@@ -78,8 +103,12 @@ stop = "early"
 # the criterion: equilibrium, periodic orbit, and chaos (never settles)
 # ---------------------------------------------------------------------------------------
 def _damped_fig8(zeta):
-    return FIG8.replace(c1=2 * zeta * math.sqrt(FIG8.k1 * FIG8.m_p), c2=2 * zeta * math.sqrt(FIG8.k2 * FIG8.m_p),
-                        c3=2 * zeta * math.sqrt(FIG8.k3 * FIG8.m_d), c_r=2 * zeta * math.sqrt(FIG8.k_r * FIG8.I))
+    return FIG8.replace(
+        c1=2 * zeta * math.sqrt(FIG8.k1 * FIG8.m_p),
+        c2=2 * zeta * math.sqrt(FIG8.k2 * FIG8.m_p),
+        c3=2 * zeta * math.sqrt(FIG8.k3 * FIG8.m_d),
+        c_r=2 * zeta * math.sqrt(FIG8.k_r * FIG8.I),
+    )
 
 
 @pytest.mark.parametrize("x2", [4.6e-5, 9.2e-5])
@@ -96,7 +125,9 @@ def test_a_decaying_run_stops_early_with_the_verdict_of_the_full_run(x2):
     assert short.t[-1] == short.t_stop and short.options.t_end == short.t_stop  # analysed as the run it is
     assert df.motion == ds.motion == "equilibrium"
     assert df.n_separations == ds.n_separations > 10  # it did separate, early
-    assert (df.separation_fraction > 0) == (ds.separation_fraction > 0) and (df.stick_fraction > 0) == (ds.stick_fraction > 0)
+    assert (df.separation_fraction > 0) == (ds.separation_fraction > 0) and (df.stick_fraction > 0) == (
+        ds.stick_fraction > 0
+    )
     # up to the stop the samples are those of the full run, to the solver's tolerance
     n = len(short.t)
     scale = np.max(np.abs(full.y[:n, :3] - full.x_eq[:3]))  # the displacements (theta barely moves here)

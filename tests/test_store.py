@@ -10,8 +10,9 @@ from pipeline.store.runs import _merge
 
 
 def rows(ids, value, modes=1):
-    return pd.DataFrame({"run_id": np.repeat(ids, modes), "mode": np.tile(np.arange(modes), len(ids)),
-                         "real": float(value)})
+    return pd.DataFrame(
+        {"run_id": np.repeat(ids, modes), "mode": np.tile(np.arange(modes), len(ids)), "real": float(value)}
+    )
 
 
 def test_merge_keeps_the_newest_rows_of_a_run():
@@ -46,6 +47,7 @@ def test_lock_refuses_a_second_writer_and_clears_a_stale_lock(tmp_path):
     import pytest
 
     from pipeline.store import StudyLocked
+
     a = ResultStore(tmp_path, "s")
     a.lock()
     with pytest.raises(StudyLocked, match=str(os.getpid())):
@@ -63,9 +65,19 @@ def test_a_lock_held_by_another_process_refuses_and_a_dead_holders_lock_is_free(
     import pytest
 
     from pipeline.store import StudyLocked
-    holder = subprocess.Popen([sys.executable, "-c", "import sys; from pipeline.store import ResultStore; "
-                               f"st = ResultStore({str(tmp_path)!r}, 's'); st.lock(); print('held', flush=True); "
-                               "sys.stdin.read()"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from pipeline.store import ResultStore; "
+            f"st = ResultStore({str(tmp_path)!r}, 's'); st.lock(); print('held', flush=True); "
+            "sys.stdin.read()",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert holder.stdout.readline().strip() == "held"
         with pytest.raises(StudyLocked, match=f"process {holder.pid}"):
@@ -85,6 +97,7 @@ def test_a_study_lock_dies_with_its_process_even_when_it_forked(tmp_path):
     import subprocess
     import sys
     import textwrap
+
     script = textwrap.dedent(f"""
         import os, sys, time
         from pipeline.store import ResultStore
@@ -117,6 +130,7 @@ def test_a_part_without_a_column_asked_for_is_read_not_quarantined(tmp_path):
     import pandas as pd
 
     from pipeline.store import RunStore
+
     runs = RunStore(tmp_path)
     runs.add("transient", pd.DataFrame({"run_id": ["a"], "status": ["error"]}))
     runs.add("transient", pd.DataFrame({"run_id": ["b"], "status": ["ok"], "cea_max_real": [1.5]}))
@@ -138,6 +152,7 @@ def test_a_part_is_named_by_the_digest_shipped_with_it_and_a_mismatch_is_never_r
     import pytest
 
     from pipeline.store import EncodedPart, encode_part
+
     t = pa.Table.from_pandas(rows(["a", "b"], 1.0, modes=4), preserve_index=False)
     part = pickle.loads(pickle.dumps(EncodedPart.of(t)))  # as Dask ships it: the digest travels along
     assert part.sha256 == hashlib.sha256(encode_part(t)).hexdigest()
@@ -171,6 +186,7 @@ def test_flush_writes_each_journal_part_as_a_row_group_and_keeps_the_old_ones(tm
     import pyarrow.parquet as pq
 
     from pipeline.store import atomic as store
+
     monkeypatch.setattr(store, "MIN_ROW_GROUP", 8)
     st = RunStore(tmp_path, {"real": "1/s"})
     parts = [rows([f"r{i}a", f"r{i}b"], i, modes=4) for i in range(3)]
@@ -198,6 +214,7 @@ def json_units(path):
     import json
 
     import pyarrow.parquet as pq
+
     return json.loads(pq.read_schema(path).metadata[b"units"])
 
 
@@ -209,22 +226,40 @@ def _map_store(tmp_path, order, monkeypatch, split=None):
     from pipeline.compute.tasks import cea_task
     from pipeline.store import atomic as store_mod
     from pipeline.study.schema import validate
+
     monkeypatch.setattr(store_mod, "MIN_ROW_GROUP", 1)
-    st = validate({"study": {"name": "m", "analyses": ["cea"]},
-                   "model": {"preset": "paper-cea", "friction": "coulomb"},
-                   "sweep": {"e": {"start": -0.02, "stop": 0.02, "num": 6}, "mu": {"start": 0.0, "stop": 0.8, "num": 5}},
-                   "cea": {"onset_axis": "mu", "onsets": False, "chunk_points": 5}})
-    other = validate({"study": {"name": "o", "analyses": ["cea"]},
-                      "model": {"preset": "paper-cea", "friction": "coulomb", "k1": 1.1e6},
-                      "sweep": {"mu": {"start": 0.1, "stop": 0.7, "num": 3}}})
+    st = validate(
+        {
+            "study": {"name": "m", "analyses": ["cea"]},
+            "model": {"preset": "paper-cea", "friction": "coulomb"},
+            "sweep": {"e": {"start": -0.02, "stop": 0.02, "num": 6}, "mu": {"start": 0.0, "stop": 0.8, "num": 5}},
+            "cea": {"onset_axis": "mu", "onsets": False, "chunk_points": 5},
+        }
+    )
+    other = validate(
+        {
+            "study": {"name": "o", "analyses": ["cea"]},
+            "model": {"preset": "paper-cea", "friction": "coulomb", "k1": 1.1e6},
+            "sweep": {"mu": {"start": 0.1, "stop": 0.7, "num": 3}},
+        }
+    )
     res = ResultStore(tmp_path, st.name)
     plan = make_plan(st, res)
     cp = plan.cea
-    chunk = lambda c: cea_task(st.friction, {k: np.asarray(v)[c * 5:(c + 1) * 5] for k, v in cp.columns.items()},
-                               cp.run_id[c * 5:(c + 1) * 5], [], cp.axis, 5, False).cea
+    chunk = lambda c: (
+        cea_task(
+            st.friction,
+            {k: np.asarray(v)[c * 5 : (c + 1) * 5] for k, v in cp.columns.items()},
+            cp.run_id[c * 5 : (c + 1) * 5],
+            [],
+            cp.axis,
+            5,
+            False,
+        ).cea
+    )
     ocp = make_plan(other, ResultStore(tmp_path, other.name)).cea
     res.runs.add("cea", cea_task(other.friction, ocp.columns, ocp.run_id, [], ocp.axis, 3, False).cea)
-    for group in (split or [[c] for c in order]):
+    for group in split or [[c] for c in order]:
         res.runs.add("cea", pd.concat([chunk(c) for c in group], ignore_index=True))
     res.runs.flush()
     return plan, res
@@ -232,6 +267,7 @@ def _map_store(tmp_path, order, monkeypatch, split=None):
 
 def _streamed(stream):
     import pyarrow as pa
+
     return pa.concat_tables(list(stream.pieces())).replace_schema_metadata(stream.schema.metadata)
 
 
@@ -239,6 +275,7 @@ def test_the_streamed_cea_table_is_cea_table(tmp_path, monkeypatch):
     """Parts in any order of whole chunks, another study's rows among them: the study's cea
     table built row group by row group is the one cea_table builds from the whole table."""
     from pipeline.report import views
+
     for k, order in enumerate(([0, 1, 2, 3, 4, 5], [3, 0, 5, 1, 4, 2])):
         plan, res = _map_store(tmp_path / str(k), order, monkeypatch)
         stream = views.cea_stream(plan, res)
@@ -247,14 +284,17 @@ def test_the_streamed_cea_table_is_cea_table(tmp_path, monkeypatch):
         got = _streamed(stream)
         assert got.schema.equals(want.schema, check_metadata=True) and got.equals(want)
         assert len(stream) == want.num_rows == 120
-        pd.testing.assert_frame_equal(views.figure_frame(stream.kept()).astype({"run_id": str}),
-                                      views.to_pandas_once(want.select(list(stream.kept().column_names))))
+        pd.testing.assert_frame_equal(
+            views.figure_frame(stream.kept()).astype({"run_id": str}),
+            views.to_pandas_once(want.select(list(stream.kept().column_names))),
+        )
 
 
 def test_the_streamed_cea_table_sorts_within_a_group_and_declines_interleaved_groups(tmp_path, monkeypatch):
     import pyarrow as pa
 
     from pipeline.report import views
+
     # parts holding chunks 3 then 2, 5 then 4: rows out of plan order inside a group, sorted there
     plan, res = _map_store(tmp_path / "a", None, monkeypatch, split=[[0], [3, 2], [1], [5, 4]])
     stream = views.cea_stream(plan, res)

@@ -16,6 +16,7 @@ def cea_point_id(friction: str, model: dict[str, float]) -> str:
     """run_id of one CEA point from its parameters (the scalar form of `cea_run_ids`)."""
     return str(S.cea_run_ids(friction, {k: np.array([v]) for k, v in model.items()})[0])
 
+
 GOOD = """
 [study]
 name = "t"
@@ -60,15 +61,31 @@ BAD = [
     ("[transient]", "[transients]", "transients", "unknown section"),
     ('name = "t"', 'name = "t"\nnmae = "u"', "study.nmae", "unknown key"),
     ('name = "t"', 'name = "t', "", "not valid TOML"),
-    ("initial = { x2 = 1e-6 }", 'initial = { x2 = 1e-6 }\n[output]\nrecordings = "some"', "output.recordings",
-     '"all" / "none" / "failed" / "notable" (or true / false'),
+    (
+        "initial = { x2 = 1e-6 }",
+        'initial = { x2 = 1e-6 }\n[output]\nrecordings = "some"',
+        "output.recordings",
+        '"all" / "none" / "failed" / "notable" (or true / false',
+    ),
     ("initial = { x2 = 1e-6 }", "initial = { x2 = 1e-6 }\n[output]\nrecordings = 1", "output.recordings", '"notable"'),
-    ("initial = { x2 = 1e-6 }", "initial = { x2 = 1e-6 }\n[output]\nmax_recordings = -1", "output.max_recordings",
-     "an integer >= 0"),
-    ("initial = { x2 = 1e-6 }", "initial = { x2 = 1e-6 }\n[output]\nmax_recordings = 2.5", "output.max_recordings",
-     "an integer >= 0"),
-    ("initial = { x2 = 1e-6 }", "initial = { x2 = 1e-6 }\n[output]\nrecording = true", "output.recording",
-     "allowed: recordings, max_recordings"),
+    (
+        "initial = { x2 = 1e-6 }",
+        "initial = { x2 = 1e-6 }\n[output]\nmax_recordings = -1",
+        "output.max_recordings",
+        "an integer >= 0",
+    ),
+    (
+        "initial = { x2 = 1e-6 }",
+        "initial = { x2 = 1e-6 }\n[output]\nmax_recordings = 2.5",
+        "output.max_recordings",
+        "an integer >= 0",
+    ),
+    (
+        "initial = { x2 = 1e-6 }",
+        "initial = { x2 = 1e-6 }\n[output]\nrecording = true",
+        "output.recording",
+        "allowed: recordings, max_recordings",
+    ),
 ]
 
 
@@ -134,8 +151,10 @@ def test_run_ids_are_stable_and_shared_between_studies(tmp_path):
     c = S.load_study(write(tmp_path, GOOD, "c.toml"), ["transient.epsilon=2e4"])
     assert not set(r.run_id for r in S.transient_runs(c)) & set(ra)
     # deterministic across processes
-    code = (f"from pipeline import study as S; st = S.load_study({str(tmp_path / 'a.toml')!r}); "
-            "print(','.join(r.run_id for r in S.transient_runs(st)))")
+    code = (
+        f"from pipeline import study as S; st = S.load_study({str(tmp_path / 'a.toml')!r}); "
+        "print(','.join(r.run_id for r in S.transient_runs(st)))"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out.split(",") == [r.run_id for r in S.transient_runs(a)]
 
@@ -165,7 +184,12 @@ def test_resolved_study_round_trips(tmp_path):
 
 def test_range_values_are_the_typed_ones():
     assert S.schema._expand_values("f", "mu", {"start": 0.0, "stop": 0.8, "num": 161})[35] == 0.175
-    assert S.schema._expand_values("f", "k", {"start": 1e6, "stop": 1e9, "num": 4, "scale": "log"}) == [1e6, 1e7, 1e8, 1e9]
+    assert S.schema._expand_values("f", "k", {"start": 1e6, "stop": 1e9, "num": 4, "scale": "log"}) == [
+        1e6,
+        1e7,
+        1e8,
+        1e9,
+    ]
 
 
 def test_every_shipped_study_validates():
@@ -175,8 +199,17 @@ def test_every_shipped_study_validates():
     assert len(set(names)) == len(names)
 
 
-@pytest.mark.parametrize("value,policy", [("true", "all"), ("false", "none"), ('"all"', "all"), ('"none"', "none"),
-                                          ('"failed"', "failed"), ('"notable"', "notable")])
+@pytest.mark.parametrize(
+    "value,policy",
+    [
+        ("true", "all"),
+        ("false", "none"),
+        ('"all"', "all"),
+        ('"none"', "none"),
+        ('"failed"', "failed"),
+        ('"notable"', "notable"),
+    ],
+)
 def test_recordings_policy_and_its_old_spellings(value, policy):
     st = S.validate(__import__("tomllib").loads(GOOD + f"[output]\nrecordings = {value}\n"), "g.toml")
     assert st.output == {"recordings": policy, "max_recordings": None}
@@ -187,11 +220,21 @@ def test_recordings_policy_and_its_old_spellings(value, policy):
 
 def test_which_runs_a_policy_records():
     from pipeline.compute.tasks import wants_recording
+
     quiet = {"status": "ok", "n_separations": 0, "cea_max_real": -3.0, "cea_frequency_hz": 1400.0, "motion": "periodic"}
-    cases = {"quiet": quiet, "failed": {**quiet, "status": "max_steps"}, "separated": {**quiet, "n_separations": 2},
-             "unstable": {**quiet, "cea_max_real": 5.0}, "chaotic": {**quiet, "motion": "chaotic"},
-             # a real part in the eigensolver's noise is not an instability (the CEA's own rule)
-             "marginal": {**quiet, "cea_max_real": 1e-9}}
+    cases = {
+        "quiet": quiet,
+        "failed": {**quiet, "status": "max_steps"},
+        "separated": {**quiet, "n_separations": 2},
+        "unstable": {**quiet, "cea_max_real": 5.0},
+        "chaotic": {**quiet, "motion": "chaotic"},
+        # a real part in the eigensolver's noise is not an instability (the CEA's own rule)
+        "marginal": {**quiet, "cea_max_real": 1e-9},
+    }
     got = {p: sorted(k for k, row in cases.items() if wants_recording(p, row)) for p in S.RECORDING_POLICIES}
-    assert got == {"all": sorted(cases), "none": [], "failed": ["failed"],
-                   "notable": ["chaotic", "failed", "separated", "unstable"]}
+    assert got == {
+        "all": sorted(cases),
+        "none": [],
+        "failed": ["failed"],
+        "notable": ["chaotic", "failed", "separated", "unstable"],
+    }

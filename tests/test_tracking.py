@@ -68,7 +68,12 @@ def test_history_keeps_every_invocation(tmp_path, capsys, monkeypatch):
     with monkeypatch.context() as m:  # the embedded cluster even for a plan this small
         m.setenv("PIPELINE_IN_PROCESS_MAX_S", "0")
         assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
-    assert pipeline.run(pipeline.load_study(str(study), ['transient.rtol=1e-7']), results=str(res), progress=False).exit_code == 0
+    assert (
+        pipeline.run(
+            pipeline.load_study(str(study), ["transient.rtol=1e-7"]), results=str(res), progress=False
+        ).exit_code
+        == 0
+    )
     assert pipeline.run(str(study), results=str(res), progress=False).exit_code == 0
     man = json.loads((res / "t-hist" / "manifest.json").read_text())
     h = man["history"]
@@ -81,8 +86,17 @@ def test_history_keeps_every_invocation(tmp_path, capsys, monkeypatch):
     assert h[2]["cluster"] is None and h[2]["compute_s"] == 0  # the latest computed nothing
     assert man["done"] == 0 and man["cached"] == 3 and man["started"] == h[2]["started"]  # top level: the latest
     for e in h:
-        assert {"started", "finished", "command", "study_hash", "done", "cached", "failed", "cluster",
-                "compute_s"} <= set(e)
+        assert {
+            "started",
+            "finished",
+            "command",
+            "study_hash",
+            "done",
+            "cached",
+            "failed",
+            "cluster",
+            "compute_s",
+        } <= set(e)
     capsys.readouterr()
     assert main(["history", "t-hist", "--results", str(res)]) == 0
     out = capsys.readouterr().out
@@ -136,10 +150,11 @@ def test_narrowed_cea_sweep_has_no_stale_onsets(tmp_path, capsys):
 def test_validate_fails_every_check_the_solver_makes(tmp_path, capsys):
     study = _tr_study(tmp_path, "t-val")
     for sets, key, limit in (
-            (["transient.t_end=10", "transient.output_rate=1e7"], "transient.output_rate", "at most 5e+06 Hz"),
-            (["transient.max_events=0"], "transient.max_events", "an integer > 0"),
-            (["transient.rtol=2"], "transient.rtol", "in [1e-16, 1)"),
-            (["sweep.t_end=[0.1, 5000]"], "transient.output_rate", "t_end = 5000")):
+        (["transient.t_end=10", "transient.output_rate=1e7"], "transient.output_rate", "at most 5e+06 Hz"),
+        (["transient.max_events=0"], "transient.max_events", "an integer > 0"),
+        (["transient.rtol=2"], "transient.rtol", "in [1e-16, 1)"),
+        (["sweep.t_end=[0.1, 5000]"], "transient.output_rate", "t_end = 5000"),
+    ):
         args = ["validate", str(study)] + [x for s in sets for x in ("--set", s)]
         assert main(args) == 2, sets
         err = capsys.readouterr().err.strip()
@@ -147,8 +162,12 @@ def test_validate_fails_every_check_the_solver_makes(tmp_path, capsys):
     # max_events is a key, and the message that advises it names it
     assert main(["validate", str(study), "--set", "transient.max_events=10"]) == 0
     p = squeal.preset("paper-fig7")
-    res = squeal.simulate(p["params"].replace(k1=3e5), squeal.Stribeck(0.6, 0.3, 0.1),
-                          squeal.SolverOptions(t_end=0.3, regularization="switch", max_events=3), initial={"x1": 1e-3})
+    res = squeal.simulate(
+        p["params"].replace(k1=3e5),
+        squeal.Stribeck(0.6, 0.3, 0.1),
+        squeal.SolverOptions(t_end=0.3, regularization="switch", max_events=3),
+        initial={"x1": 1e-3},
+    )
     assert res.status == "too_many_events" and "transient.max_events" in res.message
     capsys.readouterr()
 
@@ -178,8 +197,11 @@ def test_validation_checks_only_what_the_study_runs(tmp_path, capsys):
 
 def test_run_id_holds_what_changes_a_result():
     st = S.validate(__import__("tomllib").loads(TRANSIENT_STUDY), "t.toml")
-    sw = lambda **kw: S.transient_run("coulomb", S.transient_runs(st)[0].model,
-                                      squeal.TransientSpec(**{"regularization": "switch", **kw})).run_id
+    sw = lambda **kw: (
+        S.transient_run(
+            "coulomb", S.transient_runs(st)[0].model, squeal.TransientSpec(**{"regularization": "switch", **kw})
+        ).run_id
+    )
     assert sw(epsilon=1e3) == sw(epsilon=1e5)  # no effect with exact stick-slip
     th = lambda **kw: S.transient_run("coulomb", S.transient_runs(st)[0].model, squeal.TransientSpec(**kw)).run_id
     assert th(epsilon=1e3) != th(epsilon=1e5)
@@ -197,8 +219,19 @@ def test_hints_can_be_followed(tmp_path, capsys):
     # study file's path, so that it runs from anywhere the file is found
     st = load_study(study, ["model.mu=0.3", "transient.t_end=0.2"])
     cmd = run_command(st, "out", Cluster(workers=1))
-    assert shlex.split(cmd) == ["pipeline", "run", str(study), "--set", "model.mu=0.3", "--set", "transient.t_end=0.2",
-                                "--results", "out", "--workers", "1"]
+    assert shlex.split(cmd) == [
+        "pipeline",
+        "run",
+        str(study),
+        "--set",
+        "model.mu=0.3",
+        "--set",
+        "transient.t_end=0.2",
+        "--results",
+        "out",
+        "--workers",
+        "1",
+    ]
     b = build_parser().parse_args(shlex.split(cmd)[1:])
     assert (b.set, b.results, b.force) == (["model.mu=0.3", "transient.t_end=0.2"], "out", False)
     assert load_study(b.study, b.set).resolved_toml() == st.resolved_toml()
@@ -207,11 +240,13 @@ def test_hints_can_be_followed(tmp_path, capsys):
 def test_unreachable_scheduler_is_one_line_exit_3_nothing_written(tmp_path, capsys, monkeypatch):
     """One attempt to connect, with a bounded timeout (not a wait measured in seconds here)."""
     import dask.distributed
+
     real, tries = dask.distributed.Client, []
 
     def client(address, timeout=None, **kw):
         tries.append(timeout)
         return real(address, timeout=timeout, **kw)
+
     monkeypatch.setattr(dask.distributed, "Client", client)
     study = _tr_study(tmp_path, "t-sched")
     res = tmp_path / "res"
@@ -227,9 +262,11 @@ def test_unreachable_scheduler_is_one_line_exit_3_nothing_written(tmp_path, caps
 def test_cached_failures_are_counted_and_a_folder_run_summarises(tmp_path, capsys):
     folder = tmp_path / "many"
     folder.mkdir()
-    fail = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-f1"').replace(
-        "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "t_end = [0.0005, 0.01]").replace(
-        "t_end = 0.01\n", "max_steps = 400\ninitial = { x2 = 4.6e-5 }\n")
+    fail = (
+        TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-f1"')
+        .replace("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "t_end = [0.0005, 0.01]")
+        .replace("t_end = 0.01\n", "max_steps = 400\ninitial = { x2 = 4.6e-5 }\n")
+    )
     write_study(folder, fail, "a.toml")
     write_study(folder, CEA_STUDY.replace('name = "t-cea"', 'name = "t-f2"'), "b.toml")
     res = tmp_path / "res"
@@ -279,16 +316,24 @@ def test_onsets_are_zero_crossings_not_threshold_crossings():
 
 @pytest.mark.parametrize("where", [pytest.param("cluster", marks=pytest.mark.cluster), "in-process"])
 def test_interrupt_prints_a_resume_command_that_plans_the_same_study(tmp_path, where):
-    text = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-int"').replace(
-        "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6] }").replace(
-        "t_end = 0.01", "t_end = 2.0")  # long enough that the 6 runs are batched into several tasks
+    text = (
+        TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-int"')
+        .replace("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6] }")
+        .replace("t_end = 0.01", "t_end = 2.0")
+    )  # long enough that the 6 runs are batched into several tasks
     study = write_study(tmp_path, text, "int.toml")
     res = tmp_path / "res"
     args = ["run", str(study), "--results", str(res), "--workers", "1", "--set", "transient.rtol=1e-7"]
     # the same plan on the embedded cluster, or (a limit above its estimate) in the client process
     env = {**os.environ, "PIPELINE_IN_PROCESS_MAX_S": "0" if where == "cluster" else "1000"}
-    p = subprocess.Popen([sys.executable, "-m", "pipeline", *args], start_new_session=True, env=env,
-                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "pipeline", *args],
+        start_new_session=True,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     parts = res / ".runs" / "parts" / "transient"
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and not (parts.exists() and list(parts.glob("*.arrow"))):
@@ -299,6 +344,7 @@ def test_interrupt_prints_a_resume_command_that_plans_the_same_study(tmp_path, w
     assert p.returncode == 130, err
     hint = err.strip().splitlines()[-1].strip()
     from pipeline.cli import build_parser
+
     parsed = lambda argv: {k: v for k, v in vars(build_parser().parse_args(argv)).items() if k != "fn"}
     assert shlex.split(hint)[0] == "pipeline" and parsed(shlex.split(hint)[1:]) == parsed(args)
     man = json.loads((res / "t-int" / "manifest.json").read_text())
@@ -313,6 +359,7 @@ def _readme_columns(table: str) -> set[str]:
     the {dof} and {state} patterns expanded."""
     import sys
     from pathlib import Path
+
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "docs"))
     try:
         import gen_pages
@@ -327,8 +374,9 @@ def test_readme_lists_every_column_of_every_table(ran_studies):
         for t in tables:
             listed = _readme_columns(t)
             cols = pq.read_schema(ran_studies["results"] / study / f"{t}.parquet").names
-            missing = [c for c in cols if c not in listed and not any(
-                p.endswith("*") and c.startswith(p[:-1]) for p in listed)]
+            missing = [
+                c for c in cols if c not in listed and not any(p.endswith("*") and c.startswith(p[:-1]) for p in listed)
+            ]
             assert not missing, (t, missing)
 
 
@@ -344,8 +392,11 @@ def test_list_names_each_study_and_its_state(tmp_path, capsys):
         assert main(["run", str(p), "--results", str(res), "--quiet"]) == 0
     capsys.readouterr()
     assert main(["list", "--studies", str(studies), "--results", str(res)]) == 0
-    lines = {ln.split()[1] if not ln.startswith("(") else ln.split()[3]: ln
-             for ln in capsys.readouterr().out.splitlines() if "INVALID" not in ln}
+    lines = {
+        ln.split()[1] if not ln.startswith("(") else ln.split()[3]: ln
+        for ln in capsys.readouterr().out.splitlines()
+        if "INVALID" not in ln
+    }
     assert "finished" in lines["t-ran"] and "1 done, 0 cached, 0 failed" in lines["t-ran"], lines
     assert lines["t-new"].rstrip().endswith("not run") and str(studies / "new.toml") in lines["t-new"]
     # a results folder whose study file is elsewhere; its CEA chunk is t-ran's (the same points)

@@ -17,9 +17,13 @@ STRIB = s.Stribeck(0.6, 0.3, 2.0)
 def energy(r, p):
     y = r.y
     d_r = r["d_r"]
-    return (0.5 * p.m_p * (y[:, 4] ** 2 + y[:, 5] ** 2) + 0.5 * p.m_d * y[:, 6] ** 2 + 0.5 * p.I * y[:, 7] ** 2
-            + 0.5 * (p.k1 * y[:, 0] ** 2 + p.k2 * y[:, 1] ** 2 + p.k3 * y[:, 2] ** 2 + p.k_r * y[:, 3] ** 2)
-            + 0.5 * p.k_c * np.maximum(d_r, 0.0) ** 2)
+    return (
+        0.5 * p.m_p * (y[:, 4] ** 2 + y[:, 5] ** 2)
+        + 0.5 * p.m_d * y[:, 6] ** 2
+        + 0.5 * p.I * y[:, 7] ** 2
+        + 0.5 * (p.k1 * y[:, 0] ** 2 + p.k2 * y[:, 1] ** 2 + p.k3 * y[:, 2] ** 2 + p.k_r * y[:, 3] ** 2)
+        + 0.5 * p.k_c * np.maximum(d_r, 0.0) ** 2
+    )
 
 
 @pytest.mark.parametrize("offset", [0.2, 4.0])  # always in contact / with contact loss
@@ -81,8 +85,9 @@ def test_exact_stick_slip_agrees_with_scipy():
 
 def test_stick_phase_obeys_the_friction_cone():
     law = STRIB
-    r = s.simulate(STICKSLIP, law, s.SolverOptions(t_end=0.2, output_rate=20000, regularization="switch"),
-                   initial={"dx1": 0.3})
+    r = s.simulate(
+        STICKSLIP, law, s.SolverOptions(t_end=0.2, output_rate=20000, regularization="switch"), initial={"dx1": 0.3}
+    )
     stick = (r.fstate == 0) & (r.contact == 1)
     slip = (r.fstate != 0) & (r.contact == 1)
     assert stick.mean() > 0.2 and slip.mean() > 0.2
@@ -101,7 +106,9 @@ def test_tanh_large_epsilon_approaches_exact_model():
     ex = s.simulate(STICKSLIP, STRIB, s.SolverOptions(regularization="switch", **o), initial={"dx1": 0.3})
     errs = []
     for eps in (1e2, 1e3, 1e4):
-        th = s.simulate(STICKSLIP, STRIB, s.SolverOptions(regularization="tanh", epsilon=eps, **o), initial={"dx1": 0.3})
+        th = s.simulate(
+            STICKSLIP, STRIB, s.SolverOptions(regularization="tanh", epsilon=eps, **o), initial={"dx1": 0.3}
+        )
         errs.append(np.max(np.abs(th["x1"] - ex["x1"])))
     assert errs[0] > errs[1] > errs[2]
     assert errs[2] < 0.02 * np.max(np.abs(ex["x1"] - ex.x_eq[0]))
@@ -127,7 +134,7 @@ def test_too_many_events_stops_at_the_second_event_of_a_separating_run():
     # the one event it may keep is the full run's first; it stops at the second
     assert list(r.events.kind) == [full.events.kind[0]] and r.events.t[0] == full.events.t[0]
     assert full.events.t[0] < r.t[-1] <= full.events.t[1] and len(r.t) < len(full.t)
-    np.testing.assert_array_equal(r.y, full.y[:len(r.t)])
+    np.testing.assert_array_equal(r.y, full.y[: len(r.t)])
 
 
 def test_step_underflow_when_the_step_cannot_move_t():
@@ -135,6 +142,7 @@ def test_step_underflow_when_the_step_cannot_move_t():
     (1e-14 t): the core stops with step_underflow instead of looping on a t that does not move.
     (simulate starts at t = 0; the Lyapunov re-integrations start the core at later times.)"""
     from squeal.transient import core as _core
+
     o = s.SolverOptions(t_end=1e-3, output_rate=20000, regularization="switch")
     r0 = s.simulate(FIG8, s.Coulomb(0.4), o, initial={"x2": 4.6e-5})
     model = _core.Model(FIG8.as_array(), r0.law.law_id, r0.law.core_coeffs(), _core.SWITCH, float(o.epsilon))
@@ -156,8 +164,12 @@ def test_output_sampling_and_equilibrium_rest():
 
 
 def test_options_validation():
-    for kw, field in [({"t_end": 0.0}, "t_end"), ({"regularization": "smooth"}, "regularization"),
-                      ({"epsilon": -1.0}, "epsilon"), ({"rtol": 2.0}, "rtol")]:
+    for kw, field in [
+        ({"t_end": 0.0}, "t_end"),
+        ({"regularization": "smooth"}, "regularization"),
+        ({"epsilon": -1.0}, "epsilon"),
+        ({"rtol": 2.0}, "rtol"),
+    ]:
         with pytest.raises(s.ParameterError) as e:
             s.SolverOptions(**kw)
         assert e.value.field == field
@@ -169,13 +181,15 @@ def test_tolerances_below_their_floors_are_refused_not_run():
     """atol = 1e-300 made simulate divide by zero (its error norm of a zero state overflowed);
     such tolerances are refused with the option named, and the floors themselves run."""
     import squeal as sq
+
     for kw, name in (({"atol": 1e-300}, "atol"), ({"atol": 1e-31}, "atol"), ({"rtol": 1e-17}, "rtol")):
         with pytest.raises(sq.ParameterError) as e:
             sq.SolverOptions(**kw)
         assert e.value.field == name
     p = sq.preset("paper-fig8")["params"]
-    r = sq.simulate(p, sq.Coulomb(0.4), sq.SolverOptions(t_end=1e-4, rtol=1e-16, atol=1e-30, max_steps=20000),
-                    initial={"x2": 1e-6})
+    r = sq.simulate(
+        p, sq.Coulomb(0.4), sq.SolverOptions(t_end=1e-4, rtol=1e-16, atol=1e-30, max_steps=20000), initial={"x2": 1e-6}
+    )
     assert r.status in ("ok", "max_steps") and r.t[-1] <= 1e-4
 
 
@@ -187,6 +201,7 @@ def test_ctrl_c_during_the_compiled_solver_is_a_clean_keyboard_interrupt(tmp_pat
     import subprocess
     import sys
     import time
+
     script = tmp_path / "loop.py"
     script.write_text(
         "import sys, squeal\n"
@@ -199,10 +214,15 @@ def test_ctrl_c_during_the_compiled_solver_is_a_clean_keyboard_interrupt(tmp_pat
         "        squeal.simulate(p, squeal.Coulomb(0.4), o, initial={'x2': 4.6e-5})\n"
         "except KeyboardInterrupt:\n"
         "    print('interrupted', flush=True)\n"
-        "    sys.exit(130)\n")
+        "    sys.exit(130)\n"
+    )
     for delay in (0.3, 0.55, 0.8):
-        proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True,
-                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        proc = subprocess.Popen(
+            [sys.executable, str(script)],
+            stdout=subprocess.PIPE,
+            text=True,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        )
         assert proc.stdout.readline().strip() == "ready"
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)

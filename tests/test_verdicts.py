@@ -23,8 +23,10 @@ def _fig8(x2, t_end):
 # ---------------------------------------------------------------------------------------
 # the 0-1 test of a sampled flow, one value per oscillation
 # ---------------------------------------------------------------------------------------
-@pytest.mark.parametrize("a, ratio", [(0.3, math.sqrt(2)), (0.7, math.sqrt(2)), (0.7, 1.225), (0.9, (1 + math.sqrt(5)) / 2),
-                                      (1.3, math.sqrt(2))])
+@pytest.mark.parametrize(
+    "a, ratio",
+    [(0.3, math.sqrt(2)), (0.7, math.sqrt(2)), (0.7, 1.225), (0.9, (1 + math.sqrt(5)) / 2), (1.3, math.sqrt(2))],
+)
 def test_two_incommensurate_tones_read_regular_on_the_flow_map(a, ratio):
     """Two tones: where their slopes are nearly equal the number of maxima per cycle varies
     and the maxima alone read chaotic (0.7 at sqrt 2: 0.97); the time-tau map catches it."""
@@ -55,6 +57,7 @@ def test_a_periodic_signal_and_the_logistic_map_on_the_flow_map():
 def test_lorenz_reads_chaotic_on_the_flow_map_without_a_step():
     def lorenz(t, u):
         return [10 * (u[1] - u[0]), u[0] * (28 - u[2]) - u[1], u[0] * u[1] - 8 / 3 * u[2]]
+
     t = np.arange(2000, 30000) * 0.01  # ~75 samples a lobe oscillation: oversampled
     z = solve_ivp(lorenz, (0.0, t[-1]), [1.0, 1.0, 1.0], t_eval=t, method="DOP853", rtol=1e-9, atol=1e-9).y[2]
     assert s.chaos_01(z) < 0.3 and s.chaos_01_flow(z) > 0.95
@@ -69,7 +72,7 @@ def test_the_chaotic_fig8_run_keeps_its_class_at_every_length():
         d = s.diagnose(_fig8(1.23e-4, t_end))
         assert d.motion == "chaotic" and d.chaos_01 > 0.95, (t_end, d.motion, d.chaos_01)
     r = _fig8(1.23e-4, 0.5)
-    d_r = r["d_r"][int(0.5 * (len(r.t) - 1)):]
+    d_r = r["d_r"][int(0.5 * (len(r.t) - 1)) :]
     k = [s.chaos_01(d_r[::step]) for step in (6, 8, 10, 12, 16)]
     assert max(k) - min(k) > 0.3
 
@@ -86,20 +89,23 @@ def _ly(exponent, stderr, status="ok"):
     return Lyapunov(exponent, stderr, status)
 
 
-@pytest.mark.parametrize("ly, K, motion", [
-    (_ly(400, 40), 0.99, "chaotic"),            # resolved, K agrees
-    (_ly(400, 40), 0.05, "undetermined"),       # resolved, K says regular
-    (_ly(400, 40), 0.5, "undetermined"),        # K neither
-    (_ly(400, 200), 0.99, "undetermined"),      # 2 standard errors: not resolved, K says chaos
-    (_ly(15, 1), 0.99, "undetermined"),         # 3.75 e-foldings over 0.25 s: not resolved
-    (_ly(3, 2.5), 0.0, "quasi-periodic"),       # consistent with 0, K regular
-    (_ly(15, 1), 0.0, "quasi-periodic"),        # beyond 3 errors but under 5 e-foldings: a bounded stretch
-    (Lyapunov(), 0.0, "quasi-periodic"),        # not measured: K alone says regular
-    (Lyapunov(), 0.99, "undetermined"),         # not measured: K alone cannot say chaos
-    (_ly(math.nan, math.nan, "max_steps"), 0.0, "undetermined"),  # asked for, failed
-    (_ly(5, math.nan, "too_short"), 0.0, "undetermined"),         # no error: too short to tell
-    (_ly(3, 2.5), math.nan, "undetermined"),    # too few oscillations for K
-])
+@pytest.mark.parametrize(
+    "ly, K, motion",
+    [
+        (_ly(400, 40), 0.99, "chaotic"),  # resolved, K agrees
+        (_ly(400, 40), 0.05, "undetermined"),  # resolved, K says regular
+        (_ly(400, 40), 0.5, "undetermined"),  # K neither
+        (_ly(400, 200), 0.99, "undetermined"),  # 2 standard errors: not resolved, K says chaos
+        (_ly(15, 1), 0.99, "undetermined"),  # 3.75 e-foldings over 0.25 s: not resolved
+        (_ly(3, 2.5), 0.0, "quasi-periodic"),  # consistent with 0, K regular
+        (_ly(15, 1), 0.0, "quasi-periodic"),  # beyond 3 errors but under 5 e-foldings: a bounded stretch
+        (Lyapunov(), 0.0, "quasi-periodic"),  # not measured: K alone says regular
+        (Lyapunov(), 0.99, "undetermined"),  # not measured: K alone cannot say chaos
+        (_ly(math.nan, math.nan, "max_steps"), 0.0, "undetermined"),  # asked for, failed
+        (_ly(5, math.nan, "too_short"), 0.0, "undetermined"),  # no error: too short to tell
+        (_ly(3, 2.5), math.nan, "undetermined"),  # too few oscillations for K
+    ],
+)
 def test_bounded_motion_rule(ly, K, motion):
     assert bounded_motion(ly, K, 0.25) == motion
 
@@ -107,6 +113,7 @@ def test_bounded_motion_rule(ly, K, motion):
 def test_undetermined_is_a_listed_class():
     assert "undetermined" in s.MOTIONS
     from pipeline.report import figures, views
+
     assert set(figures.MOTION_COLORS) == set(s.MOTIONS)
     assert "motion:undetermined" in views.TRANSIENT_OUTCOMES
 
@@ -124,7 +131,8 @@ def test_the_lyapunov_error_covers_the_spread_of_realisations():
         ly = [s.lyapunov_exponent(r, n_directions=n_directions, seed=k) for k in range(n)]
         assert all(x.ok and len(x.realisations) == n_directions for x in ly)
         e = np.array([x.exponent for x in ly])
-        return np.std(e, ddof=1) / math.sqrt(np.mean([x.stderr ** 2 for x in ly]))
+        return np.std(e, ddof=1) / math.sqrt(np.mean([x.stderr**2 for x in ly]))
+
     assert spread_over_error(1, 8) > 1.5
     assert spread_over_error(s.diagnostics.lyapunov.LYAPUNOV_DIRECTIONS, 4) < 1.25
 
@@ -150,13 +158,18 @@ def test_a_run_that_reached_its_orbit_is_not_growing():
     """Fig. 14b, v0 = 8, 1 s: grows from 1 um and reaches the stick-slip orbit (18.2 mm) late
     in the window: more than doubled over the second half, but no longer rising."""
     p = s.preset("paper-fig7")["params"].replace(k1=1e5, v0=8.0)
-    r = s.simulate(p, s.Stribeck(0.6, 0.3, 0.1), s.SolverOptions(t_end=1.0, output_rate=20000, regularization="switch"),
-                   initial={"x1": 1e-6})
+    r = s.simulate(
+        p,
+        s.Stribeck(0.6, 0.3, 0.1),
+        s.SolverOptions(t_end=1.0, output_rate=20000, regularization="switch"),
+        initial={"x1": 1e-6},
+    )
     d = s.diagnose(r, lyapunov=False)
     assert d.peak["x1"] > 0.018 and d.motion != "growing"
     # it did grow: the old rule (the envelope's last tenth more than twice its mid-run value)
     # called it growing
     from squeal.transient.signals import envelope, state_scale
+
     env = envelope(r.t, np.sqrt(np.sum(((r.y[:, :4] - r.x_eq) / state_scale(r)[:4]) ** 2, axis=1)))[1]
     m = len(env) // 10
-    assert env[-m:].max() > 2 * env[len(env) // 2 - m:len(env) // 2 + 1].max() and d.growth_rate > 0
+    assert env[-m:].max() > 2 * env[len(env) // 2 - m : len(env) // 2 + 1].max() and d.growth_rate > 0

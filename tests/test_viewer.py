@@ -31,16 +31,30 @@ def test_run_recording_opens_with_its_blueprint(viewer, ran_studies, tmp_path):
     rec = sorted((ran_studies["results"] / "t-tr" / "recordings").glob("*.rrd"))[-1]
     st = viewer.open(rec)
     views = {v.name: v for v in st.views}
-    for name in ("Displacements x1, x2, x3 [m]", "Pad rotation theta [rad]", "Relative tangential velocity v_r [m/s]",
-                 "Relative normal displacement d_r [m] (< 0: separated)", "Contact and friction force [N]",
-                 "Spectrum x1", "Phase portrait x1 (um) vs dx1/(2 pi f) (um)", "Events", "Contact and friction state"):
+    for name in (
+        "Displacements x1, x2, x3 [m]",
+        "Pad rotation theta [rad]",
+        "Relative tangential velocity v_r [m/s]",
+        "Relative normal displacement d_r [m] (< 0: separated)",
+        "Contact and friction force [N]",
+        "Spectrum x1",
+        "Phase portrait x1 (um) vs dx1/(2 pi f) (um)",
+        "Events",
+        "Contact and friction state",
+    ):
         assert name in views, sorted(views)
     assert views["Displacements x1, x2, x3 [m]"].view_class == "TimeSeries"
     assert views["Spectrum x1"].view_class == "2D"  # a 2D plot with axes in Hz, as the phase portrait
     # every time series view draws its struct fields (float32, through component mappings)
-    for name in ("Displacements x1, x2, x3 [m]", "Pad rotation theta [rad]", "Relative tangential velocity v_r [m/s]",
-                 "Relative normal displacement d_r [m] (< 0: separated)", "Contact and friction force [N]",
-                 "Phase portrait x1 (um) vs dx1/(2 pi f) (um)", "Spectrum x1"):
+    for name in (
+        "Displacements x1, x2, x3 [m]",
+        "Pad rotation theta [rad]",
+        "Relative tangential velocity v_r [m/s]",
+        "Relative normal displacement d_r [m] (< 0: separated)",
+        "Contact and friction force [N]",
+        "Phase portrait x1 (um) vs dx1/(2 pi f) (um)",
+        "Spectrum x1",
+    ):
         png = tmp_path / f"{views[name].view_id}.png"
         viewer.client.save_screenshot(str(png), views[name].view_id)
         assert coloured_share(png) > 0.005, name  # the plot has data drawn in it

@@ -27,6 +27,7 @@ from pipeline.store import RunStore
 def _run_result(tmp_path):
     """A short run of the transient test study, solved and diagnosed once."""
     import squeal
+
     st = S.load_study(write_study(tmp_path, TRANSIENT_STUDY.replace("t_end = 0.01", "t_end = 0.005"), "tr.toml"))
     run = S.transient_runs(st)[0]
     s = run.spec
@@ -53,7 +54,7 @@ def test_a_process_making_hundreds_of_recordings_does_not_grow(tmp_path):
     for i in range(300):
         data = recording.run_recording(st.name, f"run-{i}", res, diag, props)
     gc.collect()
-    grown = (me.memory_info().rss - rss0) / 2 ** 20
+    grown = (me.memory_info().rss - rss0) / 2**20
     assert len(data) > 100_000  # a whole recording each time, not an empty stream
     assert me.num_threads() - threads0 <= 2, me.num_threads() - threads0
     assert grown < 30, f"{grown:.0f} MB over 300 recordings"
@@ -61,11 +62,35 @@ def test_a_process_making_hundreds_of_recordings_does_not_grow(tmp_path):
 
 def _scheduler_and_worker(port):
     """`dask scheduler` on 127.0.0.1:port and one `dask worker` of one thread, as subprocesses."""
-    sched = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-                              "--port", str(port), "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", f"tcp://127.0.0.1:{port}",
-                               "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    sched = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "distributed.cli.dask_scheduler",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--no-dashboard",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    worker = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "distributed.cli.dask_worker",
+            f"tcp://127.0.0.1:{port}",
+            "--nthreads",
+            "1",
+            "--host",
+            "127.0.0.1",
+            "--no-dashboard",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     wait_for_cluster(f"tcp://127.0.0.1:{port}", 1)
     return [worker, sched]
 
@@ -84,8 +109,23 @@ def _free_port():
 
 
 def _run(study, res, port, **kw):
-    return subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(study), "--results", str(res), "--quiet",
-                             "--scheduler", f"tcp://127.0.0.1:{port}"], stderr=subprocess.PIPE, text=True, **kw)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "pipeline",
+            "run",
+            str(study),
+            "--results",
+            str(res),
+            "--quiet",
+            "--scheduler",
+            f"tcp://127.0.0.1:{port}",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+        **kw,
+    )
 
 
 def _table(res, name):
@@ -100,8 +140,11 @@ def test_a_lost_scheduler_ends_the_run_with_one_line_and_exit_3(tmp_path):
     failed run per task in flight); the manifest says failed, the run store holds only the
     runs that finished (no error rows); a rerun on a new scheduler completes and equals a
     clean run."""
-    text = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-lost-sched"').replace("mu = 0.4\n", "").replace(
-        "[sweep]\n", "[sweep]\nmu = { start = 0.35, stop = 0.45, num = 30 }\n")
+    text = (
+        TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "t-lost-sched"')
+        .replace("mu = 0.4\n", "")
+        .replace("[sweep]\n", "[sweep]\nmu = { start = 0.35, stop = 0.45, num = 30 }\n")
+    )
     study = write_study(tmp_path, text, "lost.toml")
     res, parts = tmp_path / "res", tmp_path / "res" / ".runs" / "parts" / "transient"
     procs = _scheduler_and_worker(_free_port())
@@ -117,10 +160,14 @@ def test_a_lost_scheduler_ends_the_run_with_one_line_and_exit_3(tmp_path):
     finally:
         _stop(procs)
     assert p.returncode == 3, err
-    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith(("study ", "  transient:", "  estimated"))]
+    lines = [
+        ln for ln in err.splitlines() if ln.strip() and not ln.startswith(("study ", "  transient:", "  estimated"))
+    ]
     assert len(lines) == 1, err
-    assert lines[0].startswith(f"error: lost the Dask scheduler tcp://127.0.0.1:{port}") and \
-        f"resume with: pipeline run {study}" in lines[0], lines[0]
+    assert (
+        lines[0].startswith(f"error: lost the Dask scheduler tcp://127.0.0.1:{port}")
+        and f"resume with: pipeline run {study}" in lines[0]
+    ), lines[0]
     man = json.loads((res / "t-lost-sched" / "manifest.json").read_text())
     assert man["state"] == "failed" and "lost the Dask scheduler" in man["error"]
     kept = pd.read_parquet(RunStore(res).table_path("transient"))
@@ -140,8 +187,12 @@ def test_a_bad_scheduler_address_is_one_line(tmp_path, capsys):
     (a TypeError traceback inside distributed before) is an environment failure (exit 3);
     one line each, nothing written."""
     study = write_study(tmp_path, TRANSIENT_STUDY, "tr.toml")
-    for address, code, says in (("tcp://", 2, "not a Dask scheduler address"), ("foo://h:1", 2, "unknown scheme"),
-                                ("tcp://h:99999", 2, "1..65535"), ("tls://127.0.0.1:1", 3, "no TLS credentials")):
+    for address, code, says in (
+        ("tcp://", 2, "not a Dask scheduler address"),
+        ("foo://h:1", 2, "unknown scheme"),
+        ("tcp://h:99999", 2, "1..65535"),
+        ("tls://127.0.0.1:1", 3, "no TLS credentials"),
+    ):
         capsys.readouterr()
         assert main(["run", str(study), "--results", str(tmp_path / "res"), "--scheduler", address]) == code, address
         err = capsys.readouterr().err.strip().splitlines()
@@ -155,6 +206,7 @@ def test_the_time_left_follows_the_recent_rate():
     start it says 89 s where 140 s are left (the trial's "37 s left" with 85 s to go); from
     the recent rate it says 140 s.  A stall raises it; before the first result it is unknown."""
     from pipeline.compute.execute import time_left
+
     fast = [(t, 10 * t) for t in range(1, 11)]  # 100 runs by t = 10 s
     slow = [(10 + t, 100 + 2 * t) for t in range(1, 61)]  # 2 runs a second, for 60 s
     history = [(0.0, 0), *fast, *slow]
@@ -178,6 +230,7 @@ def test_a_figure_that_cannot_be_written_is_exit_3_naming_the_file(tmp_path, mon
 
     def full(path, data, durable=True):
         raise OSError(errno.ENOSPC, "No space left on device")
+
     study = write_study(tmp_path, TRANSIENT_STUDY, "tr.toml")
     res = tmp_path / "res"
     monkeypatch.setattr(figures, "atomic_write_bytes", full)
@@ -211,8 +264,9 @@ def test_closing_the_cluster_prints_no_traceback():
     races the workers' heartbeats and the client's reconnection): nothing from Dask on
     stderr, where the client's reconnection traceback was printed before."""
     env = {**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "5s"}  # the client's reconnection: 30 s
-    p = subprocess.run([sys.executable, "-c", CLOSE_AFTER_THE_SCHEDULER], capture_output=True, text=True, timeout=300,
-                       env=env)
+    p = subprocess.run(
+        [sys.executable, "-c", CLOSE_AFTER_THE_SCHEDULER], capture_output=True, text=True, timeout=300, env=env
+    )
     assert p.returncode == 0, p.stderr
     assert "Traceback" not in p.stderr and "distributed." not in p.stderr, p.stderr
 
@@ -235,8 +289,12 @@ def test_a_cluster_forked_after_a_recording_records_its_runs(tmp_path):
     process, then a bigger one on the cluster): rerun refused to flush the streams a worker
     inherited ("Fork detected"), and every recording on that worker failed its run."""
     f = write_study(tmp_path, TRANSIENT_STUDY.replace("t_end = 0.01", "t_end = 0.004"), "tr.toml")
-    p = subprocess.run([sys.executable, "-c", FORKED_AFTER_A_RECORDING, str(f), str(tmp_path / "res")],
-                       capture_output=True, text=True, timeout=600)
+    p = subprocess.run(
+        [sys.executable, "-c", FORKED_AFTER_A_RECORDING, str(f), str(tmp_path / "res")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert p.returncode == 0, p.stderr[-3000:]
     assert p.stdout.split() == ["3", "0", "3"], p.stdout + p.stderr[-2000:]
 
@@ -246,6 +304,7 @@ def test_a_forked_worker_frees_its_recordings_too(tmp_path):
     earlier study, as the embedded cluster's forked workers are): its recordings are freed
     as well (rerun refuses to free anything in a child that inherited a stream)."""
     import multiprocessing
+
     st, run, res, diag = _run_result(tmp_path)
     recording.study_recording("s", {}, "made by the client")  # in the parent, before the fork
     recording.run_recording(st.name, "parent", res, diag, {})
@@ -282,16 +341,22 @@ def test_a_result_is_released_on_its_worker_once_journaled():
     from dask.distributed import Client, LocalCluster
 
     from pipeline.compute.execute import _on_cluster
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
-            Client(cluster) as client:
+
+    with (
+        LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster,
+        Client(cluster) as client,
+    ):
         jobs = [("test", i, _big_result, (i,), f"big-{i}") for i in range(20)]
         held = []
         for _key, out, err in _on_cluster(client, jobs):
             assert err is None and len(out) == 1_000_000
             del out
             time.sleep(0.1)  # the client's release reaches the scheduler
-            held.append(client.run_on_scheduler(
-                lambda dask_scheduler: sum(ts.state == "memory" for ts in dask_scheduler.tasks.values())))
+            held.append(
+                client.run_on_scheduler(
+                    lambda dask_scheduler: sum(ts.state == "memory" for ts in dask_scheduler.tasks.values())
+                )
+            )
         # held beyond the results not yet handed over: the one in hand, a release in flight
         extra = [h - (len(jobs) - k - 1) for k, h in enumerate(held)]
         assert max(extra) <= 2, held

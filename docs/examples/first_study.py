@@ -28,5 +28,7 @@ print(tr[["run_id", "init_x2", "motion", "n_separations", "separation_fraction"]
 run_id = tr.sort_values("separation_fraction").run_id.iloc[-1]
 samples = res.recording(run_id)
 lost = samples[samples.in_contact == 0]
-print(f"run {run_id}: {len(samples)} samples, separated for {len(lost)} of them; "
-      f"largest gap {-samples.d_r.min() * 1e6:.1f} um")
+print(
+    f"run {run_id}: {len(samples)} samples, separated for {len(lost)} of them; "
+    f"largest gap {-samples.d_r.min() * 1e6:.1f} um"
+)

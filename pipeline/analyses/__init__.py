@@ -41,10 +41,15 @@ class Analysis:
 
 def _registry() -> dict[str, Analysis]:
     from . import onset_curve, orbits
+
     return {
         "cea": Analysis("cea", "cea", ("cea", "onsets"), ("root-locus", "stability-map")),
-        "transient": Analysis("transient", "transient", ("transient", "events"),
-                              ("transient-summary", "bifurcation", "transient-maps", "time-history")),
+        "transient": Analysis(
+            "transient",
+            "transient",
+            ("transient", "events"),
+            ("transient-summary", "bifurcation", "transient-maps", "time-history"),
+        ),
         "onset_curve": onset_curve.ANALYSIS,
         "orbits": orbits.ANALYSIS,
     }

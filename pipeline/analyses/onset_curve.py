@@ -43,13 +43,18 @@ def _onset_curve_section(src, doc, analyses, friction, model) -> dict[str, Any] 
     if out["x"] == out["y"]:
         raise StudyError(src, "onset_curve.y", f"got {out['y']!r}, expected a parameter other than x")
     for k in ("x", "y"):
-        out[f"{k}_range"] = _parameter_range(src, f"onset_curve.{k}_range", friction, model, out[k],
-                                             *out[f"{k}_range"], out[f"{k}_scale"])
+        out[f"{k}_range"] = _parameter_range(
+            src, f"onset_curve.{k}_range", friction, model, out[k], *out[f"{k}_range"], out[f"{k}_scale"]
+        )
     x0 = model[out["x"]]
     lo, hi = out["x_range"]
     if not lo <= x0 <= hi:
-        raise StudyError(src, "onset_curve.x_range", f"got {[lo, hi]!r}, expected it to hold the base value "
-                         f"{out['x']} = {x0!r} (where the onsets along {out['y']} are searched)")
+        raise StudyError(
+            src,
+            "onset_curve.x_range",
+            f"got {[lo, hi]!r}, expected it to hold the base value "
+            f"{out['x']} = {x0!r} (where the onsets along {out['y']} are searched)",
+        )
     return out
 
 
@@ -66,8 +71,15 @@ def onset_curve_run(study: Study) -> OnsetCurveRun | None:
         return None
     model = {k: float(study.model[k]) for k in model_keys(study.friction)}
     settings = dict(study.onset_curve)
-    rid = run_id({"v": squeal.MODEL_VERSION, "analysis": "onset_curve", "friction": study.friction,
-                  "model": model, "settings": settings})
+    rid = run_id(
+        {
+            "v": squeal.MODEL_VERSION,
+            "analysis": "onset_curve",
+            "friction": study.friction,
+            "model": model,
+            "settings": settings,
+        }
+    )
     return OnsetCurveRun(rid, study.friction, model, settings)
 
 
@@ -76,6 +88,7 @@ def _hopf_kind(point, curve, i) -> tuple[float, str]:
     coalescence (a double pair, no simple Hopf point) 0 / degenerate when the model is linear
     (Coulomb), else NaN / not_hopf."""
     from squeal.linear import brake_lyapunov, friction_is_linear
+
     p, law = point(np.float64(curve.x[i]), np.float64(curve.y[i]))
     if curve.formulation != "hopf":
         return (0.0, "degenerate") if friction_is_linear(law, p.v0) else (math.nan, "not_hopf")
@@ -87,6 +100,7 @@ def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:
     """Every point of every onset curve of the plane, a row each (raises on failure: the
     task is then counted failed and computed again next time)."""
     from squeal.linear import onset_curves
+
     s, base = run.settings, run.model
     xk, yk = s["x"], s["y"]
 
@@ -95,39 +109,75 @@ def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:
         q[xk], q[yk] = x, y
         return squeal.Params.of(q), squeal.law_of(run.friction, q)
 
-    curves = onset_curves(point, base[xk], tuple(s["x_range"]), tuple(s["y_range"]),
-                          y_values=np.linspace(*s["y_range"], s["onset_grid"]),
-                          scale=(s["x_scale"], s["y_scale"]), ds_max=s["step"], max_points=s["max_points"],
-                          seed_edges=s["seed_edges"])
+    curves = onset_curves(
+        point,
+        base[xk],
+        tuple(s["x_range"]),
+        tuple(s["y_range"]),
+        y_values=np.linspace(*s["y_range"], s["onset_grid"]),
+        scale=(s["x_scale"], s["y_scale"]),
+        ds_max=s["step"],
+        max_points=s["max_points"],
+        seed_edges=s["seed_edges"],
+    )
     frames = []
     for ci, c in enumerate(curves):
         n = len(c)
         cols = dict(base)
         cols[xk], cols[yk] = c.x, c.y
         hk = [_hopf_kind(point, c, i) for i in range(n)]
-        frames.append(pd.DataFrame({
-            "run_id": np.full(n, run.run_id, dtype=object), "friction": run.friction,
-            **param_columns(run.friction, cols, n),
-            "curve": np.full(n, ci, dtype=np.int64), "index": np.arange(n, dtype=np.int64),
-            "frequency_hz": c.frequency_hz, "residual": c.residual, "kind": c.kind.astype(object),
-            "l1": np.array([h[0] for h in hk], float), "criticality": np.array([h[1] for h in hk], dtype=object)}))
+        frames.append(
+            pd.DataFrame(
+                {
+                    "run_id": np.full(n, run.run_id, dtype=object),
+                    "friction": run.friction,
+                    **param_columns(run.friction, cols, n),
+                    "curve": np.full(n, ci, dtype=np.int64),
+                    "index": np.arange(n, dtype=np.int64),
+                    "frequency_hz": c.frequency_hz,
+                    "residual": c.residual,
+                    "kind": c.kind.astype(object),
+                    "l1": np.array([h[0] for h in hk], float),
+                    "criticality": np.array([h[1] for h in hk], dtype=object),
+                }
+            )
+        )
     if not frames:  # no onset along y at the base x: an empty table that still has its columns
         empty = {k: pd.Series([], dtype=float) for k in PARAM_COLUMNS}
-        return pd.DataFrame({"run_id": pd.Series([], dtype=object), "friction": pd.Series([], dtype=object), **empty,
-                             "curve": pd.Series([], dtype=np.int64), "index": pd.Series([], dtype=np.int64),
-                             "frequency_hz": pd.Series([], dtype=float), "residual": pd.Series([], dtype=float),
-                             "kind": pd.Series([], dtype=object), "l1": pd.Series([], dtype=float),
-                             "criticality": pd.Series([], dtype=object)})
+        return pd.DataFrame(
+            {
+                "run_id": pd.Series([], dtype=object),
+                "friction": pd.Series([], dtype=object),
+                **empty,
+                "curve": pd.Series([], dtype=np.int64),
+                "index": pd.Series([], dtype=np.int64),
+                "frequency_hz": pd.Series([], dtype=float),
+                "residual": pd.Series([], dtype=float),
+                "kind": pd.Series([], dtype=object),
+                "l1": pd.Series([], dtype=float),
+                "criticality": pd.Series([], dtype=object),
+            }
+        )
     return pd.concat(frames, ignore_index=True)
 
 
-ANALYSIS = Analysis("onset_curve", "onset_curve", ("onset_curve",), ("onset-curves",), keys=ONSET_CURVE_KEYS,
-                    resolve=_onset_curve_section, make_run=onset_curve_run, task=onset_curve_task,
-                    order=("curve", "index"), cost_s=2.0,  # about 0.5 s per 200 points, a few curves
-                    draw=lambda study, tables: _figures().onset_curve_figures(study, tables),
-                    describe=lambda s: f"{s['x']} x {s['y']}")
+ANALYSIS = Analysis(
+    "onset_curve",
+    "onset_curve",
+    ("onset_curve",),
+    ("onset-curves",),
+    keys=ONSET_CURVE_KEYS,
+    resolve=_onset_curve_section,
+    make_run=onset_curve_run,
+    task=onset_curve_task,
+    order=("curve", "index"),
+    cost_s=2.0,  # about 0.5 s per 200 points, a few curves
+    draw=lambda study, tables: _figures().onset_curve_figures(study, tables),
+    describe=lambda s: f"{s['x']} x {s['y']}",
+)
 
 
 def _figures():
     from ..report import figures  # matplotlib only when figures are drawn
+
     return figures

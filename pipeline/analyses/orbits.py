@@ -22,8 +22,13 @@ ORBIT_STARTS = ("onset", "transient")
 ORBITS_KEYS: dict[str, tuple] = {
     "parameter": (str, None, lambda v: True, "a model parameter (the continued one)"),
     "range": _RANGE,
-    "start": (str, "onset", lambda v: v in ORBIT_STARTS, " or ".join(repr(s) for s in ORBIT_STARTS)
-              + " (from the critical eigenvector at a Hopf point in range, or from a settled transient at range[0])"),
+    "start": (
+        str,
+        "onset",
+        lambda v: v in ORBIT_STARTS,
+        " or ".join(repr(s) for s in ORBIT_STARTS)
+        + " (from the critical eigenvector at a Hopf point in range, or from a settled transient at range[0])",
+    ),
     "max_points": (int, 100, lambda v: 0 < v <= 10_000, "an integer in 1..10000 (orbits per branch)"),
 }
 
@@ -60,9 +65,16 @@ def orbits_run(study: Study) -> OrbitsRun | None:
     spec = _spec(study.source, "transient", study.transient)
     # the settings the shooting reads: the integrator's, and the start transient's
     used = ORBIT_SPEC_KEYS + (("t_end", "initial") if settings["start"] == "transient" else ())
-    rid = run_id({"v": squeal.MODEL_VERSION, "analysis": "orbits", "friction": study.friction,
-                  "model": model, "settings": settings,
-                  "transient": {k: v for k, v in spec.canonical().items() if k in used}})
+    rid = run_id(
+        {
+            "v": squeal.MODEL_VERSION,
+            "analysis": "orbits",
+            "friction": study.friction,
+            "model": model,
+            "settings": settings,
+            "transient": {k: v for k, v in spec.canonical().items() if k in used},
+        }
+    )
     return OrbitsRun(rid, study.friction, model, settings, spec)
 
 
@@ -75,52 +87,108 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
     s, base = run.settings, run.model
     k = s["parameter"]
     p = squeal.Params.of(base)
-    branches, infos = squeal.continue_orbits(p, squeal.law_of(run.friction, base), run.spec, k, tuple(s["range"]),
-                                      squeal.Continuation(max_points=s["max_points"]), start=s["start"])
+    branches, infos = squeal.continue_orbits(
+        p,
+        squeal.law_of(run.friction, base),
+        run.spec,
+        k,
+        tuple(s["range"]),
+        squeal.Continuation(max_points=s["max_points"]),
+        start=s["start"],
+    )
     failed = [i.end for i in infos if i.end.startswith("failed")]
     if not branches:  # nothing to tabulate: the run fails, saying why (and is tried again next time)
-        raise RuntimeError("no branch: " + ("; ".join(failed) if failed else
-                                             f"no Hopf onset of {k} in {s['range']}" if s["start"] == "onset"
-                                             else "the transient did not settle to an orbit"))
+        raise RuntimeError(
+            "no branch: "
+            + (
+                "; ".join(failed)
+                if failed
+                else f"no Hopf onset of {k} in {s['range']}"
+                if s["start"] == "onset"
+                else "the transient did not settle to an orbit"
+            )
+        )
     ends = [i.end for i in infos if not i.end.startswith("failed")]  # one per branch, in order
-    rows = {c: [] for c in ("branch", "index", "value", "period_s", "amp", "min_d_r", "min_abs_v_r", "stable",
-                            "max_multiplier", "multipliers", "label", "residual", "end")}
+    rows = {
+        c: []
+        for c in (
+            "branch",
+            "index",
+            "value",
+            "period_s",
+            "amp",
+            "min_d_r",
+            "min_abs_v_r",
+            "stable",
+            "max_multiplier",
+            "multipliers",
+            "label",
+            "residual",
+            "end",
+        )
+    }
     for b, branch in enumerate(branches):
         for i, o in enumerate(branch):
             mx = o.max_nontrivial
-            for c, v in (("branch", b), ("index", i), ("value", o.value), ("period_s", o.period_s),
-                         ("amp", np.asarray(o.amplitude, float)), ("min_d_r", o.min_d_r),
-                         ("min_abs_v_r", o.min_abs_v_r), ("stable", bool(o.stable)),
-                         ("max_multiplier", mx if len(o.multipliers) > 1 else math.nan),
-                         ("multipliers", sorted(np.abs(np.asarray(o.multipliers, complex)).tolist(), reverse=True)),
-                         ("label", o.label), ("residual", o.residual), ("end", ends[b])):
+            for c, v in (
+                ("branch", b),
+                ("index", i),
+                ("value", o.value),
+                ("period_s", o.period_s),
+                ("amp", np.asarray(o.amplitude, float)),
+                ("min_d_r", o.min_d_r),
+                ("min_abs_v_r", o.min_abs_v_r),
+                ("stable", bool(o.stable)),
+                ("max_multiplier", mx if len(o.multipliers) > 1 else math.nan),
+                ("multipliers", sorted(np.abs(np.asarray(o.multipliers, complex)).tolist(), reverse=True)),
+                ("label", o.label),
+                ("residual", o.residual),
+                ("end", ends[b]),
+            ):
                 rows[c].append(v)
     n = len(rows["branch"])
     cols = dict(base)
     cols[k] = np.asarray(rows["value"], float)
     amp = np.asarray(rows["amp"], float).reshape(n, len(squeal.DOFS))
     period = np.asarray(rows["period_s"], float)
-    data = {"run_id": pa.array([run.run_id] * n, pa.string()), "friction": pa.array([run.friction] * n, pa.string()),
-            **{c: pa.array(v) for c, v in param_columns(run.friction, cols, n).items()},
-            "branch": pa.array(rows["branch"], pa.int64()), "index": pa.array(rows["index"], pa.int64()),
-            "period_s": pa.array(period), "frequency_hz": pa.array(1.0 / period if n else period),
-            **{f"amplitude_{d}": pa.array(amp[:, j]) for j, d in enumerate(squeal.DOFS)},
-            "min_d_r": pa.array(rows["min_d_r"], pa.float64()), "min_abs_v_r": pa.array(rows["min_abs_v_r"], pa.float64()),
-            "stable": pa.array(rows["stable"], pa.bool_()),
-            "max_multiplier": pa.array(rows["max_multiplier"], pa.float64()),
-            "multipliers": pa.array(rows["multipliers"], pa.list_(pa.float64())),
-            "label": pa.array(rows["label"], pa.string()), "residual": pa.array(rows["residual"], pa.float64()),
-            "end": pa.array(rows["end"], pa.string())}
+    data = {
+        "run_id": pa.array([run.run_id] * n, pa.string()),
+        "friction": pa.array([run.friction] * n, pa.string()),
+        **{c: pa.array(v) for c, v in param_columns(run.friction, cols, n).items()},
+        "branch": pa.array(rows["branch"], pa.int64()),
+        "index": pa.array(rows["index"], pa.int64()),
+        "period_s": pa.array(period),
+        "frequency_hz": pa.array(1.0 / period if n else period),
+        **{f"amplitude_{d}": pa.array(amp[:, j]) for j, d in enumerate(squeal.DOFS)},
+        "min_d_r": pa.array(rows["min_d_r"], pa.float64()),
+        "min_abs_v_r": pa.array(rows["min_abs_v_r"], pa.float64()),
+        "stable": pa.array(rows["stable"], pa.bool_()),
+        "max_multiplier": pa.array(rows["max_multiplier"], pa.float64()),
+        "multipliers": pa.array(rows["multipliers"], pa.list_(pa.float64())),
+        "label": pa.array(rows["label"], pa.string()),
+        "residual": pa.array(rows["residual"], pa.float64()),
+        "end": pa.array(rows["end"], pa.string()),
+    }
     return pa.table(data)
 
 
-ANALYSIS = Analysis("orbits", "orbits", ("orbits",), ("orbits",), keys=ORBITS_KEYS,
-                    resolve=_orbits_section, make_run=orbits_run, task=orbits_task,
-                    order=("branch", "index"), cost_s=10.0,  # about 0.1 s an orbit
-                    draw=lambda study, tables: _figures().orbits_figures(study, tables),
-                    describe=lambda s: f"along {s['parameter']} from {s['start']}")
+ANALYSIS = Analysis(
+    "orbits",
+    "orbits",
+    ("orbits",),
+    ("orbits",),
+    keys=ORBITS_KEYS,
+    resolve=_orbits_section,
+    make_run=orbits_run,
+    task=orbits_task,
+    order=("branch", "index"),
+    cost_s=10.0,  # about 0.1 s an orbit
+    draw=lambda study, tables: _figures().orbits_figures(study, tables),
+    describe=lambda s: f"along {s['parameter']} from {s['start']}",
+)
 
 
 def _figures():
     from ..report import figures  # matplotlib only when figures are drawn
+
     return figures

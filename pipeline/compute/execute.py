@@ -41,6 +41,7 @@ FLUSH_EVERY_S = 15.0
 class Counts:
     """A study run's tasks so far: computed, taken from the run store, failed, in all; and
     `failed_cached`, the cached ones that had failed before (they are not tried again)."""
+
     done: int = 0
     cached: int = 0
     failed: int = 0
@@ -54,8 +55,13 @@ ETA_WINDOW_S = 30.0  # the time left is extrapolated from the runs finished in a
 ETA_MIN_RESULTS = 4  # ... and from at least this many results (a task each)
 
 
-def time_left(history: list[tuple[float, int]], now: float, todo: int, window_s: float = ETA_WINDOW_S,
-              min_results: int = ETA_MIN_RESULTS) -> float:
+def time_left(
+    history: list[tuple[float, int]],
+    now: float,
+    todo: int,
+    window_s: float = ETA_WINDOW_S,
+    min_results: int = ETA_MIN_RESULTS,
+) -> float:
     """Seconds left until `todo` runs are finished, at the rate of the recent ones: `history`
     holds (time, runs finished) at the start and after each result, oldest first.  The rate
     is taken from the last `window_s` (at least the last `min_results` results) up to `now`,
@@ -165,8 +171,11 @@ def runs_in_process(plan: Plan, scheduler: str | None) -> bool:
     try:
         limit = float(os.environ.get("PIPELINE_IN_PROCESS_MAX_S", IN_PROCESS_MAX_S))
     except ValueError:
-        print(f"warning: PIPELINE_IN_PROCESS_MAX_S={os.environ['PIPELINE_IN_PROCESS_MAX_S']!r} is not a number "
-              f"of seconds; using {IN_PROCESS_MAX_S:g}", file=sys.stderr)
+        print(
+            f"warning: PIPELINE_IN_PROCESS_MAX_S={os.environ['PIPELINE_IN_PROCESS_MAX_S']!r} is not a number "
+            f"of seconds; using {IN_PROCESS_MAX_S:g}",
+            file=sys.stderr,
+        )
         limit = IN_PROCESS_MAX_S
     return plan.estimate_s(1) <= limit
 
@@ -184,6 +193,7 @@ def _fork_workers() -> None:
     GPU or OpenMP pool, and rerun drops a forked child's inherited recordings itself
     (os.register_at_fork in rerun/__init__.py)."""
     import dask
+
     if sys.platform.startswith("linux") and FORK_ENV not in os.environ:
         dask.config.set({"distributed.worker.multiprocessing-method": "fork"})
         if "rerun_bindings" in sys.modules:  # recordings this process made (a study run here before):
@@ -213,6 +223,7 @@ def bad_scheduler_address(address: str) -> str | None:
     scheme (tcp:// when none is given) and, for tcp and tls, host:port."""
     from distributed.comm import registry
     from distributed.comm.addressing import parse_address, parse_host_port
+
     try:
         scheme, loc = parse_address(address)
         if scheme not in registry.backends:
@@ -228,17 +239,21 @@ def _connect(scheduler: str, timeout_s: float):
     """A Client of the scheduler at `scheduler` (a well-formed address); ClusterUnavailable
     when it cannot be reached, or when tls:// finds no credentials in the Dask configuration."""
     from dask.distributed import Client
+
     try:
         return Client(scheduler, timeout=f"{timeout_s}s")
     except (OSError, TimeoutError, ValueError) as e:
-        raise ClusterUnavailable(f"--scheduler {scheduler}: cannot reach the Dask scheduler within "
-                                 f"{timeout_s:g} s ({type(e).__name__})") from None
+        raise ClusterUnavailable(
+            f"--scheduler {scheduler}: cannot reach the Dask scheduler within {timeout_s:g} s ({type(e).__name__})"
+        ) from None
     except TypeError:  # distributed: "TLS expects a `ssl_context` argument ..."
         if not scheduler.startswith("tls://"):
             raise
-        raise ClusterUnavailable(f"--scheduler {scheduler}: no TLS credentials for this client; set "
-                                 "distributed.comm.tls.ca-file, distributed.comm.tls.client.cert and "
-                                 "distributed.comm.tls.client.key in the Dask configuration") from None
+        raise ClusterUnavailable(
+            f"--scheduler {scheduler}: no TLS credentials for this client; set "
+            "distributed.comm.tls.ca-file, distributed.comm.tls.client.cert and "
+            "distributed.comm.tls.client.key in the Dask configuration"
+        ) from None
 
 
 def quiet_distributed() -> None:
@@ -262,6 +277,7 @@ def job_options(kind: str, options: dict) -> dict:
     job of 1 core and 2GB, and one single-threaded worker process per core (the tasks are
     single-threaded)."""
     import dask
+
     conf = dask.config.get(f"jobqueue.{kind}", default={}) or {}
     kw = {k.replace("-", "_"): v for k, v in options.items()}
     if kw.get("cores") is None and conf.get("cores") is None:
@@ -276,6 +292,7 @@ def job_options(kind: str, options: dict) -> dict:
 def workers_per_job(kind: str, options: dict) -> int:
     """Dask worker processes in one job of a batch cluster."""
     import dask
+
     kw = job_options(kind, options)
     return int(kw.get("processes") or dask.config.get(f"jobqueue.{kind}.processes", default=1) or 1)
 
@@ -285,6 +302,7 @@ def _job_cluster(kind: str, jobs: int, options: dict, adapt: tuple[int, int] | N
     between adapt = (min, max) jobs).  Bad options are StudyError (exit 2); a batch system
     that refuses the first submission is ClusterUnavailable (exit 3)."""
     from ..errors import StudyError
+
     main = threading.current_thread() is threading.main_thread()
     ctrl_c = signal.getsignal(signal.SIGINT) if main else None
     try:
@@ -298,8 +316,12 @@ def _job_cluster(kind: str, jobs: int, options: dict, adapt: tuple[int, int] | N
     try:
         cluster = getattr(dask_jobqueue, BATCH_CLUSTERS[kind])(**kw)
     except (TypeError, ValueError) as e:  # an unknown keyword, cores without memory, ...
-        raise StudyError("--cluster-option", kind, f"{e} (keys: the arguments of dask_jobqueue."
-                         f"{BATCH_CLUSTERS[kind]}, e.g. cores, memory, walltime, queue, account)") from None
+        raise StudyError(
+            "--cluster-option",
+            kind,
+            f"{e} (keys: the arguments of dask_jobqueue."
+            f"{BATCH_CLUSTERS[kind]}, e.g. cores, memory, walltime, queue, account)",
+        ) from None
     try:
         if adapt:
             cluster.adapt(minimum_jobs=adapt[0], maximum_jobs=adapt[1])
@@ -313,18 +335,26 @@ def _job_cluster(kind: str, jobs: int, options: dict, adapt: tuple[int, int] | N
         except Exception:
             pass
         lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
-        raise ClusterUnavailable(f"--cluster {kind}: the batch system refused the worker job: "
-                                 f"{lines[-1] if lines else type(e).__name__}") from None
+        raise ClusterUnavailable(
+            f"--cluster {kind}: the batch system refused the worker job: {lines[-1] if lines else type(e).__name__}"
+        ) from None
     return cluster
 
 
-def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0, kind: str = "local",
-                options: dict | None = None, adapt: tuple[int, int] | None = None):
+def make_client(
+    workers: int,
+    scheduler: str | None,
+    timeout_s: float = 10.0,
+    kind: str = "local",
+    options: dict | None = None,
+    adapt: tuple[int, int] | None = None,
+):
     """(client, where): a Client of the scheduler at `scheduler`, of a batch cluster whose
     `workers` jobs (or `adapt` = (min, max) jobs) dask-jobqueue submits (kind slurm, pbs, lsf,
     sge), or of the embedded LocalCluster of `workers` processes."""
     from dask.distributed import Client, LocalCluster
     from distributed.security import Security
+
     if scheduler:
         return _connect(scheduler, timeout_s), scheduler
     if kind != "local":
@@ -339,9 +369,16 @@ def make_client(workers: int, scheduler: str | None, timeout_s: float = 10.0, ki
         # TLS with temporary credentials: only this process (which holds the key) can reach the
         # scheduler, not every local user; Dask's HTTP servers (always started) on random
         # 127.0.0.1 ports instead of 8787
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                               dashboard_address=None, silence_logs=logging.ERROR, security=Security.temporary(),
-                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+        cluster = LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+            security=Security.temporary(),
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+        )
     finally:
         signal.signal(signal.SIGINT, old)
     client = Client(cluster)
@@ -358,6 +395,7 @@ def probe_store_fs(root: str) -> None:
     import fcntl
     import shutil
     import tempfile
+
     Path(root).mkdir(parents=True, exist_ok=True)
     d = Path(tempfile.mkdtemp(prefix=".fs-probe-", dir=root))
     try:
@@ -367,19 +405,28 @@ def probe_store_fs(root: str) -> None:
         try:
             os.link(a, d / "c")
         except OSError as e:
-            print(f"warning: {root}: no hard links on this file system ({e.strerror or e}): each study "
-                  "folder's recordings are copies of the run store's (twice the disk)", file=sys.stderr)
-        for feature, step in (("flock (file locks)", lambda: _flock_once(a, fcntl)),
-                              ("atomic rename over an existing file", lambda: os.replace(a, b))):
+            print(
+                f"warning: {root}: no hard links on this file system ({e.strerror or e}): each study "
+                "folder's recordings are copies of the run store's (twice the disk)",
+                file=sys.stderr,
+            )
+        for feature, step in (
+            ("flock (file locks)", lambda: _flock_once(a, fcntl)),
+            ("atomic rename over an existing file", lambda: os.replace(a, b)),
+        ):
             try:
                 step()
             except OSError as e:
-                raise ClusterUnavailable(f"{root}: the file system does not support {feature} "
-                                         f"({e.strerror or e}), which the results folder needs; "
-                                         "use --results on a file system that does (docs/cluster.md)") from None
+                raise ClusterUnavailable(
+                    f"{root}: the file system does not support {feature} "
+                    f"({e.strerror or e}), which the results folder needs; "
+                    "use --results on a file system that does (docs/cluster.md)"
+                ) from None
         if b.read_bytes() != b"a" or a.exists():
-            raise ClusterUnavailable(f"{root}: a rename over an existing file did not replace it; "
-                                     "the results folder needs atomic rename (docs/cluster.md)")
+            raise ClusterUnavailable(
+                f"{root}: a rename over an existing file did not replace it; "
+                "the results folder needs atomic rename (docs/cluster.md)"
+            )
     finally:
         shutil.rmtree(d, ignore_errors=True)
 
@@ -410,6 +457,7 @@ class Job(NamedTuple):
     """One task of a plan: its kind ("cea", "transient", or a one-task-a-study analysis), the
     plan's item it computes (a chunk, a batch, a run), the function and its arguments, and its
     Dask key (a content hash: the same work on a shared scheduler is one task)."""
+
     kind: str
     item: Any
     fn: Any
@@ -420,13 +468,14 @@ class Job(NamedTuple):
 @dataclass
 class RecordingBudget:
     """How many more recordings a study run may write (max_recordings), or None: no limit."""
+
     left: int | None
 
     def take(self, run_ids: list[str]) -> list[str]:
         """The first of `run_ids` that fit in what is left (and take them from it)."""
         if self.left is None:
             return run_ids
-        kept = run_ids[:self.left]
+        kept = run_ids[: self.left]
         self.left -= len(kept)
         return kept
 
@@ -440,9 +489,21 @@ def _jobs(plan: Plan, shared: tuple[str, str] | None = None):
         for ch in plan.todo_chunks:
             sl = slice(ch.start, ch.stop)
             cols = {k: v[sl] for k, v in cp.columns.items()}
-            yield Job("cea", ch, tasks.cea_task_for_store, (cp.friction, cols, cp.run_id[sl],
-                                                            cp.line_id[ch.start // L:ch.stop // L], cp.axis, L,
-                                                            bool(study.cea["onsets"])), ch.key)
+            yield Job(
+                "cea",
+                ch,
+                tasks.cea_task_for_store,
+                (
+                    cp.friction,
+                    cols,
+                    cp.run_id[sl],
+                    cp.line_id[ch.start // L : ch.stop // L],
+                    cp.axis,
+                    L,
+                    bool(study.cea["onsets"]),
+                ),
+                ch.key,
+            )
     # with --shared-fs the task writes into one results root and returns digests, not bytes:
     # another task (key) than the same runs' without, or with another root or client (its
     # token names the staging folder), on a shared scheduler
@@ -469,8 +530,15 @@ def _in_process(jobs):
         if held:
             raise KeyboardInterrupt
         # a signal ignored when the command started (`nohup ... &`) stays ignored
-        old = {s: signal.signal(s, hold) for s in (signal.SIGINT, signal.SIGTERM)
-               if signal.getsignal(s) is not signal.SIG_IGN} if threading.current_thread() is threading.main_thread() else {}
+        old = (
+            {
+                s: signal.signal(s, hold)
+                for s in (signal.SIGINT, signal.SIGTERM)
+                if signal.getsignal(s) is not signal.SIG_IGN
+            }
+            if threading.current_thread() is threading.main_thread()
+            else {}
+        )
         try:
             out, err = fn(*args), None
         except Exception as e:
@@ -489,8 +557,9 @@ def _on_cluster(client, jobs):
         yield futures.pop(fut), out, err
 
 
-def run_plan(plan: Plan, store: ResultStore, client, counts: Counts, progress: Progress,
-             shared: tuple[str, str] | None = None) -> None:
+def run_plan(
+    plan: Plan, store: ResultStore, client, counts: Counts, progress: Progress, shared: tuple[str, str] | None = None
+) -> None:
     """Submit the plan's missing tasks (or, with an InProcess client, compute them here);
     journal each result into the run store as it arrives, and now and then publish the study's
     tables from it.  `shared` = (results root, token): --shared-fs, the transient tasks write
@@ -554,8 +623,10 @@ class _Watch:
         elif self.no_workers_since is None:
             self.no_workers_since = now
         elif now - self.no_workers_since > LOST_AFTER_S:
-            raise ClusterUnavailable(f"no Dask worker for {LOST_AFTER_S:g} s: the cluster is lost; "
-                                     "finished runs are kept, rerun when workers are back")
+            raise ClusterUnavailable(
+                f"no Dask worker for {LOST_AFTER_S:g} s: the cluster is lost; "
+                "finished runs are kept, rerun when workers are back"
+            )
 
 
 def _lost(client, reason: str) -> ClusterUnavailable:
@@ -571,6 +642,7 @@ def _completed(client, futures: list):
     cluster is lost."""
     from dask.distributed import as_completed
     from distributed.client import FutureCancelledError
+
     watch = _Watch(client)
     ac = as_completed(futures)
     # the futures from here on only in `ac`, which drops each as it is yielded: a future
@@ -633,12 +705,14 @@ def _whole_done(runs, analysis, run, out, err, counts: Counts, progress: Progres
 NOT_VISIBLE = f"{tasks.SharedFsNotVisible.__name__}: "
 
 
-def _transient_done(runs, batch, out, err, counts: Counts, progress: Progress, budget: RecordingBudget | None = None) -> None:
+def _transient_done(
+    runs, batch, out, err, counts: Counts, progress: Progress, budget: RecordingBudget | None = None
+) -> None:
     """A batch's results: its recordings first (a row in the store means its recording is
     too), then one journal part per table.  A task that died fails each of its runs.
     `budget`: how many more recordings may be written (max_recordings)."""
     if err and err.startswith(NOT_VISIBLE):  # --shared-fs on a worker that does not see the root
-        raise ClusterUnavailable(err[len(NOT_VISIBLE):])
+        raise ClusterUnavailable(err[len(NOT_VISIBLE) :])
     if err:
         out = tasks.BatchOutput(pa.Table.from_pylist([tasks.failed_row(r, err) for r in batch.runs]), None)
     recs = out.recorded if out.shared else out.rrds
@@ -651,8 +725,11 @@ def _transient_done(runs, batch, out, err, counts: Counts, progress: Progress, b
         recs = {rid: recs[rid] for rid in kept}
     if out.shared:
         for rid in runs.journal_recordings(recs, out.token):
-            print(f"warning: run {rid}: its recording, written by a worker, is not in {runs.recording_path(rid).parent} "
-                  "with the size the worker reported; the run is computed again next time", file=sys.stderr)
+            print(
+                f"warning: run {rid}: its recording, written by a worker, is not in {runs.recording_path(rid).parent} "
+                "with the size the worker reported; the run is computed again next time",
+                file=sys.stderr,
+            )
     elif recs:
         runs.write_recordings(recs)
     runs.add("events", out.events)

@@ -41,6 +41,8 @@ def batch_target_s(workers: int) -> float:
     """The estimated seconds per transient task at which one client keeps `workers` busy:
     BATCH_TARGET_S up to 25 workers, then growing with them (100 workers: 4 s, 1000: 40 s)."""
     return max(BATCH_TARGET_S, workers * CLIENT_S_PER_TASK / CLIENT_BUSY)
+
+
 # the columns of a transient row that the "notable" recordings policy looks at
 NOTABLE_COLUMNS = ["n_separations", "cea_max_real", "cea_frequency_hz", "motion"]
 
@@ -54,6 +56,7 @@ def run_cost_s(run: TransientRun) -> float:
 class TransientBatch:
     """Runs computed by one task: consecutive missing runs of the plan, up to BATCH_TARGET_S
     of estimated cost.  Its key is a hash of its run_ids (and whether it records)."""
+
     index: int
     runs: list[TransientRun]
     key: str
@@ -115,21 +118,30 @@ class Plan:
     def estimate_s(self, workers: int) -> float:
         pts = sum(c.stop - c.start for c in self.todo_chunks)
         tr = sum(run_cost_s(r) for r in self.todo_runs) + TRANSIENT_TASK_OVERHEAD_S * len(self.batches)
-        return (pts / CEA_POINTS_PER_S + tr) / max(workers, 1) + sum(whole_study()[a].cost_s for a, _ in self.todo_whole)
+        return (pts / CEA_POINTS_PER_S + tr) / max(workers, 1) + sum(
+            whole_study()[a].cost_s for a, _ in self.todo_whole
+        )
 
     def summary(self, workers: int) -> str:
         lines = [f"study {self.study.name}: {self.study.description}".rstrip(": ")]
         if self.cea is not None:
             n = self.cea.n
             cached = sum(c.stop - c.start for c in self.chunks if c.cached)
-            along = (f" (lines of {self.cea.line_length} along {self.cea.axis})"
-                     if self.cea.axis and self.cea.line_length > 1 else "")
-            lines.append(f"  cea: {n} point{'s' * (n != 1)} in {len(self.chunks)} task{'s' * (len(self.chunks) != 1)}"
-                         f"{along}; {cached} cached, {n - cached} missing")
+            along = (
+                f" (lines of {self.cea.line_length} along {self.cea.axis})"
+                if self.cea.axis and self.cea.line_length > 1
+                else ""
+            )
+            lines.append(
+                f"  cea: {n} point{'s' * (n != 1)} in {len(self.chunks)} task{'s' * (len(self.chunks) != 1)}"
+                f"{along}; {cached} cached, {n - cached} missing"
+            )
         if self.runs:
-            lines.append(f"  transient: {len(self.runs)} runs; "
-                         f"{len(self.cached_runs)} cached ({len(self.failed_runs)} of them failed), "
-                         f"{len(self.todo_runs)} missing, in {len(self.batches)} tasks")
+            lines.append(
+                f"  transient: {len(self.runs)} runs; "
+                f"{len(self.cached_runs)} cached ({len(self.failed_runs)} of them failed), "
+                f"{len(self.todo_runs)} missing, in {len(self.batches)} tasks"
+            )
         for a, r in self.whole.items():
             what = whole_study()[a].describe(r.settings)
             lines.append(f"  {a}: {what} in 1 task; " + ("cached" if a in self.whole_cached else "missing"))
@@ -161,9 +173,12 @@ def make_plan(study: Study, store: ResultStore, force: bool = False, batch_s: fl
         step = lines_per_chunk * L
         for i, start in enumerate(range(0, cp.n, step)):
             stop = min(start + step, cp.n)
-            lids = cp.line_id[start // L:(stop + L - 1) // L]
-            cached = (bool(have) and all(r in have for r in cp.run_id[start:stop])
-                      and (not want_lines or all(x in done_lines for x in lids)))
+            lids = cp.line_id[start // L : (stop + L - 1) // L]
+            cached = (
+                bool(have)
+                and all(r in have for r in cp.run_id[start:stop])
+                and (not want_lines or all(x in done_lines for x in lids))
+            )
             key = "cea-" + _digest(study.friction, cp.axis, L, want_lines, *cp.run_id[start:stop], *lids)
             plan.chunks.append(CEAChunk(i, start, stop, cached, key))
     if "transient" in study.analyses:
@@ -171,12 +186,19 @@ def make_plan(study: Study, store: ResultStore, force: bool = False, batch_s: fl
         policy, cap = study.output["recordings"], study.output["max_recordings"]
         plan.recordings_left = cap
         if not force:
-            df = runs.read("transient", columns=["run_id", "status", "n_events", *NOTABLE_COLUMNS],
-                           ids=[r.run_id for r in plan.runs])
+            df = runs.read(
+                "transient",
+                columns=["run_id", "status", "n_events", *NOTABLE_COLUMNS],
+                ids=[r.run_id for r in plan.runs],
+            )
             if df is not None and not df.empty:
                 done = df[df["status"] != "error"]  # "error" (an exception, a lost worker) is retried
                 # a run whose events are not all in the store (a damaged events table or part) is computed again
-                done = done[done["run_id"].isin(_complete(done, "run_id", "n_events", runs.row_counts("events", done["run_id"])))]
+                done = done[
+                    done["run_id"].isin(
+                        _complete(done, "run_id", "n_events", runs.row_counts("events", done["run_id"]))
+                    )
+                ]
                 if policy != "none":
                     # a run the policy records (the first max_recordings of them, in plan order)
                     # kept without its (intact) recording is computed again; the others need none
@@ -194,8 +216,11 @@ def make_plan(study: Study, store: ResultStore, force: bool = False, batch_s: fl
         if cap is not None:  # the runs recomputed for their recordings take theirs from the budget
             plan.recordings_left = max(plan.recordings_left, 0)
         # no recording budget left: the tasks build none
-        plan.batches = batch_runs(plan.todo_runs, want_recordings="none" if plan.recordings_left == 0 else policy,
-                                  target_s=batch_s or BATCH_TARGET_S)
+        plan.batches = batch_runs(
+            plan.todo_runs,
+            want_recordings="none" if plan.recordings_left == 0 else policy,
+            target_s=batch_s or BATCH_TARGET_S,
+        )
     for a, w in whole_study().items():
         if a in study.analyses:
             plan.whole[a] = r = w.make_run(study)
@@ -212,8 +237,12 @@ def _complete(rows: pd.DataFrame, key: str, count: str, have: dict[str, int]) ->
     return [k for k, n in zip(rows[key], rows[count]) if have.get(k, 0) == n]
 
 
-def batch_runs(runs: list[TransientRun], want_recordings: str | bool, target_s: float = BATCH_TARGET_S,
-               max_runs: int = BATCH_MAX_RUNS) -> list[TransientBatch]:
+def batch_runs(
+    runs: list[TransientRun],
+    want_recordings: str | bool,
+    target_s: float = BATCH_TARGET_S,
+    max_runs: int = BATCH_MAX_RUNS,
+) -> list[TransientBatch]:
     """Consecutive runs into tasks of about `target_s` estimated seconds each (a run that
     alone costs more is a task of its own)."""
     out: list[TransientBatch] = []

@@ -37,6 +37,7 @@ class ChunkOutput:
     """A CEA chunk's rows: eigenvalues (4 a point), onsets and lines (None without onsets), as
     DataFrames or, from cea_task_for_store, as journal parts encoded on the worker; and the
     first line whose onset search failed (the chunk then fails), or None."""
+
     cea: Any
     onsets: Any
     lines: Any
@@ -46,6 +47,7 @@ class ChunkOutput:
 @dataclass(frozen=True)
 class RunOutput:
     """One transient run: its row, its events and, where the recordings policy keeps one, its recording."""
+
     row: dict[str, Any]
     events: pa.Table
     rrd: bytes | None = None
@@ -56,6 +58,7 @@ class BatchOutput:
     """A batch of transient runs: their rows and events as one table each, and their recordings:
     the bytes by run_id, or with --shared-fs (`recorded` not None) run_id -> (sha256, size) of
     the files the worker wrote into the staging folder of `token`."""
+
     rows: pa.Table
     events: pa.Table | None
     rrds: dict[str, bytes] = field(default_factory=dict)
@@ -70,8 +73,15 @@ class BatchOutput:
 # ---------------------------------------------------------------------------------------
 # CEA: a chunk of whole sweep lines
 # ---------------------------------------------------------------------------------------
-def cea_task(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray, line_ids: np.ndarray,
-             axis: str | None, line_length: int, want_onsets: bool) -> ChunkOutput:
+def cea_task(
+    friction: str,
+    columns: dict[str, np.ndarray],
+    run_ids: np.ndarray,
+    line_ids: np.ndarray,
+    axis: str | None,
+    line_length: int,
+    want_onsets: bool,
+) -> ChunkOutput:
     """The eigenvalues of a chunk of whole sweep lines, and the onsets along each line.
     Rows describe points and lines only (no study-local numbering), so the run store can
     serve them to any study."""
@@ -118,7 +128,9 @@ def _onsets(friction, columns, line_ids, axis, line_length, want_onsets):
             base = {k: float(np.asarray(columns[k])[sl][0]) for k in columns}
             vals = np.asarray(columns[axis], float)[sl]
             if not np.all(np.diff(vals) > 0) and not np.all(np.diff(vals) < 0):
-                line_rows.append({"line_id": line_id, "axis": axis, "n_onsets": 0, "error": None})  # no onsets on a non-monotonic axis
+                line_rows.append(
+                    {"line_id": line_id, "axis": axis, "n_onsets": 0, "error": None}
+                )  # no onsets on a non-monotonic axis
                 continue
 
             def point(v, base=base):
@@ -133,16 +145,28 @@ def _onsets(friction, columns, line_ids, axis, line_length, want_onsets):
                 continue
             line_rows.append({"line_id": line_id, "axis": axis, "n_onsets": len(found), "error": None})
             for o in found:
-                onset_rows.append({"line_id": line_id, "axis": axis, "value": o.value, "direction": o.direction,
-                                   "frequency_hz": o.frequency_hz, "bracket_lo": o.bracket[0],
-                                   "bracket_hi": o.bracket[1], **base, axis: o.value})
+                onset_rows.append(
+                    {
+                        "line_id": line_id,
+                        "axis": axis,
+                        "value": o.value,
+                        "direction": o.direction,
+                        "frequency_hz": o.frequency_hz,
+                        "bracket_lo": o.bracket[0],
+                        "bracket_hi": o.bracket[1],
+                        **base,
+                        axis: o.value,
+                    }
+                )
         lines = pd.DataFrame(line_rows, columns=["line_id", "axis", "n_onsets", "error"]).astype(
-            {"n_onsets": np.int64, "error": object})
+            {"n_onsets": np.int64, "error": object}
+        )
         if onset_rows:
             on = pd.DataFrame(onset_rows)
             pcs = param_columns(friction, {k: on[k].to_numpy() for k in on.columns if k in PARAM_COLUMNS}, len(on))
-            onsets = pd.DataFrame({"line_id": on["line_id"], "friction": friction, **pcs,
-                                   **{k: on[k] for k in ONSET_COLUMNS}})
+            onsets = pd.DataFrame(
+                {"line_id": on["line_id"], "friction": friction, **pcs, **{k: on[k] for k in ONSET_COLUMNS}}
+            )
     return onsets, lines
 
 
@@ -157,29 +181,56 @@ def failed_row(run: TransientRun, message: str) -> dict[str, Any]:
 def _nan_row(message: str, cea_point: tuple[float, float] = (math.nan, math.nan)):
     """The result columns of a failed run (status "error"), in the order fill_transient_row
     writes them: a failed run's row has the columns of a finished one, in the same order."""
-    return {"status": "error", "message": message,
-            "n_separations": 0, "n_events": 0, "separation_fraction": math.nan, "stick_fraction": math.nan,
-            "lyapunov_max": math.nan, "lyapunov_stderr": math.nan, "lyapunov_status": "run_failed",
-            "chaos_01": math.nan, "motion": "failed", "dominant_frequency_hz": math.nan,
-            **{f"frequency_{d}_hz": math.nan for d in squeal.DOFS},
-            **{f"rms_{d}": math.nan for d in squeal.DOFS}, **{f"peak_{d}": math.nan for d in squeal.DOFS},
-            "growth_rate": math.nan, "amplitude_ratio": math.nan,
-            "cea_max_real": cea_point[0], "cea_frequency_hz": cea_point[1],
-            "steps": 0, "rejected": 0, "rhs_evals": 0, "solver_wall_s": math.nan, "t_stop_s": math.nan}
+    return {
+        "status": "error",
+        "message": message,
+        "n_separations": 0,
+        "n_events": 0,
+        "separation_fraction": math.nan,
+        "stick_fraction": math.nan,
+        "lyapunov_max": math.nan,
+        "lyapunov_stderr": math.nan,
+        "lyapunov_status": "run_failed",
+        "chaos_01": math.nan,
+        "motion": "failed",
+        "dominant_frequency_hz": math.nan,
+        **{f"frequency_{d}_hz": math.nan for d in squeal.DOFS},
+        **{f"rms_{d}": math.nan for d in squeal.DOFS},
+        **{f"peak_{d}": math.nan for d in squeal.DOFS},
+        "growth_rate": math.nan,
+        "amplitude_ratio": math.nan,
+        "cea_max_real": cea_point[0],
+        "cea_frequency_hz": cea_point[1],
+        "steps": 0,
+        "rejected": 0,
+        "rhs_evals": 0,
+        "solver_wall_s": math.nan,
+        "t_stop_s": math.nan,
+    }
 
 
 def transient_row_base(run: TransientRun) -> dict[str, Any]:
     """The columns of a transient row that describe the run (its parameters and settings)."""
     s = run.spec
     params = {k: float(v[0]) for k, v in param_columns(run.friction, run.model, 1).items()}
-    return {"run_id": run.run_id, "friction": run.friction, **params,
-            **{k: getattr(s, k) for k in SPEC_COLUMNS},
-            **{f"init_{k}": float(s.initial.get(k, 0.0)) for k in STATE_NAMES}}
+    return {
+        "run_id": run.run_id,
+        "friction": run.friction,
+        **params,
+        **{k: getattr(s, k) for k in SPEC_COLUMNS},
+        **{f"init_{k}": float(s.initial.get(k, 0.0)) for k in STATE_NAMES},
+    }
 
 
 def empty_events() -> pd.DataFrame:
-    return pd.DataFrame({"run_id": pd.Series([], dtype=object), "index": pd.Series([], dtype=np.int64),
-                         "t": pd.Series([], dtype=float), "kind": pd.Series([], dtype=object)})
+    return pd.DataFrame(
+        {
+            "run_id": pd.Series([], dtype=object),
+            "index": pd.Series([], dtype=np.int64),
+            "t": pd.Series([], dtype=float),
+            "kind": pd.Series([], dtype=object),
+        }
+    )
 
 
 def events_table(run_id: str, t: np.ndarray, kind: np.ndarray) -> pa.Table:
@@ -188,9 +239,15 @@ def events_table(run_id: str, t: np.ndarray, kind: np.ndarray) -> pa.Table:
     directly, not through a Python list and a numpy unicode copy: 0.1 instead of 0.5 ms for
     3000 events, the same table."""
     n = len(t)
-    return pa.Table.from_arrays([pa.repeat(pa.scalar(run_id, pa.string()), n), pa.array(np.arange(n, dtype=np.int64)),
-                                 pa.array(np.asarray(t, float)), pa.array(np.asarray(kind), pa.string())],
-                                schema=EVENTS_SCHEMA)
+    return pa.Table.from_arrays(
+        [
+            pa.repeat(pa.scalar(run_id, pa.string()), n),
+            pa.array(np.arange(n, dtype=np.int64)),
+            pa.array(np.asarray(t, float)),
+            pa.array(np.asarray(kind), pa.string()),
+        ],
+        schema=EVENTS_SCHEMA,
+    )
 
 
 def notable(row) -> bool:
@@ -229,17 +286,24 @@ def transient_task(study_name: str, run: TransientRun, want_recording: str | boo
         s = run.spec
         p = squeal.Params.of(run.model)
         law = squeal.law_of(run.friction, run.model)
-        res = squeal.simulate(p, law, s.solver_options(), initial=s.initial, stop=s.stop,
-                              transient_fraction=s.transient_fraction)
+        res = squeal.simulate(
+            p, law, s.solver_options(), initial=s.initial, stop=s.stop, transient_fraction=s.transient_fraction
+        )
         diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=s.lyapunov)
         poincare, events = fill_transient_row(row, run, res, diag, point_cea(run.friction, run.model))
         if wants_recording(want_recording, row):
-            props = {k: v for k, v in row.items() if isinstance(v, (int, float, str)) and k not in ("message", "run_id")}
+            props = {
+                k: v for k, v in row.items() if isinstance(v, (int, float, str)) and k not in ("message", "run_id")
+            }
             rrd = recording.run_recording(study_name, run.run_id, res, diag, props)
     except Exception as e:  # anything unexpected: the run fails, the study goes on
         # every row has the columns a plan reads (the point's CEA kept where it was found)
-        row.update(_nan_row(f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=3).replace("\n", " ")[-500:],
-                            (row.get("cea_max_real", math.nan), row.get("cea_frequency_hz", math.nan))))
+        row.update(
+            _nan_row(
+                f"{type(e).__name__}: {e} | " + traceback.format_exc(limit=3).replace("\n", " ")[-500:],
+                (row.get("cea_max_real", math.nan), row.get("cea_frequency_hz", math.nan)),
+            )
+        )
         events = EVENTS_SCHEMA.empty_table()  # as many events as its row counts: none
     row["poincare_x1"] = [float(v) for v in poincare]
     row["wall_s"] = time.perf_counter() - t0
@@ -265,21 +329,34 @@ def point_cea(friction: str, model: dict) -> tuple[float, float]:
 def fill_transient_row(row: dict[str, Any], run: TransientRun, res, diag, cea_point: tuple[float, float]):
     """The result columns of a finished run into `row`; returns the Poincare maxima of x1 and
     the events table."""
-    row.update({
-        "status": res.status, "message": res.message,
-        "n_separations": diag.n_separations, "n_events": len(res.events.t),
-        "separation_fraction": diag.separation_fraction, "stick_fraction": diag.stick_fraction,
-        "lyapunov_max": diag.lyapunov_max, "lyapunov_stderr": diag.lyapunov_stderr,
-        "lyapunov_status": diag.lyapunov.status, "chaos_01": diag.chaos_01, "motion": diag.motion,
-        "dominant_frequency_hz": diag.dominant_frequency_hz,
-        **{f"frequency_{d}_hz": diag.dof_frequency_hz.get(d, math.nan) for d in squeal.DOFS},
-        **{f"rms_{d}": diag.rms.get(d, math.nan) for d in squeal.DOFS},
-        **{f"peak_{d}": diag.peak.get(d, math.nan) for d in squeal.DOFS},
-        "growth_rate": diag.growth_rate, "amplitude_ratio": diag.amplitude_ratio,
-        "cea_max_real": cea_point[0], "cea_frequency_hz": cea_point[1],
-        "steps": res.steps, "rejected": res.rejected, "rhs_evals": res.rhs_evals, "solver_wall_s": res.wall_s,
-        "t_stop_s": res.t_stop,
-    })
+    row.update(
+        {
+            "status": res.status,
+            "message": res.message,
+            "n_separations": diag.n_separations,
+            "n_events": len(res.events.t),
+            "separation_fraction": diag.separation_fraction,
+            "stick_fraction": diag.stick_fraction,
+            "lyapunov_max": diag.lyapunov_max,
+            "lyapunov_stderr": diag.lyapunov_stderr,
+            "lyapunov_status": diag.lyapunov.status,
+            "chaos_01": diag.chaos_01,
+            "motion": diag.motion,
+            "dominant_frequency_hz": diag.dominant_frequency_hz,
+            **{f"frequency_{d}_hz": diag.dof_frequency_hz.get(d, math.nan) for d in squeal.DOFS},
+            **{f"rms_{d}": diag.rms.get(d, math.nan) for d in squeal.DOFS},
+            **{f"peak_{d}": diag.peak.get(d, math.nan) for d in squeal.DOFS},
+            "growth_rate": diag.growth_rate,
+            "amplitude_ratio": diag.amplitude_ratio,
+            "cea_max_real": cea_point[0],
+            "cea_frequency_hz": cea_point[1],
+            "steps": res.steps,
+            "rejected": res.rejected,
+            "rhs_evals": res.rhs_evals,
+            "solver_wall_s": res.wall_s,
+            "t_stop_s": res.t_stop,
+        }
+    )
     poincare = np.zeros(0)
     if res.ok and math.isfinite(diag.window[0]):
         i0 = int(np.searchsorted(res.t, diag.window[0]))
@@ -288,8 +365,15 @@ def fill_transient_row(row: dict[str, Any], run: TransientRun, res, diag, cea_po
     return poincare, events_table(run.run_id, res.events.t, res.events.kind)
 
 
-def cea_task_for_store(friction: str, columns: dict[str, np.ndarray], run_ids: np.ndarray, line_ids: np.ndarray,
-                       axis: str | None, line_length: int, want_onsets: bool) -> ChunkOutput:
+def cea_task_for_store(
+    friction: str,
+    columns: dict[str, np.ndarray],
+    run_ids: np.ndarray,
+    line_ids: np.ndarray,
+    axis: str | None,
+    line_length: int,
+    want_onsets: bool,
+) -> ChunkOutput:
     """cea_task, with its (large) eigenvalue rows as a journal part already encoded (Arrow
     IPC, LZ4: a tenth of the bytes, most columns being constant along a chunk) on the worker:
     the client writes those bytes as they are instead of converting and encoding 4 rows a
@@ -330,7 +414,8 @@ def not_visible(root: str, token: str, worker: str) -> SharedFsNotVisible:
     return SharedFsNotVisible(
         f"--shared-fs: worker {worker} cannot see the results folder {root} "
         f"(no {RunStore(root).shared_fs_token_path(token)} there); mount it at the same absolute path on every "
-        "worker, or run without --shared-fs")
+        "worker, or run without --shared-fs"
+    )
 
 
 def require_shared_fs(root: str, token: str) -> None:
@@ -340,8 +425,9 @@ def require_shared_fs(root: str, token: str) -> None:
         raise not_visible(root, token, worker_name())
 
 
-def transient_batch_task(study_name: str, runs: list[TransientRun], want_recording: str | bool,
-                         shared: tuple[str, str] | None = None) -> BatchOutput:
+def transient_batch_task(
+    study_name: str, runs: list[TransientRun], want_recording: str | bool, shared: tuple[str, str] | None = None
+) -> BatchOutput:
     """Several runs in one task (short runs batched by the plan): their rows as one table,
     their events as one table, their recordings by run_id (`rrds`: the bytes).  A failed run
     is its own row; the others go on.  With `shared` = (results root, token) (--shared-fs:
@@ -359,5 +445,9 @@ def transient_batch_task(study_name: str, runs: list[TransientRun], want_recordi
     if shared is None:
         return BatchOutput(rows, events, rrds)
     store = RunStore(shared[0])
-    return BatchOutput(rows, events, recorded={rid: (store.put_recording(rid, data, shared[1]), len(data))
-                                               for rid, data in rrds.items()}, token=shared[1])
+    return BatchOutput(
+        rows,
+        events,
+        recorded={rid: (store.put_recording(rid, data, shared[1]), len(data)) for rid, data in rrds.items()},
+        token=shared[1],
+    )

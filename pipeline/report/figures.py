@@ -56,39 +56,88 @@ ONSET_CURVES = "onset-curves"
 PROBABILITY = "probability"
 TIME_HISTORY = "time-history"
 ORBITS = "orbits"
-NAMES = (ROOT_LOCUS, STABILITY_MAP, TRANSIENT_SUMMARY, BIFURCATION, TRANSIENT_MAPS, ONSET_CURVES, PROBABILITY,
-         TIME_HISTORY, ORBITS)
+NAMES = (
+    ROOT_LOCUS,
+    STABILITY_MAP,
+    TRANSIENT_SUMMARY,
+    BIFURCATION,
+    TRANSIENT_MAPS,
+    ONSET_CURVES,
+    PROBABILITY,
+    TIME_HISTORY,
+    ORBITS,
+)
 FORMATS = ("png", "svg")
 DPI = 120  # a 10 x 6.2 in figure is 1200 x 744 px: readable at the README's width
 
-STYLE = {"font.size": 11, "axes.titlesize": 11, "axes.labelsize": 11, "legend.fontsize": 9.5,
-         "xtick.labelsize": 10, "ytick.labelsize": 10, "figure.titlesize": 12,
-         "axes.grid": True, "grid.alpha": 0.3, "svg.hashsalt": "brake-squeal"}
+STYLE = {
+    "font.size": 11,
+    "axes.titlesize": 11,
+    "axes.labelsize": 11,
+    "legend.fontsize": 9.5,
+    "xtick.labelsize": 10,
+    "ytick.labelsize": 10,
+    "figure.titlesize": 12,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "svg.hashsalt": "brake-squeal",
+}
 
 # what a quantity is called on an axis (the key is a study's sweep key or a table column)
 QUANTITY = {
-    "mu": "friction coefficient μ", "mu_s": "static friction coefficient μ_s",
-    "mu_k": "kinetic friction coefficient μ_k", "gamma": "Stribeck decay γ",
-    "e": "contact-point offset e", "h": "pad thickness h", "m_p": "pad mass m_p", "m_d": "disc mass m_d",
-    "I": "pad inertia I", "k1": "pad tangential stiffness k1", "k2": "pad normal stiffness k2",
-    "k3": "disc normal stiffness k3", "k_r": "pad rotational stiffness k_r", "k_c": "contact stiffness k_c",
-    "c1": "pad tangential damping c1", "c2": "pad normal damping c2", "c3": "disc normal damping c3",
-    "c_r": "pad rotational damping c_r", "c_c": "contact damping c_c", "l0": "pre-compression l0",
-    "v0": "disc speed v0", "t_end": "duration t_end", "epsilon": "tanh steepness ε",
+    "mu": "friction coefficient μ",
+    "mu_s": "static friction coefficient μ_s",
+    "mu_k": "kinetic friction coefficient μ_k",
+    "gamma": "Stribeck decay γ",
+    "e": "contact-point offset e",
+    "h": "pad thickness h",
+    "m_p": "pad mass m_p",
+    "m_d": "disc mass m_d",
+    "I": "pad inertia I",
+    "k1": "pad tangential stiffness k1",
+    "k2": "pad normal stiffness k2",
+    "k3": "disc normal stiffness k3",
+    "k_r": "pad rotational stiffness k_r",
+    "k_c": "contact stiffness k_c",
+    "c1": "pad tangential damping c1",
+    "c2": "pad normal damping c2",
+    "c3": "disc normal damping c3",
+    "c_r": "pad rotational damping c_r",
+    "c_c": "contact damping c_c",
+    "l0": "pre-compression l0",
+    "v0": "disc speed v0",
+    "t_end": "duration t_end",
+    "epsilon": "tanh steepness ε",
     "regularization": "friction regularisation",
-    "separation_fraction": "separation fraction", "stick_fraction": "stick fraction",
-    "lyapunov_max": "largest Lyapunov exponent", "dominant_frequency_hz": "dominant frequency",
-    "rms_x1": "RMS of x1 - x1*", "n_separations": "separations", "motion": "motion class",
+    "separation_fraction": "separation fraction",
+    "stick_fraction": "stick fraction",
+    "lyapunov_max": "largest Lyapunov exponent",
+    "dominant_frequency_hz": "dominant frequency",
+    "rms_x1": "RMS of x1 - x1*",
+    "n_separations": "separations",
+    "motion": "motion class",
 }
 SYMBOL = {"mu": "μ", "mu_s": "μ_s", "mu_k": "μ_k", "gamma": "γ", "epsilon": "ε"}
 # summary metrics of a transient sweep: (column, unit); the motion class is drawn apart
-METRICS = (("separation_fraction", "1"), ("stick_fraction", "1"), ("lyapunov_max", "1/s"),
-           ("dominant_frequency_hz", "Hz"), ("rms_x1", "m"))
+METRICS = (
+    ("separation_fraction", "1"),
+    ("stick_fraction", "1"),
+    ("lyapunov_max", "1/s"),
+    ("dominant_frequency_hz", "Hz"),
+    ("rms_x1", "m"),
+)
 MAP_METRICS = (("separation_fraction", "1"), ("stick_fraction", "1"), ("lyapunov_max", "1/s"))
 # one fixed colour per motion class, the same in every figure
-MOTION_COLORS = {"equilibrium": "#7f7f7f", "periodic": "#1f77b4", "quasi-periodic": "#2ca02c",
-                 "chaotic": "#d62728", "undetermined": "#bcbd22", "growing": "#ff7f0e", "diverged": "#9467bd",
-                 "failed": "#000000"}
+MOTION_COLORS = {
+    "equilibrium": "#7f7f7f",
+    "periodic": "#1f77b4",
+    "quasi-periodic": "#2ca02c",
+    "chaotic": "#d62728",
+    "undetermined": "#bcbd22",
+    "growing": "#ff7f0e",
+    "diverged": "#9467bd",
+    "failed": "#000000",
+}
 BRANCH_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728")
 STABLE_GREY = "#cfcfcf"
 
@@ -100,6 +149,7 @@ def make_figures(study: Study, tables: dict[str, pd.DataFrame | None]) -> dict[s
     """The figures this study's tables support, by name (see the module doc).  `tables` maps
     "cea", "onsets", "transient" to the study's rows (None or empty: not there)."""
     from matplotlib import rc_context
+
     out: dict[str, Figure] = {}
     with rc_context(STYLE):
         cea, tr = _rows(tables, "cea"), _rows(tables, "transient")
@@ -127,6 +177,7 @@ def make_figures(study: Study, tables: dict[str, pd.DataFrame | None]) -> dict[s
                 if fig is not None:
                     out[TIME_HISTORY] = fig
         from ..analyses import whole_study
+
         for a in whole_study().values():  # onset curves, orbits: their module says what they draw
             if a.name in study.analyses and _rows(tables, a.tables[0]) is not None:
                 out.update(a.draw(study, {t: _rows(tables, t) for t in tables}))
@@ -143,8 +194,12 @@ def onset_curve_figures(study: Study, tables: dict[str, pd.DataFrame | None]) ->
     (and its onset axis their y), else on their own."""
     oc, cea, s = tables["onset_curve"], tables.get("cea"), study.onset_curve
     keys = _cea_keys(study, cea) if cea is not None and "cea" in study.analyses else []
-    if (study.sweep_mode == "grid" and len(keys) == 2 and set(keys) == {s["x"], s["y"]}
-            and _onset_axis(study, keys) == s["y"]):
+    if (
+        study.sweep_mode == "grid"
+        and len(keys) == 2
+        and set(keys) == {s["x"], s["y"]}
+        and _onset_axis(study, keys) == s["y"]
+    ):
         return {ONSET_CURVES: stability_map(study, cea, tables.get("onsets"), curves=oc)}
     return {ONSET_CURVES: onset_curves_figure(study, oc)}
 
@@ -154,8 +209,13 @@ def orbits_figures(study: Study, tables: dict[str, pd.DataFrame | None]) -> dict
     return {ORBITS: orbits_figure(study, tables["orbits"], tr if "transient" in study.analyses else None)}
 
 
-def write_figures(study: Study, tables: dict[str, pd.DataFrame | None], out_dir: Path,
-                  formats: tuple[str, ...] = FORMATS, dpi: int = DPI) -> list[Path]:
+def write_figures(
+    study: Study,
+    tables: dict[str, pd.DataFrame | None],
+    out_dir: Path,
+    formats: tuple[str, ...] = FORMATS,
+    dpi: int = DPI,
+) -> list[Path]:
     """Write the study's figures to out_dir as <name>.png and <name>.svg (atomically), drop
     figure files of kinds the study no longer has, and return the paths written."""
     out_dir = Path(out_dir)
@@ -181,6 +241,7 @@ def render(fig: Figure, fmt: str = "png", dpi: int = DPI) -> bytes:
     buf = io.BytesIO()
     meta = {"Date": None} if fmt == "svg" else {"Software": None} if fmt == "png" else None
     from matplotlib import rc_context
+
     with rc_context(STYLE):
         fig.savefig(buf, format=fmt, dpi=dpi, metadata=meta)
     return buf.getvalue()
@@ -233,14 +294,18 @@ def _fixed(study: Study, swept: set[str]) -> str:
     """The fixed values a reader needs to set a figure beside the paper's: the preset and
     the friction law with its coefficients (those not swept)."""
     law = squeal.law_fields(study.friction)
-    coeffs = ", ".join(f"{SYMBOL.get(k, k)} = {_fmt(study.model[k])}{'' if unit_of(k) == '1' else ' ' + unit_of(k)}"
-                       for k in law if k not in swept)
+    coeffs = ", ".join(
+        f"{SYMBOL.get(k, k)} = {_fmt(study.model[k])}{'' if unit_of(k) == '1' else ' ' + unit_of(k)}"
+        for k in law
+        if k not in swept
+    )
     out = f"preset {study.preset}, {study.friction} friction" + (f" ({coeffs})" if coeffs else "")
     if "transient" in study.analyses:  # what a transient's outcome depends on besides the model
         tr = study.transient
         reg = tr["regularization"] + (f" (ε = {_fmt(tr['epsilon'])} s/m)" if tr["regularization"] == "tanh" else "")
-        out += (f"; t_end = {_fmt(tr['t_end'])} s" if "t_end" not in swept else "") + \
-            (f", {reg} regularisation" if "regularization" not in swept else "")
+        out += (f"; t_end = {_fmt(tr['t_end'])} s" if "t_end" not in swept else "") + (
+            f", {reg} regularisation" if "regularization" not in swept else ""
+        )
     return out
 
 
@@ -304,7 +369,7 @@ def _scaled_axis(ax, which: str, key: str, values, log: bool = False, ticks_at_v
         # 1e7..1.5e8 N/m on a linear axis: the power of ten in the label, not as an offset
         # text at the axis' end that a reader at README size misses
         p = int(math.floor(math.log10(float(v.max()))))
-        s, u = s * 10.0 ** -p, f"10{str(p).translate(_SUPERSCRIPT)} {u}"
+        s, u = s * 10.0**-p, f"10{str(p).translate(_SUPERSCRIPT)} {u}"
     (ax.set_xlabel if which == "x" else ax.set_ylabel)(axis_label(key, u))
     if log:
         (ax.set_xscale if which == "x" else ax.set_yscale)("log")
@@ -399,11 +464,17 @@ def root_locus(study: Study, cea: pd.DataFrame, onsets: pd.DataFrame | None) -> 
             for ax in (ax_re, ax_f):
                 ax.axvline(v, color="k", ls="--", lw=1)
             s2, u = _display_scale(unit_of(along), x)
-            ax_re.annotate(f"{SYMBOL.get(along, along)}_c = {float(r['value']) * s2:.4g}{'' if u == '1' else ' ' + u}\n"
-                           f"({r['direction']}, {float(r['frequency_hz']):.0f} Hz)",
-                           xy=(v, 0.96 - 0.16 * (i % 3)), xycoords=("data", "axes fraction"), xytext=(4, 0),
-                           textcoords="offset points", va="top", fontsize=9.5,
-                           bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.85))
+            ax_re.annotate(
+                f"{SYMBOL.get(along, along)}_c = {float(r['value']) * s2:.4g}{'' if u == '1' else ' ' + u}\n"
+                f"({r['direction']}, {float(r['frequency_hz']):.0f} Hz)",
+                xy=(v, 0.96 - 0.16 * (i % 3)),
+                xycoords=("data", "axes fraction"),
+                xytext=(4, 0),
+                textcoords="offset points",
+                va="top",
+                fontsize=9.5,
+                bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="none", alpha=0.85),
+            )
         if len(on):
             handles.append(Line2D([], [], color="k", ls="--", lw=1, label="onset (root-found)"))
     fig.legend(handles=handles, loc="outside right center")
@@ -428,7 +499,9 @@ def _runs(flag: np.ndarray) -> list[tuple[int, int]]:
 
 def _max_real(cea: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
     # real parts of modes that are not unstable (numerical zeros of an undamped system) count as 0
-    re = np.where(cea["unstable"].to_numpy(bool), cea["real"].to_numpy(float), np.minimum(cea["real"].to_numpy(float), 0.0))
+    re = np.where(
+        cea["unstable"].to_numpy(bool), cea["real"].to_numpy(float), np.minimum(cea["real"].to_numpy(float), 0.0)
+    )
     g = cea.assign(_re=re).groupby("run_id")
     return g.agg(max_real=("_re", "max"), **{k: (k, "first") for k in keys})
 
@@ -441,16 +514,26 @@ def _draw_curves(ax, study: Study, oc: pd.DataFrame, sx: float, sy: float) -> No
         c = c.sort_values("index")
         f = c.loc[c["kind"] == "onset", "frequency_hz"]
         f = float(f.iloc[0]) if len(f) else float(c["frequency_hz"].iloc[0])
-        ax.plot(c[xk].to_numpy(float) * sx, c[yk].to_numpy(float) * sy, color=colors[int(ci) % len(colors)], lw=1.6,
-                zorder=4, label=f"onset curve {int(ci)} ({f:.0f} Hz at its start)")
-    for kind, style in (("onset", dict(marker="*", s=90, color="#ffbf00", edgecolor="k", lw=0.6)),
-                        ("turning_point", dict(marker="^", s=40, color="white", edgecolor="k", lw=0.8)),
-                        ("second_pair", dict(marker="D", s=30, color="#ff7f0e", edgecolor="k", lw=0.6))):
+        ax.plot(
+            c[xk].to_numpy(float) * sx,
+            c[yk].to_numpy(float) * sy,
+            color=colors[int(ci) % len(colors)],
+            lw=1.6,
+            zorder=4,
+            label=f"onset curve {int(ci)} ({f:.0f} Hz at its start)",
+        )
+    for kind, style in (
+        ("onset", dict(marker="*", s=90, color="#ffbf00", edgecolor="k", lw=0.6)),
+        ("turning_point", dict(marker="^", s=40, color="white", edgecolor="k", lw=0.8)),
+        ("second_pair", dict(marker="D", s=30, color="#ff7f0e", edgecolor="k", lw=0.6)),
+    ):
         k = oc[oc["kind"] == kind]
         if len(k):
-            label = {"onset": "start (an onset the root finder found)",
-                     "turning_point": f"turning point (d{xk} changes sign)",
-                     "second_pair": "a second pair critical"}[kind]
+            label = {
+                "onset": "start (an onset the root finder found)",
+                "turning_point": f"turning point (d{xk} changes sign)",
+                "second_pair": "a second pair critical",
+            }[kind]
             ax.scatter(k[xk].to_numpy(float) * sx, k[yk].to_numpy(float) * sy, zorder=5, label=label, **style)
 
 
@@ -472,9 +555,14 @@ def onset_curves_figure(study: Study, oc: pd.DataFrame) -> Figure:
 
 
 # markers of the special points along an orbit branch
-ORBIT_LABELS = {"hopf": ("*", "Hopf point"), "fold": ("D", "fold"), "period_doubling": ("s", "period doubling"),
-                "neimark_sacker": ("h", "Neimark-Sacker"), "grazing": ("v", "grazing (separation begins)"),
-                "stick_onset": ("^", "stick onset")}
+ORBIT_LABELS = {
+    "hopf": ("*", "Hopf point"),
+    "fold": ("D", "fold"),
+    "period_doubling": ("s", "period doubling"),
+    "neimark_sacker": ("h", "Neimark-Sacker"),
+    "grazing": ("v", "grazing (separation begins)"),
+    "stick_onset": ("^", "stick onset"),
+}
 
 
 ORBIT_COLORS = ("#222222", "#8c564b", "#e377c2", "#17becf")  # branches (apart from the motion colours)
@@ -500,11 +588,25 @@ def orbits_figure(study: Study, orb: pd.DataFrame, tr: pd.DataFrame | None) -> F
     handles = []
     if has_tr:
         mo = tr["motion"].astype(str).to_numpy()
-        ring = dict(s=46, facecolors="none", edgecolors=[MOTION_COLORS.get(m, "k") for m in mo], linewidths=1.4, zorder=5)
+        ring = dict(
+            s=46, facecolors="none", edgecolors=[MOTION_COLORS.get(m, "k") for m in mo], linewidths=1.4, zorder=5
+        )
         ax.scatter(tr[k].to_numpy(float) * sx, peaks * sy, **ring)
         axf.scatter(tr[k].to_numpy(float) * sx, tr["dominant_frequency_hz"].to_numpy(float), **ring)
-        handles += [Line2D([], [], ls="", marker="o", markerfacecolor="none", markeredgecolor=MOTION_COLORS.get(m, "k"),
-                           markersize=7, label=f"transient: {m}") for m in squeal.MOTIONS if m in set(mo)]
+        handles += [
+            Line2D(
+                [],
+                [],
+                ls="",
+                marker="o",
+                markerfacecolor="none",
+                markeredgecolor=MOTION_COLORS.get(m, "k"),
+                markersize=7,
+                label=f"transient: {m}",
+            )
+            for m in squeal.MOTIONS
+            if m in set(mo)
+        ]
     for b, g in orb.groupby("branch", sort=True):
         g = g.sort_values("index")
         x, y, f = g[k].to_numpy(float) * sx, g["amplitude_x1"].to_numpy(float) * sy, g["frequency_hz"].to_numpy(float)
@@ -513,8 +615,8 @@ def orbits_figure(study: Study, orb: pd.DataFrame, tr: pd.DataFrame | None) -> F
         color = ORBIT_COLORS[int(b) % len(ORBIT_COLORS)]
         for i in range(len(g) - 1):  # a segment's style: both its ends stable, neutral, else unstable
             ls = "-" if st[i] and st[i + 1] else (":" if neutral[i] and neutral[i + 1] else "--")
-            ax.plot(x[i:i + 2], y[i:i + 2], ls=ls, color=color, lw=1.8, zorder=3)
-            axf.plot(x[i:i + 2], f[i:i + 2], ls=ls, color=color, lw=1.6, zorder=3)
+            ax.plot(x[i : i + 2], y[i : i + 2], ls=ls, color=color, lw=1.8, zorder=3)
+            axf.plot(x[i : i + 2], f[i : i + 2], ls=ls, color=color, lw=1.6, zorder=3)
         if len(g) == 1:
             ax.plot(x, y, "o" if st[0] else "x", color=color, zorder=3)
         if orb["branch"].nunique() > 1:
@@ -524,25 +626,33 @@ def orbits_figure(study: Study, orb: pd.DataFrame, tr: pd.DataFrame | None) -> F
             if sel.any():
                 ax.scatter(x[sel], y[sel], marker=m, s=80, facecolor="white", edgecolor="k", lw=1.0, zorder=6)
     mm = orb["max_multiplier"].to_numpy(float)
-    kinds = [("-", "stable orbit", orb["stable"].to_numpy(bool).any()),
-             ("--", "unstable orbit", (~orb["stable"].to_numpy(bool) & (np.abs(mm - 1) > NEUTRAL_TOL)).any()),
-             (":", "neutral orbit (multiplier 1)", (np.abs(mm - 1) <= NEUTRAL_TOL).any())]
+    kinds = [
+        ("-", "stable orbit", orb["stable"].to_numpy(bool).any()),
+        ("--", "unstable orbit", (~orb["stable"].to_numpy(bool) & (np.abs(mm - 1) > NEUTRAL_TOL)).any()),
+        (":", "neutral orbit (multiplier 1)", (np.abs(mm - 1) <= NEUTRAL_TOL).any()),
+    ]
     handles += [Line2D([], [], color="k", lw=1.5, ls=ls, label=t) for ls, t, present in kinds if present]
     present = set(orb["label"].astype(str))
-    handles += [Line2D([], [], ls="", marker=m, markerfacecolor="white", markeredgecolor="k", markersize=8, label=t)
-                for lab, (m, t) in ORBIT_LABELS.items() if lab in present]
+    handles += [
+        Line2D([], [], ls="", marker=m, markerfacecolor="white", markeredgecolor="k", markersize=8, label=t)
+        for lab, (m, t) in ORBIT_LABELS.items()
+        if lab in present
+    ]
     ax.set_ylabel(f"largest |x1 - x1*| over a period [{du}]")
     axf.set_ylabel("frequency [Hz]")
     ax.set_xlim(lo * sx, hi * sx)
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0))
-    ax.set_title(f"Limit cycles against {quantity(k)} (shooting, Floquet multipliers)"
-                 + ("; rings: transients" if has_tr else ""))
+    ax.set_title(
+        f"Limit cycles against {quantity(k)} (shooting, Floquet multipliers)"
+        + ("; rings: transients" if has_tr else "")
+    )
     _title(fig, study, {k})
     return fig
 
 
-def stability_map(study: Study, cea: pd.DataFrame, onsets: pd.DataFrame | None,
-                  curves: pd.DataFrame | None = None) -> Figure:
+def stability_map(
+    study: Study, cea: pd.DataFrame, onsets: pd.DataFrame | None, curves: pd.DataFrame | None = None
+) -> Figure:
     keys = _cea_keys(study, cea)
     yk = _onset_axis(study, keys)
     xk = [k for k in keys if k != yk][0]
@@ -562,8 +672,15 @@ def stability_map(study: Study, cea: pd.DataFrame, onsets: pd.DataFrame | None,
     cmap = colormaps["viridis"].with_extremes(under=STABLE_GREY, bad="white")
     norm = Normalize(vmin=zmax * 1e-9, vmax=zmax)
     zz = np.where(z > 0, z, -1.0)  # stable points fall below vmin: grey
-    mesh = ax.pcolormesh(_edges(x, xlog) * sx, _edges(y, ylog) * sy, np.ma.masked_invalid(np.where(np.isnan(z), np.nan, zz)),
-                         cmap=cmap, norm=norm, shading="flat", rasterized=True)
+    mesh = ax.pcolormesh(
+        _edges(x, xlog) * sx,
+        _edges(y, ylog) * sy,
+        np.ma.masked_invalid(np.where(np.isnan(z), np.nan, zz)),
+        cmap=cmap,
+        norm=norm,
+        shading="flat",
+        rasterized=True,
+    )
     cb = fig.colorbar(mesh, ax=ax, pad=0.02)
     cb.set_label("largest real part Re(λ) [1/s]")
     ax.grid(False)
@@ -571,12 +688,19 @@ def stability_map(study: Study, cea: pd.DataFrame, onsets: pd.DataFrame | None,
     if onsets is not None and "axis" in onsets:
         on = onsets[(onsets["axis"] == yk) & np.isfinite(onsets["value"].to_numpy(float))]
         on, _ = _slice(on, study, others, lambda k: k)
-        for direction, style in (("destabilising", dict(marker="o", s=16, facecolor="white", edgecolor="k", lw=0.6)),
-                                 ("stabilising", dict(marker="x", s=18, color="#d62728", lw=1.0))):
+        for direction, style in (
+            ("destabilising", dict(marker="o", s=16, facecolor="white", edgecolor="k", lw=0.6)),
+            ("stabilising", dict(marker="x", s=18, color="#d62728", lw=1.0)),
+        ):
             o = on[on["direction"] == direction]
             if len(o):
-                ax.scatter(o[xk].to_numpy(float) * sx, o["value"].to_numpy(float) * sy, zorder=3, **style,
-                           label=f"onset, {direction} as {SYMBOL.get(yk, yk)} rises")
+                ax.scatter(
+                    o[xk].to_numpy(float) * sx,
+                    o["value"].to_numpy(float) * sy,
+                    zorder=3,
+                    **style,
+                    label=f"onset, {direction} as {SYMBOL.get(yk, yk)} rises",
+                )
         h, _ = ax.get_legend_handles_labels()
         handles += h
     if curves is not None:
@@ -645,7 +769,7 @@ def transient_summary(study: Study, tr: pd.DataFrame) -> Figure:
     axes = fig.subplots(nrows, ncols, sharex=True, squeeze=False).ravel()
     for ax in axes[n:]:
         ax.remove()
-    for ax in axes[max(n - ncols, 0):n]:
+    for ax in axes[max(n - ncols, 0) : n]:
         ax.xaxis.set_tick_params(labelbottom=True)
     x = None
     for ax, (m, u) in zip(axes, metrics):
@@ -667,9 +791,9 @@ def transient_summary(study: Study, tr: pd.DataFrame) -> Figure:
     ax.set_yticks(range(len(cats)), cats)
     ax.set_ylim(-0.6, len(cats) - 0.4)
     ax.set_ylabel(f"{quantity('motion')} [-]")
-    for a in axes[max(n - ncols, 0):n]:
+    for a in axes[max(n - ncols, 0) : n]:
         _xpos(a, key, t[column(key)])  # the x label on the bottom panels only
-    for a in axes[:max(n - ncols, 0)]:
+    for a in axes[: max(n - ncols, 0)]:
         a.set_xlabel("")
     missing = [quantity(m) for m, _ in METRICS if m in tr and not np.isfinite(tr[m].to_numpy(float)).any()]
     extra = ", ".join(texts + ([f"not computed: {', '.join(missing)}"] if missing else []))
@@ -692,8 +816,14 @@ def bifurcation(study: Study, tr: pd.DataFrame) -> Figure | None:
     py = np.concatenate(pc)
     mo = np.concatenate([np.full(len(m), str(c), dtype=object) for c, m in zip(t["motion"], pc)])
     sy, du = _display_scale("m", py)
-    ax.scatter(px * sx, py * sy, s=3 if len(px) > 2000 else 8, c=[MOTION_COLORS.get(m, "k") for m in mo],
-               linewidths=0, rasterized=len(px) > 2000)
+    ax.scatter(
+        px * sx,
+        py * sy,
+        s=3 if len(px) > 2000 else 8,
+        c=[MOTION_COLORS.get(m, "k") for m in mo],
+        linewidths=0,
+        rasterized=len(px) > 2000,
+    )
     ax.set_ylabel(f"x1 - x1* at its maxima (Poincaré section) [{du}]")
     ax.legend(handles=_motion_legend(mo), title="motion class", loc="upper left", bbox_to_anchor=(1.02, 1.0))
     ax.set_title(f"Bifurcation diagram: maxima of x1 over the analysis window against {quantity(key)}")
@@ -742,12 +872,27 @@ def transient_maps(study: Study, tr: pd.DataFrame) -> Figure | None:
             for (j, i), val in np.ndenumerate(g):
                 if np.isfinite(val):
                     light = mesh.norm(val) < 0.6 if mesh.norm.vmax > mesh.norm.vmin else True
-                    ax.text(x[i] * sx, y[j] * sy, f"{val:.2g}", ha="center", va="center", fontsize=9,
-                            color="white" if light else "black")
+                    ax.text(
+                        x[i] * sx,
+                        y[j] * sy,
+                        f"{val:.2g}",
+                        ha="center",
+                        va="center",
+                        fontsize=9,
+                        color="white" if light else "black",
+                    )
         fin = g[np.isfinite(g)]
         if g.size > 30 and fin.size and np.all(fin == fin[0]):
-            ax.text(0.5, 0.5, f"{fin[0]:.3g} at every point", transform=ax.transAxes, ha="center", va="center",
-                    color="white", fontsize=11)
+            ax.text(
+                0.5,
+                0.5,
+                f"{fin[0]:.3g} at every point",
+                transform=ax.transAxes,
+                ha="center",
+                va="center",
+                color="white",
+                fontsize=11,
+            )
     ax = axes[len(panels)]
     sx = _scaled_axis(ax, "x", xk, x, xlog, True)
     sy = _scaled_axis(ax, "y", yk, y, ylog, True)
@@ -755,11 +900,26 @@ def transient_maps(study: Study, tr: pd.DataFrame) -> Figure | None:
     cats = [m for m in squeal.MOTIONS if m in set(mo)] + sorted(set(mo) - set(squeal.MOTIONS))
     cmap = ListedColormap([MOTION_COLORS.get(c, "k") for c in cats])
     norm = BoundaryNorm(np.arange(len(cats) + 1) - 0.5, len(cats))
-    ax.pcolormesh(xe * sx, ye * sy, np.ma.masked_invalid(grid([cats.index(m) for m in mo])), cmap=cmap, norm=norm,
-                  shading="flat", edgecolors="white", linewidth=0.3)
+    ax.pcolormesh(
+        xe * sx,
+        ye * sy,
+        np.ma.masked_invalid(grid([cats.index(m) for m in mo])),
+        cmap=cmap,
+        norm=norm,
+        shading="flat",
+        edgecolors="white",
+        linewidth=0.3,
+    )
     # the legend sits above the map, where the other panels have their titles
-    ax.legend(handles=_motion_legend(mo), title="motion class", loc="lower center", bbox_to_anchor=(0.5, 1.0),
-              ncol=min(len(cats), 4), frameon=False, borderaxespad=0.2)
+    ax.legend(
+        handles=_motion_legend(mo),
+        title="motion class",
+        loc="lower center",
+        bbox_to_anchor=(0.5, 1.0),
+        ncol=min(len(cats), 4),
+        frameon=False,
+        borderaxespad=0.2,
+    )
     ax.grid(False)
     missing = [quantity(m) for m, _ in MAP_METRICS if m in tr and not np.isfinite(tr[m].to_numpy(float)).any()]
     extra = ", ".join(texts + ([f"not computed: {', '.join(missing)}"] if missing else []))
@@ -771,9 +931,12 @@ def transient_maps(study: Study, tr: pd.DataFrame) -> Figure | None:
 # Sampled studies
 # ---------------------------------------------------------------------------------------
 OUTCOME_COLORS = {"separation": "#9467bd", "stick": "#8c564b", "cea_unstable": "#e377c2", "unstable": "#e377c2"}
-OUTCOME_LABELS = {"separation": "sustained separation (separation fraction > 0)",
-                  "stick": "stick (stick fraction > 0)", "cea_unstable": "linearly unstable (CEA)",
-                  "unstable": "linearly unstable (CEA)"}
+OUTCOME_LABELS = {
+    "separation": "sustained separation (separation fraction > 0)",
+    "stick": "stick (stick fraction > 0)",
+    "cea_unstable": "linearly unstable (CEA)",
+    "unstable": "linearly unstable (CEA)",
+}
 
 
 PROB_MARKERS = ("o", "s", "^", "D", "v", "P", "X")
@@ -806,8 +969,17 @@ def probability(study: Study, pr: pd.DataFrame) -> Figure | None:
         first, so that lines on one another (all at 0) stay apart to the eye."""
         x, sx = _xpos(ax, key, rows[column(key)])
         ax.fill_between(x * sx, rows["ci_low"], rows["ci_high"], color=color, alpha=0.2, linewidth=0)
-        ax.plot(x * sx, rows["probability"], marker=PROB_MARKERS[i % len(PROB_MARKERS)], ms=9 - 1.5 * (i % 4),
-                ls=PROB_DASHES[i % len(PROB_DASHES)], lw=1.6, color=color, label=label, zorder=3 + i)
+        ax.plot(
+            x * sx,
+            rows["probability"],
+            marker=PROB_MARKERS[i % len(PROB_MARKERS)],
+            ms=9 - 1.5 * (i % 4),
+            ls=PROB_DASHES[i % len(PROB_DASHES)],
+            lw=1.6,
+            color=color,
+            label=label,
+            zorder=3 + i,
+        )
 
     for i, o in enumerate(("separation", "stick", "cea_unstable", "unstable")):
         rows = t[t["outcome"] == o]
@@ -825,8 +997,11 @@ def probability(study: Study, pr: pd.DataFrame) -> Figure | None:
     n = sorted(set(t["n"]))
     sm = study.sample
     what = ", ".join(sorted(k for k in sm["dists"]))
-    extra = (f"{sm['n']} samples a point ({sm['method']}, seed {sm['seed']}) of {what}"
-             + (f"; n counted {n[0]}..{n[-1]}" if len(n) > 1 else "") + (", " + ", ".join(texts) if texts else ""))
+    extra = (
+        f"{sm['n']} samples a point ({sm['method']}, seed {sm['seed']}) of {what}"
+        + (f"; n counted {n[0]}..{n[-1]}" if len(n) > 1 else "")
+        + (", " + ", ".join(texts) if texts else "")
+    )
     _title(fig, study, set(keys) | set(sm["dists"]), extra)
     return fig
 
@@ -838,6 +1013,7 @@ def time_history(study: Study, row: pd.Series) -> Figure | None:
     deterministic: the same run_id gives bit-identical results); a run whose recomputation
     does not reproduce its row (events, steps) is not drawn."""
     from ..study.schema import transient_runs
+
     runs = [r for r in transient_runs(study) if r.run_id == row["run_id"]]
     if not runs or row.get("status") != "ok":
         return None

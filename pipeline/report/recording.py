@@ -51,15 +51,20 @@ PROBABILITY_PLOT = "plots/probability"
 STUDY_LOG = "study"  # TextLog: the study's name and description
 
 
-
 def _rgba(r: int, g: int, b: int) -> int:
     """An opaque colour packed as 0xRRGGBBAA: rerun converts a packed int at once, where a
     tuple costs ~0.2 ms of numpy guessing per log call."""
     return (r << 24) | (g << 16) | (b << 8) | 0xFF
 
 
-COLORS = [_rgba(31, 119, 180), _rgba(255, 127, 14), _rgba(44, 160, 44), _rgba(214, 39, 40), _rgba(148, 103, 189),
-          _rgba(140, 86, 75)]
+COLORS = [
+    _rgba(31, 119, 180),
+    _rgba(255, 127, 14),
+    _rgba(44, 160, 44),
+    _rgba(214, 39, 40),
+    _rgba(148, 103, 189),
+    _rgba(140, 86, 75),
+]
 AXIS_COLOR = _rgba(160, 160, 160)
 
 
@@ -116,8 +121,11 @@ def _blueprint_storage(app_id: str, blueprint):
     ChunkStore of one), as rerun's create_in_memory_blueprint makes it.  The stream is
     disconnected after: its memory sink holds the stream, which would otherwise never be
     freed."""
-    bp = rr.RecordingStream._from_native(rerun_bindings.new_blueprint(
-        application_id=app_id, make_default=False, make_thread_default=False, default_enabled=True))
+    bp = rr.RecordingStream._from_native(
+        rerun_bindings.new_blueprint(
+            application_id=app_id, make_default=False, make_thread_default=False, default_enabled=True
+        )
+    )
     try:
         if isinstance(blueprint, ChunkStore):
             bp.send_chunks(blueprint)
@@ -192,8 +200,9 @@ def _label_point(k: int, label: str, color: int) -> tuple:
     return _points([[W + 20, 20 + 25 * k]], label, color, 3.0)
 
 
-def plot2d(rec, path: str, curves: list[tuple], xlabel: str, ylabel: str,
-           points: bool = False, xlog: bool = False) -> None:
+def plot2d(
+    rec, path: str, curves: list[tuple], xlabel: str, ylabel: str, points: bool = False, xlog: bool = False
+) -> None:
     """Curves (x, y, name[, label]) drawn in a 2D view on a W x H canvas with a frame, ticks
     and labels in data units (x to the right, y up); `name` is the entity path component."""
     xs = [np.asarray(c[0], float) for c in curves]
@@ -234,8 +243,12 @@ def plot2d(rec, path: str, curves: list[tuple], xlabel: str, ylabel: str,
                 segs = np.split(pts, np.nonzero(~good)[0])
                 segs = [s[np.all(np.isfinite(s), axis=1)] for s in segs]
                 segs = [s for s in segs if len(s) > 1]
-            rec.log(f"{path}/{name}", rr.LineStrips2D.from_fields(strips=segs), _style("LineStrips2D", color, 1.5),
-                    static=True)
+            rec.log(
+                f"{path}/{name}",
+                rr.LineStrips2D.from_fields(strips=segs),
+                _style("LineStrips2D", color, 1.5),
+                static=True,
+            )
         rec.log(f"{path}/{name}/label", *_label_point(k, label, color), static=True)
     _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog)
 
@@ -243,11 +256,13 @@ def plot2d(rec, path: str, curves: list[tuple], xlabel: str, ylabel: str,
 def _canvas(x0, x1, y0, y1):
     """Data -> canvas coordinates of a W x H plot (x to the right, y up): the one mapping the
     curves and their axes share."""
+
     def X(v):
         return (np.asarray(v) - x0) / (x1 - x0) * W
 
     def Y(v):
         return H - (np.asarray(v) - y0) / (y1 - y0) * H
+
     return X, Y
 
 
@@ -258,13 +273,22 @@ def _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog=False):
     frame = [np.array([[0, 0], [W, 0], [W, H], [0, H], [0, 0]], float)]
     if y0 < 0 < y1:
         frame.append(np.array([[0, Y(0.0)], [W, Y(0.0)]], float))
-    rec.log(f"{path}/axes/frame", rr.LineStrips2D.from_fields(strips=frame), _style("LineStrips2D", AXIS_COLOR, 0.8),
-            static=True)
+    rec.log(
+        f"{path}/axes/frame",
+        rr.LineStrips2D.from_fields(strips=frame),
+        _style("LineStrips2D", AXIS_COLOR, 0.8),
+        static=True,
+    )
     xl = [("1e" + _fmt(v)) if xlog else _fmt(v) for v in xt]
     rec.log(f"{path}/axes/xticks", *_points(np.c_[X(xt), np.full(len(xt), H + 15)], xl, AXIS_COLOR, 1.0), static=True)
-    rec.log(f"{path}/axes/yticks", *_points(np.c_[np.full(len(yt), -10.0), Y(yt)], [_fmt(v) for v in yt], AXIS_COLOR, 1.0),
-            static=True)
-    rec.log(f"{path}/axes/labels", *_points([[W / 2, H + 45], [-10, -25]], [xlabel, ylabel], AXIS_COLOR, 0.5), static=True)
+    rec.log(
+        f"{path}/axes/yticks",
+        *_points(np.c_[np.full(len(yt), -10.0), Y(yt)], [_fmt(v) for v in yt], AXIS_COLOR, 1.0),
+        static=True,
+    )
+    rec.log(
+        f"{path}/axes/labels", *_points([[W / 2, H + 45], [-10, -25]], [xlabel, ylabel], AXIS_COLOR, 0.5), static=True
+    )
 
 
 # ---------------------------------------------------------------------------------------
@@ -273,15 +297,22 @@ def _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog=False):
 def _lines(fields: list[str], colors: list | None = None) -> list:
     """One SeriesLines visualizer per struct field of SAMPLES (the viewer plots float32 fields
     of a struct through a component mapping), each with its name and colour."""
-    return [rr.SeriesLines(names=f, colors=c, widths=1.0).visualizer(mappings=[
-        rrb.encodings.VisualizerComponentMapping(target="Scalars:scalars", source_kind="SourceComponent",
-                                                 source_component=SAMPLES, selector=f".{f}")])
-            for f, c in zip(fields, colors or COLORS)]
+    return [
+        rr.SeriesLines(names=f, colors=c, widths=1.0).visualizer(
+            mappings=[
+                rrb.encodings.VisualizerComponentMapping(
+                    target="Scalars:scalars", source_kind="SourceComponent", source_component=SAMPLES, selector=f".{f}"
+                )
+            ]
+        )
+        for f, c in zip(fields, colors or COLORS)
+    ]
 
 
 def _series_view(name: str, fields: list[str], colors: list | None = None) -> rrb.TimeSeriesView:
-    return rrb.TimeSeriesView(name=name, origin=f"/{SERIES}", contents=[f"/{SERIES}"],
-                              overrides={f"/{SERIES}": _lines(fields, colors)})
+    return rrb.TimeSeriesView(
+        name=name, origin=f"/{SERIES}", contents=[f"/{SERIES}"], overrides={f"/{SERIES}": _lines(fields, colors)}
+    )
 
 
 def run_blueprint() -> rrb.Blueprint:
@@ -395,10 +426,16 @@ def log_in_contact(rec, res: squeal.TransientResult, kinds: pa.Array | None = No
     """`contact/in_contact` (1/0), a step at each contact event (exact, where the samples
     showed a ramp over one sample)."""
     c_t, c = _contact_changes(res, kinds)
-    rec.log(IN_CONTACT, rr.SeriesLines(colors=COLORS[4], names="in contact (1/0)", interpolation_mode="StepAfter"),
-            static=True)
-    rec.send_columns(IN_CONTACT, indexes=[_times(np.r_[c_t, res.t[-1]])],
-                     columns=rr.Scalars.columns(scalars=np.r_[c, c[-1]].astype(float)))
+    rec.log(
+        IN_CONTACT,
+        rr.SeriesLines(colors=COLORS[4], names="in contact (1/0)", interpolation_mode="StepAfter"),
+        static=True,
+    )
+    rec.send_columns(
+        IN_CONTACT,
+        indexes=[_times(np.r_[c_t, res.t[-1]])],
+        columns=rr.Scalars.columns(scalars=np.r_[c, c[-1]].astype(float)),
+    )
 
 
 def _kinds(res: squeal.TransientResult) -> pa.Array:
@@ -430,11 +467,15 @@ def log_state(rec, res: squeal.TransientResult, kinds: pa.Array | None = None) -
     kinds = _kinds(res) if kinds is None else kinds
     is_c = _contact_events(res, kinds)
     c_t, c = _contact_changes(res, kinds)
-    rec.send_columns(STATE_CONTACT, indexes=[_times(c_t)],
-                     columns=rr.StateChange.columns(state=_pick(["separated", "contact"], c)))
+    rec.send_columns(
+        STATE_CONTACT, indexes=[_times(c_t)], columns=rr.StateChange.columns(state=_pick(["separated", "contact"], c))
+    )
     f_t, f_s = _friction_states(res, ~is_c)
-    rec.send_columns(STATE_FRICTION, indexes=[_times(f_t)],
-                     columns=rr.StateChange.columns(state=_pick(["slip-", "stick", "slip+"], f_s + 1)))
+    rec.send_columns(
+        STATE_FRICTION,
+        indexes=[_times(f_t)],
+        columns=rr.StateChange.columns(state=_pick(["slip-", "stick", "slip+"], f_s + 1)),
+    )
 
 
 def _friction_states(res: squeal.TransientResult, friction_events: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -459,8 +500,9 @@ def log_events(rec, res: squeal.TransientResult, kinds: pa.Array | None = None) 
     frac = pc.utf8_lpad(pa.array(ns % 1_000_000_000).cast(pa.string()), 9, "0")
     text = pc.binary_join_element_wise(kinds, " at t = ", sec, ".", frac, " s", "")
     warn = np.asarray(pc.is_in(kinds, pa.array(["separation", "stick"])))
-    rec.send_columns(EVENTS, indexes=[_times(ev_t)],
-                     columns=rr.TextLog.columns(text=text, level=_pick(["INFO", "WARN"], warn)))
+    rec.send_columns(
+        EVENTS, indexes=[_times(ev_t)], columns=rr.TextLog.columns(text=text, level=_pick(["INFO", "WARN"], warn))
+    )
 
 
 SPECTRUM_COLUMNS = 1000  # a spectrum's envelope: the width of the 2D plot's canvas
@@ -480,8 +522,13 @@ def log_spectrum(rec, diag: squeal.Diagnostics) -> None:
         n = int(np.searchsorted(sp.frequency_hz, fmax, side="right"))
         i = envelope(n, SPECTRUM_COLUMNS, sp.amplitude)
         unit = "rad" if d == "theta" else "m"
-        _plot_at_start(rec, SPECTRUM[d], [(sp.frequency_hz[i], sp.amplitude[i], "amplitude", f"{d} amplitude")],
-                       "frequency [Hz]", f"amplitude of {d} [{unit}]")
+        _plot_at_start(
+            rec,
+            SPECTRUM[d],
+            [(sp.frequency_hz[i], sp.amplitude[i], "amplitude", f"{d} amplitude")],
+            "frequency [Hz]",
+            f"amplitude of {d} [{unit}]",
+        )
 
 
 def log_phase(rec, res: squeal.TransientResult, diag: squeal.Diagnostics) -> None:
@@ -494,9 +541,11 @@ def log_phase(rec, res: squeal.TransientResult, diag: squeal.Diagnostics) -> Non
     _plot_at_start(rec, PHASE, [(x, v, "x1")], "x1 - x1* [um]", f"dx1 / (2 pi {f:.4g} Hz) [um]")
 
 
-def run_recording(study_name: str, run_id: str, res: squeal.TransientResult, diag: squeal.Diagnostics,
-                  properties: dict[str, Any]) -> bytes:
+def run_recording(
+    study_name: str, run_id: str, res: squeal.TransientResult, diag: squeal.Diagnostics, properties: dict[str, Any]
+) -> bytes:
     """The recording of one transient run, as .rrd bytes (recording id = run_id)."""
+
     def log(rec):
         rec.send_recording_name(run_id)
         log_properties(rec, study_name, run_id, properties)
@@ -507,6 +556,7 @@ def run_recording(study_name: str, run_id: str, res: squeal.TransientResult, dia
         log_events(rec, res, kinds)
         log_spectrum(rec, diag)
         log_phase(rec, res, diag)
+
     return _record(study_name, run_id, _blueprint_chunks(), log)
 
 
@@ -517,9 +567,13 @@ def figure_path(name: str) -> str:
     return f"{FIGURES}/{name}"
 
 
-FIGURE_TITLES = {"root-locus": "Root loci", "stability-map": "Stability map",
-                 "transient-summary": "Transient summary", "bifurcation": "Bifurcation diagram",
-                 "transient-maps": "Transient maps"}
+FIGURE_TITLES = {
+    "root-locus": "Root loci",
+    "stability-map": "Stability map",
+    "transient-summary": "Transient summary",
+    "bifurcation": "Bifurcation diagram",
+    "transient-maps": "Transient maps",
+}
 
 
 def probability_entity(outcome: str) -> str:
@@ -532,8 +586,11 @@ def log_probability(rec, key: str, curves: dict[str, dict[str, np.ndarray]], xlo
     probability as a line with points, its 95 % interval as a band (outline and a bar at each
     point), y from 0 to 1."""
     for o, c in curves.items():
-        rec.log(probability_entity(o), rr.AnyValues(key=key, outcome=o, **{k: np.asarray(v) for k, v in c.items()}),
-                static=True)
+        rec.log(
+            probability_entity(o),
+            rr.AnyValues(key=key, outcome=o, **{k: np.asarray(v) for k, v in c.items()}),
+            static=True,
+        )
     shown = {o: c for o, c in curves.items() if not o.startswith("motion:")}
     if not shown:
         return
@@ -554,12 +611,18 @@ def log_probability(rec, key: str, curves: dict[str, dict[str, np.ndarray]], xlo
         outline = np.r_[np.c_[X(x[good]), Y(lo[good])], np.c_[X(x[good]), Y(hi[good])][::-1]]
         bars = [np.array([[X(a), Y(b)], [X(a), Y(t)]]) for a, b, t in zip(x[good], lo[good], hi[good])]
         path = f"{PROBABILITY_PLOT}/{o}"
-        rec.log(f"{path}/band", rr.LineStrips2D([np.r_[outline, outline[:1]]] + bars, colors=(color & 0xFFFFFF00) | 110, radii=1.0),
-                static=True)
+        rec.log(
+            f"{path}/band",
+            rr.LineStrips2D([np.r_[outline, outline[:1]]] + bars, colors=(color & 0xFFFFFF00) | 110, radii=1.0),
+            static=True,
+        )
         rec.log(f"{path}/probability", rr.LineStrips2D([line], colors=color, radii=1.5), static=True)
         rec.log(f"{path}/points", rr.Points2D(line, colors=color, radii=3.0), static=True)
-        rec.log(f"{path}/label", rr.Points2D([[W + 20, 20 + 25 * k]], labels=f"P({o}), 95 % band", colors=color,
-                                             radii=3.0), static=True)
+        rec.log(
+            f"{path}/label",
+            rr.Points2D([[W + 20, 20 + 25 * k]], labels=f"P({o}), 95 % band", colors=color, radii=3.0),
+            static=True,
+        )
     _axes(rec, PROBABILITY_PLOT, x0, x1, y0, y1, key, "probability over the samples [1]", xlog)
 
 
@@ -572,12 +635,19 @@ def study_blueprint(names: list[str], probability: bool = False) -> rrb.Blueprin
     if not views:
         views = [rrb.TextLogView(name="Study", origin=f"/{STUDY_LOG}")]
     # everything is static: no time panel
-    return rrb.Blueprint(rrb.Horizontal(*views) if len(views) <= 2 else rrb.Grid(*views),
-                         rrb.TimePanel(state="hidden"), collapse_panels=True)
+    return rrb.Blueprint(
+        rrb.Horizontal(*views) if len(views) <= 2 else rrb.Grid(*views),
+        rrb.TimePanel(state="hidden"),
+        collapse_panels=True,
+    )
 
 
-def study_recording(study_name: str, figures: dict[str, bytes], description: str = "",
-                    probability: tuple[str, dict[str, dict[str, np.ndarray]], bool] | None = None) -> bytes:
+def study_recording(
+    study_name: str,
+    figures: dict[str, bytes],
+    description: str = "",
+    probability: tuple[str, dict[str, dict[str, np.ndarray]], bool] | None = None,
+) -> bytes:
     """The study's figures (name -> PNG bytes, in the order given) as images, one view each;
     with `probability` (the swept key, outcome -> its curve, whether x is logarithmic) each
     outcome's probability as its own entity and a plot of them (`log_probability`)."""
@@ -586,12 +656,16 @@ def study_recording(study_name: str, figures: dict[str, bytes], description: str
     def log(rec):
         rec.send_recording_name(f"{study_name} (study)")
         rec.send_property(PROPERTIES, rr.AnyValues(study=study_name, figures=", ".join(names)))
-        rec.log(STUDY_LOG, rr.TextLog(f"study {study_name}: {description}" if description else f"study {study_name}"),
-                static=True)
+        rec.log(
+            STUDY_LOG,
+            rr.TextLog(f"study {study_name}: {description}" if description else f"study {study_name}"),
+            static=True,
+        )
         for name, png in figures.items():
             rec.log(figure_path(name), rr.EncodedImage(contents=png, media_type="image/png"), static=True)
         if probability is not None:
             log_probability(rec, *probability)
+
     return _record(study_name, f"{study_name}-study", study_blueprint(names, probability is not None), log)
 
 
@@ -604,6 +678,7 @@ def read_series(path: str | Path):
     0 separated, the step function the recording holds, at each sample).  Read straight from
     the file (rerun's RrdReader), no server."""
     import pandas as pd
+
     series, contact = [], []
     for chunk in RrdReader(path).stream():
         ent = str(chunk.entity_path).lstrip("/")
@@ -616,8 +691,9 @@ def read_series(path: str | Path):
         t = pc.cast(rb.column(names.index(TIMELINE)), pa.int64()).to_numpy(zero_copy_only=False) * 1e-9
         if ent == SERIES:
             v = pc.list_flatten(rb.column(names.index(SAMPLES)))
-            series.append(pd.DataFrame({"time": t, **{f: v.field(f).to_numpy(zero_copy_only=False)
-                                                       for f in SERIES_FIELDS}}))
+            series.append(
+                pd.DataFrame({"time": t, **{f: v.field(f).to_numpy(zero_copy_only=False) for f in SERIES_FIELDS}})
+            )
         else:
             v = pc.list_flatten(rb.column(names.index("Scalars:scalars"))).to_numpy(zero_copy_only=False)
             contact.append(pd.DataFrame({"time": t, "in_contact": v}))

@@ -37,8 +37,10 @@ def main(argv=None) -> int:
     demo = ResultStore(res, "demo")
     tr = demo.read("transient", columns=["run_id", "n_separations"])
     sep = tr.sort_values("n_separations").iloc[-1]["run_id"]  # the run that separates most
-    shots = [(demo.recording_path(sep), out / "run.png"),
-             (ResultStore(res, "fig05a-coulomb-e").study_recording_path, out / "study.png")]
+    shots = [
+        (demo.recording_path(sep), out / "run.png"),
+        (ResultStore(res, "fig05a-coulomb-e").study_recording_path, out / "study.png"),
+    ]
     with HeadlessViewer() as v:
         for rrd, png in shots:
             v.open(rrd)

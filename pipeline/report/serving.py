@@ -19,16 +19,50 @@ import uuid
 # pyproject.toml; tests/test_serve_verify.py checks that the installed bindings have no other):
 # those that read stay open, those that change the catalog or a file, or hand out write access, fail
 READ_METHODS = (
-    "DoBandwidthTest", "FetchChunks", "FindChunks", "FindEntries", "GetAssetsForSegment", "GetDatasetManifestSchema",
-    "GetDatasetSchema", "GetRrdManifest", "GetSchemas", "GetSegmentProperties", "GetSegmentTableSchema",
-    "GetTableSchema", "QueryDataset", "QueryTasks", "QueryTasksOnCompletion", "ReadDatasetEntry", "ReadTableEntry",
-    "ScanDatasetManifest", "ScanSegmentTable", "ScanTable", "Version", "WatchEvents", "WhoAmI",
+    "DoBandwidthTest",
+    "FetchChunks",
+    "FindChunks",
+    "FindEntries",
+    "GetAssetsForSegment",
+    "GetDatasetManifestSchema",
+    "GetDatasetSchema",
+    "GetRrdManifest",
+    "GetSchemas",
+    "GetSegmentProperties",
+    "GetSegmentTableSchema",
+    "GetTableSchema",
+    "QueryDataset",
+    "QueryTasks",
+    "QueryTasksOnCompletion",
+    "ReadDatasetEntry",
+    "ReadTableEntry",
+    "ScanDatasetManifest",
+    "ScanSegmentTable",
+    "ScanTable",
+    "Version",
+    "WatchEvents",
+    "WhoAmI",
 )
 WRITE_METHODS = (
-    "CreateDatasetEntry", "CreateTableEntry", "DeleteEntry", "UpdateEntry", "UpdateDatasetEntry",
-    "UpdateTableEntry", "RegisterWithDataset", "UnregisterFromDataset", "RegisterTable", "WriteTable",
-    "SetSegmentProperties", "DeleteSegmentProperties", "DoMaintenance", "DoGlobalMaintenance", "CancelTasks",
-    "GetWriteAccessGrant", "GetMultipartUploadPartGrants", "CompleteMultipartUpload", "AbortMultipartUpload",
+    "CreateDatasetEntry",
+    "CreateTableEntry",
+    "DeleteEntry",
+    "UpdateEntry",
+    "UpdateDatasetEntry",
+    "UpdateTableEntry",
+    "RegisterWithDataset",
+    "UnregisterFromDataset",
+    "RegisterTable",
+    "WriteTable",
+    "SetSegmentProperties",
+    "DeleteSegmentProperties",
+    "DoMaintenance",
+    "DoGlobalMaintenance",
+    "CancelTasks",
+    "GetWriteAccessGrant",
+    "GetMultipartUploadPartGrants",
+    "CompleteMultipartUpload",
+    "AbortMultipartUpload",
 )
 
 
@@ -41,6 +75,7 @@ def read_only_server(name: str, recordings, port: int | None, allow_writes: bool
     write methods refused (unless `allow_writes`).  Raises WritesNotRefused (the server shut
     down) when this rerun-sdk cannot be made to refuse them."""
     import rerun as rr
+
     srv = rr.server.Server(host="127.0.0.1", port=port, datasets={name: [str(r) for r in recordings]})
     if allow_writes:
         return srv
@@ -50,9 +85,11 @@ def read_only_server(name: str, recordings, port: int | None, allow_writes: bool
         _check_refuses_writes(srv)
     except Exception as e:
         srv.shutdown()
-        raise WritesNotRefused(f"this rerun-sdk's server cannot be made to refuse writes ({str(e).splitlines()[0][:160]}); "
-                               "every local user could then read your files through it. "
-                               "Serve anyway with --allow-local-writes, or use `pipeline view`") from None
+        raise WritesNotRefused(
+            f"this rerun-sdk's server cannot be made to refuse writes ({str(e).splitlines()[0][:160]}); "
+            "every local user could then read your files through it. "
+            "Serve anyway with --allow-local-writes, or use `pipeline view`"
+        ) from None
     return srv
 
 

@@ -21,11 +21,13 @@ def published_tables(store: ResultStore) -> dict[str, pd.DataFrame | None]:
     return {t: store.read(t) for t in TABLES}
 
 
-def write_study_figures(study: Study, store: ResultStore,
-                        tables: dict[str, pd.DataFrame | None] | None = None) -> list[Path]:
+def write_study_figures(
+    study: Study, store: ResultStore, tables: dict[str, pd.DataFrame | None] | None = None
+) -> list[Path]:
     """The study's figures (pipeline/report/figures.py) as PNG and SVG in results/<study>/figures/,
     drawn from `tables` (those just published) or the published tables in the folder."""
     from . import figures  # matplotlib is loaded only when figures are drawn
+
     return figures.write_figures(study, tables if tables is not None else published_tables(store), store.figures_dir)
 
 
@@ -38,8 +40,11 @@ def write_study_figures_or_warn(study: Study, store: ResultStore, tables) -> lis
     except OSError:
         raise
     except Exception as e:
-        print(f"warning: {study.name}: figures not drawn ({type(e).__name__}: {e}); "
-              f"retry with: pipeline plot {study.name}", file=sys.stderr)
+        print(
+            f"warning: {study.name}: figures not drawn ({type(e).__name__}: {e}); "
+            f"retry with: pipeline plot {study.name}",
+            file=sys.stderr,
+        )
         return []
 
 
@@ -47,11 +52,18 @@ def write_study_recording(study: Study, store: ResultStore, figures: list[Path] 
     """study.rrd: the study's PNG figures as images (those just written, or those in the
     figures folder)."""
     from .figures import NAMES
-    pngs = [p for p in (figures if figures is not None else sorted(store.figures_dir.glob("*.png"))) if p.suffix == ".png"]
+
+    pngs = [
+        p for p in (figures if figures is not None else sorted(store.figures_dir.glob("*.png"))) if p.suffix == ".png"
+    ]
     order = {n: i for i, n in enumerate(NAMES)}
     pngs.sort(key=lambda p: order.get(p.stem, len(order)))
-    data = recording.study_recording(study.name, {p.stem: p.read_bytes() for p in pngs}, study.description,
-                                     probability_curves(study, store.read("probability")))
+    data = recording.study_recording(
+        study.name,
+        {p.stem: p.read_bytes() for p in pngs},
+        study.description,
+        probability_curves(study, store.read("probability")),
+    )
     store.write_bytes(store.study_recording_path, data)
 
 
@@ -71,7 +83,10 @@ def probability_curves(study: Study, pr: pd.DataFrame | None):
             pr = pr[pr[other] == pr[other].iloc[0]]
     curves = {}
     for o, g in pr.sort_values(key, kind="stable").groupby("outcome", sort=False):
-        curves[o] = {"x": g[key].to_numpy(float), **{c: g[c].to_numpy() for c in ("probability", "ci_low", "ci_high", "count", "n")}}
+        curves[o] = {
+            "x": g[key].to_numpy(float),
+            **{c: g[c].to_numpy() for c in ("probability", "ci_low", "ci_high", "count", "n")},
+        }
     x = pr[key].to_numpy(float)
     return key, curves, bool(np.all(x > 0) and x.max() / x.min() > 100)
 
@@ -87,14 +102,19 @@ def describe(plan: Plan, store: ResultStore) -> str:
     swept = swept_columns(plan.study)
     lines = [f"study {plan.study.name} ({store.dir}): {plan.study.description}".rstrip(": ")]
     if swept:
-        lines.append("  swept: " + ", ".join(f"{k} ({len(v)} values)" for k, v in plan.study.sweep.items())
-                     + f", {plan.study.sweep_mode}")
+        lines.append(
+            "  swept: "
+            + ", ".join(f"{k} ({len(v)} values)" for k, v in plan.study.sweep.items())
+            + f", {plan.study.sweep_mode}"
+        )
     cea = tabs["cea"]
     if cea is not None and not cea.empty:
         pts = cea["run_id"].nunique()
         unst = cea.groupby("run_id")["unstable"].any()
-        lines.append(f"  cea.parquet: {pts} points, {len(cea)} rows; unstable at {int(unst.sum())} points "
-                     f"({100 * unst.mean():.1f} %); largest real part {cea['real'].max():.4g} 1/s")
+        lines.append(
+            f"  cea.parquet: {pts} points, {len(cea)} rows; unstable at {int(unst.sum())} points "
+            f"({100 * unst.mean():.1f} %); largest real part {cea['real'].max():.4g} 1/s"
+        )
         on = tabs["onsets"]
         if on is not None and not on.empty:
             axis = on["axis"].iloc[0]
@@ -102,8 +122,10 @@ def describe(plan: Plan, store: ResultStore) -> str:
             lines.append(f"  onsets.parquet: {len(on)} critical values along {axis}")
             for _, r in on.head(8).iterrows():
                 at = ", ".join(f"{k} = {r[k]:.4g}" for k in fixed)
-                lines.append(f"    line {r['line']}{' (' + at + ')' if at else ''}: {axis} = {r['value']:.6g} "
-                             f"({r['direction']}, {r['frequency_hz']:.1f} Hz)")
+                lines.append(
+                    f"    line {r['line']}{' (' + at + ')' if at else ''}: {axis} = {r['value']:.6g} "
+                    f"({r['direction']}, {r['frequency_hz']:.1f} Hz)"
+                )
             if len(on) > 8:
                 lines.append(f"    ... {len(on) - 8} more")
     tr = tabs["transient"]
@@ -111,8 +133,11 @@ def describe(plan: Plan, store: ResultStore) -> str:
         st = ", ".join(f"{k} {v}" for k, v in tr["status"].value_counts().items())
         mo = ", ".join(f"{k} {v}" for k, v in tr["motion"].value_counts().items())
         lines.append(f"  transient.parquet: {len(tr)} runs ({st}); motion: {mo}")
-        cols = ["run_id"] + [c for c in swept if c in tr.columns] + [
-            "status", "motion", "n_separations", "stick_fraction", "lyapunov_max", "dominant_frequency_hz"]
+        cols = (
+            ["run_id"]
+            + [c for c in swept if c in tr.columns]
+            + ["status", "motion", "n_separations", "stick_fraction", "lyapunov_max", "dominant_frequency_hz"]
+        )
         with pd.option_context("display.width", 200, "display.max_columns", 30):
             lines.append("    " + tr[cols].head(12).to_string(index=False).replace("\n", "\n    "))
         if len(tr) > 12:
@@ -121,31 +146,41 @@ def describe(plan: Plan, store: ResultStore) -> str:
     if ev is not None and not ev.empty:
         lines.append("  events.parquet: " + ", ".join(f"{k} {v}" for k, v in ev["kind"].value_counts().items()))
     from ..analyses import whole_study
+
     for a, spec in whole_study().items():  # onset_curve, orbits: the analyses of one task a study
         t = tabs.get(a)
         if t is not None and not t.empty:
             group = next((c for c in spec.order if c not in ("run_id", "index") and c in t.columns), None)
             by = f" in {t[group].nunique()} {group}{'s' * (t[group].nunique() != 1)}" if group else ""
-            lines.append(f"  {a}.parquet: {len(t)} rows{by}; columns: {', '.join(map(str, t.columns[:12]))}"
-                         + (", ..." if len(t.columns) > 12 else ""))
+            lines.append(
+                f"  {a}.parquet: {len(t)} rows{by}; columns: {', '.join(map(str, t.columns[:12]))}"
+                + (", ..." if len(t.columns) > 12 else "")
+            )
     pr = tabs.get("probability")
     if pr is not None and not pr.empty:  # a sampled study: the main outcomes per point
         sm = plan.study.sample
-        lines.append(f"  probability.parquet: {sm['n']} samples per point ({sm['method']}, seed {sm['seed']}), "
-                     "95 % Wilson intervals")
+        lines.append(
+            f"  probability.parquet: {sm['n']} samples per point ({sm['method']}, seed {sm['seed']}), "
+            "95 % Wilson intervals"
+        )
         sel = pr[pr["outcome"].isin(("separation", "stick", "cea_unstable", "unstable", "motion:chaotic"))]
         keys = [c for c in swept if c in pr.columns]
         for _, r in sel.head(16).iterrows():
             at = ", ".join(f"{k} = {r[k]:.4g}" if isinstance(r[k], float) else f"{k} = {r[k]}" for k in keys)
-            p = (f"{r['probability']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}] ({r['count']}/{r['n']})" if r["n"] > 0
-                 else "not measured")
+            p = (
+                f"{r['probability']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}] ({r['count']}/{r['n']})"
+                if r["n"] > 0
+                else "not measured"
+            )
             lines.append(f"    point {r['point']}{' (' + at + ')' if at else ''}: P({r['outcome']}) = {p}")
         if len(sel) > 16:
             lines.append(f"    ... {len(sel) - 16} more")
     missing = len(plan.todo_runs) + sum(c.stop - c.start for c in plan.todo_chunks)
     if missing:
-        lines.append(f"  {len(plan.todo_runs)} runs and {sum(c.stop - c.start for c in plan.todo_chunks)} CEA points "
-                     f"of this study are not computed yet: {store.run_hint()}")
+        lines.append(
+            f"  {len(plan.todo_runs)} runs and {sum(c.stop - c.start for c in plan.todo_chunks)} CEA points "
+            f"of this study are not computed yet: {store.run_hint()}"
+        )
     if len(lines) == 1:
         lines.append("  no results yet: " + store.run_hint())
     return "\n".join(lines)

@@ -32,6 +32,7 @@ def rerun_binary() -> str:
     the one shipped with rerun-sdk's `rerun_cli` package, else `rerun` on PATH."""
     try:
         import rerun_cli
+
         b = Path(rerun_cli.__file__).parent / "rerun"
         if b.exists():
             return str(b)
@@ -52,16 +53,32 @@ class HeadlessViewer:
         env = {**os.environ, "CI": "1", "RUST_LOG": "error"}
         env.setdefault("XDG_RUNTIME_DIR", tempfile.mkdtemp(prefix="xdg-"))
         self.proc = subprocess.Popen(
-            [rerun_binary(), "--headless", "--bind", "127.0.0.1", "--port", str(self.port),
-             "--window-size", f"{width}x{height}", "--hide-welcome-screen"],
-            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+            [
+                rerun_binary(),
+                "--headless",
+                "--bind",
+                "127.0.0.1",
+                "--port",
+                str(self.port),
+                "--window-size",
+                f"{width}x{height}",
+                "--hide-welcome-screen",
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            start_new_session=True,
+        )
         from rerun.experimental import ViewerClient
+
         url = f"rerun+http://127.0.0.1:{self.port}/proxy"
         deadline = time.monotonic() + 60
         last = None
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
-                raise RuntimeError(f"viewer exited with {self.proc.returncode}: {self.proc.stderr.read().decode()[-2000:]}")
+                raise RuntimeError(
+                    f"viewer exited with {self.proc.returncode}: {self.proc.stderr.read().decode()[-2000:]}"
+                )
             try:
                 self.client = ViewerClient.connect(url)
                 self.client.get_state()

@@ -31,7 +31,9 @@ def _arrow_ids(ids) -> pa.Array:
     return a.combine_chunks() if isinstance(a, pa.ChunkedArray) else a
 
 
-def cea_table(plan: Plan, cea: pd.DataFrame | pa.Table | Callable | None, arrow: bool = False) -> pd.DataFrame | pa.Table | None:
+def cea_table(
+    plan: Plan, cea: pd.DataFrame | pa.Table | Callable | None, arrow: bool = False
+) -> pd.DataFrame | pa.Table | None:
     """The study's cea.parquet: its points' rows in plan order with their line and tracked
     branch.  `cea` as the run store reads it: an Arrow table (put in plan order column by
     column, each source column let go once taken, so that a big map is held about once) or a
@@ -66,7 +68,11 @@ def cea_table(plan: Plan, cea: pd.DataFrame | pa.Table | Callable | None, arrow:
         run_id = cea["run_id"].take(pa.array(np.arange(0, cea.num_rows, 4)))  # one id a point
     else:
         cea = cea.take(order).reset_index(drop=True)
-        real, imag, run_id = cea["real"].to_numpy(), cea["imag"].to_numpy(), pa.array(cea["run_id"].iloc[::4], type=pa.string())
+        real, imag, run_id = (
+            cea["real"].to_numpy(),
+            cea["imag"].to_numpy(),
+            pa.array(cea["run_id"].iloc[::4], type=pa.string()),
+        )
     first = pos[order][::4].astype(np.int64)  # first plan position of each point
     del order, pos
     lam = (real + 1j * imag).reshape(-1, 4)
@@ -76,8 +82,11 @@ def cea_table(plan: Plan, cea: pd.DataFrame | pa.Table | Callable | None, arrow:
     del lam, run_id
     if isinstance(cea, pa.Table):
         for c, v in extra.items():
-            cea = cea.append_column(c, pa.array(v)) if c not in cea.column_names else \
-                cea.set_column(cea.column_names.index(c), c, pa.array(v))
+            cea = (
+                cea.append_column(c, pa.array(v))
+                if c not in cea.column_names
+                else cea.set_column(cea.column_names.index(c), c, pa.array(v))
+            )
         return cea if arrow else to_pandas_once(cea)
     out = cea.reset_index(drop=True)
     for c, v in extra.items():
@@ -104,8 +113,10 @@ def _branch_and_line(plan: Plan, lam: np.ndarray, first: np.ndarray, run_id: pa.
         _, br = squeal.track(at.reshape(-1, L, 4)[complete])
         branch.reshape(-1, L, 4)[complete] = br
     del at
-    extra = {"branch": branch[np.repeat(first, 4), np.tile(np.arange(4), len(first))],
-             "line": np.repeat(cp.line[first], 4).astype(np.int64)}
+    extra = {
+        "branch": branch[np.repeat(first, 4), np.tile(np.arange(4), len(first))],
+        "line": np.repeat(cp.line[first], 4).astype(np.int64),
+    }
     if cp.sample is not None:  # a sampled study: the sweep point and sample of each point
         extra["point"] = np.repeat(cp.point[first], 4).astype(np.int64)
         extra["sample"] = np.repeat(cp.sample[first], 4).astype(np.int64)
@@ -135,8 +146,10 @@ def cea_stream(plan: Plan, store: ResultStore) -> TableStream | None:
     keys, reals, imags = [], [], []
     cols = [f.read_row_group(i, columns=["run_id", "mode", "real", "imag"]) for i in range(f.metadata.num_row_groups)]
     # one hash join for the whole table (the plan's ids hashed once, not once a group)
-    pos_all = pc.index_in(pa.chunked_array([c["run_id"].combine_chunks() for c in cols], type=schema.field("run_id").type),
-                          value_set=plan_ids.cast(schema.field("run_id").type))
+    pos_all = pc.index_in(
+        pa.chunked_array([c["run_id"].combine_chunks() for c in cols], type=schema.field("run_id").type),
+        value_set=plan_ids.cast(schema.field("run_id").type),
+    )
     at = 0
     for i in range(len(cols)):
         g, cols[i] = cols[i], None
@@ -168,7 +181,7 @@ def cea_stream(plan: Plan, store: ResultStore) -> TableStream | None:
         return None
     groups = [groups[j] for j in by]
     key = np.concatenate([keys[j] for j in by])
-    lam = (np.concatenate([reals[j] for j in by]) + 1j * np.concatenate([imags[j] for j in by]))
+    lam = np.concatenate([reals[j] for j in by]) + 1j * np.concatenate([imags[j] for j in by])
     del keys, reals, imags
     if len(key) % 4:
         return None
@@ -178,8 +191,9 @@ def cea_stream(plan: Plan, store: ResultStore) -> TableStream | None:
     extra = _branch_and_line(plan, lam, first, plan_ids.take(pa.array(first)))
     del lam, first
     meta = {k: v for k, v in (schema.metadata or {}).items() if k != b"pandas"}  # no stale index
-    out_schema = pa.schema([*schema, *(pa.field(c, pa.from_numpy_dtype(v.dtype)) for c, v in extra.items())],
-                           metadata=meta or None)
+    out_schema = pa.schema(
+        [*schema, *(pa.field(c, pa.from_numpy_dtype(v.dtype)) for c, v in extra.items())], metadata=meta or None
+    )
 
     def pieces():
         off = 0
@@ -193,11 +207,12 @@ def cea_stream(plan: Plan, store: ResultStore) -> TableStream | None:
                 t = t.take(pa.array(order))
             n = t.num_rows
             for c, v in extra.items():
-                t = t.append_column(c, pa.array(v[off:off + n]))
+                t = t.append_column(c, pa.array(v[off : off + n]))
             off += n
             for c in kept:
                 kept[c].extend(t[c].chunks)
             yield t.replace_schema_metadata(out_schema.metadata)
+
     # the figures' columns, kept as they are written (only those columns' buffers stay)
     kept = {c: [] for c in dict.fromkeys((*FIGURE_CEA_COLUMNS, *plan.study.sweep)) if c in out_schema.names}
     stream = TableStream(out_schema, len(extra["line"]), pieces)
@@ -244,6 +259,7 @@ def events_table(plan: Plan, ev: pd.DataFrame | None) -> pd.DataFrame | None:
     if not plan.runs:
         return None
     from ..compute.tasks import empty_events
+
     if ev is None or ev.empty:
         return empty_events()
     ids = [r.run_id for r in plan.runs]
@@ -276,24 +292,35 @@ def _point_columns(study, keys: list[str], n_points: int) -> dict[str, list]:
     return {_column(k): [t[j] for t in tuples] for j, k in enumerate(keys)}
 
 
-def _proportions(points: np.ndarray, outcome: str, hit: np.ndarray, defined: np.ndarray,
-                 n_points: int) -> pd.DataFrame:
+def _proportions(points: np.ndarray, outcome: str, hit: np.ndarray, defined: np.ndarray, n_points: int) -> pd.DataFrame:
     count = np.bincount(points[defined & hit], minlength=n_points)
     n = np.bincount(points[defined], minlength=n_points)
     lo, hi = sampling.wilson(count, n)
     with np.errstate(divide="ignore", invalid="ignore"):
         prob = np.where(n > 0, count / np.maximum(n, 1), np.nan)
-    return pd.DataFrame({"point": np.arange(n_points, dtype=np.int64), "outcome": outcome,
-                         "count": count.astype(np.int64), "n": n.astype(np.int64), "probability": prob,
-                         "ci_low": lo, "ci_high": hi})
+    return pd.DataFrame(
+        {
+            "point": np.arange(n_points, dtype=np.int64),
+            "outcome": outcome,
+            "count": count.astype(np.int64),
+            "n": n.astype(np.int64),
+            "probability": prob,
+            "ci_low": lo,
+            "ci_high": hi,
+        }
+    )
 
 
 def _with_points(study, frames: list[pd.DataFrame], keys: list[str], n_points: int) -> pd.DataFrame:
     df = pd.concat(frames, ignore_index=True)
     df = df.sort_values("point", kind="stable").reset_index(drop=True)
     cols = _point_columns(study, keys, n_points)
-    front = pd.DataFrame({c: np.asarray(v, dtype=object if isinstance(v[0], str) else None)[df["point"].to_numpy()]
-                          for c, v in cols.items()})
+    front = pd.DataFrame(
+        {
+            c: np.asarray(v, dtype=object if isinstance(v[0], str) else None)[df["point"].to_numpy()]
+            for c, v in cols.items()
+        }
+    )
     return pd.concat([front, df], axis=1)
 
 
@@ -302,6 +329,7 @@ def transient_outcomes(plan: Plan, tr: pd.DataFrame) -> list[pd.DataFrame]:
     outcome is defined: a finite separation/stick fraction or CEA; every run has a motion, but
     `motion:chaotic` counts only the runs whose Lyapunov exponent was asked for)."""
     from ..study.schema import n_points
+
     P = n_points(plan.study)
     by_id = tr.drop_duplicates("run_id").set_index("run_id")
     runs = [r for r in plan.runs if r.sample < _independent(plan.study)]
@@ -314,14 +342,14 @@ def transient_outcomes(plan: Plan, tr: pd.DataFrame) -> list[pd.DataFrame]:
     unstable = re_ > squeal.UNSTABLE_RTOL * np.hypot(re_, 2 * np.pi * f)
     motion = rows["motion"].to_numpy(object)
     every = np.ones(len(points), bool)
-    out = [_proportions(points, "separation", sep > 0, np.isfinite(sep), P),
-           _proportions(points, "stick", stick > 0, np.isfinite(stick), P),
-           _proportions(points, "cea_unstable", unstable, np.isfinite(re_) & np.isfinite(f), P)]
+    out = [
+        _proportions(points, "separation", sep > 0, np.isfinite(sep), P),
+        _proportions(points, "stick", stick > 0, np.isfinite(stick), P),
+        _proportions(points, "cea_unstable", unstable, np.isfinite(re_) & np.isfinite(f), P),
+    ]
     # chaos is not measured without the Lyapunov exponent (lyapunov = false): n = 0 there
-    measured = (rows["lyapunov_status"].to_numpy(object) != "off" if "lyapunov_status" in rows.columns
-                else every)
-    out += [_proportions(points, f"motion:{m}", motion == m, measured if m == "chaotic" else every, P)
-            for m in MOTIONS]
+    measured = rows["lyapunov_status"].to_numpy(object) != "off" if "lyapunov_status" in rows.columns else every
+    out += [_proportions(points, f"motion:{m}", motion == m, measured if m == "chaotic" else every, P) for m in MOTIONS]
     return out
 
 
@@ -342,8 +370,10 @@ def _independent(study) -> int:
     return 2 * sm["n"] if sm["method"] == "saltelli" else study.n_samples
 
 
-SENSITIVITY_OUTPUTS = {"transient": ("rms_x1", "rms_x2", "rms_x3", "rms_theta", "separation_fraction"),
-                       "cea": ("max_real",)}
+SENSITIVITY_OUTPUTS = {
+    "transient": ("rms_x1", "rms_x2", "rms_x3", "rms_theta", "separation_fraction"),
+    "cea": ("max_real",),
+}
 N_BOOTSTRAP = 500
 
 
@@ -357,6 +387,7 @@ def sensitivity_table(plan: Plan, tr: pd.DataFrame | None, cea: pd.DataFrame | N
     if not sm or sm["method"] != "saltelli":
         return None
     from ..study.schema import model_keys, n_points
+
     keys = sorted(sm["dists"])
     d, n, N = len(keys), sm["n"], study.n_samples
     design = sampling.SaltelliDesign(np.zeros((n, d)), np.zeros((n, d)), np.zeros((d, n, d)))  # for split()
@@ -412,6 +443,7 @@ def probability_table(plan: Plan, tr: pd.DataFrame | None, cea: pd.DataFrame | N
     if not study.sample:
         return None
     from ..study.schema import model_keys, n_points
+
     frames = []
     if plan.runs and tr is not None and not tr.empty:
         frames.append(_with_points(study, transient_outcomes(plan, tr), list(study.sweep), n_points(study)))
@@ -419,8 +451,9 @@ def probability_table(plan: Plan, tr: pd.DataFrame | None, cea: pd.DataFrame | N
         mk = [k for k in study.sweep if k in model_keys(study.friction)]
         P = int(plan.cea.point.max()) + 1
         points, _, unstable = _cea_max_real(plan, cea)
-        frames.append(_with_points(study, [_proportions(points, "unstable", unstable, np.ones(len(points), bool), P)],
-                                   mk, P))
+        frames.append(
+            _with_points(study, [_proportions(points, "unstable", unstable, np.ones(len(points), bool), P)], mk, P)
+        )
     if not frames:
         return None
     return pd.concat(frames, ignore_index=True)
@@ -436,22 +469,32 @@ def cea_statistics_table(plan: Plan, cea: pd.DataFrame | None) -> pd.DataFrame |
     if not study.sample or plan.cea is None or cea is None or cea.empty:
         return None
     from ..study.schema import model_keys
+
     points, mx, _ = _cea_max_real(plan, cea)
     P = int(plan.cea.point.max()) + 1
     rows = []
     for p in range(P):
         v = mx[points == p]
         q = np.quantile(v, STAT_QUANTILES) if len(v) else np.full(3, np.nan)
-        rows.append({"point": p, "n": len(v), "max_real_mean": float(v.mean()) if len(v) else np.nan,
-                     "max_real_q05": q[0], "max_real_q50": q[1], "max_real_q95": q[2]})
+        rows.append(
+            {
+                "point": p,
+                "n": len(v),
+                "max_real_mean": float(v.mean()) if len(v) else np.nan,
+                "max_real_q05": q[0],
+                "max_real_q50": q[1],
+                "max_real_q95": q[2],
+            }
+        )
     df = pd.DataFrame(rows).astype({"point": np.int64, "n": np.int64})
     mk = [k for k in study.sweep if k in model_keys(study.friction)]
     cols = _point_columns(study, mk, P)
     return pd.concat([pd.DataFrame(cols), df], axis=1)
 
 
-def study_tables(plan: Plan, store: ResultStore, link: bool = True,
-                 arrow: bool = False) -> dict[str, pd.DataFrame | pa.Table | None]:
+def study_tables(
+    plan: Plan, store: ResultStore, link: bool = True, arrow: bool = False
+) -> dict[str, pd.DataFrame | pa.Table | None]:
     """The study's current tables, read from the run store (journal included).  With `link`,
     recordings/ is made to hold exactly the study's recordings; without, nothing in the
     study's folder is written (the same recordings are counted).  With `arrow`, the cea table
@@ -462,8 +505,11 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True,
     if plan.cea is not None:
         out["cea"] = cea_stream(plan, store) if arrow else None  # a big map: never held whole
         if out["cea"] is None:
-            out["cea"] = cea_table(plan, lambda: runs.read("cea", ids=pd.unique(plan.cea.run_id), arrow=True),
-                                   arrow=arrow and not plan.study.sample)  # the sampled tables need pandas
+            out["cea"] = cea_table(
+                plan,
+                lambda: runs.read("cea", ids=pd.unique(plan.cea.run_id), arrow=True),
+                arrow=arrow and not plan.study.sample,
+            )  # the sampled tables need pandas
         out["onsets"] = onsets_table(plan, runs.read("onsets", ids=list(plan.cea.line_id)))
     if plan.runs:
         ids = list(dict.fromkeys(r.run_id for r in plan.runs))
@@ -473,6 +519,7 @@ def study_tables(plan: Plan, store: ResultStore, link: bool = True,
         out["transient"] = transient_table(plan, runs.read("transient", ids=ids), linked, store)
         out["events"] = events_table(plan, runs.read("events", ids=ids))
     from ..analyses import whole_study
+
     for a, spec in whole_study().items():
         if a in plan.whole:
             t = runs.read(a, ids=[plan.whole[a].run_id])

@@ -116,8 +116,9 @@ def _write_stream(path: Path, stream: TableStream, schema: pa.Schema) -> None:
             w.write_table(pa.concat_tables(held).combine_chunks())
 
 
-def atomic_write_parquet(path: Path, df: pd.DataFrame | pa.Table | TableStream, units: dict[str, str],
-                         before_replace=None) -> Path:
+def atomic_write_parquet(
+    path: Path, df: pd.DataFrame | pa.Table | TableStream, units: dict[str, str], before_replace=None
+) -> Path:
     """Write `df` (a DataFrame, an Arrow table converted from one, or a TableStream written
     piece by piece) as Parquet (units in the schema metadata) atomically; `before_replace(digest)`
     runs between the write and the rename (to record the digest first).  Returns the path."""
@@ -126,7 +127,9 @@ def atomic_write_parquet(path: Path, df: pd.DataFrame | pa.Table | TableStream, 
     if isinstance(df, TableStream):
         table, schema = None, df.schema
     else:
-        table = df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False, nthreads=1)  # small frames: a thread pool costs more than it saves
+        table = (
+            df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False, nthreads=1)
+        )  # small frames: a thread pool costs more than it saves
         schema = table.schema
     meta = dict(schema.metadata or {})
     meta[b"units"] = json.dumps({c: units[c] for c in schema.names if c in units}).encode()
@@ -205,14 +208,22 @@ def read_checksums(path: Path) -> dict[str, list[str]]:
     return c if isinstance(c, dict) else {}
 
 
-def write_recorded_table(checksums_path: Path, c: dict[str, list[str]], table: str, path: Path,
-                         df: pd.DataFrame | pa.Table | TableStream, units: dict[str, str]) -> None:
+def write_recorded_table(
+    checksums_path: Path,
+    c: dict[str, list[str]],
+    table: str,
+    path: Path,
+    df: pd.DataFrame | pa.Table | TableStream,
+    units: dict[str, str],
+) -> None:
     """Write a table atomically with its digest on record: the new digest is saved beside the
     old one before the rename and the old one dropped after, so a crash at any point leaves a
     table whose digest is on record.  `c` is updated in place."""
+
     def record(digest):
         c[table] = [*c.get(table, [])[-1:], digest]
         save_checksums(checksums_path, c)
+
     atomic_write_parquet(path, df, units, before_replace=record)
     c[table] = c[table][-1:]
     save_checksums(checksums_path, c)

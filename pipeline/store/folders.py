@@ -166,8 +166,10 @@ class ResultStore:
         try:
             return pd.read_parquet(p, columns=columns)
         except (OSError, pa.ArrowException) as e:
-            raise Damaged(f"{p} cannot be read ({str(e).splitlines()[0][:100]}); "
-                          f"`{self.run_hint()}` rebuilds it from the run store") from None
+            raise Damaged(
+                f"{p} cannot be read ({str(e).splitlines()[0][:100]}); "
+                f"`{self.run_hint()}` rebuilds it from the run store"
+            ) from None
 
     def publish(self, tables: dict[str, pd.DataFrame | None]) -> None:
         """Write the study's current tables (each atomically, its digest on record before
@@ -199,8 +201,11 @@ class ResultStore:
         have = {p.stem for p in d.glob("*.rrd")} if d.exists() else set()
         for r in have - want:
             (d / f"{r}.rrd").unlink(missing_ok=True)
-        linked = {r for r in want if self.recording_path(r).exists()
-                  and os.path.samefile(self.recording_path(r), self.runs.recording_path(r))}
+        linked = {
+            r
+            for r in want
+            if self.recording_path(r).exists() and os.path.samefile(self.recording_path(r), self.runs.recording_path(r))
+        }
         sha = self.runs.recording_digests(want - linked) if want - linked else {}
         for r in want - linked:
             dst, src = self.recording_path(r), self.runs.recording_path(r)
@@ -281,8 +286,11 @@ class ResultStore:
             return m
         dst = self.dir / f"{self.manifest_path.name}.damaged-{time.strftime('%Y%m%dT%H%M%S')}"
         os.replace(self.manifest_path, dst)
-        print(f"warning: {self.manifest_path} cannot be read (not a JSON object with a list `history`); "
-              f"moved to {dst}; a new history starts", file=sys.stderr)
+        print(
+            f"warning: {self.manifest_path} cannot be read (not a JSON object with a list `history`); "
+            f"moved to {dst}; a new history starts",
+            file=sys.stderr,
+        )
         return {}
 
     def run_hint(self) -> str:

@@ -14,8 +14,10 @@ from ..errors import StudyLocked, UnsafePath  # noqa: F401
 def refuse_link(path: Path) -> None:
     """UnsafePath if `path` is a symbolic link (an absent path is fine)."""
     if path.is_symlink():
-        raise UnsafePath(f"{path} is a symbolic link; nothing is written through one: remove it "
-                         "(a study folder and its recordings/ and figures/ are real folders)")
+        raise UnsafePath(
+            f"{path} is a symbolic link; nothing is written through one: remove it "
+            "(a study folder and its recordings/ and figures/ are real folders)"
+        )
 
 
 def plain_name(name: str) -> bool:

@@ -119,8 +119,9 @@ class RunStore:
         dst.parent.mkdir(parents=True, exist_ok=True)
         with contextlib.suppress(FileNotFoundError):
             os.replace(path, dst)
-            print(f"warning: {path} is damaged ({why}); moved to {dst}; its runs will be computed again",
-                  file=sys.stderr)
+            print(
+                f"warning: {path} is damaged ({why}); moved to {dst}; its runs will be computed again", file=sys.stderr
+            )
 
     def _verified(self, path: Path, expected) -> bool:
         """Whether `path` has one of the `expected` digests; a damaged file is moved aside."""
@@ -179,8 +180,9 @@ class RunStore:
         return out
 
     # --- reading and writing ----------------------------------------------------------------
-    def read(self, table: str, columns: list[str] | None = None, ids: Iterable[str] | None = None,
-             arrow: bool = False) -> pd.DataFrame | pa.Table | None:
+    def read(
+        self, table: str, columns: list[str] | None = None, ids: Iterable[str] | None = None, arrow: bool = False
+    ) -> pd.DataFrame | pa.Table | None:
         """The table, journal included (newest rows of a run win); with `ids`, only the rows of
         those runs (lines, for onsets and lines).  With `arrow`, an Arrow table where no run's
         rows had to be chosen among files (a DataFrame otherwise)."""
@@ -261,7 +263,9 @@ class RunStore:
         if df is None or len(df) == 0:
             return
         if not isinstance(df, EncodedPart):
-            df = EncodedPart.of(df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False, nthreads=1))
+            df = EncodedPart.of(
+                df if isinstance(df, pa.Table) else pa.Table.from_pandas(df, preserve_index=False, nthreads=1)
+            )
         # encoded and hashed on the worker (or just above): the digest is not checked here but
         # by every read of the part, which then tests the bytes on disk (see EncodedPart)
         if not SHA256_HEX.fullmatch(df.sha256):  # it names a file: nothing else may reach the path
@@ -276,8 +280,9 @@ class RunStore:
     def write_recordings(self, recordings: dict[str, bytes]) -> None:
         """Several recordings (of one task), then their digests in one journal part."""
         with self._recordings_locked():
-            self._journal_recordings({run_id: (self.put_recording(run_id, data), len(data))
-                                      for run_id, data in recordings.items()})
+            self._journal_recordings(
+                {run_id: (self.put_recording(run_id, data), len(data)) for run_id, data in recordings.items()}
+            )
 
     def _recordings_locked(self):
         """Held while a client puts recordings in place and journals their digests, and while
@@ -329,9 +334,17 @@ class RunStore:
     def _journal_recordings(self, recorded: dict[str, tuple[str, int]]) -> None:
         if recorded:
             ids = list(recorded)
-            self.add("recordings", pd.DataFrame({"run_id": ids, "sha256": [recorded[r][0] for r in ids],
-                                                 "bytes": [int(recorded[r][1]) for r in ids],
-                                                 "format": np.full(len(ids), RECORDING_FORMAT, dtype=np.int64)}))
+            self.add(
+                "recordings",
+                pd.DataFrame(
+                    {
+                        "run_id": ids,
+                        "sha256": [recorded[r][0] for r in ids],
+                        "bytes": [int(recorded[r][1]) for r in ids],
+                        "format": np.full(len(ids), RECORDING_FORMAT, dtype=np.int64),
+                    }
+                ),
+            )
 
     # --- a shared file system (--shared-fs): can the workers see this run store? ----------
     def shared_fs_token_path(self, token: str) -> Path:
@@ -485,7 +498,6 @@ class RunStore:
                 with contextlib.suppress(OSError):
                     self.parts_dir(table).rmdir()
 
-
     def _merge_stream(self, paths: list[Path], table: str) -> TableStream | None:
         """The merge of `_merge_tables` (every run in one file only, every file of the same
         columns: the files one after the other, oldest first) as a TableStream that reads and
@@ -528,6 +540,7 @@ class RunStore:
                     f = pq.ParquetFile(p)
                     for i in range(f.metadata.num_row_groups):
                         yield f.read_row_group(i)
+
         return TableStream(first if first is not None else pa.schema([]), n, pieces)
 
 

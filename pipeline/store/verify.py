@@ -34,8 +34,9 @@ def damaged_run_store_files(runs: RunStore) -> tuple[int, list[tuple[Path, str]]
     intact_rec = []
     for t in RUN_TABLES:
         p = runs.table_path(t)
-        files = ([(p, set(c.get(t, ())))] if p.exists() else []) + \
-            [(f, {f.stem.rsplit("-", 1)[-1]}) for f in runs._part_files(t)]
+        files = ([(p, set(c.get(t, ())))] if p.exists() else []) + [
+            (f, {f.stem.rsplit("-", 1)[-1]}) for f in runs._part_files(t)
+        ]
         for f, expected in files:
             n += 1
             if (why := _damage(f, expected)) is not None:
@@ -45,8 +46,11 @@ def damaged_run_store_files(runs: RunStore) -> tuple[int, list[tuple[Path, str]]
     sha = {}
     for f in intact_rec:  # the table first, then the parts oldest first: a newer row wins
         try:
-            t = (pa.ipc.open_file(pa.BufferReader(f.read_bytes())).read_all() if f.suffix == ".arrow"
-                 else pq.read_table(f, columns=["run_id", "sha256"]))
+            t = (
+                pa.ipc.open_file(pa.BufferReader(f.read_bytes())).read_all()
+                if f.suffix == ".arrow"
+                else pq.read_table(f, columns=["run_id", "sha256"])
+            )
             sha.update(zip(t["run_id"].to_pylist(), t["sha256"].to_pylist()))
         except FileNotFoundError:
             continue
@@ -60,8 +64,9 @@ def damaged_run_store_files(runs: RunStore) -> tuple[int, list[tuple[Path, str]]
     return n, bad, sha
 
 
-def damaged_study_files(store: ResultStore, sha: dict[str, str],
-                        known: dict[tuple, bool] | None = None) -> tuple[int, list[tuple[Path, str]]]:
+def damaged_study_files(
+    store: ResultStore, sha: dict[str, str], known: dict[tuple, bool] | None = None
+) -> tuple[int, list[tuple[Path, str]]]:
     """A study folder's tables (against its checksums.json) and recordings (against the run
     store's digests `sha`), hashed now; `known` maps (device, inode) of files already hashed
     to whether they were intact (a hard link into the run store is not read twice)."""
@@ -76,8 +81,11 @@ def damaged_study_files(store: ResultStore, sha: dict[str, str],
         except FileNotFoundError:
             continue
         ok = known.get((st.st_dev, st.st_ino))
-        why = (None if ok else "checksum mismatch" if expected else "no checksum on record") if ok is not None \
+        why = (
+            (None if ok else "checksum mismatch" if expected else "no checksum on record")
+            if ok is not None
             else _damage(f, expected)
+        )
         if why is not None:
             bad.append((f, why))
     return n, bad

@@ -30,11 +30,14 @@ import numpy as np
 
 METHODS = ("random", "sobol", "lhs")
 PREFIX_METHODS = ("random", "sobol")  # raising n keeps the first samples
-KINDS = {"uniform": "[lo, hi] with lo < hi", "normal": "[mean, sd] with sd > 0",
-         "lognormal": "[median, sigma_log] with median > 0 and sigma_log > 0"}
+KINDS = {
+    "uniform": "[lo, hi] with lo < hi",
+    "normal": "[mean, sd] with sd > 0",
+    "lognormal": "[median, sigma_log] with median > 0 and sigma_log > 0",
+}
 Z95 = 1.959963984540054  # the 97.5 % quantile of the standard normal
 # u is kept inside (U_EPS, 1 - U_EPS): Phi^-1(0) is -inf (random and scrambled Sobol' can give 0)
-U_EPS = 2.0 ** -53
+U_EPS = 2.0**-53
 
 
 @dataclass(frozen=True)
@@ -49,8 +52,11 @@ class Distribution:
         a, b = self.a, self.b
         if not (math.isfinite(a) and math.isfinite(b)):
             raise ValueError(f"{self.kind} needs finite numbers: {KINDS[self.kind]}")
-        if ((self.kind == "uniform" and not a < b) or (self.kind == "normal" and not b > 0)
-                or (self.kind == "lognormal" and not (a > 0 and b > 0))):
+        if (
+            (self.kind == "uniform" and not a < b)
+            or (self.kind == "normal" and not b > 0)
+            or (self.kind == "lognormal" and not (a > 0 and b > 0))
+        ):
             raise ValueError(f"{self.kind} = [{a!r}, {b!r}]: expected {KINDS[self.kind]}")
 
     def ppf(self, u) -> np.ndarray:
@@ -59,6 +65,7 @@ class Distribution:
         if self.kind == "uniform":
             return self.a + u * (self.b - self.a)
         from scipy.special import ndtri  # scipy.stats costs 0.3-0.5 s to import: only sampled studies pay it
+
         z = ndtri(np.clip(u, U_EPS, 1 - U_EPS))
         if self.kind == "normal":
             return self.a + self.b * z
@@ -77,6 +84,7 @@ def unit_samples(method: str, d: int, n: int, seed: int) -> np.ndarray:
     if method == "random":
         return np.random.default_rng(seed).random((n, d))
     from scipy.stats import qmc
+
     if method == "sobol":
         with warnings.catch_warnings():  # "balance properties ... n a power of 2": documented above
             warnings.simplefilter("ignore", UserWarning)
@@ -134,7 +142,7 @@ class SaltelliDesign:
         """Outputs of `all_points()` (shape (n (d + 2),)) -> f_A (n,), f_B (n,), f_AB (d, n)."""
         f = np.asarray(f, float)
         n, d = self.A.shape
-        return f[:n], f[n:2 * n], f[2 * n:].reshape(d, n)
+        return f[:n], f[n : 2 * n], f[2 * n :].reshape(d, n)
 
 
 def saltelli_design(d: int, n: int, seed: int, method: str = "sobol") -> SaltelliDesign:
@@ -174,8 +182,7 @@ class SobolIndices:
     n: int
 
 
-def sobol_indices(f_A, f_B, f_AB, n_bootstrap: int = 500, confidence: float = 0.95,
-                  seed: int = 0) -> SobolIndices:
+def sobol_indices(f_A, f_B, f_AB, n_bootstrap: int = 500, confidence: float = 0.95, seed: int = 0) -> SobolIndices:
     """Sobol' indices of the outputs of a Saltelli design, with percentile bootstrap
     intervals (the n rows resampled with replacement, the same rows in A, B and each AB)."""
     f_A, f_B, f_AB = np.asarray(f_A, float), np.asarray(f_B, float), np.asarray(f_AB, float)

@@ -48,8 +48,12 @@ CEA_KEYS: dict[str, tuple] = {
 # (separated, linearly unstable, chaotic or failed); true and false mean "all" and "none"
 RECORDING_POLICIES = ("all", "none", "failed", "notable")
 OUTPUT_KEYS: dict[str, tuple] = {
-    "recordings": ((bool, str), "all", lambda v: isinstance(v, bool) or v in RECORDING_POLICIES,
-                   " / ".join(f'"{p}"' for p in RECORDING_POLICIES) + " (or true / false: all / none)"),
+    "recordings": (
+        (bool, str),
+        "all",
+        lambda v: isinstance(v, bool) or v in RECORDING_POLICIES,
+        " / ".join(f'"{p}"' for p in RECORDING_POLICIES) + " (or true / false: all / none)",
+    ),
     "max_recordings": (int, None, lambda v: v >= 0, "an integer >= 0 (at most this many recordings per study)"),
 }
 # saltelli: the Saltelli design for Sobol' indices, n (d + 2) samples a point (A, B and the d
@@ -57,15 +61,28 @@ OUTPUT_KEYS: dict[str, tuple] = {
 SAMPLE_METHODS = sampling.METHODS + ("saltelli",)
 # [sample]: besides these, a distribution for any model parameter and, under `initial`, any state
 SAMPLE_KEYS: dict[str, tuple] = {
-    "n": (int, None, lambda v: 1 <= v <= MAX_TRANSIENT_RUNS, f"an integer in 1..{MAX_TRANSIENT_RUNS:.0e} (samples per sweep point)"),
-    "seed": (int, 0, lambda v: 0 <= v < 2 ** 63, "an integer in 0..2^63-1"),
+    "n": (
+        int,
+        None,
+        lambda v: 1 <= v <= MAX_TRANSIENT_RUNS,
+        f"an integer in 1..{MAX_TRANSIENT_RUNS:.0e} (samples per sweep point)",
+    ),
+    "seed": (int, 0, lambda v: 0 <= v < 2**63, "an integer in 0..2^63-1"),
     "method": (str, "random", lambda v: v in SAMPLE_METHODS, " | ".join(repr(m) for m in SAMPLE_METHODS)),
 }
-DIST_HINT = ("a distribution: { uniform = [lo, hi] }, { normal = [mean, sd] } or "
-             "{ lognormal = [median, sigma_log] }")
+DIST_HINT = "a distribution: { uniform = [lo, hi] }, { normal = [mean, sd] } or { lognormal = [median, sigma_log] }"
 
 
-SECTIONS = ("study", "model", "sweep", "cea", "transient", "output", *[a for a in ANALYSES if a not in ("cea", "transient")], "sample")
+SECTIONS = (
+    "study",
+    "model",
+    "sweep",
+    "cea",
+    "transient",
+    "output",
+    *[a for a in ANALYSES if a not in ("cea", "transient")],
+    "sample",
+)
 
 
 # ---------------------------------------------------------------------------------------
@@ -100,6 +117,7 @@ class Study:
 
     def __getattr__(self, name: str):
         from ..analyses import NAMES as _ANALYSES
+
         if name in _ANALYSES:
             return self.__dict__.get("settings", {}).get(name)
         raise AttributeError(name)
@@ -125,8 +143,12 @@ class Study:
         doc.update(self.settings)
         if self.sample:
             sm = self.sample
-            doc["sample"] = {"n": sm["n"], "seed": sm["seed"], "method": sm["method"],
-                             **{k: d.as_dict() for k, d in sm["dists"].items() if not k.startswith("initial.")}}
+            doc["sample"] = {
+                "n": sm["n"],
+                "seed": sm["seed"],
+                "method": sm["method"],
+                **{k: d.as_dict() for k, d in sm["dists"].items() if not k.startswith("initial.")},
+            }
             init = {k.split(".", 1)[1]: d.as_dict() for k, d in sm["dists"].items() if k.startswith("initial.")}
             if init:
                 doc["sample"]["initial"] = init
@@ -167,8 +189,11 @@ def model_keys(friction: str) -> tuple[str, ...]:
 
 
 def sweepable_keys(friction: str) -> tuple[str, ...]:
-    return model_keys(friction) + tuple(k for k, f in SPEC_FIELDS.items() if f.metadata["sweepable"]) + tuple(
-        f"initial.{s}" for s in STATE_NAMES)
+    return (
+        model_keys(friction)
+        + tuple(k for k, f in SPEC_FIELDS.items() if f.metadata["sweepable"])
+        + tuple(f"initial.{s}" for s in STATE_NAMES)
+    )
 
 
 def _count_values(src, key, spec) -> int:
@@ -178,8 +203,12 @@ def _count_values(src, key, spec) -> int:
         if not spec:
             raise StudyError(src, key, "empty sweep: give at least one value")
         if len(spec) > MAX_LIST_VALUES:
-            raise StudyError(src, key, f"a list of {len(spec)} values; at most {MAX_LIST_VALUES} "
-                             "(for more, a range {start, stop, num[, scale]})")
+            raise StudyError(
+                src,
+                key,
+                f"a list of {len(spec)} values; at most {MAX_LIST_VALUES} "
+                "(for more, a range {start, stop, num[, scale]})",
+            )
         return len(spec)
     if isinstance(spec, dict):
         extra = set(spec) - {"start", "stop", "num", "scale"}
@@ -266,8 +295,12 @@ def read_study_text(path: Path) -> str:
         except OSError as e:
             raise StudyError(src, "", f"cannot read: {e.strerror}") from None
     if len(data) > MAX_STUDY_BYTES:
-        raise StudyError(src, "", f"larger than {MAX_STUDY_BYTES >> 20} MB; a study file is a few kB of TOML "
-                         "(sweep a range {start, stop, num} rather than listing values)")
+        raise StudyError(
+            src,
+            "",
+            f"larger than {MAX_STUDY_BYTES >> 20} MB; a study file is a few kB of TOML "
+            "(sweep a range {start, stop, num} rather than listing values)",
+        )
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as e:
@@ -337,15 +370,36 @@ def validate(doc: dict, src: str = "<study>") -> Study:
         raise StudyError(src, f"sweep.{bad[0]}", "a transient setting, but the study has no 'transient' analysis")
     ax = cea["onset_axis"]
     if ax is not None and ax not in sweep:
-        raise StudyError(src, "cea.onset_axis", f"got {ax!r}, expected one of the swept keys: " + ", ".join(sweep) if sweep else "there is no sweep")
+        raise StudyError(
+            src,
+            "cea.onset_axis",
+            f"got {ax!r}, expected one of the swept keys: " + ", ".join(sweep) if sweep else "there is no sweep",
+        )
     if ax is not None and ax not in mkeys:
         raise StudyError(src, "cea.onset_axis", f"got {ax!r}, expected a model parameter")
 
     from ..analyses import whole_study
-    settings = {n: r for n, a in whole_study().items() if (r := a.resolve(src, doc, analyses, friction, model)) is not None}
+
+    settings = {
+        n: r for n, a in whole_study().items() if (r := a.resolve(src, doc, analyses, friction, model)) is not None
+    }
     sample = _sample_section(src, doc, analyses, mkeys, sweep, transient) if "sample" in doc else None
-    study = Study(name, desc, tuple(analyses), preset_name, friction, model, mode, sweep, transient, cea,
-                  output, src, settings=settings, sample=sample)
+    study = Study(
+        name,
+        desc,
+        tuple(analyses),
+        preset_name,
+        friction,
+        model,
+        mode,
+        sweep,
+        transient,
+        cea,
+        output,
+        src,
+        settings=settings,
+        sample=sample,
+    )
     check_values(study)
     return study
 
@@ -359,9 +413,17 @@ def _study_section(src, doc) -> tuple[str, str, list[str]]:
     if not isinstance(desc, str):
         raise StudyError(src, "study.description", f"got {desc!r}, expected a string")
     analyses = st.get("analyses", ["cea"])
-    if (not isinstance(analyses, list) or not analyses or any(a not in ANALYSES for a in analyses)
-            or len(set(analyses)) != len(analyses)):
-        raise StudyError(src, "study.analyses", f"got {analyses!r}, expected a non-empty list of distinct " + " / ".join(repr(a) for a in ANALYSES))
+    if (
+        not isinstance(analyses, list)
+        or not analyses
+        or any(a not in ANALYSES for a in analyses)
+        or len(set(analyses)) != len(analyses)
+    ):
+        raise StudyError(
+            src,
+            "study.analyses",
+            f"got {analyses!r}, expected a non-empty list of distinct " + " / ".join(repr(a) for a in ANALYSES),
+        )
     return name, desc, analyses
 
 
@@ -373,9 +435,14 @@ def _model_section(src, doc) -> tuple[str, str, dict[str, float]]:
         raise StudyError(src, "model.preset", f"got {preset_name!r}, expected one of " + ", ".join(PRESETS))
     friction = md.pop("friction", "coulomb")
     if friction not in squeal.LAWS:
-        raise StudyError(src, "model.friction", f"got {friction!r}, expected one of " + ", ".join(repr(k) for k in squeal.LAWS))
+        raise StudyError(
+            src, "model.friction", f"got {friction!r}, expected one of " + ", ".join(repr(k) for k in squeal.LAWS)
+        )
     pr = PRESETS[preset_name]
-    model = {**{k: float(v) for k, v in pr["params"].as_dict().items()}, **{k: float(v) for k, v in pr[friction].items()}}
+    model = {
+        **{k: float(v) for k, v in pr["params"].as_dict().items()},
+        **{k: float(v) for k, v in pr[friction].items()},
+    }
     mkeys = model_keys(friction)
     for k, v in md.items():
         if k not in mkeys:
@@ -398,8 +465,10 @@ def _transient_section(src, doc) -> dict[str, Any]:
 
 def _defaults_section(src, doc, name, keys) -> dict[str, Any]:
     sec = _section(src, doc, name, tuple(keys))
-    return {k: (_typecheck(src, f"{name}.{k}", sec[k], typ, check, allowed) if k in sec else default)
-            for k, (typ, default, check, allowed) in keys.items()}
+    return {
+        k: (_typecheck(src, f"{name}.{k}", sec[k], typ, check, allowed) if k in sec else default)
+        for k, (typ, default, check, allowed) in keys.items()
+    }
 
 
 def _sweep_section(src, doc, friction, analyses) -> tuple[str, dict[str, list]]:
@@ -436,10 +505,16 @@ def _sweep_section(src, doc, friction, analyses) -> tuple[str, dict[str, list]]:
 
 
 # a [lo, hi] key of an analysis's section: (type, default (None: required), check, allowed)
-_RANGE = (list, None, lambda v: len(v) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                                   and np.isfinite(x) for x in v) and v[0] < v[1],
-          "[lo, hi], two finite numbers with lo < hi")
-
+_RANGE = (
+    list,
+    None,
+    lambda v: (
+        len(v) == 2
+        and all(isinstance(x, (int, float)) and not isinstance(x, bool) and np.isfinite(x) for x in v)
+        and v[0] < v[1]
+    ),
+    "[lo, hi], two finite numbers with lo < hi",
+)
 
 
 def _keyed_section(src, doc, name, keys, analyses) -> dict[str, Any] | None:
@@ -487,11 +562,14 @@ def _model_parameter(src, key, friction, value) -> str:
 def _distribution(src, key, spec) -> sampling.Distribution:
     if not isinstance(spec, dict) or len(spec) != 1:
         raise StudyError(src, key, f"got {spec!r}, expected {DIST_HINT}")
-    (kind, vals), = spec.items()
+    ((kind, vals),) = spec.items()
     if kind not in sampling.KINDS:
         raise StudyError(src, f"{key}.{kind}", "unknown distribution; allowed: " + ", ".join(sampling.KINDS))
-    if (not isinstance(vals, list) or len(vals) != 2
-            or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) for v in vals)):
+    if (
+        not isinstance(vals, list)
+        or len(vals) != 2
+        or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) for v in vals)
+    ):
         raise StudyError(src, f"{key}.{kind}", f"got {vals!r}, expected two finite numbers {sampling.KINDS[kind]}")
     try:
         return sampling.Distribution(kind, float(vals[0]), float(vals[1]))
@@ -505,35 +583,49 @@ def _sample_section(src, doc, analyses, mkeys, sweep, transient) -> dict[str, An
     out, dists = {}, {}
     for k in sec:
         if k not in allowed:
-            raise StudyError(src, f"sample.{k}", "unknown key; allowed: n, seed, method, initial or a model "
-                             "parameter: " + ", ".join(mkeys))
+            raise StudyError(
+                src,
+                f"sample.{k}",
+                "unknown key; allowed: n, seed, method, initial or a model parameter: " + ", ".join(mkeys),
+            )
     if "n" not in sec:
         raise StudyError(src, "sample.n", "missing: the number of samples per sweep point, e.g. n = 200")
     for k, (typ, default, check, what) in SAMPLE_KEYS.items():
         out[k] = _typecheck(src, f"sample.{k}", sec[k], typ, check, what) if k in sec else default
     init = sec.get("initial", {})
     if not isinstance(init, dict):
-        raise StudyError(src, "sample.initial", f"got {init!r}, expected a table of distributions, e.g. "
-                         "{ x2 = { uniform = [0.0, 6e-5] } }")
+        raise StudyError(
+            src,
+            "sample.initial",
+            f"got {init!r}, expected a table of distributions, e.g. {{ x2 = {{ uniform = [0.0, 6e-5] }} }}",
+        )
     if init and "transient" not in analyses:
-        raise StudyError(src, "sample.initial", "initial offsets are sampled for transients, but the study has "
-                         "no 'transient' analysis")
+        raise StudyError(
+            src,
+            "sample.initial",
+            "initial offsets are sampled for transients, but the study has no 'transient' analysis",
+        )
     for st, spec in init.items():
         if st not in STATE_NAMES:
             raise StudyError(src, f"sample.initial.{st}", "not a state; allowed: " + ", ".join(STATE_NAMES))
         if st in transient["initial"]:
-            raise StudyError(src, f"sample.initial.{st}", "also set in [transient] initial: fix it or sample it, not both")
+            raise StudyError(
+                src, f"sample.initial.{st}", "also set in [transient] initial: fix it or sample it, not both"
+            )
         dists[f"initial.{st}"] = _distribution(src, f"sample.initial.{st}", spec)
     for k, spec in sec.items():
         if k in mkeys:
             dists[k] = _distribution(src, f"sample.{k}", spec)
     if not dists:
-        raise StudyError(src, "sample", "nothing to sample: give a distribution for a model parameter or "
-                         "under initial, e.g. k2 = { normal = [2e7, 1e6] }")
+        raise StudyError(
+            src,
+            "sample",
+            "nothing to sample: give a distribution for a model parameter or "
+            "under initial, e.g. k2 = { normal = [2e7, 1e6] }",
+        )
     for k in dists:
         if k in sweep:
-            raise StudyError(src, f"sample.{k}",
-                             f"also swept ([sweep] {k}): a key is swept or sampled, not both")
+            raise StudyError(src, f"sample.{k}", f"also swept ([sweep] {k}): a key is swept or sampled, not both")
     out["dists"] = dict(sorted(dists.items()))
     return out
 
@@ -575,8 +667,11 @@ def _check_samples(study: Study) -> None:
                     try:
                         squeal.Params(**others, **{k: float(x)})
                     except ParameterError as e:
-                        raise StudyError(src, f"sample.{k}", f"sample {i} is {x!r}: not allowed, must be {e.allowed} "
-                                         "(narrow the distribution)") from None
+                        raise StudyError(
+                            src,
+                            f"sample.{k}",
+                            f"sample {i} is {x!r}: not allowed, must be {e.allowed} (narrow the distribution)",
+                        ) from None
     fk = squeal.law_fields(study.friction)
     if any(k in vals for k in fk):
         for combo in combinations(study, fk):
@@ -586,8 +681,11 @@ def _check_samples(study: Study) -> None:
                     squeal.make_law(study.friction, **coeffs)
                 except ParameterError as e:
                     at = ", ".join(f"{k} = {v!r}" for k, v in coeffs.items())
-                    raise StudyError(src, f"sample.{e.field}" if e.field in vals else "sample",
-                                     f"sample {i}: {e.value!r} is not allowed: must be {e.allowed} (at {at})") from None
+                    raise StudyError(
+                        src,
+                        f"sample.{e.field}" if e.field in vals else "sample",
+                        f"sample {i}: {e.value!r} is not allowed: must be {e.allowed} (at {at})",
+                    ) from None
     init = [k for k in vals if k.startswith("initial.")]
     if init:
         base = {k: v for k, v in study.transient.items() if k != "initial"}
@@ -596,16 +694,23 @@ def _check_samples(study: Study) -> None:
             try:
                 squeal.TransientSpec(**base, initial=offs)
             except ParameterError as e:
-                raise StudyError(src, f"sample.{e.field}", f"sample {i} is {e.value!r}: not allowed, must be "
-                                 f"{e.allowed} (narrow the distribution)") from None
+                raise StudyError(
+                    src,
+                    f"sample.{e.field}",
+                    f"sample {i} is {e.value!r}: not allowed, must be {e.allowed} (narrow the distribution)",
+                ) from None
     if "transient" in study.analyses and sampled_names:
         p = squeal.Params(**{k: vals[k] if k in vals else study.model[k] for k in NAMES})
         lin = squeal.linearise(p, squeal.make_law(study.friction, **{k: study.model[k] for k in fk}))
         out = ~np.broadcast_to(np.asarray(lin.in_contact, bool), (n,))
         if out.any():
             i = int(np.argmax(out))
-            raise StudyError(src, "sample", f"sample {i}: the pad is not in contact at the static equilibrium "
-                             "(narrow the distributions or raise l0)")
+            raise StudyError(
+                src,
+                "sample",
+                f"sample {i}: the pad is not in contact at the static equilibrium "
+                "(narrow the distributions or raise l0)",
+            )
 
 
 # ---------------------------------------------------------------------------------------
@@ -621,7 +726,10 @@ def sweep_points(study: Study) -> list[dict[str, Any]]:
 
 
 def _model_arrays(study: Study, keys_vals: dict[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
-    return {k: np.broadcast_to(np.asarray(keys_vals.get(k, study.model[k]), float), (n,)) for k in model_keys(study.friction)}
+    return {
+        k: np.broadcast_to(np.asarray(keys_vals.get(k, study.model[k]), float), (n,))
+        for k in model_keys(study.friction)
+    }
 
 
 def n_points(study: Study) -> int:
@@ -661,8 +769,15 @@ def _spec(src: str, section: str, values: dict, swept=()) -> squeal.TransientSpe
     except ParameterError as e:
         key = e.field if e.field in SPEC_FIELDS or e.field.startswith("initial.") else e.field
         where = "sweep" if key in swept else section
-        at = "" if not swept else " (at " + ", ".join(
-            f"{k} = {values[k] if k in values else values['initial'].get(k.split('.', 1)[-1])!r}" for k in swept) + ")"
+        at = (
+            ""
+            if not swept
+            else " (at "
+            + ", ".join(
+                f"{k} = {values[k] if k in values else values['initial'].get(k.split('.', 1)[-1])!r}" for k in swept
+            )
+            + ")"
+        )
         raise StudyError(src, f"{where}.{key}", f"got {e.value!r}, expected {e.allowed}{at}") from None
     except TypeError as e:  # an unknown field: validate() has checked the keys, so this is a bug
         raise StudyError(src, section, str(e)) from None
@@ -692,15 +807,27 @@ def check_values(study: Study) -> None:
     if study.sample:
         total = pts * study.n_samples
         if "cea" in study.analyses and total > MAX_CEA_POINTS:
-            raise StudyError(src, "sample.n", f"{study.n_samples} samples x {pts:.4g} sweep points = {total:.4g} "
-                             f"CEA points; at most {MAX_CEA_POINTS:.0e} per study")
+            raise StudyError(
+                src,
+                "sample.n",
+                f"{study.n_samples} samples x {pts:.4g} sweep points = {total:.4g} "
+                f"CEA points; at most {MAX_CEA_POINTS:.0e} per study",
+            )
         if "transient" in study.analyses and total > MAX_TRANSIENT_RUNS:
-            raise StudyError(src, "sample.n", f"{study.n_samples} samples x {pts:.4g} sweep points = {total:.4g} "
-                             f"transient runs; at most {MAX_TRANSIENT_RUNS:.0e} per study")
+            raise StudyError(
+                src,
+                "sample.n",
+                f"{study.n_samples} samples x {pts:.4g} sweep points = {total:.4g} "
+                f"transient runs; at most {MAX_TRANSIENT_RUNS:.0e} per study",
+            )
         _check_samples(study)
     try:  # each structural parameter over all of its swept values at once (the rules are per field)
-        squeal.Params(**{n: np.asarray(study.sweep.get(n, [study.model[n]]), float) if n in study.sweep
-                         else study.model[n] for n in NAMES})
+        squeal.Params(
+            **{
+                n: np.asarray(study.sweep.get(n, [study.model[n]]), float) if n in study.sweep else study.model[n]
+                for n in NAMES
+            }
+        )
     except ParameterError as e:
         key = f"sweep.{e.field}" if e.field in study.sweep else f"model.{e.field}"
         raise StudyError(src, key, f"{e.value!r} is not allowed: must be {e.allowed}") from None
@@ -746,13 +873,21 @@ class TransientRun:
     sample: int = 0  # index of its sample at that point ([sample]; 0 without)
 
 
-def transient_run(friction: str, model: dict[str, float], spec: squeal.TransientSpec, point: int = 0,
-                  sample: int = 0) -> TransientRun:
+def transient_run(
+    friction: str, model: dict[str, float], spec: squeal.TransientSpec, point: int = 0, sample: int = 0
+) -> TransientRun:
     """A run and its run_id: a hash of the model version, the friction law, the model
     parameters and the canonical form of its settings (not of its point or sample: a run
     is the same run in every study that has it)."""
-    rid = run_id({"v": squeal.MODEL_VERSION, "analysis": "transient", "friction": friction,
-                  "model": model, "settings": spec.canonical()})
+    rid = run_id(
+        {
+            "v": squeal.MODEL_VERSION,
+            "analysis": "transient",
+            "friction": friction,
+            "model": model,
+            "settings": spec.canonical(),
+        }
+    )
     return TransientRun(rid, friction, model, spec, point, sample)
 
 
@@ -770,7 +905,10 @@ def transient_runs(study: Study) -> list[TransientRun]:
             continue
         for s in range(study.n_samples):
             m = {**model, **{k: float(v[s]) for k, v in vals.items() if k in model}}
-            init = {**spec.initial, **{k.split(".", 1)[1]: float(v[s]) for k, v in vals.items() if k.startswith("initial.")}}
+            init = {
+                **spec.initial,
+                **{k.split(".", 1)[1]: float(v[s]) for k, v in vals.items() if k.startswith("initial.")},
+            }
             sp = dataclasses.replace(spec, initial=init) if init != spec.initial else spec
             runs.append(transient_run(study.friction, m, sp, i, s))
     return runs
@@ -841,7 +979,9 @@ def _cea_plan(study: Study) -> CEAPlan:
     vals = sample_values(study)
     if vals:  # the sweep once per sample, the sampled parameters set in each copy
         ns, n1 = study.n_samples, len(lines)
-        cols = {k: (np.repeat(vals[k], n1) if k in vals else np.tile(np.asarray(v, float), ns)) for k, v in cols.items()}
+        cols = {
+            k: (np.repeat(vals[k], n1) if k in vals else np.tile(np.asarray(v, float), ns)) for k, v in cols.items()
+        }
         lines = (np.arange(ns)[:, None] * (lines.max() + 1) + lines[None]).reshape(-1)
         point = np.tile(point, ns)
         sample = np.repeat(np.arange(ns, dtype=np.int64), n1)
@@ -857,12 +997,13 @@ def _cea_plan(study: Study) -> CEAPlan:
 
 def line_ids_of(friction: str, axis: str | None, run_ids: np.ndarray, line_length: int) -> np.ndarray:
     """The id of each sweep line: its onsets are a result of the axis and the points on it."""
-    head = json.dumps({"analysis": "onsets", "axis": axis, "friction": friction, "v": squeal.MODEL_VERSION},
-                      sort_keys=True).encode()
+    head = json.dumps(
+        {"analysis": "onsets", "axis": axis, "friction": friction, "v": squeal.MODEL_VERSION}, sort_keys=True
+    ).encode()
     n_lines = len(run_ids) // line_length
     out = np.empty(n_lines, dtype=object)
     for i in range(n_lines):
-        ids = "".join(run_ids[i * line_length:(i + 1) * line_length])
+        ids = "".join(run_ids[i * line_length : (i + 1) * line_length])
         out[i] = hashlib.sha256(head + ids.encode()).hexdigest()[:16]
     return out
 
@@ -876,14 +1017,15 @@ def cea_run_ids(friction: str, cols: dict[str, np.ndarray]) -> np.ndarray:
     vals = np.empty((n, len(keys)), dtype="<f8")
     for j, k in enumerate(keys):
         vals[:, j] = np.asarray(cols[k], float) + 0.0
-    head = json.dumps({"analysis": "cea", "friction": friction, "keys": keys, "v": squeal.MODEL_VERSION},
-                      sort_keys=True).encode()
+    head = json.dumps(
+        {"analysis": "cea", "friction": friction, "keys": keys, "v": squeal.MODEL_VERSION}, sort_keys=True
+    ).encode()
     raw = vals.tobytes()
     width = vals.shape[1] * 8
     out = np.empty(n, dtype=object)
     sha = hashlib.sha256
     for i in range(n):
-        out[i] = sha(head + raw[i * width:(i + 1) * width]).hexdigest()[:16]
+        out[i] = sha(head + raw[i * width : (i + 1) * width]).hexdigest()[:16]
     return out
 
 

@@ -51,6 +51,7 @@ def _translation(x, c, head, tail, z):
 
 def _next_fast(n: int) -> int:
     from scipy.fft import next_fast_len
+
     return next_fast_len(n)
 
 
@@ -75,6 +76,7 @@ def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None 
     period of its dominant frequency (the practice Gottwald and Melbourne recommend for
     flows; `subsample_step`)."""
     from scipy import fft as _fft  # imported by _next_fast anyway; not at import (0.3 s)
+
     x = np.asarray(x, float)
     x = x[np.isfinite(x)]
     N = len(x)
@@ -102,15 +104,17 @@ def chaos_01(x: np.ndarray, *, n_c: int = 100, seed: int = 0, n_cut: int | None 
     # inverse is the same complex transform (scipy's own real-input path rounds otherwise)
     buf = np.empty((min(CHAOS_ROWS, n_c), L), np.complex128)
     for r0 in range(0, n_c, CHAOS_ROWS):
-        cc = c[r0:r0 + CHAOS_ROWS]
-        z = buf[:len(cc)]
-        _translation(x, cc, head[r0:r0 + CHAOS_ROWS], tail[r0:r0 + CHAOS_ROWS], z)  # p + i q, zero-padded; sums of |z|^2
+        cc = c[r0 : r0 + CHAOS_ROWS]
+        z = buf[: len(cc)]
+        _translation(
+            x, cc, head[r0 : r0 + CHAOS_ROWS], tail[r0 : r0 + CHAOS_ROWS], z
+        )  # p + i q, zero-padded; sums of |z|^2
         Z = _fft.fft(z, axis=1, overwrite_x=True)
         P = np.abs(Z)
         P **= 2
         Z.real = P
         Z.imag = 0.0
-        r[r0:r0 + CHAOS_ROWS] = _fft.ifft(Z, axis=1, overwrite_x=True)[:, 1:n_cut + 1].real
+        r[r0 : r0 + CHAOS_ROWS] = _fft.ifft(Z, axis=1, overwrite_x=True)[:, 1 : n_cut + 1].real
     n = np.arange(1, n_cut + 1)
     # M(n) = (1/(N-n)) sum_{k=0}^{N-n-1} |z_{k+n} - z_k|^2
     # (ca[:, N] - ca[:, n]) + ca[:, N - n] - 2 r, as ca itself would give it
@@ -146,13 +150,14 @@ def chaos_01_flow(x: np.ndarray, **kw) -> float:
     0.88 at 8, 10, 12, 16, 20, 30, 50); the maxima read 0.98-0.99 over windows of 0.25, 0.5
     and 1 s."""
     from ..transient.signals import poincare_maxima
+
     x = np.asarray(x, float)
     x = x[np.isfinite(x)]
     i, v = poincare_maxima(x)
     if len(v) < MIN_MAXIMA:
         return math.nan
     k_section = chaos_01(v, **kw)
-    k_tau = chaos_01(x[::max(1, int(round(float(np.mean(np.diff(i))))))], **kw)
+    k_tau = chaos_01(x[:: max(1, int(round(float(np.mean(np.diff(i))))))], **kw)
     return k_tau if k_tau < REGULAR_K <= k_section else k_section
 
 

@@ -40,6 +40,7 @@ class Lyapunov:
     "too_short" (fewer than 2 renormalisations per sub-window: no error estimate);
     "degenerate" (the separation became zero or non-finite); or the solver status of a
     failed re-integration ("max_steps", "step_underflow", "diverged", "too_many_events")."""
+
     exponent: float = math.nan  # 1/time
     stderr: float = math.nan  # 1/time
     status: str = "off"
@@ -79,9 +80,17 @@ def slope_with_stderr(t: np.ndarray, s: np.ndarray, n_blocks: int = LYAPUNOV_BLO
     return slope, float(np.std(b, ddof=1) / math.sqrt(n_blocks))
 
 
-def benettin(flow: Callable[[Any, float, float], Any], vec: Callable[[Any], np.ndarray],
-             with_vec: Callable[[Any, np.ndarray], Any], state0, t0: float, t1: float,
-             t_renorm: float, d0: float, scale: np.ndarray) -> Lyapunov:
+def benettin(
+    flow: Callable[[Any, float, float], Any],
+    vec: Callable[[Any], np.ndarray],
+    with_vec: Callable[[Any, np.ndarray], Any],
+    state0,
+    t0: float,
+    t1: float,
+    t_renorm: float,
+    d0: float,
+    scale: np.ndarray,
+) -> Lyapunov:
     """Largest Lyapunov exponent of the flow from state0 over [t0, t1].
 
     flow(state, ta, tb) advances a state (any object), or returns a str saying why it could
@@ -102,8 +111,12 @@ def benettin(flow: Callable[[Any, float, float], Any], vec: Callable[[Any], np.n
         for which in ("reference", "perturbed"):
             new = flow(ref if which == "reference" else pert, t, tn)
             if isinstance(new, str):
-                return Lyapunov(status=new, message=f"{new} on the {which} trajectory in [{t:.6g}, {tn:.6g}]",
-                                t=np.array(ts), log_stretch=np.array(ss))
+                return Lyapunov(
+                    status=new,
+                    message=f"{new} on the {which} trajectory in [{t:.6g}, {tn:.6g}]",
+                    t=np.array(ts),
+                    log_stretch=np.array(ss),
+                )
             if which == "reference":
                 ref = new
             else:
@@ -111,8 +124,12 @@ def benettin(flow: Callable[[Any, float, float], Any], vec: Callable[[Any], np.n
         dv = (vec(pert) - vec(ref)) / scale
         d = float(np.linalg.norm(dv))
         if not (d > 0 and math.isfinite(d)):
-            return Lyapunov(status="degenerate", message=f"separation {d!r} at t = {tn:.6g}",
-                            t=np.array(ts), log_stretch=np.array(ss))
+            return Lyapunov(
+                status="degenerate",
+                message=f"separation {d!r} at t = {tn:.6g}",
+                t=np.array(ts),
+                log_stretch=np.array(ss),
+            )
         total += math.log(d / d0)
         ts.append(tn)
         ss.append(total)
@@ -121,8 +138,14 @@ def benettin(flow: Callable[[Any, float, float], Any], vec: Callable[[Any], np.n
     ts, ss = np.array(ts), np.array(ss)
     lam, err = slope_with_stderr(ts, ss)
     if not math.isfinite(err):
-        return Lyapunov(lam, err, "too_short", f"{len(ts) - 1} renormalisations: fewer than "
-                        f"{3 * LYAPUNOV_BLOCKS} give no standard error", ts, ss)
+        return Lyapunov(
+            lam,
+            err,
+            "too_short",
+            f"{len(ts) - 1} renormalisations: fewer than {3 * LYAPUNOV_BLOCKS} give no standard error",
+            ts,
+            ss,
+        )
     return Lyapunov(lam, err, "ok", "", ts, ss)
 
 
@@ -146,13 +169,19 @@ def combined(exps: np.ndarray, errs: np.ndarray) -> tuple[float, float]:
     several times the sub-window errors (Fig. 8 set, 123 um, 2 s: 185 +- 54, 315 +- 50 and
     404 +- 16 1/s from three directions)."""
     lam = float(np.mean(exps))
-    rms = float(np.sqrt(np.mean(errs ** 2)))
+    rms = float(np.sqrt(np.mean(errs**2)))
     spread = float(np.std(exps, ddof=1) / math.sqrt(len(exps))) if len(exps) > 1 else 0.0
     return lam, max(rms, spread)
 
 
-def lyapunov_exponent(res: TransientResult, t_start: float | None = None, t_renorm: float | None = None,
-                      d0: float = 1e-6, n_directions: int = LYAPUNOV_DIRECTIONS, seed: int = 0) -> Lyapunov:
+def lyapunov_exponent(
+    res: TransientResult,
+    t_start: float | None = None,
+    t_renorm: float | None = None,
+    d0: float = 1e-6,
+    n_directions: int = LYAPUNOV_DIRECTIONS,
+    seed: int = 0,
+) -> Lyapunov:
     """Largest Lyapunov exponent of the brake model over [t_start, t_end] of a run, from the
     run's own state at t_start, with its standard error: the Benettin pair (`benettin`'s
     method: a perturbed trajectory d0 away, in scaled coordinates, renormalised every t_renorm)
@@ -202,23 +231,37 @@ def _pair(res: TransientResult, k: int, ts: np.ndarray, scale: np.ndarray, d0: f
     rtol, atol = min(float(o.rtol), LYAPUNOV_RTOL), min(float(o.atol), LYAPUNOV_ATOL)
     # a segment is short: 1e5 events in one are chattering
     with held_interrupts():
-        r = _core.benettin_pair(res.y[k].copy(), int(res.contact[k]), int(res.fstate[k]), ts,
-                                _core.Model(p.as_array(), law.law_id, law.core_coeffs(), reg, float(o.epsilon)),
-                                _core.Control(rtol, atol, -1.0, int(o.max_steps), min(int(o.max_events), 100_000),
-                                              1e4 * float(p.l0)),
-                                scale, float(d0), u)
+        r = _core.benettin_pair(
+            res.y[k].copy(),
+            int(res.contact[k]),
+            int(res.fstate[k]),
+            ts,
+            _core.Model(p.as_array(), law.law_id, law.core_coeffs(), reg, float(o.epsilon)),
+            _core.Control(rtol, atol, -1.0, int(o.max_steps), min(int(o.max_events), 100_000), 1e4 * float(p.l0)),
+            scale,
+            float(d0),
+            u,
+        )
     ss = np.concatenate([[0.0], np.cumsum(r.log_stretch)])
-    done = ts[:r.n + 1]
+    done = ts[: r.n + 1]
     if r.status == _core.DEGENERATE:
-        return Lyapunov(status="degenerate", message=f"separation {r.separation!r} at t = {ts[r.n + 1]:.6g}",
-                        t=done, log_stretch=ss)
+        return Lyapunov(
+            status="degenerate", message=f"separation {r.separation!r} at t = {ts[r.n + 1]:.6g}", t=done, log_stretch=ss
+        )
     if r.status != _core.OK:
         name = _core.STATUS_NAMES[r.status]
         which = ("reference trajectory", "perturbed trajectory", "reference and perturbed trajectories")[r.which]
-        return Lyapunov(status=name, message=f"{name} on the {which} in [{ts[r.n]:.6g}, {ts[r.n + 1]:.6g}]",
-                        t=done, log_stretch=ss)
+        return Lyapunov(
+            status=name, message=f"{name} on the {which} in [{ts[r.n]:.6g}, {ts[r.n + 1]:.6g}]", t=done, log_stretch=ss
+        )
     lam, err = slope_with_stderr(ts, ss)
     if not math.isfinite(err):
-        return Lyapunov(lam, err, "too_short", f"{len(ts) - 1} renormalisations: fewer than "
-                        f"{3 * LYAPUNOV_BLOCKS} give no standard error", ts, ss)
+        return Lyapunov(
+            lam,
+            err,
+            "too_short",
+            f"{len(ts) - 1} renormalisations: fewer than {3 * LYAPUNOV_BLOCKS} give no standard error",
+            ts,
+            ss,
+        )
     return Lyapunov(lam, err, "ok", "", ts, ss, np.array([lam]))

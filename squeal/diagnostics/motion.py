@@ -75,8 +75,9 @@ class Diagnostics:
         return self.lyapunov.stderr
 
 
-def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bool = True,
-             periodic_levels: int = 8) -> Diagnostics:
+def diagnose(
+    res: TransientResult, transient_fraction: float = 0.5, lyapunov: bool = True, periodic_levels: int = 8
+) -> Diagnostics:
     """Post-transient statistics and motion class over the analysis window, the last
     (1 - transient_fraction) of the run.
 
@@ -107,8 +108,22 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
     n_sep = int(np.sum(res.events.kind == "separation"))
     if not res.ok or n < 8:
         nan = math.nan
-        return Diagnostics((nan, nan), {}, nan, {}, Lyapunov(status="run_failed", message=res.message), nan,
-                           "diverged" if res.status == "diverged" else "failed", n_sep, nan, nan, {}, {}, nan, nan)
+        return Diagnostics(
+            (nan, nan),
+            {},
+            nan,
+            {},
+            Lyapunov(status="run_failed", message=res.message),
+            nan,
+            "diverged" if res.status == "diverged" else "failed",
+            n_sep,
+            nan,
+            nan,
+            {},
+            {},
+            nan,
+            nan,
+        )
     i0 = int(transient_fraction * (n - 1))
     tw = t[i0:]
     fs = res.options.output_rate
@@ -116,9 +131,9 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
     d_r = res["d_r"][i0:]
     # the nine spectra of the window (displacements, velocities, d_r) in one FFT call
     sp = spectra([*(dev[i0:, j] for j in range(len(DOFS))), *(res.y[i0:, 4 + j] for j in range(len(MASSES))), d_r], fs)
-    spectra_ = dict(zip(DOFS, sp[:len(DOFS)]))
+    spectra_ = dict(zip(DOFS, sp[: len(DOFS)]))
     dof_f = {d: s.dominant() for d, s in spectra_.items()}
-    f_ke, e_ke = _energy(res, sp[len(DOFS):len(DOFS) + len(MASSES)])
+    f_ke, e_ke = _energy(res, sp[len(DOFS) : len(DOFS) + len(MASSES)])
     f_dom = dominant_frequency(f_ke, np.sqrt(e_ke))
     rms = {d: float(np.sqrt(np.mean(dev[i0:, j] ** 2))) for j, d in enumerate(DOFS)}
     peak = {d: float(np.max(np.abs(dev[i0:, j]))) for j, d in enumerate(DOFS)}
@@ -133,7 +148,7 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
     m = max(len(env) // 10, 1)
     a_start = float(np.max(env[:m]))
     a_end = float(np.max(env[-m:]))
-    a_mid = float(np.max(env[len(env) // 2 - m: len(env) // 2 + 1])) if len(env) > 2 * m else a_start
+    a_mid = float(np.max(env[len(env) // 2 - m : len(env) // 2 + 1])) if len(env) > 2 * m else a_start
     ratio = a_end / a_start if a_start > 0 else math.nan
 
     lya = lyapunov_exponent(res, t_start=float(tw[0])) if lyapunov else Lyapunov()
@@ -154,8 +169,22 @@ def diagnose(res: TransientResult, transient_fraction: float = 0.5, lyapunov: bo
         motion = "periodic"
     else:
         motion = bounded_motion(lya, K, float(tw[-1] - tw[0]))
-    return Diagnostics((float(tw[0]), float(tw[-1])), spectra_, f_dom, dof_f, lya, K, motion,
-                       n_sep, sep_frac, stick_frac, rms, peak, g, ratio)
+    return Diagnostics(
+        (float(tw[0]), float(tw[-1])),
+        spectra_,
+        f_dom,
+        dof_f,
+        lya,
+        K,
+        motion,
+        n_sep,
+        sep_frac,
+        stick_frac,
+        rms,
+        peak,
+        g,
+        ratio,
+    )
 
 
 def still_rising(env: np.ndarray) -> bool:
@@ -163,7 +192,7 @@ def still_rising(env: np.ndarray) -> bool:
     m = max(len(env) // 10, 1)
     if len(env) < 2 * m:
         return True
-    return float(np.max(env[-m:])) > GROWING_RISE * float(np.max(env[-2 * m:-m]))
+    return float(np.max(env[-m:])) > GROWING_RISE * float(np.max(env[-2 * m : -m]))
 
 
 def exponent_resolved(lya: Lyapunov, window: float) -> bool:
@@ -173,7 +202,7 @@ def exponent_resolved(lya: Lyapunov, window: float) -> bool:
 
 
 def bounded_motion(lya: Lyapunov, K: float, window: float) -> str:
-    """"chaotic", "quasi-periodic" or "undetermined" for a bounded run that is not periodic,
+    """ "chaotic", "quasi-periodic" or "undetermined" for a bounded run that is not periodic,
     from the exponent (`exponent_resolved`; status "off" = not measured) and the 0-1 test K
     (`diagnose` gives the rule)."""
     if not math.isfinite(K) or (lyapunov_asked(lya) and not lya.ok):

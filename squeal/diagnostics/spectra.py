@@ -74,7 +74,7 @@ def spectra(xs: list, fs: float) -> list[Spectrum]:
     w, w_sum = _hann(n)
     win = np.empty((len(xs), n))
     for k, x in enumerate(xs):
-        x = x[m - n:]
+        x = x[m - n :]
         np.multiply(x - x.mean(), w, out=win[k])
     amp = 2.0 * np.abs(np.fft.rfft(win, axis=1)) / w_sum
     amp[:, 0] /= 2.0

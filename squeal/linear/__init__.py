@@ -5,19 +5,19 @@ curves continued in two parameters."""
 from .continuation import OnsetCurve, continue_onset, continue_onsets, onset_curves
 from .hopf import HopfCoefficient, brake_lyapunov, critical_eigenpair, first_lyapunov, friction_is_linear
 from .stability import (
-                  UNSTABLE_RTOL,
-                  ZERO_RTOL,
-                  CEAResult,
-                  Linearisation,
-                  Onset,
-                  cea,
-                  coulomb_matrices,
-                  eigenvalues,
-                  fold,
-                  jacobian,
-                  linearise,
-                  onsets,
-                  track,
+    UNSTABLE_RTOL,
+    ZERO_RTOL,
+    CEAResult,
+    Linearisation,
+    Onset,
+    cea,
+    coulomb_matrices,
+    eigenvalues,
+    fold,
+    jacobian,
+    linearise,
+    onsets,
+    track,
 )
 
 __all__ = [

@@ -299,9 +299,16 @@ class _Continuer:
         return pts, "max_points"
 
 
-def continue_onset(matrices: Matrices, start: tuple[float, float], x_range, y_range,
-                   scale: tuple[str, str] = ("linear", "linear"), frequency_hz: float | None = None,
-                   ds_max: float = 0.01, max_points: int = 2000) -> OnsetCurve:
+def continue_onset(
+    matrices: Matrices,
+    start: tuple[float, float],
+    x_range,
+    y_range,
+    scale: tuple[str, str] = ("linear", "linear"),
+    frequency_hz: float | None = None,
+    ds_max: float = 0.01,
+    max_points: int = 2000,
+) -> OnsetCurve:
     """The onset curve through `start` = (x, y), both directions, within x_range by y_range.
     `matrices(x, y)` gives M, C, K (arrays (n, dof, dof) for arrays x, y of length n)."""
     ax, ay = _Axis(*x_range, scale[0]), _Axis(*y_range, scale[1])
@@ -344,10 +351,18 @@ def continue_onset(matrices: Matrices, start: tuple[float, float], x_range, y_ra
             if kinds[k] == "regular":
                 kinds[k] = "second_pair"
     closed = why_f == "closed"
-    return OnsetCurve(x=ax.to_v(U[:, 0]), y=ay.to_v(U[:, 1]), frequency_hz=np.array([p.freq for p in pts]),
-                      residual=np.array([p.res for p in pts]), kind=kinds, other_unstable=other, closed=closed,
-                      formulation=prob.formulation, start=(float(ax.to_v(p0.u[0])), float(ay.to_v(p0.u[1]))),
-                      ends=(why_b, why_f))
+    return OnsetCurve(
+        x=ax.to_v(U[:, 0]),
+        y=ay.to_v(U[:, 1]),
+        frequency_hz=np.array([p.freq for p in pts]),
+        residual=np.array([p.res for p in pts]),
+        kind=kinds,
+        other_unstable=other,
+        closed=closed,
+        formulation=prob.formulation,
+        start=(float(ax.to_v(p0.u[0])), float(ay.to_v(p0.u[1]))),
+        ends=(why_b, why_f),
+    )
 
 
 def _crossings(curve: OnsetCurve, x0: float, ax: _Axis, ay: _Axis) -> np.ndarray:
@@ -374,9 +389,15 @@ def _distance(curve: OnsetCurve, u: np.ndarray, ax: _Axis, ay: _Axis) -> float:
     return float(np.min(np.linalg.norm(a + s[:, None] * w - u, axis=-1)))
 
 
-def continue_onsets(matrices: Matrices, starts, x_range, y_range,
-                    scale: tuple[str, str] = ("linear", "linear"), ds_max: float = 0.01,
-                    max_points: int = 2000) -> list[OnsetCurve]:
+def continue_onsets(
+    matrices: Matrices,
+    starts,
+    x_range,
+    y_range,
+    scale: tuple[str, str] = ("linear", "linear"),
+    ds_max: float = 0.01,
+    max_points: int = 2000,
+) -> list[OnsetCurve]:
     """One curve per distinct onset: `starts` are (x, y, frequency_hz or None).  An onset
     that an earlier curve already passes through (within ds_max / 4 of its polyline in scaled
     units, well above the chord error, at the same frequency within 0.1 %) adds no curve."""
@@ -384,8 +405,15 @@ def continue_onsets(matrices: Matrices, starts, x_range, y_range,
     curves: list[OnsetCurve] = []
     for x, y, f in starts:
         u = np.array([float(ax.to_u(x)), float(ay.to_u(y))])
-        hit = next((c for c in curves if _distance(c, u, ax, ay) < ds_max / 4
-                    and (f is None or np.min(np.abs(c.frequency_hz - f)) <= 1e-3 * abs(f))), None)
+        hit = next(
+            (
+                c
+                for c in curves
+                if _distance(c, u, ax, ay) < ds_max / 4
+                and (f is None or np.min(np.abs(c.frequency_hz - f)) <= 1e-3 * abs(f))
+            ),
+            None,
+        )
         if hit is not None:
             hit.starts_on_curve.append((float(x), float(y)))
             continue
@@ -395,9 +423,17 @@ def continue_onsets(matrices: Matrices, starts, x_range, y_range,
     return curves
 
 
-def onset_curves(point: Callable, x0: float, x_range, y_range, y_values=None,
-                 scale: tuple[str, str] = ("linear", "linear"), ds_max: float = 0.01,
-                 max_points: int = 2000, seed_edges: bool = False) -> list[OnsetCurve]:
+def onset_curves(
+    point: Callable,
+    x0: float,
+    x_range,
+    y_range,
+    y_values=None,
+    scale: tuple[str, str] = ("linear", "linear"),
+    ds_max: float = 0.01,
+    max_points: int = 2000,
+    seed_edges: bool = False,
+) -> list[OnsetCurve]:
     """Onset curves of the brake model in the (x, y) plane.  `point(x, y)` returns (Params,
     law) for arrays (or scalars) x, y.  The starts are the onsets `squeal.onsets` finds along
     y at x = x0 on the grid y_values (default 161 points over y_range); with seed_edges also
@@ -408,14 +444,16 @@ def onset_curves(point: Callable, x0: float, x_range, y_range, y_values=None,
         y_values = np.linspace(y_range[0], y_range[1], 161)
     starts = []
     for xs in [x0] + (list(x_range) if seed_edges else []):
-        found = onsets(lambda v, xs=xs: point(np.full(np.shape(v), xs, float) if np.ndim(v) else np.float64(xs), v),
-                       y_values)
+        found = onsets(
+            lambda v, xs=xs: point(np.full(np.shape(v), xs, float) if np.ndim(v) else np.float64(xs), v), y_values
+        )
         starts += [(float(xs), o.value, o.frequency_hz) for o in found]
     if seed_edges:  # onsets along x on the bottom and top edges
         x_values = (np.geomspace if scale[0] == "log" else np.linspace)(x_range[0], x_range[1], 161)
         for ys in y_range:
-            found = onsets(lambda v, ys=ys: point(v, np.full(np.shape(v), ys, float) if np.ndim(v) else np.float64(ys)),
-                           x_values)
+            found = onsets(
+                lambda v, ys=ys: point(v, np.full(np.shape(v), ys, float) if np.ndim(v) else np.float64(ys)), x_values
+            )
             starts += [(o.value, float(ys), o.frequency_hz) for o in found]
 
     def matrices(x, y):

@@ -338,7 +338,14 @@ def quadratic_eigvals(m, K, C):
     rest = np.array([1, 2, 3])
     for k in range(npts):
         mk, Kk, Ck = m[k], K[k], C[k]
-        if Kk[1, 0] == 0.0 and Kk[2, 0] == 0.0 and Kk[3, 0] == 0.0 and Ck[1, 0] == 0.0 and Ck[2, 0] == 0.0 and Ck[3, 0] == 0.0:
+        if (
+            Kk[1, 0] == 0.0
+            and Kk[2, 0] == 0.0
+            and Kk[3, 0] == 0.0
+            and Ck[1, 0] == 0.0
+            and Ck[2, 0] == 0.0
+            and Ck[3, 0] == 0.0
+        ):
             good = _qep(mk, Kk, Ck, x1, 1, a, wr, wi, out[k], 0) and _qep(mk, Kk, Ck, rest, 3, a, wr, wi, out[k], 2)
         else:
             good = _qep(mk, Kk, Ck, all4, 4, a, wr, wi, out[k], 0)

@@ -63,12 +63,14 @@ def coulomb_matrices(p: Params, mu) -> tuple[np.ndarray, np.ndarray, np.ndarray,
         # The contact element acts through d_r = l0 + x3 - x2 - e*theta; rows 1 and 4 carry
         # the friction force mu*F_c, row 4 the moment F_c*e + 0.5*h*F_f.
         a = e + 0.5 * mu * h
-        return _stack4([
-            [k11, mu * kcon, -mu * kcon, mu * e * kcon],
-            [z, k22 + kcon, -kcon, e * kcon],
-            [z, -kcon, k33 + kcon, -e * kcon],
-            [z, a * kcon, -a * kcon, k44 + e * a * kcon],
-        ])
+        return _stack4(
+            [
+                [k11, mu * kcon, -mu * kcon, mu * e * kcon],
+                [z, k22 + kcon, -kcon, e * kcon],
+                [z, -kcon, k33 + kcon, -e * kcon],
+                [z, a * kcon, -a * kcon, k44 + e * a * kcon],
+            ]
+        )
 
     K = coupling(q["k1"], q["k2"], q["k3"], q["k_r"], kc)
     C = coupling(q["c1"], q["c2"], q["c3"], q["c_r"], cc)
@@ -114,8 +116,9 @@ def linearise(p: Params, law) -> Linearisation:
     C[..., 0, 3] -= 0.5 * hh * sF
     C[..., 3, 0] -= 0.5 * hh * sF
     C[..., 3, 3] -= 0.25 * hh * hh * sF
-    return Linearisation(M, C, K, F, x_eq, F_c, np.broadcast_to(mu_star, F_c.shape),
-                         np.broadcast_to(sigma, F_c.shape), d_r > 0)
+    return Linearisation(
+        M, C, K, F, x_eq, F_c, np.broadcast_to(mu_star, F_c.shape), np.broadcast_to(sigma, F_c.shape), d_r > 0
+    )
 
 
 def jacobian(lin: Linearisation) -> np.ndarray:
@@ -308,6 +311,7 @@ def onsets(point: Callable[[float], tuple[Params, Any]], values, xtol: float = 1
             return float(_margin(cea(pp, ll)))
 
         from scipy.optimize import brentq  # 0.3 s to import: only onset searches pay it
+
         v = brentq(f, a, b, xtol=xtol * max(abs(a), abs(b), 1e-300), rtol=4 * np.finfo(float).eps, maxiter=200)
         # the crossing mode: the largest-real-part one just on the unstable side
         vu = b if margin[i + 1] > 0 else a
@@ -315,5 +319,9 @@ def onsets(point: Callable[[float], tuple[Params, Any]], values, xtol: float = 1
         r = cea(pp, ll)
         k = int(np.argmax(r.eig.real))
         rising = (margin[i + 1] > 0) == (b > a)
-        out.append(Onset(float(v), "destabilising" if rising else "stabilising", float(r.frequency_hz[k]), (float(a), float(b))))
+        out.append(
+            Onset(
+                float(v), "destabilising" if rising else "stabilising", float(r.frequency_hz[k]), (float(a), float(b))
+            )
+        )
     return out

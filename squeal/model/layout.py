@@ -13,10 +13,10 @@ from __future__ import annotations
 from .params import NAMES
 
 #: the model parameters in the order the core (and the independent reference) unpack them
-CORE_NAMES = ("m_p", "m_d", "I", "h", "e", "k1", "k2", "k3", "k_r", "k_c", "c1", "c2", "c3", "c_r", "c_c",
-              "l0", "v0")
+CORE_NAMES = ("m_p", "m_d", "I", "h", "e", "k1", "k2", "k3", "k_r", "k_c", "c1", "c2", "c3", "c_r", "c_c", "l0", "v0")
 (M_P, M_D, INERTIA, H, OFFSET, K1, K2, K3, K_R, K_C, C1, C2, C3, C_R, C_C, L0, V0) = PARAM_INDEX = tuple(
-    NAMES.index(n) for n in CORE_NAMES)
+    NAMES.index(n) for n in CORE_NAMES
+)
 N_MODEL = len(NAMES)
 # derived entries (`_core.with_derived`): 1/m_p, 1/m_d, 1/I and 1/(1/m_p + h^2/(4I))
 INV_MP, INV_MD, INV_I, INV_STICK = range(N_MODEL, N_MODEL + 4)
@@ -32,4 +32,5 @@ DERIVED_UNITS = ("m", "m/s", "N", "N")
 D_R, V_R, F_C, F_F = range(4)
 
 assert sorted(PARAM_INDEX) == list(range(N_MODEL)), (
-    f"Params fields {NAMES} and the core's parameter layout {CORE_NAMES} differ: teach squeal/_layout.py the new field")
+    f"Params fields {NAMES} and the core's parameter layout {CORE_NAMES} differ: teach squeal/_layout.py the new field"
+)

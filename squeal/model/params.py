@@ -15,21 +15,45 @@ from typing import Any
 import numpy as np
 
 UNITS: dict[str, str] = {
-    "m_p": "kg", "m_d": "kg", "I": "kg m^2", "h": "m", "e": "m",
-    "k1": "N/m", "k2": "N/m", "k3": "N/m", "k_r": "N m/rad", "k_c": "N/m",
-    "c1": "N s/m", "c2": "N s/m", "c3": "N s/m", "c_r": "N m s/rad", "c_c": "N s/m",
-    "l0": "m", "v0": "m/s",
+    "m_p": "kg",
+    "m_d": "kg",
+    "I": "kg m^2",
+    "h": "m",
+    "e": "m",
+    "k1": "N/m",
+    "k2": "N/m",
+    "k3": "N/m",
+    "k_r": "N m/rad",
+    "k_c": "N/m",
+    "c1": "N s/m",
+    "c2": "N s/m",
+    "c3": "N s/m",
+    "c_r": "N m s/rad",
+    "c_c": "N s/m",
+    "l0": "m",
+    "v0": "m/s",
 }
 
 DESCRIPTIONS: dict[str, str] = {
-    "m_p": "pad mass", "m_d": "disc (modal) mass", "I": "pad moment of inertia about its centroid",
-    "h": "pad thickness", "e": "contact-point offset from the pad centroid along x1 (negative: leading side)",
-    "k1": "pad tangential stiffness", "k2": "pad normal stiffness", "k3": "disc normal stiffness",
-    "k_r": "pad rotational stiffness", "k_c": "contact stiffness",
-    "c1": "pad tangential damping", "c2": "pad normal damping", "c3": "disc normal damping",
-    "c_r": "pad rotational damping", "c_c": "contact damping",
-    "l0": "pre-compression of the contact spring (sets the brake force)", "v0": "disc sliding speed",
+    "m_p": "pad mass",
+    "m_d": "disc (modal) mass",
+    "I": "pad moment of inertia about its centroid",
+    "h": "pad thickness",
+    "e": "contact-point offset from the pad centroid along x1 (negative: leading side)",
+    "k1": "pad tangential stiffness",
+    "k2": "pad normal stiffness",
+    "k3": "disc normal stiffness",
+    "k_r": "pad rotational stiffness",
+    "k_c": "contact stiffness",
+    "c1": "pad tangential damping",
+    "c2": "pad normal damping",
+    "c3": "disc normal damping",
+    "c_r": "pad rotational damping",
+    "c_c": "contact damping",
+    "l0": "pre-compression of the contact spring (sets the brake force)",
+    "v0": "disc sliding speed",
 }
+
 
 # physical ranges: a mass or inertia far below any brake part's makes the model degenerate
 # (natural frequencies beyond any step size), and a value far beyond any brake's overflows the
@@ -45,12 +69,18 @@ def _rule(lo: str, hi: float, unit: str):
 
 # field -> (lowest allowed, highest allowed)
 _RANGES = {
-    "m_p": (">= 1e-6", 1e6), "m_d": (">= 1e-6", 1e6), "I": (">= 1e-12", 1e6), "h": ("> 0", 10.0),
-    "e": (">= -10", 10.0), "l0": ("> 0", 1.0), "v0": ("> 0", 1e3),
+    "m_p": (">= 1e-6", 1e6),
+    "m_d": (">= 1e-6", 1e6),
+    "I": (">= 1e-12", 1e6),
+    "h": ("> 0", 10.0),
+    "e": (">= -10", 10.0),
+    "l0": ("> 0", 1.0),
+    "v0": ("> 0", 1e3),
     **{k: ("> 0", 1e15) for k in ("k1", "k2", "k3", "k_r", "k_c")},
     **{k: (">= 0", 1e12) for k in ("c1", "c2", "c3", "c_r", "c_c")},
 }
 _RULES = {k: _rule(lo, hi, UNITS[k]) for k, (lo, hi) in _RANGES.items()}
+
 
 class ParameterError(ValueError):
     """A parameter value outside its allowed range. `.field` names it."""
@@ -165,22 +195,36 @@ def _transient_damping(m_p, m_d, I, k2, k3, k_r) -> dict[str, float]:  # noqa: E
 def _fig8(k2_ratio: float, k3_ratio: float) -> Params:
     k_c = 5e7
     m_p, m_d, I, k2, k3, k_r = 0.4, 0.5, 5e-4, k2_ratio * k_c, k3_ratio * k_c, 3e5  # noqa: E741 (I: the paper's pad moment of inertia)
-    return Params(m_p=m_p, m_d=m_d, I=I, h=0.03, e=-0.006, k1=0.2 * k_c, k2=k2, k3=k3,
-                  k_r=k_r, k_c=k_c, l0=1e-4, v0=2.0)
+    return Params(
+        m_p=m_p, m_d=m_d, I=I, h=0.03, e=-0.006, k1=0.2 * k_c, k2=k2, k3=k3, k_r=k_r, k_c=k_c, l0=1e-4, v0=2.0
+    )
 
 
 PRESETS: dict[str, dict[str, Any]] = {
     "paper-cea": {
-        "params": Params(m_p=0.4, m_d=0.5, I=5.1e-4, h=0.03, e=-0.006, k1=1e8, k2=1e7, k3=1e8,
-                         k_r=3e5, k_c=1e8, l0=1e-4, v0=2.0),
+        "params": Params(
+            m_p=0.4, m_d=0.5, I=5.1e-4, h=0.03, e=-0.006, k1=1e8, k2=1e7, k3=1e8, k_r=3e5, k_c=1e8, l0=1e-4, v0=2.0
+        ),
         "coulomb": {"mu": 0.5},
         "stribeck": {"mu_s": 0.6, "mu_k": 0.3, "gamma": 0.1},
         "source": "Sect. 3.2, Fig. 4-6 (basic CEA set, all damping 0)",
     },
     "paper-fig7": {
-        "params": Params(m_p=0.4, m_d=0.5, I=5e-4, h=0.015, e=-0.016, k1=1e7, k2=1e8, k3=2e8,
-                         k_r=2e5, k_c=1e7, l0=1e-4, v0=2.0,
-                         **_transient_damping(0.4, 0.5, 5e-4, 1e8, 2e8, 2e5)),
+        "params": Params(
+            m_p=0.4,
+            m_d=0.5,
+            I=5e-4,
+            h=0.015,
+            e=-0.016,
+            k1=1e7,
+            k2=1e8,
+            k3=2e8,
+            k_r=2e5,
+            k_c=1e7,
+            l0=1e-4,
+            v0=2.0,
+            **_transient_damping(0.4, 0.5, 5e-4, 1e8, 2e8, 2e5),
+        ),
         "coulomb": {"mu": 0.4},
         "stribeck": {"mu_s": 0.6, "mu_k": 0.3, "gamma": 0.1},
         "source": "Sect. 4.1, Fig. 7",

@@ -34,8 +34,10 @@ def _point(p: Params, law, parameter: str | None, value: float):
         return p.replace(**{parameter: float(value)}), law
     if parameter in law_fields(law.name):
         return p, dataclasses.replace(law, **{parameter: float(value)})
-    raise KeyError(f"{parameter!r}: not a model parameter ({', '.join(NAMES)}) nor a coefficient of the "
-                   f"{law.name} law ({', '.join(law_fields(law.name))})")
+    raise KeyError(
+        f"{parameter!r}: not a model parameter ({', '.join(NAMES)}) nor a coefficient of the "
+        f"{law.name} law ({', '.join(law_fields(law.name))})"
+    )
 
 
 def _value(p: Params, law, parameter: str | None) -> float:
@@ -44,15 +46,23 @@ def _value(p: Params, law, parameter: str | None) -> float:
     return float(getattr(p, parameter) if parameter in NAMES else getattr(law, parameter))
 
 
-def brake_system(p: Params, law, options: SolverOptions = SolverOptions(), parameter: str | None = None,
-                 omega: float | None = None, rtol: float | None = None, atol: float | None = None,
-                 monodromy: str = "central") -> FlowSystem:
+def brake_system(
+    p: Params,
+    law,
+    options: SolverOptions = SolverOptions(),
+    parameter: str | None = None,
+    omega: float | None = None,
+    rtol: float | None = None,
+    atol: float | None = None,
+    monodromy: str = "central",
+) -> FlowSystem:
     """The brake model (Eq. 1-2 with the compiled core and its events) as a FlowSystem in the
     continued `parameter`.  options: regularization and epsilon as in a transient, the
     tolerances tightened to SHOOT_RTOL / SHOOT_ATOL unless given.  omega [rad/s]: the angular
     frequency that makes velocities comparable with displacements in the scaling (default: the
     least stable CEA mode's)."""
     from ..transient.solver import equilibrium_state
+
     rtol = min(float(options.rtol), SHOOT_RTOL) if rtol is None else float(rtol)
     atol = min(float(options.atol), SHOOT_ATOL) if atol is None else float(atol)
     reg = _core.TANH if options.regularization == "tanh" else _core.SWITCH
@@ -102,8 +112,9 @@ def brake_system(p: Params, law, options: SolverOptions = SolverOptions(), param
 
     def measure(x0, T, lam):
         times = T * np.arange(1, MEASURE_SAMPLES + 1) / MEASURE_SAMPLES
-        return _orbit_measures(integrate(np.asarray(x0, float), times, lam), x0, equilibrium(lam), len(times),
-                               reg, eps, units)
+        return _orbit_measures(
+            integrate(np.asarray(x0, float), times, lam), x0, equilibrium(lam), len(times), reg, eps, units
+        )
 
     cap = np.full(8, np.inf)
     param_cap = np.inf
@@ -111,8 +122,19 @@ def brake_system(p: Params, law, options: SolverOptions = SolverOptions(), param
         # v0 shifts v_r, which changes the friction on the scale 1/epsilon where the orbit creeps:
         # the parameter's difference step well inside it (1e-7 of the range is not, for v0 in m/s)
         param_cap = TANH_FD_PARAM / eps
-    return FlowSystem(n=8, flow=flow, rhs=rhs, units=units, measure=measure, equilibrium=equilibrium, jacobian=jac,
-                      noise=rtol, fd_cap=cap, param_cap=param_cap, monodromy=monodromy)
+    return FlowSystem(
+        n=8,
+        flow=flow,
+        rhs=rhs,
+        units=units,
+        measure=measure,
+        equilibrium=equilibrium,
+        jacobian=jac,
+        noise=rtol,
+        fd_cap=cap,
+        param_cap=param_cap,
+        monodromy=monodromy,
+    )
 
 
 def _orbit_measures(r, x0, eq, n_times: int, reg: int, eps: float, units: np.ndarray) -> dict:
@@ -141,12 +163,29 @@ def _orbit_measures(r, x0, eq, n_times: int, reg: int, eps: float, units: np.nda
     if n_stick:
         min_abs_v = 0.0
     sticks = n_stick > 0 if reg == _core.SWITCH else min_abs_v < STICK_EPS / eps
-    return {"amplitude": dev[:4], "min_d_r": min_d_r, "min_abs_v_r": min_abs_v, "min_v_r": min_v,
-            "n_separations": n_sep, "n_sticks": n_stick, "sticks": bool(sticks), "size": float(np.max(dev / units))}
+    return {
+        "amplitude": dev[:4],
+        "min_d_r": min_d_r,
+        "min_abs_v_r": min_abs_v,
+        "min_v_r": min_v,
+        "n_separations": n_sep,
+        "n_sticks": n_stick,
+        "sticks": bool(sticks),
+        "size": float(np.max(dev / units)),
+    }
 
 
-def find_orbit(p: Params, law, options: SolverOptions, guess_state, guess_period, *, parameter: str | None = None,
-               tol: float = 1e-10, system: FlowSystem | None = None) -> Orbit:
+def find_orbit(
+    p: Params,
+    law,
+    options: SolverOptions,
+    guess_state,
+    guess_period,
+    *,
+    parameter: str | None = None,
+    tol: float = 1e-10,
+    system: FlowSystem | None = None,
+) -> Orbit:
     """The periodic orbit of the brake model at (p, law) near the state `guess_state` (8,) and
     period `guess_period` [s]: shooting with the compiled solver, Newton, the section through
     the guess across the flow.  `parameter` only names what Orbit.value reports.  Raises
@@ -157,22 +196,27 @@ def find_orbit(p: Params, law, options: SolverOptions, guess_state, guess_period
     return dataclasses.replace(o, value=lam)
 
 
-def settled_orbit_guess(p: Params, law, options: SolverOptions, *, t_settle: float, initial=None,
-                        y0=None) -> tuple[np.ndarray, float, Any]:
+def settled_orbit_guess(
+    p: Params, law, options: SolverOptions, *, t_settle: float, initial=None, y0=None
+) -> tuple[np.ndarray, float, Any]:
     """A point on the motion a long transient settles to, and its period: the transient from
     `initial` offsets (default x1 = 1e-6 m, the paper's studies) run for t_settle; the section is
     the maximum of the position (x1..x3, theta as a length) that moves most over the last
     quarter (where its velocity changes sign from + to -, mostly in slip and in contact).  The
     period is the mean spacing of the last few sections; a period-k motion gives its base."""
     from ..transient.solver import simulate
+
     n_out = 20000
-    o = dataclasses.replace(options.solver_options() if hasattr(options, "solver_options") else options,
-                            t_end=float(t_settle), output_rate=n_out / float(t_settle))
+    o = dataclasses.replace(
+        options.solver_options() if hasattr(options, "solver_options") else options,
+        t_end=float(t_settle),
+        output_rate=n_out / float(t_settle),
+    )
     r = simulate(p, law, o, initial=initial if initial is not None or y0 is not None else {"x1": 1e-6}, y0=y0)
     if not r.ok:
         raise OrbitError(f"the settling transient failed: {r.status}: {r.message}")
-    tail = r.y[-n_out // 4:]
-    t = r.t[-n_out // 4:]
+    tail = r.y[-n_out // 4 :]
+    t = r.t[-n_out // 4 :]
     lever = max(abs(float(p.e)), 0.5 * float(p.h))
     w = np.r_[1.0, 1.0, 1.0, lever]
     k = int(np.argmax(np.ptp(tail[:, :4] * w, axis=0)))
@@ -182,8 +226,10 @@ def settled_orbit_guess(p: Params, law, options: SolverOptions, *, t_settle: flo
     # possible; take the larger ones)
     x = tail[:, k]
     if len(idx) < 3:
-        raise OrbitError("the settled transient shows fewer than 3 periods in its last quarter: "
-                         "raise t_settle or the motion has no period")
+        raise OrbitError(
+            "the settled transient shows fewer than 3 periods in its last quarter: "
+            "raise t_settle or the motion has no period"
+        )
     top = x[idx] > x.min() + 0.5 * np.ptp(x)
     idx = idx[top]
     if len(idx) < 3:
@@ -202,14 +248,26 @@ class Branches(NamedTuple):
     """What `continue_orbits` returns: the branches (each a list of Orbit in order along it) and,
     for each start, why its branch stopped and the flow evaluations it took (a `BranchInfo`;
     for a start that failed, why)."""
+
     branches: list[list[Orbit]]
     infos: list[BranchInfo]
 
 
-def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, range: tuple[float, float],
-                    settings: Continuation = Continuation(), *, start: str = "onset", t_settle: float | None = None,
-                    initial=None, amplitude: float = 1e-2, onset_grid: int = 161,
-                    monodromy: str = "central") -> Branches:
+def continue_orbits(
+    p: Params,
+    law,
+    options: SolverOptions,
+    parameter: str,
+    range: tuple[float, float],
+    settings: Continuation = Continuation(),
+    *,
+    start: str = "onset",
+    t_settle: float | None = None,
+    initial=None,
+    amplitude: float = 1e-2,
+    onset_grid: int = 161,
+    monodromy: str = "central",
+) -> Branches:
     """Branches of periodic orbits of the brake model in `parameter` over `range` (SI).
 
     start="onset": one branch from each Hopf point that `squeal.onsets` finds along the
@@ -242,8 +300,9 @@ def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, rang
             sys = brake_system(p, law, options, parameter, omega=2 * np.pi / T, monodromy=monodromy)
             first = shoot(sys, y, T, a, tol=settings.tol)
             d0 = float(linearise(p0, law0).F_c / p0.k_c)
-            br, info = continue_branch(sys, first, (a, b), settings, direction=np.sign(b - a),
-                                       min_size=0.5 * amplitude * d0)
+            br, info = continue_branch(
+                sys, first, (a, b), settings, direction=np.sign(b - a), min_size=0.5 * amplitude * d0
+            )
             branches.append(br)
             infos.append(info)
         except OrbitError as err:
@@ -267,14 +326,19 @@ def continue_orbits(p: Params, law, options: SolverOptions, parameter: str, rang
         if near[1] < COALESCENCE_RTOL * w:
             # two modes merge at the onset (the undamped flutter of the Coulomb CEA set): no Hopf
             # point, and below it the linear regime's orbits form families, not isolated orbits
-            infos.append(BranchInfo(f"failed at the onset {on.value:.6g}: a coalescence of two modes, not a Hopf "
-                                    "point (an undamped model: its orbits are not isolated; give it damping)"))
+            infos.append(
+                BranchInfo(
+                    f"failed at the onset {on.value:.6g}: a coalescence of two modes, not a Hopf "
+                    "point (an undamped model: its orbits are not isolated; give it damping)"
+                )
+            )
             continue
         sys = brake_system(p, law, options, parameter, omega=w, monodromy=monodromy)
         try:
             first, tq, size, pdir = hopf_start(sys, on.value, amplitude * d0, (a, b), omega=w, tol=settings.tol)
-            br, info = continue_branch(sys, first, (a, b), settings, tangent=tq, size0=size, start_label="hopf",
-                                       min_size=0.5 * size)
+            br, info = continue_branch(
+                sys, first, (a, b), settings, tangent=tq, size0=size, start_label="hopf", min_size=0.5 * size
+            )
             branches.append(br)
             infos.append(info)
         except OrbitError as err:

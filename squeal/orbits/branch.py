@@ -23,13 +23,17 @@ def _counts(mult: np.ndarray) -> tuple[int, int, int]:
     m = np.delete(mult, k)
     out = np.abs(m) > 1.0 + UNIT_TOL
     real = np.abs(m.imag) <= 1e-6 * np.maximum(np.abs(m), 1e-300)
-    return (int(np.sum(out & real & (m.real > 0))), int(np.sum(out & real & (m.real < 0))),
-            int(np.sum(out & ~real) // 2))
+    return (
+        int(np.sum(out & real & (m.real > 0))),
+        int(np.sum(out & real & (m.real < 0))),
+        int(np.sum(out & ~real) // 2),
+    )
 
 
 @dataclass
 class BranchInfo:
     """Why a branch stopped, and its cost (returned by `continue_branch`)."""
+
     end: str  # boundary | max_points | step_failed | hopf (returned to a small orbit) | failed
     evaluations: int = 0
 
@@ -41,6 +45,7 @@ class Continuation:
     halves after a failed one down to `ds_min`; the parameter moves at most `max_param_step` of
     the range per step (default 2 / max_points); Newton converges to `tol`; folds are refined to
     where the parameter turns unless `refine_folds` is off."""
+
     max_points: int = 100
     ds: float = 0.05
     ds_max: float = 0.3
@@ -54,10 +59,19 @@ class Continuation:
         return 2.0 / self.max_points if self.max_param_step is None else self.max_param_step
 
 
-def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float],
-                    settings: Continuation = Continuation(), *, direction: float = +1.0,
-                    tangent: np.ndarray | None = None, start_label: str = "", size0: float | None = None,
-                    min_size: float = 0.0, phase_direction: np.ndarray | None = None) -> tuple[list[Orbit], BranchInfo]:
+def continue_branch(
+    sys: FlowSystem,
+    start: Orbit,
+    lam_range: tuple[float, float],
+    settings: Continuation = Continuation(),
+    *,
+    direction: float = +1.0,
+    tangent: np.ndarray | None = None,
+    start_label: str = "",
+    size0: float | None = None,
+    min_size: float = 0.0,
+    phase_direction: np.ndarray | None = None,
+) -> tuple[list[Orbit], BranchInfo]:
     """The branch of periodic orbits through the converged `start` (included, first), by
     pseudo-arclength continuation in the parameter within lam_range, until the range ends or
     settings.max_points.  direction +1 / -1: the sense of the parameter at the start (or, with
@@ -97,7 +111,9 @@ def continue_branch(sys: FlowSystem, start: Orbit, lam_range: tuple[float, float
         if t_new @ t < 0:
             t_new = -t_new
         if t[-1] * t_new[-1] < 0 and _turns_stability(pts[-1].multipliers, orb.multipliers):
-            fold = _refine_fold(sys, sh, phase, u, t, step_eff, t[-1], t_new[-1], cs.tol, J) if cs.refine_folds else None
+            fold = (
+                _refine_fold(sys, sh, phase, u, t, step_eff, t[-1], t_new[-1], cs.tol, J) if cs.refine_folds else None
+            )
             if fold is not None:
                 pts.append(fold)
                 tangents.append(0.0)
@@ -141,10 +157,26 @@ def _correct(sh, u, u_pred, t, step_eff, phase, at_edge, tol, J):
     if at_edge:
         row = np.zeros(len(u))
         row[-1] = 1.0
-        return _newton(sh, u_pred, phase, free_param=True, arclength=(row, np.r_[u[:-1], 0.0], u_pred[-1]),
-                       tol=tol, max_move=max(0.5, 2 * step_eff), J=J)[1]
-    return _newton(sh, u_pred, phase, free_param=True, arclength=(t, u, step_eff), tol=tol,
-                   max_move=max(0.5 * step_eff, 1e-9) + 0.25 * step_eff, J=J)[1]
+        return _newton(
+            sh,
+            u_pred,
+            phase,
+            free_param=True,
+            arclength=(row, np.r_[u[:-1], 0.0], u_pred[-1]),
+            tol=tol,
+            max_move=max(0.5, 2 * step_eff),
+            J=J,
+        )[1]
+    return _newton(
+        sh,
+        u_pred,
+        phase,
+        free_param=True,
+        arclength=(t, u, step_eff),
+        tol=tol,
+        max_move=max(0.5 * step_eff, 1e-9) + 0.25 * step_eff,
+        J=J,
+    )[1]
 
 
 def _rescaled(sys, sh, shot, new_size, t_new):
@@ -172,11 +204,13 @@ def _turns_stability(ma: np.ndarray, mb: np.ndarray) -> bool:
     """A real non-trivial multiplier passes +1 between two orbits, resolved beyond the
     differences' noise (near a Hopf point the multiplier is 1 within it, and the parameter's
     direction along the branch is noise: no fold there)."""
+
     def real_near_one(m):
         k = int(np.argmin(np.abs(m - 1.0)))
         m = np.delete(m, k)
         real = m[(np.abs(m.imag) <= 1e-6 * np.maximum(np.abs(m), 1e-300)) & (m.real > 0)].real
         return real
+
     ra, rb = real_near_one(ma), real_near_one(mb)
     out_a = int(np.sum(ra > 1 + FOLD_RESOLUTION))
     out_b = int(np.sum(rb > 1 + FOLD_RESOLUTION))
@@ -243,8 +277,9 @@ def _refine_fold(sys, sh, phase, u, t, step, g0, g1, tol, J, iters=12):
     return _orbit(sys, sh, best, "fold")[0]
 
 
-def hopf_start(sys: FlowSystem, lam_c: float, amplitude: float, lam_range, *, omega: float | None = None,
-               tol: float = 1e-10) -> tuple[Orbit, np.ndarray, float, np.ndarray]:
+def hopf_start(
+    sys: FlowSystem, lam_c: float, amplitude: float, lam_range, *, omega: float | None = None, tol: float = 1e-10
+) -> tuple[Orbit, np.ndarray, float, np.ndarray]:
     """The first orbit of the branch born at the Hopf point lam_c: a small orbit of `amplitude`
     (size in the system's units) along the critical eigenvector, corrected by Newton with the
     parameter free and the size fixed along the eigenvector.  Returns the orbit, the tangent
@@ -261,7 +296,7 @@ def hopf_start(sys: FlowSystem, lam_c: float, amplitude: float, lam_range, *, om
     lo, hi = float(min(lam_range)), float(max(lam_range))
     scale = _scale_for(sys, amplitude, T)
     sh = _Shooter(sys, scale, T, lo, hi - lo)
-    direction = (A @ qr)  # the velocity at x_eq + a qr (linear part): the section's normal
+    direction = A @ qr  # the velocity at x_eq + a qr (linear part): the section's normal
     phase = sh.phase_row(x_eq, lam_c, direction)
     u0 = sh.pack(x_eq, T, lam_c)
     tq = np.r_[qr / sh.scale * amplitude, 0.0, 0.0]

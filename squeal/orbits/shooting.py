@@ -183,8 +183,7 @@ class _Shooter:
         return xT, M, fT, dlam
 
 
-def _newton(sh: _Shooter, u, phase, *, free_param: bool, arclength=None, tol=1e-10, max_iter=20,
-            max_move=None, J=None):
+def _newton(sh: _Shooter, u, phase, *, free_param: bool, arclength=None, tol=1e-10, max_iter=20, max_move=None, J=None):
     """Newton on [G, phase] (lam fixed) or [G, phase, t . (u - u_prev) - ds], a chord method
     on the Jacobian J given (the previous orbit's) or from forward differences, renewed by
     forward differences when an iteration does not reduce the residual tenfold.  The
@@ -268,8 +267,17 @@ def _orbit(sys: FlowSystem, sh: _Shooter, shot: _Shot, label: str = "") -> tuple
         size = _size(sys, meas["amplitude"])
     kw = dict(min_d_r=float("nan"), min_abs_v_r=float("nan"))
     kw.update(meas)
-    return Orbit(value=float(shot.lam), period_s=float(shot.T), state0=shot.x0.copy(), multipliers=mult,
-                 stable=stable, label=label, residual=float(shot.residual), trivial_multiplier=triv, **kw), size
+    return Orbit(
+        value=float(shot.lam),
+        period_s=float(shot.T),
+        state0=shot.x0.copy(),
+        multipliers=mult,
+        stable=stable,
+        label=label,
+        residual=float(shot.residual),
+        trivial_multiplier=triv,
+        **kw,
+    ), size
 
 
 def _scale_for(sys: FlowSystem, size: float, T: float | None = None) -> np.ndarray:

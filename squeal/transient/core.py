@@ -96,22 +96,49 @@ Control = namedtuple("Control", "rtol atol h_init max_steps max_events blowup")
 #: what `integrate` returns: the final state and modes, the step size to go on with, the counts,
 #: the samples at t_out (state, derived d_r/v_r/F_c/F_f, modes contact/fstate) and the events
 #: (time, kind, and the contact and friction state after each; see `integrate`)
-Integration = namedtuple("Integration", "status t y contact fstate h steps rejected rhs_evals "
-                                        "samples derived modes event_t event_kind event_contact event_friction")
+Integration = namedtuple(
+    "Integration",
+    "status t y contact fstate h steps rejected rhs_evals "
+    "samples derived modes event_t event_kind event_contact event_friction",
+)
 
 
 @njit(cache=True)
 def compiled_layout():
     """The layout indices as the (possibly cached) compiled code has them."""
-    return (M_P, M_D, INERTIA, H, OFFSET, K1, K2, K3, K_R, K_C, C1, C2, C3, C_R, C_C, L0, V0,
-            INV_MP, INV_MD, INV_I, INV_STICK, N_PARAMS)
+    return (
+        M_P,
+        M_D,
+        INERTIA,
+        H,
+        OFFSET,
+        K1,
+        K2,
+        K3,
+        K_R,
+        K_C,
+        C1,
+        C2,
+        C3,
+        C_R,
+        C_C,
+        L0,
+        V0,
+        INV_MP,
+        INV_MD,
+        INV_I,
+        INV_STICK,
+        N_PARAMS,
+    )
 
 
 # numba's cache is keyed on this file only: a layout that changed in `_params` would be
 # compiled in with its old indices
 if compiled_layout() != PARAM_INDEX + (INV_MP, INV_MD, INV_I, INV_STICK, N_PARAMS):
-    raise ImportError("squeal/_core.py: the numba cache holds an older parameter layout; "
-                      "delete squeal/__pycache__/_core.*.nbi and *.nbc")
+    raise ImportError(
+        "squeal/_core.py: the numba cache holds an older parameter layout; "
+        "delete squeal/__pycache__/_core.*.nbi and *.nbc"
+    )
 
 # Dormand-Prince 5(4) (scipy.integrate RK45): nodes are implied by the rows of A
 A21 = 1 / 5
@@ -121,15 +148,17 @@ A51, A52, A53, A54 = 19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729
 A61, A62, A63, A64, A65 = 9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656
 B1, B3, B4, B5, B6 = 35 / 384, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84
 E1, E3, E4, E5, E6, E7 = -71 / 57600, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40  # error weights
-P_DENSE = np.array([  # Shampine's quartic interpolant, per stage
-    [1, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
-    [0, 0, 0, 0],
-    [0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
-    [0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
-    [0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632],
-    [0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
-    [0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
-])
+P_DENSE = np.array(
+    [  # Shampine's quartic interpolant, per stage
+        [1, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
+        [0, 0, 0, 0],
+        [0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
+        [0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
+        [0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632],
+        [0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
+        [0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
+    ]
+)
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0
 
 
@@ -213,8 +242,9 @@ def contact_force(k_c, c_c, dr, dr_rate, clamp):
 @njit(cache=True, inline="always")
 def stick_force(y, p, Fc):
     """Friction force that keeps d(v_r)/dt = 0 (docs/MODEL.md)."""
-    num = ((p[C1] * y[DX1] + p[K1] * y[X1]) * p[INV_MP]
-           - 0.5 * p[H] * (Fc * p[OFFSET] - p[C_R] * y[DTHETA] - p[K_R] * y[THETA]) * p[INV_I])
+    num = (p[C1] * y[DX1] + p[K1] * y[X1]) * p[INV_MP] - 0.5 * p[H] * (
+        Fc * p[OFFSET] - p[C_R] * y[DTHETA] - p[K_R] * y[THETA]
+    ) * p[INV_I]
     return num * p[INV_STICK]
 
 
@@ -351,8 +381,14 @@ def dense(y0, h, Q, theta, out):
 def dense_coeffs(ks, Q):
     for i in range(N_STATE):
         for j in range(4):
-            Q[i, j] = (ks[0, i] * P_DENSE[0, j] + ks[2, i] * P_DENSE[2, j] + ks[3, i] * P_DENSE[3, j]
-                       + ks[4, i] * P_DENSE[4, j] + ks[5, i] * P_DENSE[5, j] + ks[6, i] * P_DENSE[6, j])
+            Q[i, j] = (
+                ks[0, i] * P_DENSE[0, j]
+                + ks[2, i] * P_DENSE[2, j]
+                + ks[3, i] * P_DENSE[3, j]
+                + ks[4, i] * P_DENSE[4, j]
+                + ks[5, i] * P_DENSE[5, j]
+                + ks[6, i] * P_DENSE[6, j]
+            )
 
 
 @njit(cache=True, inline="always")
@@ -370,7 +406,7 @@ def reject_factor(err):
     """Step-size factor after a rejected step (err > 1 or not finite)."""
     if not math.isfinite(err):
         return MIN_FACTOR
-    return max(MIN_FACTOR, SAFETY * err ** -0.2)
+    return max(MIN_FACTOR, SAFETY * err**-0.2)
 
 
 @njit(cache=True, inline="always")
@@ -379,7 +415,7 @@ def accept_factor(err, after_reject):
     if err == 0.0:
         fac = MAX_FACTOR
     else:
-        fac = min(MAX_FACTOR, SAFETY * err ** -0.2)
+        fac = min(MAX_FACTOR, SAFETY * err**-0.2)
     if after_reject:
         fac = min(1.0, fac)
     return fac
@@ -565,8 +601,13 @@ def integrate(y0, contact, fstate, t0, t1, model, control, t_out):
     at a separation the state the pad left the disc in)."""
     # the model's fields as locals, and the per-step work written out here (module docstring)
     p, law, lp, reg, eps = with_derived(model.p), model.law, model.lp, model.reg, model.eps
-    rtol, atol, max_steps, max_events, blowup = (control.rtol, control.atol, control.max_steps, control.max_events,
-                                                 control.blowup)
+    rtol, atol, max_steps, max_events, blowup = (
+        control.rtol,
+        control.atol,
+        control.max_steps,
+        control.max_events,
+        control.blowup,
+    )
     n_out = t_out.shape[0]
     ys, ds, ms = np.empty((n_out, N_STATE)), np.empty((n_out, 4)), np.empty((n_out, 2), dtype=np.int8)
     ev_t, ev_k = np.empty(max_events), np.empty(max_events, dtype=np.int8)
@@ -651,8 +692,9 @@ def integrate(y0, contact, fstate, t0, t1, model, control, t_out):
                 break
             slip = int(gs[1])  # tanh: the slip direction in contact
             contact, fstate, kind = apply_event(best, y, p, law, lp, contact, fstate)
-            record_event(ev_t, ev_k, ev_c, ev_f, n_ev, t, kind, contact,
-                         slip if (reg == TANH and kind == SEPARATION) else fstate)
+            record_event(
+                ev_t, ev_k, ev_c, ev_f, n_ev, t, kind, contact, slip if (reg == TANH and kind == SEPARATION) else fstate
+            )
             n_ev += 1
             set_expected(y, p, reg, contact, fstate, gs)
             rhs(y, p, law, lp, reg, eps, contact, fstate, ks, 0)
@@ -671,8 +713,24 @@ def integrate(y0, contact, fstate, t0, t1, model, control, t_out):
             break
         h *= fac
 
-    return Integration(status, t, y, contact, fstate, h, n_acc, n_rej, n_rhs, ys[:k_out], ds[:k_out], ms[:k_out],
-                       ev_t[:n_ev].copy(), ev_k[:n_ev].copy(), ev_c[:n_ev].copy(), ev_f[:n_ev].copy())
+    return Integration(
+        status,
+        t,
+        y,
+        contact,
+        fstate,
+        h,
+        n_acc,
+        n_rej,
+        n_rhs,
+        ys[:k_out],
+        ds[:k_out],
+        ms[:k_out],
+        ev_t[:n_ev].copy(),
+        ev_k[:n_ev].copy(),
+        ev_c[:n_ev].copy(),
+        ev_f[:n_ev].copy(),
+    )
 
 
 # ---------------------------------------------------------------------------------------
@@ -720,8 +778,13 @@ def benettin_pair(y0, contact, fstate, t_renorm, model, control, scale, d0, u):
     compiled loop, and ran about 3x slower than this (the module docstring's speed rule; 116
     against 36 ms on a Fig. 8 window, measured at different loads)."""
     p, law, lp, reg, eps = with_derived(model.p), model.law, model.lp, model.reg, model.eps
-    rtol, atol, max_steps, max_events, blowup = (control.rtol, control.atol, control.max_steps, control.max_events,
-                                                 control.blowup)
+    rtol, atol, max_steps, max_events, blowup = (
+        control.rtol,
+        control.atol,
+        control.max_steps,
+        control.max_events,
+        control.blowup,
+    )
     n_seg = t_renorm.shape[0] - 1
     log_d = np.empty(max(n_seg, 0))
     ya, yb = y0.copy(), np.empty(N_STATE)

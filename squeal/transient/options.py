@@ -26,8 +26,10 @@ MAX_SAMPLES = 50_000_000  # samples a run may keep (t_end * output_rate): ~5 GB 
 
 
 def _opt(default, kind: type, unit: str, allowed: str, check: Callable[[Any], bool], sweepable: bool = True):
-    return field(default=default, metadata={"kind": kind, "unit": unit, "allowed": allowed, "check": check,
-                                            "sweepable": sweepable})
+    return field(
+        default=default,
+        metadata={"kind": kind, "unit": unit, "allowed": allowed, "check": check, "sweepable": sweepable},
+    )
 
 
 def _pos(v):
@@ -44,8 +46,9 @@ class SolverOptions:
     # error norm of a zero state overflow (simulate divided by zero at atol = 1e-300)
     rtol: float = _opt(1e-8, float, "1", "a number in [1e-16, 1)", lambda v: 1e-16 <= v < 1)
     atol: float = _opt(1e-12, float, "(unit of each state)", "a number >= 1e-30", lambda v: v >= 1e-30)
-    regularization: str = _opt("tanh", str, "", "one of " + ", ".join(repr(r) for r in REGULARIZATIONS),
-                               lambda v: v in REGULARIZATIONS)
+    regularization: str = _opt(
+        "tanh", str, "", "one of " + ", ".join(repr(r) for r in REGULARIZATIONS), lambda v: v in REGULARIZATIONS
+    )
     epsilon: float = _opt(1e4, float, "s/m", "a steepness in s/m > 0", _pos)
     max_steps: int = _opt(50_000_000, int, "1", "an integer > 0", _pos, sweepable=False)
     max_events: int = _opt(1_000_000, int, "1", "an integer > 0", _pos, sweepable=False)
@@ -55,9 +58,12 @@ class SolverOptions:
             if "kind" in f.metadata:
                 object.__setattr__(self, f.name, checked_value(f, getattr(self, f.name)))
         if self.t_end * self.output_rate > MAX_SAMPLES:
-            raise ParameterError("output_rate", self.output_rate,
-                                 f"at most {MAX_SAMPLES / self.t_end:.4g} Hz for t_end = {self.t_end:g} s "
-                                 f"(t_end * output_rate <= {MAX_SAMPLES:.0e} samples a run)")
+            raise ParameterError(
+                "output_rate",
+                self.output_rate,
+                f"at most {MAX_SAMPLES / self.t_end:.4g} Hz for t_end = {self.t_end:g} s "
+                f"(t_end * output_rate <= {MAX_SAMPLES:.0e} samples a run)",
+            )
 
     @property
     def n_samples(self) -> int:
@@ -69,8 +75,16 @@ class SolverOptions:
 
 # the largest initial offsets accepted: orders of magnitude beyond any brake's vibration (a
 # static compression is ~1e-5 m, a sliding speed a few m/s); larger ones only make every run fail
-MAX_OFFSET = {"x1": (0.1, "m"), "x2": (0.1, "m"), "x3": (0.1, "m"), "theta": (1.0, "rad"),
-              "dx1": (1e3, "m/s"), "dx2": (1e3, "m/s"), "dx3": (1e3, "m/s"), "dtheta": (1e5, "rad/s")}
+MAX_OFFSET = {
+    "x1": (0.1, "m"),
+    "x2": (0.1, "m"),
+    "x3": (0.1, "m"),
+    "theta": (1.0, "rad"),
+    "dx1": (1e3, "m/s"),
+    "dx2": (1e3, "m/s"),
+    "dx3": (1e3, "m/s"),
+    "dtheta": (1e5, "rad/s"),
+}
 
 
 @dataclass(frozen=True)
@@ -93,7 +107,9 @@ class TransientSpec(SolverOptions):
                 raise ParameterError(f"initial.{k}", v, "a finite number (offset from the equilibrium, SI)")
             lim, unit = MAX_OFFSET[k]
             if abs(v) > lim:
-                raise ParameterError(f"initial.{k}", v, f"at most {lim:g} {unit} in magnitude (far beyond a brake's motion)")
+                raise ParameterError(
+                    f"initial.{k}", v, f"at most {lim:g} {unit} in magnitude (far beyond a brake's motion)"
+                )
             init[k] = float(v)
         object.__setattr__(self, "initial", dict(sorted(init.items())))
 

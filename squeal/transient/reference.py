@@ -39,15 +39,34 @@ def _ref_rhs(t, s, q, law, lp, reg, eps, contact, fstate):
         Ff = a / (1.0 / m_p + h * h / (4.0 * I))
     else:
         Ff = fstate * mu * Fc
-    return np.array([u1, u2, u3, w,
-                     (-c1 * u1 - k1 * x1 + Ff) / m_p,
-                     (-c2 * u2 - k2 * x2 + Fc) / m_p,
-                     (-c3 * u3 - k3 * x3 - Fc) / m_d,
-                     (-c_r * w - k_r * th + Fc * e + 0.5 * Ff * h) / I])
+    return np.array(
+        [
+            u1,
+            u2,
+            u3,
+            w,
+            (-c1 * u1 - k1 * x1 + Ff) / m_p,
+            (-c2 * u2 - k2 * x2 + Fc) / m_p,
+            (-c3 * u3 - k3 * x3 - Fc) / m_d,
+            (-c_r * w - k_r * th + Fc * e + 0.5 * Ff * h) / I,
+        ]
+    )
 
 
-def reference_solve(p: Params, law, y0, t_end, *, regularization="tanh", epsilon=1e4,
-                    rtol=1e-10, atol=1e-14, method="DOP853", t_eval=None, max_events=100000):
+def reference_solve(
+    p: Params,
+    law,
+    y0,
+    t_end,
+    *,
+    regularization="tanh",
+    epsilon=1e4,
+    rtol=1e-10,
+    atol=1e-14,
+    method="DOP853",
+    t_eval=None,
+    max_events=100000,
+):
     """Returns (t_eval, y at t_eval (n, 8), event times, event kinds)."""
     q = _unpack(p)
     lp = law.core_coeffs()
@@ -80,31 +99,46 @@ def reference_solve(p: Params, law, y0, t_end, *, regularization="tanh", epsilon
 
         def g_contact(tt, ss, *_):
             return d_r(ss)
+
         g_contact.terminal = True
         g_contact.direction = -1 if contact else 1
         evs.append(g_contact)
         if contact and reg == 1 and fstate != 0:
+
             def g_v(tt, ss, *_):
                 return v_r(ss)
+
             g_v.terminal = True
             g_v.direction = -fstate
             evs.append(g_v)
         if contact and reg == 1 and fstate == 0:
+
             def g_up(tt, ss, *_):
                 fc = Fc_of(ss)
                 return mus * fc - stick_F(ss, fc)
+
             g_up.terminal = True
             g_up.direction = -1
 
             def g_dn(tt, ss, *_):
                 fc = Fc_of(ss)
                 return mus * fc + stick_F(ss, fc)
+
             g_dn.terminal = True
             g_dn.direction = -1
             evs += [g_up, g_dn]
         te = t_eval[(t_eval > t) & (t_eval <= t_end)] if t > 0 else t_eval[t_eval <= t_end]
-        sol = solve_ivp(_ref_rhs, (t, t_end), s, method=method, rtol=rtol, atol=atol, events=evs,
-                        t_eval=te, args=(q, law_id, lp, reg, float(epsilon), bool(contact), int(fstate)))
+        sol = solve_ivp(
+            _ref_rhs,
+            (t, t_end),
+            s,
+            method=method,
+            rtol=rtol,
+            atol=atol,
+            events=evs,
+            t_eval=te,
+            args=(q, law_id, lp, reg, float(epsilon), bool(contact), int(fstate)),
+        )
         if sol.status < 0:
             raise RuntimeError(sol.message)
         ts.append(sol.t)
@@ -134,5 +168,9 @@ def reference_solve(p: Params, law, y0, t_end, *, regularization="tanh", epsilon
         else:
             fstate = 1 if k == 1 else -1  # g_up (index 1) fired: F_f > mu_s F_c
             ev_k.append("slip")
-    return (np.concatenate(ts) if ts else np.array([]), np.concatenate(ys) if ys else np.zeros((0, 8)),
-            np.array(ev_t), np.array(ev_k, dtype=object))
+    return (
+        np.concatenate(ts) if ts else np.array([]),
+        np.concatenate(ys) if ys else np.zeros((0, 8)),
+        np.array(ev_t),
+        np.array(ev_k, dtype=object),
+    )

@@ -15,6 +15,7 @@ from .options import SolverOptions
 @dataclass(frozen=True)
 class Events:
     """The events of a run in time order, each with the modes it leaves the model in."""
+
     t: np.ndarray  # (n,) s
     kind: np.ndarray  # (n,) str, one of _core.EVENT_NAMES
     contact: np.ndarray  # (n,) int8: 1 in contact after the event

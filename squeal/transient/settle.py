@@ -44,15 +44,16 @@ def settled(res: TransientResult, transient_fraction: float = 0.5) -> str:
     # the envelope's first and last tenth as `diagnose` takes them (n // 40 samples a block,
     # 4 blocks a tenth), computed on those samples only: the check runs after every segment
     bs = n // 40
-    head, tail = res.y[:4 * bs, :4], res.y[36 * bs:40 * bs, :4]
+    head, tail = res.y[: 4 * bs, :4], res.y[36 * bs : 40 * bs, :4]
     peak_norm = lambda y: float(np.max(np.sqrt(np.sum(((y - res.x_eq[None, :]) / sc) ** 2, axis=1))))
     a_start, a_end = peak_norm(head), peak_norm(tail)
     if a_start > 0 and a_end <= SETTLE_DECAY * a_start and not np.any(res.events.t >= float(t[i0])):
         from ..linear.stability import cea
+
         if not np.any(stuck(res, start=i0)) and not bool(np.any(cea(res.params, res.law).unstable)):
             return "equilibrium"
     w = res.y[i0:, :4] - res.x_eq[None, :]
-    rms = np.sqrt(np.mean(w ** 2, axis=0)) / sc
+    rms = np.sqrt(np.mean(w**2, axis=0)) / sc
     j = int(np.argmax(rms))
     x = w[:, j]
     amp = float(np.max(np.abs(x)))
@@ -95,27 +96,60 @@ def integrate_until_settled(p, law, o, model, y, contact, fstate, t_out, blowup,
             continue
         hi = n_out if last else b + 1
         seg_out = np.ascontiguousarray(t_out[k_done:hi])
-        control = _core.Control(float(o.rtol), float(o.atol), h, max(int(o.max_steps) - steps - rejected, 0),
-                                max(int(o.max_events) - n_ev, 0), blowup)
+        control = _core.Control(
+            float(o.rtol),
+            float(o.atol),
+            h,
+            max(int(o.max_steps) - steps - rejected, 0),
+            max(int(o.max_events) - n_ev, 0),
+            blowup,
+        )
         with held_interrupts():
             r = _core.integrate(y, contact, fstate, t, t1, model, control, seg_out)
         k_new = len(r.samples)
-        ys[k_done:k_done + k_new], ds[k_done:k_done + k_new], ms[k_done:k_done + k_new] = r.samples, r.derived, r.modes
+        ys[k_done : k_done + k_new], ds[k_done : k_done + k_new], ms[k_done : k_done + k_new] = (
+            r.samples,
+            r.derived,
+            r.modes,
+        )
         k_done += k_new
         evs.append((r.event_t, r.event_kind, r.event_contact, r.event_friction))
         n_ev += len(r.event_t)
         steps, rejected, rhs = steps + int(r.steps), rejected + int(r.rejected), rhs + int(r.rhs_evals)
-        y, contact, fstate, h, t, status = r.y.copy(), int(r.contact), int(r.fstate), float(r.h), float(r.t), int(r.status)
+        y, contact, fstate, h, t, status = (
+            r.y.copy(),
+            int(r.contact),
+            int(r.fstate),
+            float(r.h),
+            float(r.t),
+            int(r.status),
+        )
         if status != _core.OK or last:
             break
         so_far = TransientResult(
-            t=t_out[:k_done], y=ys[:k_done], derived=ds[:k_done], contact=ms[:k_done, 0], fstate=ms[:k_done, 1],
-            events=Events(*(np.concatenate([e[i] for e in evs]) for i in range(4))), status="ok", message="",
-            steps=steps, rejected=rejected, rhs_evals=rhs, wall_s=0.0, x_eq=x_eq, y0=ys[0], final_state=y,
-            params=p, law=law, options=o)  # settled reads the regularisation, not t_end
+            t=t_out[:k_done],
+            y=ys[:k_done],
+            derived=ds[:k_done],
+            contact=ms[:k_done, 0],
+            fstate=ms[:k_done, 1],
+            events=Events(*(np.concatenate([e[i] for e in evs]) for i in range(4))),
+            status="ok",
+            message="",
+            steps=steps,
+            rejected=rejected,
+            rhs_evals=rhs,
+            wall_s=0.0,
+            x_eq=x_eq,
+            y0=ys[0],
+            final_state=y,
+            params=p,
+            law=law,
+            options=o,
+        )  # settled reads the regularisation, not t_end
         settled_as = settled(so_far, transient_fraction)
         if settled_as:
             break
     ev = [np.concatenate([e[i] for e in evs]) for i in range(4)]
-    return _core.Integration(status, t, y, contact, fstate, h, steps, rejected, rhs, ys[:k_done], ds[:k_done],
-                             ms[:k_done], *ev), settled_as
+    return _core.Integration(
+        status, t, y, contact, fstate, h, steps, rejected, rhs, ys[:k_done], ds[:k_done], ms[:k_done], *ev
+    ), settled_as

@@ -43,9 +43,16 @@ _MESSAGES = {
 }
 
 
-def simulate(p: Params, law, options: SolverOptions = SolverOptions(), *,
-             initial: Mapping[str, float] | None = None, y0: np.ndarray | None = None,
-             stop: str = "none", transient_fraction: float = 0.5) -> TransientResult:
+def simulate(
+    p: Params,
+    law,
+    options: SolverOptions = SolverOptions(),
+    *,
+    initial: Mapping[str, float] | None = None,
+    y0: np.ndarray | None = None,
+    stop: str = "none",
+    transient_fraction: float = 0.5,
+) -> TransientResult:
     """Integrate Eq. (1)-(2) from the static equilibrium plus `initial` offsets (or from the
     absolute state `y0`).  Never raises for a numerical failure: the result carries it.
 
@@ -61,8 +68,13 @@ def simulate(p: Params, law, options: SolverOptions = SolverOptions(), *,
     eq = equilibrium_state(p, law)
     x_eq = eq[:4]
     y_start = _offset(eq, initial) if y0 is None else np.asarray(y0, float).copy()
-    model = _core.Model(p.as_array(), law.law_id, law.core_coeffs(),
-                        _core.TANH if o.regularization == "tanh" else _core.SWITCH, float(o.epsilon))
+    model = _core.Model(
+        p.as_array(),
+        law.law_id,
+        law.core_coeffs(),
+        _core.TANH if o.regularization == "tanh" else _core.SWITCH,
+        float(o.epsilon),
+    )
     n_out = o.n_samples
     t_out = np.arange(n_out) / o.output_rate
     blowup = 1e4 * float(p.l0)
@@ -74,18 +86,38 @@ def simulate(p: Params, law, options: SolverOptions = SolverOptions(), *,
             r = _core.integrate(y_start, contact, fstate, 0.0, float(o.t_end), model, control, t_out)
         settled_as = ""
     else:
-        r, settled_as = integrate_until_settled(p, law, o, model, y_start, contact, fstate, t_out, blowup,
-                                                x_eq, transient_fraction)
+        r, settled_as = integrate_until_settled(
+            p, law, o, model, y_start, contact, fstate, t_out, blowup, x_eq, transient_fraction
+        )
     wall = time.perf_counter() - t0
     t_reached = float(r.t)
     sname = _core.STATUS_NAMES[r.status]
-    msg = "" if r.status == _core.OK else _MESSAGES[sname].format(
-        max_steps=o.max_steps, t=t_reached, blowup=blowup, max_events=o.max_events)
+    msg = (
+        ""
+        if r.status == _core.OK
+        else _MESSAGES[sname].format(max_steps=o.max_steps, t=t_reached, blowup=blowup, max_events=o.max_events)
+    )
     kinds = np.array(_core.EVENT_NAMES, dtype=object)[r.event_kind] if len(r.event_kind) else np.array([], dtype=object)
     opts = o if not settled_as else replace(o, t_end=t_reached)
     return TransientResult(
-        t=t_out[:len(r.samples)], y=r.samples, derived=r.derived, contact=r.modes[:, 0], fstate=r.modes[:, 1],
-        events=Events(r.event_t, kinds, r.event_contact, r.event_friction), status=sname, message=msg,
-        steps=int(r.steps), rejected=int(r.rejected), rhs_evals=int(r.rhs_evals), wall_s=wall, x_eq=x_eq,
-        y0=y_start, final_state=r.y.copy(), params=p, law=law, options=opts, t_stop=t_reached,
-        settled=settled_as)
+        t=t_out[: len(r.samples)],
+        y=r.samples,
+        derived=r.derived,
+        contact=r.modes[:, 0],
+        fstate=r.modes[:, 1],
+        events=Events(r.event_t, kinds, r.event_contact, r.event_friction),
+        status=sname,
+        message=msg,
+        steps=int(r.steps),
+        rejected=int(r.rejected),
+        rhs_evals=int(r.rhs_evals),
+        wall_s=wall,
+        x_eq=x_eq,
+        y0=y_start,
+        final_state=r.y.copy(),
+        params=p,
+        law=law,
+        options=opts,
+        t_stop=t_reached,
+        settled=settled_as,
+    )
