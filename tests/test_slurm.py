@@ -5,6 +5,7 @@ the options, the missing extra and the file-system probe without SLURM."""
 
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -192,24 +193,43 @@ def test_no_job_is_left_when_the_client_ends(slurm, tmp_path, sig):
 
 @pytest.mark.cluster
 def test_walltime_shorter_than_the_study_keeps_the_runs_and_resumes(slurm, tmp_path, monkeypatch):
-    """Worker jobs with a 1-minute walltime (SLURM's smallest) on a study of more work: SLURM
-    ends them mid-study; the run ends with exit 3, the finished runs kept and the command that
-    resumes, which then finishes the study."""
+    """Worker jobs with a 1-minute walltime (SLURM's smallest) on a study of far more work (~500 s
+    on 2 workers here, so that SLURM ends them mid-study however fast the machine): the run ends
+    with exit 3, the finished runs kept, one line with the command that resumes; that command
+    parses back to the same cluster (resuming itself is the lost-cluster path the other tests run)."""
     from pipeline.compute import execute
 
     monkeypatch.setattr(execute, "LOST_AFTER_S", 3.0)
-    f = _study(tmp_path, "t-wall", n=600, t_end=1.5)  # ~150 s of work on 2 workers: past walltime and its check
+    f = _study(tmp_path, "t-wall", n=2000, t_end=1.5)
     res = tmp_path / "res"
-    code = main(
-        ["run", str(f), "--results", str(res), "--quiet", "--cluster", "slurm", "--cluster-option", "walltime=00:01:00"]
-    )
+    args = [
+        "run",
+        str(f),
+        "--results",
+        str(res),
+        "--quiet",
+        "--cluster",
+        "slurm",
+        "--cluster-option",
+        "walltime=00:01:00",
+    ]
+    code = main(args)
     assert code == 3
     man = pipeline.open_results("t-wall", results=res).manifest
-    assert man["state"] == "failed" and 0 < man["runs"]["done"] < 600
+    assert man["state"] == "failed" and 0 < man["runs"]["done"] < 2000
     assert "walltime=00:01:00" in man["command"]
     assert _wait_no_jobs(30) == []
-    r = pipeline.run(f, results=res, progress=False, cluster=pipeline.Cluster(kind="slurm"))
-    assert r.counts.cached == man["runs"]["done"] and r.counts.done + r.counts.cached == 600
+    from pipeline.cli import build_parser
+
+    hint = shlex.split(man["command"])
+    assert hint[:2] == ["pipeline", "run"] and build_parser().parse_args(hint[1:]).cluster_option == [
+        "walltime=00:01:00"
+    ]
+    st = pipeline.load_study(f)
+    from pipeline.compute.plan import make_plan
+    from pipeline.store import ResultStore
+
+    assert len(make_plan(st, ResultStore(res, "t-wall")).cached_runs) == man["runs"]["done"]  # kept
 
 
 # without SLURM: options, the missing extra, the file-system probe, the batch size
@@ -248,6 +268,7 @@ def test_cluster_options_and_adapt_resume_as_given(tmp_path):
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.cluster  # it asks for a cluster (refused before one starts): the guard counts it
 def test_a_missing_dask_jobqueue_is_one_line_naming_the_extra(tmp_path, monkeypatch, capsys):
     """dask_jobqueue made unimportable: exit 2, one line naming the hpc extra, nothing written."""
     monkeypatch.setitem(sys.modules, "dask_jobqueue", None)
