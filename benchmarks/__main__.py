@@ -245,7 +245,7 @@ def bench_cea(quick: bool) -> dict:
 
 
 def bench_onset_curve(quick: bool) -> dict:
-    """An onset curve of about 200 points (issue 13: at most 1 s) on Fig. 5d's (k_r, mu) plane,
+    """An onset curve of about 200 points (target: at most 1 s) on Fig. 5d's (k_r, mu) plane,
     checked against the root finder on lines of constant k_r that it crosses."""
     from squeal.linear.continuation import _Axis, _crossings, onset_curves
 
@@ -277,7 +277,7 @@ def bench_onset_curve(quick: bool) -> dict:
 
 
 def bench_orbits(quick: bool) -> dict:
-    """A limit-cycle branch of 100 points (issue 13: at most 10 s on one core) against the
+    """A limit-cycle branch of 100 points (target: at most 10 s on one core) against the
     brute-force transients that would draw the same diagram: one 1 s transient (the duration
     of the paper's stick-slip studies, ~80 periods) per branch point.  The case: the
     stick-slip set of Fig. 13-14 with c1 = 20 N s/m, tanh, from its subcritical Hopf point
@@ -429,7 +429,7 @@ def bench_pipeline(quick: bool) -> dict:
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         res = d / "res"
-        # a stability map end to end (issue 10, target 5: 1e6 points in 20 s and 1.5 GB)
+        # a stability map end to end (performance target 5: 1e6 points in 20 s and 1.5 GB)
         ne, nmu = (100, 1000) if quick else (1000, 1000)
         (d / "map.toml").write_text(MAP_STUDY.format(ne=ne, nmu=nmu))
         m = run_cli_measured(["run", str(d / "map.toml"), "--results", str(res), "--quiet"])
@@ -514,7 +514,7 @@ def bench_pipeline(quick: bool) -> dict:
             "wall_2_workers_s": sw[2],
             "speedup_2_over_1": sw[1] / sw[2],
         }
-        # first use after compiling (issue 10, target 3: at most 3 s): a one-run study end to end,
+        # first use after compiling (performance target 3: at most 3 s): a one-run study end to end,
         # a fresh results root each time; in the client process (the plan is too small for a
         # cluster), and forced onto the embedded cluster for comparison
         (d / "one.toml").write_text(
@@ -600,7 +600,7 @@ def bench_pipeline(quick: bool) -> dict:
 
 
 def _recording_options():
-    """Recording layouts measured against each other (issue 10): the same run recorded with its
+    """Recording layouts measured against each other (the recording target): the same run recorded with its
     eight series logged each way, everything else as run_recording logs it.  (name, series
     logger, blueprint: True = the cached chunks run_recording sends, False = logged per run)."""
     import pyarrow as pa
@@ -791,14 +791,14 @@ def bench_early_stop(quick: bool) -> dict:
 
 
 def bench_task_overhead(quick: bool) -> dict:
-    """What a transient task computes besides its solver (issue 10, target 1), side by side in
+    """What a transient task computes besides its solver (performance target 1), side by side in
     one process on the Fig. 8 set (0.5 s runs, the study's defaults otherwise): per run the
     solver (the compiled integration, `solver_wall_s`), the diagnostics without the Lyapunov
     exponent, the Lyapunov exponent, the CEA of the run's point as the task gets it (cached
     per point: the first run of a point pays, the cache is cleared before each round) and the
     row (columns, Poincare maxima, events table), each the median of `repeats` rounds; then
     whole tasks with the Lyapunov exponent, without and with the recording (`wall_s /
-    solver_wall_s` of their own rows, the measure of the issue).  Ratios to the solver: the
+    solver_wall_s` of their own rows, the measure of the target).  Ratios to the solver: the
     median over the runs."""
     import dataclasses
 
@@ -869,7 +869,7 @@ def bench_task_overhead(quick: bool) -> dict:
 
 
 def bench_client(quick: bool) -> dict:
-    """The client's own cost per finished task (issue 10, target 6): a synthetic stream of
+    """The client's own cost per finished task (performance target 6): a synthetic stream of
     real task results (one transient run of the Fig. 8 set with its recording, one CEA chunk of
     1000 points with its onsets) fed to the functions that journal them, as run_plan does,
     without Dask; the final merge of the journal timed apart."""
@@ -1131,7 +1131,7 @@ def fmt_table(r: dict) -> str:
 
 
 def targets_table(r: dict) -> list[str]:
-    """The issues' speed targets against this run's numbers: a row per target that the run
+    """The speed targets against this run's numbers: a row per target that the run
     measured, with its verdict (in --quick mode the sizes are not the targets' sizes, so the
     verdicts say nothing)."""
     rows = []
@@ -1177,7 +1177,7 @@ def targets_table(r: dict) -> list[str]:
             ("task_recording_over_solver", 2.5, "whole task with Lyapunov exponent and recording"),
         ):
             row(
-                f"issue 10.1: {what} <= {lim}x the solver ({to['t_end_s']} s Fig. 8 runs)",
+                f"target 1: {what} <= {lim}x the solver ({to['t_end_s']} s Fig. 8 runs)",
                 f"{to[k]:.2f}x ({to[k + '_range'][0]:.2f}-{to[k + '_range'][1]:.2f})",
                 to[k] <= lim,
             )
@@ -1187,7 +1187,7 @@ def targets_table(r: dict) -> list[str]:
             q = [x["recording_over_solver_cpu"] for x in case["runs"]]
             mb = [x["rrd_bytes_per_sim_s"] / 1e6 for x in case["runs"]]
             row(
-                f"issue 10.2: recording <= 0.25x the solver, <= 1.5 MB per simulated s at {rc['output_rate_hz'] / 1e3:.0f} kHz "
+                f"target 2: recording <= 0.25x the solver, <= 1.5 MB per simulated s at {rc['output_rate_hz'] / 1e3:.0f} kHz "
                 f"({case['t_end_s']} s runs, CPU time)",
                 f"{min(q):.2f}-{max(q):.2f}x; {min(mb):.2f}-{max(mb):.2f} MB",
                 max(q) <= 0.25 and max(mb) <= 1.5,
@@ -1195,36 +1195,36 @@ def targets_table(r: dict) -> list[str]:
     if "pipeline" in r:
         pp = r["pipeline"]
         row(
-            "issue 10.3: a compiled one-run study end to end <= 3 s",
+            "target 3: a compiled one-run study end to end <= 3 s",
             f"{pp['one_run_study_s']:.1f} s",
             pp["one_run_study_s"] <= 3,
         )
         dk, sh = pp["dask"], pp["short"]
         row(
-            f"issue 10.4: 2 workers >= 1.8x 1 worker, {dk['runs']} runs of {dk['t_end_s']} s, end to end",
+            f"target 4: 2 workers >= 1.8x 1 worker, {dk['runs']} runs of {dk['t_end_s']} s, end to end",
             f"{dk['speedup_2_over_1']:.2f}x (compute phase {dk['compute_speedup_2_over_1']:.2f}x)",
             dk["speedup_2_over_1"] >= 1.8,
         )
         row(
-            f"issue 10.4: the same, {sh['runs']} runs of {sh['t_end_s']} s",
+            f"target 4: the same, {sh['runs']} runs of {sh['t_end_s']} s",
             f"{sh['speedup_2_over_1']:.2f}x",
             sh["speedup_2_over_1"] >= 1.8,
         )
         m = pp["cea_map"]
         row(
-            f"issue 10.5: a {m['points']:.0e}-point map end to end <= 20 s and <= 1.5 GB peak (largest process)",
+            f"target 5: a {m['points']:.0e}-point map end to end <= 20 s and <= 1.5 GB peak (largest process)",
             f"{m['wall_s']:.1f} s, {m['peak_process_rss_mib'] * 2**20 / 1e9:.2f} GB ({m['peak_tree_rss_mib'] * 2**20 / 1e9:.2f} GB all processes)",
             m["wall_s"] <= 20 and m["peak_process_rss_mib"] * 2**20 <= 1.5e9,
         )
     if "client" in r:
         c = r["client"]
         row(
-            "issue 10.6: the client <= 5 ms per finished transient run",
+            "target 6: the client <= 5 ms per finished transient run",
             f"{1e3 * c['client_s_per_transient_run']:.1f} ms",
             c["client_s_per_transient_run"] <= 5e-3,
         )
         row(
-            "issue 10.6: the client <= 2 ms per 1000 CEA points",
+            "target 6: the client <= 2 ms per 1000 CEA points",
             f"{1e3 * c['client_s_per_1000_cea_points']:.1f} ms",
             c["client_s_per_1000_cea_points"] <= 2e-3,
         )
