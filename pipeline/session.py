@@ -369,9 +369,8 @@ def _run(st: Study, results, cluster: Cluster, force: bool, progress, last: bool
     from .compute.plan import make_plan
 
     store = ResultStore(results, st.name)
-    plan = make_plan(
-        st, store, force=force, batch_s=cluster.batch_s()
-    )  # writes no result (only the run store's cache of hashed recordings)
+    # planning writes no result (only the run store's cache of hashed recordings)
+    plan = make_plan(st, store, force=force, batch_s=cluster.batch_s())
     if plan.has_work:  # before anything is written: an unreachable cluster leaves no trace,
         client, _ = cluster.get(plan)
         if plan.todo_runs:  # nor does a --shared-fs that the workers do not see (but its token file)
