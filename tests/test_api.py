@@ -151,6 +151,7 @@ def test_a_recording_reads_back_as_the_solver_samples(tmp_path):
         res.recording("0000000000000000")
 
 
+@pytest.mark.slow
 def test_the_documented_example_runs(tmp_path):
     p = subprocess.run(
         [sys.executable, str(ROOT / "docs" / "examples" / "first_study.py"), str(tmp_path / "res")],

@@ -28,6 +28,7 @@ def _tr_study(tmp_path, name="t-track", extra=""):
     return write_study(tmp_path, text + extra, f"{name}.toml")
 
 
+@pytest.mark.slow
 def test_tables_hold_the_current_version_and_the_store_keeps_every_run(tmp_path, capsys):
     study = _tr_study(tmp_path)
     res = tmp_path / "res"
@@ -237,6 +238,7 @@ def test_hints_can_be_followed(tmp_path, capsys):
     assert load_study(b.study, b.set).resolved_toml() == st.resolved_toml()
 
 
+@pytest.mark.slow
 def test_unreachable_scheduler_is_one_line_exit_3_nothing_written(tmp_path, capsys, monkeypatch):
     """One attempt to connect, with a bounded timeout (not a wait measured in seconds here)."""
     import dask.distributed
@@ -259,6 +261,7 @@ def test_unreachable_scheduler_is_one_line_exit_3_nothing_written(tmp_path, caps
     assert tries == ["10.0s"], tries
 
 
+@pytest.mark.slow
 def test_cached_failures_are_counted_and_a_folder_run_summarises(tmp_path, capsys):
     folder = tmp_path / "many"
     folder.mkdir()

@@ -193,6 +193,7 @@ def test_tolerances_below_their_floors_are_refused_not_run():
     assert r.status in ("ok", "max_steps") and r.t[-1] <= 1e-4
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_the_compiled_solver_is_a_clean_keyboard_interrupt(tmp_path):
     """Ctrl-C while numba's machine code runs in a main thread (pipeline record, the in-process
     path, a user's script): a KeyboardInterrupt once the call returns, never the SIGSEGV that

@@ -37,6 +37,7 @@ def _run_result(tmp_path):
     return st, run, res, diag
 
 
+@pytest.mark.slow
 def test_a_process_making_hundreds_of_recordings_does_not_grow(tmp_path):
     """300 run recordings made one after the other in one process, as a worker's tasks make
     them (recording.run_recording): the process's memory and thread count stay flat.  rerun
@@ -284,6 +285,7 @@ print(r.counts.done, r.counts.failed, len(r.tables["transient"].recording.dropna
 """
 
 
+@pytest.mark.cluster
 def test_a_cluster_forked_after_a_recording_records_its_runs(tmp_path):
     """The client made a recording before it forked its workers (a small study run in the
     process, then a bigger one on the cluster): rerun refused to flush the streams a worker
