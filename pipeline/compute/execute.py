@@ -196,10 +196,6 @@ def _fork_workers() -> None:
 
     if sys.platform.startswith("linux") and FORK_ENV not in os.environ:
         dask.config.set({"distributed.worker.multiprocessing-method": "fork"})
-        if "rerun_bindings" in sys.modules:  # recordings this process made (a study run here before):
-            # free their streams now, or each forked worker inherits them and rerun refuses to
-            # flush them there ("Fork detected"), which failed every recording of the worker
-            sys.modules["rerun_bindings"].flush_and_cleanup_orphaned_recordings()
         global _AT_FORK
         if not _AT_FORK:
             os.register_at_fork(after_in_child=_worker_signals)
