@@ -41,7 +41,7 @@ bench: $(STAMP)
 screenshots: $(STAMP)
 	$(BIN)/python -m pipeline.report.screenshots
 
-# Every study of the paper (issue 4), on 2 workers.
+# Every study of the paper, on 2 workers.
 paper: $(STAMP)
 	$(BIN)/pipeline run studies/paper/
 

@@ -447,7 +447,7 @@ def test_plan_batches_short_runs_by_their_estimated_cost():
     b = batch_runs(short, True)
     # every run once, in plan order, in tasks of about BATCH_TARGET_S estimated seconds
     assert [r.run_id for x in b for r in x.runs] == [r.run_id for r in short]
-    per_task = P.BATCH_TARGET_S // P.run_cost_s(short[0])
+    per_task = P.BATCH_TARGET_S // P.run_cost_s(short[0], records=True)
     assert all(len(x.runs) == per_task for x in b[:-1]) and 0 < len(b[-1].runs) <= per_task
     assert len(b) == -(-2000 // per_task) and len(b) <= 200  # not 2000 tasks
     # a run that alone costs more than the target is a task of its own
@@ -458,6 +458,38 @@ def test_plan_batches_short_runs_by_their_estimated_cost():
     assert batch_runs(short[1:], True)[0].key != b[0].key
     assert batch_runs(short, False)[0].key != b[0].key
     assert len({x.key for x in b}) == len(b)
+
+
+def test_the_estimate_counts_what_a_study_computes_and_its_longest_task(tmp_path):
+    """The dry-run estimate (which also decides whether a plan runs in the client): the
+    Lyapunov exponent, recordings and onset searches cost their share, and the work of one
+    task is never shared between workers."""
+    from pipeline.compute import plan as P
+
+    def plan(text, name):
+        st = S.load_study(write_study(tmp_path, text, name))
+        return make_plan(st, ResultStore(tmp_path / "results", st.name))
+
+    runs = dict(lyapunov=TRANSIENT_STUDY, none=TRANSIENT_STUDY.replace("lyapunov = true", "lyapunov = false"))
+    runs["long"] = runs["lyapunov"].replace("t_end = 0.01", "t_end = 4.0")
+    est = {k: plan(t + "[output]\nrecordings = false\n", f"{k}.toml").estimate_s(1) for k, t in runs.items()}
+    rec = plan(TRANSIENT_STUDY, "rec.toml").estimate_s(1)
+    # three runs of 0.01 s in one task: the exponent and the recordings add their measured costs
+    assert est["lyapunov"] - est["none"] == pytest.approx(3 * 0.01 * P.LYAPUNOV_S_PER_SIM_S)
+    assert rec - est["lyapunov"] == pytest.approx(3 * (P.RECORDING_S + 0.01 * P.RECORDING_S_PER_SIM_S))
+    # three 4-s runs are three tasks: two workers take two rounds, not half the work
+    long = plan(runs["long"] + "[output]\nrecordings = false\n", "long.toml")
+    assert len(long.batches) == 3 and long.estimate_s(2) == pytest.approx(2 / 3 * est["long"])
+    assert long.estimate_s(8) == pytest.approx(est["long"] / 3)  # more workers than tasks: the longest
+    # a map with onsets: each line's onset search counted, and lines split into tasks of about
+    # ONSET_TASK_S so that the workers share them
+    cea = "[study]\nname = 'm'\nanalyses = ['cea']\n[model]\npreset = 'paper-cea'\nfriction = 'coulomb'\n"
+    cea += "[sweep]\nk2 = { start = 1e6, stop = 1e8, num = 400 }\nmu = { start = 0.0, stop = 0.8, num = 20 }\n"
+    with_on, without = plan(cea, "on.toml"), plan(cea + "[cea]\nonsets = false\n", "off.toml")
+    assert with_on.estimate_s(1) - without.estimate_s(1) == pytest.approx(400 * P.ONSET_S_PER_LINE)
+    per_task = int(P.ONSET_TASK_S / P.ONSET_S_PER_LINE)
+    assert [c.stop - c.start for c in with_on.chunks] == [20 * min(per_task, 400 - i) for i in range(0, 400, per_task)]
+    assert len(without.chunks) == 1  # 8000 points within chunk_points
 
 
 def test_a_dead_batch_fails_each_of_its_runs(tmp_path):

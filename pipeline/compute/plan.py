@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import heapq
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -13,14 +14,24 @@ from ..store import ResultStore
 from ..study.schema import CEAPlan, Study, TransientRun, cea_plan, transient_runs
 from . import tasks
 
-# rough costs for --dry-run estimates and for batching, per worker, from `python -m benchmarks`
-# on the 2-core development machine: a 1e6-point map took 50 s end to end on 2 workers; a
-# transient run (solver, Lyapunov exponent, diagnostics, recording) 0.3 s per simulated
-# second plus ~50 ms of its own whatever its length (diagnostics, its CEA point and row ~25 ms,
-# its recording ~25-40 ms), and a task ~0.05 s of scheduling, shipping and journaling
-CEA_POINTS_PER_S = 1e4
-TRANSIENT_S_PER_SIM_S = 0.3
-TRANSIENT_RUN_OVERHEAD_S = 0.05
+# rough costs per worker for --dry-run estimates, for batching and for running a small plan in
+# the client, measured in one process on the 2-core development machine (load ~3) with
+# `python -m benchmarks.estimate`, which prints these numbers again: a CEA point ~5e-6 s in the
+# kernel, 2e-5 s end to end with its tables; a sweep line's onset search 10-45 ms; a transient
+# run (Fig. 8 set) ~5 ms of its own plus 0.12 s per simulated second of solver and
+# diagnostics, 0.5 s more per simulated second with the Lyapunov exponent (4 perturbation
+# directions), and a recording 30 ms plus 30 ms per simulated second; a task ~0.05 s of
+# scheduling, shipping and journaling
+CEA_POINTS_PER_S = 5e4
+ONSET_S_PER_LINE = 0.025
+TRANSIENT_S_PER_SIM_S = 0.12
+LYAPUNOV_S_PER_SIM_S = 0.5
+TRANSIENT_RUN_OVERHEAD_S = 0.005
+RECORDING_S = 0.03
+RECORDING_S_PER_SIM_S = 0.03
+# a CEA task with onsets holds at most the sweep lines whose onset searches take about this
+# long: a map's chunks stay short enough that the workers share them
+ONSET_TASK_S = 2.0
 TRANSIENT_TASK_OVERHEAD_S = 0.05
 
 
@@ -47,9 +58,11 @@ def batch_target_s(workers: int) -> float:
 NOTABLE_COLUMNS = ["n_separations", "cea_max_real", "cea_frequency_hz", "motion"]
 
 
-def run_cost_s(run: TransientRun) -> float:
-    """Estimated seconds of one transient run inside a task."""
-    return TRANSIENT_RUN_OVERHEAD_S + TRANSIENT_S_PER_SIM_S * run.spec.t_end
+def run_cost_s(run: TransientRun, records: bool = False) -> float:
+    """Estimated seconds of one transient run inside a task (with its recording: `records`)."""
+    t = run.spec.t_end
+    cost = TRANSIENT_RUN_OVERHEAD_S + t * (TRANSIENT_S_PER_SIM_S + LYAPUNOV_S_PER_SIM_S * bool(run.spec.lyapunov))
+    return cost + (RECORDING_S + RECORDING_S_PER_SIM_S * t) * records
 
 
 @dataclass
@@ -115,12 +128,29 @@ class Plan:
         parts += list(self.whole)
         return " and ".join(parts) or "nothing"
 
+    def task_costs_s(self) -> list[float]:
+        """The estimated seconds of each task left to compute (a CEA chunk with its lines'
+        onset searches, a transient batch with its recordings, a whole-study analysis)."""
+        cp, costs = self.cea, []
+        onsets = cp is not None and self.study.cea["onsets"] and cp.axis is not None and cp.line_length > 1
+        for c in self.todo_chunks:
+            pts = c.stop - c.start
+            costs.append(pts / CEA_POINTS_PER_S + (ONSET_S_PER_LINE * pts / cp.line_length if onsets else 0.0))
+        for b in self.batches:  # "failed" and "notable" counted as recording every run: an upper bound
+            records = b.policy not in ("none", False)
+            costs.append(TRANSIENT_TASK_OVERHEAD_S + sum(run_cost_s(r, records) for r in b.runs))
+        costs += [whole_study()[a].cost_s for a, _ in self.todo_whole]
+        return costs
+
     def estimate_s(self, workers: int) -> float:
-        pts = sum(c.stop - c.start for c in self.todo_chunks)
-        tr = sum(run_cost_s(r) for r in self.todo_runs) + TRANSIENT_TASK_OVERHEAD_S * len(self.batches)
-        return (pts / CEA_POINTS_PER_S + tr) / max(workers, 1) + sum(
-            whole_study()[a].cost_s for a, _ in self.todo_whole
-        )
+        """Estimated seconds of work on `workers` workers: the tasks, longest first, each given
+        to the worker free first (one task runs on one worker; three equal tasks on two
+        workers take two rounds)."""
+        costs = sorted(self.task_costs_s(), reverse=True)
+        free = [0.0] * max(min(workers, len(costs)), 1)
+        for c in costs:
+            heapq.heapreplace(free, free[0] + c)
+        return max(free)
 
     def summary(self, workers: int) -> str:
         lines = [f"study {self.study.name}: {self.study.description}".rstrip(": ")]
@@ -170,6 +200,8 @@ def make_plan(study: Study, store: ResultStore, force: bool = False, batch_s: fl
                 done_lines = set(_complete(ln, "line_id", "n_onsets", runs.row_counts("onsets", ln["line_id"])))
         L = cp.line_length
         lines_per_chunk = max(1, study.cea["chunk_points"] // L)
+        if want_lines:  # fewer lines a task where their onset searches would make it long
+            lines_per_chunk = min(lines_per_chunk, max(1, int(ONSET_TASK_S / ONSET_S_PER_LINE)))
         step = lines_per_chunk * L
         for i, start in enumerate(range(0, cp.n, step)):
             stop = min(start + step, cp.n)
@@ -253,8 +285,9 @@ def batch_runs(
         key = "transient-" + _digest(want_recordings, *(r.run_id for r in cur))
         out.append(TransientBatch(len(out), list(cur), key, want_recordings))
 
+    records = want_recordings not in ("none", False)
     for r in runs:
-        c = run_cost_s(r)
+        c = run_cost_s(r, records)
         if cur and (cost + c > target_s or len(cur) >= max_runs):
             close()
             cur, cost = [], 0.0

@@ -1,4 +1,4 @@
-"""Paper-style figures of a study (issue 11), chosen by what the study holds:
+"""Paper-style figures of a study, chosen by what the study holds:
 
   CEA along one parameter        root-locus       real part and frequency of the tracked branches
                                                   against the parameter, onsets marked (Fig. 4)

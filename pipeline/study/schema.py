@@ -42,7 +42,7 @@ MAX_LIST_VALUES = 100_000
 CEA_KEYS: dict[str, tuple] = {
     "onsets": (bool, True, lambda v: True, "true or false"),
     "onset_axis": (str, None, lambda v: True, "a key of [sweep]"),
-    "chunk_points": (int, 20_000, lambda v: v > 0, "an integer > 0"),
+    "chunk_points": (int, 20_000, lambda v: v > 0, "an integer > 0 (at most; fewer with onsets)"),
 }
 # which transient runs get a recording: every one, none, the failed ones, or the notable ones
 # (separated, linearly unstable, chaotic or failed); true and false mean "all" and "none"
