@@ -11,7 +11,7 @@ from types import SimpleNamespace
 import numpy as np
 import pandas as pd
 import pytest
-from matplotlib.collections import QuadMesh
+from matplotlib.collections import LineCollection, QuadMesh
 from matplotlib.colors import to_rgb
 from PIL import Image
 
@@ -93,6 +93,7 @@ def transient_grid():
                     "separation_fraction": 0.1 * i + 0.01 * j,
                     "stick_fraction": 0.0,
                     "lyapunov_max": float(i - j),
+                    "lyapunov_stderr": 0.5,  # resolved where i - j > 1.5
                     "dominant_frequency_hz": 1000.0 + i,
                     "rms_x1": 1e-6 * (1 + j),
                     "motion": "chaotic" if i > j else "periodic",
@@ -181,6 +182,13 @@ def test_a_two_parameter_transient_sweep_gives_maps_not_a_line():
     assert [t.get_text() for t in motion.get_legend().get_texts()] == ["periodic", "chaotic"]
     mz = np.asarray(meshes(motion)[0].get_array()).reshape(4, 5)
     assert mz[0, 4] != mz[3, 0]  # chaotic (k2 index > offset index) against periodic
+    # the Lyapunov map hatches the cells whose exponent is not 3 standard errors above 0
+    lya = next(ax for ax in maps if ax.get_title().startswith("largest Lyapunov exponent"))
+    assert "hatched" in lya.get_title()
+    (hatch,) = [c for c in lya.collections if c.get_hatch() == "///"]
+    marked = ~np.ma.getmaskarray(hatch.get_array()).reshape(4, 5)
+    i, j = np.meshgrid(np.arange(5), np.arange(4))
+    np.testing.assert_array_equal(marked, i - j <= 1.5)
 
 
 def test_a_transient_sweep_along_one_parameter_gives_the_summary_and_the_bifurcation_diagram(ran_studies):
@@ -204,6 +212,15 @@ def test_a_transient_sweep_along_one_parameter_gives_the_summary_and_the_bifurca
     assert summary[-1].get_xlabel() == "initial x2 offset [µm]"
     sep = summary[ylabels.index("separation fraction [1]")].get_lines()[0]
     np.testing.assert_allclose(sep.get_xdata(), np.sort(tr["init_x2"]) * 1e6)
+    # the exponents with their standard errors as bars, hollow where not resolved as positive
+    lya = summary[ylabels.index("largest Lyapunov exponent [1/s]")]
+    t = tr.sort_values("init_x2")
+    (bars,) = [c for c in lya.collections if isinstance(c, LineCollection)]
+    half = np.array([abs(seg[1, 1] - seg[0, 1]) / 2 for seg in bars.get_segments()])
+    np.testing.assert_allclose(half, t["lyapunov_stderr"].fillna(0.0))
+    resolved = t["lyapunov_max"] > 3 * t["lyapunov_stderr"]
+    filled, hollow = [c for c in lya.collections if not isinstance(c, LineCollection)]
+    assert (len(filled.get_offsets()), len(hollow.get_offsets())) == (resolved.sum(), (~resolved).sum())
     bif = figs[figures.BIFURCATION].axes[0]
     assert has_unit(bif.get_ylabel()) and bif.get_xlabel() == "initial x2 offset [µm]"
     n_max = sum(len(m) for m in tr["poincare_x1"])

@@ -31,6 +31,7 @@ from __future__ import annotations
 import io
 import math
 import textwrap
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +43,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
 import squeal
+from squeal.diagnostics.motion import CHAOS_SIGMAS
 
 from ..compute.tasks import UNITS
 from ..store import atomic_write_bytes
@@ -776,7 +778,9 @@ def transient_summary(study: Study, tr: pd.DataFrame) -> Figure:
         x, sx = _xpos(ax, key, t[column(key)])
         v = t[m].to_numpy(float)
         sv, du = _display_scale(u, v)
-        if study.sample:  # n samples at each value: points, not a line through them
+        if m == "lyapunov_max" and "lyapunov_stderr" in t:
+            _exponents(ax, x * sx, t, sv)
+        elif study.sample:  # n samples at each value: points, not a line through them
             ax.plot(x * sx, v * sv, "o", ms=3, alpha=0.5, color="#1f77b4")
         else:
             ax.plot(x * sx, v * sv, "o-" if len(x) <= 40 else "-", ms=4, lw=1.6, color="#1f77b4")
@@ -799,6 +803,22 @@ def transient_summary(study: Study, tr: pd.DataFrame) -> Figure:
     extra = ", ".join(texts + ([f"not computed: {', '.join(missing)}"] if missing else []))
     _title(fig, study, set(keys), extra)
     return fig
+
+
+def _exponents(ax, x: np.ndarray, t: pd.DataFrame, scale: float) -> None:
+    """Each run's Lyapunov exponent with its standard error as a bar, coloured by its motion
+    class; a hollow marker where the exponent is within CHAOS_SIGMAS standard errors of 0."""
+    lam = t["lyapunov_max"].to_numpy(float) * scale
+    se = t["lyapunov_stderr"].to_numpy(float) * scale
+    colors = [MOTION_COLORS.get(str(m), "k") for m in t["motion"]]
+    ax.errorbar(x, lam, yerr=np.where(np.isfinite(se), se, 0.0), fmt="none", ecolor="#999999", lw=1, zorder=2)
+    ok = _resolved(t).to_numpy(bool)
+    ax.scatter(x[ok], lam[ok], c=[c for c, k in zip(colors, ok) if k], s=22, zorder=3)
+    ax.scatter(x[~ok], lam[~ok], facecolors="none", edgecolors=[c for c, k in zip(colors, ok) if not k], s=22, zorder=3)
+    ax.axhline(0.0, color="#555555", lw=0.8, ls=":")
+    ax.set_title(
+        f"± 1 standard error; hollow: not {CHAOS_SIGMAS:g} standard errors above 0; colour: motion class", fontsize=9
+    )
 
 
 def bifurcation(study: Study, tr: pd.DataFrame) -> Figure | None:
@@ -857,52 +877,100 @@ def transient_maps(study: Study, tr: pd.DataFrame) -> Figure | None:
     mosaic = fig.subplot_mosaic(layout)
     axes = [mosaic[i] for i in range(n)]
     xlog, ylog = _is_log(x), _is_log(y)
-    xe, ye = _edges(x, xlog), _edges(y, ylog)
+    cells = _Cells(x, y, _edges(x, xlog), _edges(y, ylog), xlog, ylog, xk, yk)
     for ax, (m, u) in zip(axes, panels):
-        sx = _scaled_axis(ax, "x", xk, x, xlog, True)
-        sy = _scaled_axis(ax, "y", yk, y, ylog, True)
-        g = grid(t[m].to_numpy(float))
-        top = float(np.nanmax(g)) if np.isfinite(g).any() else 1.0
-        norm = Normalize(0.0, max(top, 0.01)) if m.endswith("fraction") else None
-        mesh = ax.pcolormesh(xe * sx, ye * sy, np.ma.masked_invalid(g), cmap="viridis", norm=norm, shading="flat")
-        fig.colorbar(mesh, ax=ax, pad=0.02).set_label(axis_label(m, u))
-        ax.set_title(quantity(m))
-        ax.grid(False)
-        if g.size <= 30:  # few cells: their values written in
-            for (j, i), val in np.ndenumerate(g):
-                if np.isfinite(val):
-                    light = mesh.norm(val) < 0.6 if mesh.norm.vmax > mesh.norm.vmin else True
-                    ax.text(
-                        x[i] * sx,
-                        y[j] * sy,
-                        f"{val:.2g}",
-                        ha="center",
-                        va="center",
-                        fontsize=9,
-                        color="white" if light else "black",
-                    )
-        fin = g[np.isfinite(g)]
-        if g.size > 30 and fin.size and np.all(fin == fin[0]):
-            ax.text(
-                0.5,
-                0.5,
-                f"{fin[0]:.3g} at every point",
-                transform=ax.transAxes,
-                ha="center",
-                va="center",
-                color="white",
-                fontsize=11,
-            )
-    ax = axes[len(panels)]
-    sx = _scaled_axis(ax, "x", xk, x, xlog, True)
-    sy = _scaled_axis(ax, "y", yk, y, ylog, True)
-    mo = t["motion"].astype(str).to_numpy()
+        _metric_map(fig, ax, cells, m, u, grid(t[m].to_numpy(float)))
+        if m == "lyapunov_max" and "lyapunov_stderr" in t:
+            _mark_unresolved(ax, cells, grid(~_resolved(t).to_numpy(bool) * 1.0))
+    _motion_map(ax=axes[len(panels)], cells=cells, mo=t["motion"].astype(str).to_numpy(), grid=grid)
+    missing = [quantity(m) for m, _ in MAP_METRICS if m in tr and not np.isfinite(tr[m].to_numpy(float)).any()]
+    extra = ", ".join(texts + ([f"not computed: {', '.join(missing)}"] if missing else []))
+    _title(fig, study, set(keys), extra)
+    return fig
+
+
+@dataclass(frozen=True)
+class _Cells:
+    """The grid of a two-key transient map: cell centres, edges, log axes and the keys."""
+
+    x: np.ndarray
+    y: np.ndarray
+    xe: np.ndarray
+    ye: np.ndarray
+    xlog: bool
+    ylog: bool
+    xk: str
+    yk: str
+
+    def axes(self, ax) -> tuple[float, float]:
+        return (
+            _scaled_axis(ax, "x", self.xk, self.x, self.xlog, True),
+            _scaled_axis(ax, "y", self.yk, self.y, self.ylog, True),
+        )
+
+
+def _resolved(t: pd.DataFrame) -> pd.Series:
+    """Whether each run's Lyapunov exponent is resolved as positive (the motion rule's test:
+    more than CHAOS_SIGMAS standard errors above 0)."""
+    lam, se = t["lyapunov_max"].astype(float), t["lyapunov_stderr"].astype(float)
+    return (lam > CHAOS_SIGMAS * se) & np.isfinite(lam)
+
+
+def _metric_map(fig, ax, cells: _Cells, m: str, u: str, g: np.ndarray) -> None:
+    sx, sy = cells.axes(ax)
+    top = float(np.nanmax(g)) if np.isfinite(g).any() else 1.0
+    norm = Normalize(0.0, max(top, 0.01)) if m.endswith("fraction") else None
+    mesh = ax.pcolormesh(
+        cells.xe * sx, cells.ye * sy, np.ma.masked_invalid(g), cmap="viridis", norm=norm, shading="flat"
+    )
+    fig.colorbar(mesh, ax=ax, pad=0.02).set_label(axis_label(m, u))
+    ax.set_title(quantity(m))
+    ax.grid(False)
+    if g.size <= 30:  # few cells: their values written in
+        for (j, i), val in np.ndenumerate(g):
+            if np.isfinite(val):
+                light = mesh.norm(val) < 0.6 if mesh.norm.vmax > mesh.norm.vmin else True
+                ax.text(
+                    cells.x[i] * sx,
+                    cells.y[j] * sy,
+                    f"{val:.2g}",
+                    ha="center",
+                    va="center",
+                    fontsize=9,
+                    color="white" if light else "black",
+                )
+    fin = g[np.isfinite(g)]
+    if g.size > 30 and fin.size and np.all(fin == fin[0]):
+        ax.text(
+            0.5, 0.5, f"{fin[0]:.3g} at every point", transform=ax.transAxes, ha="center", va="center", color="white"
+        )
+
+
+def _mark_unresolved(ax, cells: _Cells, unresolved: np.ndarray) -> None:
+    """Hatch the cells whose exponent is within CHAOS_SIGMAS standard errors of 0: their colour
+    is not a measured positive exponent."""
+    if not np.nansum(unresolved):
+        return
+    sx, sy = cells.axes(ax)
+    ax.pcolor(
+        cells.xe * sx,
+        cells.ye * sy,
+        np.ma.masked_where(~(unresolved > 0), unresolved),
+        hatch="///",
+        alpha=0.0,
+        shading="flat",
+    )
+    ax.set_title(f"{quantity('lyapunov_max')} (hatched: within {CHAOS_SIGMAS:g} standard errors of 0)", fontsize=10)
+
+
+def _motion_map(ax, cells: _Cells, mo: np.ndarray, grid) -> None:
+    sx, sy = cells.axes(ax)
     cats = [m for m in squeal.MOTIONS if m in set(mo)] + sorted(set(mo) - set(squeal.MOTIONS))
     cmap = ListedColormap([MOTION_COLORS.get(c, "k") for c in cats])
     norm = BoundaryNorm(np.arange(len(cats) + 1) - 0.5, len(cats))
     ax.pcolormesh(
-        xe * sx,
-        ye * sy,
+        cells.xe * sx,
+        cells.ye * sy,
         np.ma.masked_invalid(grid([cats.index(m) for m in mo])),
         cmap=cmap,
         norm=norm,
@@ -921,10 +989,6 @@ def transient_maps(study: Study, tr: pd.DataFrame) -> Figure | None:
         borderaxespad=0.2,
     )
     ax.grid(False)
-    missing = [quantity(m) for m, _ in MAP_METRICS if m in tr and not np.isfinite(tr[m].to_numpy(float)).any()]
-    extra = ", ".join(texts + ([f"not computed: {', '.join(missing)}"] if missing else []))
-    _title(fig, study, set(keys), extra)
-    return fig
 
 
 # ---------------------------------------------------------------------------------------
