@@ -53,6 +53,67 @@ def _ref_rhs(t, s, q, law, lp, reg, eps, contact, fstate):
     )
 
 
+class _Modes:
+    """The mode logic of the reference: the contact gap, the slip velocity, the sticking force,
+    the event functions of a mode and the mode after an event (contact, friction state +1 / -1
+    slipping forwards / backwards, 0 sticking)."""
+
+    def __init__(self, p: Params, law, reg: int):
+        self.q = _unpack(p)
+        self.m_p, _, self.I, self.h, self.e, self.k1, _, _, self.k_r, self.k_c = self.q[:10]
+        self.c1, _, _, self.c_r, self.c_c, self.l0, self.v0 = self.q[10:]
+        self.mus, self.reg = float(law.mu_static), reg
+
+    def d_r(self, s):
+        return self.l0 + s[2] - s[1] - self.e * s[3]
+
+    def v_r(self, s):
+        return self.v0 - s[4] - 0.5 * self.h * s[7]
+
+    def Fc(self, s):
+        return max(0.0, self.k_c * self.d_r(s) + self.c_c * (s[6] - s[5] - self.e * s[7]))
+
+    def stick_F(self, s, Fc):
+        """The friction force that keeps v_r = 0 (d(v_r)/dt = -a1 - h/2 a_theta = 0 solved for F_f)."""
+        a = (self.c1 * s[4] + self.k1 * s[0]) / self.m_p
+        a -= 0.5 * self.h * (Fc * self.e - self.c_r * s[7] - self.k_r * s[3]) / self.I
+        return a / (1.0 / self.m_p + self.h * self.h / (4.0 * self.I))
+
+    def events(self, contact: bool, fstate: int) -> list:
+        """The terminal events of a mode: contact change first, then the friction state's."""
+
+        def event(g, direction):
+            g.terminal, g.direction = True, direction
+            return g
+
+        evs = [event(lambda tt, ss, *_: self.d_r(ss), -1 if contact else 1)]
+        if contact and self.reg == 1 and fstate != 0:
+            evs.append(event(lambda tt, ss, *_: self.v_r(ss), -fstate))
+        if contact and self.reg == 1 and fstate == 0:
+            evs.append(event(lambda tt, ss, *_: self.mus * self.Fc(ss) - self.stick_F(ss, self.Fc(ss)), -1))
+            evs.append(event(lambda tt, ss, *_: self.mus * self.Fc(ss) + self.stick_F(ss, self.Fc(ss)), -1))
+        return evs
+
+    def after(self, k: int, s, contact: bool, fstate: int) -> tuple[bool, int, str]:
+        """(contact, friction state, event kind) after event k of the mode fired at state s
+        (s is changed in place where sticking pins the pad to the disc)."""
+        if k == 0:
+            contact = not contact
+            return (
+                contact,
+                (1 if self.v_r(s) >= 0 else -1) if contact else fstate,
+                ("recontact" if contact else "separation"),
+            )
+        if fstate == 0:
+            return contact, 1 if k == 1 else -1, "slip"  # the first stick event: F_f > mu_s F_c
+        fc = self.Fc(s)
+        F = self.stick_F(s, fc)
+        if abs(F) <= self.mus * fc:
+            s[4] = self.v0 - 0.5 * self.h * s[7]
+            return contact, 0, "stick"
+        return contact, 1 if F > 0 else -1, "reversal"
+
+
 def reference_solve(
     p: Params,
     law,
@@ -68,65 +129,16 @@ def reference_solve(
     max_events=100000,
 ):
     """Returns (t_eval, y at t_eval (n, 8), event times, event kinds)."""
-    q = _unpack(p)
-    lp = law.core_coeffs()
-    law_id = law.law_id
     reg = 0 if regularization == "tanh" else 1
-    m_p, m_d, I, h, e, k1, k2, k3, k_r, k_c, c1, c2, c3, c_r, c_c, l0, v0 = q  # noqa: E741 (I: the paper's pad moment of inertia)
-    mus = float(law.mu_static)
-
-    def d_r(s):
-        return l0 + s[2] - s[1] - e * s[3]
-
-    def v_r(s):
-        return v0 - s[4] - 0.5 * h * s[7]
-
-    def stick_F(s, Fc):
-        a = (c1 * s[4] + k1 * s[0]) / m_p - 0.5 * h * (Fc * e - c_r * s[7] - k_r * s[3]) / I
-        return a / (1.0 / m_p + h * h / (4.0 * I))
-
-    def Fc_of(s):
-        return max(0.0, k_c * d_r(s) + c_c * (s[6] - s[5] - e * s[7]))
-
+    m = _Modes(p, law, reg)
+    args = (m.q, law.law_id, law.core_coeffs(), reg, float(epsilon))
     s = np.asarray(y0, float).copy()
-    contact = d_r(s) > 0
-    fstate = 1 if v_r(s) > 0 else -1
+    contact, fstate = m.d_r(s) > 0, 1 if m.v_r(s) > 0 else -1
     t = 0.0
     ts, ys, ev_t, ev_k = [], [], [], []
     t_eval = np.asarray(t_eval if t_eval is not None else [t_end], float)
     while t < t_end and len(ev_t) < max_events:
-        evs = []
-
-        def g_contact(tt, ss, *_):
-            return d_r(ss)
-
-        g_contact.terminal = True
-        g_contact.direction = -1 if contact else 1
-        evs.append(g_contact)
-        if contact and reg == 1 and fstate != 0:
-
-            def g_v(tt, ss, *_):
-                return v_r(ss)
-
-            g_v.terminal = True
-            g_v.direction = -fstate
-            evs.append(g_v)
-        if contact and reg == 1 and fstate == 0:
-
-            def g_up(tt, ss, *_):
-                fc = Fc_of(ss)
-                return mus * fc - stick_F(ss, fc)
-
-            g_up.terminal = True
-            g_up.direction = -1
-
-            def g_dn(tt, ss, *_):
-                fc = Fc_of(ss)
-                return mus * fc + stick_F(ss, fc)
-
-            g_dn.terminal = True
-            g_dn.direction = -1
-            evs += [g_up, g_dn]
+        evs = m.events(contact, fstate)
         te = t_eval[(t_eval > t) & (t_eval <= t_end)] if t > 0 else t_eval[t_eval <= t_end]
         sol = solve_ivp(
             _ref_rhs,
@@ -137,7 +149,7 @@ def reference_solve(
             atol=atol,
             events=evs,
             t_eval=te,
-            args=(q, law_id, lp, reg, float(epsilon), bool(contact), int(fstate)),
+            args=(*args, bool(contact), int(fstate)),
         )
         if sol.status < 0:
             raise RuntimeError(sol.message)
@@ -150,24 +162,8 @@ def reference_solve(
         t = float(sol.t_events[k][0])
         s = sol.y_events[k][0].copy()
         ev_t.append(t)
-        if k == 0:
-            contact = not contact
-            ev_k.append("recontact" if contact else "separation")
-            if contact:
-                fstate = 1 if v_r(s) >= 0 else -1
-        elif fstate != 0:
-            fc = Fc_of(s)
-            F = stick_F(s, fc)
-            if abs(F) <= mus * fc:
-                fstate = 0
-                s[4] = v0 - 0.5 * h * s[7]
-                ev_k.append("stick")
-            else:
-                fstate = 1 if F > 0 else -1
-                ev_k.append("reversal")
-        else:
-            fstate = 1 if k == 1 else -1  # g_up (index 1) fired: F_f > mu_s F_c
-            ev_k.append("slip")
+        contact, fstate, kind = m.after(k, s, contact, fstate)
+        ev_k.append(kind)
     return (
         np.concatenate(ts) if ts else np.array([]),
         np.concatenate(ys) if ys else np.zeros((0, 8)),
