@@ -93,7 +93,6 @@ def _keyed(name: str, keys: dict, note: str) -> str:
 
 
 def study_page() -> str:
-    presets = squeal.PRESETS
     out = [
         HEADER,
         "# Study file reference\n\n",
@@ -103,6 +102,13 @@ def study_page() -> str:
         "Sections: " + ", ".join(f"`[{s}]`" for s in schema.SECTIONS) + ".\n\n",
     ]
 
+    for section in (_study_section, _model_section, _sweep_section, _cea_and_transient_sections, _other_sections):
+        section(out)
+    return "".join(out)
+
+
+def _study_section(out: list[str]) -> None:
+    """The [study] section's keys."""
     out.append("## [study]\n\n")
     out.append(
         _table(
@@ -119,6 +125,10 @@ def study_page() -> str:
         )
     )
 
+
+def _model_section(out: list[str]) -> None:
+    """The [model] section: preset, friction law, every parameter and the presets' values."""
+    presets = squeal.PRESETS
     out.append(
         "\n## [model]\n\n`preset`, `friction` and any model parameter or friction coefficient of the law, "
         "in SI units; a value not given is the preset's.\n\n"
@@ -155,6 +165,9 @@ def study_page() -> str:
     rows.append(("source", *(presets[p]["source"] for p in presets)))
     out.append(_table(head, rows))
 
+
+def _sweep_section(out: list[str]) -> None:
+    """The [sweep] section."""
     out.append(
         "\n## [sweep]\n\nOptional. `mode` and any number of swept keys. A swept key is a list of values, "
         f"at most {schema.MAX_LIST_VALUES:,}, or a range `{{ start, stop, num, scale }}` (`scale`: "
@@ -176,6 +189,9 @@ def study_page() -> str:
         )
     )
 
+
+def _cea_and_transient_sections(out: list[str]) -> None:
+    """The [cea] and [transient] sections."""
     out.append("\n")
     out.append(_keyed("cea", schema.CEA_KEYS, "Optional."))
 
@@ -208,6 +224,9 @@ def study_page() -> str:
     )
     out.append(_table(("key", "default", "unit", "allowed", "sweepable"), rows))
 
+
+def _other_sections(out: list[str]) -> None:
+    """The [output] section, each one-task-a-study analysis's section, and [sample]."""
     out.append("\n")
     out.append(_keyed("output", schema.OUTPUT_KEYS, "Optional: which transient runs get a recording."))
     out.append("\n")
@@ -232,7 +251,6 @@ def study_page() -> str:
             "under `initial`, any state may be given " + schema.DIST_HINT + ".",
         )
     )
-    return "".join(out)
 
 
 # --- command line ---------------------------------------------------------------------------
