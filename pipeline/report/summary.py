@@ -107,6 +107,24 @@ def describe(plan: Plan, store: ResultStore) -> str:
             + ", ".join(f"{k} ({len(v)} values)" for k, v in plan.study.sweep.items())
             + f", {plan.study.sweep_mode}"
         )
+    lines += _cea_lines(tabs, swept)
+    lines += _transient_lines(tabs, swept)
+    lines += _whole_study_lines(tabs)
+    lines += _probability_lines(tabs, swept, plan.study.sample)
+    missing = len(plan.todo_runs) + sum(c.stop - c.start for c in plan.todo_chunks)
+    if missing:
+        lines.append(
+            f"  {len(plan.todo_runs)} runs and {sum(c.stop - c.start for c in plan.todo_chunks)} CEA points "
+            f"of this study are not computed yet: {store.run_hint()}"
+        )
+    if len(lines) == 1:
+        lines.append("  no results yet: " + store.run_hint())
+    return "\n".join(lines)
+
+
+def _cea_lines(tabs: dict, swept: list[str]) -> list[str]:
+    """cea.parquet and onsets.parquet in a few lines."""
+    lines: list[str] = []
     cea = tabs["cea"]
     if cea is not None and not cea.empty:
         pts = cea["run_id"].nunique()
@@ -128,6 +146,12 @@ def describe(plan: Plan, store: ResultStore) -> str:
                 )
             if len(on) > 8:
                 lines.append(f"    ... {len(on) - 8} more")
+    return lines
+
+
+def _transient_lines(tabs: dict, swept: list[str]) -> list[str]:
+    """transient.parquet (its first runs) and events.parquet."""
+    lines: list[str] = []
     tr = tabs["transient"]
     if tr is not None and not tr.empty:
         st = ", ".join(f"{k} {v}" for k, v in tr["status"].value_counts().items())
@@ -145,6 +169,12 @@ def describe(plan: Plan, store: ResultStore) -> str:
     ev = tabs["events"]
     if ev is not None and not ev.empty:
         lines.append("  events.parquet: " + ", ".join(f"{k} {v}" for k, v in ev["kind"].value_counts().items()))
+    return lines
+
+
+def _whole_study_lines(tabs: dict) -> list[str]:
+    """The tables of the analyses of one task a study (onset_curve, orbits)."""
+    lines: list[str] = []
     from ..analyses import whole_study
 
     for a, spec in whole_study().items():  # onset_curve, orbits: the analyses of one task a study
@@ -156,9 +186,15 @@ def describe(plan: Plan, store: ResultStore) -> str:
                 f"  {a}.parquet: {len(t)} rows{by}; columns: {', '.join(map(str, t.columns[:12]))}"
                 + (", ..." if len(t.columns) > 12 else "")
             )
+    return lines
+
+
+def _probability_lines(tabs: dict, swept: list[str], sample: dict | None) -> list[str]:
+    """A sampled study's probability.parquet: the main outcomes per point."""
+    lines: list[str] = []
     pr = tabs.get("probability")
     if pr is not None and not pr.empty:  # a sampled study: the main outcomes per point
-        sm = plan.study.sample
+        sm = sample
         lines.append(
             f"  probability.parquet: {sm['n']} samples per point ({sm['method']}, seed {sm['seed']}), "
             "95 % Wilson intervals"
@@ -175,12 +211,4 @@ def describe(plan: Plan, store: ResultStore) -> str:
             lines.append(f"    point {r['point']}{' (' + at + ')' if at else ''}: P({r['outcome']}) = {p}")
         if len(sel) > 16:
             lines.append(f"    ... {len(sel) - 16} more")
-    missing = len(plan.todo_runs) + sum(c.stop - c.start for c in plan.todo_chunks)
-    if missing:
-        lines.append(
-            f"  {len(plan.todo_runs)} runs and {sum(c.stop - c.start for c in plan.todo_chunks)} CEA points "
-            f"of this study are not computed yet: {store.run_hint()}"
-        )
-    if len(lines) == 1:
-        lines.append("  no results yet: " + store.run_hint())
-    return "\n".join(lines)
+    return lines
