@@ -7,7 +7,7 @@ search, a transient run's fixed cost and its cost per simulated second, with the
 exponent and with a recording).  `--dry-run` prints that estimate, batching packs runs by it,
 and a plan estimated under a few seconds runs in the client instead of starting a cluster.
 This command measures each constant here (Fig. 8 set transients of 0.05, 0.5 and 2 s, the
-Fig. 5c and 5d maps) and prints it beside the plan's value: a ratio far from 1 means the
+Fig. 5c and 5d maps and a sampled map with lines of 41 points) and prints it beside the plan's value: a ratio far from 1 means the
 constant should be updated.  Under load every measured number is larger.
 """
 
@@ -68,8 +68,8 @@ def _fit(t: list[float], s: list[float]) -> tuple[float, float]:
     return float(max(icpt, 0.0)), float(slope)
 
 
-def _cea_s(name: str) -> tuple[int, int, float, float]:
-    """(points, lines, seconds without onsets, seconds with) of a paper map's CEA task."""
+def _cea_s(name: str) -> tuple[int, int, int, float, float]:
+    """(points, lines, onsets found, seconds without onsets, seconds with) of a paper map's CEA task."""
     import pipeline
     from pipeline.compute import plan as P
     from pipeline.compute import tasks
@@ -78,9 +78,9 @@ def _cea_s(name: str) -> tuple[int, int, float, float]:
     out = []
     for onsets in (False, True):
         t0 = time.perf_counter()
-        tasks.cea_task(cp.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, onsets)
+        res = tasks.cea_task(cp.friction, cp.columns, cp.run_id, cp.line_id, cp.axis, cp.line_length, onsets)
         out.append(time.perf_counter() - t0)
-    return cp.n, len(cp.line_id), out[0], out[1]
+    return cp.n, len(cp.line_id), len(res.onsets) if res.onsets is not None else 0, out[0], out[1]
 
 
 def main() -> int:
@@ -99,10 +99,14 @@ def main() -> int:
     rf, rs = _fit(lengths, np.subtract(rec, base))
     rows += [("RECORDING_S", P.RECORDING_S, rf), ("RECORDING_S_PER_SIM_S", P.RECORDING_S_PER_SIM_S, rs)]
     _cea_s("fig04-coulomb-mu")  # compiled
-    for name in ("fig05c-coulomb-k2", "fig05d-coulomb-kr"):
-        n, lines, off, on = _cea_s(name)
+    maps = ["fig05c-coulomb-k2", "fig05d-coulomb-kr", "beyond-robustness-cea"]
+    found = [_cea_s(name) for name in maps]
+    for name, (n, _lines, _roots, off, _on) in zip(maps, found):
         rows += [(f"CEA_POINTS_PER_S ({name}, kernel only)", P.CEA_POINTS_PER_S, n / off)]
-        rows += [(f"ONSET_S_PER_LINE ({name})", P.ONSET_S_PER_LINE, (on - off) / lines)]
+    # onset seconds = lines * ONSET_S_PER_LINE + onsets * ONSET_S_PER_ROOT, least squares over the maps
+    a = np.array([[lines, roots] for _n, lines, roots, _off, _on in found], float)
+    per_line, per_root = np.linalg.lstsq(a, np.array([on - off for *_x, off, on in found]), rcond=None)[0]
+    rows += [("ONSET_S_PER_LINE", P.ONSET_S_PER_LINE, per_line), ("ONSET_S_PER_ROOT", P.ONSET_S_PER_ROOT, per_root)]
     print(f"{'constant':48} {'plan':>10} {'measured':>10} {'ratio':>7}")
     for name, have, got in rows:
         print(f"{name:48} {have:10.4g} {got:10.4g} {got / have:7.2f}")

@@ -486,8 +486,10 @@ def test_the_estimate_counts_what_a_study_computes_and_its_longest_task(tmp_path
     cea = "[study]\nname = 'm'\nanalyses = ['cea']\n[model]\npreset = 'paper-cea'\nfriction = 'coulomb'\n"
     cea += "[sweep]\nk2 = { start = 1e6, stop = 1e8, num = 400 }\nmu = { start = 0.0, stop = 0.8, num = 20 }\n"
     with_on, without = plan(cea, "on.toml"), plan(cea + "[cea]\nonsets = false\n", "off.toml")
-    assert with_on.estimate_s(1) - without.estimate_s(1) == pytest.approx(400 * P.ONSET_S_PER_LINE)
-    per_task = int(P.ONSET_TASK_S / P.ONSET_S_PER_LINE)
+    assert with_on.estimate_s(1) - without.estimate_s(1) == pytest.approx(
+        400 * (P.ONSET_S_PER_LINE + P.ONSET_S_PER_ROOT)
+    )
+    per_task = int(P.ONSET_TASK_S / P.onset_line_s(20))
     assert [c.stop - c.start for c in with_on.chunks] == [20 * min(per_task, 400 - i) for i in range(0, 400, per_task)]
     assert len(without.chunks) == 1  # 8000 points within chunk_points
 

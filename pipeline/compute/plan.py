@@ -17,13 +17,18 @@ from . import tasks
 # rough costs per worker for --dry-run estimates, for batching and for running a small plan in
 # the client, measured in one process on the 2-core development machine (load ~3) with
 # `python -m benchmarks.estimate`, which prints these numbers again: a CEA point ~5e-6 s in the
-# kernel, 2e-5 s end to end with its tables; a sweep line's onset search 10-45 ms; a transient
+# kernel, 2e-5 s end to end with its tables; a sweep line's onset search ~3 ms and ~28 ms per
+# onset it finds (a few bisections, each a CEA); a transient
 # run (Fig. 8 set) ~5 ms of its own plus 0.12 s per simulated second of solver and
 # diagnostics, 0.5 s more per simulated second with the Lyapunov exponent (4 perturbation
 # directions), and a recording 30 ms plus 30 ms per simulated second; a task ~0.05 s of
 # scheduling, shipping and journaling
 CEA_POINTS_PER_S = 5e4
-ONSET_S_PER_LINE = 0.025
+ONSET_S_PER_LINE = 0.003
+ONSET_S_PER_ROOT = 0.028
+# a line of L points is taken to cross min(1, (L - 1) / ONSET_POINTS_PER_ROOT) times (the
+# paper's maps: 0.7-1 onsets a line of 41-81 points; Saltelli lines of 2 points: 0.1)
+ONSET_POINTS_PER_ROOT = 8
 TRANSIENT_S_PER_SIM_S = 0.12
 LYAPUNOV_S_PER_SIM_S = 0.5
 TRANSIENT_RUN_OVERHEAD_S = 0.005
@@ -56,6 +61,11 @@ def batch_target_s(workers: int) -> float:
 
 # the columns of a transient row that the "notable" recordings policy looks at
 NOTABLE_COLUMNS = ["n_separations", "cea_max_real", "cea_frequency_hz", "motion"]
+
+
+def onset_line_s(line_length: int) -> float:
+    """Estimated seconds of the onset search along one sweep line of `line_length` points."""
+    return ONSET_S_PER_LINE + ONSET_S_PER_ROOT * min(1.0, (line_length - 1) / ONSET_POINTS_PER_ROOT)
 
 
 def run_cost_s(run: TransientRun, records: bool = False) -> float:
@@ -135,7 +145,9 @@ class Plan:
         onsets = cp is not None and self.study.cea["onsets"] and cp.axis is not None and cp.line_length > 1
         for c in self.todo_chunks:
             pts = c.stop - c.start
-            costs.append(pts / CEA_POINTS_PER_S + (ONSET_S_PER_LINE * pts / cp.line_length if onsets else 0.0))
+            costs.append(
+                pts / CEA_POINTS_PER_S + (onset_line_s(cp.line_length) * pts / cp.line_length if onsets else 0.0)
+            )
         for b in self.batches:  # "failed" and "notable" counted as recording every run: an upper bound
             records = b.policy not in ("none", False)
             costs.append(TRANSIENT_TASK_OVERHEAD_S + sum(run_cost_s(r, records) for r in b.runs))
@@ -201,7 +213,7 @@ def make_plan(study: Study, store: ResultStore, force: bool = False, batch_s: fl
         L = cp.line_length
         lines_per_chunk = max(1, study.cea["chunk_points"] // L)
         if want_lines:  # fewer lines a task where their onset searches would make it long
-            lines_per_chunk = min(lines_per_chunk, max(1, int(ONSET_TASK_S / ONSET_S_PER_LINE)))
+            lines_per_chunk = min(lines_per_chunk, max(1, int(ONSET_TASK_S / onset_line_s(L))))
         step = lines_per_chunk * L
         for i, start in enumerate(range(0, cp.n, step)):
             stop = min(start + step, cp.n)
