@@ -37,7 +37,7 @@ stick_onset (sticking begins or ends between neighbours, marked on the sticking 
 event, or with tanh |v_r| < 3/epsilon somewhere on the orbit).
 """
 
-from .brake import Branches, brake_system, continue_orbits, find_orbit, settled_orbit_guess
+from .brake import Branches, brake_system, continue_orbits, find_orbit, neutral_grazing, settled_orbit_guess
 from .branch import BranchInfo, Continuation, continue_branch, hopf_start
 from .shooting import LABELS, FlowSystem, Orbit, OrbitError, shoot
 
@@ -47,6 +47,7 @@ __all__ = [
     "brake_system",
     "continue_orbits",
     "find_orbit",
+    "neutral_grazing",
     "settled_orbit_guess",
     "BranchInfo",
     "continue_branch",

@@ -111,10 +111,18 @@ def brake_system(
     units = np.r_[1.0, 1.0, 1.0, 1.0 / lever, omega, omega, omega, omega / lever]
 
     def measure(x0, T, lam):
+        x0 = np.asarray(x0, float)
         times = T * np.arange(1, MEASURE_SAMPLES + 1) / MEASURE_SAMPLES
-        return _orbit_measures(
-            integrate(np.asarray(x0, float), times, lam), x0, equilibrium(lam), len(times), reg, eps, units
-        )
+        r = integrate(x0, times, lam)
+        out = _orbit_measures(r, x0, equilibrium(lam), len(times), reg, eps, units)
+        v_scale = out.pop("amplitude_dx1", float("nan"))
+        if reg == _core.SWITCH and r.status == _core.OK:
+            arrivals = np.unique(r.event_t[(r.event_kind == _core.STICK) | (r.event_kind == _core.REVERSAL)])
+            at = integrate(x0, arrivals, lam).samples if len(arrivals) else np.empty((0, 8))
+            out["stick_test"] = _stick_test(at, model(lam), out["min_v_r"], v_scale)
+        elif "min_abs_v_r" in out:
+            out["stick_test"] = 1.0 - out["min_abs_v_r"] * eps / STICK_EPS
+        return out
 
     cap = np.full(8, np.inf)
     param_cap = np.inf
@@ -137,6 +145,36 @@ def brake_system(
     )
 
 
+def _stick_test(at: np.ndarray, m, min_v_r: float, v_scale: float) -> float:
+    """The exact model's sticking test function of one period: at the arrivals at v_r = 0 (the
+    states `at`, one a row), the largest friction margin (mu_s F_c - abs(F_stick)) / (mu_s F_c),
+    >= 0 where the pad sticks (`stick_or_slip`); with no arrival, -min_v_r / v_scale (< 0; the
+    scale: the amplitude of dx1).  Continuous through a stick onset or end: as the margin falls to 0 the sticking
+    phase shrinks to nothing and the orbit turns into the one that reverses there."""
+    if len(at) == 0:
+        return -float(min_v_r) / max(float(v_scale), 1e-300)
+    pd = _core.with_derived(m.p)
+    mus = _core.mu_of(m.law, m.lp, 0.0)
+    best = -np.inf
+    for y in at:
+        fc = _core.contact_force(pd[_core.K_C], pd[_core.C_C], _core.d_r(y, pd), _core.d_r_rate(y, pd), True)
+        if fc > 0:
+            best = max(best, (mus * fc - abs(_core.stick_force(y, pd, fc))) / (mus * fc))
+    return float(best) if np.isfinite(best) else float("nan")
+
+
+def _periodic_min(y: np.ndarray) -> float:
+    """The smallest value of a smooth periodic signal sampled uniformly over one period: the
+    vertex of the parabola through the smallest sample and its neighbours (error O(h^4) in the
+    sample spacing h, against O(h^2) for the smallest sample)."""
+    k = int(np.argmin(y))
+    a, b, c = y[k - 1], y[k], y[(k + 1) % len(y)]
+    curv = a - 2 * b + c
+    if not curv > 0:
+        return float(b)
+    return float(min(b, b - (c - a) ** 2 / (8 * curv)))
+
+
 def _orbit_measures(r, x0, eq, n_times: int, reg: int, eps: float, units: np.ndarray) -> dict:
     """What `brake_system`'s measure reports of one period integrated from x0 (`r`, the core's
     Integration at MEASURE_SAMPLES times): the largest deviation of each DOF from the
@@ -152,10 +190,10 @@ def _orbit_measures(r, x0, eq, n_times: int, reg: int, eps: float, units: np.nda
     n_sep = int(np.sum(kinds == _core.SEPARATION))
     n_stick = int(np.sum(kinds == _core.STICK))
     n_rev = int(np.sum(kinds == _core.REVERSAL))
-    d = r.derived
-    min_d_r = float(d[:, 0].min())
-    min_v = float(d[:, 1].min())
-    min_abs_v = float(np.abs(d[:, 1]).min())
+    d = r.derived  # at T (1..n) / n: periodic, for the parabolic minima
+    min_d_r = _periodic_min(d[:, 0])
+    min_v = _periodic_min(d[:, 1])
+    min_abs_v = max(_periodic_min(np.abs(d[:, 1])), 0.0)
     if n_sep and min_d_r > 0:  # a separation between samples
         min_d_r = 0.0
     if (n_stick or n_rev) and min_v > 0:
@@ -172,6 +210,7 @@ def _orbit_measures(r, x0, eq, n_times: int, reg: int, eps: float, units: np.nda
         "n_sticks": n_stick,
         "sticks": bool(sticks),
         "size": float(np.max(dev / units)),
+        "amplitude_dx1": float(dev[4]),
     }
 
 
@@ -242,6 +281,30 @@ def settled_orbit_guess(
     sys = brake_system(p, law, options)
     y = sys.flow(r.y[-n_out // 4 + j], np.array([tc[-1] - t[j]]), 0.0)[0] if tc[-1] > t[j] else r.y[-n_out // 4 + j]
     return y, T, r
+
+
+def neutral_grazing(p: Params, law, omega: float | None = None) -> np.ndarray:
+    """The amplitudes (x1, x2, x3, theta: the largest deviations from the equilibrium) of the
+    neutral orbit of the linearised model at (p, law) that grazes, min d_r = 0.  At an onset
+    (a critical pair +-i omega; default the pair with the largest real part) the linear regime
+    has the family x = x* + a Re(q e^(i omega t)) along the critical eigenvector q, and
+    d_r = d_r* + a Re(c . q e^(i omega t)) with c = d(d_r)/dx (l0 + x3 - x2 - e theta):
+    min d_r = d_r* - a abs(c . q) reaches 0 at a = d_r* / abs(c . q), where the amplitudes are
+    a abs(q_i).  With Coulomb friction the model is linear in contact, so this is where the
+    branch born at the onset leaves its vertical segment."""
+    from ..linear.hopf import critical_eigenpair
+
+    lin = linearise(p, law)
+    A = jacobian(lin)
+    if omega is None:
+        lam = np.linalg.eigvals(A)
+        lam = lam[lam.imag > 0]
+        omega = float(lam[np.argmax(lam.real)].imag)
+    _, q = critical_eigenpair(A, omega)
+    c = np.zeros(len(q))
+    c[1], c[2], c[3] = -1.0, 1.0, -float(p.e)
+    d0 = float(lin.F_c / p.k_c)
+    return d0 / abs(c @ q) * np.abs(q[:4])
 
 
 class Branches(NamedTuple):

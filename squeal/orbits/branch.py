@@ -8,26 +8,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..linear.hopf import critical_eigenpair
-from .shooting import UNIT_TOL, FlowSystem, Orbit, OrbitError, _measured_size, _newton, _orbit, _scale_for, _Shooter
+from .shooting import FlowSystem, Orbit, OrbitError, _measured_size, _newton, _orbit, _scale_for, _Shooter
+from .special import corrected, illinois, special_points
 
 
 def _null_vector(J: np.ndarray) -> np.ndarray:
     _, _, Vt = np.linalg.svd(J)
     t = Vt[-1]
     return t / np.linalg.norm(t)
-
-
-def _counts(mult: np.ndarray) -> tuple[int, int, int]:
-    """(real multipliers > 1, real multipliers < -1, complex pairs outside) among the non-trivial."""
-    k = int(np.argmin(np.abs(mult - 1.0)))
-    m = np.delete(mult, k)
-    out = np.abs(m) > 1.0 + UNIT_TOL
-    real = np.abs(m.imag) <= 1e-6 * np.maximum(np.abs(m), 1e-300)
-    return (
-        int(np.sum(out & real & (m.real > 0))),
-        int(np.sum(out & real & (m.real < 0))),
-        int(np.sum(out & ~real) // 2),
-    )
 
 
 @dataclass
@@ -40,7 +28,8 @@ class BranchInfo:
 
 @dataclass(frozen=True)
 class Continuation:
-    """Settings of a pseudo-arclength continuation: at most `max_points` orbits; the step in
+    """Settings of a pseudo-arclength continuation: at most `max_points` steps' orbits (the
+    refined special points between them come on top); the step in
     the scaled unknowns starts at `ds`, grows (x1.5 after an easy correction) up to `ds_max` and
     halves after a failed one down to `ds_min`; the parameter moves at most `max_param_step` of
     the range per step (default 2 / max_points); Newton converges to `tol`; folds are refined to
@@ -89,10 +78,10 @@ def continue_branch(
     if (t @ np.asarray(tangent, float) < 0) if tangent is not None else (t[-1] * direction < 0):
         t = -t  # the sense asked for (a Hopf start: away from the equilibrium)
     pts = [dataclasses.replace(start, label=start_label or start.label)]
-    tangents = [t[-1]]
     end = "max_points"
     step = cs.ds
-    while len(pts) < cs.max_points:
+    steps = 1  # the orbits of the continuation's steps (the refined special points come on top)
+    while steps < cs.max_points:
         pred = _predict(u, t, min(step, cs.param_step / max(abs(t[-1]), 1e-12)), cs.ds_min)
         if pred is None:
             end = "boundary"
@@ -110,20 +99,23 @@ def continue_branch(
         t_new = _null_vector(shot.J)
         if t_new @ t < 0:
             t_new = -t_new
+        sigma_b = float(t @ (sh.pack(shot.x0, shot.T, shot.lam) - u))
+        found, left = special_points(sys, sh, phase, u, t, sigma_b, pts[-1], orb, cs.tol, J)
         if t[-1] * t_new[-1] < 0 and _turns_stability(pts[-1].multipliers, orb.multipliers):
-            fold = (
-                _refine_fold(sys, sh, phase, u, t, step_eff, t[-1], t_new[-1], cs.tol, J) if cs.refine_folds else None
-            )
+            fold = _refine_fold(sys, sh, phase, u, t, sigma_b, t[-1], t_new[-1], cs.tol, J) if cs.refine_folds else None
             if fold is not None:
-                pts.append(fold)
-                tangents.append(0.0)
-            elif abs(t_new[-1]) < abs(t[-1]):
-                orb = dataclasses.replace(orb, label="fold")
-            elif not pts[-1].label:
-                pts[-1] = dataclasses.replace(pts[-1], label="fold")
+                found.append(fold)
+            else:
+                left.append(("fold", 1 if abs(t_new[-1]) < abs(t[-1]) else 0))
+        for label, k in left:
+            if k == 0 and not pts[-1].label:
+                pts[-1] = dataclasses.replace(pts[-1], label=label)
+            elif k == 1 and not orb.label:
+                orb = dataclasses.replace(orb, label=label)
+        pts.extend(o for _, o in sorted(found, key=lambda f: f[0]))
         sh, u, phase, J, t = _rescaled(sys, sh, shot, new_size, t_new)
         pts.append(orb)
-        tangents.append(t[-1])
+        steps += 1
         if at_edge:
             end = "boundary"
             break
@@ -134,7 +126,7 @@ def continue_branch(
             break
         if shot.iterations <= 3:
             step = min(step * 1.5, cs.ds_max)
-    return _label(pts, tangents), BranchInfo(end, sys.evaluations - ev0)
+    return pts, BranchInfo(end, sys.evaluations - ev0)
 
 
 def _predict(u, t, step_eff, ds_min):
@@ -218,63 +210,22 @@ def _turns_stability(ma: np.ndarray, mb: np.ndarray) -> bool:
     return out_a != out_b and not unresolved
 
 
-def _label(pts: list[Orbit], tangents: list[float]) -> list[Orbit]:
-    """Labels at the special points between neighbours (a start label is kept)."""
-    out = list(pts)
+def _refine_fold(sys, sh, phase, u, t, step, g0, g1, tol, J):
+    """(sigma, Orbit) where the parameter turns between u (tangent t, parameter component g0)
+    and the orbit at arclength `step` along t (g1, of the other sign): the Illinois method on
+    the arclength sigma, each trial a corrected orbit, its tangent's parameter component -> 0;
+    None when a corrector fails."""
 
-    def put(k, lab):
-        if not out[k].label:
-            out[k] = dataclasses.replace(out[k], label=lab)
-
-    for i in range(len(pts) - 1):
-        a, b = pts[i], pts[i + 1]
-        ca, cb = _counts(a.multipliers), _counts(b.multipliers)
-        if ca[1] != cb[1]:
-            put(i + 1, "period_doubling")
-        if ca[2] != cb[2]:
-            put(i + 1, "neimark_sacker")
-        if np.isfinite(a.min_d_r) and np.isfinite(b.min_d_r) and (a.min_d_r > 0) != (b.min_d_r > 0):
-            put(i + 1 if b.min_d_r <= 0 else i, "grazing")
-        if a.sticks != b.sticks:
-            put(i + 1 if b.sticks else i, "stick_onset")
-    return out
-
-
-def _refine_fold(sys, sh, phase, u, t, step, g0, g1, tol, J, iters=12):
-    """The orbit where the parameter turns between u (tangent t, parameter component g0) and
-    the point at arclength `step` along t (g1, of the other sign): the Illinois method on the
-    arclength sigma, each trial a corrected orbit; its tangent's parameter component -> 0."""
-    a, b, fa, fb = 0.0, step, g0, g1
-    side = 0
-    best = None
-    for _ in range(iters):
-        c = (a * fb - b * fa) / (fb - fa)
-        if not (a < c < b):
-            c = 0.5 * (a + b)
-        try:
-            _, shot = _newton(sh, u + c * t, phase, free_param=True, arclength=(t, u, c), tol=tol, J=J)
-        except OrbitError:
-            return None
+    def f(sigma):
+        shot = corrected(sh, phase, u, t, sigma, tol, J)
         tn = _null_vector(shot.J)
-        if tn @ t < 0:
-            tn = -tn
-        fc = tn[-1]
-        best = shot
-        if abs(fc) < 1e-9:
-            break
-        if (fc > 0) == (fa > 0):
-            a, fa = c, fc
-            if side == 1:
-                fb *= 0.5
-            side = 1
-        else:
-            b, fb = c, fc
-            if side == -1:
-                fa *= 0.5
-            side = -1
-        if b - a < 1e-10 * step:
-            break
-    return _orbit(sys, sh, best, "fold")[0]
+        return float(tn[-1] if tn @ t >= 0 else -tn[-1]), (sigma, shot)
+
+    try:
+        sigma, shot = illinois(f, 0.0, step, g0, g1, xtol=1e-10 * step, max_iter=12, ftol=1e-9)
+    except OrbitError:
+        return None
+    return sigma, dataclasses.replace(_orbit(sys, sh, shot, "fold")[0], refined=True)
 
 
 def hopf_start(

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-LABELS = ("", "hopf", "fold", "period_doubling", "neimark_sacker", "grazing", "stick_onset")
+LABELS = ("", "hopf", "fold", "period_doubling", "neimark_sacker", "grazing", "stick_onset", "stick_end")
 UNIT_TOL = 1e-6  # |mu| within this of 1 counts as on the unit circle for the crossing counts
 
 
@@ -32,6 +32,13 @@ class Orbit:
     # (tanh: the creep where the regularisation holds the friction below tanh(3) = 99.5 % of mu F_c,
     # which stands for sticking)
     sticks: bool = False
+    # the sticking test function: > 0 where the orbit sticks, < 0 where it does not, continuous
+    # through the boundary (brake: the friction margin at the arrivals at v_r = 0, see
+    # brake._stick_test); nan for a generic system
+    stick_test: float = float("nan")
+    # located by root finding on a special point's test function between two continuation
+    # steps (squeal/orbits/special.py), not a step of the continuation itself
+    refined: bool = False
 
     @property
     def frequency_hz(self) -> float:
