@@ -275,24 +275,23 @@ def test_coulomb_branch_is_vertical_at_the_onset_until_contact_loss_sets_the_amp
     g = labels.index("grazing")
     before, after = br[:g], br[g + 1 :]
     assert len(before) > 5 and len(after) > 5
-    assert all(abs(o.value - on.value) < 1e-7 for o in before)  # vertical: the linear regime
+    assert all(abs(o.value - on.value) < 1e-7 for o in br[: g + 1])  # vertical: the linear regime
     assert all(o.min_d_r > 0 and o.n_separations == 0 for o in before)
     amp2 = [o.amplitude[1] for o in before]
     assert np.all(np.diff(amp2) > 0) and amp2[-1] > 20 * amp2[0]
-    assert br[g].min_d_r <= 0 and br[g - 1].min_d_r > 0
+    assert br[g].refined and abs(br[g].min_d_r) < 1e-12 and br[g - 1].min_d_r > 0 and br[g + 1].min_d_r < 0
     assert all(o.min_d_r < 0 and o.n_separations == 1 and o.stable for o in after)
     assert np.all(np.diff([o.value for o in br[g:]]) > 0) and br[-1].value == pytest.approx(rng[1])
     assert all(abs(o.trivial_multiplier - 1) < 1e-6 for o in br)
 
 
 def test_labels_at_multiplier_crossings_grazing_and_stick_onset():
-    """The labelling between neighbours on fabricated orbits: a real multiplier through -1
-    (period doubling), a complex pair through |mu| = 1 (Neimark-Sacker), min d_r through 0
-    (grazing, on the separated side), the first sticking orbit (stick onset)."""
-    import dataclasses
-
+    """The special points between neighbours on fabricated orbits: a real multiplier through -1
+    (period doubling), a complex pair through abs(mu) = 1 (Neimark-Sacker), min d_r through 0
+    (grazing, left on the separated side when it cannot be refined), sticking beginning (stick
+    onset) and ending (stick end) along the branch, each with its test function's sign change."""
     from squeal.orbits import Orbit
-    from squeal.orbits.branch import _label
+    from squeal.orbits.special import crossings
 
     def orbit(mults, min_d_r=1e-6, sticks=False):
         m = np.array([1.0] + list(mults), complex)
@@ -308,21 +307,22 @@ def test_labels_at_multiplier_crossings_grazing_and_stick_onset():
             label="",
             residual=0.0,
             sticks=sticks,
+            stick_test=0.1 if sticks else -0.1,
         )
 
-    pd = _label([orbit([-0.9, 0.5]), orbit([-0.99, 0.5]), orbit([-1.05, 0.5])], [1.0, 1.0, 1.0])
-    assert [o.label for o in pd] == ["", "", "period_doubling"]
-    ns = _label(
-        [orbit([0.9 * np.exp(1j), 0.9 * np.exp(-1j)]), orbit([1.1 * np.exp(1j), 1.1 * np.exp(-1j)])], [1.0, 1.0]
-    )
-    assert [o.label for o in ns] == ["", "neimark_sacker"]
-    gr = _label([orbit([0.5], 2e-6), orbit([0.5], 1e-7), orbit([0.5], -1e-7), orbit([0.5], -1e-6)], [1.0] * 4)
-    assert [o.label for o in gr] == ["", "", "grazing", ""]
-    st = _label([orbit([0.5]), orbit([0.5], sticks=True), orbit([0.5], sticks=True)], [1.0] * 3)
-    assert [o.label for o in st] == ["", "stick_onset", ""]
-    # a start label is kept
-    keep = _label([dataclasses.replace(orbit([0.5], -1e-6), label="hopf"), orbit([0.5], 1e-6)], [1.0, 1.0])
-    assert [o.label for o in keep] == ["hopf", ""]
+    def found(a, b):
+        return [(lab, k, np.sign(test(a)) * np.sign(test(b))) for lab, test, k in crossings(a, b)]
+
+    assert found(orbit([-0.9, 0.5]), orbit([-0.99, 0.5])) == []
+    assert found(orbit([-0.99, 0.5]), orbit([-1.05, 0.5])) == [("period_doubling", 1, -1)]
+    ns = found(orbit([0.9 * np.exp(1j), 0.9 * np.exp(-1j)]), orbit([1.1 * np.exp(1j), 1.1 * np.exp(-1j)]))
+    assert ns == [("neimark_sacker", 1, -1)]
+    assert found(orbit([0.5], 2e-6), orbit([0.5], 1e-7)) == []
+    assert found(orbit([0.5], 1e-7), orbit([0.5], -1e-7)) == [("grazing", 1, -1)]
+    assert found(orbit([0.5], -1e-7), orbit([0.5], 1e-7)) == [("grazing", 0, -1)]
+    assert found(orbit([0.5]), orbit([0.5], sticks=True)) == [("stick_onset", 1, -1)]
+    assert found(orbit([0.5], sticks=True), orbit([0.5])) == [("stick_end", 0, -1)]
+    assert found(orbit([0.5], sticks=True), orbit([0.5], sticks=True)) == []
 
 
 def test_the_undamped_coulomb_onset_is_a_coalescence_and_starts_no_branch():

@@ -119,9 +119,12 @@ def brake_system(
         if reg == _core.SWITCH and r.status == _core.OK:
             arrivals = np.unique(r.event_t[(r.event_kind == _core.STICK) | (r.event_kind == _core.REVERSAL)])
             at = integrate(x0, arrivals, lam).samples if len(arrivals) else np.empty((0, 8))
-            out["stick_test"] = _stick_test(at, model(lam), out["min_v_r"], v_scale)
-        elif "min_abs_v_r" in out:
+            out["stick_test"], out["reversal_test"] = _slip_tests(
+                _arrival_margins(at, model(lam)), out["min_v_r"], v_scale
+            )
+        elif reg == _core.TANH:  # it creeps below STICK_EPS / eps; v_r changes sign where it reverses
             out["stick_test"] = 1.0 - out["min_abs_v_r"] * eps / STICK_EPS
+            out["reversal_test"] = out["min_v_r"] / v_scale
         return out
 
     cap = np.full(8, np.inf)
@@ -145,22 +148,30 @@ def brake_system(
     )
 
 
-def _stick_test(at: np.ndarray, m, min_v_r: float, v_scale: float) -> float:
-    """The exact model's sticking test function of one period: at the arrivals at v_r = 0 (the
-    states `at`, one a row), the largest friction margin (mu_s F_c - abs(F_stick)) / (mu_s F_c),
-    >= 0 where the pad sticks (`stick_or_slip`); with no arrival, -min_v_r / v_scale (< 0; the
-    scale: the amplitude of dx1).  Continuous through a stick onset or end: as the margin falls to 0 the sticking
-    phase shrinks to nothing and the orbit turns into the one that reverses there."""
-    if len(at) == 0:
-        return -float(min_v_r) / max(float(v_scale), 1e-300)
+def _arrival_margins(at: np.ndarray, m) -> np.ndarray:
+    """The exact model's friction margins (mu_s F_c - abs(F_stick)) / (mu_s F_c) at the arrivals
+    at v_r = 0 (the states `at`, one a row, in contact): >= 0 where the pad sticks there, < 0
+    where it slips on, reversed (`stick_or_slip`)."""
     pd = _core.with_derived(m.p)
     mus = _core.mu_of(m.law, m.lp, 0.0)
-    best = -np.inf
+    out = []
     for y in at:
         fc = _core.contact_force(pd[_core.K_C], pd[_core.C_C], _core.d_r(y, pd), _core.d_r_rate(y, pd), True)
         if fc > 0:
-            best = max(best, (mus * fc - abs(_core.stick_force(y, pd, fc))) / (mus * fc))
-    return float(best) if np.isfinite(best) else float("nan")
+            out.append((mus * fc - abs(_core.stick_force(y, pd, fc))) / (mus * fc))
+    return np.asarray(out, float)
+
+
+def _slip_tests(margins: np.ndarray, min_v_r: float, v_scale: float) -> tuple[float, float]:
+    """(stick_test, reversal_test) of one period of the exact model from its arrival margins:
+    the largest (> 0: it sticks somewhere) and the smallest (< 0: it reverses somewhere); with
+    no arrival at v_r = 0, -+ min_v_r / v_scale (the scale: the amplitude of dx1).  Both are
+    continuous through their zero: as a margin falls to 0 the sticking phase (or the backward
+    slip) there shrinks to nothing."""
+    if len(margins) == 0:
+        v = float(min_v_r) / max(float(v_scale), 1e-300)
+        return -v, v
+    return float(margins.max()), float(margins.min())
 
 
 def _periodic_min(y: np.ndarray) -> float:

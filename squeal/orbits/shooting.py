@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-LABELS = ("", "hopf", "fold", "period_doubling", "neimark_sacker", "grazing", "stick_onset", "stick_end")
+LABELS = ("", "hopf", "fold", "period_doubling", "neimark_sacker", "grazing", "stick_onset", "stick_end", "reversal")
 UNIT_TOL = 1e-6  # |mu| within this of 1 counts as on the unit circle for the crossing counts
 
 
@@ -36,6 +36,9 @@ class Orbit:
     # through the boundary (brake: the friction margin at the arrivals at v_r = 0, see
     # brake._stick_test); nan for a generic system
     stick_test: float = float("nan")
+    # the reversal test function: > 0 where v_r never turns negative, < 0 where the slip reverses
+    # somewhere on the orbit, continuous through the boundary; nan for a generic system
+    reversal_test: float = float("nan")
     # located by root finding on a special point's test function between two continuation
     # steps (squeal/orbits/special.py), not a step of the continuation itself
     refined: bool = False

@@ -5,6 +5,7 @@ branch and changes sign there:
 
     grazing          min d_r                                   (the orbit touches d_r = 0)
     stick_onset/end  Orbit.stick_test (> 0 sticks)             (brake: the friction margin)
+    reversal         Orbit.reversal_test (< 0 reverses)        (the slip turns backwards)
     period_doubling  |m| - 1 of the real negative multiplier nearest -1
     neimark_sacker   |m| - 1 of the complex multiplier nearest the unit circle
     fold             the parameter's component of the branch's tangent, d(lam)/ds
@@ -76,6 +77,10 @@ def stick_test(o: Orbit) -> float:
     return float(o.stick_test)
 
 
+def reversal_test(o: Orbit) -> float:
+    return float(o.reversal_test)
+
+
 def crossings(a: Orbit, b: Orbit) -> list[tuple[str, Callable[[Orbit], float], int]]:
     """The special points between neighbouring orbits a and b (fold apart): (label, its test
     function, the neighbour that carries the label when it is not refined: 0 a, 1 b)."""
@@ -89,6 +94,9 @@ def crossings(a: Orbit, b: Orbit) -> list[tuple[str, Callable[[Orbit], float], i
         out.append(("grazing", grazing_test, 1 if b.min_d_r <= 0 else 0))  # unrefined: the separated one
     if a.sticks != b.sticks:
         out.append(("stick_onset" if b.sticks else "stick_end", stick_test, 1 if b.sticks else 0))
+    ra, rb = a.reversal_test, b.reversal_test
+    if np.isfinite(ra) and np.isfinite(rb) and (ra < 0) != (rb < 0):
+        out.append(("reversal", reversal_test, 1 if rb < 0 else 0))  # unrefined: the reversing one
     return out
 
 
