@@ -148,7 +148,7 @@ def ran_orbits(tmp_path_factory):
 def test_the_branch_starts_at_the_cea_onset_and_grazes_where_min_d_r_crosses_zero(ran_orbits):
     """Through `pipeline run`: the table is squeal's continuation, its first orbit at the
     onset the CEA root finder gives (independently), vanishing; the grazing label where the
-    smallest contact compression first reaches 0; every numeric column with a unit."""
+    smallest contact compression reaches 0, refined to it; every numeric column with a unit."""
     import json
 
     import numpy as np
@@ -181,6 +181,10 @@ def test_the_branch_starts_at_the_cea_onset_and_grazes_where_min_d_r_crosses_zer
     assert len(g) == 1
     dr = o["min_d_r"].to_numpy()
     assert (dr[: g[0]] > 0).all() and dr[g[0]] <= 1e-8 and (dr[g[0] + 1 :] < 0).all()
+    # the grazing is a refined row of its own (min d_r 0 on the vertical segment at the onset),
+    # the only refined one
+    assert o["refined"].dtype == bool and list(np.flatnonzero(o["refined"].to_numpy())) == list(g)
+    assert abs(dr[g[0]]) < 1e-12 and abs(o["mu"].iloc[g[0]] - onset[0]) < 1e-6
     # the trivial multiplier is not max_multiplier; each row holds all 8 moduli, largest first
     m = np.stack(o["multipliers"].to_numpy())
     assert m.shape == (len(o), 8) and (np.diff(m, axis=1) <= 0).all()

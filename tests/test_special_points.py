@@ -82,8 +82,8 @@ def test_illinois_finds_a_transcendental_root_to_the_bracket_tolerance():
         calls.append(x)
         return math.cos(x) - x, x
 
-    x = illinois(f, 0.0, 1.0, 1.0, math.cos(1.0) - 1.0, xtol=1e-13)
-    assert x == pytest.approx(0.7390851332151607, abs=1e-12)
+    x, width = illinois(f, 0.0, 1.0, 1.0, math.cos(1.0) - 1.0, xtol=1e-13)
+    assert x == pytest.approx(0.7390851332151607, abs=1e-12) and width < 1e-13
     assert len(calls) < 15  # superlinear: plain bisection needs 40
 
 
@@ -228,3 +228,35 @@ def test_sticking_ends_where_the_friction_margin_at_the_arrival_vanishes_as_tran
         late = r.events.t > periods * e.period_s  # the transient from the nearby orbit has died out
         n = int(np.sum(r.events.kind[late] == "stick"))
         assert n == (periods if sticks else 0), (v0, n)
+
+
+def test_the_slip_first_reverses_where_the_smallest_arrival_margin_vanishes_as_transients_show():
+    """The same cycle at low v0, where the pad starts to slip backwards after an arrival at
+    v_r = 0 instead of sticking there (the grid sees min v_r < 0 from one orbit on): the refined
+    reversal lies where transients started on the orbit begin to reverse, none at
+    v_rev - 0.02 and one reversal a period at v_rev + 0.02.  (Just above v_rev the exact model
+    chatters: a transient at v_rev + 0.005 makes 1e6 events in 5 periods, and the correctors fail
+    in a band of ~1e-3 of the step there, so this one is refined to 2e-2 of the step.)"""
+    from squeal.orbits import continue_orbits
+
+    p, law = stick_slip_set(v0=7.5)
+    opt = squeal.SolverOptions(regularization="switch", t_end=1.0)
+    (br,) = continue_orbits(
+        p, law, opt, "v0", (7.5, 8.0), Continuation(max_points=6), start="transient", initial={"x1": 0.017}
+    ).branches
+    (e,) = [o for o in br if o.label == "reversal"]
+    assert e.refined and abs(e.reversal_test) < 1e-4 and e.sticks
+    grid = np.array([o.value for o in br if not o.refined])
+    assert np.min(np.abs(grid - e.value)) > 0.03
+    periods = 16
+    for v0, reverses in ((e.value - 0.02, False), (e.value + 0.02, True)):
+        r = squeal.simulate(
+            p.replace(v0=v0),
+            law,
+            squeal.SolverOptions(regularization="switch", t_end=2 * periods * e.period_s, output_rate=2e4),
+            y0=e.state0,
+        )
+        assert r.ok
+        late = r.events.t > periods * e.period_s
+        n = int(np.sum(r.events.kind[late] == "reversal"))
+        assert n == (periods if reverses else 0), (v0, n)

@@ -83,7 +83,9 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
     stopped.  No branch at all (no Hopf onset in the range, a mode coalescence, a start that
     did not converge) raises with the reasons: the task is counted failed, its message in the
     run's summary, and computed again next time.  `multipliers` are the moduli of all Floquet
-    multipliers, largest first; `max_multiplier` the largest modulus besides the trivial one."""
+    multipliers, largest first; `max_multiplier` the largest modulus besides the trivial one;
+    a special point located by root finding between two steps is a row of its own, in place
+    along the branch, with `refined` true."""
     s, base = run.settings, run.model
     k = s["parameter"]
     p = squeal.Params.of(base)
@@ -123,6 +125,7 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
             "max_multiplier",
             "multipliers",
             "label",
+            "refined",
             "residual",
             "end",
         )
@@ -142,6 +145,7 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
                 ("max_multiplier", mx if len(o.multipliers) > 1 else math.nan),
                 ("multipliers", sorted(np.abs(np.asarray(o.multipliers, complex)).tolist(), reverse=True)),
                 ("label", o.label),
+                ("refined", bool(o.refined)),
                 ("residual", o.residual),
                 ("end", ends[b]),
             ):
@@ -166,6 +170,7 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
         "max_multiplier": pa.array(rows["max_multiplier"], pa.float64()),
         "multipliers": pa.array(rows["multipliers"], pa.list_(pa.float64())),
         "label": pa.array(rows["label"], pa.string()),
+        "refined": pa.array(rows["refined"], pa.bool_()),
         "residual": pa.array(rows["residual"], pa.float64()),
         "end": pa.array(rows["end"], pa.string()),
     }

@@ -562,6 +562,8 @@ ORBIT_LABELS = {
     "neimark_sacker": ("h", "Neimark-Sacker"),
     "grazing": ("v", "grazing (separation begins)"),
     "stick_onset": ("^", "stick onset"),
+    "stick_end": ("<", "stick end"),
+    "reversal": (">", "slip reversal begins"),
 }
 
 

@@ -308,8 +308,9 @@ def _orbits(orb, tr):
     parts = []
     for b, g in orb.groupby("branch"):
         g = g.sort_values("index")
-        labs = ", ".join(
-            f"{r['label']} at {key} = {r[key]:.4g} (x1 {_length(r['amplitude_x1'])})"
+        labs = ", ".join(  # a refined special point to the digits it holds
+            f"{r['label']} at {key} = {r[key]:{'.6g' if r.get('refined', False) else '.4g'}} "
+            f"(x1 {_length(r['amplitude_x1'])})"
             for _, r in g[g["label"] != ""].iterrows()
         )
         parts.append(

@@ -201,10 +201,12 @@ def _orbit_measures(r, x0, eq, n_times: int, reg: int, eps: float, units: np.nda
     n_sep = int(np.sum(kinds == _core.SEPARATION))
     n_stick = int(np.sum(kinds == _core.STICK))
     n_rev = int(np.sum(kinds == _core.REVERSAL))
-    d = r.derived  # at T (1..n) / n: periodic, for the parabolic minima
-    min_d_r = _periodic_min(d[:, 0])
-    min_v = _periodic_min(d[:, 1])
-    min_abs_v = max(_periodic_min(np.abs(d[:, 1])), 0.0)
+    d = r.derived  # at T (1..n) / n: periodic, for the parabolic minima of the smooth signals
+    min_d_r = _periodic_min(d[:, 0])  # d_r is C1 through the events (the velocities are continuous)
+    if reg == _core.TANH:  # v_r is smooth; with exact stick-slip it has kinks (stick), so the samples
+        min_v, min_abs_v = _periodic_min(d[:, 1]), max(_periodic_min(np.abs(d[:, 1])), 0.0)
+    else:
+        min_v, min_abs_v = float(d[:, 1].min()), float(np.abs(d[:, 1]).min())
     if n_sep and min_d_r > 0:  # a separation between samples
         min_d_r = 0.0
     if (n_stick or n_rev) and min_v > 0:

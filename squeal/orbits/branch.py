@@ -222,10 +222,10 @@ def _refine_fold(sys, sh, phase, u, t, step, g0, g1, tol, J):
         return float(tn[-1] if tn @ t >= 0 else -tn[-1]), (sigma, shot)
 
     try:
-        sigma, shot = illinois(f, 0.0, step, g0, g1, xtol=1e-10 * step, max_iter=12, ftol=1e-9)
+        out, _ = illinois(f, 0.0, step, g0, g1, xtol=1e-10 * step, max_iter=12, ftol=1e-9)
     except OrbitError:
         return None
-    return sigma, dataclasses.replace(_orbit(sys, sh, shot, "fold")[0], refined=True)
+    return out[0], dataclasses.replace(_orbit(sys, sh, out[1], "fold")[0], refined=True)
 
 
 def hopf_start(

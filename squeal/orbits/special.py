@@ -14,7 +14,10 @@ Between two consecutive orbits of the continuation, u_a (with the tangent t) and
 test values differ in sign, the orbit at arclength sigma along t is the corrector's solution
 of [G = 0, t . (u - u_a) = sigma]; the Illinois method on sigma in (0, t . (u_b - u_a)) narrows
 the bracket to XTOL in the scaled unknowns (in which the orbit's size and the parameter range
-are 1), each trial a corrected orbit with its multipliers and measures.  The result is an extra
+are 1), each trial a corrected orbit with its multipliers and measures.  Where the correctors
+fail in a narrow band about the zero (at the reversal boundary of the exact stick-slip model the
+flow chatters, too many events in a period), the trial nearest the zero outside it is taken if
+the bracket has closed to FAILED_XTOL of the step.  The result is an extra
 orbit of the branch, between its neighbours, flagged `refined`.  Where a corrector fails, or a
 test is not finite on both sides (a pair that leaves the real axis between the two), the label
 goes on the neighbour as the crossing counts place it, unrefined.
@@ -31,6 +34,10 @@ from .shooting import UNIT_TOL, Orbit, OrbitError, _newton, _orbit
 
 XTOL = 1e-9  # the refined bracket in arclength (scaled unknowns)
 MAX_ITER = 40
+MAX_FAILED = 24  # trials whose corrector fails, per special point
+# the bracket a refinement must close to: XTOL, or this fraction of the step where correctors fail
+# in a band about the zero (the exact model's flow chatters where an arrival's margin is 0)
+FAILED_XTOL = 2e-2
 REAL_TOL = 1e-6  # a multiplier with abs(imag) below this fraction of its modulus is real
 
 
@@ -100,19 +107,36 @@ def crossings(a: Orbit, b: Orbit) -> list[tuple[str, Callable[[Orbit], float], i
     return out
 
 
-def illinois(f, a: float, b: float, fa: float, fb: float, xtol: float = XTOL, max_iter: int = MAX_ITER, ftol=0.0):
+def illinois(
+    f, a: float, b: float, fa: float, fb: float, xtol: float = XTOL, max_iter: int = MAX_ITER, ftol=0.0, errors=()
+):
     """A zero of f on [a, b], f(a) = fa and f(b) = fb of opposite signs, by the Illinois method
     (regula falsi halving the value kept at a stale end, superlinear): f(x) -> (value, payload).
-    Returns the payload of the last trial (within xtol of the zero when the bracket closes, or
-    where abs(value) <= ftol)."""
-    payload, side = None, 0
+    A trial that raises one of `errors` is replaced by one beside it, on either side in turn and
+    further with every failure of the search (1e-3, 2e-3, 4e-3, ... of the bracket; the bracket
+    stands), at most MAX_FAILED times.  Returns
+    (the payload of the successful trial with the smallest abs(value), the bracket's width):
+    the width is below xtol when the bracket closes; the payload None if no trial succeeded."""
+    best, best_f, side, failed = None, np.inf, 0, 0
+    c = c_fail = None
     for _ in range(max_iter):
-        c = (a * fb - b * fa) / (fb - fa)
+        c = (a * fb - b * fa) / (fb - fa) if c is None else c
         if not (a < c < b):
             c = 0.5 * (a + b)
-        fc, payload = f(c)
+        try:
+            fc, payload = f(c)
+        except errors:
+            failed += 1
+            if failed > MAX_FAILED:
+                break
+            c_fail = c if c_fail is None else c_fail
+            c = c_fail + (-1) ** failed * 1e-3 * 2 ** (failed // 2) * (b - a)  # further each failure
+            continue
+        c_fail = None
+        if abs(fc) < best_f:
+            best, best_f = payload, abs(fc)
         if abs(fc) <= ftol:
-            break
+            return best, 0.0
         if (fc > 0) == (fa > 0):
             a, fa = c, fc
             if side == 1:
@@ -123,9 +147,10 @@ def illinois(f, a: float, b: float, fa: float, fb: float, xtol: float = XTOL, ma
             if side == -1:
                 fa *= 0.5
             side = -1
+        c = None
         if b - a < xtol:
             break
-    return payload
+    return best, b - a
 
 
 def corrected(sh, phase, u, t, sigma: float, tol: float, J):
@@ -135,8 +160,9 @@ def corrected(sh, phase, u, t, sigma: float, tol: float, J):
 
 def refine(sys, sh, phase, u, t, sigma_b: float, test, ga: float, gb: float, tol: float, J):
     """(sigma, Orbit) where `test` changes sign between u (sigma 0, value ga) and the orbit at
-    arclength sigma_b along t (gb), the orbit flagged refined; None when a corrector fails or
-    the test is not finite at a trial."""
+    arclength sigma_b along t (gb), the orbit flagged refined: the trial nearest the zero, within
+    XTOL when the bracket closes, or within FAILED_XTOL * sigma_b when correctors fail about the
+    zero; None when it does not close that far."""
 
     def f(sigma):
         orb = _orbit(sys, sh, corrected(sh, phase, u, t, sigma, tol, J))[0]
@@ -145,11 +171,10 @@ def refine(sys, sh, phase, u, t, sigma_b: float, test, ga: float, gb: float, tol
             raise OrbitError("the test function is not finite")
         return g, (sigma, orb)
 
-    try:
-        out = illinois(f, 0.0, sigma_b, ga, gb)
-    except (OrbitError, np.linalg.LinAlgError):
+    out, width = illinois(f, 0.0, sigma_b, ga, gb, errors=(OrbitError, np.linalg.LinAlgError))
+    if out is None or width > max(XTOL, FAILED_XTOL * sigma_b):
         return None
-    return None if out is None else (out[0], dataclasses.replace(out[1], refined=True))
+    return out[0], dataclasses.replace(out[1], refined=True)
 
 
 def special_points(sys, sh, phase, u, t, sigma_b: float, a: Orbit, b: Orbit, tol: float, J):
