@@ -30,11 +30,16 @@ so that a step is a fixed fraction of the orbit's size and of the parameter rang
 Everything is generic over a `FlowSystem` (a flow and a vector field), so that the method is
 checked on normal forms with known orbits (tests/test_orbits.py) before the brake model;
 `brake_system` builds the brake's from the compiled core (`_core.integrate`, with its events).
-Labels along a branch: hopf (the start at a Hopf point), fold (the parameter turns while a real
-multiplier passes +1; refined to where it turns), period_doubling (a multiplier crosses -1),
-neimark_sacker (a complex pair crosses |mu| = 1), grazing (min d_r reaches 0: separation begins),
-stick_onset (sticking begins or ends between neighbours, marked on the sticking orbit: a stick
-event, or with tanh |v_r| < 3/epsilon somewhere on the orbit).
+Labels along a branch: hopf (the start at a Hopf point, or where a branch shrinks back to an
+equilibrium), and the special points located by root finding between the two steps that
+bracket them (squeal/orbits/special.py), each an extra orbit flagged `refined`: fold (the
+parameter turns while a real multiplier passes +1), period_doubling (a multiplier crosses -1),
+neimark_sacker (a complex pair crosses |mu| = 1), grazing (min d_r reaches 0: separation
+begins), stick_onset / stick_end (sticking begins / ends along the branch: the exact model's
+friction margin at the arrivals at v_r = 0, or with tanh |v_r| < 3/epsilon somewhere), reversal
+(the slip first turns backwards after an arrival).  `neutral_grazing`: the amplitude at which
+the neutral family of the linearised model at an onset grazes (the critical eigenvector and the
+static gap).
 """
 
 from .brake import Branches, brake_system, continue_orbits, find_orbit, neutral_grazing, settled_orbit_guess
