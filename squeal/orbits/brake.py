@@ -111,21 +111,7 @@ def brake_system(
     units = np.r_[1.0, 1.0, 1.0, 1.0 / lever, omega, omega, omega, omega / lever]
 
     def measure(x0, T, lam):
-        x0 = np.asarray(x0, float)
-        times = T * np.arange(1, MEASURE_SAMPLES + 1) / MEASURE_SAMPLES
-        r = integrate(x0, times, lam)
-        out = _orbit_measures(r, x0, equilibrium(lam), len(times), reg, eps, units)
-        v_scale = out.pop("amplitude_dx1", float("nan"))
-        if reg == _core.SWITCH and r.status == _core.OK:
-            arrivals = np.unique(r.event_t[(r.event_kind == _core.STICK) | (r.event_kind == _core.REVERSAL)])
-            at = integrate(x0, arrivals, lam).samples if len(arrivals) else np.empty((0, 8))
-            out["stick_test"], out["reversal_test"] = _slip_tests(
-                _arrival_margins(at, model(lam)), out["min_v_r"], v_scale
-            )
-        elif reg == _core.TANH:  # it creeps below STICK_EPS / eps; v_r changes sign where it reverses
-            out["stick_test"] = 1.0 - out["min_abs_v_r"] * eps / STICK_EPS
-            out["reversal_test"] = out["min_v_r"] / v_scale
-        return out
+        return _measure(integrate, model(lam), equilibrium(lam), np.asarray(x0, float), T, lam, reg, eps, units)
 
     cap = np.full(8, np.inf)
     param_cap = np.inf
@@ -146,6 +132,24 @@ def brake_system(
         param_cap=param_cap,
         monodromy=monodromy,
     )
+
+
+def _measure(integrate, m, eq, x0, T, lam, reg: int, eps: float, units) -> dict:
+    """`brake_system`'s measure of the orbit from x0 with period T (the Model m, equilibrium
+    eq): `_orbit_measures` of one period, and the test functions of sticking and of reversal
+    (exact model: from the states at the arrivals at v_r = 0, integrated again to those times)."""
+    times = T * np.arange(1, MEASURE_SAMPLES + 1) / MEASURE_SAMPLES
+    r = integrate(x0, times, lam)
+    out = _orbit_measures(r, x0, eq, len(times), reg, eps, units)
+    v_scale = out.pop("amplitude_dx1", float("nan"))
+    if reg == _core.SWITCH and r.status == _core.OK:
+        arrivals = np.unique(r.event_t[(r.event_kind == _core.STICK) | (r.event_kind == _core.REVERSAL)])
+        at = integrate(x0, arrivals, lam).samples if len(arrivals) else np.empty((0, 8))
+        out["stick_test"], out["reversal_test"] = _slip_tests(_arrival_margins(at, m), out["min_v_r"], v_scale)
+    elif reg == _core.TANH:  # it creeps below STICK_EPS / eps; v_r changes sign where it reverses
+        out["stick_test"] = 1.0 - out["min_abs_v_r"] * eps / STICK_EPS
+        out["reversal_test"] = out["min_v_r"] / v_scale
+    return out
 
 
 def _arrival_margins(at: np.ndarray, m) -> np.ndarray:

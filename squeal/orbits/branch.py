@@ -99,20 +99,7 @@ def continue_branch(
         t_new = _null_vector(shot.J)
         if t_new @ t < 0:
             t_new = -t_new
-        sigma_b = float(t @ (sh.pack(shot.x0, shot.T, shot.lam) - u))
-        found, left = special_points(sys, sh, phase, u, t, sigma_b, pts[-1], orb, cs.tol, J)
-        if t[-1] * t_new[-1] < 0 and _turns_stability(pts[-1].multipliers, orb.multipliers):
-            fold = _refine_fold(sys, sh, phase, u, t, sigma_b, t[-1], t_new[-1], cs.tol, J) if cs.refine_folds else None
-            if fold is not None:
-                found.append(fold)
-            else:
-                left.append(("fold", 1 if abs(t_new[-1]) < abs(t[-1]) else 0))
-        for label, k in left:
-            if k == 0 and not pts[-1].label:
-                pts[-1] = dataclasses.replace(pts[-1], label=label)
-            elif k == 1 and not orb.label:
-                orb = dataclasses.replace(orb, label=label)
-        pts.extend(o for _, o in sorted(found, key=lambda f: f[0]))
+        orb = _step_specials(sys, sh, phase, u, t, shot, t_new, pts, orb, cs, J)
         sh, u, phase, J, t = _rescaled(sys, sh, shot, new_size, t_new)
         pts.append(orb)
         steps += 1
@@ -127,6 +114,27 @@ def continue_branch(
         if shot.iterations <= 3:
             step = min(step * 1.5, cs.ds_max)
     return pts, BranchInfo(end, sys.evaluations - ev0)
+
+
+def _step_specials(sys, sh, phase, u, t, shot, t_new, pts, orb, cs, J):
+    """The special points between the last orbit of `pts` (at u, tangent t) and the step's
+    `orb` (the corrected `shot`, tangent t_new): the refined ones appended to pts in order of
+    arclength, the others' labels put on a neighbour; returns orb (labelled if so)."""
+    sigma_b = float(t @ (sh.pack(shot.x0, shot.T, shot.lam) - u))
+    found, left = special_points(sys, sh, phase, u, t, sigma_b, pts[-1], orb, cs.tol, J)
+    if t[-1] * t_new[-1] < 0 and _turns_stability(pts[-1].multipliers, orb.multipliers):
+        fold = _refine_fold(sys, sh, phase, u, t, sigma_b, t[-1], t_new[-1], cs.tol, J) if cs.refine_folds else None
+        if fold is not None:
+            found.append(fold)
+        else:
+            left.append(("fold", 1 if abs(t_new[-1]) < abs(t[-1]) else 0))
+    for label, k in left:
+        if k == 0 and not pts[-1].label:
+            pts[-1] = dataclasses.replace(pts[-1], label=label)
+        elif k == 1 and not orb.label:
+            orb = dataclasses.replace(orb, label=label)
+    pts.extend(o for _, o in sorted(found, key=lambda f: f[0]))
+    return orb
 
 
 def _predict(u, t, step_eff, ds_min):
