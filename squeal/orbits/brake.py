@@ -54,13 +54,14 @@ def brake_system(
     omega: float | None = None,
     rtol: float | None = None,
     atol: float | None = None,
-    monodromy: str = "central",
+    monodromy: str = "saltation",
 ) -> FlowSystem:
     """The brake model (Eq. 1-2 with the compiled core and its events) as a FlowSystem in the
     continued `parameter`.  options: regularization and epsilon as in a transient, the
     tolerances tightened to SHOOT_RTOL / SHOOT_ATOL unless given.  omega [rad/s]: the angular
     frequency that makes velocities comparable with displacements in the scaling (default: the
-    least stable CEA mode's)."""
+    least stable CEA mode's).  monodromy: "saltation" (the variational flow of the compiled
+    core with the saltation matrices of its events), "central" or "forward" differences."""
     from ..transient.solver import equilibrium_state
 
     rtol = min(float(options.rtol), SHOOT_RTOL) if rtol is None else float(rtol)
@@ -92,6 +93,13 @@ def brake_system(
         if r.status != _core.OK or len(r.samples) < len(times):
             return np.full((len(times), 8), np.nan)
         return r.samples
+
+    def variational(x0, T, lam):
+        m = model(lam)
+        c, f = _core.initial_modes(x0, m)
+        with held_interrupts():
+            r = _core.integrate_variational(x0, c, f, 0.0, float(T), m, control)
+        return r.phi if r.status == _core.OK else np.full((8, 8), np.nan)
 
     def rhs(x, lam):
         m = model(lam)
@@ -134,6 +142,7 @@ def brake_system(
         fd_cap=cap,
         param_cap=param_cap,
         monodromy=monodromy,
+        variational=variational,
     )
 
 
@@ -266,7 +275,7 @@ def continue_orbits(
     initial=None,
     amplitude: float = 1e-2,
     onset_grid: int = 161,
-    monodromy: str = "central",
+    monodromy: str = "saltation",
 ) -> Branches:
     """Branches of periodic orbits of the brake model in `parameter` over `range` (SI).
 
@@ -280,7 +289,8 @@ def continue_orbits(
       default options.t_end), continued
       towards range[1].
     settings: the continuation's (`Continuation`: max_points, steps, tolerance).
-    monodromy: "central" (default) or "forward" differences for the multipliers (see FlowSystem).
+    monodromy: "saltation" (default: the variational flow and the events' saltation matrices),
+      "central" or "forward" differences for the multipliers (see FlowSystem).
     A branch ends where the range ends, after max_points, where a step fails, or where its orbit
     shrinks below half the start's size (back to a Hopf point: that orbit is labelled hopf).
     Returns the `Branches` and why each stopped."""

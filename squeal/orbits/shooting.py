@@ -53,7 +53,10 @@ class FlowSystem:
     units: (n,) relative units of the state components (the scale of each is units * size);
     measure(x0, T, lam) -> dict of Orbit fields besides the shooting ones (amplitude, min_d_r,
       ...); default: the amplitude of every component about the mean over the period;
-    equilibrium(lam) -> (n,) and jacobian(lam) -> (n, n): for a start at a Hopf point.
+    equilibrium(lam) -> (n,) and jacobian(lam) -> (n, n): for a start at a Hopf point;
+    variational(x0, T, lam) -> (n, n): the monodromy d phi_T / d x0 from the variational
+      equation between the events and the saltation matrices at them (a hybrid system's exact
+      one: `saltation.hybrid_flow` for a generic one, the compiled core's for the brake).
     """
 
     n: int
@@ -72,17 +75,30 @@ class FlowSystem:
     fd_cap: np.ndarray | None = None
     param_cap: float = np.inf
     # the monodromy matrix at each converged orbit: "central" differences (2n flows, truncation
-    # O(delta^2): the trivial multiplier within ~1e-8) or "forward" (n flows, about half the cost
-    # of a branch point, the multipliers to ~sqrt of the flow's accuracy)
+    # O(delta^2): the trivial multiplier within ~1e-8 on a smooth orbit, ~1e-4 across a stick),
+    # "forward" (n flows, about half the cost of a branch point, the multipliers to ~sqrt of the
+    # flow's accuracy) or "saltation" (`variational`: exact to the integration's accuracy across
+    # every event, and Newton's Jacobian from it too)
     monodromy: str = "central"
+    variational: Callable[[np.ndarray, float, float], np.ndarray] | None = None
 
     def __post_init__(self):
+        if self.monodromy not in ("central", "forward", "saltation"):
+            raise ValueError(f"monodromy must be 'central', 'forward' or 'saltation', not {self.monodromy!r}")
+        if self.monodromy == "saltation" and self.variational is None:
+            raise ValueError("monodromy 'saltation' needs the system's variational flow")
         self.units = np.ones(self.n) if self.units is None else np.asarray(self.units, float)
         self.fd_cap = np.full(self.n, np.inf) if self.fd_cap is None else np.asarray(self.fd_cap, float)
 
     def states(self, x0, times, lam):
         self.evaluations += 1
         return np.asarray(self.flow(np.asarray(x0, float), np.asarray(times, float), float(lam)), float)
+
+    def monodromy_matrix(self, x0, T, lam) -> np.ndarray:
+        """d phi_T / d x0 from the variational flow with its saltation matrices (NaN where it
+        fails or is unbounded, as at a grazing contact)."""
+        self.evaluations += 1
+        return np.asarray(self.variational(np.asarray(x0, float), float(T), float(lam)), float)
 
     def default_measure(self, x0, T, lam) -> dict:
         X = self.states(x0, T * np.arange(1, 401) / 400, lam)
@@ -150,12 +166,19 @@ class _Shooter:
         return J
 
     def derivatives(self, x0, T, lam, central: bool, with_param: bool = True):
-        """(phi_T(x0), M, f(phi_T), d phi_T / d lam) by differences of the flow: central (the
-        monodromy, O(delta^2), delta 1e-5 of the orbit's size or larger where the flow's noise
-        relative to the size would dominate) or forward (Newton's, delta ~ sqrt(noise))."""
+        """(phi_T(x0), M, f(phi_T), d phi_T / d lam): M from the variational flow (monodromy
+        "saltation", for Newton too; differences where it is not finite) or by differences of the
+        flow: central (the monodromy, O(delta^2), delta 1e-5 of the orbit's size or larger where
+        the flow's noise relative to the size would dominate) or forward (Newton's, delta ~
+        sqrt(noise)); d phi_T / d lam by forward differences, f(phi_T) by central ones in T."""
         n = self.sys.n
         zmax = float(np.max(np.abs(x0 / self.scale)))
-        central = central and self.sys.monodromy == "central"
+        M = None
+        if self.sys.monodromy == "saltation":
+            M = self.sys.monodromy_matrix(x0, T, lam)
+            if not np.all(np.isfinite(M)):
+                M = None
+        central = central and self.sys.monodromy != "forward"
         if central:
             delta = max(1e-5, 1e4 * self.sys.noise * zmax)
         else:
@@ -164,6 +187,17 @@ class _Shooter:
         X = self.sys.states(x0, [T - dT, T, T + dT], lam)
         xT = X[1]
         fT = (X[2] - X[0]) / (2 * dT)
+        if M is None:
+            M = self._differences(x0, T, lam, xT, delta, central)
+        dlam = np.zeros(n)
+        if with_param:
+            hl = min(self.delta * self.width, self.sys.param_cap)
+            dlam = (self.sys.states(x0, [T], lam + hl)[0] - xT) / hl
+        return xT, M, fT, dlam
+
+    def _differences(self, x0, T, lam, xT, delta, central):
+        """The monodromy by central or forward differences of the flow, step delta times the scale."""
+        n = self.sys.n
         M = np.empty((n, n))
         for i in range(n):
             h = min(delta * self.scale[i], self.sys.fd_cap[i])
@@ -176,11 +210,7 @@ class _Shooter:
                 M[:, i] = (fp - self.sys.states(xm, [T], lam)[0]) / (2 * h)
             else:
                 M[:, i] = (fp - xT) / h
-        dlam = np.zeros(n)
-        if with_param:
-            hl = min(self.delta * self.width, self.sys.param_cap)
-            dlam = (self.sys.states(x0, [T], lam + hl)[0] - xT) / hl
-        return xT, M, fT, dlam
+        return M
 
 
 def _newton(sh: _Shooter, u, phase, *, free_param: bool, arclength=None, tol=1e-10, max_iter=20, max_move=None, J=None):

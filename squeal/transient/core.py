@@ -904,3 +904,284 @@ def benettin_pair(y0, contact, fstate, t_renorm, model, control, scale, d0, u):
             onto_stick(yb, p)
         restart(yb, p, law, lp, reg, eps, cb, fb, ksb, gob, gsb)
     return Pair(OK, 0, n_seg, log_d, d, n_acc, n_rej, t)
+
+
+# ---------------------------------------------------------------------------------------
+# the variational flow: the monodromy with saltation matrices at the events
+# ---------------------------------------------------------------------------------------
+#: what `integrate_variational` returns: status, the final time, state and modes, the state
+#: transition matrix d y(t1) / d y0 (saltation matrices included), the events (their kinds),
+#: and the accepted steps
+Variational = namedtuple("Variational", "status t y contact fstate phi event_kind steps")
+# the Dormand-Prince stage coefficients as a table (row s: a_s1 .. a_s5) and the weights
+A_TAB = np.array(
+    [
+        [0.0, 0.0, 0.0, 0.0, 0.0],
+        [A21, 0.0, 0.0, 0.0, 0.0],
+        [A31, A32, 0.0, 0.0, 0.0],
+        [A41, A42, A43, 0.0, 0.0],
+        [A51, A52, A53, A54, 0.0],
+        [A61, A62, A63, A64, A65],
+    ]
+)
+B_TAB = np.array([B1, 0.0, B3, B4, B5, B6])
+
+
+@njit(cache=True)
+def gradients(y, p, law, lp, reg, eps, contact, fstate, gdr, gvr, gfc, gff):
+    """The gradients with respect to the state of d_r, v_r, F_c and F_f (as `rhs` sees them:
+    F_c continued past d_r = 0 without contact damping) in the given mode, into the four (8,)
+    arrays.  Runs on the variational flow only (not the transient's hot loop)."""
+    for i in range(N_STATE):
+        gdr[i] = 0.0
+        gvr[i] = 0.0
+        gfc[i] = 0.0
+        gff[i] = 0.0
+    gdr[X3], gdr[X2], gdr[THETA] = 1.0, -1.0, -p[OFFSET]
+    gvr[DX1], gvr[DTHETA] = -1.0, -0.5 * p[H]
+    if contact == 0:
+        return
+    dr, vr, Fc, _ = forces(y, p, law, lp, reg, eps, contact, fstate, False)
+    if not (Fc == 0.0 and p[C_C] > 0.0):  # clamped at 0 (contact damping): no gradient
+        gfc[X3], gfc[X2], gfc[THETA] = p[K_C], -p[K_C], -p[K_C] * p[OFFSET]
+        gfc[DX3], gfc[DX2], gfc[DTHETA] = p[C_C], -p[C_C], -p[C_C] * p[OFFSET]
+    if reg == SWITCH and fstate == 0:  # the stick force (`stick_force`), linear in the state
+        s = p[INV_STICK]
+        for i in range(N_STATE):
+            gff[i] = -0.5 * p[H] * p[OFFSET] * p[INV_I] * s * gfc[i]
+        gff[X1] += p[K1] * p[INV_MP] * s
+        gff[DX1] += p[C1] * p[INV_MP] * s
+        gff[THETA] += 0.5 * p[H] * p[K_R] * p[INV_I] * s
+        gff[DTHETA] += 0.5 * p[H] * p[C_R] * p[INV_I] * s
+        return
+    mu = mu_of(law, lp, abs(vr))
+    dmu = 0.0  # d mu / d v_r
+    if law != 0:
+        dmu = -(lp[0] - lp[1]) * lp[2] * math.exp(-lp[2] * abs(vr)) * (1.0 if vr >= 0.0 else -1.0)
+    if reg == TANH:
+        th = fast_tanh(eps * vr)
+        dth = 0.0 if abs(eps * vr) > 20.0 else eps * (1.0 - th * th)
+        a, b = Fc * (dmu * th + mu * dth), mu * th
+    else:
+        a, b = fstate * dmu * Fc, fstate * mu
+    for i in range(N_STATE):
+        gff[i] = a * gvr[i] + b * gfc[i]
+
+
+@njit(cache=True)
+def rhs_jacobian(y, p, law, lp, reg, eps, contact, fstate, J, g4):
+    """The Jacobian of `rhs` (8, 8) into J at y in the given mode; g4 (4, 8) scratch for the
+    gradients.  Runs on the variational flow only."""
+    gradients(y, p, law, lp, reg, eps, contact, fstate, g4[0], g4[1], g4[2], g4[3])
+    gfc, gff = g4[2], g4[3]
+    for i in range(N_STATE):
+        for j in range(N_STATE):
+            J[i, j] = 0.0
+    for i in range(4):
+        J[i, 4 + i] = 1.0
+    for j in range(N_STATE):
+        J[DX1, j] = gff[j] * p[INV_MP]
+        J[DX2, j] = gfc[j] * p[INV_MP]
+        J[DX3, j] = -gfc[j] * p[INV_MD]
+        J[DTHETA, j] = (gfc[j] * p[OFFSET] + 0.5 * p[H] * gff[j]) * p[INV_I]
+    J[DX1, DX1] -= p[C1] * p[INV_MP]
+    J[DX1, X1] -= p[K1] * p[INV_MP]
+    J[DX2, DX2] -= p[C2] * p[INV_MP]
+    J[DX2, X2] -= p[K2] * p[INV_MP]
+    J[DX3, DX3] -= p[C3] * p[INV_MD]
+    J[DX3, X3] -= p[K3] * p[INV_MD]
+    J[DTHETA, DTHETA] -= p[C_R] * p[INV_I]
+    J[DTHETA, THETA] -= p[K_R] * p[INV_I]
+
+
+@njit(cache=True)
+def rhs_jacobian_value(y, model, contact, fstate):
+    """The Jacobian of `rhs_value` (for tests)."""
+    J, g4 = np.empty((N_STATE, N_STATE)), np.empty((4, N_STATE))
+    rhs_jacobian(y, with_derived(model.p), model.law, model.lp, model.reg, model.eps, contact, fstate, J, g4)
+    return J
+
+
+@njit(cache=True)
+def saltation(f_minus, f_plus, n, R):
+    """The saltation matrix S = R + (f+ - R f-) n^T / (n . f-) of an event: n the gradient of the
+    event function, f- and f+ the vector fields before and after it, R the Jacobian of the
+    state's jump (the identity, or the projection onto a sliding manifold).  A perturbation
+    dy- just before the event time maps to dy+ = S dy- just after it (to first order)."""
+    m = f_minus.shape[0]
+    nf = 0.0
+    for i in range(m):
+        nf += n[i] * f_minus[i]
+    jump = f_plus - R @ f_minus
+    S = R.copy()
+    for i in range(m):
+        for j in range(m):
+            S[i, j] += jump[i] * n[j] / nf
+    return S
+
+
+@njit(cache=True)
+def var_step(y, phi, h, p, law, lp, reg, eps, contact, fstate, ks, ytmp, kp, ptmp, J, g4):
+    """The state transition matrix over the Dormand-Prince step from y (the stages in ks, from
+    `dp_step`): the same Runge-Kutta map applied to dPhi/dt = Df(y(t)) Phi, with the stage
+    states rebuilt from ks, i.e. the exact derivative of the step's map.  phi is updated in place."""
+    for s in range(6):
+        for i in range(N_STATE):
+            acc = 0.0
+            for j in range(s):
+                acc += A_TAB[s, j] * ks[j, i]
+            ytmp[i] = y[i] + h * acc
+        for i in range(N_STATE):
+            for c in range(N_STATE):
+                acc = 0.0
+                for j in range(s):
+                    acc += A_TAB[s, j] * kp[j, i, c]
+                ptmp[i, c] = phi[i, c] + h * acc
+        rhs_jacobian(ytmp, p, law, lp, reg, eps, contact, fstate, J, g4)
+        for i in range(N_STATE):
+            for c in range(N_STATE):
+                acc = 0.0
+                for j in range(N_STATE):
+                    acc += J[i, j] * ptmp[j, c]
+                kp[s, i, c] = acc
+    for i in range(N_STATE):
+        for c in range(N_STATE):
+            acc = 0.0
+            for s in range(6):
+                acc += B_TAB[s] * kp[s, i, c]
+            phi[i, c] += h * acc
+
+
+@njit(cache=True)
+def event_saltation(k, y_minus, y_plus, p, law, lp, reg, eps, c0, f0, c1, f1, g4):
+    """The saltation matrix of event function k (`event_values`) from mode (c0, f0) at y_minus
+    to (c1, f1) at y_plus: a stick (f1 = 0 from a slip) projects onto v_r = 0, whose jump has
+    the Jacobian R of `onto_stick`."""
+    fm, fp = np.empty((1, N_STATE)), np.empty((1, N_STATE))
+    rhs(y_minus, p, law, lp, reg, eps, c0, f0, fm, 0)
+    rhs(y_plus, p, law, lp, reg, eps, c1, f1, fp, 0)
+    gradients(y_minus, p, law, lp, reg, eps, c0, f0, g4[0], g4[1], g4[2], g4[3])
+    if k == 0:
+        n = g4[0].copy()
+    elif k == 1:
+        n = g4[1].copy()
+    else:  # g2 = mu_s F_c - F_f, g3 = mu_s F_c + F_f (in stick)
+        sign = -1.0 if k == 2 else 1.0
+        n = mu_of(law, lp, 0.0) * g4[2] + sign * g4[3]
+    R = np.eye(N_STATE)
+    if reg == SWITCH and c1 == 1 and f1 == 0 and f0 != 0:  # onto_stick: dx1 = v0 - h/2 dtheta
+        R[DX1, DX1] = 0.0
+        R[DX1, DTHETA] = -0.5 * p[H]
+    return saltation(fm[0], fp[0], n, R)
+
+
+@njit(cache=True)
+def integrate_variational(y0, contact, fstate, t0, t1, model, control):
+    """`integrate` from (y0, contact, fstate) at t0 to t1 (the same steps, events and state),
+    with the state transition matrix Phi = d y(t1) / d y0 beside it: the variational equation
+    between the events, by the Runge-Kutta map of each step (`var_step`), and at every
+    mode-changing event the saltation matrix (`event_saltation`), so that Phi is the product
+    of smooth flows and saltation matrices.  A stick makes it rank-deficient (the state is put
+    on v_r = 0).  A tanh reversal switches nothing and has none.  Returns a `Variational`."""
+    p, law, lp, reg, eps = with_derived(model.p), model.law, model.lp, model.reg, model.eps
+    rtol, atol, max_steps, max_events, blowup = (
+        control.rtol,
+        control.atol,
+        control.max_steps,
+        control.max_events,
+        control.blowup,
+    )
+    ev_k = np.empty(max_events, dtype=np.int8)
+    y, ynew, ytmp, yev = y0.copy(), np.empty(N_STATE), np.empty(N_STATE), np.empty(N_STATE)
+    ks, Q = np.empty((7, N_STATE)), np.empty((N_STATE, 4))
+    phi, ptmp, J = np.eye(N_STATE), np.empty((N_STATE, N_STATE)), np.empty((N_STATE, N_STATE))
+    kp, g4, pstep = np.empty((6, N_STATE, N_STATE)), np.empty((4, N_STATE)), np.empty((N_STATE, N_STATE))
+    g_old, g_new, g_c, gs, theta = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    t = t0
+    rhs(y, p, law, lp, reg, eps, contact, fstate, ks, 0)
+    set_expected(y, p, reg, contact, fstate, gs)
+    event_values(y, p, law, lp, reg, eps, contact, fstate, g_old)
+    if control.h_init > 0:
+        h = min(control.h_init, t1 - t0)
+    else:
+        h = select_initial_step(y, ks, p, law, lp, reg, eps, contact, fstate, t1 - t0, rtol, atol)
+    n_acc, n_rej, n_ev = 0, 0, 0
+    status = OK
+    step_rejected = False
+    while t < t1:
+        status = step_status(n_acc, n_rej, max_steps, h, t)
+        if status != OK:
+            break
+        if t + h > t1:
+            h = t1 - t
+        dp_step(y, h, p, law, lp, reg, eps, contact, fstate, ks, ytmp, ynew)
+        accepted, fac = controlled(err_norm(y, ynew, ks, h, rtol, atol), h, step_rejected)
+        if not accepted:
+            h = fac
+            n_rej += 1
+            step_rejected = True
+            continue
+        n_acc += 1
+        step_rejected = False
+        event_values(ynew, p, law, lp, reg, eps, contact, fstate, g_new)
+        best = -1
+        for k in range(4):
+            if gs[k] != 0.0 and g_new[k] * gs[k] < 0.0:
+                best = 0
+        if best == 0:
+            dense_coeffs(ks, Q)
+            best = locate_events(y, h, t, Q, p, law, lp, reg, eps, contact, fstate, g_old, g_new, gs, theta, ytmp, g_c)
+        if best == 1 and reg == TANH:  # a reversal of the tanh model: recorded, no switch
+            gs[1] = -gs[1]
+            best = 0 if theta[0] <= 1.0 else -1
+        t_b = t + h if (best < 0 or theta[best] >= 1.0) else t + theta[best] * h
+        if best < 0:
+            var_step(y, phi, h, p, law, lp, reg, eps, contact, fstate, ks, ytmp, kp, ptmp, J, g4)
+            t = t + h
+            for i in range(N_STATE):
+                y[i] = ynew[i]
+                ks[0, i] = ks[6, i]
+            for k in range(4):
+                g_old[k] = g_new[k]
+        else:
+            if t_b > t:  # the cut step (as `cut_step`), with its transition matrix
+                hc = t_b - t
+                dp_step(y, hc, p, law, lp, reg, eps, contact, fstate, ks, ytmp, ynew)
+                var_step(y, phi, hc, p, law, lp, reg, eps, contact, fstate, ks, ytmp, kp, ptmp, J, g4)
+                for i in range(N_STATE):
+                    y[i] = ynew[i]
+            t = t_b
+            if n_ev >= max_events:
+                status = TOO_MANY_EVENTS
+                break
+            for i in range(N_STATE):
+                yev[i] = y[i]
+            c0, f0 = contact, fstate
+            contact, fstate, kind = apply_event(best, y, p, law, lp, contact, fstate)
+            S = event_saltation(best, yev, y, p, law, lp, reg, eps, c0, f0, contact, fstate, g4)
+            for i in range(N_STATE):
+                for c in range(N_STATE):
+                    acc = 0.0
+                    for j in range(N_STATE):
+                        acc += S[i, j] * phi[j, c]
+                    pstep[i, c] = acc
+            for i in range(N_STATE):
+                for c in range(N_STATE):
+                    phi[i, c] = pstep[i, c]
+            ev_k[n_ev] = kind
+            n_ev += 1
+            set_expected(y, p, reg, contact, fstate, gs)
+            rhs(y, p, law, lp, reg, eps, contact, fstate, ks, 0)
+            event_values(y, p, law, lp, reg, eps, contact, fstate, g_old)
+        bad = False
+        for i in range(N_STATE):
+            if not math.isfinite(y[i]):
+                bad = True
+        for i in range(4):
+            if abs(y[i]) > blowup:
+                bad = True
+        if bad:
+            status = DIVERGED
+            break
+        h *= fac
+    return Variational(status, t, y, contact, fstate, phi, ev_k[:n_ev].copy(), n_acc)
