@@ -227,3 +227,53 @@ x_scale = "log"
             base.replace(v0=r["v0"]), squeal.Stribeck(0.6, 0.3, r["gamma"]), omega=2 * np.pi * r["frequency_hz"]
         )
         assert r["l1"] == pytest.approx(ref.l1, rel=1e-12)
+
+
+def test_coulomb_onsets_of_a_cea_sweep_are_degenerate(ran):
+    """Every root-found onset of the 1-D sweep carries l1 and criticality: Coulomb friction is
+    linear in contact, so each is degenerate (l1 = 0), the onset curves' vocabulary."""
+    on = pd.read_parquet(ran["res"] / "t-oc" / "onsets.parquet")
+    assert len(on) >= 4
+    assert (on["l1"] == 0).all() and (on["criticality"] == "degenerate").all()
+
+
+STRIBECK_ONSETS = """
+[study]
+name = "t-onsets-l1"
+analyses = ["cea", "onset_curve"]
+[model]
+preset = "paper-fig7"
+friction = "stribeck"
+c1 = 20.0
+[sweep]
+v0 = { start = 1.0, stop = 4.0, num = 31 }
+[cea]
+onset_axis = "v0"
+[onset_curve]
+x = "gamma"
+y = "v0"
+x_range = [0.05, 0.2]
+y_range = [1.0, 4.0]
+"""
+
+
+def test_stribeck_onset_of_a_cea_sweep_has_the_onset_curves_l1(tmp_path):
+    """The Hopf point of the Fig. 7 set with c1 = 20 N s/m along v0 (subcritical on its whole
+    Hopf curve, test_stribeck_hopf_curve_carries_l1_of_each_point; with k1 = 1e5 the orbit
+    continuation follows its unstable cycle to a fold, tests/test_orbits.py): onsets.parquet's
+    l1 is onset_curve.parquet's at the same point (the curve through gamma = 0.1 starts at the
+    same root-found onset), and positive: subcritical."""
+    p = tmp_path / "s.toml"
+    p.write_text(STRIBECK_ONSETS)
+    assert pipeline.run(str(p), results=str(tmp_path / "results"), progress=False).exit_code == 0
+    on = pd.read_parquet(tmp_path / "results" / "t-onsets-l1" / "onsets.parquet")
+    oc = pd.read_parquet(tmp_path / "results" / "t-onsets-l1" / "onset_curve.parquet")
+    assert len(on) == 1
+    o = on.iloc[0]
+    assert 1.0 < o["value"] < 4.0 and o["gamma"] == 0.1
+    assert o["criticality"] == "subcritical" and o["l1"] > 0
+    at = oc[(oc["kind"] == "onset") & np.isclose(oc["gamma"], 0.1, rtol=1e-12)]
+    assert len(at) == 1
+    assert at["v0"].iloc[0] == pytest.approx(o["value"], rel=1e-8)
+    assert o["l1"] == pytest.approx(at["l1"].iloc[0], rel=1e-6)
+    assert at["criticality"].iloc[0] == "subcritical"

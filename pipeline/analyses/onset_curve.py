@@ -4,7 +4,6 @@ a study, about a second), with the first Lyapunov coefficient (sub- or supercrit
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -84,16 +83,13 @@ def onset_curve_run(study: Study) -> OnsetCurveRun | None:
 
 
 def _hopf_kind(point, curve, i) -> tuple[float, str]:
-    """l1 and criticality at point i of a curve: at a Hopf point from squeal's formula; at a
-    coalescence (a double pair, no simple Hopf point) 0 / degenerate when the model is linear
-    (Coulomb), else NaN / not_hopf."""
-    from squeal.linear import brake_lyapunov, friction_is_linear
+    """l1 and criticality at point i of a curve (`squeal.linear.onset_criticality`: a Hopf
+    point's from squeal's formula; at a coalescence 0 / degenerate when the model is linear
+    (Coulomb), else NaN / not_hopf)."""
+    from squeal.linear import onset_criticality
 
     p, law = point(np.float64(curve.x[i]), np.float64(curve.y[i]))
-    if curve.formulation != "hopf":
-        return (0.0, "degenerate") if friction_is_linear(law, p.v0) else (math.nan, "not_hopf")
-    r = brake_lyapunov(p, law, omega=2 * np.pi * float(curve.frequency_hz[i]))
-    return r.l1, r.criticality
+    return onset_criticality(p, law, float(curve.frequency_hz[i]), coalescence=curve.formulation != "hopf")
 
 
 def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:

@@ -21,6 +21,7 @@ import pyarrow as pa
 
 import squeal
 from squeal import NAMES, STATE_NAMES
+from squeal.linear import onset_criticality
 
 from ..report import recording
 from ..store import RunStore
@@ -145,6 +146,7 @@ def _onsets(friction, columns, line_ids, axis, line_length, want_onsets):
                 continue
             line_rows.append({"line_id": line_id, "axis": axis, "n_onsets": len(found), "error": None})
             for o in found:
+                l1, crit = onset_criticality(*point(np.float64(o.value)), o.frequency_hz)
                 onset_rows.append(
                     {
                         "line_id": line_id,
@@ -154,6 +156,8 @@ def _onsets(friction, columns, line_ids, axis, line_length, want_onsets):
                         "frequency_hz": o.frequency_hz,
                         "bracket_lo": o.bracket[0],
                         "bracket_hi": o.bracket[1],
+                        "l1": l1,
+                        "criticality": crit,
                         **base,
                         axis: o.value,
                     }

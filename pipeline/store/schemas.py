@@ -55,7 +55,7 @@ STALE_TMP_S = 3600.0  # a temporary file this old in a shared folder belongs to 
 # --- columns ---------------------------------------------------------------------------
 PARAM_COLUMNS = NAMES + FRICTION_FIELDS  # float64, one column each, in every table
 
-ONSET_COLUMNS = ("axis", "value", "direction", "frequency_hz", "bracket_lo", "bracket_hi")
+ONSET_COLUMNS = ("axis", "value", "direction", "frequency_hz", "bracket_lo", "bracket_hi", "l1", "criticality")
 
 SPEC_COLUMNS = (
     "t_end",

@@ -3,7 +3,14 @@ the onsets of instability, their first Lyapunov coefficient (sub- or supercritic
 curves continued in two parameters."""
 
 from .continuation import OnsetCurve, continue_onset, continue_onsets, onset_curves
-from .hopf import HopfCoefficient, brake_lyapunov, critical_eigenpair, first_lyapunov, friction_is_linear
+from .hopf import (
+    HopfCoefficient,
+    brake_lyapunov,
+    critical_eigenpair,
+    first_lyapunov,
+    friction_is_linear,
+    onset_criticality,
+)
 from .stability import (
     UNSTABLE_RTOL,
     ZERO_RTOL,
@@ -39,6 +46,7 @@ __all__ = [
     "critical_eigenpair",
     "first_lyapunov",
     "friction_is_linear",
+    "onset_criticality",
     "OnsetCurve",
     "continue_onset",
     "continue_onsets",

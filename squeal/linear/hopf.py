@@ -129,6 +129,22 @@ def brake_forms(p: Params, law):
     return A, B, C
 
 
+def onset_criticality(p: Params, law, frequency_hz: float | None = None, coalescence: bool | None = None):
+    """(l1, criticality) of the brake model at an onset (p, law) with the critical mode's
+    frequency [Hz]: at a Hopf point `brake_lyapunov`'s; at a coalescence (two modes merge: an
+    undamped model, no simple Hopf point; default: decided from the linearisation, no damping
+    matrix at all) 0 / degenerate when the friction is linear in the sliding speed (Coulomb),
+    else NaN / not_hopf.  The vocabulary of every onset: supercritical, subcritical,
+    degenerate, not_hopf."""
+    if coalescence is None:
+        coalescence = not np.any(np.asarray(linearise(p, law).C))
+    if coalescence:
+        return (0.0, "degenerate") if friction_is_linear(law, float(p.v0)) else (float("nan"), "not_hopf")
+    omega = None if frequency_hz is None or not np.isfinite(frequency_hz) else 2 * np.pi * float(frequency_hz)
+    r = brake_lyapunov(p, law, omega=omega)
+    return r.l1, r.criticality
+
+
 def brake_lyapunov(p: Params, law, omega: float | None = None) -> HopfCoefficient:
     """l1 and criticality of the brake model at a Hopf point (p, law) (pad in contact, sliding).
     A friction law without velocity dependence (Coulomb) makes the model linear: l1 = 0."""
