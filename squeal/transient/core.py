@@ -1020,11 +1020,16 @@ def saltation(f_minus, f_plus, n, R):
     return S
 
 
+E_TAB = np.array([E1, 0.0, E3, E4, E5, E6, E7])
+
+
 @njit(cache=True)
-def var_step(y, phi, h, p, law, lp, reg, eps, contact, fstate, ks, ytmp, kp, ptmp, J, g4):
-    """The state transition matrix over the Dormand-Prince step from y (the stages in ks, from
-    `dp_step`): the same Runge-Kutta map applied to dPhi/dt = Df(y(t)) Phi, with the stage
-    states rebuilt from ks, i.e. the exact derivative of the step's map.  phi is updated in place."""
+def var_step(y, ynew, phi, pnew, h, p, law, lp, reg, eps, contact, fstate, ks, ytmp, kp, ptmp, J, g4, rtol):
+    """The state transition matrix over the Dormand-Prince step from y to ynew (its stages in
+    ks, from `dp_step`) into pnew: the same Runge-Kutta map applied to dPhi/dt = Df(y(t)) Phi,
+    with the stage states rebuilt from ks (the exact derivative of the step's map).  Returns
+    the error norm of the embedded pair on Phi (rtol per entry, with a floor of 1e-3 of its
+    column's largest entry), or 0 with rtol <= 0 (no error estimate: one Jacobian fewer)."""
     for s in range(6):
         for i in range(N_STATE):
             acc = 0.0
@@ -1038,8 +1043,10 @@ def var_step(y, phi, h, p, law, lp, reg, eps, contact, fstate, ks, ytmp, kp, ptm
                     acc += A_TAB[s, j] * kp[j, i, c]
                 ptmp[i, c] = phi[i, c] + h * acc
         rhs_jacobian(ytmp, p, law, lp, reg, eps, contact, fstate, J, g4)
-        for i in range(N_STATE):
-            for c in range(N_STATE):
+        for c in range(N_STATE):  # the positions' rows of J are [0 I]: their rates are the velocities'
+            for i in range(4):
+                kp[s, i, c] = ptmp[4 + i, c]
+            for i in range(4, N_STATE):
                 acc = 0.0
                 for j in range(N_STATE):
                     acc += J[i, j] * ptmp[j, c]
@@ -1049,7 +1056,26 @@ def var_step(y, phi, h, p, law, lp, reg, eps, contact, fstate, ks, ytmp, kp, ptm
             acc = 0.0
             for s in range(6):
                 acc += B_TAB[s] * kp[s, i, c]
-            phi[i, c] += h * acc
+            pnew[i, c] = phi[i, c] + h * acc
+    if rtol <= 0.0:
+        return 0.0
+    rhs_jacobian(ynew, p, law, lp, reg, eps, contact, fstate, J, g4)  # the last stage, at ynew
+    err = 0.0
+    for c in range(N_STATE):
+        cmax = 0.0
+        for i in range(N_STATE):
+            cmax = max(cmax, abs(phi[i, c]), abs(pnew[i, c]))
+        for i in range(N_STATE):
+            k7 = pnew[4 + i, c] if i < 4 else 0.0
+            if i >= 4:
+                for j in range(N_STATE):
+                    k7 += J[i, j] * pnew[j, c]
+            e = E_TAB[6] * k7
+            for s in range(6):
+                e += E_TAB[s] * kp[s, i, c]
+            sc = rtol * (max(abs(phi[i, c]), abs(pnew[i, c])) + 1e-3 * cmax) + 1e-300
+            err += (h * e / sc) ** 2
+    return math.sqrt(err / (N_STATE * N_STATE))
 
 
 @njit(cache=True)
@@ -1077,9 +1103,11 @@ def event_saltation(k, y_minus, y_plus, p, law, lp, reg, eps, c0, f0, c1, f1, g4
 
 @njit(cache=True)
 def integrate_variational(y0, contact, fstate, t0, t1, model, control):
-    """`integrate` from (y0, contact, fstate) at t0 to t1 (the same steps, events and state),
-    with the state transition matrix Phi = d y(t1) / d y0 beside it: the variational equation
-    between the events, by the Runge-Kutta map of each step (`var_step`), and at every
+    """`integrate` from (y0, contact, fstate) at t0 to t1 with the state transition matrix
+    Phi = d y(t1) / d y0 beside it: the variational equation between the events, by the
+    Runge-Kutta map of each step (`var_step`; the step size controls the error of Phi too, so
+    that a mode the orbit does not excite is resolved as well: the steps, hence the state,
+    differ from `integrate`'s within the tolerances), and at every
     mode-changing event the saltation matrix (`event_saltation`), so that Phi is the product
     of smooth flows and saltation matrices.  A stick makes it rank-deficient (the state is put
     on v_r = 0).  A tanh reversal switches nothing and has none.  Returns a `Variational`."""
@@ -1095,6 +1123,7 @@ def integrate_variational(y0, contact, fstate, t0, t1, model, control):
     y, ynew, ytmp, yev = y0.copy(), np.empty(N_STATE), np.empty(N_STATE), np.empty(N_STATE)
     ks, Q = np.empty((7, N_STATE)), np.empty((N_STATE, 4))
     phi, ptmp, J = np.eye(N_STATE), np.empty((N_STATE, N_STATE)), np.empty((N_STATE, N_STATE))
+    pnew = np.empty((N_STATE, N_STATE))
     kp, g4, pstep = np.empty((6, N_STATE, N_STATE)), np.empty((4, N_STATE)), np.empty((N_STATE, N_STATE))
     g_old, g_new, g_c, gs, theta = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
     t = t0
@@ -1115,7 +1144,13 @@ def integrate_variational(y0, contact, fstate, t0, t1, model, control):
         if t + h > t1:
             h = t1 - t
         dp_step(y, h, p, law, lp, reg, eps, contact, fstate, ks, ytmp, ynew)
-        accepted, fac = controlled(err_norm(y, ynew, ks, h, rtol, atol), h, step_rejected)
+        err = err_norm(y, ynew, ks, h, rtol, atol)
+        if err <= 1.0:  # Phi's error only for a step the state accepts
+            err = max(
+                err,
+                var_step(y, ynew, phi, pnew, h, p, law, lp, reg, eps, contact, fstate, ks, ytmp, kp, ptmp, J, g4, rtol),
+            )
+        accepted, fac = controlled(err, h, step_rejected)
         if not accepted:
             h = fac
             n_rej += 1
@@ -1136,20 +1171,23 @@ def integrate_variational(y0, contact, fstate, t0, t1, model, control):
             best = 0 if theta[0] <= 1.0 else -1
         t_b = t + h if (best < 0 or theta[best] >= 1.0) else t + theta[best] * h
         if best < 0:
-            var_step(y, phi, h, p, law, lp, reg, eps, contact, fstate, ks, ytmp, kp, ptmp, J, g4)
             t = t + h
             for i in range(N_STATE):
                 y[i] = ynew[i]
                 ks[0, i] = ks[6, i]
+                for c in range(N_STATE):
+                    phi[i, c] = pnew[i, c]
             for k in range(4):
                 g_old[k] = g_new[k]
         else:
             if t_b > t:  # the cut step (as `cut_step`), with its transition matrix
                 hc = t_b - t
                 dp_step(y, hc, p, law, lp, reg, eps, contact, fstate, ks, ytmp, ynew)
-                var_step(y, phi, hc, p, law, lp, reg, eps, contact, fstate, ks, ytmp, kp, ptmp, J, g4)
+                var_step(y, ynew, phi, pnew, hc, p, law, lp, reg, eps, contact, fstate, ks, ytmp, kp, ptmp, J, g4, 0.0)
                 for i in range(N_STATE):
                     y[i] = ynew[i]
+                    for c in range(N_STATE):
+                        phi[i, c] = pnew[i, c]
             t = t_b
             if n_ev >= max_events:
                 status = TOO_MANY_EVENTS
