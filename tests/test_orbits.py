@@ -210,7 +210,9 @@ def test_branch_from_the_hopf_point_starts_at_the_cea_onset():
     amp = np.array([o.amplitude[0] for o in br])
     assert np.all(np.diff(amp) > 0) and amp[-1] > 5 * amp[0]
     assert brake_lyapunov(p.replace(v0=vc), law).criticality == "subcritical"
-    assert all(o.value >= vc - 1e-9 for o in br) and br[-1].value > vc
+    # near the Hopf point v0 - vc grows like a^2 (2.6e-9 at the first orbits), and a shooting
+    # residual of 1e-10 of the orbit's size fixes v0 there only to a few 1e-9
+    assert all(o.value >= vc - 1e-8 for o in br) and br[-1].value > vc + 1e-7
 
 
 @pytest.mark.slow

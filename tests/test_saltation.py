@@ -9,7 +9,7 @@ import pytest
 
 import squeal
 from squeal.orbits import FlowSystem, shoot
-from squeal.orbits.saltation import Event, HybridSystem, Mode, hybrid_flow, saltation_matrix
+from squeal.orbits.saltation import Event, HybridSystem, Mode, hybrid_flow
 
 G = 9.81
 
@@ -96,13 +96,12 @@ def test_relay_crossing_transition_matrix_is_the_closed_forms():
     np.testing.assert_allclose(xT, relay_closed_form(x0, v0, T, F), rtol=1e-10)
     h = 1e-6  # the closed form is smooth in the start while it reverses once
     ref = np.column_stack(
-        [(relay_closed_form(*(np.r_[x0, v0] + d), T, F) - relay_closed_form(*(np.r_[x0, v0] - d), T, F)) / (2 * h)
-         for d in (np.r_[h, 0.0], np.r_[0.0, h])]
+        [
+            (relay_closed_form(*(np.r_[x0, v0] + d), T, F) - relay_closed_form(*(np.r_[x0, v0] - d), T, F)) / (2 * h)
+            for d in (np.r_[h, 0.0], np.r_[0.0, h])
+        ]
     )
     np.testing.assert_allclose(M, ref, rtol=1e-7, atol=1e-8)
-    # without the saltation matrix (the variational flows alone) the product is wrong
-    S = saltation_matrix([0.0, -x0 - F], [0.0, -x0 + F], [0.0, 1.0])
-    assert not np.allclose(S, np.eye(2))
 
 
 def belt(k=1.0, m=1.0, N=1.0, mu_s=0.6, mu_k=0.3, v0=0.5) -> HybridSystem:
@@ -124,9 +123,7 @@ def belt(k=1.0, m=1.0, N=1.0, mu_s=0.6, mu_k=0.3, v0=0.5) -> HybridSystem:
     stick = Mode(
         f=lambda y: np.array([y[1], 0.0]),
         jac=lambda y: np.array([[0.0, 1.0], [0.0, 0.0]]),
-        events=(
-            Event(g=lambda y: mu_s * N - k * y[0], grad=lambda y: np.array([-k, 0.0]), target=lambda y: "slip"),
-        ),
+        events=(Event(g=lambda y: mu_s * N - k * y[0], grad=lambda y: np.array([-k, 0.0]), target=lambda y: "slip"),),
     )
     return HybridSystem({"slip": slip, "stick": stick}, mode_of=lambda y: "slip" if y[1] < v0 else "stick")
 
@@ -179,3 +176,140 @@ def test_smooth_orbit_saltation_free_monodromy_is_the_finite_difference_one():
     )
     np.testing.assert_allclose(M, fd, atol=1e-8)
     np.testing.assert_allclose(np.sort(np.abs(np.linalg.eigvals(M))), [np.exp(-2 * mu * T), 1.0], atol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------
+# the brake model: the compiled variational flow (squeal.transient.core.integrate_variational)
+# ---------------------------------------------------------------------------------------
+def _core_model(p, law, reg, eps=1e4, h=None):
+    from squeal.model.layout import H
+    from squeal.transient import core
+
+    a = p.as_array().copy()
+    if h is not None:  # Params refuses h = 0; the core takes it
+        a[H] = h
+    return core.Model(a, law.law_id, law.core_coeffs(), reg, eps)
+
+
+@pytest.mark.parametrize("reg", ["tanh", "switch"])
+def test_brake_jacobian_is_the_right_hand_sides_in_every_mode(reg):
+    """rhs_jacobian against central differences of rhs_value: sliding both ways, sticking,
+    separated (Stribeck, contact damping on so that F_c depends on d_r's rate too)."""
+    from squeal.transient import core
+
+    p = squeal.preset("paper-fig7")["params"].replace(k1=1e5, v0=2.0, c_c=5.0, c1=3.0, c_r=0.2)
+    m = _core_model(p, squeal.Stribeck(0.6, 0.3, 0.1), core.TANH if reg == "tanh" else core.SWITCH, eps=300.0)
+    y = np.array([1e-4, 1e-5, 2e-5, 1e-4, 1.9, 0.01, 0.02, 10.0])  # v_r = 0.05 m/s: inside tanh's scale
+    for contact, fstate in ((1, 1), (1, -1), (1, 0), (0, 1)):
+        J = core.rhs_jacobian_value(y, m, contact, fstate)
+        fd = np.empty((8, 8))
+        for j in range(8):
+            h = 1e-6 * max(abs(y[j]), 1e-6)
+            d = np.zeros(8)
+            d[j] = h
+            fd[:, j] = (core.rhs_value(y + d, m, contact, fstate) - core.rhs_value(y - d, m, contact, fstate)) / (2 * h)
+        scale = np.abs(J).max(axis=1, keepdims=True)
+        assert np.abs(J - fd).max() / scale.max() < 1e-7, (contact, fstate)
+        np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-7 * scale.max())
+
+
+def test_brake_reduced_to_a_mass_on_a_belt_has_multipliers_one_zero_and_the_linear_modes():
+    """With e = h = 0 the pad's tangential motion is a mass on a belt (normal force F_c*) and
+    x2, x3 and theta are linear oscillators it does not feed back on: the stick-slip orbit's
+    monodromy is block triangular, its multipliers exactly 1 and 0 (the stick) and exp(lambda T)
+    of the linear modes (1 % damping), with lambda their eigenvalues."""
+    import math
+
+    from squeal.transient import core
+
+    p = squeal.preset("paper-fig7")["params"]
+    z = lambda k, m: 2 * 0.01 * math.sqrt(k * m)
+    p = p.replace(k1=1e5, e=0.0, v0=1.0, c2=z(p.k2, p.m_p), c3=z(p.k3, p.m_d), c_r=z(p.k_r, p.I))
+    m = _core_model(p, squeal.Stribeck(0.6, 0.3, 0.1), core.SWITCH, h=0.0)
+    ctl = core.Control(1e-11, 1e-16, -1.0, 10**7, 10_000, 1.0)
+    Fc = p.k_c * p.l0 / (1 + p.k_c / p.k2 + p.k_c / p.k3)
+    # the slip begins where the stuck pad's spring force reaches mu_s F_c: a point of the orbit
+    y_b = np.array([0.6 * Fc / p.k1, Fc / p.k2, -Fc / p.k3, 0, p.v0, 0, 0, 0.0])
+    r = core.integrate(y_b, 1, 1, 0.0, 0.1, m, ctl, np.array([0.1]))
+    assert list(r.event_kind[:3]) == [core.STICK, core.SLIP, core.STICK]
+    T = r.event_t[1]  # back at the slip onset
+    x0 = core.integrate(y_b, 1, 1, 0.0, 0.5 * r.event_t[0], m, ctl, np.array([0.5 * r.event_t[0]])).y  # mid-slip
+    v = core.integrate_variational(x0, 1, 1, 0.0, T, m, ctl)
+    assert v.status == core.OK and list(v.event_kind) == [core.STICK, core.SLIP]
+    A = np.zeros((6, 6))  # x2, x3, theta and their rates
+    A[:3, 3:] = np.eye(3)
+    A[3, :2], A[3, 3] = [-(p.k2 + p.k_c) / p.m_p, p.k_c / p.m_p], -p.c2 / p.m_p
+    A[4, :2], A[4, 4] = [p.k_c / p.m_d, -(p.k3 + p.k_c) / p.m_d], -p.c3 / p.m_d
+    A[5, 2], A[5, 5] = -p.k_r / p.I, -p.c_r / p.I
+    ref = np.r_[np.exp(np.linalg.eigvals(A) * T), 1.0, 0.0]
+    mult = np.linalg.eigvals(v.phi)
+    for mu in ref:  # every expected multiplier is there
+        assert np.min(np.abs(mult - mu)) < 1e-8, mu
+    assert np.sort(np.abs(mult))[0] < 1e-12 and np.min(np.abs(mult - 1)) < 1e-8
+
+
+def _orbit_and_monodromies(p, law, opt, t_settle, initial):
+    """A settled orbit, its saltation monodromy and the shooter that takes differences."""
+    from squeal.orbits.brake import brake_system, find_orbit, settled_orbit_guess
+    from squeal.orbits.shooting import _measured_size, _scale_for, _Shooter
+
+    y, T, _ = settled_orbit_guess(p, law, opt, t_settle=t_settle, initial=initial)
+    sys = brake_system(p, law, opt, None, omega=2 * np.pi / T)
+    o = find_orbit(p, law, opt, y, T, system=sys)
+    M = sys.variational(o.state0, o.period_s, 0.0)
+    sh = _Shooter(sys, _scale_for(sys, _measured_size(sys, o.state0, o.period_s, 0.0)), o.period_s, 0.0, 1.0)
+    xT = sys.states(o.state0, [o.period_s], 0.0)[0]
+
+    def fd(delta):
+        return sh._differences(o.state0, o.period_s, 0.0, xT, delta, True)
+
+    return o, M, fd, sh.scale
+
+
+def _scaled(M, s):
+    return M * s[None, :] / s[:, None]
+
+
+def test_smooth_brake_orbit_monodromy_is_the_limit_of_central_differences():
+    """The creep cycle of the tanh model at v0 = 2 m/s has no event (saltation is the identity):
+    central differences approach the variational monodromy as delta^2 (their truncation) down to
+    1e-6 of its largest entry."""
+    p, law = squeal.preset("paper-fig7")["params"].replace(k1=1e5, v0=2.0), squeal.Stribeck(0.6, 0.3, 0.1)
+    o, M, fd, s = _orbit_and_monodromies(p, law, squeal.SolverOptions(regularization="tanh"), 1.0, {"x1": 1e-6})
+    assert o.n_separations == 0 and o.min_v_r > 0
+    errs = [np.abs(_scaled(M - fd(d), s)).max() for d in (3e-5, 1e-5, 3e-6)]
+    assert errs[0] / errs[1] == pytest.approx(9.0, rel=0.2) and errs[1] / errs[2] == pytest.approx(11.1, rel=0.2)
+    assert errs[2] < 1e-6 * np.abs(_scaled(M, s)).max()
+    assert abs(o.trivial_multiplier - 1) < 1e-8
+
+
+def test_separating_brake_orbit_monodromy_is_the_central_differences():
+    """The basic set with 0.5 % damping at mu = 0.6 (tanh) separates once a period (the
+    beyond-orbits-coulomb-mu branch): central differences, whose perturbed orbits keep that
+    event, give the same monodromy to 1e-8 (the events' saltation matrices are the identity
+    where F_c = k_c d_r vanishes at d_r = 0, but their Jacobians differ across it)."""
+    import math
+
+    p = squeal.preset("paper-cea")["params"]
+    c = lambda k, m: 2 * 0.005 * math.sqrt(k * m)
+    p = p.replace(c1=c(p.k1, p.m_p), c2=c(p.k2, p.m_p), c3=c(p.k3, p.m_d), c_r=c(p.k_r, p.I))
+    opt = squeal.SolverOptions(regularization="tanh")
+    o, M, fd, s = _orbit_and_monodromies(p, squeal.Coulomb(0.6), opt, 0.2, {"x2": 1e-6})
+    assert o.n_separations == 1 and o.min_d_r < 0
+    np.testing.assert_allclose(_scaled(M, s), _scaled(fd(1e-5), s), atol=1e-8)
+    assert abs(o.trivial_multiplier - 1) < 1e-6
+
+
+def test_stick_slip_brake_orbit_multipliers_are_exact():
+    """The stick-slip cycle of beyond-orbits-stribeck-v0 at v0 = 4.1043 m/s (exact stick-slip):
+    the trivial multiplier within 1e-6 of 1 and the one the stick collapses below 1e-6 (central
+    differences: 0.99996 and 6e-4, their noise across the stick); the others as the differences
+    read them, to their noise."""
+    p, law = squeal.preset("paper-fig7")["params"].replace(k1=1e5, v0=4.1043), squeal.Stribeck(0.6, 0.3, 0.1)
+    o, M, fd, s = _orbit_and_monodromies(p, law, squeal.SolverOptions(regularization="switch"), 1.0, {"x1": 1e-6})
+    assert o.n_sticks == 1 and o.sticks
+    mult = np.sort(np.abs(o.multipliers))
+    assert abs(o.trivial_multiplier - 1) < 1e-6 and mult[0] < 1e-6
+    ref = np.sort(np.abs(np.linalg.eigvals(fd(1e-5))))
+    np.testing.assert_allclose(mult[1:-1], ref[1:-1], atol=1e-3)
+    assert ref[0] > 1e-5 and abs(ref[-1] - 1) > 1e-6  # what the differences read

@@ -8,16 +8,31 @@ A periodic orbit of x' = f(x, lam) is a zero of the shooting function
 with phi the flow, s a diagonal scaling of the state and c = f(x_ref) / s the scaled
 velocity at a reference point (the previous orbit's start, so the condition is the
 hyperplane through it across the flow: a Poincare section that moves with the branch).
-Newton (a chord method on the previous orbit's Jacobian, renewed by forward differences of
-the flow when it stalls) solves it; at the converged orbit the monodromy matrix
-M = d phi_T / d x0 is taken by central differences (truncation O(delta^2)), and gives the
-Floquet multipliers (its eigenvalues), the tangent of the branch and the next chord.  One
-multiplier is 1 (the direction f(x0) along the orbit); the orbit is stable when all others lie
-inside the unit circle by more than the differences resolve (UNIT_TOL).  No saltation
-matrices: the finite differences of the flow cross the events (separation, recontact, stick,
-slip) as the compiled solver locates them, which is exact while the perturbed orbits keep
-the same sequence of events; at a grazing or a stick onset the flow is not differentiable
-and the multipliers there are only indicative (those points are labelled).
+Newton (a chord method on the previous orbit's Jacobian, renewed when it stalls: from the
+variational flow below, or from forward differences of the flow) solves it.  At the converged orbit the monodromy matrix
+M = d phi_T / d x0 gives the Floquet multipliers (its eigenvalues), the tangent of the branch
+and the next chord.  For a hybrid system (the brake: contact, separation, stick, slip and
+friction reversal) it is the product of the variational flow between the events and a
+saltation matrix at each (monodromy "saltation", `saltation.py`):
+
+    S = DR + (f+ - DR f-) n^T / (n . f-)
+
+with n the gradient of the event function, f- and f+ the vector fields before and after the
+event and DR the Jacobian of the state's jump (the identity; at a stick the projection onto
+the sliding manifold v_r = 0, which makes S rank-deficient: the multiplier a stick collapses
+is exactly 0).  The brake's is compiled (`squeal.transient.core.integrate_variational`: the
+Runge-Kutta map of each step applied to the variational equation, the step size controlling
+its error too), exact to the integration's accuracy across every event; central differences
+of the flow ("central", truncation O(delta^2)) serve systems without a variational flow and
+as a check: exact only while the perturbed orbits keep the same events, and across a stick
+they read the trivial multiplier to ~1e-4 (0.99996 on the stick-slip orbit at v0 = 4.1 m/s,
+where the variational product reads 1 within 1e-6 and the collapsed one below 1e-6:
+tests/test_saltation.py).  One multiplier
+is 1 (the direction f(x0) along the orbit); the orbit is stable when all others lie inside
+the unit circle by more than UNIT_TOL.  At a grazing (d_r' = 0 at the separation) n . f-
+vanishes and the monodromy is unbounded (where it is not finite, differences are taken
+instead): the multipliers of a grazing or a stick onset are only indicative (those points are
+labelled).
 
 Continuation: pseudo-arclength in u = (x0 / s, T / T_ref, (lam - lo) / (hi - lo)), with the
 tangent the null vector of the (n + 1) x (n + 2) Jacobian of G, a predictor along it, a
