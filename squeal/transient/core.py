@@ -27,7 +27,9 @@ for every array a helper receives, inlined or not, and prunes the pair only in s
 code; so no helper on the hot path both takes arrays and branches beyond what the stage
 evaluation always did (`d_r`, `v_r` are straight-line, `contact_force` takes scalars).
 Broken, the rule made the loop 2.5x slower.  Helpers that run only on events (`locate`,
-`locate_events`, `apply_event`) are exempt.
+`locate_events`, `apply_event`) are exempt, and so is the variational flow of the orbits'
+monodromy (`integrate_variational`: the state transition matrix beside the state, the
+Jacobian of the right-hand side in every mode, a saltation matrix at every event).
 """
 
 from __future__ import annotations
