@@ -460,7 +460,9 @@ def cmd_view(a) -> int:
                 p = record_run(st, store, a.run_id)
             except RecordFailed as e:
                 return _err(str(e), 1)
-        files = [p]
+        from .report.recording import write_blueprint_file
+
+        files = [write_blueprint_file(p.parent), p]  # the layout first: the recording holds none
     else:
         if not store.study_recording_path.exists():
             return _err(f"{st.name}: no study.rrd yet; run: {store.run_hint()}")
@@ -496,7 +498,15 @@ def cmd_serve(a) -> int:
             except OSError as e:
                 return _err(f"--port {a.port}: cannot listen on 127.0.0.1:{a.port} ({e.strerror})", 3)
     try:
-        srv = read_only_server(st.name, recs, a.port, allow_writes=a.allow_local_writes)
+        from .report.recording import write_blueprint_file
+
+        srv = read_only_server(
+            st.name,
+            recs,
+            a.port,
+            allow_writes=a.allow_local_writes,
+            blueprint=write_blueprint_file(store.recordings_dir),
+        )
     except WritesNotRefused as e:
         return _err(str(e), 3)
     with srv:

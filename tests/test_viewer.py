@@ -1,6 +1,7 @@
 """The recordings in the real Rerun viewer, headless (software Vulkan)."""
 
 import os
+import time
 
 import numpy as np
 import pytest
@@ -27,8 +28,12 @@ def viewer():
         yield v
 
 
-def test_run_recording_opens_with_its_blueprint(viewer, ran_studies, tmp_path):
-    rec = sorted((ran_studies["results"] / "t-tr" / "recordings").glob("*.rrd"))[-1]
+def test_run_recording_opens_with_the_study_blueprint(viewer, ran_studies, tmp_path):
+    """A run recording holds no blueprint: the study's recordings/blueprint.rbl, opened
+    with it (as `pipeline view RUN_ID` does), lays it out."""
+    folder = ran_studies["results"] / "t-tr" / "recordings"
+    rec = sorted(folder.glob("*.rrd"))[-1]
+    viewer.client.open(str((folder / "blueprint.rbl").resolve()))
     st = viewer.open(rec)
     views = {v.name: v for v in st.views}
     for name in (
@@ -66,3 +71,23 @@ def test_study_recording_opens_with_root_loci(viewer, ran_studies, tmp_path):
     png = tmp_path / "study.png"
     viewer.screenshot(png)
     assert coloured_share(png) > 0.005
+
+
+def test_served_dataset_opens_with_the_study_blueprint(ran_studies, tmp_path):
+    """`pipeline serve` registers the study's blueprint file as the dataset's default: the
+    viewer opened on a served run lays it out with it (a fresh viewer: no blueprint of its
+    own)."""
+    from pipeline.report.serving import read_only_server
+
+    folder = ran_studies["results"] / "t-tr" / "recordings"
+    recs = sorted(folder.glob("*.rrd"))
+    with read_only_server("t-tr", recs, None, blueprint=folder / "blueprint.rbl") as srv, HeadlessViewer() as v:
+        ds = srv.client().get_dataset("t-tr")
+        assert ds.default_blueprint() is not None
+        v.client.open(f"{srv.url()}/dataset/{ds.id}?segment_id={recs[-1].stem}")
+        deadline = time.monotonic() + 60
+        names = set()
+        while time.monotonic() < deadline and "Spectrum x1" not in names:
+            time.sleep(1)
+            names = {x.name for x in v.client.get_state().views}
+        assert {"Displacements x1, x2, x3 [m]", "Spectrum x1", "Events"} <= names, sorted(names)

@@ -39,6 +39,11 @@ EVENTS = "events"  # TextLog at each event time
 SPECTRUM = {d: f"spectrum/{d}" for d in squeal.DOFS}  # 2D plot: amplitude against frequency [Hz]
 PHASE = "phase/x1"  # 2D plot: x1 - x1* [um] against dx1 / (2 pi f) [um]
 PROPERTIES = "params"  # recording property with the run's parameters and run_id
+# every run recording's application id, so that one blueprint (BLUEPRINT_FILE, beside the
+# recordings: a study links runs first computed by other studies) lays out all of them; the
+# study is the `study` property
+RUN_APPLICATION_ID = "squeal"
+BLUEPRINT_FILE = "blueprint.rbl"  # run_blueprint() as a file, recordings/blueprint.rbl of a study
 
 # --- study recordings -------------------------------------------------------------------
 FIGURES = "figures"  # figures/<name>: the study's figures (pipeline/report/figures.py) as PNG images
@@ -70,11 +75,14 @@ AXIS_COLOR = _rgba(160, 160, 160)
 
 def _stream(app_id: str, recording_id: str, blueprint) -> tuple[rr.RecordingStream, Any]:
     """A recording into memory with its blueprint (an rrb.Blueprint, or the ChunkStore of one
-    from _blueprint_chunks) as the default and active one.  First frees the streams of the
-    recordings made before (see _free_finished)."""
+    from _blueprint_chunks) as the default and active one, or none (None: a run recording,
+    whose blueprint is the file beside it).  First frees the streams of the recordings made
+    before (see _free_finished)."""
     _free_finished()
     rec = rr.RecordingStream(app_id, recording_id=recording_id)
     stream = rec.binary_stream()
+    if blueprint is None:
+        return rec, stream
     # what rec.send_blueprint does (rerun 0.41's sinks.send_blueprint), with the blueprint's
     # chunks made once instead of logging its 55 entities again, and the blueprint stream
     # closed after
@@ -145,12 +153,39 @@ def _blueprint_chunks() -> ChunkStore:
     same blueprint, and sending its chunks costs half of logging it (4 of 8 ms).  Chunks
     take the identity (application id) of the stream they are sent to."""
     if not _RUN_BLUEPRINT:
-        with _blueprint_storage("squeal", run_blueprint()) as storage, tempfile.TemporaryDirectory() as d:
+        with tempfile.TemporaryDirectory() as d:
             path = Path(d) / "run.rbl"
-            path.write_bytes(storage.drain_as_bytes())
+            path.write_bytes(run_blueprint_file())
             reader = RrdReader(path)
             _RUN_BLUEPRINT.append(ChunkStore.from_chunks(list(reader.stream(store=reader.blueprints()[0]))))
     return _RUN_BLUEPRINT[0]
+
+
+@functools.lru_cache(maxsize=1)
+def run_blueprint_file() -> bytes:
+    """run_blueprint() as the bytes of a blueprint file (.rbl) of the application
+    RUN_APPLICATION_ID: the viewer opened on it and on run recordings lays them out with it, a
+    served dataset takes it as its default blueprint.  One per study folder
+    (recordings/BLUEPRINT_FILE) instead of its 55 entities in every recording."""
+    # rrb.Blueprint.save, not the blueprint stream's bytes (_blueprint_storage): a file without
+    # the activation that save() writes opens beside a recording with the viewer's default views
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / BLUEPRINT_FILE
+        run_blueprint().save(RUN_APPLICATION_ID, str(path))
+        return path.read_bytes()
+
+
+def write_blueprint_file(folder: str | Path) -> Path:
+    """folder/BLUEPRINT_FILE holding run_blueprint_file(), written (atomically) when it is
+    missing or holds another layout; its path."""
+    from ..store.atomic import atomic_write
+
+    path = Path(folder) / BLUEPRINT_FILE
+    data = run_blueprint_file()
+    if not (path.is_file() and path.read_bytes() == data):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, data)
+    return path
 
 
 def _finish(rec, stream) -> bytes:
@@ -544,7 +579,9 @@ def log_phase(rec, res: squeal.TransientResult, diag: squeal.Diagnostics) -> Non
 def run_recording(
     study_name: str, run_id: str, res: squeal.TransientResult, diag: squeal.Diagnostics, properties: dict[str, Any]
 ) -> bytes:
-    """The recording of one transient run, as .rrd bytes (recording id = run_id)."""
+    """The recording of one transient run, as .rrd bytes (recording id = run_id, application
+    id RUN_APPLICATION_ID, the study in the `study` property), without a blueprint: the
+    blueprint is run_blueprint_file(), beside the recordings."""
 
     def log(rec):
         rec.send_recording_name(run_id)
@@ -557,7 +594,7 @@ def run_recording(
         log_spectrum(rec, diag)
         log_phase(rec, res, diag)
 
-    return _record(study_name, run_id, _blueprint_chunks(), log)
+    return _record(RUN_APPLICATION_ID, run_id, None, log)
 
 
 # ---------------------------------------------------------------------------------------

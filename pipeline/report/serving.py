@@ -70,13 +70,22 @@ class WritesNotRefused(Exception):
     pass
 
 
-def read_only_server(name: str, recordings, port: int | None, allow_writes: bool = False):
-    """A running rerun.server.Server on 127.0.0.1 with the dataset `name` of `recordings`, its
-    write methods refused (unless `allow_writes`).  Raises WritesNotRefused (the server shut
-    down) when this rerun-sdk cannot be made to refuse them."""
+def read_only_server(name: str, recordings, port: int | None, allow_writes: bool = False, blueprint=None):
+    """A running rerun.server.Server on 127.0.0.1 with the dataset `name` of `recordings` and,
+    given a blueprint file (.rbl), that blueprint as the dataset's default (registered before
+    the writes are refused), its write methods refused (unless `allow_writes`).  Raises
+    WritesNotRefused (the server shut down) when this rerun-sdk cannot be made to refuse them."""
+    from pathlib import Path
+
     import rerun as rr
 
     srv = rr.server.Server(host="127.0.0.1", port=port, datasets={name: [str(r) for r in recordings]})
+    if blueprint is not None:
+        try:
+            srv.client().get_dataset(name).register_blueprint(Path(blueprint).resolve().as_uri())
+        except Exception:
+            srv.shutdown()
+            raise
     if allow_writes:
         return srv
     try:

@@ -516,6 +516,10 @@ def study_tables(
         # whatever the run store has, even if this study records none
         cap = plan.study.output["max_recordings"]
         linked = store.link_recordings(ids, cap) if link else store.study_recordings(ids, cap)
+        if link and linked:  # their layout, once beside them (the recordings hold none)
+            from .recording import write_blueprint_file
+
+            write_blueprint_file(store.recordings_dir)
         out["transient"] = transient_table(plan, runs.read("transient", ids=ids), linked, store)
         out["events"] = events_table(plan, runs.read("events", ids=ids))
     from ..analyses import whole_study
