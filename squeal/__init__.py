@@ -6,7 +6,7 @@ solver and its results), `squeal.diagnostics` (spectra, Lyapunov exponent, 0-1 t
 class), `squeal.orbits` (periodic orbits, Floquet multipliers, branches).  The names most
 studies need are re-exported here."""
 
-MODEL_VERSION = "5"  # bump when a change alters any computed result (part of every run_id)
+MODEL_VERSION = "6"  # bump when a change alters any computed result (part of every run_id)
 # 5: the 0-1 test on one value per oscillation of d_r (its maxima, or the time-tau map where
 #    that says regular) instead of a step from the tallest spectral peak; the motion class
 #    "undetermined" where the exponent and K disagree; "growing" only while the envelope

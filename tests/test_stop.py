@@ -22,7 +22,8 @@ FIG8 = s.preset("paper-fig8")["params"]
 # ---------------------------------------------------------------------------------------
 def test_canonical_form_without_stop_is_the_one_from_before_the_field():
     # the literal canonical forms main produced before `stop` existed (commit 8c1644a)
-    assert s.TransientSpec(t_end=0.2, initial={"x2": 1e-6, "dx3": 0.0}).canonical() == {
+    # (at the output rate that was the default then)
+    assert s.TransientSpec(t_end=0.2, output_rate=50000.0, initial={"x2": 1e-6, "dx3": 0.0}).canonical() == {
         "t_end": 0.2,
         "output_rate": 50000.0,
         "rtol": 1e-08,
@@ -35,7 +36,7 @@ def test_canonical_form_without_stop_is_the_one_from_before_the_field():
         "lyapunov": True,
         "initial": {"x2": 1e-06},
     }
-    assert s.TransientSpec(regularization="switch", lyapunov=False).canonical() == {
+    assert s.TransientSpec(regularization="switch", lyapunov=False, output_rate=50000.0).canonical() == {
         "t_end": 0.1,
         "output_rate": 50000.0,
         "rtol": 1e-08,

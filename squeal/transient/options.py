@@ -41,7 +41,11 @@ class SolverOptions:
     """Options of the compiled integrator (`simulate`)."""
 
     t_end: float = _opt(0.1, float, "s", "a duration in s > 0", _pos)
-    output_rate: float = _opt(50_000.0, float, "Hz", "a rate in Hz > 0", _pos)
+    # 25 kHz: the presets' highest linear mode is 3.9 kHz (paper-fig8, paper-fig11; the pad or
+    # disc alone when separated: at most 3.2 kHz), so the Nyquist frequency 12.5 kHz is 3.2x it
+    # and a period of the dominant mode (0.8-1.6 kHz in the paper's runs) has 16-31 samples;
+    # the spectra's peaks and the motion classes are those of 50 kHz (tests/test_output_rate.py)
+    output_rate: float = _opt(25_000.0, float, "Hz", "a rate in Hz > 0", _pos)
     # floors: rtol below double precision means nothing, and an atol below 1e-30 makes the
     # error norm of a zero state overflow (simulate divided by zero at atol = 1e-300)
     rtol: float = _opt(1e-8, float, "1", "a number in [1e-16, 1)", lambda v: 1e-16 <= v < 1)
