@@ -157,8 +157,10 @@ def chaos_01_flow(x: np.ndarray, **kw) -> float:
     if len(v) < MIN_MAXIMA:
         return math.nan
     k_section = chaos_01(v, **kw)
+    if not k_section >= REGULAR_K:  # regular on the maxima (or NaN): the time-tau map cannot change K
+        return k_section
     k_tau = chaos_01(x[:: max(1, int(round(float(np.mean(np.diff(i))))))], **kw)
-    return k_tau if k_tau < REGULAR_K <= k_section else k_section
+    return k_tau if k_tau < REGULAR_K else k_section
 
 
 def subsample_step(fs: float, f_dominant: float, samples_per_period: float = 4.0) -> int:
