@@ -602,7 +602,8 @@ def bench_pipeline(quick: bool) -> dict:
 def _recording_options():
     """Recording layouts measured against each other (the recording target): the same run recorded with its
     eight series logged each way, everything else as run_recording logs it.  (name, series
-    logger, blueprint: True = the cached chunks run_recording sends, False = logged per run)."""
+    logger, blueprint: "logged" per run, "chunks" made once and sent to every recording, or
+    None: none in the recording, run_recording's layout: the study's recordings/blueprint.rbl)."""
     import pyarrow as pa
     import rerun as rr
 
@@ -632,18 +633,20 @@ def _recording_options():
         )
 
     return [
-        ("two entities dof + contact, float32, blueprint logged per run (before)", two_entities, False),
-        ("one entity series, float32, blueprint logged per run", R.log_series, False),
-        ("one entity series, float32, blueprint chunks made once (run_recording)", R.log_series, True),
-        ("... with a sequence timeline (sample number) instead of the time in ns", sequence, True),
-        ("... with float16 fields", float16, True),
+        ("two entities dof + contact, float32, blueprint logged per run (before)", two_entities, "logged"),
+        ("one entity series, float32, blueprint logged per run", R.log_series, "logged"),
+        ("one entity series, float32, blueprint chunks made once, sent to every recording", R.log_series, "chunks"),
+        ("one entity series, float32, no blueprint (run_recording: the study's blueprint.rbl)", R.log_series, None),
+        ("... with a sequence timeline (sample number) instead of the time in ns", sequence, None),
+        ("... with float16 fields", float16, None),
     ]
 
 
-def _record_option(rid, res, diag, series, cached_blueprint) -> bytes:
+def _record_option(rid, res, diag, series, blueprint) -> bytes:
     from pipeline.report import recording as R
 
-    rec, stream = R._stream("bench", rid, R._blueprint_chunks() if cached_blueprint else R.run_blueprint())
+    bp = {"logged": R.run_blueprint, "chunks": R._blueprint_chunks, None: lambda: None}[blueprint]()
+    rec, stream = R._stream(R.RUN_APPLICATION_ID, rid, bp)
     rec.send_recording_name(rid)
     R.log_properties(rec, "bench", rid, {"run": rid})
     series(rec, res)
@@ -666,9 +669,11 @@ def _timed(fn):
 
 def bench_recording(quick: bool) -> dict:
     """A run's recording against its solver, side by side in one process: the Fig. 8 set as
-    the study runs it (2 s at the default 50 kHz output; --quick: 0.05 s), and 0.5-s runs of
+    the study runs it (2 s at the default 25 kHz output; --quick: 0.05 s), and 0.5-s runs of
     it; the solver, run_recording and each recording layout of _recording_options timed in
-    turn, 5 rounds (--quick: 2), the best of each in wall and CPU time."""
+    turn, 5 rounds (--quick: 2), the best of each in wall and CPU time.  The fixed cost of a
+    recording: run_recording of 0.01-s runs of the set (250 samples, no event), the best CPU
+    time of 20 (--quick: 5) and its bytes."""
     import dataclasses
 
     from pipeline.report import recording
@@ -680,6 +685,7 @@ def bench_recording(quick: bool) -> dict:
     rounds = 2 if quick else 5
     options = _recording_options()
     out = {"output_rate_hz": runs[0].spec.output_rate, "options": [o[0] for o in options], "cases": []}
+    out["fixed"] = _recording_fixed_cost(runs, 5 if quick else 20)
     for t_end in lengths:
         case = []
         for r in runs[1:] if quick else runs:
@@ -693,8 +699,8 @@ def bench_recording(quick: bool) -> dict:
                 "solver": lambda: squeal.simulate(p, law, s.solver_options(), initial=s.initial),
                 "run_recording": lambda: recording.run_recording("bench", r.run_id, res, diag, {"run": r.run_id}),
                 **{
-                    name: (lambda series=series, cached=cached: _record_option(r.run_id, res, diag, series, cached))
-                    for name, series, cached in options
+                    name: (lambda series=series, bp=bp: _record_option(r.run_id, res, diag, series, bp))
+                    for name, series, bp in options
                 },
             }
             wall, cpu, size = {k: [] for k in fns}, {k: [] for k in fns}, {}
@@ -737,6 +743,28 @@ def bench_recording(quick: bool) -> dict:
     out["recording_over_solver"] = float(np.median([x["recording_over_solver"] for x in first]))
     out["rrd_bytes_per_sim_s"] = float(np.median([x["rrd_bytes_per_sim_s"] for x in first]))
     return out
+
+
+def _recording_fixed_cost(runs, rounds: int) -> dict:
+    """run_recording of a 0.01-s run of each of `runs`: the best CPU time (whole process: the
+    stream's threads count) and the bytes, the largest over the runs."""
+    import dataclasses
+
+    from pipeline.report import recording
+
+    cpu, size = [], []
+    for r in runs:
+        s = dataclasses.replace(r.spec, t_end=0.01)
+        res = squeal.simulate(
+            squeal.Params.of(r.model), squeal.law_of(r.friction, r.model), s.solver_options(), initial=s.initial
+        )
+        diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=False)
+        fn = lambda: recording.run_recording("bench", r.run_id, res, diag, {"run": r.run_id})
+        fn()
+        got = [_timed(fn) for _ in range(rounds)]
+        cpu.append(min(c for _, c, _ in got))
+        size.append(len(got[0][2]))
+    return {"t_end_s": 0.01, "cpu_s": float(max(cpu)), "bytes": int(max(size))}
 
 
 # 1 % of critical damping on each DOF of the Fig. 8 set (nominal stiffnesses; k2 at 2 k_c)
@@ -1065,6 +1093,15 @@ def fmt_table(r: dict) -> str:
             f"| float16: largest rounding error over the series' range in these runs: {worst} |"
             + " |" * len(rc["cases"])
         )
+        if "fixed" in rc:
+            fx = rc["fixed"]
+            L += [
+                "",
+                f"| a recording's fixed cost: run_recording of {fx['t_end_s']} s runs of the set (best CPU time) | value | target |",
+                "|---|---|---|",
+                f"| CPU time | {1e3 * fx['cpu_s']:.1f} ms | 5 ms |",
+                f"| bytes | {fx['bytes'] / 1e3:.0f} kB | |",
+            ]
     if "early_stop" in r:
         L += [
             "",
@@ -1090,7 +1127,7 @@ def fmt_table(r: dict) -> str:
             f"| diagnostics + CEA + row | {rg('diagnostics_cea_row_over_solver')} | 0.15 |",
             f"| largest Lyapunov exponent | {rg('lyapunov_over_solver')} | 1.1 |",
             f"| whole task with the Lyapunov exponent, no recording (`wall_s / solver_wall_s`) | {rg('task_over_solver')} | |",
-            f"| whole task with the Lyapunov exponent and recording | {rg('task_recording_over_solver')} | 2.5 |",
+            f"| whole task with the Lyapunov exponent and recording | {rg('task_recording_over_solver')} | 2.0 |",
         ]
     if "client" in r:
         c = r["client"]
@@ -1174,7 +1211,7 @@ def targets_table(r: dict) -> list[str]:
         for k, lim, what in (
             ("diagnostics_cea_row_over_solver", 0.15, "diagnostics + CEA + row"),
             ("lyapunov_over_solver", 1.1, "largest Lyapunov exponent"),
-            ("task_recording_over_solver", 2.5, "whole task with Lyapunov exponent and recording"),
+            ("task_recording_over_solver", 2.0, "whole task with Lyapunov exponent and recording"),
         ):
             row(
                 f"target 1: {what} <= {lim}x the solver ({to['t_end_s']} s Fig. 8 runs)",
@@ -1187,10 +1224,17 @@ def targets_table(r: dict) -> list[str]:
             q = [x["recording_over_solver_cpu"] for x in case["runs"]]
             mb = [x["rrd_bytes_per_sim_s"] / 1e6 for x in case["runs"]]
             row(
-                f"target 2: recording <= 0.25x the solver, <= 1.5 MB per simulated s at {rc['output_rate_hz'] / 1e3:.0f} kHz "
+                f"target 2: recording <= 0.25x the solver, <= 1 MB per simulated s at the default {rc['output_rate_hz'] / 1e3:.0f} kHz "
                 f"({case['t_end_s']} s runs, CPU time)",
                 f"{min(q):.2f}-{max(q):.2f}x; {min(mb):.2f}-{max(mb):.2f} MB",
-                max(q) <= 0.25 and max(mb) <= 1.5,
+                max(q) <= 0.25 and max(mb) <= 1.0,
+            )
+        if "fixed" in rc:
+            fx = rc["fixed"]
+            row(
+                "target 2: a recording's fixed cost <= 5 ms of CPU (0.01-s runs)",
+                f"{1e3 * fx['cpu_s']:.1f} ms ({fx['bytes'] / 1e3:.0f} kB)",
+                fx["cpu_s"] <= 5e-3,
             )
     if "pipeline" in r:
         pp = r["pipeline"]

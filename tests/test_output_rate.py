@@ -2,7 +2,6 @@
 frequency columns) at the default rate are those at 50 kHz, the former default; the same
 comparison at a rate too low for the model's modes (their aliases move the peaks) fails."""
 
-import numpy as np
 import pytest
 
 import squeal as s

@@ -19,7 +19,7 @@ from pipeline import study as S
 from pipeline.cli import main
 from pipeline.compute.plan import batch_runs, make_plan
 from pipeline.report.viewer import rerun_binary
-from pipeline.store import ResultStore
+from pipeline.store import RECORDING_FORMAT, ResultStore
 
 PARAMS = list(squeal.NAMES) + ["mu", "mu_s", "mu_k", "gamma"]
 
@@ -676,7 +676,7 @@ def test_shared_fs_client_journals_digests_checks_sizes_and_keeps_the_cap(tmp_pa
     assert sorted(rec.index) == sorted([ids[0], ids[2]])  # never a row for a recording not there
     for rid in rec.index:
         assert rec.loc[rid, "sha256"] == file_digest(runs.recording_path(rid)) == out.recorded[rid][0]
-        assert rec.loc[rid, "bytes"] == out.recorded[rid][1] and rec.loc[rid, "format"] == 2
+        assert rec.loc[rid, "bytes"] == out.recorded[rid][1] and rec.loc[rid, "format"] == RECORDING_FORMAT
     assert runs.good_recordings(ids) == {ids[0], ids[2]}
     assert runs.recording_path(ids[1]).read_bytes() == b"held"
     assert not runs.staged_recording_path(ids[0], token).exists()  # moved in
@@ -751,7 +751,7 @@ def test_shared_fs_study_gives_the_same_rows_and_verified_recordings(ran_studies
     )
     runs = RunStore(res)
     rec = runs.read("recordings").set_index("run_id")
-    assert sorted(rec.index) == sorted(b.index) and (rec["format"] == 2).all()
+    assert sorted(rec.index) == sorted(b.index) and (rec["format"] == RECORDING_FORMAT).all()
     for rid in rec.index:
         assert file_digest(runs.recording_path(rid)) == rec.loc[rid, "sha256"]
         assert runs.recording_path(rid).stat().st_size == rec.loc[rid, "bytes"]

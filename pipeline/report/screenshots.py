@@ -14,6 +14,7 @@ from pathlib import Path
 
 from ..cli import main as pipeline
 from ..store import DEFAULT_ROOT, ResultStore
+from .recording import BLUEPRINT_FILE
 from .viewer import VULKAN_PACKAGES, HeadlessViewer, vulkan_available
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -37,12 +38,15 @@ def main(argv=None) -> int:
     demo = ResultStore(res, "demo")
     tr = demo.read("transient", columns=["run_id", "n_separations"])
     sep = tr.sort_values("n_separations").iloc[-1]["run_id"]  # the run that separates most
+    # (recording, its layout when it holds none: the run recordings' blueprint file beside them)
     shots = [
-        (demo.recording_path(sep), out / "run.png"),
-        (ResultStore(res, "fig05a-coulomb-e").study_recording_path, out / "study.png"),
+        (demo.recording_path(sep), demo.recordings_dir / BLUEPRINT_FILE, out / "run.png"),
+        (ResultStore(res, "fig05a-coulomb-e").study_recording_path, None, out / "study.png"),
     ]
     with HeadlessViewer() as v:
-        for rrd, png in shots:
+        for rrd, blueprint, png in shots:
+            if blueprint is not None:
+                v.client.open(str(Path(blueprint).resolve()))
             v.open(rrd)
             time.sleep(2.0)  # let the connection notice fade
             v.screenshot(png)
