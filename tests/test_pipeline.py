@@ -7,6 +7,7 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -576,6 +577,11 @@ def test_recordings_policy_failed_records_only_the_failed_runs(tmp_path, capsys,
     assert main(["view", "t-pol", other, "--results", str(res)]) == 0
     assert opened[-1][-1] == str(res / ".runs" / "recordings" / f"{other}.rrd")
     assert rrd("verify", opened[-1][-1]).returncode == 0
+    # with the run recordings' blueprint file before it (the recording holds no layout)
+    from pipeline.report.recording import run_blueprint_file
+
+    assert Path(opened[-1][-2]).name == "blueprint.rbl"
+    assert Path(opened[-1][-2]).read_bytes() == run_blueprint_file()
 
 
 def test_max_recordings_keeps_the_first_runs_of_the_plan(tmp_path, capsys):

@@ -56,7 +56,8 @@ def test_a_process_making_hundreds_of_recordings_does_not_grow(tmp_path):
         data = recording.run_recording(st.name, f"run-{i}", res, diag, props)
     gc.collect()
     grown = (me.memory_info().rss - rss0) / 2**20
-    assert len(data) > 100_000  # a whole recording each time, not an empty stream
+    (tmp_path / "last.rrd").write_bytes(data)  # a whole recording each time, not an empty stream
+    assert len(recording.read_series(tmp_path / "last.rrd")) == len(res.t)
     assert me.num_threads() - threads0 <= 2, me.num_threads() - threads0
     assert grown < 30, f"{grown:.0f} MB over 300 recordings"
 
