@@ -433,6 +433,8 @@ def test_serve_offers_the_recordings_as_one_dataset(ran_studies):
         ds = client.get_dataset("t-tr")
         st = S.load_study(ran_studies["transient"])
         assert sorted(ds.segment_ids()) == sorted(r.run_id for r in S.transient_runs(st))
+        # the study's blueprint file is the dataset's default blueprint (the recordings hold none)
+        assert ds.default_blueprint() is not None and len(ds.blueprints()) == 1
     finally:
         _stop([p])
 
