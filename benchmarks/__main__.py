@@ -650,7 +650,6 @@ def _record_option(rid, res, diag, series, blueprint) -> bytes:
     rec.send_recording_name(rid)
     R.log_properties(rec, "bench", rid, {"run": rid})
     series(rec, res)
-    R.log_in_contact(rec, res)
     R.log_state(rec, res)
     R.log_events(rec, res)
     R.log_spectrum(rec, diag)

@@ -371,8 +371,7 @@ def recordings_page() -> str:
             f"the eight series on the `{r.TIMELINE}` timeline: one row per sample, component "
             f"`{r.SAMPLES}`, a struct of float32 fields {fields}",
         ),
-        (f"`{r.IN_CONTACT}`", "1 in contact, 0 separated: a step at each contact event"),
-        (f"`{r.STATE_CONTACT}`", "state lane: contact / separated"),
+        (f"`{r.STATE_CONTACT}`", "state lane: contact / separated, from t = 0 and at each contact event"),
         (f"`{r.STATE_FRICTION}`", "state lane: slip+ / slip- / stick"),
         (f"`{r.EVENTS}`", "a text-log entry at each event time"),
         (

@@ -120,7 +120,7 @@ def test_recordings_verify_and_hold_the_run(ran_studies):
     with rr.server.Server(host="127.0.0.1", datasets={"t": [str(d / "recordings" / f"{run.run_id}.rrd")]}) as srv:
         ds = srv.client().get_dataset("t")
         assert ds.segment_ids() == [run.run_id]
-        df = ds.filter_contents(["/series/**", "/contact/**"]).reader(index="time").to_pandas()
+        df = ds.filter_contents(["/series/**", "/state/**"]).reader(index="time").to_pandas()
         seg = ds.segment_table().to_pandas()
     # the eight series share one entity (one row id and time per sample): a struct with one
     # float32 field per series
@@ -131,7 +131,7 @@ def test_recordings_verify_and_hold_the_run(ran_studies):
         p, squeal.Coulomb(0.4), squeal.SolverOptions(t_end=0.01, output_rate=20000, rtol=1e-8), initial=run.spec.initial
     )
     df = df.sort_values("time")
-    # every sample at the solver's time; rows of in_contact alone (its steps at events) hold no samples
+    # every sample at the solver's time; rows of the state lanes alone (at events) hold no samples
     series = df.dropna(subset=["/series:squeal:samples"])
     np.testing.assert_array_equal(
         series["time"].to_numpy().astype("timedelta64[ns]").astype(np.int64), np.round(res.t * 1e9).astype(np.int64)
@@ -141,16 +141,14 @@ def test_recordings_verify_and_hold_the_run(ran_studies):
     for q in (*squeal.DOFS, *squeal.DERIVED_NAMES):
         got = np.array([r[q] for r in rows], np.float32)
         np.testing.assert_array_equal(got, res[q].astype(np.float32), err_msg=q)
-    # in_contact: 1/0 from t = 0, a step at each contact event, held to the end
-    ic = df.dropna(subset=["/contact/in_contact:Scalars:scalars"])
+    # the contact lane: the state from t = 0, a change at each contact event
+    ic = df.dropna(subset=["/state/contact:StateChange:state"])
     c_ev = np.isin(res.events.kind, ["separation", "recontact"])
     assert c_ev.sum() > 0  # the largest offset starts separated
-    np.testing.assert_allclose(
-        ic["time"].dt.total_seconds().to_numpy(), np.r_[0.0, res.events.t[c_ev], res.t[-1]], atol=1e-9
-    )
-    steps = np.array([v[0] for v in ic["/contact/in_contact:Scalars:scalars"]])
-    np.testing.assert_array_equal(steps[1:-1], (res.events.kind[c_ev] == "recontact").astype(float))
-    assert steps[0] == res.contact[0] and steps[-1] == steps[-2]
+    np.testing.assert_allclose(ic["time"].dt.total_seconds().to_numpy(), np.r_[0.0, res.events.t[c_ev]], atol=1e-9)
+    states = np.array([v[0] for v in ic["/state/contact:StateChange:state"]])
+    np.testing.assert_array_equal(states[1:], np.where(res.events.kind[c_ev] == "recontact", "contact", "separated"))
+    assert states[0] == ("contact" if res.contact[0] else "separated")
     # properties lead back to the Parquet row
     assert seg["property:params:run_id"][0][0] == run.run_id
     assert seg["property:params:k2"][0][0] == run.model["k2"]
@@ -180,7 +178,6 @@ def test_recordings_of_a_served_study_read_back_whole(ran_studies):
     assert sorted(df["rerun_segment_id"].unique()) == sorted(r.run_id for r in runs)
     for col in (
         "/series:squeal:samples",
-        "/contact/in_contact:Scalars:scalars",
         "/events:TextLog:text",
         "/state/contact:StateChange:state",
         "/spectrum/x1/amplitude:LineStrips2D:strips",

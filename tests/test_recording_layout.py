@@ -18,6 +18,8 @@ def test_a_recording_without_its_blueprint_reads_back_whole(tmp_path):
     path = tmp_path / "r.rrd"
     path.write_bytes(R.run_recording("st", "r", res, s.diagnose(res, lyapunov=False), {"k2": FIG8.k2}))
     assert RrdReader(path).blueprints() == []  # the layout is the study's file, not in each recording
+    entities = {str(c.entity_path).lstrip("/") for c in RrdReader(path).stream()}
+    assert R.IN_CONTACT not in entities and R.STATE_CONTACT in entities  # in_contact from the state lane
     df = R.read_series(path)
     np.testing.assert_array_equal(df["time"].to_numpy(), np.round(res.t * 1e9) * 1e-9)
     for q in R.SERIES_FIELDS:
@@ -64,3 +66,32 @@ lyapunov = false
         == 0
     )
     assert (res / "bp2" / "recordings" / "blueprint.rbl").read_bytes() == R.run_blueprint_file()
+
+
+def test_read_series_reads_a_recording_of_layout_2(tmp_path):
+    """A recording of the layout before (its in_contact as a series of its own, blueprint
+    inside): read_series reads the same table from it."""
+    import rerun as rr
+
+    res = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.02), initial={"x2": 4.6e-5})
+    diag = s.diagnose(res, lyapunov=False)
+    new = tmp_path / "new.rrd"
+    new.write_bytes(R.run_recording("st", "r", res, diag, {}))
+    c_t, c = R._contact_changes(res)
+
+    def old_layout(rec):  # as layout 2 logged it
+        R.log_series(rec, res)
+        rec.send_columns(
+            R.IN_CONTACT,
+            indexes=[R._times(np.r_[c_t, res.t[-1]])],
+            columns=rr.Scalars.columns(scalars=np.r_[c, c[-1]].astype(float)),
+        )
+
+    old = tmp_path / "old.rrd"
+    old.write_bytes(R._record("st", "r", R._blueprint_chunks(), old_layout))
+    assert RrdReader(old).blueprints() != []
+    a, b = R.read_series(old), R.read_series(new)
+    assert b["in_contact"].nunique() == 2  # the run separates and recontacts
+    import pandas as pd
+
+    pd.testing.assert_frame_equal(a, b)

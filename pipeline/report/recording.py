@@ -32,8 +32,10 @@ TIMELINE = "time"
 SERIES = "series"  # one row per sample: SAMPLES with the fields SERIES_FIELDS
 SERIES_FIELDS = (*squeal.DOFS, *squeal.DERIVED_NAMES)  # x1, x2, x3 [m], theta [rad], d_r [m], v_r [m/s], F_c, F_f [N]
 SAMPLES = "squeal:samples"  # the component: a struct of float32 fields, one per series
-IN_CONTACT = "contact/in_contact"  # 1 in contact, 0 separated (series)
-STATE_CONTACT = "state/contact"  # StateChange: contact / separated
+# 1 in contact, 0 separated, as a series: layout 2 and before (read_series reads it); from
+# layout 3 on the same steps are read off STATE_CONTACT (no view showed this entity)
+IN_CONTACT = "contact/in_contact"
+STATE_CONTACT = "state/contact"  # StateChange: contact / separated, from t = 0 and at each contact event
 STATE_FRICTION = "state/friction"  # StateChange: slip+ / slip- / stick (exact model)
 EVENTS = "events"  # TextLog at each event time
 SPECTRUM = {d: f"spectrum/{d}" for d in squeal.DOFS}  # 2D plot: amplitude against frequency [Hz]
@@ -468,22 +470,6 @@ def log_series(rec, res: squeal.TransientResult) -> None:
     _samples(rec, SERIES, _times(res.t), SERIES_FIELDS, [*res.y[:, :n].T, *res.derived.T])
 
 
-def log_in_contact(rec, res: squeal.TransientResult, kinds: pa.Array | None = None) -> None:
-    """`contact/in_contact` (1/0), a step at each contact event (exact, where the samples
-    showed a ramp over one sample)."""
-    c_t, c = _contact_changes(res, kinds)
-    rec.log(
-        IN_CONTACT,
-        rr.SeriesLines(colors=COLORS[4], names="in contact (1/0)", interpolation_mode="StepAfter"),
-        static=True,
-    )
-    rec.send_columns(
-        IN_CONTACT,
-        indexes=[_times(np.r_[c_t, res.t[-1]])],
-        columns=rr.Scalars.columns(scalars=np.r_[c, c[-1]].astype(float)),
-    )
-
-
 def _kinds(res: squeal.TransientResult) -> pa.Array:
     return pa.array(res.events.kind, pa.string())
 
@@ -599,7 +585,6 @@ def run_recording(
         log_properties(rec, study_name, run_id, properties)
         log_series(rec, res)
         kinds = _kinds(res)  # the events' kinds as Arrow, once (0.7 ms for 12,000 events)
-        log_in_contact(rec, res, kinds)
         log_state(rec, res, kinds)
         log_events(rec, res, kinds)
         log_spectrum(rec, diag)
@@ -723,14 +708,15 @@ def study_recording(
 def read_series(path: str | Path):
     """A run recording's samples as a tidy table: `time` [s], the eight series (x1, x2, x3,
     theta, d_r, v_r, F_c, F_f; SI units, float32 as recorded) and `in_contact` (1 in contact,
-    0 separated, the step function the recording holds, at each sample).  Read straight from
+    0 separated, the step function the recording holds, at each sample: its `state/contact`
+    lane, or the `contact/in_contact` series of a recording of layout 2).  Read straight from
     the file (rerun's RrdReader), no server."""
     import pandas as pd
 
-    series, contact = [], []
+    series, contact, lane = [], [], []
     for chunk in RrdReader(path).stream():
         ent = str(chunk.entity_path).lstrip("/")
-        if ent not in (SERIES, IN_CONTACT):
+        if ent not in (SERIES, IN_CONTACT, STATE_CONTACT):
             continue
         rb = chunk.to_record_batch()
         names = rb.schema.names
@@ -742,12 +728,16 @@ def read_series(path: str | Path):
             series.append(
                 pd.DataFrame({"time": t, **{f: v.field(f).to_numpy(zero_copy_only=False) for f in SERIES_FIELDS}})
             )
-        else:
+        elif ent == IN_CONTACT:
             v = pc.list_flatten(rb.column(names.index("Scalars:scalars"))).to_numpy(zero_copy_only=False)
             contact.append(pd.DataFrame({"time": t, "in_contact": v}))
+        else:
+            v = pc.list_flatten(rb.column(names.index("StateChange:state")))
+            lane.append(pd.DataFrame({"time": t, "in_contact": np.asarray(pc.equal(v, "contact"), float)}))
     if not series:
         raise ValueError(f"{path}: no {SERIES!r} entity: not a run recording of this layout")
     df = pd.concat(series, ignore_index=True).sort_values("time", kind="stable").reset_index(drop=True)
+    contact = contact or lane
     if contact:
         c = pd.concat(contact, ignore_index=True).sort_values("time", kind="stable")
         c = c.drop_duplicates("time", keep="last")
