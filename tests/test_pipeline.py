@@ -198,24 +198,20 @@ def test_recordings_of_a_served_study_read_back_whole(ran_studies):
         for entity, kind, color, radius in (
             ("/spectrum/x1/amplitude", "LineStrips2D", COLORS[0], 1.5),
             ("/phase/x1/x1", "LineStrips2D", COLORS[0], 1.5),
+            ("/spectrum/x1/amplitude/label", "Points2D", COLORS[0], 3.0),
             ("/phase/x1/axes/frame", "LineStrips2D", AXIS_COLOR, 0.8),
+            ("/spectrum/x2/axes/xticks", "Points2D", AXIS_COLOR, 1.0),
+            ("/spectrum/x2/axes/labels", "Points2D", AXIS_COLOR, 0.5),
         ):
-            data = f"{entity}:{kind}:strips"
+            data = f"{entity}:{kind}:{'strips' if kind == 'LineStrips2D' else 'positions'}"
             row = mine[mine[data].notna()]
             assert len(row) == 1, entity
             assert [int(c) for c in row[f"{entity}:{kind}:colors"].iloc[0]] == [color], entity
             assert [float(r) for r in row[f"{entity}:{kind}:radii"].iloc[0]] == [float(np.float32(radius))], entity
-        # the texts of a plot in one Points2D: tick labels, the two axis labels, the legend
-        # (each in its curve's colour), a colour and radius per point
-        e = "/spectrum/x2/axes/labels:Points2D"
-        row = mine[mine[f"{e}:positions"].notna()]
-        assert len(row) == 1
-        labels, colors, radii = (list(row[f"{e}:{c}"].iloc[0]) for c in ("labels", "colors", "radii"))
-        assert labels[-3:] == ["frequency [Hz]", "amplitude of x2 [m]", "x2 amplitude"]
-        assert [int(c) for c in colors[-3:]] == [AXIS_COLOR, AXIS_COLOR, COLORS[0]]
-        assert set(int(c) for c in colors[:-1]) == {AXIS_COLOR}
-        assert [float(r) for r in radii[-3:]] == [0.5, 0.5, 3.0] and set(map(float, radii[:-3])) == {1.0}
-        assert len(labels) == len(row[f"{e}:positions"].iloc[0]) > 5  # the ticks too
+        labels = mine[mine["/spectrum/x2/axes/labels:Points2D:labels"].notna()][
+            "/spectrum/x2/axes/labels:Points2D:labels"
+        ]
+        assert list(labels.iloc[0]) == ["frequency [Hz]", "amplitude of x2 [m]"]
 
 
 def test_study_recording_has_root_loci(ran_studies):

@@ -233,6 +233,10 @@ def _points(pts, labels=None, color: int = 0, radius: float = 1.0) -> tuple:
     return rr.Points2D.from_fields(positions=pts, labels=labels), _style("Points2D", color, radius)
 
 
+def _label_point(k: int, label: str, color: int) -> tuple:
+    return _points([[W + 20, 20 + 25 * k]], label, color, 3.0)
+
+
 def plot2d(
     rec, path: str, curves: list[tuple], xlabel: str, ylabel: str, points: bool = False, xlog: bool = False
 ) -> None:
@@ -259,7 +263,6 @@ def plot2d(
     pad = 0.05 * (y1 - y0)
     y0, y1 = y0 - pad, y1 + pad
     X, Y = _canvas(x0, x1, y0, y1)
-    legend = []
     for k, (x, y, name, label) in enumerate(zip(xs, ys, [c[2] for c in curves], [c[-1] for c in curves])):
         pts = np.empty((len(x), 2))
         pts[:, 0] = X(x)
@@ -283,8 +286,8 @@ def plot2d(
                 _style("LineStrips2D", color, 1.5),
                 static=True,
             )
-        legend.append((label, color))
-    _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog, legend)
+        rec.log(f"{path}/{name}/label", *_label_point(k, label, color), static=True)
+    _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog)
 
 
 def _canvas(x0, x1, y0, y1):
@@ -300,11 +303,7 @@ def _canvas(x0, x1, y0, y1):
     return X, Y
 
 
-def _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog=False, legend=()):
-    """The frame (`axes/frame`) and, as one Points2D (`axes/labels`), the tick labels, the two
-    axis labels and the legend, (label, colour) of each curve at the right of the canvas: two
-    entities a plot, each one chunk with its own schema in the .rrd (~1-3 kB, whatever it
-    holds), instead of one per kind of text."""
+def _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog=False):
     X, Y = _canvas(x0, x1, y0, y1)
     xt = _nice_ticks(x0, x1)
     yt = _nice_ticks(y0, y1)
@@ -318,24 +317,14 @@ def _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog=False, legend=()):
         static=True,
     )
     xl = [("1e" + _fmt(v)) if xlog else _fmt(v) for v in xt]
-    pts = np.concatenate(
-        [
-            np.c_[X(xt), np.full(len(xt), H + 15)],
-            np.c_[np.full(len(yt), -10.0), Y(yt)],
-            np.array([[W / 2, H + 45], [-10, -25]], float),
-            np.array([[W + 20, 20 + 25 * k] for k in range(len(legend))], float).reshape(-1, 2),
-        ]
-    )
-    n_ticks = len(xt) + len(yt)
+    rec.log(f"{path}/axes/xticks", *_points(np.c_[X(xt), np.full(len(xt), H + 15)], xl, AXIS_COLOR, 1.0), static=True)
     rec.log(
-        f"{path}/axes/labels",
-        rr.Points2D.from_fields(
-            positions=pts,
-            labels=[*xl, *(_fmt(v) for v in yt), xlabel, ylabel, *(lb for lb, _ in legend)],
-            colors=np.array([AXIS_COLOR] * (n_ticks + 2) + [c for _, c in legend], np.uint32),
-            radii=np.array([1.0] * n_ticks + [0.5, 0.5] + [3.0] * len(legend), np.float32),
-        ),
+        f"{path}/axes/yticks",
+        *_points(np.c_[np.full(len(yt), -10.0), Y(yt)], [_fmt(v) for v in yt], AXIS_COLOR, 1.0),
         static=True,
+    )
+    rec.log(
+        f"{path}/axes/labels", *_points([[W / 2, H + 45], [-10, -25]], [xlabel, ylabel], AXIS_COLOR, 0.5), static=True
     )
 
 
