@@ -32,13 +32,20 @@ TIMELINE = "time"
 SERIES = "series"  # one row per sample: SAMPLES with the fields SERIES_FIELDS
 SERIES_FIELDS = (*squeal.DOFS, *squeal.DERIVED_NAMES)  # x1, x2, x3 [m], theta [rad], d_r [m], v_r [m/s], F_c, F_f [N]
 SAMPLES = "squeal:samples"  # the component: a struct of float32 fields, one per series
-IN_CONTACT = "contact/in_contact"  # 1 in contact, 0 separated (series)
-STATE_CONTACT = "state/contact"  # StateChange: contact / separated
+# 1 in contact, 0 separated, as a series: layout 2 and before (read_series reads it); from
+# layout 3 on the same steps are read off STATE_CONTACT (no view showed this entity)
+IN_CONTACT = "contact/in_contact"
+STATE_CONTACT = "state/contact"  # StateChange: contact / separated, from t = 0 and at each contact event
 STATE_FRICTION = "state/friction"  # StateChange: slip+ / slip- / stick (exact model)
 EVENTS = "events"  # TextLog at each event time
 SPECTRUM = {d: f"spectrum/{d}" for d in squeal.DOFS}  # 2D plot: amplitude against frequency [Hz]
 PHASE = "phase/x1"  # 2D plot: x1 - x1* [um] against dx1 / (2 pi f) [um]
 PROPERTIES = "params"  # recording property with the run's parameters and run_id
+# every run recording's application id, so that one blueprint (BLUEPRINT_FILE, beside the
+# recordings: a study links runs first computed by other studies) lays out all of them; the
+# study is the `study` property
+RUN_APPLICATION_ID = "squeal"
+BLUEPRINT_FILE = "blueprint.rbl"  # run_blueprint() as a file, recordings/blueprint.rbl of a study
 
 # --- study recordings -------------------------------------------------------------------
 FIGURES = "figures"  # figures/<name>: the study's figures (pipeline/report/figures.py) as PNG images
@@ -70,11 +77,14 @@ AXIS_COLOR = _rgba(160, 160, 160)
 
 def _stream(app_id: str, recording_id: str, blueprint) -> tuple[rr.RecordingStream, Any]:
     """A recording into memory with its blueprint (an rrb.Blueprint, or the ChunkStore of one
-    from _blueprint_chunks) as the default and active one.  First frees the streams of the
-    recordings made before (see _free_finished)."""
+    from _blueprint_chunks) as the default and active one, or none (None: a run recording,
+    whose blueprint is the file beside it).  First frees the streams of the recordings made
+    before (see _free_finished)."""
     _free_finished()
     rec = rr.RecordingStream(app_id, recording_id=recording_id)
     stream = rec.binary_stream()
+    if blueprint is None:
+        return rec, stream
     # what rec.send_blueprint does (rerun 0.41's sinks.send_blueprint), with the blueprint's
     # chunks made once instead of logging its 55 entities again, and the blueprint stream
     # closed after
@@ -145,12 +155,39 @@ def _blueprint_chunks() -> ChunkStore:
     same blueprint, and sending its chunks costs half of logging it (4 of 8 ms).  Chunks
     take the identity (application id) of the stream they are sent to."""
     if not _RUN_BLUEPRINT:
-        with _blueprint_storage("squeal", run_blueprint()) as storage, tempfile.TemporaryDirectory() as d:
+        with tempfile.TemporaryDirectory() as d:
             path = Path(d) / "run.rbl"
-            path.write_bytes(storage.drain_as_bytes())
+            path.write_bytes(run_blueprint_file())
             reader = RrdReader(path)
             _RUN_BLUEPRINT.append(ChunkStore.from_chunks(list(reader.stream(store=reader.blueprints()[0]))))
     return _RUN_BLUEPRINT[0]
+
+
+@functools.lru_cache(maxsize=1)
+def run_blueprint_file() -> bytes:
+    """run_blueprint() as the bytes of a blueprint file (.rbl) of the application
+    RUN_APPLICATION_ID: the viewer opened on it and on run recordings lays them out with it, a
+    served dataset takes it as its default blueprint.  One per study folder
+    (recordings/BLUEPRINT_FILE) instead of its 55 entities in every recording."""
+    # rrb.Blueprint.save, not the blueprint stream's bytes (_blueprint_storage): a file without
+    # the activation that save() writes opens beside a recording with the viewer's default views
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / BLUEPRINT_FILE
+        run_blueprint().save(RUN_APPLICATION_ID, str(path))
+        return path.read_bytes()
+
+
+def write_blueprint_file(folder: str | Path) -> Path:
+    """folder/BLUEPRINT_FILE holding run_blueprint_file(), written (atomically) when it is
+    missing or holds another layout; its path."""
+    from ..store.atomic import atomic_write
+
+    path = Path(folder) / BLUEPRINT_FILE
+    data = run_blueprint_file()
+    if not (path.is_file() and path.read_bytes() == data):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, data)
+    return path
 
 
 def _finish(rec, stream) -> bytes:
@@ -422,22 +459,6 @@ def log_series(rec, res: squeal.TransientResult) -> None:
     _samples(rec, SERIES, _times(res.t), SERIES_FIELDS, [*res.y[:, :n].T, *res.derived.T])
 
 
-def log_in_contact(rec, res: squeal.TransientResult, kinds: pa.Array | None = None) -> None:
-    """`contact/in_contact` (1/0), a step at each contact event (exact, where the samples
-    showed a ramp over one sample)."""
-    c_t, c = _contact_changes(res, kinds)
-    rec.log(
-        IN_CONTACT,
-        rr.SeriesLines(colors=COLORS[4], names="in contact (1/0)", interpolation_mode="StepAfter"),
-        static=True,
-    )
-    rec.send_columns(
-        IN_CONTACT,
-        indexes=[_times(np.r_[c_t, res.t[-1]])],
-        columns=rr.Scalars.columns(scalars=np.r_[c, c[-1]].astype(float)),
-    )
-
-
 def _kinds(res: squeal.TransientResult) -> pa.Array:
     return pa.array(res.events.kind, pa.string())
 
@@ -544,20 +565,21 @@ def log_phase(rec, res: squeal.TransientResult, diag: squeal.Diagnostics) -> Non
 def run_recording(
     study_name: str, run_id: str, res: squeal.TransientResult, diag: squeal.Diagnostics, properties: dict[str, Any]
 ) -> bytes:
-    """The recording of one transient run, as .rrd bytes (recording id = run_id)."""
+    """The recording of one transient run, as .rrd bytes (recording id = run_id, application
+    id RUN_APPLICATION_ID, the study in the `study` property), without a blueprint: the
+    blueprint is run_blueprint_file(), beside the recordings."""
 
     def log(rec):
         rec.send_recording_name(run_id)
         log_properties(rec, study_name, run_id, properties)
         log_series(rec, res)
         kinds = _kinds(res)  # the events' kinds as Arrow, once (0.7 ms for 12,000 events)
-        log_in_contact(rec, res, kinds)
         log_state(rec, res, kinds)
         log_events(rec, res, kinds)
         log_spectrum(rec, diag)
         log_phase(rec, res, diag)
 
-    return _record(study_name, run_id, _blueprint_chunks(), log)
+    return _record(RUN_APPLICATION_ID, run_id, None, log)
 
 
 # ---------------------------------------------------------------------------------------
@@ -675,14 +697,15 @@ def study_recording(
 def read_series(path: str | Path):
     """A run recording's samples as a tidy table: `time` [s], the eight series (x1, x2, x3,
     theta, d_r, v_r, F_c, F_f; SI units, float32 as recorded) and `in_contact` (1 in contact,
-    0 separated, the step function the recording holds, at each sample).  Read straight from
+    0 separated, the step function the recording holds, at each sample: its `state/contact`
+    lane, or the `contact/in_contact` series of a recording of layout 2).  Read straight from
     the file (rerun's RrdReader), no server."""
     import pandas as pd
 
-    series, contact = [], []
+    series, contact, lane = [], [], []
     for chunk in RrdReader(path).stream():
         ent = str(chunk.entity_path).lstrip("/")
-        if ent not in (SERIES, IN_CONTACT):
+        if ent not in (SERIES, IN_CONTACT, STATE_CONTACT):
             continue
         rb = chunk.to_record_batch()
         names = rb.schema.names
@@ -694,12 +717,16 @@ def read_series(path: str | Path):
             series.append(
                 pd.DataFrame({"time": t, **{f: v.field(f).to_numpy(zero_copy_only=False) for f in SERIES_FIELDS}})
             )
-        else:
+        elif ent == IN_CONTACT:
             v = pc.list_flatten(rb.column(names.index("Scalars:scalars"))).to_numpy(zero_copy_only=False)
             contact.append(pd.DataFrame({"time": t, "in_contact": v}))
+        else:
+            v = pc.list_flatten(rb.column(names.index("StateChange:state")))
+            lane.append(pd.DataFrame({"time": t, "in_contact": np.asarray(pc.equal(v, "contact"), float)}))
     if not series:
         raise ValueError(f"{path}: no {SERIES!r} entity: not a run recording of this layout")
     df = pd.concat(series, ignore_index=True).sort_values("time", kind="stable").reset_index(drop=True)
+    contact = contact or lane
     if contact:
         c = pd.concat(contact, ignore_index=True).sort_values("time", kind="stable")
         c = c.drop_duplicates("time", keep="last")
