@@ -402,7 +402,7 @@ def record_run(st: Study, store, run_id: str, output_rate: float | None = None) 
             run = dataclasses.replace(run, spec=dataclasses.replace(run.spec, output_rate=float(output_rate)))
         except squeal.ParameterError as e:
             raise StudyError("--output-rate", "", f"got {output_rate!r}, expected {e.allowed}") from None
-    compile_once()
+    compile_once(study=st)
     out = tasks.transient_task(st.name, run, "all")
     if out.rrd is None:
         raise RecordFailed(f"run {run_id}: {out.row['status']}: {out.row['message']}")

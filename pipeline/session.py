@@ -31,20 +31,30 @@ from .store import DEFAULT_ROOT, ResultStore
 from .study import Study, load_study
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
-COMPILING = "compiling the solver, once: about a minute"
+COMPILING = "compiling the solver, once"
 
 
-def compile_once(stream=None) -> bool:
-    """With a cold numba cache (a fresh clone, an edited solver), compile the solver here,
-    once, before the workers start: they then load it from the cache instead of each
-    compiling it at the same time, silently.  Returns whether it compiled."""
-    if not squeal.cache_is_cold():
+def compile_once(stream=None, study: Study | None = None) -> bool:
+    """With a cold numba cache (a fresh clone, an edited solver), compile the kernels the
+    study needs (every kernel without one) here, once, before the workers start: they then
+    load them from the cache instead of each compiling them at the same time, silently.  A
+    line per kernel, with its seconds, on `stream` (stderr) while it compiles.  Returns
+    whether it compiled."""
+    from squeal import warmup
+
+    names = warmup.kernels_for(study.analyses, bool(study.transient.get("lyapunov", True))) if study else None
+    cold = warmup.cold_kernels(names)
+    if not cold:
         return False
     stream = stream or sys.stderr
-    print(COMPILING, file=stream, flush=True)
-    t0 = time.perf_counter()
-    squeal.compile_solver()
-    print(f"compiled in {time.perf_counter() - t0:.0f} s", file=stream, flush=True)
+    print(f"{COMPILING}: {len(cold)} kernel{'s' * (len(cold) != 1)}", file=stream, flush=True)
+    t_all = time.perf_counter()
+    for name in cold:
+        print(f"  {warmup.KERNELS[name][0]} ...", end="", file=stream, flush=True)
+        t0, c0 = time.perf_counter(), time.process_time()
+        warmup.compile_kernel(name)
+        print(f" {time.perf_counter() - t0:.1f} s ({time.process_time() - c0:.1f} s CPU)", file=stream, flush=True)
+    print(f"compiled in {time.perf_counter() - t_all:.0f} s", file=stream, flush=True)
     return True
 
 
@@ -127,11 +137,10 @@ class Cluster:
         """(client, where): the runner for `plan`, and what the manifest calls it."""
         from .compute.execute import InProcess, make_client, runs_in_process
 
+        compile_once(study=plan.study if plan is not None else None)  # what this study needs, if cold
         if plan is not None and runs_in_process(plan, self.scheduler):
-            compile_once()
             return InProcess(), InProcess.where
         if self.client is None:
-            compile_once()
             self.client, self.where = make_client(
                 self.workers, self.scheduler, kind=self.kind, options=self.options, adapt=self.adapt
             )

@@ -1,55 +1,67 @@
 """Compiling the solver ahead of use: numba compiles each function on its first call and
 keeps the machine code in __pycache__ (cache=True), so one process compiles it and every
-later process (a Dask worker) only loads it."""
+later process (a Dask worker) only loads it.
+
+The compiled code comes in kernels (`KERNELS`), each compiled by calling it once with the
+argument types its users give it; a study needs only some of them (`kernels_for`): a CEA
+study the eigenvalues, a transient study the solver too, the Lyapunov pair only when it
+computes Lyapunov exponents.  `cold_kernels` says which have no machine code in the cache,
+`compile_kernel` compiles one."""
 
 from __future__ import annotations
 
 import numpy as np
 
 
-def _dispatchers() -> list:
-    """The compiled functions a study's tasks call from Python (their callees are compiled,
-    and cached, with them)."""
-    from .diagnostics import chaos as _chaos
+def _eig_dispatchers() -> list:
     from .linear import eig as _eig
     from .linear import stability as _linear
+
+    return [_eig.quadratic_eigvals, _linear._track_lines]
+
+
+def _solver_dispatchers() -> list:
     from .transient import core as _core
 
-    names = (
-        "integrate",
-        "benettin_pair",
-        "with_derived",
-        "initial_modes",
-        "set_expected",
-        "apply_event",
-        "select_initial_step",
-    )
-    return (
-        [getattr(_core, n) for n in names if hasattr(_core, n)]
-        + [_eig.quadratic_eigvals]
-        + [_chaos._translation, _linear._track_lines]
-    )
+    return [_core.integrate, _core.initial_modes]
 
 
-def cache_is_cold() -> bool:
-    """Whether some function of the solver has no up-to-date machine code in numba's cache
-    (a fresh clone, or an edited source file): the next run compiles it, about a minute."""
-    for d in _dispatchers():
-        cf = getattr(d._cache, "_cache_file", None)
-        if cf is None:
-            continue
-        try:
-            if not cf._load_index():
-                return True
-        except Exception:  # an unreadable index is recompiled too
-            return True
-    return False
+def _pair_dispatchers() -> list:
+    from .transient import core as _core
+
+    return [_core.benettin_pair]
+
+
+def _chaos_dispatchers() -> list:
+    from .diagnostics import chaos as _chaos
+
+    return [_chaos._translation]
+
+
+def _compile_eig() -> None:
+    """The CEA of one point and of a batch, and the root-locus tracking."""
+    from .linear.stability import cea, track
+    from .model.friction import Coulomb
+    from .model.params import preset
+
+    cea(preset("paper-fig8")["params"], Coulomb(0.4))
+    track(cea(preset("paper-cea")["params"], Coulomb(np.linspace(0.1, 0.5, 3))).eig)
+
+
+def _compile_solver() -> None:
+    """A short transient (the solver, its event location and its helpers)."""
+    from .model.friction import Coulomb
+    from .model.params import preset
+    from .transient.options import SolverOptions
+    from .transient.solver import simulate
+
+    p = preset("paper-fig8")["params"]
+    simulate(p, Coulomb(0.4), SolverOptions(t_end=2e-3, output_rate=20_000.0), initial={"x2": 4.6e-5})
 
 
 def _compile_pair() -> None:
-    """Compile (or load) the Lyapunov pair with the argument types `lyapunov_exponent` gives it,
-    from a state at equilibrium: no transient needed, so another process can do this while the
-    first compiles the transient solver."""
+    """The Lyapunov pair with the argument types `lyapunov_exponent` gives it, from a state
+    at equilibrium (no transient needed)."""
     from .model.friction import Coulomb
     from .model.params import preset
     from .transient import core as _core
@@ -74,38 +86,65 @@ def _compile_pair() -> None:
     )
 
 
-def compile_solver() -> None:
-    """Compile (or load) everything a study's tasks call: a short transient with its
-    Lyapunov exponent and diagnostics, and the CEA of one point and of a batch.  On a cold
-    cache the Lyapunov pair (the largest function, ~60 s) compiles in a second process at the
-    same time as the transient solver (~40 s) here: numba compiles in one thread, and this
-    machine has two cores.  If that process fails, this one compiles it."""
-    import subprocess
-    import sys
-
+def _compile_chaos() -> None:
+    """The 0-1 test for chaos (a short run is too short for it: a sine instead)."""
     from .diagnostics.chaos import chaos_01
-    from .diagnostics.motion import diagnose
-    from .linear.stability import cea, track
-    from .model.friction import Coulomb
-    from .model.params import preset
-    from .transient.options import SolverOptions
-    from .transient.solver import simulate
 
-    pair = None
-    if cache_is_cold():
-        pair = subprocess.Popen(
-            [sys.executable, "-c", "from squeal.warmup import _compile_pair; _compile_pair()"],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
+    chaos_01(np.sin(0.7 * np.arange(400.0)))
+
+
+#: name -> (what it is, the dispatchers it compiles, the call that compiles them)
+KERNELS = {
+    "eigenvalues": ("the CEA's eigenvalues", _eig_dispatchers, _compile_eig),
+    "solver": ("the transient solver", _solver_dispatchers, _compile_solver),
+    "lyapunov": ("the Lyapunov pair", _pair_dispatchers, _compile_pair),
+    "chaos": ("the 0-1 test", _chaos_dispatchers, _compile_chaos),
+}
+
+
+def kernels_for(analyses=None, lyapunov: bool = True) -> list[str]:
+    """The kernels a study of these analyses calls (every kernel for None): the CEA of its
+    model point beside each transient run, the solver for transients and periodic orbits, the
+    Lyapunov pair only with `lyapunov`."""
+    if analyses is None:
+        return list(KERNELS)
+    need = {"eigenvalues"}
+    if "transient" in analyses:
+        need |= {"solver", "chaos"} | ({"lyapunov"} if lyapunov else set())
+    if "orbits" in analyses:
+        need.add("solver")
+    return [k for k in KERNELS if k in need]
+
+
+def _is_cold(dispatcher) -> bool:
+    cf = getattr(dispatcher._cache, "_cache_file", None)
+    if cf is None:
+        return False
     try:
-        p = preset("paper-fig8")["params"]
-        law = Coulomb(0.4)
-        res = simulate(p, law, SolverOptions(t_end=2e-3, output_rate=20_000.0), initial={"x2": 4.6e-5})
-        chaos_01(np.sin(0.7 * np.arange(400.0)))  # the run above is too short for the 0-1 test
-        cea(p, law)
-        track(cea(preset("paper-cea")["params"], Coulomb(np.linspace(0.1, 0.5, 3))).eig)
-    finally:
-        if pair is not None:
-            pair.wait()
-    diagnose(res, transient_fraction=0.5, lyapunov=True)  # loads the pair from the cache (or compiles it)
+        return not cf._load_index()
+    except Exception:  # an unreadable index is recompiled too
+        return True
+
+
+def cold_kernels(names=None) -> list[str]:
+    """Those of the kernels `names` (every kernel for None) with a function that has no
+    up-to-date machine code in numba's cache (a fresh clone, or an edited source file)."""
+    return [k for k in (list(KERNELS) if names is None else names) if any(map(_is_cold, KERNELS[k][1]()))]
+
+
+def cache_is_cold(names=None) -> bool:
+    """Whether the next call of some kernel of `names` (every kernel for None) compiles it."""
+    return bool(cold_kernels(names))
+
+
+def compile_kernel(name: str) -> None:
+    """Compile (or load from the cache) the kernel `name` of `KERNELS`."""
+    KERNELS[name][2]()
+
+
+def compile_solver(names=None) -> None:
+    """Compile (or load) the kernels `names` (every kernel for None), in this process: the
+    kernels share their helpers (the Dormand-Prince step, the event location), which are
+    compiled once."""
+    for name in list(KERNELS) if names is None else names:
+        compile_kernel(name)

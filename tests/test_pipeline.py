@@ -491,15 +491,40 @@ def test_a_cold_numba_cache_is_detected(tmp_path):
 
 def test_the_solver_is_compiled_in_the_client_only_when_the_cache_is_cold(monkeypatch, capsys):
     from pipeline import cli
+    from squeal import warmup
 
     calls = []
-    monkeypatch.setattr(squeal, "compile_solver", lambda: calls.append(1))
-    monkeypatch.setattr(squeal, "cache_is_cold", lambda: False)
+    monkeypatch.setattr(warmup, "compile_kernel", calls.append)
+    monkeypatch.setattr(warmup, "cold_kernels", lambda names=None: [])
     assert cli.compile_once() is False and not calls
     assert capsys.readouterr().err == ""
-    monkeypatch.setattr(squeal, "cache_is_cold", lambda: True)
-    assert cli.compile_once() is True and calls == [1]
-    assert cli.COMPILING in capsys.readouterr().err
+    monkeypatch.setattr(warmup, "cold_kernels", lambda names=None: [k for k in names or warmup.KERNELS if k != "chaos"])
+    assert cli.compile_once() is True and calls == ["eigenvalues", "solver", "lyapunov"]
+    err = capsys.readouterr().err.splitlines()
+    assert cli.COMPILING in err[0]
+    # a line per kernel, with its seconds, written as it compiles
+    assert [line.split(" ...")[0].strip() for line in err[1:4]] == [warmup.KERNELS[k][0] for k in calls]
+    assert all(line.rstrip().endswith("s CPU)") for line in err[1:4])
+
+
+def test_a_study_compiles_only_the_kernels_it_calls(tmp_path):
+    """A CEA study needs the eigenvalues only; a transient study the solver too, and the
+    Lyapunov pair only when it computes Lyapunov exponents."""
+    from squeal import warmup
+
+    assert warmup.kernels_for(("cea",)) == ["eigenvalues"]
+    assert warmup.kernels_for(("cea", "transient"), lyapunov=False) == ["eigenvalues", "solver", "chaos"]
+    assert warmup.kernels_for(("transient",)) == ["eigenvalues", "solver", "lyapunov", "chaos"]
+    assert warmup.kernels_for(("orbits",)) == ["eigenvalues", "solver"]
+    # on an empty cache, compiling the CEA's kernel leaves the solver's cold
+    code = "from squeal import warmup; warmup.compile_solver(['eigenvalues']); print(warmup.cold_kernels())"
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)},
+    )
+    assert r.stdout.strip() == "['solver', 'lyapunov', 'chaos']", r.stderr
 
 
 TIMING = ["wall_s", "solver_wall_s"]

@@ -250,12 +250,14 @@ def eigvals(A: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _qep(m, K, C, dofs, nd, a, wr, wi, out, off):
-    """Eigenvalues of the quadratic problem of the DOFs `dofs[:nd]` (a decoupled block) into
-    out[off:off + 2 nd].  Undamped blocks (C = 0) need only the nd x nd problem
+def _qep(m, K, C, dofs, a, wr, wi, out):
+    """Eigenvalues of the quadratic problem of the DOFs `dofs` (a decoupled block of nd) into
+    out[:2 nd] (the caller passes the slice: constant nd and offset arguments would compile a
+    copy of this function per block size).  Undamped blocks (C = 0) need only the nd x nd problem
     lambda^2 = eig(-M^-1 K); damped ones the 2nd x 2nd companion form.  The block is made
     dimensionless first: rotations measured as lengths (radius of gyration about DOF 0 of
     the full model), time in units of 1/w0 with w0 from the stiffest diagonal term."""
+    nd = dofs.shape[0]
     w2 = 0.0
     damped = False
     for ii in range(nd):
@@ -279,12 +281,12 @@ def _qep(m, K, C, dofs, nd, a, wr, wi, out, off):
             q = -0.5 * b - r if b >= 0 else -0.5 * b + r
             r1 = q
             r2 = c / q if q != 0.0 else 0.0
-            out[off] = complex(r1 * w0, 0.0)
-            out[off + 1] = complex(r2 * w0, 0.0)
+            out[0] = complex(r1 * w0, 0.0)
+            out[1] = complex(r2 * w0, 0.0)
         else:
             r = math.sqrt(-disc)
-            out[off] = complex(-0.5 * b * w0, r * w0)
-            out[off + 1] = complex(-0.5 * b * w0, -r * w0)
+            out[0] = complex(-0.5 * b * w0, r * w0)
+            out[1] = complex(-0.5 * b * w0, -r * w0)
         return True
     n = 2 * nd if damped else nd
     for ii in range(1, n + 1):
@@ -311,12 +313,12 @@ def _qep(m, K, C, dofs, nd, a, wr, wi, out, off):
         return False
     if damped:
         for ii in range(n):
-            out[off + ii] = complex(wr[ii + 1] * w0, wi[ii + 1] * w0)
+            out[ii] = complex(wr[ii + 1] * w0, wi[ii + 1] * w0)
     else:
         for ii in range(n):
             z = np.sqrt(complex(wr[ii + 1], wi[ii + 1])) * w0
-            out[off + 2 * ii] = z
-            out[off + 2 * ii + 1] = -z
+            out[2 * ii] = z
+            out[2 * ii + 1] = -z
     return True
 
 
@@ -346,8 +348,8 @@ def quadratic_eigvals(m, K, C):
             and Ck[2, 0] == 0.0
             and Ck[3, 0] == 0.0
         ):
-            good = _qep(mk, Kk, Ck, x1, 1, a, wr, wi, out[k], 0) and _qep(mk, Kk, Ck, rest, 3, a, wr, wi, out[k], 2)
+            good = _qep(mk, Kk, Ck, x1, a, wr, wi, out[k]) and _qep(mk, Kk, Ck, rest, a, wr, wi, out[k, 2:])
         else:
-            good = _qep(mk, Kk, Ck, all4, 4, a, wr, wi, out[k], 0)
+            good = _qep(mk, Kk, Ck, all4, a, wr, wi, out[k])
         ok[k] = good
     return out, ok

@@ -172,7 +172,8 @@ def with_derived(p):
     if p.shape[0] >= N_PARAMS:
         return p
     q = np.empty(N_PARAMS)
-    q[:N_MODEL] = p[:N_MODEL]
+    for i in range(N_MODEL):  # a loop: a slice assignment compiles numba's shape-error formatting (~2 s)
+        q[i] = p[i]
     q[INV_MP] = 1.0 / p[M_P]
     q[INV_MD] = 1.0 / p[M_D]
     q[INV_I] = 1.0 / p[INERTIA]
@@ -489,7 +490,7 @@ def select_initial_step(y, ks, p, law, lp, reg, eps, contact, fstate, t_span, rt
     return min(100 * h0, h1, t_span)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def dp_step(y, h, p, law, lp, reg, eps, contact, fstate, ks, ytmp, ynew):
     """One Dormand-Prince step from y (ks[0] = f(y)) of size h: fills ks[1:7] and ynew."""
     for i in range(N_STATE):
@@ -567,7 +568,7 @@ def locate_events(y, h, t, Q, p, law, lp, reg, eps, contact, fstate, g_old, g_ne
     return best
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def store_sample(ys, ds, ms, k, y, p, law, lp, reg, eps, contact, fstate):
     """Sample k: the state, the derived quantities (physical, clamped F_c) and the modes."""
     for i in range(N_STATE):
@@ -581,12 +582,21 @@ def store_sample(ys, ds, ms, k, y, p, law, lp, reg, eps, contact, fstate):
     ms[k, 1] = fstate
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")  # inlined: called with a constant kind, a call would compile once per constant
 def record_event(ev_t, ev_k, ev_c, ev_f, n, t, kind, contact, friction):
     ev_t[n] = t
     ev_k[n] = kind
     ev_c[n] = contact
     ev_f[n] = friction
+
+
+@njit(cache=True)
+def enter_mode(y, p, law, lp, reg, eps, contact, fstate, ks, g_old, gs):
+    """Entering a mode at y (the start, an event): f(y) into ks[0], the expected signs and the
+    event values.  Runs only at events: a call, not inlined (compiled once for both users)."""
+    set_expected(y, p, reg, contact, fstate, gs)
+    rhs(y, p, law, lp, reg, eps, contact, fstate, ks, 0)
+    event_values(y, p, law, lp, reg, eps, contact, fstate, g_old)
 
 
 # ---------------------------------------------------------------------------------------
@@ -617,10 +627,8 @@ def integrate(y0, contact, fstate, t0, t1, model, control, t_out):
     g_old, g_new, g_c, gs, theta = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
 
     t = t0
-    rhs(y, p, law, lp, reg, eps, contact, fstate, ks, 0)
+    enter_mode(y, p, law, lp, reg, eps, contact, fstate, ks, g_old, gs)
     n_rhs = 1
-    set_expected(y, p, reg, contact, fstate, gs)
-    event_values(y, p, law, lp, reg, eps, contact, fstate, g_old)
     k_out = 0
     while k_out < n_out and t_out[k_out] <= t0:  # samples at t0 itself
         store_sample(ys, ds, ms, k_out, y, p, law, lp, reg, eps, contact, fstate)
@@ -696,10 +704,8 @@ def integrate(y0, contact, fstate, t0, t1, model, control, t_out):
                 ev_t, ev_k, ev_c, ev_f, n_ev, t, kind, contact, slip if (reg == TANH and kind == SEPARATION) else fstate
             )
             n_ev += 1
-            set_expected(y, p, reg, contact, fstate, gs)
-            rhs(y, p, law, lp, reg, eps, contact, fstate, ks, 0)
+            enter_mode(y, p, law, lp, reg, eps, contact, fstate, ks, g_old, gs)
             n_rhs += 1
-            event_values(y, p, law, lp, reg, eps, contact, fstate, g_old)
 
         bad = False  # the blow-up guard, written out: it runs every step (the speed rule)
         for i in range(N_STATE):
@@ -745,13 +751,11 @@ DEGENERATE = -1  # the separation became zero or non-finite
 
 @njit(cache=True)
 def restart(y, p, law, lp, reg, eps, contact, fstate, ks, g_old, gs):
-    """Entering a mode at y: f(y) into ks[0], the expected signs and the event values.  The
-    pair does not track the reversals of the tanh model (recorded only, they switch nothing)."""
-    set_expected(y, p, reg, contact, fstate, gs)
+    """`enter_mode` for the pair, which does not track the reversals of the tanh model
+    (recorded only, they switch nothing)."""
+    enter_mode(y, p, law, lp, reg, eps, contact, fstate, ks, g_old, gs)
     if reg == TANH:
         gs[1] = 0.0
-    rhs(y, p, law, lp, reg, eps, contact, fstate, ks, 0)
-    event_values(y, p, law, lp, reg, eps, contact, fstate, g_old)
 
 
 @njit(cache=True)
