@@ -15,11 +15,31 @@ Dask), `store` (the results root: run store, study folders, schemas, digests), `
 """
 
 from importlib import metadata as _metadata
+from typing import TYPE_CHECKING
 
 from .errors import ClusterUnavailable, Damaged, Interrupted, PipelineError, StudyError, StudyLocked, UnsafePath
-from .results import Results, open_results
-from .session import Cluster, RunResult, run
 from .study import Study, load_study
+
+if TYPE_CHECKING:  # loaded on first use (`__getattr__`): with them pandas, pyarrow and the solver
+    from .results import Results, open_results
+    from .session import Cluster, RunResult, run
+
+_LAZY = {
+    "Results": ".results",
+    "open_results": ".results",
+    "Cluster": ".session",
+    "RunResult": ".session",
+    "run": ".session",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name], __name__), name)
+    raise AttributeError(f"module 'pipeline' has no attribute {name!r}")
+
 
 try:
     __version__ = _metadata.version("brake-squeal")

@@ -17,7 +17,6 @@ from pathlib import Path
 import squeal
 
 from .errors import Interrupted, PipelineError
-from .session import COMPILING, compile_once  # noqa: F401 (pipeline.cli.compile_once, .COMPILING)
 from .store import DEFAULT_ROOT
 from .study.schema import Study, StudyError, load_study
 
@@ -395,6 +394,7 @@ def record_run(st: Study, store, run_id: str, output_rate: float | None = None) 
     import dataclasses
 
     from .compute import tasks
+    from .session import compile_once
 
     run = _find_run(st, run_id)
     if output_rate is not None:

@@ -31,7 +31,7 @@ from .store import DEFAULT_ROOT, ResultStore
 from .study import Study, load_study
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
-COMPILING = "compiling the solver, once"
+COMPILING = "compiling the numerical kernels with numba, once (they are cached)"
 
 
 def compile_once(stream=None, study: Study | None = None) -> bool:

@@ -6,6 +6,8 @@ solver and its results), `squeal.diagnostics` (spectra, Lyapunov exponent, 0-1 t
 class), `squeal.orbits` (periodic orbits, Floquet multipliers, branches).  The names most
 studies need are re-exported here."""
 
+from typing import TYPE_CHECKING
+
 MODEL_VERSION = "5"  # bump when a change alters any computed result (part of every run_id)
 # 5: the 0-1 test on one value per oscillation of d_r (its maxima, or the time-tau map where
 #    that says regular) instead of a step from the tallest spectral peak; the motion class
@@ -15,49 +17,11 @@ MODEL_VERSION = "5"  # bump when a change alters any computed result (part of ev
 # 4: the Lyapunov exponent from the Benettin pair stepped together (values within their stderr);
 #    spectra over the last 5-smooth number of samples of the window (frequencies move ~1e-5)
 
-from .diagnostics import (  # noqa: E402
-    CHAOS_EFOLDS,
-    CHAOS_K,
-    CHAOS_SIGMAS,
-    DOFS,
-    MOTIONS,
-    REGULAR_K,
-    Diagnostics,
-    Lyapunov,
-    Spectrum,
-    benettin,
-    chaos_01,
-    chaos_01_flow,
-    diagnose,
-    dominant_frequency,
-    kinetic_energy_spectrum,
-    lyapunov_exponent,
-    spectrum,
-    subsample_step,
-)
-from .linear import (  # noqa: E402
-    UNSTABLE_RTOL,
-    ZERO_RTOL,
-    CEAResult,
-    HopfCoefficient,
-    Linearisation,
-    Onset,
-    OnsetCurve,
-    brake_lyapunov,
-    cea,
-    coulomb_matrices,
-    eigenvalues,
-    fold,
-    jacobian,
-    linearise,
-    onset_curves,
-    onsets,
-    track,
-)
 from .model import (  # noqa: E402
     DERIVED_NAMES,
     DERIVED_UNITS,
     DESCRIPTIONS,
+    DOFS,
     FRICTION_FIELDS,
     LAWS,
     NAMES,
@@ -74,21 +38,6 @@ from .model import (  # noqa: E402
     make_law,
     preset,
 )
-from .orbits import LABELS as ORBIT_LABELS  # noqa: E402
-from .orbits import (  # noqa: E402
-    Branches,
-    BranchInfo,
-    Continuation,
-    FlowSystem,
-    Orbit,
-    OrbitError,
-    brake_system,
-    continue_branch,
-    continue_orbits,
-    find_orbit,
-    hopf_start,
-    shoot,
-)
 from .transient import (  # noqa: E402
     MAX_SAMPLES,
     REGULARIZATIONS,
@@ -97,14 +46,151 @@ from .transient import (  # noqa: E402
     TransientResult,
     TransientSpec,
     envelope,
-    equilibrium_state,
     growth_rate,
     poincare_maxima,
-    simulate,
     spec_fields,
     stuck,
 )
 from .warmup import cache_is_cold, compile_solver  # noqa: E402
+
+# the rest loads on first use (`__getattr__`): the eigenvalues, the solver and the diagnostics
+# are compiled with numba and need scipy, which a command that only reads a study file does
+# not import (`pipeline validate` starts in a fraction of a second)
+_LAZY = {
+    ".diagnostics": (
+        "CHAOS_EFOLDS",
+        "CHAOS_K",
+        "CHAOS_SIGMAS",
+        "MOTIONS",
+        "REGULAR_K",
+        "Diagnostics",
+        "Lyapunov",
+        "Spectrum",
+        "benettin",
+        "chaos_01",
+        "chaos_01_flow",
+        "diagnose",
+        "dominant_frequency",
+        "kinetic_energy_spectrum",
+        "lyapunov_exponent",
+        "spectrum",
+        "subsample_step",
+    ),
+    ".linear": (
+        "UNSTABLE_RTOL",
+        "ZERO_RTOL",
+        "CEAResult",
+        "HopfCoefficient",
+        "Linearisation",
+        "Onset",
+        "OnsetCurve",
+        "brake_lyapunov",
+        "cea",
+        "coulomb_matrices",
+        "eigenvalues",
+        "fold",
+        "jacobian",
+        "linearise",
+        "onset_curves",
+        "onsets",
+        "track",
+    ),
+    ".orbits": (
+        "Branches",
+        "BranchInfo",
+        "Continuation",
+        "FlowSystem",
+        "Orbit",
+        "OrbitError",
+        "brake_system",
+        "continue_branch",
+        "continue_orbits",
+        "find_orbit",
+        "hopf_start",
+        "shoot",
+        "ORBIT_LABELS",
+    ),
+    ".transient": (
+        "equilibrium_state",
+        "simulate",
+    ),
+}
+_WHERE = {name: mod for mod, names in _LAZY.items() for name in names}
+
+if TYPE_CHECKING:  # the same names for readers and tools (the API reference)
+    from .diagnostics import (
+        CHAOS_EFOLDS,
+        CHAOS_K,
+        CHAOS_SIGMAS,
+        MOTIONS,
+        REGULAR_K,
+        Diagnostics,
+        Lyapunov,
+        Spectrum,
+        benettin,
+        chaos_01,
+        chaos_01_flow,
+        diagnose,
+        dominant_frequency,
+        kinetic_energy_spectrum,
+        lyapunov_exponent,
+        spectrum,
+        subsample_step,
+    )
+    from .linear import (
+        UNSTABLE_RTOL,
+        ZERO_RTOL,
+        CEAResult,
+        HopfCoefficient,
+        Linearisation,
+        Onset,
+        OnsetCurve,
+        brake_lyapunov,
+        cea,
+        coulomb_matrices,
+        eigenvalues,
+        fold,
+        jacobian,
+        linearise,
+        onset_curves,
+        onsets,
+        track,
+    )
+    from .orbits import LABELS as ORBIT_LABELS
+    from .orbits import (
+        Branches,
+        BranchInfo,
+        Continuation,
+        FlowSystem,
+        Orbit,
+        OrbitError,
+        brake_system,
+        continue_branch,
+        continue_orbits,
+        find_orbit,
+        hopf_start,
+        shoot,
+    )
+    from .transient import (
+        equilibrium_state,
+        simulate,
+    )
+
+
+def __getattr__(name: str):
+    mod = _WHERE.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'squeal' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(mod, __name__), "LABELS" if name == "ORBIT_LABELS" else name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_WHERE))
+
 
 __all__ = [
     "MODEL_VERSION",

@@ -15,9 +15,8 @@ import numpy as np
 
 def _eig_dispatchers() -> list:
     from .linear import eig as _eig
-    from .linear import stability as _linear
 
-    return [_eig.quadratic_eigvals, _linear._track_lines]
+    return [_eig.quadratic_eigvals, _eig.track_lines]
 
 
 def _solver_dispatchers() -> list:

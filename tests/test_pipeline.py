@@ -490,7 +490,7 @@ def test_a_cold_numba_cache_is_detected(tmp_path):
 
 
 def test_the_solver_is_compiled_in_the_client_only_when_the_cache_is_cold(monkeypatch, capsys):
-    from pipeline import cli
+    from pipeline import session as cli
     from squeal import warmup
 
     calls = []

@@ -6,18 +6,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 import squeal
 
 from ..errors import StudyError
-from ..store import PARAM_COLUMNS
-from ..store.schemas import param_columns
 from ..study.schema import _NUM, _RANGE, Study, _keyed_section, _model_parameter, _parameter_range, model_keys, run_id
 from . import Analysis
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 ONSET_CURVE_KEYS: dict[str, tuple] = {
     "x": (str, None, lambda v: True, "a model parameter (the continued one)"),
@@ -99,7 +99,11 @@ def _hopf_kind(point, curve, i) -> tuple[float, str]:
 def onset_curve_task(run: OnsetCurveRun) -> pd.DataFrame:
     """Every point of every onset curve of the plane, a row each (raises on failure: the
     task is then counted failed and computed again next time)."""
+    import pandas as pd  # here: checking a study file imports this module, and needs no pandas
+
     from squeal.linear import onset_curves
+
+    from ..store.schemas import PARAM_COLUMNS, param_columns
 
     s, base = run.settings, run.model
     xk, yk = s["x"], s["y"]

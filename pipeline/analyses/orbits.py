@@ -6,14 +6,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pyarrow as pa
 
 import squeal
 
-from ..store.schemas import param_columns
+if TYPE_CHECKING:
+    import pyarrow as pa
 from ..study.schema import _RANGE, Study, _keyed_section, _model_parameter, _parameter_range, _spec, model_keys, run_id
 from . import Analysis
 
@@ -84,6 +84,10 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
     did not converge) raises with the reasons: the task is counted failed, its message in the
     run's summary, and computed again next time.  `multipliers` are the moduli of all Floquet
     multipliers, largest first; `max_multiplier` the largest modulus besides the trivial one."""
+    import pyarrow as pa  # here: checking a study file imports this module, and needs no pyarrow
+
+    from ..store.schemas import param_columns
+
     s, base = run.settings, run.model
     k = s["parameter"]
     p = squeal.Params.of(base)

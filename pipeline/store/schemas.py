@@ -7,6 +7,8 @@ import pyarrow as pa
 import squeal
 from squeal import FRICTION_FIELDS, NAMES, STATE_NAMES
 
+from . import DEFAULT_ROOT  # noqa: F401 (defined in the package: the command line reads it without pyarrow)
+
 TABLES = (
     "cea",
     "transient",
@@ -41,7 +43,6 @@ RUN_KEYED = {
     "onset_curve": "run_id",
     "orbits": "run_id",
 }
-DEFAULT_ROOT = "results"  # the results root the command line, the paper table and the screenshots use
 RUNS_DIR = ".runs"
 CHECKSUMS = "checksums.json"
 # the layout of a run's recording (pipeline/report/recording.py): bump when its entity paths or

@@ -8,13 +8,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..model.layout import DOFS  # noqa: F401 (squeal.diagnostics.DOFS)
 from ..transient.result import TransientResult
 from ..transient.signals import distinct_levels, envelope, growth_rate, poincare_maxima, state_scale, stuck
 from .chaos import REGULAR_K, chaos_01_flow
 from .lyapunov import Lyapunov, lyapunov_exponent
 from .spectra import Spectrum, dominant_frequency, spectra
 
-DOFS = ("x1", "x2", "x3", "theta")
 # every value `diagnose` gives `motion`, in the order figures and tables list them
 MOTIONS = ("equilibrium", "periodic", "quasi-periodic", "chaotic", "undetermined", "growing", "diverged", "failed")
 

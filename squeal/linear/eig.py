@@ -6,7 +6,9 @@ one compiled loop over the stack: balancing (Parlett-Reinsch), reduction to uppe
 form by stabilised elementary similarity transformations, and the Francis double-shift QR
 iteration (hqr), as in Numerical Recipes (2nd ed., 11.5-11.6), transcribed with the same
 1-based indices.  Eigenvalues only.  A matrix that does not converge in 30 iterations per
-eigenvalue is flagged, and the caller falls back to LAPACK for it.
+eigenvalue is flagged, and the caller falls back to LAPACK for it.  The compiled loop of the
+mode tracking (`track_lines`, for `stability.track`) is here too: `stability` itself imports
+no numba, so linearising a model (what checking a study file does) does not load it.
 """
 
 from __future__ import annotations
@@ -353,3 +355,37 @@ def quadratic_eigvals(m, K, C):
             good = _qep(mk, Kk, Ck, all4, a, wr, wi, out[k])
         ok[k] = good
     return out, ok
+
+
+@njit(cache=True)
+def track_lines(eig, perms, out, branch):
+    """stability.track() on lines (m, n, 4), compiled (the vectorised numpy form it replaces spent ~4 s
+    in its Python loop along a 1e6-point map's lines).  The first minimum wins (the first NaN,
+    if any), as np.argmin.  The squared distance is re^2 + im^2; numpy's form squared its
+    SIMD complex abs, which differs in the last bit, so the two can only part where two
+    permutations cost the same to rounding: identical branches on every line of the paper's
+    CEA studies and the 1e6-point benchmark map (checked when this replaced it)."""
+    m, n = eig.shape[0], eig.shape[1]
+    pred = np.empty(4, dtype=np.complex128)
+    for line in range(m):
+        for b in range(4):
+            out[line, 0, b] = eig[line, 0, b]
+            branch[line, 0, b] = b
+        for i in range(1, n):
+            for b in range(4):
+                pred[b] = out[line, 0, b] if i == 1 else 2 * out[line, i - 1, b] - out[line, i - 2, b]
+            best, best_cost = 0, np.inf
+            for k in range(perms.shape[0]):
+                c = 0.0
+                for b in range(4):
+                    d = eig[line, i, perms[k, b]] - pred[b]
+                    c += d.real * d.real + d.imag * d.imag
+                if np.isnan(c):
+                    best = k
+                    break
+                if c < best_cost:
+                    best, best_cost = k, c
+            for b in range(4):
+                j = perms[best, b]
+                out[line, i, b] = eig[line, i, j]
+                branch[line, i, j] = b  # inverse permutation: sorted mode j -> branch b

@@ -13,10 +13,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from ..model.params import NAMES, Params
-from .eig import quadratic_eigvals
 
 # A mode counts as unstable when its real part exceeds this fraction of |lambda|.  An
 # undamped system has exactly zero real parts below the coupling onset, but at a merge the
@@ -169,6 +167,8 @@ def eigenvalues(lin: Linearisation) -> np.ndarray:
     m = np.ascontiguousarray(np.diagonal(lin.M, axis1=-2, axis2=-1).reshape(-1, 4))
     K = np.ascontiguousarray(lin.K.reshape(-1, 4, 4))
     C = np.ascontiguousarray(lin.C.reshape(-1, 4, 4))
+    from .eig import quadratic_eigvals  # compiled: numba loads with the first CEA, not with squeal
+
     w, ok = quadratic_eigvals(m, K, C)
     if not ok.all():  # the QR iteration stalled (rare): LAPACK for those points
         Js, w0 = _scaled_jacobian(lin)
@@ -238,43 +238,11 @@ def track(eig: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if eig.shape[-2] == 0:
         return eig.copy(), np.zeros(eig.shape, dtype=np.int64)
     flat = eig.reshape(-1, eig.shape[-2], 4)
+    from .eig import track_lines
+
     out, branch = np.empty_like(flat), np.empty(flat.shape, dtype=np.int64)
-    _track_lines(flat, _PERMS, out, branch)
+    track_lines(flat, _PERMS, out, branch)
     return out.reshape(eig.shape), branch.reshape(eig.shape)
-
-
-@njit(cache=True)
-def _track_lines(eig, perms, out, branch):
-    """track() on lines (m, n, 4), compiled (the vectorised numpy form it replaces spent ~4 s
-    in its Python loop along a 1e6-point map's lines).  The first minimum wins (the first NaN,
-    if any), as np.argmin.  The squared distance is re^2 + im^2; numpy's form squared its
-    SIMD complex abs, which differs in the last bit, so the two can only part where two
-    permutations cost the same to rounding: identical branches on every line of the paper's
-    CEA studies and the 1e6-point benchmark map (checked when this replaced it)."""
-    m, n = eig.shape[0], eig.shape[1]
-    pred = np.empty(4, dtype=np.complex128)
-    for line in range(m):
-        for b in range(4):
-            out[line, 0, b] = eig[line, 0, b]
-            branch[line, 0, b] = b
-        for i in range(1, n):
-            for b in range(4):
-                pred[b] = out[line, 0, b] if i == 1 else 2 * out[line, i - 1, b] - out[line, i - 2, b]
-            best, best_cost = 0, np.inf
-            for k in range(perms.shape[0]):
-                c = 0.0
-                for b in range(4):
-                    d = eig[line, i, perms[k, b]] - pred[b]
-                    c += d.real * d.real + d.imag * d.imag
-                if np.isnan(c):
-                    best = k
-                    break
-                if c < best_cost:
-                    best, best_cost = k, c
-            for b in range(4):
-                j = perms[best, b]
-                out[line, i, b] = eig[line, i, j]
-                branch[line, i, j] = b  # inverse permutation: sorted mode j -> branch b
 
 
 # ---------------------------------------------------------------------------------------

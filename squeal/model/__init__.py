@@ -1,7 +1,7 @@
 """The model: its parameters and presets, the friction laws, and the layout of the state."""
 
 from .friction import FRICTION_FIELDS, LAWS, Coulomb, Stribeck, law_fields, law_of, make_law
-from .layout import DERIVED_NAMES, DERIVED_UNITS, STATE_NAMES, STATE_UNITS
+from .layout import DERIVED_NAMES, DERIVED_UNITS, DOFS, STATE_NAMES, STATE_UNITS
 from .params import DESCRIPTIONS, NAMES, PRESETS, UNITS, ParameterError, Params, preset
 
 __all__ = [
@@ -14,6 +14,7 @@ __all__ = [
     "make_law",
     "DERIVED_NAMES",
     "DERIVED_UNITS",
+    "DOFS",
     "STATE_NAMES",
     "STATE_UNITS",
     "DESCRIPTIONS",

@@ -25,6 +25,7 @@ N_PARAMS = N_MODEL + 4
 STATE_NAMES = ("x1", "x2", "x3", "theta", "dx1", "dx2", "dx3", "dtheta")
 STATE_UNITS = ("m", "m", "m", "rad", "m/s", "m/s", "m/s", "rad/s")
 X1, X2, X3, THETA, DX1, DX2, DX3, DTHETA = range(8)
+DOFS = STATE_NAMES[:4]  # the degrees of freedom
 N_STATE = len(STATE_NAMES)
 
 DERIVED_NAMES = ("d_r", "v_r", "F_c", "F_f")
