@@ -316,10 +316,10 @@ def _compare_with_file(a, st: Study, store) -> str | None:
 
 
 def cmd_show(a) -> int:
+    st, store = _as_run(a)  # first: a bad name fails before the tables' modules load
     from .compute.plan import make_plan
     from .report.summary import describe
 
-    st, store = _as_run(a)
     store.verify()  # the tables a user reads with pandas
     plan = make_plan(st, store)
     man = store.read_manifest() or {}

@@ -238,3 +238,37 @@ def test_which_runs_a_policy_records():
         "failed": ["failed"],
         "notable": ["chaotic", "failed", "separated", "unstable"],
     }
+
+
+HEAVY = ("numba", "scipy", "dask", "distributed", "pandas", "pyarrow", "rerun", "matplotlib")
+
+
+@pytest.mark.parametrize(
+    "args, status",
+    [
+        (["validate", "studies/demo.toml"], 0),  # a transient study: its check linearises the model
+        (["validate", "studies/paper/beyond-onset-curve-kr-mu.toml"], 0),  # an [onset_curve] section
+        (["validate", "BAD"], 2),  # an unknown key: the error path
+        (["validate", "MISSING.toml"], 2),  # no such file
+        (["run", "--no-such-option", "studies/demo.toml"], 2),  # a bad option
+    ],
+)
+def test_checking_a_study_loads_no_heavy_package(tmp_path, args, status):
+    """`pipeline validate` and the error paths start without numba, scipy, Dask, pandas,
+    pyarrow, Rerun or matplotlib (each costs a tenth of a second to seconds to import): what
+    they load is read from sys.modules in a fresh interpreter, after the command ran."""
+    root = Path(__file__).resolve().parent.parent
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        (root / "studies" / "paper" / "fig04-coulomb-mu.toml").read_text().replace("[model]", "[model]\nmuu = 0.3")
+    )
+    args = [str(bad) if a == "BAD" else str(tmp_path / a) if a == "MISSING.toml" else a for a in args]
+    code = (
+        "import sys\nfrom pipeline.cli import main\n"
+        f"try:\n    rc = main({args!r})\nexcept SystemExit as e:\n    rc = e.code\n"
+        f"print(rc, [m for m in {HEAVY!r} if m in sys.modules])"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root)
+    rc, loaded = r.stdout.strip().splitlines()[-1].split(" ", 1)
+    assert rc == str(status), r.stderr
+    assert loaded == "[]", f"pipeline {' '.join(args)} imported {loaded}"

@@ -11,7 +11,6 @@ import pandas as pd
 from ..analyses import whole_study
 from ..store import ResultStore
 from ..study.schema import CEAPlan, Study, TransientRun, cea_plan, transient_runs
-from . import tasks
 
 # rough costs for --dry-run estimates and for batching, per worker, from `python -m benchmarks`
 # on the 2-core development machine: a 1e6-point map took 50 s end to end on 2 workers; a
@@ -204,7 +203,9 @@ def make_plan(study: Study, store: ResultStore, force: bool = False, batch_s: fl
                     # kept without its (intact) recording is computed again; the others need none
                     pos = {r.run_id: i for i, r in reversed(list(enumerate(plan.runs)))}
                     done = done.assign(_pos=done["run_id"].map(pos)).sort_values("_pos", kind="stable")
-                    wanted = [tasks.wants_recording(policy, row) for row in done.to_dict("records")]
+                    from .tasks import wants_recording  # here: the tasks import the solver
+
+                    wanted = [wants_recording(policy, row) for row in done.to_dict("records")]
                     need = done.loc[wanted, "run_id"].tolist()
                     if cap is not None:
                         need = need[:cap]

@@ -12,7 +12,6 @@ import pandas as pd
 from ..compute.plan import Plan
 from ..store import TABLES, ResultStore
 from ..study.schema import Study
-from . import recording
 from .views import study_tables
 
 
@@ -51,6 +50,7 @@ def write_study_figures_or_warn(study: Study, store: ResultStore, tables) -> lis
 def write_study_recording(study: Study, store: ResultStore, figures: list[Path] | None = None) -> None:
     """study.rrd: the study's PNG figures as images (those just written, or those in the
     figures folder)."""
+    from . import recording  # here: rerun, which `pipeline show` does not need
     from .figures import NAMES
 
     pngs = [
