@@ -1126,6 +1126,10 @@ def fmt_table(r: dict) -> str:
             f"| Parquet write per 1000 transient rows | {1000 * lg['parquet_write_s_per_1000_rows']:.1f} ms |",
             f"| peak RSS of a worker-like process: after import / one 1-s run as a task (recording, Lyapunov) | {mem['import_rss_mib']:.0f} / {mem['one_run_task_peak_rss_mib']:.0f} MiB |",
         ]
+    if "first_use" in r:
+        from benchmarks.first_use import fmt
+
+        L += fmt(r["first_use"])
     L += targets_table(r)
     return "\n".join(L)
 
@@ -1228,6 +1232,11 @@ def targets_table(r: dict) -> list[str]:
             f"{1e3 * c['client_s_per_1000_cea_points']:.1f} ms",
             c["client_s_per_1000_cea_points"] <= 2e-3,
         )
+    if "first_use" in r:
+        from benchmarks.first_use import target_rows
+
+        for target, measured, ok in target_rows(r["first_use"]):
+            row(target, measured, ok)
     if not rows:
         return []
     head = "targets (quick sizes: the verdicts say nothing)" if r.get("quick") else "target"
@@ -1244,6 +1253,7 @@ SECTIONS = {
     "orbits": bench_orbits,
     "early_stop": bench_early_stop,
     "pipeline": bench_pipeline,
+    "first_use": lambda quick: __import__("benchmarks.first_use").first_use.bench_first_use(quick),
 }
 
 
