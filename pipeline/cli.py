@@ -553,24 +553,18 @@ def cmd_verify(a) -> int:
     return 3 if bad else 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+def _common(p, results=True):
+    p.add_argument("--studies", default=DEFAULT_STUDIES, help="folder of study files (default: studies/)")
+    if results:
+        p.add_argument(
+            "--results",
+            default=DEFAULT_RESULTS,
+            help="results folder (default: results/); a study writes DIR/<study name>/",
+        )
 
-    ap = argparse.ArgumentParser(
-        prog="pipeline", description="Brake-squeal parameter studies: CEA and nonlinear transients on Dask."
-    )
-    ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = ap.add_subparsers(dest="cmd", required=True)
 
-    def common(p, results=True):
-        p.add_argument("--studies", default=DEFAULT_STUDIES, help="folder of study files (default: studies/)")
-        if results:
-            p.add_argument(
-                "--results",
-                default=DEFAULT_RESULTS,
-                help="results folder (default: results/); a study writes DIR/<study name>/",
-            )
-
+def _run_parser(sub) -> None:
+    """`pipeline run`: where and how the study's runs are computed."""
     p = sub.add_parser(
         "run", help="run a study", description="Expand a study into runs and compute the missing ones on Dask."
     )
@@ -618,30 +612,36 @@ def build_parser() -> argparse.ArgumentParser:
         "the recordings themselves and return only their digests (checked before the study "
         "starts); the default with --cluster slurm/pbs/lsf/sge",
     )
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_run)
 
+
+def _reading_parsers(sub) -> None:
+    """The commands that read a study file or the results: validate, list, show, history."""
     p = sub.add_parser("validate", help="check a study file without running it")
     p.add_argument("study")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     p.add_argument("--unset", action="append", default=[], metavar="KEY", help=UNSET_HELP)
-    common(p, results=False)
+    _common(p, results=False)
     p.set_defaults(fn=cmd_validate)
 
     p = sub.add_parser("list", help="study files and the state of their results")
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_list)
 
     p = sub.add_parser("show", help="summary of a study's tables (the study as last run)")
     p.add_argument("study", help="name of a study folder in the results root (or a study file)")
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_show)
 
     p = sub.add_parser("history", help="every `pipeline run` of a study")
     p.add_argument("study", help="name of a study folder in the results root (or a study file)")
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_history)
 
+
+def _output_parsers(sub) -> None:
+    """The commands that draw, show or serve a study's results: plot, view, record, serve."""
     p = sub.add_parser(
         "plot",
         help="draw a study's figures (PNG, SVG) and its study.rrd from its tables",
@@ -649,7 +649,7 @@ def build_parser() -> argparse.ArgumentParser:
         "tables and refresh study.rrd, which shows them.",
     )
     p.add_argument("study", help="name of a study folder in the results root (or a study file)")
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_plot)
 
     p = sub.add_parser(
@@ -657,7 +657,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("study")
     p.add_argument("run_id", nargs="?")
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_view)
 
     p = sub.add_parser(
@@ -675,7 +675,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="HZ",
         help="sample rate of the recording (default: the run's output_rate)",
     )
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_record)
 
     p = sub.add_parser("serve", help="serve a study's recordings as one Rerun dataset on 127.0.0.1")
@@ -687,9 +687,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="do not refuse the catalog's write calls: every local user can then add files "
         "readable by you to the dataset (and read their first bytes), create folders and delete the dataset",
     )
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_serve)
 
+
+def _verify_parser(sub) -> None:
+    """`pipeline verify`: the digests of the tables and recordings."""
     p = sub.add_parser(
         "verify",
         help="check every table and recording against its sha256, hashed now",
@@ -703,8 +706,22 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="move the damaged files to results/.runs/damaged/ (their runs are computed again by the next `pipeline run`)",
     )
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_verify)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    ap = argparse.ArgumentParser(
+        prog="pipeline", description="Brake-squeal parameter studies: CEA and nonlinear transients on Dask."
+    )
+    ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    _run_parser(sub)
+    _reading_parsers(sub)
+    _output_parsers(sub)
+    _verify_parser(sub)
     return ap
 
 

@@ -568,7 +568,7 @@ def locate_events(y, h, t, Q, p, law, lp, reg, eps, contact, fstate, g_old, g_ne
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def store_sample(ys, ds, ms, k, y, p, law, lp, reg, eps, contact, fstate):
     """Sample k: the state, the derived quantities (physical, clamped F_c) and the modes."""
     for i in range(N_STATE):
