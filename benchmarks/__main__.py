@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 import squeal
+from benchmarks.first_use import bench_first_use
 from pipeline.store import DEFAULT_ROOT, ResultStore
 from squeal.transient import core as _core
 from squeal.transient.reference import _ref_rhs, reference_solve
@@ -1253,7 +1254,7 @@ SECTIONS = {
     "orbits": bench_orbits,
     "early_stop": bench_early_stop,
     "pipeline": bench_pipeline,
-    "first_use": lambda quick: __import__("benchmarks.first_use").first_use.bench_first_use(quick),
+    "first_use": bench_first_use,
 }
 
 
