@@ -118,7 +118,8 @@ def test_version_is_the_projects_everywhere(capsys):
 
     assert _manifest_base(pipeline.load_study(ROOT / "studies" / "demo.toml"))["project_version"] == version
     changelog = (ROOT / "CHANGELOG.md").read_text()
-    assert re.search(r"^## \[([^]]+)\]", changelog, re.M).group(1) == version
+    # the newest released section (Keep a Changelog: an [Unreleased] one may come first)
+    assert re.search(r"^## \[(?!Unreleased\])([^]]+)\]", changelog, re.M).group(1) == version
 
 
 def test_the_figures_page_names_every_figure():
