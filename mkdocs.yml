@@ -36,7 +36,7 @@ plugins:
             docstring_style: google
             show_if_no_docstring: true
             heading_level: 2
-            filters: ["!^_[^_]", "!^__all__$"]
+            filters: ["!^_[^_]", "!^__all__$", "!^__getattr__$", "!^__dir__$"]
 nav:
   - Home: index.md
   - Getting started: getting-started.md
