@@ -17,7 +17,6 @@ from pathlib import Path
 import squeal
 
 from .errors import Interrupted, PipelineError
-from .session import COMPILING, compile_once  # noqa: F401 (pipeline.cli.compile_once, .COMPILING)
 from .store import DEFAULT_ROOT
 from .study.schema import Study, StudyError, load_study
 
@@ -317,10 +316,10 @@ def _compare_with_file(a, st: Study, store) -> str | None:
 
 
 def cmd_show(a) -> int:
+    st, store = _as_run(a)  # first: a bad name fails before the tables' modules load
     from .compute.plan import make_plan
     from .report.summary import describe
 
-    st, store = _as_run(a)
     store.verify()  # the tables a user reads with pandas
     plan = make_plan(st, store)
     man = store.read_manifest() or {}
@@ -395,6 +394,7 @@ def record_run(st: Study, store, run_id: str, output_rate: float | None = None) 
     import dataclasses
 
     from .compute import tasks
+    from .session import compile_once
 
     run = _find_run(st, run_id)
     if output_rate is not None:
@@ -402,7 +402,7 @@ def record_run(st: Study, store, run_id: str, output_rate: float | None = None) 
             run = dataclasses.replace(run, spec=dataclasses.replace(run.spec, output_rate=float(output_rate)))
         except squeal.ParameterError as e:
             raise StudyError("--output-rate", "", f"got {output_rate!r}, expected {e.allowed}") from None
-    compile_once()
+    compile_once(study=st)
     out = tasks.transient_task(st.name, run, "all")
     if out.rrd is None:
         raise RecordFailed(f"run {run_id}: {out.row['status']}: {out.row['message']}")
@@ -563,24 +563,18 @@ def cmd_verify(a) -> int:
     return 3 if bad else 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+def _common(p, results=True):
+    p.add_argument("--studies", default=DEFAULT_STUDIES, help="folder of study files (default: studies/)")
+    if results:
+        p.add_argument(
+            "--results",
+            default=DEFAULT_RESULTS,
+            help="results folder (default: results/); a study writes DIR/<study name>/",
+        )
 
-    ap = argparse.ArgumentParser(
-        prog="pipeline", description="Brake-squeal parameter studies: CEA and nonlinear transients on Dask."
-    )
-    ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = ap.add_subparsers(dest="cmd", required=True)
 
-    def common(p, results=True):
-        p.add_argument("--studies", default=DEFAULT_STUDIES, help="folder of study files (default: studies/)")
-        if results:
-            p.add_argument(
-                "--results",
-                default=DEFAULT_RESULTS,
-                help="results folder (default: results/); a study writes DIR/<study name>/",
-            )
-
+def _run_parser(sub) -> None:
+    """`pipeline run`: where and how the study's runs are computed."""
     p = sub.add_parser(
         "run", help="run a study", description="Expand a study into runs and compute the missing ones on Dask."
     )
@@ -628,30 +622,36 @@ def build_parser() -> argparse.ArgumentParser:
         "the recordings themselves and return only their digests (checked before the study "
         "starts); the default with --cluster slurm/pbs/lsf/sge",
     )
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_run)
 
+
+def _reading_parsers(sub) -> None:
+    """The commands that read a study file or the results: validate, list, show, history."""
     p = sub.add_parser("validate", help="check a study file without running it")
     p.add_argument("study")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     p.add_argument("--unset", action="append", default=[], metavar="KEY", help=UNSET_HELP)
-    common(p, results=False)
+    _common(p, results=False)
     p.set_defaults(fn=cmd_validate)
 
     p = sub.add_parser("list", help="study files and the state of their results")
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_list)
 
     p = sub.add_parser("show", help="summary of a study's tables (the study as last run)")
     p.add_argument("study", help="name of a study folder in the results root (or a study file)")
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_show)
 
     p = sub.add_parser("history", help="every `pipeline run` of a study")
     p.add_argument("study", help="name of a study folder in the results root (or a study file)")
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_history)
 
+
+def _output_parsers(sub) -> None:
+    """The commands that draw, show or serve a study's results: plot, view, record, serve."""
     p = sub.add_parser(
         "plot",
         help="draw a study's figures (PNG, SVG) and its study.rrd from its tables",
@@ -659,7 +659,7 @@ def build_parser() -> argparse.ArgumentParser:
         "tables and refresh study.rrd, which shows them.",
     )
     p.add_argument("study", help="name of a study folder in the results root (or a study file)")
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_plot)
 
     p = sub.add_parser(
@@ -667,7 +667,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("study")
     p.add_argument("run_id", nargs="?")
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_view)
 
     p = sub.add_parser(
@@ -685,7 +685,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="HZ",
         help="sample rate of the recording (default: the run's output_rate)",
     )
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_record)
 
     p = sub.add_parser("serve", help="serve a study's recordings as one Rerun dataset on 127.0.0.1")
@@ -697,9 +697,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="do not refuse the catalog's write calls: every local user can then add files "
         "readable by you to the dataset (and read their first bytes), create folders and delete the dataset",
     )
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_serve)
 
+
+def _verify_parser(sub) -> None:
+    """`pipeline verify`: the digests of the tables and recordings."""
     p = sub.add_parser(
         "verify",
         help="check every table and recording against its sha256, hashed now",
@@ -713,8 +716,22 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="move the damaged files to results/.runs/damaged/ (their runs are computed again by the next `pipeline run`)",
     )
-    common(p)
+    _common(p)
     p.set_defaults(fn=cmd_verify)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    ap = argparse.ArgumentParser(
+        prog="pipeline", description="Brake-squeal parameter studies: CEA and nonlinear transients on Dask."
+    )
+    ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    _run_parser(sub)
+    _reading_parsers(sub)
+    _output_parsers(sub)
+    _verify_parser(sub)
     return ap
 
 

@@ -6,14 +6,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pyarrow as pa
 
 import squeal
 
-from ..store.schemas import param_columns
+if TYPE_CHECKING:
+    import pyarrow as pa
 from ..study.schema import _RANGE, Study, _keyed_section, _model_parameter, _parameter_range, _spec, model_keys, run_id
 from . import Analysis
 
@@ -86,6 +86,10 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
     multipliers, largest first; `max_multiplier` the largest modulus besides the trivial one;
     a special point located by root finding between two steps is a row of its own, in place
     along the branch, with `refined` true."""
+    import pyarrow as pa  # here: checking a study file imports this module, and needs no pyarrow
+
+    from ..store.schemas import param_columns
+
     s, base = run.settings, run.model
     k = s["parameter"]
     p = squeal.Params.of(base)

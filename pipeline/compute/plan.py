@@ -12,7 +12,6 @@ import pandas as pd
 from ..analyses import whole_study
 from ..store import ResultStore
 from ..study.schema import CEAPlan, Study, TransientRun, cea_plan, transient_runs
-from . import tasks
 
 # rough costs per worker for --dry-run estimates, for batching and for running a small plan in
 # the client, measured in one process on the 2-core development machine (load ~3) with
@@ -248,7 +247,9 @@ def make_plan(study: Study, store: ResultStore, force: bool = False, batch_s: fl
                     # kept without its (intact) recording is computed again; the others need none
                     pos = {r.run_id: i for i, r in reversed(list(enumerate(plan.runs)))}
                     done = done.assign(_pos=done["run_id"].map(pos)).sort_values("_pos", kind="stable")
-                    wanted = [tasks.wants_recording(policy, row) for row in done.to_dict("records")]
+                    from .tasks import wants_recording  # here: the tasks import the solver
+
+                    wanted = [wants_recording(policy, row) for row in done.to_dict("records")]
                     need = done.loc[wanted, "run_id"].tolist()
                     if cap is not None:
                         need = need[:cap]

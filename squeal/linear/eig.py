@@ -6,7 +6,9 @@ one compiled loop over the stack: balancing (Parlett-Reinsch), reduction to uppe
 form by stabilised elementary similarity transformations, and the Francis double-shift QR
 iteration (hqr), as in Numerical Recipes (2nd ed., 11.5-11.6), transcribed with the same
 1-based indices.  Eigenvalues only.  A matrix that does not converge in 30 iterations per
-eigenvalue is flagged, and the caller falls back to LAPACK for it.
+eigenvalue is flagged, and the caller falls back to LAPACK for it.  The compiled loop of the
+mode tracking (`track_lines`, for `stability.track`) is here too: `stability` itself imports
+no numba, so linearising a model (what checking a study file does) does not load it.
 """
 
 from __future__ import annotations
@@ -250,12 +252,14 @@ def eigvals(A: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _qep(m, K, C, dofs, nd, a, wr, wi, out, off):
-    """Eigenvalues of the quadratic problem of the DOFs `dofs[:nd]` (a decoupled block) into
-    out[off:off + 2 nd].  Undamped blocks (C = 0) need only the nd x nd problem
+def _qep(m, K, C, dofs, a, wr, wi, out):
+    """Eigenvalues of the quadratic problem of the DOFs `dofs` (a decoupled block of nd) into
+    out[:2 nd] (the caller passes the slice: constant nd and offset arguments would compile a
+    copy of this function per block size).  Undamped blocks (C = 0) need only the nd x nd problem
     lambda^2 = eig(-M^-1 K); damped ones the 2nd x 2nd companion form.  The block is made
     dimensionless first: rotations measured as lengths (radius of gyration about DOF 0 of
     the full model), time in units of 1/w0 with w0 from the stiffest diagonal term."""
+    nd = dofs.shape[0]
     w2 = 0.0
     damped = False
     for ii in range(nd):
@@ -279,12 +283,12 @@ def _qep(m, K, C, dofs, nd, a, wr, wi, out, off):
             q = -0.5 * b - r if b >= 0 else -0.5 * b + r
             r1 = q
             r2 = c / q if q != 0.0 else 0.0
-            out[off] = complex(r1 * w0, 0.0)
-            out[off + 1] = complex(r2 * w0, 0.0)
+            out[0] = complex(r1 * w0, 0.0)
+            out[1] = complex(r2 * w0, 0.0)
         else:
             r = math.sqrt(-disc)
-            out[off] = complex(-0.5 * b * w0, r * w0)
-            out[off + 1] = complex(-0.5 * b * w0, -r * w0)
+            out[0] = complex(-0.5 * b * w0, r * w0)
+            out[1] = complex(-0.5 * b * w0, -r * w0)
         return True
     n = 2 * nd if damped else nd
     for ii in range(1, n + 1):
@@ -311,12 +315,12 @@ def _qep(m, K, C, dofs, nd, a, wr, wi, out, off):
         return False
     if damped:
         for ii in range(n):
-            out[off + ii] = complex(wr[ii + 1] * w0, wi[ii + 1] * w0)
+            out[ii] = complex(wr[ii + 1] * w0, wi[ii + 1] * w0)
     else:
         for ii in range(n):
             z = np.sqrt(complex(wr[ii + 1], wi[ii + 1])) * w0
-            out[off + 2 * ii] = z
-            out[off + 2 * ii + 1] = -z
+            out[2 * ii] = z
+            out[2 * ii + 1] = -z
     return True
 
 
@@ -346,8 +350,42 @@ def quadratic_eigvals(m, K, C):
             and Ck[2, 0] == 0.0
             and Ck[3, 0] == 0.0
         ):
-            good = _qep(mk, Kk, Ck, x1, 1, a, wr, wi, out[k], 0) and _qep(mk, Kk, Ck, rest, 3, a, wr, wi, out[k], 2)
+            good = _qep(mk, Kk, Ck, x1, a, wr, wi, out[k]) and _qep(mk, Kk, Ck, rest, a, wr, wi, out[k, 2:])
         else:
-            good = _qep(mk, Kk, Ck, all4, 4, a, wr, wi, out[k], 0)
+            good = _qep(mk, Kk, Ck, all4, a, wr, wi, out[k])
         ok[k] = good
     return out, ok
+
+
+@njit(cache=True)
+def track_lines(eig, perms, out, branch):
+    """stability.track() on lines (m, n, 4), compiled (the vectorised numpy form it replaces spent ~4 s
+    in its Python loop along a 1e6-point map's lines).  The first minimum wins (the first NaN,
+    if any), as np.argmin.  The squared distance is re^2 + im^2; numpy's form squared its
+    SIMD complex abs, which differs in the last bit, so the two can only part where two
+    permutations cost the same to rounding: identical branches on every line of the paper's
+    CEA studies and the 1e6-point benchmark map (checked when this replaced it)."""
+    m, n = eig.shape[0], eig.shape[1]
+    pred = np.empty(4, dtype=np.complex128)
+    for line in range(m):
+        for b in range(4):
+            out[line, 0, b] = eig[line, 0, b]
+            branch[line, 0, b] = b
+        for i in range(1, n):
+            for b in range(4):
+                pred[b] = out[line, 0, b] if i == 1 else 2 * out[line, i - 1, b] - out[line, i - 2, b]
+            best, best_cost = 0, np.inf
+            for k in range(perms.shape[0]):
+                c = 0.0
+                for b in range(4):
+                    d = eig[line, i, perms[k, b]] - pred[b]
+                    c += d.real * d.real + d.imag * d.imag
+                if np.isnan(c):
+                    best = k
+                    break
+                if c < best_cost:
+                    best, best_cost = k, c
+            for b in range(4):
+                j = perms[best, b]
+                out[line, i, b] = eig[line, i, j]
+                branch[line, i, j] = b  # inverse permutation: sorted mode j -> branch b
