@@ -5,7 +5,7 @@ later process (a Dask worker) only loads it.
 The compiled code comes in kernels (`KERNELS`), each compiled by calling it once with the
 argument types its users give it; a study needs only some of them (`kernels_for`): a CEA
 study the eigenvalues, a transient study the solver too, the Lyapunov pair only when it
-computes Lyapunov exponents.  `cold_kernels` says which have no machine code in the cache,
+computes Lyapunov exponents, an orbits study the variational flow.  `cold_kernels` says which have no machine code in the cache,
 `compile_kernel` compiles one."""
 
 from __future__ import annotations
@@ -29,6 +29,12 @@ def _pair_dispatchers() -> list:
     from .transient import core as _core
 
     return [_core.benettin_pair]
+
+
+def _monodromy_dispatchers() -> list:
+    from .transient import core as _core
+
+    return [_core.integrate_variational]
 
 
 def _chaos_dispatchers() -> list:
@@ -85,6 +91,24 @@ def _compile_pair() -> None:
     )
 
 
+def _compile_monodromy() -> None:
+    """The variational flow with its saltation matrices (the monodromy of a periodic orbit),
+    over a short separating stretch of the Fig. 8 set."""
+    from .model.friction import Coulomb
+    from .model.params import preset
+    from .transient import core as _core
+    from .transient.solver import equilibrium_state
+
+    p = preset("paper-fig8")["params"]
+    law = Coulomb(0.4)
+    y = equilibrium_state(p, law)
+    y[1] += 4.6e-5
+    model = _core.Model(p.as_array(), law.law_id, law.core_coeffs(), _core.TANH, 1e4)
+    contact, fstate = _core.initial_modes(y, model)
+    control = _core.Control(1e-8, 1e-12, -1.0, 100_000, 100_000, 1e4 * float(p.l0))
+    _core.integrate_variational(y, int(contact), int(fstate), 0.0, 2e-4, model, control)
+
+
 def _compile_chaos() -> None:
     """The 0-1 test for chaos (a short run is too short for it: a sine instead)."""
     from .diagnostics.chaos import chaos_01
@@ -98,6 +122,7 @@ KERNELS = {
     "solver": ("the transient solver", _solver_dispatchers, _compile_solver),
     "lyapunov": ("the Lyapunov pair", _pair_dispatchers, _compile_pair),
     "chaos": ("the 0-1 test", _chaos_dispatchers, _compile_chaos),
+    "monodromy": ("the variational flow and saltation matrices", _monodromy_dispatchers, _compile_monodromy),
 }
 
 
@@ -111,7 +136,7 @@ def kernels_for(analyses=None, lyapunov: bool = True) -> list[str]:
     if "transient" in analyses:
         need |= {"solver", "chaos"} | ({"lyapunov"} if lyapunov else set())
     if "orbits" in analyses:
-        need.add("solver")
+        need |= {"solver", "monodromy"}
     return [k for k in KERNELS if k in need]
 
 

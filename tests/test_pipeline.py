@@ -532,7 +532,11 @@ def test_the_solver_is_compiled_in_the_client_only_when_the_cache_is_cold(monkey
     monkeypatch.setattr(warmup, "cold_kernels", lambda names=None: [])
     assert cli.compile_once() is False and not calls
     assert capsys.readouterr().err == ""
-    monkeypatch.setattr(warmup, "cold_kernels", lambda names=None: [k for k in names or warmup.KERNELS if k != "chaos"])
+    monkeypatch.setattr(
+        warmup,
+        "cold_kernels",
+        lambda names=None: [k for k in names or warmup.KERNELS if k not in ("chaos", "monodromy")],
+    )
     assert cli.compile_once() is True and calls == ["eigenvalues", "solver", "lyapunov"]
     err = capsys.readouterr().err.splitlines()
     assert cli.COMPILING in err[0]
@@ -543,13 +547,14 @@ def test_the_solver_is_compiled_in_the_client_only_when_the_cache_is_cold(monkey
 
 def test_a_study_compiles_only_the_kernels_it_calls(tmp_path):
     """A CEA study needs the eigenvalues only; a transient study the solver too, and the
-    Lyapunov pair only when it computes Lyapunov exponents."""
+    Lyapunov pair only when it computes Lyapunov exponents; an orbits study the variational
+    flow."""
     from squeal import warmup
 
     assert warmup.kernels_for(("cea",)) == ["eigenvalues"]
     assert warmup.kernels_for(("cea", "transient"), lyapunov=False) == ["eigenvalues", "solver", "chaos"]
     assert warmup.kernels_for(("transient",)) == ["eigenvalues", "solver", "lyapunov", "chaos"]
-    assert warmup.kernels_for(("orbits",)) == ["eigenvalues", "solver"]
+    assert warmup.kernels_for(("orbits",)) == ["eigenvalues", "solver", "monodromy"]
     # on an empty cache, compiling the CEA's kernel leaves the solver's cold
     code = "from squeal import warmup; warmup.compile_solver(['eigenvalues']); print(warmup.cold_kernels())"
     r = subprocess.run(
@@ -558,7 +563,7 @@ def test_a_study_compiles_only_the_kernels_it_calls(tmp_path):
         text=True,
         env={**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)},
     )
-    assert r.stdout.strip() == "['solver', 'lyapunov', 'chaos']", r.stderr
+    assert r.stdout.strip() == "['solver', 'lyapunov', 'chaos', 'monodromy']", r.stderr
 
 
 TIMING = ["wall_s", "solver_wall_s"]
