@@ -801,6 +801,27 @@ def transient_summary(study: Study, tr: pd.DataFrame) -> Figure:
     return fig
 
 
+Y_LEVELS = 4096  # a 6-in axis at 120 dpi is ~600 px tall: ~7 levels a pixel
+
+
+def _one_per_pixel(x: np.ndarray, y: np.ndarray, cls: np.ndarray) -> np.ndarray:
+    """Indices of the points a dense scatter needs, in drawing order: of the points at one x
+    value, in one of Y_LEVELS bands of y and of one class (colour), only the last drawn, the
+    one on top; the figure looks the same (the markers move by less than a pixel), and the
+    basin study's 600,000 Poincare maxima render in a fraction of the time."""
+    yr = np.ptp(y) if len(y) and np.isfinite(y).all() else 0.0
+    yb = (
+        np.zeros(len(y), np.int64)
+        if yr == 0
+        else np.minimum(((y - y.min()) / yr * Y_LEVELS).astype(np.int64), Y_LEVELS)
+    )
+    _, xi = np.unique(x, return_inverse=True)
+    _, ci = np.unique(cls.astype(str), return_inverse=True)
+    key = (xi.astype(np.int64) * (Y_LEVELS + 1) + yb) * (ci.max() + 1 if len(ci) else 1) + ci
+    _, last = np.unique(key[::-1], return_index=True)
+    return np.sort(len(key) - 1 - last)
+
+
 def bifurcation(study: Study, tr: pd.DataFrame) -> Figure | None:
     keys, t, texts = _along_first_key(study, tr)
     key = keys[0]
@@ -816,13 +837,15 @@ def bifurcation(study: Study, tr: pd.DataFrame) -> Figure | None:
     py = np.concatenate(pc)
     mo = np.concatenate([np.full(len(m), str(c), dtype=object) for c, m in zip(t["motion"], pc)])
     sy, du = _display_scale("m", py)
+    dense = len(px) > 2000
+    keep = _one_per_pixel(px, py, mo) if dense else slice(None)
     ax.scatter(
-        px * sx,
-        py * sy,
-        s=3 if len(px) > 2000 else 8,
-        c=[MOTION_COLORS.get(m, "k") for m in mo],
+        px[keep] * sx,
+        py[keep] * sy,
+        s=3 if dense else 8,
+        c=[MOTION_COLORS.get(m, "k") for m in mo[keep]],
         linewidths=0,
-        rasterized=len(px) > 2000,
+        rasterized=dense,
     )
     ax.set_ylabel(f"x1 - x1* at its maxima (Poincaré section) [{du}]")
     ax.legend(handles=_motion_legend(mo), title="motion class", loc="upper left", bbox_to_anchor=(1.02, 1.0))
