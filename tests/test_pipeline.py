@@ -451,7 +451,12 @@ def test_plan_batches_short_runs_by_their_estimated_cost():
     assert all(len(x.runs) == per_task for x in b[:-1]) and 0 < len(b[-1].runs) <= per_task
     assert len(b) == -(-2000 // per_task) and len(b) <= 200  # not 2000 tasks
     # a run that alone costs more than the target is a task of its own
-    assert [len(x.runs) for x in batch_runs(_runs(32, 2.0), True)] == [1] * 32
+    long = _runs(32, 4.0)
+    assert P.run_cost_s(long[0]) > P.BATCH_TARGET_S
+    assert [len(x.runs) for x in batch_runs(long, True)] == [1] * 32
+    # a run's recording and its Lyapunov exponent are part of its cost: without them, more to a task
+    assert P.run_cost_s(short[0], recorded=False) < P.run_cost_s(short[0])
+    assert len(batch_runs(short, "none")[0].runs) > per_task
     # keys are content hashes of the runs (and whether they record): stable, and a batch with
     # other runs (one cached since, say) is another task
     assert [x.key for x in batch_runs(short, True)] == [x.key for x in b]

@@ -13,14 +13,18 @@ from ..store import ResultStore
 from ..study.schema import CEAPlan, Study, TransientRun, cea_plan, transient_runs
 from . import tasks
 
-# rough costs for --dry-run estimates and for batching, per worker, from `python -m benchmarks`
-# on the 2-core development machine: a 1e6-point map took 50 s end to end on 2 workers; a
-# transient run (solver, Lyapunov exponent, diagnostics, recording) 0.3 s per simulated
-# second plus ~50 ms of its own whatever its length (diagnostics, its CEA point and row ~25 ms,
-# its recording ~25-40 ms), and a task ~0.05 s of scheduling, shipping and journaling
+# rough costs for --dry-run estimates and for batching, per worker, measured in CPU time in one
+# process on the 2-core development machine (Fig. 8 set, 20-50 kHz output): a 1e6-point map
+# took 50 s end to end on 2 workers; a transient run costs its solver and diagnostics ~0.075 s
+# per simulated second, the Lyapunov exponent (4 perturbation directions) ~0.26 s more, a
+# recording ~15 ms plus ~0.01 s per simulated second, and ~1 ms of its own (row, events, the
+# point's CEA, cached per point); a task ~0.05 s of scheduling, shipping and journaling
 CEA_POINTS_PER_S = 1e4
-TRANSIENT_S_PER_SIM_S = 0.3
-TRANSIENT_RUN_OVERHEAD_S = 0.05
+TRANSIENT_S_PER_SIM_S = 0.075
+LYAPUNOV_S_PER_SIM_S = 0.26
+RECORDING_S = 0.015
+RECORDING_S_PER_SIM_S = 0.01
+TRANSIENT_RUN_OVERHEAD_S = 0.001
 TRANSIENT_TASK_OVERHEAD_S = 0.05
 
 
@@ -47,9 +51,11 @@ def batch_target_s(workers: int) -> float:
 NOTABLE_COLUMNS = ["n_separations", "cea_max_real", "cea_frequency_hz", "motion"]
 
 
-def run_cost_s(run: TransientRun) -> float:
-    """Estimated seconds of one transient run inside a task."""
-    return TRANSIENT_RUN_OVERHEAD_S + TRANSIENT_S_PER_SIM_S * run.spec.t_end
+def run_cost_s(run: TransientRun, recorded: bool = True) -> float:
+    """Estimated seconds of one transient run inside a task (`recorded`: with its recording)."""
+    t = run.spec.t_end
+    cost = TRANSIENT_RUN_OVERHEAD_S + (TRANSIENT_S_PER_SIM_S + LYAPUNOV_S_PER_SIM_S * bool(run.spec.lyapunov)) * t
+    return cost + (RECORDING_S + RECORDING_S_PER_SIM_S * t if recorded else 0.0)
 
 
 @dataclass
@@ -117,7 +123,9 @@ class Plan:
 
     def estimate_s(self, workers: int) -> float:
         pts = sum(c.stop - c.start for c in self.todo_chunks)
-        tr = sum(run_cost_s(r) for r in self.todo_runs) + TRANSIENT_TASK_OVERHEAD_S * len(self.batches)
+        tr = sum(
+            run_cost_s(r, b.policy not in ("none", False)) for b in self.batches for r in b.runs
+        ) + TRANSIENT_TASK_OVERHEAD_S * len(self.batches)
         return (pts / CEA_POINTS_PER_S + tr) / max(workers, 1) + sum(
             whole_study()[a].cost_s for a, _ in self.todo_whole
         )
@@ -253,8 +261,9 @@ def batch_runs(
         key = "transient-" + _digest(want_recordings, *(r.run_id for r in cur))
         out.append(TransientBatch(len(out), list(cur), key, want_recordings))
 
+    recorded = want_recordings not in ("none", False)
     for r in runs:
-        c = run_cost_s(r)
+        c = run_cost_s(r, recorded)
         if cur and (cost + c > target_s or len(cur) >= max_runs):
             close()
             cur, cost = [], 0.0
