@@ -369,10 +369,14 @@ def _run(st: Study, results, cluster: Cluster, force: bool, progress, last: bool
     from .compute.plan import make_plan
 
     store = ResultStore(results, st.name)
+    t0 = time.perf_counter()
     # planning writes no result (only the run store's cache of hashed recordings)
     plan = make_plan(st, store, force=force, batch_s=cluster.batch_s())
+    phases = {"plan": time.perf_counter() - t0}
     if plan.has_work:  # before anything is written: an unreachable cluster leaves no trace,
+        t0 = time.perf_counter()
         client, _ = cluster.get(plan)
+        phases["cluster_start"] = time.perf_counter() - t0
         if plan.todo_runs:  # nor does a --shared-fs that the workers do not see (but its token file)
             cluster.shared(client, results)
     store.lock()
@@ -388,6 +392,7 @@ def _run(st: Study, results, cluster: Cluster, force: bool, progress, last: bool
             "cluster": None,
             "workers": 0,
             "compute_s": 0.0,
+            "phases_s": phases,  # where the run's time went (compute: first submit to last merge)
         }
         previous = store.previous_manifest()
         _warn_if_other_file(st, store, previous)
@@ -449,8 +454,11 @@ def _compute_and_publish(
             _compute(plan, store, cluster, counts, bar, entry, last)
     finally:
         bar.close()  # ends the status line: what follows goes on a line of its own
+    t0 = time.perf_counter()
     tables = views.publish(plan, store, figures=True)
+    t1 = time.perf_counter()
     write_study_recording(st, store, write_study_figures_or_warn(st, store, tables))
+    entry["phases_s"].update(tables=t1 - t0, figures=time.perf_counter() - t1)
 
 
 def _warn_if_other_file(st: Study, store: ResultStore, previous: dict) -> None:
@@ -491,6 +499,7 @@ def _compute(plan, store: ResultStore, cluster: Cluster, counts, progress, entry
         plan, store, client, counts, progress, shared=cluster.shared(client, store.root) if plan.todo_runs else None
     )
     entry["compute_s"] = round(time.perf_counter() - t_phase, 3)  # first submit to last merge
+    entry["phases_s"]["compute"] = entry["compute_s"]
     if last:
         cluster.close_soon()
 
@@ -498,6 +507,7 @@ def _compute(plan, store: ResultStore, cluster: Cluster, counts, progress, entry
 def _write_manifest(
     st: Study, store: ResultStore, entry: dict, history: list, counts, state: str, error: str | None
 ) -> None:
+    entry["phases_s"] = {k: round(v, 3) for k, v in entry.get("phases_s", {}).items()}
     entry.update(
         {
             "finished": _now(),

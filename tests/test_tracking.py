@@ -85,6 +85,10 @@ def test_history_keeps_every_invocation(tmp_path, capsys, monkeypatch):
     assert h[0]["cluster"] == "LocalCluster(2 workers)" and h[0]["compute_s"] > 0
     assert h[1]["cluster"].startswith("in-process") and h[1]["workers"] == 1  # too small for a cluster
     assert h[2]["cluster"] is None and h[2]["compute_s"] == 0  # the latest computed nothing
+    # where each run's time went: planning always, the cluster's start and the compute phase
+    # when it computed, the tables and figures always
+    assert set(h[0]["phases_s"]) == {"plan", "cluster_start", "compute", "tables", "figures"}
+    assert h[0]["phases_s"]["compute"] == h[0]["compute_s"] and set(h[2]["phases_s"]) == {"plan", "tables", "figures"}
     assert man["done"] == 0 and man["cached"] == 3 and man["started"] == h[2]["started"]  # top level: the latest
     for e in h:
         assert {
