@@ -323,3 +323,53 @@ def test_a_single_run_gets_its_time_history_recomputed_from_its_specification(tm
     assert pixels(fig).std() > 5
     # a row that this recomputation does not reproduce gets no figure
     assert figures.make_figures(st, {"transient": row.assign(steps=row["steps"] + 1)}) == {}
+
+
+def test_a_dense_scatter_keeps_the_top_marker_of_each_pixel_class_and_x_in_drawing_order():
+    n = figures.Y_LEVELS
+    x = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0])
+    y = np.array([0.0, 0.1 / n, 1.0, 0.0, 0.0, 0.5])  # the first two in one band of y
+    cls = np.array(["periodic", "periodic", "periodic", "periodic", "chaotic", "periodic"], dtype=object)
+    # index 0 is drawn over by index 1 (same x, band and class); another x, another class or
+    # another band is kept; the order of drawing is kept
+    assert figures._one_per_pixel(x, y, cls).tolist() == [1, 2, 3, 4, 5]
+    assert figures._one_per_pixel(x[:3], y[:3], cls[:3]).tolist() == [1, 2]
+
+
+def _two_figures():
+    from matplotlib.figure import Figure
+
+    figs = {}
+    for name in ("a", "b"):
+        fig = Figure(figsize=(2, 2))
+        fig.subplots().plot([0, 1], [1, 0] if name == "a" else [0, 1])
+        figs[name] = fig
+    return figs, [(n, f) for n in figs for f in figures.FORMATS]
+
+
+def test_figures_are_rendered_in_a_forked_process_and_in_this_one(monkeypatch):
+    figs, jobs = _two_figures()
+    here = os.getpid()
+    calls = []
+    real = figures.render
+    monkeypatch.setattr(figures, "render", lambda *a, **k: calls.append(os.getpid()) or real(*a, **k))
+    out = figures.render_all(jobs, figs)
+    assert set(out) == set(jobs)
+    assert all(out[n, "png"].startswith(b"\x89PNG") and b"<svg" in out[n, "svg"] for n in figs)
+    # this process rendered every other one (the child the rest: its calls are not counted here)
+    assert calls == [here] * (len(jobs) // 2)
+
+
+def test_what_the_forked_renderer_does_not_hand_back_is_rendered_here(monkeypatch):
+    figs, jobs = _two_figures()
+    here = os.getpid()
+    real = figures.render
+
+    def render(*a, **k):
+        if os.getpid() != here:
+            raise RuntimeError("the child fails")
+        return real(*a, **k)
+
+    monkeypatch.setattr(figures, "render", render)
+    out = figures.render_all(jobs, figs)
+    assert set(out) == set(jobs) and all(out[n, "png"].startswith(b"\x89PNG") for n in figs)

@@ -28,8 +28,12 @@ module that imports matplotlib.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import math
+import os
+import pickle
+import signal
 import textwrap
 from pathlib import Path
 
@@ -220,10 +224,12 @@ def write_figures(
     figure files of kinds the study no longer has, and return the paths written."""
     out_dir = Path(out_dir)
     written = []
-    for name, fig in make_figures(study, tables).items():
+    figs = make_figures(study, tables)
+    rendered = render_all([(name, fmt) for name in figs for fmt in formats], figs, dpi)
+    for name in figs:
         for fmt in formats:
             path = out_dir / f"{name}.{fmt}"
-            data = render(fig, fmt, dpi)
+            data = rendered[name, fmt]
             try:
                 atomic_write_bytes(path, data)
             except OSError as e:  # disk full, ...: a write's error names no file
@@ -235,6 +241,44 @@ def write_figures(
             if p not in written:
                 p.unlink(missing_ok=True)
     return written
+
+
+def render_all(jobs: list[tuple[str, str]], figs: dict[str, Figure], dpi: int = DPI) -> dict[tuple[str, str], bytes]:
+    """The bytes of each (figure name, format) of `jobs`.  With two or more of them and a
+    second core, every other one is rendered in a process forked from this one (it inherits
+    the figures; only the bytes come back through a pipe) while this process renders the
+    rest: a study's PNG and SVG files in about half the time.  What the child did not hand
+    back whole (it failed, was killed) is rendered here."""
+    if len(jobs) < 2 or (os.cpu_count() or 1) < 2 or not hasattr(os, "fork"):
+        return {j: render(figs[j[0]], j[1], dpi) for j in jobs}
+    theirs, mine = jobs[1::2], jobs[0::2]
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: render, hand the bytes over, exit without running any cleanup
+        code = 1
+        try:
+            os.close(r)
+            with os.fdopen(w, "wb") as f:
+                pickle.dump({j: render(figs[j[0]], j[1], dpi) for j in theirs}, f)
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(w)
+    out = {}
+    try:
+        with os.fdopen(r, "rb") as f:
+            out = {j: render(figs[j[0]], j[1], dpi) for j in mine}
+            data = f.read()
+        _, status = os.waitpid(pid, 0)
+        pid = None
+        if status == 0:
+            out.update(pickle.loads(data))
+    finally:
+        if pid is not None:  # interrupted while rendering: the child goes too
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+    return {j: out[j] if j in out else render(figs[j[0]], j[1], dpi) for j in jobs}
 
 
 def render(fig: Figure, fmt: str = "png", dpi: int = DPI) -> bytes:
