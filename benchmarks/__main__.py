@@ -429,7 +429,7 @@ def bench_pipeline(quick: bool) -> dict:
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         res = d / "res"
-        # a stability map end to end (performance target 5: 1e6 points in 20 s and 1.5 GB)
+        # a stability map end to end (performance target 6: 1e6 points in 12 s and 1.0 GB)
         ne, nmu = (100, 1000) if quick else (1000, 1000)
         (d / "map.toml").write_text(MAP_STUDY.format(ne=ne, nmu=nmu))
         m = run_cli_measured(["run", str(d / "map.toml"), "--results", str(res), "--quiet"])
@@ -596,7 +596,120 @@ def bench_pipeline(quick: bool) -> dict:
             "one_run_task_peak_rss_mib": int(peak.stdout.strip()) / 1024,
             "map_peak_rss_mib": out["cea_map"]["peak_rss_mib"],
         }
+        out["workers"] = bench_two_workers(d, quick)
+        out["sampled"] = bench_sampled_throughput(d, quick)
+        out["paper"] = bench_paper(d, quick)
     return out
+
+
+PHASES = ("plan", "cluster_start", "compute", "tables", "figures")
+
+
+def bench_two_workers(d: Path, quick: bool) -> dict:
+    """1 against 2 workers on 64 runs of 5 s (Lyapunov exponent, no recordings), end to end,
+    on the embedded cluster; the part of the run two workers cannot share, F = 2 W2 - W1 (from
+    W = F + C / workers), and the phases the 2-worker run's manifest records (the rest of
+    its wall time: the interpreter's start, imports, loading the study, the exit)."""
+    nrun, t_end = (4, 0.05) if quick else (64, 5.0)
+    offsets = "[" + ", ".join(f"{1e-6 * (1 + k)}" for k in range(nrun)) + "]"
+    walls, phases = {}, {}
+    for workers in (1, 2):
+        name = f"bench-workers-{workers}"
+        (d / f"{name}.toml").write_text(
+            TR_STUDY.format(offsets=offsets, t_end=t_end, rec="false").replace("bench-dask", name)
+        )
+        res = d / "res" / f"workers-{workers}"
+        walls[workers], _, _ = run_cli(
+            ["run", str(d / f"{name}.toml"), "--results", str(res), "--workers", str(workers), "--quiet"], ON_CLUSTER
+        )
+        phases[workers] = ResultStore(res, name).read_manifest()["phases_s"]
+    ph = phases[2]
+    return {
+        "runs": nrun,
+        "t_end_s": t_end,
+        "wall_1_worker_s": walls[1],
+        "wall_2_workers_s": walls[2],
+        "speedup_2_over_1": walls[1] / walls[2],
+        "unshared_s": 2 * walls[2] - walls[1],
+        "phases_2_workers_s": {k: ph.get(k, 0.0) for k in PHASES},
+        "other_2_workers_s": walls[2] - sum(ph.get(k, 0.0) for k in PHASES),
+        "compute_speedup_2_over_1": phases[1]["compute"] / phases[2]["compute"],
+    }
+
+
+def bench_sampled_throughput(d: Path, quick: bool) -> dict:
+    """A sampled study of 10,000 runs of 0.05 s (the basin study's set, 10 values of k2 x 1000
+    samples; recordings off, no Lyapunov exponent, as the study) on 2 workers end to end,
+    against the solver alone on the same runs: squeal.simulate on every `every`-th of them in
+    this process, scaled to all, over 2 cores.  Throughput = (solver alone / 2) / wall."""
+    from pipeline.compute.plan import make_plan
+    from pipeline.study.schema import load_study, transient_runs
+
+    n, nk2, every = (20, 2, 4) if quick else (1000, 10, 4)
+    sets = [
+        "study.name=bench-sampled",
+        f"sample.n={n}",
+        "transient.t_end=0.05",
+        f"sweep.k2={{start=1e7, stop=1.5e8, num={nk2}}}",
+    ]
+    study = ROOT / "studies" / "paper" / "beyond-basin-separation.toml"
+    res = d / "res" / "sampled"
+    args = ["run", str(study), "--results", str(res), "--quiet", "--workers", "2"]
+    wall, _, _ = run_cli(args + [a for s in sets for a in ("--set", s)], ON_CLUSTER)
+    man = ResultStore(res, "bench-sampled").read_manifest()
+    tr = ResultStore(res, "bench-sampled").read("transient")
+    runs = transient_runs(load_study(study, sets))
+    some = runs[::every]
+    r0 = some[0]
+    squeal.simulate(squeal.Params.of(r0.model), squeal.law_of(r0.friction, r0.model), r0.spec.solver_options())
+    t0 = time.perf_counter()
+    for r in some:
+        s = r.spec
+        squeal.simulate(
+            squeal.Params.of(r.model),
+            squeal.law_of(r.friction, r.model),
+            s.solver_options(),
+            initial=s.initial,
+            stop=s.stop,
+            transient_fraction=s.transient_fraction,
+        )
+    solver = (time.perf_counter() - t0) * len(runs) / len(some)
+    return {
+        "runs": len(runs),
+        "t_end_s": 0.05,
+        "tasks": len(make_plan(load_study(study, sets), ResultStore(d / "empty-sampled", "x")).batches),
+        "wall_s": wall,
+        "compute_s": man["compute_s"],
+        "solver_alone_s": solver,
+        "throughput_of_solver": solver / 2 / wall,
+        "solver_wall_s_in_study": float(tr["solver_wall_s"].sum()),
+        "task_s_in_study": float(tr["wall_s"].sum()),
+    }
+
+
+def bench_paper(d: Path, quick: bool) -> dict:
+    """`make paper` (`pipeline run studies/paper/`, 2 workers) from an empty run store; in
+    --quick mode two of its small studies only.  The wall time, and the studies that took
+    longest (their manifests' start and end)."""
+    import datetime as dt
+    import shutil
+
+    src = ROOT / "studies" / "paper"
+    if quick:
+        src = d / "paper-quick"
+        src.mkdir()
+        for f in ("fig04-coulomb-mu.toml", "fig07a-coulomb-transient.toml"):
+            shutil.copy(ROOT / "studies" / "paper" / f, src / f)
+    res = d / "res" / "paper"
+    wall, _, _ = run_cli(["run", str(src), "--results", str(res), "--quiet"])
+    took = {}
+    for m in res.glob("*/manifest.json"):
+        h = json.loads(m.read_text())["history"][-1]
+        took[m.parent.name] = (
+            dt.datetime.fromisoformat(h["finished"]) - dt.datetime.fromisoformat(h["started"])
+        ).total_seconds()
+    longest = sorted(took.items(), key=lambda kv: -kv[1])[:3]
+    return {"studies": len(took), "wall_s": wall, "longest": longest}
 
 
 def _recording_options():
@@ -869,7 +982,7 @@ def bench_task_overhead(quick: bool) -> dict:
 
 
 def bench_client(quick: bool) -> dict:
-    """The client's own cost per finished task (performance target 6): a synthetic stream of
+    """The client's own cost per finished task (its performance target): a synthetic stream of
     real task results (one transient run of the Fig. 8 set with its recording, one CEA chunk of
     1000 points with its onsets) fed to the functions that journal them, as run_plan does,
     without Dask; the final merge of the journal timed apart."""
@@ -1126,6 +1239,17 @@ def fmt_table(r: dict) -> str:
             f"| Parquet write per 1000 transient rows | {1000 * lg['parquet_write_s_per_1000_rows']:.1f} ms |",
             f"| peak RSS of a worker-like process: after import / one 1-s run as a task (recording, Lyapunov) | {mem['import_rss_mib']:.0f} / {mem['one_run_task_peak_rss_mib']:.0f} MiB |",
         ]
+        if "workers" in pp:
+            wk, sa, pa_ = pp["workers"], pp["sampled"], pp["paper"]
+            ph = ", ".join(f"{k.replace('_', ' ')} {v:.2f}" for k, v in wk["phases_2_workers_s"].items())
+            L += [
+                f"| {wk['runs']} runs of {wk['t_end_s']} s with Lyapunov exponent, no recordings, 1 / 2 workers, end to end | {wk['wall_1_worker_s']:.1f} / {wk['wall_2_workers_s']:.1f} s (speed-up {wk['speedup_2_over_1']:.2f}, compute phase {wk['compute_speedup_2_over_1']:.2f}) |",
+                f"| the part two workers cannot share (2 W2 - W1); the 2-worker run's phases | {wk['unshared_s']:.2f} s; {ph}; interpreter, imports, exit {wk['other_2_workers_s']:.2f} s |",
+                f"| sampled study, {sa['runs']} runs of {sa['t_end_s']} s ({sa['tasks']} tasks), 2 workers, end to end / the solver alone on the same runs over 2 cores | {sa['wall_s']:.1f} / {sa['solver_alone_s'] / 2:.1f} s (throughput {sa['throughput_of_solver']:.2f}; in the study: solver {sa['solver_wall_s_in_study']:.1f} s, tasks {sa['task_s_in_study']:.1f} s) |",
+                f"| `make paper` from an empty run store ({pa_['studies']} studies), longest: "
+                + ", ".join(f"{k} {v:.0f} s" for k, v in pa_["longest"])
+                + f" | {pa_['wall_s']:.0f} s |",
+            ]
     L += targets_table(r)
     return "\n".join(L)
 
@@ -1200,31 +1324,53 @@ def targets_table(r: dict) -> list[str]:
             pp["one_run_study_s"] <= 3,
         )
         dk, sh = pp["dask"], pp["short"]
+        if "workers" in pp:
+            wk, sa, pa_ = pp["workers"], pp["sampled"], pp["paper"]
+            row(
+                f"target 5: 2 workers >= 1.8x 1 worker, {wk['runs']} runs of {wk['t_end_s']} s with Lyapunov exponent, end to end",
+                f"{wk['speedup_2_over_1']:.2f}x (compute phase {wk['compute_speedup_2_over_1']:.2f}x)",
+                wk["speedup_2_over_1"] >= 1.8,
+            )
+            row(
+                "target 5: the part of a run two workers cannot share <= 1.5 s",
+                f"{wk['unshared_s']:.2f} s",
+                wk["unshared_s"] <= 1.5,
+            )
+            row(
+                f"target 7: a sampled study of {sa['runs']} runs of {sa['t_end_s']} s at >= 0.75 of the solver's throughput",
+                f"{sa['throughput_of_solver']:.2f}",
+                sa["throughput_of_solver"] >= 0.75,
+            )
+            row(
+                f"target 8: `make paper` ({pa_['studies']} studies) from an empty run store <= 2 min",
+                f"{pa_['wall_s']:.0f} s",
+                pa_["wall_s"] <= 120,
+            )
         row(
-            f"target 4: 2 workers >= 1.8x 1 worker, {dk['runs']} runs of {dk['t_end_s']} s, end to end",
+            f"2 workers >= 1.8x 1 worker, {dk['runs']} runs of {dk['t_end_s']} s, end to end",
             f"{dk['speedup_2_over_1']:.2f}x (compute phase {dk['compute_speedup_2_over_1']:.2f}x)",
             dk["speedup_2_over_1"] >= 1.8,
         )
         row(
-            f"target 4: the same, {sh['runs']} runs of {sh['t_end_s']} s",
+            f"the same, {sh['runs']} runs of {sh['t_end_s']} s",
             f"{sh['speedup_2_over_1']:.2f}x",
             sh["speedup_2_over_1"] >= 1.8,
         )
         m = pp["cea_map"]
         row(
-            f"target 5: a {m['points']:.0e}-point map end to end <= 20 s and <= 1.5 GB peak (largest process)",
+            f"target 6: a {m['points']:.0e}-point map end to end <= 12 s and <= 1.0 GB peak (largest process)",
             f"{m['wall_s']:.1f} s, {m['peak_process_rss_mib'] * 2**20 / 1e9:.2f} GB ({m['peak_tree_rss_mib'] * 2**20 / 1e9:.2f} GB all processes)",
-            m["wall_s"] <= 20 and m["peak_process_rss_mib"] * 2**20 <= 1.5e9,
+            m["wall_s"] <= 12 and m["peak_process_rss_mib"] * 2**20 <= 1.0e9,
         )
     if "client" in r:
         c = r["client"]
         row(
-            "target 6: the client <= 5 ms per finished transient run",
+            "the client <= 5 ms per finished transient run",
             f"{1e3 * c['client_s_per_transient_run']:.1f} ms",
             c["client_s_per_transient_run"] <= 5e-3,
         )
         row(
-            "target 6: the client <= 2 ms per 1000 CEA points",
+            "the client <= 2 ms per 1000 CEA points",
             f"{1e3 * c['client_s_per_1000_cea_points']:.1f} ms",
             c["client_s_per_1000_cea_points"] <= 2e-3,
         )
