@@ -4,6 +4,7 @@ import os
 
 import numpy as np
 import pandas as pd
+import pytest
 
 from pipeline.store import ResultStore, RunStore
 from pipeline.store.runs import _merge
@@ -315,3 +316,33 @@ def test_the_streamed_cea_table_sorts_within_a_group_and_declines_interleaved_gr
     plan, res = _map_store(tmp_path / "c", [0, 1, 2, 3, 4, 5], monkeypatch)
     res.runs.add("cea", res.runs.read("cea", ids=list(plan.cea.run_id[:5])))
     assert views.cea_stream(plan, res) is None
+
+
+def test_table_pieces_made_ahead_come_in_order_raise_in_order_and_stop_with_the_caller():
+    import threading
+
+    from pipeline.store import atomic
+
+    assert list(atomic._ahead(iter(range(50)))) == list(range(50))
+
+    def failing():
+        yield 1
+        yield 2
+        raise OSError("unreadable part")
+
+    got = []
+    with pytest.raises(OSError, match="unreadable part"):
+        for x in atomic._ahead(failing()):
+            got.append(x)
+    assert got == [1, 2]  # what came before the failure, then the failure itself
+    made = []
+
+    def endless():
+        while True:
+            made.append(1)
+            yield len(made)
+
+    it = atomic._ahead(endless(), depth=2)
+    assert next(it) == 1
+    it.close()  # the caller stops: the thread stops too, a few pieces ahead at most
+    assert not any(t.name == "table-pieces" for t in threading.enumerate()) and len(made) <= 5

@@ -7,7 +7,9 @@ import contextlib
 import hashlib
 import json
 import os
+import queue
 import re
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -101,10 +103,53 @@ class TableStream:
 MIN_ROW_GROUP = 65536
 
 
+def _ahead(pieces, depth: int = 2):
+    """The items of the iterator `pieces`, made in a thread up to `depth` ahead of the
+    caller: reading and ordering the next piece (Arrow, which releases the GIL) overlaps the
+    encoding of this one, on a core the workers have left idle by the end of a run.  An
+    exception in the thread is raised here, in order; a caller that stops early stops the
+    thread."""
+    q: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+    end = object()
+
+    def put(x) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(x, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def make():
+        try:
+            for item in pieces:
+                if not put((item, None)):
+                    return
+            put((end, None))
+        except BaseException as e:  # handed to the caller
+            put((end, e))
+
+    th = threading.Thread(target=make, name="table-pieces", daemon=True)
+    th.start()
+    try:
+        while True:
+            item, err = q.get()
+            if err is not None:
+                raise err
+            if item is end:
+                return
+            yield item
+    finally:
+        stop.set()
+        th.join()
+
+
 def _write_stream(path: Path, stream: TableStream, schema: pa.Schema) -> None:
     with pq.ParquetWriter(path, schema) as w:
         held, n = [], 0
-        for t in stream.pieces():
+        for t in _ahead(stream.pieces()):
             if not t.num_rows:
                 continue
             held.append(t.replace_schema_metadata(schema.metadata))
