@@ -509,10 +509,13 @@ class RunStore:
         first = None
         try:
             for p in paths:
-                if p.suffix == ".arrow":
-                    t = pa.ipc.open_file(pa.BufferReader(p.read_bytes())).read_all()
-                    schema, k, rows = t.schema, t[key], t.num_rows
-                    del t
+                if p.suffix == ".arrow":  # only the key column decompressed here: the rows are read below
+                    data = p.read_bytes()
+                    schema = pa.ipc.open_file(pa.BufferReader(data)).schema
+                    only_key = pa.ipc.IpcReadOptions(included_fields=[schema.get_field_index(key)])
+                    t = pa.ipc.open_file(pa.BufferReader(data), options=only_key).read_all()
+                    k, rows = t[key], t.num_rows
+                    del t, data
                 else:
                     f = pq.ParquetFile(p)
                     schema, rows = f.schema_arrow, f.metadata.num_rows
