@@ -542,10 +542,21 @@ def _runs(flag: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _max_real(cea: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
+    """The largest real part of each point, with its swept values."""
     # real parts of modes that are not unstable (numerical zeros of an undamped system) count as 0
     re = np.where(
         cea["unstable"].to_numpy(bool), cea["real"].to_numpy(float), np.minimum(cea["real"].to_numpy(float), 0.0)
     )
+    n = len(cea)
+    # a study's table: each point's modes 1-4 in consecutive rows, one point's swept values on
+    # them: a reshape instead of grouping 4e6 rows by run_id (which a big map's figure frame
+    # does not carry: 4e6 Python strings)
+    if n % 4 == 0 and "mode" in cea and np.array_equal(cea["mode"].to_numpy(), np.tile(np.arange(1, 5), n // 4)):
+        blocks = {k: cea[k].to_numpy().reshape(-1, 4) for k in keys}
+        if all((b == b[:, :1]).all() for b in blocks.values()):
+            return pd.DataFrame(
+                {"max_real": np.fmax.reduce(re.reshape(-1, 4), axis=1), **{k: b[:, 0] for k, b in blocks.items()}}
+            )
     g = cea.assign(_re=re).groupby("run_id")
     return g.agg(max_real=("_re", "max"), **{k: (k, "first") for k in keys})
 

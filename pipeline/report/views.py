@@ -533,7 +533,7 @@ def study_tables(
 
 
 # the columns of cea.parquet that the figures read (pipeline/report/figures.py), besides the swept keys
-FIGURE_CEA_COLUMNS = ("run_id", "mode", "real", "imag", "unstable", "line", "branch")
+FIGURE_CEA_COLUMNS = ("mode", "real", "imag", "unstable", "line", "branch")
 
 
 def figure_frame(t: pa.Table) -> pd.DataFrame:
