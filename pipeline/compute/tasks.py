@@ -212,7 +212,9 @@ def _nan_row(message: str, cea_point: tuple[float, float] = (math.nan, math.nan)
 def transient_row_base(run: TransientRun) -> dict[str, Any]:
     """The columns of a transient row that describe the run (its parameters and settings)."""
     s = run.spec
-    params = {k: float(v[0]) for k, v in param_columns(run.friction, run.model, 1).items()}
+    # param_columns' values for one row, as scalars (its arrays cost ~0.5 ms a run)
+    fk = squeal.law_fields(run.friction)
+    params = {k: float(run.model[k]) if k in NAMES or k in fk else math.nan for k in PARAM_COLUMNS}
     return {
         "run_id": run.run_id,
         "friction": run.friction,
