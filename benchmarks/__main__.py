@@ -1365,12 +1365,12 @@ def targets_table(r: dict) -> list[str]:
     if "client" in r:
         c = r["client"]
         row(
-            "the client <= 5 ms per finished transient run",
+            "target 4: the client <= 5 ms per finished transient run",
             f"{1e3 * c['client_s_per_transient_run']:.1f} ms",
             c["client_s_per_transient_run"] <= 5e-3,
         )
         row(
-            "the client <= 2 ms per 1000 CEA points",
+            "target 4: the client <= 2 ms per 1000 CEA points",
             f"{1e3 * c['client_s_per_1000_cea_points']:.1f} ms",
             c["client_s_per_1000_cea_points"] <= 2e-3,
         )

@@ -285,8 +285,10 @@ def test_the_streamed_cea_table_is_cea_table(tmp_path, monkeypatch):
         got = _streamed(stream)
         assert got.schema.equals(want.schema, check_metadata=True) and got.equals(want)
         assert len(stream) == want.num_rows == 120
+        # the figures' columns as written, without run_id (a big map's 4e6 Python strings)
+        assert "run_id" not in stream.kept().column_names
         pd.testing.assert_frame_equal(
-            views.figure_frame(stream.kept()).astype({"run_id": str}),
+            views.figure_frame(stream.kept()),
             views.to_pandas_once(want.select(list(stream.kept().column_names))),
         )
 
