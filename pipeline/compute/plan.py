@@ -14,25 +14,25 @@ from ..store import ResultStore
 from ..study.schema import CEAPlan, Study, TransientRun, cea_plan, transient_runs
 
 # rough costs per worker for --dry-run estimates, for batching and for running a small plan in
-# the client, measured in one process on the 2-core development machine (load ~3) with
-# `python -m benchmarks.estimate`, which prints these numbers again: a CEA point ~5e-6 s in the
+# the client, measured in one process on the 2-core development machine; `python -m
+# benchmarks.estimate` measures each again beside these values.  A CEA point ~5e-6 s in the
 # kernel, 2e-5 s end to end with its tables; a sweep line's onset search ~3 ms and ~28 ms per
-# onset it finds (a few bisections, each a CEA); a transient
-# run (Fig. 8 set) ~5 ms of its own plus 0.12 s per simulated second of solver and
-# diagnostics, 0.5 s more per simulated second with the Lyapunov exponent (4 perturbation
-# directions), and a recording 30 ms plus 30 ms per simulated second; a task ~0.05 s of
-# scheduling, shipping and journaling
+# onset it finds (a few bisections, each a CEA; wall time at load ~3).  A transient run (Fig.
+# 8 set, 20-50 kHz output; CPU time) costs its solver and diagnostics ~0.075 s per simulated
+# second, the Lyapunov exponent (4 perturbation directions) ~0.26 s more, a recording ~15 ms
+# plus ~0.01 s per simulated second, and ~1 ms of its own (row, events, the point's CEA,
+# cached per point); a task ~0.05 s of scheduling, shipping and journaling
 CEA_POINTS_PER_S = 5e4
 ONSET_S_PER_LINE = 0.003
 ONSET_S_PER_ROOT = 0.028
 # a line of L points is taken to cross min(1, (L - 1) / ONSET_POINTS_PER_ROOT) times (the
 # paper's maps: 0.7-1 onsets a line of 41-81 points; Saltelli lines of 2 points: 0.1)
 ONSET_POINTS_PER_ROOT = 8
-TRANSIENT_S_PER_SIM_S = 0.12
-LYAPUNOV_S_PER_SIM_S = 0.5
-TRANSIENT_RUN_OVERHEAD_S = 0.005
-RECORDING_S = 0.03
-RECORDING_S_PER_SIM_S = 0.03
+TRANSIENT_S_PER_SIM_S = 0.075
+LYAPUNOV_S_PER_SIM_S = 0.26
+RECORDING_S = 0.015
+RECORDING_S_PER_SIM_S = 0.01
+TRANSIENT_RUN_OVERHEAD_S = 0.001
 # a CEA task with onsets holds at most the sweep lines whose onset searches take about this
 # long: a map's chunks stay short enough that the workers share them
 ONSET_TASK_S = 2.0
@@ -67,11 +67,11 @@ def onset_line_s(line_length: int) -> float:
     return ONSET_S_PER_LINE + ONSET_S_PER_ROOT * min(1.0, (line_length - 1) / ONSET_POINTS_PER_ROOT)
 
 
-def run_cost_s(run: TransientRun, records: bool = False) -> float:
-    """Estimated seconds of one transient run inside a task (with its recording: `records`)."""
+def run_cost_s(run: TransientRun, recorded: bool = True) -> float:
+    """Estimated seconds of one transient run inside a task (`recorded`: with its recording)."""
     t = run.spec.t_end
-    cost = TRANSIENT_RUN_OVERHEAD_S + t * (TRANSIENT_S_PER_SIM_S + LYAPUNOV_S_PER_SIM_S * bool(run.spec.lyapunov))
-    return cost + (RECORDING_S + RECORDING_S_PER_SIM_S * t) * records
+    cost = TRANSIENT_RUN_OVERHEAD_S + (TRANSIENT_S_PER_SIM_S + LYAPUNOV_S_PER_SIM_S * bool(run.spec.lyapunov)) * t
+    return cost + (RECORDING_S + RECORDING_S_PER_SIM_S * t if recorded else 0.0)
 
 
 @dataclass
@@ -298,9 +298,9 @@ def batch_runs(
         key = "transient-" + _digest(want_recordings, *(r.run_id for r in cur))
         out.append(TransientBatch(len(out), list(cur), key, want_recordings))
 
-    records = want_recordings not in ("none", False)
+    recorded = want_recordings not in ("none", False)
     for r in runs:
-        c = run_cost_s(r, records)
+        c = run_cost_s(r, recorded)
         if cur and (cost + c > target_s or len(cur) >= max_runs):
             close()
             cur, cost = [], 0.0

@@ -28,8 +28,12 @@ module that imports matplotlib.
 
 from __future__ import annotations
 
+import contextlib
 import io
 import math
+import os
+import pickle
+import signal
 import textwrap
 from dataclasses import dataclass
 from pathlib import Path
@@ -222,10 +226,12 @@ def write_figures(
     figure files of kinds the study no longer has, and return the paths written."""
     out_dir = Path(out_dir)
     written = []
-    for name, fig in make_figures(study, tables).items():
+    figs = make_figures(study, tables)
+    rendered = render_all([(name, fmt) for name in figs for fmt in formats], figs, dpi)
+    for name in figs:
         for fmt in formats:
             path = out_dir / f"{name}.{fmt}"
-            data = render(fig, fmt, dpi)
+            data = rendered[name, fmt]
             try:
                 atomic_write_bytes(path, data)
             except OSError as e:  # disk full, ...: a write's error names no file
@@ -237,6 +243,44 @@ def write_figures(
             if p not in written:
                 p.unlink(missing_ok=True)
     return written
+
+
+def render_all(jobs: list[tuple[str, str]], figs: dict[str, Figure], dpi: int = DPI) -> dict[tuple[str, str], bytes]:
+    """The bytes of each (figure name, format) of `jobs`.  With two or more of them and a
+    second core, every other one is rendered in a process forked from this one (it inherits
+    the figures; only the bytes come back through a pipe) while this process renders the
+    rest: a study's PNG and SVG files in about half the time.  What the child did not hand
+    back whole (it failed, was killed) is rendered here."""
+    if len(jobs) < 2 or (os.cpu_count() or 1) < 2 or not hasattr(os, "fork"):
+        return {j: render(figs[j[0]], j[1], dpi) for j in jobs}
+    theirs, mine = jobs[1::2], jobs[0::2]
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: render, hand the bytes over, exit without running any cleanup
+        code = 1
+        try:
+            os.close(r)
+            with os.fdopen(w, "wb") as f:
+                pickle.dump({j: render(figs[j[0]], j[1], dpi) for j in theirs}, f)
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(w)
+    out = {}
+    try:
+        with os.fdopen(r, "rb") as f:
+            out = {j: render(figs[j[0]], j[1], dpi) for j in mine}
+            data = f.read()
+        _, status = os.waitpid(pid, 0)
+        pid = None
+        if status == 0:
+            out.update(pickle.loads(data))
+    finally:
+        if pid is not None:  # interrupted while rendering: the child goes too
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+    return {j: out[j] if j in out else render(figs[j[0]], j[1], dpi) for j in jobs}
 
 
 def render(fig: Figure, fmt: str = "png", dpi: int = DPI) -> bytes:
@@ -500,10 +544,21 @@ def _runs(flag: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _max_real(cea: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
+    """The largest real part of each point, with its swept values."""
     # real parts of modes that are not unstable (numerical zeros of an undamped system) count as 0
     re = np.where(
         cea["unstable"].to_numpy(bool), cea["real"].to_numpy(float), np.minimum(cea["real"].to_numpy(float), 0.0)
     )
+    n = len(cea)
+    # a study's table: each point's modes 1-4 in consecutive rows, one point's swept values on
+    # them: a reshape instead of grouping 4e6 rows by run_id (which a big map's figure frame
+    # does not carry: 4e6 Python strings)
+    if n % 4 == 0 and "mode" in cea and np.array_equal(cea["mode"].to_numpy(), np.tile(np.arange(1, 5), n // 4)):
+        blocks = {k: cea[k].to_numpy().reshape(-1, 4) for k in keys}
+        if all((b == b[:, :1]).all() for b in blocks.values()):
+            return pd.DataFrame(
+                {"max_real": np.fmax.reduce(re.reshape(-1, 4), axis=1), **{k: b[:, 0] for k, b in blocks.items()}}
+            )
     g = cea.assign(_re=re).groupby("run_id")
     return g.agg(max_real=("_re", "max"), **{k: (k, "first") for k in keys})
 
@@ -823,6 +878,27 @@ def _exponents(ax, x: np.ndarray, t: pd.DataFrame, scale: float) -> None:
     )
 
 
+Y_LEVELS = 4096  # a 6-in axis at 120 dpi is ~600 px tall: ~7 levels a pixel
+
+
+def _one_per_pixel(x: np.ndarray, y: np.ndarray, cls: np.ndarray) -> np.ndarray:
+    """Indices of the points a dense scatter needs, in drawing order: of the points at one x
+    value, in one of Y_LEVELS bands of y and of one class (colour), only the last drawn, the
+    one on top; the figure looks the same (the markers move by less than a pixel), and the
+    basin study's 600,000 Poincare maxima render in a fraction of the time."""
+    yr = np.ptp(y) if len(y) and np.isfinite(y).all() else 0.0
+    yb = (
+        np.zeros(len(y), np.int64)
+        if yr == 0
+        else np.minimum(((y - y.min()) / yr * Y_LEVELS).astype(np.int64), Y_LEVELS)
+    )
+    _, xi = np.unique(x, return_inverse=True)
+    _, ci = np.unique(cls.astype(str), return_inverse=True)
+    key = (xi.astype(np.int64) * (Y_LEVELS + 1) + yb) * (ci.max() + 1 if len(ci) else 1) + ci
+    _, last = np.unique(key[::-1], return_index=True)
+    return np.sort(len(key) - 1 - last)
+
+
 def bifurcation(study: Study, tr: pd.DataFrame) -> Figure | None:
     keys, t, texts = _along_first_key(study, tr)
     key = keys[0]
@@ -838,13 +914,15 @@ def bifurcation(study: Study, tr: pd.DataFrame) -> Figure | None:
     py = np.concatenate(pc)
     mo = np.concatenate([np.full(len(m), str(c), dtype=object) for c, m in zip(t["motion"], pc)])
     sy, du = _display_scale("m", py)
+    dense = len(px) > 2000
+    keep = _one_per_pixel(px, py, mo) if dense else slice(None)
     ax.scatter(
-        px * sx,
-        py * sy,
-        s=3 if len(px) > 2000 else 8,
-        c=[MOTION_COLORS.get(m, "k") for m in mo],
+        px[keep] * sx,
+        py[keep] * sy,
+        s=3 if dense else 8,
+        c=[MOTION_COLORS.get(m, "k") for m in mo[keep]],
         linewidths=0,
-        rasterized=len(px) > 2000,
+        rasterized=dense,
     )
     ax.set_ylabel(f"x1 - x1* at its maxima (Poincaré section) [{du}]")
     ax.legend(handles=_motion_legend(mo), title="motion class", loc="upper left", bbox_to_anchor=(1.02, 1.0))
