@@ -127,6 +127,8 @@ def same_column(a, b) -> bool:
         return True
     if pa.types.is_floating(a.type):  # Arrow's equals counts NaN != NaN
         return bool(np.array_equal(a.to_numpy(), b.to_numpy(), equal_nan=True))
+    if pa.types.is_list(a.type) or pa.types.is_large_list(a.type):  # no Arrow kernel compares lists
+        return a.to_pylist() == b.to_pylist()
     return bool(pc.all(pc.equal(a, b)).as_py()) and a.null_count == b.null_count
 
 
