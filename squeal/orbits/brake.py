@@ -46,30 +46,21 @@ def _value(p: Params, law, parameter: str | None) -> float:
     return float(getattr(p, parameter) if parameter in NAMES else getattr(law, parameter))
 
 
-def brake_system(
-    p: Params,
-    law,
-    options: SolverOptions = SolverOptions(),
-    parameter: str | None = None,
-    omega: float | None = None,
-    rtol: float | None = None,
-    atol: float | None = None,
-    monodromy: str = "saltation",
-) -> FlowSystem:
-    """The brake model (Eq. 1-2 with the compiled core and its events) as a FlowSystem in the
-    continued `parameter`.  options: regularization and epsilon as in a transient, the
-    tolerances tightened to SHOOT_RTOL / SHOOT_ATOL unless given.  omega [rad/s]: the angular
-    frequency that makes velocities comparable with displacements in the scaling (default: the
-    least stable CEA mode's).  monodromy: "saltation" (the variational flow of the compiled
-    core with the saltation matrices of its events), "central" or "forward" differences."""
-    from ..transient.solver import equilibrium_state
-
+def _control(p: Params, options: SolverOptions, rtol: float | None, atol: float | None):
+    """`brake_system`'s integration settings: (rtol, regularization, epsilon, the core's
+    Control), the tolerances tightened to SHOOT_RTOL / SHOOT_ATOL unless given."""
     rtol = min(float(options.rtol), SHOOT_RTOL) if rtol is None else float(rtol)
     atol = min(float(options.atol), SHOOT_ATOL) if atol is None else float(atol)
     reg = _core.TANH if options.regularization == "tanh" else _core.SWITCH
     eps = float(options.epsilon)
     max_events = min(int(options.max_events), 100_000)
     control = _core.Control(rtol, atol, -1.0, int(options.max_steps), max_events, 1e4 * float(p.l0))
+    return rtol, reg, eps, control
+
+
+def _model_of(p: Params, law, parameter: str | None, reg: int, eps: float):
+    """lam -> the core's Model at the continued parameter's value lam (a few kept: the
+    shooting asks for the same value many times)."""
     cache: dict[float, Any] = {}
 
     def model(lam):
@@ -81,6 +72,14 @@ def brake_system(
                 cache.clear()
             cache[lam] = m
         return m
+
+    return model
+
+
+def _core_flows(model, control):
+    """The compiled core's flows for a FlowSystem, each at the parameter value lam: integrate
+    (the core's Integration at `times`), flow (the states at `times`, NaN where it failed),
+    variational (the monodromy over T, NaN where it failed) and rhs (the vector field)."""
 
     def integrate(x0, times, lam):
         m = model(lam)
@@ -106,22 +105,52 @@ def brake_system(
         c, f = _core.initial_modes(x, m)
         return _core.rhs_value(np.asarray(x, float), m, c, f)
 
+    return integrate, flow, variational, rhs
+
+
+def _units(p: Params, A: np.ndarray, omega: float | None) -> np.ndarray:
+    """The scaling of the 8 states: displacements (theta times the lever) and velocities over
+    omega [rad/s] (default: the least stable mode's of the Jacobian A)."""
+    lever = max(abs(float(p.e)), 0.5 * float(p.h))
+    if omega is None:
+        lam_ = np.linalg.eigvals(A)
+        omega = float(np.abs(lam_[np.argmax(lam_.real)].imag)) or float(np.max(np.abs(lam_.imag)))
+    return np.r_[1.0, 1.0, 1.0, 1.0 / lever, omega, omega, omega, omega / lever]
+
+
+def brake_system(
+    p: Params,
+    law,
+    options: SolverOptions = SolverOptions(),
+    parameter: str | None = None,
+    omega: float | None = None,
+    rtol: float | None = None,
+    atol: float | None = None,
+    monodromy: str = "saltation",
+) -> FlowSystem:
+    """The brake model (Eq. 1-2 with the compiled core and its events) as a FlowSystem in the
+    continued `parameter`.  options: regularization and epsilon as in a transient, the
+    tolerances tightened to SHOOT_RTOL / SHOOT_ATOL unless given.  omega [rad/s]: the angular
+    frequency that makes velocities comparable with displacements in the scaling (default: the
+    least stable CEA mode's).  monodromy: "saltation" (the variational flow of the compiled
+    core with the saltation matrices of its events), "central" or "forward" differences."""
+    from ..transient.solver import equilibrium_state
+
+    rtol, reg, eps, control = _control(p, options, rtol, atol)
+    model = _model_of(p, law, parameter, reg, eps)
+    integrate, flow, variational, rhs = _core_flows(model, control)
+
     def equilibrium(lam):
         return equilibrium_state(*_point(p, law, parameter, lam))
 
     def jac(lam):
         return jacobian(linearise(*_point(p, law, parameter, lam)))
 
-    lever = max(abs(float(p.e)), 0.5 * float(p.h))
-    if omega is None:
-        lam_ = np.linalg.eigvals(jac(_value(p, law, parameter)))
-        omega = float(np.abs(lam_[np.argmax(lam_.real)].imag)) or float(np.max(np.abs(lam_.imag)))
-    units = np.r_[1.0, 1.0, 1.0, 1.0 / lever, omega, omega, omega, omega / lever]
+    units = _units(p, jac(_value(p, law, parameter)) if omega is None else None, omega)
 
     def measure(x0, T, lam):
         return _measure(integrate, model(lam), equilibrium(lam), np.asarray(x0, float), T, lam, reg, eps, units)
 
-    cap = np.full(8, np.inf)
     param_cap = np.inf
     if reg == _core.TANH and parameter == "v0":
         # v0 shifts v_r, which changes the friction on the scale 1/epsilon where the orbit creeps:
@@ -136,7 +165,7 @@ def brake_system(
         equilibrium=equilibrium,
         jacobian=jac,
         noise=rtol,
-        fd_cap=cap,
+        fd_cap=np.full(8, np.inf),
         param_cap=param_cap,
         monodromy=monodromy,
         variational=variational,
@@ -379,26 +408,58 @@ def continue_orbits(
     a, b = float(range[0]), float(range[1])
     if not a != b:
         raise ValueError("the range must have two different ends")
-    branches: list[list[Orbit]] = []
-    infos: list[Any] = []
     if initial is None:  # a TransientSpec's offsets (the [transient] section of a study)
         initial = dict(getattr(options, "initial", None) or {}) or None
-    p0, law0 = _point(p, law, parameter, a)
+    p0, law0 = _point(p, law, parameter, a)  # (a KeyError for an unknown parameter)
     if start == "transient":
-        try:
-            y, T, _ = settled_orbit_guess(p0, law0, options, t_settle=float(t_settle or options.t_end), initial=initial)
-            sys = brake_system(p, law, options, parameter, omega=2 * np.pi / T, monodromy=monodromy)
-            first = shoot(sys, y, T, a, tol=settings.tol)
-            d0 = float(linearise(p0, law0).F_c / p0.k_c)
-            br, info = continue_branch(
-                sys, first, (a, b), settings, direction=np.sign(b - a), min_size=0.5 * amplitude * d0
-            )
+        t_settle = float(t_settle or options.t_end)
+        return _transient_branch(
+            p, law, options, parameter, (p0, law0), (a, b), settings, t_settle, initial, amplitude, monodromy
+        )
+    branches: list[list[Orbit]] = []
+    infos: list[Any] = []
+    for on in onsets(_vector_point(p, law, parameter), np.linspace(a, b, onset_grid)):
+        br, info = _onset_branch(p, law, options, parameter, on, (a, b), settings, amplitude, monodromy)
+        if br is not None:
             branches.append(br)
-            infos.append(info)
-        except OrbitError as err:
-            infos.append(BranchInfo(f"failed: {err}"))
-        return Branches(branches, infos)
-    grid = np.linspace(a, b, onset_grid)
+        infos.append(info)
+    return Branches(branches, infos)
+
+
+def _transient_branch(
+    p: Params,
+    law,
+    options,
+    parameter: str,
+    start,
+    ab,
+    settings: Continuation,
+    t_settle: float,
+    initial,
+    amplitude,
+    monodromy,
+) -> Branches:
+    """`continue_orbits` from a transient: the branch through the motion a transient from
+    `initial` settles to in t_settle s at ab[0] (`start`: (params, law) there), continued towards
+    ab[1] until its orbit shrinks below half `amplitude` times the static compression d_r* (or a
+    `failed` BranchInfo)."""
+    a, b = ab
+    p0, law0 = start
+    try:
+        y, T, _ = settled_orbit_guess(p0, law0, options, t_settle=t_settle, initial=initial)
+        sys = brake_system(p, law, options, parameter, omega=2 * np.pi / T, monodromy=monodromy)
+        first = shoot(sys, y, T, a, tol=settings.tol)
+        d0 = float(linearise(p0, law0).F_c / p0.k_c)
+        br, info = continue_branch(
+            sys, first, (a, b), settings, direction=np.sign(b - a), min_size=0.5 * amplitude * d0
+        )
+    except OrbitError as err:
+        return Branches([], [BranchInfo(f"failed: {err}")])
+    return Branches([br], [info])
+
+
+def _vector_point(p: Params, law, parameter: str):
+    """v -> (params, law) with the continued parameter set to the array v (what `onsets` sweeps)."""
 
     def point(v):
         v = np.asarray(v, float)
@@ -406,31 +467,31 @@ def continue_orbits(
             return p.replace(**{parameter: v}), law
         return p, dataclasses.replace(law, **{parameter: v})
 
-    for on in onsets(point, grid):
-        pc, lc = _point(p, law, parameter, on.value)
-        lin = linearise(pc, lc)
-        d0 = float(lin.F_c / pc.k_c)
-        w = 2 * np.pi * on.frequency_hz
-        ev = np.linalg.eigvals(jacobian(lin))
-        near = np.sort(np.abs(ev - 1j * w))
-        if near[1] < COALESCENCE_RTOL * w:
-            # two modes merge at the onset (the undamped flutter of the Coulomb CEA set): no Hopf
-            # point, and below it the linear regime's orbits form families, not isolated orbits
-            infos.append(
-                BranchInfo(
-                    f"failed at the onset {on.value:.6g}: a coalescence of two modes, not a Hopf "
-                    "point (an undamped model: its orbits are not isolated; give it damping)"
-                )
-            )
-            continue
-        sys = brake_system(p, law, options, parameter, omega=w, monodromy=monodromy)
-        try:
-            first, tq, size, pdir = hopf_start(sys, on.value, amplitude * d0, (a, b), omega=w, tol=settings.tol)
-            br, info = continue_branch(
-                sys, first, (a, b), settings, tangent=tq, size0=size, start_label="hopf", min_size=0.5 * size
-            )
-            branches.append(br)
-            infos.append(info)
-        except OrbitError as err:
-            infos.append(BranchInfo(f"failed at the onset {on.value:.6g}: {err}"))
-    return Branches(branches, infos)
+    return point
+
+
+def _onset_branch(p: Params, law, options, parameter: str, on, ab, settings: Continuation, amplitude, monodromy):
+    """`continue_orbits` from one onset `on`: (branch, BranchInfo) of the branch born at its
+    Hopf point, the first orbit of size `amplitude` times d_r* along the critical eigenvector;
+    (None, why) when two modes coalesce there (no Hopf point) or the start fails."""
+    pc, lc = _point(p, law, parameter, on.value)
+    lin = linearise(pc, lc)
+    d0 = float(lin.F_c / pc.k_c)
+    w = 2 * np.pi * on.frequency_hz
+    ev = np.linalg.eigvals(jacobian(lin))
+    near = np.sort(np.abs(ev - 1j * w))
+    if near[1] < COALESCENCE_RTOL * w:
+        # two modes merge at the onset (the undamped flutter of the Coulomb CEA set): no Hopf
+        # point, and below it the linear regime's orbits form families, not isolated orbits
+        return None, BranchInfo(
+            f"failed at the onset {on.value:.6g}: a coalescence of two modes, not a Hopf "
+            "point (an undamped model: its orbits are not isolated; give it damping)"
+        )
+    sys = brake_system(p, law, options, parameter, omega=w, monodromy=monodromy)
+    try:
+        first, tq, size, pdir = hopf_start(sys, on.value, amplitude * d0, ab, omega=w, tol=settings.tol)
+        return continue_branch(
+            sys, first, ab, settings, tangent=tq, size0=size, start_label="hopf", min_size=0.5 * size
+        )
+    except OrbitError as err:
+        return None, BranchInfo(f"failed at the onset {on.value:.6g}: {err}")
