@@ -78,62 +78,44 @@ def orbits_run(study: Study) -> OrbitsRun | None:
     return OrbitsRun(rid, study.friction, model, settings, spec)
 
 
-def orbits_task(run: OrbitsRun) -> pa.Table:
-    """Every orbit of every branch of the continuation, a row each; `end` says why its branch
-    stopped.  No branch at all (no Hopf onset in the range, a mode coalescence, a start that
-    did not converge) raises with the reasons: the task is counted failed, its message in the
-    run's summary, and computed again next time.  `multipliers` are the moduli of all Floquet
-    multipliers, largest first; `max_multiplier` the largest modulus besides the trivial one;
-    a special point located by root finding between two steps is a row of its own, in place
-    along the branch, with `refined` true."""
-    import pyarrow as pa  # here: checking a study file imports this module, and needs no pyarrow
+ORBIT_ROW_KEYS = (
+    "branch",
+    "index",
+    "value",
+    "period_s",
+    "amp",
+    "min_d_r",
+    "min_abs_v_r",
+    "stable",
+    "max_multiplier",
+    "multipliers",
+    "label",
+    "refined",
+    "residual",
+    "end",
+)
 
-    from ..store.schemas import param_columns
 
-    s, base = run.settings, run.model
-    k = s["parameter"]
-    p = squeal.Params.of(base)
-    branches, infos = squeal.continue_orbits(
-        p,
-        squeal.law_of(run.friction, base),
-        run.spec,
-        k,
-        tuple(s["range"]),
-        squeal.Continuation(max_points=s["max_points"]),
-        start=s["start"],
-    )
+def _no_branch_error(s: dict, infos) -> RuntimeError:
+    """Why the continuation gave no branch at all: the failed starts' reasons, else no Hopf
+    onset in the range (start "onset") or no settled orbit (start "transient")."""
     failed = [i.end for i in infos if i.end.startswith("failed")]
-    if not branches:  # nothing to tabulate: the run fails, saying why (and is tried again next time)
-        raise RuntimeError(
-            "no branch: "
-            + (
-                "; ".join(failed)
-                if failed
-                else f"no Hopf onset of {k} in {s['range']}"
-                if s["start"] == "onset"
-                else "the transient did not settle to an orbit"
-            )
+    return RuntimeError(
+        "no branch: "
+        + (
+            "; ".join(failed)
+            if failed
+            else f"no Hopf onset of {s['parameter']} in {s['range']}"
+            if s["start"] == "onset"
+            else "the transient did not settle to an orbit"
         )
-    ends = [i.end for i in infos if not i.end.startswith("failed")]  # one per branch, in order
-    rows = {
-        c: []
-        for c in (
-            "branch",
-            "index",
-            "value",
-            "period_s",
-            "amp",
-            "min_d_r",
-            "min_abs_v_r",
-            "stable",
-            "max_multiplier",
-            "multipliers",
-            "label",
-            "refined",
-            "residual",
-            "end",
-        )
-    }
+    )
+
+
+def _orbit_rows(branches, ends: list[str]) -> dict[str, list]:
+    """The orbits of every branch, in order, as columns (ORBIT_ROW_KEYS -> one value an orbit);
+    `ends[b]` is why branch b stopped."""
+    rows: dict[str, list] = {c: [] for c in ORBIT_ROW_KEYS}
     for b, branch in enumerate(branches):
         for i, o in enumerate(branch):
             mx = o.max_nontrivial
@@ -154,9 +136,19 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
                 ("end", ends[b]),
             ):
                 rows[c].append(v)
+    return rows
+
+
+def _orbits_table(run: OrbitsRun, rows: dict[str, list]) -> pa.Table:
+    """The orbits table of `run` from its `_orbit_rows`: the model parameters (the continued one
+    at each orbit's value), the period and frequency, the amplitudes a DOF each, the rest."""
+    import pyarrow as pa  # here: checking a study file imports this module, and needs no pyarrow
+
+    from ..store.schemas import param_columns
+
     n = len(rows["branch"])
-    cols = dict(base)
-    cols[k] = np.asarray(rows["value"], float)
+    cols = dict(run.model)
+    cols[run.settings["parameter"]] = np.asarray(rows["value"], float)
     amp = np.asarray(rows["amp"], float).reshape(n, len(squeal.DOFS))
     period = np.asarray(rows["period_s"], float)
     data = {
@@ -179,6 +171,30 @@ def orbits_task(run: OrbitsRun) -> pa.Table:
         "end": pa.array(rows["end"], pa.string()),
     }
     return pa.table(data)
+
+
+def orbits_task(run: OrbitsRun) -> pa.Table:
+    """Every orbit of every branch of the continuation, a row each; `end` says why its branch
+    stopped.  No branch at all (no Hopf onset in the range, a mode coalescence, a start that
+    did not converge) raises with the reasons: the task is counted failed, its message in the
+    run's summary, and computed again next time.  `multipliers` are the moduli of all Floquet
+    multipliers, largest first; `max_multiplier` the largest modulus besides the trivial one;
+    a special point located by root finding between two steps is a row of its own, in place
+    along the branch, with `refined` true."""
+    s, base = run.settings, run.model
+    branches, infos = squeal.continue_orbits(
+        squeal.Params.of(base),
+        squeal.law_of(run.friction, base),
+        run.spec,
+        s["parameter"],
+        tuple(s["range"]),
+        squeal.Continuation(max_points=s["max_points"]),
+        start=s["start"],
+    )
+    if not branches:  # nothing to tabulate: the run fails, saying why (and is tried again next time)
+        raise _no_branch_error(s, infos)
+    ends = [i.end for i in infos if not i.end.startswith("failed")]  # one per branch, in order
+    return _orbits_table(run, _orbit_rows(branches, ends))
 
 
 ANALYSIS = Analysis(
