@@ -107,59 +107,25 @@ def diagnose(
     n = len(t)
     n_sep = int(np.sum(res.events.kind == "separation"))
     if not res.ok or n < 8:
-        nan = math.nan
-        return Diagnostics(
-            (nan, nan),
-            {},
-            nan,
-            {},
-            Lyapunov(status="run_failed", message=res.message),
-            nan,
-            "diverged" if res.status == "diverged" else "failed",
-            n_sep,
-            nan,
-            nan,
-            {},
-            {},
-            nan,
-            nan,
-        )
+        return _unfinished(res, n_sep)
     i0 = int(transient_fraction * (n - 1))
     tw = t[i0:]
-    fs = res.options.output_rate
     dev = res.y[:, :4] - res.x_eq[None, :]
     d_r = res["d_r"][i0:]
-    # the nine spectra of the window (displacements, velocities, d_r) in one FFT call
-    sp = spectra([*(dev[i0:, j] for j in range(len(DOFS))), *(res.y[i0:, 4 + j] for j in range(len(MASSES))), d_r], fs)
-    spectra_ = dict(zip(DOFS, sp[: len(DOFS)]))
-    dof_f = {d: s.dominant() for d, s in spectra_.items()}
-    f_ke, e_ke = _energy(res, sp[len(DOFS) : len(DOFS) + len(MASSES)])
-    f_dom = dominant_frequency(f_ke, np.sqrt(e_ke))
-    rms = {d: float(np.sqrt(np.mean(dev[i0:, j] ** 2))) for j, d in enumerate(DOFS)}
-    peak = {d: float(np.max(np.abs(dev[i0:, j]))) for j, d in enumerate(DOFS)}
+    spectra_, dof_f, f_dom, rms, peak = _window_spectra(res, dev, d_r, i0)
     contact = res.contact[i0:]
     sep_frac = float(np.mean(contact == 0))
     stick_frac = float(np.mean(stuck(res, start=i0)))
 
     sc = state_scale(res)[:4]
-    norm = np.sqrt(np.sum((dev / sc) ** 2, axis=1))
-    tb, env = envelope(t, norm)
-    g = growth_rate(tb, env)
-    m = max(len(env) // 10, 1)
-    a_start = float(np.max(env[:m]))
-    a_end = float(np.max(env[-m:]))
-    a_mid = float(np.max(env[len(env) // 2 - m : len(env) // 2 + 1])) if len(env) > 2 * m else a_start
+    env, g, (a_start, a_mid, a_end) = _envelope(t, dev, sc)
     ratio = a_end / a_start if a_start > 0 else math.nan
 
     lya = lyapunov_exponent(res, t_start=float(tw[0])) if lyapunov else Lyapunov()
     # 0-1 test on the contact gap d_r, the coordinate of the contact nonlinearity, on its
     # map of one value per oscillation: no subsampling step to choose
     K = chaos_01_flow(d_r)
-    # Poincare section of the DOF with the largest normalised motion
-    j = int(np.argmax([rms[d] / sc[k] for k, d in enumerate(DOFS)]))
-    xj = dev[i0:, j]
-    _, vmax = poincare_maxima(xj)
-    levels = distinct_levels(vmax, 0.01 * float(np.max(np.abs(xj)))) if len(vmax) else 0
+    levels = _section_levels(dev[i0:], rms, sc)
 
     if a_end <= 1e-3 * a_start or a_end < 1e-9:
         motion = "equilibrium"
@@ -185,6 +151,69 @@ def diagnose(
         g,
         ratio,
     )
+
+
+def _unfinished(res: TransientResult, n_sep: int) -> Diagnostics:
+    """`diagnose` of a run that did not finish (or has fewer than 8 samples): motion "diverged"
+    or "failed", NaN statistics, the separations it made."""
+    nan = math.nan
+    return Diagnostics(
+        (nan, nan),
+        {},
+        nan,
+        {},
+        Lyapunov(status="run_failed", message=res.message),
+        nan,
+        "diverged" if res.status == "diverged" else "failed",
+        n_sep,
+        nan,
+        nan,
+        {},
+        {},
+        nan,
+        nan,
+    )
+
+
+def _window_spectra(res: TransientResult, dev: np.ndarray, d_r: np.ndarray, i0: int):
+    """`diagnose`'s spectra and amplitudes of the window (the samples from i0 on; dev: the
+    deviations of the DOFs from the equilibrium, d_r: the contact gap in the window):
+    (each DOF's displacement spectrum, its peak frequency, the kinetic energy's peak frequency,
+    each DOF's rms and peak deviation)."""
+    # the nine spectra of the window (displacements, velocities, d_r) in one FFT call
+    sp = spectra(
+        [*(dev[i0:, j] for j in range(len(DOFS))), *(res.y[i0:, 4 + j] for j in range(len(MASSES))), d_r],
+        res.options.output_rate,
+    )
+    spectra_ = dict(zip(DOFS, sp[: len(DOFS)]))
+    dof_f = {d: s.dominant() for d, s in spectra_.items()}
+    f_ke, e_ke = _energy(res, sp[len(DOFS) : len(DOFS) + len(MASSES)])
+    f_dom = dominant_frequency(f_ke, np.sqrt(e_ke))
+    rms = {d: float(np.sqrt(np.mean(dev[i0:, j] ** 2))) for j, d in enumerate(DOFS)}
+    peak = {d: float(np.max(np.abs(dev[i0:, j]))) for j, d in enumerate(DOFS)}
+    return spectra_, dof_f, f_dom, rms, peak
+
+
+def _envelope(t: np.ndarray, dev: np.ndarray, sc: np.ndarray):
+    """The envelope of the whole run's scaled deviation norm (dev / sc): (its block maxima, its
+    growth rate, (the largest of its first tenth, of a tenth at mid-run, of its last tenth))."""
+    norm = np.sqrt(np.sum((dev / sc) ** 2, axis=1))
+    tb, env = envelope(t, norm)
+    g = growth_rate(tb, env)
+    m = max(len(env) // 10, 1)
+    a_start = float(np.max(env[:m]))
+    a_end = float(np.max(env[-m:]))
+    a_mid = float(np.max(env[len(env) // 2 - m : len(env) // 2 + 1])) if len(env) > 2 * m else a_start
+    return env, g, (a_start, a_mid, a_end)
+
+
+def _section_levels(dev_w: np.ndarray, rms: dict[str, float], sc: np.ndarray) -> int:
+    """The distinct levels (bins of 1 % of its amplitude) of the Poincare section's maxima of
+    the DOF with the largest normalised motion (rms / sc) in the window's deviations dev_w."""
+    j = int(np.argmax([rms[d] / sc[k] for k, d in enumerate(DOFS)]))
+    xj = dev_w[:, j]
+    _, vmax = poincare_maxima(xj)
+    return distinct_levels(vmax, 0.01 * float(np.max(np.abs(xj)))) if len(vmax) else 0
 
 
 def still_rising(env: np.ndarray) -> bool:
