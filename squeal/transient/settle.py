@@ -96,14 +96,7 @@ def integrate_until_settled(p, law, o, model, y, contact, fstate, t_out, blowup,
             continue
         hi = n_out if last else b + 1
         seg_out = np.ascontiguousarray(t_out[k_done:hi])
-        control = _core.Control(
-            float(o.rtol),
-            float(o.atol),
-            h,
-            max(int(o.max_steps) - steps - rejected, 0),
-            max(int(o.max_events) - n_ev, 0),
-            blowup,
-        )
+        control = _segment_control(o, h, steps + rejected, n_ev, blowup)
         with held_interrupts():
             r = _core.integrate(y, contact, fstate, t, t1, model, control, seg_out)
         k_new = len(r.samples)
@@ -126,26 +119,8 @@ def integrate_until_settled(p, law, o, model, y, contact, fstate, t_out, blowup,
         )
         if status != _core.OK or last:
             break
-        so_far = TransientResult(
-            t=t_out[:k_done],
-            y=ys[:k_done],
-            derived=ds[:k_done],
-            contact=ms[:k_done, 0],
-            fstate=ms[:k_done, 1],
-            events=Events(*(np.concatenate([e[i] for e in evs]) for i in range(4))),
-            status="ok",
-            message="",
-            steps=steps,
-            rejected=rejected,
-            rhs_evals=rhs,
-            wall_s=0.0,
-            x_eq=x_eq,
-            y0=ys[0],
-            final_state=y,
-            params=p,
-            law=law,
-            options=o,
-        )  # settled reads the regularisation, not t_end
+        counts = (steps, rejected, rhs)
+        so_far = _run_so_far(p, law, o, x_eq, t_out[:k_done], ys[:k_done], ds[:k_done], ms[:k_done], evs, y, counts)
         settled_as = settled(so_far, transient_fraction)
         if settled_as:
             break
@@ -153,3 +128,44 @@ def integrate_until_settled(p, law, o, model, y, contact, fstate, t_out, blowup,
     return _core.Integration(
         status, t, y, contact, fstate, h, steps, rejected, rhs, ys[:k_done], ds[:k_done], ms[:k_done], *ev
     ), settled_as
+
+
+def _segment_control(o, h: float, steps_taken: int, n_ev: int, blowup: float):
+    """The core's Control of the next segment: the solver options' tolerances, the step size h
+    the previous segment ended with (-1: the solver's own first step), and what is left of the
+    whole run's step and event budgets."""
+    return _core.Control(
+        float(o.rtol),
+        float(o.atol),
+        h,
+        max(int(o.max_steps) - steps_taken, 0),
+        max(int(o.max_events) - n_ev, 0),
+        blowup,
+    )
+
+
+def _run_so_far(p, law, o, x_eq, t, ys, ds, ms, evs: list[tuple], y, counts) -> TransientResult:
+    """The run so far as the TransientResult `settled` reads: the samples t, ys, ds, ms, the
+    segments' events `evs`, the state y it ended on, counts (steps, rejected, rhs_evals),
+    status "ok"; settled reads the regularisation of the options `o`, not t_end."""
+    steps, rejected, rhs = counts
+    return TransientResult(
+        t=t,
+        y=ys,
+        derived=ds,
+        contact=ms[:, 0],
+        fstate=ms[:, 1],
+        events=Events(*(np.concatenate([e[i] for e in evs]) for i in range(4))),
+        status="ok",
+        message="",
+        steps=steps,
+        rejected=rejected,
+        rhs_evals=rhs,
+        wall_s=0.0,
+        x_eq=x_eq,
+        y0=ys[0],
+        final_state=y,
+        params=p,
+        law=law,
+        options=o,
+    )
