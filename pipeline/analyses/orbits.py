@@ -78,7 +78,7 @@ def orbits_run(study: Study) -> OrbitsRun | None:
     return OrbitsRun(rid, study.friction, model, settings, spec)
 
 
-ORBIT_ROW_KEYS = (
+_ROW_KEYS = (
     "branch",
     "index",
     "value",
@@ -113,9 +113,9 @@ def _no_branch_error(s: dict, infos) -> RuntimeError:
 
 
 def _orbit_rows(branches, ends: list[str]) -> dict[str, list]:
-    """The orbits of every branch, in order, as columns (ORBIT_ROW_KEYS -> one value an orbit);
+    """The orbits of every branch, in order, as columns (_ROW_KEYS -> one value an orbit);
     `ends[b]` is why branch b stopped."""
-    rows: dict[str, list] = {c: [] for c in ORBIT_ROW_KEYS}
+    rows: dict[str, list] = {c: [] for c in _ROW_KEYS}
     for b, branch in enumerate(branches):
         for i, o in enumerate(branch):
             mx = o.max_nontrivial
