@@ -197,81 +197,94 @@ def make_plan(study: Study, store: ResultStore, force: bool = False, batch_s: fl
     recording where the study keeps recordings).  batch_s: the estimated seconds of work per
     transient task (default BATCH_TARGET_S; more on a large batch cluster)."""
     plan = Plan(study, None)
-    runs = store.runs
     if "cea" in study.analyses:
-        cp = cea_plan(study)
-        plan.cea = cp
-        want_lines = bool(study.cea["onsets"]) and cp.axis is not None and cp.line_length > 1
-        have = set() if force else runs.existing("cea", ids=pd.unique(cp.run_id))
-        done_lines = set()
-        if want_lines and not force:
-            ln = runs.read("lines", ids=list(cp.line_id))
-            if ln is not None:
-                ln = ln[ln["error"].isna()]
-                done_lines = set(_complete(ln, "line_id", "n_onsets", runs.row_counts("onsets", ln["line_id"])))
-        L = cp.line_length
-        lines_per_chunk = max(1, study.cea["chunk_points"] // L)
-        if want_lines:  # fewer lines a task where their onset searches would make it long
-            lines_per_chunk = min(lines_per_chunk, max(1, int(ONSET_TASK_S / onset_line_s(L))))
-        step = lines_per_chunk * L
-        for i, start in enumerate(range(0, cp.n, step)):
-            stop = min(start + step, cp.n)
-            lids = cp.line_id[start // L : (stop + L - 1) // L]
-            cached = (
-                bool(have)
-                and all(r in have for r in cp.run_id[start:stop])
-                and (not want_lines or all(x in done_lines for x in lids))
-            )
-            key = "cea-" + _digest(study.friction, cp.axis, L, want_lines, *cp.run_id[start:stop], *lids)
-            plan.chunks.append(CEAChunk(i, start, stop, cached, key))
+        _plan_cea(plan, store.runs, force)
     if "transient" in study.analyses:
-        plan.runs = transient_runs(study)
-        policy, cap = study.output["recordings"], study.output["max_recordings"]
-        plan.recordings_left = cap
-        if not force:
-            df = runs.read(
-                "transient",
-                columns=["run_id", "status", "n_events", *NOTABLE_COLUMNS],
-                ids=[r.run_id for r in plan.runs],
-            )
-            if df is not None and not df.empty:
-                done = df[df["status"] != "error"]  # "error" (an exception, a lost worker) is retried
-                # a run whose events are not all in the store (a damaged events table or part) is computed again
-                done = done[
-                    done["run_id"].isin(
-                        _complete(done, "run_id", "n_events", runs.row_counts("events", done["run_id"]))
-                    )
-                ]
-                if policy != "none":
-                    # a run the policy records (the first max_recordings of them, in plan order)
-                    # kept without its (intact) recording is computed again; the others need none
-                    pos = {r.run_id: i for i, r in reversed(list(enumerate(plan.runs)))}
-                    done = done.assign(_pos=done["run_id"].map(pos)).sort_values("_pos", kind="stable")
-                    from .tasks import wants_recording  # here: the tasks import the solver
-
-                    wanted = [wants_recording(policy, row) for row in done.to_dict("records")]
-                    need = done.loc[wanted, "run_id"].tolist()
-                    if cap is not None:
-                        need = need[:cap]
-                        plan.recordings_left = cap - len(need)
-                    good = runs.good_recordings(need) if need else set()
-                    done = done[~done["run_id"].isin(set(need) - good)]
-                plan.cached_runs = set(done["run_id"])
-                plan.failed_runs = set(done.loc[done["status"] != "ok", "run_id"])
-        if cap is not None:  # the runs recomputed for their recordings take theirs from the budget
-            plan.recordings_left = max(plan.recordings_left, 0)
-        # no recording budget left: the tasks build none
-        plan.batches = batch_runs(
-            plan.todo_runs,
-            want_recordings="none" if plan.recordings_left == 0 else policy,
-            target_s=batch_s or BATCH_TARGET_S,
-        )
+        _plan_transients(plan, store.runs, force, batch_s)
     for a, w in whole_study().items():
         if a in study.analyses:
             plan.whole[a] = r = w.make_run(study)
-            if not force and runs.existing(a, ids=[r.run_id]):
+            if not force and store.runs.existing(a, ids=[r.run_id]):
                 plan.whole_cached.add(a)
     return plan
+
+
+def _plan_cea(plan: Plan, runs, force: bool) -> None:
+    """The CEA chunks of whole sweep lines, each cached when its points and lines are."""
+    study = plan.study
+    cp = plan.cea = cea_plan(study)
+    want_lines = bool(study.cea["onsets"]) and cp.axis is not None and cp.line_length > 1
+    have = set() if force else runs.existing("cea", ids=pd.unique(cp.run_id))
+    done_lines = set()
+    if want_lines and not force:
+        ln = runs.read("lines", ids=list(cp.line_id))
+        if ln is not None:
+            ln = ln[ln["error"].isna()]
+            done_lines = set(_complete(ln, "line_id", "n_onsets", runs.row_counts("onsets", ln["line_id"])))
+    L = cp.line_length
+    lines_per_chunk = max(1, study.cea["chunk_points"] // L)
+    if want_lines:  # fewer lines a task where their onset searches would make it long
+        lines_per_chunk = min(lines_per_chunk, max(1, int(ONSET_TASK_S / onset_line_s(L))))
+    step = lines_per_chunk * L
+    for i, start in enumerate(range(0, cp.n, step)):
+        stop = min(start + step, cp.n)
+        lids = cp.line_id[start // L : (stop + L - 1) // L]
+        cached = (
+            bool(have)
+            and all(r in have for r in cp.run_id[start:stop])
+            and (not want_lines or all(x in done_lines for x in lids))
+        )
+        key = "cea-" + _digest(study.friction, cp.axis, L, want_lines, *cp.run_id[start:stop], *lids)
+        plan.chunks.append(CEAChunk(i, start, stop, cached, key))
+
+
+def _plan_transients(plan: Plan, runs, force: bool, batch_s: float | None) -> None:
+    """The transient runs, the cached ones, and the missing ones in batches."""
+    study = plan.study
+    plan.runs = transient_runs(study)
+    policy, cap = study.output["recordings"], study.output["max_recordings"]
+    plan.recordings_left = cap
+    if not force:
+        _cached_runs(plan, runs, policy, cap)
+    if cap is not None:  # the runs recomputed for their recordings take theirs from the budget
+        plan.recordings_left = max(plan.recordings_left, 0)
+    # no recording budget left: the tasks build none
+    plan.batches = batch_runs(
+        plan.todo_runs,
+        want_recordings="none" if plan.recordings_left == 0 else policy,
+        target_s=batch_s or BATCH_TARGET_S,
+    )
+
+
+def _cached_runs(plan: Plan, runs, policy, cap: int | None) -> None:
+    """Mark the runs the store holds whole (row, every event, and the recording the policy
+    wants) as cached, and count the recordings left to the budget `cap`."""
+    df = runs.read(
+        "transient",
+        columns=["run_id", "status", "n_events", *NOTABLE_COLUMNS],
+        ids=[r.run_id for r in plan.runs],
+    )
+    if df is None or df.empty:
+        return
+    done = df[df["status"] != "error"]  # "error" (an exception, a lost worker) is retried
+    # a run whose events are not all in the store (a damaged events table or part) is computed again
+    done = done[done["run_id"].isin(_complete(done, "run_id", "n_events", runs.row_counts("events", done["run_id"])))]
+    if policy != "none":
+        # a run the policy records (the first max_recordings of them, in plan order)
+        # kept without its (intact) recording is computed again; the others need none
+        pos = {r.run_id: i for i, r in reversed(list(enumerate(plan.runs)))}
+        done = done.assign(_pos=done["run_id"].map(pos)).sort_values("_pos", kind="stable")
+        from .tasks import wants_recording  # here: the tasks import the solver
+
+        wanted = [wants_recording(policy, row) for row in done.to_dict("records")]
+        need = done.loc[wanted, "run_id"].tolist()
+        if cap is not None:
+            need = need[:cap]
+            plan.recordings_left = cap - len(need)
+        good = runs.good_recordings(need) if need else set()
+        done = done[~done["run_id"].isin(set(need) - good)]
+    plan.cached_runs = set(done["run_id"])
+    plan.failed_runs = set(done.loc[done["status"] != "ok", "run_id"])
 
 
 def _complete(rows: pd.DataFrame, key: str, count: str, have: dict[str, int]) -> list[str]:

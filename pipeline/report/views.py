@@ -142,38 +142,7 @@ def cea_stream(plan: Plan, store: ResultStore) -> TableStream | None:
     if not {"run_id", "mode", "real", "imag"} <= set(schema.names) or {"branch", "line"} & set(schema.names):
         return None
     plan_ids = _arrow_ids(cp.run_id)
-    groups = []  # (row group, rows of the plan or None for all, their order or None if sorted, min key, max key)
-    keys, reals, imags = [], [], []
-    cols = [f.read_row_group(i, columns=["run_id", "mode", "real", "imag"]) for i in range(f.metadata.num_row_groups)]
-    # one hash join for the whole table (the plan's ids hashed once, not once a group)
-    pos_all = pc.index_in(
-        pa.chunked_array([c["run_id"].combine_chunks() for c in cols], type=schema.field("run_id").type),
-        value_set=plan_ids.cast(schema.field("run_id").type),
-    )
-    at = 0
-    for i in range(len(cols)):
-        g, cols[i] = cols[i], None
-        pos = pos_all.slice(at, g.num_rows)
-        at += g.num_rows
-        valid = pos.is_valid().to_numpy(zero_copy_only=False)
-        if not valid.any():
-            continue
-        key = pos.fill_null(0).to_numpy().astype(np.int64) * 4 + (g["mode"].to_numpy().astype(np.int64) - 1)
-        real, imag = g["real"].to_numpy(), g["imag"].to_numpy()
-        del g, pos
-        if valid.all():
-            valid = None
-        else:
-            key, real, imag = key[valid], real[valid], imag[valid]
-        order = None
-        if len(key) > 1 and not (np.diff(key) > 0).all():
-            order = np.argsort(key, kind="stable")
-            key, real, imag = key[order], real[order], imag[order]
-        groups.append((i, valid, order, key[0], key[-1]))
-        keys.append(key)
-        reals.append(real)
-        imags.append(imag)
-    del pos_all, cols
+    groups, keys, reals, imags = _ordered_groups(f, schema, plan_ids)
     if not groups:
         return None
     by = sorted(range(len(groups)), key=lambda j: groups[j][3])
@@ -218,6 +187,46 @@ def cea_stream(plan: Plan, store: ResultStore) -> TableStream | None:
     stream = TableStream(out_schema, len(extra["line"]), pieces)
     stream.kept = lambda: pa.table({c: pa.chunked_array(v, type=out_schema.field(c).type) for c, v in kept.items()})
     return stream
+
+
+def _ordered_groups(f, schema: pa.Schema, plan_ids: pa.Array) -> tuple[list, list, list, list]:
+    """For each row group of the run store's cea file `f` that holds rows of the plan: (its
+    index, the mask of its plan rows or None for all, their order by plan position or None
+    if sorted, its first and last key), and each such group's keys (plan position * 4 +
+    mode - 1), real and imaginary parts, in that order."""
+    groups = []  # (row group, rows of the plan or None for all, their order or None if sorted, min key, max key)
+    keys, reals, imags = [], [], []
+    cols = [f.read_row_group(i, columns=["run_id", "mode", "real", "imag"]) for i in range(f.metadata.num_row_groups)]
+    # one hash join for the whole table (the plan's ids hashed once, not once a group)
+    pos_all = pc.index_in(
+        pa.chunked_array([c["run_id"].combine_chunks() for c in cols], type=schema.field("run_id").type),
+        value_set=plan_ids.cast(schema.field("run_id").type),
+    )
+    at = 0
+    for i in range(len(cols)):
+        g, cols[i] = cols[i], None
+        pos = pos_all.slice(at, g.num_rows)
+        at += g.num_rows
+        valid = pos.is_valid().to_numpy(zero_copy_only=False)
+        if not valid.any():
+            continue
+        key = pos.fill_null(0).to_numpy().astype(np.int64) * 4 + (g["mode"].to_numpy().astype(np.int64) - 1)
+        real, imag = g["real"].to_numpy(), g["imag"].to_numpy()
+        del g, pos
+        if valid.all():
+            valid = None
+        else:
+            key, real, imag = key[valid], real[valid], imag[valid]
+        order = None
+        if len(key) > 1 and not (np.diff(key) > 0).all():
+            order = np.argsort(key, kind="stable")
+            key, real, imag = key[order], real[order], imag[order]
+        groups.append((i, valid, order, key[0], key[-1]))
+        keys.append(key)
+        reals.append(real)
+        imags.append(imag)
+    del pos_all, cols
+    return groups, keys, reals, imags
 
 
 def to_pandas_once(t: pa.Table) -> pd.DataFrame:
