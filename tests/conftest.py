@@ -1,4 +1,5 @@
 import os
+import signal
 import textwrap
 import time
 from pathlib import Path
@@ -6,6 +7,12 @@ from pathlib import Path
 import pytest
 
 import pipeline
+
+# A test session started in the background by a non-interactive shell inherits SIGINT
+# ignored, and Python then installs no Ctrl-C handler: the tests of Ctrl-C need it delivered
+# (the processes they start get the default back when they exec).
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 os.environ.setdefault("CI", "1")  # Rerun analytics off for every viewer/CLI the tests start
 
