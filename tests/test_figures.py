@@ -353,6 +353,14 @@ def test_a_dense_scatter_keeps_the_top_marker_of_each_pixel_class_and_x_in_drawi
     assert figures._one_per_pixel(x[:3], y[:3], cls[:3]).tolist() == [1, 2]
 
 
+def test_a_non_finite_maximum_does_not_collapse_the_dense_scatter():
+    """A NaN among the maxima is not drawn, and the others keep their own bands of y (with
+    the range taken over all values, one NaN put every point in one band)."""
+    y = np.array([0.0, 0.25, np.nan, 0.5, 1.0])
+    x, cls = np.zeros(5), np.full(5, "periodic", dtype=object)
+    assert figures._one_per_pixel(x, y, cls).tolist() == [0, 1, 3, 4]
+
+
 def _two_figures():
     from matplotlib.figure import Figure
 
@@ -388,5 +396,36 @@ def test_what_the_forked_renderer_does_not_hand_back_is_rendered_here(monkeypatc
         return real(*a, **k)
 
     monkeypatch.setattr(figures, "render", render)
+    out = figures.render_all(jobs, figs)
+    assert set(out) == set(jobs) and all(out[n, "png"].startswith(b"\x89PNG") for n in figs)
+
+
+def test_a_failed_fork_renders_everything_here(monkeypatch):
+    figs, jobs = _two_figures()
+
+    def no_fork():
+        raise OSError(12, "Cannot allocate memory")
+
+    monkeypatch.setattr(figures.os, "fork", no_fork)
+    out = figures.render_all(jobs, figs)
+    assert set(out) == set(jobs) and all(out[n, "png"].startswith(b"\x89PNG") for n in figs)
+
+
+def test_a_child_that_hangs_is_given_up_on_and_its_share_rendered_here(monkeypatch):
+    """A renderer child that never answers (forked while another thread held a lock) is
+    killed after the wait and its figures rendered in this process: the run goes on."""
+    import time
+
+    figs, jobs = _two_figures()
+    here = os.getpid()
+    real = figures.render
+
+    def render(*a, **k):
+        if os.getpid() != here:
+            time.sleep(3600)
+        return real(*a, **k)
+
+    monkeypatch.setattr(figures, "render", render)
+    monkeypatch.setattr(figures, "CHILD_WAIT_S", 0.5)
     out = figures.render_all(jobs, figs)
     assert set(out) == set(jobs) and all(out[n, "png"].startswith(b"\x89PNG") for n in figs)

@@ -33,8 +33,10 @@ import io
 import math
 import os
 import pickle
+import select
 import signal
 import textwrap
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -254,8 +256,16 @@ def render_all(jobs: list[tuple[str, str]], figs: dict[str, Figure], dpi: int = 
     if len(jobs) < 2 or (os.cpu_count() or 1) < 2 or not hasattr(os, "fork"):
         return {j: render(figs[j[0]], j[1], dpi) for j in jobs}
     theirs, mine = jobs[1::2], jobs[0::2]
-    r, w = os.pipe()
-    pid = os.fork()
+    try:
+        r, w = os.pipe()
+    except OSError:  # no file descriptors left: everything here
+        return {j: render(figs[j[0]], j[1], dpi) for j in jobs}
+    try:
+        pid = os.fork()
+    except OSError:  # no memory for a child (a big client): everything here
+        os.close(r)
+        os.close(w)
+        return {j: render(figs[j[0]], j[1], dpi) for j in jobs}
     if pid == 0:  # the child: render, hand the bytes over, exit without running any cleanup
         code = 1
         try:
@@ -268,19 +278,44 @@ def render_all(jobs: list[tuple[str, str]], figs: dict[str, Figure], dpi: int = 
     os.close(w)
     out = {}
     try:
-        with os.fdopen(r, "rb") as f:
-            out = {j: render(figs[j[0]], j[1], dpi) for j in mine}
-            data = f.read()
-        _, status = os.waitpid(pid, 0)
-        pid = None
-        if status == 0:
-            out.update(pickle.loads(data))
+        t0 = time.monotonic()
+        out = {j: render(figs[j[0]], j[1], dpi) for j in mine}
+        # a child that hangs (forked while another thread held a lock) is given up on: its
+        # share is rendered here
+        data = _read_until(r, time.monotonic() + max(CHILD_WAIT_S, 5 * (time.monotonic() - t0)))
+        if data is not None:
+            _, status = os.waitpid(pid, 0)
+            pid = None
+            if status == 0:
+                out.update(pickle.loads(data))
     finally:
-        if pid is not None:  # interrupted while rendering: the child goes too
+        os.close(r)
+        if pid is not None:  # interrupted, or the child hangs: it goes
             with contextlib.suppress(OSError):
                 os.kill(pid, signal.SIGKILL)
                 os.waitpid(pid, 0)
     return {j: out[j] if j in out else render(figs[j[0]], j[1], dpi) for j in jobs}
+
+
+# the longest a figure-rendering child is waited for beyond five times the parent's own share
+CHILD_WAIT_S = 60.0
+
+
+def _read_until(fd: int, deadline: float) -> bytes | None:
+    """Everything from the pipe `fd` up to its end, or None if it has not ended by `deadline`
+    (time.monotonic())."""
+    chunks = []
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return None
+        ready, _, _ = select.select([fd], [], [], left)
+        if not ready:
+            continue
+        b = os.read(fd, 1 << 20)
+        if not b:
+            return b"".join(chunks)
+        chunks.append(b)
 
 
 def render(fig: Figure, fmt: str = "png", dpi: int = DPI) -> bytes:
@@ -886,7 +921,9 @@ def _one_per_pixel(x: np.ndarray, y: np.ndarray, cls: np.ndarray) -> np.ndarray:
     value, in one of Y_LEVELS bands of y and of one class (colour), only the last drawn, the
     one on top; the figure looks the same (the markers move by less than a pixel), and the
     basin study's 600,000 Poincare maxima render in a fraction of the time."""
-    yr = np.ptp(y) if len(y) and np.isfinite(y).all() else 0.0
+    keep = np.flatnonzero(np.isfinite(y))  # matplotlib draws no NaN or inf anyway
+    x, y, cls = x[keep], y[keep], cls[keep]
+    yr = np.ptp(y) if len(y) else 0.0
     yb = (
         np.zeros(len(y), np.int64)
         if yr == 0
@@ -896,7 +933,7 @@ def _one_per_pixel(x: np.ndarray, y: np.ndarray, cls: np.ndarray) -> np.ndarray:
     _, ci = np.unique(cls.astype(str), return_inverse=True)
     key = (xi.astype(np.int64) * (Y_LEVELS + 1) + yb) * (ci.max() + 1 if len(ci) else 1) + ci
     _, last = np.unique(key[::-1], return_index=True)
-    return np.sort(len(key) - 1 - last)
+    return keep[np.sort(len(key) - 1 - last)]
 
 
 def bifurcation(study: Study, tr: pd.DataFrame) -> Figure | None:
