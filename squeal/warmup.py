@@ -64,9 +64,10 @@ def _compile_solver() -> None:
     simulate(p, Coulomb(0.4), SolverOptions(t_end=2e-3, output_rate=20_000.0), initial={"x2": 4.6e-5})
 
 
-def _compile_pair() -> None:
-    """The Lyapunov pair with the argument types `lyapunov_exponent` gives it, from a state
-    at equilibrium (no transient needed)."""
+def _fig8_start(dx2: float = 0.0):
+    """What the compiled core takes for the Fig. 8 set (Coulomb mu = 0.4, tanh) from its
+    equilibrium offset by dx2: (state, contact, friction state, Model, Control), with the
+    argument types the solver's users give it."""
     from .model.friction import Coulomb
     from .model.params import preset
     from .transient import core as _core
@@ -75,38 +76,32 @@ def _compile_pair() -> None:
     p = preset("paper-fig8")["params"]
     law = Coulomb(0.4)
     y = equilibrium_state(p, law)
+    y[1] += dx2
     model = _core.Model(p.as_array(), law.law_id, law.core_coeffs(), _core.TANH, 1e4)
     contact, fstate = _core.initial_modes(y, model)
+    control = _core.Control(1e-8, 1e-12, -1.0, 100_000, 100_000, 1e4 * float(p.l0))
+    return y, int(contact), int(fstate), model, control
+
+
+def _compile_pair() -> None:
+    """The Lyapunov pair with the argument types `lyapunov_exponent` gives it, from a state
+    at equilibrium (no transient needed)."""
+    from .transient import core as _core
+
+    y, contact, fstate, model, control = _fig8_start()
     u = np.linspace(0.5, 1.5, 8)
     _core.benettin_pair(
-        y,
-        int(contact),
-        int(fstate),
-        np.array([0.0, 1e-5, 2e-5]),
-        model,
-        _core.Control(1e-8, 1e-12, -1.0, 100_000, 100_000, 1e4 * float(p.l0)),
-        np.ones(8),
-        1e-6,
-        u / np.linalg.norm(u),
+        y, contact, fstate, np.array([0.0, 1e-5, 2e-5]), model, control, np.ones(8), 1e-6, u / np.linalg.norm(u)
     )
 
 
 def _compile_monodromy() -> None:
     """The variational flow with its saltation matrices (the monodromy of a periodic orbit),
     over a short separating stretch of the Fig. 8 set."""
-    from .model.friction import Coulomb
-    from .model.params import preset
     from .transient import core as _core
-    from .transient.solver import equilibrium_state
 
-    p = preset("paper-fig8")["params"]
-    law = Coulomb(0.4)
-    y = equilibrium_state(p, law)
-    y[1] += 4.6e-5
-    model = _core.Model(p.as_array(), law.law_id, law.core_coeffs(), _core.TANH, 1e4)
-    contact, fstate = _core.initial_modes(y, model)
-    control = _core.Control(1e-8, 1e-12, -1.0, 100_000, 100_000, 1e4 * float(p.l0))
-    _core.integrate_variational(y, int(contact), int(fstate), 0.0, 2e-4, model, control)
+    y, contact, fstate, model, control = _fig8_start(4.6e-5)
+    _core.integrate_variational(y, contact, fstate, 0.0, 2e-4, model, control)
 
 
 def _compile_chaos() -> None:

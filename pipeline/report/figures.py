@@ -253,25 +253,29 @@ def render_all(jobs: list[tuple[str, str]], figs: dict[str, Figure], dpi: int = 
     the figures; only the bytes come back through a pipe) while this process renders the
     rest: a study's PNG and SVG files in about half the time.  What the child did not hand
     back whole (it failed, was killed) is rendered here."""
+
+    def here(js) -> dict:
+        return {j: render(figs[j[0]], j[1], dpi) for j in js}
+
     if len(jobs) < 2 or (os.cpu_count() or 1) < 2 or not hasattr(os, "fork"):
-        return {j: render(figs[j[0]], j[1], dpi) for j in jobs}
+        return here(jobs)
     theirs, mine = jobs[1::2], jobs[0::2]
     try:
         r, w = os.pipe()
     except OSError:  # no file descriptors left: everything here
-        return {j: render(figs[j[0]], j[1], dpi) for j in jobs}
+        return here(jobs)
     try:
         pid = os.fork()
     except OSError:  # no memory for a child (a big client): everything here
         os.close(r)
         os.close(w)
-        return {j: render(figs[j[0]], j[1], dpi) for j in jobs}
+        return here(jobs)
     if pid == 0:  # the child: render, hand the bytes over, exit without running any cleanup
         code = 1
         try:
             os.close(r)
             with os.fdopen(w, "wb") as f:
-                pickle.dump({j: render(figs[j[0]], j[1], dpi) for j in theirs}, f)
+                pickle.dump(here(theirs), f)
             code = 0
         finally:
             os._exit(code)
@@ -279,7 +283,7 @@ def render_all(jobs: list[tuple[str, str]], figs: dict[str, Figure], dpi: int = 
     out = {}
     try:
         t0 = time.monotonic()
-        out = {j: render(figs[j[0]], j[1], dpi) for j in mine}
+        out = here(mine)
         # a child that hangs (forked while another thread held a lock) is given up on: its
         # share is rendered here
         data = _read_until(r, time.monotonic() + max(CHILD_WAIT_S, 5 * (time.monotonic() - t0)))
@@ -294,7 +298,8 @@ def render_all(jobs: list[tuple[str, str]], figs: dict[str, Figure], dpi: int = 
             with contextlib.suppress(OSError):
                 os.kill(pid, signal.SIGKILL)
                 os.waitpid(pid, 0)
-    return {j: out[j] if j in out else render(figs[j[0]], j[1], dpi) for j in jobs}
+    rest = here([j for j in jobs if j not in out])
+    return {j: out[j] if j in out else rest[j] for j in jobs}
 
 
 # the longest a figure-rendering child is waited for beyond five times the parent's own share
