@@ -286,7 +286,9 @@ def test_a_lost_cluster_ends_the_run_with_exit_3(tmp_path, monkeypatch):
                 ("t_end = 0.01", "t_end = 0.5"),
                 (
                     "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }",
-                    "initial = { x2 = [1e-6, 2e-6, 3e-6, 4e-6, 5e-6, 6e-6, 7e-6, 8e-6] }",
+                    # 24 runs in ~5 tasks: batched by cost, 8 made 2 tasks, and the second could
+                    # finish before the worker was killed
+                    "initial = { x2 = [" + ", ".join(f"{k}e-6" for k in range(1, 25)) + "] }",
                 ),
             ),
         )
@@ -309,7 +311,7 @@ def test_a_lost_cluster_ends_the_run_with_exit_3(tmp_path, monkeypatch):
         # ended by the watch with this test's LOST_AFTER_S, not by the timeout
         assert man["state"] == "failed" and "no Dask worker for 3 s" in man["error"], man["error"]
         done = pd.read_parquet(res / "t-lost" / "transient.parquet")
-        assert 1 <= len(done) < 8  # what finished before the loss is kept and published
+        assert 1 <= len(done) < 24  # what finished before the loss is kept and published
     finally:
         for p in (worker, sched):
             p.kill()
