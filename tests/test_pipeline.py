@@ -180,38 +180,37 @@ def test_recordings_of_a_served_study_read_back_whole(ran_studies):
         "/series:squeal:samples",
         "/events:TextLog:text",
         "/state/contact:StateChange:state",
-        "/spectrum/x1/amplitude:LineStrips2D:strips",
-        "/phase/x1/x1:LineStrips2D:strips",
+        "/spectrum/x1:LineStrips2D:strips",
+        "/phase/x1:LineStrips2D:strips",
     ):
         assert col in df.columns, col
     for r in runs:
         mine = df[df["rerun_segment_id"] == r.run_id]
         assert mine["/series:squeal:samples"].notna().sum() == round(r.spec.t_end * r.spec.output_rate) + 1
-        for col in ("/spectrum/x1/amplitude:LineStrips2D:strips", "/phase/x1/x1:LineStrips2D:strips"):
+        for col in ("/spectrum/x1:LineStrips2D:strips", "/phase/x1:LineStrips2D:strips"):
             plotted = mine[mine[col].notna()]
             assert len(plotted) == 1 and plotted["time"].iloc[0] == pd.Timedelta(0), col
             assert len(plotted[col].iloc[0][0]) > 10  # a curve, not an empty strip
-        # each plot's style (logged as an archetype of its own, converted once per process)
-        # sits with its data: colour and radius of the curve, its label and the axes
+        # each plot is one entity: its strips (the curve, then the frame) and its points (the
+        # legend, the ticks, the axis labels), each with its own colour and radius
         from pipeline.report.recording import AXIS_COLOR, COLORS
 
-        for entity, kind, color, radius in (
-            ("/spectrum/x1/amplitude", "LineStrips2D", COLORS[0], 1.5),
-            ("/phase/x1/x1", "LineStrips2D", COLORS[0], 1.5),
-            ("/spectrum/x1/amplitude/label", "Points2D", COLORS[0], 3.0),
-            ("/phase/x1/axes/frame", "LineStrips2D", AXIS_COLOR, 0.8),
-            ("/spectrum/x2/axes/xticks", "Points2D", AXIS_COLOR, 1.0),
-            ("/spectrum/x2/axes/labels", "Points2D", AXIS_COLOR, 0.5),
+        for entity, legend, labels in (
+            ("/spectrum/x1", "x1 amplitude", ["frequency [Hz]", "amplitude of x1 [m]"]),
+            ("/spectrum/x2", "x2 amplitude", ["frequency [Hz]", "amplitude of x2 [m]"]),
+            ("/phase/x1", "x1", ["x1 - x1* [um]"]),
         ):
-            data = f"{entity}:{kind}:{'strips' if kind == 'LineStrips2D' else 'positions'}"
-            row = mine[mine[data].notna()]
-            assert len(row) == 1, entity
-            assert [int(c) for c in row[f"{entity}:{kind}:colors"].iloc[0]] == [color], entity
-            assert [float(r) for r in row[f"{entity}:{kind}:radii"].iloc[0]] == [float(np.float32(radius))], entity
-        labels = mine[mine["/spectrum/x2/axes/labels:Points2D:labels"].notna()][
-            "/spectrum/x2/axes/labels:Points2D:labels"
-        ]
-        assert list(labels.iloc[0]) == ["frequency [Hz]", "amplitude of x2 [m]"]
+            row = mine[mine[f"{entity}:LineStrips2D:strips"].notna()].iloc[0]
+            colors = [int(c) for c in row[f"{entity}:LineStrips2D:colors"]]
+            radii = [float(r) for r in row[f"{entity}:LineStrips2D:radii"]]
+            assert (colors[0], radii[0], colors[-1], radii[-1]) == (COLORS[0], 1.5, AXIS_COLOR, float(np.float32(0.8)))
+            assert len(colors) == len(radii) == len(row[f"{entity}:LineStrips2D:strips"])
+            texts = list(row[f"{entity}:Points2D:labels"])
+            pc = [int(c) for c in row[f"{entity}:Points2D:colors"]]
+            pr = [float(r) for r in row[f"{entity}:Points2D:radii"]]
+            assert (texts[0], pc[0], pr[0]) == (legend, COLORS[0], 3.0)
+            assert texts[-2:][: len(labels)] == labels and (pc[-1], pr[-1]) == (AXIS_COLOR, 0.5)
+            assert len(texts) == len(pc) == len(pr) == len(row[f"{entity}:Points2D:positions"])
 
 
 def test_study_recording_has_root_loci(ran_studies):

@@ -1,5 +1,6 @@
 """The run recordings' layout: no blueprint inside (the study's recordings/blueprint.rbl lays
-them out), every sample read back by `read_series`."""
+them out), every recorded sample read back by `read_series`, the series at a rate the
+model's modes do not alias at, each 2D plot one entity, and the bytes a simulated second."""
 
 import numpy as np
 from conftest import write_study
@@ -21,13 +22,16 @@ def test_a_recording_without_its_blueprint_reads_back_whole(tmp_path):
     entities = {str(c.entity_path).lstrip("/") for c in RrdReader(path).stream()}
     assert R.IN_CONTACT not in entities and R.STATE_CONTACT in entities  # in_contact from the state lane
     df = R.read_series(path)
-    np.testing.assert_array_equal(df["time"].to_numpy(), np.round(res.t * 1e9) * 1e-9)
+    # at the default 25 kHz the series record every second sample, from t = 0 to the end
+    i = np.arange(0, len(res.t), 2)
+    assert res.options.output_rate == 25_000.0 and (len(res.t) - 1) % 2 == 0
+    np.testing.assert_array_equal(df["time"].to_numpy(), np.round(res.t[i] * 1e9) * 1e-9)
     for q in R.SERIES_FIELDS:
-        np.testing.assert_array_equal(df[q].to_numpy(), res[q].astype(np.float32), err_msg=q)
+        np.testing.assert_array_equal(df[q].to_numpy(), res[q][i].astype(np.float32), err_msg=q)
     # in_contact is the mode of each sample but at an event's own sample (the step is at the event time)
     ev = np.searchsorted(res.t, res.events.t)
-    keep = ~np.isin(np.arange(len(res.t)), ev)
-    np.testing.assert_array_equal(df["in_contact"].to_numpy()[keep], res.contact[keep])
+    keep = ~np.isin(i, ev)
+    np.testing.assert_array_equal(df["in_contact"].to_numpy()[keep], res.contact[i][keep])
 
 
 def test_the_blueprint_file_is_written_once_per_study(tmp_path):
@@ -95,3 +99,69 @@ def test_read_series_reads_a_recording_of_layout_2(tmp_path):
     import pandas as pd
 
     pd.testing.assert_frame_equal(a, b)
+
+
+def test_the_recorded_rate_is_above_twice_every_presets_highest_mode():
+    """The series record every k-th output sample (the largest k keeping RECORDED_RATE): its
+    Nyquist frequency is above the highest linear mode of every preset (CEA eigenvalues, each
+    preset with its own Coulomb coefficient and with mu = 0), so no mode aliases in them."""
+    highest = max(
+        float(np.max(s.cea(p["params"], law).frequency_hz))
+        for p in s.PRESETS.values()
+        for law in (s.Coulomb(p["coulomb"]["mu"]), s.Coulomb(0.0))
+    )
+    assert 3.5e3 < highest < 4.5e3  # the 3.9-kHz mode docs/recordings.md names
+    assert R.RECORDED_RATE / 2 > 1.5 * highest
+    assert [R.recorded_stride(r) for r in (10_000.0, 20_000.0, 25_000.0, 37_500.0, 50_000.0)] == [1, 1, 2, 3, 4]
+    for rate in (20_000.0, 25_000.0, 50_000.0, 60_000.0):
+        assert R.RECORDED_RATE <= rate / R.recorded_stride(rate) < 2 * R.RECORDED_RATE
+
+
+def test_the_recorded_series_keep_the_spectral_peaks():
+    """The recorded samples (every second one at 25 kHz) of a run separating every cycle show
+    each DOF's spectral peak where all the output samples show it (no alias of the 3.25- and
+    3.9-kHz modes), and are the solver's values at their instants; the last sample is kept
+    when the stride does not end on it."""
+    res = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.2), initial={"x2": 1.23e-4})
+    i = R.recorded_samples(res)
+    assert i[0] == 0 and i[-1] == len(res.t) - 1 and np.all(np.diff(i) == 2)
+    rate = 25_000.0 / R.recorded_stride(25_000.0)
+    half = len(res.t) // 2
+    for d in s.DOFS:
+        x = res[d][half:]
+        full = np.fft.rfftfreq(len(x), 1 / 25_000.0)[1 + np.argmax(np.abs(np.fft.rfft(x - x.mean()))[1:])]
+        xr = res[d][i[i >= half]]
+        rec = np.fft.rfftfreq(len(xr), 1 / rate)[1 + np.argmax(np.abs(np.fft.rfft(xr - xr.mean()))[1:])]
+        assert abs(full - rec) <= rate / len(xr), d
+    odd = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.01004), initial={"x2": 1.23e-4})
+    j = R.recorded_samples(odd)
+    assert len(odd.t) % 2 == 0 and j[-1] == len(odd.t) - 1 and j[-1] - j[-2] == 1
+
+
+def test_each_2d_plot_is_one_entity_and_the_file_stays_small(tmp_path):
+    """The five 2D plots are one entity each (lines and texts, each with its own colour and
+    radius), so a recording's part that does not grow with the run is small; a 2-s run of the
+    Fig. 8 set separating every few cycles (12,000 events) stays within 1 MB a simulated s."""
+    res = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=2.0), initial={"x2": 3.08e-5})
+    assert len(res.events.t) > 10_000
+    path = tmp_path / "r.rrd"
+    data = R.run_recording("st", "r", res, s.diagnose(res, lyapunov=False), {"k2": FIG8.k2})
+    assert len(data) / 2.0 <= 1.0e6
+    path.write_bytes(data)
+    chunks = {}
+    for c in RrdReader(path).stream():
+        chunks.setdefault(str(c.entity_path).lstrip("/"), []).append(c)
+    plots = [*R.SPECTRUM.values(), R.PHASE]
+    assert not [e for e in chunks if any(e.startswith(p + "/") for p in plots)]  # nothing below a plot
+    for p in plots:
+        [c] = chunks[p]
+        rb = c.to_record_batch()
+        strips = rb.column(rb.schema.names.index("LineStrips2D:strips"))[0].as_py()
+        colors = rb.column(rb.schema.names.index("LineStrips2D:colors"))[0].as_py()
+        labels = rb.column(rb.schema.names.index("Points2D:labels"))[0].as_py()
+        radii = rb.column(rb.schema.names.index("Points2D:radii"))[0].as_py()
+        assert len(colors) == len(strips) >= 2 and colors[0] == R.COLORS[0] and colors[-1] == R.AXIS_COLOR
+        assert len(radii) == len(labels) and labels[0] in ("x1", f"{p.split('/')[-1]} amplitude")
+        assert labels[-2:] in (["x1 - x1* [um]", labels[-1]], ["frequency [Hz]", labels[-1]])
+    small = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.01), initial={"x2": 3.08e-5})
+    assert len(R.run_recording("st", "r", small, s.diagnose(small, lyapunov=False), {})) < 80_000

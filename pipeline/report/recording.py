@@ -32,6 +32,11 @@ TIMELINE = "time"
 SERIES = "series"  # one row per sample: SAMPLES with the fields SERIES_FIELDS
 SERIES_FIELDS = (*squeal.DOFS, *squeal.DERIVED_NAMES)  # x1, x2, x3 [m], theta [rad], d_r [m], v_r [m/s], F_c, F_f [N]
 SAMPLES = "squeal:samples"  # the component: a struct of float32 fields, one per series
+# the series' rate [Hz]: at least this, every k-th sample of the run's output (recorded_stride;
+# the default 25 kHz: every second sample).  The presets' highest linear mode is 3.9 kHz, so
+# 12.5 kHz has 3.2 samples a period of it and its Nyquist frequency is 1.6x it; the analyses
+# (tables, spectra) read every output sample; the phase portrait draws the recorded ones
+RECORDED_RATE = 12_500.0
 # 1 in contact, 0 separated, as a series: layout 2 and before (read_series reads it); from
 # layout 3 on the same steps are read off STATE_CONTACT (no view showed this entity)
 IN_CONTACT = "contact/in_contact"
@@ -202,6 +207,10 @@ def _finish(rec, stream) -> bytes:
 # 2D plots with axes (Rerun plots series only against a timeline)
 # ---------------------------------------------------------------------------------------
 W, H = 1000.0, 600.0
+# the part of the canvas a run's 2D view shows (x range, y range; y down): the W x H plot with
+# room for its ticks, axis labels and legend, framed as the viewer framed a plot of six
+# entities by itself (one entity a plot, _Plot, frames it tighter and clips the legend)
+PLOT_BOUNDS = ([-450.0, W + 450.0], [-100.0, H + 100.0])
 
 
 def _nice_ticks(lo: float, hi: float, n: int = 5) -> np.ndarray:
@@ -233,23 +242,63 @@ def _points(pts, labels=None, color: int = 0, radius: float = 1.0) -> tuple:
     return rr.Points2D.from_fields(positions=pts, labels=labels), _style("Points2D", color, radius)
 
 
-def _label_point(k: int, label: str, color: int) -> tuple:
-    return _points([[W + 20, 20 + 25 * k]], label, color, 3.0)
+class _Plot:
+    """One 2D plot as one entity: its lines (curves and frame) one LineStrips2D, its points
+    (legend, ticks, axis labels) one Points2D with their texts, each strip and point with its
+    own colour and radius, logged in one call: one chunk a plot instead of six (a chunk costs
+    ~85 us and ~3 kB of the file whatever it holds).  The views' bounds are set in the
+    blueprint (PLOT_BOUNDS), so that the viewer frames the plot as it did its six entities."""
+
+    def __init__(self) -> None:
+        self.strips: list[np.ndarray] = []
+        self.strip_style: list[tuple[int, float]] = []
+        self.points: list[np.ndarray] = []
+        self.labels: list[str] = []
+        self.point_style: list[tuple[int, float]] = []
+
+    def lines(self, strips: list, color: int, radius: float) -> None:
+        self.strips += strips
+        self.strip_style += [(color, radius)] * len(strips)
+
+    def texts(self, pts, labels: list[str], color: int, radius: float) -> None:
+        pts = np.asarray(pts, float).reshape(-1, 2)
+        self.points.append(pts)
+        self.labels += labels
+        self.point_style += [(color, radius)] * len(pts)
+
+    def log(self, rec, path: str) -> None:
+        def style(s):
+            return np.array([c for c, _ in s], np.uint32), np.array([r for _, r in s], np.float32)
+
+        sc, sr = style(self.strip_style)
+        pc_, pr = style(self.point_style)
+        rec.log(
+            path,
+            rr.LineStrips2D.from_fields(strips=self.strips, colors=sc, radii=sr),
+            rr.Points2D.from_fields(
+                positions=np.concatenate(self.points), labels=self.labels, colors=pc_, radii=pr, show_labels=True
+            ),
+            static=True,
+        )
 
 
-def plot2d(
-    rec, path: str, curves: list[tuple], xlabel: str, ylabel: str, points: bool = False, xlog: bool = False
-) -> None:
-    """Curves (x, y, name[, label]) drawn in a 2D view on a W x H canvas with a frame, ticks
-    and labels in data units (x to the right, y up); `name` is the entity path component."""
-    xs = [np.asarray(c[0], float) for c in curves]
-    ys = [np.asarray(c[1], float) for c in curves]
-    if xlog:
-        xs = [np.log10(np.where(x > 0, x, np.nan)) for x in xs]
-    fx = [np.isfinite(x) for x in xs]
-    fy = [np.isfinite(y) for y in ys]
-    allx = np.concatenate([x[f] for x, f in zip(xs, fx)] or [np.zeros(1)])
-    ally = np.concatenate([y[f] for y, f in zip(ys, fy)] or [np.zeros(1)])
+def _segments(pts: np.ndarray) -> list[np.ndarray]:
+    """A curve's canvas points as line strips, broken where a value is missing (a finite value
+    maps to a finite point but for overflow, so the canvas points are checked, as the values
+    were)."""
+    good = np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1])
+    if good.all():
+        return [pts] if len(pts) > 1 else []
+    segs = np.split(pts, np.nonzero(~good)[0])
+    segs = [s[np.all(np.isfinite(s), axis=1)] for s in segs]
+    return [s for s in segs if len(s) > 1]
+
+
+def _limits(xs: list[np.ndarray], ys: list[np.ndarray]) -> tuple[float, float, float, float]:
+    """The data range a plot's canvas spans (x0, x1, y0, y1): the finite values' extremes, a
+    degenerate range widened, y padded by 5 %."""
+    allx = np.concatenate([x[np.isfinite(x)] for x in xs] or [np.zeros(1)])
+    ally = np.concatenate([y[np.isfinite(y)] for y in ys] or [np.zeros(1)])
     if allx.size == 0:
         allx = np.zeros(1)
     if ally.size == 0:
@@ -261,33 +310,32 @@ def plot2d(
     if y1 <= y0:
         y0, y1 = y0 - 0.5 * (abs(y0) + 1e-30), y1 + 0.5 * (abs(y1) + 1e-30)
     pad = 0.05 * (y1 - y0)
-    y0, y1 = y0 - pad, y1 + pad
+    return x0, x1, y0 - pad, y1 + pad
+
+
+def plot2d(rec, path: str, curves: list[tuple], xlabel: str, ylabel: str, xlog: bool = False) -> None:
+    """Curves (x, y, name[, label]) drawn in a 2D view on a W x H canvas with a frame, ticks
+    and labels in data units (x to the right, y up), all of it the one entity `path`
+    (_Plot); a curve's legend entry is its label (else its name)."""
+    xs = [np.asarray(c[0], float) for c in curves]
+    ys = [np.asarray(c[1], float) for c in curves]
+    if xlog:
+        xs = [np.log10(np.where(x > 0, x, np.nan)) for x in xs]
+    x0, x1, y0, y1 = _limits(xs, ys)
     X, Y = _canvas(x0, x1, y0, y1)
-    for k, (x, y, name, label) in enumerate(zip(xs, ys, [c[2] for c in curves], [c[-1] for c in curves])):
+    plot = _Plot()
+    for k, (x, y, label) in enumerate(zip(xs, ys, [c[-1] for c in curves])):
         pts = np.empty((len(x), 2))
         pts[:, 0] = X(x)
         pts[:, 1] = Y(y)
         color = COLORS[k % len(COLORS)]
-        # break the line where a value is missing (a finite value maps to a finite point but
-        # for overflow, so the canvas points are checked, as the values were)
-        good = np.isfinite(pts[:, 0]) & np.isfinite(pts[:, 1])
-        if points:
-            rec.log(f"{path}/{name}", *_points(pts[good], None, color, 3.0), static=True)
-        else:
-            if good.all():
-                segs = [pts] if len(pts) > 1 else []
-            else:
-                segs = np.split(pts, np.nonzero(~good)[0])
-                segs = [s[np.all(np.isfinite(s), axis=1)] for s in segs]
-                segs = [s for s in segs if len(s) > 1]
-            rec.log(
-                f"{path}/{name}",
-                rr.LineStrips2D.from_fields(strips=segs),
-                _style("LineStrips2D", color, 1.5),
-                static=True,
-            )
-        rec.log(f"{path}/{name}/label", *_label_point(k, label, color), static=True)
-    _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog)
+        plot.lines(_segments(pts), color, 1.5)
+        plot.texts([[W + 20, 20 + 25 * k]], [label], color, 3.0)
+    frame, ticks = _axis_parts(x0, x1, y0, y1, xlabel, ylabel, xlog)
+    plot.lines(frame, AXIS_COLOR, 0.8)
+    for pts, labels, radius in ticks:
+        plot.texts(pts, labels, AXIS_COLOR, radius)
+    plot.log(rec, path)
 
 
 def _canvas(x0, x1, y0, y1):
@@ -303,29 +351,35 @@ def _canvas(x0, x1, y0, y1):
     return X, Y
 
 
-def _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog=False):
+def _axis_parts(x0, x1, y0, y1, xlabel, ylabel, xlog=False) -> tuple[list[np.ndarray], list[tuple]]:
+    """A plot's frame (line strips: the box, and y = 0 when in range) and its texts as
+    (points, labels, radius): the x ticks, the y ticks, the two axis labels."""
     X, Y = _canvas(x0, x1, y0, y1)
     xt = _nice_ticks(x0, x1)
     yt = _nice_ticks(y0, y1)
     frame = [np.array([[0, 0], [W, 0], [W, H], [0, H], [0, 0]], float)]
     if y0 < 0 < y1:
         frame.append(np.array([[0, Y(0.0)], [W, Y(0.0)]], float))
+    xl = [("1e" + _fmt(v)) if xlog else _fmt(v) for v in xt]
+    return frame, [
+        (np.c_[X(xt), np.full(len(xt), H + 15)], xl, 1.0),
+        (np.c_[np.full(len(yt), -10.0), Y(yt)], [_fmt(v) for v in yt], 1.0),
+        (np.array([[W / 2, H + 45], [-10, -25]], float), [xlabel, ylabel], 0.5),
+    ]
+
+
+def _axes(rec, path, x0, x1, y0, y1, xlabel, ylabel, xlog=False):
+    """The frame and texts of _axis_parts as four entities under path/axes (the study's
+    probability plot)."""
+    frame, (xticks, yticks, labels) = _axis_parts(x0, x1, y0, y1, xlabel, ylabel, xlog)
     rec.log(
         f"{path}/axes/frame",
         rr.LineStrips2D.from_fields(strips=frame),
         _style("LineStrips2D", AXIS_COLOR, 0.8),
         static=True,
     )
-    xl = [("1e" + _fmt(v)) if xlog else _fmt(v) for v in xt]
-    rec.log(f"{path}/axes/xticks", *_points(np.c_[X(xt), np.full(len(xt), H + 15)], xl, AXIS_COLOR, 1.0), static=True)
-    rec.log(
-        f"{path}/axes/yticks",
-        *_points(np.c_[np.full(len(yt), -10.0), Y(yt)], [_fmt(v) for v in yt], AXIS_COLOR, 1.0),
-        static=True,
-    )
-    rec.log(
-        f"{path}/axes/labels", *_points([[W / 2, H + 45], [-10, -25]], [xlabel, ylabel], AXIS_COLOR, 0.5), static=True
-    )
+    for name, (pts, text, radius) in zip(("xticks", "yticks", "labels"), (xticks, yticks, labels)):
+        rec.log(f"{path}/axes/{name}", *_points(pts, text, AXIS_COLOR, radius), static=True)
 
 
 # ---------------------------------------------------------------------------------------
@@ -352,6 +406,12 @@ def _series_view(name: str, fields: list[str], colors: list | None = None) -> rr
     )
 
 
+def _plot_view(name: str, path: str) -> rrb.Spatial2DView:
+    """The 2D view of a plot2d entity, showing PLOT_BOUNDS of its canvas."""
+    x, y = PLOT_BOUNDS
+    return rrb.Spatial2DView(name=name, origin=f"/{path}", visual_bounds=rrb.VisualBounds2D(x_range=x, y_range=y))
+
+
 def run_blueprint() -> rrb.Blueprint:
     """The layout of every run recording (the same for all runs: a run is its recording id)."""
     return rrb.Blueprint(
@@ -366,8 +426,8 @@ def run_blueprint() -> rrb.Blueprint:
                 _series_view("Contact and friction force [N]", ["F_c", "F_f"], COLORS[2:4]),
             ),
             rrb.Horizontal(
-                rrb.Tabs(*[rrb.Spatial2DView(name=f"Spectrum {d}", origin=f"/{SPECTRUM[d]}") for d in squeal.DOFS]),
-                rrb.Spatial2DView(name="Phase portrait x1 (um) vs dx1/(2 pi f) (um)", origin=f"/{PHASE}"),
+                rrb.Tabs(*[_plot_view(f"Spectrum {d}", SPECTRUM[d]) for d in squeal.DOFS]),
+                _plot_view("Phase portrait x1 (um) vs dx1/(2 pi f) (um)", PHASE),
                 rrb.Vertical(
                     rrb.StateTimelineView(name="Contact and friction state", origin="/state"),
                     rrb.TextLogView(name="Events", origin=f"/{EVENTS}"),
@@ -452,11 +512,27 @@ def log_properties(rec, study_name: str, run_id: str, properties: dict[str, Any]
     rec.send_property(PROPERTIES, rr.AnyValues(run_id=run_id, study=study_name, **props))
 
 
+def recorded_stride(output_rate: float) -> int:
+    """k: the series record every k-th sample of a run's output, the largest k whose rate
+    output_rate / k is at least RECORDED_RATE (1 at output rates below 2 RECORDED_RATE)."""
+    return max(1, int(output_rate / RECORDED_RATE + 1e-9))
+
+
+def recorded_samples(res: squeal.TransientResult) -> np.ndarray:
+    """Indices of the output samples the series record: every recorded_stride-th from t = 0,
+    and the last (the run's end, or where it stopped)."""
+    n = len(res.t)
+    i = np.arange(0, n, recorded_stride(res.options.output_rate))
+    return i if not n or i[-1] == n - 1 else np.r_[i, n - 1]
+
+
 def log_series(rec, res: squeal.TransientResult) -> None:
     """`series`: the four DOFs and d_r, v_r, F_c, F_f against time (the fields SERIES_FIELDS
-    of SAMPLES)."""
+    of SAMPLES) at the samples recorded_samples picks, each the solver's own value."""
     n = len(squeal.DOFS)
-    _samples(rec, SERIES, _times(res.t), SERIES_FIELDS, [*res.y[:, :n].T, *res.derived.T])
+    i = recorded_samples(res)
+    y, derived = res.y[i], res.derived[i]
+    _samples(rec, SERIES, _times(res.t[i]), SERIES_FIELDS, [*y[:, :n].T, *derived.T])
 
 
 def _kinds(res: squeal.TransientResult) -> pa.Array:
@@ -553,12 +629,15 @@ def log_spectrum(rec, diag: squeal.Diagnostics) -> None:
 
 
 def log_phase(rec, res: squeal.TransientResult, diag: squeal.Diagnostics) -> None:
-    """`phase/x1`: x1 - x1* against dx1 / (2 pi f) over the analysis window, in um."""
-    i0 = int(np.searchsorted(res.t, diag.window[0])) if math.isfinite(diag.window[0]) else 0
-    x = (res.y[i0:, 0] - res.x_eq[0]) * 1e6
+    """`phase/x1`: x1 - x1* against dx1 / (2 pi f) over the analysis window, in um, at the
+    samples the series record (recorded_samples)."""
+    i = recorded_samples(res)
+    if math.isfinite(diag.window[0]):
+        i = i[i >= np.searchsorted(res.t, diag.window[0])]
+    x = (res.y[i, 0] - res.x_eq[0]) * 1e6
     f = diag.dof_frequency_hz.get("x1", math.nan)
     w = 2 * math.pi * f if math.isfinite(f) and f > 0 else 1.0
-    v = res.y[i0:, 4] / w * 1e6
+    v = res.y[i, 4] / w * 1e6
     _plot_at_start(rec, PHASE, [(x, v, "x1")], "x1 - x1* [um]", f"dx1 / (2 pi {f:.4g} Hz) [um]")
 
 
