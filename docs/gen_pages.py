@@ -386,17 +386,24 @@ def recordings_page() -> str:
     run_rows = [
         (
             f"`{r.SERIES}`",
-            f"the eight series on the `{r.TIMELINE}` timeline: one row per sample, component "
-            f"`{r.SAMPLES}`, a struct of float32 fields {fields}",
+            f"the eight series on the `{r.TIMELINE}` timeline: one row per recorded sample (every "
+            f"k-th output sample, the largest k that keeps {r.RECORDED_RATE / 1e3:g} kHz or more, "
+            f"`RECORDED_RATE`; the last sample too), component `{r.SAMPLES}`, a struct of float32 "
+            f"fields {fields}",
         ),
         (f"`{r.STATE_CONTACT}`", "state lane: contact / separated, from t = 0 and at each contact event"),
         (f"`{r.STATE_FRICTION}`", "state lane: slip+ / slip- / stick"),
         (f"`{r.EVENTS}`", "a text-log entry at each event time"),
         (
             ", ".join(f"`{p}`" for p in r.SPECTRUM.values()),
-            "amplitude spectra over the analysis window (2D views, abscissa in Hz, logged at t = 0)",
+            "amplitude spectra over the analysis window (2D views, abscissa in Hz, logged at t = 0; "
+            "each plot one entity: its curve and frame a LineStrips2D, its legend, ticks and axis "
+            "labels a Points2D)",
         ),
-        (f"`{r.PHASE}`", "phase portrait x1 - x1* [um] against dx1 / (2 pi f) [um]"),
+        (
+            f"`{r.PHASE}`",
+            "phase portrait x1 - x1* [um] against dx1 / (2 pi f) [um] at the recorded samples (one entity, as a spectrum)",
+        ),
         (f"property `{r.PROPERTIES}`", "run_id, study, every parameter and summary column of the run's table row"),
     ]
     study_rows = [

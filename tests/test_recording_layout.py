@@ -163,5 +163,12 @@ def test_each_2d_plot_is_one_entity_and_the_file_stays_small(tmp_path):
         assert len(colors) == len(strips) >= 2 and colors[0] == R.COLORS[0] and colors[-1] == R.AXIS_COLOR
         assert len(radii) == len(labels) and labels[0] in ("x1", f"{p.split('/')[-1]} amplitude")
         assert labels[-2:] in (["x1 - x1* [um]", labels[-1]], ["frequency [Hz]", labels[-1]])
+    # an event's text is its kind; its time is the row's (the Events view shows the time column)
+    [ev] = chunks[R.EVENTS]
+    rb = ev.to_record_batch()
+    text = [v[0] for v in rb.column(rb.schema.names.index("TextLog:text")).to_pylist()]
+    assert text == list(res.events.kind)
+    t = rb.column(rb.schema.names.index(R.TIMELINE)).cast("int64").to_numpy()
+    np.testing.assert_array_equal(t, np.round(res.events.t * 1e9).astype(np.int64))
     small = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.01), initial={"x2": 3.08e-5})
     assert len(R.run_recording("st", "r", small, s.diagnose(small, lyapunov=False), {})) < 80_000

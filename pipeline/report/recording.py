@@ -35,7 +35,7 @@ SAMPLES = "squeal:samples"  # the component: a struct of float32 fields, one per
 # the series' rate [Hz]: at least this, every k-th sample of the run's output (recorded_stride;
 # the default 25 kHz: every second sample).  The presets' highest linear mode is 3.9 kHz, so
 # 12.5 kHz has 3.2 samples a period of it and its Nyquist frequency is 1.6x it; the analyses
-# (tables, spectra) read every output sample; the phase portrait draws the recorded ones
+# (tables, spectra) and the phase portrait read every output sample
 RECORDED_RATE = 12_500.0
 # 1 in contact, 0 separated, as a series: layout 2 and before (read_series reads it); from
 # layout 3 on the same steps are read off STATE_CONTACT (no view showed this entity)
@@ -275,9 +275,7 @@ class _Plot:
         rec.log(
             path,
             rr.LineStrips2D.from_fields(strips=self.strips, colors=sc, radii=sr),
-            rr.Points2D.from_fields(
-                positions=np.concatenate(self.points), labels=self.labels, colors=pc_, radii=pr, show_labels=True
-            ),
+            rr.Points2D.from_fields(positions=np.concatenate(self.points), labels=self.labels, colors=pc_, radii=pr),
             static=True,
         )
 
@@ -406,6 +404,20 @@ def _series_view(name: str, fields: list[str], colors: list | None = None) -> rr
     )
 
 
+def _events_view() -> rrb.TextLogView:
+    """The events: time, level and kind; no entity path column (every row's is /events), so
+    the time column has the room to show each event's time."""
+    E = rrb.encodings
+    kinds = (E.TextLogColumnKind.LogLevel, E.TextLogColumnKind.Body, E.TextLogColumnKind.EntityPath)
+    return rrb.TextLogView(
+        name="Events",
+        origin=f"/{EVENTS}",
+        columns=rrb.archetypes.TextLogColumns(
+            text_log_columns=[E.TextLogColumn(k, visible=k != E.TextLogColumnKind.EntityPath) for k in kinds]
+        ),
+    )
+
+
 def _plot_view(name: str, path: str) -> rrb.Spatial2DView:
     """The 2D view of a plot2d entity, showing PLOT_BOUNDS of its canvas."""
     x, y = PLOT_BOUNDS
@@ -430,7 +442,7 @@ def run_blueprint() -> rrb.Blueprint:
                 _plot_view("Phase portrait x1 (um) vs dx1/(2 pi f) (um)", PHASE),
                 rrb.Vertical(
                     rrb.StateTimelineView(name="Contact and friction state", origin="/state"),
-                    rrb.TextLogView(name="Events", origin=f"/{EVENTS}"),
+                    _events_view(),
                 ),
             ),
             row_shares=[2, 2, 3],
@@ -585,20 +597,17 @@ def _friction_states(res: squeal.TransientResult, friction_events: np.ndarray) -
 
 
 def log_events(rec, res: squeal.TransientResult, kinds: pa.Array | None = None) -> None:
-    """`events`: a text-log entry "<kind> at t = <s>.<9 digits> s" at each event time
-    (separation and stick as warnings).  The text is joined in Arrow from the time in whole
-    nanoseconds, the timeline's value, instead of formatting a Python string per event."""
+    """`events`: a text-log entry with the event's kind at each event time (separation and
+    stick as warnings).  The time is the row's own, on the `time` timeline, which the Events
+    view shows in its time column: the text "<kind> at t = <s>.<9 digits> s" of layout 3 and
+    before repeated it, 10 of a contact event's ~50 bytes."""
     ev_t = np.asarray(res.events.t, float)
     if not len(ev_t):
         return
     kinds = _kinds(res) if kinds is None else kinds
-    ns = np.round(ev_t * 1e9).astype(np.int64)
-    sec = pa.array(ns // 1_000_000_000).cast(pa.string())
-    frac = pc.utf8_lpad(pa.array(ns % 1_000_000_000).cast(pa.string()), 9, "0")
-    text = pc.binary_join_element_wise(kinds, " at t = ", sec, ".", frac, " s", "")
     warn = np.asarray(pc.is_in(kinds, pa.array(["separation", "stick"])))
     rec.send_columns(
-        EVENTS, indexes=[_times(ev_t)], columns=rr.TextLog.columns(text=text, level=_pick(["INFO", "WARN"], warn))
+        EVENTS, indexes=[_times(ev_t)], columns=rr.TextLog.columns(text=kinds, level=_pick(["INFO", "WARN"], warn))
     )
 
 
@@ -629,15 +638,14 @@ def log_spectrum(rec, diag: squeal.Diagnostics) -> None:
 
 
 def log_phase(rec, res: squeal.TransientResult, diag: squeal.Diagnostics) -> None:
-    """`phase/x1`: x1 - x1* against dx1 / (2 pi f) over the analysis window, in um, at the
-    samples the series record (recorded_samples)."""
-    i = recorded_samples(res)
-    if math.isfinite(diag.window[0]):
-        i = i[i >= np.searchsorted(res.t, diag.window[0])]
-    x = (res.y[i, 0] - res.x_eq[0]) * 1e6
+    """`phase/x1`: x1 - x1* against dx1 / (2 pi f) over the analysis window, in um: every
+    output sample (a 2D line costs 8 bytes a point, no row; at the recorded rate a cycle of
+    the x1 mode would be drawn as a polygon of ~10 sides)."""
+    i0 = int(np.searchsorted(res.t, diag.window[0])) if math.isfinite(diag.window[0]) else 0
+    x = (res.y[i0:, 0] - res.x_eq[0]) * 1e6
     f = diag.dof_frequency_hz.get("x1", math.nan)
     w = 2 * math.pi * f if math.isfinite(f) and f > 0 else 1.0
-    v = res.y[i, 4] / w * 1e6
+    v = res.y[i0:, 4] / w * 1e6
     _plot_at_start(rec, PHASE, [(x, v, "x1")], "x1 - x1* [um]", f"dx1 / (2 pi {f:.4g} Hz) [um]")
 
 
