@@ -728,21 +728,26 @@ def _recording_options():
         R._samples(rec, "dof", t, squeal.DOFS, res.y[:, :4].T)
         R._samples(rec, "contact", t, squeal.DERIVED_NAMES, res.derived.T)
 
+    def every_sample(rec, res):  # layout 3: every output sample, not every k-th (R.recorded_samples)
+        R._samples(rec, R.SERIES, R._times(res.t), R.SERIES_FIELDS, [*res.y[:, :4].T, *res.derived.T])
+
     def sequence(rec, res):  # the sample number as the timeline: the viewer shows #n, not seconds
+        i = R.recorded_samples(res)
         R._samples(
             rec,
             R.SERIES,
-            rr.TimeColumn("sample", sequence=np.arange(len(res.t))),
+            rr.TimeColumn("sample", sequence=i),
             R.SERIES_FIELDS,
-            [*res.y[:, :4].T, *res.derived.T],
+            [*res.y[i, :4].T, *res.derived[i].T],
         )
 
     def float16(rec, res):
-        v = np.c_[res.y[:, :4], res.derived].astype(np.float16)
+        i = R.recorded_samples(res)
+        v = np.c_[res.y[i, :4], res.derived[i]].astype(np.float16)
         st = pa.StructArray.from_arrays([pa.array(v[:, k]) for k in range(v.shape[1])], names=list(R.SERIES_FIELDS))
         rec.send_columns(
             R.SERIES,
-            indexes=[R._times(res.t)],
+            indexes=[R._times(res.t[i])],
             columns=rr.DynamicArchetype.columns("squeal", components={"samples": st}),
         )
 
@@ -751,6 +756,7 @@ def _recording_options():
         ("one entity series, float32, blueprint logged per run", R.log_series, "logged"),
         ("one entity series, float32, blueprint chunks made once, sent to every recording", R.log_series, "chunks"),
         ("one entity series, float32, no blueprint (run_recording: the study's blueprint.rbl)", R.log_series, None),
+        ("... with every output sample (layout 3), not every k-th (RECORDED_RATE)", every_sample, None),
         ("... with a sequence timeline (sample number) instead of the time in ns", sequence, None),
         ("... with float16 fields", float16, None),
     ]

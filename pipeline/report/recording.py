@@ -29,7 +29,7 @@ import squeal
 # the layout of a run's recording is numbered by store.RECORDING_FORMAT: bump it when entity
 # paths or components here change
 TIMELINE = "time"
-SERIES = "series"  # one row per sample: SAMPLES with the fields SERIES_FIELDS
+SERIES = "series"  # one row per recorded sample (RECORDED_RATE): SAMPLES with the fields SERIES_FIELDS
 SERIES_FIELDS = (*squeal.DOFS, *squeal.DERIVED_NAMES)  # x1, x2, x3 [m], theta [rad], d_r [m], v_r [m/s], F_c, F_f [N]
 SAMPLES = "squeal:samples"  # the component: a struct of float32 fields, one per series
 # the series' rate [Hz]: at least this, every k-th sample of the run's output (recorded_stride;
