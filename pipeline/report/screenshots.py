@@ -17,7 +17,7 @@ from ..store import DEFAULT_ROOT, ResultStore
 from .recording import BLUEPRINT_FILE
 from .viewer import VULKAN_PACKAGES, HeadlessViewer, vulkan_available
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]  # the checkout (this file is pipeline/report/screenshots.py)
 
 
 def main(argv=None) -> int:
