@@ -47,8 +47,8 @@ def _find_study_file(arg: str, studies_dir: str) -> Path | None:
         if f.stem == arg:
             return f
     for f in sorted(d.rglob("*.toml")) if d.exists() else []:
-        try:
-            if load_study(f).name == arg:
+        try:  # its validity and name: no samples drawn (the file found is loaded whole)
+            if load_study(f, check_samples=False).name == arg:
                 return f
         except StudyError:
             continue
@@ -222,8 +222,8 @@ def cmd_list(a) -> int:
     files = sorted(d.rglob("*.toml")) if d.exists() else []
     seen, rows = set(), []
     for f in files:
-        try:
-            st = load_study(f)
+        try:  # valid or not, and its name: a sampled study's samples are drawn by validate and run
+            st = load_study(f, check_samples=False)
         except StudyError as e:
             rows.append((str(f), "INVALID:", str(e)))
             continue
@@ -253,9 +253,10 @@ def _state(store) -> str:
     )
 
 
-def _as_run(a):
+def _as_run(a, check_samples: bool = True):
     """The study as last run, from `results/<name>/study.toml`: STUDY is the name of a study
-    folder in the results root (or a study file, whose name is used)."""
+    folder in the results root (or a study file, whose name is used).  Without
+    `check_samples`, a sampled study's samples are not drawn (see load_study)."""
     from .store import ResultStore, plain_name, study_folders
 
     name = a.study
@@ -266,12 +267,12 @@ def _as_run(a):
                 "",
                 f"not a study name (a folder in {a.results}/: no '/', '..' or absolute path) nor a study file",
             )
-        name = load_study(name).name
+        name = load_study(name, check_samples=False).name
     store = ResultStore(a.results, name)
     if not store.exists:
         f = _find_study_file(a.study, a.studies)
         if f is not None and f.exists():
-            name = load_study(f).name
+            name = load_study(f, check_samples=False).name
             store = ResultStore(a.results, name)
     if not store.exists:
         have = study_folders(a.results)
@@ -280,7 +281,7 @@ def _as_run(a):
             "",
             f"no results of that name in {a.results}/ (have: {', '.join(have) or 'none'}); run: pipeline run {a.study}",
         )
-    return load_study(store.study_toml_path), store
+    return load_study(store.study_toml_path, check_samples=check_samples), store
 
 
 def _compare_with_file(a, st: Study, store) -> str | None:
@@ -337,7 +338,7 @@ def cmd_show(a) -> int:
 
 
 def cmd_history(a) -> int:
-    st, store = _as_run(a)
+    st, store = _as_run(a, check_samples=False)  # the name and the manifest only
     man = store.read_manifest() or {}
     hist = man.get("history", [])
     print(f"study {st.name}: {len(hist)} invocation(s) of pipeline run")

@@ -1,5 +1,6 @@
 """Study files: validation errors, expansion, run keys.  No Dask here."""
 
+import ast
 import subprocess
 import sys
 import textwrap
@@ -271,4 +272,58 @@ def test_checking_a_study_loads_no_heavy_package(tmp_path, args, status):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root)
     rc, loaded = r.stdout.strip().splitlines()[-1].split(" ", 1)
     assert rc == str(status), r.stderr
+    assert loaded == "[]", f"pipeline {' '.join(args)} imported {loaded}"
+
+
+def _results_root(tmp_path: Path, root: Path) -> Path:
+    """A results root holding the folder of a sampled study (Saltelli's design: drawing its
+    samples needs scipy.stats.qmc) as `pipeline run` leaves it for the reading commands: the
+    study as run and its manifest with one invocation."""
+    import json
+
+    src = root / "studies" / "paper" / "beyond-robustness-cea-sobol.toml"
+    folder = tmp_path / "results" / "beyond-robustness-cea-sobol"
+    folder.mkdir(parents=True)
+    (folder / "study.toml").write_text(src.read_text())
+    entry = {"started": "2026-01-01T00:00:00+00:00", "finished": "2026-01-01T00:01:00+00:00", "state": "finished"}
+    entry |= {
+        "done": 1,
+        "cached": 0,
+        "failed": 0,
+        "failed_cached": 0,
+        "study_hash": "0" * 16,
+        "command": "pipeline run",
+    }
+    runs = {"total": 1, "done": 1, "skipped": 0, "failed": 0, "failed_cached": 0}
+    man = {"study": folder.name, "source": str(src), **entry, "runs": runs, "history": [entry]}
+    (folder / "manifest.json").write_text(json.dumps(man))
+    return folder.parent
+
+
+@pytest.mark.parametrize(
+    "args, status, says",
+    [
+        # every study file of studies/ checked (sampled ones among them), every folder's state
+        (["list"], 0, "beyond-robustness-cea-sobol  finished 2026-01-01T00:01:00+00:00: 1 done"),
+        (["history", "beyond-robustness-cea-sobol"], 0, "study beyond-robustness-cea-sobol: 1 invocation(s)"),
+        (["show", "no-such-study"], 2, "no results of that name"),  # the search by name in studies/
+        (["history", "no-such-study"], 2, "no results of that name"),
+    ],
+)
+def test_reading_the_results_root_loads_no_heavy_package(tmp_path, args, status, says):
+    """`pipeline list`, `pipeline history` and a `pipeline show` of a study that does not
+    exist read study files and manifests only: they start without the packages of the
+    tables, the samples and the compute (the same check as for validate)."""
+    root = Path(__file__).resolve().parent.parent
+    args = [*args, "--results", str(_results_root(tmp_path, root))]
+    code = (
+        "import contextlib, io, sys\nfrom pipeline.cli import main\nout = io.StringIO()\n"
+        f"with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):\n    rc = main({args!r})\n"
+        f"print(repr(out.getvalue()))\nprint(rc, [m for m in {HEAVY!r} if m in sys.modules])"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root)
+    *printed, last = r.stdout.strip().splitlines()
+    rc, loaded = last.split(" ", 1)
+    assert rc == str(status), r.stderr + r.stdout
+    assert says in ast.literal_eval(printed[-1]), printed
     assert loaded == "[]", f"pipeline {' '.join(args)} imported {loaded}"

@@ -4,6 +4,7 @@ and the digests read back: what every other part of the store writes through."""
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import json
 import os
@@ -13,12 +14,13 @@ import threading
 import time
 import uuid
 from pathlib import Path
-
-import pandas as pd
-import pyarrow as pa
-import pyarrow.parquet as pq
+from typing import TYPE_CHECKING
 
 from ..errors import Damaged  # noqa: F401
+
+if TYPE_CHECKING:  # pandas and pyarrow load where tables are written: `pipeline list` reads none
+    import pandas as pd
+    import pyarrow as pa
 
 
 def file_digest(path: Path) -> str:
@@ -147,6 +149,9 @@ def _ahead(pieces, depth: int = 2):
 
 
 def _write_stream(path: Path, stream: TableStream, schema: pa.Schema) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     with pq.ParquetWriter(path, schema) as w:
         held, n = [], 0
         for t in _ahead(stream.pieces()):
@@ -167,6 +172,9 @@ def atomic_write_parquet(
     """Write `df` (a DataFrame, an Arrow table converted from one, or a TableStream written
     piece by piece) as Parquet (units in the schema metadata) atomically; `before_replace(digest)`
     runs between the write and the rename (to record the digest first).  Returns the path."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     folder = path.parent
     folder.mkdir(parents=True, exist_ok=True)
     if isinstance(df, TableStream):
@@ -229,16 +237,31 @@ class EncodedPart:
         self.data, self.sha256 = state
 
 
-# journal parts are compressed: a chunk of CEA rows (mostly constant parameter columns) is a
-# tenth of its size in LZ4, which costs less to write and to hash than it saves
-PART_OPTIONS = pa.ipc.IpcWriteOptions(compression="lz4")
 SHA256_HEX = re.compile(r"[0-9a-f]{64}")
+
+
+@functools.cache
+def part_options() -> pa.ipc.IpcWriteOptions:
+    """How journal parts are written, made on first use (pyarrow loads where tables are
+    written).  They are compressed: a chunk of CEA rows (mostly constant parameter columns)
+    is a tenth of its size in LZ4, which costs less to write and to hash than it saves."""
+    import pyarrow as pa
+
+    return pa.ipc.IpcWriteOptions(compression="lz4")
+
+
+def __getattr__(name: str):
+    if name == "PART_OPTIONS":  # the name other modules import
+        return part_options()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def encode_part(t: pa.Table) -> bytes:
     """Rows as a journal part: an Arrow IPC file (LZ4-compressed buffers)."""
+    import pyarrow as pa
+
     sink = pa.BufferOutputStream()
-    with pa.ipc.new_file(sink, t.schema, options=PART_OPTIONS) as w:
+    with pa.ipc.new_file(sink, t.schema, options=part_options()) as w:
         w.write_table(t)
     return sink.getvalue().to_pybytes()
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import functools
 import json
 import os
 import shlex
@@ -16,9 +17,7 @@ import time
 import uuid
 from collections.abc import Iterable
 from pathlib import Path
-
-import pandas as pd
-import pyarrow as pa
+from typing import TYPE_CHECKING
 
 from .atomic import (
     Damaged,
@@ -30,8 +29,12 @@ from .atomic import (
     write_recorded_table,
 )
 from .locks import HELD_LOCKS, StudyLocked, UnsafePath, plain_name, refuse_link
-from .runs import RunStore
 from .schemas import CHECKSUMS, DEFAULT_ROOT, TABLES, UNITS
+
+if TYPE_CHECKING:  # pandas, pyarrow and the run store load on first use: `pipeline list` needs none
+    import pandas as pd
+
+    from .runs import RunStore
 
 
 class ResultStore:
@@ -44,8 +47,15 @@ class ResultStore:
         self.name = study_name
         self.dir = self.root / study_name
         self.units = UNITS if units is None else units
-        self.runs = RunStore(root, units)
+        self._units_given = units
         self._lock_file = None
+
+    @functools.cached_property
+    def runs(self) -> RunStore:
+        """The run store beside the study's folder (made on first use: with pandas and pyarrow)."""
+        from .runs import RunStore
+
+        return RunStore(self.root, self._units_given)
 
     # --- paths ---------------------------------------------------------------------------
     def table_path(self, table: str) -> Path:
@@ -163,6 +173,9 @@ class ResultStore:
             return None
         if (e := self._damaged(table, read_checksums(self.checksums_path))) is not None:
             raise e
+        import pandas as pd
+        import pyarrow as pa
+
         try:
             return pd.read_parquet(p, columns=columns)
         except (OSError, pa.ArrowException) as e:

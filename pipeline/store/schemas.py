@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import pyarrow as pa
-
 import squeal
 from squeal import FRICTION_FIELDS, NAMES, STATE_NAMES
 
@@ -72,7 +70,16 @@ SPEC_COLUMNS = (
     "stop",
 )
 
-EVENTS_SCHEMA = pa.schema([("run_id", pa.string()), ("index", pa.int64()), ("t", pa.float64()), ("kind", pa.string())])
+
+def __getattr__(name: str):
+    """EVENTS_SCHEMA, made on first use: pyarrow loads where tables are written and read."""
+    if name == "EVENTS_SCHEMA":
+        import pyarrow as pa
+
+        value = pa.schema([("run_id", pa.string()), ("index", pa.int64()), ("t", pa.float64()), ("kind", pa.string())])
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def param_columns(friction: str, values, n: int) -> dict:

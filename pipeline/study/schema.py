@@ -317,12 +317,20 @@ def parse_toml(src: str, text: str) -> dict:
         raise StudyError(src, "", "not valid TOML: arrays or tables nested too deeply") from None
 
 
-def load_study(path: str | Path, set: Mapping[str, Any] | Sequence[str] = (), unset: Sequence[str] = ()) -> Study:
+def load_study(
+    path: str | Path,
+    set: Mapping[str, Any] | Sequence[str] = (),
+    unset: Sequence[str] = (),
+    *,
+    check_samples: bool = True,
+) -> Study:
     """The study of a file, validated: every key checked, every default resolved.  `set`
     overrides values, as a mapping {"model.mu": 0.3} or as KEY=VALUE strings (TOML values,
     what `--set` takes; a bare word is a string); `unset` removes keys of the file first
     (["sweep.mu"]: its default, or the preset's value, applies); a bad one is a StudyError
-    naming the key."""
+    naming the key.  `check_samples=False` checks a sampled study's [sample] section and
+    sizes but draws no samples (scipy's designs cost ~0.4 s to load): the sampled values are
+    then not checked against the model's rules (`pipeline list` and the search by name)."""
     overrides = [f"{k}={_toml_value(v)}" for k, v in set.items()] if isinstance(set, Mapping) else list(set)
     path = Path(path)
     src = str(path)
@@ -337,7 +345,8 @@ def load_study(path: str | Path, set: Mapping[str, Any] | Sequence[str] = (), un
             if not isinstance(d, dict):
                 raise StudyError(src, "--set", f"{'.'.join(parts)}: {p} is not a table")
         d[parts[-1]] = value
-    return dataclasses.replace(validate(doc, src), overrides=tuple(overrides), unset=tuple(unset))
+    study = validate(doc, src, check_samples=check_samples)
+    return dataclasses.replace(study, overrides=tuple(overrides), unset=tuple(unset))
 
 
 def _unset(src: str, doc: dict, key: str) -> None:
@@ -351,8 +360,9 @@ def _unset(src: str, doc: dict, key: str) -> None:
     del d[parts[-1]]
 
 
-def validate(doc: dict, src: str = "<study>") -> Study:
-    """The resolved study of a parsed study file, or StudyError naming the key."""
+def validate(doc: dict, src: str = "<study>", check_samples: bool = True) -> Study:
+    """The resolved study of a parsed study file, or StudyError naming the key (without
+    `check_samples`, the sampled values are not drawn: see load_study)."""
     for k in doc:
         if k not in SECTIONS:
             raise StudyError(src, k, "unknown section; allowed: " + ", ".join(SECTIONS))
@@ -400,7 +410,7 @@ def validate(doc: dict, src: str = "<study>") -> Study:
         settings=settings,
         sample=sample,
     )
-    check_values(study)
+    check_values(study, check_samples=check_samples)
     return study
 
 
@@ -794,10 +804,11 @@ def _point_spec(study: Study, pt: dict[str, Any]) -> squeal.TransientSpec:
     return _spec(study.source, "transient", {**values, "initial": initial}, swept=list(pt))
 
 
-def check_values(study: Study) -> None:
+def check_values(study: Study, check_samples: bool = True) -> None:
     """Validate every point the study will run before any work starts: the structural
     parameters, the friction law and (for transients) one TransientSpec per distinct
-    combination of the swept settings, so that every check the solver makes fails here."""
+    combination of the swept settings, so that every check the solver makes fails here (and,
+    with `check_samples`, every sampled value)."""
     src = study.source
     pts = n_points(study)
     if "cea" in study.analyses and pts > MAX_CEA_POINTS:
@@ -820,7 +831,8 @@ def check_values(study: Study) -> None:
                 f"{study.n_samples} samples x {pts:.4g} sweep points = {total:.4g} "
                 f"transient runs; at most {MAX_TRANSIENT_RUNS:.0e} per study",
             )
-        _check_samples(study)
+        if check_samples:
+            _check_samples(study)
     try:  # each structural parameter over all of its swept values at once (the rules are per field)
         squeal.Params(
             **{
