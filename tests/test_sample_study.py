@@ -65,6 +65,31 @@ BAD = [
 
 
 @pytest.mark.parametrize("old,new,key,allowed", BAD)
+def test_a_check_without_samples_finds_every_fault_but_a_drawn_value(tmp_path, old, new, key, allowed):
+    """load_study(check_samples=False), what `pipeline list` and the search by name use:
+    the same error for every fault of the section, its sizes included, without drawing a
+    sample; only a drawn value outside the model's rules passes (validate and run find it)."""
+    p = write_study(tmp_path, GOOD.replace(old, new, 1), "s.toml")
+    with pytest.raises(S.StudyError) as full:
+        S.load_study(p)
+    if allowed in ("narrow the distribution", "at most 0.1 m"):  # a value drawn: k_c < 0, x2 > 0.1 m
+        light = S.load_study(p, check_samples=False)
+        assert light.sample["n"] == 8 and len(light.sample["dists"]) == 3
+    else:
+        with pytest.raises(S.StudyError) as ei:
+            S.load_study(p, check_samples=False)
+        assert str(ei.value) == str(full.value)
+
+
+def test_a_check_without_samples_resolves_the_same_study(tmp_path):
+    """The study and its sizes are those of the full check (only the draws are left out)."""
+    p = write_study(tmp_path, GOOD, "s.toml")
+    full, light = S.load_study(p), S.load_study(p, check_samples=False)
+    assert light == full and light.resolved_toml() == full.resolved_toml()
+    assert (S.n_cea_points(light), S.n_points(light) * light.n_samples) == (16, 16)
+
+
+@pytest.mark.parametrize("old,new,key,allowed", BAD)
 def test_bad_sample_section_gives_one_line_error_and_exit_2(tmp_path, capsys, old, new, key, allowed):
     text = GOOD.replace(old, new, 1)
     assert text != GOOD

@@ -87,6 +87,13 @@ BAD = [
         "output.recording",
         "allowed: recordings, max_recordings",
     ),
+    # the friction law at every combination the grid runs: the first that fails is named
+    (
+        "k2 = [5e7, 1e8]",
+        "mu_s = [0.6, 0.3, 0.2]\nmu_k = [0.25, 0.35]",
+        "sweep.mu_s",
+        "0.3 is not allowed: must be >= mu_k (0.35) (at mu_s = 0.3, mu_k = 0.35)",
+    ),
 ]
 
 

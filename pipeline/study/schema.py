@@ -843,9 +843,17 @@ def check_values(study: Study, check_samples: bool = True) -> None:
     except ParameterError as e:
         key = f"sweep.{e.field}" if e.field in study.sweep else f"model.{e.field}"
         raise StudyError(src, key, f"{e.value!r} is not allowed: must be {e.allowed}") from None
-    # the friction law: at the coefficient combinations the study runs (a zip pairs them)
+    # the friction law: at the coefficient combinations the study runs (a zip pairs them),
+    # all at once (its rules hold elementwise), then one at a time to name the first that fails
     fk = squeal.law_fields(study.friction)
-    for combo in combinations(study, fk):
+    combos = combinations(study, fk)
+    if len(combos) > 1:
+        try:
+            squeal.make_law(study.friction, **{k: np.array([c.get(k, study.model[k]) for c in combos]) for k in fk})
+            combos = []
+        except (ParameterError, TypeError, ValueError):
+            pass
+    for combo in combos:
         coeffs = {k: combo.get(k, study.model[k]) for k in fk}
         try:
             squeal.make_law(study.friction, **coeffs)
