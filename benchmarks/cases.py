@@ -14,6 +14,7 @@ Entry points per case (a case supports the commits that have them):
   recording             pipeline.report.recording.run_recording              (today's layout on, 8cf8491)
   worker-start, end-phase
                         pipeline.compute.execute, pipeline.report.views      (today's layout on, 8cf8491)
+  commands              `python -m pipeline validate|list|show|history`      (any layout with them)
 """
 
 from __future__ import annotations
@@ -455,6 +456,52 @@ def case_end_phase(quick: bool, repeats: int) -> dict:
     return {"values": values, "timings": timings, "info": info}
 
 
+COMMANDS_RESULTS = "BENCH_COMMANDS_RESULTS"  # a results root for case `commands` (read, never written)
+
+
+def _command(args: list[str], root: Path) -> tuple[str, float, float]:
+    """`python -m pipeline ARGS` in a fresh interpreter: the sha256 of its exit status and output
+    (the results root's path replaced), its CPU time (user + sys) and wall time."""
+    import resource
+
+    def cpu():
+        r = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return r.ru_utime + r.ru_stime
+
+    c0, t0 = cpu(), time.perf_counter()
+    r = subprocess.run([sys.executable, "-m", "pipeline", *args], capture_output=True, text=True)
+    wall, used = time.perf_counter() - t0, cpu() - c0
+    text = f"{r.returncode}\n{r.stdout}\n{r.stderr}".replace(str(root), "<ROOT>")
+    return hashlib.sha256(text.encode()).hexdigest(), used, wall
+
+
+def case_commands(quick: bool, repeats: int) -> dict:
+    """The commands that compute nothing (validate, list, show, history, a study that does not
+    exist), each started `repeats` times in a fresh interpreter: their output bit for bit, CPU
+    time (best of repeats) and median wall time.  The results root is $BENCH_COMMANDS_RESULTS
+    (every study folder in it shown; one root for both commits, so that the outputs compare),
+    else a new one where the Fig. 4 study is run first (its history then differs by its times)."""
+    import statistics
+
+    with tempfile.TemporaryDirectory() as d:
+        root = Path(os.environ.get(COMMANDS_RESULTS) or Path(d) / "results")
+        if not root.exists():
+            pipeline_run(Path("studies/paper/fig04-coulomb-mu.toml"), root)
+        names = sorted(p.parent.name for p in root.glob("*/study.toml") if not p.parent.name.startswith("."))
+        res = ["--results", str(root)]
+        cmds = {"validate studies/demo.toml": ["validate", "studies/demo.toml"], "list": ["list", *res]}
+        for n in names[:1] if quick else names:
+            cmds[f"show {n}"], cmds[f"history {n}"] = ["show", n, *res], ["history", n, *res]
+        cmds["show (no such study)"] = ["show", "no-such-study", *res]
+        values, timings, info = {}, {}, {}
+        for label, args in cmds.items():
+            runs = [_command(args, root) for _ in range(max(repeats, 1))]
+            values[label] = runs[0][0]
+            timings[f"{label} CPU"] = min(r[1] for r in runs)
+            info[f"{label} wall s (median)"] = statistics.median(r[2] for r in runs)
+    return {"values": values, "timings": timings, "info": info}
+
+
 CASES = {
     "transient": (case_transient, "the solver on the paper's Fig. 7/8 runs: every output bit for bit, CPU time"),
     "diagnose": (case_diagnose, "squeal.diagnose on Fig. 8 runs: K, motion, spectra bit for bit, CPU time"),
@@ -465,6 +512,7 @@ CASES = {
     "workers": (case_workers, "1 worker against 2 on short and long transients: tables, wall, client CPU"),
     "worker-start": (case_worker_start, "starting and closing the embedded cluster"),
     "end-phase": (case_end_phase, "a big map's stages in the client: wall and peak RSS of each"),
+    "commands": (case_commands, "validate, list, show, history started anew: output bit for bit, CPU, wall"),
 }
 
 
