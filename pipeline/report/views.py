@@ -99,23 +99,27 @@ def _branch_and_line(plan: Plan, lam: np.ndarray, first: np.ndarray, run_id: pa.
     eigenvalues (n, 4), `first` their first plan positions, `run_id` their ids."""
     cp = plan.cea
     plan_ids = _arrow_ids(cp.run_id)
-    at = np.full((cp.n, 4), np.nan + 0j)
-    if len(first) == cp.n:  # every plan position the first of its own point: no id to look up
-        at[first] = lam
+    # every plan position the first of its own point, in order: the rows are the plan's points
+    every = len(first) == cp.n and np.array_equal(first, np.arange(cp.n))
+    if every:  # no id to look up, nothing to place
+        at = lam
     else:
+        at = np.full((cp.n, 4), np.nan + 0j)
         slot = pc.index_in(plan_ids, value_set=_arrow_ids(run_id).cast(pa.string()))
         have = slot.is_valid().to_numpy(zero_copy_only=False)
         at[have] = lam[slot.drop_null().to_numpy()]
     L = cp.line_length
     branch = np.full((cp.n, 4), -1, dtype=np.int8)
     complete = ~np.isnan(at.real).any(axis=1).reshape(-1, L).any(axis=1)
-    if complete.any():
+    if complete.all():  # no copy of the complete lines' eigenvalues
+        branch.reshape(-1, L, 4)[:] = squeal.track(at.reshape(-1, L, 4))[1]
+    elif complete.any():
         _, br = squeal.track(at.reshape(-1, L, 4)[complete])
         branch.reshape(-1, L, 4)[complete] = br
     del at
     extra = {
-        "branch": branch[np.repeat(first, 4), np.tile(np.arange(4), len(first))],
-        "line": np.repeat(cp.line[first], 4).astype(np.int64),
+        "branch": branch.reshape(-1) if every else branch[np.repeat(first, 4), np.tile(np.arange(4), len(first))],
+        "line": np.repeat(cp.line if every else cp.line[first], 4).astype(np.int64, copy=False),
     }
     if cp.sample is not None:  # a sampled study: the sweep point and sample of each point
         extra["point"] = np.repeat(cp.point[first], 4).astype(np.int64)
@@ -135,10 +139,12 @@ def cea_stream(plan: Plan, store: ResultStore) -> TableStream | None:
     cp = plan.cea
     if cp is None or plan.study.sample:
         return None
-    f = store.runs.merged_file("cea")
+    # run_id as the dictionary Parquet stores it (4 rows a point repeat one id): its indices
+    # and one string a point in memory, not 4e6 strings for a 1e6-point map
+    f = store.runs.merged_file("cea", read_dictionary=["run_id"])
     if f is None or f.metadata.num_rows == 0:
         return None
-    schema = f.schema_arrow
+    schema = f.metadata.schema.to_arrow_schema()  # the file's own types (run_id not as read)
     if not {"run_id", "mode", "real", "imag"} <= set(schema.names) or {"branch", "line"} & set(schema.names):
         return None
     plan_ids = _arrow_ids(cp.run_id)
@@ -149,11 +155,19 @@ def cea_stream(plan: Plan, store: ResultStore) -> TableStream | None:
     if any(groups[a][4] >= groups[b][3] for a, b in zip(by, by[1:])):  # two groups interleave
         return None
     groups = [groups[j] for j in by]
-    key = np.concatenate([keys[j] for j in by])
-    lam = np.concatenate([reals[j] for j in by]) + 1j * np.concatenate([imags[j] for j in by])
-    del keys, reals, imags
-    if len(key) % 4:
+    n = sum(len(k) for k in keys)
+    if n % 4:
         return None
+    # the groups' keys and eigenvalues in plan order, one group at a time into one array each
+    # (the values as a concatenation would give them, without its temporaries)
+    key, lam, at = np.empty(n, np.int64), np.empty(n, np.complex128), 0
+    for j in by:
+        m = len(keys[j])
+        key[at : at + m] = keys[j]
+        lam[at : at + m] = reals[j] + 1j * imags[j]
+        keys[j] = reals[j] = imags[j] = None
+        at += m
+    del keys, reals, imags
     lam = lam.reshape(-1, 4)
     first = key[::4] // 4  # first plan position of each point
     del key
@@ -163,6 +177,7 @@ def cea_stream(plan: Plan, store: ResultStore) -> TableStream | None:
     out_schema = pa.schema(
         [*schema, *(pa.field(c, pa.from_numpy_dtype(v.dtype)) for c, v in extra.items())], metadata=meta or None
     )
+    id_type = schema.field("run_id").type
 
     def pieces():
         off = 0
@@ -170,6 +185,7 @@ def cea_stream(plan: Plan, store: ResultStore) -> TableStream | None:
             kept[c].clear()
         for i, valid, order, _, _ in groups:
             t = f.read_row_group(i)
+            t = t.set_column(t.schema.get_field_index("run_id"), "run_id", _plain(t["run_id"], id_type))
             if valid is not None:
                 t = t.filter(pa.array(valid))
             if order is not None:
@@ -189,28 +205,45 @@ def cea_stream(plan: Plan, store: ResultStore) -> TableStream | None:
     return stream
 
 
+def _plain(col: pa.ChunkedArray, type_: pa.DataType) -> pa.ChunkedArray:
+    """A column read as a dictionary, decoded to `type_` (its values as the file holds them)."""
+    return col.cast(type_) if pa.types.is_dictionary(col.type) else col
+
+
 def _ordered_groups(f, schema: pa.Schema, plan_ids: pa.Array) -> tuple[list, list, list, list]:
     """For each row group of the run store's cea file `f` that holds rows of the plan: (its
     index, the mask of its plan rows or None for all, their order by plan position or None
     if sorted, its first and last key), and each such group's keys (plan position * 4 +
-    mode - 1), real and imaginary parts, in that order."""
+    mode - 1), real and imaginary parts, in that order.  `f` reads run_id as a dictionary
+    (or not: then each group's ids are encoded here)."""
     groups = []  # (row group, rows of the plan or None for all, their order or None if sorted, min key, max key)
     keys, reals, imags = [], [], []
     cols = [f.read_row_group(i, columns=["run_id", "mode", "real", "imag"]) for i in range(f.metadata.num_row_groups)]
-    # one hash join for the whole table (the plan's ids hashed once, not once a group)
-    pos_all = pc.index_in(
-        pa.chunked_array([c["run_id"].combine_chunks() for c in cols], type=schema.field("run_id").type),
-        value_set=plan_ids.cast(schema.field("run_id").type),
+    id_type = schema.field("run_id").type
+    ids = []
+    for c in cols:
+        col = c["run_id"]
+        one = pa.types.is_dictionary(col.type) and col.num_chunks == 1
+        ids.append(col.chunk(0) if one else _plain(col, id_type).combine_chunks().dictionary_encode())
+    # one hash join for all the groups' distinct ids (the plan's ids hashed once, not once a group)
+    dict_pos = pc.index_in(
+        pa.chunked_array([a.dictionary.cast(id_type) for a in ids], type=id_type),
+        value_set=plan_ids.cast(id_type),
     )
+    dict_pos = dict_pos.fill_null(-1).to_numpy().astype(np.int64)  # -1: not in the plan
     at = 0
     for i in range(len(cols)):
         g, cols[i] = cols[i], None
-        pos = pos_all.slice(at, g.num_rows)
-        at += g.num_rows
-        valid = pos.is_valid().to_numpy(zero_copy_only=False)
+        a, ids[i] = ids[i], None
+        pos = dict_pos[at : at + len(a.dictionary)][a.indices.fill_null(0).to_numpy()]
+        if a.null_count:  # no id: not a row of the plan
+            pos[a.is_null().to_numpy(zero_copy_only=False)] = -1
+        at += len(a.dictionary)
+        del a
+        valid = pos >= 0
         if not valid.any():
             continue
-        key = pos.fill_null(0).to_numpy().astype(np.int64) * 4 + (g["mode"].to_numpy().astype(np.int64) - 1)
+        key = np.where(valid, pos, 0) * 4 + (g["mode"].to_numpy().astype(np.int64) - 1)
         real, imag = g["real"].to_numpy(), g["imag"].to_numpy()
         del g, pos
         if valid.all():
@@ -225,7 +258,7 @@ def _ordered_groups(f, schema: pa.Schema, plan_ids: pa.Array) -> tuple[list, lis
         keys.append(key)
         reals.append(real)
         imags.append(imag)
-    del pos_all, cols
+    del dict_pos, cols, ids
     return groups, keys, reals, imags
 
 
@@ -554,10 +587,33 @@ def figure_frame(t: pa.Table) -> pd.DataFrame:
     return to_pandas_once(t)
 
 
+def release_freed_memory() -> None:
+    """Hand back to the system the pages the C heap holds free (glibc's `malloc_trim`; nothing
+    where there is no glibc).  After a 1e6-point map's compute phase and journal merge the
+    client's heap held ~150 MB free in pieces among live blocks (the tasks' results and the
+    merged row groups, freed), which the study's tables, built next, did not reuse: its peak
+    came on top of them."""
+    global _TRIM
+    if _TRIM is None:
+        import ctypes
+        import ctypes.util
+
+        try:
+            _TRIM = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim
+        except (OSError, AttributeError):
+            _TRIM = False
+    if _TRIM:
+        _TRIM(0)
+
+
+_TRIM = None  # glibc's malloc_trim, once looked up (False: none)
+
+
 def publish(plan: Plan, store: ResultStore, figures: bool = False) -> dict[str, pd.DataFrame | None]:
     """Write the study's tables as its current version; returns them.  With `figures`, the
     cea table as a DataFrame for the figures: of a big map's, written piece by piece (never
     held whole), only the columns the figures read (kept as the pieces were written)."""
+    release_freed_memory()  # what the compute phase and the journal's merge freed
     tables = study_tables(plan, store, arrow=True)
     store.publish(tables)
     if not figures:

@@ -207,10 +207,11 @@ class RunStore:
             return merged if arrow else _to_pandas(merged)
         return _merge([_to_pandas(t) for t in tables], table)
 
-    def merged_file(self, table: str) -> pq.ParquetFile | None:
+    def merged_file(self, table: str, read_dictionary: list[str] | None = None) -> pq.ParquetFile | None:
         """The table's Parquet file, open (a flush that replaces it later leaves this one
         readable), when it holds all of the table: its digest on record and no journal part
-        waiting; None otherwise (then `read` merges the journal in)."""
+        waiting; None otherwise (then `read` merges the journal in).  `read_dictionary`: the
+        columns read as Arrow dictionary arrays (as pyarrow.parquet.ParquetFile takes it)."""
         if not self.dir.exists():
             return None
         with locked_file(self._lock_path, fcntl.LOCK_SH):
@@ -218,7 +219,7 @@ class RunStore:
             if paths != [self.table_path(table)]:
                 return None
             try:
-                return pq.ParquetFile(paths[0])
+                return pq.ParquetFile(paths[0], read_dictionary=read_dictionary)
             except FileNotFoundError:
                 return None
             except (OSError, pa.ArrowException) as e:
