@@ -174,6 +174,36 @@ def test_cea_run_ids_depend_on_the_parameters_only():
     assert cea_point_id("stribeck", m) != cea_point_id("stribeck", {**m, "c1": 1e-300})
 
 
+def test_cea_run_ids_are_the_documented_hash_and_held_as_numpy_strings():
+    """Each id is the first 16 hex digits of sha256(head + the point's float64 bytes in sorted
+    key order, -0.0 as 0.0), computed here one point at a time over more points than one
+    hashing block; the plan holds them as numpy strings (one buffer), not Python objects."""
+    import hashlib
+    import json
+    import struct
+
+    import squeal
+
+    n = 65536 + 3  # more than one block of schema._ID_BLOCK points
+    rng = np.random.default_rng(3)
+    cols = {"mu": rng.uniform(0, 1, n), "e": rng.normal(size=n), "k2": np.broadcast_to(np.float64(5e7), (n,))}
+    cols["c1"] = np.where(rng.random(n) < 0.5, -0.0, 0.0)
+    keys = sorted(cols)
+    head = json.dumps(
+        {"analysis": "cea", "friction": "coulomb", "keys": keys, "v": squeal.MODEL_VERSION}, sort_keys=True
+    )
+    want = [
+        hashlib.sha256(head.encode() + b"".join(struct.pack("<d", float(cols[k][i]) + 0.0) for k in keys)).hexdigest()[
+            :16
+        ]
+        for i in range(n)
+    ]
+    ids = S.cea_run_ids("coulomb", cols)
+    assert list(ids) == want
+    assert len(set(want)) == n  # distinct points, distinct ids
+    assert ids.dtype != object and isinstance(ids[0], str)
+
+
 def test_resolved_study_round_trips(tmp_path):
     st = S.load_study(write(tmp_path, GOOD))
     p = write(tmp_path, st.resolved_toml(), "resolved.toml")

@@ -214,7 +214,7 @@ def _plan_cea(plan: Plan, runs, force: bool) -> None:
     study = plan.study
     cp = plan.cea = cea_plan(study)
     want_lines = bool(study.cea["onsets"]) and cp.axis is not None and cp.line_length > 1
-    have = set() if force else runs.existing("cea", ids=pd.unique(cp.run_id))
+    have = set() if force else runs.existing("cea", ids=cp.run_id)
     done_lines = set()
     if want_lines and not force:
         ln = runs.read("lines", ids=list(cp.line_id))

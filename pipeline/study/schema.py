@@ -920,7 +920,7 @@ class CEAPlan:
 
     friction: str
     columns: dict[str, np.ndarray]  # model keys -> (n,)
-    run_id: np.ndarray  # (n,) str
+    run_id: np.ndarray  # (n,) str (numpy StringDType: see cea_run_ids)
     line: np.ndarray  # (n,) int line index
     axis: str | None
     line_length: int
@@ -1008,25 +1008,38 @@ def line_ids_of(friction: str, axis: str | None, run_ids: np.ndarray, line_lengt
     return out
 
 
+# points hashed per block by cea_run_ids: the block's parameter bytes and digests, not all of them at once
+_ID_BLOCK = 65536
+
+
 def cea_run_ids(friction: str, cols: dict[str, np.ndarray]) -> np.ndarray:
     """run_id of each CEA point: a hash of the friction law, the model version and the IEEE
-    bytes of its parameters in sorted-name order (-0.0 counted as 0.0).  Vectorised: a
-    million points take about a second."""
+    bytes of its parameters in sorted-name order (-0.0 counted as 0.0): the first 16 hex
+    digits of sha256(head + bytes).  As a numpy StringDType array (str elements, one buffer:
+    a million ids hold 33 MB, 84 MB as an array of Python str); about a second a million."""
     keys = sorted(cols)
     n = len(next(iter(cols.values())))
-    vals = np.empty((n, len(keys)), dtype="<f8")
-    for j, k in enumerate(keys):
-        vals[:, j] = np.asarray(cols[k], float) + 0.0
     head = json.dumps(
         {"analysis": "cea", "friction": friction, "keys": keys, "v": squeal.MODEL_VERSION}, sort_keys=True
     ).encode()
-    raw = vals.tobytes()
-    width = vals.shape[1] * 8
-    out = np.empty(n, dtype=object)
-    sha = hashlib.sha256
-    for i in range(n):
-        out[i] = sha(head + raw[i * width : (i + 1) * width]).hexdigest()[:16]
-    return out
+    width = len(keys) * 8
+    copy = hashlib.sha256(head).copy  # the head hashed once; each point goes on from there
+    hexes = []
+    for start in range(0, n, _ID_BLOCK):
+        stop = min(start + _ID_BLOCK, n)
+        vals = np.empty((stop - start, len(keys)), dtype="<f8")
+        for j, k in enumerate(keys):
+            vals[:, j] = np.asarray(cols[k], float)[start:stop] + 0.0
+        raw, digests = memoryview(vals.reshape(-1)).cast("B"), []
+        for i in range(0, len(raw), width):
+            h = copy()
+            h.update(raw[i : i + width])
+            digests.append(h.digest())
+        # the first 8 bytes of each digest in hex: hexdigest()[:16]
+        first8 = np.frombuffer(b"".join(digests), np.uint8).reshape(-1, 32)[:, :8]
+        hexes.append(np.frombuffer(first8.tobytes().hex().encode(), dtype="S16"))
+    ids = np.concatenate(hexes) if hexes else np.empty(0, "S16")
+    return ids.astype(np.dtypes.StringDType())
 
 
 # ---------------------------------------------------------------------------------------
