@@ -22,6 +22,7 @@ import pyarrow as pa
 import squeal
 from squeal import NAMES, STATE_NAMES
 from squeal.linear import onset_criticality
+from squeal.transient.solver import equilibrium_state
 
 from ..report import recording
 from ..store import RunStore
@@ -290,10 +291,15 @@ def transient_task(study_name: str, run: TransientRun, want_recording: str | boo
     poincare = np.zeros(0)
     try:
         s = run.spec
-        p = squeal.Params.of(run.model)
-        law = squeal.law_of(run.friction, run.model)
+        p, law, eq = point_setup(run.friction, run.model)
         res = squeal.simulate(
-            p, law, s.solver_options(), initial=s.initial, stop=s.stop, transient_fraction=s.transient_fraction
+            p,
+            law,
+            s.solver_options(),
+            initial=s.initial,
+            stop=s.stop,
+            transient_fraction=s.transient_fraction,
+            equilibrium=eq,
         )
         diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=s.lyapunov)
         poincare, events = fill_transient_row(row, run, res, diag, point_cea(run.friction, run.model))
@@ -314,6 +320,30 @@ def transient_task(study_name: str, run: TransientRun, want_recording: str | boo
     row["poincare_x1"] = [float(v) for v in poincare]
     row["wall_s"] = time.perf_counter() - t0
     return RunOutput(row, events, rrd)
+
+
+@functools.lru_cache(maxsize=256)
+def _setup_of_point(friction: str, model: tuple) -> tuple:
+    q = {k: v for k, _, v in model}
+    p, law = squeal.Params.of(q), squeal.law_of(friction, q)
+    eq = equilibrium_state(p, law)
+    eq.flags.writeable = False
+    return p, law, eq
+
+
+def point_setup(friction: str, model: dict) -> tuple[Any, Any, np.ndarray | None]:
+    """(parameters, friction law, static equilibrium state) of a run's parameter point, made
+    once per point and task process: the runs of a batch (the samples of a sampled study's
+    sweep point, a sweep of initial offsets) share them, and each is a pure function of the
+    point (the values are those simulate would make itself: ~0.5 ms a run, a tenth of a 0.05-s
+    run's solver).  A point whose set-up raises is made the run's own way (equilibrium None:
+    simulate solves it), so its run fails as it always did."""
+    keys = NAMES + squeal.law_fields(friction)
+    try:
+        key = tuple((k, type(model[k]).__name__, model[k]) for k in keys)  # 1 and 1.0 apart
+        return _setup_of_point(friction, key)
+    except Exception:
+        return squeal.Params.of(model), squeal.law_of(friction, model), None
 
 
 @functools.lru_cache(maxsize=1024)

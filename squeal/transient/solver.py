@@ -52,9 +52,12 @@ def simulate(
     y0: np.ndarray | None = None,
     stop: str = "none",
     transient_fraction: float = 0.5,
+    equilibrium: np.ndarray | None = None,
 ) -> TransientResult:
     """Integrate Eq. (1)-(2) from the static equilibrium plus `initial` offsets (or from the
     absolute state `y0`).  Never raises for a numerical failure: the result carries it.
+    `equilibrium`: `equilibrium_state(p, law)` where the caller has it already (runs that
+    share a parameter point; not checked, not modified), else it is solved here.
 
     stop = "settled" integrates in SETTLE_CHECKS segments and ends the run after the first
     one at whose end `settled` identifies the attractor (the analysis window being the last
@@ -65,7 +68,7 @@ def simulate(
     if stop not in STOPS:
         raise ParameterError("stop", stop, "one of " + ", ".join(repr(v) for v in STOPS))
     o = options
-    eq = equilibrium_state(p, law)
+    eq = equilibrium_state(p, law) if equilibrium is None else np.array(equilibrium, float)
     x_eq = eq[:4]
     y_start = _offset(eq, initial) if y0 is None else np.asarray(y0, float).copy()
     model = _core.Model(
