@@ -163,6 +163,26 @@ def test_output_sampling_and_equilibrium_rest():
     assert len(r.events.t) == 0
 
 
+def test_a_given_equilibrium_is_the_one_the_run_starts_from():
+    """simulate(equilibrium=) with the state equilibrium_state gives is the same run, bit for
+    bit; any other state given is where it starts (the offsets added to it) and what it
+    reports as x_eq, as a run from y0 = that state + offsets does."""
+    from squeal.transient.solver import equilibrium_state
+
+    law, o, init = s.Coulomb(0.4), s.SolverOptions(t_end=0.01, output_rate=20000), {"x2": 2e-5}
+    eq = equilibrium_state(FIG8, law)
+    a = s.simulate(FIG8, law, o, initial=init)
+    b = s.simulate(FIG8, law, o, initial=init, equilibrium=eq)
+    for x, y in ((a.y, b.y), (a.x_eq, b.x_eq), (a.y0, b.y0), (a.events.t, b.events.t)):
+        np.testing.assert_array_equal(x, y)
+    moved = eq + np.r_[1e-6, 0, 0, 0, 0, 0, 0, 0]
+    c = s.simulate(FIG8, law, o, initial=init, equilibrium=moved)
+    np.testing.assert_array_equal(c.y0, moved + np.r_[0, 2e-5, 0, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(c.x_eq, moved[:4])
+    np.testing.assert_array_equal(c.y, s.simulate(FIG8, law, o, y0=c.y0).y)
+    assert np.array_equal(eq, equilibrium_state(FIG8, law))  # the caller's array left as it was
+
+
 def test_options_validation():
     for kw, field in [
         ({"t_end": 0.0}, "t_end"),

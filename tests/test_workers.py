@@ -202,6 +202,34 @@ def test_a_bad_scheduler_address_is_one_line(tmp_path, capsys):
     assert not (tmp_path / "res").exists()
 
 
+def test_a_batch_sets_up_its_shared_point_once_with_the_rows_of_runs_made_alone(tmp_path, monkeypatch):
+    """Three runs of one parameter point (a sweep of initial offsets) in one task: the point's
+    static equilibrium is solved once, and each row is the row of that run computed on its
+    own by squeal (timings aside)."""
+    import squeal
+    from pipeline.compute import tasks
+
+    text = TRANSIENT_STUDY.replace("t_end = 0.01", "t_end = 0.005").replace("lyapunov = true", "lyapunov = false")
+    runs = S.transient_runs(S.load_study(write_study(tmp_path, text, "tr.toml")))
+    calls = []
+    real = tasks.equilibrium_state
+    monkeypatch.setattr(tasks, "equilibrium_state", lambda p, law: calls.append(1) or real(p, law))
+    tasks._setup_of_point.cache_clear()
+    out = tasks.transient_batch_task("t-tr", runs, "none")
+    assert len(calls) == 1 and out.rows.num_rows == 3
+    for run, row in zip(runs, out.rows.to_pylist()):
+        s = run.spec
+        res = squeal.simulate(
+            squeal.Params.of(run.model), squeal.law_of(run.friction, run.model), s.solver_options(), initial=s.initial
+        )
+        diag = squeal.diagnose(res, transient_fraction=s.transient_fraction, lyapunov=False)
+        alone = tasks.transient_row_base(run)
+        tasks.fill_transient_row(alone, run, res, diag, tasks.point_cea(run.friction, run.model))
+        for k, v in alone.items():
+            if k not in ("wall_s", "solver_wall_s"):
+                assert row[k] == v or (v != v and row[k] != row[k]), k
+
+
 def test_the_time_left_follows_the_recent_rate():
     """The time left of a study whose first runs were fast (cached CEA points, warm workers:
     10 runs/s for 10 s) and whose later runs take longer (2 runs/s): extrapolated from the
