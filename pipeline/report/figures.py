@@ -593,7 +593,7 @@ def _max_real(cea: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
     # a study's table: each point's modes 1-4 in consecutive rows, one point's swept values on
     # them: a reshape instead of grouping 4e6 rows by run_id (which a big map's figure frame
     # does not carry: 4e6 Python strings)
-    if n % 4 == 0 and "mode" in cea and np.array_equal(cea["mode"].to_numpy(), np.tile(np.arange(1, 5), n // 4)):
+    if n % 4 == 0 and "mode" in cea and (cea["mode"].to_numpy().reshape(-1, 4) == np.arange(1, 5)).all():
         blocks = {k: cea[k].to_numpy().reshape(-1, 4) for k in keys}
         if all((b == b[:, :1]).all() for b in blocks.values()):
             return pd.DataFrame(
