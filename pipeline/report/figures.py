@@ -264,6 +264,9 @@ def render_all(jobs: list[tuple[str, str]], figs: dict[str, Figure], dpi: int = 
         r, w = os.pipe()
     except OSError:  # no file descriptors left: everything here
         return here(jobs)
+    from .views import release_freed_memory
+
+    release_freed_memory()  # the child's pages are the client's: not the figures' freed temporaries too
     try:
         pid = os.fork()
     except OSError:  # no memory for a child (a big client): everything here
@@ -586,9 +589,8 @@ def _runs(flag: np.ndarray) -> list[tuple[int, int]]:
 def _max_real(cea: pd.DataFrame, keys: list[str]) -> pd.DataFrame:
     """The largest real part of each point, with its swept values."""
     # real parts of modes that are not unstable (numerical zeros of an undamped system) count as 0
-    re = np.where(
-        cea["unstable"].to_numpy(bool), cea["real"].to_numpy(float), np.minimum(cea["real"].to_numpy(float), 0.0)
-    )
+    re = np.array(cea["real"].to_numpy(float))
+    np.minimum(re, 0.0, out=re, where=~cea["unstable"].to_numpy(bool))  # in place: no 4e6-element temporary
     n = len(cea)
     # a study's table: each point's modes 1-4 in consecutive rows, one point's swept values on
     # them: a reshape instead of grouping 4e6 rows by run_id (which a big map's figure frame
