@@ -27,6 +27,8 @@ def pytest_collection_modifyitems(items):
     for item in items:
         if CLUSTER_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.cluster)
+    # `late` tests last (in their order): each waits for a study that ran while the others did
+    items.sort(key=lambda item: item.get_closest_marker("late") is not None)
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -106,6 +108,19 @@ def write_study(dirpath: Path, text: str, name: str) -> Path:
     p = Path(dirpath) / name
     p.write_text(textwrap.dedent(text))
     return p
+
+
+@pytest.fixture(scope="module")
+def no_figures():
+    """For a module whose tests check the run store and the tables, not the figures: a
+    `pipeline run` in this process draws no figures (about three quarters of a small study's
+    run; tests/test_figures.py and others check them)."""
+    from pipeline.report import summary
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(summary, "write_study_figures_or_warn", lambda study, store, tables: [])
+    yield
+    mp.undo()
 
 
 @pytest.fixture(scope="session")

@@ -27,6 +27,8 @@ TARGETS = {
     ),
     "cea": ("table:cea", "table:onsets", "table:lines", "part:cea", "part:onsets", "part:lines"),
 }
+# the tests check the run store and the tables: no figures drawn (tests/test_figures.py draws them)
+pytestmark = pytest.mark.usefixtures("no_figures")
 KEYS = {
     "transient": ["run_id"],
     "events": ["run_id", "index"],
