@@ -24,23 +24,41 @@ SLURM = ROOT / "tests" / "slurm"
 DEATH_TIMEOUT_S = 10  # a worker job whose scheduler is gone ends after this (jobqueue.slurm.death-timeout)
 
 
-def _squeue() -> list[str]:
-    """Ids of the jobs SLURM still has (pending, running, completing)."""
-    out = subprocess.run(["squeue", "-h", "-o", "%i %T"], capture_output=True, text=True, timeout=30)
+WORKER_JOB = "dask-worker"  # the name of the worker jobs (dask-jobqueue's default)
+WALLTIME_JOB = "walltime-test"  # the worker job of the walltime study, which runs beside the others
+
+
+def _squeue(name: str = WORKER_JOB) -> list[str]:
+    """Ids of the jobs named `name` SLURM still has (pending, running, completing)."""
+    out = subprocess.run(["squeue", "-h", "-n", name, "-o", "%i %T"], capture_output=True, text=True, timeout=30)
     return [ln.split()[0] for ln in out.stdout.splitlines() if ln.strip()]
 
 
-def _wait_no_jobs(timeout_s: float) -> list[str]:
+def _wait_no_jobs(timeout_s: float, name: str = WORKER_JOB) -> list[str]:
     deadline = time.monotonic() + timeout_s
-    while (jobs := _squeue()) and time.monotonic() < deadline:
+    while (jobs := _squeue(name)) and time.monotonic() < deadline:
         time.sleep(0.5)
     return jobs
 
 
-@pytest.fixture(scope="module")
-def slurm(tmp_path_factory):
-    """A running SLURM and a Dask configuration (jobqueue.yaml, as HPC users keep one) for its
-    worker jobs: the scheduler on 127.0.0.1, job logs in a temporary folder."""
+def _jobqueue_conf(d: Path, **extra) -> Path:
+    """A Dask configuration (jobqueue.yaml, as HPC users keep one) for the worker jobs: the
+    scheduler on 127.0.0.1, job logs in `d`/logs; `extra` over it."""
+    conf = {
+        "queue": "debug",
+        "walltime": "00:10:00",
+        "death-timeout": DEATH_TIMEOUT_S,
+        "log-directory": str(d / "logs"),
+        "scheduler-options": {"host": "127.0.0.1", "dashboard_address": "127.0.0.1:0"},
+        **extra,
+    }
+    (d / "jobqueue.yaml").write_text(json.dumps({"jobqueue": {"slurm": conf}}))
+    return d
+
+
+@pytest.fixture(scope="session")
+def slurm_up():
+    """A running SLURM for the whole session (the walltime study runs across modules)."""
     was_up = subprocess.run("sinfo -h", shell=True, capture_output=True).returncode == 0
     p = subprocess.run(["bash", str(SLURM / "start.sh")], capture_output=True, text=True, timeout=600)
     if p.returncode != 0:
@@ -48,22 +66,18 @@ def slurm(tmp_path_factory):
         if os.environ.get("CI"):
             pytest.fail(f"SLURM did not start under CI: {why}")
         pytest.skip(f"no SLURM here: {why}")
-    conf = tmp_path_factory.mktemp("dask")
-    (conf / "jobqueue.yaml").write_text(
-        json.dumps(
-            {
-                "jobqueue": {
-                    "slurm": {
-                        "queue": "debug",
-                        "walltime": "00:10:00",
-                        "death-timeout": DEATH_TIMEOUT_S,
-                        "log-directory": str(conf / "logs"),
-                        "scheduler-options": {"host": "127.0.0.1", "dashboard_address": "127.0.0.1:0"},
-                    }
-                }
-            }
-        )
-    )
+    yield
+    subprocess.run(["scancel", "--full", "-u", "root"], capture_output=True)
+    if not was_up:  # started here: stopped here (.ci/run and `make slurm` start and stop it themselves)
+        subprocess.run(["bash", str(SLURM / "stop.sh")], capture_output=True, timeout=60)
+
+
+@pytest.fixture(scope="module")
+def slurm(slurm_up, tmp_path_factory, request):
+    """SLURM running and a Dask configuration for its worker jobs.  When the walltime test is
+    to run, its study starts here in the background (it waits out SLURM's one-minute walltime
+    while the other tests run)."""
+    conf = _jobqueue_conf(tmp_path_factory.mktemp("dask"))
     import dask
     import dask.config
 
@@ -71,15 +85,15 @@ def slurm(tmp_path_factory):
     os.environ["DASK_CONFIG"] = str(conf)  # for `pipeline run` subprocesses
     os.environ["PIPELINE_IN_PROCESS_MAX_S"] = "0"  # small studies on the cluster all the same
     dask.config.update(dask.config.config, dask.config.collect([str(conf)], env={}), priority="new")
+    if any("walltime_study" in getattr(i, "fixturenames", ()) for i in request.session.items):
+        request.getfixturevalue("walltime_study")
     yield conf
     for k, v in old_env.items():
         if v is None:
             os.environ.pop(k, None)
         else:
             os.environ[k] = v
-    subprocess.run(["scancel", "--full", "-u", "root"], capture_output=True)
-    if not was_up:  # started here: stopped here (.ci/run and `make slurm` start and stop it themselves)
-        subprocess.run(["bash", str(SLURM / "stop.sh")], capture_output=True, timeout=60)
+    subprocess.run(["scancel", "--full", "-u", "root", "-n", WORKER_JOB], capture_output=True)
 
 
 def _study(tmp_path, name, n=3, t_end=0.01):
@@ -191,34 +205,50 @@ def test_no_job_is_left_when_the_client_ends(slurm, tmp_path, sig):
         assert p.returncode == 130 and "Resume with:" in err, err[-2000:]
 
 
-@pytest.mark.cluster
-def test_walltime_shorter_than_the_study_keeps_the_runs_and_resumes(slurm, tmp_path, monkeypatch):
-    """Worker jobs with a 1-minute walltime (SLURM's smallest) on a study of far more work (~500 s
-    on 2 workers here, so that SLURM ends them mid-study however fast the machine): the run ends
-    with exit 3, the finished runs kept, one line with the command that resumes; that command
-    parses back to the same cluster (resuming itself is the lost-cluster path the other tests run)."""
-    from pipeline.compute import execute
+# the walltime study's client: `pipeline run` with the lost-cluster wait cut from 60 s to 3
+WALLTIME_CLIENT = (
+    "import sys; from pipeline.compute import execute; execute.LOST_AFTER_S = 3.0; "
+    "from pipeline.cli import main; sys.exit(main(sys.argv[1:]))"
+)
 
-    monkeypatch.setattr(execute, "LOST_AFTER_S", 3.0)
-    f = _study(tmp_path, "t-wall", n=2000, t_end=1.5)
-    res = tmp_path / "res"
-    args = [
-        "run",
-        str(f),
-        "--results",
-        str(res),
-        "--quiet",
-        "--cluster",
-        "slurm",
-        "--cluster-option",
-        "walltime=00:01:00",
-    ]
-    code = main(args)
-    assert code == 3
+
+@pytest.fixture(scope="session")
+def walltime_study(slurm_up, tmp_path_factory):
+    """The walltime test's study, started in the background (by the `slurm` fixture when the
+    test is among those to run, so that its minute overlaps the other tests; the test, marked
+    `late`, runs last): one worker job with a 1-minute walltime (SLURM's smallest) on a study
+    of far more work (~1000 s on one worker here, so that SLURM ends it mid-study however fast
+    the machine).  The running client, the study file and the results root."""
+    d = tmp_path_factory.mktemp("walltime")
+    conf = _jobqueue_conf(d, name=WALLTIME_JOB)
+    f = _study(d, "t-wall", n=2000, t_end=1.5)
+    res = d / "res"
+    args = ["run", str(f), "--results", str(res), "--quiet", "--cluster", "slurm", "--workers", "1"]
+    args += ["--cluster-option", "walltime=00:01:00"]
+    env = {**os.environ, "DASK_CONFIG": str(conf), "PIPELINE_IN_PROCESS_MAX_S": "0"}
+    with open(d / "client.err", "w") as err:  # a file: a pipe nobody reads for a minute could fill
+        p = subprocess.Popen(
+            [sys.executable, "-c", WALLTIME_CLIENT, *args], stdout=subprocess.DEVNULL, stderr=err, cwd=ROOT, env=env
+        )
+    yield p, f, res
+    if p.poll() is None:
+        p.kill()
+        p.wait()
+    subprocess.run(["scancel", "--full", "-u", "root", "-n", WALLTIME_JOB], capture_output=True)
+
+
+@pytest.mark.cluster
+@pytest.mark.late
+def test_walltime_shorter_than_the_study_keeps_the_runs_and_resumes(walltime_study):
+    """The worker job reaches its walltime mid-study: the run ends with exit 3, the finished
+    runs kept, one line with the command that resumes; that command parses back to the same
+    cluster (resuming itself is the lost-cluster path the other tests run)."""
+    p, f, res = walltime_study
+    assert p.wait(timeout=400) == 3, (res.parent / "client.err").read_text()[-2000:]
     man = pipeline.open_results("t-wall", results=res).manifest
     assert man["state"] == "failed" and 0 < man["runs"]["done"] < 2000
     assert "walltime=00:01:00" in man["command"]
-    assert _wait_no_jobs(30) == []
+    assert _wait_no_jobs(30, WALLTIME_JOB) == []
     from pipeline.cli import build_parser
 
     hint = shlex.split(man["command"])
