@@ -118,9 +118,13 @@ def no_figures():
     from pipeline.report import summary
 
     mp = pytest.MonkeyPatch()
+    _FIGURES.setdefault("draw", summary.write_study_figures_or_warn)
     mp.setattr(summary, "write_study_figures_or_warn", lambda study, store, tables: [])
     yield
     mp.undo()
+
+
+_FIGURES = {}  # the real figure drawing, while no_figures replaces it (ran_studies draws them)
 
 
 @pytest.fixture(scope="session")
@@ -133,14 +137,20 @@ def ran_studies(tmp_path_factory):
     res = d / "results"
     cea = write_study(d, CEA_STUDY, "cea.toml")
     tr = write_study(d, TRANSIENT_STUDY, "tr.toml")
+    from pipeline.report import summary
+
     old = os.environ.get("PIPELINE_IN_PROCESS_MAX_S")
     os.environ["PIPELINE_IN_PROCESS_MAX_S"] = "0"
+    mp = pytest.MonkeyPatch()
+    if "draw" in _FIGURES:  # made first by a test of a no_figures module: the figures all the same
+        mp.setattr(summary, "write_study_figures_or_warn", _FIGURES["draw"])
     try:
         codes = [
             pipeline.run(str(cea), results=str(res), progress=False).exit_code,
             pipeline.run(str(tr), results=str(res), progress=False).exit_code,
         ]
     finally:
+        mp.undo()
         if old is None:
             os.environ.pop("PIPELINE_IN_PROCESS_MAX_S")
         else:

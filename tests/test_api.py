@@ -18,6 +18,8 @@ import squeal
 from pipeline.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
+# the tests check tables, manifests and exit codes: no figures drawn (tests/test_figures.py draws them)
+pytestmark = pytest.mark.usefixtures("no_figures")
 
 
 def _study(tmp_path, name="t-api", extra=""):

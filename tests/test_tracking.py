@@ -22,6 +22,9 @@ from pipeline.cli import build_parser, main
 from pipeline.session import Cluster, run_command
 from pipeline.study import load_study
 
+# the tests check tables, manifests and exit codes: no figures drawn (tests/test_figures.py draws them)
+pytestmark = pytest.mark.usefixtures("no_figures")
+
 
 def _tr_study(tmp_path, name="t-track", extra=""):
     text = TRANSIENT_STUDY.replace('name = "t-tr"', f'name = "{name}"').replace("t_end = 0.01", "t_end = 0.004")
