@@ -369,14 +369,21 @@ recordings = {rec}
 
 
 ON_CLUSTER = {"PIPELINE_IN_PROCESS_MAX_S": "0"}  # always start the embedded cluster
+PIPELINE = [sys.executable, "-m", "pipeline"]
+# --quick: `pipeline` without the study figures (about half of a small study's `pipeline run`
+# here; quick mode keeps the benchmarks' own code running, and the tests check the figures)
+NO_FIGURES = [
+    sys.executable,
+    "-c",
+    "from pipeline.report import summary; summary.write_study_figures_or_warn = lambda *a: []; "
+    "from pipeline.cli import entry; entry()",
+]
 
 
 def run_cli(args, env=None) -> tuple[float, int, str]:
     """Wall time, peak RSS of the process tree's largest child (KiB) and stderr."""
     t0 = time.perf_counter()
-    r = subprocess.run(
-        [sys.executable, "-m", "pipeline", *args], capture_output=True, text=True, env={**os.environ, **(env or {})}
-    )
+    r = subprocess.run([*PIPELINE, *args], capture_output=True, text=True, env={**os.environ, **(env or {})})
     w = time.perf_counter() - t0
     if r.returncode != 0:
         raise RuntimeError(f"pipeline {' '.join(args)} failed ({r.returncode}): {r.stderr[-2000:]}")
@@ -391,7 +398,7 @@ def run_cli_measured(args, env=None, every_s: float = 0.05) -> dict:
 
     t0 = time.perf_counter()
     p = subprocess.Popen(
-        [sys.executable, "-m", "pipeline", *args],
+        [*PIPELINE, *args],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
@@ -1453,6 +1460,8 @@ def main(argv=None) -> int:
     ap.add_argument("--no-pipeline", action="store_true", help="skip the cases that go through `pipeline run`")
     ap.add_argument("--only", choices=sorted(SECTIONS), help="one section; prints its table, writes no file")
     a = ap.parse_args(argv)
+    global PIPELINE
+    PIPELINE = NO_FIGURES if a.quick else [sys.executable, "-m", "pipeline"]
     t0 = time.perf_counter()
     if a.only:
         r = {"quick": a.quick, "machine": machine(), a.only: SECTIONS[a.only](a.quick)}

@@ -74,7 +74,7 @@ def _commands(tmp: Path) -> dict[str, list[str]]:
 def bench_start(quick: bool) -> dict:
     """Each command's median wall and CPU seconds over `repeats` fresh interpreters (the
     results root holds the Fig. 4 study, run first)."""
-    repeats = 2 if quick else 7
+    repeats = 1 if quick else 7  # quick: that every command runs, not its median
     out = {}
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
