@@ -27,6 +27,8 @@ def pytest_collection_modifyitems(items):
     for item in items:
         if CLUSTER_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.cluster)
+    # `late` tests last (in their order): each waits for a study that ran while the others did
+    items.sort(key=lambda item: item.get_closest_marker("late") is not None)
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -108,6 +110,23 @@ def write_study(dirpath: Path, text: str, name: str) -> Path:
     return p
 
 
+@pytest.fixture(scope="module")
+def no_figures():
+    """For a module whose tests check the run store and the tables, not the figures: a
+    `pipeline run` in this process draws no figures (about three quarters of a small study's
+    run; tests/test_figures.py and others check them)."""
+    from pipeline.report import summary
+
+    mp = pytest.MonkeyPatch()
+    _FIGURES.setdefault("draw", summary.write_study_figures_or_warn)
+    mp.setattr(summary, "write_study_figures_or_warn", lambda study, store, tables: [])
+    yield
+    mp.undo()
+
+
+_FIGURES = {}  # the real figure drawing, while no_figures replaces it (ran_studies draws them)
+
+
 @pytest.fixture(scope="session")
 def ran_studies(tmp_path_factory):
     """Both small studies run once through `pipeline run` on a LocalCluster of 2 workers (forced:
@@ -118,14 +137,20 @@ def ran_studies(tmp_path_factory):
     res = d / "results"
     cea = write_study(d, CEA_STUDY, "cea.toml")
     tr = write_study(d, TRANSIENT_STUDY, "tr.toml")
+    from pipeline.report import summary
+
     old = os.environ.get("PIPELINE_IN_PROCESS_MAX_S")
     os.environ["PIPELINE_IN_PROCESS_MAX_S"] = "0"
+    mp = pytest.MonkeyPatch()
+    if "draw" in _FIGURES:  # made first by a test of a no_figures module: the figures all the same
+        mp.setattr(summary, "write_study_figures_or_warn", _FIGURES["draw"])
     try:
         codes = [
             pipeline.run(str(cea), results=str(res), progress=False).exit_code,
             pipeline.run(str(tr), results=str(res), progress=False).exit_code,
         ]
     finally:
+        mp.undo()
         if old is None:
             os.environ.pop("PIPELINE_IN_PROCESS_MAX_S")
         else:
