@@ -121,7 +121,14 @@ def cmd_run(a) -> int:
     results = []
     old = signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
-        for st in studies:
+        if len(studies) > 1 and _overlapped(studies, a, cluster):
+            from .run_folder import folder_command, run_folder
+
+            studies_left = []
+            results = run_folder(studies, a.results, cluster, a.force, a.quiet, folder_command(a.study, a, cluster))
+        else:
+            studies_left = studies
+        for st in studies_left:
             try:
                 r = run(
                     st, results=a.results, force=a.force, progress=not a.quiet, cluster=cluster, last=st is studies[-1]
@@ -134,7 +141,7 @@ def cmd_run(a) -> int:
             except PipelineError as e:
                 code, line = _err(str(e), e.exit_code), type(e).__name__
             results.append((st.name, code, line))
-            if code in (2, 3, 130):
+            if code in (3, 130):  # the environment failed, or Ctrl-C (a refused study costs only itself)
                 break
     finally:
         signal.signal(signal.SIGTERM, old)
@@ -154,6 +161,19 @@ def cmd_run(a) -> int:
         if c in codes:
             return c
     return 0
+
+
+def _overlapped(studies: list[Study], a, cluster) -> bool:
+    """Whether a folder's studies run overlapped on the cluster (run_folder): one of them
+    needs it; otherwise they run one after the other, each in this process."""
+    from .compute.plan import make_plan
+    from .run_folder import overlaps
+    from .store import ResultStore
+
+    return overlaps(
+        [make_plan(st, ResultStore(a.results, st.name), force=a.force, batch_s=cluster.batch_s()) for st in studies],
+        cluster,
+    )
 
 
 def _cluster_options(items: list[str]) -> dict:

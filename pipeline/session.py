@@ -135,11 +135,18 @@ class Cluster:
 
     def get(self, plan=None):
         """(client, where): the runner for `plan`, and what the manifest calls it."""
-        from .compute.execute import InProcess, make_client, runs_in_process
+        from .compute.execute import InProcess, runs_in_process
 
         compile_once(study=plan.study if plan is not None else None)  # what this study needs, if cold
         if plan is not None and runs_in_process(plan, self.scheduler):
             return InProcess(), InProcess.where
+        return self.start()
+
+    def start(self):
+        """(client, where) of the cluster itself, started on first need (the kernels it
+        needs compiled by then: compile_once)."""
+        from .compute.execute import make_client
+
         if self.client is None:
             self.client, self.where = make_client(
                 self.workers, self.scheduler, kind=self.kind, options=self.options, adapt=self.adapt
@@ -391,21 +398,7 @@ def _run(st: Study, results, cluster: Cluster, force: bool, progress, last: bool
     store.lock()
     try:
         counts, state, error = Counts(), "finished", None
-        entry = {
-            "started": _now(),
-            "finished": None,
-            "state": "running",
-            "command": run_command(st, results, cluster, force),
-            "study_hash": hashlib.sha256(st.resolved_toml().encode()).hexdigest()[:16],
-            "values": study_values(st),
-            "cluster": None,
-            "workers": 0,
-            "compute_s": 0.0,
-            "phases_s": phases,  # where the run's time went (compute: first submit to last merge)
-        }
-        previous = store.previous_manifest()
-        _warn_if_other_file(st, store, previous)
-        history = [h for h in previous.get("history", []) if isinstance(h, dict)]
+        entry, history = _begin_entry(st, store, results, cluster, force, phases)
         made = {"plan": plan}  # the plan made under the lock, once there is one
         try:
             _compute_and_publish(st, store, cluster, counts, entry, force, progress, last, made)
@@ -437,6 +430,37 @@ def _run(st: Study, results, cluster: Cluster, force: bool, progress, last: bool
     )
 
 
+def _begin_entry(st: Study, store: ResultStore, results, cluster: Cluster, force: bool, phases: dict):
+    """(this run's history entry, the earlier entries): what the manifest will say, begun."""
+    entry = {
+        "started": _now(),
+        "finished": None,
+        "state": "running",
+        "command": run_command(st, results, cluster, force),
+        "study_hash": hashlib.sha256(st.resolved_toml().encode()).hexdigest()[:16],
+        "values": study_values(st),
+        "cluster": None,
+        "workers": 0,
+        "compute_s": 0.0,
+        "phases_s": phases,  # where the run's time went (compute: first submit to last merge)
+    }
+    previous = store.previous_manifest()
+    _warn_if_other_file(st, store, previous)
+    return entry, [h for h in previous.get("history", []) if isinstance(h, dict)]
+
+
+def _publish_and_draw(st: Study, store: ResultStore, plan, phases: dict) -> None:
+    """The study's tables published, its figures and study.rrd drawn from them."""
+    from .report import views
+    from .report.summary import write_study_figures_or_warn, write_study_recording
+
+    t0 = time.perf_counter()
+    tables = views.publish(plan, store, figures=True)
+    t1 = time.perf_counter()
+    write_study_recording(st, store, write_study_figures_or_warn(st, store, tables))
+    phases.update(tables=t1 - t0, figures=time.perf_counter() - t1)
+
+
 def _compute_and_publish(
     st: Study, store: ResultStore, cluster: Cluster, counts, entry: dict, force: bool, progress, last: bool, made: dict
 ) -> None:
@@ -444,8 +468,6 @@ def _compute_and_publish(
     what is missing, publish the tables, draw the figures and study.rrd."""
     from .compute.execute import Progress
     from .compute.plan import make_plan
-    from .report import views
-    from .report.summary import write_study_figures_or_warn, write_study_recording
 
     store.runs.flush()  # rows journaled by an interrupted earlier run
     plan = made["plan"] = make_plan(st, store, force=force, batch_s=cluster.batch_s())
@@ -463,11 +485,7 @@ def _compute_and_publish(
             _compute(plan, store, cluster, counts, bar, entry, last)
     finally:
         bar.close()  # ends the status line: what follows goes on a line of its own
-    t0 = time.perf_counter()
-    tables = views.publish(plan, store, figures=True)
-    t1 = time.perf_counter()
-    write_study_recording(st, store, write_study_figures_or_warn(st, store, tables))
-    entry["phases_s"].update(tables=t1 - t0, figures=time.perf_counter() - t1)
+    _publish_and_draw(st, store, plan, entry["phases_s"])
 
 
 def _warn_if_other_file(st: Study, store: ResultStore, previous: dict) -> None:

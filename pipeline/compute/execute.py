@@ -547,8 +547,23 @@ def _in_process(jobs):
         raise KeyboardInterrupt
 
 
+def submit(client, job: Job):
+    """The job's future on the cluster (its key is its content hash)."""
+    return client.submit(job.fn, *job.args, key=job.key, pure=False)
+
+
+def journal(runs, kind: str, item, out, err, counts: Counts, progress, budget: RecordingBudget | None) -> None:
+    """A finished task's result (or error) into the run store's journal, counted."""
+    if kind == "cea":
+        _cea_done(runs, item, out, err, counts, progress)
+    elif kind in whole_study():
+        _whole_done(runs, kind, item, out, err, counts, progress)
+    else:
+        _transient_done(runs, item, out, err, counts, progress, budget)
+
+
 def _on_cluster(client, jobs):
-    futures = {client.submit(fn, *args, key=key, pure=False): (kind, item) for kind, item, fn, args, key in jobs}
+    futures = {submit(client, job): (job.kind, job.item) for job in jobs}
     for fut, out, err in _completed(client, list(futures)):
         yield futures.pop(fut), out, err
 
@@ -570,12 +585,7 @@ def run_plan(
     finished = 0
     for (kind, item), out, err in results:
         finished += 1
-        if kind == "cea":
-            _cea_done(runs, item, out, err, counts, progress)
-        elif kind in whole_study():
-            _whole_done(runs, kind, item, out, err, counts, progress)
-        else:
-            _transient_done(runs, item, out, err, counts, progress, budget)
+        journal(runs, kind, item, out, err, counts, progress, budget)
         progress.update()
         # merging and publishing rewrite tables: keep them to a small share of the run (the
         # journal is already safe on disk; this only makes the rows visible in the study's
