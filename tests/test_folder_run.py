@@ -143,6 +143,8 @@ def test_an_interrupted_folder_run_keeps_every_finished_task(tmp_path, capsys, m
         h = ResultStore(res, n).read_manifest()["history"]
         assert len(h) == 2 and h[-1]["state"] == "finished"
         # what the first run computed is cached in the second, which computes only the rest
-        assert h[-1]["cached"] >= h[-2]["done"] and h[-1]["done"] + h[-1]["failed"] + h[-1]["cached"] == h[-1]["total"], h
+        assert (
+            h[-1]["cached"] >= h[-2]["done"] and h[-1]["done"] + h[-1]["failed"] + h[-1]["cached"] == h[-1]["total"]
+        ), h
         if states[n] == "finished":
             assert h[-1]["done"] == 0, h
