@@ -73,6 +73,7 @@ class _Member:
         self.counts = Counts()
         self.plan, self.entry, self.history, self.left = None, None, [], 0
         self.t_submit, self.ended = None, False
+        self.fresh = False  # rows journaled since its tables were last published
 
     def begin(self, phases: dict, where: str, workers: int):
         """Lock the folder, plan under the lock, write study.toml; returns the plan (its
@@ -115,6 +116,7 @@ class _Member:
 
         journal(self.store.runs, kind, item, out, err, self.counts, _StudyProgress(self.st.name, bar), self.budget)
         self.left -= 1
+        self.fresh = True
 
     def finish(self) -> RunResult:
         """Merge, publish the tables, draw the figures and study.rrd, write the manifest."""
@@ -236,15 +238,17 @@ def _collect(client, waiting: dict, members: list, outcome: dict, bar, cluster: 
 
 
 def _publish_running(members: list, outcome: dict) -> None:
-    """The journal merged and the running studies' tables published with it (now and then:
-    the journal is safe on disk already; this makes the rows visible in the tables)."""
+    """The journal merged and the tables of the running studies with new rows published with
+    it (now and then: the journal is safe on disk already; this makes the rows visible in the
+    tables)."""
     from .report import views
 
-    running = [m for m in members if m.st.name not in outcome]
+    running = [m for m in members if m.st.name not in outcome and m.fresh]
     if running:
         running[0].store.runs.flush()
     for m in running:
         views.publish(m.plan, m.store)
+        m.fresh = False
 
 
 def _finish(m: _Member, outcome: dict) -> None:
