@@ -170,10 +170,8 @@ def _overlapped(studies: list[Study], a, cluster) -> bool:
     from .run_folder import overlaps
     from .store import ResultStore
 
-    return overlaps(
-        [make_plan(st, ResultStore(a.results, st.name), force=a.force, batch_s=cluster.batch_s()) for st in studies],
-        cluster,
-    )
+    plans = (make_plan(st, ResultStore(a.results, st.name), force=a.force, batch_s=cluster.batch_s()) for st in studies)
+    return overlaps(plans, cluster)  # planned up to the first study that needs the cluster
 
 
 def _cluster_options(items: list[str]) -> dict:

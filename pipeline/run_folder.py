@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import sys
 import time
+import traceback
 
 from .errors import ClusterUnavailable, PipelineError
 from .session import (
@@ -32,9 +33,10 @@ from .study import Study
 FLUSH_EVERY_S = 15.0
 
 
-def overlaps(plans: list, cluster: Cluster) -> bool:
-    """Whether a folder run goes overlapped on the cluster: some study needs the cluster (too
-    big for this process, or an external scheduler)."""
+def overlaps(plans, cluster: Cluster) -> bool:
+    """Whether a folder run goes overlapped on the cluster: some study of `plans` (an iterable,
+    consumed up to the first that does) needs the cluster (too big for this process, or an
+    external scheduler)."""
     from .compute.execute import runs_in_process
 
     return any(p.has_work and not runs_in_process(p, cluster.scheduler) for p in plans)
@@ -260,6 +262,10 @@ def _finish(m: _Member, outcome: dict) -> None:
         r = m.finish()
     except (PipelineError, OSError) as e:  # a damaged file, a disk full: this study's, one line
         outcome[name] = _failed(name, e)
+        return
+    except Exception as e:  # a fault of this program: its traceback, and the other studies go on
+        traceback.print_exc()
+        outcome[name] = (name, 3, type(e).__name__)
         return
     print(f"results in {r.folder}: {r.summary}", file=sys.stderr)
     outcome[name] = (name, r.exit_code, r.summary)
