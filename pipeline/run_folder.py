@@ -25,7 +25,6 @@ from .session import (
     _publish_and_draw,
     _write_manifest,
     compile_once,
-    warm_report_modules,
 )
 from .store import ResultStore
 from .study import Study
@@ -165,7 +164,6 @@ def run_folder(studies: list[Study], results, cluster: Cluster, force: bool, qui
     client, where = cluster.start()
     start_s = time.perf_counter() - t0
     workers = len(client.scheduler_info()["workers"])
-    warm_report_modules()
     members, outcome = [], {}
     bar = Progress(_Totals(members), quiet=quiet)
     try:

@@ -520,8 +520,6 @@ def _compute(plan, store: ResultStore, cluster: Cluster, counts, progress, entry
             file=sys.stderr,
         )
     entry["workers"] = len(client.scheduler_info()["workers"])
-    if not isinstance(client, InProcess):
-        warm_report_modules()
     progress.update(force=True)
     t_phase = time.perf_counter()
     run_plan(
@@ -531,22 +529,6 @@ def _compute(plan, store: ResultStore, cluster: Cluster, counts, progress, entry
     entry["phases_s"]["compute"] = entry["compute_s"]
     if last:
         cluster.close_soon()
-
-
-def warm_report_modules() -> None:
-    """Import the modules of the figures and of study.rrd (matplotlib, rerun: ~0.5 s here) in a
-    thread while the workers compute, once they are started (none is forked from this process
-    while it imports): the client only waits for results then, and draws as soon as the tables
-    are in.  A failed import is left to the figures, which report it."""
-    import threading
-
-    def load():
-        try:
-            from .report import figures, recording  # noqa: F401
-        except Exception:
-            pass
-
-    threading.Thread(target=load, name="import-figures", daemon=True).start()
 
 
 def _write_manifest(
