@@ -548,8 +548,9 @@ def _in_process(jobs):
 
 
 def submit(client, job: Job):
-    """The job's future on the cluster (its key is its content hash)."""
-    return client.submit(job.fn, *job.args, key=job.key, pure=False)
+    """The job's future on the cluster (its key is its content hash); `job` a Job or a tuple of its fields."""
+    _, _, fn, args, key = job
+    return client.submit(fn, *args, key=key, pure=False)
 
 
 def journal(runs, kind: str, item, out, err, counts: Counts, progress, budget: RecordingBudget | None) -> None:
@@ -563,7 +564,7 @@ def journal(runs, kind: str, item, out, err, counts: Counts, progress, budget: R
 
 
 def _on_cluster(client, jobs):
-    futures = {submit(client, job): (job.kind, job.item) for job in jobs}
+    futures = {submit(client, job): (job[0], job[1]) for job in jobs}
     for fut, out, err in _completed(client, list(futures)):
         yield futures.pop(fut), out, err
 
