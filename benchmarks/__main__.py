@@ -437,7 +437,7 @@ def bench_pipeline(quick: bool) -> dict:
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         res = d / "res"
-        # a stability map end to end (performance target 6: 1e6 points in 12 s and 1.0 GB)
+        # a stability map end to end (the target: 1e6 points in 12 s and 1.0 GB)
         ne, nmu = (100, 1000) if quick else (1000, 1000)
         (d / "map.toml").write_text(MAP_STUDY.format(ne=ne, nmu=nmu))
         m = run_cli_measured(["run", str(d / "map.toml"), "--results", str(res), "--quiet"])
@@ -522,7 +522,7 @@ def bench_pipeline(quick: bool) -> dict:
             "wall_2_workers_s": sw[2],
             "speedup_2_over_1": sw[1] / sw[2],
         }
-        # first use after compiling (performance target 3: at most 3 s): a one-run study end to end,
+        # first use after compiling (the target: at most 3 s): a one-run study end to end,
         # a fresh results root each time; in the client process (the plan is too small for a
         # cluster), and forced onto the embedded cluster for comparison
         (d / "one.toml").write_text(
@@ -945,7 +945,7 @@ def bench_early_stop(quick: bool) -> dict:
 
 
 def bench_task_overhead(quick: bool) -> dict:
-    """What a transient task computes besides its solver (performance target 1), side by side in
+    """What a transient task computes besides its solver, side by side in
     one process on the Fig. 8 set (0.5 s runs, the study's defaults otherwise): per run the
     solver (the compiled integration, `solver_wall_s`), the diagnostics without the Lyapunov
     exponent, the Lyapunov exponent, the CEA of the run's point as the task gets it (cached
@@ -1355,7 +1355,7 @@ def targets_table(r: dict) -> list[str]:
             ("task_recording_over_solver", 2.0, "whole task with Lyapunov exponent and recording"),
         ):
             row(
-                f"target 1: {what} <= {lim}x the solver ({to['t_end_s']} s Fig. 8 runs)",
+                f"{what} <= {lim}x the solver ({to['t_end_s']} s Fig. 8 runs)",
                 f"{to[k]:.2f}x ({to[k + '_range'][0]:.2f}-{to[k + '_range'][1]:.2f})",
                 to[k] <= lim,
             )
@@ -1365,7 +1365,7 @@ def targets_table(r: dict) -> list[str]:
             q = [x["recording_over_solver_cpu"] for x in case["runs"]]
             mb = [x["rrd_bytes_per_sim_s"] / 1e6 for x in case["runs"]]
             row(
-                f"target 2: recording <= 0.25x the solver, <= 1 MB per simulated s at the default {rc['output_rate_hz'] / 1e3:.0f} kHz "
+                f"recording <= 0.25x the solver, <= 1 MB per simulated s at the default {rc['output_rate_hz'] / 1e3:.0f} kHz "
                 f"({case['t_end_s']} s runs, CPU time)",
                 f"{min(q):.2f}-{max(q):.2f}x; {min(mb):.2f}-{max(mb):.2f} MB",
                 max(q) <= 0.25 and max(mb) <= 1.0,
@@ -1373,14 +1373,14 @@ def targets_table(r: dict) -> list[str]:
         if "fixed" in rc:
             fx = rc["fixed"]
             row(
-                "target 2: a recording's fixed cost <= 5 ms of CPU (0.01-s runs)",
+                "a recording's fixed cost <= 5 ms of CPU (0.01-s runs)",
                 f"{1e3 * fx['cpu_s']:.1f} ms ({fx['bytes'] / 1e3:.0f} kB)",
                 fx["cpu_s"] <= 5e-3,
             )
     if "pipeline" in r:
         pp = r["pipeline"]
         row(
-            "target 3: a compiled one-run study end to end <= 3 s",
+            "a compiled one-run study end to end <= 3 s",
             f"{pp['one_run_study_s']:.1f} s",
             pp["one_run_study_s"] <= 3,
         )
@@ -1388,22 +1388,22 @@ def targets_table(r: dict) -> list[str]:
         if "workers" in pp:
             wk, sa, pa_ = pp["workers"], pp["sampled"], pp["paper"]
             row(
-                f"target 5: 2 workers >= 1.8x 1 worker, {wk['runs']} runs of {wk['t_end_s']} s with Lyapunov exponent, end to end",
+                f"2 workers >= 1.8x 1 worker, {wk['runs']} runs of {wk['t_end_s']} s with Lyapunov exponent, end to end",
                 f"{wk['speedup_2_over_1']:.2f}x (compute phase {wk['compute_speedup_2_over_1']:.2f}x)",
                 wk["speedup_2_over_1"] >= 1.8,
             )
             row(
-                "target 5: the part of a run two workers cannot share <= 1.5 s",
+                "the part of a run two workers cannot share <= 1.5 s",
                 f"{wk['unshared_s']:.2f} s",
                 wk["unshared_s"] <= 1.5,
             )
             row(
-                f"target 7: a sampled study of {sa['runs']} runs of {sa['t_end_s']} s at >= 0.75 of the solver's throughput",
+                f"a sampled study of {sa['runs']} runs of {sa['t_end_s']} s at >= 0.75 of the solver's throughput",
                 f"{sa['throughput_of_solver']:.2f}",
                 sa["throughput_of_solver"] >= 0.75,
             )
             row(
-                f"target 8: `make paper` ({pa_['studies']} studies) from an empty run store <= 2 min",
+                f"`make paper` ({pa_['studies']} studies) from an empty run store <= 2 min",
                 f"{pa_['wall_s']:.0f} s",
                 pa_["wall_s"] <= 120,
             )
@@ -1419,19 +1419,19 @@ def targets_table(r: dict) -> list[str]:
         )
         m = pp["cea_map"]
         row(
-            f"target 6: a {m['points']:.0e}-point map end to end <= 12 s and <= 1.0 GB peak (largest process)",
+            f"a {m['points']:.0e}-point map end to end <= 12 s and <= 1.0 GB peak (largest process)",
             f"{m['wall_s']:.1f} s, {m['peak_process_rss_mib'] * 2**20 / 1e9:.2f} GB ({m['peak_tree_rss_mib'] * 2**20 / 1e9:.2f} GB all processes)",
             m["wall_s"] <= 12 and m["peak_process_rss_mib"] * 2**20 <= 1.0e9,
         )
     if "client" in r:
         c = r["client"]
         row(
-            "target 4: the client <= 5 ms per finished transient run",
+            "the client <= 5 ms per finished transient run",
             f"{1e3 * c['client_s_per_transient_run']:.1f} ms",
             c["client_s_per_transient_run"] <= 5e-3,
         )
         row(
-            "target 4: the client <= 2 ms per 1000 CEA points",
+            "the client <= 2 ms per 1000 CEA points",
             f"{1e3 * c['client_s_per_1000_cea_points']:.1f} ms",
             c["client_s_per_1000_cea_points"] <= 2e-3,
         )
