@@ -29,8 +29,6 @@ from .session import (
 from .store import ResultStore
 from .study import Study
 
-FLUSH_EVERY_S = 15.0
-
 
 def overlaps(plans, cluster: Cluster) -> bool:
     """Whether a folder run goes overlapped on the cluster: some study of `plans` (an iterable,
@@ -96,12 +94,8 @@ class _Member:
             store.unlock()
             raise
         try:
-            c = self.counts
-            c.failed_cached = len(plan.failed_runs)
+            self.counts.start(plan)
             store.write_text(store.study_toml_path, st.resolved_toml())
-            c.total = len(plan.chunks) + len(plan.runs) + len(plan.whole)
-            c.what = plan.what()
-            c.cached = (len(plan.chunks) - len(plan.todo_chunks)) + len(plan.cached_runs) + len(plan.whole_cached)
             self.budget = RecordingBudget(plan.recordings_left)
             if plan.has_work:
                 self.entry["cluster"], self.entry["workers"] = where, workers
@@ -217,7 +211,7 @@ def _begin_all(studies, results, cluster, force, client, where, workers, start_s
 
 def _collect(client, waiting: dict, members: list, outcome: dict, bar, cluster: Cluster) -> None:
     """Journal each task's result as it arrives; finish each study once its tasks are in."""
-    from .compute.execute import _completed
+    from .compute.execute import FLUSH_EVERY_S, _completed
 
     by_future = {fut: to for fut, to in waiting.values()}
     waiting.clear()

@@ -471,11 +471,8 @@ def _compute_and_publish(
 
     store.runs.flush()  # rows journaled by an interrupted earlier run
     plan = made["plan"] = make_plan(st, store, force=force, batch_s=cluster.batch_s())
-    counts.failed_cached = len(plan.failed_runs)
+    counts.start(plan)
     store.write_text(store.study_toml_path, st.resolved_toml())
-    counts.total = len(plan.chunks) + len(plan.runs) + len(plan.whole)
-    counts.what = plan.what()
-    counts.cached = (len(plan.chunks) - len(plan.todo_chunks)) + len(plan.cached_runs) + len(plan.whole_cached)
     bar = Progress(
         counts, quiet=progress is False or callable(progress), callback=progress if callable(progress) else None
     )

@@ -50,6 +50,14 @@ class Counts:
     failures: list = field(default_factory=list)
     what: str = ""  # the study's points and runs, in words (Plan.what)
 
+    def start(self, plan) -> None:
+        """The totals of a freshly made plan: its tasks in all, those the run store has, and
+        the runs that failed before (not tried again)."""
+        self.failed_cached = len(plan.failed_runs)
+        self.total = len(plan.chunks) + len(plan.runs) + len(plan.whole)
+        self.what = plan.what()
+        self.cached = (len(plan.chunks) - len(plan.todo_chunks)) + len(plan.cached_runs) + len(plan.whole_cached)
+
 
 ETA_WINDOW_S = 30.0  # the time left is extrapolated from the runs finished in about this long
 ETA_MIN_RESULTS = 4  # ... and from at least this many results (a task each)
