@@ -28,7 +28,7 @@ lint: $(STAMP)
 # that the generated docs pages are current and that the site builds strictly), then the
 # benchmarks in quick mode.
 test: lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 	$(BIN)/python -m benchmarks --quick
 
 # Without the slow physics cases and without the tests that start a cluster or the viewer.

@@ -23,10 +23,25 @@ CLUSTER_FIXTURES = {"ran_studies", "viewer", "ran_orbits"}
 _running = {}  # the test being run, for the guard below
 
 
+# Under pytest-xdist (`make test` runs two processes, `--dist loadgroup`), a module's tests stay
+# in one process, so that its module fixtures are computed once; the modules of the session
+# fixture `ran_studies` share one group, so that both studies run once, and so do the SLURM
+# tests (their session fixtures start SLURM and the walltime study, and they count jobs).
+SHARED_GROUPS = {
+    "test_figures.py": "ran_studies",
+    "test_pipeline.py": "ran_studies",
+    "test_tracking.py": "ran_studies",
+    "test_viewer.py": "ran_studies",
+}
+
+
 def pytest_collection_modifyitems(items):
     for item in items:
         if CLUSTER_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.cluster)
+        if item.get_closest_marker("xdist_group") is None:
+            name = item.path.name
+            item.add_marker(pytest.mark.xdist_group(SHARED_GROUPS.get(name, name)))
     # `late` tests last (in their order): each waits for a study that ran while the others did
     items.sort(key=lambda item: item.get_closest_marker("late") is not None)
 
