@@ -305,21 +305,22 @@ def _as_run(a, check_samples: bool = True):
 def _compare_with_file(a, st: Study, store) -> str | None:
     """Whether the study file it ran from (the manifest's, else the one in studies/) differs
     from the study as run (with the same --set and --unset), and what running it would add."""
-    from .compute.plan import make_plan
-
     man = store.read_manifest() or {}
     src, sets, unset = man.get("source"), man.get("overrides") or [], man.get("unset") or []
     recorded = isinstance(src, str) and Path(src).is_file()
     f = Path(src) if recorded else _find_study_file(st.name, a.studies)
     if f is None or not f.exists():
         return None
-    try:
+    try:  # the sampled values drawn only when the file is not the study as run
+        cur = load_study(f, sets, unset, check_samples=False) if recorded else load_study(f, check_samples=False)
+        flags = " ".join([f"--unset {k}" for k in unset] + [f"--set {o}" for o in sets]) if recorded else ""
+        if cur.resolved_toml() == st.resolved_toml():
+            return f"{f}{f' (with {flags})' if flags else ''} is the study as run"
         cur = load_study(f, sets, unset) if recorded else load_study(f)
     except StudyError as e:
         return f"{f} does not validate: {e}"
-    flags = " ".join([f"--unset {k}" for k in unset] + [f"--set {o}" for o in sets]) if recorded else ""
-    if cur.resolved_toml() == st.resolved_toml():
-        return f"{f}{f' (with {flags})' if flags else ''} is the study as run"
+    from .compute.plan import make_plan
+
     plan = make_plan(cur, store)
     pts = sum(c.stop - c.start for c in plan.todo_chunks)
     add = []
@@ -335,14 +336,18 @@ def _compare_with_file(a, st: Study, store) -> str | None:
 
 
 def cmd_show(a) -> int:
-    st, store = _as_run(a)  # first: a bad name fails before the tables' modules load
-    from .compute.plan import make_plan
-    from .report.summary import describe
-
+    # the study as run was checked when it ran: its sampled values are not drawn again here
+    st, store = _as_run(a, check_samples=False)  # first: a bad name fails before the tables' modules load
     store.verify()  # the tables a user reads with pandas
-    plan = make_plan(st, store)
+    lines = store.show_text()  # as written with these tables: no pandas, no run store
+    if lines is None:
+        from .compute.plan import make_plan
+        from .report.summary import describe
+
+        print(describe(make_plan(st, store), store))
+    else:
+        print("\n".join(lines))
     man = store.read_manifest() or {}
-    print(describe(plan, store))
     n = len(man.get("history", []))
     if n > 1:
         print(f"  {n - 1} earlier invocation(s): pipeline history {st.name}")

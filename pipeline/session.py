@@ -452,12 +452,13 @@ def _begin_entry(st: Study, store: ResultStore, results, cluster: Cluster, force
 def _publish_and_draw(st: Study, store: ResultStore, plan, phases: dict) -> None:
     """The study's tables published, its figures and study.rrd drawn from them."""
     from .report import views
-    from .report.summary import write_study_figures_or_warn, write_study_recording
+    from .report.summary import write_show_text, write_study_figures_or_warn, write_study_recording
 
     t0 = time.perf_counter()
-    tables = views.publish(plan, store, figures=True)
+    tables = views.publish(plan, store)
+    write_show_text(plan, store, tables)
     t1 = time.perf_counter()
-    write_study_recording(st, store, write_study_figures_or_warn(st, store, tables))
+    write_study_recording(st, store, write_study_figures_or_warn(st, store, views.figure_tables(tables)))
     phases.update(tables=t1 - t0, figures=time.perf_counter() - t1)
 
 

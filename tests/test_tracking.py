@@ -133,6 +133,57 @@ def test_show_describes_the_study_as_run_and_what_the_file_would_add(tmp_path, c
     assert "no results of that name" in capsys.readouterr().err
 
 
+def test_show_prints_the_lines_written_with_the_tables_and_rebuilds_them_when_stale(tmp_path, capsys, monkeypatch):
+    from pipeline.store import TABLES, ResultStore
+
+    study = _tr_study(tmp_path, "t-fast")
+    res = tmp_path / "res"
+    d = res / "t-fast"
+    assert main(["run", str(study), "--results", str(res), "--quiet", "--set", "transient.t_end=0.002"]) == 0
+    assert (d / "show.json").is_file()  # written with the tables
+    capsys.readouterr()
+    assert main(["show", "t-fast", "--results", str(res)]) == 0
+    fast = capsys.readouterr().out
+    assert "transient.parquet: 3 runs" in fast
+    (d / "show.json").rename(tmp_path / "show.json")  # without it: rebuilt from the run store, the same text
+    assert main(["show", "t-fast", "--results", str(res)]) == 0
+    assert capsys.readouterr().out == fast
+    (tmp_path / "show.json").rename(d / "show.json")
+    # read in a fresh interpreter without the tables' modules
+    code = (
+        "import sys; from pipeline.cli import main; rc = main(['show', 't-fast', '--results', sys.argv[1]]); "
+        "print(sorted(m for m in ('pandas', 'pyarrow', 'numba', 'scipy', 'dask') if m in sys.modules)); sys.exit(rc)"
+    )
+    p = subprocess.run([sys.executable, "-c", code, str(res)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0 and p.stdout.endswith("[]\n") and p.stdout[: -len("[]\n")] == fast, p.stdout + p.stderr
+    store = ResultStore(res, "t-fast")
+    assert store.show_text() is not None
+    monkeypatch.setattr(squeal, "MODEL_VERSION", "another")  # another model version: not these lines
+    assert store.show_text() is None
+    monkeypatch.undo()
+    # a table published since (a periodic publish writes none): stale, so rebuilt
+    tabs = {t: store.read(t) for t in TABLES}
+    store.publish({**tabs, "transient": tabs["transient"].head(1)})
+    assert store.show_text() is None
+    assert main(["show", "t-fast", "--results", str(res)]) == 0
+    assert "transient.parquet: 3 runs" in capsys.readouterr().out  # the run store's three
+
+
+def test_show_of_a_map_from_its_lines_is_the_text_rebuilt_from_the_run_store(tmp_path, capsys):
+    # a map's table is written piece by piece (never held whole): its lines come from the
+    # columns kept as it was written
+    study = write_study(tmp_path, CEA_STUDY.replace('name = "t-cea"', 'name = "t-map"'), "map.toml")
+    res = tmp_path / "res"
+    assert main(["run", str(study), "--results", str(res), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["show", "t-map", "--results", str(res)]) == 0
+    fast = capsys.readouterr().out
+    assert "cea.parquet: 41 points, 164 rows; unstable at" in fast and "mu = 0.411009" in fast, fast
+    (res / "t-map" / "show.json").unlink()
+    assert main(["show", "t-map", "--results", str(res)]) == 0
+    assert capsys.readouterr().out == fast
+
+
 def test_narrowed_cea_sweep_has_no_stale_onsets(tmp_path, capsys):
     study = write_study(tmp_path, CEA_STUDY.replace('name = "t-cea"', 'name = "t-narrow"'), "narrow.toml")
     res = tmp_path / "res"

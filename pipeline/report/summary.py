@@ -3,14 +3,18 @@ study.rrd, which shows them."""
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
 
 from ..compute.plan import Plan
 from ..store import TABLES, ResultStore
+from ..store.runs import TableStream
 from ..study.schema import Study
 from .views import study_tables
 
@@ -98,19 +102,7 @@ def swept_columns(study) -> list[str]:
 
 def describe(plan: Plan, store: ResultStore) -> str:
     """What `pipeline show` prints: the study's current tables, from the run store."""
-    tabs = study_tables(plan, store, link=False)
-    swept = swept_columns(plan.study)
-    lines = [f"study {plan.study.name} ({store.dir}): {plan.study.description}".rstrip(": ")]
-    if swept:
-        lines.append(
-            "  swept: "
-            + ", ".join(f"{k} ({len(v)} values)" for k, v in plan.study.sweep.items())
-            + f", {plan.study.sweep_mode}"
-        )
-    lines += _cea_lines(tabs, swept)
-    lines += _transient_lines(tabs, swept)
-    lines += _whole_study_lines(tabs)
-    lines += _probability_lines(tabs, swept, plan.study.sample)
+    lines = table_lines(plan.study, store, study_tables(plan, store, link=False))
     missing = len(plan.todo_runs) + sum(c.stop - c.start for c in plan.todo_chunks)
     if missing:
         lines.append(
@@ -122,16 +114,56 @@ def describe(plan: Plan, store: ResultStore) -> str:
     return "\n".join(lines)
 
 
+def table_lines(study: Study, store: ResultStore, tabs: dict) -> list[str]:
+    """The study's name and sweep, then a few lines for each of its tables `tabs`."""
+    swept = swept_columns(study)
+    lines = [f"study {study.name} ({store.dir}): {study.description}".rstrip(": ")]
+    if swept:
+        lines.append(
+            "  swept: " + ", ".join(f"{k} ({len(v)} values)" for k, v in study.sweep.items()) + f", {study.sweep_mode}"
+        )
+    lines += _cea_lines(tabs, swept)
+    lines += _transient_lines(tabs, swept)
+    lines += _whole_study_lines(tabs)
+    lines += _probability_lines(tabs, swept, study.sample)
+    return lines
+
+
+def write_show_text(plan: Plan, store: ResultStore, tables: dict) -> None:
+    """show.json beside the tables: what `pipeline show` prints of the tables just published,
+    with their digests and the model version, so that `show` prints it without rebuilding the
+    tables from the run store while the tables are these and the study is complete.  Not
+    written (and an older one removed) for a study with work left, whose count another
+    study's runs can change."""
+    from ..store.folders import show_text_key
+
+    store.show_text_path.unlink(missing_ok=True)
+    tabs = {t: (df.to_pandas() if isinstance(df, pa.Table) else df) for t, df in tables.items()}
+    cea, tr = tabs.get("cea"), tabs.get("transient")
+    points = 0 if cea is None else len(cea) // 4 if isinstance(cea, TableStream) else cea["run_id"].nunique()
+    if points != (plan.cea.n if plan.cea is not None else 0) or len(plan.runs) != (0 if tr is None else len(tr)):
+        return  # work left (failed runs and points have their rows): `show` counts it from the run store
+    lines = table_lines(plan.study, store, tabs)
+    if len(lines) == 1:
+        return
+    store.write_text(store.show_text_path, json.dumps({"key": show_text_key(store), "lines": lines}) + "\n")
+
+
 def _cea_lines(tabs: dict, swept: list[str]) -> list[str]:
     """cea.parquet and onsets.parquet in a few lines."""
     lines: list[str] = []
     cea = tabs["cea"]
-    if cea is not None and not cea.empty:
-        pts = cea["run_id"].nunique()
-        unst = cea.groupby("run_id")["unstable"].any()
+    if isinstance(cea, TableStream):  # a map as written, in plan order, 4 rows (modes) a point
+        kept = cea.kept()
+        unst = kept["unstable"].to_numpy().reshape(-1, 4).any(axis=1)
+        pts, rows, real = len(unst), cea.num_rows, pc.max(kept["real"]).as_py()
+    elif cea is not None and not cea.empty:
+        unst = cea.groupby("run_id")["unstable"].any().to_numpy()
+        pts, rows, real = len(unst), len(cea), cea["real"].max()
+    if cea is not None and len(cea):
         lines.append(
-            f"  cea.parquet: {pts} points, {len(cea)} rows; unstable at {int(unst.sum())} points "
-            f"({100 * unst.mean():.1f} %); largest real part {cea['real'].max():.4g} 1/s"
+            f"  cea.parquet: {pts} points, {rows} rows; unstable at {int(unst.sum())} points "
+            f"({100 * unst.mean():.1f} %); largest real part {real:.4g} 1/s"
         )
         on = tabs["onsets"]
         if on is not None and not on.empty:

@@ -609,15 +609,20 @@ def release_freed_memory() -> None:
 _TRIM = None  # glibc's malloc_trim, once looked up (False: none)
 
 
-def publish(plan: Plan, store: ResultStore, figures: bool = False) -> dict[str, pd.DataFrame | None]:
-    """Write the study's tables as its current version; returns them.  With `figures`, the
-    cea table as a DataFrame for the figures: of a big map's, written piece by piece (never
-    held whole), only the columns the figures read (kept as the pieces were written)."""
+def publish(plan: Plan, store: ResultStore) -> dict:
+    """Write the study's tables as its current version; returns them (the cea table as Arrow,
+    or for a big map the TableStream it was written from piece by piece)."""
     release_freed_memory()  # what the compute phase and the journal's merge freed
     tables = study_tables(plan, store, arrow=True)
     store.publish(tables)
-    if not figures:
-        return tables
+    return tables
+
+
+def figure_tables(tables: dict) -> dict[str, pd.DataFrame | None]:
+    """The tables `publish` returned, with the cea table as a DataFrame for the figures: of a
+    big map's, never held whole, only the columns the figures read (kept as the pieces were
+    written)."""
+    tables = dict(tables)
     if isinstance(tables["cea"], TableStream):
         tables["cea"] = figure_frame(tables["cea"].kept())
     elif isinstance(tables["cea"], pa.Table):  # written from Arrow; the figures read pandas

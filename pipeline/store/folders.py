@@ -89,6 +89,22 @@ class ResultStore:
         return self.dir / "study.toml"
 
     @property
+    def show_text_path(self) -> Path:
+        return self.dir / "show.json"
+
+    def show_text(self) -> list[str] | None:
+        """The lines `pipeline show` prints of the tables, as written when they were published
+        (pipeline/report/summary.py write_show_text), or None when there are none or they are
+        not of these tables (a table published since, another model version, a study file
+        changed in the folder): then `show` rebuilds them from the run store."""
+        try:
+            d = json.loads(self.show_text_path.read_text())
+        except (OSError, ValueError):
+            return None
+        ok = isinstance(d, dict) and d.get("key") == show_text_key(self) and isinstance(d.get("lines"), list)
+        return [str(x) for x in d["lines"]] if ok else None
+
+    @property
     def figures_dir(self) -> Path:
         return self.dir / "figures"
 
@@ -329,3 +345,16 @@ def study_folders(root: str | Path) -> list[str]:
     """Names of the study folders under a results root (those with a study.toml)."""
     root = Path(root)
     return sorted(p.parent.name for p in root.glob("*/study.toml") if not p.parent.name.startswith("."))
+
+
+def show_text_key(store: ResultStore) -> dict:
+    """What the lines of `pipeline show` are of: the model version, the study as run and the
+    digest of each table in the folder."""
+    from squeal import MODEL_VERSION
+
+    p = store.study_toml_path
+    return {
+        "model_version": MODEL_VERSION,
+        "study": cached_digest(p) if p.exists() else None,
+        "tables": {t: cached_digest(store.table_path(t)) for t in TABLES if store.table_path(t).exists()},
+    }
