@@ -24,11 +24,13 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-# The lint, the whole suite (slow physics and cluster cases included; tests/test_docs.py checks
-# that the generated docs pages are current and that the site builds strictly), then the
-# benchmarks in quick mode.
+# The lint; every kernel compiled into numba's cache (two processes at once, so that the
+# suite's two processes do not both compile them); the whole suite in two processes (slow
+# physics and cluster cases included; tests/test_docs.py checks that the generated docs pages
+# are current and that the site builds strictly); then the benchmarks in quick mode.
 test: lint
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
+	$(BIN)/python -m squeal.warmup --jobs 2
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --no-loadscope-reorder
 	$(BIN)/python -m benchmarks --quick
 
 # Without the slow physics cases and without the tests that start a cluster or the viewer.

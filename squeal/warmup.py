@@ -167,3 +167,36 @@ def compile_solver(names=None) -> None:
     compiled once."""
     for name in list(KERNELS) if names is None else names:
         compile_kernel(name)
+
+
+#: the kernels in two halves of about equal compile time, each half sharing its helpers
+#: (the solver and the Lyapunov pair share the Dormand-Prince step)
+HALVES = (("solver", "lyapunov"), ("eigenvalues", "chaos", "monodromy"))
+
+
+def main(argv=None) -> int:
+    """`python -m squeal.warmup [--jobs 2]`: compile every kernel into numba's cache ahead of
+    use, with `--jobs 2` in two processes at once (on two cores about half the time; each
+    process compiles its own copy of a helper both halves call)."""
+    import argparse
+    import subprocess
+    import sys
+    import time
+
+    p = argparse.ArgumentParser(prog="python -m squeal.warmup", description=main.__doc__.split(":", 1)[1])
+    p.add_argument("--jobs", type=int, choices=(1, 2), default=1, help="processes compiling at once")
+    a = p.parse_args(argv)
+    t0 = time.perf_counter()
+    if a.jobs == 1:
+        compile_solver()
+    else:
+        code = "import sys; from squeal.warmup import compile_solver; compile_solver(sys.argv[1:])"
+        procs = [subprocess.Popen([sys.executable, "-c", code, *half]) for half in HALVES]
+        if any(pr.wait() != 0 for pr in procs):
+            return 1
+    print(f"compiled {', '.join(KERNELS)} in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

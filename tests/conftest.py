@@ -34,16 +34,38 @@ SHARED_GROUPS = {
     "test_viewer.py": "ran_studies",
 }
 
+# the groups of the longest total time (in a `make test`, 100-125 s each, then 30-45 s), in
+# the order the two processes start them: SLURM first, whose walltime study then has the
+# whole suite to run in
+LONGEST = (
+    "test_slurm.py",
+    "ran_studies",
+    "test_workers.py",
+    "test_reliability.py",
+    "test_integrity.py",
+    "test_paper.py",
+    "test_folder_run.py",
+)
 
-def pytest_collection_modifyitems(items):
+
+def pytest_collection_modifyitems(config, items):
+    xdist = config.pluginmanager.hasplugin("xdist")
     for item in items:
         if CLUSTER_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.cluster)
-        if item.get_closest_marker("xdist_group") is None:
+        if xdist and item.get_closest_marker("xdist_group") is None:
             name = item.path.name
             item.add_marker(pytest.mark.xdist_group(SHARED_GROUPS.get(name, name)))
-    # `late` tests last (in their order): each waits for a study that ran while the others did
-    items.sort(key=lambda item: item.get_closest_marker("late") is not None)
+
+    # the longest groups first (each process takes the next group when it is free: the longest
+    # last would leave the other process idle), then `late` tests last in their group (in
+    # their order): each waits for a study that ran while the others did
+    def order(item):
+        group = SHARED_GROUPS.get(item.path.name, item.path.name)
+        first = LONGEST.index(group) if xdist and group in LONGEST else len(LONGEST)
+        return first, item.get_closest_marker("late") is not None
+
+    items.sort(key=order)
 
 
 @pytest.hookimpl(hookwrapper=True)
