@@ -25,13 +25,21 @@ lint: $(STAMP)
 	$(BIN)/ruff format --check .
 
 # The lint; every kernel compiled into numba's cache (two processes at once, so that the
-# suite's two processes do not both compile them); the whole suite in two processes (slow
-# physics and cluster cases included; tests/test_docs.py checks that the generated docs pages
-# are current and that the site builds strictly); then the benchmarks in quick mode.
+# processes below do not each compile them); the whole suite in two processes (slow physics
+# and cluster cases included; tests/test_docs.py checks that the generated docs pages are
+# current and that the site builds strictly) and, beside it, the benchmarks in quick mode,
+# which check that every case still runs and computes what its peer does (their timings,
+# taken beside the suite, are not measurements: `make bench` is), printed after the suite.
+QUICK := results/benchmarks/quick.txt
 test: lint
-	$(BIN)/python -m squeal.warmup --jobs 2
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --no-loadscope-reorder
-	$(BIN)/python -m benchmarks --quick
+	$(BIN)/python -c "import sys, squeal.warmup as w; sys.exit(w.main(['--jobs', '2']))"
+	@mkdir -p results/benchmarks
+	@echo "$(BIN)/python -m benchmarks --quick > $(QUICK) (beside the suite)"
+	@$(BIN)/python -m benchmarks --quick > $(QUICK) 2>&1 & bench=$$!; \
+	  $(BIN)/python -m pytest -q -n 2 --dist loadgroup --no-loadscope-reorder; tests=$$?; \
+	  wait $$bench; quick=$$?; cat $(QUICK); \
+	  if [ $$quick -ne 0 ]; then echo "benchmarks --quick failed (exit $$quick)" >&2; fi; \
+	  [ $$tests -eq 0 ] && [ $$quick -eq 0 ]
 
 # Without the slow physics cases and without the tests that start a cluster or the viewer.
 test-fast: $(STAMP)
