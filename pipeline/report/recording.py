@@ -10,7 +10,9 @@ from __future__ import annotations
 import contextlib
 import functools
 import math
+import os
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +23,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 import rerun.blueprint.encodings  # noqa: F401  (rrb.encodings: component mappings)
 import rerun_bindings
-from rerun.chunk import ChunkStore, RrdReader
+from rerun.chunk import Chunk, ChunkStore, LazyChunkStream, RrdReader
 
 import squeal
 
@@ -203,6 +205,91 @@ def _finish(rec, stream) -> bytes:
     return bytes(data)
 
 
+class _Batch:
+    """A component's Arrow values with its descriptor: what RecordingStream.log takes (a list
+    of them is an entity's components), Chunk.from_columns (as a column) and _Chunks.log,
+    without an archetype's conversion of its fields (~0.1 ms a 2D plot)."""
+
+    __slots__ = ("array", "descriptor")
+
+    def __init__(self, descriptor, array: pa.Array) -> None:
+        self.descriptor, self.array = descriptor, array
+
+    def component_descriptor(self):
+        return self.descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+class _Chunks:
+    """A run recording made as chunks in memory (rerun.chunk) and written as one .rrd at the
+    end, instead of through a RecordingStream: no batcher or sink threads, no stream to set
+    up and free, no log_time / log_tick timelines, and the recording name and start time in
+    one chunk (a stream sends the start time on its own).  It takes the calls of a
+    RecordingStream that the log_* functions make (send_columns, log at the time set or
+    static, send_property, send_recording_name), so that they log to either."""
+
+    def __init__(self) -> None:
+        self.chunks: list[Chunk] = []
+        self._at: np.ndarray | None = None  # the time set (set_time), as duration[ns]
+
+    def set_time(self, timeline: str, *, duration: float) -> None:
+        assert timeline == TIMELINE
+        self._at = np.array([round(duration * 1e9)], "timedelta64[ns]")
+
+    def reset_time(self) -> None:
+        self._at = None
+
+    def send_columns(self, path: str, indexes, columns) -> None:
+        self.chunks.append(Chunk.from_columns(path, indexes, columns))
+
+    def log(self, path: str, *entities, static: bool = False) -> None:
+        """One row holding every component of `entities` (archetypes, or lists of _Batch as
+        RecordingStream.log takes them), at the time set (static without one or with
+        `static`)."""
+        cols = []
+        for e in entities:
+            for b in e.as_component_batches() if hasattr(e, "as_component_batches") else e:
+                a = b.as_arrow_array()
+                cols.append(
+                    _Batch(b.component_descriptor(), pa.ListArray.from_arrays(pa.array([0, len(a)], pa.int32()), a))
+                )
+        at = [] if static or self._at is None else [rr.TimeColumn(TIMELINE, duration=self._at)]
+        self.chunks.append(Chunk.from_columns(path, at, cols))
+
+    def send_property(self, name: str, values) -> None:
+        self.chunks.append(Chunk.from_property(name, values))
+
+    def send_recording_name(self, name: str) -> None:
+        """The name and the start time (now), as a stream sends them, in one chunk."""
+        info = rr.archetypes.RecordingInfo
+        one = pa.array([0, 1], pa.int32())
+        cols = [
+            _Batch(info.descriptor_name(), pa.ListArray.from_arrays(one, pa.array([name], pa.string()))),
+            _Batch(info.descriptor_start_time(), pa.ListArray.from_arrays(one, pa.array([time.time_ns()], pa.int64()))),
+        ]
+        self.chunks.append(Chunk.from_columns("/__properties", [], cols))
+
+    def rrd(self, app_id: str, recording_id: str) -> bytes:
+        """The chunks as the bytes of an .rrd of recording `recording_id` of `app_id`: rerun
+        writes .rrd files only, so into a file in memory (Linux: memfd; elsewhere a temporary
+        directory, which costs ~0.4 ms of CPU more to make and remove)."""
+        stream = LazyChunkStream.from_iter(self.chunks)
+        if hasattr(os, "memfd_create"):
+            fd = os.memfd_create("squeal-rrd", os.MFD_CLOEXEC)
+            try:
+                stream.write_rrd(f"/proc/self/fd/{fd}", application_id=app_id, recording_id=recording_id)
+                size = os.fstat(fd).st_size
+                return os.pread(fd, size, 0)
+            finally:
+                os.close(fd)
+        with tempfile.TemporaryDirectory(prefix="squeal-rrd-") as d:
+            path = Path(d) / "r.rrd"
+            stream.write_rrd(path, application_id=app_id, recording_id=recording_id)
+            return path.read_bytes()
+
+
 # ---------------------------------------------------------------------------------------
 # 2D plots with axes (Rerun plots series only against a timeline)
 # ---------------------------------------------------------------------------------------
@@ -267,17 +354,58 @@ class _Plot:
         self.point_style += [(color, radius)] * len(pts)
 
     def log(self, rec, path: str) -> None:
+        """The plot as one log call of Arrow arrays of rerun's own types made here (rerun
+        converts a list of numpy strips point array by point array, and every field of an
+        archetype: ~0.2 ms a plot)."""
+
         def style(s):
-            return np.array([c for c, _ in s], np.uint32), np.array([r for _, r in s], np.float32)
+            return pa.array([c for c, _ in s], pa.uint32()), pa.array([r for _, r in s], pa.float32())
 
         sc, sr = style(self.strip_style)
         pc_, pr = style(self.point_style)
-        rec.log(
-            path,
-            rr.LineStrips2D.from_fields(strips=self.strips, colors=sc, radii=sr),
-            rr.Points2D.from_fields(positions=np.concatenate(self.points), labels=self.labels, colors=pc_, radii=pr),
-            static=True,
+        values = (
+            _strips_array(self.strips),
+            sc,
+            sr,
+            _vec2_array(np.concatenate(self.points)),
+            pa.array(self.labels, pa.string()),
+            pc_,
+            pr,
         )
+        rec.log(path, [_Batch(d, v) for d, v in zip(_plot_descriptors(), values)], static=True)
+
+
+@functools.cache
+def _plot_descriptors() -> tuple:
+    """The components of a _Plot, in the order of its log call's values."""
+    L, P = rr.LineStrips2D, rr.Points2D
+    return (
+        L.descriptor_strips(),
+        L.descriptor_colors(),
+        L.descriptor_radii(),
+        P.descriptor_positions(),
+        P.descriptor_labels(),
+        P.descriptor_colors(),
+        P.descriptor_radii(),
+    )
+
+
+_VEC2 = rr.components.Position2DBatch._ARROW_DATATYPE  # fixed_size_list<float32 not null>[2]
+_STRIPS = rr.components.LineStrip2DBatch._ARROW_DATATYPE  # list<that, not null>
+
+
+def _vec2_array(pts: np.ndarray) -> pa.Array:
+    """n x 2 points as an Arrow array of rerun's 2D vectors (float32)."""
+    flat = pa.array(np.ascontiguousarray(pts, np.float32).ravel())
+    return pa.FixedSizeListArray.from_arrays(flat, type=_VEC2)
+
+
+def _strips_array(strips: list[np.ndarray]) -> pa.Array:
+    """Line strips (each n x 2) as one Arrow array of rerun's LineStrip2D."""
+    offsets = np.zeros(len(strips) + 1, np.int32)
+    np.cumsum([len(x) for x in strips], out=offsets[1:])
+    pts = np.concatenate(strips) if strips else np.zeros((0, 2))
+    return pa.ListArray.from_arrays(pa.array(offsets), _vec2_array(pts), type=_STRIPS)
 
 
 def _segments(pts: np.ndarray) -> list[np.ndarray]:
@@ -611,7 +739,7 @@ def log_events(rec, res: squeal.TransientResult, kinds: pa.Array | None = None) 
     )
 
 
-SPECTRUM_COLUMNS = 1000  # a spectrum's envelope: the width of the 2D plot's canvas
+SPECTRUM_COLUMNS = 500  # a spectrum's envelope: half the width of the 2D plot's canvas (see log_spectrum)
 
 
 def log_spectrum(rec, diag: squeal.Diagnostics) -> None:
@@ -656,17 +784,16 @@ def run_recording(
     id RUN_APPLICATION_ID, the study in the `study` property), without a blueprint: the
     blueprint is run_blueprint_file(), beside the recordings."""
 
-    def log(rec):
-        rec.send_recording_name(run_id)
-        log_properties(rec, study_name, run_id, properties)
-        log_series(rec, res)
-        kinds = _kinds(res)  # the events' kinds as Arrow, once (0.7 ms for 12,000 events)
-        log_state(rec, res, kinds)
-        log_events(rec, res, kinds)
-        log_spectrum(rec, diag)
-        log_phase(rec, res, diag)
-
-    return _record(RUN_APPLICATION_ID, run_id, None, log)
+    rec = _Chunks()
+    rec.send_recording_name(run_id)
+    log_properties(rec, study_name, run_id, properties)
+    log_series(rec, res)
+    kinds = _kinds(res)  # the events' kinds as Arrow, once (0.7 ms for 12,000 events)
+    log_state(rec, res, kinds)
+    log_events(rec, res, kinds)
+    log_spectrum(rec, diag)
+    log_phase(rec, res, diag)
+    return rec.rrd(RUN_APPLICATION_ID, run_id)
 
 
 # ---------------------------------------------------------------------------------------
