@@ -172,3 +172,73 @@ def test_each_2d_plot_is_one_entity_and_the_file_stays_small(tmp_path):
     np.testing.assert_array_equal(t, np.round(res.events.t * 1e9).astype(np.int64))
     small = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.01), initial={"x2": 3.08e-5})
     assert len(R.run_recording("st", "r", small, s.diagnose(small, lyapunov=False), {})) < 80_000
+
+
+def test_a_recording_is_one_chunk_an_entity_as_a_stream_would_log_it(tmp_path):
+    """run_recording makes its chunks itself and writes them once (no RecordingStream): one
+    chunk an entity, the recording's name and start time one chunk of `/__properties`, no
+    log_time timeline; every entity and component holds what the same log functions log
+    through a RecordingStream."""
+    res = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.02), initial={"x2": 4.6e-5})
+    diag = s.diagnose(res, lyapunov=False)
+    props = {"k2": FIG8.k2, "motion": "periodic"}
+    new = tmp_path / "new.rrd"
+    new.write_bytes(R.run_recording("st", "r", res, diag, props))
+    chunks = list(RrdReader(new).stream())
+    paths = [str(c.entity_path) for c in chunks]
+    assert len(paths) == len(set(paths)) == 11  # the 2D plots, series, lanes, events, name and properties
+    [info] = [c for c in chunks if str(c.entity_path) == "/__properties"]
+    assert {"RecordingInfo:name", "RecordingInfo:start_time"} <= set(info.to_record_batch().schema.names)
+    assert [c.timeline_names for c in chunks if c.timeline_names and c.timeline_names != [R.TIMELINE]] == []
+
+    def logged(rec):
+        rec.send_recording_name("r")
+        R.log_properties(rec, "st", "r", props)
+        R.log_series(rec, res)
+        R.log_state(rec, res)
+        R.log_events(rec, res)
+        R.log_spectrum(rec, diag)
+        R.log_phase(rec, res, diag)
+
+    old = tmp_path / "old.rrd"
+    old.write_bytes(R._record(R.RUN_APPLICATION_ID, "r", None, logged))
+
+    def content(path):
+        out = {}
+        for c in RrdReader(path).stream():
+            rb = c.to_record_batch()
+            for name, col in zip(rb.schema.names, rb.columns):
+                if name not in ("log_time", "log_tick", "RecordingInfo:start_time") and not name.startswith("rerun."):
+                    out[(str(c.entity_path), name)] = (str(col.type), col.to_pylist())
+        return out
+
+    a, b = content(old), content(new)
+    assert sorted(a) == sorted(b) and len(a) > 40
+    for k in a:
+        assert a[k] == b[k], k
+
+
+def test_a_long_spectrum_is_its_envelope_over_spectrum_columns(tmp_path):
+    """A spectrum of more frequencies (to 4x the highest dominant one) than 4 SPECTRUM_COLUMNS,
+    as a 0.5-s run's, is recorded as its M4 envelope over SPECTRUM_COLUMNS bins (500: at most
+    2000 points), which keeps the peak and both ends."""
+    res = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.5), initial={"x2": 3.08e-5})
+    diag = s.diagnose(res, lyapunov=False)
+    path = tmp_path / "r.rrd"
+    path.write_bytes(R.run_recording("st", "r", res, diag, {}))
+    fmax = max(2000.0, 4.0 * max(f for f in diag.dof_frequency_hz.values() if np.isfinite(f)))
+    for c in RrdReader(path).stream():
+        d = str(c.entity_path).removeprefix("/spectrum/")
+        if d not in s.DOFS:
+            continue
+        rb = c.to_record_batch()
+        curve = np.array(rb.column(rb.schema.names.index("LineStrips2D:strips"))[0].as_py()[0])
+        sp = diag.spectra[d]
+        n = int(np.searchsorted(sp.frequency_hz, fmax, side="right"))
+        assert n > 2000  # 3126 frequencies: all of them kept at 1000 columns
+        i = R.envelope(n, R.SPECTRUM_COLUMNS, sp.amplitude)
+        assert len(curve) == len(i) <= 2000  # 4 points a bin at most
+        assert i[0] == 0 and i[-1] == n - 1 and np.argmax(sp.amplitude[:n]) in i
+        # the curve's highest point (smallest canvas y) is the peak, its x the peak's frequency
+        k = np.argmin(curve[:, 1])
+        assert sp.amplitude[i[k]] == sp.amplitude[:n].max()
