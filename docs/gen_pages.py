@@ -396,13 +396,15 @@ def recordings_page() -> str:
         (f"`{r.EVENTS}`", "a text-log entry at each event time"),
         (
             ", ".join(f"`{p}`" for p in r.SPECTRUM.values()),
-            "amplitude spectra over the analysis window (2D views, abscissa in Hz, logged at t = 0; "
-            "each plot one entity: its curve and frame a LineStrips2D, its legend, ticks and axis "
-            "labels a Points2D)",
+            "amplitude spectra over the analysis window up to 4x the highest dominant frequency (at least 2 kHz; 2D "
+            "views, abscissa in Hz, logged at t = 0; each plot one entity: its curve and frame a "
+            "LineStrips2D, its legend, ticks and axis labels a Points2D); a spectrum of more than "
+            f"{4 * r.SPECTRUM_COLUMNS} frequencies is its envelope over {r.SPECTRUM_COLUMNS} bins "
+            "(`SPECTRUM_COLUMNS`: the first, last, smallest and largest amplitude of each)",
         ),
         (
             f"`{r.PHASE}`",
-            "phase portrait x1 - x1* [um] against dx1 / (2 pi f) [um] at the recorded samples (one entity, as a spectrum)",
+            "phase portrait x1 - x1* [um] against dx1 / (2 pi f) [um] at every output sample of the analysis window (one entity, as a spectrum)",
         ),
         (f"property `{r.PROPERTIES}`", "run_id, study, every parameter and summary column of the run's table row"),
     ]
