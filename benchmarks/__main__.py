@@ -778,7 +778,6 @@ def _record_option(rid, res, diag, series, blueprint) -> bytes:
     R.log_properties(rec, "bench", rid, {"run": rid})
     series(rec, res)
     R.log_state(rec, res)
-    R.log_events(rec, res)
     R.log_spectrum(rec, diag)
     R.log_phase(rec, res, diag)
     return R._finish(rec, stream)

@@ -155,7 +155,7 @@ def test_recordings_verify_and_hold_the_run(ran_studies):
     assert seg["property:params:motion"][0][0] == tr.set_index("run_id").loc[run.run_id, "motion"]
     # events and spectra are in the recording
     printed = rrd("print", d / "recordings" / f"{run.run_id}.rrd").stdout
-    for path in ("/events", "/state/contact", "/spectrum/x1", "/phase/x1"):
+    for path in ("/state/contact", "/state/friction", "/spectrum/x1", "/phase/x1"):
         assert path in printed
 
 
@@ -178,7 +178,7 @@ def test_recordings_of_a_served_study_read_back_whole(ran_studies):
     assert sorted(df["rerun_segment_id"].unique()) == sorted(r.run_id for r in runs)
     for col in (
         "/series:squeal:samples",
-        "/events:TextLog:text",
+        "/state/contact:TextLog:text",  # the events: in the rows of the lane they change
         "/state/contact:StateChange:state",
         "/spectrum/x1:LineStrips2D:strips",
         "/phase/x1:LineStrips2D:strips",

@@ -163,13 +163,25 @@ def test_each_2d_plot_is_one_entity_and_the_file_stays_small(tmp_path):
         assert len(colors) == len(strips) >= 2 and colors[0] == R.COLORS[0] and colors[-1] == R.AXIS_COLOR
         assert len(radii) == len(labels) and labels[0] in ("x1", f"{p.split('/')[-1]} amplitude")
         assert labels[-2:] in (["x1 - x1* [um]", labels[-1]], ["frequency [Hz]", labels[-1]])
-    # an event's text is its kind; its time is the row's (the Events view shows the time column)
-    [ev] = chunks[R.EVENTS]
-    rb = ev.to_record_batch()
-    text = [v[0] for v in rb.column(rb.schema.names.index("TextLog:text")).to_pylist()]
-    assert text == list(res.events.kind)
-    t = rb.column(rb.schema.names.index(R.TIMELINE)).cast("int64").to_numpy()
-    np.testing.assert_array_equal(t, np.round(res.events.t * 1e9).astype(np.int64))
+    # an event's text is its kind, in the row of the lane it changes (none at t = 0); its time
+    # is the row's (the Events view shows the time column); no `events` entity (layout 4)
+    assert R.EVENTS not in chunks
+    rows = []
+    for lane in (R.STATE_CONTACT, R.STATE_FRICTION):
+        [c] = chunks[lane]
+        rb = c.to_record_batch()
+        t = rb.column(rb.schema.names.index(R.TIMELINE)).cast("int64").to_numpy()
+        if len(t) == 1:  # no event changed this lane: no text-log column
+            assert "TextLog:text" not in rb.schema.names
+            continue
+        text = rb.column(rb.schema.names.index("TextLog:text")).to_pylist()
+        level = rb.column(rb.schema.names.index("TextLog:level")).to_pylist()
+        assert t[0] == 0 and text[0] is None and level[0] is None
+        rows += [(a, b[0], v[0]) for a, b, v in zip(t[1:], text[1:], level[1:])]
+    rows.sort()
+    assert [k for _, k, _ in rows] == list(res.events.kind)
+    np.testing.assert_array_equal([a for a, _, _ in rows], np.round(res.events.t * 1e9).astype(np.int64))
+    assert all((v == "WARN") == (k in ("separation", "stick")) for _, k, v in rows)
     small = s.simulate(FIG8, s.Coulomb(0.4), s.SolverOptions(t_end=0.01), initial={"x2": 3.08e-5})
     assert len(R.run_recording("st", "r", small, s.diagnose(small, lyapunov=False), {})) < 80_000
 
@@ -186,7 +198,7 @@ def test_a_recording_is_one_chunk_an_entity_as_a_stream_would_log_it(tmp_path):
     new.write_bytes(R.run_recording("st", "r", res, diag, props))
     chunks = list(RrdReader(new).stream())
     paths = [str(c.entity_path) for c in chunks]
-    assert len(paths) == len(set(paths)) == 11  # the 2D plots, series, lanes, events, name and properties
+    assert len(paths) == len(set(paths)) == 10  # the 2D plots, series, lanes (with the events), name, properties
     [info] = [c for c in chunks if str(c.entity_path) == "/__properties"]
     assert {"RecordingInfo:name", "RecordingInfo:start_time"} <= set(info.to_record_batch().schema.names)
     assert [c.timeline_names for c in chunks if c.timeline_names and c.timeline_names != [R.TIMELINE]] == []
@@ -196,7 +208,6 @@ def test_a_recording_is_one_chunk_an_entity_as_a_stream_would_log_it(tmp_path):
         R.log_properties(rec, "st", "r", props)
         R.log_series(rec, res)
         R.log_state(rec, res)
-        R.log_events(rec, res)
         R.log_spectrum(rec, diag)
         R.log_phase(rec, res, diag)
 

@@ -42,9 +42,12 @@ RECORDED_RATE = 12_500.0
 # 1 in contact, 0 separated, as a series: layout 2 and before (read_series reads it); from
 # layout 3 on the same steps are read off STATE_CONTACT (no view showed this entity)
 IN_CONTACT = "contact/in_contact"
-STATE_CONTACT = "state/contact"  # StateChange: contact / separated, from t = 0 and at each contact event
-STATE_FRICTION = "state/friction"  # StateChange: slip+ / slip- / stick (exact model)
-EVENTS = "events"  # TextLog at each event time
+STATE = "state"  # the state lanes below it, and the events' text-log entries in their rows (log_state)
+STATE_CONTACT = f"{STATE}/contact"  # StateChange: contact / separated, from t = 0 and at each contact event
+STATE_FRICTION = f"{STATE}/friction"  # StateChange: slip+ / slip- / stick (exact model)
+# a TextLog entry at each event time: layout 4 and before; from layout 5 on in the row of the
+# state lane the event changes (STATE_CONTACT: separation, recontact; STATE_FRICTION: the others)
+EVENTS = "events"
 SPECTRUM = {d: f"spectrum/{d}" for d in squeal.DOFS}  # 2D plot: amplitude against frequency [Hz]
 PHASE = "phase/x1"  # 2D plot: x1 - x1* [um] against dx1 / (2 pi f) [um]
 PROPERTIES = "params"  # recording property with the run's parameters and run_id
@@ -533,13 +536,14 @@ def _series_view(name: str, fields: list[str], colors: list | None = None) -> rr
 
 
 def _events_view() -> rrb.TextLogView:
-    """The events: time, level and kind; no entity path column (every row's is /events), so
-    the time column has the room to show each event's time."""
+    """The events (the text-log entries of the state lanes, log_state): time, level and kind;
+    no entity path column (the lane's, which the kind names), so the time column has the room
+    to show each event's time."""
     E = rrb.encodings
     kinds = (E.TextLogColumnKind.LogLevel, E.TextLogColumnKind.Body, E.TextLogColumnKind.EntityPath)
     return rrb.TextLogView(
         name="Events",
-        origin=f"/{EVENTS}",
+        origin=f"/{STATE}",
         columns=rrb.archetypes.TextLogColumns(
             text_log_columns=[E.TextLogColumn(k, visible=k != E.TextLogColumnKind.EntityPath) for k in kinds]
         ),
@@ -569,7 +573,7 @@ def run_blueprint() -> rrb.Blueprint:
                 rrb.Tabs(*[_plot_view(f"Spectrum {d}", SPECTRUM[d]) for d in squeal.DOFS]),
                 _plot_view("Phase portrait x1 (um) vs dx1/(2 pi f) (um)", PHASE),
                 rrb.Vertical(
-                    rrb.StateTimelineView(name="Contact and friction state", origin="/state"),
+                    rrb.StateTimelineView(name="Contact and friction state", origin=f"/{STATE}"),
                     _events_view(),
                 ),
             ),
@@ -699,20 +703,45 @@ def _pick(names: list[str], index: np.ndarray) -> pa.Array:
 
 
 def log_state(rec, res: squeal.TransientResult, kinds: pa.Array | None = None) -> None:
-    """`state/contact` and `state/friction`: state lanes at the exact event times, the
-    friction state after an event as the solver returns it with the event."""
+    """`state/contact` and `state/friction`: state lanes from t = 0 and at the exact event
+    times (the friction state after an event as the solver returns it with the event), each
+    event's text-log entry (its kind; separation and stick as warnings) in the row of the
+    lane it changes, which the Events view (origin `state`) shows by time.  A row id, a time
+    and a list offset an event instead of two of each (layout 4 and before: an `events`
+    entity of its own; ~11 bytes of the file a contact event), and one chunk less.  The row
+    at t = 0 has no entry, a lane without events no text-log column (a served dataset drops
+    a column that one of its recordings holds only nulls in, from all of them).  The time
+    is the row's own, which the Events view shows in its time column."""
     kinds = _kinds(res) if kinds is None else kinds
     is_c = _contact_events(res, kinds)
+    warn = np.asarray(pc.is_in(kinds, pa.array(["separation", "stick"])))
     c_t, c = _contact_changes(res, kinds)
-    rec.send_columns(
-        STATE_CONTACT, indexes=[_times(c_t)], columns=rr.StateChange.columns(state=_pick(["separated", "contact"], c))
-    )
     f_t, f_s = _friction_states(res, ~is_c)
-    rec.send_columns(
-        STATE_FRICTION,
-        indexes=[_times(f_t)],
-        columns=rr.StateChange.columns(state=_pick(["slip-", "stick", "slip+"], f_s + 1)),
+    lanes = (
+        (STATE_CONTACT, c_t, _pick(["separated", "contact"], c), is_c),
+        (STATE_FRICTION, f_t, _pick(["slip-", "stick", "slip+"], f_s + 1), ~is_c),
     )
+    for path, t, states, mine in lanes:
+        columns = [_Batch(rr.StateChange.descriptor_state(), _unit_lists(states))]
+        if mine.any():
+            columns += [
+                _Batch(rr.TextLog.descriptor_text(), _after_start(kinds.filter(pa.array(mine)))),
+                _Batch(rr.TextLog.descriptor_level(), _after_start(_pick(["INFO", "WARN"], warn[mine]))),
+            ]
+        rec.send_columns(path, indexes=[_times(t)], columns=columns)
+
+
+def _unit_lists(values: pa.Array) -> pa.Array:
+    """values as a column of one value a row."""
+    return pa.ListArray.from_arrays(pa.array(np.arange(len(values) + 1, dtype=np.int32)), values)
+
+
+def _after_start(values: pa.Array) -> pa.Array:
+    """values as a column of one value a row after a first row without one (null: no entry),
+    the row of a lane at t = 0."""
+    n = len(values)
+    offsets = pa.array(np.r_[0, np.arange(n + 1)].astype(np.int32))
+    return pa.ListArray.from_arrays(offsets, values, mask=pa.array(np.r_[True, np.zeros(n, bool)]))
 
 
 def _friction_states(res: squeal.TransientResult, friction_events: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -722,21 +751,6 @@ def _friction_states(res: squeal.TransientResult, friction_events: np.ndarray) -
     first = int(res.fstate[0]) if exact else (1 if res["v_r"][0] >= 0 else -1)
     after = np.asarray(res.events.friction[friction_events], np.int64)
     return np.r_[0.0, np.asarray(res.events.t, float)[friction_events]], np.r_[first, after]
-
-
-def log_events(rec, res: squeal.TransientResult, kinds: pa.Array | None = None) -> None:
-    """`events`: a text-log entry with the event's kind at each event time (separation and
-    stick as warnings).  The time is the row's own, on the `time` timeline, which the Events
-    view shows in its time column: the text "<kind> at t = <s>.<9 digits> s" of layout 3 and
-    before repeated it, 10 of a contact event's ~50 bytes."""
-    ev_t = np.asarray(res.events.t, float)
-    if not len(ev_t):
-        return
-    kinds = _kinds(res) if kinds is None else kinds
-    warn = np.asarray(pc.is_in(kinds, pa.array(["separation", "stick"])))
-    rec.send_columns(
-        EVENTS, indexes=[_times(ev_t)], columns=rr.TextLog.columns(text=kinds, level=_pick(["INFO", "WARN"], warn))
-    )
 
 
 SPECTRUM_COLUMNS = 500  # a spectrum's envelope: half the width of the 2D plot's canvas (see log_spectrum)
@@ -790,7 +804,6 @@ def run_recording(
     log_series(rec, res)
     kinds = _kinds(res)  # the events' kinds as Arrow, once (0.7 ms for 12,000 events)
     log_state(rec, res, kinds)
-    log_events(rec, res, kinds)
     log_spectrum(rec, diag)
     log_phase(rec, res, diag)
     return rec.rrd(RUN_APPLICATION_ID, run_id)
