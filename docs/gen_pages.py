@@ -391,9 +391,18 @@ def recordings_page() -> str:
             f"`RECORDED_RATE`; the last sample too), component `{r.SAMPLES}`, a struct of float32 "
             f"fields {fields}",
         ),
-        (f"`{r.STATE_CONTACT}`", "state lane: contact / separated, from t = 0 and at each contact event"),
-        (f"`{r.STATE_FRICTION}`", "state lane: slip+ / slip- / stick"),
-        (f"`{r.EVENTS}`", "a text-log entry at each event time"),
+        (
+            f"`{r.STATE_CONTACT}`",
+            "state lane: contact / separated, from t = 0 and at each contact event; in the row of "
+            "each contact event (separation, recontact) its text-log entry (the kind; separation "
+            "a warning)",
+        ),
+        (
+            f"`{r.STATE_FRICTION}`",
+            "state lane: slip+ / slip- / stick, from t = 0 and at each other event, with its "
+            "text-log entry (stick a warning); the Events view shows both lanes' entries by time "
+            f"(a lane without events has no text-log column; layout 4 and before: an entity `{r.EVENTS}`)",
+        ),
         (
             ", ".join(f"`{p}`" for p in r.SPECTRUM.values()),
             "amplitude spectra over the analysis window up to 4x the highest dominant frequency (at least 2 kHz; 2D "

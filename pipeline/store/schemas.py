@@ -46,7 +46,7 @@ CHECKSUMS = "checksums.json"
 # the layout of a run's recording (pipeline/report/recording.py): bump when its entity paths or
 # components change, so that a run store's older recordings are made again (their runs
 # recomputed) instead of mixing two layouts in one served study
-RECORDING_FORMAT = 5  # 5: the spectra an envelope of 500 columns, the recording made as chunks (name and start time one chunk, no log_time timeline); 4: the series at RECORDED_RATE or above (every second sample at 25 kHz), each 2D plot one entity; 3: no blueprint (recordings/blueprint.rbl beside them), application id "squeal"; 2: the eight series in one entity `series` (1, unnumbered: `dof` and `contact`)
+RECORDING_FORMAT = 5  # 5: the spectra an envelope of 500 columns, the events in the state lanes' rows (no `events`), the recording made as chunks (name and start time one chunk, no log_time timeline); 4: the series at RECORDED_RATE or above (every second sample at 25 kHz), each 2D plot one entity; 3: no blueprint (recordings/blueprint.rbl beside them), application id "squeal"; 2: the eight series in one entity `series` (1, unnumbered: `dof` and `contact`)
 SHARED_FS_DIR = "shared-fs"  # .runs/shared-fs/<token>.token: written by a --shared-fs client, read by workers
 STALE_TMP_S = 3600.0  # a temporary file this old in a shared folder belongs to a dead writer
 
