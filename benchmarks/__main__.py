@@ -724,7 +724,9 @@ def _recording_options():
     """Recording layouts measured against each other (the recording target): the same run recorded with its
     eight series logged each way, everything else as run_recording logs it.  (name, series
     logger, blueprint: "logged" per run, "chunks" made once and sent to every recording, or
-    None: none in the recording, run_recording's layout: the study's recordings/blueprint.rbl)."""
+    None: none in the recording, run_recording's layout: the study's recordings/blueprint.rbl).
+    Each is logged through a RecordingStream, as layout 4 and before were; run_recording makes
+    its chunks itself (its own rows of the table)."""
     import pyarrow as pa
     import rerun as rr
 
