@@ -211,7 +211,7 @@ def _finish(rec, stream) -> bytes:
 class _Batch:
     """A component's Arrow values with its descriptor: what RecordingStream.log takes (a list
     of them is an entity's components), Chunk.from_columns (as a column) and _Chunks.log,
-    without an archetype's conversion of its fields (~0.1 ms a 2D plot)."""
+    without an archetype's conversion of its fields (~0.2 ms a 2D plot with the list of strips)."""
 
     __slots__ = ("array", "descriptor")
 
@@ -238,7 +238,8 @@ class _Chunks:
         self._at: np.ndarray | None = None  # the time set (set_time), as duration[ns]
 
     def set_time(self, timeline: str, *, duration: float) -> None:
-        assert timeline == TIMELINE
+        if timeline != TIMELINE:
+            raise ValueError(f"a run recording has the timeline {TIMELINE!r} only, not {timeline!r}")
         self._at = np.array([round(duration * 1e9)], "timedelta64[ns]")
 
     def reset_time(self) -> None:
@@ -277,9 +278,9 @@ class _Chunks:
     def rrd(self, app_id: str, recording_id: str) -> bytes:
         """The chunks as the bytes of an .rrd of recording `recording_id` of `app_id`: rerun
         writes .rrd files only, so into a file in memory (Linux: memfd; elsewhere a temporary
-        directory, which costs ~0.4 ms of CPU more to make and remove)."""
+        directory, which costs ~0.35 ms of CPU more to make and remove)."""
         stream = LazyChunkStream.from_iter(self.chunks)
-        if hasattr(os, "memfd_create"):
+        if hasattr(os, "memfd_create") and os.path.isdir("/proc/self/fd"):
             fd = os.memfd_create("squeal-rrd", os.MFD_CLOEXEC)
             try:
                 stream.write_rrd(f"/proc/self/fd/{fd}", application_id=app_id, recording_id=recording_id)
@@ -753,14 +754,16 @@ def _friction_states(res: squeal.TransientResult, friction_events: np.ndarray) -
     return np.r_[0.0, np.asarray(res.events.t, float)[friction_events]], np.r_[first, after]
 
 
-SPECTRUM_COLUMNS = 500  # a spectrum's envelope: half the width of the 2D plot's canvas (see log_spectrum)
+SPECTRUM_COLUMNS = 500  # a spectrum's envelope: its bins, 2 units of the W-wide canvas each (log_spectrum)
 
 
 def log_spectrum(rec, diag: squeal.Diagnostics) -> None:
     """`spectrum/<d>`: amplitude spectra over the analysis window, up to 4x the highest
     dominant DOF frequency (at least 2 kHz), as 2D plots in Hz (not bar charts: their tensor
     is a dense union, which a dataframe read cannot convert), reduced to their envelope
-    over the canvas width so that every peak stays."""
+    over SPECTRUM_COLUMNS bins (more than 4 frequencies a bin: a 0.5-s run's 3126 become at
+    most 2000; 1000 bins until layout 4) so that every peak stays; the tables keep every
+    frequency."""
     fd = [f for f in diag.dof_frequency_hz.values() if math.isfinite(f)]
     fmax = max(2000.0, 4.0 * max(fd)) if fd else math.inf
     for d in squeal.DOFS:
