@@ -114,6 +114,14 @@ class _Member:
         self.left -= 1
         self.fresh = True
 
+    def shared(self, runs: list, out, err) -> None:
+        """Runs of this study computed by an earlier study's task (which journals them): counted."""
+        from .compute.execute import count_shared
+
+        count_shared(runs, out, err, self.counts)
+        self.left -= 1
+        self.fresh = True
+
     def finish(self) -> RunResult:
         """Merge, publish the tables, draw the figures and study.rrd, write the manifest."""
         st, store, c = self.st, self.store, self.counts
@@ -181,10 +189,13 @@ def run_folder(studies: list[Study], results, cluster: Cluster, force: bool, qui
 
 def _begin_all(studies, results, cluster, force, client, where, workers, start_s, members, outcome) -> dict:
     """Begin every study and submit its missing tasks; returns {task key: (future, [(member,
-    kind, item), ...])} (two studies with the same task share its future)."""
+    kind, item), ...])}.  Two studies with the same task share its future; a missing run that
+    an earlier study's task computes is not submitted again: the later study waits for that
+    task (kind "shared", item its runs in it)."""
     from .compute.execute import _jobs, submit
 
     waiting: dict = {}
+    owners: dict = {}  # run_id -> (key, recordings policy, capped) of the task that computes it
     shared = None
     for i, st in enumerate(studies):
         m = _Member(st, results, cluster, force)
@@ -197,6 +208,7 @@ def _begin_all(studies, results, cluster, force, client, where, workers, start_s
             outcome[st.name] = _failed(st.name, e)
             continue
         members.append(m)
+        deps = _hand_over(plan, owners)
         print(plan.summary(cluster.workers), file=sys.stderr)
         n = 0
         for job in _jobs(plan, shared or None):
@@ -204,9 +216,41 @@ def _begin_all(studies, results, cluster, force, client, where, workers, start_s
             to.append((m, job.kind, job.item))
             waiting[job.key] = (fut, to)
             n += 1
+            if job.kind == "transient":
+                for r in job.item.runs:
+                    owners.setdefault(r.run_id, (job.key, job.item.policy, plan.recordings_left is not None))
+        for key, runs in deps.items():
+            waiting[key][1].append((m, "shared", runs))
+            n += 1
         if n:
             m.submitted(n)
     return waiting
+
+
+def _hand_over(plan, owners: dict) -> dict:
+    """The missing runs of `plan` that an earlier study's task computes (`owners`) with every
+    recording this study keeps, by that task's key; the plan's batches made again without
+    them.  A task that keeps fewer recordings (another policy, or max_recordings) does not
+    serve: this study computes the run itself, as it would run alone after that study."""
+    from .compute.plan import hand_over, recordings_wanted
+
+    want = recordings_wanted(plan)
+    deps: dict = {}
+    for r in plan.todo_runs if plan.batches else ():
+        key, policy, capped = owners.get(r.run_id, (None, None, True))
+        if key is not None and _serves(policy, capped, want):
+            deps.setdefault(key, []).append(r)
+    if deps:
+        hand_over(plan, {r.run_id for runs in deps.values() for r in runs})
+    return deps
+
+
+def _serves(policy, capped: bool, want) -> bool:
+    """Whether a task of recordings `policy` (`capped`: under max_recordings) keeps every
+    recording a study of policy `want` needs of its runs."""
+    if want in ("none", False):
+        return True
+    return not capped and (policy in ("all", True) or policy == want)
 
 
 def _collect(client, waiting: dict, members: list, outcome: dict, bar, cluster: Cluster) -> None:
@@ -219,8 +263,11 @@ def _collect(client, waiting: dict, members: list, outcome: dict, bar, cluster: 
     last_flush, flush_cost = time.monotonic(), 0.0
     for fut, out, err in _completed(client, list(by_future)):
         left -= 1
-        for m, kind, item in by_future.pop(fut):
-            m.result(kind, item, out, err, bar)
+        for m, kind, item in by_future.pop(fut):  # the study that journals it first
+            if kind == "shared":
+                m.shared(item, out, err)
+            else:
+                m.result(kind, item, out, err, bar)
         del fut, out
         bar.update()
         if not left:

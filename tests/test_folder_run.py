@@ -148,3 +148,57 @@ def test_an_interrupted_folder_run_keeps_every_finished_task(tmp_path, capsys, m
         ), h
         if states[n] == "finished":
             assert h[-1]["done"] == 0, h
+
+
+# two studies sharing runs: the second's t_end 0.0005 and 0.01 are the first's runs (the 0.01
+# run fails in both, too few steps), its 0.002 (which fails too) its own
+SHARE_A = FAILING.replace('name = "f-c-fail"', 'name = "f-d-share"')
+SHARE_B = SHARE_A.replace('name = "f-d-share"', 'name = "f-e-share"').replace(
+    "t_end = [0.0005, 0.01]", "t_end = [0.002, 0.01, 0.0005]"
+)
+
+
+def test_a_run_two_studies_share_is_computed_and_journaled_once(tmp_path, capsys, monkeypatch):
+    """The second study waits for the first's task holding their shared runs instead of
+    submitting them again: each run is submitted and journaled once, the failed shared run
+    counts as failed in both, and each study's tables and counts are those of it run alone."""
+    from pipeline.store import RunStore
+
+    d = tmp_path / "folder"
+    d.mkdir()
+    files = [write_study(d, SHARE_A, "a.toml"), write_study(d, SHARE_B, "b.toml")]
+    submitted, journaled = [], []
+    submit, add = distributed.Client.submit, RunStore.add
+
+    def spy_submit(self, fn, *a, **kw):
+        if fn.__name__ == "transient_batch_task":
+            submitted.extend(r.run_id for r in a[1])
+        return submit(self, fn, *a, **kw)
+
+    def spy_add(self, table, df):
+        if table == "transient" and df is not None:
+            journaled.extend(df.column("run_id").to_pylist())
+        return add(self, table, df)
+
+    monkeypatch.setattr(distributed.Client, "submit", spy_submit)
+    monkeypatch.setattr(RunStore, "add", spy_add)
+    monkeypatch.setenv("PIPELINE_IN_PROCESS_MAX_S", "0")
+    res = tmp_path / "res"
+    assert main(["run", str(d), "--results", str(res), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "(2 of them in another study's)" in err, err
+    assert len(submitted) == len(set(submitted)) == 3, submitted
+    assert sorted(journaled) == sorted(submitted), journaled
+
+    monkeypatch.setattr(distributed.Client, "submit", submit)
+    monkeypatch.setattr(RunStore, "add", add)
+    monkeypatch.delenv("PIPELINE_IN_PROCESS_MAX_S")
+    for f, name, failed in zip(files, ["f-d-share", "f-e-share"], [1, 2]):
+        alone = tmp_path / f"alone-{name}"  # each into a root of its own: nothing cached
+        pipeline.run(str(f), results=str(alone), progress=False)
+        assert _same_tables(ResultStore(res, name), ResultStore(alone, name)) > 20
+        man, one = ResultStore(res, name).read_manifest(), ResultStore(alone, name).read_manifest()
+        assert man["state"] == "finished" and man["failed"] == failed, man
+        assert [man[k] for k in ("done", "failed", "cached", "total")] == [
+            one[k] for k in ("done", "failed", "cached", "total")
+        ]

@@ -464,6 +464,44 @@ def test_plan_batches_short_runs_by_their_estimated_cost():
     assert len({x.key for x in b}) == len(b)
 
 
+def test_a_folder_hands_a_run_over_only_to_a_task_keeping_its_recording(tmp_path):
+    """A folder run's later study leaves a missing run to an earlier study's task only when
+    that task keeps every recording the later study needs: its batches made again without
+    the runs handed over (the rest in order), the runs still missing ones of its plan."""
+    import tomllib
+
+    from pipeline import run_folder as F
+
+    def plan(name, x2, recordings):
+        text = TRANSIENT_STUDY.replace('name = "t-tr"', f'name = "{name}"').replace(
+            "initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", f"initial = {{ x2 = {x2} }}"
+        )
+        st = S.validate(tomllib.loads(text + f"[output]\nrecordings = {recordings}\n"))
+        return make_plan(st, ResultStore(tmp_path / "res", name), batch_s=1e-6)  # a task a run
+
+    first = plan("t-a", [1e-6, 2e-6, 3e-6], '"all"')
+    owners = {r.run_id: (b.key, b.policy, False) for b in first.batches for r in b.runs}
+    later = plan("t-b", [4e-6, 2e-6, 3e-6, 5e-6], '"all"')
+    deps = F._hand_over(later, owners)
+    ids = [r.run_id for r in later.runs]
+    assert {k: [r.run_id for r in v] for k, v in deps.items()} == {owners[i][0]: [i] for i in ids[1:3]}
+    assert [r.run_id for b in later.batches for r in b.runs] == [ids[0], ids[3]]
+    assert later.elsewhere == set(ids[1:3]) and len(later.todo_runs) == 4
+    # a later study that records its runs is not served by a task that keeps none (or keeps
+    # only the first max_recordings); one that keeps none is served by either
+    for policy, capped, want, served in [
+        ("none", False, '"all"', False),
+        ("all", True, '"all"', False),
+        ("notable", False, '"notable"', True),
+        ("notable", False, '"failed"', False),
+        ("none", True, '"none"', True),
+    ]:
+        later = plan("t-b", [4e-6, 2e-6], want)
+        own = {i: (k, policy, capped) for i, (k, _, _) in owners.items()}
+        assert bool(F._hand_over(later, own)) == served, (policy, capped, want)
+        assert len(later.batches) == 2 - served
+
+
 def test_the_estimate_counts_what_a_study_computes_and_its_longest_task(tmp_path):
     """The dry-run estimate (which also decides whether a plan runs in the client): the
     Lyapunov exponent, recordings and onset searches cost their share, and the work of one

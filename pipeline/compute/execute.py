@@ -729,7 +729,7 @@ def _transient_done(
     if err and err.startswith(NOT_VISIBLE):  # --shared-fs on a worker that does not see the root
         raise ClusterUnavailable(err[len(NOT_VISIBLE) :])
     if err:
-        out = tasks.BatchOutput(pa.Table.from_pylist([tasks.failed_row(r, err) for r in batch.runs]), None)
+        out = _failed_batch(batch.runs, err)
     recs = out.recorded if out.shared else out.rrds
     kept = budget.take(list(recs)) if budget is not None else list(recs)
     if len(kept) < len(recs):  # max_recordings: the first ones are kept
@@ -748,12 +748,33 @@ def _transient_done(
     elif recs:
         runs.write_recordings(recs)
     runs.add("events", out.events)
-    rows = out.rows
-    runs.add("transient", rows)
+    runs.add("transient", out.rows)
+    _count_runs(out.rows, counts, progress)
+
+
+def _failed_batch(runs: list, err: str):
+    """The output of a batch whose task died (`err`): a failed row for each of its runs."""
+    return tasks.BatchOutput(pa.Table.from_pylist([tasks.failed_row(r, err) for r in runs]), None)
+
+
+def _count_runs(rows: pa.Table, counts: Counts, progress: Progress | None, only: set | None = None) -> None:
+    """Each run of `rows` (those of `only`, if given) counted done or failed; a failure also
+    shown on `progress`, if given."""
     for rid, status, message in zip(*(rows.column(c).to_pylist() for c in ("run_id", "status", "message"))):
+        if only is not None and rid not in only:
+            continue
         if status == "ok":
             counts.done += 1
         else:
             counts.failed += 1
             counts.failures.append((f"run {rid}", f"{status}: {message}"))
-            progress.failure(f"run {rid}", f"{status}: {message}")
+            if progress is not None:
+                progress.failure(f"run {rid}", f"{status}: {message}")
+
+
+def count_shared(runs: list, out, err, counts: Counts) -> None:
+    """`runs` of a study that another study's task computed (its result `out` or its error
+    `err`, which that study journals): counted for this one as well, done or failed as their
+    rows say; nothing journaled again, no failure shown twice."""
+    rows = _failed_batch(runs, err).rows if err else out.rows
+    _count_runs(rows, counts, None, {r.run_id for r in runs})

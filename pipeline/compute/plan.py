@@ -107,6 +107,9 @@ class Plan:
     whole_cached: set = field(default_factory=set)  # the analyses among them already in the store
     batches: list[TransientBatch] = field(default_factory=list)  # the missing runs, in tasks
     recordings_left: int | None = None  # with max_recordings: how many more recordings to write
+    batch_s: float = BATCH_TARGET_S  # the estimated seconds of work per transient task
+    # missing runs that another study's tasks compute (a folder run): in no batch of this plan
+    elsewhere: set = field(default_factory=set)
 
     @property
     def curve(self):
@@ -182,6 +185,7 @@ class Plan:
                 f"  transient: {len(self.runs)} runs; "
                 f"{len(self.cached_runs)} cached ({len(self.failed_runs)} of them failed), "
                 f"{len(self.todo_runs)} missing, in {len(self.batches)} tasks"
+                + (f" ({len(self.elsewhere)} of them in another study's)" if self.elsewhere else "")
             )
         for a, r in self.whole.items():
             what = whole_study()[a].describe(r.settings)
@@ -248,12 +252,30 @@ def _plan_transients(plan: Plan, runs, force: bool, batch_s: float | None) -> No
         _cached_runs(plan, runs, policy, cap)
     if cap is not None:  # the runs recomputed for their recordings take theirs from the budget
         plan.recordings_left = max(plan.recordings_left, 0)
-    # no recording budget left: the tasks build none
+    plan.batch_s = batch_s or BATCH_TARGET_S
+    _batch(plan)
+
+
+def _batch(plan: Plan) -> None:
+    """The plan's missing runs but those computed elsewhere, in batches (no recording budget
+    left: the tasks build none)."""
     plan.batches = batch_runs(
-        plan.todo_runs,
-        want_recordings="none" if plan.recordings_left == 0 else policy,
-        target_s=batch_s or BATCH_TARGET_S,
+        [r for r in plan.todo_runs if r.run_id not in plan.elsewhere], recordings_wanted(plan), plan.batch_s
     )
+
+
+def recordings_wanted(plan: Plan) -> str | bool:
+    """The recordings policy the plan's transient tasks apply ("none" once its budget is spent)."""
+    return "none" if plan.recordings_left == 0 else plan.study.output["recordings"]
+
+
+def hand_over(plan: Plan, run_ids: set) -> None:
+    """Leave the missing runs `run_ids` to another study's tasks, which compute them in the
+    same folder run: the plan's batches are made again without them (the rest in the same
+    order and to the same cost).  They stay missing runs of the plan (todo_runs), whose rows
+    its tables take from the run store."""
+    plan.elsewhere |= set(run_ids) & {r.run_id for r in plan.todo_runs}
+    _batch(plan)
 
 
 def _cached_runs(plan: Plan, runs, policy, cap: int | None) -> None:
