@@ -210,9 +210,9 @@ def _begin_all(studies, results, cluster, force, client, where, workers, start_s
         members.append(m)
         deps = _hand_over(plan, owners)
         print(plan.summary(cluster.workers), file=sys.stderr)
-        n = 0
+        n, priority = 0, _priority(plan, workers)
         for job in _jobs(plan, shared or None):
-            fut, to = waiting.get(job.key) or (submit(client, job), [])
+            fut, to = waiting.get(job.key) or (submit(client, job, priority), [])
             to.append((m, job.kind, job.item))
             waiting[job.key] = (fut, to)
             n += 1
@@ -225,6 +225,15 @@ def _begin_all(studies, results, cluster, force, client, where, workers, start_s
         if n:
             m.submitted(n)
     return waiting
+
+
+def _priority(plan, workers: int) -> float:
+    """The Dask priority of a study's tasks: the study of less estimated work first.  Each
+    study is finished in this process (tables, figures: ~3 s of the client's time a study)
+    when its tasks are in, so the small ones finish while the workers compute the big ones,
+    instead of one after the other at the end with the workers idle (make paper: ~57 s of its
+    ~210 s, at load ~3)."""
+    return -round(plan.estimate_s(workers), 3)
 
 
 def _hand_over(plan, owners: dict) -> dict:

@@ -202,3 +202,36 @@ def test_a_run_two_studies_share_is_computed_and_journaled_once(tmp_path, capsys
         assert [man[k] for k in ("done", "failed", "cached", "total")] == [
             one[k] for k in ("done", "failed", "cached", "total")
         ]
+
+
+def test_the_study_of_less_work_is_computed_and_finished_first(tmp_path, capsys, monkeypatch):
+    """On one worker: the small study, submitted after the big one's five tasks, runs before
+    the big one's last task and is finished (tables, figures) while the worker computes the
+    rest, instead of last, with the worker idle."""
+    from pipeline import run_folder as F
+
+    d = tmp_path / "folder"
+    d.mkdir()
+    x2 = ", ".join(f"{1e-6 * (k + 1):.1e}" for k in range(48))
+    big = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "f-a-big"').replace("t_end = 0.01", "t_end = 0.2")
+    write_study(d, big.replace("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", f"initial = {{ x2 = [{x2}] }}"), "a.toml")
+    small = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "f-b-small"').replace("t_end = 0.01", "t_end = 0.0005")
+    write_study(d, small, "b.toml")
+    events = []
+    result, finish = F._Member.result, F._finish
+
+    def spy_result(self, *a, **kw):
+        events.append(("result", self.st.name))
+        return result(self, *a, **kw)
+
+    def spy_finish(m, outcome):
+        events.append(("finish", m.st.name))
+        return finish(m, outcome)
+
+    monkeypatch.setattr(F._Member, "result", spy_result)
+    monkeypatch.setattr(F, "_finish", spy_finish)
+    monkeypatch.setenv("PIPELINE_IN_PROCESS_MAX_S", "0")
+    assert main(["run", str(d), "--results", str(tmp_path / "res"), "--workers", "1", "--quiet"]) == 0
+    assert "48 missing, in 5 tasks" in capsys.readouterr().err
+    last_big = max(i for i, e in enumerate(events) if e == ("result", "f-a-big"))
+    assert events.index(("finish", "f-b-small")) < last_big, events

@@ -555,10 +555,12 @@ def _in_process(jobs):
         raise KeyboardInterrupt
 
 
-def submit(client, job: Job):
-    """The job's future on the cluster (its key is its content hash); `job` a Job or a tuple of its fields."""
+def submit(client, job: Job, priority: float = 0):
+    """The job's future on the cluster (its key is its content hash); `job` a Job or a tuple
+    of its fields.  Dask runs the tasks of higher `priority` first (those of one priority in
+    the order submitted)."""
     _, _, fn, args, key = job
-    return client.submit(fn, *args, key=key, pure=False)
+    return client.submit(fn, *args, key=key, pure=False, priority=priority)
 
 
 def journal(runs, kind: str, item, out, err, counts: Counts, progress, budget: RecordingBudget | None) -> None:
