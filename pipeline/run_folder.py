@@ -6,8 +6,11 @@ Each study keeps what `pipeline.run` gives it alone: its folder locked while it 
 plan, tasks and tables, its own manifest, counts and exit status.  A study that cannot start
 (locked, damaged) or cannot be finished (a figure's file not written) costs that study only;
 an interruption or a lost cluster stops every study not finished yet, each keeping (merged and
-published) what finished.  A folder whose studies are all too small for a cluster runs them
-one after the other in this process instead (`pipeline.run` each).
+published) what finished.  A missing run that an earlier study's task computes is not
+submitted again: the later study waits for that task.  The tasks of the study of less
+estimated work run first, so that the small studies are finished while the workers compute.
+A folder whose studies are all too small for a cluster runs them one after the other in this
+process instead (`pipeline.run` each).
 """
 
 from __future__ import annotations
