@@ -148,3 +148,90 @@ def test_an_interrupted_folder_run_keeps_every_finished_task(tmp_path, capsys, m
         ), h
         if states[n] == "finished":
             assert h[-1]["done"] == 0, h
+
+
+# two studies sharing runs: the second's t_end 0.0005 and 0.01 are the first's runs (the 0.01
+# run fails in both, too few steps), its 0.002 (which fails too) its own
+SHARE_A = FAILING.replace('name = "f-c-fail"', 'name = "f-d-share"')
+SHARE_B = SHARE_A.replace('name = "f-d-share"', 'name = "f-e-share"').replace(
+    "t_end = [0.0005, 0.01]", "t_end = [0.002, 0.01, 0.0005]"
+)
+
+
+def test_a_run_two_studies_share_is_computed_and_journaled_once(tmp_path, capsys, monkeypatch):
+    """The second study waits for the first's task holding their shared runs instead of
+    submitting them again: each run is submitted and journaled once, the failed shared run
+    counts as failed in both, and each study's tables and counts are those of it run alone."""
+    from pipeline.store import RunStore
+
+    d = tmp_path / "folder"
+    d.mkdir()
+    files = [write_study(d, SHARE_A, "a.toml"), write_study(d, SHARE_B, "b.toml")]
+    submitted, journaled = [], []
+    submit, add = distributed.Client.submit, RunStore.add
+
+    def spy_submit(self, fn, *a, **kw):
+        if fn.__name__ == "transient_batch_task":
+            submitted.extend(r.run_id for r in a[1])
+        return submit(self, fn, *a, **kw)
+
+    def spy_add(self, table, df):
+        if table == "transient" and df is not None:
+            journaled.extend(df.column("run_id").to_pylist())
+        return add(self, table, df)
+
+    monkeypatch.setattr(distributed.Client, "submit", spy_submit)
+    monkeypatch.setattr(RunStore, "add", spy_add)
+    monkeypatch.setenv("PIPELINE_IN_PROCESS_MAX_S", "0")
+    res = tmp_path / "res"
+    assert main(["run", str(d), "--results", str(res), "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "(2 of them in another study's)" in err, err
+    assert len(submitted) == len(set(submitted)) == 3, submitted
+    assert sorted(journaled) == sorted(submitted), journaled
+
+    monkeypatch.setattr(distributed.Client, "submit", submit)
+    monkeypatch.setattr(RunStore, "add", add)
+    monkeypatch.delenv("PIPELINE_IN_PROCESS_MAX_S")
+    for f, name, failed in zip(files, ["f-d-share", "f-e-share"], [1, 2]):
+        alone = tmp_path / f"alone-{name}"  # each into a root of its own: nothing cached
+        pipeline.run(str(f), results=str(alone), progress=False)
+        assert _same_tables(ResultStore(res, name), ResultStore(alone, name)) > 20
+        man, one = ResultStore(res, name).read_manifest(), ResultStore(alone, name).read_manifest()
+        assert man["state"] == "finished" and man["failed"] == failed, man
+        assert [man[k] for k in ("done", "failed", "cached", "total")] == [
+            one[k] for k in ("done", "failed", "cached", "total")
+        ]
+
+
+def test_the_study_of_less_work_is_computed_and_finished_first(tmp_path, capsys, monkeypatch):
+    """On one worker: the small study, submitted after the big one's five tasks, runs before
+    the big one's last task and is finished (tables, figures) while the worker computes the
+    rest, instead of last, with the worker idle."""
+    from pipeline import run_folder as F
+
+    d = tmp_path / "folder"
+    d.mkdir()
+    x2 = ", ".join(f"{1e-6 * (k + 1):.1e}" for k in range(48))
+    big = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "f-a-big"').replace("t_end = 0.01", "t_end = 0.2")
+    write_study(d, big.replace("initial = { x2 = [5e-6, 3e-5, 4.6e-5] }", f"initial = {{ x2 = [{x2}] }}"), "a.toml")
+    small = TRANSIENT_STUDY.replace('name = "t-tr"', 'name = "f-b-small"').replace("t_end = 0.01", "t_end = 0.0005")
+    write_study(d, small, "b.toml")
+    events = []
+    result, finish = F._Member.result, F._finish
+
+    def spy_result(self, *a, **kw):
+        events.append(("result", self.st.name))
+        return result(self, *a, **kw)
+
+    def spy_finish(m, outcome):
+        events.append(("finish", m.st.name))
+        return finish(m, outcome)
+
+    monkeypatch.setattr(F._Member, "result", spy_result)
+    monkeypatch.setattr(F, "_finish", spy_finish)
+    monkeypatch.setenv("PIPELINE_IN_PROCESS_MAX_S", "0")
+    assert main(["run", str(d), "--results", str(tmp_path / "res"), "--workers", "1", "--quiet"]) == 0
+    assert "48 missing, in 5 tasks" in capsys.readouterr().err
+    last_big = max(i for i, e in enumerate(events) if e == ("result", "f-a-big"))
+    assert events.index(("finish", "f-b-small")) < last_big, events
