@@ -111,17 +111,14 @@ class _Member:
         self.left, self.t_submit = n, time.perf_counter()
 
     def result(self, kind: str, item, out, err, bar) -> None:
-        from .compute.execute import journal
+        """A task's result journaled and counted; of kind "shared" (`item` this study's runs in
+        an earlier study's task, which journals them), counted only."""
+        from .compute.execute import count_shared, journal
 
-        journal(self.store.runs, kind, item, out, err, self.counts, _StudyProgress(self.st.name, bar), self.budget)
-        self.left -= 1
-        self.fresh = True
-
-    def shared(self, runs: list, out, err) -> None:
-        """Runs of this study computed by an earlier study's task (which journals them): counted."""
-        from .compute.execute import count_shared
-
-        count_shared(runs, out, err, self.counts)
+        if kind == "shared":
+            count_shared(item, out, err, self.counts)
+        else:
+            journal(self.store.runs, kind, item, out, err, self.counts, _StudyProgress(self.st.name, bar), self.budget)
         self.left -= 1
         self.fresh = True
 
@@ -276,10 +273,7 @@ def _collect(client, waiting: dict, members: list, outcome: dict, bar, cluster: 
     for fut, out, err in _completed(client, list(by_future)):
         left -= 1
         for m, kind, item in by_future.pop(fut):  # the study that journals it first
-            if kind == "shared":
-                m.shared(item, out, err)
-            else:
-                m.result(kind, item, out, err, bar)
+            m.result(kind, item, out, err, bar)
         del fut, out
         bar.update()
         if not left:

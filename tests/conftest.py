@@ -48,20 +48,24 @@ LONGEST = (
 )
 
 
+def _group(item) -> str:
+    """The xdist group of a test: its module's, or the one its module shares (SHARED_GROUPS)."""
+    return SHARED_GROUPS.get(item.path.name, item.path.name)
+
+
 def pytest_collection_modifyitems(config, items):
     xdist = config.pluginmanager.hasplugin("xdist")
     for item in items:
         if CLUSTER_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.cluster)
         if xdist and item.get_closest_marker("xdist_group") is None:
-            name = item.path.name
-            item.add_marker(pytest.mark.xdist_group(SHARED_GROUPS.get(name, name)))
+            item.add_marker(pytest.mark.xdist_group(_group(item)))
 
     # the longest groups first (each process takes the next group when it is free: the longest
     # last would leave the other process idle), then `late` tests last in their group (in
     # their order): each waits for a study that ran while the others did
     def order(item):
-        group = SHARED_GROUPS.get(item.path.name, item.path.name)
+        group = _group(item)
         first = LONGEST.index(group) if xdist and group in LONGEST else len(LONGEST)
         return first, item.get_closest_marker("late") is not None
 
