@@ -438,7 +438,9 @@ def test_same_named_studies_on_one_scheduler_keep_their_own_results(tmp_path):
     folder holds the rows of its own study."""
     from dask.distributed import LocalCluster
 
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None)
+    cluster = LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address="127.0.0.1:0"
+    )
     try:
         study = write_study(tmp_path, CEA_STUDY.replace("num = 41", "num = 401"), "cea.toml")
         procs = []

@@ -374,7 +374,7 @@ def test_a_result_is_released_on_its_worker_once_journaled():
     from pipeline.compute.execute import _on_cluster
 
     with (
-        LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster,
+        LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address="127.0.0.1:0") as cluster,
         Client(cluster) as client,
     ):
         jobs = [("test", i, _big_result, (i,), f"big-{i}") for i in range(20)]
